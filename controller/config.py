@@ -1,0 +1,247 @@
+"""Controller configuration: TOML in, frozen dataclasses out, every key checked before anything moves.
+
+Modelled on Klipper's config reading: each key has a type and an allowed range; a key that is
+unknown, missing, of the wrong type or out of range is a ``ConfigError`` naming the key (with its
+section) and the allowed range.
+
+Presets (the paper's Sec. 6 test configurations) are overlays on a base configuration:
+
+* ``original``      -- original PID gains, no smoother;
+* ``smoother``      -- original gains + acceleration smoother (tau = 50 ms);
+* ``pid_tuning``    -- tuned gains (Sec. 5: T/R Kp 45/60 -> 35/30, Kd 180/240 -> 300/400);
+* ``smoother_pid``  -- both.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+AXES = ("T", "R")
+
+#: Sec. 5 of the paper: "reduce Kp from 45/60 to 35/30 and increase Kd from 180/240 to 300/400.
+#: The integral gains remain unchanged."  Units: servo-card PID units, see docs/controller.md.
+PAPER_GAINS = {
+    "original": {"T": {"kp": 45.0, "kd": 180.0}, "R": {"kp": 60.0, "kd": 240.0}},
+    "tuned": {"T": {"kp": 35.0, "kd": 300.0}, "R": {"kp": 30.0, "kd": 400.0}},
+}
+#: Sec. 5.1: "Currently it is set to 0.05 seconds".
+PAPER_TAU_S = 0.05
+#: Sec. 6.2: the smoothed move's "30ms per motion" increase in commanded completion time.
+PAPER_LANDING_S = 0.030
+
+PRESETS = ("original", "smoother", "pid_tuning", "smoother_pid")
+
+
+class ConfigError(ValueError):
+    """A configuration value that must be fixed before anything moves."""
+
+
+@dataclass(frozen=True)
+class AxisConfig:
+    """One servo axis. Positions in motor-shaft rad, gains in servo-card units (per count)."""
+
+    name: str
+    kp: float
+    ki: float
+    kd: float
+    counts_per_rad: float
+    torque_per_unit: float  # N m of motor torque per PID output unit
+    output_limit: float  # PID output clamp, units (a 16-bit DAC: 32767)
+    integrator_limit: float  # |sum of error|, count-ticks
+    following_error_limit_counts: float
+    v_max: float  # rad/s
+    a_max: float  # rad/s^2
+    j_max: float  # rad/s^3
+    min_rad: float
+    max_rad: float
+
+
+@dataclass(frozen=True)
+class SmootherConfig:
+    enabled: bool
+    tau_s: float
+    landing_s: float
+    taper_s: float
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    period_s: float
+    stale_limit_ticks: int
+    smoother: SmootherConfig
+    axes: tuple[AxisConfig, ...] = field(default_factory=tuple)
+
+    def axis(self, name: str) -> AxisConfig:
+        for a in self.axes:
+            if a.name == name:
+                return a
+        raise KeyError(name)
+
+    def with_gains(self, gains: dict[str, dict[str, float]]) -> ControllerConfig:
+        axes = tuple(replace(a, **gains.get(a.name, {})) for a in self.axes)
+        return replace(self, axes=axes)
+
+
+# --- schema -------------------------------------------------------------------------------
+# key -> (type, minimum, maximum, strictly-above-minimum)
+_LOOP_KEYS = {
+    "period_s": (float, 1e-5, 0.1, True),
+    "stale_limit_ticks": (int, 1, 1000, False),
+}
+_SMOOTHER_KEYS = {
+    "enabled": (bool, None, None, False),
+    "tau_s": (float, 0.0, 1.0, True),
+    "landing_s": (float, 0.0, 1.0, False),
+    "taper_s": (float, 0.0, 2.0, False),
+}
+_AXIS_KEYS = {
+    "kp": (float, 0.0, 10000.0, False),
+    "ki": (float, 0.0, 10000.0, False),
+    "kd": (float, 0.0, 100000.0, False),
+    "counts_per_rad": (float, 0.0, 1e9, True),
+    "torque_per_unit": (float, 0.0, 1e3, True),
+    "output_limit": (float, 0.0, 1e9, True),
+    "integrator_limit": (float, 0.0, 1e12, False),
+    "following_error_limit_counts": (float, 0.0, 1e12, True),
+    "v_max": (float, 0.0, 1e6, True),
+    "a_max": (float, 0.0, 1e8, True),
+    "j_max": (float, 0.0, 1e11, True),
+    "min_rad": (float, -1e9, 1e9, False),
+    "max_rad": (float, -1e9, 1e9, False),
+}
+
+
+def _range_text(lo: float | None, hi: float | None, above: bool) -> str:
+    if lo is None:
+        return "true or false"
+    return f"{'>' if above else '>='} {lo:g} and <= {hi:g}"
+
+
+def _check(section: str, key: str, value: Any, spec: tuple) -> Any:
+    typ, lo, hi, above = spec
+    where = f"{section}.{key}"
+    if typ is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} must be true or false, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where} must be a number {_range_text(lo, hi, above)}, got {value!r}")
+    if typ is int and not float(value).is_integer():
+        raise ConfigError(f"{where} must be a whole number {_range_text(lo, hi, above)}, "
+                          f"got {value!r}")
+    v = float(value)
+    ok = math.isfinite(v) and (v > lo if above else v >= lo) and v <= hi
+    if not ok:
+        raise ConfigError(f"{where} = {value!r} is out of range: allowed {_range_text(lo, hi, above)}")
+    return int(v) if typ is int else v
+
+
+def _read_section(section: str, data: Any, schema: dict, required: bool = True) -> dict:
+    if not isinstance(data, dict):
+        raise ConfigError(f"[{section}] must be a table")
+    unknown = sorted(set(data) - set(schema))
+    if unknown:
+        raise ConfigError(f"unknown key {section}.{unknown[0]} (known keys: "
+                          f"{', '.join(sorted(schema))})")
+    out = {}
+    for key, spec in schema.items():
+        if key not in data:
+            if required:
+                raise ConfigError(f"missing key {section}.{key} "
+                                  f"(allowed {_range_text(spec[1], spec[2], spec[3])})")
+            continue
+        out[key] = _check(section, key, data[key], spec)
+    return out
+
+
+def from_dict(data: dict) -> ControllerConfig:
+    """Validate a configuration mapping (as parsed from TOML) into a ``ControllerConfig``."""
+    if not isinstance(data, dict):
+        raise ConfigError("configuration must be a table")
+    unknown = sorted(set(data) - {"loop", "smoother", "axis"})
+    if unknown:
+        raise ConfigError(f"unknown section [{unknown[0]}] (known: loop, smoother, axis)")
+    loop = _read_section("loop", data.get("loop", {}), _LOOP_KEYS)
+    smoother = SmootherConfig(**_read_section("smoother", data.get("smoother", {}), _SMOOTHER_KEYS))
+    axes_data = data.get("axis", {})
+    if not isinstance(axes_data, dict):
+        raise ConfigError("[axis] must hold one table per axis, [axis.T] and [axis.R]")
+    unknown = sorted(set(axes_data) - set(AXES))
+    if unknown:
+        raise ConfigError(f"unknown axis axis.{unknown[0]} (known axes: {', '.join(AXES)})")
+    axes = []
+    for name in AXES:
+        if name not in axes_data:
+            raise ConfigError(f"missing section [axis.{name}]")
+        values = _read_section(f"axis.{name}", axes_data[name], _AXIS_KEYS)
+        if values["min_rad"] >= values["max_rad"]:
+            raise ConfigError(f"axis.{name}.min_rad must be < axis.{name}.max_rad")
+        axes.append(AxisConfig(name=name, **values))
+    return ControllerConfig(axes=tuple(axes), smoother=smoother, **loop)
+
+
+def loads(text: str) -> ControllerConfig:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}") from None
+    return from_dict(data)
+
+
+def load(path: str) -> ControllerConfig:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+    except OSError as exc:
+        raise ConfigError(f"cannot read configuration {path}: {exc.strerror}") from None
+    try:
+        return loads(text)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def to_dict(cfg: ControllerConfig) -> dict:
+    """The inverse of ``from_dict`` (for saving)."""
+    return {
+        "loop": {"period_s": cfg.period_s, "stale_limit_ticks": cfg.stale_limit_ticks},
+        "smoother": {"enabled": cfg.smoother.enabled, "tau_s": cfg.smoother.tau_s,
+                     "landing_s": cfg.smoother.landing_s, "taper_s": cfg.smoother.taper_s},
+        "axis": {a.name: {k: getattr(a, k) for k in _AXIS_KEYS} for a in cfg.axes},
+    }
+
+
+def dumps(cfg: ControllerConfig) -> str:
+    """TOML text for ``cfg`` (a small writer: the schema holds only numbers and booleans)."""
+    def val(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int):
+            return str(v)
+        return repr(float(v))
+
+    d = to_dict(cfg)
+    lines = ["[loop]"] + [f"{k} = {val(v)}" for k, v in d["loop"].items()]
+    lines += ["", "[smoother]"] + [f"{k} = {val(v)}" for k, v in d["smoother"].items()]
+    for name, values in d["axis"].items():
+        lines += ["", f"[axis.{name}]"] + [f"{k} = {val(v)}" for k, v in values.items()]
+    return "\n".join(lines) + "\n"
+
+
+def apply_preset(base: dict, preset: str) -> dict:
+    """Overlay one of ``PRESETS`` on a base configuration mapping (gains and smoother only)."""
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset {preset!r} (presets: {', '.join(PRESETS)})")
+    smoothed = preset in ("smoother", "smoother_pid")
+    gains = PAPER_GAINS["tuned" if preset in ("pid_tuning", "smoother_pid") else "original"]
+    out = {"loop": dict(base.get("loop", {})), "smoother": dict(base.get("smoother", {})),
+           "axis": {k: dict(v) for k, v in base.get("axis", {}).items()}}
+    out["smoother"]["enabled"] = smoothed
+    out["smoother"].setdefault("tau_s", PAPER_TAU_S)
+    out["smoother"].setdefault("landing_s", PAPER_LANDING_S)
+    out["smoother"].setdefault("taper_s", 2 * out["smoother"]["tau_s"])
+    for name, g in gains.items():
+        out["axis"].setdefault(name, {}).update(g)
+    return out

@@ -1,0 +1,250 @@
+"""The control step: one function that advances the controller one period, encoders in, torques out.
+
+``step(state, inputs)`` is pure in the sense that matters for firmware: it reads nothing but its
+arguments (no clock, no I/O) and the same sequence of inputs gives the same sequence of outputs.
+A runner owns the clock: ``tools`` runs it in lock-step with the simulator, or on the wall clock.
+
+Modes: DISABLED -> (ENABLE) -> ENABLING -> (drives report enabled) -> IDLE <-> MOVING.
+Any fault latches (first cause kept) and sends the controller to FAULT: torque zero, quick stop
+and disable requested of the drives.  Only RESET leaves FAULT, to DISABLED; moving again needs a
+new ENABLE.  Nothing moves without an explicit enable.
+
+Fault detection bounds (ticks after the input that shows the cause):
+  link fault, drive fault, drive dropped out of enabled, following error, position limit: 0
+  (the same step); encoder not refreshed: ``stale_limit_ticks``; drive not enabling:
+  ``ENABLE_TIMEOUT_TICKS``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+from controller.config import ControllerConfig
+from controller.faults import Fault, FaultLatch
+from controller.pid import PidState, pid_step
+from controller.pid import reset as pid_reset
+from controller.shaping import AccelerationSmoother, SmootherParams, Unshaped
+from controller.trajectory import AxisLimits, plan_synchronized
+
+ENABLE_TIMEOUT_TICKS = 500
+
+
+class Mode(Enum):
+    DISABLED = "disabled"
+    ENABLING = "enabling"
+    IDLE = "idle"
+    MOVING = "moving"
+    FAULT = "fault"
+
+
+class Request(Enum):
+    ENABLE = "enable"
+    DISABLE = "disable"
+    MOVE = "move"
+    ESTOP = "estop"
+    RESET = "reset"
+
+
+@dataclass(frozen=True)
+class AxisFeedback:
+    position_rad: float  # motor shaft, from the encoder
+    sample_tick: int  # the loop tick at which the encoder value was read
+    drive_enabled: bool
+    drive_fault: bool
+
+
+@dataclass(frozen=True)
+class LoopInputs:
+    tick: int
+    axes: tuple[AxisFeedback, ...]
+    link_fault: str = ""  # non-empty: the link reports a fault, with its description
+    request: Request | None = None
+    move_targets_rad: tuple[float, ...] | None = None
+
+
+@dataclass
+class LoopOutputs:
+    torque_nm: list[float]
+    drive_enable: bool
+    quick_stop: bool
+    command_rad: list[float]
+    following_error_counts: list[float]
+    pid_units: list[float]
+    mode: Mode
+    move_complete: bool = False  # True on the tick of commanded motion completion
+    refused: str = ""  # why the request of this tick was refused
+
+
+@dataclass
+class ControllerState:
+    cfg: ControllerConfig
+    mode: Mode = Mode.DISABLED
+    latch: FaultLatch = field(default_factory=FaultLatch)
+    pid: list[PidState] = field(default_factory=list)
+    hold_rad: list[float] = field(default_factory=list)
+    moves: list = field(default_factory=list)
+    move_start_tick: int = 0
+    move_ticks: int = 0
+    enable_tick: int = 0
+    last_move_ticks: int = 0  # commanded duration of the last move, ticks
+
+    def __post_init__(self) -> None:
+        n = len(self.cfg.axes)
+        if not self.pid:
+            self.pid = [PidState() for _ in range(n)]
+        if not self.hold_rad:
+            self.hold_rad = [0.0] * n
+
+
+def new_state(cfg: ControllerConfig) -> ControllerState:
+    return ControllerState(cfg=cfg)
+
+
+def plan_move(cfg: ControllerConfig, starts: list[float], targets: tuple[float, ...]) -> list:
+    """The shaped, synchronised move of every axis (one ``ShapedMove`` each)."""
+    limits = [AxisLimits(a.v_max, a.a_max, a.j_max) for a in cfg.axes]
+    profiles = plan_synchronized(starts, targets, limits)
+    if cfg.smoother.enabled:
+        params = SmootherParams(cfg.smoother.tau_s, cfg.smoother.landing_s, cfg.smoother.taper_s)
+        return [AccelerationSmoother(p, cfg.period_s, params) for p in profiles]
+    return [Unshaped(p, cfg.period_s) for p in profiles]
+
+
+def _safe(state: ControllerState, n: int, positions: list[float]) -> LoopOutputs:
+    return LoopOutputs(torque_nm=[0.0] * n, drive_enable=False,
+                       quick_stop=state.mode == Mode.FAULT, command_rad=positions,
+                       following_error_counts=[0.0] * n, pid_units=[0.0] * n, mode=state.mode)
+
+
+def _handle_request(state: ControllerState, inp: LoopInputs, positions: list[float]) -> str:
+    req = inp.request
+    cfg = state.cfg
+    if req is None:
+        return ""
+    if req is Request.ESTOP:
+        state.latch.raise_(Fault.ESTOP, inp.tick, None, "emergency stop requested")
+        return ""
+    if req is Request.RESET:
+        if state.mode is Mode.FAULT:
+            state.latch.clear()
+            state.mode = Mode.DISABLED
+            return ""
+        return "reset refused: no fault latched"
+    if req is Request.DISABLE:
+        if state.mode is not Mode.FAULT:
+            state.mode = Mode.DISABLED
+            state.moves = []
+        return ""
+    if req is Request.ENABLE:
+        if state.mode is Mode.FAULT:
+            return "enable refused: a fault is latched, reset it first"
+        if state.mode is Mode.DISABLED:
+            state.mode = Mode.ENABLING
+            state.enable_tick = inp.tick
+        return ""
+    if req is Request.MOVE:
+        if state.mode is not Mode.IDLE:
+            return f"move refused: controller is {state.mode.value}, not idle"
+        targets = inp.move_targets_rad
+        if targets is None or len(targets) != len(cfg.axes):
+            return f"move refused: need {len(cfg.axes)} targets"
+        for a, x in zip(cfg.axes, targets, strict=True):
+            if not (a.min_rad <= x <= a.max_rad):
+                return (f"move refused: axis {a.name} target {x:.6g} rad outside "
+                        f"[{a.min_rad:.6g}, {a.max_rad:.6g}]")
+        state.moves = plan_move(cfg, list(state.hold_rad), targets)
+        state.move_start_tick = inp.tick
+        state.move_ticks = max(m.ticks for m in state.moves)
+        state.last_move_ticks = state.move_ticks
+        state.mode = Mode.MOVING
+        return ""
+    return f"unknown request {req!r}"
+
+
+def _check_faults(state: ControllerState, inp: LoopInputs) -> None:
+    cfg = state.cfg
+    latch = state.latch
+    tick = inp.tick
+    if inp.link_fault:
+        latch.raise_(Fault.LINK, tick, None, inp.link_fault)
+    enabled_mode = state.mode in (Mode.IDLE, Mode.MOVING)
+    for a, fb in zip(cfg.axes, inp.axes, strict=True):
+        if fb.drive_fault:
+            latch.raise_(Fault.DRIVE_FAULT, tick, a.name, "drive reports a fault")
+        if tick - fb.sample_tick > cfg.stale_limit_ticks:
+            latch.raise_(Fault.STALE_ENCODER, tick, a.name,
+                         f"encoder last read at tick {fb.sample_tick}, "
+                         f"more than {cfg.stale_limit_ticks} ticks ago")
+        if enabled_mode and not fb.drive_enabled:
+            latch.raise_(Fault.DRIVE_DISABLED, tick, a.name,
+                         "drive left its enabled state while the axis was enabled")
+        margin = a.following_error_limit_counts / a.counts_per_rad
+        if enabled_mode and not (a.min_rad - margin <= fb.position_rad <= a.max_rad + margin):
+            latch.raise_(Fault.POSITION_LIMIT, tick, a.name,
+                         f"position {fb.position_rad:.6g} rad outside "
+                         f"[{a.min_rad:.6g}, {a.max_rad:.6g}]")
+    if state.mode is Mode.ENABLING and tick - state.enable_tick > ENABLE_TIMEOUT_TICKS:
+        latch.raise_(Fault.DRIVE_DISABLED, tick, None,
+                     f"drives did not report enabled within {ENABLE_TIMEOUT_TICKS} ticks")
+
+
+def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
+    """Advance the controller one period. Mutates ``state``; returns this tick's outputs."""
+    cfg = state.cfg
+    n = len(cfg.axes)
+    positions = [fb.position_rad for fb in inp.axes]
+    refused = _handle_request(state, inp, positions)
+    _check_faults(state, inp)
+    if state.latch.active:
+        state.mode = Mode.FAULT
+        state.moves = []
+    if state.mode is Mode.ENABLING and all(fb.drive_enabled for fb in inp.axes):
+        state.mode = Mode.IDLE
+        state.hold_rad = list(positions)
+        for p in state.pid:
+            pid_reset(p)
+    if state.mode in (Mode.DISABLED, Mode.FAULT):
+        out = _safe(state, n, positions)
+        out.refused = refused
+        return out
+    if state.mode is Mode.ENABLING:
+        out = _safe(state, n, positions)
+        out.drive_enable = True
+        out.refused = refused
+        return out
+
+    complete = False
+    if state.mode is Mode.MOVING:
+        k = inp.tick - state.move_start_tick
+        command = [m.sample(k)[0] for m in state.moves]
+        if k >= state.move_ticks:
+            state.hold_rad = [m.target for m in state.moves]
+            state.moves = []
+            state.mode = Mode.IDLE
+            complete = True
+    else:
+        command = list(state.hold_rad)
+
+    torques = [0.0] * n
+    errors = [0.0] * n
+    units = [0.0] * n
+    for i, a in enumerate(cfg.axes):
+        e = (command[i] - positions[i]) * a.counts_per_rad
+        errors[i] = e
+        if abs(e) > a.following_error_limit_counts:
+            state.latch.raise_(Fault.FOLLOWING_ERROR, inp.tick, a.name,
+                               f"following error {e:.0f} counts over the limit "
+                               f"{a.following_error_limit_counts:.0f}")
+        u = pid_step(state.pid[i], e, a.kp, a.ki, a.kd, a.output_limit, a.integrator_limit)
+        units[i] = u
+        torques[i] = u * a.torque_per_unit
+    if state.latch.active:
+        state.mode = Mode.FAULT
+        state.moves = []
+        out = _safe(state, n, positions)
+        out.refused = refused
+        return out
+    return LoopOutputs(torque_nm=torques, drive_enable=True, quick_stop=False,
+                       command_rad=command, following_error_counts=errors, pid_units=units,
+                       mode=state.mode, move_complete=complete, refused=refused)

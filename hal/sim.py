@@ -1,0 +1,58 @@
+"""The simulated link: drives and encoders backed by ``sim_backend.Plant`` in lock-step.
+
+Each ``sync()`` steps the plant one period with the torque written (zero when the drives are
+disabled or quick-stopped: a disabled amplifier produces no torque).  The drive model enables
+at once when asked and reports no faults unless a test injects one with ``inject``.
+"""
+
+from __future__ import annotations
+
+from hal.interface import AxisReading, AxisScale, DriveLink, Feedback, LinkFault, LinkStats
+from sim_backend.plant import Plant
+
+
+class SimLink(DriveLink):
+    command_mode = "torque"
+
+    def __init__(self, plant: Plant) -> None:
+        self.plant = plant
+        self.scale = AxisScale(plant.robot.counts_per_rad)
+        self._enabled = False
+        self._torque = [0.0, 0.0]
+        self._stats = LinkStats()
+        self.drive_fault = [False, False]
+        self.freeze_encoder = [False, False]  # test hook: encoder stops refreshing
+        self.link_fault = LinkFault.NONE
+        self._last = [None, None]
+
+    def open(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self._enabled = False
+
+    def read(self, tick: int) -> Feedback:
+        counts = self.plant.encoder_counts()
+        axes = []
+        for i in range(2):
+            if self.freeze_encoder[i] and self._last[i] is not None:
+                axes.append(self._last[i])
+                continue
+            rd = AxisReading(counts=counts[i], position_rad=self.scale.to_rad(counts[i]),
+                             sample_tick=tick, enabled=self._enabled and not self.drive_fault[i],
+                             fault=self.drive_fault[i])
+            self._last[i] = rd
+            axes.append(rd)
+        self._stats.frames_received += 1
+        return Feedback(tick=tick, axes=tuple(axes), link_fault=self.link_fault)
+
+    def write(self, commands: list[float], enable: bool, quick_stop: bool) -> None:
+        self._enabled = enable and not quick_stop and not any(self.drive_fault)
+        self._torque = list(commands) if self._enabled else [0.0, 0.0]
+        self._stats.frames_sent += 1
+
+    def sync(self) -> None:
+        self.plant.step(self._torque)
+
+    def stats(self) -> LinkStats:
+        return self._stats
