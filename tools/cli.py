@@ -14,8 +14,6 @@ from tools.errors import UserError
 
 SUBCOMMANDS = [
     "tools.cmd_table2",
-    "tools.cmd_figures",
-    "tools.cmd_diagnose_io",
 ]
 
 
