@@ -24,7 +24,7 @@ from controller.config import ControllerConfig
 from controller.faults import Fault, FaultLatch
 from controller.pid import PidState, pid_step
 from controller.pid import reset as pid_reset
-from controller.shaping import AccelerationSmoother, SmootherParams, Unshaped
+from controller.shaping import SmootherParams, Unshaped, plan_smoothed
 from controller.trajectory import AxisLimits, plan_synchronized
 
 ENABLE_TIMEOUT_TICKS = 500
@@ -104,11 +104,10 @@ def new_state(cfg: ControllerConfig) -> ControllerState:
 def plan_move(cfg: ControllerConfig, starts: list[float], targets: tuple[float, ...]) -> list:
     """The shaped, synchronised move of every axis (one ``ShapedMove`` each)."""
     limits = [AxisLimits(a.v_max, a.a_max, a.j_max) for a in cfg.axes]
-    profiles = plan_synchronized(starts, targets, limits)
     if cfg.smoother.enabled:
         params = SmootherParams(cfg.smoother.tau_s, cfg.smoother.landing_s, cfg.smoother.taper_s)
-        return [AccelerationSmoother(p, cfg.period_s, params) for p in profiles]
-    return [Unshaped(p, cfg.period_s) for p in profiles]
+        return plan_smoothed(starts, targets, limits, cfg.period_s, params)
+    return [Unshaped(p, cfg.period_s) for p in plan_synchronized(starts, targets, limits)]
 
 
 def _safe(state: ControllerState, n: int, positions: list[float]) -> LoopOutputs:

@@ -12,7 +12,7 @@ smoother; input shapers (issue 7) sit beside it behind the same two members.
 The paper's smoother
 --------------------
 The paper prints U_o(z)/U_i(z) = z / (z - p), p = exp(-T/tau), whose DC gain is 1/(1-p)
-(about 20.5 at T = 1 ms, tau = 50 ms).  We implement the unit-DC-gain form
+(about 50.5 at T = 1 ms, tau = 50 ms).  We implement the unit-DC-gain form
 
     a[k] = p a[k-1] + (1 - p) u[k]
 
@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controller.trajectory import SCurve
+from controller.trajectory import REL_TOL, AxisLimits, SCurve, plan_synchronized
 
 
 class Unshaped:
@@ -77,6 +77,9 @@ class AccelerationSmoother:
             self._a = [0.0]
             self.ticks = raw.ticks
             self._raw = raw
+            self.peak_velocity = profile.peak_velocity
+            self.peak_acceleration = profile.peak_acceleration
+            self.peak_jerk = max(abs(j) for j in profile.jerks)
             return
         self._raw = None
         t = period_s
@@ -136,6 +139,9 @@ class AccelerationSmoother:
             xs[k], vs[k], acc[k] = x, v, b
         xs[k_end], vs[k_end], acc[k_end] = self.target, 0.0, 0.0
         self._x, self._v, self._a = xs, vs, acc
+        self.peak_velocity = max(abs(v) for v in vs)
+        self.peak_acceleration = max(abs(a) for a in acc)
+        self.peak_jerk = max(abs(acc[k] - acc[k - 1]) for k in range(1, k_end + 1)) / t
         self.ticks = k_end
         self.landing_residual = (x - self.target, v)  # before the final snap, for tests
 
@@ -147,6 +153,37 @@ class AccelerationSmoother:
         if k <= 0:
             return (self.profile.start, 0.0, 0.0)
         return (self._x[k], self._v[k], self._a[k])
+
+
+MAX_REPLANS = 8
+
+
+def plan_smoothed(starts: list[float], targets: tuple[float, ...] | list[float],
+                  limits: list[AxisLimits], period_s: float, params: SmootherParams
+                  ) -> list[AccelerationSmoother]:
+    """Synchronised S-curves, smoothed, within every axis's limits.
+
+    Smoothing and landing can raise the peak velocity, acceleration or jerk above the S-curve's
+    (short moves, whose duration is comparable to tau, most).  When a shaped axis exceeds a
+    limit, every axis is re-planned with its limits lowered by the worst ratio found (at most
+    ``MAX_REPLANS`` times), so the command that reaches the servo loop respects the limits.
+    """
+    scale_v = scale_a = scale_j = 1.0
+    for _ in range(MAX_REPLANS + 1):
+        lim = [AxisLimits(x.v_max * scale_v, x.a_max * scale_a, x.j_max * scale_j)
+               for x in limits]
+        moves = [AccelerationSmoother(p, period_s, params)
+                 for p in plan_synchronized(starts, targets, lim)]
+        rv = max(m.peak_velocity / x.v_max for m, x in zip(moves, limits, strict=True))
+        ra = max(m.peak_acceleration / x.a_max for m, x in zip(moves, limits, strict=True))
+        rj = max(m.peak_jerk / x.j_max for m, x in zip(moves, limits, strict=True))
+        if rv <= 1.0 + REL_TOL and ra <= 1.0 + REL_TOL and rj <= 1.0 + REL_TOL:
+            return moves
+        # Lower each limit by its own overshoot (with a 2 % margin to converge quickly).
+        scale_v *= min(1.0, 0.98 / rv)
+        scale_a *= min(1.0, 0.98 / ra)
+        scale_j *= min(1.0, 0.98 / rj)
+    raise ArithmeticError("smoothed move could not be brought within the axis limits")
 
 
 def iir_step_response(p: float, n: int) -> list[float]:

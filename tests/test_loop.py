@@ -1,0 +1,111 @@
+"""The control step: explicit enable, faults latched with their first cause, safe state."""
+
+import math
+
+from controller.faults import Fault
+from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
+from hal.sim import SimLink
+from sim_backend.plant import Plant
+from sim_backend.robots import ROBOT1
+from tools.simrun import controller_config, standard_targets, stop_positions_counts
+
+CFG = controller_config(ROBOT1, "original")
+
+
+def fb(pos, tick, enabled=True, fault=False):
+    return tuple(AxisFeedback(p, tick, enabled, fault) for p in pos)
+
+
+def test_nothing_moves_without_enable():
+    s = new_state(CFG)
+    out = step(s, LoopInputs(0, fb([0.0, 10.0], 0, enabled=False), request=Request.MOVE,
+                             move_targets_rad=(1.0, 11.0)))
+    assert "refused" in out.refused and out.torque_nm == [0.0, 0.0] and not out.drive_enable
+    assert s.mode is Mode.DISABLED
+
+
+def _enabled_state():
+    s = new_state(CFG)
+    step(s, LoopInputs(0, fb([0.0, 10.0], 0, enabled=False), request=Request.ENABLE))
+    out = step(s, LoopInputs(1, fb([0.0, 10.0], 1)))
+    assert s.mode is Mode.IDLE and out.drive_enable
+    return s
+
+
+def test_move_target_outside_limits_refused():
+    s = _enabled_state()
+    out = step(s, LoopInputs(2, fb([0.0, 10.0], 2), request=Request.MOVE,
+                             move_targets_rad=(1.0, 1e6)))
+    assert "outside" in out.refused and s.mode is Mode.IDLE
+
+
+def test_following_error_latched_same_tick_with_first_cause():
+    s = _enabled_state()
+    lim = CFG.axis("R").following_error_limit_counts / CFG.axis("R").counts_per_rad
+    out = step(s, LoopInputs(2, fb([0.0, 10.0 + 1.5 * lim], 2)))
+    assert s.mode is Mode.FAULT and out.torque_nm == [0.0, 0.0] and out.quick_stop
+    assert s.latch.first.fault is Fault.FOLLOWING_ERROR and s.latch.first.axis == "R"
+    assert s.latch.first.tick == 2
+    # A later, different cause does not overwrite the first.
+    step(s, LoopInputs(3, fb([0.0, 10.0], 3, fault=True)))
+    assert s.latch.first.fault is Fault.FOLLOWING_ERROR
+    assert s.latch.flags & Fault.DRIVE_FAULT
+
+
+def test_stale_encoder_detected_within_bound():
+    s = _enabled_state()
+    for tick in range(2, 20):
+        step(s, LoopInputs(tick, fb([0.0, 10.0], 1)))
+        if s.mode is Mode.FAULT:
+            break
+    assert s.latch.first.fault is Fault.STALE_ENCODER
+    assert s.latch.first.tick - 1 == CFG.stale_limit_ticks + 1
+
+
+def test_drive_dropping_out_and_link_fault():
+    s = _enabled_state()
+    step(s, LoopInputs(2, fb([0.0, 10.0], 2, enabled=False)))
+    assert s.latch.first.fault is Fault.DRIVE_DISABLED
+    s = _enabled_state()
+    step(s, LoopInputs(2, fb([0.0, 10.0], 2), link_fault="TIMEOUT"))
+    assert s.latch.first.fault is Fault.LINK and "TIMEOUT" in s.latch.first.detail
+
+
+def test_reset_is_explicit_and_needs_new_enable():
+    s = _enabled_state()
+    step(s, LoopInputs(2, fb([0.0, 10.0], 2), request=Request.ESTOP))
+    assert s.mode is Mode.FAULT
+    out = step(s, LoopInputs(3, fb([0.0, 10.0], 3), request=Request.ENABLE))
+    assert "fault is latched" in out.refused and s.mode is Mode.FAULT
+    step(s, LoopInputs(4, fb([0.0, 10.0], 4), request=Request.RESET))
+    assert s.mode is Mode.DISABLED and not s.latch.active
+    out = step(s, LoopInputs(5, fb([0.0, 10.0], 5)))
+    assert out.torque_nm == [0.0, 0.0] and not out.drive_enable
+
+
+def test_estop_mid_move_on_simulator_removes_torque():
+    plant = Plant(ROBOT1)
+    start, target = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
+    plant.set_motor_positions(*start)
+    link = SimLink(plant)
+    s = new_state(CFG)
+    req = Request.ENABLE
+    targets = None
+    for tick in range(600):
+        f = link.read(tick)
+        if tick == 300:
+            req = Request.ESTOP
+        out = step(s, LoopInputs(tick, tuple(AxisFeedback(a.position_rad, a.sample_tick,
+                                                          a.enabled, a.fault) for a in f.axes),
+                                 request=req, move_targets_rad=targets))
+        req, targets = None, None
+        if tick == 2:
+            req, targets = Request.MOVE, target
+        link.write(out.torque_nm, out.drive_enable, out.quick_stop)
+        link.sync()
+        if tick == 200:
+            assert s.mode is Mode.MOVING and abs(plant.x[1]) > 1.0
+        if tick >= 300:
+            assert s.mode is Mode.FAULT and plant.torque_applied == [0.0, 0.0]
+    assert s.latch.first.fault is Fault.ESTOP and s.latch.first.tick == 300
+    assert math.isfinite(plant.x[0])

@@ -1,0 +1,77 @@
+"""The paper's acceleration smoother: unit DC gain, closed-form step response, exact landing."""
+
+import math
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from controller.config import PAPER_LANDING_S, PAPER_TAU_S
+from controller.shaping import (
+    AccelerationSmoother,
+    SmootherParams,
+    Unshaped,
+    iir_filter,
+    iir_step_response,
+    plan_smoothed,
+)
+from controller.trajectory import AxisLimits, plan_scurve
+
+T = 1e-3
+P = math.exp(-T / PAPER_TAU_S)
+PARAMS = SmootherParams(PAPER_TAU_S, PAPER_LANDING_S, 2 * PAPER_TAU_S)
+
+
+def test_unit_dc_gain():
+    out = iir_filter([3.7] * 2000, P)
+    assert abs(out[-1] - 3.7) < 1e-12
+    # The paper's printed z/(z-p) has DC gain 1/(1-p): ours is that times (1-p).
+    assert abs(1 / (1 - P) - 50.50) < 0.01
+
+
+def test_step_response_matches_closed_form():
+    out = iir_filter([1.0] * 300, P)
+    ref = iir_step_response(P, 300)
+    assert max(abs(a - b) for a, b in zip(out, ref, strict=True)) < 1e-12
+    # 63.2 % of the step after tau.
+    k = round(PAPER_TAU_S / T)
+    assert abs(out[k - 1] - (1 - math.exp(-1))) < 1e-12
+
+
+def test_standard_like_move_lands_exactly_after_landing_time():
+    prof = plan_scurve(0.0, 157.0, AxisLimits(200.0, 2500.0, 50000.0))
+    raw = Unshaped(prof, T)
+    sm = AccelerationSmoother(prof, T, PARAMS)
+    assert sm.ticks - raw.ticks == round(PAPER_LANDING_S / T)
+    assert sm.sample(sm.ticks) == (157.0, 0.0, 0.0)
+    assert sm.sample(sm.ticks + 100) == (157.0, 0.0, 0.0)
+    # The landing equations leave only rounding error before the final snap.
+    assert abs(sm.landing_residual[0]) < 1e-9 and abs(sm.landing_residual[1]) < 1e-9
+    # The command is continuous at landing: the last step is tiny.
+    x_prev, v_prev, a_prev = sm.sample(sm.ticks - 1)
+    assert abs(x_prev - 157.0) < 1e-6 and abs(v_prev) < 1e-3
+    # And it is really smoothed: the acceleration differs from the raw S-curve's.
+    k = round(0.2 / T)
+    assert abs(sm.sample(k)[2] - raw.sample(k)[2]) > 1.0
+
+
+def test_smoothed_velocity_integrates_acceleration():
+    prof = plan_scurve(0.0, 50.0, AxisLimits(150.0, 2000.0, 40000.0))
+    sm = AccelerationSmoother(prof, T, PARAMS)
+    for k in range(1, sm.ticks):
+        x0, v0, _ = sm.sample(k - 1)
+        x1, v1, a1 = sm.sample(k)
+        assert abs(v1 - (v0 + T * a1)) < 1e-9
+        assert abs(x1 - (x0 + T * v1)) < 1e-9
+
+
+@settings(max_examples=60, deadline=None)
+@given(d=st.floats(0.05, 500.0), sign=st.sampled_from([-1.0, 1.0]),
+       v=st.floats(10.0, 500.0), a=st.floats(100.0, 1e4), j=st.floats(1e3, 1e6))
+def test_smoothed_moves_respect_limits_and_land(d, sign, v, a, j):
+    lim = AxisLimits(v, a, j)
+    (m,) = plan_smoothed([1.0], [1.0 + sign * d], [lim], T, PARAMS)
+    assert m.sample(m.ticks) == (1.0 + sign * d, 0.0, 0.0)
+    tol = 1 + 1e-9
+    assert m.peak_velocity <= v * tol
+    assert m.peak_acceleration <= a * tol
+    assert m.peak_jerk <= j * tol
