@@ -64,7 +64,6 @@ class SmootherConfig:
     enabled: bool
     tau_s: float
     landing_s: float
-    taper_s: float
 
 
 @dataclass(frozen=True)
@@ -94,8 +93,7 @@ _LOOP_KEYS = {
 _SMOOTHER_KEYS = {
     "enabled": (bool, None, None, False),
     "tau_s": (float, 0.0, 1.0, True),
-    "landing_s": (float, 0.0, 1.0, False),
-    "taper_s": (float, 0.0, 2.0, False),
+    "landing_s": (float, 0.0, 10.0, False),
 }
 _AXIS_KEYS = {
     "kp": (float, 0.0, 10000.0, False),
@@ -208,7 +206,7 @@ def to_dict(cfg: ControllerConfig) -> dict:
     return {
         "loop": {"period_s": cfg.period_s, "stale_limit_ticks": cfg.stale_limit_ticks},
         "smoother": {"enabled": cfg.smoother.enabled, "tau_s": cfg.smoother.tau_s,
-                     "landing_s": cfg.smoother.landing_s, "taper_s": cfg.smoother.taper_s},
+                     "landing_s": cfg.smoother.landing_s},
         "axis": {a.name: {k: getattr(a, k) for k in _AXIS_KEYS} for a in cfg.axes},
     }
 
@@ -241,7 +239,6 @@ def apply_preset(base: dict, preset: str) -> dict:
     out["smoother"]["enabled"] = smoothed
     out["smoother"].setdefault("tau_s", PAPER_TAU_S)
     out["smoother"].setdefault("landing_s", PAPER_LANDING_S)
-    out["smoother"].setdefault("taper_s", 2 * out["smoother"]["tau_s"])
     for name, g in gains.items():
         out["axis"].setdefault(name, {}).update(g)
     return out

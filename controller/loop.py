@@ -105,7 +105,7 @@ def plan_move(cfg: ControllerConfig, starts: list[float], targets: tuple[float, 
     """The shaped, synchronised move of every axis (one ``ShapedMove`` each)."""
     limits = [AxisLimits(a.v_max, a.a_max, a.j_max) for a in cfg.axes]
     if cfg.smoother.enabled:
-        params = SmootherParams(cfg.smoother.tau_s, cfg.smoother.landing_s, cfg.smoother.taper_s)
+        params = SmootherParams(cfg.smoother.tau_s, cfg.smoother.landing_s)
         return plan_smoothed(starts, targets, limits, cfg.period_s, params)
     return [Unshaped(p, cfg.period_s) for p in plan_synchronized(starts, targets, limits)]
 

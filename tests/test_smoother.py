@@ -18,7 +18,7 @@ from controller.trajectory import AxisLimits, plan_scurve
 
 T = 1e-3
 P = math.exp(-T / PAPER_TAU_S)
-PARAMS = SmootherParams(PAPER_TAU_S, PAPER_LANDING_S, 2 * PAPER_TAU_S)
+PARAMS = SmootherParams(PAPER_TAU_S, PAPER_LANDING_S)
 
 
 def test_unit_dc_gain():
@@ -44,13 +44,14 @@ def test_standard_like_move_lands_exactly_after_landing_time():
     assert sm.ticks - raw.ticks == round(PAPER_LANDING_S / T)
     assert sm.sample(sm.ticks) == (157.0, 0.0, 0.0)
     assert sm.sample(sm.ticks + 100) == (157.0, 0.0, 0.0)
-    # The landing equations leave only rounding error before the final snap.
-    assert abs(sm.landing_residual[0]) < 1e-9 and abs(sm.landing_residual[1]) < 1e-9
+    # The truncated kernel lands on target with only rounding error before the final snap;
+    # the last step is tiny (the kernel's last tap times the S-curve's last-tick velocity).
+    assert abs(sm.landing_residual[0]) < 1e-9 and abs(sm.landing_residual[1]) < 1e-3
     # The command is continuous at landing: the last step is tiny.
     x_prev, v_prev, a_prev = sm.sample(sm.ticks - 1)
-    assert abs(x_prev - 157.0) < 1e-6 and abs(v_prev) < 1e-3
+    assert abs(x_prev - 157.0) < 1e-6 and abs(v_prev) < 1e-2
     # And it is really smoothed: the acceleration differs from the raw S-curve's.
-    k = round(0.2 / T)
+    k = round(0.03 / T)  # in the first jerk phase, where the smoother lags
     assert abs(sm.sample(k)[2] - raw.sample(k)[2]) > 1.0
 
 
@@ -71,7 +72,9 @@ def test_smoothed_moves_respect_limits_and_land(d, sign, v, a, j):
     lim = AxisLimits(v, a, j)
     (m,) = plan_smoothed([1.0], [1.0 + sign * d], [lim], T, PARAMS)
     assert m.sample(m.ticks) == (1.0 + sign * d, 0.0, 0.0)
-    tol = 1 + 1e-9
+    # A convex combination of the S-curve's samples stays within its limits (the finite
+    # differences that measure acceleration and jerk add rounding, hence the tolerance).
+    tol = 1 + 1e-6
     assert m.peak_velocity <= v * tol
     assert m.peak_acceleration <= a * tol
     assert m.peak_jerk <= j * tol

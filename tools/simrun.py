@@ -71,7 +71,7 @@ def base_config(robot: RobotParams, move: StandardMove = STANDARD_MOVE) -> dict:
         }
     return {"loop": {"period_s": PERIOD_S, "stale_limit_ticks": 3},
             "smoother": {"enabled": False, "tau_s": ccfg.PAPER_TAU_S,
-                         "landing_s": ccfg.PAPER_LANDING_S, "taper_s": 2 * ccfg.PAPER_TAU_S},
+                         "landing_s": ccfg.PAPER_LANDING_S},
             "axis": axes}
 
 

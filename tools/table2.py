@@ -126,8 +126,9 @@ def format_table(doc: dict) -> str:
             lines.append(f"{'  improvement':14s}" + "".join(f"{x:>22s}" for x in imp[:len(robots)])
                          + "".join(f"{x:>24s}" for x in imp[len(robots):]))
     lines.append("")
-    lines.append(f"commanded completion: original {doc['robots'][robots[0]]['original']['completion_s']:.3f} s, "
-                 f"smoothed {doc['robots'][robots[0]]['smoother']['completion_s']:.3f} s: "
+    first = doc["robots"][robots[0]]
+    lines.append(f"commanded completion: original {first['original']['completion_s']:.3f} s, "
+                 f"smoothed {first['smoother']['completion_s']:.3f} s: "
                  f"+{doc['completion_time_increase_ms']:.0f} ms, "
                  f"+{doc['completion_time_increase_percent']:.2f} % "
                  f"[paper +30 ms, +{PAPER_COMPLETION_INCREASE_PERCENT} %]")
