@@ -1,0 +1,517 @@
+"""Measurement sets in the ``scara-measurement/1`` format: read, validate and write.
+
+A set is a folder of ``meta.json``, ``runs.csv`` and ``samples.csv``; the format is specified in
+``docs/measurement-format.md``. ``read_set`` rejects a set that breaks a rule of the format with a
+``MeasurementError`` naming the file, the row (1-based line number, header = line 1) and the rule,
+so a bad recording stops a fit before it starts instead of skewing it. ``write_set`` writes floats
+at repr precision, so ``read_set(write_set(mset))`` gives back the same numbers bit for bit.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+FORMAT = "scara-measurement/1"
+META_FILE = "meta.json"
+RUNS_FILE = "runs.csv"
+SAMPLES_FILE = "samples.csv"
+
+RUN_COLUMNS = ("run", "stop_counts", "phi_rad")
+SAMPLE_COLUMNS = ("run", "t_s", "theta2_rad", "theta_ee_rad")
+SPACING_TOLERANCE = 0.01  # spec: samples spaced by sample_period_s within 1 %
+
+RULE_FILES = f"a set holds {META_FILE}, {RUNS_FILE} and {SAMPLES_FILE}"
+RULE_JSON = "meta.json is one JSON object"
+RULE_FORMAT = f"format is {FORMAT!r}"
+RULE_PERIOD = "sample_period_s > 0"
+RULE_NUMBER = "values are finite numbers"
+RULE_COLUMNS = "one cell per header column, each column named once"
+RULE_FINITE = "no empty cell, NaN or Inf in a required column"
+RULE_UNIQUE = "run unique in runs.csv"
+RULE_INCREASING = "t_s strictly increasing"
+RULE_SPACING = "t_s spaced by sample_period_s within 1 %"
+RULE_MATCH = "runs.csv and samples.csv list the same runs"
+
+
+class MeasurementError(ValueError):
+    """A set that breaks a rule of the format: says which file, which row (or None) and the rule."""
+
+    def __init__(self, file: str | Path, row: int | None, message: str, rule: str) -> None:
+        self.file = str(file)
+        self.row = row
+        self.message = message
+        self.rule = rule
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        where = self.file if self.row is None else f"{self.file} row {self.row}"
+        return f"{where}: {self.message} (rule: {self.rule})"
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Table 1 of the paper, in SI: masses in kg, lengths in m, inertias in kg m^2."""
+
+    m2: float
+    mt: float
+    l2: float
+    lt: float
+    I2: float
+    It: float
+    l3: float
+
+
+GEOMETRY_KEYS = tuple(f.name for f in fields(Geometry))  # the meta.json geometry keys
+RULE_GEOMETRY = "geometry holds " + ", ".join(GEOMETRY_KEYS) + " and nothing else"
+
+
+@dataclass
+class Run:
+    """One recorded move: its destination and the vibration sampled after (and maybe during) it."""
+
+    run: int
+    stop_counts: int
+    phi_rad: float
+    t_s: np.ndarray
+    theta2_rad: np.ndarray
+    theta_ee_rad: np.ndarray
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+    run_columns: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass
+class MeasurementSet:
+    """A folder of recorded runs with the machine's geometry (see docs/measurement-format.md)."""
+
+    sample_period_s: float
+    geometry: Geometry
+    runs: list[Run]
+    laser_radius_m: float | None = None
+    counts_per_inch: float | None = None
+    tooth_spans_counts: dict[str, float] = field(default_factory=dict)
+    description: str = ""
+    meta_extra: dict = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------------------------
+# reading
+
+
+def read_set(path: str | Path) -> MeasurementSet:
+    """Read and validate the measurement set in folder ``path``; raise MeasurementError if bad."""
+    folder = Path(path)
+    meta = _read_meta(folder / META_FILE)
+    runs_path = folder / RUNS_FILE
+    runs, run_lines = _read_runs(runs_path)
+    samples_path = folder / SAMPLES_FILE
+    header, data, lines = _read_samples_table(samples_path)
+    _attach_samples(samples_path, runs_path, header, data, lines, runs, run_lines, meta["sample_period_s"])
+    return MeasurementSet(runs=runs, **meta)
+
+
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise MeasurementError(path, None, "file not found", RULE_FILES) from None
+    except IsADirectoryError:
+        raise MeasurementError(path, None, "is a folder, not a file", RULE_FILES) from None
+    except UnicodeDecodeError as exc:
+        raise MeasurementError(path, None, f"not UTF-8 text ({exc.reason})", RULE_FILES) from None
+
+
+def _meta_number(
+    path: Path,
+    where: dict,
+    key: str,
+    *,
+    required: bool,
+    positive: bool,
+    rule: str = RULE_NUMBER,
+    prefix: str = "",
+) -> float | None:
+    name = prefix + key
+    if where.get(key) is None:
+        if required:
+            raise MeasurementError(path, None, f"missing key {name!r}", f"{name} is required")
+        return None
+    value = where[key]
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise MeasurementError(path, None, f"{name} = {value!r} is not a finite number", RULE_NUMBER)
+    if positive and value <= 0:
+        raise MeasurementError(path, None, f"{name} = {value!r} is not > 0", rule)
+    return float(value)
+
+
+def _read_meta(path: Path) -> dict:
+    text = _read_text(path)
+    try:
+        meta = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise MeasurementError(
+            path, exc.lineno, f"bad JSON: {exc.msg} (column {exc.colno})", RULE_JSON
+        ) from None
+    if not isinstance(meta, dict):
+        raise MeasurementError(path, None, f"top level is a {type(meta).__name__}", RULE_JSON)
+    for key in ("format", "sample_period_s", "geometry"):
+        if key not in meta:
+            raise MeasurementError(path, None, f"missing key {key!r}", f"{key} is required")
+    if meta["format"] != FORMAT:
+        raise MeasurementError(path, None, f"unknown format {meta['format']!r}", RULE_FORMAT)
+    period = _meta_number(path, meta, "sample_period_s", required=True, positive=True, rule=RULE_PERIOD)
+
+    geometry = meta["geometry"]
+    if not isinstance(geometry, dict):
+        raise MeasurementError(path, None, "geometry is not an object", RULE_GEOMETRY)
+    unknown = sorted(set(geometry) - set(GEOMETRY_KEYS))
+    if unknown:
+        raise MeasurementError(path, None, f"unknown geometry key {unknown[0]!r}", RULE_GEOMETRY)
+    values = {
+        key: _meta_number(path, geometry, key, required=True, positive=False, prefix="geometry.")
+        for key in GEOMETRY_KEYS
+    }
+
+    spans = meta.get("tooth_spans_counts") or {}
+    if not isinstance(spans, dict):
+        raise MeasurementError(path, None, "tooth_spans_counts is not an object", RULE_NUMBER)
+    description = meta.get("description", "")
+    if not isinstance(description, str):
+        raise MeasurementError(path, None, "description is not text", "description is text")
+    known = {
+        "format",
+        "sample_period_s",
+        "geometry",
+        "laser_radius_m",
+        "counts_per_inch",
+        "tooth_spans_counts",
+        "description",
+    }
+    return {
+        "sample_period_s": period,
+        "geometry": Geometry(**values),
+        "laser_radius_m": _meta_number(
+            path, meta, "laser_radius_m", required=False, positive=True, rule="laser_radius_m > 0"
+        ),
+        "counts_per_inch": _meta_number(
+            path, meta, "counts_per_inch", required=False, positive=True, rule="counts_per_inch > 0"
+        ),
+        "tooth_spans_counts": {
+            str(name): _meta_number(
+                path,
+                spans,
+                name,
+                required=True,
+                positive=True,
+                rule="tooth spans > 0",
+                prefix="tooth_spans_counts.",
+            )
+            for name in spans
+        },
+        "description": description,
+        "meta_extra": {key: value for key, value in meta.items() if key not in known},
+    }
+
+
+def _header(path: Path, cells: list[str] | None, required: tuple[str, ...]) -> list[str]:
+    names = [cell.strip() for cell in cells or []]
+    seen = set()
+    for name in names:
+        if name in seen:
+            raise MeasurementError(path, 1, f"column {name!r} named twice", RULE_COLUMNS)
+        seen.add(name)
+    for name in required:
+        if name not in seen:
+            raise MeasurementError(
+                path, 1, f"missing column {name!r}", "required columns " + ", ".join(required)
+            )
+    return names
+
+
+def _parse_int(text: str) -> int | None:
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        value = float(text)
+    except ValueError:
+        return None
+    return int(value) if value.is_integer() else None  # "3.0" from a spreadsheet is still 3
+
+
+def _read_runs(path: Path) -> tuple[list[Run], dict[int, int]]:
+    """Parse runs.csv into Runs (samples still empty) and each run's line number."""
+    reader = csv.reader(io.StringIO(_read_text(path), newline=""))
+    header = _header(path, next(reader, None), RUN_COLUMNS)
+    other = [name for name in header if name not in RUN_COLUMNS]
+    runs: list[Run] = []
+    lines: dict[int, int] = {}
+    empty = np.empty(0)
+    for cells in reader:
+        line = reader.line_num
+        if not cells:
+            continue
+        if len(cells) != len(header):
+            raise MeasurementError(path, line, f"{len(cells)} cells, header has {len(header)}", RULE_COLUMNS)
+        row = dict(zip(header, (cell.strip() for cell in cells), strict=True))
+        for name in RUN_COLUMNS:
+            if row[name] == "":
+                raise MeasurementError(path, line, f"empty cell in column {name!r}", RULE_FINITE)
+        ints = {}
+        for name in ("run", "stop_counts"):
+            ints[name] = _parse_int(row[name])
+            if ints[name] is None:
+                raise MeasurementError(
+                    path, line, f"{name} {row[name]!r} is not an integer", f"{name} is an integer"
+                )
+        try:
+            phi = float(row["phi_rad"])
+        except ValueError:
+            raise MeasurementError(
+                path, line, f"phi_rad {row['phi_rad']!r} is not a number", RULE_NUMBER
+            ) from None
+        if not math.isfinite(phi):
+            raise MeasurementError(path, line, f"phi_rad is {row['phi_rad']}", RULE_FINITE)
+        if ints["run"] in lines:
+            raise MeasurementError(
+                path, line, f"run {ints['run']} already on row {lines[ints['run']]}", RULE_UNIQUE
+            )
+        lines[ints["run"]] = line
+        runs.append(
+            Run(
+                run=ints["run"],
+                stop_counts=ints["stop_counts"],
+                phi_rad=phi,
+                t_s=empty,
+                theta2_rad=empty,
+                theta_ee_rad=empty,
+                run_columns={name: row[name] for name in other},
+            )
+        )
+    return runs, lines
+
+
+def _read_samples_table(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """samples.csv as (header, values[rows, columns], line number of each row).
+
+    The fast path hands the body to numpy's C parser; only when it fails, or when blank lines
+    would make its row count disagree with the file's line count, are the rows scanned one by one
+    to find the offending line.
+    """
+    text = _read_text(path)
+    first, _, body = text.partition("\n")
+    header = _header(path, next(csv.reader([first.rstrip("\r")]), None), SAMPLE_COLUMNS)
+    n_lines = body.count("\n") + (0 if body.endswith("\n") or not body else 1)
+    if n_lines == 0:
+        return header, np.empty((0, len(header))), np.empty(0, dtype=int)
+    try:
+        data = np.loadtxt(
+            io.StringIO(body), delimiter=",", comments=None, quotechar='"', ndmin=2, dtype=float
+        )
+        if data.shape == (n_lines, len(header)):
+            return header, data, np.arange(2, n_lines + 2)
+    except ValueError:
+        pass
+    return _scan_samples(path, text, header)
+
+
+def _scan_samples(path: Path, text: str, header: list[str]) -> tuple[list[str], np.ndarray, np.ndarray]:
+    required = {header.index(name) for name in SAMPLE_COLUMNS}
+    reader = csv.reader(io.StringIO(text, newline=""))
+    next(reader)
+    rows, lines = [], []
+    for cells in reader:
+        if not cells:
+            continue
+        line = reader.line_num
+        if len(cells) != len(header):
+            raise MeasurementError(path, line, f"{len(cells)} cells, header has {len(header)}", RULE_COLUMNS)
+        values = []
+        for column, cell in enumerate(cells):
+            cell = cell.strip()
+            if cell == "":
+                if column in required:
+                    raise MeasurementError(
+                        path, line, f"empty cell in column {header[column]!r}", RULE_FINITE
+                    )
+                values.append(math.nan)  # an optional column may leave a sample out
+                continue
+            try:
+                values.append(float(cell))
+            except ValueError:
+                raise MeasurementError(
+                    path, line, f"{header[column]} {cell!r} is not a number", RULE_NUMBER
+                ) from None
+        rows.append(values)
+        lines.append(line)
+    return header, np.array(rows, dtype=float).reshape(-1, len(header)), np.array(lines)
+
+
+def _attach_samples(
+    path: Path,
+    runs_path: Path,
+    header: list[str],
+    data: np.ndarray,
+    lines: np.ndarray,
+    runs: list[Run],
+    run_lines: dict[int, int],
+    period_s: float,
+) -> None:
+    """Validate the sample table against the rules and runs.csv, and fill each Run's arrays."""
+    col = {name: header.index(name) for name in header}
+    for name in SAMPLE_COLUMNS:
+        bad = np.flatnonzero(~np.isfinite(data[:, col[name]]))
+        if bad.size:
+            raise MeasurementError(
+                path, int(lines[bad[0]]), f"{name} is {data[bad[0], col[name]]}", RULE_FINITE
+            )
+    run_ids = data[:, col["run"]]
+    bad = np.flatnonzero(run_ids != np.round(run_ids))
+    if bad.size:
+        raise MeasurementError(
+            path,
+            int(lines[bad[0]]),
+            f"run {run_ids[bad[0]]!r} is not an integer",
+            "run is an integer",
+        )
+    run_ids = run_ids.astype(np.int64)
+    known = np.fromiter(run_lines, dtype=np.int64, count=len(run_lines))
+    bad = np.flatnonzero(~np.isin(run_ids, known))
+    if bad.size:
+        raise MeasurementError(
+            path, int(lines[bad[0]]), f"run {run_ids[bad[0]]} is not in {RUNS_FILE}", RULE_MATCH
+        )
+
+    # Group rows by run keeping file order inside a run (stable sort), then check time steps.
+    order = np.argsort(run_ids, kind="stable")
+    t = data[order, col["t_s"]]
+    same_run = run_ids[order][1:] == run_ids[order][:-1]
+    step = np.diff(t)
+    not_increasing = same_run & (step <= 0)
+    off_spacing = same_run & (np.abs(step - period_s) > SPACING_TOLERANCE * period_s)
+    bad = np.flatnonzero(not_increasing | off_spacing)
+    if bad.size:
+        first = bad[np.argmin(lines[order[bad + 1]])]  # the earliest offending line in the file
+        row = int(lines[order[first + 1]])
+        run = int(run_ids[order[first + 1]])
+        if not_increasing[first]:
+            raise MeasurementError(
+                path, row, f"t_s not strictly increasing within run {run}", RULE_INCREASING
+            )
+        raise MeasurementError(
+            path,
+            row,
+            f"t_s step {step[first]!r} s within run {run} is off "
+            f"sample_period_s = {period_s!r} s by more than 1 %",
+            RULE_SPACING,
+        )
+
+    present, starts, counts = np.unique(run_ids[order], return_index=True, return_counts=True)
+    where = {int(r): (int(s), int(c)) for r, s, c in zip(present, starts, counts, strict=True)}
+    extra_names = [name for name in header if name not in SAMPLE_COLUMNS]
+    for run in runs:
+        if run.run not in where:
+            raise MeasurementError(
+                runs_path,
+                run_lines[run.run],
+                f"run {run.run} has no samples in {SAMPLES_FILE}",
+                RULE_MATCH,
+            )
+        start, count = where[run.run]
+        rows = data[order[start : start + count]]
+        run.t_s = rows[:, col["t_s"]]
+        run.theta2_rad = rows[:, col["theta2_rad"]]
+        run.theta_ee_rad = rows[:, col["theta_ee_rad"]]
+        run.extra = {name: rows[:, col[name]] for name in extra_names}
+
+
+# ---------------------------------------------------------------------------------------------
+# writing
+
+
+def write_set(path: str | Path, mset: MeasurementSet) -> None:
+    """Write ``mset`` as a measurement set in folder ``path`` (created if needed).
+
+    Floats are written at repr precision, so reading the set back gives the same values exactly.
+    A NaN in an optional sample column is written as an empty cell.
+    """
+    folder = Path(path)
+    folder.mkdir(parents=True, exist_ok=True)
+    meta: dict = {
+        "format": FORMAT,
+        "sample_period_s": float(mset.sample_period_s),
+        "geometry": {k: float(v) for k, v in asdict(mset.geometry).items()},
+    }
+    if mset.laser_radius_m is not None:
+        meta["laser_radius_m"] = float(mset.laser_radius_m)
+    if mset.counts_per_inch is not None:
+        meta["counts_per_inch"] = float(mset.counts_per_inch)
+    if mset.tooth_spans_counts:
+        meta["tooth_spans_counts"] = {k: float(v) for k, v in mset.tooth_spans_counts.items()}
+    meta["description"] = mset.description
+    meta.update({k: v for k, v in mset.meta_extra.items() if k not in meta})
+    (folder / META_FILE).write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+
+    other = _union(run.run_columns for run in mset.runs)
+    with open(folder / RUNS_FILE, "w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow([*RUN_COLUMNS, *other])
+        for run in mset.runs:
+            writer.writerow(
+                [
+                    str(int(run.run)),
+                    str(int(run.stop_counts)),
+                    repr(float(run.phi_rad)),
+                    *(run.run_columns.get(name, "") for name in other),
+                ]
+            )
+
+    extra = _union(run.extra for run in mset.runs)
+    with open(folder / SAMPLES_FILE, "w", newline="", encoding="utf-8") as f:
+        f.write(",".join([*SAMPLE_COLUMNS, *extra]) + "\n")
+        for run in mset.runs:
+            n = len(run.t_s)
+            columns = [[str(int(run.run))] * n] + [
+                _float_cells(values, n, name)
+                for name, values in [
+                    ("t_s", run.t_s),
+                    ("theta2_rad", run.theta2_rad),
+                    ("theta_ee_rad", run.theta_ee_rad),
+                    *((name, run.extra.get(name)) for name in extra),
+                ]
+            ]
+            f.writelines(",".join(cells) + "\n" for cells in zip(*columns, strict=True))
+
+
+def _union(dicts) -> list[str]:
+    names: dict[str, None] = {}
+    for d in dicts:
+        names.update(dict.fromkeys(d))
+    return list(names)
+
+
+def _float_cells(values: np.ndarray | None, n: int, name: str) -> list[str]:
+    if values is None:
+        return [""] * n
+    values = np.asarray(values, dtype=float)
+    if values.shape != (n,):
+        raise ValueError(f"column {name} has shape {values.shape}, expected ({n},) like t_s")
+    return ["" if v != v else repr(v) for v in values.tolist()]  # v != v: NaN
+
+
+__all__ = [
+    "FORMAT",
+    "Geometry",
+    "MeasurementError",
+    "MeasurementSet",
+    "Run",
+    "read_set",
+    "write_set",
+]
