@@ -14,6 +14,8 @@ from tools.errors import UserError
 
 SUBCOMMANDS = [
     "tools.cmd_table2",
+    "tools.cmd_model",
+    "tools.cmd_diagnose_io",
 ]
 
 
