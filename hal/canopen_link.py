@@ -1,0 +1,705 @@
+"""The CAN link: two CiA 402 servo drives (T, R) in cyclic synchronous torque over CANopen.
+
+One ``canopen.Network`` on a python-can bus (``interface="virtual"`` for the emulator, socketcan
+or any other python-can interface for hardware).  ``open()`` configures each drive by SDO (mode
+of operation 10 = CST, RPDO1 = controlword + target torque, TPDO1 = statusword + position actual
+value, both synchronous, producer heartbeat), checks the link budget and starts the nodes.  Per
+cycle ``write()`` sends the two RPDOs, ``sync()`` sends SYNC and waits for the two TPDOs of that
+cycle, ``read()`` returns the latest values with the tick they arrived.
+
+Fault detection (sticky until ``reset()``; bounds in docs/can.md):
+
+* TIMEOUT        no TPDO from a drive for ``timeout_cycles`` consecutive cycles;
+* LOST_FRAMES    more than ``lost_budget`` missing TPDOs within ``budget_window_cycles``
+                 (a single miss that recovers is counted in ``stats()``, not a fault);
+* CRC            more than ``crc_budget`` CAN protocol error frames or malformed TPDOs in the
+                 window;
+* BUS_OFF, ERROR_PASSIVE   CAN error frames (socketcan reports them) or the bus state (polled
+                 through ``bus_state_hook``, or ``bus.state`` for interfaces that implement it);
+* HEARTBEAT      no heartbeat from a drive for ``heartbeat_timeout_ms``.
+
+While a link fault is latched every write sends quick stop with zero torque, whatever the
+controller asks: the last torque is never left applied.  Drive faults (statusword bit 3) and a
+drive leaving Operation Enabled are reported per axis in ``AxisReading``; the controller latches
+them.  A fault reset (controlword bit 7 rising edge) is sent only by ``reset()``.
+
+The per-axis encoder-refresh check uses statusword bit 14 (manufacturer specific in CiA 402):
+the drive toggles it each time it latches a new encoder sample.  A TPDO whose toggle did not
+flip carries a stale position; the reading keeps its old ``sample_tick`` so the controller's
+stale-encoder check fires.  Set ``sample_toggle_bit=None`` for drives without it.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from functools import partial
+
+import can
+import canopen
+from canopen import objectdictionary as odict
+
+from hal.interface import AxisReading, AxisScale, DriveLink, Feedback, LinkFault, LinkStats
+
+# --- CiA 402 / CiA 301 constants ------------------------------------------------------------
+
+MODE_CST = 10  # 0x6060 modes of operation: cyclic synchronous torque (CiA 402)
+DEVICE_TYPE_402 = 0x00020192  # 0x1000: profile 402 (0x192), additional info 2 = servo drive
+HOST_NODE_ID = 0x7F  # the host's heartbeat producer id (drives consume it through 0x1016)
+TRANS_TYPE_SYNC = 1  # PDO transmission type: synchronous, every SYNC (CiA 301)
+PDO_NOT_VALID = 1 << 31  # COB-ID bit 31: PDO disabled
+SYNC_COB_ID = 0x80
+EMCY_HEARTBEAT = 0x8130  # CiA 301 emergency code: life guard / heartbeat error
+
+# Controlword commands (CiA 402 Table 32, bit patterns of bits 0-3 and 7).
+CW_DISABLE_VOLTAGE = 0x00
+CW_QUICK_STOP = 0x02
+CW_SHUTDOWN = 0x06
+CW_SWITCH_ON = 0x07
+CW_ENABLE_OPERATION = 0x0F
+CW_FAULT_RESET = 0x80
+
+SW_FAULT = 1 << 3
+SW_VOLTAGE_ENABLED = 1 << 4
+SW_REMOTE = 1 << 9
+SW_SAMPLE_TOGGLE = 1 << 14  # manufacturer specific: toggles on each new encoder sample
+
+
+class DriveState(Enum):
+    """The CiA 402 power state machine, with its statusword pattern (mask, value)."""
+
+    NOT_READY = (0x4F, 0x00)
+    SWITCH_ON_DISABLED = (0x4F, 0x40)
+    READY_TO_SWITCH_ON = (0x6F, 0x21)
+    SWITCHED_ON = (0x6F, 0x23)
+    OPERATION_ENABLED = (0x6F, 0x27)
+    QUICK_STOP_ACTIVE = (0x6F, 0x07)
+    FAULT_REACTION_ACTIVE = (0x4F, 0x0F)
+    FAULT = (0x4F, 0x08)
+
+    @property
+    def statusword(self) -> int:
+        """The statusword a drive in this state reports (voltage-enabled where it applies)."""
+        sw = self.value[1] | SW_REMOTE
+        if self in (DriveState.READY_TO_SWITCH_ON, DriveState.SWITCHED_ON,
+                    DriveState.OPERATION_ENABLED, DriveState.QUICK_STOP_ACTIVE):
+            sw |= SW_VOLTAGE_ENABLED
+        return sw
+
+
+def decode_statusword(sw: int) -> DriveState:
+    for state in DriveState:
+        mask, value = state.value
+        if sw & mask == value:
+            return state
+    return DriveState.NOT_READY
+
+
+# --- link budget ----------------------------------------------------------------------------
+
+def frame_bits(n_bytes: int) -> int:
+    """Worst-case bits of a standard (11-bit id) CAN data frame with ``n_bytes`` of data.
+
+    47 + 8n fixed bits (SOF, id, control, CRC, delimiters, ACK, EOF, 3-bit intermission) plus
+    worst-case stuffing of the 34 + 8n bits from SOF to the CRC: floor((34 + 8n - 1) / 4).
+    """
+    if not 0 <= n_bytes <= 8:
+        raise ValueError(f"a classic CAN frame carries 0..8 data bytes, not {n_bytes}")
+    return 47 + 8 * n_bytes + (34 + 8 * n_bytes - 1) // 4
+
+
+SYNC_BYTES = 0
+RPDO_BYTES = 4  # controlword U16 + target torque I16
+TPDO_BYTES = 6  # statusword U16 + position actual value I32
+
+
+def cycle_bits(n_drives: int = 2) -> int:
+    """Bits on the bus per control cycle: SYNC + one RPDO and one TPDO per drive."""
+    return frame_bits(SYNC_BYTES) + n_drives * (frame_bits(RPDO_BYTES) + frame_bits(TPDO_BYTES))
+
+
+# --- the drives' object dictionary ----------------------------------------------------------
+
+def _var(name: str, index: int, sub: int, dtype: int, access: str, default=None,
+         mappable: bool = False) -> odict.ODVariable:
+    v = odict.ODVariable(name, index, sub)
+    v.data_type = dtype
+    v.access_type = access
+    v.default = default
+    v.pdo_mappable = mappable
+    return v
+
+
+def _pdo_records(od: odict.ObjectDictionary, com_index: int, map_index: int, kind: str,
+                 cob_id: int, mapping: list[int]) -> None:
+    com = odict.ODRecord(f"{kind} communication parameter", com_index)
+    com.add_member(_var("Highest sub-index supported", com_index, 0, odict.UNSIGNED8, "ro", 5))
+    com.add_member(_var("COB-ID", com_index, 1, odict.UNSIGNED32, "rw", cob_id))
+    com.add_member(_var("Transmission type", com_index, 2, odict.UNSIGNED8, "rw",
+                        TRANS_TYPE_SYNC))
+    com.add_member(_var("Inhibit time", com_index, 3, odict.UNSIGNED16, "rw", 0))
+    com.add_member(_var("Event timer", com_index, 5, odict.UNSIGNED16, "rw", 0))
+    od.add_object(com)
+    mp = odict.ODRecord(f"{kind} mapping parameter", map_index)
+    mp.add_member(_var("Number of mapped objects", map_index, 0, odict.UNSIGNED8, "rw",
+                       len(mapping)))
+    for sub in range(1, 9):
+        entry = mapping[sub - 1] if sub <= len(mapping) else 0
+        mp.add_member(_var(f"Mapped object {sub}", map_index, sub, odict.UNSIGNED32, "rw", entry))
+    od.add_object(mp)
+
+
+def _map_entry(index: int, sub: int, bits: int) -> int:
+    return index << 16 | sub << 8 | bits
+
+
+def cia402_dictionary(node_id: int, rated_torque_mnm: int = 1000) -> odict.ObjectDictionary:
+    """The object dictionary of one CST servo drive (docs/can.md has the table).
+
+    Used by the host as the description of the drive (as an EDS would be) and by the emulator
+    as its own dictionary.  PDO defaults are the configuration ``open()`` writes.
+    """
+    od = odict.ObjectDictionary()
+    od.node_id = node_id
+    for v in (
+        _var("Device type", 0x1000, 0, odict.UNSIGNED32, "ro", DEVICE_TYPE_402),
+        _var("Error register", 0x1001, 0, odict.UNSIGNED8, "ro", 0, True),
+        _var("Communication cycle period", 0x1006, 0, odict.UNSIGNED32, "rw", 0),
+        _var("Producer heartbeat time", 0x1017, 0, odict.UNSIGNED16, "rw", 0),
+        _var("Error code", 0x603F, 0, odict.UNSIGNED16, "ro", 0, True),
+        _var("Controlword", 0x6040, 0, odict.UNSIGNED16, "rw", 0, True),
+        _var("Statusword", 0x6041, 0, odict.UNSIGNED16, "ro", 0, True),
+        _var("Quick stop option code", 0x605A, 0, odict.INTEGER16, "rw", 6),
+        _var("Modes of operation", 0x6060, 0, odict.INTEGER8, "rw", 0, True),
+        _var("Modes of operation display", 0x6061, 0, odict.INTEGER8, "ro", 0, True),
+        _var("Position actual value", 0x6064, 0, odict.INTEGER32, "ro", 0, True),
+        _var("Target torque", 0x6071, 0, odict.INTEGER16, "rw", 0, True),
+        _var("Max torque", 0x6072, 0, odict.UNSIGNED16, "rw", 3000),
+        _var("Motor rated torque", 0x6076, 0, odict.UNSIGNED32, "rw", rated_torque_mnm),
+        _var("Torque actual value", 0x6077, 0, odict.INTEGER16, "ro", 0, True),
+        _var("Supported drive modes", 0x6502, 0, odict.UNSIGNED32, "ro", 1 << 9),  # bit 9: CST
+    ):
+        od.add_object(v)
+    hb = odict.ODArray("Consumer heartbeat time", 0x1016)
+    hb.add_member(_var("Highest sub-index supported", 0x1016, 0, odict.UNSIGNED8, "ro", 1))
+    hb.add_member(_var("Consumer heartbeat time 1", 0x1016, 1, odict.UNSIGNED32, "rw", 0))
+    od.add_object(hb)
+    _pdo_records(od, 0x1400, 0x1600, "RPDO 1", 0x200 + node_id,
+                 [_map_entry(0x6040, 0, 16), _map_entry(0x6071, 0, 16)])
+    _pdo_records(od, 0x1800, 0x1A00, "TPDO 1", 0x180 + node_id,
+                 [_map_entry(0x6041, 0, 16), _map_entry(0x6064, 0, 32)])
+    return od
+
+
+# --- CAN error frames (Linux can/error.h classes; socketcan delivers them as messages) -------
+
+CAN_ERR_CRTL = 0x004  # controller problems, detail in data[1]
+CAN_ERR_PROT = 0x008  # protocol violations (bit/form/stuff/CRC errors)
+CAN_ERR_BUSOFF = 0x040
+CAN_ERR_CRTL_RX_PASSIVE = 0x10
+CAN_ERR_CRTL_TX_PASSIVE = 0x20
+
+
+def error_frame(kind: str) -> can.Message:
+    """An error frame as socketcan reports it: ``bus_off``, ``error_passive`` or ``crc``."""
+    data = bytearray(8)
+    if kind == "bus_off":
+        arb = CAN_ERR_BUSOFF
+    elif kind == "error_passive":
+        arb = CAN_ERR_CRTL
+        data[1] = CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE
+    elif kind == "crc":
+        arb = CAN_ERR_PROT
+        data[3] = 0x08  # CAN_ERR_PROT_LOC_CRC_SEQ
+    else:
+        raise ValueError(f"unknown error frame kind {kind!r}")
+    return can.Message(arbitration_id=arb, is_error_frame=True, is_extended_id=False,
+                       data=bytes(data))
+
+
+class _ErrorFrameListener(can.Listener):
+    """Sees error frames (canopen's own listener drops them) and hands them to the link."""
+
+    def __init__(self, on_error: Callable[[can.Message], None]) -> None:
+        self.on_error = on_error
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.is_error_frame:
+            self.on_error(msg)
+
+    def stop(self) -> None:
+        pass
+
+
+class _LockedLogger(can.Listener):
+    """One writer (``can.Logger``: .asc, .blf ...) fed by the notifier thread (received frames)
+    and by the host's sends, serialised by a lock."""
+
+    def __init__(self, path: str) -> None:
+        self.writer = can.Logger(path)
+        self.lock = threading.Lock()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        with self.lock:
+            self.writer.on_message_received(msg)
+
+    def stop(self) -> None:
+        with self.lock:
+            self.writer.stop()
+
+
+class _Network(canopen.Network):
+    """canopen's Network, with the host's own transmissions copied to a logger if one is set."""
+
+    tx_logger: _LockedLogger | None = None
+    NOTIFIER_CYCLE = 0.05  # s; bounds how long close() waits for the receive thread
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        super().send_message(can_id, data, remote)
+        if self.tx_logger is not None:
+            self.tx_logger.on_message_received(can.Message(
+                timestamp=time.time(), arbitration_id=can_id, data=bytes(data),
+                is_extended_id=can_id > 0x7FF, is_remote_frame=remote, is_rx=False))
+
+
+# --- the link -------------------------------------------------------------------------------
+
+class CanLinkError(RuntimeError):
+    """The CAN link could not be opened (no drive answered, wrong device type ...)."""
+
+
+@dataclass(frozen=True)
+class CanLinkConfig:
+    """Everything the CAN link needs; ``tools`` fills it from the controller configuration."""
+
+    channel: str
+    counts_per_rad: tuple[float, float]
+    period_s: float = 1e-3
+    interface: str = "virtual"
+    bitrate: int = 1_000_000  # bit/s; the budget is computed from it
+    node_ids: tuple[int, int] = (1, 2)  # T, R
+    rx_timeout_s: float | None = None  # wait for the TPDOs after SYNC; None: 0.9 period
+    timeout_cycles: int = 3
+    lost_budget: int = 3
+    crc_budget: int = 3
+    budget_window_cycles: int = 1000
+    heartbeat_period_ms: int = 20  # drives' producer heartbeat (0x1017) and the host's
+    heartbeat_timeout_ms: int = 100  # consumer time, both sides (0x1016 on the drives)
+    sample_toggle_bit: int | None = 14
+    sdo_timeout_s: float = 0.3
+    log_path: str | None = None  # record the bus traffic (.asc, .blf: can.Logger)
+    bus_kwargs: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("timeout_cycles", "lost_budget", "crc_budget", "budget_window_cycles"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"CanLinkConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not self.period_s > 0:
+            raise ValueError(f"CanLinkConfig.period_s must be > 0, got {self.period_s}")
+        if self.heartbeat_timeout_ms <= self.heartbeat_period_ms:
+            raise ValueError(f"heartbeat_timeout_ms ({self.heartbeat_timeout_ms}) must exceed "
+                             f"heartbeat_period_ms ({self.heartbeat_period_ms})")
+
+
+@dataclass
+class _Axis:
+    node: canopen.RemoteNode
+    name: str
+    scale: AxisScale
+    rated_torque_nm: float = 1.0
+    statusword: int = 0
+    counts: int = 0
+    sample_tick: int = 0
+    toggle: int | None = None
+    fault_code: int = 0
+    missed_in_row: int = 0
+    prev_cw: int = 0
+    rx: tuple[int, int] | None = None  # (statusword, counts) received this cycle
+    rx_t: float = 0.0
+
+
+class CanOpenLink(DriveLink):
+    """CiA 402 CST drives on CANopen. See the module docstring for the cycle and the faults."""
+
+    command_mode = "torque"
+
+    def __init__(self, cfg: CanLinkConfig,
+                 bus_state_hook: Callable[[], can.BusState] | None = None) -> None:
+        self.cfg = cfg
+        self.bus_state_hook = bus_state_hook
+        self.network: _Network | None = None
+        self._axes: list[_Axis] = []
+        self._cond = threading.Condition()
+        self._stats = LinkStats()
+        self._fault = LinkFault.NONE
+        self._fault_detail = ""
+        self._cycle = 0
+        self._read_tick = 0
+        self._lost_cycles: deque[int] = deque()
+        self._crc_cycles: deque[int] = deque()
+        self._crc_this_cycle = 0
+        self._bus_state_frames = can.BusState.ACTIVE
+        self._reset_pending = False
+        self._next_heartbeat = 0.0
+        self._logger: _LockedLogger | None = None
+        self._opened = False
+
+    # --- budget -------------------------------------------------------------------------
+    def max_rate_hz(self) -> float:
+        return self.cfg.bitrate / cycle_bits(len(self.cfg.node_ids))
+
+    def check_budget(self) -> None:
+        """Refuse a period the bus cannot carry, with the numbers."""
+        bits = cycle_bits(len(self.cfg.node_ids))
+        rate = self.max_rate_hz()
+        if 1.0 / self.cfg.period_s > rate:
+            raise ValueError(
+                f"CAN link budget: a {self.cfg.period_s * 1e3:.3g} ms cycle "
+                f"({1.0 / self.cfg.period_s:.0f} Hz) needs {bits} bits per cycle "
+                f"(SYNC {frame_bits(SYNC_BYTES)} + 2 x RPDO {frame_bits(RPDO_BYTES)} + "
+                f"2 x TPDO {frame_bits(TPDO_BYTES)}, worst-case stuffing) = "
+                f"{bits / self.cfg.period_s / 1e3:.0f} kbit/s; the bus at "
+                f"{self.cfg.bitrate / 1e3:.0f} kbit/s carries at most {rate:.0f} cycles/s "
+                f"(period >= {1e3 / rate:.3f} ms)")
+
+    @property
+    def rx_timeout_s(self) -> float:
+        return self.cfg.rx_timeout_s if self.cfg.rx_timeout_s is not None \
+            else 0.9 * self.cfg.period_s
+
+    # --- open / close -------------------------------------------------------------------
+    def open(self) -> None:
+        self.check_budget()
+        cfg = self.cfg
+        net = _Network()
+        net.listeners.append(_ErrorFrameListener(self._on_error_frame))
+        if cfg.log_path:
+            self._logger = _LockedLogger(cfg.log_path)
+            net.listeners.append(self._logger)
+            net.tx_logger = self._logger
+        net.connect(interface=cfg.interface, channel=cfg.channel, **cfg.bus_kwargs)
+        self.network = net
+        try:
+            for name, node_id, cpr in zip(self.axis_names, cfg.node_ids, cfg.counts_per_rad,
+                                          strict=True):
+                node = canopen.RemoteNode(node_id, cia402_dictionary(node_id))
+                node.sdo.RESPONSE_TIMEOUT = cfg.sdo_timeout_s
+                net.add_node(node)
+                self._axes.append(_Axis(node=node, name=name, scale=AxisScale(cpr)))
+            for ax in self._axes:
+                self._configure(ax)
+            self._wait_heartbeats()
+            for i, ax in enumerate(self._axes):
+                ax.node.tpdo[1].add_callback(partial(self._on_tpdo, i))
+                ax.node.emcy.add_callback(partial(self._on_emcy, i))
+                ax.node.nmt.state = "OPERATIONAL"
+        except Exception:
+            self._disconnect()
+            raise
+        self._send_host_heartbeat(time.monotonic())
+        self._opened = True
+
+    def _configure(self, ax: _Axis) -> None:
+        cfg = self.cfg
+        node = ax.node
+        node.nmt.state = "PRE-OPERATIONAL"
+        try:
+            device_type = node.sdo[0x1000].raw
+        except (canopen.SdoCommunicationError, canopen.SdoAbortedError) as exc:
+            raise CanLinkError(f"drive {ax.name} (node {node.id}) on {cfg.interface}:"
+                               f"{cfg.channel} does not answer SDO: {exc}") from exc
+        if device_type & 0xFFFF != DEVICE_TYPE_402 & 0xFFFF:
+            raise CanLinkError(f"node {node.id} is not a CiA 402 drive "
+                               f"(device type 0x{device_type:08X})")
+        node.sdo[0x6060].raw = MODE_CST
+        if node.sdo[0x6061].raw != MODE_CST:
+            raise CanLinkError(f"drive {ax.name} (node {node.id}) refused mode "
+                               f"{MODE_CST} (cyclic synchronous torque)")
+        ax.rated_torque_nm = node.sdo[0x6076].raw / 1000.0  # 0x6076 in mN m
+        if ax.rated_torque_nm <= 0:
+            raise CanLinkError(f"drive {ax.name}: rated torque 0x6076 is zero")
+        ax.scale = AxisScale(ax.scale.counts_per_rad, 1000.0 / ax.rated_torque_nm)
+        node.sdo[0x1006].raw = round(cfg.period_s * 1e6)  # communication cycle period, us
+        for pdo, entries, base in ((node.rpdo, (0x6040, 0x6071), 0x200),
+                                   (node.tpdo, (0x6041, 0x6064), 0x180)):
+            for num, pmap in pdo.map.items():
+                if num != 1:  # drives may ship other PDOs enabled: switch them off
+                    pmap.com_record[1].raw = PDO_NOT_VALID | (base + (num - 1) * 0x100 + node.id)
+            pmap = pdo[1]
+            pmap.clear()
+            for index in entries:
+                pmap.add_variable(index)
+            pmap.cob_id = base + node.id
+            pmap.trans_type = TRANS_TYPE_SYNC
+            pmap.enabled = True
+            pmap.save()
+        node.sdo[0x1016][1].raw = HOST_NODE_ID << 16 | cfg.heartbeat_timeout_ms
+        node.sdo[0x1017].raw = cfg.heartbeat_period_ms
+        ax.statusword = node.sdo[0x6041].raw
+        ax.counts = node.sdo[0x6064].raw
+        ax.toggle = self._toggle_of(ax.statusword)
+
+    def _wait_heartbeats(self) -> None:
+        deadline = time.monotonic() + 2 * self.cfg.heartbeat_timeout_ms / 1e3
+        while any(ax.node.nmt.timestamp is None for ax in self._axes):
+            if time.monotonic() > deadline:
+                missing = [ax.name for ax in self._axes if ax.node.nmt.timestamp is None]
+                raise CanLinkError(f"no heartbeat from drive(s) {', '.join(missing)} within "
+                                   f"{2 * self.cfg.heartbeat_timeout_ms} ms")
+            time.sleep(0.002)
+
+    def close(self) -> None:
+        if self._opened and self.network is not None:
+            try:
+                for ax in self._axes:
+                    self._send_rpdo(ax, CW_DISABLE_VOLTAGE, 0)
+                self.network.sync.transmit()
+                for ax in self._axes:
+                    ax.node.nmt.state = "PRE-OPERATIONAL"
+            except (can.CanError, RuntimeError):
+                pass
+        self._opened = False
+        self._disconnect()
+
+    def _disconnect(self) -> None:
+        if self.network is not None:
+            self.network.disconnect()  # stops the notifier, which stops the logger
+            self.network = None
+
+    # --- notifier-thread callbacks ------------------------------------------------------
+    def _on_tpdo(self, i: int, pmap) -> None:
+        now = time.perf_counter()
+        with self._cond:
+            if len(pmap.data) != TPDO_BYTES:
+                self._crc_this_cycle += 1
+                return
+            ax = self._axes[i]
+            ax.rx = (pmap[0x6041].raw, pmap[0x6064].raw)
+            ax.rx_t = now
+            if all(a.rx is not None for a in self._axes):
+                self._cond.notify_all()
+
+    def _on_emcy(self, i: int, err) -> None:
+        with self._cond:
+            self._axes[i].fault_code = err.code
+
+    def _on_error_frame(self, msg: can.Message) -> None:
+        with self._cond:
+            self._stats.errors += 1
+            if msg.arbitration_id & CAN_ERR_BUSOFF:
+                self._bus_state_frames = can.BusState.ERROR
+            elif msg.arbitration_id & CAN_ERR_CRTL and len(msg.data) > 1 and msg.data[1] & (
+                    CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE):
+                if self._bus_state_frames is can.BusState.ACTIVE:
+                    self._bus_state_frames = can.BusState.PASSIVE
+            if msg.arbitration_id & CAN_ERR_PROT:
+                self._crc_this_cycle += 1
+
+    # --- the cycle ----------------------------------------------------------------------
+    def read(self, tick: int) -> Feedback:
+        self._read_tick = tick
+        axes = []
+        with self._cond:
+            for ax in self._axes:
+                state = decode_statusword(ax.statusword)
+                axes.append(AxisReading(
+                    counts=ax.counts, position_rad=ax.scale.to_rad(ax.counts),
+                    sample_tick=ax.sample_tick, enabled=state is DriveState.OPERATION_ENABLED,
+                    fault=bool(ax.statusword & SW_FAULT), fault_code=ax.fault_code))
+        return Feedback(tick=tick, axes=tuple(axes), link_fault=self._fault,
+                        link_fault_detail=self._fault_detail)
+
+    def write(self, commands: list[float], enable: bool, quick_stop: bool) -> None:
+        stop = quick_stop or bool(self._fault)
+        for ax, cmd in zip(self._axes, commands, strict=True):
+            state = decode_statusword(ax.statusword)
+            torque = 0
+            if self._reset_pending and state is DriveState.FAULT:
+                cw = CW_FAULT_RESET  # rising edge: in FAULT the previous word had bit 7 low
+            elif stop:
+                cw = CW_QUICK_STOP if state is DriveState.OPERATION_ENABLED \
+                    else CW_DISABLE_VOLTAGE
+            elif not enable:
+                cw = CW_DISABLE_VOLTAGE if state in (DriveState.QUICK_STOP_ACTIVE,
+                                                     DriveState.FAULT) else CW_SHUTDOWN
+            else:
+                cw = {DriveState.READY_TO_SWITCH_ON: CW_SWITCH_ON,
+                      DriveState.SWITCHED_ON: CW_ENABLE_OPERATION,
+                      DriveState.OPERATION_ENABLED: CW_ENABLE_OPERATION,
+                      DriveState.SWITCH_ON_DISABLED: CW_SHUTDOWN,
+                      }.get(state, CW_DISABLE_VOLTAGE)
+                if state is DriveState.OPERATION_ENABLED:
+                    torque = self._torque_units(ax, cmd)
+            self._send_rpdo(ax, cw, torque)
+        self._reset_pending = False
+
+    @staticmethod
+    def _torque_units(ax: _Axis, torque_nm: float) -> int:
+        """N m -> 0x6071 units (per mille of the rated torque 0x6076), clamped to INTEGER16."""
+        if not math.isfinite(torque_nm):
+            return 0
+        units = round(torque_nm * ax.scale.torque_units_per_nm)
+        return max(-32768, min(32767, units))
+
+    def _send_rpdo(self, ax: _Axis, cw: int, torque_units: int) -> None:
+        pmap = ax.node.rpdo[1]
+        pmap[0x6040].raw = cw
+        pmap[0x6071].raw = torque_units
+        ax.prev_cw = cw
+        try:
+            pmap.transmit()
+            self._stats.frames_sent += 1
+        except can.CanError as exc:
+            self._latch(LinkFault.BUS_OFF, f"RPDO to drive {ax.name} not sent: {exc}")
+
+    def sync(self) -> None:
+        with self._cond:
+            for ax in self._axes:
+                ax.rx = None
+            self._crc_this_cycle = 0
+        self._cycle += 1
+        t0 = time.perf_counter()
+        try:
+            self.network.sync.transmit()
+            self._stats.frames_sent += 1
+        except can.CanError as exc:
+            self._latch(LinkFault.BUS_OFF, f"SYNC not sent: {exc}")
+        deadline = t0 + self.rx_timeout_s
+        with self._cond:
+            while not all(ax.rx is not None for ax in self._axes):
+                remaining = deadline - time.perf_counter()
+                if remaining <= 0:
+                    break
+                self._cond.wait(remaining)
+            received = [(ax.rx, ax.rx_t) for ax in self._axes]
+            crc = self._crc_this_cycle
+            bus_frames = self._bus_state_frames
+        self._evaluate(received, crc, bus_frames, t0)
+        now = time.monotonic()
+        if now >= self._next_heartbeat:
+            self._send_host_heartbeat(now)
+
+    def _evaluate(self, received, crc: int, bus_frames: can.BusState, t0: float) -> None:
+        cfg = self.cfg
+        cycle = self._cycle
+        last_rx = t0
+        for ax, (rx, rx_t) in zip(self._axes, received, strict=True):
+            if rx is None:
+                ax.missed_in_row += 1
+                self._stats.errors += 1
+                self._lost_cycles.append(cycle)
+                continue
+            last_rx = max(last_rx, rx_t)
+            self._stats.frames_received += 1
+            if ax.missed_in_row:
+                self._stats.retries += 1  # recovered on the next SYNC
+            ax.missed_in_row = 0
+            sw, counts = rx
+            with self._cond:
+                ax.statusword = sw
+                toggle = self._toggle_of(sw)
+                if toggle is None or toggle != ax.toggle:
+                    ax.counts = counts
+                    ax.sample_tick = self._read_tick + 1  # the tick the next read serves
+                ax.toggle = toggle
+                if not sw & SW_FAULT:
+                    ax.fault_code = 0 if ax.fault_code == EMCY_HEARTBEAT else ax.fault_code
+        if all(rx is not None for rx, _ in received):
+            self._stats.worst_round_trip_s = max(self._stats.worst_round_trip_s, last_rx - t0)
+        for _ in range(crc):
+            self._crc_cycles.append(cycle)
+        self._stats.retries += crc  # a CRC error makes the transmitter repeat the frame
+        window = cycle - cfg.budget_window_cycles
+        for q in (self._lost_cycles, self._crc_cycles):
+            while q and q[0] <= window:
+                q.popleft()
+        # Causes in order of specificity: the first one latched is the one reported.
+        state = bus_frames
+        if self.bus_state_hook is not None:
+            hooked = self.bus_state_hook()
+            if hooked is not can.BusState.ACTIVE:
+                state = hooked
+        else:
+            try:
+                polled = self.network.bus.state
+            except (NotImplementedError, AttributeError, can.CanError):
+                polled = can.BusState.ACTIVE
+            if polled is not can.BusState.ACTIVE:
+                state = polled
+        if state is can.BusState.ERROR:
+            self._latch(LinkFault.BUS_OFF, f"CAN bus-off at cycle {cycle}")
+        elif state is can.BusState.PASSIVE:
+            self._latch(LinkFault.ERROR_PASSIVE, f"CAN controller error-passive at cycle {cycle}")
+        if len(self._crc_cycles) > cfg.crc_budget:
+            self._latch(LinkFault.CRC, f"{len(self._crc_cycles)} corrupt frames in "
+                        f"{cfg.budget_window_cycles} cycles (budget {cfg.crc_budget}) "
+                        f"at cycle {cycle}")
+        for ax in self._axes:
+            if ax.missed_in_row >= cfg.timeout_cycles:
+                self._latch(LinkFault.TIMEOUT, f"no TPDO from drive {ax.name} (node "
+                            f"{ax.node.id}) for {ax.missed_in_row} cycles at cycle {cycle}")
+        if len(self._lost_cycles) > cfg.lost_budget:
+            self._latch(LinkFault.LOST_FRAMES, f"{len(self._lost_cycles)} TPDOs lost in "
+                        f"{cfg.budget_window_cycles} cycles (budget {cfg.lost_budget}) "
+                        f"at cycle {cycle}")
+        now = time.time()
+        for ax in self._axes:
+            ts = ax.node.nmt.timestamp
+            if ts is not None and (now - ts) * 1e3 > cfg.heartbeat_timeout_ms:
+                self._latch(LinkFault.HEARTBEAT, f"no heartbeat from drive {ax.name} for "
+                            f"{(now - ts) * 1e3:.0f} ms (timeout {cfg.heartbeat_timeout_ms} ms) "
+                            f"at cycle {cycle}")
+
+    def _toggle_of(self, sw: int) -> int | None:
+        bit = self.cfg.sample_toggle_bit
+        return None if bit is None else (sw >> bit) & 1
+
+    def _latch(self, fault: LinkFault, detail: str) -> None:
+        if not self._fault:
+            self._fault_detail = f"{fault.name}: {detail}"
+        self._fault |= fault
+
+    def _send_host_heartbeat(self, now: float) -> None:
+        self._next_heartbeat = now + self.cfg.heartbeat_period_ms / 1e3
+        try:
+            self.network.send_message(0x700 + HOST_NODE_ID, bytes([0x05]))  # operational
+            self._stats.frames_sent += 1
+        except can.CanError as exc:
+            self._latch(LinkFault.BUS_OFF, f"heartbeat not sent: {exc}")
+
+    # --- explicit reset -----------------------------------------------------------------
+    def reset(self) -> None:
+        """Clear the link's latched faults and send the drives a fault reset (bit 7 edge) on
+        the next writes.  The only way a fault reset reaches a drive."""
+        with self._cond:
+            self._fault = LinkFault.NONE
+            self._fault_detail = ""
+            self._lost_cycles.clear()
+            self._crc_cycles.clear()
+            self._bus_state_frames = can.BusState.ACTIVE
+            for ax in self._axes:
+                ax.missed_in_row = 0
+        self._reset_pending = True
+
+    # --- introspection ------------------------------------------------------------------
+    def drive_states(self) -> tuple[DriveState, ...]:
+        with self._cond:
+            return tuple(decode_statusword(ax.statusword) for ax in self._axes)
+
+    @property
+    def rated_torque_nm(self) -> tuple[float, ...]:
+        return tuple(ax.rated_torque_nm for ax in self._axes)
+
+    def stats(self) -> LinkStats:
+        s = self._stats
+        lost = sum(1 for _ in self._lost_cycles)
+        s.extra = {"cycles": self._cycle, "tpdo_lost_in_window": lost,
+                   "crc_in_window": len(self._crc_cycles),
+                   "bus_budget_hz": round(self.max_rate_hz(), 1)}
+        return s
+

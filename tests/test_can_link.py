@@ -1,0 +1,425 @@
+"""The CAN stack end to end: CanOpenLink <-> virtual bus <-> emulated CiA 402 drives <-> plant.
+
+Every test runs on its own virtual channel.  Fault tests inject on the emulator at a known tick
+and assert the controller latches the expected first cause within the stated bound of ticks,
+and that the drives are left without torque (quick stop / disabled / fault), never the last
+torque.  Bounds are the ones in docs/can.md.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import can
+import numpy as np
+import pytest
+
+from controller.faults import Fault
+from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
+from hal.canopen_link import (
+    CW_DISABLE_VOLTAGE,
+    CW_ENABLE_OPERATION,
+    CW_QUICK_STOP,
+    CW_SHUTDOWN,
+    CW_SWITCH_ON,
+    CanLinkConfig,
+    CanOpenLink,
+    DriveState,
+    cycle_bits,
+    decode_statusword,
+    error_frame,
+    frame_bits,
+)
+from hal.sim import SimLink
+from sim_backend.plant import Plant
+from sim_backend.robots import get_robot
+from tools.backend_can import decode_cycles, read_can_log, start_can_emulated
+from tools.simrun import (
+    STANDARD_MOVE,
+    controller_config,
+    run_move_on_link,
+    simulate_move,
+    standard_targets,
+    stop_positions_counts,
+)
+
+ROBOT = get_robot("robot1")
+PRESET = "original"
+CFG = controller_config(ROBOT, PRESET)
+STOP = stop_positions_counts(ROBOT)[8]
+START, TARGET = standard_targets(ROBOT, STOP)
+SAFE_STATES = {DriveState.QUICK_STOP_ACTIVE, DriveState.SWITCH_ON_DISABLED, DriveState.FAULT,
+               DriveState.READY_TO_SWITCH_ON}
+WALK_CYCLES = 3  # shutdown -> switch on -> enable operation, one SYNC each
+
+
+class Harness:
+    """The lock-step runner of tools.simrun, opened up so a test can act between ticks."""
+
+    def __init__(self, **link_overrides) -> None:
+        self.s = start_can_emulated(ROBOT, CFG, START, **link_overrides)
+        self.link, self.emu = self.s.link, self.s.emulator
+        self.state = new_state(CFG)
+        self.tick = 0
+        self.out = None
+
+    def cycle(self, request: Request | None = None, targets=None) -> None:
+        fb = self.link.read(self.tick)
+        self.fb = fb
+        inp = LoopInputs(tick=self.tick, axes=tuple(
+            AxisFeedback(a.position_rad, a.sample_tick, a.enabled, a.fault) for a in fb.axes),
+            link_fault=fb.link_fault_detail, request=request, move_targets_rad=targets)
+        self.out = step(self.state, inp)
+        self.link.write(self.out.torque_nm, self.out.drive_enable, self.out.quick_stop)
+        self.link.sync()
+        self.tick += 1
+
+    def enable(self) -> None:
+        self.cycle(Request.ENABLE)
+        for _ in range(20):
+            if self.state.mode is Mode.IDLE:
+                return
+            self.cycle()
+        raise AssertionError(f"not enabled: {self.state.mode}, drives {self.emu.states()}")
+
+    def start_move(self, ticks: int = 150) -> None:
+        """Enable, start the standard move and run ``ticks`` into it (torque is large)."""
+        self.enable()
+        self.cycle(Request.MOVE, TARGET)
+        for _ in range(ticks):
+            self.cycle()
+        assert self.state.mode is Mode.MOVING
+        assert max(abs(t) for t in self.out.torque_nm) > 0.01
+
+    def run_until_fault(self, max_ticks: int) -> int:
+        for _ in range(max_ticks):
+            self.cycle()
+            if self.state.mode is Mode.FAULT:
+                return self.state.latch.first.tick
+        raise AssertionError(f"no fault within {max_ticks} ticks; stats {self.link.stats()}")
+
+    def assert_safe(self, cycles: int = 3) -> None:
+        """After the fault: a few more cycles, then no drive applies torque."""
+        for _ in range(cycles):
+            self.cycle()
+        assert self.out.torque_nm == [0.0, 0.0] and self.out.quick_stop
+        for ax in self.link._axes:
+            assert ax.node.rpdo[1][0x6071].raw == 0  # the last torque sent is zero
+        assert self.emu.applied_torque_nm() == (0.0, 0.0)
+        assert set(self.emu.states()) <= SAFE_STATES, self.emu.states()
+
+    def close(self) -> None:
+        self.s.close()
+
+
+@pytest.fixture
+def h():
+    harness = Harness()
+    yield harness
+    harness.close()
+
+
+# --- the standard move -------------------------------------------------------------------
+
+class QuantizedWalkSimLink(SimLink):
+    """The simulated link with the CAN stack's two transport effects modelled independently:
+    torque rounded to 0x6071 units (per mille of the drive's rated torque) and Operation
+    Enabled reached ``WALK_CYCLES`` cycles after the enable request (the 402 walk)."""
+
+    def __init__(self, plant: Plant, rated_nm: tuple[float, float]) -> None:
+        super().__init__(plant)
+        self.rated_nm = rated_nm
+        self.enable_writes = 0
+
+    def write(self, commands, enable, quick_stop):
+        self.enable_writes = self.enable_writes + 1 if enable and not quick_stop else 0
+        q = [round(c * 1000 / r) * r / 1000 for c, r in zip(commands, self.rated_nm, strict=True)]
+        super().write(q, enable and self.enable_writes >= WALK_CYCLES, quick_stop)
+
+
+def test_standard_move_through_can_matches_sim():
+    s = start_can_emulated(ROBOT, CFG, START)
+    try:
+        rec = run_move_on_link(s.link, CFG, TARGET, STANDARD_MOVE.record_s, probe=s.probe)
+        rated = s.link.rated_torque_nm
+    finally:
+        s.close()
+    assert rec.faults == ""
+    stats = rec.stats
+    assert stats["retries"] == 0 and stats["errors"] == 0
+    assert stats["frames_received"] == 2 * stats["cycles"]
+
+    # 1. Exactly the simulated link with the two transport effects modelled another way.
+    plant = Plant(ROBOT, dt=CFG.period_s)
+    plant.set_motor_positions(*START)
+    model = run_move_on_link(QuantizedWalkSimLink(plant, rated), CFG, TARGET,
+                             STANDARD_MOVE.record_s,
+                             probe=lambda: (plant.theta2, plant.theta_ee, plant.laser_mm()))
+    assert rec.laser_mm.shape == model.laser_mm.shape
+    np.testing.assert_allclose(rec.laser_mm, model.laser_mm, rtol=0, atol=1e-12)
+
+    # 2. Against the plain simulated link.  The CAN run is not delayed (the drive applies the
+    # RPDO at the SYNC that follows it and answers with the position after the step), but
+    # 0x6071 resolves 1/1000 of the rated torque (1.067 mN m, ~11 DAC units) and the 402 walk
+    # takes 2 cycles more, during which the unactuated R motor drifts under tooth ripple.  Over
+    # all 16 stops of robot1/original this raises the amplitude by +3.7 .. +5.7 %
+    # (docs/can.md): 10 % is the bound.
+    ref = simulate_move(ROBOT, PRESET, STOP)
+    a_can, a_sim = rec.residual().amplitude_mm, ref.residual().amplitude_mm
+    assert abs(a_can / a_sim - 1) < 0.10, (a_can, a_sim)
+    assert rec.move_ticks == ref.move_ticks
+
+
+# --- the 402 state machine, and the bus recording ------------------------------------------
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf"])
+def test_402_walk_quick_stop_and_recording(tmp_path, suffix):
+    log = str(tmp_path / f"walk{suffix}")
+    s = start_can_emulated(ROBOT, CFG, START, log_path=log)
+    link = s.link
+    seen = []
+    try:
+        for tick in range(6):
+            link.read(tick)
+            link.write([0.1, -0.1], enable=True, quick_stop=False)
+            link.sync()
+            seen.append(link.drive_states())
+        link.write([0.1, -0.1], enable=True, quick_stop=True)
+        link.sync()
+        seen.append(link.drive_states())
+        link.write([0.1, -0.1], enable=True, quick_stop=True)
+        link.sync()
+        seen.append(link.drive_states())
+        link.write([0.0, 0.0], enable=False, quick_stop=False)
+        link.sync()
+        seen.append(link.drive_states())
+    finally:
+        s.close()
+    t_states = [st[0] for st in seen]
+    assert t_states[:4] == [DriveState.READY_TO_SWITCH_ON, DriveState.SWITCHED_ON,
+                            DriveState.OPERATION_ENABLED, DriveState.OPERATION_ENABLED]
+    assert t_states[6:] == [DriveState.QUICK_STOP_ACTIVE, DriveState.SWITCH_ON_DISABLED,
+                            DriveState.READY_TO_SWITCH_ON]
+
+    cycles = decode_cycles(read_can_log(log))
+    assert len(cycles.t_s) == 10  # 9 cycles + the SYNC close() sends
+    cw = cycles.controlword[:9, 0].astype(int).tolist()
+    assert cw == [CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE_OPERATION, CW_ENABLE_OPERATION,
+                  CW_ENABLE_OPERATION, CW_ENABLE_OPERATION, CW_QUICK_STOP, CW_DISABLE_VOLTAGE,
+                  CW_SHUTDOWN]
+    # Torque only once the drive reported Operation Enabled, never with a stop.
+    tq = cycles.torque_permille[:9]
+    assert np.all(tq[:3] == 0) and np.all(tq[6:] == 0)
+    assert tq[3, 0] == round(0.1 / 1.067 * 1000) and tq[3, 1] == -tq[3, 0]
+    states = [decode_statusword(int(sw)) for sw in cycles.statusword[:9, 1]]
+    assert states[2] is DriveState.OPERATION_ENABLED
+    assert np.all(np.isfinite(cycles.position_counts[:9]))
+
+
+# --- faults --------------------------------------------------------------------------------
+
+def _first(h: Harness):
+    return h.state.latch.first
+
+
+def test_timeout_when_a_drive_stops_answering(h):
+    h.start_move()
+    k = h.tick
+    h.emu.stop_answering("R")
+    fault_tick = h.run_until_fault(10)
+    first = _first(h)
+    assert first.fault is Fault.LINK and first.detail.startswith("TIMEOUT")
+    assert "drive R" in first.detail
+    assert fault_tick - k == h.link.cfg.timeout_cycles  # bound: timeout_cycles
+    h.assert_safe()
+
+
+def test_lost_frames_beyond_budget(h):
+    h.start_move(50)
+    budget = h.link.cfg.lost_budget
+    drops = []
+    for _ in range(budget + 1):
+        drops.append(h.tick)
+        h.emu.drop_tpdos("T", 1)
+        for _ in range(5):
+            h.cycle()
+            if h.state.mode is Mode.FAULT:
+                break
+    first = _first(h)
+    assert first.fault is Fault.LINK and first.detail.startswith("LOST_FRAMES"), first
+    assert first.tick - drops[-1] == 1  # bound: the read after the (budget+1)-th loss
+    h.assert_safe()
+
+
+def test_single_lost_tpdo_recovers_and_is_counted(h):
+    h.start_move(50)
+    h.emu.drop_tpdos("R", 1)
+    for _ in range(200):
+        h.cycle()
+    assert h.state.mode is Mode.MOVING and not h.state.latch.active
+    st = h.link.stats()
+    assert (st.errors, st.retries) == (1, 1)
+
+
+def test_single_crc_error_is_retried_not_fatal(h):
+    h.start_move(50)
+    h.emu.corrupt_tpdos("R", 1)
+    for _ in range(100):
+        h.cycle()
+    assert not h.state.latch.active
+    st = h.link.stats()
+    assert st.errors == 1 and st.retries == 1 and st.frames_received == 2 * st.extra["cycles"]
+
+
+def test_crc_errors_beyond_budget(h):
+    h.start_move(50)
+    k = h.tick
+    budget = h.link.cfg.crc_budget
+    h.emu.corrupt_tpdos("R", budget + 1)
+    fault_tick = h.run_until_fault(10)
+    first = _first(h)
+    assert first.fault is Fault.LINK and first.detail.startswith("CRC"), first
+    assert fault_tick - k == budget + 1  # bound: the read after the (budget+1)-th error
+    h.assert_safe()
+
+
+def test_drive_fault_latched_then_explicit_reset(h):
+    h.start_move()
+    k = h.tick
+    h.emu.inject_drive_fault("R", 0x2310)
+    fault_tick = h.run_until_fault(5)
+    first = _first(h)
+    assert (first.fault, first.axis) == (Fault.DRIVE_FAULT, "R")
+    assert fault_tick - k == 1  # bound: 1 (the TPDO answering the SYNC of the injection)
+    assert h.fb.axes[1].fault_code == 0x2310  # from the drive's EMCY
+    h.assert_safe()
+    assert h.emu.states()[1] is DriveState.FAULT
+
+    # The cause goes away: the drive stays in FAULT until the host's explicit reset.
+    h.emu.clear_drive_fault("R")
+    for _ in range(5):
+        h.cycle()
+    assert h.emu.states()[1] is DriveState.FAULT
+    h.link.reset()
+    for _ in range(3):
+        h.cycle()
+    assert h.emu.states()[1] is DriveState.SWITCH_ON_DISABLED
+    h.cycle(Request.RESET)
+    assert h.state.mode is Mode.DISABLED
+    h.enable()
+
+
+def test_frozen_encoder_is_stale(h):
+    h.start_move()
+    k = h.tick
+    h.emu.freeze_encoder()
+    fault_tick = h.run_until_fault(10)
+    first = _first(h)
+    assert first.fault is Fault.STALE_ENCODER
+    assert fault_tick - k == CFG.stale_limit_ticks + 1  # bound: stale_limit_ticks + 1
+    h.assert_safe()
+
+
+def test_drive_leaving_operation_enabled(h):
+    h.start_move()
+    k = h.tick
+    h.emu.drop_out_of_operation("T")
+    fault_tick = h.run_until_fault(5)
+    first = _first(h)
+    assert (first.fault, first.axis) == (Fault.DRIVE_DISABLED, "T")
+    assert fault_tick - k == 1  # bound: 1
+    h.assert_safe()
+
+
+@pytest.mark.parametrize("bus_state, name", [(can.BusState.ERROR, "BUS_OFF"),
+                                              (can.BusState.PASSIVE, "ERROR_PASSIVE")])
+def test_bus_off_and_error_passive(h, bus_state, name):
+    h.start_move()
+    k = h.tick
+    h.emu.signal_bus_state(bus_state)
+    fault_tick = h.run_until_fault(5)
+    first = _first(h)
+    assert first.fault is Fault.LINK and first.detail.startswith(name), first
+    assert fault_tick - k == 1  # bound: 1
+    h.assert_safe()
+
+
+def test_error_frames_alone_report_bus_off():
+    """Without the hook (as on socketcan) the error frame on the bus is the evidence."""
+    h = Harness()
+    try:
+        h.link.bus_state_hook = None
+        h.start_move(20)
+        k = h.tick
+        h.emu.network.bus.send(error_frame("bus_off"))
+        time.sleep(0.01)  # the frame reaches the host's notifier thread
+        fault_tick = h.run_until_fault(5)
+        assert _first(h).detail.startswith("BUS_OFF")
+        assert fault_tick - k == 1
+        h.assert_safe()
+    finally:
+        h.close()
+
+
+def test_host_detects_lost_drive_heartbeat(h):
+    h.enable()
+    timeout_s = h.link.cfg.heartbeat_timeout_ms / 1e3
+    period_s = h.link.cfg.heartbeat_period_ms / 1e3
+    h.emu.stop_heartbeat("T")
+    t0 = time.monotonic()
+    h.run_until_fault(20000)
+    elapsed = time.monotonic() - t0
+    first = _first(h)
+    assert first.fault is Fault.LINK and first.detail.startswith("HEARTBEAT"), first
+    # bound: heartbeat_timeout_ms after the last heartbeat (which came <= one period before
+    # the stop), plus one cycle; wall-clock, so with a margin for a loaded machine.
+    assert timeout_s - period_s - 0.005 <= elapsed <= timeout_s + 0.1, elapsed
+    h.assert_safe()
+
+
+def test_drive_quick_stops_when_host_stops_cycling(h):
+    h.start_move()
+    assert h.emu.applied_torque_nm() != (0.0, 0.0)
+    last_sync = time.monotonic()
+    consumer_s = h.link.cfg.heartbeat_timeout_ms / 1e3
+    deadline = last_sync + consumer_s + 0.5
+    while time.monotonic() < deadline and not h.emu.trips:
+        time.sleep(0.002)
+    removed = time.monotonic()
+    assert len(h.emu.trips) >= 1, "the drive did not notice the silent host"
+    assert h.emu.applied_torque_nm() == (0.0, 0.0)
+    assert set(h.emu.states()) == {DriveState.QUICK_STOP_ACTIVE}
+    trip = h.emu.trips[0]
+    assert trip.cause in ("host heartbeat", "SYNC")
+    # The drive's own bound: its consumer time, counted from the host's last heartbeat (sent
+    # at most one heartbeat period before the last SYNC), plus its 2 ms poll.
+    # (Wall clock: the upper margin is for a loaded machine.)
+    assert consumer_s <= trip.silent_s <= consumer_s + 0.1, trip
+    assert removed - last_sync <= consumer_s + 0.1
+    # The host, when it cycles again, sees the drives gone from Operation Enabled.
+    h.cycle()  # its read still holds the TPDO from before the silence
+    h.cycle()
+    assert h.state.mode is Mode.FAULT and _first(h).fault in (Fault.DRIVE_DISABLED, Fault.LINK)
+
+
+# --- the link budget ------------------------------------------------------------------------
+
+def test_frame_bits_and_budget():
+    assert [frame_bits(n) for n in (0, 4, 6, 8)] == [55, 95, 115, 135]
+    assert cycle_bits() == 55 + 2 * 95 + 2 * 115 == 475
+    link = CanOpenLink(CanLinkConfig(channel="unused", counts_per_rad=(1.0, 1.0)))
+    assert math.isclose(link.max_rate_hz(), 1e6 / 475)
+
+
+def test_budget_refusal_message():
+    cfg = CanLinkConfig(channel="budget-test-unopened", counts_per_rad=(1.0, 1.0),
+                        period_s=1e-3, bitrate=250_000)
+    link = CanOpenLink(cfg)
+    with pytest.raises(ValueError) as err:
+        link.open()
+    msg = str(err.value)
+    for figure in ("1 ms", "1000 Hz", "475 bits", "SYNC 55", "RPDO 95", "TPDO 115",
+                   "475 kbit/s", "250 kbit/s", "526 cycles/s", "1.900 ms"):
+        assert figure in msg, (figure, msg)
+    assert link.network is None  # refused before touching the bus
