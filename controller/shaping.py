@@ -3,8 +3,8 @@
 A shaper turns a planned rest-to-rest ``SCurve`` into a ``ShapedMove``: per loop tick k the
 commanded (position, velocity, acceleration), and ``ticks``, the tick of *commanded motion
 completion* -- the first tick at which the command is exactly (target, 0, 0) and stays there.
-Shapers are planned once per move (at the tick the move is accepted); sampling is a list lookup,
-so the per-tick cost does not depend on the shaper.
+Shapers are planned at the tick that accepts a move (the S-curve, microseconds) and computed on-line
+tick by tick after that.
 
 ``Unshaped`` samples the S-curve itself.  ``AccelerationSmoother`` is the paper's Sec. 5.1
 smoother; input shapers (issue 7) sit beside it behind the same two members.
@@ -68,55 +68,84 @@ class SmootherParams:
 
 
 class AccelerationSmoother:
-    """The paper's acceleration smoother (unit DC gain), truncated at ``landing_s``; module doc."""
+    """The paper's acceleration smoother (unit DC gain), truncated at ``landing_s``; module doc.
+
+    Computed on-line: ``sample(k)`` for the next tick costs one S-curve sample and the one-line
+    recursion (earlier ticks are kept, so any k can be asked for; asking far ahead computes the
+    ticks in between).  Planning a move costs nothing beyond the S-curve.
+    """
 
     def __init__(self, profile: SCurve, period_s: float, params: SmootherParams) -> None:
         self.profile = profile
         self.period_s = period_s
         self.params = params
         self.target = profile.target
-        t = period_s
-        raw = Unshaped(profile, t)
-        n_raw = raw.ticks
-        taps = round(params.landing_s / t) + 1
-        k_end = n_raw + taps - 1 if n_raw > 0 else 0
-        p = math.exp(-t / params.tau_s)
-        p_taps = p**taps
-        c = (1.0 - p) / (1.0 - p_taps)
+        self._raw = Unshaped(profile, period_s)
+        self._n_raw = self._raw.ticks
+        self._taps = round(params.landing_s / period_s) + 1
+        self.ticks = self._n_raw + self._taps - 1 if self._n_raw > 0 else 0
+        self._p = math.exp(-period_s / params.tau_s)
+        self._p_taps = self._p**self._taps
+        self._c = (1.0 - self._p) / (1.0 - self._p_taps)
         start = profile.start
-        xr = [raw.sample(k)[0] for k in range(n_raw + 1)]
-        u = [0.0] * (k_end + 1)
-        for k in range(1, k_end + 1):
-            x0 = xr[k] if k <= n_raw else self.target
-            x1 = xr[k - 1] if k - 1 <= n_raw else self.target
-            x2 = xr[k - 2] if k >= 2 and k - 2 <= n_raw else (start if k < 2 else self.target)
-            u[k] = (x0 - 2.0 * x1 + x2) / (t * t)
-        xs = [start] * (k_end + 1)
-        vs = [0.0] * (k_end + 1)
-        acc = [0.0] * (k_end + 1)
-        a = v = 0.0
-        x = start
-        for k in range(1, k_end + 1):
-            old = u[k - taps] if k - taps >= 1 else 0.0
-            a = p * a + c * (u[k] - p_taps * old)
-            v += t * a
-            x += t * v
-            xs[k], vs[k], acc[k] = x, v, a
-        self.landing_residual = (x - self.target, v)  # before the final snap, for tests
-        xs[k_end], vs[k_end], acc[k_end] = self.target, 0.0, 0.0
-        self._x, self._v, self._a = xs, vs, acc
-        self.ticks = k_end
-        self.peak_velocity = max(abs(q) for q in vs)
-        self.peak_acceleration = max(abs(q) for q in acc)
-        self.peak_jerk = max((abs(acc[k] - acc[k - 1]) for k in range(1, k_end + 1)),
-                             default=0.0) / t
+        self._x = [start]
+        self._v = [0.0]
+        self._a = [0.0]
+        self._u = [0.0]
+        self._raw_prev = (start, start)  # raw positions at k-2, k-1
+        self.landing_residual: tuple[float, float] | None = None
+
+    def _advance(self) -> None:
+        """Compute tick k = len(self._x): u[k], the recursion, the two integrations."""
+        k = len(self._x)
+        t = self.period_s
+        x0 = self._raw.sample(k)[0] if k < self._n_raw else self.target
+        x2, x1 = self._raw_prev
+        self._raw_prev = (x1, x0)
+        u = (x0 - 2.0 * x1 + x2) / (t * t)
+        self._u.append(u)
+        old = self._u[k - self._taps] if k - self._taps >= 1 else 0.0
+        a = self._p * self._a[-1] + self._c * (u - self._p_taps * old)
+        v = self._v[-1] + t * a
+        x = self._x[-1] + t * v
+        if k == self.ticks:
+            self.landing_residual = (x - self.target, v)  # before the snap, for tests
+            x, v, a = self.target, 0.0, 0.0
+        self._x.append(x)
+        self._v.append(v)
+        self._a.append(a)
 
     def sample(self, k: int) -> tuple[float, float, float]:
         if k >= self.ticks:
+            if self.ticks and self.landing_residual is None:
+                while len(self._x) <= self.ticks:
+                    self._advance()
             return (self.target, 0.0, 0.0)
         if k <= 0:
             return (self.profile.start, 0.0, 0.0)
+        while len(self._x) <= k:
+            self._advance()
         return (self._x[k], self._v[k], self._a[k])
+
+    def _complete(self) -> None:
+        self.sample(self.ticks)
+
+    @property
+    def peak_velocity(self) -> float:
+        self._complete()
+        return max(abs(q) for q in self._v)
+
+    @property
+    def peak_acceleration(self) -> float:
+        self._complete()
+        return max(abs(q) for q in self._a)
+
+    @property
+    def peak_jerk(self) -> float:
+        self._complete()
+        acc = self._a
+        return max((abs(acc[k] - acc[k - 1]) for k in range(1, len(acc))),
+                   default=0.0) / self.period_s
 
 
 def plan_smoothed(starts: list[float], targets: tuple[float, ...] | list[float],

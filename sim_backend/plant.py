@@ -121,6 +121,18 @@ class Plant:
             _DISCRETE_CACHE[key] = hit
         return hit
 
+    def warm_up(self, r_motor_from: float, r_motor_to: float) -> int:
+        """Compute every cached discretization an R move between two angles will use.
+
+        A cache miss costs a matrix exponential (about 1 ms): a real-time runner calls this
+        before its loop so that no tick pays for one. Returns the number of grid points.
+        """
+        lo, hi = sorted((self.robot.phi(r_motor_from), self.robot.phi(r_motor_to)))
+        first, last = round(lo / PHI_GRID_RAD) - 1, round(hi / PHI_GRID_RAD) + 1
+        for i in range(first, last + 1):
+            self._discrete(i * PHI_GRID_RAD)
+        return last - first + 1
+
     # --- stepping --------------------------------------------------------------------------
     def step(self, torque_cmd_nm: tuple[float, float] | list[float]) -> None:
         """Advance one period with the commanded motor torques (N m) held."""

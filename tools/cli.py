@@ -14,8 +14,13 @@ from tools.errors import UserError
 
 SUBCOMMANDS = [
     "tools.cmd_table2",
+    "tools.cmd_figures",
     "tools.cmd_model",
+    "tools.cmd_bench",
     "tools.cmd_diagnose_io",
+    "tools.cmd_record",
+    "tools.cmd_identify",
+    "tools.cmd_diagnose",
 ]
 
 

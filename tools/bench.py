@@ -1,0 +1,247 @@
+"""Benchmarks: every speed figure of the project, measured in one run, written to docs/benchmarks.md.
+
+Speed targets live here, never in timed unit tests: the machines are shared and noisy, so each
+figure is measured with repeats in one run and compared as a ratio where a baseline exists.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import replace
+
+from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
+from hal.sim import SimLink
+from sim_backend.plant import Plant
+from sim_backend.robots import ROBOT1
+from tools.rtloop import RealTimeRunner, RtOptions
+from tools.simrun import controller_config, standard_targets, stop_positions_counts
+
+
+def _percentiles(ns: list[int]) -> dict[str, float]:
+    s = sorted(ns)
+
+    def q(p: float) -> float:
+        return round(s[min(len(s) - 1, round(p / 100 * (len(s) - 1)))] / 1e3, 2)
+
+    return {"p50": q(50), "p99": q(99), "max": q(100)}
+
+
+def bench_tick(repeats: int = 3) -> dict:
+    """Lock-step standard move: controller step alone and simulator step alone, per tick."""
+    robot = ROBOT1
+    step_ns: list[int] = []
+    plant_ns: list[int] = []
+    for preset in ("original", "smoother_pid")[:repeats]:
+        cfg = controller_config(robot, preset)
+        plant = Plant(robot)
+        start, target = standard_targets(robot, stop_positions_counts(robot)[0])
+        plant.set_motor_positions(*start)
+        plant.warm_up(start[1], target[1])
+        link = SimLink(plant)
+        state = new_state(cfg)
+        req, tg = Request.ENABLE, None
+        clock = time.perf_counter_ns
+        for tick in range(2500):
+            fb = link.read(tick)
+            inp = LoopInputs(tick, tuple(AxisFeedback(a.position_rad, a.sample_tick, a.enabled,
+                                                      a.fault) for a in fb.axes), "", req, tg)
+            t0 = clock()
+            out = step(state, inp)
+            t1 = clock()
+            req, tg = None, None
+            if state.mode is Mode.IDLE and tick < 10:
+                req, tg = Request.MOVE, target
+            link.write(out.torque_nm, out.drive_enable, out.quick_stop)
+            t2 = clock()
+            link.sync()
+            t3 = clock()
+            if tick > 5 and state.mode is not Mode.ENABLING:
+                if inp.request is not Request.MOVE:  # the planning tick is reported apart
+                    step_ns.append(t1 - t0)
+                plant_ns.append(t3 - t2)
+    # The tick that accepts a move plans it (S-curve + smoother kernel): timed on its own.
+    cfg = controller_config(robot, "smoother_pid")
+    from controller.loop import plan_move
+    start, target = standard_targets(robot, stop_positions_counts(robot)[0])
+    plan = []
+    for _ in range(20):
+        t0 = time.perf_counter_ns()
+        plan_move(cfg, list(start), target)
+        plan.append(time.perf_counter_ns() - t0)
+    return {"controller_step_us": _percentiles(step_ns), "sim_step_us": _percentiles(plant_ns),
+            "move_planning_us": _percentiles(plan)}
+
+
+def bench_table2() -> dict:
+    from tools.table2 import run_table2
+    t0 = time.perf_counter()
+    run_table2()
+    return {"wall_s": round(time.perf_counter() - t0, 2)}
+
+
+def bench_loop(seconds: float = 10.0, period_s: float = 1e-3, opts: RtOptions | None = None
+               ) -> dict:
+    """The real-time loop against the simulated backend, moving back and forth."""
+    robot = ROBOT1
+    cfg = replace(controller_config(robot, "smoother_pid"), period_s=period_s)
+    plant = Plant(robot, dt=period_s)
+    stops = stop_positions_counts(robot)
+    start, target = standard_targets(robot, stops[0])
+    plant.set_motor_positions(*start)
+    plant.warm_up(start[1], target[1])
+    link = SimLink(plant)
+    runner = RealTimeRunner(link, cfg, opts or RtOptions())
+    goals = [target, start]
+    state = {"next": 0, "pending": False}
+
+    def on_tick(tick: int, out) -> None:
+        if tick == 1:
+            runner.request(Request.ENABLE)
+        elif runner.mode is Mode.IDLE and not state["pending"] and tick > 10:
+            runner.request(Request.MOVE, tuple(goals[state["next"] % 2]))
+            state["next"] += 1
+            state["pending"] = True
+        elif runner.mode is Mode.MOVING:
+            state["pending"] = False
+
+    runner.on_tick = on_tick
+    report = runner.run(seconds=seconds)
+    doc = report.summary()
+    doc["moves"] = state["next"]
+    return doc
+
+
+def cyclictest(seconds: float = 10.0, interval_us: int = 1000) -> dict | None:
+    """Debian rt-tests' cyclictest on one thread at the same period; None if not installed."""
+    exe = shutil.which("cyclictest")
+    if not exe:
+        return None
+    cmd = [exe, "-q", "-t1", f"-i{interval_us}", f"-D{int(seconds)}", "-h2000", "-m"]
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 30)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return {"error": str(exc)}
+    text = res.stdout + res.stderr
+    hist: list[tuple[int, int]] = []
+    for line in text.splitlines():
+        m = re.match(r"^(\d+)\s+(\d+)\s*$", line)
+        if m:
+            hist.append((int(m.group(1)), int(m.group(2))))
+    total = sum(c for _, c in hist)
+    out: dict = {"command": " ".join(cmd[1:]), "samples": total}
+    if total:
+        acc = 0
+        for q in (50, 99):
+            target = q / 100 * total
+            acc = 0
+            for us, c in hist:
+                acc += c
+                if acc >= target:
+                    out[f"p{q}_us"] = us
+                    break
+    m = re.search(r"# Max Latencies:\s+(\d+)", text)
+    if m:
+        out["max_us"] = int(m.group(1))
+    return out
+
+
+def machine() -> dict:
+    cpu = ""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {"cpu": cpu or platform.processor(), "cores": os.cpu_count(),
+            "python": sys.version.split()[0], "platform": platform.platform(),
+            "date": datetime.date.today().isoformat()}
+
+
+#: name -> (command that prints it, function)
+BENCHES: dict[str, tuple[str, Callable[[], dict]]] = {
+    "tick": ("scara bench tick --json", bench_tick),
+    "table2": ("scara bench table2 --json", bench_table2),
+}
+
+
+def write_doc(path: str, results: dict) -> None:
+    m = results["machine"]
+    lines = ["# Benchmarks", "",
+             f"Written by `scara bench` on {m['date']}: {m['cpu']}, {m['cores']} cores, "
+             f"Python {m['python']}, {m['platform']}. Shared, noisy machines: compare figures "
+             "of one run with each other, not across runs.", ""]
+    tick = results.get("tick")
+    if tick:
+        lines += ["## Per-tick cost (`scara bench tick --json`)", "",
+                  "Lock-step standard move, 2500 ticks each of `original` and `smoother_pid`.", "",
+                  "| what | p50 (us) | p99 (us) | max (us) |", "|---|---:|---:|---:|"]
+        for key, label in (("controller_step_us", "controller step (generator + smoother + 2x PID)"),
+                           ("sim_step_us", "simulator step (8-state exact ZOH + effects)"),
+                           ("move_planning_us", "planning one smoothed move (the accepting tick)")):
+            v = tick[key]
+            lines.append(f"| {label} | {v['p50']} | {v['p99']} | {v['max']} |")
+        lines.append("")
+    t2 = results.get("table2")
+    if t2:
+        lines += ["## `scara table2` (`scara bench table2 --json`)", "",
+                  f"128 simulated moves (2 robots x 4 configurations x 16 positions), 2 worker "
+                  f"processes: **{t2['wall_s']} s** wall time (target: under 30 s).", ""]
+    loop = results.get("loop")
+    if loop:
+        lines += [f"## Real-time loop (`{results.get('loop_command', 'scara bench loop')}`)", "",
+                  f"1 kHz against the simulated backend, back-and-forth standard moves "
+                  f"({loop.get('moves', 0)} moves), {loop['ticks']} ticks.", "",
+                  "| figure | value |", "|---|---:|"]
+        lat = loop["lateness_us"]
+        lines += [f"| lateness p50 / p99 / max (us) | {lat['p50']} / {lat['p99']} / {lat['max']} |",
+                  f"| overruns | {loop['overruns']} |",
+                  f"| tick compute p50 / p99 (us) | {loop['tick_cost_us']['p50']} / "
+                  f"{loop['tick_cost_us']['p99']} |"]
+        for k, v in loop["stages_us"].items():
+            lines.append(f"| stage {k} p50 / p99 (us) | {v['p50']} / {v['p99']} |")
+        ct = results.get("cyclictest")
+        if ct and "p99_us" in ct:
+            ratio = lat["p99"] / max(ct["p99_us"], 1)
+            lines += [f"| cyclictest p50 / p99 / max (us), same run (`cyclictest {ct['command']}`) | "
+                      f"{ct.get('p50_us')} / {ct['p99_us']} / {ct.get('max_us')} |",
+                      f"| loop p99 / cyclictest p99 | {ratio:.2f} (target <= 2) |"]
+        elif ct is None:
+            lines.append("| cyclictest | not installed (Debian rt-tests) |")
+        lines += ["", "Lateness histogram (us): " + ", ".join(
+            f"{k}: {v}" for k, v in loop["histogram_us"].items() if v), ""]
+        if loop.get("refused"):
+            lines += ["Real-time requests refused: " + "; ".join(loop["refused"]), ""]
+    for name, extra in results.get("extra", {}).items():
+        lines += [f"## {name}", "", extra, ""]
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(lines))
+
+
+def run_all(loop_seconds: float = 10.0, progress: Callable[[str], None] | None = None) -> dict:
+    results: dict = {"machine": machine()}
+    for name, (_, fn) in BENCHES.items():
+        if progress:
+            progress(name)
+        results[name] = fn()
+    if progress:
+        progress(f"loop + cyclictest ({loop_seconds:g} s each)")
+    results["loop"] = bench_loop(seconds=loop_seconds)
+    results["loop_command"] = f"scara bench loop --seconds {loop_seconds:g} --json"
+    results["cyclictest"] = cyclictest(seconds=loop_seconds)
+    return results
+
+
+def dumps(doc: dict) -> str:
+    return json.dumps(doc, indent=2)
