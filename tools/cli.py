@@ -17,6 +17,7 @@ SUBCOMMANDS = [
     "tools.cmd_figures",
     "tools.cmd_model",
     "tools.cmd_bench",
+    "tools.cmd_run",
     "tools.cmd_diagnose_io",
     "tools.cmd_record",
     "tools.cmd_identify",

@@ -1,0 +1,84 @@
+"""One place that turns a ``--backend`` string into an opened link (and, when emulated, a probe).
+
+``sim`` (lock-step simulator), ``can-emu``, ``modbus-tcp-emu``, ``modbus-rtu-emu`` (the emulated
+drives around the simulator, through the real protocol stacks), and real hardware:
+``can:CHANNEL[@INTERFACE]`` (any python-can interface; default socketcan),
+``modbus-rtu:PORT`` and ``modbus-tcp:HOST:PORT``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from controller.config import ControllerConfig
+from hal.interface import DriveLink
+from hal.sim import SimLink
+from sim_backend.plant import Plant
+from sim_backend.robots import RobotParams
+from tools.errors import UserError
+
+EMULATED = ("sim", "can-emu", "modbus-tcp-emu", "modbus-rtu-emu")
+REAL_FORMS = ("can:CHANNEL[@INTERFACE]", "modbus-rtu:PORT", "modbus-tcp:HOST:PORT")
+
+
+@dataclass
+class Session:
+    """An opened backend. ``cfg`` is the controller configuration to run with it (a Modbus link
+    runs at its own cycle); ``probe`` reads the simulated end-effector (None on hardware)."""
+
+    name: str
+    link: DriveLink
+    cfg: ControllerConfig
+    probe: Callable[[], tuple[float, float, float]] | None
+    close: Callable[[], None]
+    plant: Plant | None = None
+
+
+def describe() -> str:
+    return ", ".join(EMULATED + REAL_FORMS)
+
+
+def open_backend(spec: str, robot: RobotParams, cfg: ControllerConfig,
+                 start: tuple[float, float], seed: int = 0) -> Session:
+    """Open ``spec``; the emulated robot rests at motor angles ``start`` (rad)."""
+    if spec == "sim":
+        plant = Plant(robot, dt=cfg.period_s, seed=seed)
+        plant.set_motor_positions(*start)
+        link = SimLink(plant)
+
+        def probe():
+            return plant.theta2, plant.theta_ee, plant.laser_mm()
+
+        return Session(spec, link, cfg, probe, link.close, plant)
+    if spec == "can-emu":
+        from tools.backend_can import start_can_emulated
+
+        s = start_can_emulated(robot, cfg, start, seed)
+        return Session(spec, s.link, cfg, s.probe, s.close, s.plant)
+    if spec in ("modbus-tcp-emu", "modbus-rtu-emu"):
+        from tools.backend_modbus import link_config, open_modbus_emulated
+
+        kind = spec.split("-")[1]
+        mcfg = link_config(cfg, kind)
+        link, probe, close = open_modbus_emulated(kind, robot, mcfg, seed=seed, start=start)
+        return Session(spec, link, mcfg, probe, close, probe.plant)
+    if spec.startswith("can:"):
+        from tools.backend_can import open_can_real
+
+        rest = spec[4:]
+        channel, _, interface = rest.partition("@")
+        if not channel:
+            raise UserError(f"backend {spec!r}: give a channel, as in can:can0 or can:vcan0@socketcan")
+        link = open_can_real(channel, interface or "socketcan", cfg)
+        link.open()
+        return Session(spec, link, cfg, None, link.close)
+    if spec.startswith(("modbus-rtu:", "modbus-tcp:")):
+        from tools.backend_modbus import link_config, open_modbus_real
+
+        kind = spec.split(":")[0].split("-")[1]
+        mcfg = link_config(cfg, kind)
+        link = open_modbus_real(spec, mcfg)
+        link.open()
+        return Session(spec, link, mcfg, None, link.close)
+    raise UserError(f"unknown backend {spec!r} (backends: {describe()})")

@@ -1,0 +1,62 @@
+"""``scara run``: the standard wafer move through one backend, with its figures and link statistics."""
+
+from __future__ import annotations
+
+import json
+
+from controller.config import PRESETS
+from sim_backend.robots import ROBOTS, get_robot
+from tools.backends import describe, open_backend
+from tools.errors import UserError
+from tools.simrun import controller_config, run_move_on_link, standard_targets, stop_positions_counts
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="run the standard wafer move through a backend",
+                       description=f"Backends: {describe()}.")
+    p.add_argument("--backend", default="sim")
+    p.add_argument("--robot", default="robot1", choices=sorted(ROBOTS))
+    p.add_argument("--preset", default="original", choices=PRESETS)
+    p.add_argument("--position", type=int, default=0, help="index of the stop position (0-15)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=run)
+
+
+def run_backend(spec: str, robot_name: str, preset: str, position: int) -> dict:
+    robot = get_robot(robot_name)
+    stops = stop_positions_counts(robot)
+    if not 0 <= position < len(stops):
+        raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
+    cfg = controller_config(robot, preset)
+    start, target = standard_targets(robot, stops[position])
+    session = open_backend(spec, robot, cfg, start)
+    try:
+        rec = run_move_on_link(session.link, session.cfg, target, 1.5, probe=session.probe)
+    finally:
+        session.close()
+    doc = {"backend": spec, "robot": robot.name, "preset": preset,
+           "stop_counts": stops[position], "period_s": session.cfg.period_s,
+           "completion_s": round(rec.completion_s, 4), "faults": rec.faults,
+           "link": rec.stats}
+    if session.probe is not None and not rec.faults:
+        res = rec.residual()
+        doc.update(amplitude_mm=round(res.amplitude_mm, 4),
+                   settling_ms=round(res.settling_s * 1e3, 1), settled=res.settled)
+    else:
+        doc.update(amplitude_mm=None, settling_ms=None, settled=None)
+    return doc
+
+
+def run(args) -> int:
+    doc = run_backend(args.backend, args.robot, args.preset, args.position)
+    if args.json:
+        print(json.dumps(doc, indent=2))
+    else:
+        amp = "n/a (no end-effector sensor)" if doc["amplitude_mm"] is None else \
+            f"{doc['amplitude_mm']:.3f} mm p-p, settling {doc['settling_ms']:.0f} ms"
+        print(f"{doc['backend']}: {doc['robot']} {doc['preset']} -> stop {doc['stop_counts']}: "
+              f"{amp}; completion {doc['completion_s']:.3f} s; cycle {doc['period_s'] * 1e3:g} ms")
+        print("link: " + ", ".join(f"{k} {v}" for k, v in doc["link"].items()))
+        if doc["faults"]:
+            print(f"FAULT: {doc['faults']}")
+    return 1 if doc["faults"] else 0
