@@ -423,3 +423,39 @@ def test_budget_refusal_message():
                    "475 kbit/s", "250 kbit/s", "526 cycles/s", "1.900 ms"):
         assert figure in msg, (figure, msg)
     assert link.network is None  # refused before touching the bus
+
+
+# --- scara emulate can ----------------------------------------------------------------------
+
+def test_scara_emulate_can_serves_a_link(capsys):
+    import argparse
+    import threading
+    import uuid
+
+    from tools import cmd_emulate
+    from tools.backend_can import open_can_real
+
+    parser = argparse.ArgumentParser()
+    cmd_emulate.register(parser.add_subparsers())
+    channel = f"emulate-{uuid.uuid4().hex[:8]}"
+    args = parser.parse_args(["emulate", "can", "--channel", channel, "--duration", "1.0",
+                              "--status-interval", "0.25"])
+    done = []
+    t = threading.Thread(target=lambda: done.append(args.func(args)))
+    t.start()
+    time.sleep(0.2)
+    link = open_can_real(channel, "virtual", CFG, rx_timeout_s=0.1)
+    with link:
+        for tick in range(10):
+            fb = link.read(tick)
+            link.write([0.0, 0.0], enable=True, quick_stop=False)
+            link.sync()
+        assert link.drive_states() == (DriveState.OPERATION_ENABLED,) * 2
+        assert not fb.link_fault
+        r_counts = fb.axes[1].counts
+    t.join(3.0)
+    assert done == [0]
+    out = capsys.readouterr().out
+    assert "node ids T=1 R=2" in out and "SYNC" in out
+    start_counts = ROBOT.r_motor_rad(STANDARD_MOVE.r_start_m) * ROBOT.counts_per_rad
+    assert abs(r_counts - start_counts) < 50  # zero torque: only tooth ripple moves it

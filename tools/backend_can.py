@@ -24,11 +24,11 @@ from sim_backend.plant import Plant
 from sim_backend.robots import RobotParams
 
 #: In lock-step nothing is late, only slow: wait this long for a TPDO before counting it lost
-#: (a scheduler hiccup on a loaded CI machine, measured up to ~40 ms, must not look like a
+#: (a scheduler hiccup on a loaded CI machine, measured up to ~60 ms, must not look like a
 #: lost frame).  Heartbeats are wall-clock too: period and consumer time are widened to match.
-LOCKSTEP_RX_TIMEOUT_S = 0.1
+LOCKSTEP_RX_TIMEOUT_S = 0.25
 LOCKSTEP_HEARTBEAT_PERIOD_MS = 50
-LOCKSTEP_HEARTBEAT_TIMEOUT_MS = 300
+LOCKSTEP_HEARTBEAT_TIMEOUT_MS = 500
 
 Probe = Callable[[], tuple[float, float, float]]
 
