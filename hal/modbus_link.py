@@ -365,7 +365,9 @@ class ModbusLink(DriveLink):
                 sample_tick = self._last[i].sample_tick
             else:
                 sample_tick = tick
-            axis_fault = bool(faults & (AXIS_FAULTS[i] | SHARED_FAULTS))
+            # One drive unit, one enable: a fault of either amplifier takes both axes down, so
+            # it is a fault of both (the fault word says which amplifier).
+            axis_fault = bool(faults & (AXIS_FAULTS[0] | AXIS_FAULTS[1] | SHARED_FAULTS))
             c = pending.counts[i]
             axes.append(AxisReading(counts=c, position_rad=self.scales[i].to_rad(c),
                                     sample_tick=sample_tick, enabled=enabled,

@@ -41,6 +41,12 @@ EMULATED_BAUD = 115200
 #: 2.5.1: no parity needs two stop bits).  Linux ptys refuse pyserial's re-configuration with
 #: parity on (EINVAL), so the emulated line runs without it.
 EMULATED_PARITY, EMULATED_STOPBITS = "N", 2
+#: Wall-clock limits of a lock-step emulated link.  Simulated time does not pass between
+#: cycles, but the emulator's plant takes up to tens of ms of wall time for one cycle (each new
+#: arm angle costs a matrix exponential) and a loaded machine stalls threads for hundreds of
+#: ms, far beyond a real drive's 1 ms; so the per-attempt timeout and the watchdog are loose
+#: here.  A real drive gets the ``ModbusLinkConfig`` defaults (30 ms, 200 ms).
+EMULATED_LINK_OPTIONS = {"timeout_s": 1.0, "watchdog_timeout_ms": 5000}
 
 
 class DrivePositionPid:
@@ -104,6 +110,7 @@ def open_modbus_emulated(kind: str, robot: RobotParams, cfg: ControllerConfig, s
     emulator = ModbusDriveEmulator(drive, kind, lockstep=lockstep, baudrate=EMULATED_BAUD,
                                    parity=EMULATED_PARITY, stopbits=EMULATED_STOPBITS,
                                    seed=seed).start()
+    link_options = {**EMULATED_LINK_OPTIONS, **link_options}
     if kind == "tcp":
         host, port = emulator.address.rsplit(":", 1)
         lcfg = ModbusLinkConfig("tcp", host=host, tcp_port=int(port), **link_options)
@@ -152,16 +159,20 @@ def open_modbus_real(spec: str, cfg: ControllerConfig) -> ModbusLink:
 
 
 def simulate_move_modbus(kind: str, robot: RobotParams, preset: str, stop_counts: int,
-                         seed: int = 0, inject: Callable | None = None) -> MoveRecord:
+                         seed: int = 0, inject: Callable | None = None,
+                         period_s: float | None = None) -> MoveRecord:
     """The standard move through an emulated Modbus drive: ``simulate_move``'s twin.
 
     The laser is an instrument of its own: it samples the arm every servo period (1 ms), as in
     ``simulate_move``, not at the link cycle, so the figures of the two compare.  Host signals
     (setpoint, encoder as read, torque) are held over their cycle.  ``completion_tick`` is the
     sample at which the drive's interpolated command reaches the final setpoint, one cycle
-    after the host sent it.  ``inject(probe, link)``, if given, runs once before the move.
+    after the host sent it.  ``inject(probe, link)``, if given, runs once before the move;
+    ``period_s`` overrides the link cycle ``LINK_PERIOD_S[kind]``.
     """
     cfg = link_config(controller_config(robot, preset), kind)
+    if period_s is not None:
+        cfg = dataclasses.replace(cfg, period_s=period_s)
     start, target = standard_targets(robot, stop_counts)
     link, probe, close = open_modbus_emulated(kind, robot, cfg, seed=seed, start=start)
     plant = probe.plant
