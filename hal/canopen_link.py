@@ -486,7 +486,7 @@ class CanOpenLink(DriveLink):
 
     def _on_emcy(self, i: int, err) -> None:
         with self._cond:
-            self._axes[i].fault_code = err.code
+            self._axes[i].fault_code = err.code  # 0: the drive's "error reset" EMCY
 
     def _on_error_frame(self, msg: can.Message) -> None:
         with self._cond:
@@ -607,8 +607,6 @@ class CanOpenLink(DriveLink):
                     ax.counts = counts
                     ax.sample_tick = self._read_tick + 1  # the tick the next read serves
                 ax.toggle = toggle
-                if not sw & SW_FAULT:
-                    ax.fault_code = 0 if ax.fault_code == EMCY_HEARTBEAT else ax.fault_code
         if all(rx is not None for rx, _ in received):
             self._stats.worst_round_trip_s = max(self._stats.worst_round_trip_s, last_rx - t0)
         for _ in range(crc):
