@@ -149,7 +149,7 @@ class ModbusLinkConfig:
     #: Assumed (a typical drive answers in under 1 ms); replace with the drive's datasheet value.
     turnaround_s: float = 1.0e-3
     #: TCP: assumed round trip of one transaction on a switched LAN, drive processing included;
-    #: ``open()`` raises it to the worst of a few measured round trips if those are slower.
+    #: ``open()`` raises it to the median of 7 measured round trips if those are slower.
     tcp_round_trip_s: float = 1.0e-3
     use_fc23: bool = True
 
@@ -270,14 +270,15 @@ class ModbusLink(DriveLink):
             REG_MODE, regs, device_id=c.device_id))
         if not isinstance(first, tuple):
             rtts = []
-            for _ in range(5 if c.kind == "tcp" else 1):
+            for _ in range(7 if c.kind == "tcp" else 1):
                 t0 = time.perf_counter()
                 first = self._transact(self._read_request)
                 rtts.append(time.perf_counter() - t0)
                 if isinstance(first, tuple):
                     break
             if c.kind == "tcp" and not isinstance(first, tuple):
-                self._measured_rtt_s = max(rtts)
+                # the median: the budget is the sustained rate; a stall is the timeout's job
+                self._measured_rtt_s = sorted(rtts)[len(rtts) // 2]
         if isinstance(first, tuple):
             self.close()
             raise ConnectionError(f"Modbus {c.kind.upper()} drive at {where} (device id "

@@ -256,3 +256,45 @@ def run_emulator(args) -> int:
     finally:
         emulator.stop()
     return 0
+
+
+def measure_transaction_rate(kind: str, cycles: int = 2000, robot: str = "robot1") -> dict:
+    """Lock-step cycles per second through an emulated link: the host holds the arm enabled
+    at rest, one fc23 transaction per cycle, the emulator advancing its plant each cycle.
+    The figure for docs/modbus.md, beside the budget; a benchmark, not a test."""
+    rb = get_robot(robot)
+    cfg = link_config(controller_config(rb, "original"), kind)
+    start = (0.0, rb.r_motor_rad(STANDARD_MOVE.r_start_m))
+    link, _, close = open_modbus_emulated(kind, rb, cfg, start=start)
+    try:
+        rtts = []
+        link.read(0)
+        t0 = time.perf_counter()
+        for tick in range(1, cycles + 1):
+            link.write(list(start), enable=True, quick_stop=False)
+            t1 = time.perf_counter()
+            link.sync()
+            rtts.append(time.perf_counter() - t1)
+            link.read(tick)
+        wall = time.perf_counter() - t0
+        stats = link.stats()
+    finally:
+        close()
+    rtts.sort()
+    return {"kind": kind, "cycles": cycles, "cycles_per_s": cycles / wall,
+            "median_rtt_ms": 1e3 * rtts[len(rtts) // 2],
+            "p99_rtt_ms": 1e3 * rtts[int(len(rtts) * 0.99)],
+            "budget_ms": stats.extra["budget_ms"], "cycle_ms": cfg.period_s * 1e3,
+            "retries": stats.retries}
+
+
+if __name__ == "__main__":  # python -m tools.backend_modbus [cycles]
+    import sys
+
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 2000
+    for k in ("tcp", "rtu"):
+        r = measure_transaction_rate(k, n)
+        print(f"modbus-{k}: {r['cycles_per_s']:.0f} cycles/s in lock-step over {r['cycles']} "
+              f"cycles (round trip median {r['median_rtt_ms']:.2f} ms, p99 "
+              f"{r['p99_rtt_ms']:.2f} ms, retries {r['retries']}); budget "
+              f"{r['budget_ms']:.2f} ms, link cycle {r['cycle_ms']:g} ms")
