@@ -207,7 +207,8 @@ def run_emulator(args) -> int:
     """``scara emulate modbus-tcp|modbus-rtu``: a free-running emulated drive until Ctrl-C.
 
     ``args``: ``.kind`` ("modbus-tcp" or "modbus-rtu"), ``.host``, ``.port`` (TCP; 0 = free
-    port), ``.robot`` (a robot name).
+    port), ``.robot`` (a robot name); optional ``.preset`` (drive gains, default original) and
+    ``.duration`` (seconds, 0 = until Ctrl-C).
     """
     kinds = {"modbus-tcp": "tcp", "modbus-rtu": "rtu"}
     if args.kind not in kinds:
@@ -247,10 +248,13 @@ def run_emulator(args) -> int:
               flush=True)
         print(f"  try: mbpoll -m rtu -b {EMULATED_BAUD} -P none -s 2 -0 -r 16 -c 10 -1 "
               f"{emulator.address}", flush=True)
-    print("serving until Ctrl-C", flush=True)
+    duration_s = float(getattr(args, "duration", 0.0) or 0.0)
+    print(f"serving for {duration_s:g} s" if duration_s > 0 else "serving until Ctrl-C",
+          flush=True)
+    t_end = time.monotonic() + duration_s if duration_s > 0 else float("inf")
     try:
-        while True:
-            time.sleep(0.5)
+        while time.monotonic() < t_end:
+            time.sleep(min(0.5, max(t_end - time.monotonic(), 0.0)))
     except KeyboardInterrupt:
         pass
     finally:
