@@ -66,12 +66,49 @@ class SmootherConfig:
     landing_s: float
 
 
+SHAPER_CHOICES = ("none", "zv", "zvd", "ei", "zv+zv", "zvd+zv", "zvd+zvd", "ei+zv", "ei+zvd",
+                  "ei+ei", "jerk")
+
+
+@dataclass(frozen=True)
+class ShaperConfig:
+    """Mode-aware command shaping (beyond the paper), scheduled on the destination's R angle.
+
+    The belt modes at a destination are interpolated linearly in the R-motor angle from the
+    schedule (an identified model's modes over the reach, written by ``scara calibrate``).
+    """
+
+    method: str = "none"
+    ei_tolerance: float = 0.05
+    jerk_periods: int = 1  # "jerk": the jerk phase lasts jerk_periods / f1
+    schedule_r_rad: tuple[float, ...] = ()
+    schedule_f1_hz: tuple[float, ...] = ()
+    schedule_z1: tuple[float, ...] = ()
+    schedule_f2_hz: tuple[float, ...] = ()
+    schedule_z2: tuple[float, ...] = ()
+
+    def modes_at(self, r_rad: float) -> tuple[float, float, float, float]:
+        """(f1, zeta1, f2, zeta2) at R-motor angle ``r_rad`` (linear interpolation, clamped)."""
+        xs = self.schedule_r_rad
+        cols = (self.schedule_f1_hz, self.schedule_z1, self.schedule_f2_hz, self.schedule_z2)
+        if len(xs) == 1 or r_rad <= xs[0]:
+            return tuple(c[0] for c in cols)
+        if r_rad >= xs[-1]:
+            return tuple(c[-1] for c in cols)
+        i = 1
+        while xs[i] < r_rad:
+            i += 1
+        w = (r_rad - xs[i - 1]) / (xs[i] - xs[i - 1])
+        return tuple(c[i - 1] + w * (c[i] - c[i - 1]) for c in cols)
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     period_s: float
     stale_limit_ticks: int
     smoother: SmootherConfig
     axes: tuple[AxisConfig, ...] = field(default_factory=tuple)
+    shaper: ShaperConfig = field(default_factory=ShaperConfig)
 
     def axis(self, name: str) -> AxisConfig:
         for a in self.axes:
@@ -95,6 +132,16 @@ _SMOOTHER_KEYS = {
     "tau_s": (float, 0.0, 1.0, True),
     "landing_s": (float, 0.0, 10.0, False),
 }
+_SHAPER_KEYS = {
+    "method": (str, SHAPER_CHOICES, None, False),
+    "ei_tolerance": (float, 0.0, 0.5, True),
+    "jerk_periods": (int, 1, 10, False),
+    "schedule_r_rad": (list, -1e9, 1e9, False),
+    "schedule_f1_hz": (list, 0.0, 1e4, True),
+    "schedule_z1": (list, 0.0, 0.99, False),
+    "schedule_f2_hz": (list, 0.0, 1e4, True),
+    "schedule_z2": (list, 0.0, 0.99, False),
+}
 _AXIS_KEYS = {
     "kp": (float, 0.0, 10000.0, False),
     "ki": (float, 0.0, 10000.0, False),
@@ -112,7 +159,9 @@ _AXIS_KEYS = {
 }
 
 
-def _range_text(lo: float | None, hi: float | None, above: bool) -> str:
+def _range_text(lo, hi, above: bool) -> str:
+    if isinstance(lo, tuple):
+        return "one of " + ", ".join(repr(x) for x in lo)
     if lo is None:
         return "true or false"
     return f"{'>' if above else '>='} {lo:g} and <= {hi:g}"
@@ -121,6 +170,15 @@ def _range_text(lo: float | None, hi: float | None, above: bool) -> str:
 def _check(section: str, key: str, value: Any, spec: tuple) -> Any:
     typ, lo, hi, above = spec
     where = f"{section}.{key}"
+    if typ is str:
+        if value not in lo:
+            raise ConfigError(f"{where} = {value!r} is not allowed: {_range_text(lo, hi, above)}")
+        return value
+    if typ is list:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where} must be a list of numbers, got {value!r}")
+        return tuple(_check(section, f"{key}[{i}]", v, (float, lo, hi, above))
+                     for i, v in enumerate(value))
     if typ is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{where} must be true or false, got {value!r}")
@@ -159,9 +217,9 @@ def from_dict(data: dict) -> ControllerConfig:
     """Validate a configuration mapping (as parsed from TOML) into a ``ControllerConfig``."""
     if not isinstance(data, dict):
         raise ConfigError("configuration must be a table")
-    unknown = sorted(set(data) - {"loop", "smoother", "axis"})
+    unknown = sorted(set(data) - {"loop", "smoother", "axis", "shaper"})
     if unknown:
-        raise ConfigError(f"unknown section [{unknown[0]}] (known: loop, smoother, axis)")
+        raise ConfigError(f"unknown section [{unknown[0]}] (known: loop, smoother, shaper, axis)")
     loop = _read_section("loop", data.get("loop", {}), _LOOP_KEYS)
     smoother = SmootherConfig(**_read_section("smoother", data.get("smoother", {}), _SMOOTHER_KEYS))
     axes_data = data.get("axis", {})
@@ -178,7 +236,29 @@ def from_dict(data: dict) -> ControllerConfig:
         if values["min_rad"] >= values["max_rad"]:
             raise ConfigError(f"axis.{name}.min_rad must be < axis.{name}.max_rad")
         axes.append(AxisConfig(name=name, **values))
-    return ControllerConfig(axes=tuple(axes), smoother=smoother, **loop)
+    shaper = ShaperConfig(**_read_section("shaper", data.get("shaper", {}), _SHAPER_KEYS,
+                                          required=False))
+    _check_shaper(shaper, smoother)
+    return ControllerConfig(axes=tuple(axes), smoother=smoother, shaper=shaper, **loop)
+
+
+def _check_shaper(sh: ShaperConfig, sm: SmootherConfig) -> None:
+    if sh.method == "none":
+        return
+    if sm.enabled:
+        raise ConfigError(f"shaper.method = {sh.method!r} and smoother.enabled = true: "
+                          "choose one command shaper")
+    cols = {"schedule_f1_hz": sh.schedule_f1_hz, "schedule_z1": sh.schedule_z1,
+            "schedule_f2_hz": sh.schedule_f2_hz, "schedule_z2": sh.schedule_z2}
+    n = len(sh.schedule_r_rad)
+    if n == 0:
+        raise ConfigError(f"shaper.method = {sh.method!r} needs a schedule: shaper.schedule_r_rad "
+                          "and the modes at each angle (scara calibrate writes them)")
+    for name, col in cols.items():
+        if len(col) != n:
+            raise ConfigError(f"shaper.{name} has {len(col)} entries, shaper.schedule_r_rad {n}")
+    if any(b <= a for a, b in zip(sh.schedule_r_rad, sh.schedule_r_rad[1:], strict=False)):
+        raise ConfigError("shaper.schedule_r_rad must be strictly increasing")
 
 
 def loads(text: str) -> ControllerConfig:
@@ -208,12 +288,18 @@ def to_dict(cfg: ControllerConfig) -> dict:
         "smoother": {"enabled": cfg.smoother.enabled, "tau_s": cfg.smoother.tau_s,
                      "landing_s": cfg.smoother.landing_s},
         "axis": {a.name: {k: getattr(a, k) for k in _AXIS_KEYS} for a in cfg.axes},
+        "shaper": {k: (list(getattr(cfg.shaper, k)) if isinstance(getattr(cfg.shaper, k), tuple)
+                       else getattr(cfg.shaper, k)) for k in _SHAPER_KEYS},
     }
 
 
 def dumps(cfg: ControllerConfig) -> str:
     """TOML text for ``cfg`` (a small writer: the schema holds only numbers and booleans)."""
     def val(v: Any) -> str:
+        if isinstance(v, str):
+            return '"' + v + '"'
+        if isinstance(v, list):
+            return "[" + ", ".join(val(x) for x in v) + "]"
         if isinstance(v, bool):
             return "true" if v else "false"
         if isinstance(v, int):
@@ -223,6 +309,7 @@ def dumps(cfg: ControllerConfig) -> str:
     d = to_dict(cfg)
     lines = ["[loop]"] + [f"{k} = {val(v)}" for k, v in d["loop"].items()]
     lines += ["", "[smoother]"] + [f"{k} = {val(v)}" for k, v in d["smoother"].items()]
+    lines += ["", "[shaper]"] + [f"{k} = {val(v)}" for k, v in d["shaper"].items()]
     for name, values in d["axis"].items():
         lines += ["", f"[axis.{name}]"] + [f"{k} = {val(v)}" for k, v in values.items()]
     return "\n".join(lines) + "\n"
@@ -234,8 +321,10 @@ def apply_preset(base: dict, preset: str) -> dict:
         raise ConfigError(f"unknown preset {preset!r} (presets: {', '.join(PRESETS)})")
     smoothed = preset in ("smoother", "smoother_pid")
     gains = PAPER_GAINS["tuned" if preset in ("pid_tuning", "smoother_pid") else "original"]
-    out = {"loop": dict(base.get("loop", {})), "smoother": dict(base.get("smoother", {})),
-           "axis": {k: dict(v) for k, v in base.get("axis", {}).items()}}
+    out = {k: dict(v) for k, v in base.items() if k != "axis"}
+    out["axis"] = {k: dict(v) for k, v in base.get("axis", {}).items()}
+    out.setdefault("loop", {})
+    out.setdefault("smoother", {})
     out["smoother"]["enabled"] = smoothed
     out["smoother"].setdefault("tau_s", PAPER_TAU_S)
     out["smoother"].setdefault("landing_s", PAPER_LANDING_S)

@@ -24,7 +24,14 @@ from controller.config import ControllerConfig
 from controller.faults import Fault, FaultLatch
 from controller.pid import PidState, pid_step
 from controller.pid import reset as pid_reset
-from controller.shaping import SmootherParams, Unshaped, plan_smoothed
+from controller.shaping import (
+    InputShaped,
+    SmootherParams,
+    Unshaped,
+    design_shaper,
+    jerk_time_limits,
+    plan_smoothed,
+)
 from controller.trajectory import AxisLimits, plan_synchronized
 
 ENABLE_TIMEOUT_TICKS = 500
@@ -104,6 +111,16 @@ def new_state(cfg: ControllerConfig) -> ControllerState:
 def plan_move(cfg: ControllerConfig, starts: list[float], targets: tuple[float, ...]) -> list:
     """The shaped, synchronised move of every axis (one ``ShapedMove`` each)."""
     limits = [AxisLimits(a.v_max, a.a_max, a.j_max) for a in cfg.axes]
+    sh = cfg.shaper
+    if sh.method != "none":
+        # Scheduled on extension: the modes at the destination's R angle (axis index 1).
+        f1, z1, f2, z2 = sh.modes_at(targets[1])
+        if sh.method == "jerk":
+            limits = [jerk_time_limits(x, f1, sh.jerk_periods) for x in limits]
+            return [Unshaped(p, cfg.period_s) for p in plan_synchronized(starts, targets, limits)]
+        imp = design_shaper(sh.method, f1, z1, f2, z2, sh.ei_tolerance)
+        return [InputShaped(p, cfg.period_s, imp)
+                for p in plan_synchronized(starts, targets, limits)]
     if cfg.smoother.enabled:
         params = SmootherParams(cfg.smoother.tau_s, cfg.smoother.landing_s)
         return plan_smoothed(starts, targets, limits, cfg.period_s, params)

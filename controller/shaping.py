@@ -169,3 +169,139 @@ def iir_filter(u: list[float], p: float) -> list[float]:
         a = p * a + (1.0 - p) * x
         out.append(a)
     return out
+
+
+# --- input shapers (mode-aware command shaping) ---------------------------------------------
+
+@dataclass(frozen=True)
+class Impulses:
+    """An input shaper: impulses of amplitude A_i at times t_i (s), sum A_i = 1, t_0 = 0."""
+
+    times_s: tuple[float, ...]
+    amplitudes: tuple[float, ...]
+
+    @property
+    def duration_s(self) -> float:
+        return self.times_s[-1]
+
+    def convolve(self, other: Impulses) -> Impulses:
+        """The two-mode shaper: every impulse of one at every impulse of the other."""
+        pairs: dict[float, float] = {}
+        for t1, a1 in zip(self.times_s, self.amplitudes, strict=True):
+            for t2, a2 in zip(other.times_s, other.amplitudes, strict=True):
+                key = round(t1 + t2, 12)
+                pairs[key] = pairs.get(key, 0.0) + a1 * a2
+        times = tuple(sorted(pairs))
+        return Impulses(times, tuple(pairs[t] for t in times))
+
+    def residual(self, frequency_hz: float, damping_ratio: float) -> float:
+        """Residual vibration ratio V(f, zeta): the shaped over the unshaped response amplitude
+        of a mode to an impulse (Singer & Seering's percentage residual vibration / 100)."""
+        w = 2 * math.pi * frequency_hz
+        wd = w * math.sqrt(max(1e-12, 1 - damping_ratio**2))
+        tn = self.times_s[-1]
+        c = s = 0.0
+        for t, a in zip(self.times_s, self.amplitudes, strict=True):
+            e = a * math.exp(-damping_ratio * w * (tn - t))
+            c += e * math.cos(wd * t)
+            s += e * math.sin(wd * t)
+        return math.hypot(c, s)
+
+
+def _k_factor(damping_ratio: float) -> float:
+    return math.exp(-damping_ratio * math.pi / math.sqrt(1 - damping_ratio**2))
+
+
+def zv_shaper(frequency_hz: float, damping_ratio: float) -> Impulses:
+    """Zero vibration (Singer & Seering 1990): two impulses half a damped period apart."""
+    k = _k_factor(damping_ratio)
+    half = 0.5 / (frequency_hz * math.sqrt(1 - damping_ratio**2))
+    return Impulses((0.0, half), (1 / (1 + k), k / (1 + k)))
+
+
+def zvd_shaper(frequency_hz: float, damping_ratio: float) -> Impulses:
+    """Zero vibration and derivative: three impulses, robust to frequency error."""
+    k = _k_factor(damping_ratio)
+    half = 0.5 / (frequency_hz * math.sqrt(1 - damping_ratio**2))
+    d = (1 + k) ** 2
+    return Impulses((0.0, half, 2 * half), (1 / d, 2 * k / d, k * k / d))
+
+
+def ei_shaper(frequency_hz: float, damping_ratio: float, tolerance: float = 0.05) -> Impulses:
+    """Extra-insensitive shaper (Singhose, Seering & Singer 1994): residual ``tolerance`` at
+    the design frequency, zero at two frequencies either side, so the band where the residual
+    stays under ``tolerance`` is wider than ZVD's for the same duration.
+
+    Closed form of the undamped EI, A = ((1+V)/4, (1-V)/2, (1+V)/4) at (0, Td/2, Td), with the
+    damped period and each impulse weighted by the decay over its delay (exact at zero damping;
+    for the belts' damping ratios, under 0.07, the residual stays within the tolerance band:
+    ``tests/test_shapers.py`` checks it on the sensitivity curve).
+    """
+    v = tolerance
+    k = _k_factor(damping_ratio)
+    half = 0.5 / (frequency_hz * math.sqrt(1 - damping_ratio**2))
+    raw = ((1 + v) / 4, (1 - v) / 2 * k, (1 + v) / 4 * k * k)
+    total = sum(raw)
+    return Impulses((0.0, half, 2 * half), tuple(a / total for a in raw))
+
+
+SHAPER_METHODS = ("zv", "zvd", "ei")
+
+
+def design_shaper(method: str, f1_hz: float, z1: float, f2_hz: float = 0.0, z2: float = 0.0,
+                  ei_tolerance: float = 0.05) -> Impulses:
+    """``zv``, ``zvd``, ``ei`` on the first mode; ``A+B`` convolves shaper A on the first mode
+    with shaper B on the second (the two-mode shaper)."""
+    def one(name: str, f: float, z: float) -> Impulses:
+        if name == "zv":
+            return zv_shaper(f, z)
+        if name == "zvd":
+            return zvd_shaper(f, z)
+        if name == "ei":
+            return ei_shaper(f, z, ei_tolerance)
+        raise ValueError(f"unknown shaper {name!r} in {method!r}")
+
+    base, _, second = method.partition("+")
+    imp = one(base, f1_hz, z1)
+    if second:
+        if f2_hz <= 0:
+            raise ValueError(f"two-mode shaper {method!r} needs a second mode frequency")
+        imp = imp.convolve(one(second, f2_hz, z2))
+    return imp
+
+
+class InputShaped:
+    """The S-curve convolved with impulses, on-line: x[k] = sum_i A_i x_raw(kT - t_i).
+
+    The S-curve is analytic, so fractional delays are exact; the command is a convex
+    combination of S-curve states and so keeps its limits, and it completes (exactly on target)
+    at the first tick after the S-curve's end plus the shaper's duration.
+    """
+
+    def __init__(self, profile: SCurve, period_s: float, impulses: Impulses) -> None:
+        self.profile = profile
+        self.period_s = period_s
+        self.impulses = impulses
+        self.target = profile.target
+        end = profile.duration + impulses.duration_s
+        self.ticks = math.ceil(end / period_s - 1e-9) if profile.duration > 0 else 0
+        self._pairs = tuple(zip(impulses.times_s, impulses.amplitudes, strict=True))
+
+    def sample(self, k: int) -> tuple[float, float, float]:
+        if k >= self.ticks:
+            return (self.target, 0.0, 0.0)
+        t = k * self.period_s
+        x = v = a = 0.0
+        prof = self.profile
+        for ti, ai in self._pairs:
+            xi, vi, acc = prof.sample(t - ti)
+            x += ai * xi
+            v += ai * vi
+            a += ai * acc
+        return (x, v, a)
+
+
+def jerk_time_limits(limits: AxisLimits, frequency_hz: float, k: int = 1) -> AxisLimits:
+    """Limits whose jerk phase lasts k / f (where a_max is reached): an acceleration ramp of
+    that length has a spectral zero at f, so the move leaves the mode (nearly) still."""
+    return AxisLimits(limits.v_max, limits.a_max, limits.a_max * frequency_hz / k)

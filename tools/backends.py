@@ -35,6 +35,19 @@ class Session:
     plant: Plant | None = None
 
 
+def _open(spec: str, link: DriveLink) -> None:
+    """Open a link to hardware; any failure (no such port, no answer, a budget the link cannot
+    carry) becomes one line for the person at the keyboard."""
+    try:
+        link.open()
+    except Exception as exc:  # the boundary to hardware: every failure is the user's to fix
+        try:
+            link.close()
+        except Exception:
+            pass
+        raise UserError(f"backend {spec}: cannot open the link: {exc}") from None
+
+
 def describe() -> str:
     return ", ".join(EMULATED + REAL_FORMS)
 
@@ -71,7 +84,7 @@ def open_backend(spec: str, robot: RobotParams, cfg: ControllerConfig,
         if not channel:
             raise UserError(f"backend {spec!r}: give a channel, as in can:can0 or can:vcan0@socketcan")
         link = open_can_real(channel, interface or "socketcan", cfg)
-        link.open()
+        _open(spec, link)
         return Session(spec, link, cfg, None, link.close)
     if spec.startswith(("modbus-rtu:", "modbus-tcp:")):
         from tools.backend_modbus import link_config, open_modbus_real
@@ -79,6 +92,6 @@ def open_backend(spec: str, robot: RobotParams, cfg: ControllerConfig,
         kind = spec.split(":")[0].split("-")[1]
         mcfg = link_config(cfg, kind)
         link = open_modbus_real(spec, mcfg)
-        link.open()
+        _open(spec, link)
         return Session(spec, link, mcfg, None, link.close)
     raise UserError(f"unknown backend {spec!r} (backends: {describe()})")

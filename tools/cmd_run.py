@@ -29,16 +29,24 @@ def run_backend(spec: str, robot_name: str, preset: str, position: int) -> dict:
         raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
     cfg = controller_config(robot, preset)
     start, target = standard_targets(robot, stops[position])
-    session = open_backend(spec, robot, cfg, start)
-    try:
-        rec = run_move_on_link(session.link, session.cfg, target, 1.5, probe=session.probe)
-    finally:
-        session.close()
+    if spec in ("modbus-tcp-emu", "modbus-rtu-emu"):
+        # The laser samples the arm every 1 ms servo period, not at the link's cycle.
+        from tools.backend_modbus import simulate_move_modbus
+
+        rec = simulate_move_modbus(spec.split("-")[1], robot, preset, stops[position])
+        has_probe, period = True, rec.stats.get("cycle_ms", 0.0) / 1e3
+    else:
+        session = open_backend(spec, robot, cfg, start)
+        try:
+            rec = run_move_on_link(session.link, session.cfg, target, 1.5, probe=session.probe)
+        finally:
+            session.close()
+        has_probe, period = session.probe is not None, session.cfg.period_s
     doc = {"backend": spec, "robot": robot.name, "preset": preset,
-           "stop_counts": stops[position], "period_s": session.cfg.period_s,
+           "stop_counts": stops[position], "period_s": period,
            "completion_s": round(rec.completion_s, 4), "faults": rec.faults,
            "link": rec.stats}
-    if session.probe is not None and not rec.faults:
+    if has_probe and not rec.faults:
         res = rec.residual()
         doc.update(amplitude_mm=round(res.amplitude_mm, 4),
                    settling_ms=round(res.settling_s * 1e3, 1), settled=res.settled)

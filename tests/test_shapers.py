@@ -1,0 +1,115 @@
+"""Mode-aware input shapers: residual vibration against closed forms, exact landing, limits."""
+
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from controller import config as ccfg
+from controller.loop import plan_move
+from controller.shaping import (
+    InputShaped,
+    design_shaper,
+    ei_shaper,
+    jerk_time_limits,
+    zv_shaper,
+    zvd_shaper,
+)
+from controller.trajectory import AxisLimits, plan_scurve
+from sim_backend.robots import ROBOT1
+from tools.compare import METHODS, method_config, mode_schedule, ruckig_duration, unshaped_duration
+
+F, Z = 17.5, 0.036
+
+
+def test_zv_and_zvd_cancel_the_design_mode():
+    for imp in (zv_shaper(F, Z), zvd_shaper(F, Z)):
+        assert abs(sum(imp.amplitudes) - 1) < 1e-12
+        assert imp.residual(F, Z) < 1e-12
+
+
+def test_zv_duration_is_half_a_damped_period():
+    imp = zv_shaper(F, Z)
+    assert imp.duration_s == pytest.approx(0.5 / (F * math.sqrt(1 - Z * Z)), rel=1e-12)
+
+
+def test_robustness_order_zv_zvd_ei():
+    """At +-20 % frequency error: ZV leaves most, ZVD less, EI stays near its 5 % tolerance."""
+    zv, zvd, ei = zv_shaper(F, Z), zvd_shaper(F, Z), ei_shaper(F, Z, 0.05)
+    for scale in (0.8, 1.2):
+        r = [s.residual(F * scale, Z) for s in (zv, zvd, ei)]
+        assert r[0] > r[1] > r[2] and r[2] < 0.06
+    assert ei.residual(F, Z) == pytest.approx(0.05, abs=0.01)
+
+
+def test_two_mode_shaper_cancels_both():
+    imp = design_shaper("zvd+zvd", F, Z, 31.6, 0.061)
+    assert imp.residual(F, Z) < 1e-9 and imp.residual(31.6, 0.061) < 1e-9
+    assert abs(sum(imp.amplitudes) - 1) < 1e-12
+
+
+@settings(max_examples=40, deadline=None)
+@given(d=st.floats(0.1, 300.0), v=st.floats(10.0, 400.0), a=st.floats(100.0, 1e4),
+       j=st.floats(1e3, 1e6), f=st.floats(5.0, 60.0), method=st.sampled_from(["zv", "zvd", "ei"]))
+def test_shaped_moves_land_exactly_and_keep_limits(d, v, a, j, f, method):
+    lim = AxisLimits(v, a, j)
+    prof = plan_scurve(0.0, d, lim)
+    m = InputShaped(prof, 1e-3, design_shaper(method, f, 0.03))
+    assert m.sample(m.ticks) == (d, 0.0, 0.0)
+    assert m.ticks * 1e-3 >= prof.duration + design_shaper(method, f, 0.03).duration_s - 1e-9
+    for k in range(0, m.ticks + 1, max(1, m.ticks // 200)):
+        x, vel, acc = m.sample(k)
+        assert abs(vel) <= v * (1 + 1e-9) and abs(acc) <= a * (1 + 1e-9)
+
+
+def test_jerk_time_is_placed_at_the_mode_period():
+    lim = jerk_time_limits(AxisLimits(200.0, 2500.0, 50000.0), F, 1)
+    assert lim.a_max / lim.j_max == pytest.approx(1 / F)
+
+
+def test_shaper_is_scheduled_on_extension():
+    lo, hi = ROBOT1.r_motor_rad(0.25), ROBOT1.r_motor_rad(0.35)
+    sched = mode_schedule(ROBOT1.geometry, ROBOT1.belts, ROBOT1, lo, hi)
+    cfg, move = method_config(ROBOT1, "zvd", sched)
+    near = plan_move(cfg, [0.0, ROBOT1.r_motor_rad(0.1)], (157.0, ROBOT1.r_motor_rad(0.26)))
+    far = plan_move(cfg, [0.0, ROBOT1.r_motor_rad(0.1)], (157.0, ROBOT1.r_motor_rad(0.34)))
+    # The modes differ between the two destinations, and so do the shapers.
+    assert near[0].impulses.duration_s != far[0].impulses.duration_s
+    f_far = cfg.shaper.modes_at(ROBOT1.r_motor_rad(0.34))[0]
+    assert far[0].impulses.residual(f_far, cfg.shaper.modes_at(ROBOT1.r_motor_rad(0.34))[1]) < 1e-9
+
+
+def test_config_rejects_shaper_with_smoother_and_bad_schedule():
+    lo, hi = ROBOT1.r_motor_rad(0.25), ROBOT1.r_motor_rad(0.35)
+    sched = mode_schedule(ROBOT1.geometry, ROBOT1.belts, ROBOT1, lo, hi)
+    from tools.simrun import base_config
+    d = ccfg.apply_preset(base_config(ROBOT1), "smoother")
+    d["shaper"] = {"method": "zvd", **sched}
+    with pytest.raises(ccfg.ConfigError, match="choose one command shaper"):
+        ccfg.from_dict(d)
+    d = ccfg.apply_preset(base_config(ROBOT1), "original")
+    d["shaper"] = {"method": "zvd", **sched, "schedule_z1": [0.03]}
+    with pytest.raises(ccfg.ConfigError, match="schedule_z1 has 1 entries"):
+        ccfg.from_dict(d)
+    d["shaper"] = {"method": "zvq"}
+    with pytest.raises(ccfg.ConfigError, match="shaper.method"):
+        ccfg.from_dict(d)
+    d = ccfg.apply_preset(base_config(ROBOT1), "original")
+    d["shaper"] = {"method": "ei+ei", **sched}
+    cfg = ccfg.from_dict(d)
+    assert ccfg.loads(ccfg.dumps(cfg)) == cfg
+
+
+def test_every_compare_method_builds_a_config():
+    lo, hi = ROBOT1.r_motor_rad(0.25), ROBOT1.r_motor_rad(0.35)
+    sched = mode_schedule(ROBOT1.geometry, ROBOT1.belts, ROBOT1, lo, hi)
+    for m in METHODS:
+        method_config(ROBOT1, m, sched)
+
+
+def test_unshaped_generator_matches_ruckig():
+    rk = ruckig_duration(ROBOT1)
+    if rk is None:
+        pytest.skip("ruckig is not installed (optional extra: pip install -e '.[ruckig]')")
+    assert abs(unshaped_duration(ROBOT1) / rk - 1) < 0.01
