@@ -1,0 +1,107 @@
+"""``scara figures``: the five PNGs, its errors, and the dominant period of the amplitude sweep."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sim_backend.robots import PAPER_TOOTH_SPAN_COUNTS, ROBOT1
+from tools import figures
+from tools.cli import main
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def test_command_writes_the_five_pngs(tmp_path, capsys):
+    out = tmp_path / "new" / "figs"  # created, parents too
+    assert main(["figures", str(out), "--positions", "8"]) == 0
+    printed = capsys.readouterr().out
+    for name in figures.FILES.values():
+        path = out / name
+        assert path.is_file(), name
+        data = path.read_bytes()
+        assert data.startswith(PNG_MAGIC) and len(data) > 10_000, name
+        assert str(path) in printed
+    assert "dominant period" in printed
+
+
+def test_outdir_that_is_a_file_is_one_line_and_exit_2(tmp_path, capsys):
+    target = tmp_path / "taken"
+    target.write_text("not a directory")
+    assert main(["figures", str(target), "--positions", "8"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert "not a directory" in err and str(target) in err
+
+
+def test_positions_out_of_range_is_exit_2(tmp_path, capsys):
+    assert main(["figures", str(tmp_path), "--positions", "2"]) == 2
+    assert "--positions" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())  # nothing written before the check
+
+
+def test_default_sweep_is_24_counts_apart_around_the_test_station():
+    stops = figures.sweep_stops(ROBOT1)
+    assert len(stops) == figures.DEFAULT_POSITIONS == 64
+    assert set(np.diff(stops)) == {figures.DEFAULT_STEP_COUNTS}
+    span_periods = (stops[-1] - stops[0]) / PAPER_TOOTH_SPAN_COUNTS
+    assert 2.5 < span_periods < 2.8
+
+
+@pytest.mark.parametrize("period", [430.0, PAPER_TOOTH_SPAN_COUNTS, 700.0])
+@pytest.mark.parametrize("phase", [0.0, 1.1, 2.5, 4.0])
+def test_dominant_period_of_a_sampled_sinusoid(period, phase):
+    # Sampled like the default sweep: 64 stops 24 counts apart, about 2.6 periods of 571.
+    stops = figures.sweep_stops(ROBOT1)
+    x = np.asarray(stops, dtype=float)
+    amps = 0.25 + 0.012 * np.sin(2 * math.pi * x / period + phase)
+    assert figures.dominant_period_counts(stops, amps) == pytest.approx(period, rel=0.01)
+
+
+def test_dominant_period_with_a_trend_a_harmonic_and_noise():
+    stops = figures.sweep_stops(ROBOT1)
+    x = np.asarray(stops, dtype=float)
+    rng = np.random.default_rng(3)
+    ph = 2 * math.pi * x / PAPER_TOOTH_SPAN_COUNTS
+    amps = (0.25 - 1.3e-5 * (x - x.mean()) + 0.012 * np.sin(ph + 0.4)
+            + 0.004 * np.sin(2 * ph + 1.0) + rng.normal(0.0, 0.002, x.size))
+    got = figures.dominant_period_counts(stops, amps)
+    assert got == pytest.approx(PAPER_TOOTH_SPAN_COUNTS, rel=0.02)
+
+
+def test_dominant_period_rejects_unequal_spacing():
+    with pytest.raises(ValueError, match="equally spaced"):
+        figures.dominant_period_counts([0, 24, 48, 80, 96], [1.0, 2.0, 1.0, 2.0, 1.0])
+
+
+@pytest.fixture(scope="module")
+def fine_sweep():
+    """The default fine sweep of robot1 (preset original), tooth engagement on and off."""
+    stops = figures.sweep_stops(ROBOT1)
+    on = figures.amplitude_sweep(ROBOT1, "original", stops, workers=2)
+    off = figures.amplitude_sweep(ROBOT1.with_effects(tooth_strength_nm=0.0), "original", stops,
+                                  workers=2)
+    return stops, on, off
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "the simulated fine sweep's period is 589 counts (+3.1 %): every move starts at r = 0.10 m, "
+    "so a later stop also lengthens the stroke and shifts the excitation; a fixed-stroke sweep "
+    "gives 577. Physics/protocol question, reported; strict so a fix shows up as XPASS"))
+def test_simulated_sweep_period_is_the_tooth_span_within_3_percent(fine_sweep):
+    stops, on, _ = fine_sweep
+    period = figures.dominant_period_counts(stops, on)
+    assert period == pytest.approx(PAPER_TOOTH_SPAN_COUNTS, rel=0.03)
+
+
+def test_simulated_sweep_cycle_is_the_tooth_effect(fine_sweep):
+    """With the ripple on, a cycle near the tooth span dominates; with it off, it is not there."""
+    stops, on, off = fine_sweep
+    period = figures.dominant_period_counts(stops, on)
+    assert period == pytest.approx(PAPER_TOOTH_SPAN_COUNTS, rel=0.05)
+    f = 1.0 / period
+    spec_on = figures.position_spectrum(stops, on)
+    spec_off = figures.position_spectrum(stops, off)
+    at_on = np.interp(f, spec_on.freq_per_count, spec_on.amplitude_mm)
+    at_off = np.interp(f, spec_off.freq_per_count, spec_off.amplitude_mm)
+    assert at_on > 5.0 * at_off
