@@ -114,3 +114,37 @@ def test_bad_options_and_helpers():
     from array import array
     h = histogram(array("q", [1000, 7000, 3_000_000]))
     assert h["0-5"] == 1 and h["5-10"] == 1 and h[">2000"] == 1
+
+
+def test_stalled_loop_drive_watchdog_removes_torque():
+    """Stall the wall-clock loop on purpose mid-move: the CAN drives' own watchdog (heartbeat
+    consumer) quick-stops them within its timeout, and the controller faults when it resumes."""
+    from tools.backend_can import start_can_emulated
+
+    cfg = controller_config(ROBOT1, "original")
+    start, target = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
+    s = start_can_emulated(ROBOT1, cfg, start, heartbeat_timeout_ms=300)
+    try:
+        s.plant.warm_up(start[1], target[1])
+        runner = RealTimeRunner(s.link, cfg, RtOptions(lateness_bound_s=10.0))
+        seen = {}
+
+        def on_tick(tick, out):
+            if tick == 1:
+                runner.request(Request.ENABLE)
+            if runner.mode is Mode.IDLE and "move" not in seen and tick > 3:
+                runner.request(Request.MOVE, target)
+                seen["move"] = tick
+            if runner.mode is Mode.MOVING and "stall" not in seen and tick > seen["move"] + 200:
+                seen["stall"] = tick
+                seen["torque_before"] = s.emulator.applied_torque_nm()
+                runner.stall_s = 0.3 + 0.5  # longer than the drive's 300 ms consumer time
+
+        runner.on_tick = on_tick
+        rep = runner.run(max_ticks=600)
+    finally:
+        s.close()
+    assert "stall" in seen and seen["torque_before"] != (0.0, 0.0)
+    assert s.emulator.trips, "the drives did not notice the stalled host"
+    assert all(t.silent_s <= 0.3 + 0.2 for t in s.emulator.trips)
+    assert runner.state.mode is Mode.FAULT and rep.overruns > 0
