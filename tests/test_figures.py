@@ -84,10 +84,6 @@ def fine_sweep():
     return stops, on, off
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the simulated fine sweep's period is 589 counts (+3.1 %): every move starts at r = 0.10 m, "
-    "so a later stop also lengthens the stroke and shifts the excitation; a fixed-stroke sweep "
-    "gives 577. Physics/protocol question, reported; strict so a fix shows up as XPASS"))
 def test_simulated_sweep_period_is_the_tooth_span_within_3_percent(fine_sweep):
     stops, on, _ = fine_sweep
     period = figures.dominant_period_counts(stops, on)

@@ -120,6 +120,75 @@ def bench_loop(seconds: float = 10.0, period_s: float = 1e-3, opts: RtOptions | 
     return doc
 
 
+def _rss_kib() -> int:
+    try:
+        with open("/proc/self/status", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return -1
+
+
+def bench_soak(seconds: float = 600.0, progress: Callable[[str], None] | None = None) -> dict:
+    """Back-and-forth standard moves through the emulated CAN drives on the wall clock (1 kHz).
+
+    Reports lost frames, position drift (the encoder at rest after each move against the
+    commanded target, first and last move) and memory at start and end.  Not run in CI.
+    """
+    from tools.backend_can import start_can_emulated
+
+    robot = ROBOT1
+    cfg = controller_config(robot, "smoother_pid")
+    stops = stop_positions_counts(robot)
+    start, target = standard_targets(robot, stops[0])
+    s = start_can_emulated(robot, cfg, start)
+    s.plant.warm_up(start[1], target[1])
+    runner = RealTimeRunner(s.link, cfg, RtOptions(lateness_bound_s=5e-3,
+                                                   lateness_faults_after=10**9))
+    goals = [target, start]
+    st = {"next": 0, "pending": False, "drift": [], "rss": [_rss_kib()], "rest_ticks": 0}
+    cpr = robot.counts_per_rad
+
+    def on_tick(tick: int, out) -> None:
+        if tick == 1:
+            runner.request(Request.ENABLE)
+            return
+        if runner.mode is Mode.IDLE and not st["pending"] and tick > 10:
+            st["rest_ticks"] += 1
+            if st["rest_ticks"] == 200:  # 200 ms at rest: record the drift, then go on
+                goal = goals[(st["next"] - 1) % 2] if st["next"] else start
+                enc = s.plant.encoder_counts()
+                st["drift"].append([enc[i] - goal[i] * cpr for i in range(2)])
+                runner.request(Request.MOVE, tuple(goals[st["next"] % 2]))
+                st["next"] += 1
+                st["pending"] = True
+                st["rest_ticks"] = 0
+                if st["next"] % 50 == 0:
+                    st["rss"].append(_rss_kib())
+                    if progress:
+                        progress(f"soak: {st['next']} moves, tick {tick}")
+        elif runner.mode is Mode.MOVING:
+            st["pending"] = False
+
+    runner.on_tick = on_tick
+    try:
+        report = runner.run(seconds=seconds)
+    finally:
+        stats = s.link.stats().as_dict()
+        s.close()
+    st["rss"].append(_rss_kib())
+    doc = report.summary()
+    drift = st["drift"][1:]  # the first record is the starting rest
+    doc.update(moves=st["next"], link=stats,
+               drift_counts_first=drift[0] if drift else None,
+               drift_counts_last=drift[-1] if drift else None,
+               drift_counts_max=max((max(abs(x) for x in d) for d in drift), default=None),
+               rss_kib_start=st["rss"][0], rss_kib_end=st["rss"][-1])
+    return doc
+
+
 def cyclictest(seconds: float = 10.0, interval_us: int = 1000) -> dict | None:
     """Debian rt-tests' cyclictest on one thread at the same period; None if not installed."""
     exe = shutil.which("cyclictest")

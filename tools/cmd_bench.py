@@ -14,7 +14,8 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 
 def register(sub) -> None:
     p = sub.add_parser("bench", help="speed benchmarks (all of them rewrite docs/benchmarks.md)")
-    p.add_argument("name", nargs="?", choices=["loop", *bench.BENCHES], help="one benchmark")
+    p.add_argument("name", nargs="?", choices=["loop", "soak", *bench.BENCHES],
+                   help="one benchmark (soak: --seconds of CAN moves, default 600; not in CI)")
     p.add_argument("--seconds", type=float, default=10.0, help="real-time loop duration")
     p.add_argument("--period-us", type=float, default=1000.0)
     p.add_argument("--fifo", type=int, default=None, metavar="PRIO", help="ask for SCHED_FIFO")
@@ -31,6 +32,11 @@ def run(args) -> int:
         raise UserError(f"--seconds must be between 0.1 and 3600, got {args.seconds}")
     if not 50 <= args.period_us <= 100000:
         raise UserError(f"--period-us must be between 50 and 100000, got {args.period_us}")
+    if args.name == "soak":
+        seconds = args.seconds if args.seconds != 10.0 else 600.0
+        doc = bench.bench_soak(seconds, progress=lambda m: print(m, file=sys.stderr))
+        print(bench.dumps(doc))
+        return 0
     if args.name == "loop":
         opts = RtOptions(spin_s=args.spin_us * 1e-6, fifo_priority=args.fifo, cpu=args.cpu,
                          mlockall=args.mlockall, timer_slack_ns=1 if args.fifo else None)

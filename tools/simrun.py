@@ -36,7 +36,8 @@ class StandardMove:
     """The typical wafer-handling move (calibrated; docs/calibration.md).
 
     T rotates the column by ``t_deg`` while R extends the wrist from ``r_start_m`` to the
-    station; both finish together.  Limits are at the motor shafts.
+    station (and by the same R stroke to the other stops of a sweep); both finish together.
+    Limits are at the motor shafts.
     """
 
     t_deg: float = 180.0
@@ -183,10 +184,17 @@ def run_move_on_link(link: DriveLink, cfg: ccfg.ControllerConfig, targets_rad: t
 
 def standard_targets(robot: RobotParams, stop_counts: int, move: StandardMove = STANDARD_MOVE
                      ) -> tuple[tuple[float, float], tuple[float, float]]:
-    """(start, target) motor angles of the standard move ending at R count ``stop_counts``."""
-    start = (0.0, robot.r_motor_rad(move.r_start_m))
-    target = (math.radians(move.t_deg) * robot.motor_t.gear_ratio,
-              stop_counts / robot.counts_per_rad)
+    """(start, target) motor angles of the standard move ending at R count ``stop_counts``.
+
+    The same commanded move for every destination: the R stroke (in motor angle) is the one
+    from ``r_start_m`` to the test station, so a sweep of stops shifts the whole move and the
+    stops differ only in where they end (the measurement format's "same commanded move ending
+    at different destinations").
+    """
+    stroke = robot.r_motor_rad(SWEEP_CENTER_M) - robot.r_motor_rad(move.r_start_m)
+    r_target = stop_counts / robot.counts_per_rad
+    start = (0.0, r_target - stroke)
+    target = (math.radians(move.t_deg) * robot.motor_t.gear_ratio, r_target)
     return start, target
 
 
