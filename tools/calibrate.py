@@ -57,7 +57,9 @@ def calibrate(mset: MeasurementSet, robot: RobotParams, positions: int = 4,
                 "time_to_settled_s": round(float(np.mean([r[3] + r[4] for r in sel])), 4),
                 "completion_s": round(float(np.mean([r[4] for r in sel])), 4)}
     worst = {m: max(predicted[m][c]["time_to_settled_s"] for c in CONDITIONS) for m in candidates}
-    best = min(worst, key=worst.get)
+    worst_amp = {m: max(predicted[m][c]["amplitude_mm"] for c in CONDITIONS) for m in candidates}
+    # Smallest worst-case time-to-settled; among equals (to the ms), the smallest residual.
+    best = min(candidates, key=lambda m: (round(worst[m], 3), worst_amp[m]))
     cfg, move = method_config(model, best, schedule)
     return {"identified": {"c1": ident.belts.c1, "c2": ident.belts.c2, "k1": ident.belts.k1,
                            "k2": ident.belts.k2,

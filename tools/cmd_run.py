@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+from controller import config as ccfg
 from controller.config import PRESETS
 from sim_backend.robots import ROBOTS, get_robot
 from tools.backends import describe, open_backend
@@ -18,18 +19,31 @@ def register(sub) -> None:
     p.add_argument("--robot", default="robot1", choices=sorted(ROBOTS))
     p.add_argument("--preset", default="original", choices=PRESETS)
     p.add_argument("--position", type=int, default=0, help="index of the stop position (0-15)")
+    p.add_argument("--config", metavar="TOML", help="controller configuration file (instead of "
+                   "--preset), e.g. the one `scara calibrate` writes")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 
 
-def run_backend(spec: str, robot_name: str, preset: str, position: int) -> dict:
+def run_backend(spec: str, robot_name: str, preset: str, position: int,
+                config_path: str | None = None) -> dict:
     robot = get_robot(robot_name)
     stops = stop_positions_counts(robot)
     if not 0 <= position < len(stops):
         raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
-    cfg = controller_config(robot, preset)
+    if config_path:
+        try:
+            cfg = ccfg.load(config_path)
+        except ccfg.ConfigError as exc:
+            raise UserError(str(exc)) from None
+        preset = config_path
+    else:
+        cfg = controller_config(robot, preset)
     start, target = standard_targets(robot, stops[position])
     if spec in ("modbus-tcp-emu", "modbus-rtu-emu"):
+        if config_path:
+            raise UserError("--config is not supported with the Modbus emulators yet "
+                            "(their drive runs the preset's PID)")
         # The laser samples the arm every 1 ms servo period, not at the link's cycle.
         from tools.backend_modbus import simulate_move_modbus
 
@@ -56,7 +70,7 @@ def run_backend(spec: str, robot_name: str, preset: str, position: int) -> dict:
 
 
 def run(args) -> int:
-    doc = run_backend(args.backend, args.robot, args.preset, args.position)
+    doc = run_backend(args.backend, args.robot, args.preset, args.position, args.config)
     if args.json:
         print(json.dumps(doc, indent=2))
     else:
