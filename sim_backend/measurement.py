@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sim_backend.arm import ArmGeometry
+
 FORMAT = "scara-measurement/1"
 META_FILE = "meta.json"
 RUNS_FILE = "runs.csv"
@@ -55,17 +57,8 @@ class MeasurementError(ValueError):
         return f"{where}: {self.message} (rule: {self.rule})"
 
 
-@dataclass(frozen=True)
-class Geometry:
-    """Table 1 of the paper, in SI: masses in kg, lengths in m, inertias in kg m^2."""
-
-    m2: float
-    mt: float
-    l2: float
-    lt: float
-    I2: float
-    It: float
-    l3: float
+#: The meta.json ``geometry``: Table 1 of the paper in SI, the simulator's own ``ArmGeometry``.
+Geometry = ArmGeometry
 
 
 GEOMETRY_KEYS = tuple(f.name for f in fields(Geometry))  # the meta.json geometry keys

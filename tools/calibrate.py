@@ -11,17 +11,16 @@ from __future__ import annotations
 
 import os
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
 import numpy as np
 
 from controller import config as ccfg
-from sim_backend.arm import ArmGeometry
 from sim_backend.identify import identify
 from sim_backend.measurement import MeasurementSet
 from sim_backend.robots import RobotParams
 from tools.compare import CONDITIONS, _reach, evaluate, method_config, mode_schedule
+from tools.parallel import map_jobs
 from tools.simrun import stop_positions_counts
 
 CANDIDATES = ("original", "smoother", "zv", "zvd", "ei", "zvd+zvd", "ei+ei", "jerk",
@@ -36,17 +35,12 @@ def _job(args: tuple) -> tuple:
 def calibrate(mset: MeasurementSet, robot: RobotParams, positions: int = 4,
               candidates: tuple[str, ...] = CANDIDATES, workers: int = 2) -> dict:
     ident = identify(mset)
-    g = mset.geometry
-    geom = ArmGeometry(m2=g.m2, mt=g.mt, l2=g.l2, lt=g.lt, I2=g.I2, It=g.It, l3=g.l3)
+    geom = mset.geometry
     model = replace(robot, geometry=geom, belts=ident.belts)
     schedule = mode_schedule(geom, ident.belts, model, *_reach(model))
     stops = stop_positions_counts(model, n=positions)
     jobs = [(model, schedule, m, c, s) for m in candidates for c in CONDITIONS for s in stops]
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            rows = list(pool.map(_job, jobs, chunksize=4))
-    else:
-        rows = [_job(j) for j in jobs]
+    rows = map_jobs(_job, jobs, workers)
     predicted: dict = {}
     for m in candidates:
         predicted[m] = {}

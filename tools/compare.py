@@ -10,9 +10,7 @@ the paper's 0.12 mm).
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -21,6 +19,7 @@ from controller import config as ccfg
 from controller.trajectory import AxisLimits, plan_synchronized
 from sim_backend.arm import ArmGeometry, BeltParams, modes
 from sim_backend.robots import PAPER_WAFERS_PER_HOUR, RobotParams, get_robot
+from tools.parallel import map_jobs
 from tools.simrun import (
     STANDARD_MOVE,
     StandardMove,
@@ -144,19 +143,7 @@ def run_compare(robots: tuple[str, ...] = ("robot1", "robot2"), positions: int =
                 progress: Callable[[int, int], None] | None = None) -> dict:
     jobs = [(r, m, c, s) for r in robots for m in methods for c in CONDITIONS
             for s in stop_positions_counts(get_robot(r), n=positions)]
-    workers = workers or min(2, os.cpu_count() or 1)
-    rows = []
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for i, row in enumerate(pool.map(_one, jobs, chunksize=4)):
-                rows.append(row)
-                if progress:
-                    progress(i + 1, len(jobs))
-    else:
-        for i, job in enumerate(jobs):
-            rows.append(_one(job))
-            if progress:
-                progress(i + 1, len(jobs))
+    rows = map_jobs(_one, jobs, workers, progress)
     doc: dict = {"robots": {}, "positions": positions, "conditions": {
         k: round(math.sqrt(v), 3) for k, v in CONDITIONS.items()}}
     for r in robots:

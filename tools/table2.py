@@ -7,15 +7,14 @@ settling time to the 0.12 mm threshold, and the commanded completion time.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
 from controller.config import PRESETS
 from sim_backend.robots import PAPER_WAFERS_PER_HOUR, ROBOTS, get_robot
+from tools.parallel import map_jobs
 from tools.simrun import simulate_move, stop_positions_counts
 
 #: Table 2 of the paper: mean amplitude (mm) and settling time (ms) over 16 arm positions.
@@ -56,19 +55,7 @@ def run_table2(positions: int = 16, robots: tuple[str, ...] = tuple(ROBOTS),
     """Every (robot, preset, position) run; returns the ``--json`` document."""
     jobs = [(r, p, s) for r in robots for p in PRESETS
             for s in stop_positions_counts(get_robot(r), n=positions)]
-    workers = workers or min(2, os.cpu_count() or 1)
-    rows = []
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for i, row in enumerate(pool.map(_one, jobs, chunksize=4)):
-                rows.append(row)
-                if progress:
-                    progress(i + 1, len(jobs))
-    else:
-        for i, job in enumerate(jobs):
-            rows.append(_one(job))
-            if progress:
-                progress(i + 1, len(jobs))
+    rows = map_jobs(_one, jobs, workers, progress)
     out: dict = {"robots": {}, "positions": positions}
     for r in robots:
         out["robots"][r] = {}
