@@ -317,6 +317,24 @@ def belts_from_modes(geom: ArmGeometry, phi: float, m1: ModeEstimate, m2: ModeEs
     return out
 
 
+def run_modes(run: DecayRun, dt: float) -> list[ModeEstimate]:
+    """The two strongest modes of one run by ESPRIT (order 4) on its two channels."""
+    return modes_of_poles(esprit_poles([run.y[:, 0], run.y[:, 1]], 4, dt))
+
+
+def start_modes(runs: Sequence[DecayRun], dt: float) -> list[ModeEstimate]:
+    """The two modes of Eq. (5) as the median over runs of each run's own ESPRIT estimate.
+
+    Per run, not pooled: runs with different inertia (a wafer on some) have different modes, and
+    a pooled estimate would return one mode of each group instead of the two of one run.
+    """
+    per_run = [m for m in (run_modes(r, dt) for r in runs) if len(m) >= 2]
+    if not per_run:
+        raise ValueError("the data show fewer than two oscillatory modes; Eq. (5) has two")
+    return [ModeEstimate(float(np.median([m[i].frequency_hz for m in per_run])),
+                         float(np.median([m[i].damping_ratio for m in per_run]))) for i in range(2)]
+
+
 # ---------------------------------------------------------------------------------------------
 # the identification
 
@@ -403,10 +421,7 @@ def identify(mset: MeasurementSet, train_fraction: float = TRAIN_FRACTION,
     geom = ArmGeometry(**vars(mset.geometry))
     dt = mset.sample_period_s
 
-    poles = esprit_poles([r.y[:, j] for r in train for j in range(2)], 4, dt)
-    found = modes_of_poles(poles)
-    if len(found) < 2:
-        raise ValueError("the data show fewer than two oscillatory modes; Eq. (5) has two")
+    found = start_modes(train, dt)
     phi_mean = float(np.mean([r.phi_rad for r in train]))
     candidates = belts_from_modes(geom, phi_mean, found[0], found[1])
     model = eq5_model([geom] * len(train), train)
