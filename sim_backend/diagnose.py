@@ -72,17 +72,21 @@ PAYLOAD_MIN_SHARE = 0.9  # between-group share of the variance of the frequency 
 COULOMB_MIN_SHARE = 0.01  # the dry part of the decay envelope is >= 1 % of the initial amplitude
 CUBIC_MIN_SHIFT = 0.002  # frequency changes >= 0.2 % over the amplitude range
 T_SIGNIFICANT = 6.0  # pooled t statistics (runs are independent records)
+T_CUBIC = 4.0  # frequency-amplitude slope; T_SIGNIFICANT when dry friction is found, which also
+#                bends the frequency at small amplitude (a joint that sticks stiffens the arm)
 EXTRA_MIN_RATIO = 8.0  # spectral peak / local median of the averaged residual periodogram
 EXTRA_MIN_SHARE = 0.05  # the extra mode carries >= 5 % of the residual energy ...
 EXTRA_MIN_ENERGY = 1e-4  # ... and the residual is >= 0.01 % of the signal energy
 EXTRA_MIN_DAMPING = 1e-3  # a resonance decays; a sustained (driven) oscillation is not a mode
-BAND_EXCLUDE = 0.08  # +-8 % around Eq. (5)'s modes and their combination tones
+BAND_EXCLUDE = 0.25  # +-25 % around Eq. (5)'s modes: a decay envelope the model gets wrong puts
+#                      sidebands there (measured: f1 -+ 3.3 Hz under dry friction)
 SEGMENTS = 10
 SEGMENT_FLOOR = 0.08  # segments below 8 % of the run's first amplitude are left out: there the
 #                       free decay is lost in what drives the arm at rest (motor dither, noise)
 MIN_SEGMENTS = 4
 TOOTH_MIN_MODULATION = 0.02  # and the peak-to-peak amplitude varies by >= +-2 % (Fig. 7)
 EXTRA_BAND_HZ = 3.0  # ... and at least +-3 Hz (the Hann main lobe of a 1 s record is +-2 Hz)
+FRICTION_SMOOTHING_RAD_S = 1e-3  # F tanh(v / eps): a stuck joint is held instead of chattering
 DECIMATE = 3  # the nonlinear fit compares every third sample (the simulation runs at every one)
 NONLINEAR_SUBSTEPS = 4  # exponential Euler at dt/4 in the extended nonlinear model
 NONLINEAR_MAX_RUNS = 12  # training runs used to fit the nonlinear extensions (speed)
@@ -188,7 +192,8 @@ def segment_modes(free: np.ndarray, dt: float, segments: int = SEGMENTS):
             coef, *_ = np.linalg.lstsq(g, seg, rcond=None)  # (4, 2): per channel
             amp[i, s, 0] = math.sqrt(np.sum(coef[0:2] ** 2))
             amp[i, s, 1] = math.sqrt(np.sum(coef[2:4] ** 2))
-            ms = modes_of_poles(esprit_poles([seg[:, 0], seg[:, 1]], 4, dt, window=min(60, length // 2)))
+            # order 6: room for a third (unmodelled) mode, which would otherwise pull mode 1
+            ms = modes_of_poles(esprit_poles([seg[:, 0], seg[:, 1]], 6, dt, window=min(60, length // 2)))
             if ms:
                 near = min(ms, key=lambda x: abs(x.frequency_hz - modes[0].frequency_hz))
                 if abs(near.frequency_hz / modes[0].frequency_hz - 1) < 0.1:
@@ -200,13 +205,22 @@ def segment_modes(free: np.ndarray, dt: float, segments: int = SEGMENTS):
 # the tests
 
 
-def test_tooth(views: RunViews, rng: np.random.Generator) -> tuple[Finding | None, dict]:
-    """Periodicity of each run's coefficients in stop position (Figs. 7, 8)."""
+def test_tooth(views: RunViews, rng: np.random.Generator, heavier: frozenset[int] | None = None
+               ) -> tuple[Finding | None, dict]:
+    """Periodicity of each run's coefficients in stop position (Figs. 7, 8); with payload groups
+    the trend is fitted per group."""
     stops = np.array([r.stop_counts for r in views.runs], dtype=float)
     n = stops.size
     span = stops.max() - stops.min()
     step = np.median(np.diff(np.unique(stops))) if n > 1 else 1.0
-    feats = _standardize(views.lin)
+    if heavier:  # standardize within each group: the groups' arrival states differ
+        g = np.array([r.run in heavier for r in views.runs])
+        feats = np.zeros_like(views.lin)
+        for sel in (g, ~g):
+            if sel.sum() > 1:
+                feats[sel] = _standardize(views.lin[sel])
+    else:
+        feats = _standardize(views.lin)
     amp_pp = np.ptp(views.y[:, :, 1], axis=1)
     out = {"statistic": "mean share of detrended variance explained by a sinusoid in stop position"}
     if n < 12 or span <= 0:
@@ -215,16 +229,21 @@ def test_tooth(views: RunViews, rng: np.random.Generator) -> tuple[Finding | Non
     f_lo, f_hi = TOOTH_MIN_CYCLES / span, 1.0 / (TOOTH_MIN_STEPS * step)
     freqs = np.arange(f_lo, f_hi, 1.0 / (8 * span))
     x = (stops - stops.mean()) / max(span, 1.0)
-    trend = np.column_stack([np.ones(n), x, x * x])
+    cols = [np.ones(n), x, x * x]
+    if heavier:
+        g = np.array([r.run in heavier for r in views.runs], dtype=float)
+        cols += [g, g * x]  # per-group level and slope, shared curvature
+    trend = np.column_stack(cols)
     qt, _ = np.linalg.qr(trend)
     resid = feats - qt @ (qt.T @ feats)
-    q = _sinusoid_bases(stops, freqs, qt)  # (freqs, n, 2)
+    group = np.array([r.run in heavier for r in views.runs]) if heavier else None
+    q = _sinusoid_bases(stops, freqs, qt, group)  # (freqs, n, 2 or 4)
     share = _share(q, resid[None])[0]  # (freqs,)
     best = int(np.argmax(share))
-    perms = np.stack([resid[rng.permutation(n)] for _ in range(PERMUTATIONS)])
+    perms = np.stack([resid[_permutation(rng, group, n)] for _ in range(PERMUTATIONS)])
     null_max = _share(q, perms).max(axis=1)
     p = (1 + np.sum(null_max >= share[best])) / (PERMUTATIONS + 1)
-    f_best = _refine_frequency(stops, resid, qt, freqs, best)
+    f_best = _refine_frequency(stops, resid, qt, freqs, best, group)
     period = 1.0 / f_best
     fitted_amp = _sinusoid_fit(stops, amp_pp, trend, period)
     out.update({"share": float(share[best]), "p_value": float(p), "period_counts": period,
@@ -249,10 +268,15 @@ def _standardize(a: np.ndarray) -> np.ndarray:
     return (a - a.mean(axis=0)) / sd
 
 
-def _sinusoid_bases(stops: np.ndarray, freqs: np.ndarray, qt: np.ndarray) -> np.ndarray:
-    """Orthonormal bases of cos/sin(2 pi f s) orthogonal to the trend, one per frequency."""
+def _sinusoid_bases(stops: np.ndarray, freqs: np.ndarray, qt: np.ndarray,
+                    group: np.ndarray | None = None) -> np.ndarray:
+    """Orthonormal bases of cos/sin(2 pi f s) orthogonal to the trend, one per frequency; with
+    groups, one cos/sin pair per group (the groups respond to the same ripple differently)."""
     ph = 2 * math.pi * freqs[:, None] * (stops - stops.mean())[None, :]
     b = np.stack([np.cos(ph), np.sin(ph)], axis=2)  # (freqs, n, 2)
+    if group is not None:
+        gm = group.astype(float)[None, :, None]
+        b = np.concatenate([b * gm, b * (1 - gm)], axis=2)
     b = b - qt[None] @ (qt.T[None] @ b)
     q, _ = np.linalg.qr(b)
     return q
@@ -267,13 +291,24 @@ def _share(q: np.ndarray, resid: np.ndarray) -> np.ndarray:
     return np.mean(num / den, axis=2)
 
 
-def _refine_frequency(stops, resid, qt, freqs, best) -> float:
+def _permutation(rng: np.random.Generator, group: np.ndarray | None, n: int) -> np.ndarray:
+    """A random order of the runs (within each group when there are groups)."""
+    if group is None:
+        return rng.permutation(n)
+    idx = np.arange(n)
+    for sel in (group, ~group):
+        where = np.flatnonzero(sel)
+        idx[where] = rng.permutation(where)
+    return idx
+
+
+def _refine_frequency(stops, resid, qt, freqs, best, group=None) -> float:
     lo = freqs[max(best - 1, 0)]
     hi = freqs[min(best + 1, freqs.size - 1)]
     if hi <= lo:
         return float(freqs[best])
     sol = optimize.minimize_scalar(
-        lambda f: -_share(_sinusoid_bases(stops, np.array([f]), qt), resid[None])[0, 0],
+        lambda f: -_share(_sinusoid_bases(stops, np.array([f]), qt, group), resid[None])[0, 0],
         bounds=(lo, hi), method="bounded", options={"xatol": 1e-9})
     return float(sol.x)
 
@@ -283,7 +318,7 @@ def _sinusoid_fit(stops, values, trend, period) -> float:
     ph = 2 * math.pi * (stops - stops.mean()) / period
     g = np.column_stack([trend, np.cos(ph), np.sin(ph)])
     coef, *_ = np.linalg.lstsq(g, values, rcond=None)
-    return float(math.hypot(coef[3], coef[4]) / max(abs(values.mean()), 1e-30))
+    return float(math.hypot(coef[-2], coef[-1]) / max(abs(values.mean()), 1e-30))
 
 
 def test_payload(base: Identification, views: RunViews, rng: np.random.Generator
@@ -395,7 +430,7 @@ def test_coulomb(seg) -> tuple[Finding | None, dict]:
     return None, out
 
 
-def test_cubic(seg) -> tuple[Finding | None, dict]:
+def test_cubic(seg, t_min: float = T_CUBIC) -> tuple[Finding | None, dict]:
     """Mode-1 frequency against squared amplitude, pooled over runs with each run centred."""
     _, f1, amp = seg
     xs, ys = [], []
@@ -424,7 +459,7 @@ def test_cubic(seg) -> tuple[Finding | None, dict]:
     kappa = slope * 8.0 / 3.0  # df/f = (3/8) kappa A^2 for a k q (1 + kappa q^2) spring
     out.update({"slope_per_rad2": slope, "t": tstat, "p_value": p, "shift": float(shift),
                 "plot": {"x": x, "y": y, "slope": slope}, "a2_max": a2_range})
-    if p <= ALPHA and abs(tstat) >= T_SIGNIFICANT and shift >= CUBIC_MIN_SHIFT:
+    if p <= ALPHA and abs(tstat) >= t_min and shift >= CUBIC_MIN_SHIFT:
         ev = (f"mode-1 frequency changes with amplitude: d(f/f0)/dA^2 = {slope:.3g} rad^-2 "
               f"(t = {tstat:.1f}, p = {p:.1e}), {100 * shift:.2f} % over the amplitude range")
         return Finding("cubic_stiffness", 1.0 - p, {"kappa_per_rad2": float(kappa)}, ev, out,
@@ -608,7 +643,7 @@ def _lin_predict(base: Identification, fm: FittedModel, runs: Sequence[DecayRun]
 def simulate_nonlinear(geom_list: Sequence[ArmGeometry], runs: Sequence[DecayRun], belts: BeltParams,
                        friction: tuple[float, float], kappa: float, x0: np.ndarray,
                        lin_inputs: np.ndarray, dt: float) -> np.ndarray:
-    """Eq. (5) with dry friction F_j sign(q_j') and belt torque k q (1 + kappa q^2), driven like the
+    """Eq. (5) with dry friction F_j tanh(q_j' / eps) and belt torque k q (1 + kappa q^2), driven like the
     linear model; exponential Euler with the nonlinear torques held over dt / NONLINEAR_SUBSTEPS.
 
     x0 (runs, 4); lin_inputs (runs, 4): the input coefficients of the linear model. Returns
@@ -652,7 +687,7 @@ def simulate_nonlinear(geom_list: Sequence[ArmGeometry], runs: Sequence[DecayRun
         dk = drive[:, k + 1]
         for _ in range(NONLINEAR_SUBSTEPS):
             q = x[:, 2:4]
-            tq = -f * np.sign(x[:, 0:2]) - kappa * kdiag * q**3
+            tq = -f * np.tanh(x[:, 0:2] / FRICTION_SMOOTHING_RAD_S) - kappa * kdiag * q**3
             x = np.einsum("rs,rst->rt", x, adt) + dk + np.einsum("rq,rqs->rs", tq, bqt)
     return out
 
@@ -807,10 +842,10 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
         f_pay.evidence += f"; refitted with a point mass at lt on the heavier group: {dm * 1000:.1f} g"
         views = _views_with(base, fm_pay, views)
 
-    f_tooth, tests["tooth_engagement"] = test_tooth(views, rng)
+    f_tooth, tests["tooth_engagement"] = test_tooth(views, rng, heavier)
     seg = segment_modes(views.free[views.is_train] if views.is_train.sum() >= 6 else views.free, views.dt)
     f_coul, tests["coulomb_friction"] = test_coulomb(seg)
-    f_cub, tests["cubic_stiffness"] = test_cubic(seg)
+    f_cub, tests["cubic_stiffness"] = test_cubic(seg, T_SIGNIFICANT if f_coul else T_CUBIC)
     fm_nl = None
     resid_view = views
     if f_coul or f_cub:
@@ -822,6 +857,11 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
             f_coul.params = {"friction_nm": {k: float(f"{v:.4g}") for k, v in fr.items()}}
             f_coul.evidence += (f"; refitted with dry friction: {fr['theta2']:.2e} N m on theta2, "
                                 f"{fr['thetat']:.2e} N m on thetat")
+        slope = tests["cubic_stiffness"]["slope_per_rad2"]
+        if f_cub and np.sign(fm_nl.extra["kappa_per_rad2"]) != np.sign(slope):
+            # the refit contradicts the frequency-amplitude slope: not a stiffness effect
+            tests["cubic_stiffness"]["rejected"] = "refitted kappa has the opposite sign of the slope"
+            f_cub = None
         if f_cub:
             f_cub.params = {"kappa_per_rad2": float(f"{fm_nl.extra['kappa_per_rad2']:.4g}")}
             f_cub.evidence += (f"; refitted belt torque k q (1 + kappa q^2): kappa = "
@@ -829,9 +869,15 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
         # the extra-mode test looks at what the nonlinear model leaves
         resid_view = RunViews(views.runs, views.is_train, fm_nl.y_fit, views.lin, fm_nl.y_fit,
                               fm_nl.resid_fit, views.dt)
-    b = base.belts
-    modes = _model_modes(base.geometry, b, float(np.mean([r.phi_rad for r in views.runs])))
-    f_extra, tests["extra_mode"] = test_extra_mode(base, resid_view, modes[:2])
+    phi = float(np.mean([r.phi_rad for r in views.runs]))
+    if heavier:  # the modes of both groups, under the model with the groups' inertia
+        dm = fm_pay.extra["mass_difference_kg"]
+        g0 = base.geometry
+        heavy = replace(g0, mt=g0.mt + dm, It=g0.It + dm * g0.lt**2)
+        modes = _model_modes(g0, fm_pay.belts, phi)[:2] + _model_modes(heavy, fm_pay.belts, phi)[:2]
+    else:
+        modes = _model_modes(base.geometry, base.belts, phi)[:2]
+    f_extra, tests["extra_mode"] = test_extra_mode(base, resid_view, modes)
     fm_lin = None
     if f_extra:
         # a resonance must survive its own refit: a decaying mode, not a sustained oscillation
@@ -875,28 +921,63 @@ def _views_with(base: Identification, fm: FittedModel, views: RunViews) -> RunVi
     return RunViews(runs, views.is_train, y, lin, free, y - fitted, views.dt)
 
 
+def fit_fixed_gains(basis: np.ndarray, y: np.ndarray, cols: list[int], values: np.ndarray) -> np.ndarray:
+    """Each run's linear coefficients with the torque gains ``cols`` fixed to ``values``.
+
+    The per-run torque gains and constant offsets are nearly collinear (the torque at rest is
+    nearly constant), so their per-run values scatter; the gains are machine constants (1/(J N)),
+    fixed here to the training median, which leaves the initial state and offsets well determined.
+    """
+    lin = np.zeros((basis.shape[0], basis.shape[3]))
+    lin[:, cols] = values
+    rest = [i for i in range(basis.shape[3]) if i not in cols]
+    yy = y - np.einsum("rnoi,i->rno", basis[..., cols], values)
+    lin[:, rest] = solve_x0(basis[..., rest], yy)
+    return lin
+
+
+def _gain_cols(n_states: int, n_cols: int) -> list[int]:
+    """Columns of the torque gains: inputs come in blocks [tau_T, tau_R, const_T, const_R]."""
+    return [c for c in range(n_states, n_cols) if (c - n_states) % 4 in (0, 1)]
+
+
+def _map_predict(basis_tr, y_tr, basis_te, st_tr, st_te, n_states, period, g_tr, g_te):
+    """Held-out coefficients: gains at the training median, the rest mapped from stop position."""
+    cols = _gain_cols(n_states, basis_tr.shape[3])
+    if cols:
+        med = np.median(solve_x0(basis_tr, y_tr)[:, cols], axis=0)
+        lin_tr = fit_fixed_gains(basis_tr, y_tr, cols, med)
+    else:
+        lin_tr = solve_x0(basis_tr, y_tr)
+    lin_te = position_map(st_tr, lin_tr, st_te, period, g_tr, g_te)
+    if cols:
+        lin_te[:, cols] = med
+    return predict(basis_te, lin_te), lin_tr
+
+
 def held_out_gain(base: Identification, spec: ModelSpec, fm_nl: FittedModel | None = None,
                   fm_lin: FittedModel | None = None):
     """Held-out RMS error and fit % of the baseline and of the extended model (see module doc)."""
-    test = base.test
+    train, test = base.train, base.test
     if not test:
         return float("nan"), float("nan"), float("nan"), float("nan"), {}
-    y_test, _ = stack_y(test)
-    st_tr = np.array([r.stop_counts for r in base.train], dtype=float)
+    y_tr, u_tr = stack_y(train)
+    y_te, u_te = stack_y(test)
+    st_tr = np.array([r.stop_counts for r in train], dtype=float)
     st_te = np.array([r.stop_counts for r in test], dtype=float)
 
     # baseline: Eq. (5), quadratic map, one group
-    lin_b = position_map(st_tr, base.lin_train, st_te, None)
-    yb = predict(base.basis(test), lin_b)
+    yb, lin_base_tr = _map_predict(base.basis(train), y_tr, base.basis(test), st_tr, st_te, 4, None,
+                                   None, None)
     groups_tr = groups_te = None
     if spec.heavier_runs:
-        groups_tr = np.array([r.run in spec.heavier_runs for r in base.train], dtype=int)
+        groups_tr = np.array([r.run in spec.heavier_runs for r in train], dtype=int)
         groups_te = np.array([r.run in spec.heavier_runs for r in test], dtype=int)
     params: dict = {}
-    linear_spec = ModelSpec(extra_mode=spec.extra_mode, heavier_runs=spec.heavier_runs)
     fm = None
     if spec.extra_mode is not None or spec.heavier_runs:
-        fm = fm_lin or fit_linear_extension(base, linear_spec)
+        fm = fm_lin or fit_linear_extension(base, ModelSpec(extra_mode=spec.extra_mode,
+                                                            heavier_runs=spec.heavier_runs))
         params.update(fm.extra)
     if spec.coulomb or spec.cubic:
         # the nonlinear model has no extra mode: with both found, the extra mode is reported
@@ -904,28 +985,37 @@ def held_out_gain(base: Identification, spec: ModelSpec, fm_nl: FittedModel | No
         fmn = fm_nl or fit_nonlinear_extension(base, spec, fm)
         params.update(fmn.extra)
         belts = fmn.belts
-        lin_e = position_map(st_tr, fmn.lin_train, st_te, spec.tooth_period, groups_tr, groups_te)
         dm = params.get("mass_difference_kg", 0.0)
         fr = tuple(params.get("friction_nm", {"theta2": 0.0, "thetat": 0.0}).values())
+        kap = params.get("kappa_per_rad2", 0.0)
+        geo_tr = _geoms(base.geometry, train, spec.heavier_runs, dm)
+        lin_tr = lin_base_tr.copy()
+        lin_tr[:, :4] = _nonlinear_x0(base, train, geo_tr, belts, fr, kap, lin_base_tr)
+        lin_e = position_map(st_tr, lin_tr, st_te, spec.tooth_period, groups_tr, groups_te)
+        lin_e[:, 4:6] = lin_base_tr[0, 4:6]  # the fixed gains
         ye = simulate_nonlinear(_geoms(base.geometry, test, spec.heavier_runs, dm), test, belts, fr,
-                                params.get("kappa_per_rad2", 0.0), lin_e[:, :4],
-                                lin_e[:, 4:] if lin_e.shape[1] > 4 else np.zeros((len(test), 4)),
-                                base.dt)
+                                kap, lin_e[:, :4], lin_e[:, 4:] if lin_e.shape[1] > 4
+                                else np.zeros((len(test), 4)), base.dt)
     elif fm is not None:
         belts = fm.belts
-        lin_e = position_map(st_tr, fm.lin_train, st_te, spec.tooth_period, groups_tr, groups_te)
-        ye = _lin_predict(base, fm, test, lin_e)
+        n_states = 6 if spec.extra_mode is not None else 4
+        b_tr = model_basis(fm.theta, _linear_model(base.geometry, train, fm.spec), y_tr,
+                           _stack_inputs(u_tr, fm.spec), base.dt)
+        b_te = model_basis(fm.theta, _linear_model(base.geometry, test, fm.spec), y_te,
+                           _stack_inputs(u_te, fm.spec), base.dt)
+        ye, _ = _map_predict(b_tr, y_tr, b_te, st_tr, st_te, n_states, spec.tooth_period,
+                             groups_tr, groups_te)
     else:
         belts = base.belts
-        lin_e = position_map(st_tr, base.lin_train, st_te, spec.tooth_period)
-        ye = predict(base.basis(test), lin_e)
+        ye, _ = _map_predict(base.basis(train), y_tr, base.basis(test), st_tr, st_te, 4,
+                             spec.tooth_period, None, None)
     if spec.tooth_period:
         params["tooth_period_counts"] = spec.tooth_period
     params.update({"c1": belts.c1, "c2": belts.c2, "k1": belts.k1, "k2": belts.k2})
-    err_b = float(np.sqrt(np.mean((y_test - yb) ** 2)))
-    err_e = float(np.sqrt(np.mean((y_test - ye) ** 2)))
-    fit_b = float(np.mean([fit_percent(y_test[i, :, 1], yb[i, :, 1]) for i in range(len(test))]))
-    fit_e = float(np.mean([fit_percent(y_test[i, :, 1], ye[i, :, 1]) for i in range(len(test))]))
+    err_b = float(np.sqrt(np.mean((y_te - yb) ** 2)))
+    err_e = float(np.sqrt(np.mean((y_te - ye) ** 2)))
+    fit_b = float(np.mean([fit_percent(y_te[i, :, 1], yb[i, :, 1]) for i in range(len(test))]))
+    fit_e = float(np.mean([fit_percent(y_te[i, :, 1], ye[i, :, 1]) for i in range(len(test))]))
     return err_b, fit_b, err_e, fit_e, _rounded(params)
 
 

@@ -1,0 +1,142 @@
+"""scara diagnose finds the effect a fixture hid in a recorded set, and nothing in a clean one.
+
+Each fixture draws the effect's parameters from a seeded generator (strength, tooth period and
+phase, which joint has friction, which runs carry a wafer), records a set with ``scara record``'s
+machinery into a temporary folder, moves ``truth.json`` out of the folder, and only then runs the
+diagnosis on the folder: the code under test cannot read what was chosen.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from sim_backend.diagnose import diagnose
+from sim_backend.measurement import read_set
+from tools import cli
+from tools.record import TRUTH_FILE, RecordOptions, record_set
+
+POSITIONS = 24  # 1633 counts: >= 2.3 cycles of the longest tooth period drawn
+RECORD_S = 0.8
+RNG = np.random.default_rng(20240613)
+
+
+def draw(effect: str) -> dict:
+    """Random parameters of one effect (record options)."""
+    if effect == "tooth_engagement":
+        return {"tooth_strength_nm": RNG.uniform(0.015, 0.03), "tooth_period_counts": RNG.uniform(450, 700),
+                "tooth_phase_rad": RNG.uniform(0, 2 * math.pi)}
+    if effect == "coulomb_friction":
+        joint = int(RNG.integers(2))
+        f = RNG.uniform(0.0012, 0.002) if joint == 0 else RNG.uniform(0.002, 0.003)
+        return {"coulomb_nm": (f, 0.0) if joint == 0 else (0.0, f)}
+    if effect == "cubic_stiffness":
+        return {"cubic_stiffness": RNG.uniform(8e4, 1.5e5)}
+    if effect == "extra_mode":
+        return {"extra_mode_hz": RNG.uniform(45, 80), "extra_mode_damping": RNG.uniform(0.01, 0.04),
+                "extra_mode_gain": RNG.uniform(1.5e-6, 3e-6)}
+    if effect == "payload_change":
+        return {"payload_kg": RNG.uniform(0.05, 0.2), "payload_fraction": RNG.uniform(0.3, 0.7)}
+    raise ValueError(effect)
+
+
+def record_hidden(folder, seed: int, positions: int = POSITIONS, **opts):
+    """Record a set, take its truth out of the folder, return (folder, truth)."""
+    record_set(RecordOptions(positions=positions, record_s=RECORD_S, seed=seed, **opts), folder)
+    truth = json.loads((folder / TRUTH_FILE).read_text())
+    (folder / TRUTH_FILE).unlink()
+    assert sorted(p.name for p in folder.iterdir()) == ["meta.json", "runs.csv", "samples.csv"]
+    return folder, truth
+
+
+def run_diagnosis(folder) -> dict:
+    return diagnose(read_set(folder)).as_json()
+
+
+def effects(doc) -> set[str]:
+    return {f["effect"] for f in doc["findings"]}
+
+
+def finding(doc, effect) -> dict:
+    return next(f for f in doc["findings"] if f["effect"] == effect)
+
+
+def check_gain(doc) -> None:
+    g = doc["gain"]
+    assert g["metric"] and g["extended"] < g["baseline"] and g["relative_improvement"] > 0
+    assert doc["extended"]["effects"] == [f["effect"] for f in doc["findings"]]
+
+
+@pytest.fixture(scope="module", params=["tooth_engagement", "coulomb_friction", "cubic_stiffness",
+                                        "extra_mode", "payload_change"])
+def hidden(request, tmp_path_factory):
+    effect = request.param
+    opts = draw(effect)
+    folder, truth = record_hidden(tmp_path_factory.mktemp(effect), int(RNG.integers(1000)), **opts)
+    return effect, opts, truth, run_diagnosis(folder)
+
+
+def test_the_hidden_effect_is_named_and_nothing_else(hidden):
+    effect, opts, _, doc = hidden
+    assert effects(doc) == {effect}, (opts, doc["findings"])
+    check_gain(doc)
+
+
+def test_the_hidden_effect_parameter_is_estimated(hidden):
+    effect, opts, truth, doc = hidden
+    p = finding(doc, effect)["params"]
+    if effect == "tooth_engagement":
+        assert p["period_counts"] == pytest.approx(opts["tooth_period_counts"], rel=0.03)
+    elif effect == "coulomb_friction":
+        joint = 0 if opts["coulomb_nm"][0] else 1
+        est = [p["friction_nm"]["theta2"], p["friction_nm"]["thetat"]]
+        assert est[joint] > 5 * est[1 - joint]  # the joint with friction
+        assert 0.4 < est[joint] / opts["coulomb_nm"][joint] < 1.5
+    elif effect == "cubic_stiffness":
+        assert p["kappa_per_rad2"] == pytest.approx(opts["cubic_stiffness"], rel=0.4)
+    elif effect == "extra_mode":
+        assert p["frequency_hz"] == pytest.approx(opts["extra_mode_hz"], rel=0.02)
+        assert p["damping_ratio"] == pytest.approx(opts["extra_mode_damping"], rel=0.5)
+    elif effect == "payload_change":
+        assert sorted(p["heavier_runs"]) == sorted(truth["payload_runs"])
+        assert p["mass_difference_kg"] == pytest.approx(opts["payload_kg"], rel=0.1)
+
+
+def test_every_finding_carries_checkable_evidence(hidden):
+    _, _, _, doc = hidden
+    for f in doc["findings"]:
+        assert 0.99 <= f["confidence"] <= 1.0
+        assert "p = " in f["evidence"]
+
+
+PAIRS = [("tooth_engagement", "coulomb_friction"), ("tooth_engagement", "payload_change"),
+         ("payload_change", "extra_mode"), ("tooth_engagement", "extra_mode")]
+
+
+def test_a_pair_of_effects_is_both_found(tmp_path):
+    pair = PAIRS[int(RNG.integers(len(PAIRS)))]
+    opts = {**draw(pair[0]), **draw(pair[1])}
+    # 40 positions: a payload splits the runs in two groups, each must show the tooth period
+    folder, _ = record_hidden(tmp_path / "pair", int(RNG.integers(1000)), positions=40, **opts)
+    doc = run_diagnosis(folder)
+    assert effects(doc) == set(pair), (opts, doc["findings"])
+    check_gain(doc)
+    if "tooth_engagement" in pair:
+        period = finding(doc, "tooth_engagement")["params"]["period_counts"]
+        assert period == pytest.approx(opts["tooth_period_counts"], rel=0.03)
+
+
+def test_clean_noisy_set_gives_no_finding(tmp_path, capsys):
+    folder, _ = record_hidden(tmp_path / "clean", 11, noise_mm=0.003)
+    report = tmp_path / "report"
+    assert cli.main(["diagnose", str(folder), "--json", "--report", str(report)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc) == {"baseline", "findings", "extended", "gain"}
+    assert set(doc["baseline"]["params"]) == {"c1", "c2", "k1", "k2"}
+    assert doc["findings"] == [] and doc["extended"]["effects"] == []
+    assert doc["gain"]["relative_improvement"] == 0.0
+    text = (report / "report.md").read_text()
+    assert "Nothing: every test stays below its threshold" in text
