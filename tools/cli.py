@@ -25,6 +25,7 @@ SUBCOMMANDS = [
     "tools.cmd_record",
     "tools.cmd_identify",
     "tools.cmd_diagnose",
+    "tools.cmd_console",
 ]
 
 
