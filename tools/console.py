@@ -481,8 +481,9 @@ class ConsoleEngine:
         """Works in any state: the runner takes it on its next tick whatever else is queued."""
         if self.runner is not None:
             self.runner.estop()
+        text = self.say("EMERGENCY STOP", "error")
         self._abort("emergency stop")
-        return self.say("EMERGENCY STOP", "error")
+        return text
 
     def reset(self) -> str:
         self._need_loop()
@@ -915,6 +916,7 @@ class ConsoleApp(App):
     """The tuning console on a running ``ConsoleEngine``."""
 
     TITLE = "scara console"
+    ENABLE_COMMAND_PALETTE = False
     CSS = """
     Screen { layout: horizontal; }
     #plots { width: 1fr; padding: 0 1; }
@@ -941,10 +943,10 @@ class ConsoleApp(App):
         Binding("f6", "sweep", "Sweep"),
         Binding("f7", "apply", "Apply"),
         Binding("f8", "trigger", "Trigger"),
-        Binding("f9", "write_capture", "Write capture"),
+        Binding("f9", "write_capture", "Write"),
         Binding("f10", "baseline", "Baseline"),
-        Binding("ctrl+s", "save_config", "Save cfg"),
-        Binding("ctrl+o", "restore_config", "Restore cfg"),
+        Binding("ctrl+s", "save_config", "Save"),
+        Binding("ctrl+o", "restore_config", "Restore"),
         Binding("ctrl+q", "quit", "Quit", priority=True),
     ]
 
@@ -1153,29 +1155,33 @@ class ConsoleApp(App):
             bar.update(total=1, progress=1 if e.result else 0)
             t.append(f"move: T {e.move.t_deg:g} deg to stop #{e.move.position} "
                      f"({e.stops[e.move.position]} counts)\n", style="dim")
-        t.append("last:     ")
-        t.append(_figures_text(e.result) + "\n")
-        t.append("baseline: ")
-        t.append(_figures_text(e.baseline) + "\n")
+        t.append(f"{'':12}{'p-p mm':>9}{'settling ms':>13}{'completion s':>14}\n", style="dim")
+        for label, f in (("last", e.result), ("base", e.baseline)):
+            if f is None:
+                t.append(f"{label:12}-\n", style="dim")
+                continue
+            amp = "n/a" if f.amplitude_mm is None else f"{f.amplitude_mm:.3f}"
+            sett = "n/a" if f.settling_ms is None else f"{f.settling_ms:.0f}"
+            t.append(f"{label + ' ' + f.kind:12}{amp:>9}{sett:>13}{f.completion_s:>14.3f}\n")
         if e.result and e.baseline:
             imp = improvement(e.baseline, e.result)
-            t.append("vs base:  ")
-            for name in ("amplitude", "settling"):
+            t.append(f"{'vs base':12}")
+            for name, width in (("amplitude", 9), ("settling", 13)):
                 v = imp[name]
                 if v is None:
-                    t.append(f"{name} n/a  ")
+                    t.append(f"{'n/a':>{width}}")
                 else:
-                    t.append(f"{name} {v * 100:+.1f} %  ", style="green" if v > 0 else "red")
-            t.append(f"completion {imp['completion_ms']:+.0f} ms")
+                    t.append(f"{v * 100:>+{width - 2}.1f} %", style="green" if v > 0 else "red")
+            t.append(f"{imp['completion_ms']:>+11.0f} ms")
         else:
-            t.append("vs base:  (F10 saves the last result as baseline)", style="dim")
+            t.append("F10 keeps the last result as the baseline", style="dim")
         self.query_one("#results", Static).update(t)
 
     def draw_capture(self) -> None:
         e = self.engine
         c = e.capture
-        t = Text(f"trigger {c.trigger}, pre {c.pre}, post {c.post} samples; "
-                 f"{len(e.pending)} run(s) pending\n")
+        t = Text(f"trigger {c.trigger}, pre {c.pre} / post {c.post} samples, "
+                 f"{len(e.pending)} run(s) to write\n")
         t.append(f"to {e.last_capture_dir or e.captures_dir}", style="dim")
         self.query_one("#capture", Static).update(t)
 
@@ -1184,11 +1190,3 @@ class ConsoleApp(App):
         for level, msg in self.engine.messages[-12:]:
             t.append(msg + "\n", style="red" if level == "error" else "")
         self.query_one("#log", Static).update(t)
-
-
-def _figures_text(f: Figures | None) -> str:
-    if f is None:
-        return "-"
-    amp = "n/a" if f.amplitude_mm is None else f"{f.amplitude_mm:.3f} mm p-p"
-    sett = "n/a" if f.settling_ms is None else f"{f.settling_ms:.0f} ms"
-    return f"{f.kind} x{f.n}: {amp}, settling {sett}, completion {f.completion_s:.3f} s"
