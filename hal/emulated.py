@@ -18,6 +18,21 @@ from sim_backend.plant import Plant
 #: position_loop(axis_index, command_counts, encoder_counts) -> torque N m (called every plant tick)
 PositionLoop = Callable[[int, float, int], float]
 
+#: A disabled or quick-stopped amplifier shorts the motor windings (dynamic braking): a torque
+#: -J w / DYNAMIC_BRAKE_S, within the amplifier's limit, stops a coasting axis in a few tens of
+#: milliseconds instead of letting it run into its end stops.
+DYNAMIC_BRAKE_S = 0.02
+
+
+def dynamic_brake_torque(plant: Plant) -> tuple[float, float]:
+    """The braking torque of both disabled amplifiers at the plant's present speeds (N m)."""
+    r = plant.robot
+    out = []
+    for motor, omega in ((r.motor_t, plant.x[1]), (r.motor_r, plant.x[3])):
+        tq = -motor.inertia * float(omega) / DYNAMIC_BRAKE_S
+        out.append(max(-motor.torque_limit_nm, min(motor.torque_limit_nm, tq)))
+    return out[0], out[1]
+
 
 @dataclass
 class InjectedFaults:
@@ -73,7 +88,7 @@ class EmulatedDrive:
         with self.lock:
             for _ in range(n):
                 if not self.is_enabled():
-                    self.plant.step((0.0, 0.0))
+                    self.plant.step(dynamic_brake_torque(self.plant))
                 elif self.position_loop is not None:
                     enc = self.plant.encoder_counts()
                     tq = [self.position_loop(i, self.position_cmd_counts[i], enc[i])

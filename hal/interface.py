@@ -99,6 +99,13 @@ class DriveLink(ABC):
     def sync(self) -> None:
         """Close the cycle: the drives act on what was written."""
 
+    def reset(self) -> None:  # noqa: B027 -- optional: links without latched faults keep it
+        """Clear the link's and the drives' latched faults (an explicit operator reset).
+
+        Links whose drives latch faults override this (CAN: 402 fault reset; Modbus: the fault
+        reset bit). The runners call it when the controller is asked to RESET.
+        """
+
     def stats(self) -> LinkStats:
         return LinkStats()
 

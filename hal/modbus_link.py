@@ -384,6 +384,10 @@ class ModbusLink(DriveLink):
         on = enable and not quick_stop
         self._control = int(ControlBit.ENABLE if on else ControlBit.DISABLE)
 
+    def reset(self) -> None:
+        """DriveLink.reset: the explicit fault reset."""
+        self.reset_faults()
+
     def reset_faults(self) -> None:
         """Pulse FAULT_RESET in the next cycle: clears the drive's latched watchdog/mode faults
         (an amplifier fault stays until its cause is gone).  An explicit act, never automatic."""

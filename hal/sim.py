@@ -1,12 +1,13 @@
 """The simulated link: drives and encoders backed by ``sim_backend.Plant`` in lock-step.
 
-Each ``sync()`` steps the plant one period with the torque written (zero when the drives are
-disabled or quick-stopped: a disabled amplifier produces no torque).  The drive model enables
+Each ``sync()`` steps the plant one period with the torque written (when the drives are
+disabled or quick-stopped, no drive torque: only the amplifiers' dynamic brake).  The drive model enables
 at once when asked and reports no faults unless a test injects one with ``inject``.
 """
 
 from __future__ import annotations
 
+from hal.emulated import dynamic_brake_torque
 from hal.interface import AxisReading, AxisScale, DriveLink, Feedback, LinkFault, LinkStats
 from sim_backend.plant import Plant
 
@@ -52,7 +53,8 @@ class SimLink(DriveLink):
         self._stats.frames_sent += 1
 
     def sync(self) -> None:
-        self.plant.step(self._torque)
+        # A disabled amplifier produces no drive torque, only its dynamic brake.
+        self.plant.step(self._torque if self._enabled else dynamic_brake_torque(self.plant))
 
     def stats(self) -> LinkStats:
         return self._stats

@@ -149,7 +149,9 @@ class Plant:
         if r.motor_r.coulomb_nm:
             tau_r -= r.motor_r.coulomb_nm * math.tanh(x[3] / FRICTION_SMOOTHING_RAD_S)
         if eff.tooth_strength_nm:
-            counts = x[2] * r.counts_per_rad
+            # Evaluated at the mid-step position: a position-dependent torque held at the
+            # step's start would pump energy into a free-running motor.
+            counts = (x[2] + 0.5 * self.dt * x[3]) * r.counts_per_rad
             tau_r += eff.tooth_strength_nm * math.sin(
                 2 * math.pi * counts / eff.tooth_period_counts + eff.tooth_phase_rad)
         u = self._u

@@ -106,6 +106,13 @@ def test_estop_mid_move_on_simulator_removes_torque():
         if tick == 200:
             assert s.mode is Mode.MOVING and abs(plant.x[1]) > 1.0
         if tick >= 300:
-            assert s.mode is Mode.FAULT and plant.torque_applied == [0.0, 0.0]
+            # No drive torque: only the disabled amplifiers' dynamic brake, against the motion.
+            assert s.mode is Mode.FAULT and out.torque_nm == [0.0, 0.0]
+            assert all(tq * w <= 0 for tq, w in zip(plant.torque_applied, (plant.x[1], plant.x[3]),
+                                                    strict=True))
+        if tick == 300:
+            speed_at_stop = abs(plant.x[1])
     assert s.latch.first.fault is Fault.ESTOP and s.latch.first.tick == 300
+    # The brake stops a coasting axis within a few tens of ms instead of letting it run on.
+    assert abs(plant.x[1]) < 0.01 * speed_at_stop
     assert math.isfinite(plant.x[0])

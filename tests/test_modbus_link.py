@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from controller.config import ControllerConfig
+from hal.emulated import dynamic_brake_torque
 from hal.interface import AxisScale, DriveLink
 from hal.modbus_link import (
     REG_POSITION,
@@ -185,13 +186,15 @@ def run_with_fault(kind: str, make_action):
 
 
 def _no_torque(probe) -> bool:
-    """The drive is disabled and a servo period applies zero torque (not the last one)."""
+    """The drive is disabled and a servo period applies no drive torque (not the last one):
+    only the disabled amplifier's dynamic brake, which opposes the motion."""
     drive = probe.drive
     with drive.lock:
         if drive.is_enabled():
             return False
+        expected = dynamic_brake_torque(drive.plant)
         drive.step(1)
-        return drive.plant.torque_applied == [0.0, 0.0]
+        return drive.plant.torque_applied == list(expected)
 
 
 #: (name, kind, action, first cause, axis, bound in cycles after the injection tick)

@@ -10,8 +10,11 @@ Overrun policy (when a tick ends after the next deadline):
                   the future (the controller's tick counter still advances by one per executed
                   tick; missed deadlines are counted in ``overruns``);
   ``catch_up`` -- the next tick runs at once, and so on until the schedule is met again.
-A lateness over ``lateness_bound_s`` more than ``lateness_faults_after`` times latches a TIMING
-fault in the controller, which takes the arm to its safe state.
+A lateness over ``lateness_bound_s`` on more than ``lateness_faults_after`` of the last
+``LATENESS_WINDOW`` ticks latches a TIMING fault in the controller, which takes the arm to its
+safe state.  Timing statistics keep the last ``MAX_SAMPLES`` ticks (a ring: 10 minutes at 1 kHz,
+about 30 MB), so a loop can run for as long as it must.  A RESET request also resets the link
+(``DriveLink.reset``: the drives' latched faults).
 
 Real-time requests (SCHED_FIFO, CPU affinity, mlockall, 1 ns timer slack) are made only when
 asked; each that the operating system refuses is reported in ``RunReport.refused``.
@@ -57,6 +60,8 @@ class RtOptions:
 
 
 STAGES = ("read", "step", "write", "sync")
+LATENESS_WINDOW = 1000
+MAX_SAMPLES = 600_000
 
 
 @dataclass
@@ -191,11 +196,12 @@ class RealTimeRunner:
 
     def run(self, seconds: float | None = None, max_ticks: int | None = None) -> RunReport:
         period_ns = round(self.cfg.period_s * 1e9)
-        n_cap = max_ticks or (round(seconds / self.cfg.period_s) if seconds else 10_000_000)
-        n_cap = min(n_cap, 10_000_000)
-        lateness = array("q", bytes(8 * n_cap))
-        cost = array("q", bytes(8 * n_cap))
-        stages = {k: array("q", bytes(8 * n_cap)) for k in STAGES}
+        n_ticks = max_ticks or (round(seconds / self.cfg.period_s) if seconds else 2**62)
+        ring = min(n_ticks, MAX_SAMPLES)
+        lateness = array("q", bytes(8 * ring))
+        cost = array("q", bytes(8 * ring))
+        stages = {k: array("q", bytes(8 * ring)) for k in STAGES}
+        late_ring = bytearray(LATENESS_WINDOW)
         granted, refused = apply_rt_requests(self.opts)
         spin_ns = round(self.opts.spin_s * 1e9)
         bound_ns = round(self.opts.lateness_bound_s * 1e9)
@@ -212,22 +218,27 @@ class RealTimeRunner:
         tick = 0
         deadline = clock() + period_ns
         try:
-            while tick < n_cap and not self.stop_flag.is_set():
+            while tick < n_ticks and not self.stop_flag.is_set():
                 now = clock()
                 if deadline - now > spin_ns:
                     sleep((deadline - now - spin_ns) / 1e9)
                 while clock() < deadline:
                     pass
                 t0 = clock()
-                lateness[tick] = t0 - deadline
-                if t0 - deadline > bound_ns:
-                    late_count += 1
+                slot = tick % ring
+                lateness[slot] = t0 - deadline
+                w = tick % LATENESS_WINDOW
+                late = 1 if t0 - deadline > bound_ns else 0
+                late_count += late - late_ring[w]
+                late_ring[w] = late
                 fb = link.read(tick)
                 t1 = clock()
                 req = self.requests.take()
                 if self.estop_flag.is_set():
                     self.estop_flag.clear()
                     req = (Request.ESTOP, None)
+                elif req is not None and req[0] is Request.RESET:
+                    link.reset()
                 axes = tuple(AxisFeedback(a.position_rad, a.sample_tick, a.enabled, a.fault)
                              for a in fb.axes)
                 link_fault = fb.link_fault_detail or (fb.link_fault.name if fb.link_fault else "")
@@ -236,7 +247,7 @@ class RealTimeRunner:
                 if late_count > self.opts.lateness_faults_after:
                     state.latch.raise_(Fault.TIMING, tick, None,
                                        f"lateness over {self.opts.lateness_bound_s * 1e6:.0f} us "
-                                       f"{late_count} times")
+                                       f"{late_count} times in {LATENESS_WINDOW} ticks")
                 out = step(state, inp)
                 t2 = clock()
                 link.write(out.torque_nm if link.command_mode == "torque" else out.command_rad,
@@ -244,11 +255,11 @@ class RealTimeRunner:
                 t3 = clock()
                 link.sync()
                 t4 = clock()
-                stages["read"][tick] = t1 - t0
-                stages["step"][tick] = t2 - t1
-                stages["write"][tick] = t3 - t2
-                stages["sync"][tick] = t4 - t3
-                cost[tick] = t4 - t0
+                stages["read"][slot] = t1 - t0
+                stages["step"][slot] = t2 - t1
+                stages["write"][slot] = t3 - t2
+                stages["sync"][slot] = t4 - t3
+                cost[slot] = t4 - t0
                 self.latest.put(out)
                 if self.on_tick is not None:
                     self.on_tick(tick, out)
@@ -267,8 +278,9 @@ class RealTimeRunner:
             if was_enabled:
                 gc.enable()
             gc.unfreeze()
-        for arr in (lateness, cost, *stages.values()):
-            del arr[tick:]
+        if tick < ring:
+            for arr in (lateness, cost, *stages.values()):
+                del arr[tick:]
         fault = state.latch.first.describe() if state.latch.first else ""
         return RunReport(self.cfg.period_s, tick, overruns, lateness, cost, stages, refused,
                          granted, fault)

@@ -143,6 +143,8 @@ def run_move_on_link(link: DriveLink, cfg: ccfg.ControllerConfig, targets_rad: t
                        for a in fb.axes),
             link_fault=fb.link_fault_detail or (fb.link_fault.name if fb.link_fault else ""),
             request=request, move_targets_rad=targets)
+        if request is Request.RESET:
+            link.reset()
         out = step(state, inp)
         request, targets = None, None
         if state.mode is Mode.IDLE and completion is None and move_ticks == 0:
