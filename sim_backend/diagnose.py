@@ -70,13 +70,15 @@ TOOTH_MIN_STEPS = 3.0  # ... and at least three stop positions per cycle
 PAYLOAD_MIN_SHIFT = 0.004  # groups' mode-1 frequencies differ by >= 0.4 %
 PAYLOAD_MIN_SHARE = 0.9  # between-group share of the variance of the frequency shifts
 COULOMB_MIN_SHARE = 0.01  # the dry part of the decay envelope is >= 1 % of the initial amplitude
-CUBIC_MIN_SHIFT = 0.002  # frequency changes >= 0.2 % over the amplitude range
+CUBIC_MIN_SHIFT = 0.001  # frequency changes >= 0.1 % over the amplitude range (segment estimate)
+CUBIC_MIN_REFIT_SHIFT = 0.002  # and the refitted kappa gives >= 0.2 % at the largest amplitude
 T_SIGNIFICANT = 6.0  # pooled t statistics (runs are independent records)
-T_CUBIC = 4.0  # frequency-amplitude slope; T_SIGNIFICANT when dry friction is found, which also
+T_CUBIC = 3.5  # frequency-amplitude slope; T_SIGNIFICANT when dry friction is found, which also
 #                bends the frequency at small amplitude (a joint that sticks stiffens the arm)
 EXTRA_MIN_RATIO = 8.0  # spectral peak / local median of the averaged residual periodogram
 EXTRA_MIN_SHARE = 0.05  # the extra mode carries >= 5 % of the residual energy ...
-EXTRA_MIN_ENERGY = 1e-4  # ... and the residual is >= 0.01 % of the signal energy
+EXTRA_MIN_ENERGY = 2e-5  # ... and the residual is >= 0.002 % of the signal energy
+TONE_TOLERANCE = 0.03  # a peak within 3 % of a combination tone waits for the nonlinear tests
 EXTRA_MIN_DAMPING = 1e-3  # a resonance decays; a sustained (driven) oscillation is not a mode
 BAND_EXCLUDE = 0.25  # +-25 % around Eq. (5)'s modes: a decay envelope the model gets wrong puts
 #                      sidebands there (measured: f1 -+ 3.3 Hz under dry friction)
@@ -326,7 +328,9 @@ def test_payload(base: Identification, views: RunViews, rng: np.random.Generator
     """Two groups of runs in their own mode-1 frequency (relative to the model at their phi)."""
     shifts = []
     for i, run in enumerate(views.runs):
-        ms = modes_of_poles(esprit_poles([views.free[i, :, 0], views.free[i, :, 1]], 4, views.dt))
+        # the raw record, not the free part: the baseline's input-driven part is fitted with the
+        # wrong (mixed) inertia when there are groups, and would pull the estimate
+        ms = modes_of_poles(esprit_poles([views.y[i, :, 0], views.y[i, :, 1]], 4, views.dt))
         model = _model_modes(base.geometry, base.belts, run.phi_rad)
         shifts.append(ms[0].frequency_hz / model[0] - 1 if ms else np.nan)
     d = np.asarray(shifts)
@@ -842,12 +846,35 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
         f_pay.evidence += f"; refitted with a point mass at lt on the heavier group: {dm * 1000:.1f} g"
         views = _views_with(base, fm_pay, views)
 
+    # extra mode first, on the baseline (or group) residuals, unless its peak sits on a
+    # third-order combination tone of Eq. (5)'s modes, where dry friction and cubic stiffness put
+    # their harmonics: then it is tested again on what the nonlinear model leaves.
+    phi = float(np.mean([r.phi_rad for r in views.runs]))
+    if heavier:  # the modes of both groups, under the model with the groups' inertia
+        dm = fm_pay.extra["mass_difference_kg"]
+        g0 = base.geometry
+        heavy = replace(g0, mt=g0.mt + dm, It=g0.It + dm * g0.lt**2)
+        modes = _model_modes(g0, fm_pay.belts, phi)[:2] + _model_modes(heavy, fm_pay.belts, phi)[:2]
+    else:
+        modes = _model_modes(base.geometry, base.belts, phi)[:2]
+    f1, f2 = modes[0], modes[1]
+    tones = [3 * f1, 3 * f2, 2 * f1 + f2, 2 * f2 + f1, abs(2 * f1 - f2), abs(2 * f2 - f1)]
+    f_extra, tests["extra_mode"] = test_extra_mode(base, views, modes)
+    fm_lin = None
+    deferred = bool(f_extra) and any(abs(f_extra.params["frequency_hz"] / t - 1) < TONE_TOLERANCE
+                                     for t in tones)
+    if f_extra and not deferred:
+        f_extra, fm_lin = _confirm_extra(base, f_extra, heavier, tests)
+        if f_extra:  # the other tests look at the data without the extra mode
+            views = _views_with(base, fm_lin, views)
+    elif deferred:
+        f_extra = None
+
     f_tooth, tests["tooth_engagement"] = test_tooth(views, rng, heavier)
     seg = segment_modes(views.free[views.is_train] if views.is_train.sum() >= 6 else views.free, views.dt)
     f_coul, tests["coulomb_friction"] = test_coulomb(seg)
     f_cub, tests["cubic_stiffness"] = test_cubic(seg, T_SIGNIFICANT if f_coul else T_CUBIC)
     fm_nl = None
-    resid_view = views
     if f_coul or f_cub:
         fm_nl = fit_nonlinear_extension(
             base, ModelSpec(heavier_runs=heavier, coulomb=f_coul is not None, cubic=f_cub is not None),
@@ -857,38 +884,30 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
             f_coul.params = {"friction_nm": {k: float(f"{v:.4g}") for k, v in fr.items()}}
             f_coul.evidence += (f"; refitted with dry friction: {fr['theta2']:.2e} N m on theta2, "
                                 f"{fr['thetat']:.2e} N m on thetat")
-        slope = tests["cubic_stiffness"]["slope_per_rad2"]
-        if f_cub and np.sign(fm_nl.extra["kappa_per_rad2"]) != np.sign(slope):
-            # the refit contradicts the frequency-amplitude slope: not a stiffness effect
-            tests["cubic_stiffness"]["rejected"] = "refitted kappa has the opposite sign of the slope"
-            f_cub = None
         if f_cub:
-            f_cub.params = {"kappa_per_rad2": float(f"{fm_nl.extra['kappa_per_rad2']:.4g}")}
-            f_cub.evidence += (f"; refitted belt torque k q (1 + kappa q^2): kappa = "
-                               f"{fm_nl.extra['kappa_per_rad2']:.3g} rad^-2")
-        # the extra-mode test looks at what the nonlinear model leaves
-        resid_view = RunViews(views.runs, views.is_train, fm_nl.y_fit, views.lin, fm_nl.y_fit,
-                              fm_nl.resid_fit, views.dt)
-    phi = float(np.mean([r.phi_rad for r in views.runs]))
-    if heavier:  # the modes of both groups, under the model with the groups' inertia
-        dm = fm_pay.extra["mass_difference_kg"]
-        g0 = base.geometry
-        heavy = replace(g0, mt=g0.mt + dm, It=g0.It + dm * g0.lt**2)
-        modes = _model_modes(g0, fm_pay.belts, phi)[:2] + _model_modes(heavy, fm_pay.belts, phi)[:2]
-    else:
-        modes = _model_modes(base.geometry, base.belts, phi)[:2]
-    f_extra, tests["extra_mode"] = test_extra_mode(base, resid_view, modes)
-    fm_lin = None
-    if f_extra:
-        # a resonance must survive its own refit: a decaying mode, not a sustained oscillation
-        fm_lin = fit_linear_extension(base, ModelSpec(extra_mode=(f_extra.params["frequency_hz"],
-                                                                  f_extra.params["damping_ratio"]),
-                                                      heavier_runs=heavier))
-        zeta = fm_lin.extra["extra_mode_damping"]
-        tests["extra_mode"]["refit_damping_ratio"] = zeta
-        if not EXTRA_MIN_DAMPING <= zeta <= 0.5:
-            tests["extra_mode"]["rejected"] = f"refitted damping ratio {zeta:.2g} is not a decaying mode"
-            f_extra, fm_lin = None, None
+            kappa = fm_nl.extra["kappa_per_rad2"]
+            slope = tests["cubic_stiffness"]["slope_per_rad2"]
+            a_max = float(np.nanmax(seg[2][:, 0, 0]))
+            refit_shift = 0.375 * abs(kappa) * a_max**2
+            tests["cubic_stiffness"]["refit_shift"] = refit_shift
+            if np.sign(kappa) != np.sign(slope) or refit_shift < CUBIC_MIN_REFIT_SHIFT:
+                # the refit does not confirm a stiffness change of the size the slope shows
+                tests["cubic_stiffness"]["rejected"] = (
+                    f"refitted kappa {kappa:.3g} rad^-2 (frequency change {100 * refit_shift:.2f} %) "
+                    "does not confirm the slope")
+                f_cub = None
+        if f_cub:
+            f_cub.params = {"kappa_per_rad2": float(f"{kappa:.4g}")}
+            f_cub.evidence += f"; refitted belt torque k q (1 + kappa q^2): kappa = {kappa:.3g} rad^-2"
+        if deferred:  # the extra-mode test again, on what the nonlinear model leaves
+            resid_view = RunViews(views.runs, views.is_train, fm_nl.y_fit, views.lin, fm_nl.y_fit,
+                                  fm_nl.resid_fit, views.dt)
+            f_extra, tests["extra_mode"] = test_extra_mode(base, resid_view, modes)
+            if f_extra:
+                f_extra, fm_lin = _confirm_extra(base, f_extra, heavier, tests)
+    elif deferred:  # no nonlinearity found: the peak stands as an extra mode
+        f_extra, tests["extra_mode"] = test_extra_mode(base, views, modes)
+        f_extra, fm_lin = _confirm_extra(base, f_extra, heavier, tests)
     for f in (f_tooth, f_coul, f_cub, f_extra):
         if f:
             findings.append(f)
@@ -907,6 +926,19 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
               "and offsets from a map of stop position fitted on the training runs); "
               + FIT_FORMULA.replace("fit %", "fit_percent"))
     return Diagnosis(base, findings, tests, ext_params, fit_b, fit_e, err_b, err_e, metric)
+
+
+def _confirm_extra(base: Identification, f_extra: Finding, heavier, tests: dict):
+    """A resonance must survive its own refit: a decaying mode, not a sustained oscillation."""
+    fm_lin = fit_linear_extension(base, ModelSpec(extra_mode=(f_extra.params["frequency_hz"],
+                                                              f_extra.params["damping_ratio"]),
+                                                  heavier_runs=heavier))
+    zeta = fm_lin.extra["extra_mode_damping"]
+    tests["extra_mode"]["refit_damping_ratio"] = zeta
+    if not EXTRA_MIN_DAMPING <= zeta <= 0.5:
+        tests["extra_mode"]["rejected"] = f"refitted damping ratio {zeta:.2g} is not a decaying mode"
+        return None, None
+    return f_extra, fm_lin
 
 
 def _views_with(base: Identification, fm: FittedModel, views: RunViews) -> RunViews:
