@@ -112,14 +112,27 @@ class Plant:
             a[9, 8] = 1.0
         return a, b
 
-    def _discrete(self, phi: float) -> tuple[np.ndarray, np.ndarray]:
-        key = (self.robot, self.dt, self.substeps, round(phi / PHI_GRID_RAD))
+    def _grid(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        key = (self.robot, self.dt, self.substeps, i)
         hit = _DISCRETE_CACHE.get(key)
         if hit is None:
-            a, b = self.continuous(key[3] * PHI_GRID_RAD)
+            a, b = self.continuous(i * PHI_GRID_RAD)
             hit = discretize(a, b, self.dt / self.substeps)
             _DISCRETE_CACHE[key] = hit
         return hit
+
+    def _discrete(self, phi: float) -> tuple[np.ndarray, np.ndarray]:
+        """The discretization at ``phi``: linear interpolation between the two neighbouring grid
+        points (the matrices are smooth in phi; the error is of order (0.05 deg)^2, and no
+        staircase in phi shows up as a spurious periodicity over stop positions)."""
+        u = phi / PHI_GRID_RAD
+        i = math.floor(u)
+        w = u - i
+        a0, b0 = self._grid(i)
+        if w < 1e-9:
+            return a0, b0
+        a1, b1 = self._grid(i + 1)
+        return a0 + w * (a1 - a0), b0 + w * (b1 - b0)
 
     def warm_up(self, r_motor_from: float, r_motor_to: float) -> int:
         """Compute every cached discretization an R move between two angles will use.
@@ -129,8 +142,8 @@ class Plant:
         """
         lo, hi = sorted((self.robot.phi(r_motor_from), self.robot.phi(r_motor_to)))
         first, last = round(lo / PHI_GRID_RAD) - 1, round(hi / PHI_GRID_RAD) + 1
-        for i in range(first, last + 1):
-            self._discrete(i * PHI_GRID_RAD)
+        for i in range(first, last + 2):
+            self._grid(i)
         return last - first + 1
 
     # --- stepping --------------------------------------------------------------------------

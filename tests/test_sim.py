@@ -50,7 +50,10 @@ def test_exact_discretization_matches_ode_solver():
     plant = Plant(robot)
     r0 = robot.r_motor_rad(0.3)
     plant.set_motor_positions(0.0, r0)
-    a, b = plant.continuous(round(plant.phi / PHI_GRID_RAD) * PHI_GRID_RAD)
+    # Put R on a grid point of phi, so that the plant's matrices are exactly expm of this A.
+    r0 = robot.motor_r.gear_ratio * (math.pi / 2 - round(robot.phi(r0) / PHI_GRID_RAD) * PHI_GRID_RAD)
+    plant.set_motor_positions(0.0, r0)
+    a, b = plant.continuous(robot.phi(r0))
     u = np.array([0.01, 0.0, 0.0, 0.0])
     x0 = plant.x.copy()
     for _ in range(200):

@@ -88,6 +88,52 @@ def bench_table2() -> dict:
     return {"wall_s": round(time.perf_counter() - t0, 2)}
 
 
+def _timed_cli(argv: list[str]) -> float:
+    """Wall time of one ``scara`` command run in-process, its output discarded."""
+    import contextlib
+    import io
+
+    from tools.cli import main
+
+    t0 = time.perf_counter()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        rc = main(argv)
+    if rc != 0:
+        raise RuntimeError(f"scara {' '.join(argv)} exited {rc}")
+    return round(time.perf_counter() - t0, 2)
+
+
+def bench_measured() -> dict:
+    """`scara record`, `identify` and `diagnose` on a 48-run set with tooth engagement."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "set")
+        rec = _timed_cli(["record", path, "--positions", "48", "--tooth-strength", "0.02"])
+        ident = _timed_cli(["identify", path, "--json"])
+        diag = _timed_cli(["diagnose", path, "--json"])
+    return {"record_48_s": rec, "identify_48_s": ident, "diagnose_48_s": diag}
+
+
+def bench_links() -> dict:
+    """Lock-step transaction rate of each emulated link on the standard move, beside its budget."""
+    from tools.cmd_run import run_backend
+
+    out = {}
+    for spec in ("can-emu", "modbus-tcp-emu", "modbus-rtu-emu"):
+        t0 = time.perf_counter()
+        doc = run_backend(spec, "robot1", "original", 0)
+        wall = time.perf_counter() - t0
+        link = doc["link"]
+        cycles = link.get("cycles") or link.get("frames_sent", 0)
+        budget = link.get("bus_budget_hz") or link.get("max_rate_hz")
+        out[spec] = {"cycles": cycles, "wall_s": round(wall, 2),
+                     "cycles_per_s": round(cycles / wall, 1), "budget_hz": budget,
+                     "cycle_ms": round(doc["period_s"] * 1e3, 3),
+                     "worst_round_trip_ms": link.get("worst_round_trip_ms")}
+    return out
+
+
 def bench_loop(seconds: float = 10.0, period_s: float = 1e-3, opts: RtOptions | None = None
                ) -> dict:
     """The real-time loop against the simulated backend, moving back and forth."""
@@ -242,6 +288,8 @@ def machine() -> dict:
 BENCHES: dict[str, tuple[str, Callable[[], dict]]] = {
     "tick": ("scara bench tick --json", bench_tick),
     "table2": ("scara bench table2 --json", bench_table2),
+    "measured": ("scara bench measured --json", bench_measured),
+    "links": ("scara bench links --json", bench_links),
 }
 
 
@@ -267,6 +315,28 @@ def write_doc(path: str, results: dict) -> None:
         lines += ["## `scara table2` (`scara bench table2 --json`)", "",
                   f"128 simulated moves (2 robots x 4 configurations x 16 positions), 2 worker "
                   f"processes: **{t2['wall_s']} s** wall time (target: under 30 s).", ""]
+    md = results.get("measured")
+    if md:
+        lines += ["## Measured data (`scara bench measured --json`)", "",
+                  "A 48-run set with tooth engagement (0.02 N m), recorded and analysed in-process.",
+                  "", "| command | wall time (s) | target |", "|---|---:|---|",
+                  f"| `scara record SET --positions 48 --tooth-strength 0.02` | {md['record_48_s']} | |",
+                  f"| `scara identify SET` | {md['identify_48_s']} | < 10 s |",
+                  f"| `scara diagnose SET` | {md['diagnose_48_s']} | < 60 s |", ""]
+    lk = results.get("links")
+    if lk:
+        lines += ["## Emulated links (`scara bench links --json`)", "",
+                  "The standard move in lock-step through each protocol stack (including process "
+                  "start-up of the emulator); the budget is the link's own arithmetic "
+                  "(docs/can.md, docs/modbus.md). A pty and the virtual CAN bus have no bit "
+                  "rate, so the measured rate is Python's, not the wire's.", "",
+                  "| link | cycle (ms) | cycles | measured cycles/s | budget (cycles/s) "
+                  "| worst round trip (ms) |",
+                  "|---|---:|---:|---:|---:|---:|"]
+        for k, v in lk.items():
+            lines.append(f"| {k} | {v['cycle_ms']} | {v['cycles']} | {v['cycles_per_s']} | "
+                         f"{v['budget_hz']} | {v['worst_round_trip_ms']} |")
+        lines.append("")
     loop = results.get("loop")
     if loop:
         lines += [f"## Real-time loop (`{results.get('loop_command', 'scara bench loop')}`)", "",
