@@ -145,7 +145,9 @@ def bench_loop(seconds: float = 10.0, period_s: float = 1e-3, opts: RtOptions | 
     plant.set_motor_positions(*start)
     plant.warm_up(start[1], target[1])
     link = SimLink(plant)
-    runner = RealTimeRunner(link, cfg, opts or RtOptions())
+    # The benchmark measures lateness; it does not fault on it (a TIMING fault would stop the
+    # moves): the bound is reported, not enforced.
+    runner = RealTimeRunner(link, cfg, opts or RtOptions(lateness_faults_after=10**9))
     goals = [target, start]
     state = {"next": 0, "pending": False}
 
@@ -206,7 +208,7 @@ def bench_soak(seconds: float = 600.0, progress: Callable[[str], None] | None = 
             if st["rest_ticks"] == 200:  # 200 ms at rest: record the drift, then go on
                 goal = goals[(st["next"] - 1) % 2] if st["next"] else start
                 enc = s.plant.encoder_counts()
-                st["drift"].append([enc[i] - goal[i] * cpr for i in range(2)])
+                st["drift"].append([round(enc[i] - goal[i] * cpr, 2) for i in range(2)])
                 runner.request(Request.MOVE, tuple(goals[st["next"] % 2]))
                 st["next"] += 1
                 st["pending"] = True
@@ -293,6 +295,30 @@ BENCHES: dict[str, tuple[str, Callable[[], dict]]] = {
 }
 
 
+def write_soak_doc(path: str, doc: dict, seconds: float) -> None:
+    m = machine()
+    lat = doc["lateness_us"]
+    link = doc["link"]
+    lines = ["# Soak: back-and-forth moves through the emulated CAN drives at 1 kHz", "",
+             f"`scara bench soak --seconds {seconds:g}` on {m['date']}: {m['cpu']}, {m['cores']} "
+             f"cores, Python {m['python']}. Not part of CI.", "",
+             "| figure | value |", "|---|---:|",
+             f"| duration / ticks / moves | {seconds:g} s / {doc['ticks']} / {doc['moves']} |",
+             f"| CAN cycles / frames sent / received | {link.get('cycles')} / "
+             f"{link.get('frames_sent')} / {link.get('frames_received')} |",
+             f"| lost TPDOs, CRC errors, retries, errors | {link.get('tpdo_lost_in_window')}, "
+             f"{link.get('crc_in_window')}, {link.get('retries')}, {link.get('errors')} |",
+             f"| worst SYNC-to-TPDO round trip (ms) | {link.get('worst_round_trip_ms')} |",
+             f"| position at rest vs target, first / last / worst move (counts) | "
+             f"{doc['drift_counts_first']} / {doc['drift_counts_last']} / {doc['drift_counts_max']} |",
+             f"| resident memory start / end (KiB) | {doc['rss_kib_start']} / {doc['rss_kib_end']} |",
+             f"| lateness p50 / p99 / max (us) | {lat['p50']} / {lat['p99']} / {lat['max']} |",
+             f"| overruns | {doc['overruns']} |",
+             f"| fault | {doc['fault'] or 'none'} |", ""]
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(lines))
+
+
 def write_doc(path: str, results: dict) -> None:
     m = results["machine"]
     lines = ["# Benchmarks", "",
@@ -337,31 +363,55 @@ def write_doc(path: str, results: dict) -> None:
             lines.append(f"| {k} | {v['cycle_ms']} | {v['cycles']} | {v['cycles_per_s']} | "
                          f"{v['budget_hz']} | {v['worst_round_trip_ms']} |")
         lines.append("")
-    loop = results.get("loop")
+    loop, spin = results.get("loop"), results.get("loop_spin")
     if loop:
-        lines += [f"## Real-time loop (`{results.get('loop_command', 'scara bench loop')}`)", "",
-                  f"1 kHz against the simulated backend, back-and-forth standard moves "
-                  f"({loop.get('moves', 0)} moves), {loop['ticks']} ticks.", "",
-                  "| figure | value |", "|---|---:|"]
-        lat = loop["lateness_us"]
-        lines += [f"| lateness p50 / p99 / max (us) | {lat['p50']} / {lat['p99']} / {lat['max']} |",
-                  f"| overruns | {loop['overruns']} |",
-                  f"| tick compute p50 / p99 (us) | {loop['tick_cost_us']['p50']} / "
-                  f"{loop['tick_cost_us']['p99']} |"]
-        for k, v in loop["stages_us"].items():
-            lines.append(f"| stage {k} p50 / p99 (us) | {v['p50']} / {v['p99']} |")
         ct = results.get("cyclictest")
+        lines += ["## Real-time loop", "",
+                  "1 kHz against the simulated backend, back-and-forth standard moves. Two runs: "
+                  f"the default spin window (sleep, then spin the last 200 us: "
+                  f"`{results.get('loop_command')}`) and spinning the whole period "
+                  f"(`{results.get('loop_spin_command')}`), then Debian rt-tests' cyclictest at "
+                  "the same period on the same machine.", "",
+                  "| figure | default (sleep + 200 us spin) | spin the whole period |",
+                  "|---|---:|---:|"]
+        runs = [loop, spin or {}]
+
+        def cell(get) -> str:
+            vals = []
+            for r in runs:
+                try:
+                    vals.append(str(get(r)))
+                except (KeyError, TypeError):
+                    vals.append("")
+            return " | ".join(vals)
+
+        rows = [("ticks / moves", lambda r: f"{r['ticks']} / {r['moves']}"),
+                ("lateness p50 / p99 / max (us)", lambda r: f"{r['lateness_us']['p50']} / "
+                 f"{r['lateness_us']['p99']} / {r['lateness_us']['max']}"),
+                ("overruns", lambda r: r["overruns"]),
+                ("tick compute p50 / p99 (us), read + step + write + sync",
+                 lambda r: f"{r['tick_cost_us']['p50']} / {r['tick_cost_us']['p99']}")]
+        for k in ("read", "step", "write", "sync"):
+            rows.append((f"stage {k} p50 / p99 (us)", lambda r, k=k: f"{r['stages_us'][k]['p50']}"
+                         f" / {r['stages_us'][k]['p99']}"))
         if ct and "p99_us" in ct:
-            ratio = lat["p99"] / max(ct["p99_us"], 1)
-            lines += [f"| cyclictest p50 / p99 / max (us), same run (`cyclictest {ct['command']}`) | "
-                      f"{ct.get('p50_us')} / {ct['p99_us']} / {ct.get('max_us')} |",
-                      f"| loop p99 / cyclictest p99 | {ratio:.2f} (target <= 2) |"]
+            rows.append(("loop p99 lateness / cyclictest p99 (target <= 2)",
+                         lambda r: f"{r['lateness_us']['p99'] / max(ct['p99_us'], 1):.2f}"))
+        for label, get in rows:
+            lines.append(f"| {label} | {cell(get)} |")
+        lines.append("")
+        if ct and "p99_us" in ct:
+            lines += [f"cyclictest (`cyclictest {ct['command']}`): p50 {ct.get('p50_us')} us, "
+                      f"p99 {ct['p99_us']} us, max {ct.get('max_us')} us over {ct['samples']} "
+                      "samples.", ""]
         elif ct is None:
-            lines.append("| cyclictest | not installed (Debian rt-tests) |")
-        lines += ["", "Lateness histogram (us): " + ", ".join(
+            lines += ["cyclictest: not installed (Debian rt-tests).", ""]
+        lines += ["Lateness histogram, default run (us): " + ", ".join(
             f"{k}: {v}" for k, v in loop["histogram_us"].items() if v), ""]
         if loop.get("refused"):
             lines += ["Real-time requests refused: " + "; ".join(loop["refused"]), ""]
+    lines += ["## Soak", "", "Ten minutes of back-and-forth moves through the CAN emulator: "
+              "[soak.md](soak.md), written by `scara bench soak`.", ""]
     for name, extra in results.get("extra", {}).items():
         lines += [f"## {name}", "", extra, ""]
     with open(path, "w", encoding="utf-8") as fh:
@@ -378,6 +428,12 @@ def run_all(loop_seconds: float = 10.0, progress: Callable[[str], None] | None =
         progress(f"loop + cyclictest ({loop_seconds:g} s each)")
     results["loop"] = bench_loop(seconds=loop_seconds)
     results["loop_command"] = f"scara bench loop --seconds {loop_seconds:g} --json"
+    if progress:
+        progress(f"loop, spinning the whole period ({loop_seconds:g} s)")
+    results["loop_spin"] = bench_loop(seconds=loop_seconds, opts=RtOptions(
+        spin_s=1e-3, lateness_faults_after=10**9))
+    results["loop_spin_command"] = (f"scara bench loop --seconds {loop_seconds:g} "
+                                    "--spin-us 1000 --json")
     results["cyclictest"] = cyclictest(seconds=loop_seconds)
     return results
 

@@ -35,11 +35,14 @@ def run(args) -> int:
     if args.name == "soak":
         seconds = args.seconds if args.seconds != 10.0 else 600.0
         doc = bench.bench_soak(seconds, progress=lambda m: print(m, file=sys.stderr))
-        print(bench.dumps(doc))
+        path = Path(args.doc).with_name("soak.md")
+        bench.write_soak_doc(str(path), doc, seconds)
+        print(bench.dumps(doc) if args.json else f"wrote {path}")
         return 0
     if args.name == "loop":
         opts = RtOptions(spin_s=args.spin_us * 1e-6, fifo_priority=args.fifo, cpu=args.cpu,
-                         mlockall=args.mlockall, timer_slack_ns=1 if args.fifo else None)
+                         mlockall=args.mlockall, timer_slack_ns=1 if args.fifo else None,
+                         lateness_faults_after=10**9)
         doc = bench.bench_loop(seconds=args.seconds, period_s=args.period_us * 1e-6, opts=opts)
         for r in doc["refused"]:
             print(f"scara bench: real-time request refused: {r}", file=sys.stderr)
