@@ -42,3 +42,22 @@ def test_scara_run_json_and_bad_backend(capsys):
     assert main(["run", "--backend", "modbus-tcp:127.0.0.1:1"]) == 2
     err = capsys.readouterr().err
     assert "127.0.0.1:1" in err and "Traceback" not in err
+
+
+def test_can_log_recorded_and_replayed_into_the_simulator(tmp_path, capsys):
+    log = tmp_path / "run.blf"
+    doc = run_backend("can-emu", "robot1", "original", 0, can_log=str(log))
+    assert log.exists() and doc["faults"] == ""
+    assert main(["replay", str(log), "--simulate", "robot1", "--json",
+                 "--csv", str(tmp_path / "run.csv")]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert abs(rep["cycles"] - doc["link"]["cycles"]) <= 2
+    assert max(rep["missing_tpdo"]) <= 2 and max(rep["missing_rpdo"]) <= 2
+    # The recorded positions end on the commanded stop, and the replay follows them.
+    assert rep["position_counts_first_last"][1][1] == pytest.approx(doc["stop_counts"], abs=2)
+    assert max(abs(e) for e in rep["simulated"]["position_error_counts"]) <= 3
+    # The vibration the log implies is the run's, to the replay's tracking error.
+    assert rep["simulated"]["amplitude_mm"] == pytest.approx(doc["amplitude_mm"], rel=0.5)
+    assert (tmp_path / "run.csv").read_text().startswith("t_s,")
+    assert main(["replay", str(tmp_path / "missing.blf")]) == 2
+    assert main(["run", "--backend", "sim", "--can-log", str(tmp_path / "x.blf")]) == 2

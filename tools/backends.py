@@ -53,8 +53,13 @@ def describe() -> str:
 
 
 def open_backend(spec: str, robot: RobotParams, cfg: ControllerConfig,
-                 start: tuple[float, float], seed: int = 0) -> Session:
-    """Open ``spec``; the emulated robot rests at motor angles ``start`` (rad)."""
+                 start: tuple[float, float], seed: int = 0, can_log: str | None = None
+                 ) -> Session:
+    """Open ``spec``; the emulated robot rests at motor angles ``start`` (rad).
+
+    ``can_log``: record a CAN backend's bus traffic there (python-can's .asc or .blf)."""
+    if can_log and not (spec == "can-emu" or spec.startswith("can:")):
+        raise UserError(f"--can-log records a CAN bus; backend {spec!r} is not one")
     if spec == "sim":
         plant = Plant(robot, dt=cfg.period_s, seed=seed)
         plant.set_motor_positions(*start)
@@ -67,7 +72,7 @@ def open_backend(spec: str, robot: RobotParams, cfg: ControllerConfig,
     if spec == "can-emu":
         from tools.backend_can import start_can_emulated
 
-        s = start_can_emulated(robot, cfg, start, seed)
+        s = start_can_emulated(robot, cfg, start, seed, log_path=can_log)
         return Session(spec, s.link, cfg, s.probe, s.close, s.plant)
     if spec in ("modbus-tcp-emu", "modbus-rtu-emu"):
         from tools.backend_modbus import link_config, open_modbus_emulated
@@ -83,7 +88,8 @@ def open_backend(spec: str, robot: RobotParams, cfg: ControllerConfig,
         channel, _, interface = rest.partition("@")
         if not channel:
             raise UserError(f"backend {spec!r}: give a channel, as in can:can0 or can:vcan0@socketcan")
-        link = open_can_real(channel, interface or "socketcan", cfg)
+        link = open_can_real(channel, interface or "socketcan", cfg,
+                             **({"log_path": can_log} if can_log else {}))
         _open(spec, link)
         return Session(spec, link, cfg, None, link.close)
     if spec.startswith(("modbus-rtu:", "modbus-tcp:")):

@@ -19,6 +19,7 @@ SUBCOMMANDS = [
     "tools.cmd_bench",
     "tools.cmd_run",
     "tools.cmd_emulate",
+    "tools.cmd_replay",
     "tools.cmd_compare",
     "tools.cmd_calibrate",
     "tools.cmd_diagnose_io",

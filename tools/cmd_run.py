@@ -21,12 +21,14 @@ def register(sub) -> None:
     p.add_argument("--position", type=int, default=0, help="index of the stop position (0-15)")
     p.add_argument("--config", metavar="TOML", help="controller configuration file (instead of "
                    "--preset), e.g. the one `scara calibrate` writes")
+    p.add_argument("--can-log", metavar="PATH", help="record the CAN bus (.asc or .blf); "
+                   "`scara replay PATH` reads it back")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 
 
 def run_backend(spec: str, robot_name: str, preset: str, position: int,
-                config_path: str | None = None) -> dict:
+                config_path: str | None = None, can_log: str | None = None) -> dict:
     robot = get_robot(robot_name)
     stops = stop_positions_counts(robot)
     if not 0 <= position < len(stops):
@@ -50,7 +52,7 @@ def run_backend(spec: str, robot_name: str, preset: str, position: int,
         rec = simulate_move_modbus(spec.split("-")[1], robot, preset, stops[position])
         has_probe, period = True, rec.stats.get("cycle_ms", 0.0) / 1e3
     else:
-        session = open_backend(spec, robot, cfg, start)
+        session = open_backend(spec, robot, cfg, start, can_log=can_log)
         try:
             rec = run_move_on_link(session.link, session.cfg, target, 1.5, probe=session.probe)
         finally:
@@ -70,7 +72,8 @@ def run_backend(spec: str, robot_name: str, preset: str, position: int,
 
 
 def run(args) -> int:
-    doc = run_backend(args.backend, args.robot, args.preset, args.position, args.config)
+    doc = run_backend(args.backend, args.robot, args.preset, args.position, args.config,
+                      args.can_log)
     if args.json:
         print(json.dumps(doc, indent=2))
     else:
