@@ -201,6 +201,8 @@ def bench_soak(seconds: float = 600.0, progress: Callable[[str], None] | None = 
 
     def on_tick(tick: int, out) -> None:
         if tick == 1:
+            # Memory once the runner has allocated its statistics rings: the baseline.
+            st["rss"].append(_rss_kib())
             runner.request(Request.ENABLE)
             return
         if runner.mode is Mode.IDLE and not st["pending"] and tick > 10:
@@ -233,7 +235,8 @@ def bench_soak(seconds: float = 600.0, progress: Callable[[str], None] | None = 
                drift_counts_first=drift[0] if drift else None,
                drift_counts_last=drift[-1] if drift else None,
                drift_counts_max=max((max(abs(x) for x in d) for d in drift), default=None),
-               rss_kib_start=st["rss"][0], rss_kib_end=st["rss"][-1])
+               rss_kib_before_run=st["rss"][0], rss_kib_start=st["rss"][1] if len(st["rss"]) > 2
+               else st["rss"][0], rss_kib_end=st["rss"][-1], rss_kib_series=st["rss"][1:])
     return doc
 
 
@@ -311,7 +314,10 @@ def write_soak_doc(path: str, doc: dict, seconds: float) -> None:
              f"| worst SYNC-to-TPDO round trip (ms) | {link.get('worst_round_trip_ms')} |",
              f"| position at rest vs target, first / last / worst move (counts) | "
              f"{doc['drift_counts_first']} / {doc['drift_counts_last']} / {doc['drift_counts_max']} |",
-             f"| resident memory start / end (KiB) | {doc['rss_kib_start']} / {doc['rss_kib_end']} |",
+             f"| resident memory before the run / at its first tick / at the end (KiB) | "
+             f"{doc['rss_kib_before_run']} / {doc['rss_kib_start']} / {doc['rss_kib_end']} |",
+             f"| resident memory every 50 moves (KiB) | "
+             f"{', '.join(str(x) for x in doc['rss_kib_series'])} |",
              f"| lateness p50 / p99 / max (us) | {lat['p50']} / {lat['p99']} / {lat['max']} |",
              f"| overruns | {doc['overruns']} |",
              f"| fault | {doc['fault'] or 'none'} |", ""]
