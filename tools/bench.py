@@ -412,6 +412,25 @@ def write_doc(path: str, results: dict) -> None:
                       "samples.", ""]
         elif ct is None:
             lines += ["cyclictest: not installed (Debian rt-tests).", ""]
+        best = spin or loop
+        tgt = ["Against the targets (1 kHz, this machine, this run):"]
+        if ct and "p99_us" in ct:
+            r = best["lateness_us"]["p99"] / max(ct["p99_us"], 1)
+            tgt.append(f"- p99 lateness within 2x of cyclictest's p99: {r:.2f}x "
+                       f"({'met' if r <= 2 else 'not met'}).")
+        over = [loop["overruns"]] + ([spin["overruns"]] if spin else [])
+        idle = ct.get("max_us", 0) < 1000 if ct else None
+        tgt.append(f"- no overrun in {loop['ticks'] / 1000:g} s: {' / '.join(map(str, over))} "
+                   f"overruns ({'met' if max(over) == 0 else 'not met'}"
+                   + ("" if idle or idle is None else
+                      f"; cyclictest's own maximum latency here is {ct.get('max_us')} us: "
+                      "the machine is shared, not idle") + ").")
+        step99 = best["stages_us"]["step"]["p99"]
+        tgt.append(f"- tick compute p99 <= 50 us for two axes: the controller step (generator + "
+                   f"smoother + 2 PID) {step99} us ({'met' if step99 <= 50 else 'not met'}); "
+                   f"the whole tick with the simulated plant's read and sync "
+                   f"{best['tick_cost_us']['p99']} us.")
+        lines += tgt + [""]
         lines += ["Lateness histogram, default run (us): " + ", ".join(
             f"{k}: {v}" for k, v in loop["histogram_us"].items() if v), ""]
         if loop.get("refused"):

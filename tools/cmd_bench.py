@@ -55,6 +55,8 @@ def run(args) -> int:
     results = bench.run_all(loop_seconds=args.seconds,
                             progress=lambda s: print(f"bench: {s}", file=sys.stderr))
     bench.write_doc(args.doc, results)
+    with open(Path(args.doc).with_suffix(".json"), "w", encoding="utf-8") as fh:
+        fh.write(bench.dumps(results) + "\n")
     print(bench.dumps(results) if args.json else f"wrote {args.doc}")
     return 0
 
