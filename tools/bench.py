@@ -18,12 +18,12 @@ import time
 from collections.abc import Callable
 from dataclasses import replace
 
-from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
+from controller.loop import Mode, Request, new_state, step
 from hal.sim import SimLink
 from sim_backend.plant import Plant
 from sim_backend.robots import ROBOT1
 from tools.rtloop import RealTimeRunner, RtOptions
-from tools.simrun import controller_config, standard_targets, stop_positions_counts
+from tools.simrun import controller_config, loop_inputs, standard_targets, stop_positions_counts
 
 
 def _percentiles(ns: list[int]) -> dict[str, float]:
@@ -52,8 +52,7 @@ def bench_tick(repeats: int = 3) -> dict:
         clock = time.perf_counter_ns
         for tick in range(2500):
             fb = link.read(tick)
-            inp = LoopInputs(tick, tuple(AxisFeedback(a.position_rad, a.sample_tick, a.enabled,
-                                                      a.fault) for a in fb.axes), "", req, tg)
+            inp = loop_inputs(tick, fb, req, tg)
             t0 = clock()
             out = step(state, inp)
             t1 = clock()

@@ -19,7 +19,7 @@ from controller import config as ccfg
 from sim_backend.identify import identify
 from sim_backend.measurement import MeasurementSet
 from sim_backend.robots import RobotParams
-from tools.compare import CONDITIONS, _reach, evaluate, method_config, mode_schedule
+from tools.compare import CONDITIONS, evaluate, method_config, mode_schedule, shaper_reach
 from tools.parallel import map_jobs
 from tools.simrun import stop_positions_counts
 
@@ -37,7 +37,7 @@ def calibrate(mset: MeasurementSet, robot: RobotParams, positions: int = 4,
     ident = identify(mset)
     geom = mset.geometry
     model = replace(robot, geometry=geom, belts=ident.belts)
-    schedule = mode_schedule(geom, ident.belts, model, *_reach(model))
+    schedule = mode_schedule(geom, ident.belts, model, *shaper_reach(model))
     stops = stop_positions_counts(model, n=positions)
     jobs = [(model, schedule, m, c, s) for m in candidates for c in CONDITIONS for s in stops]
     rows = map_jobs(_job, jobs, workers)

@@ -9,7 +9,7 @@ import sys
 
 import numpy as np
 
-from tools.compare import CONDITIONS, METHODS, mode_schedule, run_compare
+from tools.compare import CONDITIONS, METHODS, nominal_schedule, run_compare
 from tools.errors import UserError
 
 
@@ -85,12 +85,11 @@ def write_figures(doc: dict, outdir: str) -> list[str]:
 
     from controller.shaping import design_shaper
     from sim_backend.robots import get_robot
-    from tools.compare import _reach
 
     os.makedirs(outdir, exist_ok=True)
     paths = []
     robot = get_robot(next(iter(doc["robots"])))
-    sched = mode_schedule(robot.geometry, robot.belts, robot, *_reach(robot))
+    sched = nominal_schedule(robot.name)
     mid = len(sched["schedule_r_rad"]) // 2
     f1, z1 = sched["schedule_f1_hz"][mid], sched["schedule_z1"][mid]
     f2, z2 = sched["schedule_f2_hz"][mid], sched["schedule_z2"][mid]

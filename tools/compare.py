@@ -9,6 +9,7 @@ the paper's 0.12 mm).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import replace
@@ -80,7 +81,7 @@ def method_config(robot: RobotParams, method: str, schedule: dict) -> tuple[ccfg
     return ccfg.from_dict(d), move
 
 
-def _reach(robot: RobotParams) -> tuple[float, float]:
+def shaper_reach(robot: RobotParams) -> tuple[float, float]:
     """The schedule spans wrist radii 0.25 .. 0.35 m around the test station."""
     return robot.r_motor_rad(0.25), robot.r_motor_rad(0.35)
 
@@ -101,11 +102,18 @@ def evaluate(robot: RobotParams, schedule: dict, method: str, condition: str, st
     return res.amplitude_mm, res.settling_s, rec.completion_s, res.settled
 
 
+@functools.lru_cache(maxsize=8)
+def nominal_schedule(robot_name: str) -> dict:
+    """The [shaper] schedule of a named robot's own Eq. (5) model (computed once per process)."""
+    robot = get_robot(robot_name)
+    return mode_schedule(robot.geometry, robot.belts, robot, *shaper_reach(robot))
+
+
 def _one(job: tuple[str, str, str, int]) -> tuple:
     robot_name, method, condition, stop = job
     nominal = get_robot(robot_name)
-    schedule = mode_schedule(nominal.geometry, nominal.belts, nominal, *_reach(nominal))
-    return (robot_name, method, condition, *evaluate(nominal, schedule, method, condition, stop))
+    return (robot_name, method, condition,
+            *evaluate(nominal, nominal_schedule(robot_name), method, condition, stop))
 
 
 def ruckig_duration(robot: RobotParams, move: StandardMove = STANDARD_MOVE) -> float | None:

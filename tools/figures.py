@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +37,7 @@ from sim_backend.robots import (
     PAPER_TOOTH_SPAN_COUNTS,
     RobotParams,
 )
+from tools.parallel import map_jobs
 from tools.simrun import (
     STANDARD_MOVE,
     controller_config,
@@ -95,13 +95,7 @@ def amplitude_sweep(robot: RobotParams, preset: str, stops: Sequence[int],
     Runs in ``workers`` processes (1: in this one); returns shape (len(stops),), in order.
     """
     jobs = [(robot, preset, int(s)) for s in stops]
-    if workers > 1 and len(jobs) > 1:
-        chunk = max(1, math.ceil(len(jobs) / (4 * workers)))
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            amps = list(pool.map(_amplitude_mm, jobs, chunksize=chunk))
-    else:
-        amps = [_amplitude_mm(j) for j in jobs]
-    return np.asarray(amps, dtype=float)
+    return np.asarray(map_jobs(_amplitude_mm, jobs, workers), dtype=float)
 
 
 def _uniform_step(stops: Sequence[float]) -> float:

@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -26,6 +25,7 @@ from hal.sim import SimLink
 from sim_backend.measurement import Geometry, MeasurementSet, Run, write_set
 from sim_backend.plant import Plant
 from sim_backend.robots import COUNTS_PER_INCH, PAPER_TOOTH_SPAN_COUNTS, Effects, RobotParams, get_robot
+from tools.parallel import map_jobs
 from tools.simrun import (
     STANDARD_MOVE,
     controller_config,
@@ -135,19 +135,8 @@ def record_set(opts: RecordOptions, outdir: str | Path,
     wafer = payload_runs(opts)
     robots = [with_payload(robot, opts.payload_kg) if w else robot for w in wafer]
     jobs = [(r, opts.preset, s, opts.record_s) for r, s in zip(robots, stops, strict=True)]
-    results: list[dict] = []
     workers = max(1, min(opts.workers, os.cpu_count() or 1))
-    if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for i, res in enumerate(pool.map(_simulate, jobs)):
-                results.append(res)
-                if progress:
-                    progress(i + 1, len(jobs))
-    else:
-        for i, job in enumerate(jobs):
-            results.append(_simulate(job))
-            if progress:
-                progress(i + 1, len(jobs))
+    results = map_jobs(_simulate, jobs, workers, progress)
 
     radius = robot.laser_radius_m
     noise_rad = opts.noise_mm / (radius * 1000.0)

@@ -34,8 +34,9 @@ from dataclasses import dataclass, field
 
 from controller.config import ControllerConfig
 from controller.faults import Fault
-from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
+from controller.loop import Mode, Request, new_state, step
 from hal.interface import DriveLink
+from tools.simrun import loop_inputs
 
 PR_SET_TIMERSLACK = 29
 MCL_CURRENT, MCL_FUTURE = 1, 2
@@ -239,11 +240,7 @@ class RealTimeRunner:
                     req = (Request.ESTOP, None)
                 elif req is not None and req[0] is Request.RESET:
                     link.reset()
-                axes = tuple(AxisFeedback(a.position_rad, a.sample_tick, a.enabled, a.fault)
-                             for a in fb.axes)
-                link_fault = fb.link_fault_detail or (fb.link_fault.name if fb.link_fault else "")
-                inp = LoopInputs(tick, axes, link_fault,
-                                 req[0] if req else None, req[1] if req else None)
+                inp = loop_inputs(tick, fb, req[0] if req else None, req[1] if req else None)
                 if late_count > self.opts.lateness_faults_after:
                     state.latch.raise_(Fault.TIMING, tick, None,
                                        f"lateness over {self.opts.lateness_bound_s * 1e6:.0f} us "

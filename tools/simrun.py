@@ -14,7 +14,7 @@ import numpy as np
 
 from controller import config as ccfg
 from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
-from hal.interface import DriveLink
+from hal.interface import DriveLink, Feedback
 from hal.sim import SimLink
 from sim_backend.metrics import Residual, residual
 from sim_backend.plant import Plant
@@ -118,6 +118,17 @@ class MoveRecord:
         return residual(self.laser_mm[self.completion_tick:], self.period_s, threshold_mm)
 
 
+def loop_inputs(tick: int, fb: Feedback, request: Request | None = None,
+                targets: tuple[float, ...] | None = None) -> LoopInputs:
+    """The controller's inputs for one tick from the link's feedback (HAL -> controller)."""
+    return LoopInputs(
+        tick=tick,
+        axes=tuple(AxisFeedback(a.position_rad, a.sample_tick, a.enabled, a.fault)
+                   for a in fb.axes),
+        link_fault=fb.link_fault_detail or (fb.link_fault.name if fb.link_fault else ""),
+        request=request, move_targets_rad=targets)
+
+
 def run_move_on_link(link: DriveLink, cfg: ccfg.ControllerConfig, targets_rad: tuple,
                      record_s: float, probe=None, max_ticks: int = 100000) -> MoveRecord:
     """Enable, command one move, run until ``record_s`` after commanded completion.
@@ -137,12 +148,7 @@ def run_move_on_link(link: DriveLink, cfg: ccfg.ControllerConfig, targets_rad: t
     faults = ""
     while tick < max_ticks:
         fb = link.read(tick)
-        inp = LoopInputs(
-            tick=tick,
-            axes=tuple(AxisFeedback(a.position_rad, a.sample_tick, a.enabled, a.fault)
-                       for a in fb.axes),
-            link_fault=fb.link_fault_detail or (fb.link_fault.name if fb.link_fault else ""),
-            request=request, move_targets_rad=targets)
+        inp = loop_inputs(tick, fb, request, targets)
         if request is Request.RESET:
             link.reset()
         out = step(state, inp)
