@@ -7,9 +7,9 @@ at once when asked and reports no faults unless a test injects one with ``inject
 
 from __future__ import annotations
 
-from hal.emulated import dynamic_brake_torque
+from hal.emulated_drive import dynamic_brake_torque
 from hal.interface import AxisReading, AxisScale, DriveLink, Feedback, LinkFault, LinkStats
-from sim_backend.plant import Plant
+from sim_backend.physics.plant import Plant
 
 
 class SimLink(DriveLink):

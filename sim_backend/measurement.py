@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_backend.arm import ArmGeometry
+from sim_backend.physics.arm import ArmGeometry
 
 FORMAT = "scara-measurement/1"
 META_FILE = "meta.json"

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from tools.cli import main
-from tools.cmd_run import run_backend
+from tools.runners.backend_move import run_backend
 
 
 @pytest.fixture(scope="module")

@@ -6,9 +6,9 @@ import pytest
 
 from controller import config as ccfg
 from sim_backend.measurement import read_set
-from sim_backend.robots import ROBOT1
-from tools.calibrate import calibrate, config_text, write_config_atomically
+from sim_backend.physics.robots import ROBOT1
 from tools.cli import main
+from tools.studies.calibrate import calibrate, config_text, write_config_atomically
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ import pytest
 
 from controller.faults import Fault
 from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
-from hal.canopen_link import (
+from hal.can.link import (
     CW_DISABLE_VOLTAGE,
     CW_ENABLE_OPERATION,
     CW_QUICK_STOP,
@@ -32,17 +32,12 @@ from hal.canopen_link import (
     frame_bits,
 )
 from hal.sim import SimLink
-from sim_backend.plant import Plant
-from sim_backend.robots import get_robot
-from tools.backend_can import decode_cycles, read_can_log, start_can_emulated
-from tools.simrun import (
-    STANDARD_MOVE,
-    controller_config,
-    run_move_on_link,
-    simulate_move,
-    standard_targets,
-    stop_positions_counts,
-)
+from sim_backend.physics.plant import Plant
+from sim_backend.physics.robots import get_robot
+from tools.backends.can import decode_cycles, read_can_log, start_can_emulated
+from tools.runners.lockstep import run_move_on_link
+from tools.runners.simulated import simulate_move
+from tools.runners.standard import STANDARD_MOVE, controller_config, standard_targets, stop_positions_counts
 
 ROBOT = get_robot("robot1")
 PRESET = "original"
@@ -55,7 +50,7 @@ WALK_CYCLES = 3  # shutdown -> switch on -> enable operation, one SYNC each
 
 
 class Harness:
-    """The lock-step runner of tools.simrun, opened up so a test can act between ticks."""
+    """The lock-step runner of tools.runners.lockstep, opened up so a test can act between ticks."""
 
     def __init__(self, **link_overrides) -> None:
         self.s = start_can_emulated(ROBOT, CFG, START, **link_overrides)
@@ -432,8 +427,8 @@ def test_scara_emulate_can_serves_a_link(capsys):
     import threading
     import uuid
 
-    from tools import cmd_emulate
-    from tools.backend_can import open_can_real
+    from tools.backends.can import open_can_real
+    from tools.cli import emulate as cmd_emulate
 
     parser = argparse.ArgumentParser()
     cmd_emulate.register(parser.add_subparsers())

@@ -3,8 +3,8 @@
 import pytest
 
 from controller import config as ccfg
-from sim_backend.robots import ROBOT1
-from tools.simrun import base_config, controller_config
+from sim_backend.physics.robots import ROBOT1
+from tools.runners.standard import base_config, controller_config
 
 
 def test_presets_carry_the_paper_gains():

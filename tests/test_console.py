@@ -20,27 +20,24 @@ from textual.widgets import Input
 from controller import config as ccfg
 from controller.faults import Fault
 from controller.loop import Mode
-from sim_backend.arm import IDENTIFIED
 from sim_backend.measurement import read_set
-from sim_backend.robots import ROBOT1
-from tools.backends import open_backend
+from sim_backend.physics.arm import IDENTIFIED
+from sim_backend.physics.robots import ROBOT1
+from tools.backends.registry import open_backend
 from tools.cli import build_parser
 from tools.cli import main as cli_main
-from tools.cmd_console import build_engine
-from tools.console import (
-    ConfirmReset,
-    ConsoleApp,
+from tools.console.app import ConfirmReset, ConsoleApp, Scope, braille
+from tools.console.engine import (
     ConsoleEngine,
     Figures,
     MoveSettings,
-    Scope,
-    braille,
+    build_engine,
     default_options,
     improvement,
     save_atomic,
     set_switch_interval,
 )
-from tools.simrun import controller_config, standard_targets, stop_positions_counts
+from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
 
 SIZE = (160, 48)
 

@@ -14,10 +14,10 @@ import math
 import numpy as np
 import pytest
 
-from sim_backend.diagnose import diagnose
+from sim_backend.analysis.diagnose import diagnose
 from sim_backend.measurement import read_set
 from tools import cli
-from tools.record import TRUTH_FILE, RecordOptions, record_set
+from tools.studies.record import TRUTH_FILE, RecordOptions, record_set
 
 POSITIONS = 24  # 1633 counts: >= 2.3 cycles of the longest tooth period drawn
 RECORD_S = 0.8

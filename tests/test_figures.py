@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from sim_backend.robots import PAPER_TOOTH_SPAN_COUNTS, ROBOT1
-from tools import figures
+from sim_backend.physics.robots import PAPER_TOOTH_SPAN_COUNTS, ROBOT1
 from tools.cli import main
+from tools.studies import figures
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -13,7 +13,7 @@ from scipy import io as sio
 from scipy import signal
 
 import tools.cli
-from sim_backend import iodata
+from sim_backend.analysis import iodata
 
 TS = 1e-3  # s, the synthetic rigid axis is sampled like EMPS
 
@@ -241,7 +241,7 @@ def test_emps_rigid_model_matches_published_idim_ls() -> None:
 @pytest.fixture
 def scara(monkeypatch, capsys):
     """Run ``scara diagnose-io ...`` through the real entry point; return (code, out, err)."""
-    monkeypatch.setattr(tools.cli, "SUBCOMMANDS", ["tools.cmd_diagnose_io"])
+    monkeypatch.setattr(tools.cli, "SUBCOMMANDS", ["tools.cli.diagnose_io"])
 
     def call(*argv: str) -> tuple[int, str, str]:
         code = tools.cli.main(["diagnose-io", *map(str, argv)])

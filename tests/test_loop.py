@@ -5,9 +5,9 @@ import math
 from controller.faults import Fault
 from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
 from hal.sim import SimLink
-from sim_backend.plant import Plant
-from sim_backend.robots import ROBOT1
-from tools.simrun import controller_config, standard_targets, stop_positions_counts
+from sim_backend.physics.plant import Plant
+from sim_backend.physics.robots import ROBOT1
+from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
 
 CFG = controller_config(ROBOT1, "original")
 

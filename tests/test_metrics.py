@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from sim_backend.metrics import residual
+from sim_backend.analysis.metrics import residual
 
 
 def test_decaying_sine_settling_time():

@@ -19,26 +19,14 @@ import numpy as np
 import pytest
 
 from controller.config import ControllerConfig
-from hal.emulated import dynamic_brake_torque
+from hal.emulated_drive import dynamic_brake_torque
 from hal.interface import AxisScale, DriveLink
-from hal.modbus_link import (
-    REG_POSITION,
-    REG_STATUS,
-    DriveFault,
-    ModbusLink,
-    ModbusLinkConfig,
-    StatusBit,
-)
-from sim_backend.robots import get_robot
-from tools import backend_modbus as bm
-from tools.simrun import (
-    STANDARD_MOVE,
-    controller_config,
-    run_move_on_link,
-    simulate_move,
-    standard_targets,
-    stop_positions_counts,
-)
+from hal.modbus.link import REG_POSITION, REG_STATUS, DriveFault, ModbusLink, ModbusLinkConfig, StatusBit
+from sim_backend.physics.robots import get_robot
+from tools.backends import modbus as bm
+from tools.runners.lockstep import run_move_on_link
+from tools.runners.simulated import simulate_move
+from tools.runners.standard import STANDARD_MOVE, controller_config, standard_targets, stop_positions_counts
 
 ROBOT = get_robot("robot1")
 PRESET = "original"  # unshaped: the residual is the arm mode's, large against tooth ripple

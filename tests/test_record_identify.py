@@ -14,11 +14,11 @@ import shutil
 import numpy as np
 import pytest
 
-from sim_backend.arm import IDENTIFIED, TABLE1, discretize, modes, state_space
-from sim_backend.identify import B_ACCEL, C_OUT, identify, responses
+from sim_backend.analysis.identify import B_ACCEL, C_OUT, identify, responses
 from sim_backend.measurement import read_set
+from sim_backend.physics.arm import IDENTIFIED, TABLE1, discretize, modes, state_space
 from tools import cli
-from tools.record import TRUTH_FILE, RecordOptions, record_set
+from tools.studies.record import TRUTH_FILE, RecordOptions, record_set
 
 POSITIONS = 12
 RECORD_S = 0.6
@@ -67,7 +67,7 @@ def test_record_writes_the_format_and_keeps_the_truth_apart(clean):
 
 def test_payload_runs_are_a_seeded_subset(tmp_path):
     opts = RecordOptions(positions=10, payload_kg=0.1, payload_fraction=0.4, seed=5)
-    from tools.record import payload_runs, robot_for, with_payload
+    from tools.studies.record import payload_runs, robot_for, with_payload
     chosen = payload_runs(opts)
     assert sum(chosen) == 4 and chosen == payload_runs(opts)
     g = with_payload(robot_for(opts), 0.1).geometry
@@ -178,7 +178,7 @@ def test_cli_record_rejects_bad_options(tmp_path, capsys):
 
 
 def test_noise_free_clean_set_gives_no_finding(clean, tmp_path):
-    from sim_backend.diagnose import diagnose
+    from sim_backend.analysis.diagnose import diagnose
     folder = tmp_path / "set"
     shutil.copytree(clean[0], folder)
     (folder / TRUTH_FILE).unlink()

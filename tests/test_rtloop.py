@@ -14,10 +14,10 @@ import pytest
 from controller.faults import Fault
 from controller.loop import Mode, Request
 from hal.sim import SimLink
-from sim_backend.plant import Plant
-from sim_backend.robots import ROBOT1
-from tools.rtloop import Mailbox, RealTimeRunner, RtOptions, histogram
-from tools.simrun import controller_config, standard_targets, stop_positions_counts
+from sim_backend.physics.plant import Plant
+from sim_backend.physics.robots import ROBOT1
+from tools.runners.realtime import Mailbox, RealTimeRunner, RtOptions, histogram
+from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
 
 
 def _runner(opts=None, period_s=1e-3):
@@ -119,7 +119,7 @@ def test_bad_options_and_helpers():
 def test_stalled_loop_drive_watchdog_removes_torque():
     """Stall the wall-clock loop on purpose mid-move: the CAN drives' own watchdog (heartbeat
     consumer) quick-stops them within its timeout, and the controller faults when it resumes."""
-    from tools.backend_can import start_can_emulated
+    from tools.backends.can import start_can_emulated
 
     cfg = controller_config(ROBOT1, "original")
     start, target = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])

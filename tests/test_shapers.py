@@ -17,8 +17,8 @@ from controller.shaping import (
     zvd_shaper,
 )
 from controller.trajectory import AxisLimits, plan_scurve
-from sim_backend.robots import ROBOT1
-from tools.compare import METHODS, method_config, mode_schedule, ruckig_duration, unshaped_duration
+from sim_backend.physics.robots import ROBOT1
+from tools.studies.compare import METHODS, method_config, mode_schedule, ruckig_duration, unshaped_duration
 
 F, Z = 17.5, 0.036
 
@@ -83,7 +83,7 @@ def test_shaper_is_scheduled_on_extension():
 def test_config_rejects_shaper_with_smoother_and_bad_schedule():
     lo, hi = ROBOT1.r_motor_rad(0.25), ROBOT1.r_motor_rad(0.35)
     sched = mode_schedule(ROBOT1.geometry, ROBOT1.belts, ROBOT1, lo, hi)
-    from tools.simrun import base_config
+    from tools.runners.standard import base_config
     d = ccfg.apply_preset(base_config(ROBOT1), "smoother")
     d["shaper"] = {"method": "zvd", **sched}
     with pytest.raises(ccfg.ConfigError, match="choose one command shaper"):

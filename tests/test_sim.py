@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from sim_backend.arm import IDENTIFIED, TABLE1, modes, transfer_functions
-from sim_backend.plant import PHI_GRID_RAD, Plant
-from sim_backend.robots import PAPER_TOOTH_SPAN_COUNTS, ROBOT1
+from sim_backend.physics.arm import IDENTIFIED, TABLE1, modes, transfer_functions
+from sim_backend.physics.plant import PHI_GRID_RAD, Plant
+from sim_backend.physics.robots import PAPER_TOOTH_SPAN_COUNTS, ROBOT1
 
 
 def prony_modes(y: np.ndarray, dt: float, order: int = 4):

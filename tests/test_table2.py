@@ -2,10 +2,10 @@
 
 import pytest
 
-from sim_backend.robots import ROBOT1, ROBOT2
-from sim_backend.servo import loop_modes
-from tools.simrun import controller_config
-from tools.table2 import improvement, run_table2
+from sim_backend.physics.robots import ROBOT1, ROBOT2
+from sim_backend.physics.servo import loop_modes
+from tools.runners.standard import controller_config
+from tools.studies.table2 import improvement, run_table2
 
 
 @pytest.fixture(scope="module")

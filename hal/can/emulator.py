@@ -1,0 +1,412 @@
+"""The emulated CAN drives: two CiA 402 servo drives (canopen ``LocalNode``s) around an EmulatedDrive.
+
+The emulator has its own ``canopen.Network`` (its own python-can bus and Notifier) on the channel
+the host uses; python-can's ``virtual`` interface delivers between bus instances on one channel
+name, and the same code runs on a socketcan ``vcan`` or a real bus.  Each node carries the object
+dictionary of ``hal.can.link.cia402_dictionary`` and implements:
+
+* the CiA 402 power state machine, driven by the controlword (RPDO, applied at SYNC as a
+  synchronous RPDO is, or SDO, applied at once); fault reset on the rising edge of bit 7;
+* cyclic synchronous torque: on each SYNC the torque last received (0x6071, per mille of the
+  rated torque 0x6076) is applied to the plant for one period (``EmulatedDrive.step(1)``) by
+  every axis in Operation Enabled (zero otherwise), then TPDO1 (statusword, position counts) is
+  transmitted.  Statusword bit 14 toggles on each new encoder sample;
+* heartbeat producer (0x1017, canopen's NMT slave) and consumer of the host (0x1016): if the host's
+  heartbeat or its SYNC stops for the consumer time while an axis is in Operation Enabled, the
+  drive quick-stops by itself (torque zero) and sends EMCY 0x8130.
+
+Fault injection hooks (for tests and for a person at ``scara emulate can``): drop N TPDOs, stop
+answering, corrupt frames (a CRC error frame, then the controller's retransmission), a drive fault
+(statusword bit 3, 0x603F, EMCY), a frozen encoder, dropping out of Operation Enabled, bus-off /
+error-passive (an error frame on the bus, and ``bus_state`` for a host-side hook).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from functools import partial
+
+import can
+import canopen
+
+from hal.can.link import (
+    CW_FAULT_RESET,
+    EMCY_HEARTBEAT,
+    HOST_NODE_ID,
+    MODE_CST,
+    SW_SAMPLE_TOGGLE,
+    SYNC_COB_ID,
+    DriveState,
+    cia402_dictionary,
+    error_frame,
+)
+from hal.emulated_drive import EmulatedDrive
+
+S = DriveState
+EMCY_DRIVE_FAULT = 0x2310  # CiA 402 error code: continuous over-current (the default injected)
+SDO_ABORT_VALUE_RANGE = 0x06090030
+WATCHDOG_POLL_S = 0.002  # how often the drive checks its heartbeat/SYNC consumer
+NOTIFIER_CYCLE_S = 0.05  # the receive thread's poll: bounds how long stop() waits for it
+#: Peak torque of a typical servo amplifier is 300 % of the motor's rated torque (calibrated
+#: assumption): the emulated drive reports rated = plant torque limit / 3 in 0x6076.
+PEAK_OVER_RATED = 3.0
+
+
+@dataclass
+class _Axis:
+    node: canopen.LocalNode
+    name: str
+    rated_torque_nm: float
+    state: DriveState = S.SWITCH_ON_DISABLED
+    controlword: int = 0
+    pending: tuple[int, int] | None = None  # (controlword, torque units) from the last RPDO
+    torque_units: int = 0
+    mode: int = 0
+    error_code: int = 0
+    counts: int = 0
+    toggle: int = 0
+    pdo_ready: bool = False
+    consumer_ms: int = 0
+    # injected faults
+    fault_code: int = 0  # non-zero: the drive is in fault with this 0x603F code
+    drop_tpdos: int = 0
+    corrupt_tpdos: int = 0
+    silent: bool = False
+    drop_enable: bool = False
+
+    @property
+    def statusword(self) -> int:
+        return self.state.statusword | (SW_SAMPLE_TOGGLE if self.toggle else 0)
+
+
+@dataclass(frozen=True)
+class WatchdogTrip:
+    axis: str
+    cause: str  # "host heartbeat" or "SYNC"
+    silent_s: float  # how long the host had been silent when the drive stopped
+
+
+class CanDriveEmulator:
+    """Two emulated CiA 402 drives (node ids T, R) on one python-can channel."""
+
+    axis_names = ("T", "R")
+
+    def __init__(self, drive: EmulatedDrive, channel: str, interface: str = "virtual",
+                 node_ids: tuple[int, int] = (1, 2), sample_at_sync: bool = False,
+                 bus_kwargs: dict | None = None) -> None:
+        """``sample_at_sync=True`` latches the encoder at SYNC before stepping (a real drive's
+        timing: the TPDO then carries the position one period old); the default samples after
+        the step, so that lock-step runs match the simulated link exactly."""
+        self.drive = drive
+        self.channel = channel
+        self.interface = interface
+        self.node_ids = node_ids
+        self.sample_at_sync = sample_at_sync
+        self.bus_kwargs = bus_kwargs or {}
+        self.lock = drive.lock
+        self.network: canopen.Network | None = None
+        self.axes: list[_Axis] = []
+        self.syncs = 0
+        self.last_sync: float | None = None
+        self.last_host_heartbeat: float | None = None
+        self.trips: list[WatchdogTrip] = []
+        self.bus_state = can.BusState.ACTIVE
+        self._stop = threading.Event()
+        self._watchdog: threading.Thread | None = None
+
+    # --- life cycle ---------------------------------------------------------------------
+    def start(self) -> CanDriveEmulator:
+        net = canopen.Network()
+        net.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S
+        net.connect(interface=self.interface, channel=self.channel, **self.bus_kwargs)
+        self.network = net
+        robot = self.drive.plant.robot
+        for i, (name, node_id, motor) in enumerate(zip(
+                self.axis_names, self.node_ids, (robot.motor_t, robot.motor_r), strict=True)):
+            rated_mnm = round(motor.torque_limit_nm / PEAK_OVER_RATED * 1000)
+            node = canopen.LocalNode(node_id, cia402_dictionary(node_id, rated_mnm))
+            ax = _Axis(node=node, name=name, rated_torque_nm=rated_mnm / 1000.0)
+            node.add_read_callback(partial(self._on_read, i))
+            node.add_write_callback(partial(self._on_write, i))
+            net.add_node(node)
+            node.rpdo[1].add_callback(partial(self._on_rpdo, i))
+            self.axes.append(ax)
+        net.subscribe(0, self._on_nmt)  # after the nodes' own NMT handlers
+        net.subscribe(SYNC_COB_ID, self._on_sync)
+        net.subscribe(0x700 + HOST_NODE_ID, self._on_host_heartbeat)
+        with self.lock:
+            self.axes_counts(self.drive.counts())
+        for ax in self.axes:
+            ax.node.nmt.state = "INITIALISING"  # boot-up message
+            ax.node.nmt.state = "PRE-OPERATIONAL"
+        self._stop.clear()
+        self._watchdog = threading.Thread(target=self._watch, name="can-drive-watchdog",
+                                          daemon=True)
+        self._watchdog.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._watchdog is not None:
+            self._watchdog.join(1.0)
+            self._watchdog = None
+        if self.network is not None:
+            for ax in self.axes:
+                ax.node.nmt.stop_heartbeat()
+            self.network.disconnect()
+            self.network = None
+
+    def __enter__(self) -> CanDriveEmulator:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def axes_counts(self, counts: tuple[int, int]) -> None:
+        for ax, c in zip(self.axes, counts, strict=True):
+            ax.counts = c
+
+    # --- object dictionary callbacks (notifier thread) ----------------------------------
+    def _on_read(self, i: int, index: int, subindex: int, od):
+        ax = self.axes[i]
+        with self.lock:
+            return {0x6041: ax.statusword, 0x6064: ax.counts, 0x6061: ax.mode,
+                    0x603F: ax.error_code, 0x1001: 1 if ax.error_code else 0,
+                    0x6077: ax.torque_units if ax.state is S.OPERATION_ENABLED else 0,
+                    }.get(index)
+
+    def _on_write(self, i: int, index: int, subindex: int, od, data: bytes) -> None:
+        ax = self.axes[i]
+        value = od.decode_raw(data)
+        with self.lock:
+            if index == 0x6060:
+                if value != MODE_CST:
+                    raise canopen.SdoAbortedError(SDO_ABORT_VALUE_RANGE)
+                ax.mode = value
+            elif index == 0x6040:
+                self._apply_controlword(ax, value)
+            elif index == 0x1016 and subindex == 1:
+                host_id, ms = value >> 16 & 0x7F, value & 0xFFFF
+                ax.consumer_ms = ms if host_id == HOST_NODE_ID else 0
+
+    def _on_rpdo(self, i: int, pmap) -> None:
+        with self.lock:
+            self.axes[i].pending = (pmap[0x6040].raw, pmap[0x6071].raw)
+
+    def _on_nmt(self, can_id: int, data: bytes, timestamp: float) -> None:
+        with self.lock:
+            for ax in self.axes:
+                operational = ax.node.nmt.state == "OPERATIONAL"
+                if operational and not ax.pdo_ready:
+                    ax.node.rpdo.read()  # the mapping the host wrote by SDO
+                    ax.node.tpdo.read()
+                    ax.pdo_ready = True
+                elif not operational:
+                    ax.pdo_ready = False
+                    if ax.state is S.OPERATION_ENABLED:
+                        ax.state = S.QUICK_STOP_ACTIVE  # PDOs stop outside Operational
+                        ax.torque_units = 0
+
+    def _on_host_heartbeat(self, can_id: int, data: bytes, timestamp: float) -> None:
+        self.last_host_heartbeat = time.monotonic()
+
+    # --- the 402 state machine ----------------------------------------------------------
+    def _fault_active(self, i: int) -> int:
+        ax = self.axes[i]
+        if ax.fault_code:
+            return ax.fault_code
+        if self.drive.faults.drive_fault[i]:
+            return EMCY_DRIVE_FAULT
+        return 0
+
+    def _apply_controlword(self, ax: _Axis, cw: int) -> None:
+        prev, ax.controlword = ax.controlword, cw
+        st = ax.state
+        if st in (S.FAULT, S.FAULT_REACTION_ACTIVE):
+            if cw & CW_FAULT_RESET and not prev & CW_FAULT_RESET:
+                i = self.axes.index(ax)
+                if not self._fault_active(i):
+                    ax.state = S.SWITCH_ON_DISABLED
+                    ax.error_code = 0
+                    ax.node.emcy.reset()
+            return
+        if cw & CW_FAULT_RESET:
+            return
+        if not cw & 0x02:  # disable voltage
+            new = S.SWITCH_ON_DISABLED
+        elif not cw & 0x04:  # quick stop
+            new = S.QUICK_STOP_ACTIVE if st is S.OPERATION_ENABLED else (
+                st if st is S.QUICK_STOP_ACTIVE else S.SWITCH_ON_DISABLED)
+        elif cw & 0x07 == 0x06:  # shutdown
+            new = st if st is S.QUICK_STOP_ACTIVE else S.READY_TO_SWITCH_ON
+        elif cw & 0x0F == 0x07:  # switch on (or disable operation)
+            new = S.SWITCHED_ON if st in (S.READY_TO_SWITCH_ON, S.SWITCHED_ON,
+                                          S.OPERATION_ENABLED) else st
+        elif cw & 0x0F == 0x0F:  # enable operation
+            new = {S.SWITCHED_ON: S.OPERATION_ENABLED, S.READY_TO_SWITCH_ON: S.SWITCHED_ON,
+                   S.OPERATION_ENABLED: S.OPERATION_ENABLED}.get(st, st)
+        else:
+            new = st
+        if new is S.OPERATION_ENABLED and ax.mode != MODE_CST:
+            new = st  # no operation without the configured mode
+        ax.state = new
+        if new is not S.OPERATION_ENABLED:
+            ax.torque_units = 0
+
+    # --- the cycle ----------------------------------------------------------------------
+    def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
+        drive = self.drive
+        with self.lock:
+            self.last_sync = time.monotonic()
+            self.syncs += 1
+            for i, ax in enumerate(self.axes):
+                if ax.pdo_ready and ax.pending is not None:
+                    cw, units = ax.pending
+                    ax.pending = None
+                    self._apply_controlword(ax, cw)
+                    ax.torque_units = units if ax.state is S.OPERATION_ENABLED else 0
+                code = self._fault_active(i)
+                if code and ax.state not in (S.FAULT, S.FAULT_REACTION_ACTIVE):
+                    ax.state = S.FAULT
+                    ax.error_code = code
+                    ax.node.emcy.send(code, 1)
+                if (ax.drop_enable or drive.faults.drop_enable) and \
+                        ax.state is S.OPERATION_ENABLED:
+                    ax.drop_enable = False
+                    ax.state = S.SWITCH_ON_DISABLED
+                if ax.state is not S.OPERATION_ENABLED:
+                    ax.torque_units = 0
+            torques = []
+            for ax in self.axes:
+                max_units = 3000  # 0x6072 default, per mille of rated
+                units = max(-max_units, min(max_units, ax.torque_units))
+                torques.append(units * ax.rated_torque_nm / 1000.0)
+            drive.set_enabled(any(ax.state is S.OPERATION_ENABLED for ax in self.axes))
+            if drive.enabled:
+                drive.torque_nm = torques
+            if self.sample_at_sync:
+                counts = drive.counts()
+                drive.step(1)
+            else:
+                drive.step(1)
+                counts = drive.counts()
+            fresh = not drive.faults.freeze_encoder
+            for ax, c in zip(self.axes, counts, strict=True):
+                if fresh:
+                    ax.toggle ^= 1
+                ax.counts = c
+            frames = [self._tpdo_frames(ax) for ax in self.axes]
+        for ax, kinds in zip(self.axes, frames, strict=True):
+            for kind in kinds:
+                if kind == "crc":
+                    self.network.bus.send(error_frame("crc"))
+                else:
+                    pmap = ax.node.tpdo[1]
+                    pmap[0x6041].raw = kind[0]
+                    pmap[0x6064].raw = kind[1]
+                    pmap.transmit()
+
+    def _tpdo_frames(self, ax: _Axis) -> list:
+        if not ax.pdo_ready or ax.silent:
+            return []
+        if ax.drop_tpdos > 0:
+            ax.drop_tpdos -= 1
+            return []
+        frames = []
+        if ax.corrupt_tpdos > 0:
+            ax.corrupt_tpdos -= 1
+            frames.append("crc")  # receivers flag the CRC error; the transmitter repeats
+        frames.append((ax.statusword, ax.counts))
+        return frames
+
+    def _watch(self) -> None:
+        """The drive's heartbeat/SYNC consumer: quick stop when the host falls silent."""
+        while not self._stop.wait(WATCHDOG_POLL_S):
+            now = time.monotonic()
+            with self.lock:
+                for ax in self.axes:
+                    if ax.state is not S.OPERATION_ENABLED or ax.consumer_ms <= 0:
+                        continue
+                    limit = ax.consumer_ms / 1e3
+                    cause, silent = "", 0.0
+                    if self.last_host_heartbeat is not None and \
+                            now - self.last_host_heartbeat > limit:
+                        cause, silent = "host heartbeat", now - self.last_host_heartbeat
+                    elif self.last_sync is not None and now - self.last_sync > limit:
+                        cause, silent = "SYNC", now - self.last_sync
+                    if cause:
+                        ax.state = S.QUICK_STOP_ACTIVE
+                        ax.torque_units = 0
+                        ax.error_code = EMCY_HEARTBEAT
+                        self.trips.append(WatchdogTrip(ax.name, cause, silent))
+                        ax.node.emcy.send(EMCY_HEARTBEAT, 0x10)  # error register: comm.
+                if not any(ax.state is S.OPERATION_ENABLED for ax in self.axes):
+                    self.drive.set_enabled(False)
+                else:
+                    self.drive.torque_nm = [
+                        t if ax.state is S.OPERATION_ENABLED else 0.0
+                        for t, ax in zip(self.drive.torque_nm, self.axes, strict=True)]
+
+    # --- fault injection ----------------------------------------------------------------
+    def _axis(self, axis: int | str) -> _Axis:
+        return self.axes[self.axis_names.index(axis) if isinstance(axis, str) else axis]
+
+    def drop_tpdos(self, axis: int | str, n: int = 1) -> None:
+        """The next ``n`` TPDOs of ``axis`` are lost."""
+        with self.lock:
+            self._axis(axis).drop_tpdos = n
+
+    def stop_answering(self, axis: int | str, silent: bool = True) -> None:
+        """The drive stops transmitting TPDOs (it still listens)."""
+        with self.lock:
+            self._axis(axis).silent = silent
+
+    def corrupt_tpdos(self, axis: int | str, n: int = 1) -> None:
+        """The next ``n`` TPDOs of ``axis`` are hit by a CRC error (error frame, then resent)."""
+        with self.lock:
+            self._axis(axis).corrupt_tpdos = n
+
+    def inject_drive_fault(self, axis: int | str, code: int = EMCY_DRIVE_FAULT) -> None:
+        with self.lock:
+            self._axis(axis).fault_code = code
+
+    def clear_drive_fault(self, axis: int | str) -> None:
+        """Remove the cause; the drive stays in FAULT until the host's fault reset."""
+        with self.lock:
+            self._axis(axis).fault_code = 0
+
+    def freeze_encoder(self, frozen: bool = True) -> None:
+        with self.lock:
+            self.drive.faults.freeze_encoder = frozen
+
+    def drop_out_of_operation(self, axis: int | str) -> None:
+        """At the next SYNC the drive leaves Operation Enabled on its own (to Switch on
+        disabled, as after a safe-torque-off input)."""
+        with self.lock:
+            self._axis(axis).drop_enable = True
+
+    def stop_heartbeat(self, axis: int | str) -> None:
+        self._axis(axis).node.nmt.stop_heartbeat()
+
+    def signal_bus_state(self, state: can.BusState) -> None:
+        """What the host's CAN controller would report: an error frame on the bus (socketcan
+        style), and ``bus_state`` for a host-side hook."""
+        self.bus_state = state
+        kind = {can.BusState.ERROR: "bus_off", can.BusState.PASSIVE: "error_passive"}.get(state)
+        if kind is not None:
+            self.network.bus.send(error_frame(kind))
+
+    # --- introspection ------------------------------------------------------------------
+    def states(self) -> tuple[DriveState, ...]:
+        with self.lock:
+            return tuple(ax.state for ax in self.axes)
+
+    def applied_torque_nm(self) -> tuple[float, ...]:
+        """The torque each axis applies now (zero unless in Operation Enabled)."""
+        with self.lock:
+            if not self.drive.enabled:
+                return (0.0, 0.0)
+            return tuple(t if ax.state is S.OPERATION_ENABLED else 0.0
+                         for t, ax in zip(self.drive.torque_nm, self.axes, strict=True))

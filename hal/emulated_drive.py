@@ -1,0 +1,99 @@
+"""The drive behind every emulated link: a simulated plant, amplifier enable, and optional position loop.
+
+Each link's emulator (CAN, Modbus) speaks its protocol on one side and drives an
+``EmulatedDrive`` on the other.  In torque mode the emulator applies the torque it was sent for
+one plant period per cycle; in position mode the drive closes its own position loop at the
+plant rate (``position_loop``, injected by the wiring layer so that ``hal`` never imports the
+controller: the emulated Modbus drive runs the project's own PID).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from sim_backend.physics.plant import Plant
+
+#: position_loop(axis_index, command_counts, encoder_counts) -> torque N m (called every plant tick)
+PositionLoop = Callable[[int, float, int], float]
+
+#: A disabled or quick-stopped amplifier shorts the motor windings (dynamic braking): a torque
+#: -J w / DYNAMIC_BRAKE_S, within the amplifier's limit, stops a coasting axis in a few tens of
+#: milliseconds instead of letting it run into its end stops.
+DYNAMIC_BRAKE_S = 0.02
+
+
+def dynamic_brake_torque(plant: Plant) -> tuple[float, float]:
+    """The braking torque of both disabled amplifiers at the plant's present speeds (N m)."""
+    r = plant.robot
+    out = []
+    for motor, omega in ((r.motor_t, plant.x[1]), (r.motor_r, plant.x[3])):
+        tq = -motor.inertia * float(omega) / DYNAMIC_BRAKE_S
+        out.append(max(-motor.torque_limit_nm, min(motor.torque_limit_nm, tq)))
+    return out[0], out[1]
+
+
+@dataclass
+class InjectedFaults:
+    """Switches a test flips to make the emulated drive misbehave."""
+
+    drive_fault: tuple[bool, bool] = (False, False)
+    freeze_encoder: bool = False  # encoder value stops refreshing
+    drop_enable: bool = False  # the drive leaves Operation Enabled on its own
+
+
+class EmulatedDrive:
+    """Two axes (T, R) on one simulated plant. Thread-safe: emulators run in their own threads."""
+
+    def __init__(self, plant: Plant, position_loop: PositionLoop | None = None) -> None:
+        self.plant = plant
+        self.position_loop = position_loop
+        self.lock = threading.RLock()
+        self.enabled = False
+        self.torque_nm = [0.0, 0.0]
+        self.position_cmd_counts = [float(c) for c in plant.encoder_counts()]
+        self.faults = InjectedFaults()
+        self._frozen_counts: tuple[int, int] | None = None
+        self.ticks = 0
+
+    @property
+    def period_s(self) -> float:
+        return self.plant.dt
+
+    def counts(self) -> tuple[int, int]:
+        with self.lock:
+            if self.faults.freeze_encoder:
+                if self._frozen_counts is None:
+                    self._frozen_counts = self.plant.encoder_counts()
+                return self._frozen_counts
+            self._frozen_counts = None
+            return self.plant.encoder_counts()
+
+    def set_enabled(self, on: bool) -> None:
+        with self.lock:
+            self.enabled = on and not any(self.faults.drive_fault) and not self.faults.drop_enable
+            if not self.enabled:
+                self.torque_nm = [0.0, 0.0]
+
+    def is_enabled(self) -> bool:
+        with self.lock:
+            if self.faults.drop_enable or any(self.faults.drive_fault):
+                self.enabled = False
+            return self.enabled
+
+    def step(self, n: int = 1) -> None:
+        """Advance the plant ``n`` periods: torque mode holds ``torque_nm``; position mode runs
+        ``position_loop`` every period. A disabled drive produces no torque."""
+        with self.lock:
+            for _ in range(n):
+                if not self.is_enabled():
+                    self.plant.step(dynamic_brake_torque(self.plant))
+                elif self.position_loop is not None:
+                    enc = self.plant.encoder_counts()
+                    tq = [self.position_loop(i, self.position_cmd_counts[i], enc[i])
+                          for i in range(2)]
+                    self.plant.step(tq)
+                else:
+                    self.plant.step(self.torque_nm)
+                self.ticks += 1

@@ -1,0 +1,227 @@
+"""The simulated robot: two motors with their amplifiers and gears, and the flexible arm set of Eq. (5).
+
+State (SI, motor shafts and the paper's generalised coordinates)::
+
+    x = [theta_T, omega_T, theta_R, omega_R, q1', q2', q1, q2 (, y', y)]
+
+Motors: J theta'' = tau - b theta' (+ ripple, dry friction).  The amplifier clamps the torque.
+
+Excitation model (how the move drives the belts).  q1, q2 are deflections from the rigid pose
+the motors command.  Writing Eq. (5)'s kinetic energy with the absolute coordinates q + q_r,
+where q_r are the rigid-motion angles of L2 (absolute) and of Lt (relative to L2), gives
+
+    M(phi) (q'' + q_r'') + C q' + K q = Q     =>    q'' = -q_r'' + M^-1 (Q - C q' - K q)
+
+with q_r'' = [T'' - beta'', beta''] = [omega_T'/N_T + omega_R'/N_R, -omega_R'/N_R]: a T rotation
+turns the whole arm, an R move turns L2 by -beta and Lt relative to L2 by +beta.  Neglected and
+stated in docs/paper-model.md: the elbow's translation, velocity-product (Coriolis, centripetal)
+terms and the arm's reaction on the motors (one-way coupling through the high gear ratio).
+
+Integration.  Motors and arm are linear in the state with the torques held over a tick, so each
+tick is the exact zero-order-hold discretization expm([[A, B], [0, 0]] dt) of the whole system.
+A depends on phi; discretizations are cached on a 0.05 deg grid of phi.  Nonlinear effects
+(tooth ripple, dry friction, cubic stiffness) are evaluated at the start of each step and held:
+with arm friction or cubic stiffness on, the arm uses ``NONLINEAR_SUBSTEPS`` substeps per tick
+(an exponential-Euler integrator, step dt/10 = 0.1 ms at 1 kHz).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sim_backend.physics.arm import discretize, mass_matrix, stiffness_damping
+from sim_backend.physics.robots import RobotParams
+
+PHI_GRID_RAD = math.radians(0.05)
+NONLINEAR_SUBSTEPS = 10
+FRICTION_SMOOTHING_RAD_S = 1e-3  # tanh(v / eps) in place of sign(v)
+
+# Discretizations shared by every plant of the same robot and step (expm costs ~1 ms).
+_DISCRETE_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+
+
+class Plant:
+    """Integrates the robot; ``step`` advances one period with torques held."""
+
+    def __init__(self, robot: RobotParams, dt: float = 1e-3, seed: int = 0) -> None:
+        self.robot = robot
+        self.dt = dt
+        self.rng = np.random.default_rng(seed)
+        eff = robot.effects
+        self.has_extra = eff.extra_mode_hz > 0 and eff.extra_mode_gain != 0
+        self.n = 10 if self.has_extra else 8
+        self.x = np.zeros(self.n)
+        self.t = 0.0
+        self.ticks = 0
+        self._u = np.zeros(4)
+        self.substeps = NONLINEAR_SUBSTEPS if eff.arm_nonlinear else 1
+        self.torque_applied = [0.0, 0.0]
+        self._k, _ = stiffness_damping(robot.belts)
+
+    # --- set-up ---------------------------------------------------------------------------
+    def set_motor_positions(self, theta_t: float, theta_r: float) -> None:
+        """Put the arm at rest at the given motor angles (rad), belts relaxed."""
+        self.x[:] = 0.0
+        self.x[0] = theta_t
+        self.x[2] = theta_r
+
+    # --- the linear core -------------------------------------------------------------------
+    def continuous(self, phi: float) -> tuple[np.ndarray, np.ndarray]:
+        """A (n x n) and B (n x 4), inputs [tau_T, tau_R, Q1, Q2], at arm angle ``phi``."""
+        r = self.robot
+        mt, mr = r.motor_t, r.motor_r
+        n = self.n
+        a = np.zeros((n, n))
+        b = np.zeros((n, 4))
+        # motors
+        a[0, 1] = 1.0
+        a[1, 1] = -mt.viscous / mt.inertia
+        b[1, 0] = 1.0 / mt.inertia
+        a[2, 3] = 1.0
+        a[3, 3] = -mr.viscous / mr.inertia
+        b[3, 1] = 1.0 / mr.inertia
+        # q_r'' as a linear function of state and input: rows of (a, b) for omega_T', omega_R'
+        nt, nr = mt.gear_ratio, mr.gear_ratio
+        qr1_a = a[1] / nt + a[3] / nr
+        qr1_b = b[1] / nt + b[3] / nr
+        qr2_a = -a[3] / nr
+        qr2_b = -b[3] / nr
+        m = mass_matrix(r.geometry, phi)
+        k, c = stiffness_damping(r.belts)
+        minv = np.linalg.inv(m)
+        # arm: q'' = -q_r'' + M^-1 (Q - C q' - K q)
+        a[4:6, 4:6] = -minv @ c
+        a[4:6, 6:8] = -minv @ k
+        a[4] -= qr1_a
+        a[5] -= qr2_a
+        b[4] -= qr1_b
+        b[5] -= qr2_b
+        b[4:6, 2:4] += minv
+        a[6, 4] = 1.0
+        a[7, 5] = 1.0
+        if self.has_extra:
+            eff = r.effects
+            w = 2 * math.pi * eff.extra_mode_hz
+            # y'' + 2 zeta w y' + w^2 y = -gain w^2 T''   (T'' = omega_T' / N_T)
+            a[8, 8] = -2 * eff.extra_mode_damping * w
+            a[8, 9] = -w * w
+            a[8] += -eff.extra_mode_gain * w * w * a[1] / nt
+            b[8] += -eff.extra_mode_gain * w * w * b[1] / nt
+            a[9, 8] = 1.0
+        return a, b
+
+    def _grid(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        key = (self.robot, self.dt, self.substeps, i)
+        hit = _DISCRETE_CACHE.get(key)
+        if hit is None:
+            a, b = self.continuous(i * PHI_GRID_RAD)
+            hit = discretize(a, b, self.dt / self.substeps)
+            _DISCRETE_CACHE[key] = hit
+        return hit
+
+    def _discrete(self, phi: float) -> tuple[np.ndarray, np.ndarray]:
+        """The discretization at ``phi``: linear interpolation between the two neighbouring grid
+        points (the matrices are smooth in phi; the error is of order (0.05 deg)^2, and no
+        staircase in phi shows up as a spurious periodicity over stop positions)."""
+        u = phi / PHI_GRID_RAD
+        i = math.floor(u)
+        w = u - i
+        a0, b0 = self._grid(i)
+        if w < 1e-9:
+            return a0, b0
+        a1, b1 = self._grid(i + 1)
+        return a0 + w * (a1 - a0), b0 + w * (b1 - b0)
+
+    def warm_up(self, r_motor_from: float, r_motor_to: float) -> int:
+        """Compute every cached discretization an R move between two angles will use.
+
+        A cache miss costs a matrix exponential (about 1 ms): a real-time runner calls this
+        before its loop so that no tick pays for one. Returns the number of grid points.
+        """
+        lo, hi = sorted((self.robot.phi(r_motor_from), self.robot.phi(r_motor_to)))
+        first, last = round(lo / PHI_GRID_RAD) - 1, round(hi / PHI_GRID_RAD) + 1
+        for i in range(first, last + 2):
+            self._grid(i)
+        return last - first + 1
+
+    # --- stepping --------------------------------------------------------------------------
+    def step(self, torque_cmd_nm: tuple[float, float] | list[float]) -> None:
+        """Advance one period with the commanded motor torques (N m) held."""
+        r = self.robot
+        eff = r.effects
+        x = self.x
+        lim_t = r.motor_t.torque_limit_nm
+        lim_r = r.motor_r.torque_limit_nm
+        tau_t = min(max(float(torque_cmd_nm[0]), -lim_t), lim_t)
+        tau_r = min(max(float(torque_cmd_nm[1]), -lim_r), lim_r)
+        self.torque_applied = [tau_t, tau_r]
+        if r.motor_t.coulomb_nm:
+            tau_t -= r.motor_t.coulomb_nm * math.tanh(x[1] / FRICTION_SMOOTHING_RAD_S)
+        if r.motor_r.coulomb_nm:
+            tau_r -= r.motor_r.coulomb_nm * math.tanh(x[3] / FRICTION_SMOOTHING_RAD_S)
+        if eff.tooth_strength_nm:
+            # Evaluated at the mid-step position: a position-dependent torque held at the
+            # step's start would pump energy into a free-running motor.
+            counts = (x[2] + 0.5 * self.dt * x[3]) * r.counts_per_rad
+            tau_r += eff.tooth_strength_nm * math.sin(
+                2 * math.pi * counts / eff.tooth_period_counts + eff.tooth_phase_rad)
+        u = self._u
+        u[0] = tau_t
+        u[1] = tau_r
+        ad, bd = self._discrete(r.phi(x[2]))
+        if self.substeps == 1:
+            u[2] = u[3] = 0.0
+            self.x = ad @ x + bd @ u
+        else:
+            f1, f2 = eff.arm_coulomb_nm
+            kappa = eff.cubic_stiffness
+            k1, k2 = self._k[0, 0], self._k[1, 1]
+            for _ in range(self.substeps):
+                q1d, q2d, q1, q2 = x[4], x[5], x[6], x[7]
+                u[2] = -f1 * math.tanh(q1d / FRICTION_SMOOTHING_RAD_S) - kappa * k1 * q1**3
+                u[3] = -f2 * math.tanh(q2d / FRICTION_SMOOTHING_RAD_S) - kappa * k2 * q2**3
+                x = ad @ x + bd @ u
+            self.x = x
+        self.ticks += 1
+        self.t = self.ticks * self.dt
+
+    # --- sensors ---------------------------------------------------------------------------
+    def encoder_counts(self) -> tuple[int, int]:
+        """Quantised motor encoders (floor of the angle in counts, plus optional noise)."""
+        cpr = self.robot.counts_per_rad
+        ct = math.floor(self.x[0] * cpr)
+        cr = math.floor(self.x[2] * cpr)
+        sd = self.robot.effects.encoder_noise_counts
+        if sd:
+            ct += int(round(self.rng.normal(0.0, sd)))
+            cr += int(round(self.rng.normal(0.0, sd)))
+        return ct, cr
+
+    @property
+    def motor_angles(self) -> tuple[float, float]:
+        return float(self.x[0]), float(self.x[2])
+
+    @property
+    def phi(self) -> float:
+        return self.robot.phi(self.x[2])
+
+    @property
+    def theta2(self) -> float:
+        y = self.x[9] if self.has_extra else 0.0
+        return float(self.x[6] + y)
+
+    @property
+    def theta_ee(self) -> float:
+        """theta2 + theta_t, the end-effector angle about its static pose (what the laser sees)."""
+        y = self.x[9] if self.has_extra else 0.0
+        return float(self.x[6] + self.x[7] + y)
+
+    def laser_mm(self) -> float:
+        """End-effector displacement measured by the laser, mm (with its noise, if any)."""
+        mm = self.theta_ee * self.robot.laser_radius_m * 1000.0
+        sd = self.robot.effects.laser_noise_mm
+        if sd:
+            mm += float(self.rng.normal(0.0, sd))
+        return mm

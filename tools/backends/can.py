@@ -1,0 +1,152 @@
+"""Wiring for the CAN backend: emulated drives on a private virtual channel, or real hardware.
+
+``open_can_emulated`` builds Plant + EmulatedDrive + CanDriveEmulator + CanOpenLink on a fresh
+``virtual`` channel and returns the opened link, a probe of the emulated plant and a close
+function.  ``open_can_real`` builds the link for a python-can channel (socketcan ``can0``, ...).
+Bus traffic can be recorded (``log_path``: python-can's ``can.Logger``, .asc or .blf) and a
+recording decoded back into per-cycle torque and position (``read_can_log``, ``decode_cycles``).
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+import numpy as np
+
+from controller.config import ControllerConfig
+from hal.can.emulator import CanDriveEmulator
+from hal.can.link import SYNC_COB_ID, CanLinkConfig, CanOpenLink
+from hal.emulated_drive import EmulatedDrive
+from sim_backend.physics.plant import Plant
+from sim_backend.physics.robots import RobotParams
+
+#: In lock-step nothing is late, only slow: wait this long for a TPDO before counting it lost
+#: (a scheduler hiccup on a loaded CI machine, measured up to ~60 ms, must not look like a
+#: lost frame).  Heartbeats are wall-clock too: period and consumer time are widened to match.
+LOCKSTEP_RX_TIMEOUT_S = 0.25
+LOCKSTEP_HEARTBEAT_PERIOD_MS = 50
+LOCKSTEP_HEARTBEAT_TIMEOUT_MS = 500
+
+Probe = Callable[[], tuple[float, float, float]]
+
+
+def link_config(cfg: ControllerConfig, channel: str, interface: str, **overrides
+                ) -> CanLinkConfig:
+    """The CAN link configuration for the controller configuration ``cfg``."""
+    return CanLinkConfig(channel=channel, interface=interface, period_s=cfg.period_s,
+                         counts_per_rad=tuple(a.counts_per_rad for a in cfg.axes), **overrides)
+
+
+@dataclass
+class CanEmulatedSession:
+    """Everything an emulated CAN run holds (tests reach the emulator's fault hooks here)."""
+
+    link: CanOpenLink
+    emulator: CanDriveEmulator
+    plant: Plant
+    channel: str
+
+    def probe(self) -> tuple[float, float, float]:
+        with self.emulator.lock:
+            return self.plant.theta2, self.plant.theta_ee, self.plant.laser_mm()
+
+    def close(self) -> None:
+        try:
+            self.link.close()
+        finally:
+            self.emulator.stop()
+
+
+def start_can_emulated(robot: RobotParams, cfg: ControllerConfig,
+                       preset_start: tuple[float, float], seed: int = 0,
+                       log_path: str | None = None, sample_at_sync: bool = False,
+                       **link_overrides) -> CanEmulatedSession:
+    """Emulated drives and an opened CAN link on a fresh virtual channel."""
+    plant = Plant(robot, dt=cfg.period_s, seed=seed)
+    plant.set_motor_positions(*preset_start)
+    drive = EmulatedDrive(plant)
+    channel = f"scara-can-{uuid.uuid4().hex[:12]}"
+    emulator = CanDriveEmulator(drive, channel, sample_at_sync=sample_at_sync).start()
+    link_overrides.setdefault("rx_timeout_s", LOCKSTEP_RX_TIMEOUT_S)
+    link_overrides.setdefault("heartbeat_period_ms", LOCKSTEP_HEARTBEAT_PERIOD_MS)
+    link_overrides.setdefault("heartbeat_timeout_ms", LOCKSTEP_HEARTBEAT_TIMEOUT_MS)
+    link = CanOpenLink(link_config(cfg, channel, "virtual", log_path=log_path, **link_overrides),
+                       bus_state_hook=lambda: emulator.bus_state)
+    try:
+        link.open()
+    except Exception:
+        emulator.stop()
+        raise
+    return CanEmulatedSession(link=link, emulator=emulator, plant=plant, channel=channel)
+
+
+def open_can_emulated(robot: RobotParams, cfg: ControllerConfig,
+                      preset_start: tuple[float, float], seed: int = 0, **options
+                      ) -> tuple[CanOpenLink, Probe, Callable[[], None]]:
+    """(link, probe, close): the opened link, (theta2, theta_ee, laser_mm) of the emulated
+    plant after each sync, and the function that closes link and emulator."""
+    s = start_can_emulated(robot, cfg, preset_start, seed, **options)
+    return s.link, s.probe, s.close
+
+
+def open_can_real(channel: str, interface: str, cfg: ControllerConfig, **options
+                  ) -> CanOpenLink:
+    """The link to real CiA 402 drives (node ids 1 = T, 2 = R), not yet opened: use
+    ``with link:`` or ``link.open()``.  ``options`` are CanLinkConfig fields (bitrate,
+    log_path, ...)."""
+    return CanOpenLink(link_config(cfg, channel, interface, **options))
+
+
+# --- recordings -----------------------------------------------------------------------------
+
+def read_can_log(path: str) -> list[tuple[float, int, bytes]]:
+    """A python-can recording (.asc, .blf, ...) as (timestamp s, arbitration id, data)."""
+    return [(float(m.timestamp), int(m.arbitration_id), bytes(m.data))
+            for m in can.LogReader(path) if not m.is_error_frame and not m.is_remote_frame]
+
+
+@dataclass(frozen=True)
+class CanCycles:
+    """A recording decoded per SYNC cycle (one row per SYNC; NaN where a frame was missing)."""
+
+    t_s: np.ndarray  # SYNC time, s from the first SYNC
+    controlword: np.ndarray  # (n, 2)
+    torque_permille: np.ndarray  # (n, 2): 0x6071 sent before this SYNC
+    statusword: np.ndarray  # (n, 2)
+    position_counts: np.ndarray  # (n, 2): 0x6064 answered to this SYNC
+
+    def torque_nm(self, rated_torque_nm: tuple[float, float]) -> np.ndarray:
+        return self.torque_permille * np.asarray(rated_torque_nm) / 1000.0
+
+
+def decode_cycles(records: list[tuple[float, int, bytes]], node_ids: tuple[int, int] = (1, 2)
+                  ) -> CanCycles:
+    """Group frames into cycles: the RPDOs sent before a SYNC and the TPDOs answering it."""
+    rows = []
+    pending_rpdo = [(np.nan, np.nan), (np.nan, np.nan)]
+    current = None
+    for t, cob, data in records:
+        if cob == SYNC_COB_ID:
+            current = {"t": t, "rpdo": pending_rpdo, "tpdo": [(np.nan, np.nan)] * 2}
+            rows.append(current)
+            pending_rpdo = [(np.nan, np.nan), (np.nan, np.nan)]
+            continue
+        for i, nid in enumerate(node_ids):
+            if cob == 0x200 + nid and len(data) == 4:
+                cw, tq = np.frombuffer(data[:2], "<u2")[0], np.frombuffer(data[2:4], "<i2")[0]
+                pending_rpdo[i] = (float(cw), float(tq))
+            elif cob == 0x180 + nid and len(data) == 6 and current is not None:
+                sw, pos = np.frombuffer(data[:2], "<u2")[0], np.frombuffer(data[2:6], "<i4")[0]
+                current["tpdo"][i] = (float(sw), float(pos))
+    n = len(rows)
+    t0 = rows[0]["t"] if rows else 0.0
+    arr = {k: np.full((n, 2), np.nan) for k in ("cw", "tq", "sw", "pos")}
+    for j, r in enumerate(rows):
+        for i in range(2):
+            arr["cw"][j, i], arr["tq"][j, i] = r["rpdo"][i]
+            arr["sw"][j, i], arr["pos"][j, i] = r["tpdo"][i]
+    return CanCycles(t_s=np.array([r["t"] - t0 for r in rows]), controlword=arr["cw"],
+                     torque_permille=arr["tq"], statusword=arr["sw"], position_counts=arr["pos"])

@@ -1,0 +1,299 @@
+"""Wiring for the Modbus backends: emulated drives for tests and ``scara run``, real drives by spec.
+
+The host streams position setpoints at the link's cycle (``LINK_PERIOD_S``) and the drive closes
+the position loop at 1 kHz with the project's PID (``controller.pid.pid_step``) and the axis
+gains of the controller configuration: the same servo-card loop the simulator runs on the host.
+Only here do the controller, the HAL and the simulator meet.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import ipaddress
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from controller.config import ControllerConfig
+from controller.pid import PidState, pid_step
+from controller.pid import reset as pid_reset
+from hal.emulated_drive import EmulatedDrive
+from hal.interface import AxisScale
+from hal.modbus.emulator import ModbusDriveEmulator
+from hal.modbus.link import DRIVE_PERIOD_S, ModbusLink, ModbusLinkConfig, quiet_pymodbus_logging
+from sim_backend.physics.plant import Plant
+from sim_backend.physics.robots import RobotParams, get_robot
+from tools.errors import UserError
+from tools.runners.lockstep import MoveRecord, run_move_on_link
+from tools.runners.standard import STANDARD_MOVE, controller_config, standard_targets
+
+#: Link cycle of each emulated backend: the budget allows 1.0 ms (TCP) and 9.27 ms (RTU, fc23 at
+#: 115200 baud 8E1); docs/modbus.md has the sums and the measured transaction rates.
+LINK_PERIOD_S = {"tcp": 0.005, "rtu": 0.010}
+EMULATED_BAUD = 115200
+#: 8N2: 11 bits a character like the Modbus default 8E1 (Modbus over Serial Line V1.02 sec.
+#: 2.5.1: no parity needs two stop bits).  Linux ptys refuse pyserial's re-configuration with
+#: parity on (EINVAL), so the emulated line runs without it.
+EMULATED_PARITY, EMULATED_STOPBITS = "N", 2
+#: Wall-clock limits of a lock-step emulated link.  Simulated time does not pass between
+#: cycles, but the emulator's plant takes up to tens of ms of wall time for one cycle (each new
+#: arm angle costs a matrix exponential) and a loaded machine stalls threads for hundreds of
+#: ms, far beyond a real drive's 1 ms; so the per-attempt timeout and the watchdog are loose
+#: here.  A real drive gets the ``ModbusLinkConfig`` defaults (30 ms, 200 ms).
+EMULATED_LINK_OPTIONS = {"timeout_s": 1.0, "watchdog_timeout_ms": 5000}
+
+
+class DrivePositionPid:
+    """The drive's position loop: ``pid_step`` per axis with the configuration's gains, 1 kHz.
+
+    Gains are per servo sample; the drive's sample is ``DRIVE_PERIOD_S`` (1 ms), the period the
+    gains were set for on the host (``tools.runners.lockstep.PERIOD_S``).
+    """
+
+    def __init__(self, cfg: ControllerConfig) -> None:
+        self.axes = cfg.axes
+        self.states = [PidState() for _ in cfg.axes]
+
+    def __call__(self, axis: int, command_counts: float, encoder_counts: int) -> float:
+        a = self.axes[axis]
+        u = pid_step(self.states[axis], command_counts - encoder_counts, a.kp, a.ki, a.kd,
+                     a.output_limit, a.integrator_limit)
+        return u * a.torque_per_unit
+
+    def reset(self) -> None:
+        for s in self.states:
+            pid_reset(s)
+
+
+def link_config(cfg: ControllerConfig, kind: str) -> ControllerConfig:
+    """``cfg`` with the period of the Modbus cycle (the host streams setpoints at this rate)."""
+    return dataclasses.replace(cfg, period_s=LINK_PERIOD_S[kind])
+
+
+def _scales(cfg: ControllerConfig) -> tuple[AxisScale, AxisScale]:
+    return AxisScale(cfg.axes[0].counts_per_rad), AxisScale(cfg.axes[1].counts_per_rad)
+
+
+class EmulatedProbe:
+    """``probe()`` -> (theta2, theta_ee, laser_mm) of the emulated plant, for the runner; also
+    holds the drive and emulator so that tests can inject faults."""
+
+    def __init__(self, plant: Plant, drive: EmulatedDrive, emulator: ModbusDriveEmulator) -> None:
+        self.plant, self.drive, self.emulator = plant, drive, emulator
+
+    def __call__(self) -> tuple[float, float, float]:
+        with self.drive.lock:
+            return self.plant.theta2, self.plant.theta_ee, self.plant.laser_mm()
+
+
+def open_modbus_emulated(kind: str, robot: RobotParams, cfg: ControllerConfig, seed: int = 0,
+                         start: tuple[float, float] | None = None, lockstep: bool = True,
+                         **link_options) -> tuple[ModbusLink, EmulatedProbe, Callable[[], None]]:
+    """An emulated drive on ``robot`` behind a Modbus ``kind`` ("tcp" or "rtu") link, open.
+
+    ``cfg.period_s`` is the link cycle (see ``link_config``); ``start`` the motor angles the arm
+    rests at (rad).  Returns (link, probe, close).
+    """
+    if kind not in ("tcp", "rtu"):
+        raise ValueError(f"Modbus emulator kind must be 'tcp' or 'rtu', got {kind!r}")
+    quiet_pymodbus_logging()
+    plant = Plant(robot, dt=DRIVE_PERIOD_S, seed=seed)
+    if start is not None:
+        plant.set_motor_positions(*start)
+    drive = EmulatedDrive(plant, position_loop=DrivePositionPid(cfg))
+    emulator = ModbusDriveEmulator(drive, kind, lockstep=lockstep, baudrate=EMULATED_BAUD,
+                                   parity=EMULATED_PARITY, stopbits=EMULATED_STOPBITS,
+                                   seed=seed).start()
+    link_options = {**EMULATED_LINK_OPTIONS, **link_options}
+    if kind == "tcp":
+        host, port = emulator.address.rsplit(":", 1)
+        lcfg = ModbusLinkConfig("tcp", host=host, tcp_port=int(port), **link_options)
+    else:
+        lcfg = ModbusLinkConfig("rtu", port=emulator.address, baudrate=EMULATED_BAUD,
+                                parity=EMULATED_PARITY, stopbits=EMULATED_STOPBITS,
+                                **link_options)
+    link = ModbusLink(lcfg, _scales(cfg), cfg.period_s)
+    try:
+        link.open()
+    except BaseException:
+        emulator.stop()
+        raise
+
+    def close() -> None:
+        link.close()
+        emulator.stop()
+
+    return link, EmulatedProbe(plant, drive, emulator), close
+
+
+def parse_spec(spec: str) -> ModbusLinkConfig:
+    """``modbus-rtu:PORT`` or ``modbus-tcp:HOST:PORT`` -> a link configuration."""
+    kind, _, rest = spec.partition(":")
+    if kind == "modbus-rtu" and rest:
+        return ModbusLinkConfig("rtu", port=rest)
+    if kind == "modbus-tcp":
+        host, _, port = rest.rpartition(":")
+        if host and port.isdigit() and 0 < int(port) < 65536:
+            return ModbusLinkConfig("tcp", host=host.strip("[]"), tcp_port=int(port))
+    raise UserError(f"bad Modbus backend {spec!r}: use modbus-rtu:PORT (e.g. "
+                    f"modbus-rtu:/dev/ttyUSB0) or modbus-tcp:HOST:PORT (e.g. "
+                    f"modbus-tcp:192.168.0.10:502)")
+
+
+def open_modbus_real(spec: str, cfg: ControllerConfig) -> ModbusLink:
+    """An open link to a real drive; ``cfg.period_s`` must be a cycle the link can carry."""
+    lcfg = parse_spec(spec)
+    quiet_pymodbus_logging()
+    link = ModbusLink(lcfg, _scales(cfg), cfg.period_s)
+    try:
+        link.open()
+    except (ValueError, ConnectionError) as exc:
+        raise UserError(str(exc)) from None
+    return link
+
+
+def simulate_move_modbus(kind: str, robot: RobotParams, preset: str, stop_counts: int,
+                         seed: int = 0, inject: Callable | None = None,
+                         period_s: float | None = None) -> MoveRecord:
+    """The standard move through an emulated Modbus drive: ``simulate_move``'s twin.
+
+    The laser is an instrument of its own: it samples the arm every servo period (1 ms), as in
+    ``simulate_move``, not at the link cycle, so the figures of the two compare.  Host signals
+    (setpoint, encoder as read, torque) are held over their cycle.  ``completion_tick`` is the
+    sample at which the drive's interpolated command reaches the final setpoint, one cycle
+    after the host sent it.  ``inject(probe, link)``, if given, runs once before the move;
+    ``period_s`` overrides the link cycle ``LINK_PERIOD_S[kind]``.
+    """
+    cfg = link_config(controller_config(robot, preset), kind)
+    if period_s is not None:
+        cfg = dataclasses.replace(cfg, period_s=period_s)
+    start, target = standard_targets(robot, stop_counts)
+    link, probe, close = open_modbus_emulated(kind, robot, cfg, seed=seed, start=start)
+    plant = probe.plant
+    trace: list[tuple[float, float, float]] = []
+    probe.emulator.on_tick = lambda: trace.append((plant.theta2, plant.theta_ee,
+                                                   plant.laser_mm()))
+    try:
+        if inject is not None:
+            inject(probe, link)
+        rec = run_move_on_link(link, cfg, target, STANDARD_MOVE.record_s)
+    finally:
+        close()
+    n = round(cfg.period_s / DRIVE_PERIOD_S)
+    cycles = rec.laser_mm.size
+    arm = np.asarray(trace[:cycles * n], dtype=float).reshape(-1, 3)
+    size = arm.shape[0]
+    # Cycle j (0-based) moves the plant from servo tick j n to (j + 1) n; the host's final
+    # setpoint went out in cycle completion_tick - 1 and is reached at its end, sample j n - 1.
+    completion = min(max(rec.completion_tick * n - 1, 0), size - 1)
+    held = [np.repeat(x, n)[:size] for x in (rec.cmd_counts, rec.enc_counts, rec.torque_cmd)]
+    out = MoveRecord(period_s=DRIVE_PERIOD_S, completion_tick=completion,
+                     move_ticks=rec.move_ticks * n,
+                     t_s=(np.arange(size) + 1 - completion) * DRIVE_PERIOD_S,
+                     theta2=arm[:, 0], theta_ee=arm[:, 1], laser_mm=arm[:, 2],
+                     cmd_counts=held[0], enc_counts=held[1], torque_cmd=held[2],
+                     stop_counts=rec.stop_counts, phi_rad=robot.phi(target[1]),
+                     faults=rec.faults, stats=dict(rec.stats, cycle_ms=cfg.period_s * 1e3))
+    return out
+
+
+def run_emulator(args) -> int:
+    """``scara emulate modbus-tcp|modbus-rtu``: a free-running emulated drive until Ctrl-C.
+
+    ``args``: ``.kind`` ("modbus-tcp" or "modbus-rtu"), ``.host``, ``.port`` (TCP; 0 = free
+    port), ``.robot`` (a robot name); optional ``.preset`` (drive gains, default original) and
+    ``.duration`` (seconds, 0 = until Ctrl-C).
+    """
+    kinds = {"modbus-tcp": "tcp", "modbus-rtu": "rtu"}
+    if args.kind not in kinds:
+        raise UserError(f"unknown Modbus emulator {args.kind!r} (use modbus-tcp or modbus-rtu)")
+    kind = kinds[args.kind]
+    host = getattr(args, "host", None) or "127.0.0.1"
+    try:
+        loopback = ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loopback = host == "localhost"
+    if not loopback:
+        raise UserError(f"the emulated drive listens on the loopback interface only, not {host}")
+    try:
+        robot = get_robot(args.robot)
+    except KeyError:
+        raise UserError(f"unknown robot {args.robot!r}") from None
+    cfg = controller_config(robot, getattr(args, "preset", None) or "original")
+    plant = Plant(robot, dt=DRIVE_PERIOD_S)
+    plant.set_motor_positions(0.0, robot.r_motor_rad(STANDARD_MOVE.r_start_m))
+    drive = EmulatedDrive(plant, position_loop=DrivePositionPid(cfg))
+    port = int(getattr(args, "port", 0) or 0)
+    emulator = ModbusDriveEmulator(drive, kind, host=host, port=port, lockstep=False,
+                                   baudrate=EMULATED_BAUD, parity=EMULATED_PARITY,
+                                   stopbits=EMULATED_STOPBITS)
+    try:
+        emulator.start()
+    except RuntimeError as exc:
+        raise UserError(str(exc)) from None
+    if kind == "tcp":
+        print(f"emulated {robot.name} drive: Modbus TCP on {emulator.address}, device id 1 "
+              f"(register map: docs/modbus.md)", flush=True)
+        print(f"  try: mbpoll -m tcp -p {emulator.address.rsplit(':', 1)[1]} -0 -r 16 -c 10 -1 "
+              f"{emulator.address.rsplit(':', 1)[0]}", flush=True)
+    else:
+        print(f"emulated {robot.name} drive: Modbus RTU on {emulator.address}, "
+              f"{EMULATED_BAUD} baud 8N2, device id 1 (register map: docs/modbus.md)",
+              flush=True)
+        print(f"  try: mbpoll -m rtu -b {EMULATED_BAUD} -P none -s 2 -0 -r 16 -c 10 -1 "
+              f"{emulator.address}", flush=True)
+    duration_s = float(getattr(args, "duration", 0.0) or 0.0)
+    print(f"serving for {duration_s:g} s" if duration_s > 0 else "serving until Ctrl-C",
+          flush=True)
+    t_end = time.monotonic() + duration_s if duration_s > 0 else float("inf")
+    try:
+        while time.monotonic() < t_end:
+            time.sleep(min(0.5, max(t_end - time.monotonic(), 0.0)))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        emulator.stop()
+    return 0
+
+
+def measure_transaction_rate(kind: str, cycles: int = 2000, robot: str = "robot1") -> dict:
+    """Lock-step cycles per second through an emulated link: the host holds the arm enabled
+    at rest, one fc23 transaction per cycle, the emulator advancing its plant each cycle.
+    The figure for docs/modbus.md, beside the budget; a benchmark, not a test."""
+    rb = get_robot(robot)
+    cfg = link_config(controller_config(rb, "original"), kind)
+    start = (0.0, rb.r_motor_rad(STANDARD_MOVE.r_start_m))
+    link, _, close = open_modbus_emulated(kind, rb, cfg, start=start)
+    try:
+        rtts = []
+        link.read(0)
+        t0 = time.perf_counter()
+        for tick in range(1, cycles + 1):
+            link.write(list(start), enable=True, quick_stop=False)
+            t1 = time.perf_counter()
+            link.sync()
+            rtts.append(time.perf_counter() - t1)
+            link.read(tick)
+        wall = time.perf_counter() - t0
+        stats = link.stats()
+    finally:
+        close()
+    rtts.sort()
+    return {"kind": kind, "cycles": cycles, "cycles_per_s": cycles / wall,
+            "median_rtt_ms": 1e3 * rtts[len(rtts) // 2],
+            "p99_rtt_ms": 1e3 * rtts[int(len(rtts) * 0.99)],
+            "budget_ms": stats.extra["budget_ms"], "cycle_ms": cfg.period_s * 1e3,
+            "retries": stats.retries}
+
+
+if __name__ == "__main__":  # python -m tools.backends.modbus [cycles]
+    import sys
+
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 2000
+    for k in ("tcp", "rtu"):
+        r = measure_transaction_rate(k, n)
+        print(f"modbus-{k}: {r['cycles_per_s']:.0f} cycles/s in lock-step over {r['cycles']} "
+              f"cycles (round trip median {r['median_rtt_ms']:.2f} ms, p99 "
+              f"{r['p99_rtt_ms']:.2f} ms, retries {r['retries']}); budget "
+              f"{r['budget_ms']:.2f} ms, link cycle {r['cycle_ms']:g} ms")

@@ -1,0 +1,103 @@
+"""One place that turns a ``--backend`` string into an opened link (and, when emulated, a probe).
+
+``sim`` (lock-step simulator), ``can-emu``, ``modbus-tcp-emu``, ``modbus-rtu-emu`` (the emulated
+drives around the simulator, through the real protocol stacks), and real hardware:
+``can:CHANNEL[@INTERFACE]`` (any python-can interface; default socketcan),
+``modbus-rtu:PORT`` and ``modbus-tcp:HOST:PORT``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from controller.config import ControllerConfig
+from hal.interface import DriveLink
+from hal.sim import SimLink
+from sim_backend.physics.plant import Plant
+from sim_backend.physics.robots import RobotParams
+from tools.errors import UserError
+
+EMULATED = ("sim", "can-emu", "modbus-tcp-emu", "modbus-rtu-emu")
+REAL_FORMS = ("can:CHANNEL[@INTERFACE]", "modbus-rtu:PORT", "modbus-tcp:HOST:PORT")
+
+
+@dataclass
+class Session:
+    """An opened backend. ``cfg`` is the controller configuration to run with it (a Modbus link
+    runs at its own cycle); ``probe`` reads the simulated end-effector (None on hardware)."""
+
+    name: str
+    link: DriveLink
+    cfg: ControllerConfig
+    probe: Callable[[], tuple[float, float, float]] | None
+    close: Callable[[], None]
+    plant: Plant | None = None
+
+
+def _open(spec: str, link: DriveLink) -> None:
+    """Open a link to hardware; any failure (no such port, no answer, a budget the link cannot
+    carry) becomes one line for the person at the keyboard."""
+    try:
+        link.open()
+    except Exception as exc:  # the boundary to hardware: every failure is the user's to fix
+        try:
+            link.close()
+        except Exception:
+            pass
+        raise UserError(f"backend {spec}: cannot open the link: {exc}") from None
+
+
+def describe() -> str:
+    return ", ".join(EMULATED + REAL_FORMS)
+
+
+def open_backend(spec: str, robot: RobotParams, cfg: ControllerConfig,
+                 start: tuple[float, float], seed: int = 0, can_log: str | None = None
+                 ) -> Session:
+    """Open ``spec``; the emulated robot rests at motor angles ``start`` (rad).
+
+    ``can_log``: record a CAN backend's bus traffic there (python-can's .asc or .blf)."""
+    if can_log and not (spec == "can-emu" or spec.startswith("can:")):
+        raise UserError(f"--can-log records a CAN bus; backend {spec!r} is not one")
+    if spec == "sim":
+        plant = Plant(robot, dt=cfg.period_s, seed=seed)
+        plant.set_motor_positions(*start)
+        link = SimLink(plant)
+
+        def probe():
+            return plant.theta2, plant.theta_ee, plant.laser_mm()
+
+        return Session(spec, link, cfg, probe, link.close, plant)
+    if spec == "can-emu":
+        from tools.backends.can import start_can_emulated
+
+        s = start_can_emulated(robot, cfg, start, seed, log_path=can_log)
+        return Session(spec, s.link, cfg, s.probe, s.close, s.plant)
+    if spec in ("modbus-tcp-emu", "modbus-rtu-emu"):
+        from tools.backends.modbus import link_config, open_modbus_emulated
+
+        kind = spec.split("-")[1]
+        mcfg = link_config(cfg, kind)
+        link, probe, close = open_modbus_emulated(kind, robot, mcfg, seed=seed, start=start)
+        return Session(spec, link, mcfg, probe, close, probe.plant)
+    if spec.startswith("can:"):
+        from tools.backends.can import open_can_real
+
+        rest = spec[4:]
+        channel, _, interface = rest.partition("@")
+        if not channel:
+            raise UserError(f"backend {spec!r}: give a channel, as in can:can0 or can:vcan0@socketcan")
+        link = open_can_real(channel, interface or "socketcan", cfg,
+                             **({"log_path": can_log} if can_log else {}))
+        _open(spec, link)
+        return Session(spec, link, cfg, None, link.close)
+    if spec.startswith(("modbus-rtu:", "modbus-tcp:")):
+        from tools.backends.modbus import link_config, open_modbus_real
+
+        kind = spec.split(":")[0].split("-")[1]
+        mcfg = link_config(cfg, kind)
+        link = open_modbus_real(spec, mcfg)
+        _open(spec, link)
+        return Session(spec, link, mcfg, None, link.close)
+    raise UserError(f"unknown backend {spec!r} (backends: {describe()})")

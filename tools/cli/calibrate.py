@@ -1,0 +1,48 @@
+"""``scara calibrate SET``: identify the model, pick the shaper, write it into the configuration."""
+
+from __future__ import annotations
+
+import json
+
+from sim_backend.measurement import MeasurementError, read_set
+from sim_backend.physics.robots import ROBOTS, get_robot
+from tools.errors import UserError
+from tools.studies.calibrate import CANDIDATES, calibrate, config_text, write_config_atomically
+
+
+def register(sub) -> None:
+    p = sub.add_parser("calibrate", help="identify a measurement set and choose the command shaper")
+    p.add_argument("set", metavar="SET")
+    p.add_argument("--robot", default="robot1", choices=sorted(ROBOTS),
+                   help="motors, encoders and move of this robot (the belts come from SET)")
+    p.add_argument("--config", default="scara.toml", help="configuration to write (default scara.toml)")
+    p.add_argument("--positions", type=int, default=4, help="positions per prediction (default 4)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if not 1 <= args.positions <= 64:
+        raise UserError(f"--positions must be between 1 and 64, got {args.positions}")
+    try:
+        mset = read_set(args.set)
+    except MeasurementError as exc:
+        raise UserError(str(exc)) from None
+    result = calibrate(mset, get_robot(args.robot), positions=args.positions)
+    write_config_atomically(args.config, config_text(result))
+    doc = {k: v for k, v in result.items() if k != "config"}
+    doc["config_path"] = args.config
+    if args.json:
+        print(json.dumps(doc, indent=2))
+        return 0
+    ident = doc["identified"]
+    print(f"identified: c1={ident['c1']:.4g} c2={ident['c2']:.4g} k1={ident['k1']:.4g} "
+          f"k2={ident['k2']:.4g} (cross validation {ident['cross_validation_fit_percent']} %)")
+    print(f"{'method':14s} {'worst time-to-settled (s)':>26s}   nominal / -20 % / +20 % amplitude (mm)")
+    for m in CANDIDATES:
+        p = doc["predicted"][m]
+        print(f"{m:14s} {doc['worst_time_to_settled_s'][m]:26.3f}   "
+              f"{p['nominal']['amplitude_mm']:.3f} / {p['minus20']['amplitude_mm']:.3f} / "
+              f"{p['plus20']['amplitude_mm']:.3f}")
+    print(f"chosen: {doc['chosen']}; wrote {args.config}")
+    return 0

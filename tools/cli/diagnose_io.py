@@ -1,0 +1,286 @@
+"""``scara diagnose-io``: identify and diagnose a recorded input/output data file of any machine.
+
+The analysis lives in ``sim_backend.analysis.iodata``; this module reads the arguments and files, splits
+estimation from validation data, and prints the report as JSON or as a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import Any
+
+import numpy as np
+
+from sim_backend.analysis import iodata
+from tools.errors import UserError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "diagnose-io",
+        help="fit lightly damped modes or a rigid-body inverse dynamic model to recorded data",
+        description=(
+            "Read DATA (.csv with a header: columns by name; whitespace .dat/.txt: columns by "
+            "0-based index; MATLAB .mat: variables by name), fit a model from --input to "
+            "--output, diagnose its residuals, extend it with what is found, and report the fit "
+            "on --validate DATA2 or, without it, on the second half of DATA (first half fitted)."
+        ),
+    )
+    p.add_argument("data", metavar="DATA", help="data file (.csv, .dat, .txt or .mat)")
+    p.add_argument(
+        "--input",
+        required=True,
+        metavar="NAME",
+        help="input column or variable (rigid model: drive signal, e.g. vir)",
+    )
+    p.add_argument(
+        "--output",
+        required=True,
+        metavar="NAME",
+        help="output column or variable (rigid model: position in m, e.g. qm)",
+    )
+    p.add_argument(
+        "--input-gain",
+        default="1",
+        metavar="G",
+        help="input multiplier: a number or a scalar variable (EMPS: gtau, N/V)",
+    )
+    p.add_argument(
+        "--ts",
+        type=float,
+        metavar="S",
+        help="sample period in s (default: from a t/time/t_s signal in DATA; for the "
+        "modes model without one, 1: frequencies in cycles/sample)",
+    )
+    p.add_argument(
+        "--validate",
+        metavar="DATA2",
+        help="validation file with the same columns (default: second half of DATA)",
+    )
+    p.add_argument(
+        "--model",
+        choices=["auto", "modes", "rigid"],
+        default="auto",
+        help="auto: rigid when the output is a slowly varying position, else modes",
+    )
+    p.add_argument(
+        "--cutoff-hz",
+        type=float,
+        metavar="HZ",
+        help="rigid: position filter cutoff (default 0.2 x Nyquist: 100 Hz at 1 kHz)",
+    )
+    p.add_argument(
+        "--decimate",
+        type=int,
+        default=iodata.DECIMATION,
+        metavar="N",
+        help=f"rigid: decimation of the regression (default {iodata.DECIMATION})",
+    )
+    p.add_argument(
+        "--external-force",
+        default="auto",
+        metavar="NAME",
+        help="rigid: known force (N) recorded in DATA2 besides the drive, e.g. force "
+        "pulses; auto: pulses_N if DATA2 has it; none: ignore",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.set_defaults(func=run)
+
+
+def _load(path: str) -> iodata.Signals:
+    try:
+        return iodata.load_signals(path)
+    except iodata.IODataError as exc:
+        raise UserError(str(exc)) from None
+
+
+def _gain(args: argparse.Namespace, signals: iodata.Signals, fallback: iodata.Signals) -> float:
+    """--input-gain as a number, or a scalar variable of this file or else of DATA."""
+    try:
+        return signals.scalar(args.input_gain)
+    except iodata.IODataError:
+        if fallback is signals:
+            raise
+        return fallback.scalar(args.input_gain)
+
+
+def _input_output(
+    signals: iodata.Signals, args: argparse.Namespace, gain_from: iodata.Signals
+) -> tuple[np.ndarray, np.ndarray]:
+    """Scaled input and output of one file, checked: same length, finite."""
+    try:
+        u = _gain(args, signals, gain_from) * signals.get(args.input)
+        y = signals.get(args.output)
+    except iodata.IODataError as exc:
+        raise UserError(str(exc)) from None
+    if len(u) != len(y):
+        raise UserError(f"{signals.path}: --input has {len(u)} samples, --output {len(y)}")
+    for name, values in ((args.input, u), (args.output, y)):
+        if not np.isfinite(values).all():
+            raise UserError(
+                f"{signals.path}: {name!r} holds NaN or Inf at sample "
+                f"{int(np.flatnonzero(~np.isfinite(values))[0])}"
+            )
+    return u, y
+
+
+def build_report(args: argparse.Namespace) -> dict[str, Any]:
+    """The analysis of the arguments' files, as the JSON-ready dict that ``run`` prints."""
+    data = _load(args.data)
+    u, y = _input_output(data, args, data)
+    if args.ts is not None and not (math.isfinite(args.ts) and args.ts > 0):
+        raise UserError(f"--ts {args.ts} must be a positive number of seconds")
+    model, reason = iodata.choose_model(y)
+    if args.model != "auto":
+        model, reason = args.model, "chosen with --model"
+    ts = args.ts or data.sample_period()
+    if ts is None:
+        if model == "rigid":
+            raise UserError(f"{args.data}: no time signal t to take the sample period from; give --ts")
+        ts = 1.0
+
+    validation = _load(args.validate) if args.validate else None
+    if validation is not None:
+        u_val, y_val = _input_output(validation, args, data)
+        ts_val = args.ts or validation.sample_period() or ts
+        if abs(ts_val - ts) > 0.01 * ts:
+            raise UserError(
+                f"{args.validate}: sample period {ts_val:g} s differs from {args.data}'s {ts:g} s"
+            )
+        u_est, y_est = u, y
+        split = f"estimation: all of {args.data}; validation: {args.validate}"
+    else:
+        half = len(u) // 2
+        u_est, y_est, u_val, y_val = u[:half], y[:half], u[half:], y[half:]
+        split = f"estimation: samples 0-{half - 1} of {args.data}; validation: samples {half}-{len(u) - 1}"
+    if min(len(u_est), len(u_val)) < 64:
+        raise UserError(f"{len(u_est)} + {len(u_val)} samples are too few to identify a model")
+
+    try:
+        if model == "modes":
+            report = iodata.modes_report(u_est, y_est, u_val, y_val, ts, continuous=validation is None)
+        else:
+            cutoff = args.cutoff_hz or iodata.CUTOFF_FRACTION * 0.5 / ts
+            if args.decimate < 1:
+                raise UserError(f"--decimate {args.decimate} must be >= 1")
+            filt = iodata.DifferentiationFilter(cutoff_hz=cutoff, decimation=args.decimate)
+            external = _external_force(args, validation, len(u_val))
+            report = iodata.rigid_report(u_est, y_est, u_val, y_val, ts, filt, external)
+            if external is not None:
+                report["external_force"]["variable"] = _external_name(args, validation)
+    except iodata.IODataError as exc:
+        raise UserError(str(exc)) from None
+    return {
+        "model": report.pop("model"),
+        "model_choice": reason,
+        "data": {
+            "input": args.input,
+            "input_gain": args.input_gain,
+            "output": args.output,
+            "sample_period_s": ts,
+            "split": split,
+        },
+        **report,
+    }
+
+
+def _external_name(args: argparse.Namespace, validation: iodata.Signals | None) -> str | None:
+    if validation is None or args.external_force == "none":
+        return None
+    if args.external_force == "auto":
+        return "pulses_N" if "pulses_N" in validation.values else None
+    return args.external_force
+
+
+def _external_force(args: argparse.Namespace, validation: iodata.Signals | None, n: int) -> np.ndarray | None:
+    name = _external_name(args, validation)
+    if name is None:
+        if args.external_force not in ("auto", "none"):
+            raise UserError("--external-force needs --validate DATA2 (the file that holds it)")
+        return None
+    try:
+        force = validation.get(name)
+    except iodata.IODataError as exc:
+        raise UserError(str(exc)) from None
+    if len(force) != n:
+        raise UserError(f"{validation.path}: {name!r} has {len(force)} samples, expected {n}")
+    return force
+
+
+def run(args: argparse.Namespace) -> int:
+    report = build_report(args)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print_table(report)
+    return 0
+
+
+def _fit_line(label: str, fit: dict) -> str:
+    e, v = fit["estimation"], fit["validation"]
+    return (
+        f"  {label:<24} estimation fit {e['fit_percent']:6.2f} %  rel. error "
+        f"{e['relative_error_percent']:6.2f} %   validation fit {v['fit_percent']:6.2f} %  "
+        f"rel. error {v['relative_error_percent']:6.2f} %"
+    )
+
+
+def _params(params: dict) -> str:
+    return ", ".join(f"{k} = {v:.6g}" for k, v in params.items())
+
+
+def _modes(modes: list[dict], unit: str) -> str:
+    return "; ".join(f"{m['frequency']:.5g} {unit} (damping {m['damping_ratio']:.3g})" for m in modes)
+
+
+def print_table(report: dict) -> None:
+    """The report for a person: what was fitted, what was found, how well each model does."""
+    print(f"model: {report['model']} ({report['model_choice']})")
+    unit = report.get("frequency_unit", "Hz")
+    period = report["data"]["sample_period_s"]
+    print(
+        f"data: {report['data']['split']}; sample period "
+        + ("1 (frequencies in cycles/sample)" if unit == "cycles/sample" else f"{period:.6g} s")
+    )
+    if report["model"] == "modes":
+        print(f"baseline: {_modes(report['baseline']['modes'], unit)}")
+    else:
+        print(f"baseline: {_params(report['baseline']['params'])}")
+    print("findings:" if report["findings"] else "findings: none")
+    for f in report["findings"]:
+        print(f"  {f['effect']} (confidence {f['confidence']:.3f}): {f['evidence']}")
+    if report["model"] == "modes":
+        print(f"modes: {_modes(report['modes'], unit)}")
+    else:
+        print(f"extended: {_params(report['extended']['params'])}")
+        if "asymmetric" in report["extended"]:
+            print(f"asymmetric: {_params(report['extended']['asymmetric']['params'])}")
+    print("fit:")
+    print(_fit_line("baseline", report["baseline"]["fit"]))
+    print(_fit_line("extended", report["extended"]["fit"]))
+    if "asymmetric" in report["extended"]:
+        print(_fit_line("asymmetric", report["extended"]["asymmetric"]["fit"]))
+    n4sid = report.get("n4sid")
+    if isinstance(n4sid, list):
+        for entry in n4sid:
+            label = f"N4SID order {entry['order']}"
+            if entry["stable"]:
+                print(_fit_line(label, entry["fit"]))
+            else:
+                print(f"  {label:<24} unstable (pole radius {entry['max_pole_radius']:.4f})")
+    elif n4sid:
+        print(f"  N4SID: {n4sid['unavailable']}")
+    if "external_force" in report:
+        ext = report["external_force"]
+        on_axis, in_drive = (
+            ext["relative_error_percent_on_axis"],
+            ext["relative_error_percent_in_drive"],
+        )
+        print(
+            f"external force {ext.get('variable')}: {ext['applied']} (residual coefficient "
+            f"{ext['coefficient']:.3f}; validation rel. error {on_axis:.2f} % if it acted on "
+            f"the axis, {in_drive:.2f} % if in the drive)"
+        )
+    print(f"method: {report['method']}")

@@ -1,0 +1,108 @@
+"""``scara emulate {can,modbus-tcp,modbus-rtu}``: an emulated drive on its own, for a person or
+another program to talk to.
+
+``can``: two CiA 402 drives (node ids 1 = T, 2 = R; docs/can.md) on a python-can channel, the
+plant stepping one period per SYNC the host sends.  ``--interface virtual`` is in-process only
+(another program cannot reach it): use ``--interface socketcan --channel vcan0`` for that.
+The Modbus kinds are served by ``tools.backends.modbus.run_emulator``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import can
+
+from hal.can.emulator import CanDriveEmulator
+from hal.emulated_drive import EmulatedDrive
+from sim_backend.physics.plant import Plant
+from sim_backend.physics.robots import ROBOTS, get_robot
+from tools.errors import UserError
+from tools.runners.standard import PERIOD_S, STANDARD_MOVE
+
+KINDS = ("can", "modbus-tcp", "modbus-rtu")
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "emulate", help="run an emulated drive (CAN CiA 402, Modbus TCP or RTU) until Ctrl-C",
+        description="An emulated drive around the simulated robot, for a person or another "
+                    "program to talk to. CAN: docs/can.md; Modbus: docs/modbus.md.")
+    p.add_argument("kind", choices=KINDS)
+    p.add_argument("--robot", default="robot1", choices=sorted(ROBOTS))
+    p.add_argument("--preset", default="original", help="controller preset (Modbus drive PID)")
+    can_opts = p.add_argument_group("can")
+    can_opts.add_argument("--channel", default="scara-can",
+                          help="python-can channel: a virtual channel name (in-process only) "
+                               "or a socketcan interface such as vcan0 / can0")
+    can_opts.add_argument("--interface", default="virtual",
+                          help="python-can interface (virtual, socketcan, ...)")
+    can_opts.add_argument("--node-ids", default="1,2", metavar="T,R")
+    can_opts.add_argument("--duration", type=float, default=0.0, metavar="S",
+                          help="stop after S seconds (default: until Ctrl-C)")
+    can_opts.add_argument("--status-interval", type=float, default=1.0, metavar="S")
+    tcp = p.add_argument_group("modbus-tcp")
+    tcp.add_argument("--host", default="127.0.0.1")
+    tcp.add_argument("--port", type=int, default=0, help="TCP port (0: a free port)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if args.kind != "can":
+        from tools.backends.modbus import run_emulator  # only this branch needs it
+
+        return run_emulator(args)
+    return run_can(args)
+
+
+def _node_ids(text: str) -> tuple[int, int]:
+    try:
+        ids = tuple(int(x, 0) for x in text.split(","))
+    except ValueError:
+        raise UserError(f"--node-ids {text!r}: expected two integers, e.g. 1,2") from None
+    if len(ids) != 2 or not all(1 <= i <= 127 for i in ids) or ids[0] == ids[1]:
+        raise UserError(f"--node-ids {text!r}: two different node ids in 1..127")
+    return ids
+
+
+def run_can(args) -> int:
+    try:
+        robot = get_robot(args.robot)
+    except KeyError:
+        raise UserError(f"unknown robot {args.robot!r}") from None
+    node_ids = _node_ids(args.node_ids)
+    if args.status_interval <= 0:
+        raise UserError(f"--status-interval must be > 0, got {args.status_interval}")
+    plant = Plant(robot, dt=PERIOD_S)
+    plant.set_motor_positions(0.0, robot.r_motor_rad(STANDARD_MOVE.r_start_m))
+    emulator = CanDriveEmulator(EmulatedDrive(plant), args.channel, interface=args.interface,
+                                node_ids=node_ids)
+    try:
+        emulator.start()
+    except (can.CanError, OSError, ValueError, ImportError) as exc:
+        raise UserError(f"cannot open {args.interface} channel {args.channel!r}: {exc}") from None
+    print(f"emulated {robot.name} drives: CiA 402 CST, node ids T={node_ids[0]} "
+          f"R={node_ids[1]} on {args.interface}:{args.channel} (docs/can.md)", flush=True)
+    print("stepping one period per SYNC; Ctrl-C to stop", flush=True)
+    t_end = time.monotonic() + args.duration if args.duration > 0 else float("inf")
+    last_syncs, last_t = 0, time.monotonic()
+    try:
+        while time.monotonic() < t_end:
+            time.sleep(min(args.status_interval, max(0.0, t_end - time.monotonic())))
+            now = time.monotonic()
+            with emulator.lock:
+                syncs = emulator.syncs
+                states = emulator.states()
+                counts = [ax.counts for ax in emulator.axes]
+                torque = emulator.applied_torque_nm()
+            rate = (syncs - last_syncs) / max(now - last_t, 1e-9)
+            last_syncs, last_t = syncs, now
+            axes = "  ".join(f"{n}: {s.name.lower():<18} {c:>8d} counts {t:+.3f} N m"
+                             for n, s, c, t in zip(emulator.axis_names, states, counts, torque,
+                                                   strict=True))
+            print(f"SYNC {syncs:>8d} ({rate:6.0f}/s)  {axes}", flush=True)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        emulator.stop()
+    return 0

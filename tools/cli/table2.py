@@ -1,0 +1,39 @@
+"""``scara table2``: the paper's Table 2 protocol on the simulated robots."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from tools.errors import UserError
+from tools.studies.table2 import format_table, run_table2
+
+
+def register(sub) -> None:
+    p = sub.add_parser("table2", help="run the paper's Table 2 test protocol on the simulator",
+                       description="Two simulated robots, the standard wafer move to 16 arm "
+                                   "positions 0.015 in apart, four controller configurations.")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--positions", type=int, default=16, help="arm positions (default 16)")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if not 1 <= args.positions <= 1000:
+        raise UserError(f"--positions must be between 1 and 1000, got {args.positions}")
+    if args.workers is not None and not 1 <= args.workers <= 64:
+        raise UserError(f"--workers must be between 1 and 64, got {args.workers}")
+
+    def progress(done: int, total: int) -> None:
+        if sys.stderr.isatty():
+            print(f"\r  {done}/{total} runs", end="", file=sys.stderr, flush=True)
+
+    doc = run_table2(positions=args.positions, workers=args.workers, progress=progress)
+    if sys.stderr.isatty():
+        print(file=sys.stderr)
+    if args.json:
+        print(json.dumps(doc, indent=2))
+    else:
+        print(format_table(doc))
+    return 0

@@ -1,0 +1,54 @@
+"""The standard wafer move through any backend (``scara run``): figures and link statistics."""
+
+from __future__ import annotations
+
+from controller import config as ccfg
+from sim_backend.physics.robots import get_robot
+from tools.backends.registry import open_backend
+from tools.errors import UserError
+from tools.runners.lockstep import run_move_on_link
+from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
+
+
+def run_backend(spec: str, robot_name: str, preset: str, position: int,
+                config_path: str | None = None, can_log: str | None = None) -> dict:
+    robot = get_robot(robot_name)
+    stops = stop_positions_counts(robot)
+    if not 0 <= position < len(stops):
+        raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
+    if config_path:
+        try:
+            cfg = ccfg.load(config_path)
+        except ccfg.ConfigError as exc:
+            raise UserError(str(exc)) from None
+        preset = config_path
+    else:
+        cfg = controller_config(robot, preset)
+    start, target = standard_targets(robot, stops[position])
+    if spec in ("modbus-tcp-emu", "modbus-rtu-emu"):
+        if config_path:
+            raise UserError("--config is not supported with the Modbus emulators yet "
+                            "(their drive runs the preset's PID)")
+        # The laser samples the arm every 1 ms servo period, not at the link's cycle.
+        from tools.backends.modbus import simulate_move_modbus
+
+        rec = simulate_move_modbus(spec.split("-")[1], robot, preset, stops[position])
+        has_probe, period = True, rec.stats.get("cycle_ms", 0.0) / 1e3
+    else:
+        session = open_backend(spec, robot, cfg, start, can_log=can_log)
+        try:
+            rec = run_move_on_link(session.link, session.cfg, target, 1.5, probe=session.probe)
+        finally:
+            session.close()
+        has_probe, period = session.probe is not None, session.cfg.period_s
+    doc = {"backend": spec, "robot": robot.name, "preset": preset,
+           "stop_counts": stops[position], "period_s": period,
+           "completion_s": round(rec.completion_s, 4), "faults": rec.faults,
+           "link": rec.stats}
+    if has_probe and not rec.faults:
+        res = rec.residual()
+        doc.update(amplitude_mm=round(res.amplitude_mm, 4),
+                   settling_ms=round(res.settling_s * 1e3, 1), settled=res.settled)
+    else:
+        doc.update(amplitude_mm=None, settling_ms=None, settled=None)
+    return doc

@@ -1,0 +1,115 @@
+"""Wiring: a robot's controller configuration, the standard wafer move, and lock-step runs.
+
+The lock-step runner is the thinnest possible owner of the clock: per tick it reads the link,
+steps the controller, writes the link and syncs it.  The same ``controller.loop.step`` runs on
+the wall clock in the real-time runner.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controller import config as ccfg
+from controller.loop import Mode, Request, new_state, step
+from hal.interface import DriveLink
+from sim_backend.analysis.metrics import Residual, residual
+from sim_backend.physics.robots import (
+    PAPER_SETTLING_THRESHOLD_MM,
+)
+from tools.runners.cycle import loop_inputs
+
+
+@dataclass
+class MoveRecord:
+    """One recorded move: commanded completion tick and the sampled signals."""
+
+    period_s: float
+    completion_tick: int  # index into the arrays where the command completed
+    move_ticks: int  # commanded duration of the move, ticks
+    t_s: np.ndarray
+    theta2: np.ndarray
+    theta_ee: np.ndarray
+    laser_mm: np.ndarray
+    cmd_counts: np.ndarray  # R axis
+    enc_counts: np.ndarray  # R axis
+    torque_cmd: np.ndarray  # R axis, N m
+    stop_counts: int
+    phi_rad: float
+    faults: str = ""
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def completion_s(self) -> float:
+        return self.move_ticks * self.period_s
+
+    def residual(self, threshold_mm: float = PAPER_SETTLING_THRESHOLD_MM) -> Residual:
+        return residual(self.laser_mm[self.completion_tick:], self.period_s, threshold_mm)
+
+
+
+
+def run_move_on_link(link: DriveLink, cfg: ccfg.ControllerConfig, targets_rad: tuple,
+                     record_s: float, probe=None, max_ticks: int = 100000) -> MoveRecord:
+    """Enable, command one move, run until ``record_s`` after commanded completion.
+
+    ``probe()`` (optional) returns (theta2, theta_ee, laser_mm) after each sync, for links
+    whose plant the runner can see (the simulator and the emulators).
+    """
+    state = new_state(cfg)
+    t = [], [], [], [], [], []
+    tick = 0
+    request = Request.ENABLE
+    targets = None
+    completion = None
+    move_ticks = 0
+    record_ticks = round(record_s / cfg.period_s)
+    r_cpr = cfg.axes[1].counts_per_rad
+    faults = ""
+    while tick < max_ticks:
+        fb = link.read(tick)
+        inp = loop_inputs(tick, fb, request, targets)
+        if request is Request.RESET:
+            link.reset()
+        out = step(state, inp)
+        request, targets = None, None
+        if state.mode is Mode.IDLE and completion is None and move_ticks == 0:
+            request, targets = Request.MOVE, tuple(targets_rad)
+            move_ticks = -1
+        if out.move_complete:
+            completion = len(t[0]) + 1  # the sample after this tick's sync
+            move_ticks = state.last_move_ticks
+        link.write(out.torque_nm if link.command_mode == "torque" else out.command_rad,
+                   out.drive_enable, out.quick_stop)
+        link.sync()
+        if probe is not None:
+            th2, thee, mm = probe()
+        else:
+            th2 = thee = mm = float("nan")
+        t[0].append(th2)
+        t[1].append(thee)
+        t[2].append(mm)
+        t[3].append(out.command_rad[1] * r_cpr)
+        t[4].append(fb.axes[1].counts)
+        t[5].append(out.torque_nm[1])
+        tick += 1
+        if state.mode is Mode.FAULT:
+            faults = state.latch.first.describe() if state.latch.first else "fault"
+            break
+        if completion is not None and len(t[0]) >= completion + record_ticks:
+            break
+    if completion is None:
+        completion = len(t[0])
+    arr = [np.asarray(x, dtype=float) for x in t]
+    n = arr[0].size
+    t_s = (np.arange(n) + 1 - completion) * cfg.period_s
+    return MoveRecord(period_s=cfg.period_s, completion_tick=min(completion, n - 1),
+                      move_ticks=move_ticks, t_s=t_s, theta2=arr[0], theta_ee=arr[1],
+                      laser_mm=arr[2], cmd_counts=arr[3], enc_counts=arr[4], torque_cmd=arr[5],
+                      stop_counts=round(targets_rad[1] * r_cpr), phi_rad=float("nan"),
+                      faults=faults, stats=link.stats().as_dict())
+
+
+
+

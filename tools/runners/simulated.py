@@ -1,0 +1,30 @@
+"""The standard move on the simulated robot: plant, simulated link and the lock-step runner."""
+
+from __future__ import annotations
+
+from controller import config as ccfg
+from hal.sim import SimLink
+from sim_backend.physics.plant import Plant
+from sim_backend.physics.robots import (
+    RobotParams,
+)
+from tools.runners.lockstep import MoveRecord, run_move_on_link
+from tools.runners.standard import STANDARD_MOVE, StandardMove, controller_config, standard_targets
+
+
+def simulate_move(robot: RobotParams, preset: str, stop_counts: int,
+                  move: StandardMove = STANDARD_MOVE, seed: int = 0,
+                  cfg: ccfg.ControllerConfig | None = None) -> MoveRecord:
+    """The standard move on the simulated robot, through the HAL's simulated link."""
+    cfg = cfg or controller_config(robot, preset, move)
+    plant = Plant(robot, dt=cfg.period_s, seed=seed)
+    start, target = standard_targets(robot, stop_counts, move)
+    plant.set_motor_positions(*start)
+    link = SimLink(plant)
+
+    def probe():
+        return plant.theta2, plant.theta_ee, plant.laser_mm()
+
+    rec = run_move_on_link(link, cfg, target, move.record_s, probe=probe)
+    rec.phi_rad = robot.phi(target[1])
+    return rec
