@@ -66,8 +66,7 @@ class SmootherConfig:
     landing_s: float
 
 
-SHAPER_CHOICES = ("none", "zv", "zvd", "ei", "zv+zv", "zvd+zv", "zvd+zvd", "ei+zv", "ei+zvd",
-                  "ei+ei", "jerk")
+SHAPER_CHOICES = ("none", "zv", "zvd", "ei", "zv+zv", "zvd+zv", "zvd+zvd", "ei+zv", "ei+zvd", "ei+ei", "jerk")
 
 
 @dataclass(frozen=True)
@@ -177,8 +176,7 @@ def _check(section: str, key: str, value: Any, spec: tuple) -> Any:
     if typ is list:
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{where} must be a list of numbers, got {value!r}")
-        return tuple(_check(section, f"{key}[{i}]", v, (float, lo, hi, above))
-                     for i, v in enumerate(value))
+        return tuple(_check(section, f"{key}[{i}]", v, (float, lo, hi, above)) for i, v in enumerate(value))
     if typ is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{where} must be true or false, got {value!r}")
@@ -186,8 +184,7 @@ def _check(section: str, key: str, value: Any, spec: tuple) -> Any:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{where} must be a number {_range_text(lo, hi, above)}, got {value!r}")
     if typ is int and not float(value).is_integer():
-        raise ConfigError(f"{where} must be a whole number {_range_text(lo, hi, above)}, "
-                          f"got {value!r}")
+        raise ConfigError(f"{where} must be a whole number {_range_text(lo, hi, above)}, got {value!r}")
     v = float(value)
     ok = math.isfinite(v) and (v > lo if above else v >= lo) and v <= hi
     if not ok:
@@ -200,14 +197,14 @@ def _read_section(section: str, data: Any, schema: dict, required: bool = True) 
         raise ConfigError(f"[{section}] must be a table")
     unknown = sorted(set(data) - set(schema))
     if unknown:
-        raise ConfigError(f"unknown key {section}.{unknown[0]} (known keys: "
-                          f"{', '.join(sorted(schema))})")
+        raise ConfigError(f"unknown key {section}.{unknown[0]} (known keys: {', '.join(sorted(schema))})")
     out = {}
     for key, spec in schema.items():
         if key not in data:
             if required:
-                raise ConfigError(f"missing key {section}.{key} "
-                                  f"(allowed {_range_text(spec[1], spec[2], spec[3])})")
+                raise ConfigError(
+                    f"missing key {section}.{key} (allowed {_range_text(spec[1], spec[2], spec[3])})"
+                )
             continue
         out[key] = _check(section, key, data[key], spec)
     return out
@@ -236,8 +233,7 @@ def from_dict(data: dict) -> ControllerConfig:
         if values["min_rad"] >= values["max_rad"]:
             raise ConfigError(f"axis.{name}.min_rad must be < axis.{name}.max_rad")
         axes.append(AxisConfig(name=name, **values))
-    shaper = ShaperConfig(**_read_section("shaper", data.get("shaper", {}), _SHAPER_KEYS,
-                                          required=False))
+    shaper = ShaperConfig(**_read_section("shaper", data.get("shaper", {}), _SHAPER_KEYS, required=False))
     _check_shaper(shaper, smoother)
     return ControllerConfig(axes=tuple(axes), smoother=smoother, shaper=shaper, **loop)
 
@@ -246,14 +242,21 @@ def _check_shaper(sh: ShaperConfig, sm: SmootherConfig) -> None:
     if sh.method == "none":
         return
     if sm.enabled:
-        raise ConfigError(f"shaper.method = {sh.method!r} and smoother.enabled = true: "
-                          "choose one command shaper")
-    cols = {"schedule_f1_hz": sh.schedule_f1_hz, "schedule_z1": sh.schedule_z1,
-            "schedule_f2_hz": sh.schedule_f2_hz, "schedule_z2": sh.schedule_z2}
+        raise ConfigError(
+            f"shaper.method = {sh.method!r} and smoother.enabled = true: choose one command shaper"
+        )
+    cols = {
+        "schedule_f1_hz": sh.schedule_f1_hz,
+        "schedule_z1": sh.schedule_z1,
+        "schedule_f2_hz": sh.schedule_f2_hz,
+        "schedule_z2": sh.schedule_z2,
+    }
     n = len(sh.schedule_r_rad)
     if n == 0:
-        raise ConfigError(f"shaper.method = {sh.method!r} needs a schedule: shaper.schedule_r_rad "
-                          "and the modes at each angle (scara calibrate writes them)")
+        raise ConfigError(
+            f"shaper.method = {sh.method!r} needs a schedule: shaper.schedule_r_rad "
+            "and the modes at each angle (scara calibrate writes them)"
+        )
     for name, col in cols.items():
         if len(col) != n:
             raise ConfigError(f"shaper.{name} has {len(col)} entries, shaper.schedule_r_rad {n}")
@@ -285,16 +288,26 @@ def to_dict(cfg: ControllerConfig) -> dict:
     """The inverse of ``from_dict`` (for saving)."""
     return {
         "loop": {"period_s": cfg.period_s, "stale_limit_ticks": cfg.stale_limit_ticks},
-        "smoother": {"enabled": cfg.smoother.enabled, "tau_s": cfg.smoother.tau_s,
-                     "landing_s": cfg.smoother.landing_s},
+        "smoother": {
+            "enabled": cfg.smoother.enabled,
+            "tau_s": cfg.smoother.tau_s,
+            "landing_s": cfg.smoother.landing_s,
+        },
         "axis": {a.name: {k: getattr(a, k) for k in _AXIS_KEYS} for a in cfg.axes},
-        "shaper": {k: (list(getattr(cfg.shaper, k)) if isinstance(getattr(cfg.shaper, k), tuple)
-                       else getattr(cfg.shaper, k)) for k in _SHAPER_KEYS},
+        "shaper": {
+            k: (
+                list(getattr(cfg.shaper, k))
+                if isinstance(getattr(cfg.shaper, k), tuple)
+                else getattr(cfg.shaper, k)
+            )
+            for k in _SHAPER_KEYS
+        },
     }
 
 
 def dumps(cfg: ControllerConfig) -> str:
     """TOML text for ``cfg`` (a small writer: the schema holds only numbers and booleans)."""
+
     def val(v: Any) -> str:
         if isinstance(v, str):
             return '"' + v + '"'

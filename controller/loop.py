@@ -119,8 +119,7 @@ def plan_move(cfg: ControllerConfig, starts: list[float], targets: tuple[float, 
             limits = [jerk_time_limits(x, f1, sh.jerk_periods) for x in limits]
             return [Unshaped(p, cfg.period_s) for p in plan_synchronized(starts, targets, limits)]
         imp = design_shaper(sh.method, f1, z1, f2, z2, sh.ei_tolerance)
-        return [InputShaped(p, cfg.period_s, imp)
-                for p in plan_synchronized(starts, targets, limits)]
+        return [InputShaped(p, cfg.period_s, imp) for p in plan_synchronized(starts, targets, limits)]
     if cfg.smoother.enabled:
         params = SmootherParams(cfg.smoother.tau_s, cfg.smoother.landing_s)
         return plan_smoothed(starts, targets, limits, cfg.period_s, params)
@@ -128,9 +127,15 @@ def plan_move(cfg: ControllerConfig, starts: list[float], targets: tuple[float, 
 
 
 def _safe(state: ControllerState, n: int, positions: list[float]) -> LoopOutputs:
-    return LoopOutputs(torque_nm=[0.0] * n, drive_enable=False,
-                       quick_stop=state.mode == Mode.FAULT, command_rad=positions,
-                       following_error_counts=[0.0] * n, pid_units=[0.0] * n, mode=state.mode)
+    return LoopOutputs(
+        torque_nm=[0.0] * n,
+        drive_enable=False,
+        quick_stop=state.mode == Mode.FAULT,
+        command_rad=positions,
+        following_error_counts=[0.0] * n,
+        pid_units=[0.0] * n,
+        mode=state.mode,
+    )
 
 
 def _handle_request(state: ControllerState, inp: LoopInputs, positions: list[float]) -> str:
@@ -167,8 +172,10 @@ def _handle_request(state: ControllerState, inp: LoopInputs, positions: list[flo
             return f"move refused: need {len(cfg.axes)} targets"
         for a, x in zip(cfg.axes, targets, strict=True):
             if not (a.min_rad <= x <= a.max_rad):
-                return (f"move refused: axis {a.name} target {x:.6g} rad outside "
-                        f"[{a.min_rad:.6g}, {a.max_rad:.6g}]")
+                return (
+                    f"move refused: axis {a.name} target {x:.6g} rad outside "
+                    f"[{a.min_rad:.6g}, {a.max_rad:.6g}]"
+                )
         state.moves = plan_move(cfg, list(state.hold_rad), targets)
         state.move_start_tick = inp.tick
         state.move_ticks = max(m.ticks for m in state.moves)
@@ -189,20 +196,31 @@ def _check_faults(state: ControllerState, inp: LoopInputs) -> None:
         if fb.drive_fault:
             latch.raise_(Fault.DRIVE_FAULT, tick, a.name, "drive reports a fault")
         if tick - fb.sample_tick > cfg.stale_limit_ticks:
-            latch.raise_(Fault.STALE_ENCODER, tick, a.name,
-                         f"encoder last read at tick {fb.sample_tick}, "
-                         f"more than {cfg.stale_limit_ticks} ticks ago")
+            latch.raise_(
+                Fault.STALE_ENCODER,
+                tick,
+                a.name,
+                f"encoder last read at tick {fb.sample_tick}, more than {cfg.stale_limit_ticks} ticks ago",
+            )
         if enabled_mode and not fb.drive_enabled:
-            latch.raise_(Fault.DRIVE_DISABLED, tick, a.name,
-                         "drive left its enabled state while the axis was enabled")
+            latch.raise_(
+                Fault.DRIVE_DISABLED, tick, a.name, "drive left its enabled state while the axis was enabled"
+            )
         margin = a.following_error_limit_counts / a.counts_per_rad
         if enabled_mode and not (a.min_rad - margin <= fb.position_rad <= a.max_rad + margin):
-            latch.raise_(Fault.POSITION_LIMIT, tick, a.name,
-                         f"position {fb.position_rad:.6g} rad outside "
-                         f"[{a.min_rad:.6g}, {a.max_rad:.6g}]")
+            latch.raise_(
+                Fault.POSITION_LIMIT,
+                tick,
+                a.name,
+                f"position {fb.position_rad:.6g} rad outside [{a.min_rad:.6g}, {a.max_rad:.6g}]",
+            )
     if state.mode is Mode.ENABLING and tick - state.enable_tick > ENABLE_TIMEOUT_TICKS:
-        latch.raise_(Fault.DRIVE_DISABLED, tick, None,
-                     f"drives did not report enabled within {ENABLE_TIMEOUT_TICKS} ticks")
+        latch.raise_(
+            Fault.DRIVE_DISABLED,
+            tick,
+            None,
+            f"drives did not report enabled within {ENABLE_TIMEOUT_TICKS} ticks",
+        )
 
 
 def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
@@ -249,9 +267,12 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
         e = (command[i] - positions[i]) * a.counts_per_rad
         errors[i] = e
         if abs(e) > a.following_error_limit_counts:
-            state.latch.raise_(Fault.FOLLOWING_ERROR, inp.tick, a.name,
-                               f"following error {e:.0f} counts over the limit "
-                               f"{a.following_error_limit_counts:.0f}")
+            state.latch.raise_(
+                Fault.FOLLOWING_ERROR,
+                inp.tick,
+                a.name,
+                f"following error {e:.0f} counts over the limit {a.following_error_limit_counts:.0f}",
+            )
         u = pid_step(state.pid[i], e, a.kp, a.ki, a.kd, a.output_limit, a.integrator_limit)
         units[i] = u
         torques[i] = u * a.torque_per_unit
@@ -261,6 +282,14 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
         out = _safe(state, n, positions)
         out.refused = refused
         return out
-    return LoopOutputs(torque_nm=torques, drive_enable=True, quick_stop=False,
-                       command_rad=command, following_error_counts=errors, pid_units=units,
-                       mode=state.mode, move_complete=complete, refused=refused)
+    return LoopOutputs(
+        torque_nm=torques,
+        drive_enable=True,
+        quick_stop=False,
+        command_rad=command,
+        following_error_counts=errors,
+        pid_units=units,
+        mode=state.mode,
+        move_complete=complete,
+        refused=refused,
+    )

@@ -28,8 +28,15 @@ class PidState:
     saturated_count: int = 0  # consecutive saturated samples (LinuxCNC's saturated-count)
 
 
-def pid_step(state: PidState, error_counts: float, kp: float, ki: float, kd: float,
-             output_limit: float, integrator_limit: float) -> float:
+def pid_step(
+    state: PidState,
+    error_counts: float,
+    kp: float,
+    ki: float,
+    kd: float,
+    output_limit: float,
+    integrator_limit: float,
+) -> float:
     """Advance one sample; returns the clamped output in PID units and updates ``state``."""
     prev = state.prev_error if state.primed else error_counts
     integ = state.integrator + error_counts

@@ -144,16 +144,18 @@ class AccelerationSmoother:
     def peak_jerk(self) -> float:
         self._complete()
         acc = self._a
-        return max((abs(acc[k] - acc[k - 1]) for k in range(1, len(acc))),
-                   default=0.0) / self.period_s
+        return max((abs(acc[k] - acc[k - 1]) for k in range(1, len(acc))), default=0.0) / self.period_s
 
 
-def plan_smoothed(starts: list[float], targets: tuple[float, ...] | list[float],
-                  limits: list[AxisLimits], period_s: float, params: SmootherParams
-                  ) -> list[AccelerationSmoother]:
+def plan_smoothed(
+    starts: list[float],
+    targets: tuple[float, ...] | list[float],
+    limits: list[AxisLimits],
+    period_s: float,
+    params: SmootherParams,
+) -> list[AccelerationSmoother]:
     """Synchronised S-curves, each smoothed; the kernel keeps every axis within its limits."""
-    return [AccelerationSmoother(p, period_s, params)
-            for p in plan_synchronized(starts, targets, limits)]
+    return [AccelerationSmoother(p, period_s, params) for p in plan_synchronized(starts, targets, limits)]
 
 
 def iir_step_response(p: float, n: int) -> list[float]:
@@ -172,6 +174,7 @@ def iir_filter(u: list[float], p: float) -> list[float]:
 
 
 # --- input shapers (mode-aware command shaping) ---------------------------------------------
+
 
 @dataclass(frozen=True)
 class Impulses:
@@ -248,10 +251,12 @@ def ei_shaper(frequency_hz: float, damping_ratio: float, tolerance: float = 0.05
 SHAPER_METHODS = ("zv", "zvd", "ei")
 
 
-def design_shaper(method: str, f1_hz: float, z1: float, f2_hz: float = 0.0, z2: float = 0.0,
-                  ei_tolerance: float = 0.05) -> Impulses:
+def design_shaper(
+    method: str, f1_hz: float, z1: float, f2_hz: float = 0.0, z2: float = 0.0, ei_tolerance: float = 0.05
+) -> Impulses:
     """``zv``, ``zvd``, ``ei`` on the first mode; ``A+B`` convolves shaper A on the first mode
     with shaper B on the second (the two-mode shaper)."""
+
     def one(name: str, f: float, z: float) -> Impulses:
         if name == "zv":
             return zv_shaper(f, z)

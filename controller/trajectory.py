@@ -295,8 +295,7 @@ def time_scaled(profile: SCurve, duration: float) -> SCurve:
     _require_finite("time_scaled", "duration", duration)
     if duration < profile.duration:
         raise ValueError(
-            f"time_scaled: duration {duration!r} s is shorter than the profile's "
-            f"{profile.duration!r} s"
+            f"time_scaled: duration {duration!r} s is shorter than the profile's {profile.duration!r} s"
         )
     if duration == profile.duration:
         return profile

@@ -91,8 +91,7 @@ class EmulatedDrive:
                     self.plant.step(dynamic_brake_torque(self.plant))
                 elif self.position_loop is not None:
                     enc = self.plant.encoder_counts()
-                    tq = [self.position_loop(i, self.position_cmd_counts[i], enc[i])
-                          for i in range(2)]
+                    tq = [self.position_loop(i, self.position_cmd_counts[i], enc[i]) for i in range(2)]
                     self.plant.step(tq)
                 else:
                     self.plant.step(self.torque_nm)

@@ -53,9 +53,13 @@ class LinkStats:
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
-        d = {"frames_sent": self.frames_sent, "frames_received": self.frames_received,
-             "retries": self.retries, "errors": self.errors,
-             "worst_round_trip_ms": round(self.worst_round_trip_s * 1e3, 3)}
+        d = {
+            "frames_sent": self.frames_sent,
+            "frames_received": self.frames_received,
+            "retries": self.retries,
+            "errors": self.errors,
+            "worst_round_trip_ms": round(self.worst_round_trip_s * 1e3, 3),
+        }
         d.update(self.extra)
         return d
 

@@ -39,9 +39,13 @@ class SimLink(DriveLink):
             if self.freeze_encoder[i] and self._last[i] is not None:
                 axes.append(self._last[i])
                 continue
-            rd = AxisReading(counts=counts[i], position_rad=self.scale.to_rad(counts[i]),
-                             sample_tick=tick, enabled=self._enabled and not self.drive_fault[i],
-                             fault=self.drive_fault[i])
+            rd = AxisReading(
+                counts=counts[i],
+                position_rad=self.scale.to_rad(counts[i]),
+                sample_tick=tick,
+                enabled=self._enabled and not self.drive_fault[i],
+                fault=self.drive_fault[i],
+            )
             self._last[i] = rd
             axes.append(rd)
         self._stats.frames_received += 1

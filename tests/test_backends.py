@@ -10,8 +10,10 @@ from tools.runners.backend_move import run_backend
 
 @pytest.fixture(scope="module")
 def runs():
-    return {b: run_backend(b, "robot1", "original", 8)
-            for b in ("sim", "can-emu", "modbus-tcp-emu", "modbus-rtu-emu")}
+    return {
+        b: run_backend(b, "robot1", "original", 8)
+        for b in ("sim", "can-emu", "modbus-tcp-emu", "modbus-rtu-emu")
+    }
 
 
 def test_same_motion_on_every_backend(runs):
@@ -48,8 +50,9 @@ def test_can_log_recorded_and_replayed_into_the_simulator(tmp_path, capsys):
     log = tmp_path / "run.blf"
     doc = run_backend("can-emu", "robot1", "original", 0, can_log=str(log))
     assert log.exists() and doc["faults"] == ""
-    assert main(["replay", str(log), "--simulate", "robot1", "--json",
-                 "--csv", str(tmp_path / "run.csv")]) == 0
+    assert (
+        main(["replay", str(log), "--simulate", "robot1", "--json", "--csv", str(tmp_path / "run.csv")]) == 0
+    )
     rep = json.loads(capsys.readouterr().out)
     assert abs(rep["cycles"] - doc["link"]["cycles"]) <= 2
     assert max(rep["missing_tpdo"]) <= 2 and max(rep["missing_rpdo"]) <= 2

@@ -19,13 +19,16 @@ def recorded(tmp_path_factory):
 
 
 def test_calibrate_picks_the_shaped_fast_move_and_writes_a_loadable_config(recorded, tmp_path):
-    result = calibrate(read_set(recorded), ROBOT1, positions=1,
-                       candidates=("original", "zvd+zvd_fast", "zv"), workers=1)
+    result = calibrate(
+        read_set(recorded), ROBOT1, positions=1, candidates=("original", "zvd+zvd_fast", "zv"), workers=1
+    )
     # The identification recovers the simulator's belts (no hidden use of the truth).
     assert result["identified"]["k1"] == pytest.approx(439.0, rel=0.01)
     assert result["chosen"] == "zvd+zvd_fast"
-    assert result["worst_time_to_settled_s"]["zvd+zvd_fast"] < \
-        0.85 * result["worst_time_to_settled_s"]["original"]
+    assert (
+        result["worst_time_to_settled_s"]["zvd+zvd_fast"]
+        < 0.85 * result["worst_time_to_settled_s"]["original"]
+    )
     path = tmp_path / "scara.toml"
     write_config_atomically(str(path), config_text(result))
     cfg = ccfg.load(str(path))

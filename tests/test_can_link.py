@@ -44,8 +44,12 @@ PRESET = "original"
 CFG = controller_config(ROBOT, PRESET)
 STOP = stop_positions_counts(ROBOT)[8]
 START, TARGET = standard_targets(ROBOT, STOP)
-SAFE_STATES = {DriveState.QUICK_STOP_ACTIVE, DriveState.SWITCH_ON_DISABLED, DriveState.FAULT,
-               DriveState.READY_TO_SWITCH_ON}
+SAFE_STATES = {
+    DriveState.QUICK_STOP_ACTIVE,
+    DriveState.SWITCH_ON_DISABLED,
+    DriveState.FAULT,
+    DriveState.READY_TO_SWITCH_ON,
+}
 WALK_CYCLES = 3  # shutdown -> switch on -> enable operation, one SYNC each
 
 
@@ -62,9 +66,13 @@ class Harness:
     def cycle(self, request: Request | None = None, targets=None) -> None:
         fb = self.link.read(self.tick)
         self.fb = fb
-        inp = LoopInputs(tick=self.tick, axes=tuple(
-            AxisFeedback(a.position_rad, a.sample_tick, a.enabled, a.fault) for a in fb.axes),
-            link_fault=fb.link_fault_detail, request=request, move_targets_rad=targets)
+        inp = LoopInputs(
+            tick=self.tick,
+            axes=tuple(AxisFeedback(a.position_rad, a.sample_tick, a.enabled, a.fault) for a in fb.axes),
+            link_fault=fb.link_fault_detail,
+            request=request,
+            move_targets_rad=targets,
+        )
         self.out = step(self.state, inp)
         self.link.write(self.out.torque_nm, self.out.drive_enable, self.out.quick_stop)
         self.link.sync()
@@ -117,6 +125,7 @@ def h():
 
 # --- the standard move -------------------------------------------------------------------
 
+
 class QuantizedWalkSimLink(SimLink):
     """The simulated link with the CAN stack's two transport effects modelled independently:
     torque rounded to 0x6071 units (per mille of the drive's rated torque) and Operation
@@ -148,9 +157,13 @@ def test_standard_move_through_can_matches_sim():
     # 1. Exactly the simulated link with the two transport effects modelled another way.
     plant = Plant(ROBOT, dt=CFG.period_s)
     plant.set_motor_positions(*START)
-    model = run_move_on_link(QuantizedWalkSimLink(plant, rated), CFG, TARGET,
-                             STANDARD_MOVE.record_s,
-                             probe=lambda: (plant.theta2, plant.theta_ee, plant.laser_mm()))
+    model = run_move_on_link(
+        QuantizedWalkSimLink(plant, rated),
+        CFG,
+        TARGET,
+        STANDARD_MOVE.record_s,
+        probe=lambda: (plant.theta2, plant.theta_ee, plant.laser_mm()),
+    )
     assert rec.laser_mm.shape == model.laser_mm.shape
     np.testing.assert_allclose(rec.laser_mm, model.laser_mm, rtol=0, atol=1e-12)
 
@@ -167,6 +180,7 @@ def test_standard_move_through_can_matches_sim():
 
 
 # --- the 402 state machine, and the bus recording ------------------------------------------
+
 
 @pytest.mark.parametrize("suffix", [".asc", ".blf"])
 def test_402_walk_quick_stop_and_recording(tmp_path, suffix):
@@ -192,17 +206,32 @@ def test_402_walk_quick_stop_and_recording(tmp_path, suffix):
     finally:
         s.close()
     t_states = [st[0] for st in seen]
-    assert t_states[:4] == [DriveState.READY_TO_SWITCH_ON, DriveState.SWITCHED_ON,
-                            DriveState.OPERATION_ENABLED, DriveState.OPERATION_ENABLED]
-    assert t_states[6:] == [DriveState.QUICK_STOP_ACTIVE, DriveState.SWITCH_ON_DISABLED,
-                            DriveState.READY_TO_SWITCH_ON]
+    assert t_states[:4] == [
+        DriveState.READY_TO_SWITCH_ON,
+        DriveState.SWITCHED_ON,
+        DriveState.OPERATION_ENABLED,
+        DriveState.OPERATION_ENABLED,
+    ]
+    assert t_states[6:] == [
+        DriveState.QUICK_STOP_ACTIVE,
+        DriveState.SWITCH_ON_DISABLED,
+        DriveState.READY_TO_SWITCH_ON,
+    ]
 
     cycles = decode_cycles(read_can_log(log))
     assert len(cycles.t_s) == 10  # 9 cycles + the SYNC close() sends
     cw = cycles.controlword[:9, 0].astype(int).tolist()
-    assert cw == [CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE_OPERATION, CW_ENABLE_OPERATION,
-                  CW_ENABLE_OPERATION, CW_ENABLE_OPERATION, CW_QUICK_STOP, CW_DISABLE_VOLTAGE,
-                  CW_SHUTDOWN]
+    assert cw == [
+        CW_SHUTDOWN,
+        CW_SWITCH_ON,
+        CW_ENABLE_OPERATION,
+        CW_ENABLE_OPERATION,
+        CW_ENABLE_OPERATION,
+        CW_ENABLE_OPERATION,
+        CW_QUICK_STOP,
+        CW_DISABLE_VOLTAGE,
+        CW_SHUTDOWN,
+    ]
     # Torque only once the drive reported Operation Enabled, never with a stop.
     tq = cycles.torque_permille[:9]
     assert np.all(tq[:3] == 0) and np.all(tq[6:] == 0)
@@ -213,6 +242,7 @@ def test_402_walk_quick_stop_and_recording(tmp_path, suffix):
 
 
 # --- faults --------------------------------------------------------------------------------
+
 
 def _first(h: Harness):
     return h.state.latch.first
@@ -327,8 +357,9 @@ def test_drive_leaving_operation_enabled(h):
     h.assert_safe()
 
 
-@pytest.mark.parametrize("bus_state, name", [(can.BusState.ERROR, "BUS_OFF"),
-                                              (can.BusState.PASSIVE, "ERROR_PASSIVE")])
+@pytest.mark.parametrize(
+    "bus_state, name", [(can.BusState.ERROR, "BUS_OFF"), (can.BusState.PASSIVE, "ERROR_PASSIVE")]
+)
 def test_bus_off_and_error_passive(h, bus_state, name):
     h.start_move()
     k = h.tick
@@ -400,6 +431,7 @@ def test_drive_quick_stops_when_host_stops_cycling(h):
 
 # --- the link budget ------------------------------------------------------------------------
 
+
 def test_frame_bits_and_budget():
     assert [frame_bits(n) for n in (0, 4, 6, 8)] == [55, 95, 115, 135]
     assert cycle_bits() == 55 + 2 * 95 + 2 * 115 == 475
@@ -408,19 +440,31 @@ def test_frame_bits_and_budget():
 
 
 def test_budget_refusal_message():
-    cfg = CanLinkConfig(channel="budget-test-unopened", counts_per_rad=(1.0, 1.0),
-                        period_s=1e-3, bitrate=250_000)
+    cfg = CanLinkConfig(
+        channel="budget-test-unopened", counts_per_rad=(1.0, 1.0), period_s=1e-3, bitrate=250_000
+    )
     link = CanOpenLink(cfg)
     with pytest.raises(ValueError) as err:
         link.open()
     msg = str(err.value)
-    for figure in ("1 ms", "1000 Hz", "475 bits", "SYNC 55", "RPDO 95", "TPDO 115",
-                   "475 kbit/s", "250 kbit/s", "526 cycles/s", "1.900 ms"):
+    for figure in (
+        "1 ms",
+        "1000 Hz",
+        "475 bits",
+        "SYNC 55",
+        "RPDO 95",
+        "TPDO 115",
+        "475 kbit/s",
+        "250 kbit/s",
+        "526 cycles/s",
+        "1.900 ms",
+    ):
         assert figure in msg, (figure, msg)
     assert link.network is None  # refused before touching the bus
 
 
 # --- scara emulate can ----------------------------------------------------------------------
+
 
 def test_scara_emulate_can_serves_a_link(capsys):
     import argparse
@@ -433,8 +477,9 @@ def test_scara_emulate_can_serves_a_link(capsys):
     parser = argparse.ArgumentParser()
     cmd_emulate.register(parser.add_subparsers())
     channel = f"emulate-{uuid.uuid4().hex[:8]}"
-    args = parser.parse_args(["emulate", "can", "--channel", channel, "--duration", "1.0",
-                              "--status-interval", "0.25"])
+    args = parser.parse_args(
+        ["emulate", "can", "--channel", channel, "--duration", "1.0", "--status-interval", "0.25"]
+    )
     done = []
     t = threading.Thread(target=lambda: done.append(args.func(args)))
     t.start()

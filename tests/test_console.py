@@ -52,10 +52,15 @@ def _engine(tmp_path):
     cfg = controller_config(ROBOT, "original")
     start, _ = standard_targets(ROBOT, stop_positions_counts(ROBOT)[0])
     session = open_backend("sim", ROBOT, cfg, start)
-    e = ConsoleEngine(session, ROBOT, default_options("sim", None, None),
-                      move=MoveSettings(t_deg=10.0, position=3, record_s=0.3, dwell_s=0.1),
-                      config_path=tmp_path / "console.toml", captures_dir=tmp_path / "captures",
-                      preset="original")
+    e = ConsoleEngine(
+        session,
+        ROBOT,
+        default_options("sim", None, None),
+        move=MoveSettings(t_deg=10.0, position=3, record_s=0.3, dwell_s=0.1),
+        config_path=tmp_path / "console.toml",
+        captures_dir=tmp_path / "captures",
+        preset="original",
+    )
     e.start()
     return e
 
@@ -251,8 +256,9 @@ def test_sweep_capture_is_a_measurement_set_for_diagnose(tmp_path):
         assert e.capture.trigger == "complete"
         fields = {"capture-pre": "100", "capture-post": "400"}
         for ax in ("T", "R"):  # brisk moves keep the 16-stop sweep short
-            fields.update({f"axis-{ax}-v_max": "400", f"axis-{ax}-a_max": "10000",
-                           f"axis-{ax}-j_max": "400000"})
+            fields.update(
+                {f"axis-{ax}-v_max": "400", f"axis-{ax}-a_max": "10000", f"axis-{ax}-j_max": "400000"}
+            )
         for fid, text in fields.items():
             app.query_one(f"#f-{fid}").value = text
         await pilot.press("f7")
@@ -273,15 +279,18 @@ def test_sweep_capture_is_a_measurement_set_for_diagnose(tmp_path):
         assert set(run.extra) == {"cmd_counts", "enc_counts", "tip_mm", "torque_cmd"}
         assert run.extra["cmd_counts"][-1] == pytest.approx(e.stops[2])  # at rest on the stop
         assert run.extra["tip_mm"][-1] == pytest.approx(
-            run.theta_ee_rad[-1] * mset.laser_radius_m * 1e3, rel=1e-6)
+            run.theta_ee_rad[-1] * mset.laser_radius_m * 1e3, rel=1e-6
+        )
         assert json.loads((folder / "meta.json").read_text())["source"] == "scara console"
         app.captured = folder
 
     app = _drive(tmp_path, scenario)
     choices = build_parser()._subparsers._group_actions[0].choices
     if "diagnose" not in choices:
-        pytest.skip("`scara diagnose` is not registered yet (tools/cmd_diagnose.py is being "
-                    "finished): the set is checked with read_set only")
+        pytest.skip(
+            "`scara diagnose` is not registered yet (tools/cmd_diagnose.py is being "
+            "finished): the set is checked with read_set only"
+        )
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
         assert cli_main(["diagnose", str(app.captured), "--json"]) == 0

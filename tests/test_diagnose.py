@@ -27,8 +27,11 @@ RNG = np.random.default_rng(20240613)
 def draw(effect: str) -> dict:
     """Random parameters of one effect (record options)."""
     if effect == "tooth_engagement":
-        return {"tooth_strength_nm": RNG.uniform(0.015, 0.03), "tooth_period_counts": RNG.uniform(450, 700),
-                "tooth_phase_rad": RNG.uniform(0, 2 * math.pi)}
+        return {
+            "tooth_strength_nm": RNG.uniform(0.015, 0.03),
+            "tooth_period_counts": RNG.uniform(450, 700),
+            "tooth_phase_rad": RNG.uniform(0, 2 * math.pi),
+        }
     if effect == "coulomb_friction":
         joint = int(RNG.integers(2))
         f = RNG.uniform(0.0012, 0.002) if joint == 0 else RNG.uniform(0.002, 0.003)
@@ -36,8 +39,11 @@ def draw(effect: str) -> dict:
     if effect == "cubic_stiffness":
         return {"cubic_stiffness": RNG.uniform(8e4, 1.5e5)}
     if effect == "extra_mode":
-        return {"extra_mode_hz": RNG.uniform(45, 80), "extra_mode_damping": RNG.uniform(0.01, 0.04),
-                "extra_mode_gain": RNG.uniform(1.5e-6, 3e-6)}
+        return {
+            "extra_mode_hz": RNG.uniform(45, 80),
+            "extra_mode_damping": RNG.uniform(0.01, 0.04),
+            "extra_mode_gain": RNG.uniform(1.5e-6, 3e-6),
+        }
     if effect == "payload_change":
         return {"payload_kg": RNG.uniform(0.05, 0.2), "payload_fraction": RNG.uniform(0.3, 0.7)}
     raise ValueError(effect)
@@ -70,8 +76,10 @@ def check_gain(doc) -> None:
     assert doc["extended"]["effects"] == [f["effect"] for f in doc["findings"]]
 
 
-@pytest.fixture(scope="module", params=["tooth_engagement", "coulomb_friction", "cubic_stiffness",
-                                        "extra_mode", "payload_change"])
+@pytest.fixture(
+    scope="module",
+    params=["tooth_engagement", "coulomb_friction", "cubic_stiffness", "extra_mode", "payload_change"],
+)
 def hidden(request, tmp_path_factory):
     effect = request.param
     opts = draw(effect)
@@ -112,8 +120,12 @@ def test_every_finding_carries_checkable_evidence(hidden):
         assert "p = " in f["evidence"]
 
 
-PAIRS = [("tooth_engagement", "coulomb_friction"), ("tooth_engagement", "payload_change"),
-         ("payload_change", "extra_mode"), ("tooth_engagement", "extra_mode")]
+PAIRS = [
+    ("tooth_engagement", "coulomb_friction"),
+    ("tooth_engagement", "payload_change"),
+    ("payload_change", "extra_mode"),
+    ("tooth_engagement", "extra_mode"),
+]
 
 
 def test_a_pair_of_effects_is_both_found(tmp_path):

@@ -63,8 +63,13 @@ def test_dominant_period_with_a_trend_a_harmonic_and_noise():
     x = np.asarray(stops, dtype=float)
     rng = np.random.default_rng(3)
     ph = 2 * math.pi * x / PAPER_TOOTH_SPAN_COUNTS
-    amps = (0.25 - 1.3e-5 * (x - x.mean()) + 0.012 * np.sin(ph + 0.4)
-            + 0.004 * np.sin(2 * ph + 1.0) + rng.normal(0.0, 0.002, x.size))
+    amps = (
+        0.25
+        - 1.3e-5 * (x - x.mean())
+        + 0.012 * np.sin(ph + 0.4)
+        + 0.004 * np.sin(2 * ph + 1.0)
+        + rng.normal(0.0, 0.002, x.size)
+    )
     got = figures.dominant_period_counts(stops, amps)
     assert got == pytest.approx(PAPER_TOOTH_SPAN_COUNTS, rel=0.02)
 
@@ -79,8 +84,7 @@ def fine_sweep():
     """The default fine sweep of robot1 (preset original), tooth engagement on and off."""
     stops = figures.sweep_stops(ROBOT1)
     on = figures.amplitude_sweep(ROBOT1, "original", stops, workers=2)
-    off = figures.amplitude_sweep(ROBOT1.with_effects(tooth_strength_nm=0.0), "original", stops,
-                                  workers=2)
+    off = figures.amplitude_sweep(ROBOT1.with_effects(tooth_strength_nm=0.0), "original", stops, workers=2)
     return stops, on, off
 
 

@@ -18,8 +18,10 @@ def fb(pos, tick, enabled=True, fault=False):
 
 def test_nothing_moves_without_enable():
     s = new_state(CFG)
-    out = step(s, LoopInputs(0, fb([0.0, 10.0], 0, enabled=False), request=Request.MOVE,
-                             move_targets_rad=(1.0, 11.0)))
+    out = step(
+        s,
+        LoopInputs(0, fb([0.0, 10.0], 0, enabled=False), request=Request.MOVE, move_targets_rad=(1.0, 11.0)),
+    )
     assert "refused" in out.refused and out.torque_nm == [0.0, 0.0] and not out.drive_enable
     assert s.mode is Mode.DISABLED
 
@@ -34,8 +36,7 @@ def _enabled_state():
 
 def test_move_target_outside_limits_refused():
     s = _enabled_state()
-    out = step(s, LoopInputs(2, fb([0.0, 10.0], 2), request=Request.MOVE,
-                             move_targets_rad=(1.0, 1e6)))
+    out = step(s, LoopInputs(2, fb([0.0, 10.0], 2), request=Request.MOVE, move_targets_rad=(1.0, 1e6)))
     assert "outside" in out.refused and s.mode is Mode.IDLE
 
 
@@ -95,9 +96,15 @@ def test_estop_mid_move_on_simulator_removes_torque():
         f = link.read(tick)
         if tick == 300:
             req = Request.ESTOP
-        out = step(s, LoopInputs(tick, tuple(AxisFeedback(a.position_rad, a.sample_tick,
-                                                          a.enabled, a.fault) for a in f.axes),
-                                 request=req, move_targets_rad=targets))
+        out = step(
+            s,
+            LoopInputs(
+                tick,
+                tuple(AxisFeedback(a.position_rad, a.sample_tick, a.enabled, a.fault) for a in f.axes),
+                request=req,
+                move_targets_rad=targets,
+            ),
+        )
         req, targets = None, None
         if tick == 2:
             req, targets = Request.MOVE, target
@@ -109,8 +116,10 @@ def test_estop_mid_move_on_simulator_removes_torque():
             # No drive torque: only the disabled amplifiers' dynamic brake, against the motion.
             assert s.mode is Mode.FAULT and out.torque_nm == [0.0, 0.0]
             # (checked while the axis still moves: at rest the tooth ripple rocks it by a hair)
-            assert all(tq * w <= 0 or abs(w) < 0.5
-                       for tq, w in zip(plant.torque_applied, (plant.x[1], plant.x[3]), strict=True))
+            assert all(
+                tq * w <= 0 or abs(w) < 0.5
+                for tq, w in zip(plant.torque_applied, (plant.x[1], plant.x[3]), strict=True)
+            )
         if tick == 300:
             speed_at_stop = abs(plant.x[1])
     assert s.latch.first.fault is Fault.ESTOP and s.latch.first.tick == 300

@@ -42,7 +42,7 @@ FAST = {"timeout_s": 0.2, "watchdog_timeout_ms": 1500}
 @pytest.fixture(scope="module")
 def reference():
     rec = simulate_move(ROBOT, PRESET, STOP)
-    y = rec.laser_mm[rec.completion_tick:]
+    y = rec.laser_mm[rec.completion_tick :]
     spectrum = np.abs(np.fft.rfft(y - y.mean()))
     mode_hz = float(np.fft.rfftfreq(y.size, rec.period_s)[np.argmax(spectrum)])
     return rec.residual().amplitude_mm, mode_hz
@@ -85,8 +85,12 @@ def test_transport_does_not_change_the_motion():
 
 
 def _mbpoll(port: str, *args: str) -> dict[int, int]:
-    out = subprocess.run(["mbpoll", "-m", "tcp", "-p", port, "-a", "1", "-0", "-1", "-o", "2",
-                          *args, "127.0.0.1"], capture_output=True, text=True, timeout=20)
+    out = subprocess.run(
+        ["mbpoll", "-m", "tcp", "-p", port, "-a", "1", "-0", "-1", "-o", "2", *args, "127.0.0.1"],
+        capture_output=True,
+        text=True,
+        timeout=20,
+    )
     assert out.returncode == 0, out.stdout + out.stderr
     values = {}
     for m in re.finditer(r"^\[(\d+)\]:\s+(-?\d+)", out.stdout, re.MULTILINE):
@@ -94,8 +98,9 @@ def _mbpoll(port: str, *args: str) -> dict[int, int]:
     return values
 
 
-@pytest.mark.skipif(shutil.which("mbpoll") is None,
-                    reason="Debian's mbpoll is not installed (apt-get install mbpoll)")
+@pytest.mark.skipif(
+    shutil.which("mbpoll") is None, reason="Debian's mbpoll is not installed (apt-get install mbpoll)"
+)
 def test_mbpoll_reads_the_register_map():
     cfg = bm.link_config(controller_config(ROBOT, PRESET), "tcp")
     start, _ = standard_targets(ROBOT, STOP)
@@ -117,8 +122,7 @@ def test_mbpoll_reads_the_register_map():
     assert regs[REG_STATUS] & StatusBit.ENABLED and not regs[REG_STATUS] & StatusBit.FAULT
     assert regs[REG_STATUS + 1] == 0  # fault word
     # 32-bit positions, high word first: mbpoll's -B (big-endian word order) agrees
-    assert (pos[REG_POSITION], pos[REG_POSITION + 2]) == tuple(fb.axes[i].counts
-                                                               for i in range(2))
+    assert (pos[REG_POSITION], pos[REG_POSITION + 2]) == tuple(fb.axes[i].counts for i in range(2))
     assert (pos[REG_POSITION], pos[REG_POSITION + 2]) == counts
     assert abs(pos[REG_POSITION + 2] - start[1] * ROBOT.counts_per_rad) < 3  # holding still
 
@@ -196,18 +200,34 @@ FAULTS = [
     ("lost responses", "tcp", lambda p: lambda: p.emulator.inject(lose=-1), "LINK", None, 1),
     ("CRC errors", "rtu", lambda p: lambda: p.emulator.inject(corrupt=-1), "LINK", None, 1),
     ("garbled frames", "tcp", lambda p: lambda: p.emulator.inject(corrupt=-1), "LINK", None, 1),
-    ("drive fault", "rtu",
-     lambda p: lambda: setattr(p.drive.faults, "drive_fault", (False, True)),
-     "DRIVE_FAULT", "T", 1),
-    ("frozen encoder", "tcp", lambda p: lambda: setattr(p.drive.faults, "freeze_encoder", True),
-     "STALE_ENCODER", "T", 4),
-    ("enable dropped", "tcp", lambda p: lambda: setattr(p.drive.faults, "drop_enable", True),
-     "DRIVE_DISABLED", "T", 1),
+    (
+        "drive fault",
+        "rtu",
+        lambda p: lambda: setattr(p.drive.faults, "drive_fault", (False, True)),
+        "DRIVE_FAULT",
+        "T",
+        1,
+    ),
+    (
+        "frozen encoder",
+        "tcp",
+        lambda p: lambda: setattr(p.drive.faults, "freeze_encoder", True),
+        "STALE_ENCODER",
+        "T",
+        4,
+    ),
+    (
+        "enable dropped",
+        "tcp",
+        lambda p: lambda: setattr(p.drive.faults, "drop_enable", True),
+        "DRIVE_DISABLED",
+        "T",
+        1,
+    ),
 ]
 
 
-@pytest.mark.parametrize("name,kind,action,cause,axis,bound", FAULTS,
-                         ids=[f"{f[0]}-{f[1]}" for f in FAULTS])
+@pytest.mark.parametrize("name,kind,action,cause,axis,bound", FAULTS, ids=[f"{f[0]}-{f[1]}" for f in FAULTS])
 def test_fault_detected_latched_and_torque_removed(name, kind, action, cause, axis, bound):
     with run_with_fault(kind, action) as (rec, probe, link):
         m = FIRST_CAUSE.match(rec.faults)
@@ -232,12 +252,15 @@ def test_fault_detected_latched_and_torque_removed(name, kind, action, cause, ax
             assert link.read(0).axes[0].fault_code & DriveFault.AMPLIFIER_R
 
 
-@pytest.mark.parametrize("kind,inject,counter", [
-    ("rtu", {"corrupt": 1}, "crc_errors"),
-    ("rtu", {"garbage": 1}, None),
-    ("tcp", {"lose": 1}, "timeouts"),
-    ("rtu", {"silent": 1}, "timeouts"),
-])
+@pytest.mark.parametrize(
+    "kind,inject,counter",
+    [
+        ("rtu", {"corrupt": 1}, "crc_errors"),
+        ("rtu", {"garbage": 1}, None),
+        ("tcp", {"lose": 1}, "timeouts"),
+        ("rtu", {"silent": 1}, "timeouts"),
+    ],
+)
 def test_one_bad_answer_is_retried_counted_and_not_a_fault(kind, inject, counter):
     with run_with_fault(kind, lambda p: lambda: p.emulator.inject(**inject)) as (rec, _, _):
         pass
@@ -303,8 +326,7 @@ def _scales(cfg: ControllerConfig):
 
 def test_rtu_budget_refuses_a_cycle_the_line_cannot_carry():
     cfg = controller_config(ROBOT, PRESET)
-    lcfg = ModbusLinkConfig("rtu", port="/nonexistent/tty", baudrate=115200, parity="N",
-                            stopbits=2)
+    lcfg = ModbusLinkConfig("rtu", port="/nonexistent/tty", baudrate=115200, parity="N", stopbits=2)
     # fc23: request 1 id + 10 + 7 x 2 data + 2 CRC = 27 B, response 1 + 2 + 9 x 2 + 2 = 23 B;
     # 11 bits a character; above 19200 baud t3.5 is 1.75 ms (twice a cycle); 1 ms turnaround.
     expected_s = 50 * 11 / 115200 + 2 * 1.75e-3 + 1e-3
@@ -331,4 +353,3 @@ def test_tcp_budget_refusal_and_watchdog_consistency():
     hasty = ModbusLinkConfig("tcp", watchdog_timeout_ms=50, timeout_s=0.03, retries=2)
     with pytest.raises(ValueError, match=r"watchdog timeout 50 ms .* 95 ms"):
         ModbusLink(hasty, _scales(cfg), 0.005).open()
-

@@ -8,10 +8,12 @@ def test_hand_computed_sequence():
     kp, ki, kd = 2.0, 0.5, 10.0
     errors = [4.0, 6.0, 5.0, -1.0]
     # by hand: I = 4, 10, 15, 14; D = 0 (first sample), 2, -1, -6
-    expected = [2 * 4 + 0.5 * 4 + 10 * 0,
-                2 * 6 + 0.5 * 10 + 10 * 2,
-                2 * 5 + 0.5 * 15 + 10 * -1,
-                2 * -1 + 0.5 * 14 + 10 * -6]
+    expected = [
+        2 * 4 + 0.5 * 4 + 10 * 0,
+        2 * 6 + 0.5 * 10 + 10 * 2,
+        2 * 5 + 0.5 * 15 + 10 * -1,
+        2 * -1 + 0.5 * 14 + 10 * -6,
+    ]
     got = [pid_step(s, e, kp, ki, kd, 1e9, 1e9) for e in errors]
     assert got == expected
 

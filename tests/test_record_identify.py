@@ -61,13 +61,17 @@ def test_record_writes_the_format_and_keeps_the_truth_apart(clean):
     with open(path / "runs.csv") as f:
         assert next(csv.reader(f)) == ["run", "stop_counts", "phi_rad"]  # nothing hidden leaks here
     assert truth["belts"] == {"c1": 0.293, "c2": 0.1, "k1": 439.0, "k2": 167.5}
-    assert all(v == 0 or k in ("tooth_period_counts", "extra_mode_damping")
-               for k, v in truth["effects"].items() if not isinstance(v, list))
+    assert all(
+        v == 0 or k in ("tooth_period_counts", "extra_mode_damping")
+        for k, v in truth["effects"].items()
+        if not isinstance(v, list)
+    )
 
 
 def test_payload_runs_are_a_seeded_subset(tmp_path):
     opts = RecordOptions(positions=10, payload_kg=0.1, payload_fraction=0.4, seed=5)
     from tools.studies.record import payload_runs, robot_for, with_payload
+
     chosen = payload_runs(opts)
     assert sum(chosen) == 4 and chosen == payload_runs(opts)
     g = with_payload(robot_for(opts), 0.1).geometry
@@ -179,6 +183,7 @@ def test_cli_record_rejects_bad_options(tmp_path, capsys):
 
 def test_noise_free_clean_set_gives_no_finding(clean, tmp_path):
     from sim_backend.analysis.diagnose import diagnose
+
     folder = tmp_path / "set"
     shutil.copytree(clean[0], folder)
     (folder / TRUTH_FILE).unlink()

@@ -62,8 +62,9 @@ def test_stall_is_counted_as_overruns_and_skip_policy_recovers():
 
 
 def test_catch_up_lateness_latches_timing_fault():
-    runner, _, _ = _runner(RtOptions(overrun_policy="catch_up", lateness_bound_s=2e-3,
-                                     lateness_faults_after=5))
+    runner, _, _ = _runner(
+        RtOptions(overrun_policy="catch_up", lateness_bound_s=2e-3, lateness_faults_after=5)
+    )
     runner.on_tick = lambda tick, out: setattr(runner, "stall_s", 0.05) if tick == 20 else None
     rep = runner.run(max_ticks=150)
     assert runner.state.latch.first.fault is Fault.TIMING
@@ -90,8 +91,7 @@ def test_estop_is_never_lost_to_a_later_request():
 
 
 def test_real_time_requests_are_reported():
-    runner, _, _ = _runner(RtOptions(fifo_priority=10, mlockall=True, timer_slack_ns=1,
-                                     lateness_bound_s=1.0))
+    runner, _, _ = _runner(RtOptions(fifo_priority=10, mlockall=True, timer_slack_ns=1, lateness_bound_s=1.0))
     # In a thread of its own: SCHED_FIFO and the timer slack apply to the calling thread only.
     out = []
     t = threading.Thread(target=lambda: out.append(runner.run(max_ticks=5)))
@@ -112,6 +112,7 @@ def test_bad_options_and_helpers():
     m.put(2)
     assert m.take() == 2 and m.take() is None
     from array import array
+
     h = histogram(array("q", [1000, 7000, 3_000_000]))
     assert h["0-5"] == 1 and h["5-10"] == 1 and h[">2000"] == 1
 

@@ -50,8 +50,14 @@ def test_two_mode_shaper_cancels_both():
 
 
 @settings(max_examples=40, deadline=None)
-@given(d=st.floats(0.1, 300.0), v=st.floats(10.0, 400.0), a=st.floats(100.0, 1e4),
-       j=st.floats(1e3, 1e6), f=st.floats(5.0, 60.0), method=st.sampled_from(["zv", "zvd", "ei"]))
+@given(
+    d=st.floats(0.1, 300.0),
+    v=st.floats(10.0, 400.0),
+    a=st.floats(100.0, 1e4),
+    j=st.floats(1e3, 1e6),
+    f=st.floats(5.0, 60.0),
+    method=st.sampled_from(["zv", "zvd", "ei"]),
+)
 def test_shaped_moves_land_exactly_and_keep_limits(d, v, a, j, f, method):
     lim = AxisLimits(v, a, j)
     prof = plan_scurve(0.0, d, lim)
@@ -84,6 +90,7 @@ def test_config_rejects_shaper_with_smoother_and_bad_schedule():
     lo, hi = ROBOT1.r_motor_rad(0.25), ROBOT1.r_motor_rad(0.35)
     sched = mode_schedule(ROBOT1.geometry, ROBOT1.belts, ROBOT1, lo, hi)
     from tools.runners.standard import base_config
+
     d = ccfg.apply_preset(base_config(ROBOT1), "smoother")
     d["shaper"] = {"method": "zvd", **sched}
     with pytest.raises(ccfg.ConfigError, match="choose one command shaper"):

@@ -13,7 +13,7 @@ from sim_backend.physics.robots import PAPER_TOOTH_SPAN_COUNTS, ROBOT1
 
 def prony_modes(y: np.ndarray, dt: float, order: int = 4):
     """Frequencies and damping ratios from a noise-free free decay (linear prediction)."""
-    rows = np.array([y[k:k + order][::-1] for k in range(len(y) - order)])
+    rows = np.array([y[k : k + order][::-1] for k in range(len(y) - order)])
     coef, *_ = np.linalg.lstsq(rows, y[order:], rcond=None)
     z = np.roots(np.concatenate([[1.0], -coef]))
     s = np.log(z.astype(complex)) / dt

@@ -66,8 +66,13 @@ def test_smoothed_velocity_integrates_acceleration():
 
 
 @settings(max_examples=60, deadline=None)
-@given(d=st.floats(0.05, 500.0), sign=st.sampled_from([-1.0, 1.0]),
-       v=st.floats(10.0, 500.0), a=st.floats(100.0, 1e4), j=st.floats(1e3, 1e6))
+@given(
+    d=st.floats(0.05, 500.0),
+    sign=st.sampled_from([-1.0, 1.0]),
+    v=st.floats(10.0, 500.0),
+    a=st.floats(100.0, 1e4),
+    j=st.floats(1e3, 1e6),
+)
 def test_smoothed_moves_respect_limits_and_land(d, sign, v, a, j):
     lim = AxisLimits(v, a, j)
     (m,) = plan_smoothed([1.0], [1.0 + sign * d], [lim], T, PARAMS)

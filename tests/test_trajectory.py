@@ -30,12 +30,8 @@ def log_uniform(lo_exp: float, hi_exp: float) -> st.SearchStrategy[float]:
     return st.floats(lo_exp, hi_exp).map(lambda e: 10.0**e)
 
 
-limits_st = st.builds(
-    AxisLimits, v_max=log_uniform(-2, 3), a_max=log_uniform(-1, 5), j_max=log_uniform(0, 7)
-)
-distance_st = st.tuples(st.sampled_from([1.0, -1.0]), log_uniform(-6, 4)).map(
-    lambda sd: sd[0] * sd[1]
-)
+limits_st = st.builds(AxisLimits, v_max=log_uniform(-2, 3), a_max=log_uniform(-1, 5), j_max=log_uniform(0, 7))
+distance_st = st.tuples(st.sampled_from([1.0, -1.0]), log_uniform(-6, 4)).map(lambda sd: sd[0] * sd[1])
 start_st = st.one_of(st.just(0.0), st.floats(-1e3, 1e3))
 
 
@@ -203,9 +199,7 @@ def test_synchronized_axes_finish_together(
 
 @settings(max_examples=60, deadline=None)
 @given(distance=distance_st, limits=limits_st, stretch=st.floats(1.0, 1e3))
-def test_time_scaled_is_the_same_path_slower(
-    distance: float, limits: AxisLimits, stretch: float
-) -> None:
+def test_time_scaled_is_the_same_path_slower(distance: float, limits: AxisLimits, stretch: float) -> None:
     profile = plan_scurve(1.5, 1.5 + distance, limits)
     slow = time_scaled(profile, profile.duration * stretch)
     lam = profile.duration / slow.duration
@@ -241,9 +235,7 @@ def test_long_move_duration_closed_form(v_max: float, a_max: float, j_max: float
     limits = AxisLimits(v_max, a_max, j_max)
     for d in (10.0, -250.0):
         profile = plan_scurve(0.0, d, limits)
-        assert math.isclose(
-            profile.duration, abs(d) / v_max + v_max / a_max + a_max / j_max, rel_tol=1e-12
-        )
+        assert math.isclose(profile.duration, abs(d) / v_max + v_max / a_max + a_max / j_max, rel_tol=1e-12)
         assert math.isclose(profile.peak_velocity, v_max, rel_tol=1e-12)
         assert math.isclose(profile.peak_acceleration, a_max, rel_tol=1e-12)
 
@@ -274,9 +266,7 @@ def test_short_move_is_pure_jerk(d: float) -> None:
     limits = AxisLimits(v_max=10.0, a_max=100.0, j_max=1000.0)
     profile = plan_scurve(0.0, d, limits)
     assert math.isclose(profile.duration, 4.0 * (abs(d) / 2000.0) ** (1 / 3), rel_tol=1e-12)
-    assert math.isclose(
-        profile.peak_velocity, (abs(d) * math.sqrt(1000.0) / 2.0) ** (2 / 3), rel_tol=1e-12
-    )
+    assert math.isclose(profile.peak_velocity, (abs(d) * math.sqrt(1000.0) / 2.0) ** (2 / 3), rel_tol=1e-12)
     assert profile.peak_acceleration < 100.0
 
 
@@ -298,9 +288,7 @@ def test_knee_where_v_max_just_reaches_a_max(ratio: float) -> None:
     v_max = ratio * a_max**2 / j_max
     profile = plan_scurve(0.0, 50.0, AxisLimits(v_max, a_max, j_max))
     assert profile.peak_acceleration <= a_max * SLACK
-    assert math.isclose(
-        profile.peak_acceleration, min(a_max, math.sqrt(v_max * j_max)), rel_tol=1e-12
-    )
+    assert math.isclose(profile.peak_acceleration, min(a_max, math.sqrt(v_max * j_max)), rel_tol=1e-12)
     knee = 50.0 / v_max + 2.0 * math.sqrt(v_max / j_max)
     # Above the knee the two forms differ by (a/j)*(sqrt(ratio) - 1)^2: 3e-9 relative here.
     assert math.isclose(profile.duration, knee, rel_tol=1e-8)

@@ -93,9 +93,15 @@ class CanDriveEmulator:
 
     axis_names = ("T", "R")
 
-    def __init__(self, drive: EmulatedDrive, channel: str, interface: str = "virtual",
-                 node_ids: tuple[int, int] = (1, 2), sample_at_sync: bool = False,
-                 bus_kwargs: dict | None = None) -> None:
+    def __init__(
+        self,
+        drive: EmulatedDrive,
+        channel: str,
+        interface: str = "virtual",
+        node_ids: tuple[int, int] = (1, 2),
+        sample_at_sync: bool = False,
+        bus_kwargs: dict | None = None,
+    ) -> None:
         """``sample_at_sync=True`` latches the encoder at SYNC before stepping (a real drive's
         timing: the TPDO then carries the position one period old); the default samples after
         the step, so that lock-step runs match the simulated link exactly."""
@@ -123,8 +129,9 @@ class CanDriveEmulator:
         net.connect(interface=self.interface, channel=self.channel, **self.bus_kwargs)
         self.network = net
         robot = self.drive.plant.robot
-        for i, (name, node_id, motor) in enumerate(zip(
-                self.axis_names, self.node_ids, (robot.motor_t, robot.motor_r), strict=True)):
+        for i, (name, node_id, motor) in enumerate(
+            zip(self.axis_names, self.node_ids, (robot.motor_t, robot.motor_r), strict=True)
+        ):
             rated_mnm = round(motor.torque_limit_nm / PEAK_OVER_RATED * 1000)
             node = canopen.LocalNode(node_id, cia402_dictionary(node_id, rated_mnm))
             ax = _Axis(node=node, name=name, rated_torque_nm=rated_mnm / 1000.0)
@@ -142,8 +149,7 @@ class CanDriveEmulator:
             ax.node.nmt.state = "INITIALISING"  # boot-up message
             ax.node.nmt.state = "PRE-OPERATIONAL"
         self._stop.clear()
-        self._watchdog = threading.Thread(target=self._watch, name="can-drive-watchdog",
-                                          daemon=True)
+        self._watchdog = threading.Thread(target=self._watch, name="can-drive-watchdog", daemon=True)
         self._watchdog.start()
         return self
 
@@ -172,10 +178,14 @@ class CanDriveEmulator:
     def _on_read(self, i: int, index: int, subindex: int, od):
         ax = self.axes[i]
         with self.lock:
-            return {0x6041: ax.statusword, 0x6064: ax.counts, 0x6061: ax.mode,
-                    0x603F: ax.error_code, 0x1001: 1 if ax.error_code else 0,
-                    0x6077: ax.torque_units if ax.state is S.OPERATION_ENABLED else 0,
-                    }.get(index)
+            return {
+                0x6041: ax.statusword,
+                0x6064: ax.counts,
+                0x6061: ax.mode,
+                0x603F: ax.error_code,
+                0x1001: 1 if ax.error_code else 0,
+                0x6077: ax.torque_units if ax.state is S.OPERATION_ENABLED else 0,
+            }.get(index)
 
     def _on_write(self, i: int, index: int, subindex: int, od, data: bytes) -> None:
         ax = self.axes[i]
@@ -237,16 +247,21 @@ class CanDriveEmulator:
         if not cw & 0x02:  # disable voltage
             new = S.SWITCH_ON_DISABLED
         elif not cw & 0x04:  # quick stop
-            new = S.QUICK_STOP_ACTIVE if st is S.OPERATION_ENABLED else (
-                st if st is S.QUICK_STOP_ACTIVE else S.SWITCH_ON_DISABLED)
+            new = (
+                S.QUICK_STOP_ACTIVE
+                if st is S.OPERATION_ENABLED
+                else (st if st is S.QUICK_STOP_ACTIVE else S.SWITCH_ON_DISABLED)
+            )
         elif cw & 0x07 == 0x06:  # shutdown
             new = st if st is S.QUICK_STOP_ACTIVE else S.READY_TO_SWITCH_ON
         elif cw & 0x0F == 0x07:  # switch on (or disable operation)
-            new = S.SWITCHED_ON if st in (S.READY_TO_SWITCH_ON, S.SWITCHED_ON,
-                                          S.OPERATION_ENABLED) else st
+            new = S.SWITCHED_ON if st in (S.READY_TO_SWITCH_ON, S.SWITCHED_ON, S.OPERATION_ENABLED) else st
         elif cw & 0x0F == 0x0F:  # enable operation
-            new = {S.SWITCHED_ON: S.OPERATION_ENABLED, S.READY_TO_SWITCH_ON: S.SWITCHED_ON,
-                   S.OPERATION_ENABLED: S.OPERATION_ENABLED}.get(st, st)
+            new = {
+                S.SWITCHED_ON: S.OPERATION_ENABLED,
+                S.READY_TO_SWITCH_ON: S.SWITCHED_ON,
+                S.OPERATION_ENABLED: S.OPERATION_ENABLED,
+            }.get(st, st)
         else:
             new = st
         if new is S.OPERATION_ENABLED and ax.mode != MODE_CST:
@@ -272,8 +287,7 @@ class CanDriveEmulator:
                     ax.state = S.FAULT
                     ax.error_code = code
                     ax.node.emcy.send(code, 1)
-                if (ax.drop_enable or drive.faults.drop_enable) and \
-                        ax.state is S.OPERATION_ENABLED:
+                if (ax.drop_enable or drive.faults.drop_enable) and ax.state is S.OPERATION_ENABLED:
                     ax.drop_enable = False
                     ax.state = S.SWITCH_ON_DISABLED
                 if ax.state is not S.OPERATION_ENABLED:
@@ -331,8 +345,7 @@ class CanDriveEmulator:
                         continue
                     limit = ax.consumer_ms / 1e3
                     cause, silent = "", 0.0
-                    if self.last_host_heartbeat is not None and \
-                            now - self.last_host_heartbeat > limit:
+                    if self.last_host_heartbeat is not None and now - self.last_host_heartbeat > limit:
                         cause, silent = "host heartbeat", now - self.last_host_heartbeat
                     elif self.last_sync is not None and now - self.last_sync > limit:
                         cause, silent = "SYNC", now - self.last_sync
@@ -347,7 +360,8 @@ class CanDriveEmulator:
                 else:
                     self.drive.torque_nm = [
                         t if ax.state is S.OPERATION_ENABLED else 0.0
-                        for t, ax in zip(self.drive.torque_nm, self.axes, strict=True)]
+                        for t, ax in zip(self.drive.torque_nm, self.axes, strict=True)
+                    ]
 
     # --- fault injection ----------------------------------------------------------------
     def _axis(self, axis: int | str) -> _Axis:
@@ -408,5 +422,7 @@ class CanDriveEmulator:
         with self.lock:
             if not self.drive.enabled:
                 return (0.0, 0.0)
-            return tuple(t if ax.state is S.OPERATION_ENABLED else 0.0
-                         for t, ax in zip(self.drive.torque_nm, self.axes, strict=True))
+            return tuple(
+                t if ax.state is S.OPERATION_ENABLED else 0.0
+                for t, ax in zip(self.drive.torque_nm, self.axes, strict=True)
+            )

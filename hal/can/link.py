@@ -86,8 +86,12 @@ class DriveState(Enum):
     def statusword(self) -> int:
         """The statusword a drive in this state reports (voltage-enabled where it applies)."""
         sw = self.value[1] | SW_REMOTE
-        if self in (DriveState.READY_TO_SWITCH_ON, DriveState.SWITCHED_ON,
-                    DriveState.OPERATION_ENABLED, DriveState.QUICK_STOP_ACTIVE):
+        if self in (
+            DriveState.READY_TO_SWITCH_ON,
+            DriveState.SWITCHED_ON,
+            DriveState.OPERATION_ENABLED,
+            DriveState.QUICK_STOP_ACTIVE,
+        ):
             sw |= SW_VOLTAGE_ENABLED
         return sw
 
@@ -101,6 +105,7 @@ def decode_statusword(sw: int) -> DriveState:
 
 
 # --- link budget ----------------------------------------------------------------------------
+
 
 def frame_bits(n_bytes: int) -> int:
     """Worst-case bits of a standard (11-bit id) CAN data frame with ``n_bytes`` of data.
@@ -125,8 +130,10 @@ def cycle_bits(n_drives: int = 2) -> int:
 
 # --- the drives' object dictionary ----------------------------------------------------------
 
-def _var(name: str, index: int, sub: int, dtype: int, access: str, default=None,
-         mappable: bool = False) -> odict.ODVariable:
+
+def _var(
+    name: str, index: int, sub: int, dtype: int, access: str, default=None, mappable: bool = False
+) -> odict.ODVariable:
     v = odict.ODVariable(name, index, sub)
     v.data_type = dtype
     v.access_type = access
@@ -135,19 +142,18 @@ def _var(name: str, index: int, sub: int, dtype: int, access: str, default=None,
     return v
 
 
-def _pdo_records(od: odict.ObjectDictionary, com_index: int, map_index: int, kind: str,
-                 cob_id: int, mapping: list[int]) -> None:
+def _pdo_records(
+    od: odict.ObjectDictionary, com_index: int, map_index: int, kind: str, cob_id: int, mapping: list[int]
+) -> None:
     com = odict.ODRecord(f"{kind} communication parameter", com_index)
     com.add_member(_var("Highest sub-index supported", com_index, 0, odict.UNSIGNED8, "ro", 5))
     com.add_member(_var("COB-ID", com_index, 1, odict.UNSIGNED32, "rw", cob_id))
-    com.add_member(_var("Transmission type", com_index, 2, odict.UNSIGNED8, "rw",
-                        TRANS_TYPE_SYNC))
+    com.add_member(_var("Transmission type", com_index, 2, odict.UNSIGNED8, "rw", TRANS_TYPE_SYNC))
     com.add_member(_var("Inhibit time", com_index, 3, odict.UNSIGNED16, "rw", 0))
     com.add_member(_var("Event timer", com_index, 5, odict.UNSIGNED16, "rw", 0))
     od.add_object(com)
     mp = odict.ODRecord(f"{kind} mapping parameter", map_index)
-    mp.add_member(_var("Number of mapped objects", map_index, 0, odict.UNSIGNED8, "rw",
-                       len(mapping)))
+    mp.add_member(_var("Number of mapped objects", map_index, 0, odict.UNSIGNED8, "rw", len(mapping)))
     for sub in range(1, 9):
         entry = mapping[sub - 1] if sub <= len(mapping) else 0
         mp.add_member(_var(f"Mapped object {sub}", map_index, sub, odict.UNSIGNED32, "rw", entry))
@@ -189,10 +195,12 @@ def cia402_dictionary(node_id: int, rated_torque_mnm: int = 1000) -> odict.Objec
     hb.add_member(_var("Highest sub-index supported", 0x1016, 0, odict.UNSIGNED8, "ro", 1))
     hb.add_member(_var("Consumer heartbeat time 1", 0x1016, 1, odict.UNSIGNED32, "rw", 0))
     od.add_object(hb)
-    _pdo_records(od, 0x1400, 0x1600, "RPDO 1", 0x200 + node_id,
-                 [_map_entry(0x6040, 0, 16), _map_entry(0x6071, 0, 16)])
-    _pdo_records(od, 0x1800, 0x1A00, "TPDO 1", 0x180 + node_id,
-                 [_map_entry(0x6041, 0, 16), _map_entry(0x6064, 0, 32)])
+    _pdo_records(
+        od, 0x1400, 0x1600, "RPDO 1", 0x200 + node_id, [_map_entry(0x6040, 0, 16), _map_entry(0x6071, 0, 16)]
+    )
+    _pdo_records(
+        od, 0x1800, 0x1A00, "TPDO 1", 0x180 + node_id, [_map_entry(0x6041, 0, 16), _map_entry(0x6064, 0, 32)]
+    )
     return od
 
 
@@ -218,8 +226,7 @@ def error_frame(kind: str) -> can.Message:
         data[3] = 0x08  # CAN_ERR_PROT_LOC_CRC_SEQ
     else:
         raise ValueError(f"unknown error frame kind {kind!r}")
-    return can.Message(arbitration_id=arb, is_error_frame=True, is_extended_id=False,
-                       data=bytes(data))
+    return can.Message(arbitration_id=arb, is_error_frame=True, is_extended_id=False, data=bytes(data))
 
 
 class _ErrorFrameListener(can.Listener):
@@ -262,12 +269,20 @@ class _Network(canopen.Network):
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         super().send_message(can_id, data, remote)
         if self.tx_logger is not None:
-            self.tx_logger.on_message_received(can.Message(
-                timestamp=time.time(), arbitration_id=can_id, data=bytes(data),
-                is_extended_id=can_id > 0x7FF, is_remote_frame=remote, is_rx=False))
+            self.tx_logger.on_message_received(
+                can.Message(
+                    timestamp=time.time(),
+                    arbitration_id=can_id,
+                    data=bytes(data),
+                    is_extended_id=can_id > 0x7FF,
+                    is_remote_frame=remote,
+                    is_rx=False,
+                )
+            )
 
 
 # --- the link -------------------------------------------------------------------------------
+
 
 class CanLinkError(RuntimeError):
     """The CAN link could not be opened (no drive answered, wrong device type ...)."""
@@ -302,8 +317,10 @@ class CanLinkConfig:
         if not self.period_s > 0:
             raise ValueError(f"CanLinkConfig.period_s must be > 0, got {self.period_s}")
         if self.heartbeat_timeout_ms <= self.heartbeat_period_ms:
-            raise ValueError(f"heartbeat_timeout_ms ({self.heartbeat_timeout_ms}) must exceed "
-                             f"heartbeat_period_ms ({self.heartbeat_period_ms})")
+            raise ValueError(
+                f"heartbeat_timeout_ms ({self.heartbeat_timeout_ms}) must exceed "
+                f"heartbeat_period_ms ({self.heartbeat_period_ms})"
+            )
 
 
 @dataclass
@@ -328,8 +345,7 @@ class CanOpenLink(DriveLink):
 
     command_mode = "torque"
 
-    def __init__(self, cfg: CanLinkConfig,
-                 bus_state_hook: Callable[[], can.BusState] | None = None) -> None:
+    def __init__(self, cfg: CanLinkConfig, bus_state_hook: Callable[[], can.BusState] | None = None) -> None:
         self.cfg = cfg
         self.bus_state_hook = bus_state_hook
         self.network: _Network | None = None
@@ -365,12 +381,12 @@ class CanOpenLink(DriveLink):
                 f"2 x TPDO {frame_bits(TPDO_BYTES)}, worst-case stuffing) = "
                 f"{bits / self.cfg.period_s / 1e3:.0f} kbit/s; the bus at "
                 f"{self.cfg.bitrate / 1e3:.0f} kbit/s carries at most {rate:.0f} cycles/s "
-                f"(period >= {1e3 / rate:.3f} ms)")
+                f"(period >= {1e3 / rate:.3f} ms)"
+            )
 
     @property
     def rx_timeout_s(self) -> float:
-        return self.cfg.rx_timeout_s if self.cfg.rx_timeout_s is not None \
-            else 0.9 * self.cfg.period_s
+        return self.cfg.rx_timeout_s if self.cfg.rx_timeout_s is not None else 0.9 * self.cfg.period_s
 
     # --- open / close -------------------------------------------------------------------
     def open(self) -> None:
@@ -385,8 +401,7 @@ class CanOpenLink(DriveLink):
         net.connect(interface=cfg.interface, channel=cfg.channel, **cfg.bus_kwargs)
         self.network = net
         try:
-            for name, node_id, cpr in zip(self.axis_names, cfg.node_ids, cfg.counts_per_rad,
-                                          strict=True):
+            for name, node_id, cpr in zip(self.axis_names, cfg.node_ids, cfg.counts_per_rad, strict=True):
                 node = canopen.RemoteNode(node_id, cia402_dictionary(node_id))
                 node.sdo.RESPONSE_TIMEOUT = cfg.sdo_timeout_s
                 net.add_node(node)
@@ -411,22 +426,26 @@ class CanOpenLink(DriveLink):
         try:
             device_type = node.sdo[0x1000].raw
         except (canopen.SdoCommunicationError, canopen.SdoAbortedError) as exc:
-            raise CanLinkError(f"drive {ax.name} (node {node.id}) on {cfg.interface}:"
-                               f"{cfg.channel} does not answer SDO: {exc}") from exc
+            raise CanLinkError(
+                f"drive {ax.name} (node {node.id}) on {cfg.interface}:"
+                f"{cfg.channel} does not answer SDO: {exc}"
+            ) from exc
         if device_type & 0xFFFF != DEVICE_TYPE_402 & 0xFFFF:
-            raise CanLinkError(f"node {node.id} is not a CiA 402 drive "
-                               f"(device type 0x{device_type:08X})")
+            raise CanLinkError(f"node {node.id} is not a CiA 402 drive (device type 0x{device_type:08X})")
         node.sdo[0x6060].raw = MODE_CST
         if node.sdo[0x6061].raw != MODE_CST:
-            raise CanLinkError(f"drive {ax.name} (node {node.id}) refused mode "
-                               f"{MODE_CST} (cyclic synchronous torque)")
+            raise CanLinkError(
+                f"drive {ax.name} (node {node.id}) refused mode {MODE_CST} (cyclic synchronous torque)"
+            )
         ax.rated_torque_nm = node.sdo[0x6076].raw / 1000.0  # 0x6076 in mN m
         if ax.rated_torque_nm <= 0:
             raise CanLinkError(f"drive {ax.name}: rated torque 0x6076 is zero")
         ax.scale = AxisScale(ax.scale.counts_per_rad, 1000.0 / ax.rated_torque_nm)
         node.sdo[0x1006].raw = round(cfg.period_s * 1e6)  # communication cycle period, us
-        for pdo, entries, base in ((node.rpdo, (0x6040, 0x6071), 0x200),
-                                   (node.tpdo, (0x6041, 0x6064), 0x180)):
+        for pdo, entries, base in (
+            (node.rpdo, (0x6040, 0x6071), 0x200),
+            (node.tpdo, (0x6041, 0x6064), 0x180),
+        ):
             for num, pmap in pdo.map.items():
                 if num != 1:  # drives may ship other PDOs enabled: switch them off
                     pmap.com_record[1].raw = PDO_NOT_VALID | (base + (num - 1) * 0x100 + node.id)
@@ -449,8 +468,10 @@ class CanOpenLink(DriveLink):
         while any(ax.node.nmt.timestamp is None for ax in self._axes):
             if time.monotonic() > deadline:
                 missing = [ax.name for ax in self._axes if ax.node.nmt.timestamp is None]
-                raise CanLinkError(f"no heartbeat from drive(s) {', '.join(missing)} within "
-                                   f"{2 * self.cfg.heartbeat_timeout_ms} ms")
+                raise CanLinkError(
+                    f"no heartbeat from drive(s) {', '.join(missing)} within "
+                    f"{2 * self.cfg.heartbeat_timeout_ms} ms"
+                )
             time.sleep(0.002)
 
     def close(self) -> None:
@@ -493,8 +514,11 @@ class CanOpenLink(DriveLink):
             self._stats.errors += 1
             if msg.arbitration_id & CAN_ERR_BUSOFF:
                 self._bus_state_frames = can.BusState.ERROR
-            elif msg.arbitration_id & CAN_ERR_CRTL and len(msg.data) > 1 and msg.data[1] & (
-                    CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE):
+            elif (
+                msg.arbitration_id & CAN_ERR_CRTL
+                and len(msg.data) > 1
+                and msg.data[1] & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE)
+            ):
                 if self._bus_state_frames is can.BusState.ACTIVE:
                     self._bus_state_frames = can.BusState.PASSIVE
             if msg.arbitration_id & CAN_ERR_PROT:
@@ -507,12 +531,19 @@ class CanOpenLink(DriveLink):
         with self._cond:
             for ax in self._axes:
                 state = decode_statusword(ax.statusword)
-                axes.append(AxisReading(
-                    counts=ax.counts, position_rad=ax.scale.to_rad(ax.counts),
-                    sample_tick=ax.sample_tick, enabled=state is DriveState.OPERATION_ENABLED,
-                    fault=bool(ax.statusword & SW_FAULT), fault_code=ax.fault_code))
-        return Feedback(tick=tick, axes=tuple(axes), link_fault=self._fault,
-                        link_fault_detail=self._fault_detail)
+                axes.append(
+                    AxisReading(
+                        counts=ax.counts,
+                        position_rad=ax.scale.to_rad(ax.counts),
+                        sample_tick=ax.sample_tick,
+                        enabled=state is DriveState.OPERATION_ENABLED,
+                        fault=bool(ax.statusword & SW_FAULT),
+                        fault_code=ax.fault_code,
+                    )
+                )
+        return Feedback(
+            tick=tick, axes=tuple(axes), link_fault=self._fault, link_fault_detail=self._fault_detail
+        )
 
     def write(self, commands: list[float], enable: bool, quick_stop: bool) -> None:
         stop = quick_stop or bool(self._fault)
@@ -522,17 +553,20 @@ class CanOpenLink(DriveLink):
             if self._reset_pending and state is DriveState.FAULT:
                 cw = CW_FAULT_RESET  # rising edge: in FAULT the previous word had bit 7 low
             elif stop:
-                cw = CW_QUICK_STOP if state is DriveState.OPERATION_ENABLED \
-                    else CW_DISABLE_VOLTAGE
+                cw = CW_QUICK_STOP if state is DriveState.OPERATION_ENABLED else CW_DISABLE_VOLTAGE
             elif not enable:
-                cw = CW_DISABLE_VOLTAGE if state in (DriveState.QUICK_STOP_ACTIVE,
-                                                     DriveState.FAULT) else CW_SHUTDOWN
+                cw = (
+                    CW_DISABLE_VOLTAGE
+                    if state in (DriveState.QUICK_STOP_ACTIVE, DriveState.FAULT)
+                    else CW_SHUTDOWN
+                )
             else:
-                cw = {DriveState.READY_TO_SWITCH_ON: CW_SWITCH_ON,
-                      DriveState.SWITCHED_ON: CW_ENABLE_OPERATION,
-                      DriveState.OPERATION_ENABLED: CW_ENABLE_OPERATION,
-                      DriveState.SWITCH_ON_DISABLED: CW_SHUTDOWN,
-                      }.get(state, CW_DISABLE_VOLTAGE)
+                cw = {
+                    DriveState.READY_TO_SWITCH_ON: CW_SWITCH_ON,
+                    DriveState.SWITCHED_ON: CW_ENABLE_OPERATION,
+                    DriveState.OPERATION_ENABLED: CW_ENABLE_OPERATION,
+                    DriveState.SWITCH_ON_DISABLED: CW_SHUTDOWN,
+                }.get(state, CW_DISABLE_VOLTAGE)
                 if state is DriveState.OPERATION_ENABLED:
                     torque = self._torque_units(ax, cmd)
             self._send_rpdo(ax, cw, torque)
@@ -634,24 +668,36 @@ class CanOpenLink(DriveLink):
         elif state is can.BusState.PASSIVE:
             self._latch(LinkFault.ERROR_PASSIVE, f"CAN controller error-passive at cycle {cycle}")
         if len(self._crc_cycles) > cfg.crc_budget:
-            self._latch(LinkFault.CRC, f"{len(self._crc_cycles)} corrupt frames in "
-                        f"{cfg.budget_window_cycles} cycles (budget {cfg.crc_budget}) "
-                        f"at cycle {cycle}")
+            self._latch(
+                LinkFault.CRC,
+                f"{len(self._crc_cycles)} corrupt frames in "
+                f"{cfg.budget_window_cycles} cycles (budget {cfg.crc_budget}) "
+                f"at cycle {cycle}",
+            )
         for ax in self._axes:
             if ax.missed_in_row >= cfg.timeout_cycles:
-                self._latch(LinkFault.TIMEOUT, f"no TPDO from drive {ax.name} (node "
-                            f"{ax.node.id}) for {ax.missed_in_row} cycles at cycle {cycle}")
+                self._latch(
+                    LinkFault.TIMEOUT,
+                    f"no TPDO from drive {ax.name} (node "
+                    f"{ax.node.id}) for {ax.missed_in_row} cycles at cycle {cycle}",
+                )
         if len(self._lost_cycles) > cfg.lost_budget:
-            self._latch(LinkFault.LOST_FRAMES, f"{len(self._lost_cycles)} TPDOs lost in "
-                        f"{cfg.budget_window_cycles} cycles (budget {cfg.lost_budget}) "
-                        f"at cycle {cycle}")
+            self._latch(
+                LinkFault.LOST_FRAMES,
+                f"{len(self._lost_cycles)} TPDOs lost in "
+                f"{cfg.budget_window_cycles} cycles (budget {cfg.lost_budget}) "
+                f"at cycle {cycle}",
+            )
         now = time.time()
         for ax in self._axes:
             ts = ax.node.nmt.timestamp
             if ts is not None and (now - ts) * 1e3 > cfg.heartbeat_timeout_ms:
-                self._latch(LinkFault.HEARTBEAT, f"no heartbeat from drive {ax.name} for "
-                            f"{(now - ts) * 1e3:.0f} ms (timeout {cfg.heartbeat_timeout_ms} ms) "
-                            f"at cycle {cycle}")
+                self._latch(
+                    LinkFault.HEARTBEAT,
+                    f"no heartbeat from drive {ax.name} for "
+                    f"{(now - ts) * 1e3:.0f} ms (timeout {cfg.heartbeat_timeout_ms} ms) "
+                    f"at cycle {cycle}",
+                )
 
     def _toggle_of(self, sw: int) -> int | None:
         bit = self.cfg.sample_toggle_bit
@@ -696,8 +742,10 @@ class CanOpenLink(DriveLink):
     def stats(self) -> LinkStats:
         s = self._stats
         lost = sum(1 for _ in self._lost_cycles)
-        s.extra = {"cycles": self._cycle, "tpdo_lost_in_window": lost,
-                   "crc_in_window": len(self._crc_cycles),
-                   "bus_budget_hz": round(self.max_rate_hz(), 1)}
+        s.extra = {
+            "cycles": self._cycle,
+            "tpdo_lost_in_window": lost,
+            "crc_in_window": len(self._crc_cycles),
+            "bus_budget_hz": round(self.max_rate_hz(), 1),
+        }
         return s
-

@@ -103,8 +103,7 @@ class _PtyCable:
     def _relay(self) -> None:
         peer = {self.drive_master: self.host_master, self.host_master: self.drive_master}
         while True:
-            ready, _, _ = select.select([self.drive_master, self.host_master, self._wake_r],
-                                        [], [])
+            ready, _, _ = select.select([self.drive_master, self.host_master, self._wake_r], [], [])
             if self._wake_r in ready:
                 return
             for fd in ready:
@@ -119,23 +118,41 @@ class _PtyCable:
     def close(self) -> None:
         os.write(self._wake_w, b"x")
         self._thread.join(timeout=2)
-        for fd in (self.drive_master, self.drive_slave, self.host_master, self.host_slave,
-                   self._wake_r, self._wake_w):
+        for fd in (
+            self.drive_master,
+            self.drive_slave,
+            self.host_master,
+            self.host_slave,
+            self._wake_r,
+            self._wake_w,
+        ):
             os.close(fd)
 
 
 class ModbusDriveEmulator:
     """The drive behind a Modbus server. ``start()``, then connect a client to ``address``."""
 
-    def __init__(self, drive: EmulatedDrive, kind: str, *, host: str = "127.0.0.1",
-                 port: int = 0, lockstep: bool = True, device_id: int = 1,
-                 baudrate: int = 115200, parity: str = "N", stopbits: int = 2,
-                 seed: int = 0) -> None:
+    def __init__(
+        self,
+        drive: EmulatedDrive,
+        kind: str,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        lockstep: bool = True,
+        device_id: int = 1,
+        baudrate: int = 115200,
+        parity: str = "N",
+        stopbits: int = 2,
+        seed: int = 0,
+    ) -> None:
         if kind not in ("tcp", "rtu"):
             raise ValueError(f"emulator kind must be 'tcp' or 'rtu', got {kind!r}")
         if abs(drive.period_s - DRIVE_PERIOD_S) > 1e-12:
-            raise ValueError(f"the emulated drive's plant must step the servo period "
-                             f"{DRIVE_PERIOD_S} s, got {drive.period_s} s")
+            raise ValueError(
+                f"the emulated drive's plant must step the servo period "
+                f"{DRIVE_PERIOD_S} s, got {drive.period_s} s"
+            )
         self.drive = drive
         self.kind = kind
         self.host, self.port = host, port
@@ -172,12 +189,10 @@ class ModbusDriveEmulator:
         self._running = False
 
     # --- fault injection -------------------------------------------------------------------
-    def inject(self, *, silent: int = 0, lose: int = 0, corrupt: int = 0,
-               garbage: int = 0) -> None:
+    def inject(self, *, silent: int = 0, lose: int = 0, corrupt: int = 0, garbage: int = 0) -> None:
         """Spoil the next requests/answers on the line (counts add up; -1: until cleared)."""
         with self.drive.lock:
-            for name, n in (("silent", silent), ("lose", lose), ("corrupt", corrupt),
-                            ("garbage", garbage)):
+            for name, n in (("silent", silent), ("lose", lose), ("corrupt", corrupt), ("garbage", garbage)):
                 if n:
                     old = getattr(self.line, name)
                     setattr(self.line, name, -1 if n < 0 or old < 0 else old + n)
@@ -212,8 +227,15 @@ class ModbusDriveEmulator:
         return data
 
     # --- the datastore ---------------------------------------------------------------------
-    async def _action(self, func_code: int, start_address: int, address: int, count: int,
-                      registers: list[int], values: list[int] | None) -> ExcCodes | None:
+    async def _action(
+        self,
+        func_code: int,
+        start_address: int,
+        address: int,
+        count: int,
+        registers: list[int],
+        values: list[int] | None,
+    ) -> ExcCodes | None:
         _ = func_code, count
         with self.drive.lock:
             self.requests += 1
@@ -225,16 +247,17 @@ class ModbusDriveEmulator:
             self._refresh(registers, base)
         return None
 
-    def _on_write(self, regs: list[int], base: int, address: int,
-                  values: list[int]) -> ExcCodes | None:
+    def _on_write(self, regs: list[int], base: int, address: int, values: list[int]) -> ExcCodes | None:
         """Apply a host write (before pymodbus stores it: ``regs`` still hold the old values)."""
-        old = regs[base:base + HOST_REGS]
+        old = regs[base : base + HOST_REGS]
         new = list(old)
         for k, v in enumerate(values):
             new[address + k] = v
-        if not (new[REG_MODE] in (OperatingMode.NONE, OperatingMode.POSITION_INTERPOLATED)
-                and 1 <= new[REG_WATCHDOG_TIMEOUT_MS] <= 60000
-                and 1 <= new[REG_CYCLE_TICKS] <= 1000):
+        if not (
+            new[REG_MODE] in (OperatingMode.NONE, OperatingMode.POSITION_INTERPOLATED)
+            and 1 <= new[REG_WATCHDOG_TIMEOUT_MS] <= 60000
+            and 1 <= new[REG_CYCLE_TICKS] <= 1000
+        ):
             return ExcCodes.ILLEGAL_VALUE
         self._mode = new[REG_MODE]
         self._wd_timeout_s = new[REG_WATCHDOG_TIMEOUT_MS] * 1e-3
@@ -249,8 +272,9 @@ class ModbusDriveEmulator:
         wants = bool(control & ControlBit.ENABLE) and not control & ControlBit.DISABLE
         if wants and self._mode != OperatingMode.POSITION_INTERPOLATED:
             self._latched |= DriveFault.BAD_MODE
-        setpoint = [float(regs_to_int32(new[REG_SETPOINT + 2 * i], new[REG_SETPOINT + 2 * i + 1]))
-                    for i in range(2)]
+        setpoint = [
+            float(regs_to_int32(new[REG_SETPOINT + 2 * i], new[REG_SETPOINT + 2 * i + 1])) for i in range(2)
+        ]
         drive = self.drive
         was_enabled = drive.is_enabled()
         if not wants:
@@ -316,36 +340,47 @@ class ModbusDriveEmulator:
         e = REG_ENCODER_SAMPLES - REG_STATUS
         out[e], out[e + 1] = self._samples
         out[REG_DRIVE_TICKS - REG_STATUS] = drive.ticks & 0xFFFF
-        regs[base + REG_STATUS:base + REG_STATUS + DRIVE_REGS] = out
+        regs[base + REG_STATUS : base + REG_STATUS + DRIVE_REGS] = out
 
     def _device(self) -> SimDevice:
         start = [int(c) for c in self.drive.plant.encoder_counts()]
         host = [0] * HOST_REGS
         host[REG_CONTROL] = int(ControlBit.DISABLE)
         for i, c in enumerate(start):
-            host[REG_SETPOINT + 2 * i:REG_SETPOINT + 2 * i + 2] = int32_to_regs(c)
+            host[REG_SETPOINT + 2 * i : REG_SETPOINT + 2 * i + 2] = int32_to_regs(c)
         host[REG_WATCHDOG_TIMEOUT_MS] = DEFAULT_WATCHDOG_TIMEOUT_MS
         host[REG_CYCLE_TICKS] = 1
         return SimDevice(
             id=self.device_id,
-            simdata=[SimData(REG_CONTROL, values=host, datatype=DataType.REGISTERS),
-                     SimData(REG_STATUS, values=[0] * DRIVE_REGS, datatype=DataType.REGISTERS,
-                             readonly=True)],
-            action=self._action)
+            simdata=[
+                SimData(REG_CONTROL, values=host, datatype=DataType.REGISTERS),
+                SimData(REG_STATUS, values=[0] * DRIVE_REGS, datatype=DataType.REGISTERS, readonly=True),
+            ],
+            action=self._action,
+        )
 
     # --- threads ---------------------------------------------------------------------------
     async def _serve(self) -> None:
         self._stop = asyncio.Event()
         device = self._device()
         if self.kind == "tcp":
-            server = ModbusTcpServer(device, address=(self.host, self.port),
-                                     trace_packet=self._trace_packet, trace_pdu=self._trace_pdu)
+            server = ModbusTcpServer(
+                device,
+                address=(self.host, self.port),
+                trace_packet=self._trace_packet,
+                trace_pdu=self._trace_pdu,
+            )
         else:
             baud, parity, stopbits = self.serial
-            server = ModbusSerialServer(device, port=self._cable.drive_path, baudrate=baud,
-                                        parity=parity, stopbits=stopbits,
-                                        trace_packet=self._trace_packet,
-                                        trace_pdu=self._trace_pdu)
+            server = ModbusSerialServer(
+                device,
+                port=self._cable.drive_path,
+                baudrate=baud,
+                parity=parity,
+                stopbits=stopbits,
+                trace_packet=self._trace_packet,
+                trace_pdu=self._trace_pdu,
+            )
         await server.serve_forever(background=True)
         if self.kind == "tcp":
             host, port = server.transport.sockets[0].getsockname()[:2]
@@ -387,14 +422,14 @@ class ModbusDriveEmulator:
         if self.kind == "rtu":
             self._cable = _PtyCable()
         self._running = True
-        self._server_thread = threading.Thread(target=self._server_main,
-                                               name=f"modbus-{self.kind}-server", daemon=True)
+        self._server_thread = threading.Thread(
+            target=self._server_main, name=f"modbus-{self.kind}-server", daemon=True
+        )
         self._server_thread.start()
         if not self._ready.wait(timeout=10) or self._error is not None:
             self.stop()
             raise RuntimeError(f"Modbus {self.kind} emulator did not start: {self._error}")
-        self._servo_thread = threading.Thread(target=self._servo_main, name="modbus-drive-servo",
-                                              daemon=True)
+        self._servo_thread = threading.Thread(target=self._servo_main, name="modbus-drive-servo", daemon=True)
         self._servo_thread.start()
         return self
 

@@ -163,8 +163,7 @@ class ModbusLinkConfig:
         n = len(frames)
         if self.kind == "tcp":
             rtt = max(self.tcp_round_trip_s, tcp_round_trip_s or 0.0)
-            return ModbusBudget("tcp", n * rtt,
-                                f"{n} transaction(s) x {rtt * 1e3:.2f} ms round trip")
+            return ModbusBudget("tcp", n * rtt, f"{n} transaction(s) x {rtt * 1e3:.2f} ms round trip")
         chars = sum(q + a for q, a in frames)
         char_s = self.bits_per_char / self.baudrate
         t35 = RTU_FIXED_T35_S if self.baudrate > RTU_FIXED_T35_ABOVE_BAUD else 3.5 * char_s
@@ -172,9 +171,11 @@ class ModbusLinkConfig:
         gaps = 2 * n * t35
         turn = n * self.turnaround_s
         sizes = " + ".join(f"{q} B request + {a} B response" for q, a in frames)
-        detail = (f"{self.baudrate} baud, {self.bits_per_char} bits/char: {sizes} = {chars} chars"
-                  f" = {wire * 1e3:.2f} ms, {2 * n} x t3.5 {t35 * 1e3:.3f} ms = "
-                  f"{gaps * 1e3:.2f} ms, {n} x turnaround {self.turnaround_s * 1e3:.2f} ms")
+        detail = (
+            f"{self.baudrate} baud, {self.bits_per_char} bits/char: {sizes} = {chars} chars"
+            f" = {wire * 1e3:.2f} ms, {2 * n} x t3.5 {t35 * 1e3:.3f} ms = "
+            f"{gaps * 1e3:.2f} ms, {n} x turnaround {self.turnaround_s * 1e3:.2f} ms"
+        )
         return ModbusBudget("rtu", wire + gaps + turn, detail)
 
 
@@ -196,8 +197,7 @@ class ModbusLink(DriveLink):
 
     command_mode = "position"
 
-    def __init__(self, cfg: ModbusLinkConfig, scales: tuple[AxisScale, AxisScale],
-                 period_s: float) -> None:
+    def __init__(self, cfg: ModbusLinkConfig, scales: tuple[AxisScale, AxisScale], period_s: float) -> None:
         if cfg.kind not in ("rtu", "tcp"):
             raise ValueError(f"Modbus link kind must be 'rtu' or 'tcp', got {cfg.kind!r}")
         self.cfg = cfg
@@ -206,8 +206,9 @@ class ModbusLink(DriveLink):
         self.cycle_ticks = round(period_s / DRIVE_PERIOD_S)
         self._client: ModbusSerialClient | ModbusTcpClient | None = None
         self._stats = LinkStats()
-        self._stats.extra.update({"link": f"modbus-{cfg.kind}", "crc_errors": 0, "timeouts": 0,
-                                  "exception_responses": 0})
+        self._stats.extra.update(
+            {"link": f"modbus-{cfg.kind}", "crc_errors": 0, "timeouts": 0, "exception_responses": 0}
+        )
         self._measured_rtt_s: float | None = None
         self._control = int(ControlBit.DISABLE)
         self._setpoint_counts = [0, 0]
@@ -230,19 +231,23 @@ class ModbusLink(DriveLink):
     def _check_period(self) -> None:
         b = self.budget()
         if abs(self.cycle_ticks * DRIVE_PERIOD_S - self.period_s) > 1e-9 or self.cycle_ticks < 1:
-            raise ValueError(f"Modbus cycle {self.period_s * 1e3:g} ms is not a whole number of "
-                             f"the drive's {DRIVE_PERIOD_S * 1e3:g} ms servo periods")
+            raise ValueError(
+                f"Modbus cycle {self.period_s * 1e3:g} ms is not a whole number of "
+                f"the drive's {DRIVE_PERIOD_S * 1e3:g} ms servo periods"
+            )
         if self.period_s < b.cycle_s:
             raise ValueError(
                 f"Modbus {b.kind.upper()} cannot carry a {self.period_s * 1e3:g} ms cycle: one "
                 f"cycle takes {b.cycle_s * 1e3:.2f} ms ({b.detail}), so the fastest rate is "
-                f"{b.max_rate_hz:.1f} Hz; use a period of at least {b.cycle_s * 1e3:.2f} ms")
+                f"{b.max_rate_hz:.1f} Hz; use a period of at least {b.cycle_s * 1e3:.2f} ms"
+            )
         worst_ms = (self.cfg.retries + 1) * self.cfg.timeout_s * 1e3 + self.period_s * 1e3
         if self.cfg.watchdog_timeout_ms <= worst_ms:
             raise ValueError(
                 f"watchdog timeout {self.cfg.watchdog_timeout_ms} ms would expire during a "
                 f"recoverable retry: it must exceed (retries + 1) x timeout + period = "
-                f"{worst_ms:.0f} ms")
+                f"{worst_ms:.0f} ms"
+            )
 
     # --- open / close ----------------------------------------------------------------------
     def _trace(self, sending: bool, data: bytes) -> bytes:
@@ -255,19 +260,25 @@ class ModbusLink(DriveLink):
         self._check_period()
         if c.kind == "rtu":
             self._client = ModbusSerialClient(
-                c.port, baudrate=c.baudrate, parity=c.parity, stopbits=c.stopbits,
-                timeout=c.timeout_s, retries=0, trace_packet=self._trace)
+                c.port,
+                baudrate=c.baudrate,
+                parity=c.parity,
+                stopbits=c.stopbits,
+                timeout=c.timeout_s,
+                retries=0,
+                trace_packet=self._trace,
+            )
         else:
-            self._client = ModbusTcpClient(c.host, port=c.tcp_port, timeout=c.timeout_s,
-                                           retries=0, trace_packet=self._trace)
+            self._client = ModbusTcpClient(
+                c.host, port=c.tcp_port, timeout=c.timeout_s, retries=0, trace_packet=self._trace
+            )
         # This link decides when a silent drive is lost; pymodbus must not drop the connection.
         self._client.set_max_no_responses(1 << 30)
         where = c.port if c.kind == "rtu" else f"{c.host}:{c.tcp_port}"
         if not self._client.connect():
             raise ConnectionError(f"Modbus {c.kind.upper()}: cannot connect to {where}")
         regs = [OperatingMode.POSITION_INTERPOLATED, c.watchdog_timeout_ms, self.cycle_ticks]
-        first = self._transact(lambda: self._client.write_registers(
-            REG_MODE, regs, device_id=c.device_id))
+        first = self._transact(lambda: self._client.write_registers(REG_MODE, regs, device_id=c.device_id))
         if not isinstance(first, tuple):
             rtts = []
             for _ in range(7 if c.kind == "tcp" else 1):
@@ -281,8 +292,10 @@ class ModbusLink(DriveLink):
                 self._measured_rtt_s = sorted(rtts)[len(rtts) // 2]
         if isinstance(first, tuple):
             self.close()
-            raise ConnectionError(f"Modbus {c.kind.upper()} drive at {where} (device id "
-                                  f"{c.device_id}) does not answer: {first[1]}")
+            raise ConnectionError(
+                f"Modbus {c.kind.upper()} drive at {where} (device id "
+                f"{c.device_id}) does not answer: {first[1]}"
+            )
         self._check_period()  # again, with the measured TCP round trip
         self._pending = self._decode(first.registers)
         self._setpoint_counts = list(self._pending.counts)
@@ -292,8 +305,7 @@ class ModbusLink(DriveLink):
             return
         try:  # best effort: leave the drive with its torque off
             self._control = int(ControlBit.DISABLE)
-            self._client.write_registers(REG_CONTROL, [self._control],
-                                         device_id=self.cfg.device_id)
+            self._client.write_registers(REG_CONTROL, [self._control], device_id=self.cfg.device_id)
         except (ModbusException, OSError):
             pass
         self._client.close()
@@ -301,8 +313,9 @@ class ModbusLink(DriveLink):
 
     # --- the cycle -------------------------------------------------------------------------
     def _read_request(self):
-        return self._client.read_holding_registers(REG_STATUS, count=CYCLE_READ_COUNT,
-                                                   device_id=self.cfg.device_id)
+        return self._client.read_holding_registers(
+            REG_STATUS, count=CYCLE_READ_COUNT, device_id=self.cfg.device_id
+        )
 
     def _transact(self, request) -> object:
         """Run ``request`` with this link's retries: its response, or (LinkFault, detail)."""
@@ -323,8 +336,11 @@ class ModbusLink(DriveLink):
                     causes.append(("crc", f"{self._rx_bytes} bytes without a valid frame"))
                 else:
                     extra["timeouts"] += 1
-                    what = ("no connection" if isinstance(exc, ConnectionException)
-                            else f"no answer in {self.cfg.timeout_s * 1e3:g} ms")
+                    what = (
+                        "no connection"
+                        if isinstance(exc, ConnectionException)
+                        else f"no answer in {self.cfg.timeout_s * 1e3:g} ms"
+                    )
                     causes.append(("timeout", what))
                 continue
             rtt = time.perf_counter() - t0
@@ -336,32 +352,31 @@ class ModbusLink(DriveLink):
             return rr
         fault = LinkFault.CRC if causes[-1][0] == "crc" else LinkFault.TIMEOUT
         text = "; ".join(f"{k}: {d}" for k, d in causes)
-        return (fault, f"Modbus {self.cfg.kind.upper()} {fault.name}: "
-                       f"{len(causes)} attempts failed ({text})")
+        return (fault, f"Modbus {self.cfg.kind.upper()} {fault.name}: {len(causes)} attempts failed ({text})")
 
     @staticmethod
     def _decode(regs: list[int]) -> _Answer:
         p = REG_POSITION - REG_STATUS
         e = REG_ENCODER_SAMPLES - REG_STATUS
-        return _Answer(status=regs[0], fault_word=regs[1],
-                       counts=(regs_to_int32(regs[p], regs[p + 1]),
-                               regs_to_int32(regs[p + 2], regs[p + 3])),
-                       cycle_echo=regs[REG_CYCLE_ECHO - REG_STATUS],
-                       encoder_samples=(regs[e], regs[e + 1]))
+        return _Answer(
+            status=regs[0],
+            fault_word=regs[1],
+            counts=(regs_to_int32(regs[p], regs[p + 1]), regs_to_int32(regs[p + 2], regs[p + 3])),
+            cycle_echo=regs[REG_CYCLE_ECHO - REG_STATUS],
+            encoder_samples=(regs[e], regs[e + 1]),
+        )
 
     def read(self, tick: int) -> Feedback:
         pending, self._pending = self._pending, None
         if isinstance(pending, tuple) or pending is None:
             fault, detail = pending if pending else (LinkFault.NONE, "")
-            return Feedback(tick=tick, axes=tuple(self._last), link_fault=fault,
-                            link_fault_detail=detail)
+            return Feedback(tick=tick, axes=tuple(self._last), link_fault=fault, link_fault_detail=detail)
         self._answer = pending
         enabled = bool(pending.status & StatusBit.ENABLED)
         faults = DriveFault(pending.fault_word & 0xFF)
         axes = []
         for i in range(2):
-            fresh = (self._last_samples is None
-                     or pending.encoder_samples[i] != self._last_samples[i])
+            fresh = self._last_samples is None or pending.encoder_samples[i] != self._last_samples[i]
             if not fresh and self._last:
                 sample_tick = self._last[i].sample_tick
             else:
@@ -370,9 +385,16 @@ class ModbusLink(DriveLink):
             # it is a fault of both (the fault word says which amplifier).
             axis_fault = bool(faults & (AXIS_FAULTS[0] | AXIS_FAULTS[1] | SHARED_FAULTS))
             c = pending.counts[i]
-            axes.append(AxisReading(counts=c, position_rad=self.scales[i].to_rad(c),
-                                    sample_tick=sample_tick, enabled=enabled,
-                                    fault=axis_fault, fault_code=int(faults)))
+            axes.append(
+                AxisReading(
+                    counts=c,
+                    position_rad=self.scales[i].to_rad(c),
+                    sample_tick=sample_tick,
+                    enabled=enabled,
+                    fault=axis_fault,
+                    fault_code=int(faults),
+                )
+            )
         self._last_samples = pending.encoder_samples
         self._last = axes
         return Feedback(tick=tick, axes=tuple(axes))
@@ -404,12 +426,17 @@ class ModbusLink(DriveLink):
         values += [self._watchdog, self._cycle]
         dev = self.cfg.device_id
         if self.cfg.use_fc23:
-            r = self._transact(lambda: self._client.readwrite_registers(
-                read_address=REG_STATUS, read_count=CYCLE_READ_COUNT,
-                write_address=REG_CONTROL, values=values, device_id=dev))
+            r = self._transact(
+                lambda: self._client.readwrite_registers(
+                    read_address=REG_STATUS,
+                    read_count=CYCLE_READ_COUNT,
+                    write_address=REG_CONTROL,
+                    values=values,
+                    device_id=dev,
+                )
+            )
         else:
-            r = self._transact(lambda: self._client.write_registers(REG_CONTROL, values,
-                                                                    device_id=dev))
+            r = self._transact(lambda: self._client.write_registers(REG_CONTROL, values, device_id=dev))
             if not isinstance(r, tuple):
                 r = self._transact(self._read_request)
         self._pending = r if isinstance(r, tuple) else self._decode(r.registers)

@@ -105,8 +105,12 @@ class Finding:
     plot: dict = field(default_factory=dict)  # data for the report's figure
 
     def as_json(self) -> dict:
-        return {"effect": self.effect, "confidence": round(self.confidence, 6),
-                "params": self.params, "evidence": self.evidence}
+        return {
+            "effect": self.effect,
+            "confidence": round(self.confidence, 6),
+            "params": self.params,
+            "evidence": self.evidence,
+        }
 
 
 @dataclass
@@ -126,13 +130,22 @@ class Diagnosis:
         b = self.baseline.belts
         rel = (self.err_baseline - self.err_extended) / self.err_baseline if self.err_baseline else 0.0
         return {
-            "baseline": {"params": {"c1": b.c1, "c2": b.c2, "k1": b.k1, "k2": b.k2},
-                         "fit_percent": round(self.fit_baseline, 3)},
+            "baseline": {
+                "params": {"c1": b.c1, "c2": b.c2, "k1": b.k1, "k2": b.k2},
+                "fit_percent": round(self.fit_baseline, 3),
+            },
             "findings": [f.as_json() for f in self.findings],
-            "extended": {"effects": [f.effect for f in self.findings], "params": self.extended_params,
-                         "fit_percent": round(self.fit_extended, 3)},
-            "gain": {"metric": self.metric, "baseline": self.err_baseline,
-                     "extended": self.err_extended, "relative_improvement": round(rel, 6)},
+            "extended": {
+                "effects": [f.effect for f in self.findings],
+                "params": self.extended_params,
+                "fit_percent": round(self.fit_extended, 3),
+            },
+            "gain": {
+                "metric": self.metric,
+                "baseline": self.err_baseline,
+                "extended": self.err_extended,
+                "relative_improvement": round(rel, 6),
+            },
         }
 
 
@@ -161,8 +174,7 @@ def run_views(base: Identification) -> RunViews:
     lin = solve_x0(basis, y)
     fitted = predict(basis, lin)
     free = y - predict(basis[..., 4:], lin[:, 4:]) if lin.shape[1] > 4 else y.copy()
-    return RunViews(runs, np.array([r.run in train_ids for r in runs]), y, lin, free, y - fitted,
-                    base.dt)
+    return RunViews(runs, np.array([r.run in train_ids for r in runs]), y, lin, free, y - fitted, base.dt)
 
 
 def segment_modes(free: np.ndarray, dt: float, segments: int = SEGMENTS):
@@ -190,7 +202,7 @@ def segment_modes(free: np.ndarray, dt: float, segments: int = SEGMENTS):
             cols += [np.exp(sig * t) * np.cos(wd * t), np.exp(sig * t) * np.sin(wd * t)]
         g = np.column_stack(cols)
         for s in range(segments):
-            seg = free[i, s * length:(s + 1) * length]
+            seg = free[i, s * length : (s + 1) * length]
             coef, *_ = np.linalg.lstsq(g, seg, rcond=None)  # (4, 2): per channel
             amp[i, s, 0] = math.sqrt(np.sum(coef[0:2] ** 2))
             amp[i, s, 1] = math.sqrt(np.sum(coef[2:4] ** 2))
@@ -207,8 +219,9 @@ def segment_modes(free: np.ndarray, dt: float, segments: int = SEGMENTS):
 # the tests
 
 
-def test_tooth(views: RunViews, rng: np.random.Generator, heavier: frozenset[int] | None = None
-               ) -> tuple[Finding | None, dict]:
+def test_tooth(
+    views: RunViews, rng: np.random.Generator, heavier: frozenset[int] | None = None
+) -> tuple[Finding | None, dict]:
     """Periodicity of each run's coefficients in stop position (Figs. 7, 8); with payload groups
     the trend is fitted per group."""
     stops = np.array([r.stop_counts for r in views.runs], dtype=float)
@@ -248,19 +261,32 @@ def test_tooth(views: RunViews, rng: np.random.Generator, heavier: frozenset[int
     f_best = _refine_frequency(stops, resid, qt, freqs, best, group)
     period = 1.0 / f_best
     fitted_amp = _sinusoid_fit(stops, amp_pp, trend, period)
-    out.update({"share": float(share[best]), "p_value": float(p), "period_counts": period,
-                "null_share_99": float(np.quantile(null_max, 0.99)),
-                "amplitude_modulation": fitted_amp})
-    plot = {"stops": stops, "amp_pp": amp_pp, "periods": 1.0 / freqs, "share": share,
-            "null_99": float(np.quantile(null_max, 0.99)), "period": period}
+    out.update(
+        {
+            "share": float(share[best]),
+            "p_value": float(p),
+            "period_counts": period,
+            "null_share_99": float(np.quantile(null_max, 0.99)),
+            "amplitude_modulation": fitted_amp,
+        }
+    )
+    plot = {
+        "stops": stops,
+        "amp_pp": amp_pp,
+        "periods": 1.0 / freqs,
+        "share": share,
+        "null_99": float(np.quantile(null_max, 0.99)),
+        "period": period,
+    }
     out["plot"] = plot
     if p <= ALPHA and share[best] >= TOOTH_MIN_SHARE and fitted_amp >= TOOTH_MIN_MODULATION:
-        ev = (f"run coefficients vary with stop position with period {period:.1f} counts: a sinusoid "
-              f"explains {100 * share[best]:.0f} % of their detrended variation (largest share in "
-              f"{PERMUTATIONS} permutations of the runs: {100 * null_max.max():.0f} %, p = {p:.4f}); "
-              f"peak-to-peak amplitude modulated by +-{100 * fitted_amp:.1f} %")
-        return Finding("tooth_engagement", 1.0 - p, {"period_counts": round(period, 2)}, ev, out,
-                       plot), out
+        ev = (
+            f"run coefficients vary with stop position with period {period:.1f} counts: a sinusoid "
+            f"explains {100 * share[best]:.0f} % of their detrended variation (largest share in "
+            f"{PERMUTATIONS} permutations of the runs: {100 * null_max.max():.0f} %, p = {p:.4f}); "
+            f"peak-to-peak amplitude modulated by +-{100 * fitted_amp:.1f} %"
+        )
+        return Finding("tooth_engagement", 1.0 - p, {"period_counts": round(period, 2)}, ev, out, plot), out
     return None, out
 
 
@@ -270,8 +296,9 @@ def _standardize(a: np.ndarray) -> np.ndarray:
     return (a - a.mean(axis=0)) / sd
 
 
-def _sinusoid_bases(stops: np.ndarray, freqs: np.ndarray, qt: np.ndarray,
-                    group: np.ndarray | None = None) -> np.ndarray:
+def _sinusoid_bases(
+    stops: np.ndarray, freqs: np.ndarray, qt: np.ndarray, group: np.ndarray | None = None
+) -> np.ndarray:
     """Orthonormal bases of cos/sin(2 pi f s) orthogonal to the trend, one per frequency; with
     groups, one cos/sin pair per group (the groups respond to the same ripple differently)."""
     ph = 2 * math.pi * freqs[:, None] * (stops - stops.mean())[None, :]
@@ -311,7 +338,10 @@ def _refine_frequency(stops, resid, qt, freqs, best, group=None) -> float:
         return float(freqs[best])
     sol = optimize.minimize_scalar(
         lambda f: -_share(_sinusoid_bases(stops, np.array([f]), qt, group), resid[None])[0, 0],
-        bounds=(lo, hi), method="bounded", options={"xatol": 1e-9})
+        bounds=(lo, hi),
+        method="bounded",
+        options={"xatol": 1e-9},
+    )
     return float(sol.x)
 
 
@@ -323,8 +353,9 @@ def _sinusoid_fit(stops, values, trend, period) -> float:
     return float(math.hypot(coef[-2], coef[-1]) / max(abs(values.mean()), 1e-30))
 
 
-def test_payload(base: Identification, views: RunViews, rng: np.random.Generator
-                 ) -> tuple[Finding | None, dict]:
+def test_payload(
+    base: Identification, views: RunViews, rng: np.random.Generator
+) -> tuple[Finding | None, dict]:
     """Two groups of runs in their own mode-1 frequency (relative to the model at their phi)."""
     shifts = []
     for i, run in enumerate(views.runs):
@@ -346,17 +377,39 @@ def test_payload(base: Identification, views: RunViews, rng: np.random.Generator
     lo_group = [views.runs[i].run for i in np.flatnonzero(ok)[groups == 0]]
     hi_group = [views.runs[i].run for i in np.flatnonzero(ok)[groups == 1]]
     diff = float(np.mean(d[ok][groups == 1]) - np.mean(d[ok][groups == 0]))
-    out.update({"share": float(share), "p_value": float(p), "shift": diff,
-                "null_share_99": float(np.quantile(null, 0.99)),
-                "plot": {"stops": np.array([r.stop_counts for r in views.runs]), "shift": d,
-                         "groups": groups, "ok": ok}})
-    if p <= ALPHA and share >= PAYLOAD_MIN_SHARE and diff >= PAYLOAD_MIN_SHIFT \
-            and min(len(lo_group), len(hi_group)) >= 2:
-        ev = (f"runs fall into two groups whose mode-1 frequency differs by {100 * diff:.2f} %: the "
-              f"split explains {100 * share:.1f} % of the run-to-run variance (one Gaussian group: "
-              f"99th percentile {100 * np.quantile(null, 0.99):.1f} %, p = {p:.4f})")
-        f = Finding("payload_change", 1.0 - p, {"heavier_runs": lo_group, "lighter_runs": hi_group},
-                    ev, out, out["plot"])
+    out.update(
+        {
+            "share": float(share),
+            "p_value": float(p),
+            "shift": diff,
+            "null_share_99": float(np.quantile(null, 0.99)),
+            "plot": {
+                "stops": np.array([r.stop_counts for r in views.runs]),
+                "shift": d,
+                "groups": groups,
+                "ok": ok,
+            },
+        }
+    )
+    if (
+        p <= ALPHA
+        and share >= PAYLOAD_MIN_SHARE
+        and diff >= PAYLOAD_MIN_SHIFT
+        and min(len(lo_group), len(hi_group)) >= 2
+    ):
+        ev = (
+            f"runs fall into two groups whose mode-1 frequency differs by {100 * diff:.2f} %: the "
+            f"split explains {100 * share:.1f} % of the run-to-run variance (one Gaussian group: "
+            f"99th percentile {100 * np.quantile(null, 0.99):.1f} %, p = {p:.4f})"
+        )
+        f = Finding(
+            "payload_change",
+            1.0 - p,
+            {"heavier_runs": lo_group, "lighter_runs": hi_group},
+            ev,
+            out,
+            out["plot"],
+        )
         return f, out
     return None, out
 
@@ -393,6 +446,7 @@ def envelope_fit(t: np.ndarray, a: np.ndarray) -> tuple[float, float, float]:
 
     def model(tt, p, sig, d):
         return p * np.exp(-sig * tt) - d
+
     try:
         (p, sig, d), _ = optimize.curve_fit(model, t, a, p0=[math.exp(icpt), sigma0, 0.0], maxfev=2000)
     except (RuntimeError, ValueError):
@@ -424,12 +478,21 @@ def test_coulomb(seg) -> tuple[Finding | None, dict]:
     se = float(np.std(sh, ddof=1) / math.sqrt(sh.size))
     tstat = mean / se if se > 0 else 0.0
     p = float(stats.t.sf(tstat, sh.size - 1))  # one-sided: friction makes d > 0
-    out.update({"mean_share": mean, "t": tstat, "p_value": p, "n": int(sh.size),
-                "plot": {"t_mid": t_mid, "amp": amp, "fits": fits}})
+    out.update(
+        {
+            "mean_share": mean,
+            "t": tstat,
+            "p_value": p,
+            "n": int(sh.size),
+            "plot": {"t_mid": t_mid, "amp": amp, "fits": fits},
+        }
+    )
     if p <= ALPHA and tstat >= T_SIGNIFICANT and mean >= COULOMB_MIN_SHARE:
-        ev = (f"modal decay envelopes are closer to linear than exponential: fitting "
-              f"(A0 + d) exp(-s t) - d, the dry part d is {100 * mean:.1f} % of A0 on average "
-              f"(t = {tstat:.1f} over {sh.size} decays, p = {p:.1e}; 0 for viscous damping)")
+        ev = (
+            f"modal decay envelopes are closer to linear than exponential: fitting "
+            f"(A0 + d) exp(-s t) - d, the dry part d is {100 * mean:.1f} % of A0 on average "
+            f"(t = {tstat:.1f} over {sh.size} decays, p = {p:.1e}; 0 for viscous damping)"
+        )
         return Finding("coulomb_friction", 1.0 - p, {}, ev, out, out["plot"]), out
     return None, out
 
@@ -461,18 +524,30 @@ def test_cubic(seg, t_min: float = T_CUBIC) -> tuple[Finding | None, dict]:
     a2_range = float(np.max(np.concatenate([amp[:, :, 0].ravel() ** 2])) if amp.size else 0.0)
     shift = abs(slope) * np.nanmax(amp[:, 0, 0]) ** 2
     kappa = slope * 8.0 / 3.0  # df/f = (3/8) kappa A^2 for a k q (1 + kappa q^2) spring
-    out.update({"slope_per_rad2": slope, "t": tstat, "p_value": p, "shift": float(shift),
-                "plot": {"x": x, "y": y, "slope": slope}, "a2_max": a2_range})
+    out.update(
+        {
+            "slope_per_rad2": slope,
+            "t": tstat,
+            "p_value": p,
+            "shift": float(shift),
+            "plot": {"x": x, "y": y, "slope": slope},
+            "a2_max": a2_range,
+        }
+    )
     if p <= ALPHA and abs(tstat) >= t_min and shift >= CUBIC_MIN_SHIFT:
-        ev = (f"mode-1 frequency changes with amplitude: d(f/f0)/dA^2 = {slope:.3g} rad^-2 "
-              f"(t = {tstat:.1f}, p = {p:.1e}), {100 * shift:.2f} % over the amplitude range")
-        return Finding("cubic_stiffness", 1.0 - p, {"kappa_per_rad2": float(kappa)}, ev, out,
-                       out["plot"]), out
+        ev = (
+            f"mode-1 frequency changes with amplitude: d(f/f0)/dA^2 = {slope:.3g} rad^-2 "
+            f"(t = {tstat:.1f}, p = {p:.1e}), {100 * shift:.2f} % over the amplitude range"
+        )
+        return Finding(
+            "cubic_stiffness", 1.0 - p, {"kappa_per_rad2": float(kappa)}, ev, out, out["plot"]
+        ), out
     return None, out
 
 
-def test_extra_mode(base: Identification, views: RunViews, exclude_hz: Sequence[float]
-                    ) -> tuple[Finding | None, dict]:
+def test_extra_mode(
+    base: Identification, views: RunViews, exclude_hz: Sequence[float]
+) -> tuple[Finding | None, dict]:
     """A peak in the averaged residual spectrum away from Eq. (5)'s modes and their combinations."""
     r = views.resid
     n = r.shape[1]
@@ -488,7 +563,7 @@ def test_extra_mode(base: Identification, views: RunViews, exclude_hz: Sequence[
     out = {"statistic": "peak / local median of the averaged residual periodogram"}
     if not allowed.any():
         return None, out
-    med = np.array([np.median(p_avg[max(0, i - 40):i + 41]) for i in range(f.size)])
+    med = np.array([np.median(p_avg[max(0, i - 40) : i + 41]) for i in range(f.size)])
     ratio = np.where(allowed, p_avg / np.maximum(med, 1e-300), 0.0)
     i = int(np.argmax(ratio))
     # Averaged periodogram of noise: ratio ~ chi2(2K)/2K; Bonferroni over the bins searched
@@ -499,17 +574,37 @@ def test_extra_mode(base: Identification, views: RunViews, exclude_hz: Sequence[
     band = np.abs(f - f[i]) <= 3 * (1.0 / (n * views.dt))
     share = float(np.sum(p_avg[band]) / np.sum(p_avg[f >= 1.0]))
     zeta = _peak_damping(r, views.dt, f[i])
-    out.update({"frequency_hz": float(f[i]), "ratio": float(ratio[i]), "p_value": p,
-                "share": share, "resid_energy": resid_energy, "damping_ratio": zeta,
-                "plot": {"f": f, "p": p_avg, "med": med, "peak": float(f[i]), "exclude": list(exclude_hz)}})
-    if p <= ALPHA and ratio[i] >= EXTRA_MIN_RATIO and share >= EXTRA_MIN_SHARE \
-            and resid_energy >= EXTRA_MIN_ENERGY and zeta >= EXTRA_MIN_DAMPING:
-        ev = (f"baseline residuals have a spectral peak at {f[i]:.2f} Hz, {ratio[i]:.0f} x the local "
-              f"median over {k_avg} averaged spectra (p = {p:.1e}), outside Eq. (5)'s modes; it "
-              f"carries {100 * share:.0f} % of the residual energy")
-        return Finding("extra_mode", 1.0 - p, {"frequency_hz": round(float(f[i]), 3),
-                                               "damping_ratio": round(zeta, 4)}, ev, out,
-                       out["plot"]), out
+    out.update(
+        {
+            "frequency_hz": float(f[i]),
+            "ratio": float(ratio[i]),
+            "p_value": p,
+            "share": share,
+            "resid_energy": resid_energy,
+            "damping_ratio": zeta,
+            "plot": {"f": f, "p": p_avg, "med": med, "peak": float(f[i]), "exclude": list(exclude_hz)},
+        }
+    )
+    if (
+        p <= ALPHA
+        and ratio[i] >= EXTRA_MIN_RATIO
+        and share >= EXTRA_MIN_SHARE
+        and resid_energy >= EXTRA_MIN_ENERGY
+        and zeta >= EXTRA_MIN_DAMPING
+    ):
+        ev = (
+            f"baseline residuals have a spectral peak at {f[i]:.2f} Hz, {ratio[i]:.0f} x the local "
+            f"median over {k_avg} averaged spectra (p = {p:.1e}), outside Eq. (5)'s modes; it "
+            f"carries {100 * share:.0f} % of the residual energy"
+        )
+        return Finding(
+            "extra_mode",
+            1.0 - p,
+            {"frequency_hz": round(float(f[i]), 3), "damping_ratio": round(zeta, 4)},
+            ev,
+            out,
+            out["plot"],
+        ), out
     return None, out
 
 
@@ -550,8 +645,9 @@ class FittedModel:
     resid_fit: np.ndarray | None = None
 
 
-def _geoms(geom: ArmGeometry, runs: Sequence[DecayRun], heavier: frozenset[int] | None,
-           dm: float) -> list[ArmGeometry]:
+def _geoms(
+    geom: ArmGeometry, runs: Sequence[DecayRun], heavier: frozenset[int] | None, dm: float
+) -> list[ArmGeometry]:
     if not heavier:
         return [geom] * len(runs)
     heavy = replace(geom, mt=geom.mt + dm, It=geom.It + dm * geom.lt**2)
@@ -590,6 +686,7 @@ def _linear_model(geom: ArmGeometry, runs: Sequence[DecayRun], spec: ModelSpec):
         b[:4, :4] = B_ACCEL
         b[4, 4:] = [-1.0, -1.0, -1.0, -1.0]
         return a, c, b
+
     return model
 
 
@@ -610,8 +707,15 @@ def fit_linear_extension(base: Identification, spec: ModelSpec) -> FittedModel:
     model = _linear_model(base.geometry, train, spec)
     y, u = stack_y(train)
     u = _stack_inputs(u, spec)
-    sol = optimize.least_squares(_lin_resid, np.asarray(theta0), args=(y, u, model, base.dt),
-                                 method="lm", x_scale="jac", xtol=1e-9, ftol=1e-11)
+    sol = optimize.least_squares(
+        _lin_resid,
+        np.asarray(theta0),
+        args=(y, u, model, base.dt),
+        method="lm",
+        x_scale="jac",
+        xtol=1e-9,
+        ftol=1e-11,
+    )
     basis = model_basis(sol.x, model, y, u, base.dt)
     lin = solve_x0(basis, y)
     th = sol.x
@@ -633,8 +737,9 @@ def _lin_resid(theta, y, u, model, dt):
     return (y - predict(basis, lin)).reshape(-1)
 
 
-def _lin_predict(base: Identification, fm: FittedModel, runs: Sequence[DecayRun], lin: np.ndarray
-                 ) -> np.ndarray:
+def _lin_predict(
+    base: Identification, fm: FittedModel, runs: Sequence[DecayRun], lin: np.ndarray
+) -> np.ndarray:
     model = _linear_model(base.geometry, runs, fm.spec)
     y, u = stack_y(runs)
     basis = model_basis(fm.theta, model, y, _stack_inputs(u, fm.spec), base.dt)
@@ -644,9 +749,16 @@ def _lin_predict(base: Identification, fm: FittedModel, runs: Sequence[DecayRun]
 # --- nonlinear extensions: exponential Euler on the arm with the motors' accelerations as input
 
 
-def simulate_nonlinear(geom_list: Sequence[ArmGeometry], runs: Sequence[DecayRun], belts: BeltParams,
-                       friction: tuple[float, float], kappa: float, x0: np.ndarray,
-                       lin_inputs: np.ndarray, dt: float) -> np.ndarray:
+def simulate_nonlinear(
+    geom_list: Sequence[ArmGeometry],
+    runs: Sequence[DecayRun],
+    belts: BeltParams,
+    friction: tuple[float, float],
+    kappa: float,
+    x0: np.ndarray,
+    lin_inputs: np.ndarray,
+    dt: float,
+) -> np.ndarray:
     """Eq. (5) with dry friction F_j tanh(q_j' / eps) and belt torque k q (1 + kappa q^2), driven like the
     linear model; exponential Euler with the nonlinear torques held over dt / NONLINEAR_SUBSTEPS.
 
@@ -696,8 +808,7 @@ def simulate_nonlinear(geom_list: Sequence[ArmGeometry], runs: Sequence[DecayRun
     return out
 
 
-def fit_nonlinear_extension(base: Identification, spec: ModelSpec, start: FittedModel | None
-                            ) -> FittedModel:
+def fit_nonlinear_extension(base: Identification, spec: ModelSpec, start: FittedModel | None) -> FittedModel:
     """Fit friction per joint and/or kappa (with c, k and each run's initial state) on training runs."""
     train = base.train
     if len(train) > NONLINEAR_MAX_RUNS:
@@ -747,9 +858,10 @@ def fit_nonlinear_extension(base: Identification, spec: ModelSpec, start: Fitted
     sparsity[:, :ng] = True
     per = m // nr
     for r in range(nr):
-        sparsity[r * per:(r + 1) * per, ng + 4 * r: ng + 4 * r + 4] = True
-    sol = optimize.least_squares(resid, p0, jac_sparsity=sparsity, method="trf", x_scale="jac",
-                                 max_nfev=30, xtol=1e-8, ftol=1e-8)
+        sparsity[r * per : (r + 1) * per, ng + 4 * r : ng + 4 * r + 4] = True
+    sol = optimize.least_squares(
+        resid, p0, jac_sparsity=sparsity, method="trf", x_scale="jac", max_nfev=30, xtol=1e-8, ftol=1e-8
+    )
     belts, fr, kap, x0_fit = unpack(sol.x)
     y_hat = simulate_nonlinear(geoms, train, belts, fr, kap, x0_fit, lin_in, base.dt)
     extra = dict(start.extra) if start else {}
@@ -760,8 +872,7 @@ def fit_nonlinear_extension(base: Identification, spec: ModelSpec, start: Fitted
     # initial states of every training run under the fitted model (for the position map)
     all_train = base.train
     lin_all = base.lin_train.copy()
-    x0_all = _nonlinear_x0(base, all_train, geoms_for(base, all_train, heavier, dm), belts, fr, kap,
-                           lin_all)
+    x0_all = _nonlinear_x0(base, all_train, geoms_for(base, all_train, heavier, dm), belts, fr, kap, lin_all)
     lin_all[:, :4] = x0_all
     return FittedModel(spec, belts, extra, sol.x[:ng], lin_all, y, y - y_hat)
 
@@ -782,8 +893,10 @@ def _nonlinear_x0(base, runs, geoms, belts, fr, kap, lin) -> np.ndarray:
         for j in range(4):
             xp = x0.copy()
             xp[:, j] += 1e-3 * scale[j]
-            cols.append((simulate_nonlinear(geoms, runs, belts, fr, kap, xp, lin_in, base.dt)
-                         - base_out) / (1e-3 * scale[j]))
+            cols.append(
+                (simulate_nonlinear(geoms, runs, belts, fr, kap, xp, lin_in, base.dt) - base_out)
+                / (1e-3 * scale[j])
+            )
         jac = np.stack(cols, axis=3)  # (runs, n, 2, 4)
         step = solve_x0(jac, y - base_out)
         x0 = x0 + step
@@ -793,9 +906,14 @@ def _nonlinear_x0(base, runs, geoms, belts, fr, kap, lin) -> np.ndarray:
 # --- maps from stop position to each run's coefficients
 
 
-def position_map(stops_train: np.ndarray, lin_train: np.ndarray, stops: np.ndarray,
-                 period: float | None, groups_train: np.ndarray | None = None,
-                 groups: np.ndarray | None = None) -> np.ndarray:
+def position_map(
+    stops_train: np.ndarray,
+    lin_train: np.ndarray,
+    stops: np.ndarray,
+    period: float | None,
+    groups_train: np.ndarray | None = None,
+    groups: np.ndarray | None = None,
+) -> np.ndarray:
     """Coefficients predicted from stop position: quadratic trend (+ sinusoid of ``period``),
     fitted per group when groups are given."""
     center = stops_train.mean()
@@ -861,8 +979,9 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
     tones = [3 * f1, 3 * f2, 2 * f1 + f2, 2 * f2 + f1, abs(2 * f1 - f2), abs(2 * f2 - f1)]
     f_extra, tests["extra_mode"] = test_extra_mode(base, views, modes)
     fm_lin = None
-    deferred = bool(f_extra) and any(abs(f_extra.params["frequency_hz"] / t - 1) < TONE_TOLERANCE
-                                     for t in tones)
+    deferred = bool(f_extra) and any(
+        abs(f_extra.params["frequency_hz"] / t - 1) < TONE_TOLERANCE for t in tones
+    )
     if f_extra and not deferred:
         f_extra, fm_lin = _confirm_extra(base, f_extra, heavier, tests)
         if f_extra:  # the other tests look at the data without the extra mode
@@ -877,13 +996,17 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
     fm_nl = None
     if f_coul or f_cub:
         fm_nl = fit_nonlinear_extension(
-            base, ModelSpec(heavier_runs=heavier, coulomb=f_coul is not None, cubic=f_cub is not None),
-            fm_pay if heavier else None)
+            base,
+            ModelSpec(heavier_runs=heavier, coulomb=f_coul is not None, cubic=f_cub is not None),
+            fm_pay if heavier else None,
+        )
         if f_coul:
             fr = fm_nl.extra["friction_nm"]
             f_coul.params = {"friction_nm": {k: float(f"{v:.4g}") for k, v in fr.items()}}
-            f_coul.evidence += (f"; refitted with dry friction: {fr['theta2']:.2e} N m on theta2, "
-                                f"{fr['thetat']:.2e} N m on thetat")
+            f_coul.evidence += (
+                f"; refitted with dry friction: {fr['theta2']:.2e} N m on theta2, "
+                f"{fr['thetat']:.2e} N m on thetat"
+            )
         if f_cub:
             kappa = fm_nl.extra["kappa_per_rad2"]
             slope = tests["cubic_stiffness"]["slope_per_rad2"]
@@ -894,14 +1017,16 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
                 # the refit does not confirm a stiffness change of the size the slope shows
                 tests["cubic_stiffness"]["rejected"] = (
                     f"refitted kappa {kappa:.3g} rad^-2 (frequency change {100 * refit_shift:.2f} %) "
-                    "does not confirm the slope")
+                    "does not confirm the slope"
+                )
                 f_cub = None
         if f_cub:
             f_cub.params = {"kappa_per_rad2": float(f"{kappa:.4g}")}
             f_cub.evidence += f"; refitted belt torque k q (1 + kappa q^2): kappa = {kappa:.3g} rad^-2"
         if deferred:  # the extra-mode test again, on what the nonlinear model leaves
-            resid_view = RunViews(views.runs, views.is_train, fm_nl.y_fit, views.lin, fm_nl.y_fit,
-                                  fm_nl.resid_fit, views.dt)
+            resid_view = RunViews(
+                views.runs, views.is_train, fm_nl.y_fit, views.lin, fm_nl.y_fit, fm_nl.resid_fit, views.dt
+            )
             f_extra, tests["extra_mode"] = test_extra_mode(base, resid_view, modes)
             if f_extra:
                 f_extra, fm_lin = _confirm_extra(base, f_extra, heavier, tests)
@@ -916,23 +1041,33 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
     spec = ModelSpec(
         tooth_period=f_tooth.params["period_counts"] if f_tooth else None,
         extra_mode=(f_extra.params["frequency_hz"], f_extra.params["damping_ratio"]) if f_extra else None,
-        heavier_runs=heavier, coulomb=f_coul is not None, cubic=f_cub is not None)
+        heavier_runs=heavier,
+        coulomb=f_coul is not None,
+        cubic=f_cub is not None,
+    )
     err_b, fit_b, err_e, fit_e, ext_params = held_out_gain(base, spec, fm_nl, fm_lin)
     if f_extra and "extra_mode_hz" in ext_params:
-        f_extra.params = {"frequency_hz": ext_params["extra_mode_hz"],
-                          "damping_ratio": ext_params["extra_mode_damping"]}
-    metric = ("RMS error (rad) over held-out runs and both channels of the model's simulation of "
-              "each held-out run from its stop position and recorded motor torques (initial state "
-              "and offsets from a map of stop position fitted on the training runs); "
-              + FIT_FORMULA.replace("fit %", "fit_percent"))
+        f_extra.params = {
+            "frequency_hz": ext_params["extra_mode_hz"],
+            "damping_ratio": ext_params["extra_mode_damping"],
+        }
+    metric = (
+        "RMS error (rad) over held-out runs and both channels of the model's simulation of "
+        "each held-out run from its stop position and recorded motor torques (initial state "
+        "and offsets from a map of stop position fitted on the training runs); "
+        + FIT_FORMULA.replace("fit %", "fit_percent")
+    )
     return Diagnosis(base, findings, tests, ext_params, fit_b, fit_e, err_b, err_e, metric)
 
 
 def _confirm_extra(base: Identification, f_extra: Finding, heavier, tests: dict):
     """A resonance must survive its own refit: a decaying mode, not a sustained oscillation."""
-    fm_lin = fit_linear_extension(base, ModelSpec(extra_mode=(f_extra.params["frequency_hz"],
-                                                              f_extra.params["damping_ratio"]),
-                                                  heavier_runs=heavier))
+    fm_lin = fit_linear_extension(
+        base,
+        ModelSpec(
+            extra_mode=(f_extra.params["frequency_hz"], f_extra.params["damping_ratio"]), heavier_runs=heavier
+        ),
+    )
     zeta = fm_lin.extra["extra_mode_damping"]
     tests["extra_mode"]["refit_damping_ratio"] = zeta
     if not EXTRA_MIN_DAMPING <= zeta <= 0.5:
@@ -987,8 +1122,9 @@ def _map_predict(basis_tr, y_tr, basis_te, st_tr, st_te, n_states, period, g_tr,
     return predict(basis_te, lin_te), lin_tr
 
 
-def held_out_gain(base: Identification, spec: ModelSpec, fm_nl: FittedModel | None = None,
-                  fm_lin: FittedModel | None = None):
+def held_out_gain(
+    base: Identification, spec: ModelSpec, fm_nl: FittedModel | None = None, fm_lin: FittedModel | None = None
+):
     """Held-out RMS error and fit % of the baseline and of the extended model (see module doc)."""
     train, test = base.train, base.test
     if not test:
@@ -999,8 +1135,9 @@ def held_out_gain(base: Identification, spec: ModelSpec, fm_nl: FittedModel | No
     st_te = np.array([r.stop_counts for r in test], dtype=float)
 
     # baseline: Eq. (5), quadratic map, one group
-    yb, lin_base_tr = _map_predict(base.basis(train), y_tr, base.basis(test), st_tr, st_te, 4, None,
-                                   None, None)
+    yb, lin_base_tr = _map_predict(
+        base.basis(train), y_tr, base.basis(test), st_tr, st_te, 4, None, None, None
+    )
     groups_tr = groups_te = None
     if spec.heavier_runs:
         groups_tr = np.array([r.run in spec.heavier_runs for r in train], dtype=int)
@@ -1008,8 +1145,9 @@ def held_out_gain(base: Identification, spec: ModelSpec, fm_nl: FittedModel | No
     params: dict = {}
     fm = None
     if spec.extra_mode is not None or spec.heavier_runs:
-        fm = fm_lin or fit_linear_extension(base, ModelSpec(extra_mode=spec.extra_mode,
-                                                            heavier_runs=spec.heavier_runs))
+        fm = fm_lin or fit_linear_extension(
+            base, ModelSpec(extra_mode=spec.extra_mode, heavier_runs=spec.heavier_runs)
+        )
         params.update(fm.extra)
     if spec.coulomb or spec.cubic:
         # the nonlinear model has no extra mode: with both found, the extra mode is reported
@@ -1025,22 +1163,37 @@ def held_out_gain(base: Identification, spec: ModelSpec, fm_nl: FittedModel | No
         lin_tr[:, :4] = _nonlinear_x0(base, train, geo_tr, belts, fr, kap, lin_base_tr)
         lin_e = position_map(st_tr, lin_tr, st_te, spec.tooth_period, groups_tr, groups_te)
         lin_e[:, 4:6] = lin_base_tr[0, 4:6]  # the fixed gains
-        ye = simulate_nonlinear(_geoms(base.geometry, test, spec.heavier_runs, dm), test, belts, fr,
-                                kap, lin_e[:, :4], lin_e[:, 4:] if lin_e.shape[1] > 4
-                                else np.zeros((len(test), 4)), base.dt)
+        ye = simulate_nonlinear(
+            _geoms(base.geometry, test, spec.heavier_runs, dm),
+            test,
+            belts,
+            fr,
+            kap,
+            lin_e[:, :4],
+            lin_e[:, 4:] if lin_e.shape[1] > 4 else np.zeros((len(test), 4)),
+            base.dt,
+        )
     elif fm is not None:
         belts = fm.belts
         n_states = 6 if spec.extra_mode is not None else 4
-        b_tr = model_basis(fm.theta, _linear_model(base.geometry, train, fm.spec), y_tr,
-                           _stack_inputs(u_tr, fm.spec), base.dt)
-        b_te = model_basis(fm.theta, _linear_model(base.geometry, test, fm.spec), y_te,
-                           _stack_inputs(u_te, fm.spec), base.dt)
-        ye, _ = _map_predict(b_tr, y_tr, b_te, st_tr, st_te, n_states, spec.tooth_period,
-                             groups_tr, groups_te)
+        b_tr = model_basis(
+            fm.theta,
+            _linear_model(base.geometry, train, fm.spec),
+            y_tr,
+            _stack_inputs(u_tr, fm.spec),
+            base.dt,
+        )
+        b_te = model_basis(
+            fm.theta, _linear_model(base.geometry, test, fm.spec), y_te, _stack_inputs(u_te, fm.spec), base.dt
+        )
+        ye, _ = _map_predict(
+            b_tr, y_tr, b_te, st_tr, st_te, n_states, spec.tooth_period, groups_tr, groups_te
+        )
     else:
         belts = base.belts
-        ye, _ = _map_predict(base.basis(train), y_tr, base.basis(test), st_tr, st_te, 4,
-                             spec.tooth_period, None, None)
+        ye, _ = _map_predict(
+            base.basis(train), y_tr, base.basis(test), st_tr, st_te, 4, spec.tooth_period, None, None
+        )
     if spec.tooth_period:
         params["tooth_period_counts"] = spec.tooth_period
     params.update({"c1": belts.c1, "c2": belts.c2, "k1": belts.k1, "k2": belts.k2})

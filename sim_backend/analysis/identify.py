@@ -79,8 +79,12 @@ class DecayRun:
     u: np.ndarray | None = None
 
 
-def decay_runs(mset: MeasurementSet, fit_start_s: float = FIT_START_S,
-               fit_end_s: float = FIT_END_S, use_inputs: bool = True) -> list[DecayRun]:
+def decay_runs(
+    mset: MeasurementSet,
+    fit_start_s: float = FIT_START_S,
+    fit_end_s: float = FIT_END_S,
+    use_inputs: bool = True,
+) -> list[DecayRun]:
     """The runs of ``mset`` in [fit_start_s, fit_end_s] after completion, sorted by stop position.
 
     With ``use_inputs`` and both ``INPUT_COLUMNS`` in every run, the motor torques come along.
@@ -90,22 +94,32 @@ def decay_runs(mset: MeasurementSet, fit_start_s: float = FIT_START_S,
     for r in mset.runs:
         keep = (r.t_s >= fit_start_s - 1e-9) & (r.t_s <= fit_end_s + 1e-9)
         if keep.sum() < 20:
-            raise ValueError(f"run {r.run}: fewer than 20 samples in the fit window "
-                             f"[{fit_start_s:g}, {fit_end_s:g}] s")
+            raise ValueError(
+                f"run {r.run}: fewer than 20 samples in the fit window [{fit_start_s:g}, {fit_end_s:g}] s"
+            )
         t = r.t_s[keep]
         u = None
         if with_u:
             u = np.column_stack([r.extra[name][keep] for name in INPUT_COLUMNS])
             u[0] = 0.0
-        out.append(DecayRun(r.run, r.stop_counts, r.phi_rad, t - t[0],
-                            np.column_stack([r.theta2_rad[keep], r.theta_ee_rad[keep]]), u))
+        out.append(
+            DecayRun(
+                r.run,
+                r.stop_counts,
+                r.phi_rad,
+                t - t[0],
+                np.column_stack([r.theta2_rad[keep], r.theta_ee_rad[keep]]),
+                u,
+            )
+        )
     return sorted(out, key=lambda d: (d.stop_counts, d.run))
 
 
 def has_inputs(mset: MeasurementSet) -> bool:
     """Whether every run records both motor torque commands (finite throughout)."""
     return bool(mset.runs) and all(
-        name in r.extra and np.all(np.isfinite(r.extra[name])) for r in mset.runs for name in INPUT_COLUMNS)
+        name in r.extra and np.all(np.isfinite(r.extra[name])) for r in mset.runs for name in INPUT_COLUMNS
+    )
 
 
 def split_runs(n: int, train_fraction: float = TRAIN_FRACTION) -> tuple[list[int], list[int]]:
@@ -125,8 +139,9 @@ def split_runs(n: int, train_fraction: float = TRAIN_FRACTION) -> tuple[list[int
 # linear models of the runs, variable projection
 
 
-def responses(a: np.ndarray, c: np.ndarray, dt: float, n: int, b: np.ndarray | None = None,
-              u: np.ndarray | None = None) -> np.ndarray:
+def responses(
+    a: np.ndarray, c: np.ndarray, dt: float, n: int, b: np.ndarray | None = None, u: np.ndarray | None = None
+) -> np.ndarray:
     """Free and forced responses of x_k = Ad x_{k-1} + Bd u_k, y = C x, for a stack of runs.
 
     a (runs, s, s); c (o, s); b (runs, s, i) or (s, i); u (runs, n, i).  Returns
@@ -194,18 +209,21 @@ def stack_y(runs: Sequence[DecayRun]) -> tuple[np.ndarray, np.ndarray | None]:
     if any(r.u is None for r in runs):
         return y, None
     u = np.stack([r.u for r in runs])
-    return y, np.concatenate([u, (np.arange(y.shape[1]) > 0)[None, :, None] * np.ones((len(runs), 1, 2))],
-                             axis=2)  # inputs: torque T, torque R, constant T, constant R
+    return y, np.concatenate(
+        [u, (np.arange(y.shape[1]) > 0)[None, :, None] * np.ones((len(runs), 1, 2))], axis=2
+    )  # inputs: torque T, torque R, constant T, constant R
 
 
-def model_basis(theta: np.ndarray, model: ModelFn, y: np.ndarray, u: np.ndarray | None,
-                dt: float) -> np.ndarray:
+def model_basis(
+    theta: np.ndarray, model: ModelFn, y: np.ndarray, u: np.ndarray | None, dt: float
+) -> np.ndarray:
     a, c, b = model(theta)
     return responses(a, c, dt, y.shape[1], b if u is not None else None, u)
 
 
-def projected_residuals(theta: np.ndarray, y: np.ndarray, u: np.ndarray | None, model: ModelFn,
-                        dt: float, want_lin: bool = False):
+def projected_residuals(
+    theta: np.ndarray, y: np.ndarray, u: np.ndarray | None, model: ModelFn, dt: float, want_lin: bool = False
+):
     """Residuals of every run with its linear coefficients eliminated; y (runs, n, outputs)."""
     basis = model_basis(theta, model, y, u, dt)
     lin = solve_x0(basis, y)
@@ -213,19 +231,18 @@ def projected_residuals(theta: np.ndarray, y: np.ndarray, u: np.ndarray | None, 
     return (r, lin) if want_lin else r
 
 
-def fit_projected(runs: Sequence[DecayRun], model: ModelFn, theta0: np.ndarray, dt: float
-                  ) -> ProjectedFit:
+def fit_projected(runs: Sequence[DecayRun], model: ModelFn, theta0: np.ndarray, dt: float) -> ProjectedFit:
     """Output-error fit of ``theta`` with each run's linear coefficients eliminated (variable projection)."""
     y, u = stack_y(runs)
-    sol = optimize.least_squares(projected_residuals, theta0, args=(y, u, model, dt),
-                                 method="lm", x_scale="jac", xtol=1e-9, ftol=1e-11)
+    sol = optimize.least_squares(
+        projected_residuals, theta0, args=(y, u, model, dt), method="lm", x_scale="jac", xtol=1e-9, ftol=1e-11
+    )
     r, lin = projected_residuals(sol.x, y, u, model, dt, want_lin=True)
     n_obs = r.size
     dof = max(1, n_obs - sol.x.size - lin.size)
     rss = float(r @ r)
     cov = np.linalg.pinv(sol.jac.T @ sol.jac) * rss / dof
-    return ProjectedFit(sol.x, cov, lin, math.sqrt(rss / n_obs), float(sol.cost), int(sol.nfev),
-                        rss, n_obs)
+    return ProjectedFit(sol.x, cov, lin, math.sqrt(rss / n_obs), float(sol.cost), int(sol.nfev), rss, n_obs)
 
 
 def eq5_model(geoms: Sequence[ArmGeometry], runs: Sequence[DecayRun]) -> ModelFn:
@@ -235,6 +252,7 @@ def eq5_model(geoms: Sequence[ArmGeometry], runs: Sequence[DecayRun]) -> ModelFn
     def model(theta: np.ndarray):
         c1, c2, k1, k2 = np.exp(theta)
         return eq5_a(minv, np.diag([c1, c2]), np.diag([k1, k2])), C_OUT, B_ACCEL
+
     return model
 
 
@@ -251,8 +269,13 @@ def eq5_a(minv: np.ndarray, c: np.ndarray, k: np.ndarray) -> np.ndarray:
 # start from the data: modes by ESPRIT, then c and k from the characteristic polynomial
 
 
-def esprit_poles(signals: Sequence[np.ndarray], order: int, dt: float,
-                 window: int = ESPRIT_WINDOW, step: int = ESPRIT_ROW_STEP) -> np.ndarray:
+def esprit_poles(
+    signals: Sequence[np.ndarray],
+    order: int,
+    dt: float,
+    window: int = ESPRIT_WINDOW,
+    step: int = ESPRIT_ROW_STEP,
+) -> np.ndarray:
     """Continuous-time poles shared by ``signals`` (1-D arrays), by ESPRIT on stacked Hankel rows."""
     gram = np.zeros((window, window))
     for s in signals:
@@ -280,8 +303,7 @@ def modes_of_poles(poles: np.ndarray) -> list[ModeEstimate]:
     return sorted(out, key=lambda m: m.frequency_hz)
 
 
-def belts_from_modes(geom: ArmGeometry, phi: float, m1: ModeEstimate, m2: ModeEstimate
-                     ) -> list[BeltParams]:
+def belts_from_modes(geom: ArmGeometry, phi: float, m1: ModeEstimate, m2: ModeEstimate) -> list[BeltParams]:
     """The (c1, c2, k1, k2) whose Eq. (5) at ``phi`` has modes m1, m2: both solutions.
 
     det(M s^2 + C s + K) = D s^4 + (m22 c1 + m11 c2) s^3 + (m22 k1 + m11 k2 + c1 c2) s^2
@@ -300,8 +322,12 @@ def belts_from_modes(geom: ArmGeometry, phi: float, m1: ModeEstimate, m2: ModeEs
 
     def equations(p):
         c1, c2, k1, k2 = p
-        return [(m22 * c1 + m11 * c2) / (d * a3) - 1, (m22 * k1 + m11 * k2 + c1 * c2) / (d * a2) - 1,
-                (c1 * k2 + c2 * k1) / (d * a1) - 1, k1 * k2 / (d * a0) - 1]
+        return [
+            (m22 * c1 + m11 * c2) / (d * a3) - 1,
+            (m22 * k1 + m11 * k2 + c1 * c2) / (d * a2) - 1,
+            (c1 * k2 + c2 * k1) / (d * a1) - 1,
+            k1 * k2 / (d * a0) - 1,
+        ]
 
     prod, total = d * a0, d * a2
     disc = max(total**2 - 4 * m22 * m11 * prod, 0.0)
@@ -331,8 +357,13 @@ def start_modes(runs: Sequence[DecayRun], dt: float) -> list[ModeEstimate]:
     per_run = [m for m in (run_modes(r, dt) for r in runs) if len(m) >= 2]
     if not per_run:
         raise ValueError("the data show fewer than two oscillatory modes; Eq. (5) has two")
-    return [ModeEstimate(float(np.median([m[i].frequency_hz for m in per_run])),
-                         float(np.median([m[i].damping_ratio for m in per_run]))) for i in range(2)]
+    return [
+        ModeEstimate(
+            float(np.median([m[i].frequency_hz for m in per_run])),
+            float(np.median([m[i].damping_ratio for m in per_run])),
+        )
+        for i in range(2)
+    ]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -385,12 +416,16 @@ class Identification:
 
     def basis(self, runs: Sequence[DecayRun]) -> np.ndarray:
         y, u = stack_y(runs)
-        return model_basis(np.log([self.belts.c1, self.belts.c2, self.belts.k1, self.belts.k2]),
-                           eq5_model([self.geometry] * len(runs), runs), y, u, self.dt)
+        return model_basis(
+            np.log([self.belts.c1, self.belts.c2, self.belts.k1, self.belts.k2]),
+            eq5_model([self.geometry] * len(runs), runs),
+            y,
+            u,
+            self.dt,
+        )
 
 
-def held_out_fit(basis: np.ndarray, y: np.ndarray, n_fit: int, gains: np.ndarray | None
-                 ) -> np.ndarray:
+def held_out_fit(basis: np.ndarray, y: np.ndarray, n_fit: int, gains: np.ndarray | None) -> np.ndarray:
     """Linear coefficients of held-out runs: with inputs the torque gains fixed to ``gains``, the
     initial state and constant offsets estimated from the first ``n_fit`` samples only."""
     k = basis.shape[3]
@@ -410,9 +445,13 @@ def predict(basis: np.ndarray, lin: np.ndarray) -> np.ndarray:
     return np.einsum("rnoi,ri->rno", basis, lin)
 
 
-def identify(mset: MeasurementSet, train_fraction: float = TRAIN_FRACTION,
-             fit_start_s: float = FIT_START_S, fit_end_s: float = FIT_END_S,
-             use_inputs: bool = True) -> Identification:
+def identify(
+    mset: MeasurementSet,
+    train_fraction: float = TRAIN_FRACTION,
+    fit_start_s: float = FIT_START_S,
+    fit_end_s: float = FIT_END_S,
+    use_inputs: bool = True,
+) -> Identification:
     """Fit c1, c2, k1, k2 on a training subset; back and cross validation (see module doc)."""
     runs = decay_runs(mset, fit_start_s, fit_end_s, use_inputs)
     tr_idx, te_idx = split_runs(len(runs), train_fraction)
@@ -427,8 +466,10 @@ def identify(mset: MeasurementSet, train_fraction: float = TRAIN_FRACTION,
     model = eq5_model([geom] * len(train), train)
     y, u = stack_y(train)
     # The two solutions have the same modes but different mode shapes: the data tell them apart.
-    costs = [float(np.sum(projected_residuals(np.log([c.c1, c.c2, c.k1, c.k2]), y, u, model, dt)**2))
-             for c in candidates]
+    costs = [
+        float(np.sum(projected_residuals(np.log([c.c1, c.c2, c.k1, c.k2]), y, u, model, dt) ** 2))
+        for c in candidates
+    ]
     cand = candidates[int(np.argmin(costs))]
     fit = fit_projected(train, model, np.log([cand.c1, cand.c2, cand.k1, cand.k2]), dt)
     p = np.exp(fit.theta)
@@ -436,22 +477,37 @@ def identify(mset: MeasurementSet, train_fraction: float = TRAIN_FRACTION,
     ident = Identification(
         belts=BeltParams(*[float(x) for x in p]),
         std_errors=dict(zip(PARAM_NAMES, map(float, se), strict=True)),
-        fit_start_s=fit_start_s, fit_end_s=fit_end_s, uses_inputs=train[0].u is not None,
-        geometry=geom, dt=dt, train=train, test=test, lin_train=fit.lin,
-        back=Validation([], [], []), cross=Validation([], [], []),
-        start={"modes": [{"frequency_hz": float(m.frequency_hz), "damping_ratio": float(m.damping_ratio)}
-                         for m in found[:2]],
-               "candidates": [vars(c) for c in candidates], "candidate_costs": costs,
-               "chosen": vars(cand)},
-        residual_rms_rad=fit.residual_rms, nfev=fit.nfev)
+        fit_start_s=fit_start_s,
+        fit_end_s=fit_end_s,
+        uses_inputs=train[0].u is not None,
+        geometry=geom,
+        dt=dt,
+        train=train,
+        test=test,
+        lin_train=fit.lin,
+        back=Validation([], [], []),
+        cross=Validation([], [], []),
+        start={
+            "modes": [
+                {"frequency_hz": float(m.frequency_hz), "damping_ratio": float(m.damping_ratio)}
+                for m in found[:2]
+            ],
+            "candidates": [vars(c) for c in candidates],
+            "candidate_costs": costs,
+            "chosen": vars(cand),
+        },
+        residual_rms_rad=fit.residual_rms,
+        nfev=fit.nfev,
+    )
     y, _ = stack_y(train)
     for run, yi, yh in zip(train, y, predict(ident.basis(train), fit.lin), strict=True):
         _add(ident.back, run, yi, yh)
     if test:
         y, _ = stack_y(test)
         basis = ident.basis(test)
-        lin = held_out_fit(basis, y, round(X0_WINDOW_S / dt),
-                           ident.input_gains if ident.uses_inputs else None)
+        lin = held_out_fit(
+            basis, y, round(X0_WINDOW_S / dt), ident.input_gains if ident.uses_inputs else None
+        )
         for run, yi, yh in zip(test, y, predict(basis, lin), strict=True):
             _add(ident.cross, run, yi, yh)
     return ident

@@ -47,8 +47,7 @@ class BeltParams:
     k2: float
 
     def scaled(self, damping: float = 1.0, stiffness: float = 1.0) -> BeltParams:
-        return BeltParams(self.c1 * damping, self.c2 * damping, self.k1 * stiffness,
-                          self.k2 * stiffness)
+        return BeltParams(self.c1 * damping, self.c2 * damping, self.k1 * stiffness, self.k2 * stiffness)
 
 
 #: Table 1 of the paper, "Physical Parameters of A SCARA Robot".
@@ -103,8 +102,9 @@ def modes_of_eigenvalues(eigs: np.ndarray) -> list[Mode]:
     return sorted(out, key=lambda m: m.frequency_hz)
 
 
-def transfer_functions(geom: ArmGeometry, belts: BeltParams, phi: float
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def transfer_functions(
+    geom: ArmGeometry, belts: BeltParams, phi: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """theta2(s)/M1(s) and thetat(s)/M1(s) of Eq. (5) (Sec. 4.1): (num_theta2, num_thetat, den).
 
     Coefficients in descending powers of s, the denominator monic (as the paper prints it).

@@ -39,9 +39,15 @@ def denominator(geom: ArmGeometry, belts: BeltParams, phi: float) -> np.ndarray:
     m = mass_matrix(geom, phi)
     det = float(np.linalg.det(m))
     c1, c2, k1, k2 = belts.c1, belts.c2, belts.k1, belts.k2
-    return np.array([1.0, (m[0, 0] * c2 + m[1, 1] * c1) / det,
-                     (m[0, 0] * k2 + m[1, 1] * k1 + c1 * c2) / det,
-                     (c1 * k2 + c2 * k1) / det, k1 * k2 / det])
+    return np.array(
+        [
+            1.0,
+            (m[0, 0] * c2 + m[1, 1] * c1) / det,
+            (m[0, 0] * k2 + m[1, 1] * k1 + c1 * c2) / det,
+            (c1 * k2 + c2 * k1) / det,
+            k1 * k2 / det,
+        ]
+    )
 
 
 def paper_modes() -> list[Mode]:
@@ -61,13 +67,18 @@ def det_range(geom: ArmGeometry) -> tuple[float, float]:
     return m11 * m22 - m12_max**2, m11 * m22 - m12_min**2
 
 
-def check_coefficients(geom: ArmGeometry, belts: BeltParams,
-                       phis_deg: tuple[float, ...] = (0.0, 45.0, 90.0)) -> list[CoefficientCheck]:
+def check_coefficients(
+    geom: ArmGeometry, belts: BeltParams, phis_deg: tuple[float, ...] = (0.0, 45.0, 90.0)
+) -> list[CoefficientCheck]:
     """For each denominator coefficient: the paper's value, the model's, the det M it needs."""
     m = mass_matrix(geom, 0.0)
     c1, c2, k1, k2 = belts.c1, belts.c2, belts.k1, belts.k2
-    numerators = {3: m[0, 0] * c2 + m[1, 1] * c1, 2: m[0, 0] * k2 + m[1, 1] * k1 + c1 * c2,
-                  1: c1 * k2 + c2 * k1, 0: k1 * k2}
+    numerators = {
+        3: m[0, 0] * c2 + m[1, 1] * c1,
+        2: m[0, 0] * k2 + m[1, 1] * k1 + c1 * c2,
+        1: c1 * k2 + c2 * k1,
+        0: k1 * k2,
+    }
     lo, hi = det_range(geom)
     out = []
     for power, num in numerators.items():

@@ -166,7 +166,8 @@ class Plant:
             # step's start would pump energy into a free-running motor.
             counts = (x[2] + 0.5 * self.dt * x[3]) * r.counts_per_rad
             tau_r += eff.tooth_strength_nm * math.sin(
-                2 * math.pi * counts / eff.tooth_period_counts + eff.tooth_phase_rad)
+                2 * math.pi * counts / eff.tooth_period_counts + eff.tooth_phase_rad
+            )
         u = self._u
         u[0] = tau_t
         u[1] = tau_r

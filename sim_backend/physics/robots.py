@@ -84,8 +84,7 @@ class RobotParams:
         """R-motor angle for a wrist radius: theta_R = N_R asin(r / 2L)."""
         s = wrist_radius_m / (2 * self.link_m)
         if not 0.0 <= s < 1.0:
-            raise ValueError(f"wrist radius {wrist_radius_m} m outside the reach "
-                             f"[0, {2 * self.link_m}) m")
+            raise ValueError(f"wrist radius {wrist_radius_m} m outside the reach [0, {2 * self.link_m}) m")
         return self.motor_r.gear_ratio * math.asin(s)
 
     def phi(self, r_motor_rad: float) -> float:
@@ -97,8 +96,9 @@ class RobotParams:
 
     def counts_per_inch(self, r_motor_rad: float) -> float:
         """Local R scale: counts per inch of wrist travel at ``r_motor_rad``."""
-        dr_dtheta = 2 * self.link_m * math.cos(r_motor_rad / self.motor_r.gear_ratio) \
-            / self.motor_r.gear_ratio
+        dr_dtheta = (
+            2 * self.link_m * math.cos(r_motor_rad / self.motor_r.gear_ratio) / self.motor_r.gear_ratio
+        )
         return self.counts_per_rad / dr_dtheta * 0.0254
 
     def with_effects(self, **kw) -> RobotParams:
@@ -120,10 +120,8 @@ ROBOT1 = RobotParams(
     name="robot1",
     geometry=TABLE1,
     belts=IDENTIFIED,
-    motor_t=MotorParams(inertia=5.0e-5, viscous=1e-5, coulomb_nm=0.0, torque_limit_nm=3.2,
-                        gear_ratio=N_T),
-    motor_r=MotorParams(inertia=6.7e-5, viscous=1e-5, coulomb_nm=0.0, torque_limit_nm=3.2,
-                        gear_ratio=N_R),
+    motor_t=MotorParams(inertia=5.0e-5, viscous=1e-5, coulomb_nm=0.0, torque_limit_nm=3.2, gear_ratio=N_T),
+    motor_r=MotorParams(inertia=6.7e-5, viscous=1e-5, coulomb_nm=0.0, torque_limit_nm=3.2, gear_ratio=N_R),
     effects=Effects(tooth_strength_nm=0.02),
     description="Table 1 arm with the identified c1, c2, k1, k2 of Sec. 3.2",
 )

@@ -19,8 +19,15 @@ from sim_backend.physics.arm import Mode, discretize, modes_of_eigenvalues
 from sim_backend.physics.robots import MotorParams
 
 
-def closed_loop_matrix(motor: MotorParams, kp: float, ki: float, kd: float,
-                       counts_per_rad: float, torque_per_unit: float, dt: float) -> np.ndarray:
+def closed_loop_matrix(
+    motor: MotorParams,
+    kp: float,
+    ki: float,
+    kd: float,
+    counts_per_rad: float,
+    torque_per_unit: float,
+    dt: float,
+) -> np.ndarray:
     a = np.array([[0.0, 1.0], [0.0, -motor.viscous / motor.inertia]])
     b = np.array([[0.0], [1.0 / motor.inertia]])
     ad, bd = discretize(a, b, dt)
@@ -36,11 +43,17 @@ def closed_loop_matrix(motor: MotorParams, kp: float, ki: float, kd: float,
     return m
 
 
-def loop_modes(motor: MotorParams, kp: float, ki: float, kd: float, counts_per_rad: float,
-               torque_per_unit: float, dt: float) -> list[Mode]:
+def loop_modes(
+    motor: MotorParams,
+    kp: float,
+    ki: float,
+    kd: float,
+    counts_per_rad: float,
+    torque_per_unit: float,
+    dt: float,
+) -> list[Mode]:
     """Oscillatory closed-loop modes (frequency Hz, damping ratio), lowest damping first."""
-    z = np.linalg.eigvals(closed_loop_matrix(motor, kp, ki, kd, counts_per_rad,
-                                             torque_per_unit, dt))
+    z = np.linalg.eigvals(closed_loop_matrix(motor, kp, ki, kd, counts_per_rad, torque_per_unit, dt))
     s = np.log(z.astype(complex)) / dt
     out = modes_of_eigenvalues(s)
     return sorted(out, key=lambda m: m.damping_ratio)

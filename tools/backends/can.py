@@ -33,11 +33,15 @@ LOCKSTEP_HEARTBEAT_TIMEOUT_MS = 500
 Probe = Callable[[], tuple[float, float, float]]
 
 
-def link_config(cfg: ControllerConfig, channel: str, interface: str, **overrides
-                ) -> CanLinkConfig:
+def link_config(cfg: ControllerConfig, channel: str, interface: str, **overrides) -> CanLinkConfig:
     """The CAN link configuration for the controller configuration ``cfg``."""
-    return CanLinkConfig(channel=channel, interface=interface, period_s=cfg.period_s,
-                         counts_per_rad=tuple(a.counts_per_rad for a in cfg.axes), **overrides)
+    return CanLinkConfig(
+        channel=channel,
+        interface=interface,
+        period_s=cfg.period_s,
+        counts_per_rad=tuple(a.counts_per_rad for a in cfg.axes),
+        **overrides,
+    )
 
 
 @dataclass
@@ -60,10 +64,15 @@ class CanEmulatedSession:
             self.emulator.stop()
 
 
-def start_can_emulated(robot: RobotParams, cfg: ControllerConfig,
-                       preset_start: tuple[float, float], seed: int = 0,
-                       log_path: str | None = None, sample_at_sync: bool = False,
-                       **link_overrides) -> CanEmulatedSession:
+def start_can_emulated(
+    robot: RobotParams,
+    cfg: ControllerConfig,
+    preset_start: tuple[float, float],
+    seed: int = 0,
+    log_path: str | None = None,
+    sample_at_sync: bool = False,
+    **link_overrides,
+) -> CanEmulatedSession:
     """Emulated drives and an opened CAN link on a fresh virtual channel."""
     plant = Plant(robot, dt=cfg.period_s, seed=seed)
     plant.set_motor_positions(*preset_start)
@@ -73,8 +82,10 @@ def start_can_emulated(robot: RobotParams, cfg: ControllerConfig,
     link_overrides.setdefault("rx_timeout_s", LOCKSTEP_RX_TIMEOUT_S)
     link_overrides.setdefault("heartbeat_period_ms", LOCKSTEP_HEARTBEAT_PERIOD_MS)
     link_overrides.setdefault("heartbeat_timeout_ms", LOCKSTEP_HEARTBEAT_TIMEOUT_MS)
-    link = CanOpenLink(link_config(cfg, channel, "virtual", log_path=log_path, **link_overrides),
-                       bus_state_hook=lambda: emulator.bus_state)
+    link = CanOpenLink(
+        link_config(cfg, channel, "virtual", log_path=log_path, **link_overrides),
+        bus_state_hook=lambda: emulator.bus_state,
+    )
     try:
         link.open()
     except Exception:
@@ -83,17 +94,16 @@ def start_can_emulated(robot: RobotParams, cfg: ControllerConfig,
     return CanEmulatedSession(link=link, emulator=emulator, plant=plant, channel=channel)
 
 
-def open_can_emulated(robot: RobotParams, cfg: ControllerConfig,
-                      preset_start: tuple[float, float], seed: int = 0, **options
-                      ) -> tuple[CanOpenLink, Probe, Callable[[], None]]:
+def open_can_emulated(
+    robot: RobotParams, cfg: ControllerConfig, preset_start: tuple[float, float], seed: int = 0, **options
+) -> tuple[CanOpenLink, Probe, Callable[[], None]]:
     """(link, probe, close): the opened link, (theta2, theta_ee, laser_mm) of the emulated
     plant after each sync, and the function that closes link and emulator."""
     s = start_can_emulated(robot, cfg, preset_start, seed, **options)
     return s.link, s.probe, s.close
 
 
-def open_can_real(channel: str, interface: str, cfg: ControllerConfig, **options
-                  ) -> CanOpenLink:
+def open_can_real(channel: str, interface: str, cfg: ControllerConfig, **options) -> CanOpenLink:
     """The link to real CiA 402 drives (node ids 1 = T, 2 = R), not yet opened: use
     ``with link:`` or ``link.open()``.  ``options`` are CanLinkConfig fields (bitrate,
     log_path, ...)."""
@@ -102,10 +112,14 @@ def open_can_real(channel: str, interface: str, cfg: ControllerConfig, **options
 
 # --- recordings -----------------------------------------------------------------------------
 
+
 def read_can_log(path: str) -> list[tuple[float, int, bytes]]:
     """A python-can recording (.asc, .blf, ...) as (timestamp s, arbitration id, data)."""
-    return [(float(m.timestamp), int(m.arbitration_id), bytes(m.data))
-            for m in can.LogReader(path) if not m.is_error_frame and not m.is_remote_frame]
+    return [
+        (float(m.timestamp), int(m.arbitration_id), bytes(m.data))
+        for m in can.LogReader(path)
+        if not m.is_error_frame and not m.is_remote_frame
+    ]
 
 
 @dataclass(frozen=True)
@@ -122,8 +136,7 @@ class CanCycles:
         return self.torque_permille * np.asarray(rated_torque_nm) / 1000.0
 
 
-def decode_cycles(records: list[tuple[float, int, bytes]], node_ids: tuple[int, int] = (1, 2)
-                  ) -> CanCycles:
+def decode_cycles(records: list[tuple[float, int, bytes]], node_ids: tuple[int, int] = (1, 2)) -> CanCycles:
     """Group frames into cycles: the RPDOs sent before a SYNC and the TPDOs answering it."""
     rows = []
     pending_rpdo = [(np.nan, np.nan), (np.nan, np.nan)]
@@ -148,5 +161,10 @@ def decode_cycles(records: list[tuple[float, int, bytes]], node_ids: tuple[int, 
         for i in range(2):
             arr["cw"][j, i], arr["tq"][j, i] = r["rpdo"][i]
             arr["sw"][j, i], arr["pos"][j, i] = r["tpdo"][i]
-    return CanCycles(t_s=np.array([r["t"] - t0 for r in rows]), controlword=arr["cw"],
-                     torque_permille=arr["tq"], statusword=arr["sw"], position_counts=arr["pos"])
+    return CanCycles(
+        t_s=np.array([r["t"] - t0 for r in rows]),
+        controlword=arr["cw"],
+        torque_permille=arr["tq"],
+        statusword=arr["sw"],
+        position_counts=arr["pos"],
+    )

@@ -57,8 +57,15 @@ class DrivePositionPid:
 
     def __call__(self, axis: int, command_counts: float, encoder_counts: int) -> float:
         a = self.axes[axis]
-        u = pid_step(self.states[axis], command_counts - encoder_counts, a.kp, a.ki, a.kd,
-                     a.output_limit, a.integrator_limit)
+        u = pid_step(
+            self.states[axis],
+            command_counts - encoder_counts,
+            a.kp,
+            a.ki,
+            a.kd,
+            a.output_limit,
+            a.integrator_limit,
+        )
         return u * a.torque_per_unit
 
     def reset(self) -> None:
@@ -87,9 +94,15 @@ class EmulatedProbe:
             return self.plant.theta2, self.plant.theta_ee, self.plant.laser_mm()
 
 
-def open_modbus_emulated(kind: str, robot: RobotParams, cfg: ControllerConfig, seed: int = 0,
-                         start: tuple[float, float] | None = None, lockstep: bool = True,
-                         **link_options) -> tuple[ModbusLink, EmulatedProbe, Callable[[], None]]:
+def open_modbus_emulated(
+    kind: str,
+    robot: RobotParams,
+    cfg: ControllerConfig,
+    seed: int = 0,
+    start: tuple[float, float] | None = None,
+    lockstep: bool = True,
+    **link_options,
+) -> tuple[ModbusLink, EmulatedProbe, Callable[[], None]]:
     """An emulated drive on ``robot`` behind a Modbus ``kind`` ("tcp" or "rtu") link, open.
 
     ``cfg.period_s`` is the link cycle (see ``link_config``); ``start`` the motor angles the arm
@@ -102,17 +115,28 @@ def open_modbus_emulated(kind: str, robot: RobotParams, cfg: ControllerConfig, s
     if start is not None:
         plant.set_motor_positions(*start)
     drive = EmulatedDrive(plant, position_loop=DrivePositionPid(cfg))
-    emulator = ModbusDriveEmulator(drive, kind, lockstep=lockstep, baudrate=EMULATED_BAUD,
-                                   parity=EMULATED_PARITY, stopbits=EMULATED_STOPBITS,
-                                   seed=seed).start()
+    emulator = ModbusDriveEmulator(
+        drive,
+        kind,
+        lockstep=lockstep,
+        baudrate=EMULATED_BAUD,
+        parity=EMULATED_PARITY,
+        stopbits=EMULATED_STOPBITS,
+        seed=seed,
+    ).start()
     link_options = {**EMULATED_LINK_OPTIONS, **link_options}
     if kind == "tcp":
         host, port = emulator.address.rsplit(":", 1)
         lcfg = ModbusLinkConfig("tcp", host=host, tcp_port=int(port), **link_options)
     else:
-        lcfg = ModbusLinkConfig("rtu", port=emulator.address, baudrate=EMULATED_BAUD,
-                                parity=EMULATED_PARITY, stopbits=EMULATED_STOPBITS,
-                                **link_options)
+        lcfg = ModbusLinkConfig(
+            "rtu",
+            port=emulator.address,
+            baudrate=EMULATED_BAUD,
+            parity=EMULATED_PARITY,
+            stopbits=EMULATED_STOPBITS,
+            **link_options,
+        )
     link = ModbusLink(lcfg, _scales(cfg), cfg.period_s)
     try:
         link.open()
@@ -136,9 +160,11 @@ def parse_spec(spec: str) -> ModbusLinkConfig:
         host, _, port = rest.rpartition(":")
         if host and port.isdigit() and 0 < int(port) < 65536:
             return ModbusLinkConfig("tcp", host=host.strip("[]"), tcp_port=int(port))
-    raise UserError(f"bad Modbus backend {spec!r}: use modbus-rtu:PORT (e.g. "
-                    f"modbus-rtu:/dev/ttyUSB0) or modbus-tcp:HOST:PORT (e.g. "
-                    f"modbus-tcp:192.168.0.10:502)")
+    raise UserError(
+        f"bad Modbus backend {spec!r}: use modbus-rtu:PORT (e.g. "
+        f"modbus-rtu:/dev/ttyUSB0) or modbus-tcp:HOST:PORT (e.g. "
+        f"modbus-tcp:192.168.0.10:502)"
+    )
 
 
 def open_modbus_real(spec: str, cfg: ControllerConfig) -> ModbusLink:
@@ -153,9 +179,15 @@ def open_modbus_real(spec: str, cfg: ControllerConfig) -> ModbusLink:
     return link
 
 
-def simulate_move_modbus(kind: str, robot: RobotParams, preset: str, stop_counts: int,
-                         seed: int = 0, inject: Callable | None = None,
-                         period_s: float | None = None) -> MoveRecord:
+def simulate_move_modbus(
+    kind: str,
+    robot: RobotParams,
+    preset: str,
+    stop_counts: int,
+    seed: int = 0,
+    inject: Callable | None = None,
+    period_s: float | None = None,
+) -> MoveRecord:
     """The standard move through an emulated Modbus drive: ``simulate_move``'s twin.
 
     The laser is an instrument of its own: it samples the arm every servo period (1 ms), as in
@@ -172,8 +204,7 @@ def simulate_move_modbus(kind: str, robot: RobotParams, preset: str, stop_counts
     link, probe, close = open_modbus_emulated(kind, robot, cfg, seed=seed, start=start)
     plant = probe.plant
     trace: list[tuple[float, float, float]] = []
-    probe.emulator.on_tick = lambda: trace.append((plant.theta2, plant.theta_ee,
-                                                   plant.laser_mm()))
+    probe.emulator.on_tick = lambda: trace.append((plant.theta2, plant.theta_ee, plant.laser_mm()))
     try:
         if inject is not None:
             inject(probe, link)
@@ -182,19 +213,28 @@ def simulate_move_modbus(kind: str, robot: RobotParams, preset: str, stop_counts
         close()
     n = round(cfg.period_s / DRIVE_PERIOD_S)
     cycles = rec.laser_mm.size
-    arm = np.asarray(trace[:cycles * n], dtype=float).reshape(-1, 3)
+    arm = np.asarray(trace[: cycles * n], dtype=float).reshape(-1, 3)
     size = arm.shape[0]
     # Cycle j (0-based) moves the plant from servo tick j n to (j + 1) n; the host's final
     # setpoint went out in cycle completion_tick - 1 and is reached at its end, sample j n - 1.
     completion = min(max(rec.completion_tick * n - 1, 0), size - 1)
     held = [np.repeat(x, n)[:size] for x in (rec.cmd_counts, rec.enc_counts, rec.torque_cmd)]
-    out = MoveRecord(period_s=DRIVE_PERIOD_S, completion_tick=completion,
-                     move_ticks=rec.move_ticks * n,
-                     t_s=(np.arange(size) + 1 - completion) * DRIVE_PERIOD_S,
-                     theta2=arm[:, 0], theta_ee=arm[:, 1], laser_mm=arm[:, 2],
-                     cmd_counts=held[0], enc_counts=held[1], torque_cmd=held[2],
-                     stop_counts=rec.stop_counts, phi_rad=robot.phi(target[1]),
-                     faults=rec.faults, stats=dict(rec.stats, cycle_ms=cfg.period_s * 1e3))
+    out = MoveRecord(
+        period_s=DRIVE_PERIOD_S,
+        completion_tick=completion,
+        move_ticks=rec.move_ticks * n,
+        t_s=(np.arange(size) + 1 - completion) * DRIVE_PERIOD_S,
+        theta2=arm[:, 0],
+        theta_ee=arm[:, 1],
+        laser_mm=arm[:, 2],
+        cmd_counts=held[0],
+        enc_counts=held[1],
+        torque_cmd=held[2],
+        stop_counts=rec.stop_counts,
+        phi_rad=robot.phi(target[1]),
+        faults=rec.faults,
+        stats=dict(rec.stats, cycle_ms=cfg.period_s * 1e3),
+    )
     return out
 
 
@@ -225,27 +265,43 @@ def run_emulator(args) -> int:
     plant.set_motor_positions(0.0, robot.r_motor_rad(STANDARD_MOVE.r_start_m))
     drive = EmulatedDrive(plant, position_loop=DrivePositionPid(cfg))
     port = int(getattr(args, "port", 0) or 0)
-    emulator = ModbusDriveEmulator(drive, kind, host=host, port=port, lockstep=False,
-                                   baudrate=EMULATED_BAUD, parity=EMULATED_PARITY,
-                                   stopbits=EMULATED_STOPBITS)
+    emulator = ModbusDriveEmulator(
+        drive,
+        kind,
+        host=host,
+        port=port,
+        lockstep=False,
+        baudrate=EMULATED_BAUD,
+        parity=EMULATED_PARITY,
+        stopbits=EMULATED_STOPBITS,
+    )
     try:
         emulator.start()
     except RuntimeError as exc:
         raise UserError(str(exc)) from None
     if kind == "tcp":
-        print(f"emulated {robot.name} drive: Modbus TCP on {emulator.address}, device id 1 "
-              f"(register map: docs/modbus.md)", flush=True)
-        print(f"  try: mbpoll -m tcp -p {emulator.address.rsplit(':', 1)[1]} -0 -r 16 -c 10 -1 "
-              f"{emulator.address.rsplit(':', 1)[0]}", flush=True)
+        print(
+            f"emulated {robot.name} drive: Modbus TCP on {emulator.address}, device id 1 "
+            f"(register map: docs/modbus.md)",
+            flush=True,
+        )
+        print(
+            f"  try: mbpoll -m tcp -p {emulator.address.rsplit(':', 1)[1]} -0 -r 16 -c 10 -1 "
+            f"{emulator.address.rsplit(':', 1)[0]}",
+            flush=True,
+        )
     else:
-        print(f"emulated {robot.name} drive: Modbus RTU on {emulator.address}, "
-              f"{EMULATED_BAUD} baud 8N2, device id 1 (register map: docs/modbus.md)",
-              flush=True)
-        print(f"  try: mbpoll -m rtu -b {EMULATED_BAUD} -P none -s 2 -0 -r 16 -c 10 -1 "
-              f"{emulator.address}", flush=True)
+        print(
+            f"emulated {robot.name} drive: Modbus RTU on {emulator.address}, "
+            f"{EMULATED_BAUD} baud 8N2, device id 1 (register map: docs/modbus.md)",
+            flush=True,
+        )
+        print(
+            f"  try: mbpoll -m rtu -b {EMULATED_BAUD} -P none -s 2 -0 -r 16 -c 10 -1 {emulator.address}",
+            flush=True,
+        )
     duration_s = float(getattr(args, "duration", 0.0) or 0.0)
-    print(f"serving for {duration_s:g} s" if duration_s > 0 else "serving until Ctrl-C",
-          flush=True)
+    print(f"serving for {duration_s:g} s" if duration_s > 0 else "serving until Ctrl-C", flush=True)
     t_end = time.monotonic() + duration_s if duration_s > 0 else float("inf")
     try:
         while time.monotonic() < t_end:
@@ -280,11 +336,16 @@ def measure_transaction_rate(kind: str, cycles: int = 2000, robot: str = "robot1
     finally:
         close()
     rtts.sort()
-    return {"kind": kind, "cycles": cycles, "cycles_per_s": cycles / wall,
-            "median_rtt_ms": 1e3 * rtts[len(rtts) // 2],
-            "p99_rtt_ms": 1e3 * rtts[int(len(rtts) * 0.99)],
-            "budget_ms": stats.extra["budget_ms"], "cycle_ms": cfg.period_s * 1e3,
-            "retries": stats.retries}
+    return {
+        "kind": kind,
+        "cycles": cycles,
+        "cycles_per_s": cycles / wall,
+        "median_rtt_ms": 1e3 * rtts[len(rtts) // 2],
+        "p99_rtt_ms": 1e3 * rtts[int(len(rtts) * 0.99)],
+        "budget_ms": stats.extra["budget_ms"],
+        "cycle_ms": cfg.period_s * 1e3,
+        "retries": stats.retries,
+    }
 
 
 if __name__ == "__main__":  # python -m tools.backends.modbus [cycles]
@@ -293,7 +354,9 @@ if __name__ == "__main__":  # python -m tools.backends.modbus [cycles]
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 2000
     for k in ("tcp", "rtu"):
         r = measure_transaction_rate(k, n)
-        print(f"modbus-{k}: {r['cycles_per_s']:.0f} cycles/s in lock-step over {r['cycles']} "
-              f"cycles (round trip median {r['median_rtt_ms']:.2f} ms, p99 "
-              f"{r['p99_rtt_ms']:.2f} ms, retries {r['retries']}); budget "
-              f"{r['budget_ms']:.2f} ms, link cycle {r['cycle_ms']:g} ms")
+        print(
+            f"modbus-{k}: {r['cycles_per_s']:.0f} cycles/s in lock-step over {r['cycles']} "
+            f"cycles (round trip median {r['median_rtt_ms']:.2f} ms, p99 "
+            f"{r['p99_rtt_ms']:.2f} ms, retries {r['retries']}); budget "
+            f"{r['budget_ms']:.2f} ms, link cycle {r['cycle_ms']:g} ms"
+        )

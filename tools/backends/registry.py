@@ -52,9 +52,14 @@ def describe() -> str:
     return ", ".join(EMULATED + REAL_FORMS)
 
 
-def open_backend(spec: str, robot: RobotParams, cfg: ControllerConfig,
-                 start: tuple[float, float], seed: int = 0, can_log: str | None = None
-                 ) -> Session:
+def open_backend(
+    spec: str,
+    robot: RobotParams,
+    cfg: ControllerConfig,
+    start: tuple[float, float],
+    seed: int = 0,
+    can_log: str | None = None,
+) -> Session:
     """Open ``spec``; the emulated robot rests at motor angles ``start`` (rad).
 
     ``can_log``: record a CAN backend's bus traffic there (python-can's .asc or .blf)."""
@@ -88,8 +93,9 @@ def open_backend(spec: str, robot: RobotParams, cfg: ControllerConfig,
         channel, _, interface = rest.partition("@")
         if not channel:
             raise UserError(f"backend {spec!r}: give a channel, as in can:can0 or can:vcan0@socketcan")
-        link = open_can_real(channel, interface or "socketcan", cfg,
-                             **({"log_path": can_log} if can_log else {}))
+        link = open_can_real(
+            channel, interface or "socketcan", cfg, **({"log_path": can_log} if can_log else {})
+        )
         _open(spec, link)
         return Session(spec, link, cfg, None, link.close)
     if spec.startswith(("modbus-rtu:", "modbus-tcp:")):

@@ -14,8 +14,12 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 
 def register(sub) -> None:
     p = sub.add_parser("bench", help="speed benchmarks (all of them rewrite docs/benchmarks.md)")
-    p.add_argument("name", nargs="?", choices=["loop", "soak", *bench.BENCHES],
-                   help="one benchmark (soak: --seconds of CAN moves, default 600; not in CI)")
+    p.add_argument(
+        "name",
+        nargs="?",
+        choices=["loop", "soak", *bench.BENCHES],
+        help="one benchmark (soak: --seconds of CAN moves, default 600; not in CI)",
+    )
     p.add_argument("--seconds", type=float, default=10.0, help="real-time loop duration")
     p.add_argument("--period-us", type=float, default=1000.0)
     p.add_argument("--fifo", type=int, default=None, metavar="PRIO", help="ask for SCHED_FIFO")
@@ -40,9 +44,14 @@ def run(args) -> int:
         print(bench.dumps(doc) if args.json else f"wrote {path}")
         return 0
     if args.name == "loop":
-        opts = RtOptions(spin_s=args.spin_us * 1e-6, fifo_priority=args.fifo, cpu=args.cpu,
-                         mlockall=args.mlockall, timer_slack_ns=1 if args.fifo else None,
-                         lateness_faults_after=10**9)
+        opts = RtOptions(
+            spin_s=args.spin_us * 1e-6,
+            fifo_priority=args.fifo,
+            cpu=args.cpu,
+            mlockall=args.mlockall,
+            timer_slack_ns=1 if args.fifo else None,
+            lateness_faults_after=10**9,
+        )
         doc = bench.bench_loop(seconds=args.seconds, period_s=args.period_us * 1e-6, opts=opts)
         for r in doc["refused"]:
             print(f"scara bench: real-time request refused: {r}", file=sys.stderr)
@@ -52,8 +61,9 @@ def run(args) -> int:
         doc = bench.BENCHES[args.name][1]()
         print(bench.dumps(doc))
         return 0
-    results = bench.run_all(loop_seconds=args.seconds,
-                            progress=lambda s: print(f"bench: {s}", file=sys.stderr))
+    results = bench.run_all(
+        loop_seconds=args.seconds, progress=lambda s: print(f"bench: {s}", file=sys.stderr)
+    )
     bench.write_doc(args.doc, results)
     with open(Path(args.doc).with_suffix(".json"), "w", encoding="utf-8") as fh:
         fh.write(bench.dumps(results) + "\n")
@@ -63,7 +73,9 @@ def run(args) -> int:
 
 def _loop_text(doc: dict) -> str:
     lat = doc["lateness_us"]
-    return (f"period {doc['period_us']:g} us, {doc['ticks']} ticks, {doc['overruns']} overruns\n"
-            f"lateness us: p50 {lat['p50']}, p99 {lat['p99']}, max {lat['max']}\n"
-            f"tick cost us: p50 {doc['tick_cost_us']['p50']}, p99 {doc['tick_cost_us']['p99']}\n"
-            + (f"fault: {doc['fault']}\n" if doc["fault"] else ""))
+    return (
+        f"period {doc['period_us']:g} us, {doc['ticks']} ticks, {doc['overruns']} overruns\n"
+        f"lateness us: p50 {lat['p50']}, p99 {lat['p99']}, max {lat['max']}\n"
+        f"tick cost us: p50 {doc['tick_cost_us']['p50']}, p99 {doc['tick_cost_us']['p99']}\n"
+        + (f"fault: {doc['fault']}\n" if doc["fault"] else "")
+    )

@@ -13,8 +13,12 @@ from tools.studies.calibrate import CANDIDATES, calibrate, config_text, write_co
 def register(sub) -> None:
     p = sub.add_parser("calibrate", help="identify a measurement set and choose the command shaper")
     p.add_argument("set", metavar="SET")
-    p.add_argument("--robot", default="robot1", choices=sorted(ROBOTS),
-                   help="motors, encoders and move of this robot (the belts come from SET)")
+    p.add_argument(
+        "--robot",
+        default="robot1",
+        choices=sorted(ROBOTS),
+        help="motors, encoders and move of this robot (the belts come from SET)",
+    )
     p.add_argument("--config", default="scara.toml", help="configuration to write (default scara.toml)")
     p.add_argument("--positions", type=int, default=4, help="positions per prediction (default 4)")
     p.add_argument("--json", action="store_true")
@@ -36,13 +40,17 @@ def run(args) -> int:
         print(json.dumps(doc, indent=2))
         return 0
     ident = doc["identified"]
-    print(f"identified: c1={ident['c1']:.4g} c2={ident['c2']:.4g} k1={ident['k1']:.4g} "
-          f"k2={ident['k2']:.4g} (cross validation {ident['cross_validation_fit_percent']} %)")
+    print(
+        f"identified: c1={ident['c1']:.4g} c2={ident['c2']:.4g} k1={ident['k1']:.4g} "
+        f"k2={ident['k2']:.4g} (cross validation {ident['cross_validation_fit_percent']} %)"
+    )
     print(f"{'method':14s} {'worst time-to-settled (s)':>26s}   nominal / -20 % / +20 % amplitude (mm)")
     for m in CANDIDATES:
         p = doc["predicted"][m]
-        print(f"{m:14s} {doc['worst_time_to_settled_s'][m]:26.3f}   "
-              f"{p['nominal']['amplitude_mm']:.3f} / {p['minus20']['amplitude_mm']:.3f} / "
-              f"{p['plus20']['amplitude_mm']:.3f}")
+        print(
+            f"{m:14s} {doc['worst_time_to_settled_s'][m]:26.3f}   "
+            f"{p['nominal']['amplitude_mm']:.3f} / {p['minus20']['amplitude_mm']:.3f} / "
+            f"{p['plus20']['amplitude_mm']:.3f}"
+        )
     print(f"chosen: {doc['chosen']}; wrote {args.config}")
     return 0

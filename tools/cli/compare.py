@@ -17,10 +17,15 @@ def register(sub) -> None:
     p = sub.add_parser("compare", help="command shapers judged on time-to-settled (beyond the paper)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--positions", type=int, default=16)
-    p.add_argument("--robot", action="append", choices=["robot1", "robot2"],
-                   help="robot(s) to run (default both)")
-    p.add_argument("--method", action="append", choices=sorted(METHODS),
-                   help="method(s) to run (default all; 'original' always runs)")
+    p.add_argument(
+        "--robot", action="append", choices=["robot1", "robot2"], help="robot(s) to run (default both)"
+    )
+    p.add_argument(
+        "--method",
+        action="append",
+        choices=sorted(METHODS),
+        help="method(s) to run (default all; 'original' always runs)",
+    )
     p.add_argument("--figures", metavar="DIR", help="write the sensitivity and time-to-settled PNGs")
     p.set_defaults(func=run)
 
@@ -51,13 +56,18 @@ def run(args) -> int:
 
 
 def format_text(doc: dict) -> str:
-    lines = [f"Command shaping on the simulated robots ({doc['positions']} positions; modes scaled "
-             "x0.8 / x1.0 / x1.2 with the shaper designed for x1.0)", ""]
+    lines = [
+        f"Command shaping on the simulated robots ({doc['positions']} positions; modes scaled "
+        "x0.8 / x1.0 / x1.2 with the shaper designed for x1.0)",
+        "",
+    ]
     for r, data in doc["robots"].items():
         lines.append(f"{r}:")
-        lines.append(f"  {'method':15s}{'amp nominal':>12s}{'-20%':>8s}{'+20%':>8s}  (mm)"
-                     f"{'completion':>12s}{'to settled':>12s}{'worst':>8s}  (s)"
-                     f"{'  red. nom/-20/+20 (%)':>24s}{'TTS red.':>10s}")
+        lines.append(
+            f"  {'method':15s}{'amp nominal':>12s}{'-20%':>8s}{'+20%':>8s}  (mm)"
+            f"{'completion':>12s}{'to settled':>12s}{'worst':>8s}  (s)"
+            f"{'  red. nom/-20/+20 (%)':>24s}{'TTS red.':>10s}"
+        )
         for m, c in data["methods"].items():
             s = data["summary"][m]
             lines.append(
@@ -65,15 +75,20 @@ def format_text(doc: dict) -> str:
                 f"{c['plus20']['amplitude_mm']:8.3f}      {c['nominal']['completion_s']:12.3f}"
                 f"{c['nominal']['time_to_settled_s']:12.3f}{s['worst_time_to_settled_s']:8.3f}      "
                 f"{s['amplitude_reduction_nominal_percent']:8.1f}/{s['amplitude_reduction_minus20_percent']:5.1f}"
-                f"/{s['amplitude_reduction_plus20_percent']:5.1f}{s['time_to_settled_reduction_percent']:10.1f}")
+                f"/{s['amplitude_reduction_plus20_percent']:5.1f}{s['time_to_settled_reduction_percent']:10.1f}"
+            )
         best = data["summary"]["best"]
-        lines.append(f"  best by worst-case time-to-settled: {best} "
-                     f"({data['summary'][best]['wafers_per_hour_at_120']:.1f} wafers/hour where "
-                     f"the original does 120)")
+        lines.append(
+            f"  best by worst-case time-to-settled: {best} "
+            f"({data['summary'][best]['wafers_per_hour_at_120']:.1f} wafers/hour where "
+            f"the original does 120)"
+        )
         lines.append("")
-    lines.append(f"unshaped S-curve {doc['unshaped_duration_s']:.4f} s, Ruckig "
-                 f"{doc['ruckig_duration_s']} s; raised limits: {doc['unshaped_fast_duration_s']:.4f} s, "
-                 f"Ruckig {doc['ruckig_fast_duration_s']} s")
+    lines.append(
+        f"unshaped S-curve {doc['unshaped_duration_s']:.4f} s, Ruckig "
+        f"{doc['ruckig_duration_s']} s; raised limits: {doc['unshaped_fast_duration_s']:.4f} s, "
+        f"Ruckig {doc['ruckig_fast_duration_s']} s"
+    )
     return "\n".join(lines)
 
 
@@ -99,13 +114,11 @@ def write_figures(doc: dict, outdir: str) -> list[str]:
     p = math.exp(-1e-3 / tau)
     h = np.array([p**i for i in range(taps)])
     h /= h.sum()
-    for ax, (f, z, label) in zip(axes, ((f1, z1, "first mode"), (f2, z2, "second mode")),
-                                 strict=True):
+    for ax, (f, z, label) in zip(axes, ((f1, z1, "first mode"), (f2, z2, "second mode")), strict=True):
         for m in ("zv", "zvd", "ei", "zvd+zvd", "ei+ei"):
             imp = design_shaper(m, f1, z1, f2, z2)
             ax.plot(ratio, [100 * imp.residual(f * r, z) for r in ratio], label=m)
-        hs = [100 * abs(np.sum(h * np.exp(-2j * np.pi * f * r * np.arange(taps) * 1e-3)))
-              for r in ratio]
+        hs = [100 * abs(np.sum(h * np.exp(-2j * np.pi * f * r * np.arange(taps) * 1e-3))) for r in ratio]
         ax.plot(ratio, hs, "k--", label="paper's smoother (kernel gain)")
         ax.axvspan(0.8, 1.2, color="0.9", zorder=0)
         ax.axhline(5, color="0.5", lw=0.8, ls=":")
@@ -130,8 +143,14 @@ def write_figures(doc: dict, outdir: str) -> list[str]:
             comp = [data["methods"][m][c]["completion_s"] for m in methods]
             tts = [data["methods"][m][c]["time_to_settled_s"] for m in methods]
             ax.bar(x + (i - 1) * 0.27, comp, 0.25, color=color, alpha=0.45)
-            ax.bar(x + (i - 1) * 0.27, np.array(tts) - np.array(comp), 0.25, bottom=comp,
-                   color=color, label=f"{c}: completion (light) + settling (dark)")
+            ax.bar(
+                x + (i - 1) * 0.27,
+                np.array(tts) - np.array(comp),
+                0.25,
+                bottom=comp,
+                color=color,
+                label=f"{c}: completion (light) + settling (dark)",
+            )
         base = data["methods"]["original"]["nominal"]["time_to_settled_s"]
         ax.axhline(base, color="k", lw=0.8, ls="--", label=f"original nominal {base:.3f} s")
         ax.set_xticks(x, methods, rotation=25, ha="right")

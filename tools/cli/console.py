@@ -12,29 +12,41 @@ from tools.console.engine import DEFAULT_CONFIG, build_engine, set_switch_interv
 
 
 def register(sub) -> None:
-    p = sub.add_parser("console", help="terminal console to tune, test and record the robot",
-                       description=f"Backends: {describe()}. Keys and panels: docs/console.md.")
+    p = sub.add_parser(
+        "console",
+        help="terminal console to tune, test and record the robot",
+        description=f"Backends: {describe()}. Keys and panels: docs/console.md.",
+    )
     p.add_argument("--backend", default="sim")
     p.add_argument("--robot", default="robot1", choices=sorted(ROBOTS))
     p.add_argument("--preset", default="original", choices=PRESETS)
-    p.add_argument("--config", default=None, metavar="PATH",
-                   help="controller configuration (TOML): loaded if it exists (instead of the "
-                        f"preset), saved there with ctrl+s (default {DEFAULT_CONFIG})")
-    p.add_argument("--captures", default="captures", metavar="DIR",
-                   help="folder for the measurement sets written by F9")
-    p.add_argument("--lateness-ms", type=float, default=None,
-                   help="loop lateness bound before a TIMING fault (default: 1000 on emulated "
-                        "backends, the runner's 0.5 on real drives)")
-    p.add_argument("--fifo", type=int, default=None, metavar="PRIO",
-                   help="ask for SCHED_FIFO for the loop thread")
+    p.add_argument(
+        "--config",
+        default=None,
+        metavar="PATH",
+        help="controller configuration (TOML): loaded if it exists (instead of the "
+        f"preset), saved there with ctrl+s (default {DEFAULT_CONFIG})",
+    )
+    p.add_argument(
+        "--captures", default="captures", metavar="DIR", help="folder for the measurement sets written by F9"
+    )
+    p.add_argument(
+        "--lateness-ms",
+        type=float,
+        default=None,
+        help="loop lateness bound before a TIMING fault (default: 1000 on emulated "
+        "backends, the runner's 0.5 on real drives)",
+    )
+    p.add_argument(
+        "--fifo", type=int, default=None, metavar="PRIO", help="ask for SCHED_FIFO for the loop thread"
+    )
     p.set_defaults(func=run)
 
 
-
-
 def run(args) -> int:
-    engine = build_engine(args.backend, args.robot, args.preset, args.config, args.captures,
-                          args.lateness_ms, args.fifo)
+    engine = build_engine(
+        args.backend, args.robot, args.preset, args.config, args.captures, args.lateness_ms, args.fifo
+    )
     old = set_switch_interval()
     try:
         ConsoleApp(engine).run()

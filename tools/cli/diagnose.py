@@ -20,10 +20,12 @@ from tools.reports.identify import load
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "diagnose", help="find what the identified Eq. (5) model misses in a measurement set",
+        "diagnose",
+        help="find what the identified Eq. (5) model misses in a measurement set",
         description="Identify Eq. (5), test its residuals across runs for tooth engagement, dry "
-                    "friction, cubic belt stiffness, an extra mode and a payload change, extend "
-                    "the model with what is found and measure the gain on held-out runs.")
+        "friction, cubic belt stiffness, an extra mode and a payload change, extend "
+        "the model with what is found and measure the gain on held-out runs.",
+    )
     p.add_argument("set", metavar="SET", help="measurement set folder")
     p.add_argument("--json", action="store_true", help="print the spec's JSON object")
     p.add_argument("--report", metavar="DIR", help="write report.md and its figures here")
@@ -35,8 +37,10 @@ def register(sub) -> None:
 def run(args) -> int:
     mset = load(args.set)
     if not 0.3 <= args.train_fraction < 1.0:
-        raise UserError(f"--train-fraction must be in [0.3, 1) (held-out runs are needed for the "
-                        f"gain), got {args.train_fraction:g}")
+        raise UserError(
+            f"--train-fraction must be in [0.3, 1) (held-out runs are needed for the "
+            f"gain), got {args.train_fraction:g}"
+        )
     if len(mset.runs) < 8:
         raise UserError(f"{args.set}: {len(mset.runs)} runs; a diagnosis needs at least 8")
     try:
@@ -50,8 +54,10 @@ def run(args) -> int:
         print(json.dumps(doc, indent=2))
         return 0
     b = doc["baseline"]
-    print(f"{args.set}: baseline Eq. (5) c1={b['params']['c1']:.4g} c2={b['params']['c2']:.4g} "
-          f"k1={b['params']['k1']:.5g} k2={b['params']['k2']:.5g}, held-out fit {b['fit_percent']:.2f} %")
+    print(
+        f"{args.set}: baseline Eq. (5) c1={b['params']['c1']:.4g} c2={b['params']['c2']:.4g} "
+        f"k1={b['params']['k1']:.5g} k2={b['params']['k2']:.5g}, held-out fit {b['fit_percent']:.2f} %"
+    )
     if not doc["findings"]:
         print("  no finding: the baseline model explains the data (every test below its threshold)")
     for f in doc["findings"]:
@@ -59,32 +65,13 @@ def run(args) -> int:
         print(f"    {f['evidence']}")
     e, g = doc["extended"], doc["gain"]
     if e["effects"]:
-        print(f"  extended model ({', '.join(e['effects'])}): held-out fit {e['fit_percent']:.2f} %; "
-              f"error {g['baseline']:.3g} -> {g['extended']:.3g} rad "
-              f"({100 * g['relative_improvement']:.1f} % better)")
+        print(
+            f"  extended model ({', '.join(e['effects'])}): held-out fit {e['fit_percent']:.2f} %; "
+            f"error {g['baseline']:.3g} -> {g['extended']:.3g} rad "
+            f"({100 * g['relative_improvement']:.1f} % better)"
+        )
     return 0
 
 
 # ---------------------------------------------------------------------------------------------
 # the report
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-

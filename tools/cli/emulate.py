@@ -25,21 +25,32 @@ KINDS = ("can", "modbus-tcp", "modbus-rtu")
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "emulate", help="run an emulated drive (CAN CiA 402, Modbus TCP or RTU) until Ctrl-C",
+        "emulate",
+        help="run an emulated drive (CAN CiA 402, Modbus TCP or RTU) until Ctrl-C",
         description="An emulated drive around the simulated robot, for a person or another "
-                    "program to talk to. CAN: docs/can.md; Modbus: docs/modbus.md.")
+        "program to talk to. CAN: docs/can.md; Modbus: docs/modbus.md.",
+    )
     p.add_argument("kind", choices=KINDS)
     p.add_argument("--robot", default="robot1", choices=sorted(ROBOTS))
     p.add_argument("--preset", default="original", help="controller preset (Modbus drive PID)")
     can_opts = p.add_argument_group("can")
-    can_opts.add_argument("--channel", default="scara-can",
-                          help="python-can channel: a virtual channel name (in-process only) "
-                               "or a socketcan interface such as vcan0 / can0")
-    can_opts.add_argument("--interface", default="virtual",
-                          help="python-can interface (virtual, socketcan, ...)")
+    can_opts.add_argument(
+        "--channel",
+        default="scara-can",
+        help="python-can channel: a virtual channel name (in-process only) "
+        "or a socketcan interface such as vcan0 / can0",
+    )
+    can_opts.add_argument(
+        "--interface", default="virtual", help="python-can interface (virtual, socketcan, ...)"
+    )
     can_opts.add_argument("--node-ids", default="1,2", metavar="T,R")
-    can_opts.add_argument("--duration", type=float, default=0.0, metavar="S",
-                          help="stop after S seconds (default: until Ctrl-C)")
+    can_opts.add_argument(
+        "--duration",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="stop after S seconds (default: until Ctrl-C)",
+    )
     can_opts.add_argument("--status-interval", type=float, default=1.0, metavar="S")
     tcp = p.add_argument_group("modbus-tcp")
     tcp.add_argument("--host", default="127.0.0.1")
@@ -75,14 +86,18 @@ def run_can(args) -> int:
         raise UserError(f"--status-interval must be > 0, got {args.status_interval}")
     plant = Plant(robot, dt=PERIOD_S)
     plant.set_motor_positions(0.0, robot.r_motor_rad(STANDARD_MOVE.r_start_m))
-    emulator = CanDriveEmulator(EmulatedDrive(plant), args.channel, interface=args.interface,
-                                node_ids=node_ids)
+    emulator = CanDriveEmulator(
+        EmulatedDrive(plant), args.channel, interface=args.interface, node_ids=node_ids
+    )
     try:
         emulator.start()
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         raise UserError(f"cannot open {args.interface} channel {args.channel!r}: {exc}") from None
-    print(f"emulated {robot.name} drives: CiA 402 CST, node ids T={node_ids[0]} "
-          f"R={node_ids[1]} on {args.interface}:{args.channel} (docs/can.md)", flush=True)
+    print(
+        f"emulated {robot.name} drives: CiA 402 CST, node ids T={node_ids[0]} "
+        f"R={node_ids[1]} on {args.interface}:{args.channel} (docs/can.md)",
+        flush=True,
+    )
     print("stepping one period per SYNC; Ctrl-C to stop", flush=True)
     t_end = time.monotonic() + args.duration if args.duration > 0 else float("inf")
     last_syncs, last_t = 0, time.monotonic()
@@ -97,9 +112,10 @@ def run_can(args) -> int:
                 torque = emulator.applied_torque_nm()
             rate = (syncs - last_syncs) / max(now - last_t, 1e-9)
             last_syncs, last_t = syncs, now
-            axes = "  ".join(f"{n}: {s.name.lower():<18} {c:>8d} counts {t:+.3f} N m"
-                             for n, s, c, t in zip(emulator.axis_names, states, counts, torque,
-                                                   strict=True))
+            axes = "  ".join(
+                f"{n}: {s.name.lower():<18} {c:>8d} counts {t:+.3f} N m"
+                for n, s, c, t in zip(emulator.axis_names, states, counts, torque, strict=True)
+            )
             print(f"SYNC {syncs:>8d} ({rate:6.0f}/s)  {axes}", flush=True)
     except KeyboardInterrupt:
         pass

@@ -20,17 +20,24 @@ MAX_POSITIONS = 4096
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "figures", help="draw the paper's Figs. 6, 7, 8, 10, 11 from the simulator (PNG)",
+        "figures",
+        help="draw the paper's Figs. 6, 7, 8, 10, 11 from the simulator (PNG)",
         description="Command profiles with/without the smoother (Fig. 10), residual vibration "
-                    "(Fig. 11), the pole-zero map of Eq. (5) (Fig. 6), the amplitude over a "
-                    f"fine sweep of R stop positions {DEFAULT_STEP_COUNTS} counts apart "
-                    "(Fig. 7) and its spectrum over position (Fig. 8).")
-    p.add_argument("outdir", metavar="OUTDIR", type=Path,
-                   help="directory for the PNGs (created if missing)")
-    p.add_argument("--robot", choices=sorted(ROBOTS), default="robot1",
-                   help="simulated robot (default robot1)")
-    p.add_argument("--positions", type=int, default=DEFAULT_POSITIONS, metavar="N",
-                   help=f"stop positions in the fine sweep (default {DEFAULT_POSITIONS})")
+        "(Fig. 11), the pole-zero map of Eq. (5) (Fig. 6), the amplitude over a "
+        f"fine sweep of R stop positions {DEFAULT_STEP_COUNTS} counts apart "
+        "(Fig. 7) and its spectrum over position (Fig. 8).",
+    )
+    p.add_argument("outdir", metavar="OUTDIR", type=Path, help="directory for the PNGs (created if missing)")
+    p.add_argument(
+        "--robot", choices=sorted(ROBOTS), default="robot1", help="simulated robot (default robot1)"
+    )
+    p.add_argument(
+        "--positions",
+        type=int,
+        default=DEFAULT_POSITIONS,
+        metavar="N",
+        help=f"stop positions in the fine sweep (default {DEFAULT_POSITIONS})",
+    )
     p.set_defaults(func=run)
 
 
@@ -46,22 +53,31 @@ def _prepare(outdir: Path) -> Path:
 
 def run(args) -> int:
     if not MIN_POSITIONS <= args.positions <= MAX_POSITIONS:
-        raise UserError(f"--positions must be between {MIN_POSITIONS} and {MAX_POSITIONS}, "
-                        f"got {args.positions}")
+        raise UserError(
+            f"--positions must be between {MIN_POSITIONS} and {MAX_POSITIONS}, got {args.positions}"
+        )
     outdir = _prepare(args.outdir)
     t0 = time.monotonic()
     try:
-        result = write_figures(outdir, get_robot(args.robot), positions=args.positions,
-                               on_written=lambda p: print(f"wrote {p}", flush=True))
+        result = write_figures(
+            outdir,
+            get_robot(args.robot),
+            positions=args.positions,
+            on_written=lambda p: print(f"wrote {p}", flush=True),
+        )
     except OSError as exc:
         raise UserError(f"cannot write into {outdir}: {exc.strerror or exc}") from None
     period = result.dominant_period_counts
     off = 100.0 * (period / PAPER_TOOTH_SPAN_COUNTS - 1.0)
-    print(f"dominant period of the amplitude over R stop position: {period:.1f} counts "
-          f"(FFT peak {result.fft_peak_counts:.1f}; tooth span {PAPER_TOOTH_SPAN_COUNTS:.0f}, "
-          f"{off:+.1f} %; the paper measured {PAPER_DOMINANT_PERIOD_COUNTS:.0f})")
+    print(
+        f"dominant period of the amplitude over R stop position: {period:.1f} counts "
+        f"(FFT peak {result.fft_peak_counts:.1f}; tooth span {PAPER_TOOTH_SPAN_COUNTS:.0f}, "
+        f"{off:+.1f} %; the paper measured {PAPER_DOMINANT_PERIOD_COUNTS:.0f})"
+    )
     if result.sweep_span_counts < 1.5 * period:
-        print(f"note: the sweep spans {result.sweep_span_counts:.0f} counts, under 1.5 periods; "
-              f"use more --positions for a trustworthy period")
+        print(
+            f"note: the sweep spans {result.sweep_span_counts:.0f} counts, under 1.5 periods; "
+            f"use more --positions for a trustworthy period"
+        )
     print(f"done in {time.monotonic() - t0:.1f} s")
     return 0

@@ -22,25 +22,36 @@ from tools.reports.identify import load, plot_validation
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "identify", help="identify c1, c2, k1, k2 of Eq. (5) from a measurement set (output error)",
+        "identify",
+        help="identify c1, c2, k1, k2 of Eq. (5) from a measurement set (output error)",
         description="Output-error fit of Eq. (5) to theta2 and theta_ee of the training runs from "
-                    f"the fit start ({FIT_START_S:g} s after completion) on; with the motor torque "
-                    "commands recorded (torque_cmd_t, torque_cmd) the model is driven by them, "
-                    "else it is the paper's free decay. Back validation on the training runs, "
-                    "cross validation on the held-out runs.")
+        f"the fit start ({FIT_START_S:g} s after completion) on; with the motor torque "
+        "commands recorded (torque_cmd_t, torque_cmd) the model is driven by them, "
+        "else it is the paper's free decay. Back validation on the training runs, "
+        "cross validation on the held-out runs.",
+    )
     p.add_argument("set", metavar="SET", help="measurement set folder")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="PNG", help="data against model output for a held-out run (Fig. 5)")
-    p.add_argument("--train-fraction", type=float, default=TRAIN_FRACTION, metavar="F",
-                   help=f"share of runs in the fit, the rest held out (default {TRAIN_FRACTION})")
-    p.add_argument("--fit-start", type=float, default=FIT_START_S, metavar="S",
-                   help=f"seconds after completion where the fit starts (default {FIT_START_S})")
+    p.add_argument(
+        "--train-fraction",
+        type=float,
+        default=TRAIN_FRACTION,
+        metavar="F",
+        help=f"share of runs in the fit, the rest held out (default {TRAIN_FRACTION})",
+    )
+    p.add_argument(
+        "--fit-start",
+        type=float,
+        default=FIT_START_S,
+        metavar="S",
+        help=f"seconds after completion where the fit starts (default {FIT_START_S})",
+    )
     p.add_argument("--fit-end", type=float, default=FIT_END_S, metavar="S")
-    p.add_argument("--free-decay", action="store_true",
-                   help="ignore recorded motor torques (the paper's U = 0)")
+    p.add_argument(
+        "--free-decay", action="store_true", help="ignore recorded motor torques (the paper's U = 0)"
+    )
     p.set_defaults(func=run)
-
-
 
 
 def run_identify(mset, args) -> Identification:
@@ -49,8 +60,9 @@ def run_identify(mset, args) -> Identification:
     if not 0.0 <= args.fit_start < args.fit_end:
         raise UserError("--fit-start must be >= 0 and below --fit-end")
     try:
-        return identify(mset, args.train_fraction, args.fit_start, args.fit_end,
-                        use_inputs=not args.free_decay)
+        return identify(
+            mset, args.train_fraction, args.fit_start, args.fit_end, use_inputs=not args.free_decay
+        )
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise UserError(f"{args.set}: cannot identify: {exc}") from None
 
@@ -62,17 +74,22 @@ def document(ident: Identification) -> dict:
         "std_errors": ident.std_errors,
         "fit_start_s": ident.fit_start_s,
         "fit_end_s": ident.fit_end_s,
-        "model": "Eq. (5) driven by the recorded motor torques" if ident.uses_inputs
+        "model": "Eq. (5) driven by the recorded motor torques"
+        if ident.uses_inputs
         else "Eq. (5) free decay (U = 0)",
         "start": ident.start,
         "train_runs": [r.run for r in ident.train],
         "test_runs": [r.run for r in ident.test],
         "fit_formula": FIT_FORMULA,
-        "back_validation": {"fit_percent_theta_ee": ident.back.mean_theta_ee,
-                            "fit_percent_theta2": ident.back.mean_theta2},
-        "cross_validation": {"fit_percent_theta_ee": ident.cross.mean_theta_ee,
-                             "fit_percent_theta2": ident.cross.mean_theta2,
-                             "initial_state_from_s": X0_WINDOW_S},
+        "back_validation": {
+            "fit_percent_theta_ee": ident.back.mean_theta_ee,
+            "fit_percent_theta2": ident.back.mean_theta2,
+        },
+        "cross_validation": {
+            "fit_percent_theta_ee": ident.cross.mean_theta_ee,
+            "fit_percent_theta2": ident.cross.mean_theta2,
+            "initial_state_from_s": X0_WINDOW_S,
+        },
         "residual_rms_rad": ident.residual_rms_rad,
     }
 
@@ -86,19 +103,25 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(doc, indent=2))
         return 0
-    print(f"{args.set}: {len(ident.train)} training runs, {len(ident.test)} held out; "
-          f"{doc['model']}, fit from {ident.fit_start_s:g} s to {ident.fit_end_s:g} s")
+    print(
+        f"{args.set}: {len(ident.train)} training runs, {len(ident.test)} held out; "
+        f"{doc['model']}, fit from {ident.fit_start_s:g} s to {ident.fit_end_s:g} s"
+    )
     for k in PARAM_NAMES:
         print(f"  {k} = {getattr(ident.belts, k):.6g} +/- {ident.std_errors[k]:.2g}")
     m = ident.start["modes"]
-    print(f"  started from the data's modes {m[0]['frequency_hz']:.2f} Hz (zeta {m[0]['damping_ratio']:.4f})"
-          f" and {m[1]['frequency_hz']:.2f} Hz (zeta {m[1]['damping_ratio']:.4f}) by ESPRIT")
-    print(f"  back validation fit: theta_ee {ident.back.mean_theta_ee:.2f} %, "
-          f"theta2 {ident.back.mean_theta2:.2f} %")
+    print(
+        f"  started from the data's modes {m[0]['frequency_hz']:.2f} Hz (zeta {m[0]['damping_ratio']:.4f})"
+        f" and {m[1]['frequency_hz']:.2f} Hz (zeta {m[1]['damping_ratio']:.4f}) by ESPRIT"
+    )
+    print(
+        f"  back validation fit: theta_ee {ident.back.mean_theta_ee:.2f} %, "
+        f"theta2 {ident.back.mean_theta2:.2f} %"
+    )
     if ident.test:
-        print(f"  cross validation fit: theta_ee {ident.cross.mean_theta_ee:.2f} %, "
-              f"theta2 {ident.cross.mean_theta2:.2f} %  (held-out initial state from the first "
-              f"{X0_WINDOW_S:g} s)")
+        print(
+            f"  cross validation fit: theta_ee {ident.cross.mean_theta_ee:.2f} %, "
+            f"theta2 {ident.cross.mean_theta2:.2f} %  (held-out initial state from the first "
+            f"{X0_WINDOW_S:g} s)"
+        )
     return 0
-
-

@@ -16,8 +16,13 @@ from tools.runners.standard import controller_config
 def register(sub) -> None:
     p = sub.add_parser("model", help="modes of Eq. (5) and the reconciliation with the paper's TF")
     p.add_argument("--robot", default="robot1")
-    p.add_argument("--phi", type=float, action="append", metavar="DEG",
-                   help="arm angle phi in degrees (repeatable; default 0, 45, 90 and the station)")
+    p.add_argument(
+        "--phi",
+        type=float,
+        action="append",
+        metavar="DEG",
+        help="arm angle phi in degrees (repeatable; default 0, 45, 90 and the station)",
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 
@@ -37,43 +42,59 @@ def run(args) -> int:
         m = modes(robot.geometry, robot.belts, math.radians(p))
         num2, _, den = transfer_functions(robot.geometry, robot.belts, math.radians(p))
         doc["modes"][f"{p:g}"] = {
-            "modes": [{"frequency_hz": round(x.frequency_hz, 4),
-                       "damping_ratio": round(x.damping_ratio, 5)} for x in m],
+            "modes": [
+                {"frequency_hz": round(x.frequency_hz, 4), "damping_ratio": round(x.damping_ratio, 5)}
+                for x in m
+            ],
             "den": [float(f"{c:.6g}") for c in den],
-            "num_theta2": [float(f"{c:.6g}") for c in num2]}
-    doc["paper"]["modes"] = [{"frequency_hz": round(x.frequency_hz, 4),
-                              "damping_ratio": round(x.damping_ratio, 5)} for x in paper_modes()]
-    doc["paper"]["zeros_theta2"] = [str(complex(round(z.real, 3), round(z.imag, 3)))
-                                    for z in paper_zeros()]
+            "num_theta2": [float(f"{c:.6g}") for c in num2],
+        }
+    doc["paper"]["modes"] = [
+        {"frequency_hz": round(x.frequency_hz, 4), "damping_ratio": round(x.damping_ratio, 5)}
+        for x in paper_modes()
+    ]
+    doc["paper"]["zeros_theta2"] = [str(complex(round(z.real, 3), round(z.imag, 3))) for z in paper_zeros()]
     doc["paper"]["coefficients"] = [
-        {"power": c.power, "paper": c.paper,
-         "model": {f"{k:g}": float(f"{v:.6g}") for k, v in c.model_at_phi.items()},
-         "det_m_needed": float(f"{c.det_needed:.6g}"),
-         "det_m_range": [float(f"{c.det_range[0]:.6g}"), float(f"{c.det_range[1]:.6g}")],
-         "reachable": c.reachable}
-        for c in check_coefficients(robot.geometry, robot.belts)]
+        {
+            "power": c.power,
+            "paper": c.paper,
+            "model": {f"{k:g}": float(f"{v:.6g}") for k, v in c.model_at_phi.items()},
+            "det_m_needed": float(f"{c.det_needed:.6g}"),
+            "det_m_range": [float(f"{c.det_range[0]:.6g}"), float(f"{c.det_range[1]:.6g}")],
+            "reachable": c.reachable,
+        }
+        for c in check_coefficients(robot.geometry, robot.belts)
+    ]
     doc["motor_loops"] = motor_loops(robot)
     if args.json:
         print(json.dumps(doc, indent=2))
         return 0
-    print(f"Eq. (5) with Table 1 and {robot.name}'s belts "
-          f"(c1={robot.belts.c1:g}, c2={robot.belts.c2:g}, k1={robot.belts.k1:g}, "
-          f"k2={robot.belts.k2:g}); test station phi = {station:.2f} deg")
+    print(
+        f"Eq. (5) with Table 1 and {robot.name}'s belts "
+        f"(c1={robot.belts.c1:g}, c2={robot.belts.c2:g}, k1={robot.belts.k1:g}, "
+        f"k2={robot.belts.k2:g}); test station phi = {station:.2f} deg"
+    )
     print(f"{'phi (deg)':>10s} {'f1 (Hz)':>9s} {'zeta1':>8s} {'f2 (Hz)':>9s} {'zeta2':>8s}")
     for p in phis:
         m = doc["modes"][f"{p:g}"]["modes"]
-        print(f"{p:10g} {m[0]['frequency_hz']:9.3f} {m[0]['damping_ratio']:8.4f} "
-              f"{m[1]['frequency_hz']:9.3f} {m[1]['damping_ratio']:8.4f}")
+        print(
+            f"{p:10g} {m[0]['frequency_hz']:9.3f} {m[0]['damping_ratio']:8.4f} "
+            f"{m[1]['frequency_hz']:9.3f} {m[1]['damping_ratio']:8.4f}"
+        )
     pm = doc["paper"]["modes"]
-    print(f"paper's printed theta2/Mm: poles {pm[0]['frequency_hz']:.2f} Hz (zeta "
-          f"{pm[0]['damping_ratio']:.4f}) and {pm[1]['frequency_hz']:.2f} Hz (zeta "
-          f"{pm[1]['damping_ratio']:.4f}); zeros {', '.join(doc['paper']['zeros_theta2'])}")
+    print(
+        f"paper's printed theta2/Mm: poles {pm[0]['frequency_hz']:.2f} Hz (zeta "
+        f"{pm[0]['damping_ratio']:.4f}) and {pm[1]['frequency_hz']:.2f} Hz (zeta "
+        f"{pm[1]['damping_ratio']:.4f}); zeros {', '.join(doc['paper']['zeros_theta2'])}"
+    )
     print("denominator coefficients, paper against Eq. (5):")
     for c in doc["paper"]["coefficients"]:
         model = ", ".join(f"phi={k}: {v:g}" for k, v in c["model"].items())
-        print(f"  s^{c['power']}: paper {c['paper']:g}; model {model}; needs det M = "
-              f"{c['det_m_needed']:.4g}, det M(phi) spans [{c['det_m_range'][0]:.4g}, "
-              f"{c['det_m_range'][1]:.4g}] -> {'reachable' if c['reachable'] else 'NOT reachable'}")
+        print(
+            f"  s^{c['power']}: paper {c['paper']:g}; model {model}; needs det M = "
+            f"{c['det_m_needed']:.4g}, det M(phi) spans [{c['det_m_range'][0]:.4g}, "
+            f"{c['det_m_range'][1]:.4g}] -> {'reachable' if c['reachable'] else 'NOT reachable'}"
+        )
     print("motor position loops (motor + servo-card PID, exact discrete closed loop):")
     for key, modes_ in doc["motor_loops"].items():
         text = ", ".join(f"{m['frequency_hz']:.1f} Hz zeta {m['damping_ratio']:.3f}" for m in modes_)
@@ -88,9 +109,9 @@ def motor_loops(robot) -> dict:
         cfg = controller_config(robot, preset)
         for axis, motor in (("T", robot.motor_t), ("R", robot.motor_r)):
             a = cfg.axis(axis)
-            m = loop_modes(motor, a.kp, a.ki, a.kd, a.counts_per_rad, a.torque_per_unit,
-                           cfg.period_s)
+            m = loop_modes(motor, a.kp, a.ki, a.kd, a.counts_per_rad, a.torque_per_unit, cfg.period_s)
             out[f"{axis} {preset} (Kp {a.kp:g}, Kd {a.kd:g})"] = [
                 {"frequency_hz": round(x.frequency_hz, 2), "damping_ratio": round(x.damping_ratio, 4)}
-                for x in m]
+                for x in m
+            ]
     return out

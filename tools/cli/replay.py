@@ -25,10 +25,19 @@ from tools.errors import UserError
 def register(sub) -> None:
     p = sub.add_parser("replay", help="decode a recorded CAN bus and replay it into the simulator")
     p.add_argument("log", metavar="LOG", help="python-can log (.asc, .blf) of a CiA 402 run")
-    p.add_argument("--rated-torque", type=float, default=1.0, metavar="NM",
-                   help="drives' rated torque 0x6076 in N m (default 1.0, the emulated drives')")
-    p.add_argument("--simulate", choices=sorted(ROBOTS), metavar="ROBOT",
-                   help="drive this simulated robot with the recorded torques")
+    p.add_argument(
+        "--rated-torque",
+        type=float,
+        default=1.0,
+        metavar="NM",
+        help="drives' rated torque 0x6076 in N m (default 1.0, the emulated drives')",
+    )
+    p.add_argument(
+        "--simulate",
+        choices=sorted(ROBOTS),
+        metavar="ROBOT",
+        help="drive this simulated robot with the recorded torques",
+    )
     p.add_argument("--csv", metavar="OUT", help="write the per-cycle table")
     p.add_argument("--period-ms", type=float, default=1.0, help="the loop period (default 1 ms)")
     p.add_argument("--json", action="store_true")
@@ -49,38 +58,53 @@ def run(args) -> int:
     if not 0.05 <= args.period_ms <= 100:
         raise UserError(f"--period-ms must be between 0.05 and 100, got {args.period_ms}")
     tq = cyc.torque_nm((args.rated_torque, args.rated_torque))
-    doc: dict = {"log": args.log, "cycles": int(n), "period_s": args.period_ms / 1e3,
-                 "log_cycle_s_median": round(float(np.median(np.diff(cyc.t_s))), 6),
-                 "missing_rpdo": [int(np.isnan(cyc.torque_permille[:, i]).sum()) for i in range(2)],
-                 "missing_tpdo": [int(np.isnan(cyc.position_counts[:, i]).sum()) for i in range(2)],
-                 "torque_nm_range": [[float(np.nanmin(tq[:, i])), float(np.nanmax(tq[:, i]))]
-                                     for i in range(2)],
-                 "position_counts_first_last": [
-                     [float(cyc.position_counts[~np.isnan(cyc.position_counts[:, i]), i][0]),
-                      float(cyc.position_counts[~np.isnan(cyc.position_counts[:, i]), i][-1])]
-                     for i in range(2)]}
+    doc: dict = {
+        "log": args.log,
+        "cycles": int(n),
+        "period_s": args.period_ms / 1e3,
+        "log_cycle_s_median": round(float(np.median(np.diff(cyc.t_s))), 6),
+        "missing_rpdo": [int(np.isnan(cyc.torque_permille[:, i]).sum()) for i in range(2)],
+        "missing_tpdo": [int(np.isnan(cyc.position_counts[:, i]).sum()) for i in range(2)],
+        "torque_nm_range": [[float(np.nanmin(tq[:, i])), float(np.nanmax(tq[:, i]))] for i in range(2)],
+        "position_counts_first_last": [
+            [
+                float(cyc.position_counts[~np.isnan(cyc.position_counts[:, i]), i][0]),
+                float(cyc.position_counts[~np.isnan(cyc.position_counts[:, i]), i][-1]),
+            ]
+            for i in range(2)
+        ],
+    }
     if args.csv:
         table = np.column_stack([cyc.t_s, tq, cyc.position_counts, cyc.statusword])
-        np.savetxt(args.csv, table, delimiter=",", comments="",
-                   header="t_s,torque_t_nm,torque_r_nm,pos_t_counts,pos_r_counts,sw_t,sw_r")
+        np.savetxt(
+            args.csv,
+            table,
+            delimiter=",",
+            comments="",
+            header="t_s,torque_t_nm,torque_r_nm,pos_t_counts,pos_r_counts,sw_t,sw_r",
+        )
         doc["csv"] = args.csv
     if args.simulate:
         doc["simulated"] = simulate_torques(get_robot(args.simulate), cyc, tq, doc["period_s"])
     if args.json:
         print(json.dumps(doc, indent=2))
         return 0
-    print(f"{args.log}: {n} cycles (logged {doc['log_cycle_s_median'] * 1e3:.3f} ms apart, "
-          f"replayed at {doc['period_s'] * 1e3:g} ms); missing RPDOs "
-          f"{doc['missing_rpdo']}, TPDOs {doc['missing_tpdo']}")
+    print(
+        f"{args.log}: {n} cycles (logged {doc['log_cycle_s_median'] * 1e3:.3f} ms apart, "
+        f"replayed at {doc['period_s'] * 1e3:g} ms); missing RPDOs "
+        f"{doc['missing_rpdo']}, TPDOs {doc['missing_tpdo']}"
+    )
     for i, name in enumerate("TR"):
         lo, hi = doc["torque_nm_range"][i]
         a, b = doc["position_counts_first_last"][i]
         print(f"  {name}: torque {lo:+.3f} .. {hi:+.3f} N m, position {a:.0f} -> {b:.0f} counts")
     if "simulated" in doc:
         s = doc["simulated"]
-        print(f"  replayed into {args.simulate}: settled motion from cycle {s['motion_end_cycle']}; "
-              f"residual {s['amplitude_mm']:.3f} mm p-p, settling {s['settling_ms']:.0f} ms; "
-              f"final position error vs the log {s['position_error_counts']} counts")
+        print(
+            f"  replayed into {args.simulate}: settled motion from cycle {s['motion_end_cycle']}; "
+            f"residual {s['amplitude_mm']:.3f} mm p-p, settling {s['settling_ms']:.0f} ms; "
+            f"final position error vs the log {s['position_error_counts']} counts"
+        )
     return 0
 
 
@@ -119,6 +143,9 @@ def simulate_torques(robot, cyc, tq: np.ndarray, period_s: float) -> dict:
     res = residual(np.array(laser[end:]), period_s, PAPER_SETTLING_THRESHOLD_MM)
     final = plant.encoder_counts()
     last = [float(pos[~np.isnan(pos[:, i]), i][-1]) for i in range(2)]
-    return {"motion_end_cycle": end, "amplitude_mm": round(res.amplitude_mm, 4),
-            "settling_ms": round(res.settling_s * 1e3, 1),
-            "position_error_counts": [int(final[i] - last[i]) for i in range(2)]}
+    return {
+        "motion_end_cycle": end,
+        "amplitude_mm": round(res.amplitude_mm, 4),
+        "settling_ms": round(res.settling_s * 1e3, 1),
+        "position_error_counts": [int(final[i] - last[i]) for i in range(2)],
+    }

@@ -11,32 +11,41 @@ from tools.runners.backend_move import run_backend
 
 
 def register(sub) -> None:
-    p = sub.add_parser("run", help="run the standard wafer move through a backend",
-                       description=f"Backends: {describe()}.")
+    p = sub.add_parser(
+        "run", help="run the standard wafer move through a backend", description=f"Backends: {describe()}."
+    )
     p.add_argument("--backend", default="sim")
     p.add_argument("--robot", default="robot1", choices=sorted(ROBOTS))
     p.add_argument("--preset", default="original", choices=PRESETS)
     p.add_argument("--position", type=int, default=0, help="index of the stop position (0-15)")
-    p.add_argument("--config", metavar="TOML", help="controller configuration file (instead of "
-                   "--preset), e.g. the one `scara calibrate` writes")
-    p.add_argument("--can-log", metavar="PATH", help="record the CAN bus (.asc or .blf); "
-                   "`scara replay PATH` reads it back")
+    p.add_argument(
+        "--config",
+        metavar="TOML",
+        help="controller configuration file (instead of --preset), e.g. the one `scara calibrate` writes",
+    )
+    p.add_argument(
+        "--can-log",
+        metavar="PATH",
+        help="record the CAN bus (.asc or .blf); `scara replay PATH` reads it back",
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 
 
-
-
 def run(args) -> int:
-    doc = run_backend(args.backend, args.robot, args.preset, args.position, args.config,
-                      args.can_log)
+    doc = run_backend(args.backend, args.robot, args.preset, args.position, args.config, args.can_log)
     if args.json:
         print(json.dumps(doc, indent=2))
     else:
-        amp = "n/a (no end-effector sensor)" if doc["amplitude_mm"] is None else \
-            f"{doc['amplitude_mm']:.3f} mm p-p, settling {doc['settling_ms']:.0f} ms"
-        print(f"{doc['backend']}: {doc['robot']} {doc['preset']} -> stop {doc['stop_counts']}: "
-              f"{amp}; completion {doc['completion_s']:.3f} s; cycle {doc['period_s'] * 1e3:g} ms")
+        amp = (
+            "n/a (no end-effector sensor)"
+            if doc["amplitude_mm"] is None
+            else f"{doc['amplitude_mm']:.3f} mm p-p, settling {doc['settling_ms']:.0f} ms"
+        )
+        print(
+            f"{doc['backend']}: {doc['robot']} {doc['preset']} -> stop {doc['stop_counts']}: "
+            f"{amp}; completion {doc['completion_s']:.3f} s; cycle {doc['period_s'] * 1e3:g} ms"
+        )
         print("link: " + ", ".join(f"{k} {v}" for k, v in doc["link"].items()))
         if doc["faults"]:
             print(f"FAULT: {doc['faults']}")

@@ -10,9 +10,12 @@ from tools.studies.table2 import format_table, run_table2
 
 
 def register(sub) -> None:
-    p = sub.add_parser("table2", help="run the paper's Table 2 test protocol on the simulator",
-                       description="Two simulated robots, the standard wafer move to 16 arm "
-                                   "positions 0.015 in apart, four controller configurations.")
+    p = sub.add_parser(
+        "table2",
+        help="run the paper's Table 2 test protocol on the simulator",
+        description="Two simulated robots, the standard wafer move to 16 arm "
+        "positions 0.015 in apart, four controller configurations.",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--positions", type=int, default=16, help="arm positions (default 16)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")

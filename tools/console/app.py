@@ -32,8 +32,7 @@ FRAME_S = 1 / 12  # screen refresh: the UI reads the ring this often
 _DOTS = np.array([[0x01, 0x08], [0x02, 0x10], [0x04, 0x20], [0x40, 0x80]])
 
 
-def braille(traces: list[np.ndarray], width: int, height: int
-            ) -> tuple[np.ndarray, np.ndarray, float, float]:
+def braille(traces: list[np.ndarray], width: int, height: int) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Braille-dot plot of ``traces`` in a ``width`` x ``height`` cell box.
 
     Each cell holds 2 x 4 dots; each dot column shows the min..max of the samples that fall in
@@ -72,8 +71,7 @@ class Scope(Widget):
 
     DEFAULT_CSS = "Scope { height: 1fr; min-height: 3; }"
 
-    def __init__(self, title: str, unit: str, names: tuple[str, ...], colors: tuple[str, ...],
-                 **kw) -> None:
+    def __init__(self, title: str, unit: str, names: tuple[str, ...], colors: tuple[str, ...], **kw) -> None:
         super().__init__(**kw)
         self.heading, self.unit, self.trace_names, self.trace_colors = title, unit, names, colors
         self.traces: list[np.ndarray] = []
@@ -127,8 +125,10 @@ class ConfirmReset(ModalScreen[bool]):
 
     def compose(self) -> ComposeResult:
         with Vertical(id="dialog"):
-            yield Static(f"Reset the latched fault?\n\nFirst cause: {self.cause}\n\n"
-                         "The controller goes to DISABLED; enable again to move.")
+            yield Static(
+                f"Reset the latched fault?\n\nFirst cause: {self.cause}\n\n"
+                "The controller goes to DISABLED; enable again to move."
+            )
             with Horizontal():
                 yield Button("Reset (y)", variant="error", id="yes")
                 yield Button("Cancel (n)", variant="primary", id="no")
@@ -140,12 +140,22 @@ class ConfirmReset(ModalScreen[bool]):
         self.dismiss(yes)
 
 
-MODE_STYLE = {Mode.DISABLED: "bold white on grey30", Mode.ENABLING: "bold black on yellow",
-              Mode.IDLE: "bold black on green", Mode.MOVING: "bold black on dark_orange",
-              Mode.FAULT: "bold white on red"}
-FORM_RIGHT = (("tau_s", "smoother.tau_s"), ("smoother", "smoother.enabled"),
-              ("T deg", "move.t_deg"), ("stop #", "move.position"), ("record s", "move.record_s"),
-              ("pre", "capture.pre"), ("post", "capture.post"))
+MODE_STYLE = {
+    Mode.DISABLED: "bold white on grey30",
+    Mode.ENABLING: "bold black on yellow",
+    Mode.IDLE: "bold black on green",
+    Mode.MOVING: "bold black on dark_orange",
+    Mode.FAULT: "bold white on red",
+}
+FORM_RIGHT = (
+    ("tau_s", "smoother.tau_s"),
+    ("smoother", "smoother.enabled"),
+    ("T deg", "move.t_deg"),
+    ("stop #", "move.position"),
+    ("record s", "move.record_s"),
+    ("pre", "capture.pre"),
+    ("post", "capture.post"),
+)
 
 
 def _fid(key: str) -> str:
@@ -193,22 +203,42 @@ class ConsoleApp(App):
     def __init__(self, engine: ConsoleEngine) -> None:
         super().__init__()
         self.engine = engine
-        self.sub_title = f"{engine.robot.name} over {engine.session.name}" + \
-            (f", preset {engine.preset}" if engine.preset else "")
+        self.sub_title = f"{engine.robot.name} over {engine.session.name}" + (
+            f", preset {engine.preset}" if engine.preset else ""
+        )
 
     # layout -----------------------------------------------------------------------------------
     def compose(self) -> ComposeResult:
         yield Header(show_clock=False)
         with Vertical(id="plots"):
             for ax in ("T", "R"):
-                yield Scope(f"{ax} command & position", "rad", ("cmd", "pos"),
-                            ("bright_blue", "bright_green"), id=f"s-pos-{ax}", classes="pos")
-                yield Scope(f"{ax} following error", "counts", ("ferr",), ("yellow",),
-                            id=f"s-ferr-{ax}", classes="small")
-                yield Scope(f"{ax} motor command", "N m", ("torque",), ("magenta",),
-                            id=f"s-torque-{ax}", classes="small")
-            yield Scope("end effector (laser)", "mm", ("tip",), ("bright_red",), id="s-laser",
-                        classes="laser")
+                yield Scope(
+                    f"{ax} command & position",
+                    "rad",
+                    ("cmd", "pos"),
+                    ("bright_blue", "bright_green"),
+                    id=f"s-pos-{ax}",
+                    classes="pos",
+                )
+                yield Scope(
+                    f"{ax} following error",
+                    "counts",
+                    ("ferr",),
+                    ("yellow",),
+                    id=f"s-ferr-{ax}",
+                    classes="small",
+                )
+                yield Scope(
+                    f"{ax} motor command",
+                    "N m",
+                    ("torque",),
+                    ("magenta",),
+                    id=f"s-torque-{ax}",
+                    classes="small",
+                )
+            yield Scope(
+                "end effector (laser)", "mm", ("tip",), ("bright_red",), id="s-laser", classes="laser"
+            )
         with Vertical(id="side"):
             yield Static(id="status", classes="panel")
             yield Static(id="readouts", classes="panel")
@@ -217,8 +247,7 @@ class ConsoleApp(App):
                     yield Label("", classes="lab")
                     yield Label(" T", classes="cell")
                     yield Label(" R", classes="cell")
-                for k, (right_label, right_key) in zip(FORM_AXIS_KEYS + ("",), FORM_RIGHT,
-                                                       strict=False):
+                for k, (right_label, right_key) in zip(FORM_AXIS_KEYS + ("",), FORM_RIGHT, strict=False):
                     with Horizontal(classes="row"):
                         yield Label(k, classes="lab")
                         for ax in ("T", "R"):
@@ -236,8 +265,14 @@ class ConsoleApp(App):
         yield Footer()
 
     def on_mount(self) -> None:
-        titles = {"status": "state", "readouts": "readouts", "form": "parameters (F7 apply)",
-                  "test": "test move / sweep", "capture": "capture", "log": "messages"}
+        titles = {
+            "status": "state",
+            "readouts": "readouts",
+            "form": "parameters (F7 apply)",
+            "test": "test move / sweep",
+            "capture": "capture",
+            "log": "messages",
+        }
         for wid, title in titles.items():
             self.query_one(f"#{wid}").border_title = title
         self.fill_form()
@@ -251,8 +286,9 @@ class ConsoleApp(App):
 
     def form_texts(self) -> dict[str, str]:
         e = self.engine
-        return {key: self.query_one(f"#{_fid(key)}", Input).value
-                for key in form_values(e.cfg, e.move, e.capture)}
+        return {
+            key: self.query_one(f"#{_fid(key)}", Input).value for key in form_values(e.cfg, e.move, e.capture)
+        }
 
     # every action goes through here: errors are shown, never raised ---------------------------
     def error(self, text: str) -> None:
@@ -335,11 +371,14 @@ class ConsoleApp(App):
         for ax in ("T", "R"):
             cmd, pos = rows[:, CH[f"cmd_{ax}"]], rows[:, CH[f"pos_{ax}"]]
             self.query_one(f"#s-pos-{ax}", Scope).show(
-                [cmd, pos], f"cmd {cur[CH[f'cmd_{ax}']]:.4f}  pos {cur[CH[f'pos_{ax}']]:.4f}")
+                [cmd, pos], f"cmd {cur[CH[f'cmd_{ax}']]:.4f}  pos {cur[CH[f'pos_{ax}']]:.4f}"
+            )
             self.query_one(f"#s-ferr-{ax}", Scope).show(
-                [rows[:, CH[f"ferr_{ax}"]]], f"{cur[CH[f'ferr_{ax}']]:+.1f}")
+                [rows[:, CH[f"ferr_{ax}"]]], f"{cur[CH[f'ferr_{ax}']]:+.1f}"
+            )
             self.query_one(f"#s-torque-{ax}", Scope).show(
-                [rows[:, CH[f"torque_{ax}"]]], f"{cur[CH[f'torque_{ax}']]:+.4f}")
+                [rows[:, CH[f"torque_{ax}"]]], f"{cur[CH[f'torque_{ax}']]:+.4f}"
+            )
         laser = self.query_one("#s-laser", Scope)
         if e.session.probe is None:
             laser.show([], "", "not measured on this backend")
@@ -355,28 +394,37 @@ class ConsoleApp(App):
         e = self.engine
         t = Text()
         mode = e.mode
-        t.append(" LOOP STOPPED " if not e.alive else f" {mode.name} ",
-                 style="bold white on red" if not e.alive else MODE_STYLE[mode])
+        t.append(
+            " LOOP STOPPED " if not e.alive else f" {mode.name} ",
+            style="bold white on red" if not e.alive else MODE_STYLE[mode],
+        )
         if e.seq is not None:
-            t.append(f"  {e.seq.kind} {min(e.seq.i + 1, len(e.seq.positions))}/"
-                     f"{len(e.seq.positions)}: {e.seq.phase}", style="bold")
+            t.append(
+                f"  {e.seq.kind} {min(e.seq.i + 1, len(e.seq.positions))}/"
+                f"{len(e.seq.positions)}: {e.seq.phase}",
+                style="bold",
+            )
         flags, cause = e.fault_text()
         t.append("\nfaults: ")
         t.append(flags or "none", style="bold red" if flags else "green")
         if cause:
             t.append(f"\nfirst: {cause}", style="red")
         st = e.runner.state
-        t.append(f"\n{e.session.name}, {e.cfg.period_s * 1e3:g} ms cycle, "
-                 f"smoother {'on' if st.cfg.smoother.enabled else 'off'}, "
-                 f"{e.ring.count} samples", style="dim")
+        t.append(
+            f"\n{e.session.name}, {e.cfg.period_s * 1e3:g} ms cycle, "
+            f"smoother {'on' if st.cfg.smoother.enabled else 'off'}, "
+            f"{e.ring.count} samples",
+            style="dim",
+        )
         self.query_one("#status", Static).update(t)
 
     def draw_readouts(self, cur: np.ndarray) -> None:
-        t = Text(f"{'':3}{'cmd rad':>12}{'pos rad':>12}{'ferr cnt':>10}{'torque Nm':>11}\n",
-                 style="dim")
+        t = Text(f"{'':3}{'cmd rad':>12}{'pos rad':>12}{'ferr cnt':>10}{'torque Nm':>11}\n", style="dim")
         for ax in ("T", "R"):
-            t.append(f"{ax:3}{cur[CH[f'cmd_{ax}']]:12.4f}{cur[CH[f'pos_{ax}']]:12.4f}"
-                     f"{cur[CH[f'ferr_{ax}']]:10.1f}{cur[CH[f'torque_{ax}']]:11.4f}\n")
+            t.append(
+                f"{ax:3}{cur[CH[f'cmd_{ax}']]:12.4f}{cur[CH[f'pos_{ax}']]:12.4f}"
+                f"{cur[CH[f'ferr_{ax}']]:10.1f}{cur[CH[f'torque_{ax}']]:11.4f}\n"
+            )
         if self.engine.session.probe is None:
             t.append("laser: not measured on this backend", style="dim")
         else:
@@ -393,8 +441,11 @@ class ConsoleApp(App):
             t.append(f"{e.seq.kind}: stop {stop} counts, {e.seq.phase}\n")
         else:
             bar.update(total=1, progress=1 if e.result else 0)
-            t.append(f"move: T {e.move.t_deg:g} deg to stop #{e.move.position} "
-                     f"({e.stops[e.move.position]} counts)\n", style="dim")
+            t.append(
+                f"move: T {e.move.t_deg:g} deg to stop #{e.move.position} "
+                f"({e.stops[e.move.position]} counts)\n",
+                style="dim",
+            )
         t.append(f"{'':12}{'p-p mm':>9}{'settling ms':>13}{'completion s':>14}\n", style="dim")
         for label, f in (("last", e.result), ("base", e.baseline)):
             if f is None:
@@ -420,8 +471,9 @@ class ConsoleApp(App):
     def draw_capture(self) -> None:
         e = self.engine
         c = e.capture
-        t = Text(f"trigger {c.trigger}, pre {c.pre} / post {c.post} samples, "
-                 f"{len(e.pending)} run(s) to write\n")
+        t = Text(
+            f"trigger {c.trigger}, pre {c.pre} / post {c.post} samples, {len(e.pending)} run(s) to write\n"
+        )
         t.append(f"to {e.last_capture_dir or e.captures_dir}", style="dim")
         self.query_one("#capture", Static).update(t)
 
@@ -430,7 +482,3 @@ class ConsoleApp(App):
         for level, msg in self.engine.messages[-12:]:
             t.append(msg + "\n", style="red" if level == "error" else "")
         self.query_one("#log", Static).update(t)
-
-
-
-

@@ -52,8 +52,19 @@ class ConsoleError(Exception):
 
 
 # --- the capture ring ------------------------------------------------------------------------
-CHANNELS = ("cmd_T", "cmd_R", "pos_T", "pos_R", "ferr_T", "ferr_R", "torque_T", "torque_R",
-            "theta2", "theta_ee", "laser_mm")
+CHANNELS = (
+    "cmd_T",
+    "cmd_R",
+    "pos_T",
+    "pos_R",
+    "ferr_T",
+    "ferr_R",
+    "torque_T",
+    "torque_R",
+    "theta2",
+    "theta_ee",
+    "laser_mm",
+)
 CH = {name: i for i, name in enumerate(CHANNELS)}
 RING_S = 40.0  # seconds of history kept (the longest capture window must fit)
 
@@ -90,8 +101,19 @@ class CaptureRing:
             th2 = thee = mm = math.nan
             if probe is not None:
                 th2, thee, mm = probe()
-            buf[n % size] = (c[0], c[1], c[0] - e[0] / cpr_t, c[1] - e[1] / cpr_r, e[0], e[1],
-                             q[0], q[1], th2, thee, mm)
+            buf[n % size] = (
+                c[0],
+                c[1],
+                c[0] - e[0] / cpr_t,
+                c[1] - e[1] / cpr_r,
+                e[0],
+                e[1],
+                q[0],
+                q[1],
+                th2,
+                thee,
+                mm,
+            )
             mode = out.mode
             if mode is moving and last[0] is not moving:
                 events.append(("start", n, tuple(m.target for m in state.moves)))
@@ -176,14 +198,13 @@ def _ranged(key: str, text: str) -> float | int:
     v = _number(key, text)
     kind = "whole number" if whole else "number"
     if not (math.isfinite(v) and lo <= v <= hi) or (whole and not v.is_integer()):
-        raise ConfigError(f"{key} = {text.strip()} is out of range: allowed a {kind} >= {lo:g} "
-                          f"and <= {hi:g}")
+        raise ConfigError(f"{key} = {text.strip()} is out of range: allowed a {kind} >= {lo:g} and <= {hi:g}")
     return int(v) if whole else v
 
 
-def build_settings(cfg: ControllerConfig, move: MoveSettings, cap: CaptureSettings,
-                   texts: dict[str, str], ring_size: int
-                   ) -> tuple[ControllerConfig, MoveSettings, CaptureSettings]:
+def build_settings(
+    cfg: ControllerConfig, move: MoveSettings, cap: CaptureSettings, texts: dict[str, str], ring_size: int
+) -> tuple[ControllerConfig, MoveSettings, CaptureSettings]:
     """The whole new (config, move, capture) from the form's texts, validated; raises ConfigError.
 
     The controller part goes through ``controller.config.from_dict`` (names the key and range)."""
@@ -207,8 +228,10 @@ def build_settings(cfg: ControllerConfig, move: MoveSettings, cap: CaptureSettin
     new_move = replace(move, **move_kw)
     new_cap = replace(cap, **cap_kw)
     if new_cap.pre + new_cap.post > ring_size // 2:
-        raise ConfigError(f"capture.pre + capture.post = {new_cap.pre + new_cap.post} samples is "
-                          f"over half the capture ring ({ring_size // 2} samples)")
+        raise ConfigError(
+            f"capture.pre + capture.post = {new_cap.pre + new_cap.post} samples is "
+            f"over half the capture ring ({ring_size // 2} samples)"
+        )
     return new_cfg, new_move, new_cap
 
 
@@ -219,8 +242,10 @@ def check_reach(cfg: ControllerConfig, robot: RobotParams, move: MoveSettings) -
         for pose, what in ((start, "start"), (target, f"stop {stop}")):
             for a, x in zip(cfg.axes, pose, strict=True):
                 if not a.min_rad <= x <= a.max_rad:
-                    raise ConfigError(f"move.t_deg = {move.t_deg:g}: the {what} puts axis {a.name} "
-                                      f"at {x:.6g} rad, outside [{a.min_rad:.6g}, {a.max_rad:.6g}]")
+                    raise ConfigError(
+                        f"move.t_deg = {move.t_deg:g}: the {what} puts axis {a.name} "
+                        f"at {x:.6g} rad, outside [{a.min_rad:.6g}, {a.max_rad:.6g}]"
+                    )
 
 
 def config_diff(old: ControllerConfig, new: ControllerConfig) -> list[str]:
@@ -229,8 +254,11 @@ def config_diff(old: ControllerConfig, new: ControllerConfig) -> list[str]:
     for sec in ("loop", "smoother"):
         out += [f"{sec}.{k} {a[sec][k]} -> {b[sec][k]}" for k in a[sec] if a[sec][k] != b[sec][k]]
     for name in a["axis"]:
-        out += [f"axis.{name}.{k} {a['axis'][name][k]:g} -> {b['axis'][name][k]:g}"
-                for k in a["axis"][name] if a["axis"][name][k] != b["axis"][name][k]]
+        out += [
+            f"axis.{name}.{k} {a['axis'][name][k]:g} -> {b['axis'][name][k]:g}"
+            for k in a["axis"][name]
+            if a["axis"][name][k] != b["axis"][name][k]
+        ]
     return out
 
 
@@ -304,21 +332,28 @@ class Figures:
     def of(kind: str, results: list[MoveResult]) -> Figures:
         amps = [r.amplitude_mm for r in results if r.amplitude_mm is not None]
         sets = [r.settling_ms for r in results if r.settling_ms is not None]
-        return Figures(kind, len(results), float(np.mean(amps)) if amps else None,
-                       float(np.mean(sets)) if sets else None,
-                       float(np.mean([r.completion_s for r in results])))
+        return Figures(
+            kind,
+            len(results),
+            float(np.mean(amps)) if amps else None,
+            float(np.mean(sets)) if sets else None,
+            float(np.mean([r.completion_s for r in results])),
+        )
 
 
 def improvement(base: Figures, now: Figures) -> dict[str, float | None]:
     """Relative improvement (base - now) / base per figure (positive = better); completion in ms."""
+
     def rel(b, n):
         if b is None or n is None or b == 0:
             return None
         return (b - n) / b
 
-    return {"amplitude": rel(base.amplitude_mm, now.amplitude_mm),
-            "settling": rel(base.settling_ms, now.settling_ms),
-            "completion_ms": (now.completion_s - base.completion_s) * 1e3}
+    return {
+        "amplitude": rel(base.amplitude_mm, now.amplitude_mm),
+        "settling": rel(base.settling_ms, now.settling_ms),
+        "completion_ms": (now.completion_s - base.completion_s) * 1e3,
+    }
 
 
 # --- test moves and sweeps ---------------------------------------------------------------------
@@ -352,10 +387,17 @@ class ConsoleEngine:
 
     CHUNK_TICKS = 600_000  # one runner.run(): its timing arrays are sized for this many ticks
 
-    def __init__(self, session: Session, robot: RobotParams, opts: RtOptions | None = None,
-                 move: MoveSettings | None = None, capture: CaptureSettings | None = None,
-                 config_path: str | Path = "scara-console.toml",
-                 captures_dir: str | Path = "captures", preset: str = "") -> None:
+    def __init__(
+        self,
+        session: Session,
+        robot: RobotParams,
+        opts: RtOptions | None = None,
+        move: MoveSettings | None = None,
+        capture: CaptureSettings | None = None,
+        config_path: str | Path = "scara-console.toml",
+        captures_dir: str | Path = "captures",
+        preset: str = "",
+    ) -> None:
         self.session = session
         self.robot = robot
         self.cfg = session.cfg  # the backend may run its own cycle (Modbus)
@@ -397,8 +439,9 @@ class ConsoleEngine:
         runner.on_tick = self._rollover_hook(runner, self.ring.hook(runner, self.cfg))
         self.runner = runner
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._loop, args=(runner, self._stop),
-                                        name="scara-loop", daemon=True)
+        self._thread = threading.Thread(
+            target=self._loop, args=(runner, self._stop), name="scara-loop", daemon=True
+        )
         self._thread.start()
 
     def _rollover_hook(self, runner: RealTimeRunner, record):
@@ -498,16 +541,16 @@ class ConsoleEngine:
         if self.seq is not None:
             raise ConsoleError(f"{kind} refused: a {self.seq.kind} is running")
         if self.mode is not Mode.IDLE:
-            raise ConsoleError(f"{kind} refused: controller is {self.mode.value}, not idle "
-                               f"(enable first)")
+            raise ConsoleError(f"{kind} refused: controller is {self.mode.value}, not idle (enable first)")
         self.seq = Sequence(kind, positions)
         self.advance()
         return self.say(f"{kind} started ({len(positions)} stop{'s' if len(positions) > 1 else ''})")
 
     def _abort(self, why: str) -> None:
         if self.seq is not None:
-            self.say(f"{self.seq.kind} aborted at stop {self.seq.i + 1}/{len(self.seq.positions)}: "
-                     f"{why}", "error")
+            self.say(
+                f"{self.seq.kind} aborted at stop {self.seq.i + 1}/{len(self.seq.positions)}: {why}", "error"
+            )
             self.seq = None
 
     def save_baseline(self) -> str:
@@ -520,8 +563,10 @@ class ConsoleEngine:
         i = TRIGGERS.index(self.capture.trigger)
         trig = TRIGGERS[(i + 1) % len(TRIGGERS)]
         if trig != "off" and self.session.probe is None:
-            raise ConsoleError("capture refused: this backend does not measure the end effector "
-                               "(a measurement set needs theta_ee)")
+            raise ConsoleError(
+                "capture refused: this backend does not measure the end effector "
+                "(a measurement set needs theta_ee)"
+            )
         self.capture = replace(self.capture, trigger=trig)
         return self.say(f"capture trigger: {trig}")
 
@@ -533,7 +578,7 @@ class ConsoleEngine:
     def _events(self) -> list[tuple]:
         ev = self.ring.events
         n = len(ev)
-        new = ev[self._ev:n]
+        new = ev[self._ev : n]
         self._ev = n
         return new
 
@@ -567,8 +612,11 @@ class ConsoleEngine:
             return
         count = self.ring.count
         period = self.cfg.period_s
-        if seq.phase in ("approach", "move") and seq.start_n is None \
-                and count - seq.requested_n > START_TIMEOUT_S / period:
+        if (
+            seq.phase in ("approach", "move")
+            and seq.start_n is None
+            and count - seq.requested_n > START_TIMEOUT_S / period
+        ):
             self._abort("the move did not start")
             return
         if seq.phase == "next":
@@ -576,12 +624,14 @@ class ConsoleEngine:
                 self._finish()
                 return
             stop = self.stops[seq.positions[seq.i]]
-            seq.start, seq.target = standard_targets(self.robot, stop,
-                                                     replace(STANDARD_MOVE, t_deg=self.move.t_deg))
+            seq.start, seq.target = standard_targets(
+                self.robot, stop, replace(STANDARD_MOVE, t_deg=self.move.t_deg)
+            )
             seq.start_n = seq.complete_n = None
             hold = self.runner.state.hold_rad
-            off = max(abs(h - s) * a.counts_per_rad
-                      for h, s, a in zip(hold, seq.start, self.cfg.axes, strict=True))
+            off = max(
+                abs(h - s) * a.counts_per_rad for h, s, a in zip(hold, seq.start, self.cfg.axes, strict=True)
+            )
             if off > 2:
                 self._request_move(seq, "approach", seq.start)
             else:
@@ -632,18 +682,27 @@ class ConsoleEngine:
         first = last - len(rows)
         n = np.arange(first, last)
         if not np.all(np.isfinite(rows[:, [CH["theta2"], CH["theta_ee"]]])):
-            self.say("capture skipped: the end effector was not measured for the whole window",
-                     "error")
+            self.say("capture skipped: the end effector was not measured for the whole window", "error")
             return
         cpr = self.cfg.axes[1].counts_per_rad
         r_cmd = rows[:, CH["cmd_R"]] * cpr
-        self.pending.append(Run(
-            run=len(self.pending) + 1, stop_counts=stop, phi_rad=self.robot.phi(seq.target[1]),
-            t_s=(n - seq.complete_n) * self.cfg.period_s,
-            theta2_rad=rows[:, CH["theta2"]], theta_ee_rad=rows[:, CH["theta_ee"]],
-            extra={"cmd_counts": r_cmd, "enc_counts": np.round(r_cmd - rows[:, CH["ferr_R"]]),
-                   "tip_mm": rows[:, CH["laser_mm"]], "torque_cmd": rows[:, CH["torque_R"]]},
-            run_columns={"position": str(seq.positions[seq.i]), "trigger": cap.trigger}))
+        self.pending.append(
+            Run(
+                run=len(self.pending) + 1,
+                stop_counts=stop,
+                phi_rad=self.robot.phi(seq.target[1]),
+                t_s=(n - seq.complete_n) * self.cfg.period_s,
+                theta2_rad=rows[:, CH["theta2"]],
+                theta_ee_rad=rows[:, CH["theta_ee"]],
+                extra={
+                    "cmd_counts": r_cmd,
+                    "enc_counts": np.round(r_cmd - rows[:, CH["ferr_R"]]),
+                    "tip_mm": rows[:, CH["laser_mm"]],
+                    "torque_cmd": rows[:, CH["torque_R"]],
+                },
+                run_columns={"position": str(seq.positions[seq.i]), "trigger": cap.trigger},
+            )
+        )
         self.say(f"captured run {len(self.pending)} (stop {stop}, {len(rows)} samples)")
 
     def _finish(self) -> None:
@@ -667,13 +726,21 @@ class ConsoleEngine:
             folder = self.captures_dir / f"console-{stamp}-{k}"
         g = self.robot.geometry
         mset = MeasurementSet(
-            sample_period_s=self.cfg.period_s, geometry=Geometry(**asdict(g)), runs=self.pending,
-            laser_radius_m=self.robot.laser_radius_m, counts_per_inch=COUNTS_PER_INCH,
+            sample_period_s=self.cfg.period_s,
+            geometry=Geometry(**asdict(g)),
+            runs=self.pending,
+            laser_radius_m=self.robot.laser_radius_m,
+            counts_per_inch=COUNTS_PER_INCH,
             tooth_spans_counts={"B2": PAPER_TOOTH_SPAN_COUNTS},
             description=f"scara console capture: {self.robot.name} over {self.session.name}, "
-                        f"trigger {self.capture.trigger}, t_deg {self.move.t_deg:g}",
-            meta_extra={"source": "scara console", "backend": self.session.name,
-                        "robot": self.robot.name, "controller": ccfg.to_dict(self.cfg)})
+            f"trigger {self.capture.trigger}, t_deg {self.move.t_deg:g}",
+            meta_extra={
+                "source": "scara console",
+                "backend": self.session.name,
+                "robot": self.robot.name,
+                "controller": ccfg.to_dict(self.cfg),
+            },
+        )
         write_set(folder, mset)
         read_set(folder)  # the set must read back before it is reported written
         n = len(self.pending)
@@ -697,13 +764,13 @@ class ConsoleEngine:
 
     def apply(self, texts: dict[str, str]) -> str:
         """Validate the whole form, then (only if idle) swap config and settings in one go."""
-        new_cfg, new_move, new_cap = build_settings(self.cfg, self.move, self.capture, texts,
-                                                    self.ring.size)
+        new_cfg, new_move, new_cap = build_settings(self.cfg, self.move, self.capture, texts, self.ring.size)
         check_reach(new_cfg, self.robot, new_move)
         return self._swap(new_cfg, new_move, new_cap, "applied")
 
-    def _swap(self, new_cfg: ControllerConfig, new_move: MoveSettings, new_cap: CaptureSettings,
-              verb: str) -> str:
+    def _swap(
+        self, new_cfg: ControllerConfig, new_move: MoveSettings, new_cap: CaptureSettings, verb: str
+    ) -> str:
         why = self.idle_reason()
         if why:
             raise ConsoleError(f"not applied: {why}; changes apply only while the arm is idle")
@@ -755,8 +822,12 @@ class ConsoleEngine:
 
 
 def _same(a, b) -> bool:
-    return a is not None and b is not None and len(a) == len(b) and \
-        all(abs(x - y) < 1e-9 for x, y in zip(a, b, strict=True))
+    return (
+        a is not None
+        and b is not None
+        and len(a) == len(b)
+        and all(abs(x - y) < 1e-9 for x, y in zip(a, b, strict=True))
+    )
 
 
 def default_options(backend: str, lateness_ms: float | None, fifo: int | None) -> RtOptions:
@@ -764,8 +835,9 @@ def default_options(backend: str, lateness_ms: float | None, fifo: int | None) -
     lateness fault is effectively off for them; real drives keep the runner's bound."""
     if lateness_ms is None:
         lateness_ms = 1000.0 if backend in EMULATED else RtOptions().lateness_bound_s * 1e3
-    return RtOptions(lateness_bound_s=lateness_ms / 1e3, fifo_priority=fifo,
-                     timer_slack_ns=1 if fifo else None)
+    return RtOptions(
+        lateness_bound_s=lateness_ms / 1e3, fifo_priority=fifo, timer_slack_ns=1 if fifo else None
+    )
 
 
 #: The GIL hand-over interval while the console runs (Python's default is 5 ms): the loop thread
@@ -782,15 +854,20 @@ def set_switch_interval() -> float:
 DEFAULT_CONFIG = "scara-console.toml"
 
 
-def build_engine(backend: str, robot_name: str, preset: str, config_path: str | None,
-                 captures: str = "captures", lateness_ms: float | None = None,
-                 fifo: int | None = None) -> ConsoleEngine:
+def build_engine(
+    backend: str,
+    robot_name: str,
+    preset: str,
+    config_path: str | None,
+    captures: str = "captures",
+    lateness_ms: float | None = None,
+    fifo: int | None = None,
+) -> ConsoleEngine:
     """Open the backend and start the loop; every bad input is a UserError, before the screen."""
     robot = get_robot(robot_name)
     path = config_path or DEFAULT_CONFIG
     try:
-        cfg = ccfg.load(path) if config_path and os.path.exists(path) else \
-            controller_config(robot, preset)
+        cfg = ccfg.load(path) if config_path and os.path.exists(path) else controller_config(robot, preset)
     except ConfigError as exc:
         raise UserError(str(exc)) from None
     if lateness_ms is not None and not 0.01 <= lateness_ms <= 10000:
@@ -803,9 +880,14 @@ def build_engine(backend: str, robot_name: str, preset: str, config_path: str | 
     except Exception as exc:  # a bus that does not answer, a port that does not open
         raise UserError(f"cannot open backend {backend!r}: {type(exc).__name__}: {exc}") from None
     try:
-        engine = ConsoleEngine(session, robot, default_options(backend, lateness_ms, fifo),
-                               config_path=path, captures_dir=captures,
-                               preset="" if config_path and os.path.exists(path) else preset)
+        engine = ConsoleEngine(
+            session,
+            robot,
+            default_options(backend, lateness_ms, fifo),
+            config_path=path,
+            captures_dir=captures,
+            preset="" if config_path and os.path.exists(path) else preset,
+        )
     except (ConfigError, ConsoleError) as exc:
         session.close()
         raise UserError(str(exc)) from None

@@ -13,54 +13,90 @@ from tools.reports.identify import plot_validation
 
 def write_report(diag: Diagnosis, out: Path, set_name: str) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
 
     out.mkdir(parents=True, exist_ok=True)
     doc = diag.as_json()
     b = doc["baseline"]
     lines = [f"# Diagnosis of `{set_name}`", ""]
-    lines += ["## The baseline: Eq. (5) identified", "",
-              f"c1 = {b['params']['c1']:.5g}, c2 = {b['params']['c2']:.5g}, k1 = {b['params']['k1']:.6g}, "
-              f"k2 = {b['params']['k2']:.6g} (standard errors "
-              + ", ".join(f"{k} {v:.2g}" for k, v in diag.baseline.std_errors.items())
-              + f"), fitted on {len(diag.baseline.train)} runs from "
-              f"{diag.baseline.fit_start_s:g} s after motion completion. Held-out fit "
-              f"{b['fit_percent']:.2f} % (simulation from stop position; see the gain below).", "",
-              "![validation](validation.png)", ""]
+    lines += [
+        "## The baseline: Eq. (5) identified",
+        "",
+        f"c1 = {b['params']['c1']:.5g}, c2 = {b['params']['c2']:.5g}, k1 = {b['params']['k1']:.6g}, "
+        f"k2 = {b['params']['k2']:.6g} (standard errors "
+        + ", ".join(f"{k} {v:.2g}" for k, v in diag.baseline.std_errors.items())
+        + f"), fitted on {len(diag.baseline.train)} runs from "
+        f"{diag.baseline.fit_start_s:g} s after motion completion. Held-out fit "
+        f"{b['fit_percent']:.2f} % (simulation from stop position; see the gain below).",
+        "",
+        "![validation](validation.png)",
+        "",
+    ]
     plot_validation(diag.baseline, str(out / "validation.png"))
     lines += ["## What the simulation got wrong, and the cause", ""]
     if not diag.findings:
-        lines += ["Nothing: every test stays below its threshold (significance "
-                  f"p <= {ALPHA:g} and an effect size; docs/diagnosis.md), so the baseline model "
-                  "explains the data.", ""]
+        lines += [
+            "Nothing: every test stays below its threshold (significance "
+            f"p <= {ALPHA:g} and an effect size; docs/diagnosis.md), so the baseline model "
+            "explains the data.",
+            "",
+        ]
     for f in diag.findings:
         png = f"{f.effect}.png"
         _PLOTS[f.effect](f, out / png)
-        lines += [f"### {f.effect} (confidence {f.confidence:.4f})", "", f.evidence + ".", "",
-                  f"Parameters: `{json.dumps(f.as_json()['params'])}`", "", f"![{f.effect}]({png})", ""]
+        lines += [
+            f"### {f.effect} (confidence {f.confidence:.4f})",
+            "",
+            f.evidence + ".",
+            "",
+            f"Parameters: `{json.dumps(f.as_json()['params'])}`",
+            "",
+            f"![{f.effect}]({png})",
+            "",
+        ]
     lines += ["### Every test", "", "| test | statistic | value | p | found |", "|---|---|---|---|---|"]
     found = {f.effect for f in diag.findings}
     for name, t in diag.tests.items():
         value = t.get(_VALUE_KEY[name], float("nan"))
-        lines.append(f"| {name} | {t.get('statistic', '')} | {value:.4g} | "
-                     f"{t.get('p_value', float('nan')):.3g} | {'yes' if name in found else 'no'} |")
+        lines.append(
+            f"| {name} | {t.get('statistic', '')} | {value:.4g} | "
+            f"{t.get('p_value', float('nan')):.3g} | {'yes' if name in found else 'no'} |"
+        )
     e, g = doc["extended"], doc["gain"]
     lines += ["", "## The extended model", ""]
     if e["effects"]:
-        lines += [f"Eq. (5) with {', '.join(e['effects'])}: `{json.dumps(e['params'])}`.", "",
-                  _EXTENSIONS_TEXT, ""]
+        lines += [
+            f"Eq. (5) with {', '.join(e['effects'])}: `{json.dumps(e['params'])}`.",
+            "",
+            _EXTENSIONS_TEXT,
+            "",
+        ]
     else:
         lines += ["No extension: the baseline stands.", ""]
-    lines += ["## The gain", "", f"Metric: {g['metric']}.", "",
-              "| model | held-out error (rad) | held-out fit % |", "|---|---|---|",
-              f"| baseline | {g['baseline']:.4g} | {b['fit_percent']:.2f} |",
-              f"| extended | {g['extended']:.4g} | {e['fit_percent']:.2f} |", "",
-              f"Relative improvement: {100 * g['relative_improvement']:.1f} %.", ""]
+    lines += [
+        "## The gain",
+        "",
+        f"Metric: {g['metric']}.",
+        "",
+        "| model | held-out error (rad) | held-out fit % |",
+        "|---|---|---|",
+        f"| baseline | {g['baseline']:.4g} | {b['fit_percent']:.2f} |",
+        f"| extended | {g['extended']:.4g} | {e['fit_percent']:.2f} |",
+        "",
+        f"Relative improvement: {100 * g['relative_improvement']:.1f} %.",
+        "",
+    ]
     (out / "report.md").write_text("\n".join(lines), encoding="utf-8")
 
 
-_VALUE_KEY = {"payload_change": "share", "tooth_engagement": "share", "coulomb_friction": "mean_share",
-              "cubic_stiffness": "slope_per_rad2", "extra_mode": "ratio"}
+_VALUE_KEY = {
+    "payload_change": "share",
+    "tooth_engagement": "share",
+    "coulomb_friction": "mean_share",
+    "cubic_stiffness": "slope_per_rad2",
+    "extra_mode": "ratio",
+}
 
 
 _EXTENSIONS_TEXT = (
@@ -71,16 +107,19 @@ _EXTENSIONS_TEXT = (
     "oscillator that turns the whole arm, driven like the arm by the motor accelerations, "
     "frequency and damping fitted; dry friction and cubic stiffness -- Eq. (5) with F_j sign(q_j') "
     "and k q (1 + kappa q^2), integrated by exponential Euler, refitted with every run's initial "
-    "state.")
+    "state."
+)
 
 
 def _fig(rows: int = 2):
     import matplotlib.pyplot as plt
+
     return plt.subplots(rows, 1, figsize=(8, 3 * rows))
 
 
 def _save(fig, path: Path) -> None:
     import matplotlib.pyplot as plt
+
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -134,15 +173,29 @@ def _plot_coulomb(f, path: Path) -> None:
         ok &= np.cumprod(ok).astype(bool)
         tt = t[ok] - t[0]
         slope, icpt = np.polyfit(tt, np.log(a[ok]), 1)
-        ax[1].plot(t[ok], np.log(a[ok]) - (icpt + slope * tt), color="0.5", lw=0.7,
-                   label="each decay" if k == 0 else None)
+        ax[1].plot(
+            t[ok],
+            np.log(a[ok]) - (icpt + slope * tt),
+            color="0.5",
+            lw=0.7,
+            label="each decay" if k == 0 else None,
+        )
         if (i, m) == big[:2]:
             ax[0].plot(t[ok], a[ok] * 1e6, "o", color="black", label=f"data (run {i + 1}, mode {m + 1})")
             fine = np.linspace(0, tt[-1], 100)
-            ax[0].plot(fine + t[0], np.exp(icpt + slope * fine) * 1e6, "--", color="0.5",
-                       label="best exponential (viscous only)")
-            ax[0].plot(fine + t[0], ((a0 + dry) * np.exp(-sig * fine) - dry) * 1e6, color="tab:red",
-                       label=f"(A0 + d) exp(-s t) - d, d = {100 * dry / a0:.1f} % of A0")
+            ax[0].plot(
+                fine + t[0],
+                np.exp(icpt + slope * fine) * 1e6,
+                "--",
+                color="0.5",
+                label="best exponential (viscous only)",
+            )
+            ax[0].plot(
+                fine + t[0],
+                ((a0 + dry) * np.exp(-sig * fine) - dry) * 1e6,
+                color="tab:red",
+                label=f"(A0 + d) exp(-s t) - d, d = {100 * dry / a0:.1f} % of A0",
+            )
     ax[0].set_ylabel("modal amplitude (urad)")
     ax[0].set_title("decay envelope: viscous (exponential) against viscous + dry")
     ax[0].legend()
@@ -182,5 +235,10 @@ def _plot_extra(f, path: Path) -> None:
     _save(fig, path)
 
 
-_PLOTS = {"tooth_engagement": _plot_tooth, "payload_change": _plot_payload,
-          "coulomb_friction": _plot_coulomb, "cubic_stiffness": _plot_cubic, "extra_mode": _plot_extra}
+_PLOTS = {
+    "tooth_engagement": _plot_tooth,
+    "payload_change": _plot_payload,
+    "coulomb_friction": _plot_coulomb,
+    "cubic_stiffness": _plot_cubic,
+    "extra_mode": _plot_extra,
+}

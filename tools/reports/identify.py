@@ -18,8 +18,9 @@ from tools.errors import UserError
 def load(path: str):
     """Read a set; a bad set is a UserError naming the file, row and rule."""
     if not Path(path).is_dir():
-        raise UserError(f"{path}: not a folder (a measurement set is a folder of meta.json, "
-                        "runs.csv, samples.csv)")
+        raise UserError(
+            f"{path}: not a folder (a measurement set is a folder of meta.json, runs.csv, samples.csv)"
+        )
     try:
         return read_set(path)
     except MeasurementError as exc:
@@ -29,6 +30,7 @@ def load(path: str):
 def plot_validation(ident: Identification, path: str) -> None:
     """Fig. 5: theta_ee of a held-out run (or a training run) against the model output."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -38,8 +40,9 @@ def plot_validation(ident: Identification, path: str) -> None:
     y, _ = stack_y(runs)
     basis = ident.basis(runs)
     if ident.test:
-        lin = held_out_fit(basis, y, round(X0_WINDOW_S / ident.dt),
-                           ident.input_gains if ident.uses_inputs else None)
+        lin = held_out_fit(
+            basis, y, round(X0_WINDOW_S / ident.dt), ident.input_gains if ident.uses_inputs else None
+        )
     else:
         lin = ident.lin_train
     yhat = predict(basis, lin)[i]

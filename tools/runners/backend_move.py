@@ -10,8 +10,14 @@ from tools.runners.lockstep import run_move_on_link
 from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
 
 
-def run_backend(spec: str, robot_name: str, preset: str, position: int,
-                config_path: str | None = None, can_log: str | None = None) -> dict:
+def run_backend(
+    spec: str,
+    robot_name: str,
+    preset: str,
+    position: int,
+    config_path: str | None = None,
+    can_log: str | None = None,
+) -> dict:
     robot = get_robot(robot_name)
     stops = stop_positions_counts(robot)
     if not 0 <= position < len(stops):
@@ -27,8 +33,9 @@ def run_backend(spec: str, robot_name: str, preset: str, position: int,
     start, target = standard_targets(robot, stops[position])
     if spec in ("modbus-tcp-emu", "modbus-rtu-emu"):
         if config_path:
-            raise UserError("--config is not supported with the Modbus emulators yet "
-                            "(their drive runs the preset's PID)")
+            raise UserError(
+                "--config is not supported with the Modbus emulators yet (their drive runs the preset's PID)"
+            )
         # The laser samples the arm every 1 ms servo period, not at the link's cycle.
         from tools.backends.modbus import simulate_move_modbus
 
@@ -41,14 +48,23 @@ def run_backend(spec: str, robot_name: str, preset: str, position: int,
         finally:
             session.close()
         has_probe, period = session.probe is not None, session.cfg.period_s
-    doc = {"backend": spec, "robot": robot.name, "preset": preset,
-           "stop_counts": stops[position], "period_s": period,
-           "completion_s": round(rec.completion_s, 4), "faults": rec.faults,
-           "link": rec.stats}
+    doc = {
+        "backend": spec,
+        "robot": robot.name,
+        "preset": preset,
+        "stop_counts": stops[position],
+        "period_s": period,
+        "completion_s": round(rec.completion_s, 4),
+        "faults": rec.faults,
+        "link": rec.stats,
+    }
     if has_probe and not rec.faults:
         res = rec.residual()
-        doc.update(amplitude_mm=round(res.amplitude_mm, 4),
-                   settling_ms=round(res.settling_s * 1e3, 1), settled=res.settled)
+        doc.update(
+            amplitude_mm=round(res.amplitude_mm, 4),
+            settling_ms=round(res.settling_s * 1e3, 1),
+            settled=res.settled,
+        )
     else:
         doc.update(amplitude_mm=None, settling_ms=None, settled=None)
     return doc

@@ -45,13 +45,17 @@ class MoveRecord:
         return self.move_ticks * self.period_s
 
     def residual(self, threshold_mm: float = PAPER_SETTLING_THRESHOLD_MM) -> Residual:
-        return residual(self.laser_mm[self.completion_tick:], self.period_s, threshold_mm)
+        return residual(self.laser_mm[self.completion_tick :], self.period_s, threshold_mm)
 
 
-
-
-def run_move_on_link(link: DriveLink, cfg: ccfg.ControllerConfig, targets_rad: tuple,
-                     record_s: float, probe=None, max_ticks: int = 100000) -> MoveRecord:
+def run_move_on_link(
+    link: DriveLink,
+    cfg: ccfg.ControllerConfig,
+    targets_rad: tuple,
+    record_s: float,
+    probe=None,
+    max_ticks: int = 100000,
+) -> MoveRecord:
     """Enable, command one move, run until ``record_s`` after commanded completion.
 
     ``probe()`` (optional) returns (theta2, theta_ee, laser_mm) after each sync, for links
@@ -80,8 +84,11 @@ def run_move_on_link(link: DriveLink, cfg: ccfg.ControllerConfig, targets_rad: t
         if out.move_complete:
             completion = len(t[0]) + 1  # the sample after this tick's sync
             move_ticks = state.last_move_ticks
-        link.write(out.torque_nm if link.command_mode == "torque" else out.command_rad,
-                   out.drive_enable, out.quick_stop)
+        link.write(
+            out.torque_nm if link.command_mode == "torque" else out.command_rad,
+            out.drive_enable,
+            out.quick_stop,
+        )
         link.sync()
         if probe is not None:
             th2, thee, mm = probe()
@@ -104,12 +111,19 @@ def run_move_on_link(link: DriveLink, cfg: ccfg.ControllerConfig, targets_rad: t
     arr = [np.asarray(x, dtype=float) for x in t]
     n = arr[0].size
     t_s = (np.arange(n) + 1 - completion) * cfg.period_s
-    return MoveRecord(period_s=cfg.period_s, completion_tick=min(completion, n - 1),
-                      move_ticks=move_ticks, t_s=t_s, theta2=arr[0], theta_ee=arr[1],
-                      laser_mm=arr[2], cmd_counts=arr[3], enc_counts=arr[4], torque_cmd=arr[5],
-                      stop_counts=round(targets_rad[1] * r_cpr), phi_rad=float("nan"),
-                      faults=faults, stats=link.stats().as_dict())
-
-
-
-
+    return MoveRecord(
+        period_s=cfg.period_s,
+        completion_tick=min(completion, n - 1),
+        move_ticks=move_ticks,
+        t_s=t_s,
+        theta2=arr[0],
+        theta_ee=arr[1],
+        laser_mm=arr[2],
+        cmd_counts=arr[3],
+        enc_counts=arr[4],
+        torque_cmd=arr[5],
+        stop_counts=round(targets_rad[1] * r_cpr),
+        phi_rad=float("nan"),
+        faults=faults,
+        stats=link.stats().as_dict(),
+    )

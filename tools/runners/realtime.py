@@ -91,12 +91,19 @@ class RunReport:
         return {
             "period_us": round(self.period_s * 1e6, 3),
             "ticks": self.ticks,
-            "lateness_us": {"min": p(self.lateness_ns, 0), "p50": p(self.lateness_ns, 50),
-                            "mean": round(sum(self.lateness_ns) / max(1, len(self.lateness_ns)) / 1e3, 3),
-                            "p99": p(self.lateness_ns, 99), "max": p(self.lateness_ns, 100)},
+            "lateness_us": {
+                "min": p(self.lateness_ns, 0),
+                "p50": p(self.lateness_ns, 50),
+                "mean": round(sum(self.lateness_ns) / max(1, len(self.lateness_ns)) / 1e3, 3),
+                "p99": p(self.lateness_ns, 99),
+                "max": p(self.lateness_ns, 100),
+            },
             "overruns": self.overruns,
-            "tick_cost_us": {"p50": p(self.tick_cost_ns, 50), "p99": p(self.tick_cost_ns, 99),
-                             "max": p(self.tick_cost_ns, 100)},
+            "tick_cost_us": {
+                "p50": p(self.tick_cost_ns, 50),
+                "p99": p(self.tick_cost_ns, 99),
+                "max": p(self.tick_cost_ns, 100),
+            },
             "stages_us": {k: {"p50": p(v, 50), "p99": p(v, 99)} for k, v in self.stage_ns.items()},
             "histogram_us": histogram(self.lateness_ns),
             "refused": self.refused,
@@ -105,8 +112,9 @@ class RunReport:
         }
 
 
-def histogram(values_ns: array, edges_us: tuple[float, ...] = (5, 10, 20, 50, 100, 200, 500, 1000,
-                                                                 2000)) -> dict[str, int]:
+def histogram(
+    values_ns: array, edges_us: tuple[float, ...] = (5, 10, 20, 50, 100, 200, 500, 1000, 2000)
+) -> dict[str, int]:
     out: dict[str, int] = {}
     lo = 0.0
     for e in edges_us:
@@ -182,8 +190,7 @@ class Mailbox:
 class RealTimeRunner:
     """Runs ``controller.loop.step`` against a link on the wall clock."""
 
-    def __init__(self, link: DriveLink, cfg: ControllerConfig, opts: RtOptions | None = None
-                 ) -> None:
+    def __init__(self, link: DriveLink, cfg: ControllerConfig, opts: RtOptions | None = None) -> None:
         self.link = link
         self.cfg = cfg
         self.opts = opts or RtOptions()
@@ -242,13 +249,20 @@ class RealTimeRunner:
                     link.reset()
                 inp = loop_inputs(tick, fb, req[0] if req else None, req[1] if req else None)
                 if late_count > self.opts.lateness_faults_after:
-                    state.latch.raise_(Fault.TIMING, tick, None,
-                                       f"lateness over {self.opts.lateness_bound_s * 1e6:.0f} us "
-                                       f"{late_count} times in {LATENESS_WINDOW} ticks")
+                    state.latch.raise_(
+                        Fault.TIMING,
+                        tick,
+                        None,
+                        f"lateness over {self.opts.lateness_bound_s * 1e6:.0f} us "
+                        f"{late_count} times in {LATENESS_WINDOW} ticks",
+                    )
                 out = step(state, inp)
                 t2 = clock()
-                link.write(out.torque_nm if link.command_mode == "torque" else out.command_rad,
-                           out.drive_enable, out.quick_stop)
+                link.write(
+                    out.torque_nm if link.command_mode == "torque" else out.command_rad,
+                    out.drive_enable,
+                    out.quick_stop,
+                )
                 t3 = clock()
                 link.sync()
                 t4 = clock()
@@ -279,8 +293,7 @@ class RealTimeRunner:
             for arr in (lateness, cost, *stages.values()):
                 del arr[tick:]
         fault = state.latch.first.describe() if state.latch.first else ""
-        return RunReport(self.cfg.period_s, tick, overruns, lateness, cost, stages, refused,
-                         granted, fault)
+        return RunReport(self.cfg.period_s, tick, overruns, lateness, cost, stages, refused, granted, fault)
 
     def request(self, req: Request, targets: tuple[float, ...] | None = None) -> None:
         """Hand a request to the loop (latest wins; use ``estop`` for the emergency stop)."""

@@ -12,9 +12,14 @@ from tools.runners.lockstep import MoveRecord, run_move_on_link
 from tools.runners.standard import STANDARD_MOVE, StandardMove, controller_config, standard_targets
 
 
-def simulate_move(robot: RobotParams, preset: str, stop_counts: int,
-                  move: StandardMove = STANDARD_MOVE, seed: int = 0,
-                  cfg: ccfg.ControllerConfig | None = None) -> MoveRecord:
+def simulate_move(
+    robot: RobotParams,
+    preset: str,
+    stop_counts: int,
+    move: StandardMove = STANDARD_MOVE,
+    seed: int = 0,
+    cfg: ccfg.ControllerConfig | None = None,
+) -> MoveRecord:
     """The standard move on the simulated robot, through the HAL's simulated link."""
     cfg = cfg or controller_config(robot, preset, move)
     plant = Plant(robot, dt=cfg.period_s, seed=seed)

@@ -47,34 +47,43 @@ def base_config(robot: RobotParams, move: StandardMove = STANDARD_MOVE) -> dict:
     """The controller configuration mapping for ``robot`` (before a preset is applied)."""
     axes = {}
     for name, motor, lo, hi in (
-        ("T", robot.motor_t, -math.pi * robot.motor_t.gear_ratio,
-         math.pi * robot.motor_t.gear_ratio),
+        ("T", robot.motor_t, -math.pi * robot.motor_t.gear_ratio, math.pi * robot.motor_t.gear_ratio),
         ("R", robot.motor_r, robot.r_motor_rad(0.02), robot.r_motor_rad(0.37)),
     ):
         axes[name] = {
-            "kp": 0.0, "ki": KI, "kd": 0.0,
+            "kp": 0.0,
+            "ki": KI,
+            "kd": 0.0,
             "counts_per_rad": robot.counts_per_rad,
             "torque_per_unit": motor.torque_limit_nm / DAC_FULL_SCALE,
             "output_limit": DAC_FULL_SCALE,
             "integrator_limit": 20000.0,
             "following_error_limit_counts": 3000.0,
-            "v_max": move.v_max, "a_max": move.a_max, "j_max": move.j_max,
-            "min_rad": lo, "max_rad": hi,
+            "v_max": move.v_max,
+            "a_max": move.a_max,
+            "j_max": move.j_max,
+            "min_rad": lo,
+            "max_rad": hi,
         }
-    return {"loop": {"period_s": PERIOD_S, "stale_limit_ticks": 3},
-            "smoother": {"enabled": False, "tau_s": ccfg.PAPER_TAU_S,
-                         "landing_s": ccfg.PAPER_LANDING_S},
-            "axis": axes}
+    return {
+        "loop": {"period_s": PERIOD_S, "stale_limit_ticks": 3},
+        "smoother": {"enabled": False, "tau_s": ccfg.PAPER_TAU_S, "landing_s": ccfg.PAPER_LANDING_S},
+        "axis": axes,
+    }
 
 
-def controller_config(robot: RobotParams, preset: str,
-                      move: StandardMove = STANDARD_MOVE) -> ccfg.ControllerConfig:
+def controller_config(
+    robot: RobotParams, preset: str, move: StandardMove = STANDARD_MOVE
+) -> ccfg.ControllerConfig:
     return ccfg.from_dict(ccfg.apply_preset(base_config(robot, move), preset))
 
 
-def stop_positions_counts(robot: RobotParams, n: int = PAPER_POSITIONS,
-                          step_in: float = PAPER_POSITION_STEP_IN,
-                          center_m: float = SWEEP_CENTER_M) -> list[int]:
+def stop_positions_counts(
+    robot: RobotParams,
+    n: int = PAPER_POSITIONS,
+    step_in: float = PAPER_POSITION_STEP_IN,
+    center_m: float = SWEEP_CENTER_M,
+) -> list[int]:
     """``n`` R-motor stop counts ``step_in`` inches apart, centred on the test station."""
     step = round(step_in * COUNTS_PER_INCH)
     center = round(robot.r_motor_rad(center_m) * robot.counts_per_rad)
@@ -82,8 +91,9 @@ def stop_positions_counts(robot: RobotParams, n: int = PAPER_POSITIONS,
     return [first + i * step for i in range(n)]
 
 
-def standard_targets(robot: RobotParams, stop_counts: int, move: StandardMove = STANDARD_MOVE
-                     ) -> tuple[tuple[float, float], tuple[float, float]]:
+def standard_targets(
+    robot: RobotParams, stop_counts: int, move: StandardMove = STANDARD_MOVE
+) -> tuple[tuple[float, float], tuple[float, float]]:
     """(start, target) motor angles of the standard move ending at R count ``stop_counts``.
 
     The same commanded move for every destination: the R stroke (in motor angle) is the one

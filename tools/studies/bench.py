@@ -71,18 +71,23 @@ def bench_tick(repeats: int = 3) -> dict:
     # The tick that accepts a move plans it (S-curve + smoother kernel): timed on its own.
     cfg = controller_config(robot, "smoother_pid")
     from controller.loop import plan_move
+
     start, target = standard_targets(robot, stop_positions_counts(robot)[0])
     plan = []
     for _ in range(20):
         t0 = time.perf_counter_ns()
         plan_move(cfg, list(start), target)
         plan.append(time.perf_counter_ns() - t0)
-    return {"controller_step_us": _percentiles(step_ns), "sim_step_us": _percentiles(plant_ns),
-            "move_planning_us": _percentiles(plan)}
+    return {
+        "controller_step_us": _percentiles(step_ns),
+        "sim_step_us": _percentiles(plant_ns),
+        "move_planning_us": _percentiles(plan),
+    }
 
 
 def bench_table2() -> dict:
     from tools.studies.table2 import run_table2
+
     t0 = time.perf_counter()
     run_table2()
     return {"wall_s": round(time.perf_counter() - t0, 2)}
@@ -127,15 +132,18 @@ def bench_links() -> dict:
         link = doc["link"]
         cycles = link.get("cycles") or link.get("frames_sent", 0)
         budget = link.get("bus_budget_hz") or link.get("max_rate_hz")
-        out[spec] = {"cycles": cycles, "wall_s": round(wall, 2),
-                     "cycles_per_s": round(cycles / wall, 1), "budget_hz": budget,
-                     "cycle_ms": round(doc["period_s"] * 1e3, 3),
-                     "worst_round_trip_ms": link.get("worst_round_trip_ms")}
+        out[spec] = {
+            "cycles": cycles,
+            "wall_s": round(wall, 2),
+            "cycles_per_s": round(cycles / wall, 1),
+            "budget_hz": budget,
+            "cycle_ms": round(doc["period_s"] * 1e3, 3),
+            "worst_round_trip_ms": link.get("worst_round_trip_ms"),
+        }
     return out
 
 
-def bench_loop(seconds: float = 10.0, period_s: float = 1e-3, opts: RtOptions | None = None
-               ) -> dict:
+def bench_loop(seconds: float = 10.0, period_s: float = 1e-3, opts: RtOptions | None = None) -> dict:
     """The real-time loop against the simulated backend, moving back and forth."""
     robot = ROBOT1
     cfg = replace(controller_config(robot, "smoother_pid"), period_s=period_s)
@@ -193,8 +201,7 @@ def bench_soak(seconds: float = 600.0, progress: Callable[[str], None] | None = 
     start, target = standard_targets(robot, stops[0])
     s = start_can_emulated(robot, cfg, start)
     s.plant.warm_up(start[1], target[1])
-    runner = RealTimeRunner(s.link, cfg, RtOptions(lateness_bound_s=5e-3,
-                                                   lateness_faults_after=10**9))
+    runner = RealTimeRunner(s.link, cfg, RtOptions(lateness_bound_s=5e-3, lateness_faults_after=10**9))
     goals = [target, start]
     st = {"next": 0, "pending": False, "drift": [], "rss": [_rss_kib()], "rest_ticks": 0}
     cpr = robot.counts_per_rad
@@ -231,12 +238,17 @@ def bench_soak(seconds: float = 600.0, progress: Callable[[str], None] | None = 
     st["rss"].append(_rss_kib())
     doc = report.summary()
     drift = st["drift"][1:]  # the first record is the starting rest
-    doc.update(moves=st["next"], link=stats,
-               drift_counts_first=drift[0] if drift else None,
-               drift_counts_last=drift[-1] if drift else None,
-               drift_counts_max=max((max(abs(x) for x in d) for d in drift), default=None),
-               rss_kib_before_run=st["rss"][0], rss_kib_start=st["rss"][1] if len(st["rss"]) > 2
-               else st["rss"][0], rss_kib_end=st["rss"][-1], rss_kib_series=st["rss"][1:])
+    doc.update(
+        moves=st["next"],
+        link=stats,
+        drift_counts_first=drift[0] if drift else None,
+        drift_counts_last=drift[-1] if drift else None,
+        drift_counts_max=max((max(abs(x) for x in d) for d in drift), default=None),
+        rss_kib_before_run=st["rss"][0],
+        rss_kib_start=st["rss"][1] if len(st["rss"]) > 2 else st["rss"][0],
+        rss_kib_end=st["rss"][-1],
+        rss_kib_series=st["rss"][1:],
+    )
     return doc
 
 
@@ -284,9 +296,13 @@ def machine() -> dict:
                     break
     except OSError:
         pass
-    return {"cpu": cpu or platform.processor(), "cores": os.cpu_count(),
-            "python": sys.version.split()[0], "platform": platform.platform(),
-            "date": datetime.date.today().isoformat()}
+    return {
+        "cpu": cpu or platform.processor(),
+        "cores": os.cpu_count(),
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+        "date": datetime.date.today().isoformat(),
+    }
 
 
 #: name -> (command that prints it, function)
@@ -302,84 +318,119 @@ def write_soak_doc(path: str, doc: dict, seconds: float) -> None:
     m = machine()
     lat = doc["lateness_us"]
     link = doc["link"]
-    lines = ["# Soak: back-and-forth moves through the emulated CAN drives at 1 kHz", "",
-             f"`scara bench soak --seconds {seconds:g}` on {m['date']}: {m['cpu']}, {m['cores']} "
-             f"cores, Python {m['python']}. Not part of CI.", "",
-             "| figure | value |", "|---|---:|",
-             f"| duration / ticks / moves | {seconds:g} s / {doc['ticks']} / {doc['moves']} |",
-             f"| CAN cycles / frames sent / received | {link.get('cycles')} / "
-             f"{link.get('frames_sent')} / {link.get('frames_received')} |",
-             f"| lost TPDOs, CRC errors, retries, errors | {link.get('tpdo_lost_in_window')}, "
-             f"{link.get('crc_in_window')}, {link.get('retries')}, {link.get('errors')} |",
-             f"| worst SYNC-to-TPDO round trip (ms) | {link.get('worst_round_trip_ms')} |",
-             f"| position at rest vs target, first / last / worst move (counts) | "
-             f"{doc['drift_counts_first']} / {doc['drift_counts_last']} / {doc['drift_counts_max']} |",
-             f"| resident memory before the run / at its first tick / at the end (KiB) | "
-             f"{doc['rss_kib_before_run']} / {doc['rss_kib_start']} / {doc['rss_kib_end']} |",
-             f"| resident memory every 50 moves (KiB) | "
-             f"{', '.join(str(x) for x in doc['rss_kib_series'])} |",
-             f"| lateness p50 / p99 / max (us) | {lat['p50']} / {lat['p99']} / {lat['max']} |",
-             f"| overruns | {doc['overruns']} |",
-             f"| fault | {doc['fault'] or 'none'} |", ""]
+    lines = [
+        "# Soak: back-and-forth moves through the emulated CAN drives at 1 kHz",
+        "",
+        f"`scara bench soak --seconds {seconds:g}` on {m['date']}: {m['cpu']}, {m['cores']} "
+        f"cores, Python {m['python']}. Not part of CI.",
+        "",
+        "| figure | value |",
+        "|---|---:|",
+        f"| duration / ticks / moves | {seconds:g} s / {doc['ticks']} / {doc['moves']} |",
+        f"| CAN cycles / frames sent / received | {link.get('cycles')} / "
+        f"{link.get('frames_sent')} / {link.get('frames_received')} |",
+        f"| lost TPDOs, CRC errors, retries, errors | {link.get('tpdo_lost_in_window')}, "
+        f"{link.get('crc_in_window')}, {link.get('retries')}, {link.get('errors')} |",
+        f"| worst SYNC-to-TPDO round trip (ms) | {link.get('worst_round_trip_ms')} |",
+        f"| position at rest vs target, first / last / worst move (counts) | "
+        f"{doc['drift_counts_first']} / {doc['drift_counts_last']} / {doc['drift_counts_max']} |",
+        f"| resident memory before the run / at its first tick / at the end (KiB) | "
+        f"{doc['rss_kib_before_run']} / {doc['rss_kib_start']} / {doc['rss_kib_end']} |",
+        f"| resident memory every 50 moves (KiB) | {', '.join(str(x) for x in doc['rss_kib_series'])} |",
+        f"| lateness p50 / p99 / max (us) | {lat['p50']} / {lat['p99']} / {lat['max']} |",
+        f"| overruns | {doc['overruns']} |",
+        f"| fault | {doc['fault'] or 'none'} |",
+        "",
+    ]
     with open(path, "w", encoding="utf-8") as fh:
         fh.write("\n".join(lines))
 
 
 def write_doc(path: str, results: dict) -> None:
     m = results["machine"]
-    lines = ["# Benchmarks", "",
-             f"Written by `scara bench` on {m['date']}: {m['cpu']}, {m['cores']} cores, "
-             f"Python {m['python']}, {m['platform']}. Shared, noisy machines: compare figures "
-             "of one run with each other, not across runs.", ""]
+    lines = [
+        "# Benchmarks",
+        "",
+        f"Written by `scara bench` on {m['date']}: {m['cpu']}, {m['cores']} cores, "
+        f"Python {m['python']}, {m['platform']}. Shared, noisy machines: compare figures "
+        "of one run with each other, not across runs.",
+        "",
+    ]
     tick = results.get("tick")
     if tick:
-        lines += ["## Per-tick cost (`scara bench tick --json`)", "",
-                  "Lock-step standard move, 2500 ticks each of `original` and `smoother_pid`.", "",
-                  "| what | p50 (us) | p99 (us) | max (us) |", "|---|---:|---:|---:|"]
-        for key, label in (("controller_step_us", "controller step (generator + smoother + 2x PID)"),
-                           ("sim_step_us", "simulator step (8-state exact ZOH + effects)"),
-                           ("move_planning_us", "planning one smoothed move (the accepting tick)")):
+        lines += [
+            "## Per-tick cost (`scara bench tick --json`)",
+            "",
+            "Lock-step standard move, 2500 ticks each of `original` and `smoother_pid`.",
+            "",
+            "| what | p50 (us) | p99 (us) | max (us) |",
+            "|---|---:|---:|---:|",
+        ]
+        for key, label in (
+            ("controller_step_us", "controller step (generator + smoother + 2x PID)"),
+            ("sim_step_us", "simulator step (8-state exact ZOH + effects)"),
+            ("move_planning_us", "planning one smoothed move (the accepting tick)"),
+        ):
             v = tick[key]
             lines.append(f"| {label} | {v['p50']} | {v['p99']} | {v['max']} |")
         lines.append("")
     t2 = results.get("table2")
     if t2:
-        lines += ["## `scara table2` (`scara bench table2 --json`)", "",
-                  f"128 simulated moves (2 robots x 4 configurations x 16 positions), 2 worker "
-                  f"processes: **{t2['wall_s']} s** wall time (target: under 30 s).", ""]
+        lines += [
+            "## `scara table2` (`scara bench table2 --json`)",
+            "",
+            f"128 simulated moves (2 robots x 4 configurations x 16 positions), 2 worker "
+            f"processes: **{t2['wall_s']} s** wall time (target: under 30 s).",
+            "",
+        ]
     md = results.get("measured")
     if md:
-        lines += ["## Measured data (`scara bench measured --json`)", "",
-                  "A 48-run set with tooth engagement (0.02 N m), recorded and analysed in-process.",
-                  "", "| command | wall time (s) | target |", "|---|---:|---|",
-                  f"| `scara record SET --positions 48 --tooth-strength 0.02` | {md['record_48_s']} | |",
-                  f"| `scara identify SET` | {md['identify_48_s']} | < 10 s |",
-                  f"| `scara diagnose SET` | {md['diagnose_48_s']} | < 60 s |", ""]
+        lines += [
+            "## Measured data (`scara bench measured --json`)",
+            "",
+            "A 48-run set with tooth engagement (0.02 N m), recorded and analysed in-process.",
+            "",
+            "| command | wall time (s) | target |",
+            "|---|---:|---|",
+            f"| `scara record SET --positions 48 --tooth-strength 0.02` | {md['record_48_s']} | |",
+            f"| `scara identify SET` | {md['identify_48_s']} | < 10 s |",
+            f"| `scara diagnose SET` | {md['diagnose_48_s']} | < 60 s |",
+            "",
+        ]
     lk = results.get("links")
     if lk:
-        lines += ["## Emulated links (`scara bench links --json`)", "",
-                  "The standard move in lock-step through each protocol stack (including process "
-                  "start-up of the emulator); the budget is the link's own arithmetic "
-                  "(docs/can.md, docs/modbus.md). A pty and the virtual CAN bus have no bit "
-                  "rate, so the measured rate is Python's, not the wire's.", "",
-                  "| link | cycle (ms) | cycles | measured cycles/s | budget (cycles/s) "
-                  "| worst round trip (ms) |",
-                  "|---|---:|---:|---:|---:|---:|"]
+        lines += [
+            "## Emulated links (`scara bench links --json`)",
+            "",
+            "The standard move in lock-step through each protocol stack (including process "
+            "start-up of the emulator); the budget is the link's own arithmetic "
+            "(docs/can.md, docs/modbus.md). A pty and the virtual CAN bus have no bit "
+            "rate, so the measured rate is Python's, not the wire's.",
+            "",
+            "| link | cycle (ms) | cycles | measured cycles/s | budget (cycles/s) | worst round trip (ms) |",
+            "|---|---:|---:|---:|---:|---:|",
+        ]
         for k, v in lk.items():
-            lines.append(f"| {k} | {v['cycle_ms']} | {v['cycles']} | {v['cycles_per_s']} | "
-                         f"{v['budget_hz']} | {v['worst_round_trip_ms']} |")
+            lines.append(
+                f"| {k} | {v['cycle_ms']} | {v['cycles']} | {v['cycles_per_s']} | "
+                f"{v['budget_hz']} | {v['worst_round_trip_ms']} |"
+            )
         lines.append("")
     loop, spin = results.get("loop"), results.get("loop_spin")
     if loop:
         ct = results.get("cyclictest")
-        lines += ["## Real-time loop", "",
-                  "1 kHz against the simulated backend, back-and-forth standard moves. Two runs: "
-                  f"the default spin window (sleep, then spin the last 200 us: "
-                  f"`{results.get('loop_command')}`) and spinning the whole period "
-                  f"(`{results.get('loop_spin_command')}`), then Debian rt-tests' cyclictest at "
-                  "the same period on the same machine.", "",
-                  "| figure | default (sleep + 200 us spin) | spin the whole period |",
-                  "|---|---:|---:|"]
+        lines += [
+            "## Real-time loop",
+            "",
+            "1 kHz against the simulated backend, back-and-forth standard moves. Two runs: "
+            f"the default spin window (sleep, then spin the last 200 us: "
+            f"`{results.get('loop_command')}`) and spinning the whole period "
+            f"(`{results.get('loop_spin_command')}`), then Debian rt-tests' cyclictest at "
+            "the same period on the same machine.",
+            "",
+            "| figure | default (sleep + 200 us spin) | spin the whole period |",
+            "|---|---:|---:|",
+        ]
         runs = [loop, spin or {}]
 
         def cell(get) -> str:
@@ -391,52 +442,88 @@ def write_doc(path: str, results: dict) -> None:
                     vals.append("")
             return " | ".join(vals)
 
-        rows = [("ticks / moves", lambda r: f"{r['ticks']} / {r['moves']}"),
-                ("lateness p50 / p99 / max (us)", lambda r: f"{r['lateness_us']['p50']} / "
-                 f"{r['lateness_us']['p99']} / {r['lateness_us']['max']}"),
-                ("overruns", lambda r: r["overruns"]),
-                ("tick compute p50 / p99 (us), read + step + write + sync",
-                 lambda r: f"{r['tick_cost_us']['p50']} / {r['tick_cost_us']['p99']}")]
+        rows = [
+            ("ticks / moves", lambda r: f"{r['ticks']} / {r['moves']}"),
+            (
+                "lateness p50 / p99 / max (us)",
+                lambda r: (
+                    f"{r['lateness_us']['p50']} / {r['lateness_us']['p99']} / {r['lateness_us']['max']}"
+                ),
+            ),
+            ("overruns", lambda r: r["overruns"]),
+            (
+                "tick compute p50 / p99 (us), read + step + write + sync",
+                lambda r: f"{r['tick_cost_us']['p50']} / {r['tick_cost_us']['p99']}",
+            ),
+        ]
         for k in ("read", "step", "write", "sync"):
-            rows.append((f"stage {k} p50 / p99 (us)", lambda r, k=k: f"{r['stages_us'][k]['p50']}"
-                         f" / {r['stages_us'][k]['p99']}"))
+            rows.append(
+                (
+                    f"stage {k} p50 / p99 (us)",
+                    lambda r, k=k: f"{r['stages_us'][k]['p50']} / {r['stages_us'][k]['p99']}",
+                )
+            )
         if ct and "p99_us" in ct:
-            rows.append(("loop p99 lateness / cyclictest p99 (target <= 2)",
-                         lambda r: f"{r['lateness_us']['p99'] / max(ct['p99_us'], 1):.2f}"))
+            rows.append(
+                (
+                    "loop p99 lateness / cyclictest p99 (target <= 2)",
+                    lambda r: f"{r['lateness_us']['p99'] / max(ct['p99_us'], 1):.2f}",
+                )
+            )
         for label, get in rows:
             lines.append(f"| {label} | {cell(get)} |")
         lines.append("")
         if ct and "p99_us" in ct:
-            lines += [f"cyclictest (`cyclictest {ct['command']}`): p50 {ct.get('p50_us')} us, "
-                      f"p99 {ct['p99_us']} us, max {ct.get('max_us')} us over {ct['samples']} "
-                      "samples.", ""]
+            lines += [
+                f"cyclictest (`cyclictest {ct['command']}`): p50 {ct.get('p50_us')} us, "
+                f"p99 {ct['p99_us']} us, max {ct.get('max_us')} us over {ct['samples']} "
+                "samples.",
+                "",
+            ]
         elif ct is None:
             lines += ["cyclictest: not installed (Debian rt-tests).", ""]
         best = spin or loop
         tgt = ["Against the targets (1 kHz, this machine, this run):"]
         if ct and "p99_us" in ct:
             r = best["lateness_us"]["p99"] / max(ct["p99_us"], 1)
-            tgt.append(f"- p99 lateness within 2x of cyclictest's p99: {r:.2f}x "
-                       f"({'met' if r <= 2 else 'not met'}).")
+            tgt.append(
+                f"- p99 lateness within 2x of cyclictest's p99: {r:.2f}x ({'met' if r <= 2 else 'not met'})."
+            )
         over = [loop["overruns"]] + ([spin["overruns"]] if spin else [])
         idle = ct.get("max_us", 0) < 1000 if ct else None
-        tgt.append(f"- no overrun in {loop['ticks'] / 1000:g} s: {' / '.join(map(str, over))} "
-                   f"overruns ({'met' if max(over) == 0 else 'not met'}"
-                   + ("" if idle or idle is None else
-                      f"; cyclictest's own maximum latency here is {ct.get('max_us')} us: "
-                      "the machine is shared, not idle") + ").")
+        tgt.append(
+            f"- no overrun in {loop['ticks'] / 1000:g} s: {' / '.join(map(str, over))} "
+            f"overruns ({'met' if max(over) == 0 else 'not met'}"
+            + (
+                ""
+                if idle or idle is None
+                else f"; cyclictest's own maximum latency here is {ct.get('max_us')} us: "
+                "the machine is shared, not idle"
+            )
+            + ")."
+        )
         step99 = best["stages_us"]["step"]["p99"]
-        tgt.append(f"- tick compute p99 <= 50 us for two axes: the controller step (generator + "
-                   f"smoother + 2 PID) {step99} us ({'met' if step99 <= 50 else 'not met'}); "
-                   f"the whole tick with the simulated plant's read and sync "
-                   f"{best['tick_cost_us']['p99']} us.")
+        tgt.append(
+            f"- tick compute p99 <= 50 us for two axes: the controller step (generator + "
+            f"smoother + 2 PID) {step99} us ({'met' if step99 <= 50 else 'not met'}); "
+            f"the whole tick with the simulated plant's read and sync "
+            f"{best['tick_cost_us']['p99']} us."
+        )
         lines += tgt + [""]
-        lines += ["Lateness histogram, default run (us): " + ", ".join(
-            f"{k}: {v}" for k, v in loop["histogram_us"].items() if v), ""]
+        lines += [
+            "Lateness histogram, default run (us): "
+            + ", ".join(f"{k}: {v}" for k, v in loop["histogram_us"].items() if v),
+            "",
+        ]
         if loop.get("refused"):
             lines += ["Real-time requests refused: " + "; ".join(loop["refused"]), ""]
-    lines += ["## Soak", "", "Ten minutes of back-and-forth moves through the CAN emulator: "
-              "[soak.md](soak.md), written by `scara bench soak`.", ""]
+    lines += [
+        "## Soak",
+        "",
+        "Ten minutes of back-and-forth moves through the CAN emulator: "
+        "[soak.md](soak.md), written by `scara bench soak`.",
+        "",
+    ]
     for name, extra in results.get("extra", {}).items():
         lines += [f"## {name}", "", extra, ""]
     with open(path, "w", encoding="utf-8") as fh:
@@ -455,10 +542,10 @@ def run_all(loop_seconds: float = 10.0, progress: Callable[[str], None] | None =
     results["loop_command"] = f"scara bench loop --seconds {loop_seconds:g} --json"
     if progress:
         progress(f"loop, spinning the whole period ({loop_seconds:g} s)")
-    results["loop_spin"] = bench_loop(seconds=loop_seconds, opts=RtOptions(
-        spin_s=1e-3, lateness_faults_after=10**9))
-    results["loop_spin_command"] = (f"scara bench loop --seconds {loop_seconds:g} "
-                                    "--spin-us 1000 --json")
+    results["loop_spin"] = bench_loop(
+        seconds=loop_seconds, opts=RtOptions(spin_s=1e-3, lateness_faults_after=10**9)
+    )
+    results["loop_spin_command"] = f"scara bench loop --seconds {loop_seconds:g} --spin-us 1000 --json"
     results["cyclictest"] = cyclictest(seconds=loop_seconds)
     return results
 

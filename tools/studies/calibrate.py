@@ -23,8 +23,18 @@ from tools.runners.standard import stop_positions_counts
 from tools.studies.compare import CONDITIONS, evaluate, method_config, mode_schedule, shaper_reach
 from tools.studies.parallel import map_jobs
 
-CANDIDATES = ("original", "smoother", "zv", "zvd", "ei", "zvd+zvd", "ei+ei", "jerk",
-              "zvd+zvd_fast", "ei+ei_fast")
+CANDIDATES = (
+    "original",
+    "smoother",
+    "zv",
+    "zvd",
+    "ei",
+    "zvd+zvd",
+    "ei+ei",
+    "jerk",
+    "zvd+zvd_fast",
+    "ei+ei_fast",
+)
 
 
 def _job(args: tuple) -> tuple:
@@ -32,8 +42,13 @@ def _job(args: tuple) -> tuple:
     return (method, condition, *evaluate(robot, schedule, method, condition, stop))
 
 
-def calibrate(mset: MeasurementSet, robot: RobotParams, positions: int = 4,
-              candidates: tuple[str, ...] = CANDIDATES, workers: int = 2) -> dict:
+def calibrate(
+    mset: MeasurementSet,
+    robot: RobotParams,
+    positions: int = 4,
+    candidates: tuple[str, ...] = CANDIDATES,
+    workers: int = 2,
+) -> dict:
     ident = identify(mset)
     geom = mset.geometry
     model = replace(robot, geometry=geom, belts=ident.belts)
@@ -49,19 +64,28 @@ def calibrate(mset: MeasurementSet, robot: RobotParams, positions: int = 4,
             predicted[m][c] = {
                 "amplitude_mm": round(float(np.mean([r[2] for r in sel])), 4),
                 "time_to_settled_s": round(float(np.mean([r[3] + r[4] for r in sel])), 4),
-                "completion_s": round(float(np.mean([r[4] for r in sel])), 4)}
+                "completion_s": round(float(np.mean([r[4] for r in sel])), 4),
+            }
     worst = {m: max(predicted[m][c]["time_to_settled_s"] for c in CONDITIONS) for m in candidates}
     worst_amp = {m: max(predicted[m][c]["amplitude_mm"] for c in CONDITIONS) for m in candidates}
     # Smallest worst-case time-to-settled; among equals (to the ms), the smallest residual.
     best = min(candidates, key=lambda m: (round(worst[m], 3), worst_amp[m]))
     cfg, move = method_config(model, best, schedule)
-    return {"identified": {"c1": ident.belts.c1, "c2": ident.belts.c2, "k1": ident.belts.k1,
-                           "k2": ident.belts.k2,
-                           "cross_validation_fit_percent": round(ident.cross.mean_theta_ee, 2)},
-            "schedule": schedule, "predicted": predicted,
-            "worst_time_to_settled_s": worst, "chosen": best,
-            "chosen_move": {"v_max": move.v_max, "a_max": move.a_max, "j_max": move.j_max},
-            "config": cfg}
+    return {
+        "identified": {
+            "c1": ident.belts.c1,
+            "c2": ident.belts.c2,
+            "k1": ident.belts.k1,
+            "k2": ident.belts.k2,
+            "cross_validation_fit_percent": round(ident.cross.mean_theta_ee, 2),
+        },
+        "schedule": schedule,
+        "predicted": predicted,
+        "worst_time_to_settled_s": worst,
+        "chosen": best,
+        "chosen_move": {"v_max": move.v_max, "a_max": move.a_max, "j_max": move.j_max},
+        "config": cfg,
+    }
 
 
 def write_config_atomically(path: str, text: str) -> None:
@@ -84,13 +108,19 @@ def write_config_atomically(path: str, text: str) -> None:
 
 def config_text(result: dict) -> str:
     best = result["chosen"]
-    lines = [f"# written by scara calibrate: method {best}, chosen for the smallest worst-case",
-             "# time-to-settled over the mode frequencies x0.8 / x1.0 / x1.2 (predicted on the",
-             "# identified model, mean over the sweep):"]
+    lines = [
+        f"# written by scara calibrate: method {best}, chosen for the smallest worst-case",
+        "# time-to-settled over the mode frequencies x0.8 / x1.0 / x1.2 (predicted on the",
+        "# identified model, mean over the sweep):",
+    ]
     for c, v in result["predicted"][best].items():
-        lines.append(f"#   {c}: amplitude {v['amplitude_mm']:.3f} mm, time-to-settled "
-                     f"{v['time_to_settled_s']:.3f} s, completion {v['completion_s']:.3f} s")
+        lines.append(
+            f"#   {c}: amplitude {v['amplitude_mm']:.3f} mm, time-to-settled "
+            f"{v['time_to_settled_s']:.3f} s, completion {v['completion_s']:.3f} s"
+        )
     ident = result["identified"]
-    lines.append(f"# identified c1={ident['c1']:.4g} c2={ident['c2']:.4g} k1={ident['k1']:.4g} "
-                 f"k2={ident['k2']:.4g} (cross-validation fit {ident['cross_validation_fit_percent']} %)")
+    lines.append(
+        f"# identified c1={ident['c1']:.4g} c2={ident['c2']:.4g} k1={ident['k1']:.4g} "
+        f"k2={ident['k2']:.4g} (cross-validation fit {ident['cross_validation_fit_percent']} %)"
+    )
     return "\n".join(lines) + "\n" + ccfg.dumps(result["config"])

@@ -55,12 +55,23 @@ METHODS: dict[str, tuple[str, str, bool]] = {
 }
 
 
-def mode_schedule(geometry: ArmGeometry, belts: BeltParams, robot: RobotParams,
-                  r_from_rad: float, r_to_rad: float, points: int = 9) -> dict:
+def mode_schedule(
+    geometry: ArmGeometry,
+    belts: BeltParams,
+    robot: RobotParams,
+    r_from_rad: float,
+    r_to_rad: float,
+    points: int = 9,
+) -> dict:
     """The [shaper] schedule: Eq. (5)'s modes at ``points`` R angles across [r_from, r_to]."""
     rs = np.linspace(r_from_rad, r_to_rad, points)
-    cols: dict[str, list[float]] = {"schedule_r_rad": [], "schedule_f1_hz": [], "schedule_z1": [],
-                                    "schedule_f2_hz": [], "schedule_z2": []}
+    cols: dict[str, list[float]] = {
+        "schedule_r_rad": [],
+        "schedule_f1_hz": [],
+        "schedule_z1": [],
+        "schedule_f2_hz": [],
+        "schedule_z2": [],
+    }
     for r in rs:
         m = modes(geometry, belts, robot.phi(float(r)))
         cols["schedule_r_rad"].append(float(r))
@@ -71,8 +82,9 @@ def mode_schedule(geometry: ArmGeometry, belts: BeltParams, robot: RobotParams,
     return cols
 
 
-def method_config(robot: RobotParams, method: str, schedule: dict) -> tuple[ccfg.ControllerConfig,
-                                                                            StandardMove]:
+def method_config(
+    robot: RobotParams, method: str, schedule: dict
+) -> tuple[ccfg.ControllerConfig, StandardMove]:
     preset, shaper, fast = METHODS[method]
     move = FAST_MOVE if fast else STANDARD_MOVE
     d = ccfg.apply_preset(base_config(robot, move), preset)
@@ -86,8 +98,9 @@ def shaper_reach(robot: RobotParams) -> tuple[float, float]:
     return robot.r_motor_rad(0.25), robot.r_motor_rad(0.35)
 
 
-def evaluate(robot: RobotParams, schedule: dict, method: str, condition: str, stop: int
-             ) -> tuple[float, float, float, bool]:
+def evaluate(
+    robot: RobotParams, schedule: dict, method: str, condition: str, stop: int
+) -> tuple[float, float, float, bool]:
     """One simulated move: (amplitude mm, settling s, completion s, settled).
 
     ``robot`` is the model the shaper is designed from; the plant is that robot with its belt
@@ -112,8 +125,12 @@ def nominal_schedule(robot_name: str) -> dict:
 def _one(job: tuple[str, str, str, int]) -> tuple:
     robot_name, method, condition, stop = job
     nominal = get_robot(robot_name)
-    return (robot_name, method, condition,
-            *evaluate(nominal, nominal_schedule(robot_name), method, condition, stop))
+    return (
+        robot_name,
+        method,
+        condition,
+        *evaluate(nominal, nominal_schedule(robot_name), method, condition, stop),
+    )
 
 
 def ruckig_duration(robot: RobotParams, move: StandardMove = STANDARD_MOVE) -> float | None:
@@ -146,14 +163,26 @@ def unshaped_duration(robot: RobotParams, move: StandardMove = STANDARD_MOVE) ->
     return max(p.duration for p in plan_synchronized(list(start), target, lim))
 
 
-def run_compare(robots: tuple[str, ...] = ("robot1", "robot2"), positions: int = 16,
-                methods: tuple[str, ...] = tuple(METHODS), workers: int | None = None,
-                progress: Callable[[int, int], None] | None = None) -> dict:
-    jobs = [(r, m, c, s) for r in robots for m in methods for c in CONDITIONS
-            for s in stop_positions_counts(get_robot(r), n=positions)]
+def run_compare(
+    robots: tuple[str, ...] = ("robot1", "robot2"),
+    positions: int = 16,
+    methods: tuple[str, ...] = tuple(METHODS),
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    jobs = [
+        (r, m, c, s)
+        for r in robots
+        for m in methods
+        for c in CONDITIONS
+        for s in stop_positions_counts(get_robot(r), n=positions)
+    ]
     rows = map_jobs(_one, jobs, workers, progress)
-    doc: dict = {"robots": {}, "positions": positions, "conditions": {
-        k: round(math.sqrt(v), 3) for k, v in CONDITIONS.items()}}
+    doc: dict = {
+        "robots": {},
+        "positions": positions,
+        "conditions": {k: round(math.sqrt(v), 3) for k, v in CONDITIONS.items()},
+    }
     for r in robots:
         out: dict = {}
         for m in methods:
@@ -163,11 +192,13 @@ def run_compare(robots: tuple[str, ...] = ("robot1", "robot2"), positions: int =
                 amp = float(np.mean([x[3] for x in sel]))
                 settle = float(np.mean([x[4] for x in sel]))
                 comp = float(np.mean([x[5] for x in sel]))
-                out[m][c] = {"amplitude_mm": round(amp, 4), "settling_ms": round(settle * 1e3, 1),
-                             "completion_s": round(comp, 4),
-                             "time_to_settled_s": round(float(np.mean([x[4] + x[5] for x in sel])),
-                                                        4),
-                             "unsettled_runs": int(sum(1 for x in sel if not x[6]))}
+                out[m][c] = {
+                    "amplitude_mm": round(amp, 4),
+                    "settling_ms": round(settle * 1e3, 1),
+                    "completion_s": round(comp, 4),
+                    "time_to_settled_s": round(float(np.mean([x[4] + x[5] for x in sel])), 4),
+                    "unsettled_runs": int(sum(1 for x in sel if not x[6])),
+                }
         doc["robots"][r] = {"methods": out}
     first = robots[0]
     doc["methods"] = doc["robots"][first]["methods"]
@@ -190,16 +221,18 @@ def summarize(methods: dict) -> dict:
     for m, cond in methods.items():
         out[m] = {
             f"amplitude_reduction_{c}_percent": round(
-                100 * (1 - cond[c]["amplitude_mm"] / base[c]["amplitude_mm"]), 1)
-            for c in CONDITIONS}
+                100 * (1 - cond[c]["amplitude_mm"] / base[c]["amplitude_mm"]), 1
+            )
+            for c in CONDITIONS
+        }
         out[m]["time_to_settled_reduction_percent"] = round(
-            100 * (1 - cond["nominal"]["time_to_settled_s"] / base["nominal"]["time_to_settled_s"]), 1)
+            100 * (1 - cond["nominal"]["time_to_settled_s"] / base["nominal"]["time_to_settled_s"]), 1
+        )
         worst = max(cond[c]["time_to_settled_s"] for c in CONDITIONS)
         out[m]["worst_time_to_settled_s"] = round(worst, 4)
         cycle_s = 3600.0 / PAPER_WAFERS_PER_HOUR
-        delta = (cond["nominal"]["time_to_settled_s"] - base["nominal"]["time_to_settled_s"])
-        out[m]["wafers_per_hour_at_120"] = round(
-            3600.0 / (cycle_s + MOVES_PER_WAFER * delta), 2)
+        delta = cond["nominal"]["time_to_settled_s"] - base["nominal"]["time_to_settled_s"]
+        out[m]["wafers_per_hour_at_120"] = round(3600.0 / (cycle_s + MOVES_PER_WAFER * delta), 2)
     best = min(methods, key=lambda m: max(methods[m][c]["time_to_settled_s"] for c in CONDITIONS))
     out["best"] = best
     return out

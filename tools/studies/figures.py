@@ -69,8 +69,9 @@ COLORS = {"original": "tab:red", "smoother": "tab:blue", "off": "0.45"}
 
 
 # --- sweeps and their spectrum ---------------------------------------------------------------
-def sweep_stops(robot: RobotParams, positions: int = DEFAULT_POSITIONS,
-                step_counts: int = DEFAULT_STEP_COUNTS) -> list[int]:
+def sweep_stops(
+    robot: RobotParams, positions: int = DEFAULT_POSITIONS, step_counts: int = DEFAULT_STEP_COUNTS
+) -> list[int]:
     """``positions`` R stop counts ``step_counts`` apart, centred on the test station as Table 2's."""
     return stop_positions_counts(robot, n=positions, step_in=step_counts / COUNTS_PER_INCH)
 
@@ -83,8 +84,9 @@ def _amplitude_mm(job: tuple[RobotParams, str, int]) -> float:
     return rec.residual().amplitude_mm
 
 
-def amplitude_sweep(robot: RobotParams, preset: str, stops: Sequence[int],
-                    workers: int = DEFAULT_WORKERS) -> np.ndarray:
+def amplitude_sweep(
+    robot: RobotParams, preset: str, stops: Sequence[int], workers: int = DEFAULT_WORKERS
+) -> np.ndarray:
     """Peak-to-peak residual amplitude (mm, Sec. 6.1) of the standard move to each R stop count.
 
     Runs in ``workers`` processes (1: in this one); returns shape (len(stops),), in order.
@@ -127,8 +129,8 @@ class PositionSpectrum:
         f, y = self.freq_per_count, self.amplitude_mm
         ok = np.flatnonzero(f >= 1.0 / self.span_counts)
         i = int(ok[np.argmax(y[ok])])
-        if ok[0] < i < ok[-1] and np.all(y[i - 1:i + 2] > 0):  # an interior maximum
-            ym, y0, yp = np.log(y[i - 1:i + 2])
+        if ok[0] < i < ok[-1] and np.all(y[i - 1 : i + 2] > 0):  # an interior maximum
+            ym, y0, yp = np.log(y[i - 1 : i + 2])
             den = ym - 2.0 * y0 + yp
             delta = 0.5 * (ym - yp) / den if den < 0 else 0.0
         else:
@@ -137,8 +139,9 @@ class PositionSpectrum:
         return float(1.0 / (f[i] + delta * df))
 
 
-def position_spectrum(stops: Sequence[float], amps: Sequence[float],
-                      pad_factor: int = FFT_PAD_FACTOR) -> PositionSpectrum:
+def position_spectrum(
+    stops: Sequence[float], amps: Sequence[float], pad_factor: int = FFT_PAD_FACTOR
+) -> PositionSpectrum:
     """FFT of the mean-removed, Hann-windowed amplitude sequence, zero-padded ``pad_factor`` x."""
     step = _uniform_step(stops)
     y = np.asarray(amps, dtype=float)
@@ -180,8 +183,11 @@ def dominant_period_counts(stops: Sequence[float], amps: Sequence[float]) -> flo
     k = int(np.argmin(costs))
     a, b = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
     best = scipy.optimize.minimize_scalar(
-        lambda f: _sinusoid_cost(xc, y, f * spec.span_counts), bounds=(a, b), method="bounded",
-        options={"xatol": 1e-9 * bin_f})
+        lambda f: _sinusoid_cost(xc, y, f * spec.span_counts),
+        bounds=(a, b),
+        method="bounded",
+        options={"xatol": 1e-9 * bin_f},
+    )
     return float(1.0 / best.x)
 
 
@@ -199,8 +205,9 @@ class CommandProfile:
     completion_s: float  # commanded motion completion
 
 
-def command_profile(robot: RobotParams, preset: str, stop_counts: int,
-                    after_s: float = 0.1) -> CommandProfile:
+def command_profile(
+    robot: RobotParams, preset: str, stop_counts: int, after_s: float = 0.1
+) -> CommandProfile:
     """The standard move's command as the firmware plans it, ``after_s`` past completion."""
     cfg = controller_config(robot, preset)
     start, target = standard_targets(robot, stop_counts)
@@ -210,8 +217,9 @@ def command_profile(robot: RobotParams, preset: str, stop_counts: int,
     s = np.array([[m.sample(k) for k in range(n)] for m in moves])  # (axes, ticks, 3)
     a = s[:, :, 2]
     j = np.diff(a, axis=1, prepend=0.0) / cfg.period_s
-    return CommandProfile(preset, np.arange(n) * cfg.period_s, s[:, :, 0], s[:, :, 1], a, j,
-                          ticks * cfg.period_s)
+    return CommandProfile(
+        preset, np.arange(n) * cfg.period_s, s[:, :, 0], s[:, :, 1], a, j, ticks * cfg.period_s
+    )
 
 
 # --- drawing ---------------------------------------------------------------------------------
@@ -224,18 +232,31 @@ def draw_fig10(robot: RobotParams, stop_counts: int, path: Path) -> Path:
     profiles = [command_profile(robot, p, stop_counts) for p in ("original", "smoother")]
     fig = Figure(figsize=(11, 9.5), layout="constrained")
     axes = fig.subplots(4, 2, sharex=True)
-    rows = (("j", 1e-3, "jerk j (10³ rad/s³)"), ("a", 1e-3, "accel. a (10³ rad/s²)"),
-            ("v", 1.0, "velocity v (rad/s)"), ("x", 1.0, "position x (rad)"))
+    rows = (
+        ("j", 1e-3, "jerk j (10³ rad/s³)"),
+        ("a", 1e-3, "accel. a (10³ rad/s²)"),
+        ("v", 1.0, "velocity v (rad/s)"),
+        ("x", 1.0, "position x (rad)"),
+    )
     for col, axis_name in enumerate(("T", "R")):
         for row, (attr, scale, label) in enumerate(rows):
             ax = axes[row, col]
-            for prof, what in zip(profiles, ("S-curve", "S-curve + acceleration smoother"),
-                                  strict=True):
+            for prof, what in zip(profiles, ("S-curve", "S-curve + acceleration smoother"), strict=True):
                 c = COLORS[prof.preset]
-                ax.plot(prof.t_s, getattr(prof, attr)[col] * scale, color=c, lw=1.2,
-                        label=f"{prof.preset}: {what}")
-                ax.axvline(prof.completion_s, color=c, ls="--", lw=0.9,
-                           label=f"{prof.preset}: commanded completion {prof.completion_s:.3f} s")
+                ax.plot(
+                    prof.t_s,
+                    getattr(prof, attr)[col] * scale,
+                    color=c,
+                    lw=1.2,
+                    label=f"{prof.preset}: {what}",
+                )
+                ax.axvline(
+                    prof.completion_s,
+                    color=c,
+                    ls="--",
+                    lw=0.9,
+                    label=f"{prof.preset}: commanded completion {prof.completion_s:.3f} s",
+                )
             ax.grid(alpha=0.3)
             if col == 0:
                 ax.set_ylabel(label)
@@ -243,13 +264,21 @@ def draw_fig10(robot: RobotParams, stop_counts: int, path: Path) -> Path:
         axes[-1, col].set_xlabel("time from move start (s)")
     handles, labels = axes[0, 0].get_legend_handles_labels()
     order = [0, 2, 1, 3]  # original line, smoother line, then the two completion marks
-    fig.legend([handles[i] for i in order], [labels[i] for i in order],
-               loc="outside lower center", ncols=2, frameon=False)
+    fig.legend(
+        [handles[i] for i in order],
+        [labels[i] for i in order],
+        loc="outside lower center",
+        ncols=2,
+        frameon=False,
+    )
     tau_ms = controller_config(robot, "smoother").smoother.tau_s * 1e3
-    fig.suptitle(f"Fig. 10: commanded jerk, acceleration, velocity and position of the standard "
-                 f"move, before/after the acceleration smoother\n({robot.name}, R stop "
-                 f"{stop_counts} counts, τ = {tau_ms:.0f} ms; jerk = finite difference of the "
-                 f"per-tick acceleration)", fontsize=11)
+    fig.suptitle(
+        f"Fig. 10: commanded jerk, acceleration, velocity and position of the standard "
+        f"move, before/after the acceleration smoother\n({robot.name}, R stop "
+        f"{stop_counts} counts, τ = {tau_ms:.0f} ms; jerk = finite difference of the "
+        f"per-tick acceleration)",
+        fontsize=11,
+    )
     return _save(fig, path)
 
 
@@ -257,15 +286,19 @@ def draw_fig11(robot: RobotParams, stop_counts: int, path: Path) -> Path:
     thr = PAPER_SETTLING_THRESHOLD_MM
     fig = Figure(figsize=(10, 7), layout="constrained")
     axes = fig.subplots(2, 1, sharex=True, sharey=True)
-    for ax, preset, tag in zip(axes, ("original", "smoother"),
-                               ("(a) without acceleration smoother", "(b) with acceleration smoother"),
-                               strict=True):
+    for ax, preset, tag in zip(
+        axes,
+        ("original", "smoother"),
+        ("(a) without acceleration smoother", "(b) with acceleration smoother"),
+        strict=True,
+    ):
         rec = simulate_move(robot, preset, stop_counts)
         res = rec.residual()
         k = rec.completion_tick
         t, y = rec.t_s[k:], rec.laser_mm[k:]
-        ax.axhspan(-thr, thr, color="tab:green", alpha=0.12, lw=0,
-                   label=f"±{thr} mm settling threshold (Sec. 6.1)")
+        ax.axhspan(
+            -thr, thr, color="tab:green", alpha=0.12, lw=0, label=f"±{thr} mm settling threshold (Sec. 6.1)"
+        )
         for level in (-thr, thr):
             ax.axhline(level, color="tab:green", lw=0.8)
         ax.plot(t, y, color=COLORS[preset], lw=1.0, label=f"{preset}: laser displacement")
@@ -275,17 +308,29 @@ def draw_fig11(robot: RobotParams, stop_counts: int, path: Path) -> Path:
             settle_text = "settling time 0 ms (never outside the band)"
         else:
             settle_text = f"settling time {res.settling_s * 1e3:.0f} ms"
-            ax.axvline(res.settling_s, color="k", ls="--", lw=1.2,
-                       label="settling instant (last exit from the band)")
+            ax.axvline(
+                res.settling_s, color="k", ls="--", lw=1.2, label="settling instant (last exit from the band)"
+            )
             last = y[round(res.settling_s / rec.period_s) - 1]  # the last sample outside
             side = 1.0 if last > 0 else -1.0
-            ax.annotate(f"{res.settling_s * 1e3:.0f} ms", (res.settling_s, side * thr),
-                        xytext=(14, 16 * side), textcoords="offset points", fontsize=9,
-                        va="center",
-                        arrowprops={"arrowstyle": "->", "lw": 0.8})
-        ax.text(0.99, 0.95, f"peak-to-peak {res.amplitude_mm:.3f} mm\n{settle_text}",
-                transform=ax.transAxes, ha="right", va="top",
-                bbox={"boxstyle": "round", "fc": "white", "ec": "0.6"})
+            ax.annotate(
+                f"{res.settling_s * 1e3:.0f} ms",
+                (res.settling_s, side * thr),
+                xytext=(14, 16 * side),
+                textcoords="offset points",
+                fontsize=9,
+                va="center",
+                arrowprops={"arrowstyle": "->", "lw": 0.8},
+            )
+        ax.text(
+            0.99,
+            0.95,
+            f"peak-to-peak {res.amplitude_mm:.3f} mm\n{settle_text}",
+            transform=ax.transAxes,
+            ha="right",
+            va="top",
+            bbox={"boxstyle": "round", "fc": "white", "ec": "0.6"},
+        )
         ax.set_title(tag, loc="left", fontsize=10)
         ax.set_ylabel("displacement (mm)")
         ax.grid(alpha=0.3)
@@ -300,15 +345,28 @@ def draw_fig11(robot: RobotParams, stop_counts: int, path: Path) -> Path:
     fig.legend(handles, labels, loc="outside lower center", ncols=2, fontsize=9, frameon=False)
     axes[-1].set_xlabel("time from commanded motion completion (s)")
     axes[-1].set_xlim(0.0, STANDARD_MOVE.record_s)
-    fig.suptitle(f"Fig. 11: residual vibration at the end-effector without/with the acceleration "
-                 f"smoother ({robot.name}, R stop {stop_counts} counts)", fontsize=11)
+    fig.suptitle(
+        f"Fig. 11: residual vibration at the end-effector without/with the acceleration "
+        f"smoother ({robot.name}, R stop {stop_counts} counts)",
+        fontsize=11,
+    )
     return _save(fig, path)
 
 
-def _pz_marker(ax, pts: np.ndarray, marker: str, color: str, label: str, filled: bool,
-               size: float = 60) -> None:
-    ax.scatter(pts.real, pts.imag, marker=marker, s=size, label=label, zorder=3,
-               facecolors=color if filled else "none", edgecolors=color, linewidths=1.3)
+def _pz_marker(
+    ax, pts: np.ndarray, marker: str, color: str, label: str, filled: bool, size: float = 60
+) -> None:
+    ax.scatter(
+        pts.real,
+        pts.imag,
+        marker=marker,
+        s=size,
+        label=label,
+        zorder=3,
+        facecolors=color if filled else "none",
+        edgecolors=color,
+        linewidths=1.3,
+    )
 
 
 def draw_fig6(robot: RobotParams, stop_counts: int, path: Path) -> Path:
@@ -317,8 +375,13 @@ def draw_fig6(robot: RobotParams, stop_counts: int, path: Path) -> Path:
     num, _, den = transfer_functions(robot.geometry, robot.belts, phi)
     sets = (
         (np.roots(den), np.roots(num), "Eq. (5) model", "tab:blue", True),
-        (np.roots(PAPER_TF_DEN), np.roots(PAPER_TF_NUM_THETA2), "paper, Sec. 4.1 as printed",
-         "tab:red", False),
+        (
+            np.roots(PAPER_TF_DEN),
+            np.roots(PAPER_TF_NUM_THETA2),
+            "paper, Sec. 4.1 as printed",
+            "tab:red",
+            False,
+        ),
     )
     fig = Figure(figsize=(12, 6.2), layout="constrained")
     ax_all, ax_zoom = fig.subplots(1, 2, width_ratios=(1.0, 1.0))
@@ -336,9 +399,15 @@ def draw_fig6(robot: RobotParams, stop_counts: int, path: Path) -> Path:
     # The critical-damping sector: zeta >= 0.707, i.e. within 45 deg of the negative real axis.
     edge = r * math.tan(math.acos(CRITICAL_DAMPING_RATIO))  # the lines reach x = -r here
     for sign in (1, -1):
-        ax_all.plot([0, -r], [0, sign * edge], color="k", lw=3.0,
-                    label=f"ζ = {CRITICAL_DAMPING_RATIO:.3f}: the critical-damping sector (shaded)"
-                    if sign > 0 else None)
+        ax_all.plot(
+            [0, -r],
+            [0, sign * edge],
+            color="k",
+            lw=3.0,
+            label=f"ζ = {CRITICAL_DAMPING_RATIO:.3f}: the critical-damping sector (shaded)"
+            if sign > 0
+            else None,
+        )
     ax_all.fill([0, -r, -r], [0, edge, -edge], color="k", alpha=0.07, lw=0)
     ax_all.set_xlim(-r, 0.35 * r)
     ax_all.set_ylim(-r, r)
@@ -354,32 +423,52 @@ def draw_fig6(robot: RobotParams, stop_counts: int, path: Path) -> Path:
     ax_zoom.set_xlim(x0, x1)
     ax_zoom.set_ylim(y0, y1)
     ax_all.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="0.3", lw=1.0, ls=":"))
-    ax_all.annotate("zoomed at right", (x1, 0.5 * (y0 + y1)), xytext=(30, 10),
-                    textcoords="offset points", fontsize=8, color="0.3",
-                    arrowprops={"arrowstyle": "->", "color": "0.3"})
+    ax_all.annotate(
+        "zoomed at right",
+        (x1, 0.5 * (y0 + y1)),
+        xytext=(30, 10),
+        textcoords="offset points",
+        fontsize=8,
+        color="0.3",
+        arrowprops={"arrowstyle": "->", "color": "0.3"},
+    )
     for z in np.roots(PAPER_TF_NUM_THETA2):
         if abs(z.imag) < 1e-9 and z.real > 0:
-            ax_all.annotate(f"right-half-plane\nzero at +{z.real:.1f}", (z.real, 0.0),
-                            xytext=(8, -30), textcoords="offset points", fontsize=8,
-                            color=COLORS["original"])
+            ax_all.annotate(
+                f"right-half-plane\nzero at +{z.real:.1f}",
+                (z.real, 0.0),
+                xytext=(8, -30),
+                textcoords="offset points",
+                fontsize=8,
+                color=COLORS["original"],
+            )
     for zeta in (0.02, 0.05, 0.1):
         slope = math.sqrt(1.0 - zeta**2) / zeta  # imag / -real along constant zeta
         ax_zoom.plot([0, -y1 / slope], [0, y1], color="0.5", ls="--", lw=0.8)
-        ax_zoom.text(-0.985 * y1 / slope, 0.985 * y1, f"ζ = {zeta} ", va="top", ha="right",
-                     fontsize=8, color="0.3")
+        ax_zoom.text(
+            -0.985 * y1 / slope, 0.985 * y1, f"ζ = {zeta} ", va="top", ha="right", fontsize=8, color="0.3"
+        )
     for d, (*_, color, _filled) in zip(dom, sets, strict=True):
         zeta = -d.real / abs(d)
-        ax_zoom.annotate(f"{abs(d) / (2 * math.pi):.1f} Hz, ζ = {zeta:.3f}", (d.real, d.imag),
-                         xytext=(-10, 10), textcoords="offset points", fontsize=9, color=color,
-                         ha="right", bbox={"boxstyle": "round,pad=0.2", "fc": "white",
-                                           "ec": "none", "alpha": 0.85})
-    ax_zoom.set_title("zoom on the dominant poles (upper half-plane; dashed: constant ζ)",
-                      fontsize=10)
+        ax_zoom.annotate(
+            f"{abs(d) / (2 * math.pi):.1f} Hz, ζ = {zeta:.3f}",
+            (d.real, d.imag),
+            xytext=(-10, 10),
+            textcoords="offset points",
+            fontsize=9,
+            color=color,
+            ha="right",
+            bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.85},
+        )
+    ax_zoom.set_title("zoom on the dominant poles (upper half-plane; dashed: constant ζ)", fontsize=10)
     handles, labels = ax_all.get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=3, fontsize=9, frameon=False)
-    fig.suptitle(f"Fig. 6: poles (squares) and zeros (circles) of θ2(s)/M1(s) at the test "
-                 f"station, φ = {math.degrees(phi):.1f}° ({robot.name}), and of the paper's "
-                 f"printed θ2(s)/Mm(s)", fontsize=11)
+    fig.suptitle(
+        f"Fig. 6: poles (squares) and zeros (circles) of θ2(s)/M1(s) at the test "
+        f"station, φ = {math.degrees(phi):.1f}° ({robot.name}), and of the paper's "
+        f"printed θ2(s)/Mm(s)",
+        fontsize=11,
+    )
     return _save(fig, path)
 
 
@@ -392,8 +481,7 @@ def _radius_mm_axis(robot: RobotParams):
         return np.vectorize(lambda c: robot.wrist_radius(c / cpr) * 1e3)(counts)
 
     def to_counts(mm):
-        return np.vectorize(lambda r: robot.r_motor_rad(min(max(r, 0.0), 0.999 * reach_mm) / 1e3)
-                            * cpr)(mm)
+        return np.vectorize(lambda r: robot.r_motor_rad(min(max(r, 0.0), 0.999 * reach_mm) / 1e3) * cpr)(mm)
 
     return to_mm, to_counts
 
@@ -404,20 +492,40 @@ def _counts_axis(ax) -> None:
     ax.xaxis.set_major_formatter(fmt)
 
 
-def draw_fig7(robot: RobotParams, stops: Sequence[int], amps_on: np.ndarray,
-              amps_off: np.ndarray, path: Path) -> Path:
+def draw_fig7(
+    robot: RobotParams, stops: Sequence[int], amps_on: np.ndarray, amps_off: np.ndarray, path: Path
+) -> Path:
     span = PAPER_TOOTH_SPAN_COUNTS
     fig = Figure(figsize=(10, 5.2), layout="constrained")
     ax = fig.subplots()
     x = np.asarray(stops)
-    ax.plot(x, amps_on, "o-", color=COLORS["original"], ms=3.5, lw=1.2,
-            label=f"tooth engagement on ({robot.effects.tooth_strength_nm:g} N m ripple)")
-    ax.plot(x, amps_off, "s-", color=COLORS["off"], ms=3, lw=1.0,
-            label="tooth engagement off (tooth_strength_nm = 0)")
+    ax.plot(
+        x,
+        amps_on,
+        "o-",
+        color=COLORS["original"],
+        ms=3.5,
+        lw=1.2,
+        label=f"tooth engagement on ({robot.effects.tooth_strength_nm:g} N m ripple)",
+    )
+    ax.plot(
+        x,
+        amps_off,
+        "s-",
+        color=COLORS["off"],
+        ms=3,
+        lw=1.0,
+        label="tooth engagement off (tooth_strength_nm = 0)",
+    )
     first = math.ceil(x[0] / span)
     for m in range(first, math.floor(x[-1] / span) + 1):
-        ax.axvline(m * span, color="tab:purple", lw=0.7, alpha=0.5,
-                   label=f"multiples of the tooth span ({span:.0f} counts)" if m == first else None)
+        ax.axvline(
+            m * span,
+            color="tab:purple",
+            lw=0.7,
+            alpha=0.5,
+            label=f"multiples of the tooth span ({span:.0f} counts)" if m == first else None,
+        )
     _counts_axis(ax)
     ax.set_xlabel("R stop position (R-motor encoder counts)")
     ax.set_ylabel("peak-to-peak residual amplitude (mm)")
@@ -428,56 +536,87 @@ def draw_fig7(robot: RobotParams, stops: Sequence[int], amps_on: np.ndarray,
     ax.legend(loc="upper left", fontsize=9, ncols=2)
     top = ax.secondary_xaxis("top", functions=_radius_mm_axis(robot))
     top.set_xlabel("wrist radius (mm)")
-    fig.suptitle(f"Fig. 7: residual vibration amplitude against arm extension position "
-                 f"({robot.name}, preset original, {len(x)} stops "
-                 f"{x[1] - x[0]} counts apart)", fontsize=11)
+    fig.suptitle(
+        f"Fig. 7: residual vibration amplitude against arm extension position "
+        f"({robot.name}, preset original, {len(x)} stops "
+        f"{x[1] - x[0]} counts apart)",
+        fontsize=11,
+    )
     return _save(fig, path)
 
 
-def draw_fig8(robot: RobotParams, stops: Sequence[int], amps_on: np.ndarray,
-              amps_off: np.ndarray, period: float, path: Path) -> Path:
+def draw_fig8(
+    robot: RobotParams,
+    stops: Sequence[int],
+    amps_on: np.ndarray,
+    amps_off: np.ndarray,
+    period: float,
+    path: Path,
+) -> Path:
     span = PAPER_TOOTH_SPAN_COUNTS
     on = position_spectrum(stops, amps_on)
     off = position_spectrum(stops, amps_off)
     fig = Figure(figsize=(10, 5.2), layout="constrained")
     ax = fig.subplots()
-    ax.plot(on.period_counts, on.amplitude_mm * 1e3, color=COLORS["original"], lw=1.4,
-            label="tooth engagement on")
-    ax.plot(off.period_counts, off.amplitude_mm * 1e3, color=COLORS["off"], lw=1.0,
-            label="tooth engagement off")
-    ax.axvline(span, color="tab:purple", lw=1.2, ls="--",
-               label=f"tooth span of the second pulley pair, {span:.0f} counts")
-    ax.axvspan(on.span_counts, 1e9, color="0.85", lw=0,
-               label=f"periods longer than the sweep ({on.span_counts:.0f} counts)")
+    ax.plot(
+        on.period_counts, on.amplitude_mm * 1e3, color=COLORS["original"], lw=1.4, label="tooth engagement on"
+    )
+    ax.plot(
+        off.period_counts, off.amplitude_mm * 1e3, color=COLORS["off"], lw=1.0, label="tooth engagement off"
+    )
+    ax.axvline(
+        span,
+        color="tab:purple",
+        lw=1.2,
+        ls="--",
+        label=f"tooth span of the second pulley pair, {span:.0f} counts",
+    )
+    ax.axvspan(
+        on.span_counts,
+        1e9,
+        color="0.85",
+        lw=0,
+        label=f"periods longer than the sweep ({on.span_counts:.0f} counts)",
+    )
     step = _uniform_step(stops)
     ax.set_xscale("log")
     ax.set_xlim(2.0 * step, 4.0 * on.span_counts)
-    ticks = [t for t in (50, 100, 200, 300, 500, 1000, 2000, 3000, 5000, 10000, 20000)
-             if 2.0 * step <= t <= 4.0 * on.span_counts]
+    ticks = [
+        t
+        for t in (50, 100, 200, 300, 500, 1000, 2000, 3000, 5000, 10000, 20000)
+        if 2.0 * step <= t <= 4.0 * on.span_counts
+    ]
     ax.xaxis.set_major_locator(FixedLocator(ticks))
     ax.xaxis.set_minor_formatter(NullFormatter())
     _counts_axis(ax)
     order = np.argsort(on.freq_per_count)
-    y_peak = float(np.interp(1.0 / period, on.freq_per_count[order],
-                             on.amplitude_mm[order])) * 1e3
-    ax.annotate(f"dominant period {period:.1f} counts\n"
-                f"({100 * (period / span - 1):+.1f} % from the tooth span;\n"
-                f"FFT peak {on.peak_period_counts():.1f}, refined by a sinusoid fit;\n"
-                f"the paper measured {PAPER_DOMINANT_PERIOD_COUNTS:.0f})"
-                + ("\nnot trustworthy: the sweep spans under 1.5 periods"
-                   if on.span_counts < 1.5 * period else ""),
-                (period, y_peak), xytext=(0.05, 0.93), textcoords="axes fraction", va="top",
-                fontsize=9, arrowprops={"arrowstyle": "->", "lw": 0.9},
-                bbox={"boxstyle": "round", "fc": "white", "ec": "0.6"})
+    y_peak = float(np.interp(1.0 / period, on.freq_per_count[order], on.amplitude_mm[order])) * 1e3
+    ax.annotate(
+        f"dominant period {period:.1f} counts\n"
+        f"({100 * (period / span - 1):+.1f} % from the tooth span;\n"
+        f"FFT peak {on.peak_period_counts():.1f}, refined by a sinusoid fit;\n"
+        f"the paper measured {PAPER_DOMINANT_PERIOD_COUNTS:.0f})"
+        + ("\nnot trustworthy: the sweep spans under 1.5 periods" if on.span_counts < 1.5 * period else ""),
+        (period, y_peak),
+        xytext=(0.05, 0.93),
+        textcoords="axes fraction",
+        va="top",
+        fontsize=9,
+        arrowprops={"arrowstyle": "->", "lw": 0.9},
+        bbox={"boxstyle": "round", "fc": "white", "ec": "0.6"},
+    )
     ax.set_xlabel("period (encoder counts per cycle)")
     ax.set_ylabel("amplitude of the cyclic component (µm)")
     ax.set_ylim(0, 1.15 * max(float(on.amplitude_mm.max()), float(off.amplitude_mm.max())) * 1e3)
     ax.grid(alpha=0.3, which="both")
-    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=2, fontsize=9,
-               frameon=False)
-    fig.suptitle(f"Fig. 8: spectrum of the residual amplitude over R stop position "
-                 f"({robot.name}; mean removed, Hann window, zero-padded x{FFT_PAD_FACTOR})",
-                 fontsize=11)
+    fig.legend(
+        *ax.get_legend_handles_labels(), loc="outside lower center", ncols=2, fontsize=9, frameon=False
+    )
+    fig.suptitle(
+        f"Fig. 8: spectrum of the residual amplitude over R stop position "
+        f"({robot.name}; mean removed, Hann window, zero-padded x{FFT_PAD_FACTOR})",
+        fontsize=11,
+    )
     return _save(fig, path)
 
 
@@ -490,23 +629,30 @@ class FigureSet:
     sweep_span_counts: float
 
 
-def write_figures(outdir: Path, robot: RobotParams, positions: int = DEFAULT_POSITIONS,
-                  step_counts: int = DEFAULT_STEP_COUNTS, workers: int = DEFAULT_WORKERS,
-                  on_written=None) -> FigureSet:
+def write_figures(
+    outdir: Path,
+    robot: RobotParams,
+    positions: int = DEFAULT_POSITIONS,
+    step_counts: int = DEFAULT_STEP_COUNTS,
+    workers: int = DEFAULT_WORKERS,
+    on_written=None,
+) -> FigureSet:
     """Write the five PNGs into ``outdir`` (which must exist); ``on_written(path)`` after each."""
+
     def done(p: Path) -> Path:
         if on_written:
             on_written(p)
         return p
 
     centre = stop_positions_counts(robot, n=1)[0]
-    paths = [done(draw_fig10(robot, centre, outdir / FILES["fig10"])),
-             done(draw_fig11(robot, centre, outdir / FILES["fig11"])),
-             done(draw_fig6(robot, centre, outdir / FILES["fig6"]))]
+    paths = [
+        done(draw_fig10(robot, centre, outdir / FILES["fig10"])),
+        done(draw_fig11(robot, centre, outdir / FILES["fig11"])),
+        done(draw_fig6(robot, centre, outdir / FILES["fig6"])),
+    ]
     stops = sweep_stops(robot, positions, step_counts)
     amps_on = amplitude_sweep(robot, "original", stops, workers)
-    amps_off = amplitude_sweep(robot.with_effects(tooth_strength_nm=0.0), "original", stops,
-                               workers)
+    amps_off = amplitude_sweep(robot.with_effects(tooth_strength_nm=0.0), "original", stops, workers)
     period = dominant_period_counts(stops, amps_on)
     paths.append(done(draw_fig7(robot, stops, amps_on, amps_off, outdir / FILES["fig7"])))
     paths.append(done(draw_fig8(robot, stops, amps_on, amps_off, period, outdir / FILES["fig8"])))

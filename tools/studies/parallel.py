@@ -11,8 +11,12 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
-def map_jobs(fn: Callable[[T], R], jobs: Iterable[T], workers: int | None = None,
-             progress: Callable[[int, int], None] | None = None) -> list[R]:
+def map_jobs(
+    fn: Callable[[T], R],
+    jobs: Iterable[T],
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[R]:
     """``[fn(j) for j in jobs]``, on up to ``workers`` processes (default: up to 2 cores).
 
     ``fn`` must be a module-level function (it is pickled to the workers).

@@ -69,16 +69,19 @@ class RecordOptions:
 def robot_for(opts: RecordOptions) -> RobotParams:
     """The robot with exactly the effects of ``opts`` (laser noise is added by the recorder)."""
     base = get_robot(opts.robot)
-    return replace(base, effects=Effects(
-        tooth_strength_nm=opts.tooth_strength_nm,
-        tooth_period_counts=opts.tooth_period_counts,
-        tooth_phase_rad=opts.tooth_phase_rad,
-        arm_coulomb_nm=tuple(opts.coulomb_nm),
-        cubic_stiffness=opts.cubic_stiffness,
-        extra_mode_hz=opts.extra_mode_hz,
-        extra_mode_damping=opts.extra_mode_damping,
-        extra_mode_gain=opts.extra_mode_gain if opts.extra_mode_hz > 0 else 0.0,
-    ))
+    return replace(
+        base,
+        effects=Effects(
+            tooth_strength_nm=opts.tooth_strength_nm,
+            tooth_period_counts=opts.tooth_period_counts,
+            tooth_phase_rad=opts.tooth_phase_rad,
+            arm_coulomb_nm=tuple(opts.coulomb_nm),
+            cubic_stiffness=opts.cubic_stiffness,
+            extra_mode_hz=opts.extra_mode_hz,
+            extra_mode_damping=opts.extra_mode_damping,
+            extra_mode_gain=opts.extra_mode_gain if opts.extra_mode_hz > 0 else 0.0,
+        ),
+    )
 
 
 def with_payload(robot: RobotParams, payload_kg: float) -> RobotParams:
@@ -121,14 +124,22 @@ def _simulate(job: tuple) -> dict:
     first = rec.completion_tick - 1
     n = round(record_s / rec.period_s) + 1
     sl = slice(first, first + n)
-    return {"theta2": rec.theta2[sl], "theta_ee": rec.theta_ee[sl], "cmd": rec.cmd_counts[sl],
-            "enc": rec.enc_counts[sl], "torque": rec.torque_cmd[sl],
-            "torque_t": np.asarray(torque_t)[sl], "phi": rec.phi_rad,
-            "period": rec.period_s, "stop": rec.stop_counts}
+    return {
+        "theta2": rec.theta2[sl],
+        "theta_ee": rec.theta_ee[sl],
+        "cmd": rec.cmd_counts[sl],
+        "enc": rec.enc_counts[sl],
+        "torque": rec.torque_cmd[sl],
+        "torque_t": np.asarray(torque_t)[sl],
+        "phi": rec.phi_rad,
+        "period": rec.period_s,
+        "stop": rec.stop_counts,
+    }
 
 
-def record_set(opts: RecordOptions, outdir: str | Path,
-               progress: Callable[[int, int], None] | None = None) -> MeasurementSet:
+def record_set(
+    opts: RecordOptions, outdir: str | Path, progress: Callable[[int, int], None] | None = None
+) -> MeasurementSet:
     """Simulate every run of ``opts``, write the set and ``truth.json`` into ``outdir``."""
     robot = robot_for(opts)
     stops = stop_positions_counts(robot, n=opts.positions, step_in=opts.step_counts / COUNTS_PER_INCH)
@@ -148,11 +159,23 @@ def record_set(opts: RecordOptions, outdir: str | Path,
         rng = np.random.default_rng([opts.seed, i])
         th2 = res["theta2"] + (rng.normal(0.0, noise_rad, n) if noise_rad else 0.0)
         thee = res["theta_ee"] + (rng.normal(0.0, noise_rad, n) if noise_rad else 0.0)
-        runs.append(Run(run=i + 1, stop_counts=int(res["stop"]), phi_rad=float(res["phi"]), t_s=t,
-                        theta2_rad=th2, theta_ee_rad=thee,
-                        extra={"cmd_counts": res["cmd"], "enc_counts": res["enc"],
-                               "tip_mm": thee * radius * 1000.0, "torque_cmd": res["torque"],
-                               "torque_cmd_t": res["torque_t"]}))
+        runs.append(
+            Run(
+                run=i + 1,
+                stop_counts=int(res["stop"]),
+                phi_rad=float(res["phi"]),
+                t_s=t,
+                theta2_rad=th2,
+                theta_ee_rad=thee,
+                extra={
+                    "cmd_counts": res["cmd"],
+                    "enc_counts": res["enc"],
+                    "tip_mm": thee * radius * 1000.0,
+                    "torque_cmd": res["torque"],
+                    "torque_cmd_t": res["torque_t"],
+                },
+            )
+        )
     g = robot.geometry
     mset = MeasurementSet(
         sample_period_s=results[0]["period"] if results else 1e-3,
@@ -162,7 +185,7 @@ def record_set(opts: RecordOptions, outdir: str | Path,
         counts_per_inch=COUNTS_PER_INCH,
         tooth_spans_counts={"B2": PAPER_TOOTH_SPAN_COUNTS},
         description=f"scara record: {robot.name}, preset {opts.preset}, {opts.positions} stop "
-                    f"positions {opts.step_counts} counts apart, seed {opts.seed}",
+        f"positions {opts.step_counts} counts apart, seed {opts.seed}",
     )
     out = Path(outdir)
     write_set(out, mset)
@@ -173,7 +196,8 @@ def record_set(opts: RecordOptions, outdir: str | Path,
         "effects": asdict(robot.effects),
         "payload_runs": [run.run for run, w in zip(runs, wafer, strict=True) if w],
         "payload_geometry": asdict(with_payload(robot, opts.payload_kg).geometry)
-        if opts.payload_kg > 0 else None,
+        if opts.payload_kg > 0
+        else None,
     }
     (out / TRUTH_FILE).write_text(json.dumps(truth, indent=2) + "\n", encoding="utf-8")
     return mset
