@@ -47,7 +47,6 @@ from sim_backend.analysis.identify import (
     FIT_FORMULA,
     DecayRun,
     Identification,
-    eq5_a,
     esprit_poles,
     fit_percent,
     identify,
@@ -59,7 +58,8 @@ from sim_backend.analysis.identify import (
     stack_y,
 )
 from sim_backend.measurement import MeasurementSet
-from sim_backend.physics.arm import ArmGeometry, BeltParams, mass_matrix
+from sim_backend.physics.arm import ArmGeometry, BeltParams, inverse_mass_matrices, state_matrix, state_space
+from sim_backend.physics.plant import FRICTION_SMOOTHING_RAD_S
 
 # --- thresholds (docs/diagnosis.md gives the figures behind each) ---
 ALPHA = 1e-3  # significance every finding must reach
@@ -88,7 +88,6 @@ SEGMENT_FLOOR = 0.08  # segments below 8 % of the run's first amplitude are left
 MIN_SEGMENTS = 4
 TOOTH_MIN_MODULATION = 0.02  # and the peak-to-peak amplitude varies by >= +-2 % (Fig. 7)
 EXTRA_BAND_HZ = 3.0  # ... and at least +-3 Hz (the Hann main lobe of a 1 s record is +-2 Hz)
-FRICTION_SMOOTHING_RAD_S = 1e-3  # F tanh(v / eps): a stuck joint is held instead of chattering
 DECIMATE = 3  # the nonlinear fit compares every third sample (the simulation runs at every one)
 NONLINEAR_SUBSTEPS = 4  # exponential Euler at dt/4 in the extended nonlinear model
 NONLINEAR_MAX_RUNS = 12  # training runs used to fit the nonlinear extensions (speed)
@@ -430,8 +429,7 @@ def _best_split(d: np.ndarray) -> tuple[float, float, np.ndarray]:
 
 
 def _model_modes(geom: ArmGeometry, belts: BeltParams, phi: float) -> list[float]:
-    minv = np.linalg.inv(mass_matrix(geom, phi))[None]
-    a = eq5_a(minv, np.diag([belts.c1, belts.c2]), np.diag([belts.k1, belts.k2]))[0]
+    a, _ = state_space(geom, belts, phi)
     return [m.frequency_hz for m in modes_of_poles(np.linalg.eigvals(a))]
 
 
@@ -666,8 +664,8 @@ def _linear_model(geom: ArmGeometry, runs: Sequence[DecayRun], spec: ModelSpec):
             dm = float(theta[i])
             i += 1
         geoms = _geoms(geom, runs, spec.heavier_runs, dm)
-        minv = np.stack([np.linalg.inv(mass_matrix(g, r.phi_rad)) for g, r in zip(geoms, runs, strict=True)])
-        a4 = eq5_a(minv, np.diag([c1, c2]), np.diag([k1, k2]))
+        minv = inverse_mass_matrices(geoms, [r.phi_rad for r in runs])
+        a4 = state_matrix(minv, np.diag([c1, c2]), np.diag([k1, k2]))
         if spec.extra_mode is None:
             return a4, C_OUT, B_ACCEL
         w = 2 * math.pi * math.exp(theta[i])
@@ -768,8 +766,8 @@ def simulate_nonlinear(
     n_runs = len(runs)
     n = runs[0].y.shape[0]
     h = dt / NONLINEAR_SUBSTEPS
-    minv = np.stack([np.linalg.inv(mass_matrix(g, r.phi_rad)) for g, r in zip(geom_list, runs, strict=True)])
-    a = eq5_a(minv, np.diag([belts.c1, belts.c2]), np.diag([belts.k1, belts.k2]))
+    minv = inverse_mass_matrices(geom_list, [r.phi_rad for r in runs])
+    a = state_matrix(minv, np.diag([belts.c1, belts.c2]), np.diag([belts.k1, belts.k2]))
     b_in = np.broadcast_to(B_ACCEL, (n_runs, 4, 4))
     b_q = np.zeros((n_runs, 4, 2))
     b_q[:, 0:2, :] = minv

@@ -43,7 +43,7 @@ import numpy as np
 from scipy import optimize, signal
 
 from sim_backend.measurement import MeasurementSet
-from sim_backend.physics.arm import ArmGeometry, BeltParams, mass_matrix
+from sim_backend.physics.arm import ArmGeometry, BeltParams, inverse_mass_matrices, mass_matrix, state_matrix
 
 FIT_START_S = 0.06  # free decay from here on: the motors have settled (docs/diagnosis.md)
 FIT_END_S = 1.0
@@ -247,22 +247,13 @@ def fit_projected(runs: Sequence[DecayRun], model: ModelFn, theta0: np.ndarray, 
 
 def eq5_model(geoms: Sequence[ArmGeometry], runs: Sequence[DecayRun]) -> ModelFn:
     """Eq. (5) at each run's phi and geometry, driven by joint accelerations; theta = log(c, k)."""
-    minv = np.stack([np.linalg.inv(mass_matrix(g, r.phi_rad)) for g, r in zip(geoms, runs, strict=True)])
+    minv = inverse_mass_matrices(geoms, [r.phi_rad for r in runs])
 
     def model(theta: np.ndarray):
         c1, c2, k1, k2 = np.exp(theta)
-        return eq5_a(minv, np.diag([c1, c2]), np.diag([k1, k2])), C_OUT, B_ACCEL
+        return state_matrix(minv, np.diag([c1, c2]), np.diag([k1, k2])), C_OUT, B_ACCEL
 
     return model
-
-
-def eq5_a(minv: np.ndarray, c: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """A of Eq. (6) for a stack of M^-1 (runs, 2, 2): [[-M^-1 C, -M^-1 K], [I, 0]]."""
-    a = np.zeros((minv.shape[0], 4, 4))
-    a[:, 0:2, 0:2] = -minv @ c
-    a[:, 0:2, 2:4] = -minv @ k
-    a[:, 2, 0] = a[:, 3, 1] = 1.0
-    return a
 
 
 # ---------------------------------------------------------------------------------------------

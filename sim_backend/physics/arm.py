@@ -18,6 +18,7 @@ State order as Eq. (6): x = [theta2', thetat', theta2, thetat].
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,18 +77,31 @@ def stiffness_damping(belts: BeltParams) -> tuple[np.ndarray, np.ndarray]:
     return np.diag([belts.k1, belts.k2]), np.diag([belts.c1, belts.c2])
 
 
+def inverse_mass_matrices(geoms: Sequence[ArmGeometry], phis: Sequence[float]) -> np.ndarray:
+    """M(phi)^-1 of Eq. (5) for each (geometry, phi) pair: (n, 2, 2), 1/(kg m^2)."""
+    return np.stack([np.linalg.inv(mass_matrix(g, phi)) for g, phi in zip(geoms, phis, strict=True)])
+
+
+def state_matrix(minv: np.ndarray, c: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """A of Eq. (6) for a stack of M^-1 (n, 2, 2): [[-M^-1 C, -M^-1 K], [I, 0]], x = [q1', q2', q1, q2].
+
+    The one construction of Eq. (6) in the project: the plant, the identification and the
+    diagnosis all build their A from here.  ``c`` and ``k`` are 2x2 (Eq. 3 and Eq. 2).
+    """
+    a = np.zeros((minv.shape[0], 4, 4))
+    a[:, 0:2, 0:2] = -minv @ c
+    a[:, 0:2, 2:4] = -minv @ k
+    a[:, 2, 0] = a[:, 3, 1] = 1.0
+    return a
+
+
 def state_space(geom: ArmGeometry, belts: BeltParams, phi: float) -> tuple[np.ndarray, np.ndarray]:
     """A (4x4) and B (4x2) of Eq. (6): x' = A x + B [M1, M2], x = [q1', q2', q1, q2]."""
-    m = mass_matrix(geom, phi)
+    minv = inverse_mass_matrices([geom], [phi])
     k, c = stiffness_damping(belts)
-    minv = np.linalg.inv(m)
-    a = np.zeros((4, 4))
-    a[0:2, 0:2] = -minv @ c
-    a[0:2, 2:4] = -minv @ k
-    a[2:4, 0:2] = np.eye(2)
     b = np.zeros((4, 2))
-    b[0:2, :] = minv
-    return a, b
+    b[0:2, :] = minv[0]
+    return state_matrix(minv, c, k)[0], b
 
 
 def modes(geom: ArmGeometry, belts: BeltParams, phi: float) -> list[Mode]:

@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from sim_backend.physics.arm import discretize, mass_matrix, stiffness_damping
+from sim_backend.physics.arm import discretize, state_space, stiffness_damping
 from sim_backend.physics.robots import RobotParams
 
 PHI_GRID_RAD = math.radians(0.05)
@@ -88,12 +88,10 @@ class Plant:
         qr1_b = b[1] / nt + b[3] / nr
         qr2_a = -a[3] / nr
         qr2_b = -b[3] / nr
-        m = mass_matrix(r.geometry, phi)
-        k, c = stiffness_damping(r.belts)
-        minv = np.linalg.inv(m)
+        arm_a, arm_b = state_space(r.geometry, r.belts, phi)  # Eq. (6)
+        minv = arm_b[0:2, :]
         # arm: q'' = -q_r'' + M^-1 (Q - C q' - K q)
-        a[4:6, 4:6] = -minv @ c
-        a[4:6, 6:8] = -minv @ k
+        a[4:6, 4:8] = arm_a[0:2, :]
         a[4] -= qr1_a
         a[5] -= qr2_a
         b[4] -= qr1_b
