@@ -272,18 +272,6 @@ def loads(text: str) -> ControllerConfig:
     return from_dict(data)
 
 
-def load(path: str) -> ControllerConfig:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            text = fh.read()
-    except OSError as exc:
-        raise ConfigError(f"cannot read configuration {path}: {exc.strerror}") from None
-    try:
-        return loads(text)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
-
-
 def to_dict(cfg: ControllerConfig) -> dict:
     """The inverse of ``from_dict`` (for saving)."""
     return {

@@ -30,6 +30,7 @@ class FaultRecord:
     axis: str | None
     tick: int
     detail: str
+    link_flags: int = 0  # the link's own fault flags, kept as flags (``hal.interface.LinkFault``)
 
     def describe(self) -> str:
         where = f" on axis {self.axis}" if self.axis else ""
@@ -43,9 +44,11 @@ class FaultLatch:
         self.flags = Fault.NONE
         self.first: FaultRecord | None = None
 
-    def raise_(self, fault: Fault, tick: int, axis: str | None = None, detail: str = "") -> None:
+    def raise_(
+        self, fault: Fault, tick: int, axis: str | None = None, detail: str = "", link_flags: int = 0
+    ) -> None:
         if self.first is None:
-            self.first = FaultRecord(fault, axis, tick, detail)
+            self.first = FaultRecord(fault, axis, tick, detail, link_flags)
         self.flags |= fault
 
     @property

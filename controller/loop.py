@@ -18,7 +18,7 @@ Fault detection bounds (ticks after the input that shows the cause):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import Enum, IntFlag
 
 from controller.config import ControllerConfig
 from controller.faults import Fault, FaultLatch
@@ -63,11 +63,22 @@ class AxisFeedback:
 
 @dataclass(frozen=True)
 class LoopInputs:
+    """Everything the step reads: encoders, the link's and the runner's own faults, a request.
+
+    Faults from outside the controller enter here and only here: ``link_fault`` carries the
+    link's flags as flags (any ``IntFlag``; the HAL's ``LinkFault``), ``runner_fault`` a fault of
+    the runner that owns the clock (``Fault.TIMING``), each with a human description.  The
+    step latches them like its own faults; no runner writes into the controller's state.
+    """
+
     tick: int
     axes: tuple[AxisFeedback, ...]
-    link_fault: str = ""  # non-empty: the link reports a fault, with its description
+    link_fault: IntFlag | int = 0  # non-zero: the link reports a fault (its flags)
+    link_fault_detail: str = ""
     request: Request | None = None
     move_targets_rad: tuple[float, ...] | None = None
+    runner_fault: Fault = Fault.NONE  # a fault of the runner (TIMING), latched like any other
+    runner_fault_detail: str = ""
 
 
 @dataclass
@@ -190,7 +201,12 @@ def _check_faults(state: ControllerState, inp: LoopInputs) -> None:
     latch = state.latch
     tick = inp.tick
     if inp.link_fault:
-        latch.raise_(Fault.LINK, tick, None, inp.link_fault)
+        flags = inp.link_fault
+        name = flags.name if isinstance(flags, IntFlag) and flags.name else f"0x{int(flags):x}"
+        detail = f"{name}: {inp.link_fault_detail}" if inp.link_fault_detail else name
+        latch.raise_(Fault.LINK, tick, None, detail, link_flags=int(flags))
+    if inp.runner_fault:
+        latch.raise_(inp.runner_fault, tick, None, inp.runner_fault_detail)
     enabled_mode = state.mode in (Mode.IDLE, Mode.MOVING)
     for a, fb in zip(cfg.axes, inp.axes, strict=True):
         if fb.drive_fault:

@@ -28,7 +28,7 @@ def dynamic_brake_torque(plant: Plant) -> tuple[float, float]:
     """The braking torque of both disabled amplifiers at the plant's present speeds (N m)."""
     r = plant.robot
     out = []
-    for motor, omega in ((r.motor_t, plant.x[1]), (r.motor_r, plant.x[3])):
+    for motor, omega in zip((r.motor_t, r.motor_r), plant.motor_speeds, strict=True):
         tq = -motor.inertia * float(omega) / DYNAMIC_BRAKE_S
         out.append(max(-motor.torque_limit_nm, min(motor.torque_limit_nm, tq)))
     return out[0], out[1]

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from enum import IntFlag
+from enum import Enum, IntFlag
 
 
 class LinkFault(IntFlag):
@@ -23,6 +23,13 @@ class LinkFault(IntFlag):
     ERROR_PASSIVE = 1 << 4
     HEARTBEAT = 1 << 5  # the drive's heartbeat stopped
     PROTOCOL = 1 << 6  # an unexpected answer
+
+
+class CommandMode(Enum):
+    """What a link's ``write`` carries: motor torques (N m) or position setpoints (motor rad)."""
+
+    TORQUE = "torque"
+    POSITION = "position"
 
 
 @dataclass(frozen=True)
@@ -79,7 +86,7 @@ class DriveLink(ABC):
     """A bus to the robot's drives. Subclasses: one module per link kind under ``hal/``."""
 
     axis_names: tuple[str, ...] = ("T", "R")
-    command_mode: str = "torque"  # or "position"
+    command_mode: CommandMode = CommandMode.TORQUE
 
     @abstractmethod
     def open(self) -> None: ...

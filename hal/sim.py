@@ -8,12 +8,12 @@ at once when asked and reports no faults unless a test injects one with ``inject
 from __future__ import annotations
 
 from hal.emulated_drive import dynamic_brake_torque
-from hal.interface import AxisReading, AxisScale, DriveLink, Feedback, LinkFault, LinkStats
+from hal.interface import AxisReading, AxisScale, CommandMode, DriveLink, Feedback, LinkFault, LinkStats
 from sim_backend.physics.plant import Plant
 
 
 class SimLink(DriveLink):
-    command_mode = "torque"
+    command_mode = CommandMode.TORQUE
 
     def __init__(self, plant: Plant) -> None:
         self.plant = plant

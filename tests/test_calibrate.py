@@ -4,11 +4,11 @@ import os
 
 import pytest
 
-from controller import config as ccfg
 from sim_backend.measurement import read_set
 from sim_backend.physics.robots import ROBOT1
 from tools.cli import main
-from tools.studies.calibrate import calibrate, config_text, write_config_atomically
+from tools.files import load_config, save_atomic
+from tools.studies.calibrate import calibrate, config_text
 
 
 @pytest.fixture(scope="module")
@@ -30,13 +30,13 @@ def test_calibrate_picks_the_shaped_fast_move_and_writes_a_loadable_config(recor
         < 0.85 * result["worst_time_to_settled_s"]["original"]
     )
     path = tmp_path / "scara.toml"
-    write_config_atomically(str(path), config_text(result))
-    cfg = ccfg.load(str(path))
+    save_atomic(str(path), config_text(result))
+    cfg = load_config(str(path))
     assert cfg.shaper.method == "zvd+zvd" and cfg.axis("T").v_max == 300.0
     assert len(cfg.shaper.schedule_r_rad) == 9
     # A second write keeps the first as .bak.
-    write_config_atomically(str(path), "[loop]\n")
-    assert ccfg.load(str(path) + ".bak") == cfg
+    save_atomic(str(path), "[loop]\n")
+    assert load_config(str(path) + ".bak") == cfg
 
 
 def test_a_crash_during_the_save_keeps_the_old_file(tmp_path, monkeypatch):
@@ -48,7 +48,7 @@ def test_a_crash_during_the_save_keeps_the_old_file(tmp_path, monkeypatch):
 
     monkeypatch.setattr(os, "fsync", boom)
     with pytest.raises(OSError):
-        write_config_atomically(str(path), "new\n")
+        save_atomic(str(path), "new\n")
     assert path.read_text() == "old\n"
     assert [p.name for p in tmp_path.iterdir()] == ["scara.toml"]
 

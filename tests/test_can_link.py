@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from controller.faults import Fault
-from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
+from controller.loop import Mode, Request, new_state
 from hal.can.link import (
     CW_DISABLE_VOLTAGE,
     CW_ENABLE_OPERATION,
@@ -35,6 +35,7 @@ from hal.sim import SimLink
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import get_robot
 from tools.backends.can import decode_cycles, read_can_log, start_can_emulated
+from tools.runners.cycle import run_cycle
 from tools.runners.lockstep import run_move_on_link
 from tools.runners.simulated import simulate_move
 from tools.runners.standard import STANDARD_MOVE, controller_config, standard_targets, stop_positions_counts
@@ -64,18 +65,7 @@ class Harness:
         self.out = None
 
     def cycle(self, request: Request | None = None, targets=None) -> None:
-        fb = self.link.read(self.tick)
-        self.fb = fb
-        inp = LoopInputs(
-            tick=self.tick,
-            axes=tuple(AxisFeedback(a.position_rad, a.sample_tick, a.enabled, a.fault) for a in fb.axes),
-            link_fault=fb.link_fault_detail,
-            request=request,
-            move_targets_rad=targets,
-        )
-        self.out = step(self.state, inp)
-        self.link.write(self.out.torque_nm, self.out.drive_enable, self.out.quick_stop)
-        self.link.sync()
+        self.fb, self.out = run_cycle(self.link, self.state, self.tick, request, targets)
         self.tick += 1
 
     def enable(self) -> None:

@@ -34,9 +34,9 @@ from tools.console.engine import (
     build_engine,
     default_options,
     improvement,
-    save_atomic,
     set_switch_interval,
 )
+from tools.files import load_config, save_atomic
 from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
 
 SIZE = (160, 48)
@@ -321,7 +321,7 @@ def test_save_is_atomic_and_keeps_a_backup(tmp_path, monkeypatch):
         monkeypatch.setattr(os, "replace", real_replace)
         await pilot.press("ctrl+s")
         await pilot.pause()
-        assert ccfg.load(str(path)) == e.cfg
+        assert load_config(str(path)) == e.cfg
         assert (tmp_path / "console.toml.bak").read_text() == "old contents\n"
         # restore: an edited file comes back through the same validation and idle rule
         path.write_text(ccfg.dumps(e.cfg.with_gains({"T": {"kp": 33.0}})))

@@ -4,6 +4,7 @@ import math
 
 from controller.faults import Fault
 from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
+from hal.interface import LinkFault
 from hal.sim import SimLink
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import ROBOT1
@@ -68,8 +69,17 @@ def test_drive_dropping_out_and_link_fault():
     step(s, LoopInputs(2, fb([0.0, 10.0], 2, enabled=False)))
     assert s.latch.first.fault is Fault.DRIVE_DISABLED
     s = _enabled_state()
-    step(s, LoopInputs(2, fb([0.0, 10.0], 2), link_fault="TIMEOUT"))
-    assert s.latch.first.fault is Fault.LINK and "TIMEOUT" in s.latch.first.detail
+    step(s, LoopInputs(2, fb([0.0, 10.0], 2), link_fault=LinkFault.TIMEOUT, link_fault_detail="no answer"))
+    first = s.latch.first
+    assert first.fault is Fault.LINK and "TIMEOUT" in first.detail and "no answer" in first.detail
+    assert LinkFault(first.link_flags) is LinkFault.TIMEOUT  # the flags cross as flags
+
+
+def test_runner_fault_enters_through_the_inputs():
+    s = _enabled_state()
+    out = step(s, LoopInputs(2, fb([0.0, 10.0], 2), runner_fault=Fault.TIMING, runner_fault_detail="late"))
+    assert s.mode is Mode.FAULT and out.torque_nm == [0.0, 0.0]
+    assert s.latch.first.fault is Fault.TIMING and s.latch.first.detail == "late"
 
 
 def test_reset_is_explicit_and_needs_new_enable():

@@ -20,7 +20,7 @@ import pytest
 
 from controller.config import ControllerConfig
 from hal.emulated_drive import dynamic_brake_torque
-from hal.interface import AxisScale, DriveLink
+from hal.interface import AxisScale, CommandMode, DriveLink
 from hal.modbus.link import REG_POSITION, REG_STATUS, DriveFault, ModbusLink, ModbusLinkConfig, StatusBit
 from sim_backend.physics.robots import get_robot
 from tools.backends import modbus as bm
@@ -133,7 +133,7 @@ def test_mbpoll_reads_the_register_map():
 class InjectAt(DriveLink):
     """Delegates to a link; at ``read(tick)`` calls ``action()`` once (a fault starts)."""
 
-    command_mode = "position"
+    command_mode = CommandMode.POSITION
 
     def __init__(self, link: ModbusLink, tick: int, action) -> None:
         self.link, self.tick, self.action = link, tick, action

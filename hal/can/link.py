@@ -44,7 +44,7 @@ import can
 import canopen
 from canopen import objectdictionary as odict
 
-from hal.interface import AxisReading, AxisScale, DriveLink, Feedback, LinkFault, LinkStats
+from hal.interface import AxisReading, AxisScale, CommandMode, DriveLink, Feedback, LinkFault, LinkStats
 
 # --- CiA 402 / CiA 301 constants ------------------------------------------------------------
 
@@ -343,7 +343,7 @@ class _Axis:
 class CanOpenLink(DriveLink):
     """CiA 402 CST drives on CANopen. See the module docstring for the cycle and the faults."""
 
-    command_mode = "torque"
+    command_mode = CommandMode.TORQUE
 
     def __init__(self, cfg: CanLinkConfig, bus_state_hook: Callable[[], can.BusState] | None = None) -> None:
         self.cfg = cfg

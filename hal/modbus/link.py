@@ -27,7 +27,7 @@ from enum import IntFlag
 from pymodbus.client import ModbusSerialClient, ModbusTcpClient
 from pymodbus.exceptions import ConnectionException, ModbusException
 
-from hal.interface import AxisReading, AxisScale, DriveLink, Feedback, LinkFault, LinkStats
+from hal.interface import AxisReading, AxisScale, CommandMode, DriveLink, Feedback, LinkFault, LinkStats
 
 # --- the register map (docs/modbus.md); 0-based PDU addresses, holding registers ----------
 #: The drive's servo period: its position loop and interpolator run at 1 kHz.
@@ -195,7 +195,7 @@ class ModbusLink(DriveLink):
     no shorter than the link budget (``open()`` raises ``ValueError`` with the numbers).
     """
 
-    command_mode = "position"
+    command_mode = CommandMode.POSITION
 
     def __init__(self, cfg: ModbusLinkConfig, scales: tuple[AxisScale, AxisScale], period_s: float) -> None:
         if cfg.kind not in ("rtu", "tcp"):

@@ -203,6 +203,17 @@ class Plant:
         return float(self.x[0]), float(self.x[2])
 
     @property
+    def motor_speeds(self) -> tuple[float, float]:
+        """T and R motor shaft speeds, rad/s."""
+        return float(self.x[1]), float(self.x[3])
+
+    def observe(self) -> tuple[float, float, float]:
+        """What an end-effector sensor sees now: (theta2 rad, theta_ee rad, laser mm).
+
+        The one probe of the simulated arm, for every runner that records it."""
+        return self.theta2, self.theta_ee, self.laser_mm()
+
+    @property
     def phi(self) -> float:
         return self.robot.phi(self.x[2])
 

@@ -55,7 +55,7 @@ class CanEmulatedSession:
 
     def probe(self) -> tuple[float, float, float]:
         with self.emulator.lock:
-            return self.plant.theta2, self.plant.theta_ee, self.plant.laser_mm()
+            return self.plant.observe()
 
     def close(self) -> None:
         try:

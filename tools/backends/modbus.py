@@ -91,7 +91,7 @@ class EmulatedProbe:
 
     def __call__(self) -> tuple[float, float, float]:
         with self.drive.lock:
-            return self.plant.theta2, self.plant.theta_ee, self.plant.laser_mm()
+            return self.plant.observe()
 
 
 def open_modbus_emulated(
@@ -204,7 +204,7 @@ def simulate_move_modbus(
     link, probe, close = open_modbus_emulated(kind, robot, cfg, seed=seed, start=start)
     plant = probe.plant
     trace: list[tuple[float, float, float]] = []
-    probe.emulator.on_tick = lambda: trace.append((plant.theta2, plant.theta_ee, plant.laser_mm()))
+    probe.emulator.on_tick = lambda: trace.append(plant.observe())
     try:
         if inject is not None:
             inject(probe, link)

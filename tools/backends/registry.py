@@ -70,10 +70,7 @@ def open_backend(
         plant.set_motor_positions(*start)
         link = SimLink(plant)
 
-        def probe():
-            return plant.theta2, plant.theta_ee, plant.laser_mm()
-
-        return Session(spec, link, cfg, probe, link.close, plant)
+        return Session(spec, link, cfg, plant.observe, link.close, plant)
     if spec == "can-emu":
         from tools.backends.can import start_can_emulated
 

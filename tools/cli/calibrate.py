@@ -7,7 +7,8 @@ import json
 from sim_backend.measurement import MeasurementError, read_set
 from sim_backend.physics.robots import ROBOTS, get_robot
 from tools.errors import UserError
-from tools.studies.calibrate import CANDIDATES, calibrate, config_text, write_config_atomically
+from tools.files import save_atomic
+from tools.studies.calibrate import CANDIDATES, calibrate, config_text
 
 
 def register(sub) -> None:
@@ -33,7 +34,7 @@ def run(args) -> int:
     except MeasurementError as exc:
         raise UserError(str(exc)) from None
     result = calibrate(mset, get_robot(args.robot), positions=args.positions)
-    write_config_atomically(args.config, config_text(result))
+    save_atomic(args.config, config_text(result))
     doc = {k: v for k, v in result.items() if k != "config"}
     doc["config_path"] = args.config
     if args.json:

@@ -133,7 +133,7 @@ def simulate_torques(robot, cyc, tq: np.ndarray, period_s: float) -> dict:
         vel = [(target[i] - prev[i]) / period_s for i in range(2)]
         prev = target
         torque = []
-        for i, (x, w) in enumerate(((plant.x[0], plant.x[1]), (plant.x[2], plant.x[3]))):
+        for i, (x, w) in enumerate(zip(plant.motor_angles, plant.motor_speeds, strict=True)):
             rec = 0.0 if np.isnan(tq[k, i]) else float(tq[k, i])
             torque.append(rec + kp[i] * (target[i] - x) + kd[i] * (vel[i] - w))
         plant.step(torque)

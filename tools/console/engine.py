@@ -18,9 +18,7 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import sys
-import tempfile
 import threading
 import time
 from dataclasses import asdict, dataclass, replace
@@ -43,6 +41,7 @@ from sim_backend.physics.robots import (
 )
 from tools.backends.registry import EMULATED, Session, open_backend
 from tools.errors import UserError
+from tools.files import load_config, save_atomic
 from tools.runners.realtime import RealTimeRunner, RtOptions
 from tools.runners.standard import STANDARD_MOVE, controller_config, standard_targets, stop_positions_counts
 
@@ -260,51 +259,6 @@ def config_diff(old: ControllerConfig, new: ControllerConfig) -> list[str]:
             if a["axis"][name][k] != b["axis"][name][k]
         ]
     return out
-
-
-# --- saving the configuration ----------------------------------------------------------------
-def save_atomic(path: str | Path, text: str) -> Path | None:
-    """Write ``text`` to ``path`` so that a crash at any point leaves the old file or the new one.
-
-    A temporary file in the same folder is written and fsynced, the previous file is copied to
-    ``PATH.bak`` (itself through a temporary and ``os.replace``), then ``os.replace`` puts the new
-    file in place and the folder is fsynced.  Returns the backup's path (None if there was no
-    previous file)."""
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    bak = None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        if path.exists():
-            bak = path.with_name(path.name + ".bak")
-            fd2, tmp_bak = tempfile.mkstemp(prefix=f".{bak.name}.", suffix=".tmp", dir=folder)
-            os.close(fd2)
-            try:
-                shutil.copyfile(path, tmp_bak)
-                with open(tmp_bak, "rb") as fh:
-                    os.fsync(fh.fileno())
-                os.replace(tmp_bak, bak)
-            except BaseException:
-                Path(tmp_bak).unlink(missing_ok=True)
-                raise
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    try:
-        dfd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return bak
-    try:
-        os.fsync(dfd)
-    finally:
-        os.close(dfd)
-    return bak
 
 
 # --- figures -----------------------------------------------------------------------------------
@@ -798,7 +752,7 @@ class ConsoleEngine:
         return self.say(f"saved {self.config_path}" + (f" (previous kept as {bak})" if bak else ""))
 
     def restore_config(self) -> str:
-        cfg = ccfg.load(str(self.config_path))
+        cfg = load_config(str(self.config_path))
         note = ""
         if cfg.period_s != self.cfg.period_s:  # the backend fixes the cycle (Modbus) and plant dt
             note = f" (loop.period_s kept at {self.cfg.period_s:g} s, set by the backend)"
@@ -867,7 +821,7 @@ def build_engine(
     robot = get_robot(robot_name)
     path = config_path or DEFAULT_CONFIG
     try:
-        cfg = ccfg.load(path) if config_path and os.path.exists(path) else controller_config(robot, preset)
+        cfg = load_config(path) if config_path and os.path.exists(path) else controller_config(robot, preset)
     except ConfigError as exc:
         raise UserError(str(exc)) from None
     if lateness_ms is not None and not 0.01 <= lateness_ms <= 10000:

@@ -6,6 +6,7 @@ from controller import config as ccfg
 from sim_backend.physics.robots import get_robot
 from tools.backends.registry import open_backend
 from tools.errors import UserError
+from tools.files import load_config
 from tools.runners.lockstep import run_move_on_link
 from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
 
@@ -24,7 +25,7 @@ def run_backend(
         raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
     if config_path:
         try:
-            cfg = ccfg.load(config_path)
+            cfg = load_config(config_path)
         except ccfg.ConfigError as exc:
             raise UserError(str(exc)) from None
         preset = config_path

@@ -12,13 +12,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controller import config as ccfg
-from controller.loop import Mode, Request, new_state, step
+from controller.loop import Mode, Request, new_state
 from hal.interface import DriveLink
 from sim_backend.analysis.metrics import Residual, residual
 from sim_backend.physics.robots import (
     PAPER_SETTLING_THRESHOLD_MM,
 )
-from tools.runners.cycle import loop_inputs
+from tools.runners.cycle import run_cycle
 
 
 @dataclass
@@ -72,11 +72,7 @@ def run_move_on_link(
     r_cpr = cfg.axes[1].counts_per_rad
     faults = ""
     while tick < max_ticks:
-        fb = link.read(tick)
-        inp = loop_inputs(tick, fb, request, targets)
-        if request is Request.RESET:
-            link.reset()
-        out = step(state, inp)
+        fb, out = run_cycle(link, state, tick, request, targets)
         request, targets = None, None
         if state.mode is Mode.IDLE and completion is None and move_ticks == 0:
             request, targets = Request.MOVE, tuple(targets_rad)
@@ -84,12 +80,6 @@ def run_move_on_link(
         if out.move_complete:
             completion = len(t[0]) + 1  # the sample after this tick's sync
             move_ticks = state.last_move_ticks
-        link.write(
-            out.torque_nm if link.command_mode == "torque" else out.command_rad,
-            out.drive_enable,
-            out.quick_stop,
-        )
-        link.sync()
         if probe is not None:
             th2, thee, mm = probe()
         else:

@@ -11,7 +11,8 @@ Overrun policy (when a tick ends after the next deadline):
                   tick; missed deadlines are counted in ``overruns``);
   ``catch_up`` -- the next tick runs at once, and so on until the schedule is met again.
 A lateness over ``lateness_bound_s`` on more than ``lateness_faults_after`` of the last
-``LATENESS_WINDOW`` ticks latches a TIMING fault in the controller, which takes the arm to its
+``LATENESS_WINDOW`` ticks is handed to the controller as a runner fault (``LoopInputs.runner_fault``
+= TIMING), which latches it, which takes the arm to its
 safe state.  Timing statistics keep the last ``MAX_SAMPLES`` ticks (a ring: 10 minutes at 1 kHz,
 about 30 MB), so a loop can run for as long as it must.  A RESET request also resets the link
 (``DriveLink.reset``: the drives' latched faults).
@@ -34,9 +35,9 @@ from dataclasses import dataclass, field
 
 from controller.config import ControllerConfig
 from controller.faults import Fault
-from controller.loop import Mode, Request, new_state, step
+from controller.loop import Mode, Request, new_state
 from hal.interface import DriveLink
-from tools.runners.cycle import loop_inputs
+from tools.runners.cycle import StageTimes, run_cycle
 
 PR_SET_TIMERSLACK = 29
 MCL_CURRENT, MCL_FUTURE = 1, 2
@@ -223,6 +224,7 @@ class RealTimeRunner:
         gc.freeze()
         was_enabled = gc.isenabled()
         gc.disable()
+        times = StageTimes()
         tick = 0
         deadline = clock() + period_ns
         try:
@@ -239,38 +241,34 @@ class RealTimeRunner:
                 late = 1 if t0 - deadline > bound_ns else 0
                 late_count += late - late_ring[w]
                 late_ring[w] = late
-                fb = link.read(tick)
-                t1 = clock()
                 req = self.requests.take()
                 if self.estop_flag.is_set():
                     self.estop_flag.clear()
                     req = (Request.ESTOP, None)
-                elif req is not None and req[0] is Request.RESET:
-                    link.reset()
-                inp = loop_inputs(tick, fb, req[0] if req else None, req[1] if req else None)
                 if late_count > self.opts.lateness_faults_after:
-                    state.latch.raise_(
+                    runner_fault, runner_detail = (
                         Fault.TIMING,
-                        tick,
-                        None,
                         f"lateness over {self.opts.lateness_bound_s * 1e6:.0f} us "
                         f"{late_count} times in {LATENESS_WINDOW} ticks",
                     )
-                out = step(state, inp)
-                t2 = clock()
-                link.write(
-                    out.torque_nm if link.command_mode == "torque" else out.command_rad,
-                    out.drive_enable,
-                    out.quick_stop,
+                else:
+                    runner_fault, runner_detail = Fault.NONE, ""
+                _, out = run_cycle(
+                    link,
+                    state,
+                    tick,
+                    req[0] if req else None,
+                    req[1] if req else None,
+                    runner_fault,
+                    runner_detail,
+                    clock,
+                    times,
                 )
-                t3 = clock()
-                link.sync()
-                t4 = clock()
-                stages["read"][slot] = t1 - t0
-                stages["step"][slot] = t2 - t1
-                stages["write"][slot] = t3 - t2
-                stages["sync"][slot] = t4 - t3
-                cost[slot] = t4 - t0
+                stages["read"][slot] = times.read_ns
+                stages["step"][slot] = times.step_ns
+                stages["write"][slot] = times.write_ns
+                stages["sync"][slot] = times.sync_ns
+                cost[slot] = clock() - t0
                 self.latest.put(out)
                 if self.on_tick is not None:
                     self.on_tick(tick, out)

@@ -27,9 +27,6 @@ def simulate_move(
     plant.set_motor_positions(*start)
     link = SimLink(plant)
 
-    def probe():
-        return plant.theta2, plant.theta_ee, plant.laser_mm()
-
-    rec = run_move_on_link(link, cfg, target, move.record_s, probe=probe)
+    rec = run_move_on_link(link, cfg, target, move.record_s, probe=plant.observe)
     rec.phi_rad = robot.phi(target[1])
     return rec

@@ -9,8 +9,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import replace
 
 import numpy as np
@@ -86,24 +84,6 @@ def calibrate(
         "chosen_move": {"v_max": move.v_max, "a_max": move.a_max, "j_max": move.j_max},
         "config": cfg,
     }
-
-
-def write_config_atomically(path: str, text: str) -> None:
-    """Write ``text`` to ``path`` so that a crash leaves the old file; keep it as PATH.bak."""
-    folder = os.path.dirname(os.path.abspath(path)) or "."
-    fd, tmp = tempfile.mkstemp(prefix=".scara-", suffix=".toml", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        if os.path.exists(path):
-            os.replace(path, path + ".bak")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def config_text(result: dict) -> str:

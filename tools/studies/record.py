@@ -114,7 +114,7 @@ def _simulate(job: tuple) -> dict:
 
     def probe():
         torque_t.append(plant.torque_applied[0])
-        return plant.theta2, plant.theta_ee, plant.laser_mm()
+        return plant.observe()
 
     rec = run_move_on_link(SimLink(plant), cfg, target, move.record_s, probe=probe)
     rec.phi_rad = robot.phi(target[1])
