@@ -91,14 +91,16 @@ class ShaperConfig:
         xs = self.schedule_r_rad
         cols = (self.schedule_f1_hz, self.schedule_z1, self.schedule_f2_hz, self.schedule_z2)
         if len(xs) == 1 or r_rad <= xs[0]:
-            return tuple(c[0] for c in cols)
-        if r_rad >= xs[-1]:
-            return tuple(c[-1] for c in cols)
-        i = 1
-        while xs[i] < r_rad:
-            i += 1
-        w = (r_rad - xs[i - 1]) / (xs[i] - xs[i - 1])
-        return tuple(c[i - 1] + w * (c[i] - c[i - 1]) for c in cols)
+            f1, z1, f2, z2 = (c[0] for c in cols)
+        elif r_rad >= xs[-1]:
+            f1, z1, f2, z2 = (c[-1] for c in cols)
+        else:
+            i = 1
+            while xs[i] < r_rad:
+                i += 1
+            w = (r_rad - xs[i - 1]) / (xs[i] - xs[i - 1])
+            f1, z1, f2, z2 = (c[i - 1] + w * (c[i] - c[i - 1]) for c in cols)
+        return f1, z1, f2, z2
 
 
 @dataclass(frozen=True)
@@ -116,7 +118,7 @@ class ControllerConfig:
         raise KeyError(name)
 
     def with_gains(self, gains: dict[str, dict[str, float]]) -> ControllerConfig:
-        axes = tuple(replace(a, **gains.get(a.name, {})) for a in self.axes)
+        axes = tuple(replace(a, **gains.get(a.name, {})) for a in self.axes)  # type: ignore[arg-type]
         return replace(self, axes=axes)
 
 
@@ -158,7 +160,7 @@ _AXIS_KEYS = {
 }
 
 
-def _range_text(lo, hi, above: bool) -> str:
+def _range_text(lo: Any, hi: Any, above: bool) -> str:
     if isinstance(lo, tuple):
         return "one of " + ", ".join(repr(x) for x in lo)
     if lo is None:
@@ -166,7 +168,11 @@ def _range_text(lo, hi, above: bool) -> str:
     return f"{'>' if above else '>='} {lo:g} and <= {hi:g}"
 
 
-def _check(section: str, key: str, value: Any, spec: tuple) -> Any:
+#: (type, low or the allowed values, high, low is exclusive) of one configuration key.
+KeySpec = tuple[Any, Any, Any, bool]
+
+
+def _check(section: str, key: str, value: Any, spec: KeySpec) -> Any:
     typ, lo, hi, above = spec
     where = f"{section}.{key}"
     if typ is str:
@@ -192,7 +198,9 @@ def _check(section: str, key: str, value: Any, spec: tuple) -> Any:
     return int(v) if typ is int else v
 
 
-def _read_section(section: str, data: Any, schema: dict, required: bool = True) -> dict:
+def _read_section(
+    section: str, data: Any, schema: dict[str, KeySpec], required: bool = True
+) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"[{section}] must be a table")
     unknown = sorted(set(data) - set(schema))
@@ -210,7 +218,7 @@ def _read_section(section: str, data: Any, schema: dict, required: bool = True) 
     return out
 
 
-def from_dict(data: dict) -> ControllerConfig:
+def from_dict(data: dict[str, Any]) -> ControllerConfig:
     """Validate a configuration mapping (as parsed from TOML) into a ``ControllerConfig``."""
     if not isinstance(data, dict):
         raise ConfigError("configuration must be a table")
@@ -272,7 +280,7 @@ def loads(text: str) -> ControllerConfig:
     return from_dict(data)
 
 
-def to_dict(cfg: ControllerConfig) -> dict:
+def to_dict(cfg: ControllerConfig) -> dict[str, Any]:
     """The inverse of ``from_dict`` (for saving)."""
     return {
         "loop": {"period_s": cfg.period_s, "stale_limit_ticks": cfg.stale_limit_ticks},
@@ -316,7 +324,7 @@ def dumps(cfg: ControllerConfig) -> str:
     return "\n".join(lines) + "\n"
 
 
-def apply_preset(base: dict, preset: str) -> dict:
+def apply_preset(base: dict[str, Any], preset: str) -> dict[str, Any]:
     """Overlay one of ``PRESETS`` on a base configuration mapping (gains and smoother only)."""
     if preset not in PRESETS:
         raise ConfigError(f"unknown preset {preset!r} (presets: {', '.join(PRESETS)})")

@@ -26,6 +26,7 @@ from controller.pid import PidState, pid_step
 from controller.pid import reset as pid_reset
 from controller.shaping import (
     InputShaped,
+    ShapedMove,
     SmootherParams,
     Unshaped,
     design_shaper,
@@ -101,7 +102,7 @@ class ControllerState:
     latch: FaultLatch = field(default_factory=FaultLatch)
     pid: list[PidState] = field(default_factory=list)
     hold_rad: list[float] = field(default_factory=list)
-    moves: list = field(default_factory=list)
+    moves: list[ShapedMove] = field(default_factory=list)
     move_start_tick: int = 0
     move_ticks: int = 0
     enable_tick: int = 0
@@ -119,7 +120,7 @@ def new_state(cfg: ControllerConfig) -> ControllerState:
     return ControllerState(cfg=cfg)
 
 
-def plan_move(cfg: ControllerConfig, starts: list[float], targets: tuple[float, ...]) -> list:
+def plan_move(cfg: ControllerConfig, starts: list[float], targets: tuple[float, ...]) -> list[ShapedMove]:
     """The shaped, synchronised move of every axis (one ``ShapedMove`` each)."""
     limits = [AxisLimits(a.v_max, a.a_max, a.j_max) for a in cfg.axes]
     sh = cfg.shaper
@@ -133,7 +134,7 @@ def plan_move(cfg: ControllerConfig, starts: list[float], targets: tuple[float, 
         return [InputShaped(p, cfg.period_s, imp) for p in plan_synchronized(starts, targets, limits)]
     if cfg.smoother.enabled:
         params = SmootherParams(cfg.smoother.tau_s, cfg.smoother.landing_s)
-        return plan_smoothed(starts, targets, limits, cfg.period_s, params)
+        return list(plan_smoothed(starts, targets, limits, cfg.period_s, params))
     return [Unshaped(p, cfg.period_s) for p in plan_synchronized(starts, targets, limits)]
 
 

@@ -7,7 +7,7 @@ Shapers are planned at the tick that accepts a move (the S-curve, microseconds) 
 tick by tick after that.
 
 ``Unshaped`` samples the S-curve itself.  ``AccelerationSmoother`` is the paper's Sec. 5.1
-smoother; input shapers (issue 7) sit beside it behind the same two members.
+smoother; input shapers sit beside it behind the same two members (the ``ShapedMove`` protocol).
 
 The paper's smoother
 --------------------
@@ -42,8 +42,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 from controller.trajectory import AxisLimits, SCurve, plan_synchronized
+
+
+class ShapedMove(Protocol):
+    """What every shaper gives the loop for one axis: ``sample(k)`` is the commanded (position,
+    velocity, acceleration) at tick k after the move's start, in motor rad, rad/s, rad/s^2;
+    ``ticks`` is the tick of commanded motion completion, from which ``sample`` is (target, 0, 0)."""
+
+    ticks: int
+    target: float
+
+    def sample(self, k: int) -> tuple[float, float, float]: ...
 
 
 class Unshaped:

@@ -24,7 +24,7 @@ class SimLink(DriveLink):
         self.drive_fault = [False, False]
         self.freeze_encoder = [False, False]  # test hook: encoder stops refreshing
         self.link_fault = LinkFault.NONE
-        self._last = [None, None]
+        self._last: list[AxisReading | None] = [None, None]
 
     def open(self) -> None:
         pass
@@ -34,10 +34,11 @@ class SimLink(DriveLink):
 
     def read(self, tick: int) -> Feedback:
         counts = self.plant.encoder_counts()
-        axes = []
+        axes: list[AxisReading] = []
         for i in range(2):
-            if self.freeze_encoder[i] and self._last[i] is not None:
-                axes.append(self._last[i])
+            last = self._last[i]
+            if self.freeze_encoder[i] and last is not None:
+                axes.append(last)
                 continue
             rd = AxisReading(
                 counts=counts[i],

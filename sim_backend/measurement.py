@@ -188,7 +188,7 @@ def _read_meta(path: Path) -> dict:
     }
     return {
         "sample_period_s": period,
-        "geometry": Geometry(**values),
+        "geometry": Geometry(**values),  # type: ignore[arg-type]  # every value checked above
         "laser_radius_m": _meta_number(
             path, meta, "laser_radius_m", required=False, positive=True, rule="laser_radius_m > 0"
         ),
@@ -257,13 +257,14 @@ def _read_runs(path: Path) -> tuple[list[Run], dict[int, int]]:
         for name in RUN_COLUMNS:
             if row[name] == "":
                 raise MeasurementError(path, line, f"empty cell in column {name!r}", RULE_FINITE)
-        ints = {}
+        ints: dict[str, int] = {}
         for name in ("run", "stop_counts"):
-            ints[name] = _parse_int(row[name])
-            if ints[name] is None:
+            value = _parse_int(row[name])
+            if value is None:
                 raise MeasurementError(
                     path, line, f"{name} {row[name]!r} is not an integer", f"{name} is an integer"
                 )
+            ints[name] = value
         try:
             phi = float(row["phi_rad"])
         except ValueError:
@@ -393,15 +394,15 @@ def _attach_samples(
     if bad.size:
         first = bad[np.argmin(lines[order[bad + 1]])]  # the earliest offending line in the file
         row = int(lines[order[first + 1]])
-        run = int(run_ids[order[first + 1]])
+        dup = int(run_ids[order[first + 1]])
         if not_increasing[first]:
             raise MeasurementError(
-                path, row, f"t_s not strictly increasing within run {run}", RULE_INCREASING
+                path, row, f"t_s not strictly increasing within run {dup}", RULE_INCREASING
             )
         raise MeasurementError(
             path,
             row,
-            f"t_s step {step[first]!r} s within run {run} is off "
+            f"t_s step {step[first]!r} s within run {dup} is off "
             f"sample_period_s = {period_s!r} s by more than 1 %",
             RULE_SPACING,
         )

@@ -59,7 +59,9 @@ IDENTIFIED = BeltParams(c1=0.293, c2=0.1, k1=439.0, k2=167.5)
 
 
 @dataclass(frozen=True)
-class Mode:
+class NaturalMode:
+    """One lightly damped mode of Eq. (5): natural frequency (Hz) and damping ratio."""
+
     frequency_hz: float
     damping_ratio: float
 
@@ -104,15 +106,15 @@ def state_space(geom: ArmGeometry, belts: BeltParams, phi: float) -> tuple[np.nd
     return state_matrix(minv, c, k)[0], b
 
 
-def modes(geom: ArmGeometry, belts: BeltParams, phi: float) -> list[Mode]:
+def modes(geom: ArmGeometry, belts: BeltParams, phi: float) -> list[NaturalMode]:
     """The two modes of Eq. (5) at ``phi``, lowest first (eigenvalues of A)."""
     a, _ = state_space(geom, belts, phi)
     return modes_of_eigenvalues(np.linalg.eigvals(a))
 
 
-def modes_of_eigenvalues(eigs: np.ndarray) -> list[Mode]:
+def modes_of_eigenvalues(eigs: np.ndarray) -> list[NaturalMode]:
     """Frequency |s|/2pi and damping ratio -Re(s)/|s| of each complex pair, lowest first."""
-    out = [Mode(abs(s) / (2 * math.pi), -s.real / abs(s)) for s in eigs if s.imag > 0]
+    out = [NaturalMode(abs(s) / (2 * math.pi), -s.real / abs(s)) for s in eigs if s.imag > 0]
     return sorted(out, key=lambda m: m.frequency_hz)
 
 
@@ -127,7 +129,7 @@ def transfer_functions(
     k, c = stiffness_damping(belts)
     # det(M s^2 + C s + K) and the adjugate's first column, by polynomial arithmetic.
     p = [[np.array([m[i, j], c[i, j], k[i, j]]) for j in range(2)] for i in range(2)]
-    den = np.polysub(np.polymul(p[0][0], p[1][1]), np.polymul(p[0][1], p[1][0]))
+    den: np.ndarray = np.polysub(np.polymul(p[0][0], p[1][1]), np.polymul(p[0][1], p[1][0]))
     num2 = p[1][1]
     numt = -p[1][0]
     lead = den[0]

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_backend.physics.arm import ArmGeometry, BeltParams, Mode, mass_matrix, modes_of_eigenvalues
+from sim_backend.physics.arm import ArmGeometry, BeltParams, NaturalMode, mass_matrix, modes_of_eigenvalues
 
 #: Sec. 4.1, theta2(s)/Mm(s) and thetai(s)/Mm(s) as printed.
 PAPER_NUM_THETA2 = np.array([0.00289, -0.008892, 423.2, -10580.0])
@@ -50,7 +50,7 @@ def denominator(geom: ArmGeometry, belts: BeltParams, phi: float) -> np.ndarray:
     )
 
 
-def paper_modes() -> list[Mode]:
+def paper_modes() -> list[NaturalMode]:
     return modes_of_eigenvalues(np.roots(PAPER_DEN))
 
 

@@ -20,6 +20,8 @@ from sim_backend.physics.arm import IDENTIFIED, TABLE1, ArmGeometry, BeltParams
 
 #: Sec. 4.2: the tooth span of the second pulley pair, in R-motor encoder counts.
 PAPER_TOOTH_SPAN_COUNTS = 571.0
+#: Sec. 4.2: "All four robots show the maximum power in 565 encoder counts" (Fig. 8).
+PAPER_DOMINANT_PERIOD_COUNTS = 565.0
 #: Sec. 6.1: settling threshold.
 PAPER_SETTLING_THRESHOLD_MM = 0.12
 #: Sec. 6.1: "16 arm extension positions with equal position displacement set at 0.015 inches".

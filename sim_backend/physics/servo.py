@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from sim_backend.physics.arm import Mode, discretize, modes_of_eigenvalues
+from sim_backend.physics.arm import NaturalMode, discretize, modes_of_eigenvalues
 from sim_backend.physics.robots import MotorParams
 
 
@@ -51,7 +51,7 @@ def loop_modes(
     counts_per_rad: float,
     torque_per_unit: float,
     dt: float,
-) -> list[Mode]:
+) -> list[NaturalMode]:
     """Oscillatory closed-loop modes (frequency Hz, damping ratio), lowest damping first."""
     z = np.linalg.eigvals(closed_loop_matrix(motor, kp, ki, kd, counts_per_rad, torque_per_unit, dt))
     s = np.log(z.astype(complex)) / dt

@@ -5,12 +5,16 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from sim_backend.physics.robots import PAPER_TOOTH_SPAN_COUNTS, ROBOTS, get_robot
+from sim_backend.physics.robots import (
+    PAPER_DOMINANT_PERIOD_COUNTS,
+    PAPER_TOOTH_SPAN_COUNTS,
+    ROBOTS,
+    get_robot,
+)
 from tools.errors import UserError
 from tools.studies.figures import (
     DEFAULT_POSITIONS,
     DEFAULT_STEP_COUNTS,
-    PAPER_DOMINANT_PERIOD_COUNTS,
     write_figures,
 )
 

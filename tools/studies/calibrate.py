@@ -19,6 +19,7 @@ from sim_backend.measurement import MeasurementSet
 from sim_backend.physics.robots import RobotParams
 from tools.runners.standard import stop_positions_counts
 from tools.studies.compare import CONDITIONS, evaluate, method_config, mode_schedule, shaper_reach
+from tools.studies.outcome import StopRun
 from tools.studies.parallel import map_jobs
 
 CANDIDATES = (
@@ -35,9 +36,9 @@ CANDIDATES = (
 )
 
 
-def _job(args: tuple) -> tuple:
+def _job(args: tuple[RobotParams, dict, str, str, int]) -> StopRun:
     robot, schedule, method, condition, stop = args
-    return (method, condition, *evaluate(robot, schedule, method, condition, stop))
+    return StopRun(robot.name, method, condition, stop, evaluate(robot, schedule, method, condition, stop))
 
 
 def calibrate(
@@ -58,11 +59,11 @@ def calibrate(
     for m in candidates:
         predicted[m] = {}
         for c in CONDITIONS:
-            sel = [r for r in rows if r[0] == m and r[1] == c]
+            sel = [r.outcome for r in rows if r.method == m and r.condition == c]
             predicted[m][c] = {
-                "amplitude_mm": round(float(np.mean([r[2] for r in sel])), 4),
-                "time_to_settled_s": round(float(np.mean([r[3] + r[4] for r in sel])), 4),
-                "completion_s": round(float(np.mean([r[4] for r in sel])), 4),
+                "amplitude_mm": round(float(np.mean([o.amplitude_mm for o in sel])), 4),
+                "time_to_settled_s": round(float(np.mean([o.time_to_settled_s for o in sel])), 4),
+                "completion_s": round(float(np.mean([o.completion_s for o in sel])), 4),
             }
     worst = {m: max(predicted[m][c]["time_to_settled_s"] for c in CONDITIONS) for m in candidates}
     worst_amp = {m: max(predicted[m][c]["amplitude_mm"] for c in CONDITIONS) for m in candidates}

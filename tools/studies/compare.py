@@ -28,6 +28,7 @@ from tools.runners.standard import (
     standard_targets,
     stop_positions_counts,
 )
+from tools.studies.outcome import MoveOutcome, StopRun
 from tools.studies.parallel import map_jobs
 from tools.studies.table2 import MOVES_PER_WAFER
 
@@ -98,10 +99,8 @@ def shaper_reach(robot: RobotParams) -> tuple[float, float]:
     return robot.r_motor_rad(0.25), robot.r_motor_rad(0.35)
 
 
-def evaluate(
-    robot: RobotParams, schedule: dict, method: str, condition: str, stop: int
-) -> tuple[float, float, float, bool]:
-    """One simulated move: (amplitude mm, settling s, completion s, settled).
+def evaluate(robot: RobotParams, schedule: dict, method: str, condition: str, stop: int) -> MoveOutcome:
+    """One simulated move with ``method``, the plant's belts in ``condition``.
 
     ``robot`` is the model the shaper is designed from; the plant is that robot with its belt
     stiffness scaled by ``CONDITIONS[condition]``.
@@ -109,10 +108,7 @@ def evaluate(
     cfg, move = method_config(robot, method, schedule)
     plant_robot = replace(robot, belts=robot.belts.scaled(stiffness=CONDITIONS[condition]))
     rec = simulate_move(plant_robot, "original", stop, move=move, cfg=cfg)
-    if rec.faults:
-        raise RuntimeError(f"{robot.name} {method} {condition} stop {stop}: {rec.faults}")
-    res = rec.residual()
-    return res.amplitude_mm, res.settling_s, rec.completion_s, res.settled
+    return MoveOutcome.of(rec, f"{robot.name} {method} {condition} stop {stop}")
 
 
 @functools.lru_cache(maxsize=8)
@@ -122,15 +118,11 @@ def nominal_schedule(robot_name: str) -> dict:
     return mode_schedule(robot.geometry, robot.belts, robot, *shaper_reach(robot))
 
 
-def _one(job: tuple[str, str, str, int]) -> tuple:
+def _one(job: tuple[str, str, str, int]) -> StopRun:
     robot_name, method, condition, stop = job
     nominal = get_robot(robot_name)
-    return (
-        robot_name,
-        method,
-        condition,
-        *evaluate(nominal, nominal_schedule(robot_name), method, condition, stop),
-    )
+    outcome = evaluate(nominal, nominal_schedule(robot_name), method, condition, stop)
+    return StopRun(robot_name, method, condition, stop, outcome)
 
 
 def ruckig_duration(robot: RobotParams, move: StandardMove = STANDARD_MOVE) -> float | None:
@@ -188,16 +180,13 @@ def run_compare(
         for m in methods:
             out[m] = {}
             for c in CONDITIONS:
-                sel = [x for x in rows if x[0] == r and x[1] == m and x[2] == c]
-                amp = float(np.mean([x[3] for x in sel]))
-                settle = float(np.mean([x[4] for x in sel]))
-                comp = float(np.mean([x[5] for x in sel]))
+                sel = [x.outcome for x in rows if x.robot == r and x.method == m and x.condition == c]
                 out[m][c] = {
-                    "amplitude_mm": round(amp, 4),
-                    "settling_ms": round(settle * 1e3, 1),
-                    "completion_s": round(comp, 4),
-                    "time_to_settled_s": round(float(np.mean([x[4] + x[5] for x in sel])), 4),
-                    "unsettled_runs": int(sum(1 for x in sel if not x[6])),
+                    "amplitude_mm": round(float(np.mean([o.amplitude_mm for o in sel])), 4),
+                    "settling_ms": round(float(np.mean([o.settling_s for o in sel])) * 1e3, 1),
+                    "completion_s": round(float(np.mean([o.completion_s for o in sel])), 4),
+                    "time_to_settled_s": round(float(np.mean([o.time_to_settled_s for o in sel])), 4),
+                    "unsettled_runs": sum(1 for o in sel if not o.settled),
                 }
         doc["robots"][r] = {"methods": out}
     first = robots[0]

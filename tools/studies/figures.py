@@ -31,8 +31,10 @@ from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
 
 from controller.loop import plan_move
 from sim_backend.physics.arm import transfer_functions
+from sim_backend.physics.paper import PAPER_DEN, PAPER_NUM_THETA2
 from sim_backend.physics.robots import (
     COUNTS_PER_INCH,
+    PAPER_DOMINANT_PERIOD_COUNTS,
     PAPER_SETTLING_THRESHOLD_MM,
     PAPER_TOOTH_SPAN_COUNTS,
     RobotParams,
@@ -41,11 +43,6 @@ from tools.runners.simulated import simulate_move
 from tools.runners.standard import STANDARD_MOVE, controller_config, standard_targets, stop_positions_counts
 from tools.studies.parallel import map_jobs
 
-#: Sec. 4.1 of the paper, theta2(s)/Mm(s) as printed (descending powers of s).
-PAPER_TF_NUM_THETA2 = (0.00289, -0.008892, 423.2, -10580.0)
-PAPER_TF_DEN = (1.0, 16.16, 157100.0, 1695000.0, 1275000000.0)
-#: Sec. 4.2: "All four robots show the maximum power in 565 encoder counts" (Fig. 8).
-PAPER_DOMINANT_PERIOD_COUNTS = 565.0
 #: Fig. 6's "critical damping ratio region": the sector of damping ratio >= 1/sqrt(2) = 0.707.
 CRITICAL_DAMPING_RATIO = 1.0 / math.sqrt(2.0)
 
@@ -376,8 +373,8 @@ def draw_fig6(robot: RobotParams, stop_counts: int, path: Path) -> Path:
     sets = (
         (np.roots(den), np.roots(num), "Eq. (5) model", "tab:blue", True),
         (
-            np.roots(PAPER_TF_DEN),
-            np.roots(PAPER_TF_NUM_THETA2),
+            np.roots(PAPER_DEN),
+            np.roots(PAPER_NUM_THETA2),
             "paper, Sec. 4.1 as printed",
             "tab:red",
             False,
@@ -432,7 +429,7 @@ def draw_fig6(robot: RobotParams, stop_counts: int, path: Path) -> Path:
         color="0.3",
         arrowprops={"arrowstyle": "->", "color": "0.3"},
     )
-    for z in np.roots(PAPER_TF_NUM_THETA2):
+    for z in np.roots(PAPER_NUM_THETA2):
         if abs(z.imag) < 1e-9 and z.real > 0:
             ax_all.annotate(
                 f"right-half-plane\nzero at +{z.real:.1f}",
