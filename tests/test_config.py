@@ -1,30 +1,29 @@
 """Configuration: presets, TOML round trip, and bad values rejected with the key named."""
 
 import pytest
+from controller_fixture import base_dict, example_config
 
 from controller import config as ccfg
-from sim_backend.physics.robots import ROBOT1
-from tools.runners.standard import base_config, controller_config
 
 
 def test_presets_carry_the_paper_gains():
-    o = controller_config(ROBOT1, "original")
-    t = controller_config(ROBOT1, "smoother_pid")
+    o = example_config("original")
+    t = example_config("smoother_pid")
     assert (o.axis("T").kp, o.axis("T").kd, o.axis("R").kp, o.axis("R").kd) == (45, 180, 60, 240)
     assert (t.axis("T").kp, t.axis("T").kd, t.axis("R").kp, t.axis("R").kd) == (35, 300, 30, 400)
     assert o.axis("T").ki == t.axis("T").ki
     assert not o.smoother.enabled and t.smoother.enabled and t.smoother.tau_s == 0.05
-    assert controller_config(ROBOT1, "pid_tuning").smoother.enabled is False
-    assert controller_config(ROBOT1, "smoother").axis("R").kp == 60
+    assert example_config("pid_tuning").smoother.enabled is False
+    assert example_config("smoother").axis("R").kp == 60
 
 
 def test_toml_round_trip():
-    cfg = controller_config(ROBOT1, "smoother")
+    cfg = example_config("smoother")
     assert ccfg.loads(ccfg.dumps(cfg)) == cfg
 
 
 def _bad(mutator):
-    d = ccfg.apply_preset(base_config(ROBOT1), "original")
+    d = ccfg.apply_preset(base_dict(), "original")
     mutator(d)
     with pytest.raises(ccfg.ConfigError) as e:
         ccfg.from_dict(d)

@@ -2,15 +2,16 @@
 
 import math
 
+from controller_fixture import example_config
+
 from controller.faults import Fault
 from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
 from hal.interface import LinkFault
 from hal.sim import SimLink
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import ROBOT1
-from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
 
-CFG = controller_config(ROBOT1, "original")
+CFG = example_config("original")
 
 
 def fb(pos, tick, enabled=True, fault=False):
@@ -96,7 +97,9 @@ def test_reset_is_explicit_and_needs_new_enable():
 
 def test_estop_mid_move_on_simulator_removes_torque():
     plant = Plant(ROBOT1)
-    start, target = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
+    # Half a column turn while the wrist extends from 0.10 m to the station (0.30 m).
+    start = (0.0, ROBOT1.r_motor_rad(0.10))
+    target = (math.pi / 2 * ROBOT1.motor_t.gear_ratio, ROBOT1.r_motor_rad(0.30))
     plant.set_motor_positions(*start)
     link = SimLink(plant)
     s = new_state(CFG)
@@ -121,7 +124,7 @@ def test_estop_mid_move_on_simulator_removes_torque():
         link.write(out.torque_nm, out.drive_enable, out.quick_stop)
         link.sync()
         if tick == 200:
-            assert s.mode is Mode.MOVING and abs(plant.x[1]) > 1.0
+            assert s.mode is Mode.MOVING and abs(plant.motor_speeds[0]) > 1.0
         if tick >= 300:
             # No drive torque: only the disabled amplifiers' dynamic brake, against the motion.
             assert s.mode is Mode.FAULT and out.torque_nm == [0.0, 0.0]

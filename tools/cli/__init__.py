@@ -10,7 +10,11 @@ import argparse
 import importlib
 import sys
 
-from tools.errors import UserError
+from tools.blas import limit_blas_threads
+
+limit_blas_threads()  # before any command module loads numpy
+
+from tools.errors import UserError  # noqa: E402
 
 SUBCOMMANDS = [
     "tools.cli.table2",

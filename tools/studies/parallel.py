@@ -7,6 +7,8 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from typing import TypeVar
 
+from tools.blas import limit_blas_threads
+
 T = TypeVar("T")
 R = TypeVar("R")
 
@@ -25,7 +27,7 @@ def map_jobs(
     workers = workers or min(2, os.cpu_count() or 1)
     rows: list[R] = []
     if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=limit_blas_threads) as pool:
             for row in pool.map(fn, jobs, chunksize=4):
                 rows.append(row)
                 if progress:
