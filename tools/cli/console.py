@@ -1,4 +1,4 @@
-"""``scara console``: the Textual tuning console on one backend (tools/console.py, docs/console.md)."""
+"""``scara console``: the Textual tuning console on one backend (tools/console/, docs/console.md)."""
 
 from __future__ import annotations
 

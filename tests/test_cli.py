@@ -1,0 +1,42 @@
+"""The ``scara`` command imports only what the command it runs needs."""
+
+import json
+import subprocess
+import sys
+
+PROBE = """
+import json
+import sys
+import tools.cli as cli
+try:
+    cli.main({argv!r})
+except SystemExit:
+    pass
+heavy = ("numpy", "scipy", "matplotlib", "textual", "canopen", "pymodbus")
+print(json.dumps(sorted(m for m in heavy if m in sys.modules)))
+"""
+
+
+def _loaded(argv: list[str]) -> list[str]:
+    out = subprocess.run(
+        [sys.executable, "-c", PROBE.format(argv=argv)], capture_output=True, text=True, check=True
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_help_imports_no_heavy_library():
+    assert _loaded(["--help"]) == []
+
+
+def test_a_command_imports_only_its_own_libraries():
+    loaded = _loaded(["run", "--help"])
+    assert "textual" not in loaded and "matplotlib" not in loaded
+
+
+def test_every_command_is_listed_and_parses(capsys):
+    from tools import cli
+
+    parser = cli.build_parser()
+    names = set(parser._subparsers._group_actions[0].choices)  # noqa: SLF001
+    assert names == {cli.command_name(m) for m in cli.SUBCOMMANDS}
+    assert all(cli.summary(m) for m in cli.SUBCOMMANDS)
