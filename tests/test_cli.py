@@ -40,3 +40,16 @@ def test_every_command_is_listed_and_parses(capsys):
     names = set(parser._subparsers._group_actions[0].choices)  # noqa: SLF001
     assert names == {cli.command_name(m) for m in cli.SUBCOMMANDS}
     assert all(cli.summary(m) for m in cli.SUBCOMMANDS)
+
+
+def test_version_comes_from_the_package_metadata(capsys):
+    from importlib.metadata import version
+
+    import pytest
+
+    from tools import cli
+
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"scara-vibration {version('scara-vibration')}"

@@ -19,6 +19,7 @@ from tools.blas import limit_blas_threads
 
 limit_blas_threads()  # before any command module loads numpy
 
+from tools import __version__  # noqa: E402
 from tools.errors import UserError  # noqa: E402
 
 SUBCOMMANDS = [
@@ -61,6 +62,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         prog="scara",
         description="Belt-driven SCARA motion control, simulation and vibration analysis.",
     )
+    parser.add_argument("--version", action="version", version=f"scara-vibration {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for module in SUBCOMMANDS:
         if only is None or command_name(module) == only:
