@@ -18,6 +18,7 @@ def recorded(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_calibrate_picks_the_shaped_fast_move_and_writes_a_loadable_config(recorded, tmp_path):
     result = calibrate(
         read_set(recorded), ROBOT1, positions=1, candidates=("original", "zvd+zvd_fast", "zv"), workers=1

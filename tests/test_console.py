@@ -249,6 +249,7 @@ def test_estop_mid_sweep_stops_the_sweep(tmp_path):
     _drive(tmp_path, scenario)
 
 
+@pytest.mark.slow
 def test_sweep_capture_is_a_measurement_set_for_diagnose(tmp_path):
     async def scenario(app, pilot):
         e = app.engine

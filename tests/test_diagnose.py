@@ -87,6 +87,7 @@ def hidden(request, tmp_path_factory):
     return effect, opts, truth, run_diagnosis(folder)
 
 
+@pytest.mark.slow
 def test_the_hidden_effect_is_named_and_nothing_else(hidden):
     effect, opts, _, doc = hidden
     assert effects(doc) == {effect}, (opts, doc["findings"])
@@ -128,6 +129,7 @@ PAIRS = [
 ]
 
 
+@pytest.mark.slow
 def test_a_pair_of_effects_is_both_found(tmp_path):
     pair = PAIRS[int(RNG.integers(len(PAIRS)))]
     opts = {**draw(pair[0]), **draw(pair[1])}
@@ -141,6 +143,7 @@ def test_a_pair_of_effects_is_both_found(tmp_path):
         assert period == pytest.approx(opts["tooth_period_counts"], rel=0.03)
 
 
+@pytest.mark.slow
 def test_clean_noisy_set_gives_no_finding(tmp_path, capsys):
     folder, _ = record_hidden(tmp_path / "clean", 11, noise_mm=0.003)
     report = tmp_path / "report"

@@ -12,6 +12,7 @@ from tools.studies import figures
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_command_writes_the_five_pngs(tmp_path, capsys):
     out = tmp_path / "new" / "figs"  # created, parents too
     assert main(["figures", str(out), "--positions", "8"]) == 0
@@ -88,6 +89,7 @@ def fine_sweep():
     return stops, on, off
 
 
+@pytest.mark.slow
 def test_simulated_sweep_period_is_the_tooth_span_within_3_percent(fine_sweep):
     stops, on, _ = fine_sweep
     period = figures.dominant_period_counts(stops, on)

@@ -13,6 +13,7 @@ def doc():
     return run_table2(positions=16, workers=2)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("robot", ["robot1", "robot2"])
 def test_smoother_trend(doc, robot):
     assert improvement(doc, robot, "smoother", "amplitude_mm") >= 40.0
