@@ -106,3 +106,16 @@ def test_transfer_function_denominator_is_the_characteristic_polynomial():
     ref = modes(TABLE1, IDENTIFIED, phi)
     got = sorted(abs(r) / (2 * math.pi) for r in roots if r.imag > 0)
     assert got == pytest.approx([m.frequency_hz for m in ref], rel=1e-9)
+
+
+def test_discretization_cache_is_bounded_and_per_robot():
+    from dataclasses import replace
+
+    from sim_backend.physics import plant as plant_module
+
+    plants = [Plant(replace(ROBOT1, name=f"r{i}")) for i in range(plant_module.MAX_CACHED_ROBOTS + 5)]
+    assert len(plant_module._DISCRETE_CACHE) <= plant_module.MAX_CACHED_ROBOTS
+    p = plants[-1]
+    p.set_motor_positions(0.0, ROBOT1.r_motor_rad(0.3))
+    p.step((0.0, 0.0))
+    assert len(p._grid_table) >= 1  # filled through the plant's own table

@@ -28,6 +28,7 @@ with arm friction or cubic stiffness on, the arm uses ``NONLINEAR_SUBSTEPS`` sub
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 
 import numpy as np
 
@@ -38,8 +39,25 @@ PHI_GRID_RAD = math.radians(0.05)
 NONLINEAR_SUBSTEPS = 10
 FRICTION_SMOOTHING_RAD_S = 1e-3  # tanh(v / eps) in place of sign(v)
 
-# Discretizations shared by every plant of the same robot and step (expm costs ~1 ms).
-_DISCRETE_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+# Discretizations shared by every plant of the same robot and step (expm costs ~1 ms): one table
+# per (robot, dt, substeps), indexed by phi grid point.  The robot is hashed once per plant, not
+# per tick; the number of tables is bounded (least recently opened dropped first), and a table
+# holds at most one entry per grid point of the arm's phi range (0.05 deg: 3600 over 180 deg).
+MAX_CACHED_ROBOTS = 32
+_DISCRETE_CACHE: OrderedDict[tuple[object, float, int], dict[int, tuple[np.ndarray, np.ndarray]]] = (
+    OrderedDict()
+)
+
+
+def _table(key: tuple[object, float, int]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    table = _DISCRETE_CACHE.get(key)
+    if table is None:
+        table = _DISCRETE_CACHE[key] = {}
+        while len(_DISCRETE_CACHE) > MAX_CACHED_ROBOTS:
+            _DISCRETE_CACHE.popitem(last=False)
+    else:
+        _DISCRETE_CACHE.move_to_end(key)
+    return table
 
 
 class Plant:
@@ -59,6 +77,10 @@ class Plant:
         self.substeps = NONLINEAR_SUBSTEPS if eff.arm_nonlinear else 1
         self.torque_applied = [0.0, 0.0]
         self._k, _ = stiffness_damping(robot.belts)
+        self._grid_table = _table((robot, dt, self.substeps))
+        # Reused per tick: the interpolated discretization (no new n x n arrays per step).
+        self._ad = np.zeros((self.n, self.n))
+        self._bd = np.zeros((self.n, 4))
 
     # --- set-up ---------------------------------------------------------------------------
     def set_motor_positions(self, theta_t: float, theta_r: float) -> None:
@@ -111,12 +133,10 @@ class Plant:
         return a, b
 
     def _grid(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        key = (self.robot, self.dt, self.substeps, i)
-        hit = _DISCRETE_CACHE.get(key)
+        hit = self._grid_table.get(i)
         if hit is None:
             a, b = self.continuous(i * PHI_GRID_RAD)
-            hit = discretize(a, b, self.dt / self.substeps)
-            _DISCRETE_CACHE[key] = hit
+            hit = self._grid_table[i] = discretize(a, b, self.dt / self.substeps)
         return hit
 
     def _discrete(self, phi: float) -> tuple[np.ndarray, np.ndarray]:
@@ -130,7 +150,14 @@ class Plant:
         if w < 1e-9:
             return a0, b0
         a1, b1 = self._grid(i + 1)
-        return a0 + w * (a1 - a0), b0 + w * (b1 - b0)
+        ad, bd = self._ad, self._bd  # a0 + w (a1 - a0), computed in place
+        np.subtract(a1, a0, out=ad)
+        ad *= w
+        ad += a0
+        np.subtract(b1, b0, out=bd)
+        bd *= w
+        bd += b0
+        return ad, bd
 
     def warm_up(self, r_motor_from: float, r_motor_to: float) -> int:
         """Compute every cached discretization an R move between two angles will use.
