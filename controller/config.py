@@ -29,8 +29,14 @@ PAPER_GAINS = {
 }
 #: Sec. 5.1: "Currently it is set to 0.05 seconds".
 PAPER_TAU_S = 0.05
-#: Sec. 6.2: the smoothed move's "30ms per motion" increase in commanded completion time.
+#: Sec. 6.2: the smoothed move's "30ms per motion" increase in commanded completion time.  The
+#: truncated form's kernel length is *set* to it (so its +30 ms is an input, not a result).
 PAPER_LANDING_S = 0.030
+#: The IIR form's landing rule (set, not from the paper): command within 1 count of target and
+#: commanded speed under 100 counts/s (the tail's speed is 20 counts/s per count of error).
+DEFAULT_LANDING_COUNTS = 1.0
+DEFAULT_LANDING_SPEED_COUNTS_S = 100.0
+SMOOTHER_FORMS = ("iir", "truncated")
 
 PRESETS = ("original", "smoother", "pid_tuning", "smoother_pid")
 
@@ -61,9 +67,15 @@ class AxisConfig:
 
 @dataclass(frozen=True)
 class SmootherConfig:
+    """``form`` "iir": the paper's filter as printed, landing by the rule (``landing_counts``,
+    ``landing_speed_counts_s``); "truncated": the truncated-exponential FIR of ``landing_s``."""
+
     enabled: bool
     tau_s: float
     landing_s: float
+    form: str = "truncated"
+    landing_counts: float = DEFAULT_LANDING_COUNTS
+    landing_speed_counts_s: float = DEFAULT_LANDING_SPEED_COUNTS_S
 
 
 SHAPER_CHOICES = ("none", "zv", "zvd", "ei", "zv+zv", "zvd+zv", "zvd+zvd", "ei+zv", "ei+zvd", "ei+ei", "jerk")
@@ -131,6 +143,12 @@ _SMOOTHER_KEYS = {
     "tau_s": (float, 0.0, 1.0, True),
     "landing_s": (float, 0.0, 10.0, False),
 }
+#: Optional [smoother] keys (absent: the SmootherConfig defaults).
+_SMOOTHER_OPTIONAL_KEYS = {
+    "form": (str, SMOOTHER_FORMS, None, False),
+    "landing_counts": (float, 0.01, 1e6, False),
+    "landing_speed_counts_s": (float, 0.01, 1e9, False),
+}
 _SHAPER_KEYS = {
     "method": (str, SHAPER_CHOICES, None, False),
     "ei_tolerance": (float, 0.0, 0.5, True),
@@ -192,12 +210,21 @@ def _check(section: str, key: str, value: Any, spec: tuple) -> Any:
     return int(v) if typ is int else v
 
 
-def _read_section(section: str, data: Any, schema: dict, required: bool = True) -> dict:
+def _read_section(
+    section: str,
+    data: Any,
+    schema: dict[str, tuple[Any, ...]],
+    required: bool = True,
+    optional: dict[str, tuple[Any, ...]] | None = None,
+) -> dict:
     if not isinstance(data, dict):
         raise ConfigError(f"[{section}] must be a table")
-    unknown = sorted(set(data) - set(schema))
+    optional = optional or {}
+    unknown = sorted(set(data) - set(schema) - set(optional))
     if unknown:
-        raise ConfigError(f"unknown key {section}.{unknown[0]} (known keys: {', '.join(sorted(schema))})")
+        raise ConfigError(
+            f"unknown key {section}.{unknown[0]} (known keys: {', '.join(sorted({**schema, **optional}))})"
+        )
     out = {}
     for key, spec in schema.items():
         if key not in data:
@@ -207,6 +234,9 @@ def _read_section(section: str, data: Any, schema: dict, required: bool = True) 
                 )
             continue
         out[key] = _check(section, key, data[key], spec)
+    for key, spec in optional.items():
+        if key in data:
+            out[key] = _check(section, key, data[key], spec)
     return out
 
 
@@ -218,7 +248,9 @@ def from_dict(data: dict) -> ControllerConfig:
     if unknown:
         raise ConfigError(f"unknown section [{unknown[0]}] (known: loop, smoother, shaper, axis)")
     loop = _read_section("loop", data.get("loop", {}), _LOOP_KEYS)
-    smoother = SmootherConfig(**_read_section("smoother", data.get("smoother", {}), _SMOOTHER_KEYS))
+    smoother = SmootherConfig(
+        **_read_section("smoother", data.get("smoother", {}), _SMOOTHER_KEYS, optional=_SMOOTHER_OPTIONAL_KEYS)
+    )
     axes_data = data.get("axis", {})
     if not isinstance(axes_data, dict):
         raise ConfigError("[axis] must hold one table per axis, [axis.T] and [axis.R]")
@@ -280,6 +312,9 @@ def to_dict(cfg: ControllerConfig) -> dict:
             "enabled": cfg.smoother.enabled,
             "tau_s": cfg.smoother.tau_s,
             "landing_s": cfg.smoother.landing_s,
+            "form": cfg.smoother.form,
+            "landing_counts": cfg.smoother.landing_counts,
+            "landing_speed_counts_s": cfg.smoother.landing_speed_counts_s,
         },
         "axis": {a.name: {k: getattr(a, k) for k in _AXIS_KEYS} for a in cfg.axes},
         "shaper": {
@@ -316,8 +351,9 @@ def dumps(cfg: ControllerConfig) -> str:
     return "\n".join(lines) + "\n"
 
 
-def apply_preset(base: dict, preset: str) -> dict:
-    """Overlay one of ``PRESETS`` on a base configuration mapping (gains and smoother only)."""
+def apply_preset(base: dict, preset: str, form: str | None = None) -> dict:
+    """Overlay one of ``PRESETS`` on a base configuration mapping (gains and smoother only);
+    ``form``, if given, sets the smoother's form."""
     if preset not in PRESETS:
         raise ConfigError(f"unknown preset {preset!r} (presets: {', '.join(PRESETS)})")
     smoothed = preset in ("smoother", "smoother_pid")
@@ -329,6 +365,8 @@ def apply_preset(base: dict, preset: str) -> dict:
     out["smoother"]["enabled"] = smoothed
     out["smoother"].setdefault("tau_s", PAPER_TAU_S)
     out["smoother"].setdefault("landing_s", PAPER_LANDING_S)
+    if form is not None:
+        out["smoother"]["form"] = form
     for name, g in gains.items():
         out["axis"].setdefault(name, {}).update(g)
     return out

@@ -132,7 +132,17 @@ def plan_move(cfg: ControllerConfig, starts: list[float], targets: tuple[float, 
         imp = design_shaper(sh.method, f1, z1, f2, z2, sh.ei_tolerance)
         return [InputShaped(p, cfg.period_s, imp) for p in plan_synchronized(starts, targets, limits)]
     if cfg.smoother.enabled:
-        params = SmootherParams(cfg.smoother.tau_s, cfg.smoother.landing_s)
+        sm = cfg.smoother
+        params = [
+            SmootherParams(
+                sm.tau_s,
+                sm.landing_s,
+                sm.form,
+                sm.landing_counts / a.counts_per_rad,
+                sm.landing_speed_counts_s / a.counts_per_rad,
+            )
+            for a in cfg.axes
+        ]
         return plan_smoothed(starts, targets, limits, cfg.period_s, params)
     return [Unshaped(p, cfg.period_s) for p in plan_synchronized(starts, targets, limits)]
 

@@ -7,35 +7,43 @@ Shapers are planned at the tick that accepts a move (the S-curve, microseconds) 
 tick by tick after that.
 
 ``Unshaped`` samples the S-curve itself.  ``AccelerationSmoother`` is the paper's Sec. 5.1
-smoother; input shapers (issue 7) sit beside it behind the same two members.
+smoother in one of two forms (below); input shapers (issue 7) sit beside it behind the same two
+members.  Every shaper also has ``raw_ticks``, the tick at which the unsmoothed S-curve ends.
 
-The paper's smoother
---------------------
+Two smoother forms (``[smoother] form``)
+---------------------------------------
 The paper prints U_o(z)/U_i(z) = z / (z - p), p = exp(-T/tau), whose DC gain is 1/(1-p)
-(about 50.5 at T = 1 ms, tau = 50 ms).  We implement the unit-DC-gain form
+(about 50.5 at T = 1 ms, tau = 50 ms).  Both forms use its unit-DC-gain form, so that a
+constant commanded acceleration passes unchanged.  ``u[k]`` is the S-curve's acceleration at
+tick k, taken as the second difference of its sampled positions, and the command is integrated
+from the smoothed acceleration: v[k] = v[k-1] + T a[k], x[k] = x[k-1] + T v[k] (with u the second
+difference, this double sum reproduces the S-curve exactly when unsmoothed).
+
+``form = "iir"`` -- the paper's filter as printed, untruncated:
 
     a[k] = p a[k-1] + (1 - p) u[k]
 
-so that a constant commanded acceleration passes unchanged.  ``u[k]`` is the S-curve's
-acceleration at tick k, taken as the second difference of its sampled positions, and the command
-is integrated from the smoothed acceleration: v[k] = v[k-1] + T a[k], x[k] = x[k-1] + T v[k]
-(with u the second difference, this double sum reproduces the S-curve exactly when unsmoothed).
+It never finishes: after the S-curve ends the smoothed acceleration, velocity and position error
+all decay as p^k (for the standard move the command is still thousands of counts short of the
+target when the S-curve ends).  Commanded motion completion is therefore a *landing rule*, set
+in the configuration: the first tick at or after the S-curve's end at which the command is within
+``landing_counts`` of the target and the commanded speed below ``landing_speed_counts_s``; at
+that tick the command snaps to (target, 0, 0) (a jump of at most ``landing_counts``).  Its peak
+acceleration stays below a_max (a convex combination of past accelerations); its mean delay is
+tau.
 
-Commanded motion completion.  The IIR never finishes: after the S-curve ends, the smoothed
-acceleration decays as p^k, and the velocity and position errors with it (for the standard move,
-hundreds of counts, several hundred ms to fall within one count).  We truncate the smoother's
-impulse response instead: its first L + 1 taps, L = landing_s / T, renormalised to unit sum,
+``form = "truncated"`` -- a truncated-exponential FIR of L = landing_s / T + 1 taps:
 
     h_i = c p^i, i = 0..L,  c = (1 - p) / (1 - p^(L+1))
-    a[k] = p a[k-1] + c (u[k] - p^(L+1) u[k-L-1])        (still one recursive line)
+    a[k] = p a[k-1] + c (u[k] - p^(L+1) u[k-L-1])
 
 A finite, unit-gain, positive kernel: the command reaches (target, 0, 0) exactly L ticks after
-the S-curve does -- that tick is *commanded motion completion* -- and, being a convex
-combination of the S-curve's own samples, it never exceeds the S-curve's velocity, acceleration
-or jerk limits.  ``landing_s`` defaults to the paper's 30 ms per motion (Sec. 6.2); the
-truncated taps weigh p^(L+1) = 0.54 of the first at tau = 50 ms, so the kernel is between the
-paper's exponential and a 30 ms moving average.  ``landing_s`` -> infinity recovers the paper's
-IIR exactly.
+the S-curve does, so ``landing_s`` *sets* the completion-time increase (it is not a result), and,
+being a convex combination of the S-curve's own samples, it never exceeds the S-curve's velocity,
+acceleration or jerk limits.  At tau = 50 ms and L = 30 ms the truncated taps weigh
+p^(L+1) = 0.54 of the first: the kernel is nearer a 30 ms moving average than the paper's
+exponential (at 17.5 Hz its gain is 0.59, the IIR's 0.18; its mean delay 13 ms against 50 ms).
+``landing_s`` -> infinity recovers the IIR.
 """
 
 from __future__ import annotations
@@ -43,6 +51,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from controller.config import SMOOTHER_FORMS
 from controller.trajectory import AxisLimits, SCurve, plan_synchronized
 
 
@@ -53,6 +62,7 @@ class Unshaped:
         self.profile = profile
         self.period_s = period_s
         self.ticks = math.ceil(profile.duration / period_s - 1e-9) if profile.duration > 0 else 0
+        self.raw_ticks = self.ticks
         self.target = profile.target
 
     def sample(self, k: int) -> tuple[float, float, float]:
@@ -63,12 +73,30 @@ class Unshaped:
 
 @dataclass(frozen=True)
 class SmootherParams:
+    """``form`` "truncated": ``landing_s`` sets the kernel length.  ``form`` "iir": the landing
+    rule, position within ``landing_tol`` of target and speed below ``landing_speed`` (the
+    axis's units: rad and rad/s at the motor shaft)."""
+
     tau_s: float
     landing_s: float
+    form: str = "truncated"
+    landing_tol: float = 0.0
+    landing_speed: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.form not in SMOOTHER_FORMS:
+            raise ValueError(f"smoother form {self.form!r} (forms: {', '.join(SMOOTHER_FORMS)})")
+        if self.form == "iir" and not (self.landing_tol > 0 and self.landing_speed > 0):
+            raise ValueError("the iir smoother needs a landing tolerance and speed threshold above 0")
+
+
+#: The IIR's landing search gives up after this many seconds past the S-curve (a tolerance
+#: that small is a configuration error, not a move).
+IIR_MAX_TAIL_S = 60.0
 
 
 class AccelerationSmoother:
-    """The paper's acceleration smoother (unit DC gain), truncated at ``landing_s``; module doc.
+    """The paper's acceleration smoother (unit DC gain), IIR or truncated; module doc.
 
     Computed on-line: ``sample(k)`` for the next tick costs one S-curve sample and the one-line
     recursion (earlier ticks are kept, so any k can be asked for; asking far ahead computes the
@@ -82,11 +110,17 @@ class AccelerationSmoother:
         self.target = profile.target
         self._raw = Unshaped(profile, period_s)
         self._n_raw = self._raw.ticks
-        self._taps = round(params.landing_s / period_s) + 1
-        self.ticks = self._n_raw + self._taps - 1 if self._n_raw > 0 else 0
+        self.raw_ticks = self._n_raw
         self._p = math.exp(-period_s / params.tau_s)
-        self._p_taps = self._p**self._taps
-        self._c = (1.0 - self._p) / (1.0 - self._p_taps)
+        self._iir = params.form == "iir"
+        if self._iir:
+            self._taps = 0
+            self._p_taps = 0.0
+            self._c = 1.0 - self._p
+        else:
+            self._taps = round(params.landing_s / period_s) + 1
+            self._p_taps = self._p**self._taps
+            self._c = (1.0 - self._p) / (1.0 - self._p_taps)
         start = profile.start
         self._x = [start]
         self._v = [0.0]
@@ -94,6 +128,30 @@ class AccelerationSmoother:
         self._u = [0.0]
         self._raw_prev = (start, start)  # raw positions at k-2, k-1
         self.landing_residual: tuple[float, float] | None = None
+        if self._n_raw == 0:
+            self.ticks = 0
+        elif self._iir:
+            self.ticks = self._iir_landing_tick()
+        else:
+            self.ticks = self._n_raw + self._taps - 1
+
+    def _iir_landing_tick(self) -> int:
+        """The landing rule's tick: the recursion run past the S-curve's end until the command is
+        within the tolerance and below the speed threshold (the ticks are kept for ``sample``)."""
+        tol, speed = self.params.landing_tol, self.params.landing_speed
+        limit = self._n_raw + math.ceil(IIR_MAX_TAIL_S / self.period_s)
+        self.ticks = limit + 1  # no snap while searching
+        k = 0
+        while True:
+            k = len(self._x)
+            self._advance()
+            if k >= self._n_raw and abs(self._x[k] - self.target) <= tol and abs(self._v[k]) < speed:
+                return k
+            if k > limit:
+                raise ValueError(
+                    f"iir smoother: no landing within {IIR_MAX_TAIL_S:g} s of the S-curve's end "
+                    f"(tolerance {tol:g}, speed {speed:g})"
+                )
 
     def _advance(self) -> None:
         """Compute tick k = len(self._x): u[k], the recursion, the two integrations."""
@@ -104,7 +162,7 @@ class AccelerationSmoother:
         self._raw_prev = (x1, x0)
         u = (x0 - 2.0 * x1 + x2) / (t * t)
         self._u.append(u)
-        old = self._u[k - self._taps] if k - self._taps >= 1 else 0.0
+        old = self._u[k - self._taps] if self._taps and k - self._taps >= 1 else 0.0
         a = self._p * self._a[-1] + self._c * (u - self._p_taps * old)
         v = self._v[-1] + t * a
         x = self._x[-1] + t * v
@@ -118,6 +176,8 @@ class AccelerationSmoother:
     def sample(self, k: int) -> tuple[float, float, float]:
         if k >= self.ticks:
             if self.ticks and self.landing_residual is None:
+                if self._iir:  # the search ran past the landing tick: the snap, for tests
+                    self.landing_residual = (self._x[self.ticks] - self.target, self._v[self.ticks])
                 while len(self._x) <= self.ticks:
                     self._advance()
             return (self.target, 0.0, 0.0)
@@ -130,20 +190,23 @@ class AccelerationSmoother:
     def _complete(self) -> None:
         self.sample(self.ticks)
 
+    def _history(self, values: list[float]) -> list[float]:
+        return values[: self.ticks + 1] if self._iir else values
+
     @property
     def peak_velocity(self) -> float:
         self._complete()
-        return max(abs(q) for q in self._v)
+        return max(abs(q) for q in self._history(self._v))
 
     @property
     def peak_acceleration(self) -> float:
         self._complete()
-        return max(abs(q) for q in self._a)
+        return max(abs(q) for q in self._history(self._a))
 
     @property
     def peak_jerk(self) -> float:
         self._complete()
-        acc = self._a
+        acc = self._history(self._a)
         return max((abs(acc[k] - acc[k - 1]) for k in range(1, len(acc))), default=0.0) / self.period_s
 
 
@@ -152,10 +215,13 @@ def plan_smoothed(
     targets: tuple[float, ...] | list[float],
     limits: list[AxisLimits],
     period_s: float,
-    params: SmootherParams,
+    params: SmootherParams | list[SmootherParams],
 ) -> list[AccelerationSmoother]:
-    """Synchronised S-curves, each smoothed; the kernel keeps every axis within its limits."""
-    return [AccelerationSmoother(p, period_s, params) for p in plan_synchronized(starts, targets, limits)]
+    """Synchronised S-curves, each smoothed (``params`` one for all axes, or one per axis); the
+    kernel keeps every axis within its limits."""
+    profiles = plan_synchronized(starts, targets, limits)
+    per_axis = params if isinstance(params, list) else [params] * len(profiles)
+    return [AccelerationSmoother(p, period_s, q) for p, q in zip(profiles, per_axis, strict=True)]
 
 
 def iir_step_response(p: float, n: int) -> list[float]:
@@ -290,6 +356,7 @@ class InputShaped:
         self.target = profile.target
         end = profile.duration + impulses.duration_s
         self.ticks = math.ceil(end / period_s - 1e-9) if profile.duration > 0 else 0
+        self.raw_ticks = math.ceil(profile.duration / period_s - 1e-9) if profile.duration > 0 else 0
         self._pairs = tuple(zip(impulses.times_s, impulses.amplitudes, strict=True))
 
     def sample(self, k: int) -> tuple[float, float, float]:

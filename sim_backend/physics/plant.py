@@ -59,6 +59,7 @@ class Plant:
         self.substeps = NONLINEAR_SUBSTEPS if eff.arm_nonlinear else 1
         self.torque_applied = [0.0, 0.0]
         self._k, _ = stiffness_damping(robot.belts)
+        self._laser_ref: tuple[float, float] | None = None
 
     # --- set-up ---------------------------------------------------------------------------
     def set_motor_positions(self, theta_t: float, theta_r: float) -> None:
@@ -66,6 +67,11 @@ class Plant:
         self.x[:] = 0.0
         self.x[0] = theta_t
         self.x[2] = theta_r
+
+    def set_laser_reference(self, theta_t: float, theta_r: float) -> None:
+        """Zero the laser at the end effector's rigid pose for these motor angles (the fixture
+        sits at the destination): from then on the laser sees the motors' tracking error."""
+        self._laser_ref = (float(theta_t), float(theta_r))
 
     # --- the linear core -------------------------------------------------------------------
     def continuous(self, phi: float) -> tuple[np.ndarray, np.ndarray]:
@@ -213,6 +219,10 @@ class Plant:
         The one probe of the simulated arm, for every runner that records it."""
         return self.theta2, self.theta_ee, self.laser_mm()
 
+    def observe_channels(self) -> tuple[float, float, float, float]:
+        """``observe()`` and the belt-only laser channel (mm, no noise), for diagnosis."""
+        return self.theta2, self.theta_ee, self.laser_mm(), self.laser_belt_mm()
+
     @property
     def phi(self) -> float:
         return self.robot.phi(self.x[2])
@@ -228,9 +238,28 @@ class Plant:
         y = self.x[9] if self.has_extra else 0.0
         return float(self.x[6] + self.x[7] + y)
 
+    def laser_belt_mm(self) -> float:
+        """The belts' share of the laser signal: theta_ee on the laser lever arm, mm."""
+        return self.theta_ee * self.robot.laser_radius_m * 1000.0
+
+    def laser_rigid_mm(self) -> float:
+        """The motors' share: the rigid end effector's displacement from the laser's reference
+        pose along the beam, mm (0 with no reference set).  T: the column turns the tip
+        tangentially, r dT / N_T; R: the wrist radius r = 2 L sin(theta_R / N_R) changes radially
+        (the belts keep the end effector on the radial line, so R moves it only radially)."""
+        if self._laser_ref is None:
+            return 0.0
+        r = self.robot
+        ref_t, ref_r = self._laser_ref
+        tangential = r.laser_radius_m * (self.x[0] - ref_t) / r.motor_t.gear_ratio
+        radial = r.wrist_radius(self.x[2]) - r.wrist_radius(ref_r)
+        psi = r.laser_beam_rad
+        return 1000.0 * float(math.cos(psi) * tangential + math.sin(psi) * radial)
+
     def laser_mm(self) -> float:
-        """End-effector displacement measured by the laser, mm (with its noise, if any)."""
-        mm = self.theta_ee * self.robot.laser_radius_m * 1000.0
+        """End-effector displacement measured by the laser, mm: belts and the motors' tracking
+        error (with its noise, if any)."""
+        mm = self.laser_belt_mm() + self.laser_rigid_mm()
         sd = self.robot.effects.laser_noise_mm
         if sd:
             mm += float(self.rng.normal(0.0, sd))

@@ -75,6 +75,10 @@ class RobotParams:
     motor_r: MotorParams
     link_m: float = TABLE1.l3  # L1 = L2
     laser_radius_m: float = 0.30  # lever arm turning theta_ee into mm (spec example)
+    #: The laser's beam direction from the tangential (T) direction towards the radial (R) one
+    #: (set: the paper gives no fixture geometry; 45 deg lets both motors' tracking errors reach
+    #: the laser, docs/calibration.md).
+    laser_beam_rad: float = math.pi / 4
     counts_per_rad: float = COUNTS_PER_RAD
     effects: Effects = field(default_factory=Effects)
     description: str = ""

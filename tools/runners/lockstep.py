@@ -39,13 +39,23 @@ class MoveRecord:
     phi_rad: float
     faults: str = ""
     stats: dict = field(default_factory=dict)
+    #: The belt-only laser channel (theta_ee on the lever arm), when the probe gives it; the
+    #: laser (``laser_mm``) also sees the motors' tracking error.
+    laser_belt_mm: np.ndarray | None = None
+    #: Tick (index into the arrays) at which the unsmoothed S-curve of the move ends.
+    raw_end_tick: int | None = None
 
     @property
     def completion_s(self) -> float:
         return self.move_ticks * self.period_s
 
     def residual(self, threshold_mm: float = PAPER_SETTLING_THRESHOLD_MM) -> Residual:
+        """The paper's figures on the laser, from this move's own commanded completion."""
         return residual(self.laser_mm[self.completion_tick :], self.period_s, threshold_mm)
+
+    def residual_from(self, tick: int, threshold_mm: float = PAPER_SETTLING_THRESHOLD_MM) -> Residual:
+        """The same figures from sample ``tick`` (e.g. the unsmoothed S-curve's end)."""
+        return residual(self.laser_mm[tick:], self.period_s, threshold_mm)
 
 
 def run_move_on_link(
@@ -58,11 +68,13 @@ def run_move_on_link(
 ) -> MoveRecord:
     """Enable, command one move, run until ``record_s`` after commanded completion.
 
-    ``probe()`` (optional) returns (theta2, theta_ee, laser_mm) after each sync, for links
-    whose plant the runner can see (the simulator and the emulators).
+    ``probe()`` (optional) returns (theta2, theta_ee, laser_mm[, laser_belt_mm]) after each sync,
+    for links whose plant the runner can see (the simulator and the emulators).
     """
     state = new_state(cfg)
     t = [], [], [], [], [], []
+    belt: list[float] = []
+    raw_ticks = 0
     tick = 0
     request = Request.ENABLE
     targets = None
@@ -77,11 +89,16 @@ def run_move_on_link(
         if state.mode is Mode.IDLE and completion is None and move_ticks == 0:
             request, targets = Request.MOVE, tuple(targets_rad)
             move_ticks = -1
+        elif move_ticks == -1 and state.moves and not raw_ticks:
+            raw_ticks = max(getattr(m, "raw_ticks", m.ticks) for m in state.moves)
         if out.move_complete:
             completion = len(t[0]) + 1  # the sample after this tick's sync
             move_ticks = state.last_move_ticks
         if probe is not None:
-            th2, thee, mm = probe()
+            seen = probe()
+            th2, thee, mm = seen[:3]
+            if len(seen) > 3:
+                belt.append(seen[3])
         else:
             th2 = thee = mm = float("nan")
         t[0].append(th2)
@@ -100,6 +117,9 @@ def run_move_on_link(
         completion = len(t[0])
     arr = [np.asarray(x, dtype=float) for x in t]
     n = arr[0].size
+    raw_end = None
+    if move_ticks > 0 and raw_ticks:
+        raw_end = max(0, min(completion - (move_ticks - raw_ticks), n - 1))
     t_s = (np.arange(n) + 1 - completion) * cfg.period_s
     return MoveRecord(
         period_s=cfg.period_s,
@@ -116,4 +136,6 @@ def run_move_on_link(
         phi_rad=float("nan"),
         faults=faults,
         stats=link.stats().as_dict(),
+        laser_belt_mm=np.asarray(belt, dtype=float) if len(belt) == n else None,
+        raw_end_tick=raw_end,
     )

@@ -25,8 +25,9 @@ def simulate_move(
     plant = Plant(robot, dt=cfg.period_s, seed=seed)
     start, target = standard_targets(robot, stop_counts, move)
     plant.set_motor_positions(*start)
+    plant.set_laser_reference(*target)  # the laser fixture sits at the destination
     link = SimLink(plant)
 
-    rec = run_move_on_link(link, cfg, target, move.record_s, probe=plant.observe)
+    rec = run_move_on_link(link, cfg, target, move.record_s, probe=plant.observe_channels)
     rec.phi_rad = robot.phi(target[1])
     return rec
