@@ -249,7 +249,9 @@ def from_dict(data: dict) -> ControllerConfig:
         raise ConfigError(f"unknown section [{unknown[0]}] (known: loop, smoother, shaper, axis)")
     loop = _read_section("loop", data.get("loop", {}), _LOOP_KEYS)
     smoother = SmootherConfig(
-        **_read_section("smoother", data.get("smoother", {}), _SMOOTHER_KEYS, optional=_SMOOTHER_OPTIONAL_KEYS)
+        **_read_section(
+            "smoother", data.get("smoother", {}), _SMOOTHER_KEYS, optional=_SMOOTHER_OPTIONAL_KEYS
+        )
     )
     axes_data = data.get("axis", {})
     if not isinstance(axes_data, dict):

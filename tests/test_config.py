@@ -60,3 +60,39 @@ def test_bad_toml_and_unknown_preset():
         ccfg.loads("[loop\nperiod_s = 1")
     with pytest.raises(ccfg.ConfigError, match="unknown preset"):
         ccfg.apply_preset({}, "fastest")
+
+
+def test_smoother_form_and_landing_rule_keys():
+    d = ccfg.apply_preset(base_config(ROBOT1), "smoother", "iir")
+    d["smoother"].update(landing_counts=2.5, landing_speed_counts_s=40.0)
+    cfg = ccfg.from_dict(d)
+    assert (cfg.smoother.form, cfg.smoother.landing_counts, cfg.smoother.landing_speed_counts_s) == (
+        "iir",
+        2.5,
+        40.0,
+    )
+    assert ccfg.loads(ccfg.dumps(cfg)) == cfg
+    # Absent, the form is the truncated FIR (configuration files written before issue 15).
+    old = ccfg.apply_preset(base_config(ROBOT1), "smoother")
+    assert ccfg.from_dict(old).smoother.form == "truncated"
+    msg = _bad(lambda d: d["smoother"].__setitem__("form", "fir"))
+    assert "smoother.form" in msg and "'iir'" in msg and "'truncated'" in msg
+    msg = _bad(lambda d: d["smoother"].__setitem__("landing_counts", 0.0))
+    assert "smoother.landing_counts" in msg and ">= 0.01" in msg
+    msg = _bad(lambda d: d["smoother"].__setitem__("landing_speed_count_s", 1.0))
+    assert "smoother.landing_speed_count_s" in msg and "landing_speed_counts_s" in msg
+
+
+def test_iir_landing_rule_reaches_the_plan_in_counts():
+    from controller.loop import plan_move
+
+    d = ccfg.apply_preset(base_config(ROBOT1), "smoother", "iir")
+    cfg = ccfg.from_dict(d)
+    loose = ccfg.from_dict({**d, "smoother": {**d["smoother"], "landing_counts": 300.0}})
+    start, target = [0.0, 50.0], (100.0, 60.0)
+    tight_ticks = max(m.ticks for m in plan_move(cfg, start, target))
+    loose_ticks = max(m.ticks for m in plan_move(loose, start, target))
+    assert loose_ticks < tight_ticks
+    for m, a in zip(plan_move(cfg, start, target), cfg.axes, strict=True):
+        m.sample(m.ticks)
+        assert abs(m.landing_residual[0]) * a.counts_per_rad <= 1.0

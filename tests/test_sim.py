@@ -106,3 +106,27 @@ def test_transfer_function_denominator_is_the_characteristic_polynomial():
     ref = modes(TABLE1, IDENTIFIED, phi)
     got = sorted(abs(r) / (2 * math.pi) for r in roots if r.imag > 0)
     assert got == pytest.approx([m.frequency_hz for m in ref], rel=1e-9)
+
+
+def test_laser_sees_the_end_effector_tracking_error_and_keeps_the_belt_channel():
+    plant = Plant(ROBOT1)
+    plant.set_motor_positions(1.0, 100.0)
+    assert plant.laser_rigid_mm() == 0.0  # no reference: belt only
+    plant.set_laser_reference(1.0, 100.0)
+    assert plant.laser_mm() == plant.laser_belt_mm() == 0.0
+    # A T error turns the tip tangentially by r dT / N_T; an R error moves it radially.
+    n_t = ROBOT1.motor_t.gear_ratio
+    plant.x[0] = 1.0 + 0.01
+    tang = ROBOT1.laser_radius_m * 0.01 / n_t * 1000
+    assert plant.laser_rigid_mm() == pytest.approx(math.cos(ROBOT1.laser_beam_rad) * tang, rel=1e-9)
+    plant.x[0] = 1.0
+    plant.x[2] = 100.0 + 0.01
+    rad = (ROBOT1.wrist_radius(100.01) - ROBOT1.wrist_radius(100.0)) * 1000
+    assert rad != 0.0
+    assert plant.laser_rigid_mm() == pytest.approx(math.sin(ROBOT1.laser_beam_rad) * rad, rel=1e-9)
+    # The belts add on top; the belt channel is theta_ee on the lever arm, unchanged.
+    plant.x[6], plant.x[7] = 1e-4, 2e-4
+    assert plant.laser_belt_mm() == pytest.approx(3e-4 * ROBOT1.laser_radius_m * 1000)
+    assert plant.laser_mm() == pytest.approx(plant.laser_belt_mm() + plant.laser_rigid_mm())
+    th2, thee, mm, belt = plant.observe_channels()
+    assert (th2, thee, mm) == plant.observe() and belt == plant.laser_belt_mm()

@@ -2,6 +2,7 @@
 
 import math
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -83,3 +84,64 @@ def test_smoothed_moves_respect_limits_and_land(d, sign, v, a, j):
     assert m.peak_velocity <= v * tol
     assert m.peak_acceleration <= a * tol
     assert m.peak_jerk <= j * tol
+
+
+# --- the paper's IIR, untruncated, with the landing rule (issue 15) ---------------------------
+
+
+def _iir(tol: float, speed: float) -> SmootherParams:
+    return SmootherParams(PAPER_TAU_S, PAPER_LANDING_S, "iir", tol, speed)
+
+
+def test_iir_is_the_printed_filter_until_it_lands():
+    prof = plan_scurve(0.0, 157.0, AxisLimits(200.0, 2500.0, 50000.0))
+    raw = Unshaped(prof, T)
+    sm = AccelerationSmoother(prof, T, _iir(1e-3, 0.1))
+    n = sm.ticks
+    u = [0.0] + [
+        (raw.sample(k)[0] - 2 * raw.sample(k - 1)[0] + (raw.sample(k - 2)[0] if k >= 2 else 0.0)) / T**2
+        for k in range(1, n)
+    ]
+    ref = iir_filter(u, P)
+    assert max(abs(sm.sample(k)[2] - ref[k]) for k in range(1, n)) < 1e-6
+    # Not truncated: it is still far from the target when the S-curve ends.
+    assert 157.0 - sm.sample(raw.ticks)[0] > 1.0
+    assert sm.raw_ticks == raw.ticks and sm.ticks > raw.ticks + 100
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    d=st.floats(0.05, 300.0),
+    sign=st.sampled_from([-1.0, 1.0]),
+    v=st.floats(10.0, 500.0),
+    a=st.floats(100.0, 1e4),
+    j=st.floats(1e3, 1e6),
+    tol=st.floats(1e-4, 0.5),
+    speed=st.floats(1e-3, 50.0),
+)
+def test_iir_lands_by_the_rule_and_respects_limits(d, sign, v, a, j, tol, speed):
+    lim = AxisLimits(v, a, j)
+    target = 1.0 + sign * d
+    (m,) = plan_smoothed([1.0], [target], [lim], T, _iir(tol, speed))
+    # Landing: at the landing tick the rule holds (before the snap) and the command is target.
+    assert m.sample(m.ticks) == (target, 0.0, 0.0)
+    dx, dv = m.landing_residual
+    assert abs(dx) <= tol and abs(dv) < speed
+    # ... and not one tick earlier (after the S-curve's end).
+    if m.ticks - 1 >= m.raw_ticks:
+        x1, v1, _ = m.sample(m.ticks - 1)
+        assert abs(x1 - target) > tol or abs(v1) >= speed
+    assert m.ticks >= m.raw_ticks
+    # Limits: a convex combination of past accelerations (velocity: the unit-gain filter of a
+    # monotone-bounded profile) stays within the S-curve's.
+    tol_lim = 1 + 1e-6
+    assert m.peak_acceleration <= a * tol_lim
+    assert m.peak_velocity <= v * tol_lim
+    assert m.peak_jerk <= j * tol_lim
+
+
+def test_iir_needs_a_landing_rule():
+    with pytest.raises(ValueError, match="landing"):
+        SmootherParams(PAPER_TAU_S, PAPER_LANDING_S, "iir", 0.0, 1.0)
+    with pytest.raises(ValueError, match="form"):
+        SmootherParams(PAPER_TAU_S, PAPER_LANDING_S, "fir", 1.0, 1.0)

@@ -16,13 +16,32 @@ def doc():
 @pytest.mark.parametrize("robot", ["robot1", "robot2"])
 def test_smoother_trend(doc, robot):
     assert improvement(doc, robot, "smoother", "amplitude_mm") >= 40.0
+    # From the common instant (the S-curve's end) the truncated FIR's reduction is smaller.
+    common = improvement(doc, robot, "smoother", "amplitude_common_mm")
+    assert 30.0 <= common < improvement(doc, robot, "smoother", "amplitude_mm")
     assert improvement(doc, robot, "smoother", "settling_ms") >= 35.0
-    assert improvement(doc, robot, "smoother_pid", "amplitude_mm") >= 50.0
+    # 45 (was 50 before the laser saw the tracking error, issue 15): the smoother_pid row pays
+    # the tuned gains' larger tracking lag.
+    assert improvement(doc, robot, "smoother_pid", "amplitude_mm") >= 45.0
+
+
+def test_settling_is_null_where_the_laser_never_left_the_band(doc):
+    for r in doc["robots"].values():
+        for cell in r.values():
+            assert (cell["settling_ms"] is None) == cell["never_left_band"]
+            assert cell["never_left_band"] == (cell["never_left_band_runs"] == doc["positions"])
 
 
 @pytest.mark.parametrize("robot", ["robot1", "robot2"])
-def test_pid_tuning_alone_is_modest(doc, robot):
-    assert 5.0 <= improvement(doc, robot, "pid_tuning", "amplitude_mm") <= 30.0
+def test_pid_tuning_helps_the_belts_but_the_laser_sees_the_tracking_lag(doc, robot):
+    # The belt-only channel: the paper's modest improvement.
+    assert 5.0 <= improvement(doc, robot, "pid_tuning", "amplitude_belt_mm") <= 30.0
+    # The laser also sees the motors' tracking error, larger with the lower tuned Kp.
+    assert improvement(doc, robot, "pid_tuning", "amplitude_mm") < improvement(
+        doc, robot, "pid_tuning", "amplitude_belt_mm"
+    )
+    for cell in doc["robots"][robot].values():
+        assert cell["amplitude_mm"] > cell["amplitude_belt_mm"]
 
 
 def test_robot2_vibrates_more_and_settles_slower(doc):
@@ -32,6 +51,9 @@ def test_robot2_vibrates_more_and_settles_slower(doc):
 
 
 def test_completion_increase_is_small(doc):
+    # The truncated form: set by landing_s (the paper's 30 ms), so this checks the wiring only.
+    assert doc["smoother"]["set"]["form"] == "truncated"
+    assert doc["completion_time_increase_ms"] == pytest.approx(30.0, abs=0.6)
     assert 0.0 < doc["completion_time_increase_percent"] <= 5.0
     assert set(doc["robots"]["robot1"]) == {"original", "smoother", "pid_tuning", "smoother_pid"}
 
@@ -47,3 +69,15 @@ def test_tuned_gains_raise_motor_loop_damping(robot, axis):
         # No oscillatory mode at all means a damping ratio of at least one.
         zeta[preset] = m[0].damping_ratio if m else 1.0
     assert zeta["pid_tuning"] > zeta["original"] + 0.1
+
+
+def test_iir_lands_by_its_rule_and_costs_far_more():
+    doc = run_table2(positions=2, robots=("robot1",), workers=2, form="iir")
+    sm = doc["smoother"]["set"]
+    assert sm["form"] == "iir" and sm["landing_counts"] == 1.0 and "landing_s" not in sm
+    # The untruncated IIR is ~2000 counts short when the S-curve ends: hundreds of ms to land.
+    assert doc["completion_time_increase_ms"] > 200.0
+    r1 = doc["robots"]["robot1"]
+    # Measured from the common instant, the laser sees the command still creeping to target.
+    assert r1["smoother"]["amplitude_common_mm"] > 10 * r1["original"]["amplitude_common_mm"]
+    assert r1["smoother"]["amplitude_mm"] < r1["original"]["amplitude_mm"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
+from controller.config import SMOOTHER_FORMS
 from tools.errors import UserError
 from tools.studies.table2 import format_table, run_table2
 
@@ -19,6 +20,13 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--positions", type=int, default=16, help="arm positions (default 16)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
+    p.add_argument(
+        "--smoother",
+        choices=SMOOTHER_FORMS,
+        default="truncated",
+        help="the smoother's form: iir (the paper's filter, landing rule) or truncated "
+        "(the truncated-exponential FIR of landing_s; default)",
+    )
     p.set_defaults(func=run)
 
 
@@ -32,7 +40,7 @@ def run(args) -> int:
         if sys.stderr.isatty():
             print(f"\r  {done}/{total} runs", end="", file=sys.stderr, flush=True)
 
-    doc = run_table2(positions=args.positions, workers=args.workers, progress=progress)
+    doc = run_table2(positions=args.positions, workers=args.workers, progress=progress, form=args.smoother)
     if sys.stderr.isatty():
         print(file=sys.stderr)
     if args.json:
