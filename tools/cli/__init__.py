@@ -14,6 +14,7 @@ from tools.errors import UserError
 
 SUBCOMMANDS = [
     "tools.cli.table2",
+    "tools.cli.frontier",
     "tools.cli.figures",
     "tools.cli.model",
     "tools.cli.bench",
