@@ -105,3 +105,15 @@ def test_simulated_sweep_cycle_is_the_tooth_effect(fine_sweep):
     at_on = np.interp(f, spec_on.freq_per_count, spec_on.amplitude_mm)
     at_off = np.interp(f, spec_off.freq_per_count, spec_off.amplitude_mm)
     assert at_on > 5.0 * at_off
+
+
+@pytest.mark.slow
+def test_an_unknown_tooth_period_is_found_not_fed_in():
+    """The robot's period is drawn by a seed and never given to the analysis: the sweep finds it."""
+    hidden = figures.hidden_period(3)
+    assert figures.UNKNOWN_PERIOD_RANGE[0] <= hidden <= figures.UNKNOWN_PERIOD_RANGE[1]
+    assert abs(hidden - PAPER_TOOTH_SPAN_COUNTS) > 30  # not the paper's (else this tests nothing)
+    robot = ROBOT1.with_effects(tooth_period_counts=hidden)
+    stops = figures.sweep_stops(robot, 48, 32)
+    on = figures.amplitude_sweep(robot, "original", stops, workers=2)
+    assert figures.dominant_period_counts(stops, on) == pytest.approx(hidden, rel=0.05)

@@ -130,14 +130,17 @@ ROBOT1 = RobotParams(
     description="Table 1 arm with the identified c1, c2, k1, k2 of Sec. 3.2",
 )
 
-#: Robot2: the same arm with worn, slacker belts -- softer and less damped (see docs).
-ROBOT2 = replace(
+#: The old Robot2, kept as ``scara paperfit``'s baseline: the same arm with belts *guessed* to be
+#: worn and slacker (stiffness x0.8, damping x0.45, tooth ripple x1.5); not fitted to anything.
+ROBOT2_GUESS = replace(
     ROBOT1,
     name="robot2",
     belts=IDENTIFIED.scaled(damping=0.45, stiffness=0.8),
     effects=Effects(tooth_strength_nm=0.03),
-    description="worn belts: stiffness x0.8, damping x0.45, tooth ripple x1.5",
+    description="guessed worn belts: stiffness x0.8, damping x0.45, tooth ripple x1.5",
 )
+
+ROBOT2 = ROBOT2_GUESS
 
 ROBOTS = {"robot1": ROBOT1, "robot2": ROBOT2}
 

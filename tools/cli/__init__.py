@@ -15,6 +15,7 @@ from tools.errors import UserError
 SUBCOMMANDS = [
     "tools.cli.table2",
     "tools.cli.frontier",
+    "tools.cli.paperfit",
     "tools.cli.figures",
     "tools.cli.model",
     "tools.cli.bench",

@@ -11,6 +11,7 @@ from tools.studies.figures import (
     DEFAULT_POSITIONS,
     DEFAULT_STEP_COUNTS,
     PAPER_DOMINANT_PERIOD_COUNTS,
+    hidden_period,
     write_figures,
 )
 
@@ -38,6 +39,15 @@ def register(sub) -> None:
         metavar="N",
         help=f"stop positions in the fine sweep (default {DEFAULT_POSITIONS})",
     )
+    p.add_argument(
+        "--period",
+        choices=("paper", "unknown"),
+        default="paper",
+        help="the simulated tooth period: the paper's 571 counts (an input, so finding it is an "
+        "echo), or unknown: drawn by --seed from 400-800 counts, found by the analysis and "
+        "revealed only after it",
+    )
+    p.add_argument("--seed", type=int, default=1, help="seed of the unknown period (default 1)")
     p.set_defaults(func=run)
 
 
@@ -58,22 +68,36 @@ def run(args) -> int:
         )
     outdir = _prepare(args.outdir)
     t0 = time.monotonic()
+    robot = get_robot(args.robot)
+    known = args.period == "paper"
+    if not known:
+        robot = robot.with_effects(tooth_period_counts=hidden_period(args.seed))
     try:
         result = write_figures(
             outdir,
-            get_robot(args.robot),
+            robot,
             positions=args.positions,
             on_written=lambda p: print(f"wrote {p}", flush=True),
+            period_known=known,
         )
     except OSError as exc:
         raise UserError(f"cannot write into {outdir}: {exc.strerror or exc}") from None
     period = result.dominant_period_counts
-    off = 100.0 * (period / PAPER_TOOTH_SPAN_COUNTS - 1.0)
-    print(
-        f"dominant period of the amplitude over R stop position: {period:.1f} counts "
-        f"(FFT peak {result.fft_peak_counts:.1f}; tooth span {PAPER_TOOTH_SPAN_COUNTS:.0f}, "
-        f"{off:+.1f} %; the paper measured {PAPER_DOMINANT_PERIOD_COUNTS:.0f})"
-    )
+    truth = result.tooth_period_counts
+    off = 100.0 * (period / truth - 1.0)
+    if known:
+        print(
+            f"dominant period of the amplitude over R stop position: {period:.1f} counts "
+            f"(FFT peak {result.fft_peak_counts:.1f}; the simulated tooth span is an input, "
+            f"{PAPER_TOOTH_SPAN_COUNTS:.0f} (set, the paper's), {off:+.1f} %; the paper measured "
+            f"{PAPER_DOMINANT_PERIOD_COUNTS:.0f})"
+        )
+    else:
+        print(
+            f"dominant period found without the tooth period: {period:.1f} counts "
+            f"(FFT peak {result.fft_peak_counts:.1f}); revealed after the analysis: the hidden "
+            f"period was {truth:.1f} counts (seed {args.seed}), {off:+.1f} %"
+        )
     if result.sweep_span_counts < 1.5 * period:
         print(
             f"note: the sweep spans {result.sweep_span_counts:.0f} counts, under 1.5 periods; "

@@ -493,9 +493,14 @@ def _counts_axis(ax) -> None:
 
 
 def draw_fig7(
-    robot: RobotParams, stops: Sequence[int], amps_on: np.ndarray, amps_off: np.ndarray, path: Path
+    robot: RobotParams,
+    stops: Sequence[int],
+    amps_on: np.ndarray,
+    amps_off: np.ndarray,
+    path: Path,
+    reference: tuple[float, str] | None = None,
 ) -> Path:
-    span = PAPER_TOOTH_SPAN_COUNTS
+    span, what = reference or (PAPER_TOOTH_SPAN_COUNTS, "the tooth span, an input")
     fig = Figure(figsize=(10, 5.2), layout="constrained")
     ax = fig.subplots()
     x = np.asarray(stops)
@@ -524,7 +529,7 @@ def draw_fig7(
             color="tab:purple",
             lw=0.7,
             alpha=0.5,
-            label=f"multiples of the tooth span ({span:.0f} counts)" if m == first else None,
+            label=f"multiples of {what} ({span:.0f} counts)" if m == first else None,
         )
     _counts_axis(ax)
     ax.set_xlabel("R stop position (R-motor encoder counts)")
@@ -552,8 +557,9 @@ def draw_fig8(
     amps_off: np.ndarray,
     period: float,
     path: Path,
+    reference: tuple[float, str] | None = None,
 ) -> Path:
-    span = PAPER_TOOTH_SPAN_COUNTS
+    span, what = reference or (PAPER_TOOTH_SPAN_COUNTS, "tooth span of the second pulley pair (an input)")
     on = position_spectrum(stops, amps_on)
     off = position_spectrum(stops, amps_off)
     fig = Figure(figsize=(10, 5.2), layout="constrained")
@@ -569,7 +575,7 @@ def draw_fig8(
         color="tab:purple",
         lw=1.2,
         ls="--",
-        label=f"tooth span of the second pulley pair, {span:.0f} counts",
+        label=f"{what}, {span:.0f} counts",
     )
     ax.axvspan(
         on.span_counts,
@@ -593,8 +599,12 @@ def draw_fig8(
     y_peak = float(np.interp(1.0 / period, on.freq_per_count[order], on.amplitude_mm[order])) * 1e3
     ax.annotate(
         f"dominant period {period:.1f} counts\n"
-        f"({100 * (period / span - 1):+.1f} % from the tooth span;\n"
-        f"FFT peak {on.peak_period_counts():.1f}, refined by a sinusoid fit;\n"
+        + (
+            f"({100 * (period / span - 1):+.1f} % from the tooth span;\n"
+            if reference is None
+            else "(found, not fed in;\n"
+        )
+        + f"FFT peak {on.peak_period_counts():.1f}, refined by a sinusoid fit;\n"
         f"the paper measured {PAPER_DOMINANT_PERIOD_COUNTS:.0f})"
         + ("\nnot trustworthy: the sweep spans under 1.5 periods" if on.span_counts < 1.5 * period else ""),
         (period, y_peak),
@@ -627,6 +637,18 @@ class FigureSet:
     dominant_period_counts: float
     fft_peak_counts: float
     sweep_span_counts: float
+    tooth_period_counts: float  # the simulated robot's (an input of the simulation)
+    period_known: bool  # False: the figures were drawn without it (found by the analysis)
+
+
+#: ``--period unknown``: the hidden tooth period is drawn from this range (counts), by the seed.
+UNKNOWN_PERIOD_RANGE = (400.0, 800.0)
+
+
+def hidden_period(seed: int) -> float:
+    """A tooth period the analysis is not told (revealed only after the period is found)."""
+    lo, hi = UNKNOWN_PERIOD_RANGE
+    return float(np.random.default_rng(seed).uniform(lo, hi))
 
 
 def write_figures(
@@ -636,8 +658,12 @@ def write_figures(
     step_counts: int = DEFAULT_STEP_COUNTS,
     workers: int = DEFAULT_WORKERS,
     on_written=None,
+    period_known: bool = True,
 ) -> FigureSet:
-    """Write the five PNGs into ``outdir`` (which must exist); ``on_written(path)`` after each."""
+    """Write the five PNGs into ``outdir`` (which must exist); ``on_written(path)`` after each.
+
+    ``period_known`` False: the figures mark the period the analysis found, not the robot's
+    tooth period (the caller gives a robot whose period it does not reveal)."""
 
     def done(p: Path) -> Path:
         if on_written:
@@ -654,7 +680,15 @@ def write_figures(
     amps_on = amplitude_sweep(robot, "original", stops, workers)
     amps_off = amplitude_sweep(robot.with_effects(tooth_strength_nm=0.0), "original", stops, workers)
     period = dominant_period_counts(stops, amps_on)
-    paths.append(done(draw_fig7(robot, stops, amps_on, amps_off, outdir / FILES["fig7"])))
-    paths.append(done(draw_fig8(robot, stops, amps_on, amps_off, period, outdir / FILES["fig8"])))
+    ref = None if period_known else (period, "the period found by the analysis")
+    paths.append(done(draw_fig7(robot, stops, amps_on, amps_off, outdir / FILES["fig7"], ref)))
+    paths.append(done(draw_fig8(robot, stops, amps_on, amps_off, period, outdir / FILES["fig8"], ref)))
     spec = position_spectrum(stops, amps_on)
-    return FigureSet(paths, period, spec.peak_period_counts(), spec.span_counts)
+    return FigureSet(
+        paths,
+        period,
+        spec.peak_period_counts(),
+        spec.span_counts,
+        robot.effects.tooth_period_counts,
+        period_known,
+    )

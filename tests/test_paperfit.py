@@ -1,0 +1,67 @@
+"""``scara paperfit``: the paper's numbers as data, the metric, the free parameters, the JSON."""
+
+import math
+
+import pytest
+
+from sim_backend.physics.robots import ROBOT2_GUESS
+from tools.studies import paperfit
+from tools.studies.table2 import PAPER_TABLE2
+
+
+def test_paper_cells_are_table2_with_their_printed_precision():
+    cells = paperfit.paper_cells()
+    scored = [c for c in cells if c.get("scored") is not False]
+    assert len(scored) == 16
+    by_name = {c["name"]: c for c in cells}
+    assert by_name["robot2/original/settling_ms"]["paper"] == {"value": 611.0, "uncertainty": 0.5}
+    assert by_name["robot1/smoother/amplitude_mm"]["paper"] == {"value": 0.153, "uncertainty": 0.0005}
+    # The completion cost and the period are inputs of the simulator: listed, not scored.
+    assert by_name["completion_time_increase_percent"]["scored"] is False
+    assert by_name["dominant_period_counts"]["paper"]["value"] == 565.0
+    for r in PAPER_TABLE2:
+        for p in PAPER_TABLE2[r]:
+            assert f"{r}/{p}/amplitude_mm" in by_name
+
+
+def test_cell_distance_uses_the_printed_uncertainty_and_floors_settling():
+    assert paperfit.cell_distance(0.1535, 0.153, 0.0005, False) == 0.0  # within the last digit
+    assert paperfit.cell_distance(0.306, 0.153, 0.0005, False) == pytest.approx(
+        math.log(2) - math.log1p(0.0005 / 0.153)
+    )
+    # Never left the band: one loop period, far from the paper's 80 ms.
+    assert paperfit.cell_distance(None, 80.0, 0.5, True) == pytest.approx(
+        math.log(80.0) - math.log1p(0.5 / 80.0)
+    )
+
+
+def test_baseline_is_the_unfitted_model_and_inside_the_ranges():
+    robot2 = paperfit.make_robot("robot2", paperfit.baseline_params("robot2"))
+    assert robot2.belts == ROBOT2_GUESS.belts
+    assert robot2.effects.tooth_strength_nm == ROBOT2_GUESS.effects.tooth_strength_nm
+    for r in paperfit.ROBOT_NAMES:
+        values = paperfit.baseline_params(r)
+        for f in paperfit.FREE:
+            assert f.lo <= values[f.name] <= f.hi, (r, f.name)
+
+
+@pytest.mark.slow
+def test_paperfit_document(monkeypatch):
+    monkeypatch.setattr(paperfit, "SEARCH_STEPS", ((2.0, 1),))
+    lines = []
+    doc = paperfit.run_paperfit(fit_positions=1, positions=1, workers=2, log=lines.append)
+    assert lines and lines[0].startswith("paperfit: start")
+    assert doc["metric"] == paperfit.METRIC
+    assert len(doc["cells"]) == 18
+    for c in doc["cells"]:
+        assert {"name", "paper", "baseline", "extended", "held_out"} <= set(c)
+    held = [c for c in doc["cells"] if c["held_out"]]
+    assert len(held) == 8 and all(c["name"].split("/")[1] in paperfit.HELD_OUT_PRESETS for c in held)
+    for name, f in doc["free_parameters"].items():
+        assert f["range"][0] <= f["value"] <= f["range"][1], name
+        assert f["reason"]
+    ho = doc["held_out"]
+    assert ho["baseline_distance"] > 0 and ho["extended_distance"] >= 0
+    # The fit can only improve the fit cells on the positions it searched; on the report's
+    # positions it is measured, not assumed.
+    assert set(doc["fit"]) == {"baseline_distance", "extended_distance"}

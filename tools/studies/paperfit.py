@@ -1,0 +1,387 @@
+"""The paper's own numbers as measured data (issue 15): what the simulator gets wrong, cell by
+cell, and the gain of re-identifying its free parameters on cells held out of the fit.
+
+Data (``paper_cells``): Table 2's 16 cells (two robots, four configurations, mean amplitude and
+settling), each with the half-unit of its last printed digit as its uncertainty; Sec. 6.2's
+completion cost (3.45 %) and Sec. 4.2's dominant period (565 counts).  The last two are *inputs*
+of the simulator, not tests of it: the truncated smoother's kernel length is set to the paper's
+30 ms, and the tooth ripple's period is the paper's 571-count tooth span.  They are listed with
+``scored: false``.
+
+Metric: the mean over scored cells of max(0, |log(sim / paper)| - log(1 + u / paper)), u the
+printed uncertainty; a settling time under one loop period (the laser never left the band)
+counts as one period (1 ms), so a cell that never leaves the band is far from the paper's 80 ms.
+
+Free parameters, per robot (``FREE``): the belts' damping and stiffness as factors on the paper's
+identified c1, c2, k1, k2 (identified "for one of the robots"; belt tension and wear change both)
+and the strength of the R motor's tooth-engagement ripple (Sec. 4.2's uneven torque).  Set, not
+fitted: the motors, the gains (the paper's), the move, the laser's beam angle, tau and the
+truncated kernel's 30 ms.
+
+Fit: the original and smoother rows of both robots (8 cells); held out: the PID-tuning and
+smoother + PID rows (8 cells), which the fit never sees.  Search: a coordinate search in the
+log of each parameter within its range (``SEARCH_STEPS``: up to 3 rounds of factor-2 steps, 2 of
+factor 1.41; each round tries every parameter up and down and keeps each robot's best), on
+``fit_positions`` arm positions; every round is one batch of independent runs on ``map_jobs``.
+The search is coarse by design (minutes, not hours): the fitted values are good to about 20 %.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from controller.config import PRESETS
+from sim_backend.physics.arm import IDENTIFIED
+from sim_backend.physics.robots import PAPER_TOOTH_SPAN_COUNTS, ROBOT1, ROBOT2_GUESS, RobotParams
+from tools.runners.standard import stop_positions_counts
+from tools.studies.parallel import map_jobs
+from tools.studies.table2 import (
+    PAPER_COMPLETION_INCREASE_PERCENT,
+    PAPER_TABLE2,
+    Job,
+    Run,
+    run_one,
+    summarise,
+)
+
+PAPER_PERIOD_COUNTS = 565.0  # Sec. 4.2, Fig. 8
+ROBOT_NAMES = ("robot1", "robot2")
+FIT_PRESETS = ("original", "smoother")
+HELD_OUT_PRESETS = ("pid_tuning", "smoother_pid")
+SETTLING_FLOOR_MS = 1.0  # one loop period
+#: The coordinate search: (step factor, at most this many rounds); each round is one batch.
+SEARCH_STEPS = ((2.0, 3), (math.sqrt(2.0), 2))
+METRIC = "mean over scored cells of max(0, |ln(sim/paper)| - ln(1 + u/paper)); settling floored at 1 ms"
+
+
+@dataclass(frozen=True)
+class Free:
+    name: str
+    lo: float
+    hi: float
+    reason: str
+
+
+FREE = (
+    Free(
+        "damping_scale",
+        0.05,
+        2.0,
+        "factor on the identified c1, c2: the paper identified them on one robot; belt damping "
+        "varies with tension and wear, and damping ratios of 0.2-8 % are usual for timing belts",
+    ),
+    Free(
+        "stiffness_scale",
+        0.5,
+        2.0,
+        "factor on the identified k1, k2: belt tension and tooth stiffness differ between robots "
+        "(the paper: tooth stiffness is hard to determine); +-2x keeps the modes within 12-37 Hz",
+    ),
+    Free(
+        "tooth_strength_nm",
+        0.002,
+        0.2,
+        "R-motor tooth-engagement torque ripple (Sec. 4.2): at most 6 % of the 3.2 N m amplifier "
+        "peak; it excites the arm whatever the command, which the smoother cannot reach",
+    ),
+)
+
+
+def baseline_params(robot: str) -> dict[str, float]:
+    """The unfitted model's values: Robot1 the paper's identified arm, Robot2 the old guess."""
+    if robot == "robot1":
+        return {
+            "damping_scale": 1.0,
+            "stiffness_scale": 1.0,
+            "tooth_strength_nm": ROBOT1.effects.tooth_strength_nm,
+        }
+    return {
+        "damping_scale": ROBOT2_GUESS.belts.c1 / IDENTIFIED.c1,
+        "stiffness_scale": ROBOT2_GUESS.belts.k1 / IDENTIFIED.k1,
+        "tooth_strength_nm": ROBOT2_GUESS.effects.tooth_strength_nm,
+    }
+
+
+def make_robot(robot: str, values: dict[str, float]) -> RobotParams:
+    base = ROBOT1 if robot == "robot1" else ROBOT2_GUESS
+    return replace(
+        base,
+        belts=IDENTIFIED.scaled(damping=values["damping_scale"], stiffness=values["stiffness_scale"]),
+        effects=replace(base.effects, tooth_strength_nm=values["tooth_strength_nm"]),
+    )
+
+
+def paper_cells() -> list[dict]:
+    """The paper's numbers as data, with the uncertainty their printed precision allows."""
+    cells = []
+    for r in ROBOT_NAMES:
+        for p in PRESETS:
+            amp, settle = PAPER_TABLE2[r][p]
+            cells.append({"name": f"{r}/{p}/amplitude_mm", "paper": {"value": amp, "uncertainty": 0.0005}})
+            cells.append(
+                {"name": f"{r}/{p}/settling_ms", "paper": {"value": float(settle), "uncertainty": 0.5}}
+            )
+    cells.append(
+        {
+            "name": "completion_time_increase_percent",
+            "paper": {"value": PAPER_COMPLETION_INCREASE_PERCENT, "uncertainty": 0.005},
+            "scored": False,
+            "why_not_scored": "an input: the truncated smoother's length is set to the paper's 30 ms",
+        }
+    )
+    cells.append(
+        {
+            "name": "dominant_period_counts",
+            "paper": {"value": PAPER_PERIOD_COUNTS, "uncertainty": 0.5},
+            "scored": False,
+            "why_not_scored": "an input: the tooth ripple's period is the paper's "
+            f"{PAPER_TOOTH_SPAN_COUNTS:g}-count tooth span (scara figures --period unknown finds "
+            "a period it is not told)",
+        }
+    )
+    return cells
+
+
+def cell_distance(sim: float | None, paper: float, unc: float, settling: bool) -> float:
+    value = sim or 0.0
+    if settling:
+        value = max(value, SETTLING_FLOOR_MS)
+    if value <= 0:
+        return math.inf
+    return max(0.0, abs(math.log(value / paper)) - math.log1p(unc / paper))
+
+
+def _jobs(models: dict[str, RobotParams], presets: tuple[str, ...], positions: int) -> list[Job]:
+    return [
+        Job(r, p, s, params=robot)
+        for r, robot in models.items()
+        for p in presets
+        for s in stop_positions_counts(robot, n=positions)
+    ]
+
+
+def evaluate_many(
+    models: list[dict[str, RobotParams]],
+    presets: tuple[str, ...],
+    positions: int,
+    workers: int | None,
+) -> list[dict[str, dict[str, dict]]]:
+    """For each model {robot: params}: {robot: {preset: table2 cell}}; one batch of runs."""
+    jobs: list[Job] = []
+    spans = []
+    for m in models:
+        js = _jobs(m, presets, positions)
+        spans.append((len(jobs), len(js)))
+        jobs += js
+    runs: list[Run] = map_jobs(run_one, jobs, workers)
+    out = []
+    for (start, n), m in zip(spans, models, strict=True):
+        rows = runs[start : start + n]
+        out.append(
+            {
+                r: {p: summarise([x for x in rows if x.robot == r and x.preset == p]) for p in presets}
+                for r in m
+            }
+        )
+    return out
+
+
+def distance(sim: dict[str, dict[str, dict]], presets: tuple[str, ...]) -> float:
+    ds = []
+    for r, cells in sim.items():
+        for p in presets:
+            amp, settle = PAPER_TABLE2[r][p]
+            ds.append(cell_distance(cells[p]["amplitude_mm"], amp, 0.0005, False))
+            ds.append(cell_distance(cells[p]["settling_ms"], float(settle), 0.5, True))
+    return float(np.mean(ds))
+
+
+def fit(
+    positions: int = 2,
+    workers: int | None = None,
+    log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+) -> tuple[dict[str, dict[str, float]], list[dict]]:
+    """Coordinate search per robot (robots are independent) on the fit rows; returns the fitted
+    values and the search history."""
+    current = {r: baseline_params(r) for r in ROBOT_NAMES}
+
+    def score_batch(cands: list[tuple[str, dict[str, float]]]) -> list[float]:
+        models = [{r: make_robot(r, v)} for r, v in cands]
+        sims = evaluate_many(models, FIT_PRESETS, positions, workers)
+        return [distance(s, FIT_PRESETS) for s in sims]
+
+    best = dict(zip(ROBOT_NAMES, score_batch([(r, current[r]) for r in ROBOT_NAMES]), strict=True))
+    log(f"paperfit: start {', '.join(f'{r} {best[r]:.3f}' for r in ROBOT_NAMES)}")
+    history = [{"step": "start", "distance": dict(best)}]
+    for factor in (2.0, math.sqrt(2.0), 2**0.25, 2**0.125):
+        improved = True
+        while improved:
+            improved = False
+            cands = []
+            for r in ROBOT_NAMES:
+                for f in FREE:
+                    for direction in (factor, 1 / factor):
+                        v = dict(current[r])
+                        v[f.name] = min(f.hi, max(f.lo, v[f.name] * direction))
+                        if v[f.name] != current[r][f.name]:
+                            cands.append((r, v))
+            scores = score_batch(cands)
+            for r in ROBOT_NAMES:
+                mine = [(s, v) for (rr, v), s in zip(cands, scores, strict=True) if rr == r]
+                if mine:
+                    s, v = min(mine, key=lambda x: x[0])
+                    if s < best[r] - 1e-3:
+                        best[r], current[r] = s, v
+                        improved = True
+            log(
+                f"paperfit: step x{factor:.3f}: "
+                + "; ".join(
+                    f"{r} {best[r]:.3f} (" + ", ".join(f"{k} {current[r][k]:.3g}" for k in current[r]) + ")"
+                    for r in ROBOT_NAMES
+                )
+            )
+            history.append({"step": f"x{factor:.3f}", "distance": dict(best)})
+    return current, history
+
+
+def _cause(name: str, base: float | None, paper: float, moves: dict[str, float]) -> str:
+    """The gap's cause: the free parameter whose move alone (baseline -> fitted) closes most of
+    this cell's gap, measured; where none does, the structural reason."""
+    robot, preset, key = name.split("/")
+    low = (base or 0.0) < paper
+    if moves:
+        which, gain = max(moves.items(), key=lambda kv: kv[1])
+        if gain > 0.05:
+            text = {
+                "damping_scale": "belt damping " + ("too high" if low and key == "settling_ms" else "off"),
+                "stiffness_scale": "belt stiffness off (mode frequency and deflection per torque)",
+                "tooth_strength_nm": "tooth ripple too "
+                + ("weak" if low else "strong")
+                + (": excitation the smoother cannot reach" if "smoother" in preset else ""),
+            }[which]
+            return f"{text} (moving {which} alone closes {gain:.2f} of ln-distance)"
+    if preset in HELD_OUT_PRESETS and key == "amplitude_mm" and not low:
+        return "the laser sees the tuned gains' larger tracking lag (no feed-forward in the servo model)"
+    return "not explained by the free parameters"
+
+
+def run_paperfit(
+    fit_positions: int = 2,
+    positions: int = 4,
+    workers: int | None = None,
+    log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+) -> dict:
+    fitted, history = fit(fit_positions, workers, log)
+    base_models = {r: make_robot(r, baseline_params(r)) for r in ROBOT_NAMES}
+    ext_models = {r: make_robot(r, fitted[r]) for r in ROBOT_NAMES}
+    # One-at-a-time moves (each parameter alone, baseline -> fitted), to name each gap's cause.
+    single = []
+    labels = []
+    for r in ROBOT_NAMES:
+        for f in FREE:
+            v = dict(baseline_params(r))
+            v[f.name] = fitted[r][f.name]
+            single.append({r: make_robot(r, v)})
+            labels.append((r, f.name))
+    log(f"paperfit: evaluating baseline, extended and {len(single)} single moves on {positions} positions")
+    base, ext = evaluate_many([base_models, ext_models], PRESETS, positions, workers)
+    base_few, *singles = evaluate_many([base_models, *single], PRESETS, fit_positions, workers)
+    cells = paper_cells()
+    for c in cells:
+        if c.get("scored") is False:
+            if c["name"] == "completion_time_increase_percent":
+                t0 = base["robot1"]["original"]["completion_s"]
+                t1 = base["robot1"]["smoother"]["completion_s"]
+                c["baseline"] = c["extended"] = round(100 * (t1 - t0) / t0, 2)
+            else:
+                c["baseline"] = c["extended"] = PAPER_TOOTH_SPAN_COUNTS
+            c["held_out"] = False
+            continue
+        r, p, key = c["name"].split("/")
+        paper = c["paper"]["value"]
+        settling = key == "settling_ms"
+        c["baseline"] = base[r][p][key]
+        c["extended"] = ext[r][p][key]
+        c["held_out"] = p in HELD_OUT_PRESETS
+        c["scored"] = True
+        d0 = cell_distance(c["baseline"], paper, c["paper"]["uncertainty"], settling)
+        d1 = cell_distance(c["extended"], paper, c["paper"]["uncertainty"], settling)
+        c["baseline_distance"], c["extended_distance"] = round(d0, 3), round(d1, 3)
+        moves = {}  # each parameter's move alone, against the baseline on the same positions
+        d_few = cell_distance(base_few[r][p][key], paper, c["paper"]["uncertainty"], settling)
+        for (rr, name), s in zip(labels, singles, strict=True):
+            if rr == r:
+                moves[name] = d_few - cell_distance(s[r][p][key], paper, c["paper"]["uncertainty"], settling)
+        c["cause"] = _cause(c["name"], c["baseline"], paper, moves)
+
+    def mean_of(key: str, held: bool) -> float:
+        return round(float(np.mean([c[key] for c in cells if c.get("scored") and c["held_out"] == held])), 3)
+
+    free = {}
+    for r in ROBOT_NAMES:
+        for f in FREE:
+            v = fitted[r][f.name]
+            free[f"{r}.{f.name}"] = {
+                "value": round(v, 4),
+                "baseline": round(baseline_params(r)[f.name], 4),
+                "range": [f.lo, f.hi],
+                "in_range": f.lo <= v <= f.hi,
+                "reason": f.reason,
+            }
+    return {
+        "metric": METRIC,
+        "fit_cells": f"{', '.join(FIT_PRESETS)} rows of both robots ({fit_positions} positions per cell)",
+        "held_out_cells": f"{', '.join(HELD_OUT_PRESETS)} rows of both robots",
+        "positions": positions,
+        "smoother": {"set": {"form": "truncated", "landing_s": 0.030, "tau_s": 0.05}},
+        "cells": cells,
+        "free_parameters": free,
+        "fit": {
+            "baseline_distance": mean_of("baseline_distance", False),
+            "extended_distance": mean_of("extended_distance", False),
+        },
+        "held_out": {
+            "baseline_distance": mean_of("baseline_distance", True),
+            "extended_distance": mean_of("extended_distance", True),
+        },
+        "history": history,
+    }
+
+
+def format_paperfit(doc: dict) -> str:
+    lines = [
+        "The paper's Table 2 as measured data: baseline model, re-identified (extended) model",
+        f"metric: {doc['metric']}",
+        "",
+        f"{'cell':36s}{'paper':>9s}{'baseline':>10s}{'extended':>10s}  held out  cause (baseline gap)",
+    ]
+
+    def num(x: float | None) -> str:
+        return "never" if x is None else f"{x:.3f}" if x < 10 else f"{x:.1f}"
+
+    for c in doc["cells"]:
+        held = "yes" if c["held_out"] else ("input" if c.get("scored") is False else "no")
+        lines.append(
+            f"{c['name']:36s}{num(c['paper']['value']):>9s}{num(c['baseline']):>10s}{num(c['extended']):>10s}"
+            f"  {held:8s}  {c.get('cause', c.get('why_not_scored', ''))}"
+        )
+    lines.append("")
+    lines.append("free parameters (fitted on the fit cells; range = physically plausible):")
+    for name, f in doc["free_parameters"].items():
+        lines.append(f"  {name:30s} {f['value']:>8.4g}  (baseline {f['baseline']:.4g}, range {f['range']})")
+    lines.append("")
+    lines.append(
+        f"fit cells: distance {doc['fit']['baseline_distance']:.3f} -> {doc['fit']['extended_distance']:.3f}"
+    )
+    ho = doc["held_out"]
+    ratio = ho["extended_distance"] / ho["baseline_distance"] if ho["baseline_distance"] else float("nan")
+    lines.append(
+        f"held-out cells: distance {ho['baseline_distance']:.3f} -> {ho['extended_distance']:.3f} "
+        f"({ratio:.2f} of the baseline; target <= 0.5)"
+    )
+    return "\n".join(lines)
