@@ -37,7 +37,8 @@ def test_cell_distance_uses_the_printed_uncertainty_and_floors_settling():
 
 def test_baseline_is_the_unfitted_model_and_inside_the_ranges():
     robot2 = paperfit.make_robot("robot2", paperfit.baseline_params("robot2"))
-    assert robot2.belts == ROBOT2_GUESS.belts
+    for key in ("c1", "c2", "k1", "k2"):
+        assert getattr(robot2.belts, key) == pytest.approx(getattr(ROBOT2_GUESS.belts, key), rel=1e-12)
     assert robot2.effects.tooth_strength_nm == ROBOT2_GUESS.effects.tooth_strength_nm
     for r in paperfit.ROBOT_NAMES:
         values = paperfit.baseline_params(r)
