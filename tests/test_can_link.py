@@ -134,6 +134,7 @@ class QuantizedWalkSimLink(SimLink):
 
 def test_standard_move_through_can_matches_sim():
     s = start_can_emulated(ROBOT, CFG, START)
+    s.plant.set_laser_reference(*TARGET)  # the laser fixture at the destination, as in simulate_move
     try:
         rec = run_move_on_link(s.link, CFG, TARGET, STANDARD_MOVE.record_s, probe=s.probe)
         rated = s.link.rated_torque_nm
@@ -147,12 +148,13 @@ def test_standard_move_through_can_matches_sim():
     # 1. Exactly the simulated link with the two transport effects modelled another way.
     plant = Plant(ROBOT, dt=CFG.period_s)
     plant.set_motor_positions(*START)
+    plant.set_laser_reference(*TARGET)
     model = run_move_on_link(
         QuantizedWalkSimLink(plant, rated),
         CFG,
         TARGET,
         STANDARD_MOVE.record_s,
-        probe=lambda: (plant.theta2, plant.theta_ee, plant.laser_mm()),
+        probe=plant.observe,
     )
     assert rec.laser_mm.shape == model.laser_mm.shape
     np.testing.assert_allclose(rec.laser_mm, model.laser_mm, rtol=0, atol=1e-12)

@@ -1,4 +1,4 @@
-"""Identification and diagnosis from input/output recordings of other machines (issue 3, §5).
+"""Identification and diagnosis from input/output recordings of other machines.
 
 Two analyses, for two kinds of machine:
 

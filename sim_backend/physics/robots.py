@@ -77,6 +77,10 @@ class RobotParams:
     motor_r: MotorParams
     link_m: float = TABLE1.l3  # L1 = L2
     laser_radius_m: float = 0.30  # lever arm turning theta_ee into mm (spec example)
+    #: The laser's beam direction from the tangential (T) direction towards the radial (R) one
+    #: (set: the paper gives no fixture geometry; 45 deg lets both motors' tracking errors reach
+    #: the laser, docs/calibration.md).
+    laser_beam_rad: float = math.pi / 4
     counts_per_rad: float = COUNTS_PER_RAD
     effects: Effects = field(default_factory=Effects)
     description: str = ""
@@ -128,14 +132,17 @@ ROBOT1 = RobotParams(
     description="Table 1 arm with the identified c1, c2, k1, k2 of Sec. 3.2",
 )
 
-#: Robot2: the same arm with worn, slacker belts -- softer and less damped (see docs).
-ROBOT2 = replace(
+#: The old Robot2, kept as ``scara paperfit``'s baseline: the same arm with belts *guessed* to be
+#: worn and slacker (stiffness x0.8, damping x0.45, tooth ripple x1.5); not fitted to anything.
+ROBOT2_GUESS = replace(
     ROBOT1,
     name="robot2",
     belts=IDENTIFIED.scaled(damping=0.45, stiffness=0.8),
     effects=Effects(tooth_strength_nm=0.03),
-    description="worn belts: stiffness x0.8, damping x0.45, tooth ripple x1.5",
+    description="guessed worn belts: stiffness x0.8, damping x0.45, tooth ripple x1.5",
 )
+
+ROBOT2 = ROBOT2_GUESS
 
 ROBOTS = {"robot1": ROBOT1, "robot2": ROBOT2}
 

@@ -24,6 +24,8 @@ from tools.errors import UserError  # noqa: E402
 
 SUBCOMMANDS = [
     "tools.cli.table2",
+    "tools.cli.frontier",
+    "tools.cli.paperfit",
     "tools.cli.figures",
     "tools.cli.model",
     "tools.cli.bench",
