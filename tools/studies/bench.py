@@ -94,18 +94,10 @@ def bench_table2() -> dict:
 
 
 def _timed_cli(argv: list[str]) -> float:
-    """Wall time of one ``scara`` command run in-process, its output discarded."""
-    import contextlib
-    import io
+    """Wall time of one ``scara`` command as its own process (start-up included), output discarded."""
+    from tools.studies.bench_load import timed
 
-    from tools.cli import main
-
-    t0 = time.perf_counter()
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        rc = main(argv)
-    if rc != 0:
-        raise RuntimeError(f"scara {' '.join(argv)} exited {rc}")
-    return round(time.perf_counter() - t0, 2)
+    return round(timed(argv), 2)
 
 
 def bench_measured() -> dict:
@@ -306,11 +298,25 @@ def machine() -> dict:
 
 
 #: name -> (command that prints it, function)
+def _load() -> dict:
+    from tools.studies.bench_load import bench_load
+
+    return bench_load(progress=lambda m: print(f"bench load: {m}", file=sys.stderr))
+
+
+def _growth() -> dict:
+    from tools.studies.bench_load import bench_growth
+
+    return bench_growth(progress=lambda m: print(f"bench growth: {m}", file=sys.stderr))
+
+
 BENCHES: dict[str, tuple[str, Callable[[], dict]]] = {
     "tick": ("scara bench tick --json", bench_tick),
     "table2": ("scara bench table2 --json", bench_table2),
     "measured": ("scara bench measured --json", bench_measured),
     "links": ("scara bench links --json", bench_links),
+    "load": ("scara bench load --json", _load),
+    "growth": ("scara bench growth --json", _growth),
 }
 
 
@@ -395,6 +401,39 @@ def write_doc(path: str, results: dict) -> None:
             f"| `scara record SET --positions 48 --tooth-strength 0.02` | {md['record_48_s']} | |",
             f"| `scara identify SET` | {md['identify_48_s']} | < 10 s |",
             f"| `scara diagnose SET` | {md['diagnose_48_s']} | < 60 s |",
+            "",
+        ]
+    ld = results.get("load")
+    if ld:
+        lines += [
+            "## Alone and beside a copy of itself (`scara bench load --json`)",
+            "",
+            "Each job as its own process (start-up included), alone, then two copies started "
+            f"together; ratio = pair / alone (target <= {ld['ratio_target']}: one BLAS thread per "
+            "process, `tools/blas.py`).",
+            "",
+            "| job | alone (s) | beside a copy (s) | ratio | target met |",
+            "|---|---:|---:|---:|---|",
+        ]
+        for v in ld["jobs"].values():
+            lines.append(
+                f"| `{v['command']}` | {v['idle_s']} | {v['beside_a_copy_s']} | {v['ratio']} | "
+                f"{'met' if v['met'] else 'not met'} |"
+            )
+        lines.append("")
+    gr = results.get("growth")
+    if gr:
+        lines += [
+            "## Diagnosis against the number of runs (`scara bench growth --json`)",
+            "",
+            "| runs | `scara diagnose` (s) | peak resident (MiB) |",
+            "|---:|---:|---:|",
+        ]
+        lines += [f"| {r['runs']} | {r['diagnose_s']} | {r['peak_rss_mib']} |" for r in gr["rows"]]
+        lines += [
+            "",
+            f"Seconds per run: {gr['seconds_per_run']}; at most linear: "
+            f"{'yes' if gr['at_most_linear'] else 'no'}.",
             "",
         ]
     lk = results.get("links")
