@@ -12,11 +12,12 @@ new ENABLE.  Nothing moves without an explicit enable.
 Fault detection bounds (ticks after the input that shows the cause):
   link fault, drive fault, drive dropped out of enabled, following error, position limit: 0
   (the same step); encoder not refreshed: ``stale_limit_ticks``; drive not enabling:
-  ``ENABLE_TIMEOUT_TICKS``.
+  ``ENABLE_TIMEOUT_S`` (in seconds, so the same on a 1 ms and a 10 ms loop).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import Enum, IntFlag
 
@@ -35,7 +36,13 @@ from controller.shaping import (
 )
 from controller.trajectory import AxisLimits, plan_synchronized
 
-ENABLE_TIMEOUT_TICKS = 500
+#: How long the drives may take to report Operation Enabled after ENABLE (CiA 402 walk), s.
+ENABLE_TIMEOUT_S = 0.5
+
+
+def enable_timeout_ticks(period_s: float) -> int:
+    """``ENABLE_TIMEOUT_S`` in loop ticks of ``period_s`` (rounded up)."""
+    return math.ceil(ENABLE_TIMEOUT_S / period_s - 1e-9)
 
 
 class Mode(Enum):
@@ -241,12 +248,12 @@ def _check_faults(state: ControllerState, inp: LoopInputs) -> None:
                 a.name,
                 f"position {fb.position_rad:.6g} rad outside [{a.min_rad:.6g}, {a.max_rad:.6g}]",
             )
-    if state.mode is Mode.ENABLING and tick - state.enable_tick > ENABLE_TIMEOUT_TICKS:
+    if state.mode is Mode.ENABLING and tick - state.enable_tick > enable_timeout_ticks(cfg.period_s):
         latch.raise_(
             Fault.DRIVE_DISABLED,
             tick,
             None,
-            f"drives did not report enabled within {ENABLE_TIMEOUT_TICKS} ticks",
+            f"drives did not report enabled within {ENABLE_TIMEOUT_S:g} s",
         )
 
 

@@ -139,3 +139,20 @@ def test_estop_mid_move_on_simulator_removes_torque():
     # The brake stops a coasting axis within a few tens of ms instead of letting it run on.
     assert abs(plant.x[1]) < 0.01 * speed_at_stop
     assert math.isfinite(plant.x[0])
+
+
+def test_enable_timeout_is_in_seconds_on_any_loop_period():
+    from dataclasses import replace
+
+    from controller.loop import ENABLE_TIMEOUT_S
+
+    for period in (1e-3, 10e-3):
+        cfg = replace(CFG, period_s=period)
+        s = new_state(cfg)
+        step(s, LoopInputs(0, fb([0.0, 10.0], 0, enabled=False), request=Request.ENABLE))
+        tick = 0
+        while s.mode is Mode.ENABLING:
+            tick += 1
+            step(s, LoopInputs(tick, fb([0.0, 10.0], tick, enabled=False)))
+        assert s.latch.first.fault is Fault.DRIVE_DISABLED
+        assert abs(tick * period - ENABLE_TIMEOUT_S) <= period + 1e-12, (period, tick)
