@@ -78,7 +78,25 @@ class SmootherConfig:
     landing_speed_counts_s: float = DEFAULT_LANDING_SPEED_COUNTS_S
 
 
-SHAPER_CHOICES = ("none", "zv", "zvd", "ei", "zv+zv", "zvd+zv", "zvd+zvd", "ei+zv", "ei+zvd", "ei+ei", "jerk")
+SHAPER_CHOICES = (
+    "none",
+    "zv",
+    "zvd",
+    "mzv",
+    "ei",
+    "ei2",
+    "zv+zv",
+    "zvd+zv",
+    "zvd+zvd",
+    "mzv+zv",
+    "mzv+mzv",
+    "ei+zv",
+    "ei+zvd",
+    "ei+ei",
+    "ei2+zvd",
+    "ei2+ei2",
+    "jerk",
+)
 
 
 @dataclass(frozen=True)

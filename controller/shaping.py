@@ -328,22 +328,61 @@ def ei_shaper(frequency_hz: float, damping_ratio: float, tolerance: float = 0.05
     return Impulses((0.0, half, 2 * half), tuple(a / total for a in raw))
 
 
-SHAPER_METHODS = ("zv", "zvd", "ei")
+def _decayed(
+    times_in_periods: tuple[float, ...], raw: tuple[float, ...], frequency_hz: float, damping_ratio: float
+) -> Impulses:
+    """Impulses at ``times_in_periods`` damped periods with undamped amplitudes ``raw``, each
+    weighted by the mode's decay over its delay, exp(-zeta w t), and renormalised to unit sum
+    (the same damped extension as ``ei_shaper``; exact at zero damping)."""
+    td = 1.0 / (frequency_hz * math.sqrt(1 - damping_ratio**2))
+    w = 2 * math.pi * frequency_hz
+    times = tuple(c * td for c in times_in_periods)
+    weighted = tuple(a * math.exp(-damping_ratio * w * t) for a, t in zip(raw, times, strict=True))
+    total = sum(weighted)
+    return Impulses(times, tuple(a / total for a in weighted))
+
+
+def mzv_shaper(frequency_hz: float, damping_ratio: float) -> Impulses:
+    """Modified zero vibration (MZV, Singhose's three-impulse shaper with 3/8-period spacing):
+    amplitudes (1 - 1/sqrt 2, sqrt 2 - 1, 1 - 1/sqrt 2) at (0, 3 Td/8, 3 Td/4).  Their phasors
+    at the design frequency, at 0, 135 and 270 degrees, sum to zero; it is shorter than ZVD
+    (0.75 Td against Td) and more robust than ZV."""
+    a = 1.0 - 1.0 / math.sqrt(2.0)
+    return _decayed((0.0, 0.375, 0.75), (a, math.sqrt(2.0) - 1.0, a), frequency_hz, damping_ratio)
+
+
+def ei2_shaper(frequency_hz: float, damping_ratio: float, tolerance: float = 0.05) -> Impulses:
+    """Two-hump extra-insensitive shaper (Singhose, Porter, Kenison & Kriikku 1997): four
+    impulses half a damped period apart, amplitudes (a, 1/2 - a, 1/2 - a, a) with
+    a = (3 X^2 + 2 X + 3 V^2) / (16 X), X = (V^2 (sqrt(1 - V^2) + 1))^(1/3).  The residual is
+    zero at the design frequency and rises to exactly ``tolerance`` V on two humps either side:
+    the band under V is about 1.8x that of the one-hump EI, for 1.5 Td instead of Td."""
+    v2 = tolerance * tolerance
+    x = (v2 * (math.sqrt(1.0 - v2) + 1.0)) ** (1.0 / 3.0)
+    a = (3 * x * x + 2 * x + 3 * v2) / (16 * x)
+    return _decayed((0.0, 0.5, 1.0, 1.5), (a, 0.5 - a, 0.5 - a, a), frequency_hz, damping_ratio)
+
+
+SHAPER_METHODS = ("zv", "zvd", "mzv", "ei", "ei2")
 
 
 def design_shaper(
     method: str, f1_hz: float, z1: float, f2_hz: float = 0.0, z2: float = 0.0, ei_tolerance: float = 0.05
 ) -> Impulses:
-    """``zv``, ``zvd``, ``ei`` on the first mode; ``A+B`` convolves shaper A on the first mode
-    with shaper B on the second (the two-mode shaper)."""
+    """``zv``, ``zvd``, ``mzv``, ``ei``, ``ei2`` (two-hump EI) on the first mode; ``A+B``
+    convolves shaper A on the first mode with shaper B on the second (the two-mode shaper)."""
 
     def one(name: str, f: float, z: float) -> Impulses:
         if name == "zv":
             return zv_shaper(f, z)
         if name == "zvd":
             return zvd_shaper(f, z)
+        if name == "mzv":
+            return mzv_shaper(f, z)
         if name == "ei":
             return ei_shaper(f, z, ei_tolerance)
+        if name == "ei2":
+            return ei2_shaper(f, z, ei_tolerance)
         raise ValueError(f"unknown shaper {name!r} in {method!r}")
 
     base, _, second = method.partition("+")

@@ -11,8 +11,10 @@ from controller.loop import plan_move
 from controller.shaping import (
     InputShaped,
     design_shaper,
+    ei2_shaper,
     ei_shaper,
     jerk_time_limits,
+    mzv_shaper,
     zv_shaper,
     zvd_shaper,
 )
@@ -43,6 +45,42 @@ def test_robustness_order_zv_zvd_ei():
     assert ei.residual(F, Z) == pytest.approx(0.05, abs=0.01)
 
 
+def test_mzv_cancels_the_design_mode_in_three_quarters_of_a_period():
+    for z in (0.0, Z, 0.1):
+        imp = mzv_shaper(F, z)
+        assert abs(sum(imp.amplitudes) - 1) < 1e-12 and min(imp.amplitudes) > 0
+        assert imp.residual(F, z) < 1e-9, z
+        assert imp.duration_s == pytest.approx(0.75 / (F * math.sqrt(1 - z * z)), rel=1e-12)
+    # between ZV and ZVD in robustness
+    for scale in (0.85, 1.15):
+        r = [s.residual(F * scale, Z) for s in (zv_shaper(F, Z), mzv_shaper(F, Z), zvd_shaper(F, Z))]
+        assert r[0] > r[1] > r[2], (scale, r)
+
+
+def _band(imp, f, z, tol, lo=0.3, hi=1.7, n=2801):
+    """The frequency band (as ratios of f) around f where the residual stays within ``tol``."""
+    inside = [s for s in (lo + (hi - lo) * i / (n - 1) for i in range(n)) if imp.residual(f * s, z) <= tol]
+    return min(inside), max(inside)
+
+
+@pytest.mark.parametrize("tol", [0.02, 0.05, 0.1])
+def test_two_hump_ei_touches_its_tolerance_twice_and_is_wider_than_ei(tol):
+    imp = ei2_shaper(F, 0.0, tol)
+    assert abs(sum(imp.amplitudes) - 1) < 1e-12 and min(imp.amplitudes) > 0
+    assert imp.residual(F, 0.0) < 1e-9
+    ratios = [0.3 + 1.4 * i / 4000 for i in range(4001)]
+    r = [imp.residual(F * s, 0.0) for s in ratios]
+    humps = [
+        r[i] for i in range(1, len(r) - 1) if r[i] > r[i - 1] and r[i] > r[i + 1] and 0.6 < ratios[i] < 1.4
+    ]
+    assert len(humps) == 2 and all(h == pytest.approx(tol, rel=1e-4) for h in humps), humps
+    lo2, hi2 = _band(imp, F, 0.0, tol + 1e-9)
+    lo1, hi1 = _band(ei_shaper(F, 0.0, tol), F, 0.0, tol + 1e-9)
+    assert hi2 - lo2 > 1.5 * (hi1 - lo1)
+    # damped: still within the tolerance at the design frequency
+    assert ei2_shaper(F, Z, tol).residual(F, Z) < tol
+
+
 def test_two_mode_shaper_cancels_both():
     imp = design_shaper("zvd+zvd", F, Z, 31.6, 0.061)
     assert imp.residual(F, Z) < 1e-9 and imp.residual(31.6, 0.061) < 1e-9
@@ -56,7 +94,7 @@ def test_two_mode_shaper_cancels_both():
     a=st.floats(100.0, 1e4),
     j=st.floats(1e3, 1e6),
     f=st.floats(5.0, 60.0),
-    method=st.sampled_from(["zv", "zvd", "ei"]),
+    method=st.sampled_from(["zv", "zvd", "mzv", "ei", "ei2"]),
 )
 def test_shaped_moves_land_exactly_and_keep_limits(d, v, a, j, f, method):
     lim = AxisLimits(v, a, j)
