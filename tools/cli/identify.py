@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 
@@ -16,6 +17,7 @@ from sim_backend.analysis.identify import (
     Identification,
     identify,
 )
+from sim_backend.analysis.model_export import ArmModel, export, phi_grid
 from tools.errors import UserError
 from tools.reports.identify import load, plot_validation
 
@@ -50,6 +52,12 @@ def register(sub) -> None:
     p.add_argument("--fit-end", type=float, default=FIT_END_S, metavar="S")
     p.add_argument(
         "--free-decay", action="store_true", help="ignore recorded motor torques (the paper's U = 0)"
+    )
+    p.add_argument(
+        "--export",
+        metavar="FILE",
+        help="write the identified model (.json or .mat: parameters with standard errors, modes, "
+        "continuous and discrete A, B, C, D over the set's phi range)",
     )
     p.set_defaults(func=run)
 
@@ -94,10 +102,29 @@ def document(ident: Identification) -> dict:
     }
 
 
+def _check_export(path: str | None) -> None:
+    """Refuse a model path that cannot be written, before the fit."""
+    if not path:
+        return
+    target = Path(path)
+    if target.suffix not in (".json", ".mat"):
+        raise UserError(f"--export {path}: the model is written as .json or .mat")
+    if target.is_dir():
+        raise UserError(f"--export {path}: is a folder")
+    if not (target.parent if str(target.parent) else Path(".")).is_dir():
+        raise UserError(f"--export {path}: folder {target.parent} does not exist")
+
+
 def run(args) -> int:
+    _check_export(args.export)
     mset = load(args.set)
     ident = run_identify(mset, args)
     doc = document(ident)
+    if args.export:
+        phis = [r.phi_rad for r in ident.train + ident.test]
+        model = ArmModel(ident.belts, ident.std_errors, ident.geometry, ident.dt)
+        export(model, args.export, phi_grid(min(phis), max(phis)))
+        doc["exported"] = args.export
     if args.plot:
         plot_validation(ident, args.plot)
     if args.json:
