@@ -87,7 +87,7 @@ def test_real_time_runner_reaches_no_simulator(runner):
 def test_command_modules_import_no_other_command_module():
     bad = []
     for path in sorted((ROOT / "tools" / "cli").glob("*.py")):
-        if path.name == "__init__.py":
+        if path.name in ("__init__.py", "__main__.py"):  # the package's entry, not a command
             continue
         hit = sorted(m for m in imported_modules(path) if m.startswith("tools.cli") and module_path(m))
         if hit:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import ipaddress
+import signal
 import time
 from collections.abc import Callable
 
@@ -26,7 +27,13 @@ from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams, get_robot
 from tools.errors import UserError
 from tools.runners.lockstep import MoveRecord, run_move_on_link
-from tools.runners.standard import STANDARD_MOVE, controller_config, standard_targets
+from tools.backends.trace import ArmTrace
+from tools.runners.standard import (
+    STANDARD_MOVE,
+    controller_config,
+    standard_targets,
+    stop_positions_counts,
+)
 
 #: Link cycle of each emulated backend: the budget allows 1.0 ms (TCP) and 9.27 ms (RTU, fc23 at
 #: 115200 baud 8E1); docs/modbus.md has the sums and the measured transaction rates.
@@ -151,32 +158,85 @@ def open_modbus_emulated(
     return link, EmulatedProbe(plant, drive, emulator), close
 
 
+#: Options of a Modbus ``--backend`` spec (``?key=value&...``): name -> (field, parser).
+SPEC_OPTIONS: dict[str, tuple[str, Callable[[str], object]]] = {
+    "baud": ("baudrate", int),
+    "parity": ("parity", lambda v: v.upper()),
+    "stopbits": ("stopbits", int),
+    "id": ("device_id", int),
+    "timeout_ms": ("timeout_s", lambda v: float(v) / 1e3),
+    "retries": ("retries", int),
+    "watchdog_ms": ("watchdog_timeout_ms", int),
+}
+SPEC_HELP = (
+    "modbus-rtu:PORT[?baud=115200&parity=N&stopbits=2] (the defaults: what `scara emulate "
+    "modbus-rtu` serves) or modbus-tcp:HOST:PORT; options for both: id, timeout_ms, retries, "
+    "watchdog_ms"
+)
+
+
+def _spec_options(spec: str, query: str) -> dict:
+    out: dict = {}
+    for item in filter(None, query.split("&")):
+        key, eq, value = item.partition("=")
+        if not eq or key not in SPEC_OPTIONS:
+            raise UserError(f"bad option {item!r} in {spec!r}: use {', '.join(SPEC_OPTIONS)} as key=value")
+        name, conv = SPEC_OPTIONS[key]
+        try:
+            out[name] = conv(value)
+        except ValueError:
+            raise UserError(f"bad value in {item!r} of {spec!r}") from None
+    if out.get("parity", "N") not in ("N", "E", "O"):
+        raise UserError(f"parity must be N, E or O in {spec!r}")
+    if out.get("stopbits", 1) not in (1, 2):
+        raise UserError(f"stopbits must be 1 or 2 in {spec!r}")
+    return out
+
+
 def parse_spec(spec: str) -> ModbusLinkConfig:
-    """``modbus-rtu:PORT`` or ``modbus-tcp:HOST:PORT`` -> a link configuration."""
-    kind, _, rest = spec.partition(":")
+    """``modbus-rtu:PORT[?opts]`` or ``modbus-tcp:HOST:PORT[?opts]`` -> a link configuration.
+
+    RTU serial settings default to the emulator's line (115200 baud 8N2, what ``scara emulate
+    modbus-rtu`` prints); a drive on the Modbus default 8E1 needs ``?parity=E&stopbits=1``.
+    """
+    body, _, query = spec.partition("?")
+    kind, _, rest = body.partition(":")
+    opts = _spec_options(spec, query)
     if kind == "modbus-rtu" and rest:
-        return ModbusLinkConfig("rtu", port=rest)
+        serial = {"baudrate": EMULATED_BAUD, "parity": EMULATED_PARITY, "stopbits": EMULATED_STOPBITS}
+        return ModbusLinkConfig("rtu", port=rest, **{**serial, **opts})
     if kind == "modbus-tcp":
         host, _, port = rest.rpartition(":")
         if host and port.isdigit() and 0 < int(port) < 65536:
-            return ModbusLinkConfig("tcp", host=host.strip("[]"), tcp_port=int(port))
+            return ModbusLinkConfig("tcp", host=host.strip("[]"), tcp_port=int(port), **opts)
     raise UserError(
         f"bad Modbus backend {spec!r}: use modbus-rtu:PORT (e.g. "
-        f"modbus-rtu:/dev/ttyUSB0) or modbus-tcp:HOST:PORT (e.g. "
+        f"modbus-rtu:/dev/ttyUSB0?baud=115200&parity=E&stopbits=1) or modbus-tcp:HOST:PORT (e.g. "
         f"modbus-tcp:192.168.0.10:502)"
     )
 
 
-def open_modbus_real(spec: str, cfg: ControllerConfig) -> ModbusLink:
-    """An open link to a real drive; ``cfg.period_s`` must be a cycle the link can carry."""
+def open_modbus_real(spec: str, cfg: ControllerConfig, connect_s: float = 0.0) -> ModbusLink:
+    """An open link to a real drive; ``cfg.period_s`` must be a cycle the link can carry.
+
+    ``connect_s``: keep trying to connect for this long (a drive, or an emulator, still coming
+    up); a budget the link cannot carry is refused at once.
+    """
     lcfg = parse_spec(spec)
     quiet_pymodbus_logging()
-    link = ModbusLink(lcfg, _scales(cfg), cfg.period_s)
-    try:
-        link.open()
-    except (ValueError, ConnectionError) as exc:
-        raise UserError(str(exc)) from None
-    return link
+    deadline = time.monotonic() + connect_s
+    while True:
+        link = ModbusLink(lcfg, _scales(cfg), cfg.period_s)
+        try:
+            link.open()
+            return link
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+        except ConnectionError as exc:
+            link.close()
+            if time.monotonic() >= deadline:
+                raise UserError(str(exc)) from None
+            time.sleep(0.2)
 
 
 def simulate_move_modbus(
@@ -238,12 +298,40 @@ def simulate_move_modbus(
     return out
 
 
+def emulator_start(robot: RobotParams, position: int) -> tuple[float, float]:
+    """Where an emulator's arm rests when it comes up: the start of the standard move to stop
+    ``position`` (motor rad).  The host does not rely on it: it plans from what it reads."""
+    stops = stop_positions_counts(robot)
+    if not 0 <= position < len(stops):
+        raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
+    return standard_targets(robot, stops[position])[0]
+
+
+def warm_up_travel(plant: Plant, cfg: ControllerConfig) -> int:
+    """Every discretization of the R axis's whole travel, before the emulator serves: a cache
+    miss costs a matrix exponential (about 1 ms, 10 ms on a loaded machine), which a plant on
+    the wall clock cannot pay in its 1 ms period."""
+    return plant.warm_up(cfg.axes[1].min_rad, cfg.axes[1].max_rad)
+
+
+def install_signals(on_garble: Callable[[bool], None]) -> None:
+    """SIGTERM stops the emulator as Ctrl-C does (a trace is written); SIGUSR1 garbles every
+    answer on the line, SIGUSR2 clears it (fault injection from another process)."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # a shell's '&' job ignores it
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    signal.signal(signal.SIGUSR1, lambda *_: on_garble(True))
+    signal.signal(signal.SIGUSR2, lambda *_: on_garble(False))
+
+
 def run_emulator(args) -> int:
     """``scara emulate modbus-tcp|modbus-rtu``: a free-running emulated drive until Ctrl-C.
 
     ``args``: ``.kind`` ("modbus-tcp" or "modbus-rtu"), ``.host``, ``.port`` (TCP; 0 = free
-    port), ``.robot`` (a robot name); optional ``.preset`` (drive gains, default original) and
-    ``.duration`` (seconds, 0 = until Ctrl-C).
+    port), ``.robot`` (a robot name); optional ``.preset`` (drive gains, default original),
+    ``.duration`` (seconds, 0 = until Ctrl-C), ``.position`` (the arm rests at the start of the
+    standard move to this stop, default 0) and ``.trace`` (an ``.npz`` of the arm, written at
+    exit: ``tools.backends.trace``).  The plant runs on the wall clock at 1 kHz (its servo
+    thread), whatever the host does.
     """
     kinds = {"modbus-tcp": "tcp", "modbus-rtu": "rtu"}
     if args.kind not in kinds:
@@ -261,9 +349,12 @@ def run_emulator(args) -> int:
     except KeyError:
         raise UserError(f"unknown robot {args.robot!r}") from None
     cfg = controller_config(robot, getattr(args, "preset", None) or "original")
+    start = emulator_start(robot, int(getattr(args, "position", 0) or 0))
     plant = Plant(robot, dt=DRIVE_PERIOD_S)
-    plant.set_motor_positions(0.0, robot.r_motor_rad(STANDARD_MOVE.r_start_m))
+    plant.set_motor_positions(*start)
+    warm_up_travel(plant, cfg)
     drive = EmulatedDrive(plant, position_loop=DrivePositionPid(cfg))
+    trace_path = getattr(args, "trace", None)
     port = int(getattr(args, "port", 0) or 0)
     emulator = ModbusDriveEmulator(
         drive,
@@ -275,22 +366,28 @@ def run_emulator(args) -> int:
         parity=EMULATED_PARITY,
         stopbits=EMULATED_STOPBITS,
     )
+    trace = ArmTrace(plant) if trace_path else None
+    if trace is not None:
+        emulator.on_tick = lambda: trace.record(tuple(drive.position_cmd_counts), drive.enabled)
+    install_signals(lambda on: emulator.inject(corrupt=-1) if on else emulator.clear_line_faults())
     try:
         emulator.start()
     except RuntimeError as exc:
         raise UserError(str(exc)) from None
+    counts = plant.encoder_counts()
     if kind == "tcp":
+        where = emulator.address
+        spec = f"modbus-tcp:{where}"
         print(
-            f"emulated {robot.name} drive: Modbus TCP on {emulator.address}, device id 1 "
-            f"(register map: docs/modbus.md)",
+            f"emulated {robot.name} drive: Modbus TCP on {where}, device id 1 (register map: docs/modbus.md)",
             flush=True,
         )
         print(
-            f"  try: mbpoll -m tcp -p {emulator.address.rsplit(':', 1)[1]} -0 -r 16 -c 10 -1 "
-            f"{emulator.address.rsplit(':', 1)[0]}",
+            f"  try: mbpoll -m tcp -p {where.rsplit(':', 1)[1]} -0 -r 16 -c 10 -1 {where.rsplit(':', 1)[0]}",
             flush=True,
         )
     else:
+        spec = f"modbus-rtu:{emulator.address}?baud={EMULATED_BAUD}&parity={EMULATED_PARITY}&stopbits=2"
         print(
             f"emulated {robot.name} drive: Modbus RTU on {emulator.address}, "
             f"{EMULATED_BAUD} baud 8N2, device id 1 (register map: docs/modbus.md)",
@@ -300,6 +397,8 @@ def run_emulator(args) -> int:
             f"  try: mbpoll -m rtu -b {EMULATED_BAUD} -P none -s 2 -0 -r 16 -c 10 -1 {emulator.address}",
             flush=True,
         )
+    print(f"  arm at rest at counts T={counts[0]} R={counts[1]}; plant on the wall clock at 1 kHz", flush=True)
+    print(f"  connect: scara run --backend '{spec}'", flush=True)
     duration_s = float(getattr(args, "duration", 0.0) or 0.0)
     print(f"serving for {duration_s:g} s" if duration_s > 0 else "serving until Ctrl-C", flush=True)
     t_end = time.monotonic() + duration_s if duration_s > 0 else float("inf")
@@ -310,6 +409,9 @@ def run_emulator(args) -> int:
         pass
     finally:
         emulator.stop()
+        if trace is not None and trace_path:
+            with drive.lock:
+                trace.save(trace_path)
     return 0
 
 

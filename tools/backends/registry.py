@@ -19,7 +19,11 @@ from sim_backend.physics.robots import RobotParams
 from tools.errors import UserError
 
 EMULATED = ("sim", "can-emu", "modbus-tcp-emu", "modbus-rtu-emu")
-REAL_FORMS = ("can:CHANNEL[@INTERFACE]", "modbus-rtu:PORT", "modbus-tcp:HOST:PORT")
+REAL_FORMS = (
+    "can:CHANNEL[@INTERFACE]",
+    "modbus-rtu:PORT[?baud=B&parity=P&stopbits=S]",
+    "modbus-tcp:HOST:PORT",
+)
 
 
 @dataclass
@@ -59,10 +63,12 @@ def open_backend(
     start: tuple[float, float],
     seed: int = 0,
     can_log: str | None = None,
+    connect_s: float = 0.0,
 ) -> Session:
     """Open ``spec``; the emulated robot rests at motor angles ``start`` (rad).
 
-    ``can_log``: record a CAN backend's bus traffic there (python-can's .asc or .blf)."""
+    ``can_log``: record a CAN backend's bus traffic there (python-can's .asc or .blf).
+    ``connect_s``: how long a real link keeps trying to reach its drive (0: one try)."""
     if can_log and not (spec == "can-emu" or spec.startswith("can:")):
         raise UserError(f"--can-log records a CAN bus; backend {spec!r} is not one")
     if spec == "sim":
@@ -100,7 +106,6 @@ def open_backend(
 
         kind = spec.split(":")[0].split("-")[1]
         mcfg = link_config(cfg, kind)
-        link = open_modbus_real(spec, mcfg)
-        _open(spec, link)
+        link = open_modbus_real(spec, mcfg, connect_s)  # open, or a UserError
         return Session(spec, link, mcfg, None, link.close)
     raise UserError(f"unknown backend {spec!r} (backends: {describe()})")

@@ -33,6 +33,17 @@ def register(sub) -> None:
     p.add_argument("kind", choices=KINDS)
     p.add_argument("--robot", default="robot1", choices=sorted(ROBOTS))
     p.add_argument("--preset", default="original", help="controller preset (Modbus drive PID)")
+    p.add_argument(
+        "--position",
+        type=int,
+        default=0,
+        help="the arm comes up at rest at the start of the standard move to this stop (0-15)",
+    )
+    p.add_argument(
+        "--trace",
+        metavar="NPZ",
+        help="record the emulated arm every servo period (laser, counts, command) into NPZ at exit",
+    )
     can_opts = p.add_argument_group("can")
     can_opts.add_argument(
         "--channel",

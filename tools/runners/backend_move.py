@@ -1,13 +1,21 @@
-"""The standard wafer move through any backend (``scara run``): figures and link statistics."""
+"""The standard wafer move through any backend (``scara run``): figures and link statistics.
+
+Emulated backends (``sim``, ``*-emu``) run in lock-step with their drive in this process.  A
+real backend (``can:...``, ``modbus-rtu:...``, ``modbus-tcp:...``: a drive on a bus, or an
+emulator in another process) runs on the wall clock (``tools.runners.realtime_move``): the drive
+keeps its own time, so the host must keep the link's cycle.  It plans from where the drive
+reports the arm, and reports that start.
+"""
 
 from __future__ import annotations
 
 from controller import config as ccfg
 from sim_backend.physics.robots import get_robot
-from tools.backends.registry import open_backend
+from tools.backends.registry import EMULATED, open_backend
 from tools.errors import UserError
 from tools.files import load_config
 from tools.runners.lockstep import run_move_on_link
+from tools.runners.realtime_move import run_move_realtime
 from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
 
 
@@ -18,6 +26,7 @@ def run_backend(
     position: int,
     config_path: str | None = None,
     can_log: str | None = None,
+    connect_s: float = 0.0,
 ) -> dict:
     robot = get_robot(robot_name)
     stops = stop_positions_counts(robot)
@@ -42,6 +51,16 @@ def run_backend(
 
         rec = simulate_move_modbus(spec.split("-")[1], robot, preset, stops[position])
         has_probe, period = True, rec.stats.get("cycle_ms", 0.0) / 1e3
+    elif spec not in EMULATED:
+        session = open_backend(spec, robot, cfg, start, can_log=can_log, connect_s=connect_s)
+        try:
+            mv = run_move_realtime(session.link, session.cfg, target, 1.5)
+        finally:
+            session.close()
+        doc = {"backend": spec, "robot": robot.name, "preset": preset, "stop_counts": stops[position]}
+        doc.update(mv.as_dict())
+        doc.update(amplitude_mm=None, settling_ms=None, settled=None)
+        return doc
     else:
         session = open_backend(spec, robot, cfg, start, can_log=can_log)
         try:
