@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 import ipaddress
+import os
 import signal
+import threading
 import time
 from collections.abc import Callable
 
@@ -25,9 +27,9 @@ from hal.modbus.emulator import ModbusDriveEmulator
 from hal.modbus.link import DRIVE_PERIOD_S, ModbusLink, ModbusLinkConfig, quiet_pymodbus_logging
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams, get_robot
+from tools.backends.trace import ArmTrace
 from tools.errors import UserError
 from tools.runners.lockstep import MoveRecord, run_move_on_link
-from tools.backends.trace import ArmTrace
 from tools.runners.standard import (
     STANDARD_MOVE,
     controller_config,
@@ -80,9 +82,29 @@ class DrivePositionPid:
             pid_reset(s)
 
 
+#: Cycles between the host's setpoint and the position it reads back for it, on the wall clock:
+#: the drive interpolates a setpoint over the cycle after it arrives, and the position in the
+#: answer is the one when the request arrived, read by the host at its next tick.
+TRANSPORT_LAG_CYCLES = 2
+
+
 def link_config(cfg: ControllerConfig, kind: str) -> ControllerConfig:
-    """``cfg`` with the period of the Modbus cycle (the host streams setpoints at this rate)."""
-    return dataclasses.replace(cfg, period_s=LINK_PERIOD_S[kind])
+    """``cfg`` with the period of the Modbus cycle (the host streams setpoints at this rate).
+
+    The following-error limit of each axis grows by the distance the axis covers at full speed
+    in ``TRANSPORT_LAG_CYCLES`` cycles: the host compares its command with a position that is
+    that old (a 1 ms loop has no such lag; at 10 ms and 200 rad/s it is 2546 counts).
+    """
+    period = LINK_PERIOD_S[kind]
+    axes = tuple(
+        dataclasses.replace(
+            a,
+            following_error_limit_counts=a.following_error_limit_counts
+            + TRANSPORT_LAG_CYCLES * period * a.v_max * a.counts_per_rad,
+        )
+        for a in cfg.axes
+    )
+    return dataclasses.replace(cfg, period_s=period, axes=axes)
 
 
 def _scales(cfg: ControllerConfig) -> tuple[AxisScale, AxisScale]:
@@ -314,13 +336,23 @@ def warm_up_travel(plant: Plant, cfg: ControllerConfig) -> int:
     return plant.warm_up(cfg.axes[1].min_rad, cfg.axes[1].max_rad)
 
 
-def install_signals(on_garble: Callable[[bool], None]) -> None:
+def install_signals(on_garble: Callable[[bool], None], on_dump: Callable[[], None]) -> None:
     """SIGTERM stops the emulator as Ctrl-C does (a trace is written); SIGUSR1 garbles every
-    answer on the line, SIGUSR2 clears it (fault injection from another process)."""
+    answer on the line, SIGUSR2 clears it (fault injection from another process); SIGHUP writes
+    the trace now and keeps serving."""
     signal.signal(signal.SIGINT, signal.default_int_handler)  # a shell's '&' job ignores it
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     signal.signal(signal.SIGUSR1, lambda *_: on_garble(True))
     signal.signal(signal.SIGUSR2, lambda *_: on_garble(False))
+    signal.signal(signal.SIGHUP, lambda *_: on_dump())
+
+
+def save_trace_atomic(trace: ArmTrace, path: str, lock) -> None:
+    """The trace into ``path`` via a temporary file: a reader never sees half a file."""
+    tmp = path + ".part.npz"
+    with lock:
+        trace.save(tmp)
+    os.replace(tmp, path)
 
 
 def run_emulator(args) -> int:
@@ -369,7 +401,8 @@ def run_emulator(args) -> int:
     trace = ArmTrace(plant) if trace_path else None
     if trace is not None:
         emulator.on_tick = lambda: trace.record(tuple(drive.position_cmd_counts), drive.enabled)
-    install_signals(lambda on: emulator.inject(corrupt=-1) if on else emulator.clear_line_faults())
+    dump = threading.Event()
+    install_signals(lambda on: emulator.inject(corrupt=-1) if on else emulator.clear_line_faults(), dump.set)
     try:
         emulator.start()
     except RuntimeError as exc:
@@ -397,21 +430,25 @@ def run_emulator(args) -> int:
             f"  try: mbpoll -m rtu -b {EMULATED_BAUD} -P none -s 2 -0 -r 16 -c 10 -1 {emulator.address}",
             flush=True,
         )
-    print(f"  arm at rest at counts T={counts[0]} R={counts[1]}; plant on the wall clock at 1 kHz", flush=True)
+    print(f"  arm at rest at counts T={counts[0]} R={counts[1]}; plant on the wall clock", flush=True)
     print(f"  connect: scara run --backend '{spec}'", flush=True)
     duration_s = float(getattr(args, "duration", 0.0) or 0.0)
     print(f"serving for {duration_s:g} s" if duration_s > 0 else "serving until Ctrl-C", flush=True)
     t_end = time.monotonic() + duration_s if duration_s > 0 else float("inf")
     try:
         while time.monotonic() < t_end:
-            time.sleep(min(0.5, max(t_end - time.monotonic(), 0.0)))
+            if dump.wait(min(0.1, max(t_end - time.monotonic(), 0.0))):
+                dump.clear()
+                if trace is not None and trace_path:
+                    save_trace_atomic(trace, trace_path, drive.lock)
     except KeyboardInterrupt:
         pass
     finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):  # a second signal must not lose the trace
+            signal.signal(sig, signal.SIG_IGN)
         emulator.stop()
         if trace is not None and trace_path:
-            with drive.lock:
-                trace.save(trace_path)
+            save_trace_atomic(trace, trace_path, drive.lock)
     return 0
 
 

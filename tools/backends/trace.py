@@ -45,3 +45,31 @@ class ArmTrace:
 def load(path: str) -> dict[str, np.ndarray]:
     with np.load(path) as z:
         return {k: z[k] for k in z.files}
+
+
+def move_residual(tr: dict[str, np.ndarray], target_counts: tuple[int, int], record_s: float = 1.5):
+    """The residual vibration of the last move in a trace (``sim_backend.analysis`` figures).
+
+    Completion is the first servo period from which the drive's command sits at
+    ``target_counts`` (the host's final setpoint, reached by the drive's interpolator) for the
+    rest of the trace; the residual is the laser over ``record_s`` from there, as in the
+    simulator's ``simulate_move``.  Returns (Residual, completion index, counts at the end).
+    """
+    from sim_backend.analysis.metrics import residual
+    from sim_backend.physics.robots import PAPER_SETTLING_THRESHOLD_MM
+
+    cmd = np.stack([tr["cmd_t"], tr["cmd_r"]], axis=1)
+    at = np.all(np.abs(cmd - np.asarray(target_counts, dtype=float)) < 0.5, axis=1)
+    off = np.flatnonzero(~at)
+    if at.size == 0 or not at[-1]:
+        raise ValueError("the drive's command never settled at the target")
+    first = int(off[-1]) + 1 if off.size else 0
+    # the interpolator reaches the setpoint at the end of the cycle: sample ``first`` is the one
+    # after, as ``simulate_move_modbus`` counts it
+    period = float(tr["period_s"])
+    n = round(record_s / period)
+    y = tr["laser_mm"][first : first + n]
+    if y.size < n:
+        raise ValueError(f"the trace holds {y.size} samples after completion, not {n}")
+    end = (int(tr["counts_t"][first + n - 1]), int(tr["counts_r"][first + n - 1]))
+    return residual(y, period, PAPER_SETTLING_THRESHOLD_MM), first, end

@@ -65,9 +65,9 @@ class RealtimeMove:
 
 def deployment_options(period_s: float) -> RtOptions:
     """Real-time options for a link cycle of ``period_s`` on an ordinary (not PREEMPT_RT) host:
-    a tick later than a fifth of the cycle counts as late; more than 20 late ticks in the last
-    1000 is the runner's TIMING fault."""
-    return RtOptions(lateness_bound_s=period_s / 5, lateness_faults_after=20)
+    a tick later than half the cycle counts as late (the drive's interpolator has held its last
+    setpoint that long); more than 50 late ticks in the last 1000 is the runner's TIMING fault."""
+    return RtOptions(lateness_bound_s=period_s / 2, lateness_faults_after=50)
 
 
 def run_move_realtime(
