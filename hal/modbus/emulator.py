@@ -13,6 +13,12 @@ registers to the drive.  Clocks:
 * free-running (``scara emulate``): a servo thread advances the plant at 1 kHz of wall time.
 
 Both interpolate linearly from the previous setpoint to the new one over the cycle, then hold.
+Free-running, a setpoint does not take effect when it arrives (the host's transaction time and
+its scheduler jitter, and this process's own, would each shift it): the drive locks to the
+host's cycle counter (``_CyclePhase``: the earliest arrival of cycle ``c`` at servo tick
+``phase + c n``) and starts setpoint ``c`` at ``phase + (c + JITTER_BUFFER_CYCLES) n``, the way
+a drive synchronised to its master's cycle does.  A setpoint later than the buffer starts when
+it arrives.
 The watchdog is wall-clock in both: while the drive is enabled, a watchdog counter unchanged for
 ``WATCHDOG_TIMEOUT_MS`` removes the torque and latches ``DriveFault.WATCHDOG``.
 
@@ -23,6 +29,7 @@ Fault hooks: ``inject(silent=, lose=, corrupt=, garbage=)`` for the line, ``driv
 from __future__ import annotations
 
 import asyncio
+import collections
 import os
 import random
 import select
@@ -65,6 +72,35 @@ from hal.modbus.link import (
 
 DEFAULT_WATCHDOG_TIMEOUT_MS = 200
 MAX_CATCH_UP_TICKS = 50  # free-running: a stalled servo thread skips ahead rather than race
+#: Free-running: cycles a setpoint waits after its nominal arrival before it takes effect.
+JITTER_BUFFER_CYCLES = 2
+#: Free-running: every this many cycles the phase follows arrivals that have all come later
+#: (a host clock slower than the drive's), so that the buffer is not eaten by drift.
+PHASE_WINDOW_CYCLES = 200
+
+
+class _CyclePhase:
+    """The servo tick at which the host's cycle 0 nominally arrived: the earliest arrival seen
+    (arrival tick - c n), moved later only when a whole window of arrivals was later."""
+
+    def __init__(self) -> None:
+        self.phase: int | None = None
+        self._window_min: int | None = None
+        self._count = 0
+
+    def reset(self) -> None:
+        self.phase, self._window_min, self._count = None, None, 0
+
+    def update(self, offset: int) -> int:
+        if self.phase is None or offset < self.phase:
+            self.phase = offset
+        late = offset - self.phase
+        self._window_min = late if self._window_min is None else min(self._window_min, late)
+        self._count += 1
+        if self._count >= PHASE_WINDOW_CYCLES:
+            self.phase += self._window_min
+            self._window_min, self._count = None, 0
+        return self.phase
 
 
 @dataclass
@@ -173,6 +209,13 @@ class ModbusDriveEmulator:
         start = [float(c) for c in drive.plant.encoder_counts()]
         self._from, self._to, self._cmd = list(start), list(start), list(start)
         self._seg_tick = 0
+        # free-running: cycle lock (servo ticks are counted from _t0, minus any skipped)
+        self._t0 = time.monotonic()
+        self._skipped = 0
+        self._servo_k = 0
+        self._cycle_index = 0
+        self._phase = _CyclePhase()
+        self._queue: collections.deque[tuple[int, list[float]]] = collections.deque()
         self._samples = [0, 0]
         self._cycle_echo = 0
         self.requests = 0  # requests the server processed
@@ -287,13 +330,24 @@ class ModbusDriveEmulator:
                     reset()
                 self._last_feed = now
                 self._from, self._to, self._cmd = list(setpoint), list(setpoint), list(setpoint)
+                self._phase.reset()
+                self._queue.clear()
         self._host_wants = wants
         new_cycle = new[REG_CYCLE] != old[REG_CYCLE]
         if new_cycle:
             self._cycle_echo = new[REG_CYCLE]
-            self._from, self._to, self._seg_tick = list(self._cmd), setpoint, 0
+            if self.lockstep:
+                self._from, self._to, self._seg_tick = list(self._cmd), setpoint, 0
+            else:
+                self._cycle_index += (new[REG_CYCLE] - old[REG_CYCLE]) & 0xFFFF
+                n = self._cycle_ticks
+                arrival = int((now - self._t0) / DRIVE_PERIOD_S) - self._skipped
+                phase = self._phase.update(arrival - self._cycle_index * n)
+                due = max(arrival, phase + (self._cycle_index + JITTER_BUFFER_CYCLES) * n)
+                self._queue.append((due, setpoint))
         if not drive.is_enabled():  # a drive without torque follows its setpoint at once
             self._from, self._to, self._cmd = list(setpoint), list(setpoint), list(setpoint)
+            self._queue.clear()
         if new_cycle and self.lockstep:
             for _ in range(self._cycle_ticks):
                 self._tick()
@@ -302,6 +356,10 @@ class ModbusDriveEmulator:
     def _tick(self) -> None:
         """One servo period: interpolate the command, step the drive, sample the encoders."""
         n = self._cycle_ticks
+        if not self.lockstep:
+            while self._queue and self._queue[0][0] <= self._servo_k:
+                self._from, self._to, self._seg_tick = list(self._cmd), self._queue.popleft()[1], 0
+            self._servo_k += 1
         self._seg_tick = j = min(self._seg_tick + 1, n)
         self._cmd = [f + (t - f) * j / n for f, t in zip(self._from, self._to, strict=True)]
         self.drive.position_cmd_counts = list(self._cmd)
@@ -402,7 +460,7 @@ class ModbusDriveEmulator:
             self._loop.close()
 
     def _servo_main(self) -> None:
-        t0 = time.monotonic()
+        t0 = self._t0
         done = 0
         while self._running:
             time.sleep(DRIVE_PERIOD_S / 2)
@@ -413,6 +471,7 @@ class ModbusDriveEmulator:
                     continue
                 due = int((now - t0) / DRIVE_PERIOD_S)
                 if due - done > MAX_CATCH_UP_TICKS:
+                    self._skipped += due - MAX_CATCH_UP_TICKS - done
                     done = due - MAX_CATCH_UP_TICKS
                 while done < due:
                     self._tick()
@@ -429,6 +488,9 @@ class ModbusDriveEmulator:
         if not self._ready.wait(timeout=10) or self._error is not None:
             self.stop()
             raise RuntimeError(f"Modbus {self.kind} emulator did not start: {self._error}")
+        with self.drive.lock:
+            self._t0 = time.monotonic()
+            self._skipped = self._servo_k = 0
         self._servo_thread = threading.Thread(target=self._servo_main, name="modbus-drive-servo", daemon=True)
         self._servo_thread.start()
         return self

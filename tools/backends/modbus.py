@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import ipaddress
+import math
 import os
 import signal
 import threading
@@ -83,9 +84,16 @@ class DrivePositionPid:
 
 
 #: Cycles between the host's setpoint and the position it reads back for it, on the wall clock:
-#: the drive interpolates a setpoint over the cycle after it arrives, and the position in the
+#: the drive starts a setpoint two cycles after it nominally arrives (its jitter buffer,
+#: ``hal.modbus.emulator``) and interpolates it over the next cycle, and the position in the
 #: answer is the one when the request arrived, read by the host at its next tick.
-TRANSPORT_LAG_CYCLES = 2
+TRANSPORT_LAG_CYCLES = 4
+
+
+#: The host's encoder-staleness bound on a position link, in time: the drive closes its own loop,
+#: the host supervises; a 1 kHz loop's 3 ticks would be 3 cycles here, less than a catch-up
+#: burst of the host (ticks back to back, before the drive's next sample) or a scheduler stall.
+STALE_LIMIT_S = 0.050
 
 
 def link_config(cfg: ControllerConfig, kind: str) -> ControllerConfig:
@@ -93,7 +101,8 @@ def link_config(cfg: ControllerConfig, kind: str) -> ControllerConfig:
 
     The following-error limit of each axis grows by the distance the axis covers at full speed
     in ``TRANSPORT_LAG_CYCLES`` cycles: the host compares its command with a position that is
-    that old (a 1 ms loop has no such lag; at 10 ms and 200 rad/s it is 2546 counts).
+    that old (a 1 ms loop has no such lag; at 10 ms and 200 rad/s it is 5093 counts).  The
+    encoder-staleness bound becomes ``STALE_LIMIT_S`` of cycles.
     """
     period = LINK_PERIOD_S[kind]
     axes = tuple(
@@ -104,7 +113,8 @@ def link_config(cfg: ControllerConfig, kind: str) -> ControllerConfig:
         )
         for a in cfg.axes
     )
-    return dataclasses.replace(cfg, period_s=period, axes=axes)
+    stale = max(cfg.stale_limit_ticks, math.ceil(STALE_LIMIT_S / period - 1e-9))
+    return dataclasses.replace(cfg, period_s=period, axes=axes, stale_limit_ticks=stale)
 
 
 def _scales(cfg: ControllerConfig) -> tuple[AxisScale, AxisScale]:

@@ -64,10 +64,14 @@ class RealtimeMove:
 
 
 def deployment_options(period_s: float) -> RtOptions:
-    """Real-time options for a link cycle of ``period_s`` on an ordinary (not PREEMPT_RT) host:
-    a tick later than half the cycle counts as late (the drive's interpolator has held its last
-    setpoint that long); more than 50 late ticks in the last 1000 is the runner's TIMING fault."""
-    return RtOptions(lateness_bound_s=period_s / 2, lateness_faults_after=50)
+    """Real-time options for a link cycle of ``period_s`` on an ordinary (not PREEMPT_RT) host.
+
+    ``catch_up``: a drive that streams setpoints keeps time by the host's cycle counter (one
+    setpoint per cycle of wall time); a skipped deadline would be a cycle with no setpoint, a
+    hold and a jerk of the arm, where a late one is absorbed by the drive's jitter buffer.  A tick
+    later than half the cycle counts as late; more than 50 late ticks in the last 1000 is the
+    runner's TIMING fault."""
+    return RtOptions(overrun_policy="catch_up", lateness_bound_s=period_s / 2, lateness_faults_after=50)
 
 
 def run_move_realtime(

@@ -1,0 +1,250 @@
+"""The deployment path end to end: ``scara emulate ...`` in another process, the host on the wall
+clock (``tools.runners.realtime``) through the real-hardware backends (docs/modbus.md, docs/can.md).
+
+One emulator process per link serves, in order: the standard move (the emulator's trace of the
+arm compared with the in-process lock-step run of the same drive), a garbled line (SIGUSR1), a
+stalled drive (SIGSTOP), and a killed drive (SIGKILL).  Bounds are generous for a loaded 2-core
+machine and stated with each test; timing targets live in ``scara bench links``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.loop import Mode
+from sim_backend.physics.robots import get_robot
+from tools.backends.registry import open_backend
+from tools.backends.trace import load, move_residual
+from tools.runners.realtime import RtOptions
+from tools.runners.realtime_move import deployment_options, run_move_realtime
+from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
+
+ROOT = Path(__file__).resolve().parents[1]
+ROBOT = get_robot("robot1")
+PRESET = "original"
+POSITION = 3
+STOP = stop_positions_counts(ROBOT)[POSITION]
+START, TARGET = standard_targets(ROBOT, STOP)
+
+
+#: Loaded-machine timing: a tick counts as late past a whole cycle, and only 300 late ticks in
+#: 1000 make a TIMING fault (the deployment default is half a cycle and 50: ``deployment_options``).
+def loose(period_s: float) -> RtOptions:
+    return dataclasses.replace(
+        deployment_options(period_s), lateness_bound_s=period_s, lateness_faults_after=300
+    )
+
+
+#: Host link options for the fault tests: 100 ms a try, 2 retries (300 ms of silence is a fault),
+#: the drive's watchdog at 1 s.
+MODBUS_OPTS = "timeout_ms=100&retries=2&watchdog_ms=1000"
+#: Detection bound: (retries + 1) x timeout + 2 cycles, plus 0.7 s for a loaded scheduler.
+SLACK_S = 0.7
+
+
+class Emulator:
+    """``python -m tools.cli emulate KIND ...`` as a child process; killed at teardown."""
+
+    def __init__(self, kind: str, tmp: Path) -> None:
+        self.trace = str(tmp / f"{kind}-trace.npz")
+        cmd = [sys.executable, "-m", "tools.cli", "emulate", kind, "--position", str(POSITION)]
+        cmd += ["--trace", self.trace]
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        self.proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=ROOT
+        )
+        self.lines: list[str] = []
+        self.spec = ""
+        lines: queue.Queue = queue.Queue()
+        threading.Thread(target=lambda: [lines.put(x) for x in self.proc.stdout], daemon=True).start()
+        deadline = time.monotonic() + 60.0  # imports and the plant's warm-up, on a loaded machine
+        while time.monotonic() < deadline and self.proc.poll() is None:
+            try:
+                line = lines.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            self.lines.append(line)
+            if "connect: scara run --backend" in line:
+                self.spec = line.split("--backend", 1)[1].strip().strip("'")
+            if line.startswith("serving"):
+                return
+        self.close()
+        raise AssertionError(f"emulator did not come up: {''.join(self.lines)}")
+
+    def signal(self, sig: int) -> None:
+        self.proc.send_signal(sig)
+
+    def dump_trace(self) -> dict:
+        before = os.stat(self.trace).st_mtime_ns if os.path.exists(self.trace) else 0
+        self.signal(signal.SIGHUP)
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:
+            if os.path.exists(self.trace) and os.stat(self.trace).st_mtime_ns != before:
+                return load(self.trace)
+            time.sleep(0.1)
+        raise AssertionError("the emulator wrote no trace")
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.proc.send_signal(signal.SIGCONT)
+                self.proc.terminate()
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=10)
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+
+
+def spec_with(spec: str, opts: str) -> str:
+    return spec + ("&" if "?" in spec else "?") + opts if opts else spec
+
+
+def open_session(spec: str):
+    cfg = controller_config(ROBOT, PRESET)
+    return open_backend(spec, ROBOT, cfg, START, connect_s=20.0)
+
+
+def fresh_status(link, tries: int = 20):
+    """The drive's status from a good transaction (after a stall the line may need a few)."""
+    for _ in range(tries):
+        link.sync()
+        fb = link.read(0)
+        if not fb.link_fault:
+            return fb
+        time.sleep(0.05)
+    return None
+
+
+def inject_after_start(sig: int, emu: Emulator, started: threading.Event, fault_seen: threading.Event):
+    """A thread: wait until the drives are enabled, hold 0.3 s, send ``sig``; after a stall,
+    continue the emulator once the host has seen the fault.  Returns (thread, times)."""
+    times: dict = {}
+
+    def run() -> None:
+        if not started.wait(30):
+            return
+        time.sleep(0.3)
+        times["t0"] = time.monotonic()
+        emu.signal(sig)
+        if sig == signal.SIGSTOP:
+            fault_seen.wait(10)
+            time.sleep(0.3)
+            emu.signal(signal.SIGCONT)
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    return th, times
+
+
+def fault_phase(emu: Emulator, spec: str, sig: int, expect: str):
+    session = open_session(spec)
+    link, cfg = session.link, session.cfg
+    started, fault_seen = threading.Event(), threading.Event()
+    th, times = inject_after_start(sig, emu, started, fault_seen)
+    try:
+        link.reset()  # the drive may still latch the previous phase's fault: an explicit reset
+        mv = run_move_realtime(
+            link,
+            cfg,
+            None,
+            0.0,
+            loose(cfg.period_s),
+            hold_s=6.0,
+            after_fault_s=1.0,
+            started=started,
+            on_tick=lambda tick, out: fault_seen.set() if out.mode is Mode.FAULT else None,
+        )
+        th.join(15)
+        fb = fresh_status(link) if sig != signal.SIGKILL else None
+    finally:
+        session.close()
+    assert "t0" in times, mv.faults
+    assert mv.faults.startswith("LINK") and expect in mv.faults, mv.faults
+    lcfg = link.cfg
+    bound = (lcfg.retries + 1) * lcfg.timeout_s + 2 * cfg.period_s + SLACK_S
+    delay = mv.fault_time_s - times["t0"]
+    assert 0.0 < delay <= bound, (delay, bound)
+    # zero torque: from the fault on, the host sends its safe stop every cycle
+    k = mv.log.mode.index("fault")
+    assert not any(mv.log.drive_enable[k:]) and all(t == (0.0, 0.0) for t in mv.log.torque_nm[k:])
+    if fb is not None:  # and the drive reports its torque off
+        assert not any(a.enabled for a in fb.axes), fb
+    return delay, bound, mv.link
+
+
+@pytest.mark.parametrize("kind", ["modbus-tcp", "modbus-rtu"])
+def test_modbus_deployment_end_to_end(kind, tmp_path):
+    """The standard move over a real Modbus backend against ``scara emulate`` in another process,
+    then a garbled line, a stalled drive and a killed drive, each detected within
+    (retries + 1) x timeout + 2 cycles + 0.7 s, leaving zero torque."""
+    import tools.backends.modbus as bm
+
+    emu = Emulator(kind, tmp_path)
+    try:
+        assert emu.spec.startswith(kind + ":"), emu.lines
+        # 1. the standard move, planned from where the drive reports the arm
+        session = open_session(emu.spec)
+        try:
+            mv = run_move_realtime(
+                session.link,
+                session.cfg,
+                TARGET,
+                1.6,  # the residual's 1.5 s, and the drive's lag behind the host's completion
+                loose(session.cfg.period_s),
+            )
+        finally:
+            session.close()
+        assert mv.faults == "", mv.faults
+        assert mv.link["frames_received"] > 100 and mv.link["crc_errors"] == 0, mv.link
+        tr = emu.dump_trace()
+        res, _, end = move_residual(tr, mv.target_counts)
+        # the host planned from where the drive had the arm when it came up enabled (not from
+        # the standard start it would have assumed)
+        on = int(np.flatnonzero(tr["enabled"] > 0)[0])
+        drive_start = (tr["counts_t"][on], tr["counts_r"][on])
+        # (within 10 counts: the host's reading is a cycle older, the disabled arm creeps)
+        assert all(abs(h - d) <= 10 for h, d in zip(mv.start_counts, drive_start, strict=True)), (
+            mv.start_counts,
+            drive_start,
+        )
+        ref = bm.simulate_move_modbus(kind.split("-")[1], ROBOT, PRESET, STOP)
+        ratio = res.amplitude_mm / ref.residual().amplitude_mm
+        ref_mm = ref.residual().amplitude_mm
+        print(f"{kind}: amplitude {res.amplitude_mm:.4f} mm vs {ref_mm:.4f} mm; link {mv.link}")
+        assert abs(ratio - 1.0) <= 0.10, ratio
+        assert all(abs(e - t) <= 1 for e, t in zip(end, mv.target_counts, strict=True)), (
+            end,
+            mv.target_counts,
+        )
+        assert all(abs(e - t) <= 1 for e, t in zip(mv.final_counts, mv.target_counts, strict=True))
+        # 2.-4. faults in the emulator process
+        spec = spec_with(emu.spec, MODBUS_OPTS)
+        for sig, expect in (
+            (signal.SIGUSR1, "CRC"),
+            (signal.SIGSTOP, "TIMEOUT"),
+            (signal.SIGKILL, "TIMEOUT"),
+        ):
+            if sig == signal.SIGUSR1:
+                try:
+                    delay, bound, _ = fault_phase(emu, spec, sig, expect)
+                finally:
+                    emu.signal(signal.SIGUSR2)
+            else:
+                delay, bound, _ = fault_phase(emu, spec, sig, expect)
+            name = signal.Signals(sig).name
+            print(f"{kind}: {name} detected after {delay * 1e3:.0f} ms (bound {bound * 1e3:.0f} ms)")
+    finally:
+        emu.close()
