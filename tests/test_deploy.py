@@ -10,11 +10,7 @@ machine and stated with each test; timing targets live in ``scara bench links``.
 from __future__ import annotations
 
 import dataclasses
-import os
-import queue
 import signal
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -24,8 +20,9 @@ import pytest
 
 from controller.loop import Mode
 from sim_backend.physics.robots import get_robot
+from tools.backends.emulator_process import EmulatorProcess
 from tools.backends.registry import open_backend
-from tools.backends.trace import load, move_residual
+from tools.backends.trace import move_residual
 from tools.runners.realtime import RtOptions
 from tools.runners.realtime_move import deployment_options, run_move_realtime
 from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
@@ -49,63 +46,10 @@ def loose(period_s: float) -> RtOptions:
 #: Host link options for the fault tests: 100 ms a try, 2 retries (300 ms of silence is a fault),
 #: the drive's watchdog at 1 s.
 MODBUS_OPTS = "timeout_ms=100&retries=2&watchdog_ms=1000"
-#: Detection bound: (retries + 1) x timeout + 2 cycles, plus 0.7 s for a loaded scheduler.
+#: Detection bound: (retries + 1) attempts of up to two timeouts each (pymodbus waits one timeout
+#: for the first bytes and, when bytes came but no frame, one more for the rest) + 2 cycles,
+#: plus 0.7 s for a loaded scheduler.
 SLACK_S = 0.7
-
-
-class Emulator:
-    """``python -m tools.cli emulate KIND ...`` as a child process; killed at teardown."""
-
-    def __init__(self, kind: str, tmp: Path) -> None:
-        self.trace = str(tmp / f"{kind}-trace.npz")
-        cmd = [sys.executable, "-m", "tools.cli", "emulate", kind, "--position", str(POSITION)]
-        cmd += ["--trace", self.trace]
-        env = dict(os.environ, PYTHONPATH=str(ROOT))
-        self.proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=ROOT
-        )
-        self.lines: list[str] = []
-        self.spec = ""
-        lines: queue.Queue = queue.Queue()
-        threading.Thread(target=lambda: [lines.put(x) for x in self.proc.stdout], daemon=True).start()
-        deadline = time.monotonic() + 60.0  # imports and the plant's warm-up, on a loaded machine
-        while time.monotonic() < deadline and self.proc.poll() is None:
-            try:
-                line = lines.get(timeout=0.5)
-            except queue.Empty:
-                continue
-            self.lines.append(line)
-            if "connect: scara run --backend" in line:
-                self.spec = line.split("--backend", 1)[1].strip().strip("'")
-            if line.startswith("serving"):
-                return
-        self.close()
-        raise AssertionError(f"emulator did not come up: {''.join(self.lines)}")
-
-    def signal(self, sig: int) -> None:
-        self.proc.send_signal(sig)
-
-    def dump_trace(self) -> dict:
-        before = os.stat(self.trace).st_mtime_ns if os.path.exists(self.trace) else 0
-        self.signal(signal.SIGHUP)
-        deadline = time.monotonic() + 20.0
-        while time.monotonic() < deadline:
-            if os.path.exists(self.trace) and os.stat(self.trace).st_mtime_ns != before:
-                return load(self.trace)
-            time.sleep(0.1)
-        raise AssertionError("the emulator wrote no trace")
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            try:
-                self.proc.send_signal(signal.SIGCONT)
-                self.proc.terminate()
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
-        if self.proc.stdout is not None:
-            self.proc.stdout.close()
 
 
 def spec_with(spec: str, opts: str) -> str:
@@ -128,7 +72,7 @@ def fresh_status(link, tries: int = 20):
     return None
 
 
-def inject_after_start(sig: int, emu: Emulator, started: threading.Event, fault_seen: threading.Event):
+def inject_after_start(sig: int, emu: EmulatorProcess, started: threading.Event, fault_seen: threading.Event):
     """A thread: wait until the drives are enabled, hold 0.3 s, send ``sig``; after a stall,
     continue the emulator once the host has seen the fault.  Returns (thread, times)."""
     times: dict = {}
@@ -149,7 +93,7 @@ def inject_after_start(sig: int, emu: Emulator, started: threading.Event, fault_
     return th, times
 
 
-def fault_phase(emu: Emulator, spec: str, sig: int, expect: str):
+def fault_phase(emu: EmulatorProcess, spec: str, sig: int, expect: str):
     session = open_session(spec)
     link, cfg = session.link, session.cfg
     started, fault_seen = threading.Event(), threading.Event()
@@ -174,7 +118,7 @@ def fault_phase(emu: Emulator, spec: str, sig: int, expect: str):
     assert "t0" in times, mv.faults
     assert mv.faults.startswith("LINK") and expect in mv.faults, mv.faults
     lcfg = link.cfg
-    bound = (lcfg.retries + 1) * lcfg.timeout_s + 2 * cfg.period_s + SLACK_S
+    bound = 2 * (lcfg.retries + 1) * lcfg.timeout_s + 2 * cfg.period_s + SLACK_S
     delay = mv.fault_time_s - times["t0"]
     assert 0.0 < delay <= bound, (delay, bound)
     # zero torque: from the fault on, the host sends its safe stop every cycle
@@ -189,10 +133,10 @@ def fault_phase(emu: Emulator, spec: str, sig: int, expect: str):
 def test_modbus_deployment_end_to_end(kind, tmp_path):
     """The standard move over a real Modbus backend against ``scara emulate`` in another process,
     then a garbled line, a stalled drive and a killed drive, each detected within
-    (retries + 1) x timeout + 2 cycles + 0.7 s, leaving zero torque."""
+    2 (retries + 1) x timeout + 2 cycles + 0.7 s, leaving zero torque."""
     import tools.backends.modbus as bm
 
-    emu = Emulator(kind, tmp_path)
+    emu = EmulatorProcess(kind, str(tmp_path / f"{kind}-trace.npz"), POSITION)
     try:
         assert emu.spec.startswith(kind + ":"), emu.lines
         # 1. the standard move, planned from where the drive reports the arm
