@@ -9,8 +9,10 @@ machine and stated with each test; timing targets live in ``scara bench links``.
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -192,3 +194,74 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
             print(f"{kind}: {name} detected after {delay * 1e3:.0f} ms (bound {bound * 1e3:.0f} ms)")
     finally:
         emu.close()
+
+
+# --- the console over a real path ------------------------------------------------------------
+
+
+@pytest.fixture
+def _pilot_does_not_wait_for_an_idle_process(monkeypatch):
+    """As in tests/test_console.py: the control loop never lets the process's CPU go idle."""
+    import textual.app
+    import textual.pilot
+
+    async def settle(min_sleep: float = 0.0, max_sleep: float = 1.0) -> None:
+        await asyncio.sleep(0.02)
+
+    monkeypatch.setattr(textual.pilot, "wait_for_idle", settle)
+    monkeypatch.setattr(textual.app, "wait_for_idle", settle)
+
+
+def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_process):
+    """``scara console --backend modbus-tcp:127.0.0.1:PORT`` against ``scara emulate`` in another
+    process: enable, a test move that ends at its stop, and the capture refused with its reason
+    (a drive has no end-effector sensor: a measurement set needs theta_ee)."""
+    from tools.console.app import ConsoleApp
+    from tools.console.engine import MoveSettings, build_engine, set_switch_interval
+
+    with EmulatorProcess("modbus-tcp", position=POSITION) as emu:
+        engine = build_engine(
+            # the screen's start-up stalls this loaded machine's loop for many cycles: lateness
+            # is the benchmarks' business here, not a fault (``--lateness-ms 1000``); the link
+            # gets the fault tests' timeouts (100 ms a try) for the same reason
+            spec_with(emu.spec, MODBUS_OPTS),
+            "robot1",
+            PRESET,
+            None,
+            captures=str(tmp_path / "captures"),
+            lateness_ms=1000.0,
+        )
+        engine.move = MoveSettings(t_deg=10.0, position=POSITION, record_s=0.3, dwell_s=0.1)
+        app = ConsoleApp(engine)
+
+        async def until(pilot, cond, what, timeout=30.0):
+            t0 = time.monotonic()
+            while not cond():
+                assert time.monotonic() - t0 < timeout, (what, engine.messages[-6:], engine.mode)
+                await pilot.pause(0.05)
+
+        async def main():
+            async with app.run_test(size=(160, 48)) as pilot:
+                await pilot.pause()
+                await pilot.press("f2")
+                await until(pilot, lambda: engine.mode is Mode.IDLE, "IDLE after F2")
+                await pilot.press("f5")
+                await until(pilot, lambda: engine.seq is None and engine.result is not None, "move result")
+                await pilot.press("f8")
+                await pilot.pause(0.2)
+
+        old = set_switch_interval()
+        try:
+            asyncio.run(main())
+        finally:
+            engine.close()
+            sys.setswitchinterval(old)
+        assert engine.opts.overrun_policy == "catch_up" and engine.cfg.period_s == 0.005
+        r = engine.results[0]
+        assert r.stop_counts == STOP and r.amplitude_mm is None and 0.1 < r.completion_s < 1.5
+        # after the move, only the runner's own TIMING fault is allowed: a scheduler stall of this
+        # loaded machine (over a second: --lateness-ms 1000), which the runner is right to fault
+        assert engine.mode is not Mode.FAULT or engine.fault_text()[0] == "TIMING", engine.fault_text()
+        assert abs(engine.runner.state.hold_rad[1] * engine.cfg.axes[1].counts_per_rad - STOP) < 1e-6
+        log = "\n".join(t for _, t in engine.messages)
+        assert "does not measure the end effector" in log, log

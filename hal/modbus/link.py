@@ -228,6 +228,11 @@ class ModbusLink(DriveLink):
     def max_rate_hz(self) -> float:
         return self.budget().max_rate_hz
 
+    @property
+    def measured_round_trip_s(self) -> float | None:
+        """TCP: the median round trip ``open()`` measured (None before, and on RTU)."""
+        return self._measured_rtt_s
+
     def _check_period(self) -> None:
         b = self.budget()
         if abs(self.cycle_ticks * DRIVE_PERIOD_S - self.period_s) > 1e-9 or self.cycle_ticks < 1:

@@ -251,24 +251,29 @@ def parse_spec(spec: str) -> ModbusLinkConfig:
 def open_modbus_real(spec: str, cfg: ControllerConfig, connect_s: float = 0.0) -> ModbusLink:
     """An open link to a real drive; ``cfg.period_s`` must be a cycle the link can carry.
 
-    ``connect_s``: keep trying to connect for this long (a drive, or an emulator, still coming
-    up); a budget the link cannot carry is refused at once.
+    ``connect_s``: keep trying for this long (a drive, or an emulator, still coming up); a TCP
+    round trip measured over the budget is measured again in that time (a busy moment of the
+    drive's host), a budget the configuration cannot carry is refused at once.
     """
     lcfg = parse_spec(spec)
     quiet_pymodbus_logging()
     deadline = time.monotonic() + connect_s
     while True:
         link = ModbusLink(lcfg, _scales(cfg), cfg.period_s)
+        measured = False
         try:
             link.open()
             return link
         except ValueError as exc:
-            raise UserError(str(exc)) from None
+            link.close()
+            measured = link.measured_round_trip_s is not None
+            if not measured or time.monotonic() >= deadline:
+                raise UserError(str(exc)) from None
         except ConnectionError as exc:
             link.close()
             if time.monotonic() >= deadline:
                 raise UserError(str(exc)) from None
-            time.sleep(0.2)
+        time.sleep(0.2)
 
 
 def simulate_move_modbus(

@@ -43,6 +43,7 @@ from tools.backends.registry import EMULATED, Session, open_backend
 from tools.errors import UserError
 from tools.files import load_config, save_atomic
 from tools.runners.realtime import RealTimeRunner, RtOptions
+from tools.runners.realtime_move import deployment_options
 from tools.runners.standard import STANDARD_MOVE, controller_config, standard_targets, stop_positions_counts
 
 
@@ -784,13 +785,20 @@ def _same(a, b) -> bool:
     )
 
 
-def default_options(backend: str, lateness_ms: float | None, fifo: int | None) -> RtOptions:
+def default_options(
+    backend: str, lateness_ms: float | None, fifo: int | None, period_s: float | None = None
+) -> RtOptions:
     """Emulated backends step their plant once per tick whatever the wall clock does, so the
-    lateness fault is effectively off for them; real drives keep the runner's bound."""
+    lateness fault is effectively off for them; real drives keep the runner's bound, or, given
+    the link's cycle ``period_s``, the deployment options of that cycle
+    (``tools.runners.realtime_move.deployment_options``: catch up, half a cycle)."""
+    base = RtOptions()
+    if backend not in EMULATED and period_s is not None:
+        base = deployment_options(period_s)
     if lateness_ms is None:
-        lateness_ms = 1000.0 if backend in EMULATED else RtOptions().lateness_bound_s * 1e3
-    return RtOptions(
-        lateness_bound_s=lateness_ms / 1e3, fifo_priority=fifo, timer_slack_ns=1 if fifo else None
+        lateness_ms = 1000.0 if backend in EMULATED else base.lateness_bound_s * 1e3
+    return replace(
+        base, lateness_bound_s=lateness_ms / 1e3, fifo_priority=fifo, timer_slack_ns=1 if fifo else None
     )
 
 
@@ -837,7 +845,7 @@ def build_engine(
         engine = ConsoleEngine(
             session,
             robot,
-            default_options(backend, lateness_ms, fifo),
+            default_options(backend, lateness_ms, fifo, session.cfg.period_s),
             config_path=path,
             captures_dir=captures,
             preset="" if config_path and os.path.exists(path) else preset,
