@@ -17,8 +17,8 @@ def register(sub) -> None:
     p.add_argument(
         "name",
         nargs="?",
-        choices=["loop", "soak", "links", *bench.BENCHES],
-        help="one benchmark (soak: --seconds of CAN moves, default 600; links: --seconds over each "
+        choices=["loop", "soak", "deploy", *bench.BENCHES],
+        help="one benchmark (soak: --seconds of CAN moves, default 600; deploy: --seconds over each "
         "deployment link against `scara emulate` in another process, default 300; not in CI)",
     )
     p.add_argument("--seconds", type=float, default=10.0, help="real-time loop duration")
@@ -44,12 +44,12 @@ def run(args) -> int:
         bench.write_soak_doc(str(path), doc, seconds)
         print(bench.dumps(doc) if args.json else f"wrote {path}")
         return 0
-    if args.name == "links":
+    if args.name == "deploy":
         from tools.studies import bench_links
 
         seconds = args.seconds if args.seconds != 10.0 else 300.0
         doc = bench_links.bench_links(seconds, progress=lambda m: print(m, file=sys.stderr))
-        cmd = "scara bench links" + (f" --seconds {seconds:g}" if seconds != 300.0 else "")
+        cmd = "scara bench deploy" + (f" --seconds {seconds:g}" if seconds != 300.0 else "")
         print(bench.dumps(doc) if args.json else bench_links.markdown(doc, cmd))
         return 0
     if args.name == "loop":

@@ -1,5 +1,5 @@
-"""``scara bench links``: a real-time soak over each deployment link against ``scara emulate`` in
-another process (docs/benchmarks.md, "Links").
+"""``scara bench deploy``: a real-time soak over each deployment link against ``scara emulate`` in
+another process (docs/benchmarks.md, "Deployment links").
 
 Per link: the emulator comes up in its own process, the host connects through the real-hardware
 backend (``modbus-tcp:...``, ``modbus-rtu:...``), and one real-time runner
@@ -83,7 +83,7 @@ def bench_links(seconds: float = 300.0, links=LINKS, progress: Callable[[str], N
     out = {}
     for kind in links:
         if progress:
-            progress(f"bench links: {kind} for {seconds:g} s")
+            progress(f"bench deploy: {kind} for {seconds:g} s")
         out[kind] = soak_link(kind, seconds)
     return out
 
