@@ -265,3 +265,34 @@ def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_proc
         assert abs(engine.runner.state.hold_rad[1] * engine.cfg.axes[1].counts_per_rad - STOP) < 1e-6
         log = "\n".join(t for _, t in engine.messages)
         assert "does not measure the end effector" in log, log
+
+
+# --- CAN across processes: an SLCAN adapter on a pty ------------------------------------------
+
+
+def test_can_over_slcan_from_another_process():
+    """``scara emulate can --interface slcan-pty`` in another process, the host through python-can's
+    ``slcan`` interface (``can:PTY@slcan``): the link opens (SDO configuration of both drives,
+    heartbeats both ways), reads the drives' 402 state, sees fresh TPDOs after SYNC, and closes.
+    The 1 kHz move over this path is not asserted: on this machine the SLCAN round trip through
+    two Python processes misses the 0.9 ms TPDO deadline (docs/can.md, "Across processes")."""
+    from hal.can.link import DriveState
+
+    with EmulatorProcess("can", position=POSITION, extra=("--interface", "slcan-pty")) as emu:
+        assert emu.spec.startswith("can:/dev/pts/") and emu.spec.endswith("@slcan"), emu.lines
+        session = open_session(emu.spec + "?rx_timeout_ms=50")
+        try:
+            link = session.link
+            assert link.drive_states() == (DriveState.SWITCH_ON_DISABLED,) * 2
+            fresh = 0
+            for tick in range(20):
+                link.write([0.0, 0.0], enable=False, quick_stop=False)
+                link.sync()
+                fb = link.read(tick)
+                fresh += sum(a.sample_tick == tick for a in fb.axes)
+            assert fresh >= 20, fresh  # most TPDOs arrive within 50 ms
+            assert abs(fb.axes[1].counts - START[1] * ROBOT.counts_per_rad) < 200, fb
+            stats = link.stats().as_dict()
+            print(f"can over slcan: {stats}")
+        finally:
+            session.close()

@@ -22,6 +22,7 @@ from hal.can.link import SYNC_COB_ID, CanLinkConfig, CanOpenLink
 from hal.emulated_drive import EmulatedDrive
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams
+from tools.errors import UserError
 
 #: In lock-step nothing is late, only slow: wait this long for a TPDO before counting it lost
 #: (a scheduler hiccup on a loaded CI machine, measured up to ~60 ms, must not look like a
@@ -101,6 +102,36 @@ def open_can_emulated(
     plant after each sync, and the function that closes link and emulator."""
     s = start_can_emulated(robot, cfg, preset_start, seed, **options)
     return s.link, s.probe, s.close
+
+
+#: Options of a CAN ``--backend`` spec (``?key=value&...``): name -> (CanLinkConfig field, parser).
+CAN_SPEC_OPTIONS: dict[str, tuple[str, Callable[[str], object]]] = {
+    "bitrate": ("bitrate", int),
+    "rx_timeout_ms": ("rx_timeout_s", lambda v: float(v) / 1e3),
+    "timeout_cycles": ("timeout_cycles", int),
+    "heartbeat_ms": ("heartbeat_period_ms", int),
+    "heartbeat_timeout_ms": ("heartbeat_timeout_ms", int),
+}
+
+
+def can_spec_options(spec: str, interface: str, query: str) -> dict:
+    """The ``?key=value`` options of ``can:CHANNEL@INTERFACE?...`` as CanLinkConfig fields.  An
+    ``slcan`` adapter is told the bus's bit rate (its ``S`` command) when the port opens."""
+    out: dict = {}
+    for item in filter(None, query.split("&")):
+        key, eq, value = item.partition("=")
+        if not eq or key not in CAN_SPEC_OPTIONS:
+            raise UserError(
+                f"bad option {item!r} in {spec!r}: use {', '.join(CAN_SPEC_OPTIONS)} as key=value"
+            )
+        name, conv = CAN_SPEC_OPTIONS[key]
+        try:
+            out[name] = conv(value)
+        except ValueError:
+            raise UserError(f"bad value in {item!r} of {spec!r}") from None
+    if interface == "slcan":
+        out["bus_kwargs"] = {"bitrate": out.get("bitrate", 1_000_000)}
+    return out
 
 
 def open_can_real(channel: str, interface: str, cfg: ControllerConfig, **options) -> CanOpenLink:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import ipaddress
 import math
-import os
 import signal
 import threading
 import time
@@ -28,14 +27,13 @@ from hal.modbus.emulator import ModbusDriveEmulator
 from hal.modbus.link import DRIVE_PERIOD_S, ModbusLink, ModbusLinkConfig, quiet_pymodbus_logging
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams, get_robot
-from tools.backends.trace import ArmTrace
+from tools.backends.trace import ArmTrace, emulator_start, install_signals, save_trace_atomic, warm_up_travel
 from tools.errors import UserError
 from tools.runners.lockstep import MoveRecord, run_move_on_link
 from tools.runners.standard import (
     STANDARD_MOVE,
     controller_config,
     standard_targets,
-    stop_positions_counts,
 )
 
 #: Link cycle of each emulated backend: the budget allows 1.0 ms (TCP) and 9.27 ms (RTU, fc23 at
@@ -333,41 +331,6 @@ def simulate_move_modbus(
         stats=dict(rec.stats, cycle_ms=cfg.period_s * 1e3),
     )
     return out
-
-
-def emulator_start(robot: RobotParams, position: int) -> tuple[float, float]:
-    """Where an emulator's arm rests when it comes up: the start of the standard move to stop
-    ``position`` (motor rad).  The host does not rely on it: it plans from what it reads."""
-    stops = stop_positions_counts(robot)
-    if not 0 <= position < len(stops):
-        raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
-    return standard_targets(robot, stops[position])[0]
-
-
-def warm_up_travel(plant: Plant, cfg: ControllerConfig) -> int:
-    """Every discretization of the R axis's whole travel, before the emulator serves: a cache
-    miss costs a matrix exponential (about 1 ms, 10 ms on a loaded machine), which a plant on
-    the wall clock cannot pay in its 1 ms period."""
-    return plant.warm_up(cfg.axes[1].min_rad, cfg.axes[1].max_rad)
-
-
-def install_signals(on_garble: Callable[[bool], None], on_dump: Callable[[], None]) -> None:
-    """SIGTERM stops the emulator as Ctrl-C does (a trace is written); SIGUSR1 garbles every
-    answer on the line, SIGUSR2 clears it (fault injection from another process); SIGHUP writes
-    the trace now and keeps serving."""
-    signal.signal(signal.SIGINT, signal.default_int_handler)  # a shell's '&' job ignores it
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
-    signal.signal(signal.SIGUSR1, lambda *_: on_garble(True))
-    signal.signal(signal.SIGUSR2, lambda *_: on_garble(False))
-    signal.signal(signal.SIGHUP, lambda *_: on_dump())
-
-
-def save_trace_atomic(trace: ArmTrace, path: str, lock) -> None:
-    """The trace into ``path`` via a temporary file: a reader never sees half a file."""
-    tmp = path + ".part.npz"
-    with lock:
-        trace.save(tmp)
-    os.replace(tmp, path)
 
 
 def run_emulator(args) -> int:

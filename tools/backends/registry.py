@@ -8,6 +8,7 @@ drives around the simulator, through the real protocol stacks), and real hardwar
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -20,7 +21,7 @@ from tools.errors import UserError
 
 EMULATED = ("sim", "can-emu", "modbus-tcp-emu", "modbus-rtu-emu")
 REAL_FORMS = (
-    "can:CHANNEL[@INTERFACE]",
+    "can:CHANNEL[@INTERFACE][?rx_timeout_ms=&heartbeat_timeout_ms=]",
     "modbus-rtu:PORT[?baud=B&parity=P&stopbits=S]",
     "modbus-tcp:HOST:PORT",
 )
@@ -90,16 +91,26 @@ def open_backend(
         link, probe, close = open_modbus_emulated(kind, robot, mcfg, seed=seed, start=start)
         return Session(spec, link, mcfg, probe, close, probe.plant)
     if spec.startswith("can:"):
-        from tools.backends.can import open_can_real
+        from tools.backends.can import can_spec_options, open_can_real
 
-        rest = spec[4:]
+        rest, _, query = spec[4:].partition("?")
         channel, _, interface = rest.partition("@")
         if not channel:
             raise UserError(f"backend {spec!r}: give a channel, as in can:can0 or can:vcan0@socketcan")
-        link = open_can_real(
-            channel, interface or "socketcan", cfg, **({"log_path": can_log} if can_log else {})
-        )
-        _open(spec, link)
+        options = can_spec_options(spec, interface or "socketcan", query)
+        if can_log:
+            options["log_path"] = can_log
+        link = open_can_real(channel, interface or "socketcan", cfg, **options)
+        deadline = time.monotonic() + connect_s
+        while True:
+            try:
+                _open(spec, link)
+                break
+            except UserError:
+                if time.monotonic() >= deadline:
+                    raise
+                time.sleep(0.5)
+                link = open_can_real(channel, interface or "socketcan", cfg, **options)
         return Session(spec, link, cfg, None, link.close)
     if spec.startswith(("modbus-rtu:", "modbus-tcp:")):
         from tools.backends.modbus import link_config, open_modbus_real

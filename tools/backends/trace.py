@@ -1,4 +1,5 @@
-"""What an emulator process records of its arm, for whoever checks the motion from outside.
+"""What an emulator process records of its arm, for whoever checks the motion from outside, and
+the start-up and signal handling every ``scara emulate`` process shares.
 
 A drive in another process has no channel for the laser: ``scara emulate ... --trace PATH``
 records, every servo period of the emulated plant, the arm (theta2, theta_ee, laser mm), the
@@ -11,11 +12,18 @@ record up with a host's log.
 from __future__ import annotations
 
 import math
+import os
+import signal
 import time
+from collections.abc import Callable
 
 import numpy as np
 
+from controller.config import ControllerConfig
 from sim_backend.physics.plant import Plant
+from sim_backend.physics.robots import RobotParams
+from tools.errors import UserError
+from tools.runners.standard import standard_targets, stop_positions_counts
 
 FIELDS = ("t_s", "theta2", "theta_ee", "laser_mm", "counts_t", "counts_r", "cmd_t", "cmd_r", "enabled")
 
@@ -73,3 +81,41 @@ def move_residual(tr: dict[str, np.ndarray], target_counts: tuple[int, int], rec
         raise ValueError(f"the trace holds {y.size} samples after completion, not {n}")
     end = (int(tr["counts_t"][first + n - 1]), int(tr["counts_r"][first + n - 1]))
     return residual(y, period, PAPER_SETTLING_THRESHOLD_MM), first, end
+
+
+# --- the emulator process ----------------------------------------------------------------
+
+
+def emulator_start(robot: RobotParams, position: int) -> tuple[float, float]:
+    """Where an emulator's arm rests when it comes up: the start of the standard move to stop
+    ``position`` (motor rad).  The host does not rely on it: it plans from what it reads."""
+    stops = stop_positions_counts(robot)
+    if not 0 <= position < len(stops):
+        raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
+    return standard_targets(robot, stops[position])[0]
+
+
+def warm_up_travel(plant: Plant, cfg: ControllerConfig) -> int:
+    """Every discretization of the R axis's whole travel, before the emulator serves: a cache
+    miss costs a matrix exponential (about 1 ms, 10 ms on a loaded machine), which a plant on
+    the wall clock cannot pay in its 1 ms period."""
+    return plant.warm_up(cfg.axes[1].min_rad, cfg.axes[1].max_rad)
+
+
+def install_signals(on_garble: Callable[[bool], None], on_dump: Callable[[], None]) -> None:
+    """SIGTERM stops the emulator as Ctrl-C does (a trace is written); SIGUSR1 garbles every
+    answer on the line, SIGUSR2 clears it (fault injection from another process); SIGHUP writes
+    the trace now and keeps serving."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # a shell's '&' job ignores it
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    signal.signal(signal.SIGUSR1, lambda *_: on_garble(True))
+    signal.signal(signal.SIGUSR2, lambda *_: on_garble(False))
+    signal.signal(signal.SIGHUP, lambda *_: on_dump())
+
+
+def save_trace_atomic(trace: ArmTrace, path: str, lock) -> None:
+    """The trace into ``path`` via a temporary file: a reader never sees half a file."""
+    tmp = path + ".part.npz"
+    with lock:
+        trace.save(tmp)
+    os.replace(tmp, path)

@@ -3,22 +3,29 @@ another program to talk to.
 
 ``can``: two CiA 402 drives (node ids 1 = T, 2 = R; docs/can.md) on a python-can channel, the
 plant stepping one period per SYNC the host sends.  ``--interface virtual`` is in-process only
-(another program cannot reach it): use ``--interface socketcan --channel vcan0`` for that.
+(another program cannot reach it): use ``--interface socketcan --channel vcan0`` where the
+kernel has vcan, or ``--interface slcan-pty`` anywhere (an SLCAN USB-CAN adapter emulated on a
+pty: ``hal.can.slcan_adapter``; the host uses ``--backend can:/dev/pts/N@slcan``).
 The Modbus kinds are served by ``tools.backends.modbus.run_emulator``.
 """
 
 from __future__ import annotations
 
+import os
+import signal
+import threading
 import time
 
 import can
 
 from hal.can.emulator import CanDriveEmulator
+from hal.can.slcan_adapter import SlcanPtyAdapter
 from hal.emulated_drive import EmulatedDrive
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import ROBOTS, get_robot
+from tools.backends.trace import ArmTrace, emulator_start, install_signals, save_trace_atomic, warm_up_travel
 from tools.errors import UserError
-from tools.runners.standard import PERIOD_S, STANDARD_MOVE
+from tools.runners.standard import PERIOD_S, controller_config
 
 KINDS = ("can", "modbus-tcp", "modbus-rtu")
 
@@ -52,7 +59,10 @@ def register(sub) -> None:
         "or a socketcan interface such as vcan0 / can0",
     )
     can_opts.add_argument(
-        "--interface", default="virtual", help="python-can interface (virtual, socketcan, ...)"
+        "--interface",
+        default="virtual",
+        help="python-can interface (virtual: this process only; socketcan: vcan0/can0; slcan-pty: "
+        "an SLCAN adapter on a pty that another process opens with can:PTY@slcan)",
     )
     can_opts.add_argument("--node-ids", default="1,2", metavar="T,R")
     can_opts.add_argument(
@@ -96,26 +106,66 @@ def run_can(args) -> int:
     if args.status_interval <= 0:
         raise UserError(f"--status-interval must be > 0, got {args.status_interval}")
     plant = Plant(robot, dt=PERIOD_S)
-    plant.set_motor_positions(0.0, robot.r_motor_rad(STANDARD_MOVE.r_start_m))
-    emulator = CanDriveEmulator(
-        EmulatedDrive(plant), args.channel, interface=args.interface, node_ids=node_ids
-    )
+    plant.set_motor_positions(*emulator_start(robot, int(args.position or 0)))
+    slcan = args.interface == "slcan-pty"
+    if slcan:  # another process reaches the drives through an SLCAN adapter on a pty
+        warm_up_travel(plant, controller_config(robot, args.preset or "original"))
+    drive = EmulatedDrive(plant)
+    trace = ArmTrace(plant) if args.trace else None
+    if trace is not None:
+        plain_step = drive.step
+
+        def step(n: int = 1) -> None:
+            for _ in range(n):
+                plain_step(1)
+                trace.record(None, drive.enabled)
+
+        drive.step = step  # type: ignore[method-assign]
+    channel = f"scara-slcan-{os.getpid()}" if slcan else args.channel
+    interface = "virtual" if slcan else args.interface
+    emulator = CanDriveEmulator(drive, channel, interface=interface, node_ids=node_ids)
+    adapter = SlcanPtyAdapter(channel) if slcan else None
+    dump = threading.Event()
+
+    def garble(on: bool) -> None:
+        if adapter is not None:
+            adapter.garble = on
+
+    install_signals(garble, dump.set)
     try:
         emulator.start()
+        if adapter is not None:
+            adapter.start()
     except (can.CanError, OSError, ValueError, ImportError) as exc:
+        emulator.stop()
         raise UserError(f"cannot open {args.interface} channel {args.channel!r}: {exc}") from None
+    where = f"slcan on {adapter.path}" if adapter is not None else f"{args.interface}:{args.channel}"
     print(
         f"emulated {robot.name} drives: CiA 402 CST, node ids T={node_ids[0]} "
-        f"R={node_ids[1]} on {args.interface}:{args.channel} (docs/can.md)",
+        f"R={node_ids[1]} on {where} (docs/can.md)",
         flush=True,
     )
+    counts = plant.encoder_counts()
+    print(f"  arm at rest at counts T={counts[0]} R={counts[1]}", flush=True)
+    if adapter is not None:
+        print(f"  connect: scara run --backend 'can:{adapter.path}@slcan'", flush=True)
+    elif args.interface != "virtual":
+        print(f"  connect: scara run --backend 'can:{args.channel}@{args.interface}'", flush=True)
     print("stepping one period per SYNC; Ctrl-C to stop", flush=True)
+    print("serving until Ctrl-C" if args.duration <= 0 else f"serving for {args.duration:g} s", flush=True)
     t_end = time.monotonic() + args.duration if args.duration > 0 else float("inf")
     last_syncs, last_t = 0, time.monotonic()
+    next_status = last_t + args.status_interval
     try:
         while time.monotonic() < t_end:
-            time.sleep(min(args.status_interval, max(0.0, t_end - time.monotonic())))
+            if dump.wait(min(0.1, max(0.0, t_end - time.monotonic()))):
+                dump.clear()
+                if trace is not None:
+                    save_trace_atomic(trace, args.trace, emulator.lock)
             now = time.monotonic()
+            if now < next_status:
+                continue
+            next_status = now + args.status_interval
             with emulator.lock:
                 syncs = emulator.syncs
                 states = emulator.states()
@@ -131,5 +181,11 @@ def run_can(args) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+        if adapter is not None:
+            adapter.stop()
         emulator.stop()
+        if trace is not None:
+            save_trace_atomic(trace, args.trace, emulator.lock)
     return 0
