@@ -101,7 +101,7 @@ class SlcanPtyAdapter:
     def __enter__(self) -> SlcanPtyAdapter:
         return self.start()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
     def _write(self, data: bytes) -> None:
@@ -119,7 +119,8 @@ class SlcanPtyAdapter:
                 self.rejected += 1
                 return b"\a"
             self.from_host += 1
-            self.bus.send(msg)
+            if self.bus is not None:
+                self.bus.send(msg)
             return b"z\r" if c in "tr" else b"Z\r"
         if c in ("O", "L"):
             self.is_open = True

@@ -12,6 +12,7 @@ from __future__ import annotations
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import can
 import numpy as np
@@ -114,10 +115,10 @@ CAN_SPEC_OPTIONS: dict[str, tuple[str, Callable[[str], object]]] = {
 }
 
 
-def can_spec_options(spec: str, interface: str, query: str) -> dict:
+def can_spec_options(spec: str, interface: str, query: str) -> dict[str, Any]:
     """The ``?key=value`` options of ``can:CHANNEL@INTERFACE?...`` as CanLinkConfig fields.  An
     ``slcan`` adapter is told the bus's bit rate (its ``S`` command) when the port opens."""
-    out: dict = {}
+    out: dict[str, Any] = {}
     for item in filter(None, query.split("&")):
         key, eq, value = item.partition("=")
         if not eq or key not in CAN_SPEC_OPTIONS:

@@ -15,6 +15,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -205,8 +206,8 @@ SPEC_HELP = (
 )
 
 
-def _spec_options(spec: str, query: str) -> dict:
-    out: dict = {}
+def _spec_options(spec: str, query: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
     for item in filter(None, query.split("&")):
         key, eq, value = item.partition("=")
         if not eq or key not in SPEC_OPTIONS:

@@ -14,12 +14,15 @@ from __future__ import annotations
 import math
 import os
 import signal
+import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from controller.config import ControllerConfig
+from sim_backend.analysis.metrics import Residual, residual
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams
 from tools.errors import UserError
@@ -37,7 +40,7 @@ class ArmTrace:
         self.data = np.zeros((max_samples, len(FIELDS)))
         self.n = 0
 
-    def record(self, cmd_counts: tuple[float, float] | None = None, enabled: bool = False) -> None:
+    def record(self, cmd_counts: tuple[float, ...] | None = None, enabled: bool = False) -> None:
         th2, thee, mm = self.plant.observe()
         ct, cr = self.plant.encoder_counts()
         c = cmd_counts if cmd_counts is not None else (math.nan, math.nan)
@@ -47,7 +50,8 @@ class ArmTrace:
     def save(self, path: str) -> None:
         n = min(self.n, self.size)
         rows = np.roll(self.data, -(self.n % self.size), axis=0)[-n:] if self.n > self.size else self.data[:n]
-        np.savez(path, period_s=self.plant.dt, **{k: rows[:, i] for i, k in enumerate(FIELDS)})
+        columns: dict[str, Any] = {k: rows[:, i] for i, k in enumerate(FIELDS)}
+        np.savez(path, period_s=self.plant.dt, **columns)
 
 
 def load(path: str) -> dict[str, np.ndarray]:
@@ -55,7 +59,9 @@ def load(path: str) -> dict[str, np.ndarray]:
         return {k: z[k] for k in z.files}
 
 
-def move_residual(tr: dict[str, np.ndarray], target_counts: tuple[int, int], record_s: float = 1.5):
+def move_residual(
+    tr: dict[str, np.ndarray], target_counts: tuple[int, ...], record_s: float = 1.5
+) -> tuple[Residual, int, tuple[int, int]]:
     """The residual vibration of the last move in a trace (``sim_backend.analysis`` figures).
 
     Completion is the first servo period from which the drive's command sits at
@@ -63,7 +69,6 @@ def move_residual(tr: dict[str, np.ndarray], target_counts: tuple[int, int], rec
     rest of the trace; the residual is the laser over ``record_s`` from there, as in the
     simulator's ``simulate_move``.  Returns (Residual, completion index, counts at the end).
     """
-    from sim_backend.analysis.metrics import residual
     from sim_backend.physics.robots import PAPER_SETTLING_THRESHOLD_MM
 
     cmd = np.stack([tr["cmd_t"], tr["cmd_r"]], axis=1)
@@ -113,7 +118,7 @@ def install_signals(on_garble: Callable[[bool], None], on_dump: Callable[[], Non
     signal.signal(signal.SIGHUP, lambda *_: on_dump())
 
 
-def save_trace_atomic(trace: ArmTrace, path: str, lock) -> None:
+def save_trace_atomic(trace: ArmTrace, path: str, lock: threading.RLock) -> None:
     """The trace into ``path`` via a temporary file: a reader never sees half a file."""
     tmp = path + ".part.npz"
     with lock:

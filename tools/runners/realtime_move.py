@@ -14,6 +14,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 from controller.config import ControllerConfig
 from controller.loop import LoopOutputs, Mode, Request
@@ -44,11 +45,11 @@ class RealtimeMove:
     target_counts: tuple[int, ...] | None
     completion_tick: int | None
     move_ticks: int
-    link: dict
-    timing: dict
+    link: dict[str, Any]
+    timing: dict[str, Any]
     log: TickLog
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         timing = {k: v for k, v in self.timing.items() if k != "histogram_us"}
         return {
             "period_s": self.period_s,
@@ -96,7 +97,7 @@ def run_move_realtime(
     runner = RealTimeRunner(link, cfg, opts or deployment_options(cfg.period_s))
     period = cfg.period_s
     log = TickLog()
-    st: dict = {
+    st: dict[str, Any] = {
         "phase": "enabling",
         "start": None,
         "completion": None,
@@ -144,7 +145,7 @@ def run_move_realtime(
         if st["end_tick"] is not None and tick >= st["end_tick"]:
             runner.stop_flag.set()
 
-    runner.on_tick = tick_hook
+    runner.on_tick = tick_hook  # type: ignore[assignment]
     report = runner.run()
     fb = link.read(report.ticks)
     start = st["start"]
