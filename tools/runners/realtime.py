@@ -9,7 +9,10 @@ Overrun policy (when a tick ends after the next deadline):
   ``skip``     -- the missed deadlines are dropped: the next tick is the first deadline still in
                   the future (the controller's tick counter still advances by one per executed
                   tick; missed deadlines are counted in ``overruns``);
-  ``catch_up`` -- the next tick runs at once, and so on until the schedule is met again.
+  ``catch_up`` -- the next tick runs at once, and so on until the schedule is met again; with
+                  ``catch_up_max_ticks`` = n, a loop more than n periods behind drops the
+                  deadlines beyond n (counted in ``overruns``), so that it is never further
+                  behind than n periods.
 A lateness over ``lateness_bound_s`` on more than ``lateness_faults_after`` of the last
 ``LATENESS_WINDOW`` ticks is handed to the controller as a runner fault (``LoopInputs.runner_fault``
 = TIMING), which latches it, which takes the arm to its
@@ -53,6 +56,7 @@ class RtOptions:
     cpu: int | None = None
     mlockall: bool = False
     timer_slack_ns: int | None = None  # e.g. 1
+    catch_up_max_ticks: int | None = None  # catch_up: at most this many periods behind
 
     def __post_init__(self) -> None:
         if self.overrun_policy not in ("skip", "catch_up"):
@@ -217,6 +221,7 @@ class RealTimeRunner:
         late_count = 0
         overruns = 0
         catch_up = self.opts.overrun_policy == "catch_up"
+        max_behind = self.opts.catch_up_max_ticks
         link, state = self.link, self.state
         clock = time.perf_counter_ns
         sleep = time.sleep
@@ -283,6 +288,8 @@ class RealTimeRunner:
                     overruns += missed
                     if not catch_up:
                         deadline += missed * period_ns
+                    elif max_behind is not None and missed > max_behind:
+                        deadline += (missed - max_behind) * period_ns
         finally:
             if was_enabled:
                 gc.enable()

@@ -69,10 +69,17 @@ def deployment_options(period_s: float) -> RtOptions:
 
     ``catch_up``: a drive that streams setpoints keeps time by the host's cycle counter (one
     setpoint per cycle of wall time); a skipped deadline would be a cycle with no setpoint, a
-    hold and a jerk of the arm, where a late one is absorbed by the drive's jitter buffer.  A tick
-    later than half the cycle counts as late; more than 50 late ticks in the last 1000 is the
-    runner's TIMING fault."""
-    return RtOptions(overrun_policy="catch_up", lateness_bound_s=period_s / 2, lateness_faults_after=50)
+    hold and a jerk of the arm, where a late one is absorbed by the drive's jitter buffer (2
+    cycles, ``hal.modbus.emulator.JITTER_BUFFER_CYCLES``); a loop further behind than that drops
+    the excess deadlines rather than send a burst the buffer cannot hold.  A tick later than half
+    the cycle counts as late; more than 50 late ticks in the last 1000 is the runner's TIMING
+    fault."""
+    return RtOptions(
+        overrun_policy="catch_up",
+        catch_up_max_ticks=2,
+        lateness_bound_s=period_s / 2,
+        lateness_faults_after=50,
+    )
 
 
 def run_move_realtime(
