@@ -296,3 +296,61 @@ def test_can_over_slcan_from_another_process():
             print(f"can over slcan: {stats}")
         finally:
             session.close()
+
+
+# --- the pieces, without processes ------------------------------------------------------------
+
+
+def test_backend_specs_carry_the_serial_and_link_options():
+    from tools.backends.can import can_spec_options
+    from tools.backends.modbus import parse_spec
+    from tools.errors import UserError
+
+    rtu = parse_spec("modbus-rtu:/dev/pts/3")  # what `scara emulate modbus-rtu` serves
+    assert (rtu.port, rtu.baudrate, rtu.parity, rtu.stopbits) == ("/dev/pts/3", 115200, "N", 2)
+    rtu = parse_spec("modbus-rtu:/dev/ttyUSB0?baud=19200&parity=e&stopbits=1&id=7&timeout_ms=50")
+    assert (rtu.baudrate, rtu.parity, rtu.stopbits, rtu.device_id, rtu.timeout_s) == (19200, "E", 1, 7, 0.05)
+    tcp = parse_spec("modbus-tcp:127.0.0.1:15020?retries=1&watchdog_ms=500")
+    assert (tcp.host, tcp.tcp_port, tcp.retries, tcp.watchdog_timeout_ms) == ("127.0.0.1", 15020, 1, 500)
+    for bad in ("modbus-rtu:/dev/x?baud", "modbus-rtu:/dev/x?speed=9600", "modbus-rtu:/dev/x?parity=X"):
+        with pytest.raises(UserError):
+            parse_spec(bad)
+    opts = can_spec_options("can:/dev/pts/4@slcan?rx_timeout_ms=5", "slcan", "rx_timeout_ms=5")
+    assert opts == {"rx_timeout_s": 0.005, "bus_kwargs": {"bitrate": 1_000_000}}
+    with pytest.raises(UserError):
+        can_spec_options("can:x?nope=1", "socketcan", "nope=1")
+
+
+def test_slcan_frames_round_trip():
+    import can
+
+    from hal.can.slcan_adapter import decode, encode
+
+    for msg in (
+        can.Message(arbitration_id=0x181, data=bytes([0x37, 0x02, 0x10, 0x27, 0, 0]), is_extended_id=False),
+        can.Message(arbitration_id=0x80, data=b"", is_extended_id=False),
+        can.Message(arbitration_id=0x1ABCDE, data=b"\x01\x02", is_extended_id=True),
+    ):
+        line = encode(msg)
+        assert line.endswith(b"\r")
+        back = decode(line[:-1].decode())
+        assert (back.arbitration_id, bytes(back.data), back.is_extended_id) == (
+            msg.arbitration_id,
+            bytes(msg.data),
+            msg.is_extended_id,
+        )
+    assert encode(can.Message(arbitration_id=0x181, data=b"\xab", is_extended_id=False)) == b"t1811AB\r"
+    with pytest.raises(ValueError):
+        decode("t18120")  # two bytes announced, one sent
+
+
+def test_cycle_phase_locks_to_the_earliest_arrival_and_follows_a_slow_host():
+    from hal.modbus.emulator import PHASE_WINDOW_CYCLES, _CyclePhase
+
+    ph = _CyclePhase()
+    assert ph.update(10) == 10
+    assert ph.update(13) == 10  # late arrivals do not move it
+    assert ph.update(8) == 8  # an earlier one does
+    for _ in range(2 * PHASE_WINDOW_CYCLES):
+        ph.update(12)  # a whole window 4 ticks late (the second one): the host's clock is slower
+    assert ph.phase == 12
