@@ -10,8 +10,12 @@ from __future__ import annotations
 
 import dataclasses
 import ipaddress
+import math
+import signal
+import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -24,9 +28,14 @@ from hal.modbus.emulator import ModbusDriveEmulator
 from hal.modbus.link import DRIVE_PERIOD_S, ModbusLink, ModbusLinkConfig, quiet_pymodbus_logging
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams, get_robot
+from tools.backends.trace import ArmTrace, emulator_start, install_signals, save_trace_atomic, warm_up_travel
 from tools.errors import UserError
 from tools.runners.lockstep import MoveRecord, run_move_on_link
-from tools.runners.standard import STANDARD_MOVE, controller_config, standard_targets
+from tools.runners.standard import (
+    STANDARD_MOVE,
+    controller_config,
+    standard_targets,
+)
 
 #: Link cycle of each emulated backend: the budget allows 1.0 ms (TCP) and 9.27 ms (RTU, fc23 at
 #: 115200 baud 8E1); docs/modbus.md has the sums and the measured transaction rates.
@@ -73,9 +82,38 @@ class DrivePositionPid:
             pid_reset(s)
 
 
+#: Cycles between the host's setpoint and the position it reads back for it, on the wall clock:
+#: the drive starts a setpoint two cycles after it nominally arrives (its jitter buffer,
+#: ``hal.modbus.emulator``) and interpolates it over the next cycle, and the position in the
+#: answer is the one when the request arrived, read by the host at its next tick.
+TRANSPORT_LAG_CYCLES = 4
+
+
+#: The host's encoder-staleness bound on a position link, in time: the drive closes its own loop,
+#: the host supervises; a 1 kHz loop's 3 ticks would be 3 cycles here, less than a catch-up
+#: burst of the host (ticks back to back, before the drive's next sample) or a scheduler stall.
+STALE_LIMIT_S = 0.050
+
+
 def link_config(cfg: ControllerConfig, kind: str) -> ControllerConfig:
-    """``cfg`` with the period of the Modbus cycle (the host streams setpoints at this rate)."""
-    return dataclasses.replace(cfg, period_s=LINK_PERIOD_S[kind])
+    """``cfg`` with the period of the Modbus cycle (the host streams setpoints at this rate).
+
+    The following-error limit of each axis grows by the distance the axis covers at full speed
+    in ``TRANSPORT_LAG_CYCLES`` cycles: the host compares its command with a position that is
+    that old (a 1 ms loop has no such lag; at 10 ms and 200 rad/s it is 5093 counts).  The
+    encoder-staleness bound becomes ``STALE_LIMIT_S`` of cycles.
+    """
+    period = LINK_PERIOD_S[kind]
+    axes = tuple(
+        dataclasses.replace(
+            a,
+            following_error_limit_counts=a.following_error_limit_counts
+            + TRANSPORT_LAG_CYCLES * period * a.v_max * a.counts_per_rad,
+        )
+        for a in cfg.axes
+    )
+    stale = max(cfg.stale_limit_ticks, math.ceil(STALE_LIMIT_S / period - 1e-9))
+    return dataclasses.replace(cfg, period_s=period, axes=axes, stale_limit_ticks=stale)
 
 
 def _scales(cfg: ControllerConfig) -> tuple[AxisScale, AxisScale]:
@@ -151,32 +189,90 @@ def open_modbus_emulated(
     return link, EmulatedProbe(plant, drive, emulator), close
 
 
+#: Options of a Modbus ``--backend`` spec (``?key=value&...``): name -> (field, parser).
+SPEC_OPTIONS: dict[str, tuple[str, Callable[[str], object]]] = {
+    "baud": ("baudrate", int),
+    "parity": ("parity", lambda v: v.upper()),
+    "stopbits": ("stopbits", int),
+    "id": ("device_id", int),
+    "timeout_ms": ("timeout_s", lambda v: float(v) / 1e3),
+    "retries": ("retries", int),
+    "watchdog_ms": ("watchdog_timeout_ms", int),
+}
+SPEC_HELP = (
+    "modbus-rtu:PORT[?baud=115200&parity=N&stopbits=2] (the defaults: what `scara emulate "
+    "modbus-rtu` serves) or modbus-tcp:HOST:PORT; options for both: id, timeout_ms, retries, "
+    "watchdog_ms"
+)
+
+
+def _spec_options(spec: str, query: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in filter(None, query.split("&")):
+        key, eq, value = item.partition("=")
+        if not eq or key not in SPEC_OPTIONS:
+            raise UserError(f"bad option {item!r} in {spec!r}: use {', '.join(SPEC_OPTIONS)} as key=value")
+        name, conv = SPEC_OPTIONS[key]
+        try:
+            out[name] = conv(value)
+        except ValueError:
+            raise UserError(f"bad value in {item!r} of {spec!r}") from None
+    if out.get("parity", "N") not in ("N", "E", "O"):
+        raise UserError(f"parity must be N, E or O in {spec!r}")
+    if out.get("stopbits", 1) not in (1, 2):
+        raise UserError(f"stopbits must be 1 or 2 in {spec!r}")
+    return out
+
+
 def parse_spec(spec: str) -> ModbusLinkConfig:
-    """``modbus-rtu:PORT`` or ``modbus-tcp:HOST:PORT`` -> a link configuration."""
-    kind, _, rest = spec.partition(":")
+    """``modbus-rtu:PORT[?opts]`` or ``modbus-tcp:HOST:PORT[?opts]`` -> a link configuration.
+
+    RTU serial settings default to the emulator's line (115200 baud 8N2, what ``scara emulate
+    modbus-rtu`` prints); a drive on the Modbus default 8E1 needs ``?parity=E&stopbits=1``.
+    """
+    body, _, query = spec.partition("?")
+    kind, _, rest = body.partition(":")
+    opts = _spec_options(spec, query)
     if kind == "modbus-rtu" and rest:
-        return ModbusLinkConfig("rtu", port=rest)
+        serial = {"baudrate": EMULATED_BAUD, "parity": EMULATED_PARITY, "stopbits": EMULATED_STOPBITS}
+        return ModbusLinkConfig("rtu", port=rest, **{**serial, **opts})
     if kind == "modbus-tcp":
         host, _, port = rest.rpartition(":")
         if host and port.isdigit() and 0 < int(port) < 65536:
-            return ModbusLinkConfig("tcp", host=host.strip("[]"), tcp_port=int(port))
+            return ModbusLinkConfig("tcp", host=host.strip("[]"), tcp_port=int(port), **opts)
     raise UserError(
         f"bad Modbus backend {spec!r}: use modbus-rtu:PORT (e.g. "
-        f"modbus-rtu:/dev/ttyUSB0) or modbus-tcp:HOST:PORT (e.g. "
+        f"modbus-rtu:/dev/ttyUSB0?baud=115200&parity=E&stopbits=1) or modbus-tcp:HOST:PORT (e.g. "
         f"modbus-tcp:192.168.0.10:502)"
     )
 
 
-def open_modbus_real(spec: str, cfg: ControllerConfig) -> ModbusLink:
-    """An open link to a real drive; ``cfg.period_s`` must be a cycle the link can carry."""
+def open_modbus_real(spec: str, cfg: ControllerConfig, connect_s: float = 0.0) -> ModbusLink:
+    """An open link to a real drive; ``cfg.period_s`` must be a cycle the link can carry.
+
+    ``connect_s``: keep trying for this long (a drive, or an emulator, still coming up); a TCP
+    round trip measured over the budget is measured again in that time (a busy moment of the
+    drive's host), a budget the configuration cannot carry is refused at once.
+    """
     lcfg = parse_spec(spec)
     quiet_pymodbus_logging()
-    link = ModbusLink(lcfg, _scales(cfg), cfg.period_s)
-    try:
-        link.open()
-    except (ValueError, ConnectionError) as exc:
-        raise UserError(str(exc)) from None
-    return link
+    deadline = time.monotonic() + connect_s
+    while True:
+        link = ModbusLink(lcfg, _scales(cfg), cfg.period_s)
+        measured = False
+        try:
+            link.open()
+            return link
+        except ValueError as exc:
+            link.close()
+            measured = link.measured_round_trip_s is not None
+            if not measured or time.monotonic() >= deadline:
+                raise UserError(str(exc)) from None
+        except ConnectionError as exc:
+            link.close()
+            if time.monotonic() >= deadline:
+                raise UserError(str(exc)) from None
+        time.sleep(0.2)
 
 
 def simulate_move_modbus(
@@ -243,8 +339,11 @@ def run_emulator(args) -> int:
     """``scara emulate modbus-tcp|modbus-rtu``: a free-running emulated drive until Ctrl-C.
 
     ``args``: ``.kind`` ("modbus-tcp" or "modbus-rtu"), ``.host``, ``.port`` (TCP; 0 = free
-    port), ``.robot`` (a robot name); optional ``.preset`` (drive gains, default original) and
-    ``.duration`` (seconds, 0 = until Ctrl-C).
+    port), ``.robot`` (a robot name); optional ``.preset`` (drive gains, default original),
+    ``.duration`` (seconds, 0 = until Ctrl-C), ``.position`` (the arm rests at the start of the
+    standard move to this stop, default 0) and ``.trace`` (an ``.npz`` of the arm, written at
+    exit: ``tools.backends.trace``).  The plant runs on the wall clock at 1 kHz (its servo
+    thread), whatever the host does.
     """
     kinds = {"modbus-tcp": "tcp", "modbus-rtu": "rtu"}
     if args.kind not in kinds:
@@ -262,9 +361,12 @@ def run_emulator(args) -> int:
     except KeyError:
         raise UserError(f"unknown robot {args.robot!r}") from None
     cfg = controller_config(robot, getattr(args, "preset", None) or "original")
+    start = emulator_start(robot, int(getattr(args, "position", 0) or 0))
     plant = Plant(robot, dt=DRIVE_PERIOD_S)
-    plant.set_motor_positions(0.0, robot.r_motor_rad(STANDARD_MOVE.r_start_m))
+    plant.set_motor_positions(*start)
+    warm_up_travel(plant, cfg)
     drive = EmulatedDrive(plant, position_loop=DrivePositionPid(cfg))
+    trace_path = getattr(args, "trace", None)
     port = int(getattr(args, "port", 0) or 0)
     emulator = ModbusDriveEmulator(
         drive,
@@ -276,22 +378,29 @@ def run_emulator(args) -> int:
         parity=EMULATED_PARITY,
         stopbits=EMULATED_STOPBITS,
     )
+    trace = ArmTrace(plant) if trace_path else None
+    if trace is not None:
+        emulator.on_tick = lambda: trace.record(tuple(drive.position_cmd_counts), drive.enabled)
+    dump = threading.Event()
+    install_signals(lambda on: emulator.inject(corrupt=-1) if on else emulator.clear_line_faults(), dump.set)
     try:
         emulator.start()
     except RuntimeError as exc:
         raise UserError(str(exc)) from None
+    counts = plant.encoder_counts()
     if kind == "tcp":
+        where = emulator.address
+        spec = f"modbus-tcp:{where}"
         print(
-            f"emulated {robot.name} drive: Modbus TCP on {emulator.address}, device id 1 "
-            f"(register map: docs/modbus.md)",
+            f"emulated {robot.name} drive: Modbus TCP on {where}, device id 1 (register map: docs/modbus.md)",
             flush=True,
         )
         print(
-            f"  try: mbpoll -m tcp -p {emulator.address.rsplit(':', 1)[1]} -0 -r 16 -c 10 -1 "
-            f"{emulator.address.rsplit(':', 1)[0]}",
+            f"  try: mbpoll -m tcp -p {where.rsplit(':', 1)[1]} -0 -r 16 -c 10 -1 {where.rsplit(':', 1)[0]}",
             flush=True,
         )
     else:
+        spec = f"modbus-rtu:{emulator.address}?baud={EMULATED_BAUD}&parity={EMULATED_PARITY}&stopbits=2"
         print(
             f"emulated {robot.name} drive: Modbus RTU on {emulator.address}, "
             f"{EMULATED_BAUD} baud 8N2, device id 1 (register map: docs/modbus.md)",
@@ -301,16 +410,25 @@ def run_emulator(args) -> int:
             f"  try: mbpoll -m rtu -b {EMULATED_BAUD} -P none -s 2 -0 -r 16 -c 10 -1 {emulator.address}",
             flush=True,
         )
+    print(f"  arm at rest at counts T={counts[0]} R={counts[1]}; plant on the wall clock", flush=True)
+    print(f"  connect: scara run --backend '{spec}'", flush=True)
     duration_s = float(getattr(args, "duration", 0.0) or 0.0)
     print(f"serving for {duration_s:g} s" if duration_s > 0 else "serving until Ctrl-C", flush=True)
     t_end = time.monotonic() + duration_s if duration_s > 0 else float("inf")
     try:
         while time.monotonic() < t_end:
-            time.sleep(min(0.5, max(t_end - time.monotonic(), 0.0)))
+            if dump.wait(min(0.1, max(t_end - time.monotonic(), 0.0))):
+                dump.clear()
+                if trace is not None and trace_path:
+                    save_trace_atomic(trace, trace_path, drive.lock)
     except KeyboardInterrupt:
         pass
     finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):  # a second signal must not lose the trace
+            signal.signal(sig, signal.SIG_IGN)
         emulator.stop()
+        if trace is not None and trace_path:
+            save_trace_atomic(trace, trace_path, drive.lock)
     return 0
 
 

@@ -8,6 +8,7 @@ drives around the simulator, through the real protocol stacks), and real hardwar
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -19,7 +20,11 @@ from sim_backend.physics.robots import RobotParams
 from tools.errors import UserError
 
 EMULATED = ("sim", "can-emu", "modbus-tcp-emu", "modbus-rtu-emu")
-REAL_FORMS = ("can:CHANNEL[@INTERFACE]", "modbus-rtu:PORT", "modbus-tcp:HOST:PORT")
+REAL_FORMS = (
+    "can:CHANNEL[@INTERFACE][?rx_timeout_ms=&heartbeat_timeout_ms=]",
+    "modbus-rtu:PORT[?baud=B&parity=P&stopbits=S]",
+    "modbus-tcp:HOST:PORT",
+)
 
 
 @dataclass
@@ -59,10 +64,12 @@ def open_backend(
     start: tuple[float, float],
     seed: int = 0,
     can_log: str | None = None,
+    connect_s: float = 0.0,
 ) -> Session:
     """Open ``spec``; the emulated robot rests at motor angles ``start`` (rad).
 
-    ``can_log``: record a CAN backend's bus traffic there (python-can's .asc or .blf)."""
+    ``can_log``: record a CAN backend's bus traffic there (python-can's .asc or .blf).
+    ``connect_s``: how long a real link keeps trying to reach its drive (0: one try)."""
     if can_log and not (spec == "can-emu" or spec.startswith("can:")):
         raise UserError(f"--can-log records a CAN bus; backend {spec!r} is not one")
     if spec == "sim":
@@ -84,23 +91,32 @@ def open_backend(
         link, probe, close = open_modbus_emulated(kind, robot, mcfg, seed=seed, start=start)
         return Session(spec, link, mcfg, probe, close, probe.plant)
     if spec.startswith("can:"):
-        from tools.backends.can import open_can_real
+        from tools.backends.can import can_spec_options, open_can_real
 
-        rest = spec[4:]
+        rest, _, query = spec[4:].partition("?")
         channel, _, interface = rest.partition("@")
         if not channel:
             raise UserError(f"backend {spec!r}: give a channel, as in can:can0 or can:vcan0@socketcan")
-        link = open_can_real(
-            channel, interface or "socketcan", cfg, **({"log_path": can_log} if can_log else {})
-        )
-        _open(spec, link)
+        options = can_spec_options(spec, interface or "socketcan", query)
+        if can_log:
+            options["log_path"] = can_log
+        link = open_can_real(channel, interface or "socketcan", cfg, **options)
+        deadline = time.monotonic() + connect_s
+        while True:
+            try:
+                _open(spec, link)
+                break
+            except UserError:
+                if time.monotonic() >= deadline:
+                    raise
+                time.sleep(0.5)
+                link = open_can_real(channel, interface or "socketcan", cfg, **options)
         return Session(spec, link, cfg, None, link.close)
     if spec.startswith(("modbus-rtu:", "modbus-tcp:")):
         from tools.backends.modbus import link_config, open_modbus_real
 
         kind = spec.split(":")[0].split("-")[1]
         mcfg = link_config(cfg, kind)
-        link = open_modbus_real(spec, mcfg)
-        _open(spec, link)
+        link = open_modbus_real(spec, mcfg, connect_s)  # open, or a UserError
         return Session(spec, link, mcfg, None, link.close)
     raise UserError(f"unknown backend {spec!r} (backends: {describe()})")

@@ -1,0 +1,356 @@
+"""The deployment path end to end: ``scara emulate ...`` in another process, the host on the wall
+clock (``tools.runners.realtime``) through the real-hardware backends (docs/modbus.md, docs/can.md).
+
+One emulator process per link serves, in order: the standard move (the emulator's trace of the
+arm compared with the in-process lock-step run of the same drive), a garbled line (SIGUSR1), a
+stalled drive (SIGSTOP), and a killed drive (SIGKILL).  Bounds are generous for a loaded 2-core
+machine and stated with each test; timing targets live in ``scara bench links``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.loop import Mode
+from sim_backend.physics.robots import get_robot
+from tools.backends.emulator_process import EmulatorProcess
+from tools.backends.registry import open_backend
+from tools.backends.trace import move_residual
+from tools.runners.realtime import RtOptions
+from tools.runners.realtime_move import deployment_options, run_move_realtime
+from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
+
+ROOT = Path(__file__).resolve().parents[1]
+ROBOT = get_robot("robot1")
+PRESET = "original"
+POSITION = 3
+STOP = stop_positions_counts(ROBOT)[POSITION]
+START, TARGET = standard_targets(ROBOT, STOP)
+
+
+#: Loaded-machine timing: a tick counts as late past a whole cycle, and only 300 late ticks in
+#: 1000 make a TIMING fault (the deployment default is half a cycle and 50: ``deployment_options``).
+def loose(period_s: float) -> RtOptions:
+    return dataclasses.replace(
+        deployment_options(period_s), lateness_bound_s=period_s, lateness_faults_after=300
+    )
+
+
+#: Host link options for the fault tests: 100 ms a try, 2 retries (300 ms of silence is a fault),
+#: the drive's watchdog at 1 s.
+MODBUS_OPTS = "timeout_ms=100&retries=2&watchdog_ms=1000"
+#: Detection bound: (retries + 1) attempts of up to two timeouts each (pymodbus waits one timeout
+#: for the first bytes and, when bytes came but no frame, one more for the rest) + 2 cycles,
+#: plus 0.7 s for a loaded scheduler.
+SLACK_S = 0.7
+
+
+def spec_with(spec: str, opts: str) -> str:
+    return spec + ("&" if "?" in spec else "?") + opts if opts else spec
+
+
+def open_session(spec: str):
+    cfg = controller_config(ROBOT, PRESET)
+    return open_backend(spec, ROBOT, cfg, START, connect_s=20.0)
+
+
+def fresh_status(link, tries: int = 20):
+    """The drive's status from a good transaction (after a stall the line may need a few)."""
+    for _ in range(tries):
+        link.sync()
+        fb = link.read(0)
+        if not fb.link_fault:
+            return fb
+        time.sleep(0.05)
+    return None
+
+
+def inject_after_start(sig: int, emu: EmulatorProcess, started: threading.Event, fault_seen: threading.Event):
+    """A thread: wait until the drives are enabled, hold 0.3 s, send ``sig``; after a stall,
+    continue the emulator once the host has seen the fault.  Returns (thread, times)."""
+    times: dict = {}
+
+    def run() -> None:
+        if not started.wait(30):
+            return
+        time.sleep(0.3)
+        times["t0"] = time.monotonic()
+        emu.signal(sig)
+        if sig == signal.SIGSTOP:
+            fault_seen.wait(10)
+            time.sleep(0.3)
+            emu.signal(signal.SIGCONT)
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    return th, times
+
+
+def fault_phase(emu: EmulatorProcess, spec: str, sig: int, expect: str):
+    session = open_session(spec)
+    link, cfg = session.link, session.cfg
+    started, fault_seen = threading.Event(), threading.Event()
+    th, times = inject_after_start(sig, emu, started, fault_seen)
+    try:
+        link.reset()  # the drive may still latch the previous phase's fault: an explicit reset
+        mv = run_move_realtime(
+            link,
+            cfg,
+            None,
+            0.0,
+            loose(cfg.period_s),
+            hold_s=6.0,
+            after_fault_s=1.0,
+            started=started,
+            on_tick=lambda tick, out: fault_seen.set() if out.mode is Mode.FAULT else None,
+        )
+        th.join(15)
+        fb = fresh_status(link) if sig != signal.SIGKILL else None
+    finally:
+        session.close()
+    assert "t0" in times, mv.faults
+    assert mv.faults.startswith("LINK") and expect in mv.faults, mv.faults
+    lcfg = link.cfg
+    bound = 2 * (lcfg.retries + 1) * lcfg.timeout_s + 2 * cfg.period_s + SLACK_S
+    delay = mv.fault_time_s - times["t0"]
+    assert 0.0 < delay <= bound, (delay, bound)
+    # zero torque: from the fault on, the host sends its safe stop every cycle
+    k = mv.log.mode.index("fault")
+    assert not any(mv.log.drive_enable[k:]) and all(t == (0.0, 0.0) for t in mv.log.torque_nm[k:])
+    if fb is not None:  # and the drive reports its torque off
+        assert not any(a.enabled for a in fb.axes), fb
+    return delay, bound, mv.link
+
+
+@pytest.mark.parametrize("kind", ["modbus-tcp", "modbus-rtu"])
+def test_modbus_deployment_end_to_end(kind, tmp_path):
+    """The standard move over a real Modbus backend against ``scara emulate`` in another process,
+    then a garbled line, a stalled drive and a killed drive, each detected within
+    2 (retries + 1) x timeout + 2 cycles + 0.7 s, leaving zero torque."""
+    import tools.backends.modbus as bm
+
+    emu = EmulatorProcess(kind, str(tmp_path / f"{kind}-trace.npz"), POSITION)
+    try:
+        assert emu.spec.startswith(kind + ":"), emu.lines
+        # 1. the standard move, planned from where the drive reports the arm
+        session = open_session(emu.spec)
+        try:
+            mv = run_move_realtime(
+                session.link,
+                session.cfg,
+                TARGET,
+                1.6,  # the residual's 1.5 s, and the drive's lag behind the host's completion
+                loose(session.cfg.period_s),
+            )
+        finally:
+            session.close()
+        assert mv.faults == "", mv.faults
+        assert mv.link["frames_received"] > 100 and mv.link["crc_errors"] == 0, mv.link
+        tr = emu.dump_trace()
+        res, _, end = move_residual(tr, mv.target_counts)
+        # the host planned from where the drive had the arm when it came up enabled (not from
+        # the standard start it would have assumed)
+        on = int(np.flatnonzero(tr["enabled"] > 0)[0])
+        drive_start = (tr["counts_t"][on], tr["counts_r"][on])
+        # (within 10 counts: the host's reading is a cycle older, the disabled arm creeps)
+        assert all(abs(h - d) <= 10 for h, d in zip(mv.start_counts, drive_start, strict=True)), (
+            mv.start_counts,
+            drive_start,
+        )
+        ref = bm.simulate_move_modbus(kind.split("-")[1], ROBOT, PRESET, STOP)
+        ratio = res.amplitude_mm / ref.residual().amplitude_mm
+        ref_mm = ref.residual().amplitude_mm
+        print(f"{kind}: amplitude {res.amplitude_mm:.4f} mm vs {ref_mm:.4f} mm; link {mv.link}")
+        assert abs(ratio - 1.0) <= 0.10, ratio
+        assert all(abs(e - t) <= 1 for e, t in zip(end, mv.target_counts, strict=True)), (
+            end,
+            mv.target_counts,
+        )
+        assert all(abs(e - t) <= 1 for e, t in zip(mv.final_counts, mv.target_counts, strict=True))
+        # 2.-4. faults in the emulator process
+        spec = spec_with(emu.spec, MODBUS_OPTS)
+        for sig, expect in (
+            (signal.SIGUSR1, "CRC"),
+            (signal.SIGSTOP, "TIMEOUT"),
+            (signal.SIGKILL, "TIMEOUT"),
+        ):
+            if sig == signal.SIGUSR1:
+                try:
+                    delay, bound, _ = fault_phase(emu, spec, sig, expect)
+                finally:
+                    emu.signal(signal.SIGUSR2)
+            else:
+                delay, bound, _ = fault_phase(emu, spec, sig, expect)
+            name = signal.Signals(sig).name
+            print(f"{kind}: {name} detected after {delay * 1e3:.0f} ms (bound {bound * 1e3:.0f} ms)")
+    finally:
+        emu.close()
+
+
+# --- the console over a real path ------------------------------------------------------------
+
+
+@pytest.fixture
+def _pilot_does_not_wait_for_an_idle_process(monkeypatch):
+    """As in tests/test_console.py: the control loop never lets the process's CPU go idle."""
+    import textual.app
+    import textual.pilot
+
+    async def settle(min_sleep: float = 0.0, max_sleep: float = 1.0) -> None:
+        await asyncio.sleep(0.02)
+
+    monkeypatch.setattr(textual.pilot, "wait_for_idle", settle)
+    monkeypatch.setattr(textual.app, "wait_for_idle", settle)
+
+
+def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_process):
+    """``scara console --backend modbus-tcp:127.0.0.1:PORT`` against ``scara emulate`` in another
+    process: enable, a test move that ends at its stop, and the capture refused with its reason
+    (a drive has no end-effector sensor: a measurement set needs theta_ee)."""
+    from tools.console.app import ConsoleApp
+    from tools.console.engine import MoveSettings, build_engine, set_switch_interval
+
+    with EmulatorProcess("modbus-tcp", position=POSITION) as emu:
+        engine = build_engine(
+            # the screen's start-up stalls this loaded machine's loop for many cycles: lateness
+            # is the benchmarks' business here, not a fault (``--lateness-ms 1000``); the link
+            # gets the fault tests' timeouts (100 ms a try) for the same reason
+            spec_with(emu.spec, MODBUS_OPTS),
+            "robot1",
+            PRESET,
+            None,
+            captures=str(tmp_path / "captures"),
+            lateness_ms=1000.0,
+        )
+        engine.move = MoveSettings(t_deg=10.0, position=POSITION, record_s=0.3, dwell_s=0.1)
+        app = ConsoleApp(engine)
+
+        async def until(pilot, cond, what, timeout=30.0):
+            t0 = time.monotonic()
+            while not cond():
+                assert time.monotonic() - t0 < timeout, (what, engine.messages[-6:], engine.mode)
+                await pilot.pause(0.05)
+
+        async def main():
+            async with app.run_test(size=(160, 48)) as pilot:
+                await pilot.pause()
+                await pilot.press("f2")
+                await until(pilot, lambda: engine.mode is Mode.IDLE, "IDLE after F2")
+                await pilot.press("f5")
+                await until(pilot, lambda: engine.seq is None and engine.result is not None, "move result")
+                await pilot.press("f8")
+                await pilot.pause(0.2)
+
+        old = set_switch_interval()
+        try:
+            asyncio.run(main())
+        finally:
+            engine.close()
+            sys.setswitchinterval(old)
+        assert engine.opts.overrun_policy == "catch_up" and engine.cfg.period_s == 0.005
+        r = engine.results[0]
+        assert r.stop_counts == STOP and r.amplitude_mm is None and 0.1 < r.completion_s < 1.5
+        # after the move, only the runner's own TIMING fault is allowed: a scheduler stall of this
+        # loaded machine (over a second: --lateness-ms 1000), which the runner is right to fault
+        assert engine.mode is not Mode.FAULT or engine.fault_text()[0] == "TIMING", engine.fault_text()
+        assert abs(engine.runner.state.hold_rad[1] * engine.cfg.axes[1].counts_per_rad - STOP) < 1e-6
+        log = "\n".join(t for _, t in engine.messages)
+        assert "does not measure the end effector" in log, log
+
+
+# --- CAN across processes: an SLCAN adapter on a pty ------------------------------------------
+
+
+def test_can_over_slcan_from_another_process():
+    """``scara emulate can --interface slcan-pty`` in another process, the host through python-can's
+    ``slcan`` interface (``can:PTY@slcan``): the link opens (SDO configuration of both drives,
+    heartbeats both ways), reads the drives' 402 state, sees fresh TPDOs after SYNC, and closes.
+    The 1 kHz move over this path is not asserted: on this machine the SLCAN round trip through
+    two Python processes misses the 0.9 ms TPDO deadline (docs/can.md, "Across processes")."""
+    from hal.can.link import DriveState
+
+    with EmulatorProcess("can", position=POSITION, extra=("--interface", "slcan-pty")) as emu:
+        assert emu.spec.startswith("can:/dev/pts/") and emu.spec.endswith("@slcan"), emu.lines
+        session = open_session(emu.spec + "?rx_timeout_ms=50")
+        try:
+            link = session.link
+            assert link.drive_states() == (DriveState.SWITCH_ON_DISABLED,) * 2
+            fresh = 0
+            for tick in range(20):
+                link.write([0.0, 0.0], enable=False, quick_stop=False)
+                link.sync()
+                fb = link.read(tick)
+                fresh += sum(a.sample_tick == tick for a in fb.axes)
+            assert fresh >= 20, fresh  # most TPDOs arrive within 50 ms
+            assert abs(fb.axes[1].counts - START[1] * ROBOT.counts_per_rad) < 200, fb
+            stats = link.stats().as_dict()
+            print(f"can over slcan: {stats}")
+        finally:
+            session.close()
+
+
+# --- the pieces, without processes ------------------------------------------------------------
+
+
+def test_backend_specs_carry_the_serial_and_link_options():
+    from tools.backends.can import can_spec_options
+    from tools.backends.modbus import parse_spec
+    from tools.errors import UserError
+
+    rtu = parse_spec("modbus-rtu:/dev/pts/3")  # what `scara emulate modbus-rtu` serves
+    assert (rtu.port, rtu.baudrate, rtu.parity, rtu.stopbits) == ("/dev/pts/3", 115200, "N", 2)
+    rtu = parse_spec("modbus-rtu:/dev/ttyUSB0?baud=19200&parity=e&stopbits=1&id=7&timeout_ms=50")
+    assert (rtu.baudrate, rtu.parity, rtu.stopbits, rtu.device_id, rtu.timeout_s) == (19200, "E", 1, 7, 0.05)
+    tcp = parse_spec("modbus-tcp:127.0.0.1:15020?retries=1&watchdog_ms=500")
+    assert (tcp.host, tcp.tcp_port, tcp.retries, tcp.watchdog_timeout_ms) == ("127.0.0.1", 15020, 1, 500)
+    for bad in ("modbus-rtu:/dev/x?baud", "modbus-rtu:/dev/x?speed=9600", "modbus-rtu:/dev/x?parity=X"):
+        with pytest.raises(UserError):
+            parse_spec(bad)
+    opts = can_spec_options("can:/dev/pts/4@slcan?rx_timeout_ms=5", "slcan", "rx_timeout_ms=5")
+    assert opts == {"rx_timeout_s": 0.005, "bus_kwargs": {"bitrate": 1_000_000}}
+    with pytest.raises(UserError):
+        can_spec_options("can:x?nope=1", "socketcan", "nope=1")
+
+
+def test_slcan_frames_round_trip():
+    import can
+
+    from hal.can.slcan_adapter import decode, encode
+
+    for msg in (
+        can.Message(arbitration_id=0x181, data=bytes([0x37, 0x02, 0x10, 0x27, 0, 0]), is_extended_id=False),
+        can.Message(arbitration_id=0x80, data=b"", is_extended_id=False),
+        can.Message(arbitration_id=0x1ABCDE, data=b"\x01\x02", is_extended_id=True),
+    ):
+        line = encode(msg)
+        assert line.endswith(b"\r")
+        back = decode(line[:-1].decode())
+        assert (back.arbitration_id, bytes(back.data), back.is_extended_id) == (
+            msg.arbitration_id,
+            bytes(msg.data),
+            msg.is_extended_id,
+        )
+    assert encode(can.Message(arbitration_id=0x181, data=b"\xab", is_extended_id=False)) == b"t1811AB\r"
+    with pytest.raises(ValueError):
+        decode("t18120")  # two bytes announced, one sent
+
+
+def test_cycle_phase_locks_to_the_earliest_arrival_and_follows_a_slow_host():
+    from hal.modbus.emulator import PHASE_WINDOW_CYCLES, _CyclePhase
+
+    ph = _CyclePhase()
+    assert ph.update(10) == 10
+    assert ph.update(13) == 10  # late arrivals do not move it
+    assert ph.update(8) == 8  # an earlier one does
+    for _ in range(2 * PHASE_WINDOW_CYCLES):
+        ph.update(12)  # a whole window 4 ticks late (the second one): the host's clock is slower
+    assert ph.phase == 12

@@ -1,0 +1,126 @@
+"""What an emulator process records of its arm, for whoever checks the motion from outside, and
+the start-up and signal handling every ``scara emulate`` process shares.
+
+A drive in another process has no channel for the laser: ``scara emulate ... --trace PATH``
+records, every servo period of the emulated plant, the arm (theta2, theta_ee, laser mm), the
+encoder counts and the drive's position command (counts; NaN in torque mode), and writes them
+as one ``.npz`` when the emulator stops (Ctrl-C or SIGTERM).  Samples are plant periods, so the
+record does not depend on the wall clock; ``t_s`` (``time.monotonic``) is there to line the
+record up with a host's log.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from controller.config import ControllerConfig
+from sim_backend.analysis.metrics import Residual, residual
+from sim_backend.physics.plant import Plant
+from sim_backend.physics.robots import RobotParams
+from tools.errors import UserError
+from tools.runners.standard import standard_targets, stop_positions_counts
+
+FIELDS = ("t_s", "theta2", "theta_ee", "laser_mm", "counts_t", "counts_r", "cmd_t", "cmd_r", "enabled")
+
+
+class ArmTrace:
+    """A ring of the last ``max_samples`` plant periods (10 minutes at 1 kHz by default)."""
+
+    def __init__(self, plant: Plant, max_samples: int = 600_000) -> None:
+        self.plant = plant
+        self.size = max_samples
+        self.data = np.zeros((max_samples, len(FIELDS)))
+        self.n = 0
+
+    def record(self, cmd_counts: tuple[float, ...] | None = None, enabled: bool = False) -> None:
+        th2, thee, mm = self.plant.observe()
+        ct, cr = self.plant.encoder_counts()
+        c = cmd_counts if cmd_counts is not None else (math.nan, math.nan)
+        self.data[self.n % self.size] = (time.monotonic(), th2, thee, mm, ct, cr, c[0], c[1], float(enabled))
+        self.n += 1
+
+    def save(self, path: str) -> None:
+        n = min(self.n, self.size)
+        rows = np.roll(self.data, -(self.n % self.size), axis=0)[-n:] if self.n > self.size else self.data[:n]
+        columns: dict[str, Any] = {k: rows[:, i] for i, k in enumerate(FIELDS)}
+        np.savez(path, period_s=self.plant.dt, **columns)
+
+
+def load(path: str) -> dict[str, np.ndarray]:
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+def move_residual(
+    tr: dict[str, np.ndarray], target_counts: tuple[int, ...], record_s: float = 1.5
+) -> tuple[Residual, int, tuple[int, int]]:
+    """The residual vibration of the last move in a trace (``sim_backend.analysis`` figures).
+
+    Completion is the first servo period from which the drive's command sits at
+    ``target_counts`` (the host's final setpoint, reached by the drive's interpolator) for the
+    rest of the trace; the residual is the laser over ``record_s`` from there, as in the
+    simulator's ``simulate_move``.  Returns (Residual, completion index, counts at the end).
+    """
+    from sim_backend.physics.robots import PAPER_SETTLING_THRESHOLD_MM
+
+    cmd = np.stack([tr["cmd_t"], tr["cmd_r"]], axis=1)
+    at = np.all(np.abs(cmd - np.asarray(target_counts, dtype=float)) < 0.5, axis=1)
+    off = np.flatnonzero(~at)
+    if at.size == 0 or not at[-1]:
+        raise ValueError("the drive's command never settled at the target")
+    first = int(off[-1]) + 1 if off.size else 0
+    # the interpolator reaches the setpoint at the end of the cycle: sample ``first`` is the one
+    # after, as ``simulate_move_modbus`` counts it
+    period = float(tr["period_s"])
+    n = round(record_s / period)
+    y = tr["laser_mm"][first : first + n]
+    if y.size < n:
+        raise ValueError(f"the trace holds {y.size} samples after completion, not {n}")
+    end = (int(tr["counts_t"][first + n - 1]), int(tr["counts_r"][first + n - 1]))
+    return residual(y, period, PAPER_SETTLING_THRESHOLD_MM), first, end
+
+
+# --- the emulator process ----------------------------------------------------------------
+
+
+def emulator_start(robot: RobotParams, position: int) -> tuple[float, float]:
+    """Where an emulator's arm rests when it comes up: the start of the standard move to stop
+    ``position`` (motor rad).  The host does not rely on it: it plans from what it reads."""
+    stops = stop_positions_counts(robot)
+    if not 0 <= position < len(stops):
+        raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
+    return standard_targets(robot, stops[position])[0]
+
+
+def warm_up_travel(plant: Plant, cfg: ControllerConfig) -> int:
+    """Every discretization of the R axis's whole travel, before the emulator serves: a cache
+    miss costs a matrix exponential (about 1 ms, 10 ms on a loaded machine), which a plant on
+    the wall clock cannot pay in its 1 ms period."""
+    return plant.warm_up(cfg.axes[1].min_rad, cfg.axes[1].max_rad)
+
+
+def install_signals(on_garble: Callable[[bool], None], on_dump: Callable[[], None]) -> None:
+    """SIGTERM stops the emulator as Ctrl-C does (a trace is written); SIGUSR1 garbles every
+    answer on the line, SIGUSR2 clears it (fault injection from another process); SIGHUP writes
+    the trace now and keeps serving."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # a shell's '&' job ignores it
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    signal.signal(signal.SIGUSR1, lambda *_: on_garble(True))
+    signal.signal(signal.SIGUSR2, lambda *_: on_garble(False))
+    signal.signal(signal.SIGHUP, lambda *_: on_dump())
+
+
+def save_trace_atomic(trace: ArmTrace, path: str, lock: threading.RLock) -> None:
+    """The trace into ``path`` via a temporary file: a reader never sees half a file."""
+    tmp = path + ".part.npz"
+    with lock:
+        trace.save(tmp)
+    os.replace(tmp, path)
