@@ -218,7 +218,7 @@ def segment_modes(free: np.ndarray, dt: float, segments: int = SEGMENTS):
 # the tests
 
 
-def test_tooth(
+def check_tooth(
     views: RunViews, rng: np.random.Generator, heavier: frozenset[int] | None = None
 ) -> tuple[Finding | None, dict]:
     """Periodicity of each run's coefficients in stop position (Figs. 7, 8); with payload groups
@@ -352,7 +352,7 @@ def _sinusoid_fit(stops, values, trend, period) -> float:
     return float(math.hypot(coef[-2], coef[-1]) / max(abs(values.mean()), 1e-30))
 
 
-def test_payload(
+def check_payload(
     base: Identification, views: RunViews, rng: np.random.Generator
 ) -> tuple[Finding | None, dict]:
     """Two groups of runs in their own mode-1 frequency (relative to the model at their phi)."""
@@ -452,7 +452,7 @@ def envelope_fit(t: np.ndarray, a: np.ndarray) -> tuple[float, float, float]:
     return float(p - d), float(sig), float(d)
 
 
-def test_coulomb(seg) -> tuple[Finding | None, dict]:
+def check_coulomb(seg) -> tuple[Finding | None, dict]:
     """Dry-friction share of each modal decay envelope (linear against exponential decay)."""
     t_mid, _, amp = seg
     shares, fits = [], []
@@ -495,7 +495,7 @@ def test_coulomb(seg) -> tuple[Finding | None, dict]:
     return None, out
 
 
-def test_cubic(seg, t_min: float = T_CUBIC) -> tuple[Finding | None, dict]:
+def check_cubic(seg, t_min: float = T_CUBIC) -> tuple[Finding | None, dict]:
     """Mode-1 frequency against squared amplitude, pooled over runs with each run centred."""
     _, f1, amp = seg
     xs, ys = [], []
@@ -543,7 +543,7 @@ def test_cubic(seg, t_min: float = T_CUBIC) -> tuple[Finding | None, dict]:
     return None, out
 
 
-def test_extra_mode(
+def check_extra_mode(
     base: Identification, views: RunViews, exclude_hz: Sequence[float]
 ) -> tuple[Finding | None, dict]:
     """A peak in the averaged residual spectrum away from Eq. (5)'s modes and their combinations."""
@@ -950,7 +950,7 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
     tests: dict[str, dict] = {}
     findings: list[Finding] = []
 
-    f_pay, tests["payload_change"] = test_payload(base, views, rng)
+    f_pay, tests["payload_change"] = check_payload(base, views, rng)
     heavier = None
     if f_pay:
         findings.append(f_pay)
@@ -975,7 +975,7 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
         modes = _model_modes(base.geometry, base.belts, phi)[:2]
     f1, f2 = modes[0], modes[1]
     tones = [3 * f1, 3 * f2, 2 * f1 + f2, 2 * f2 + f1, abs(2 * f1 - f2), abs(2 * f2 - f1)]
-    f_extra, tests["extra_mode"] = test_extra_mode(base, views, modes)
+    f_extra, tests["extra_mode"] = check_extra_mode(base, views, modes)
     fm_lin = None
     deferred = bool(f_extra) and any(
         abs(f_extra.params["frequency_hz"] / t - 1) < TONE_TOLERANCE for t in tones
@@ -987,10 +987,10 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
     elif deferred:
         f_extra = None
 
-    f_tooth, tests["tooth_engagement"] = test_tooth(views, rng, heavier)
+    f_tooth, tests["tooth_engagement"] = check_tooth(views, rng, heavier)
     seg = segment_modes(views.free[views.is_train] if views.is_train.sum() >= 6 else views.free, views.dt)
-    f_coul, tests["coulomb_friction"] = test_coulomb(seg)
-    f_cub, tests["cubic_stiffness"] = test_cubic(seg, T_SIGNIFICANT if f_coul else T_CUBIC)
+    f_coul, tests["coulomb_friction"] = check_coulomb(seg)
+    f_cub, tests["cubic_stiffness"] = check_cubic(seg, T_SIGNIFICANT if f_coul else T_CUBIC)
     fm_nl = None
     if f_coul or f_cub:
         fm_nl = fit_nonlinear_extension(
@@ -1025,11 +1025,11 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
             resid_view = RunViews(
                 views.runs, views.is_train, fm_nl.y_fit, views.lin, fm_nl.y_fit, fm_nl.resid_fit, views.dt
             )
-            f_extra, tests["extra_mode"] = test_extra_mode(base, resid_view, modes)
+            f_extra, tests["extra_mode"] = check_extra_mode(base, resid_view, modes)
             if f_extra:
                 f_extra, fm_lin = _confirm_extra(base, f_extra, heavier, tests)
     elif deferred:  # no nonlinearity found: the peak stands as an extra mode
-        f_extra, tests["extra_mode"] = test_extra_mode(base, views, modes)
+        f_extra, tests["extra_mode"] = check_extra_mode(base, views, modes)
         f_extra, fm_lin = _confirm_extra(base, f_extra, heavier, tests)
     for f in (f_tooth, f_coul, f_cub, f_extra):
         if f:

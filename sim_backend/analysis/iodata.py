@@ -213,17 +213,17 @@ def residual_correlation(
 
 
 @dataclass(frozen=True)
-class Mode:
+class ModalEstimate:
     """A resonance: frequency in Hz (cycles/sample when the sample period is 1) and damping."""
 
     frequency: float
     damping_ratio: float
 
 
-def mode_of_pole(radius: float, angle: float, ts: float) -> Mode:
+def mode_of_pole(radius: float, angle: float, ts: float) -> ModalEstimate:
     """Pole z = r e^{i angle} of a sampled system, s = ln(z)/ts: f = |s|/2pi, zeta = -Re s/|s|."""
     s = complex(math.log(radius), angle) / ts
-    return Mode(frequency=abs(s) / (2 * math.pi), damping_ratio=-s.real / abs(s))
+    return ModalEstimate(frequency=abs(s) / (2 * math.pi), damping_ratio=-s.real / abs(s))
 
 
 def _denominator(poles: np.ndarray) -> np.ndarray:
@@ -260,7 +260,7 @@ class ModalModel:
     def order(self) -> int:
         return len(self.poles)
 
-    def modes(self, ts: float) -> list[Mode]:
+    def modes(self, ts: float) -> list[ModalEstimate]:
         return sorted(
             (mode_of_pole(r, w, ts) for r, w in self.poles.reshape(-1, 2)),
             key=lambda m: m.frequency,
@@ -373,7 +373,7 @@ def select_modes(
     return steps
 
 
-def _modes_json(modes: list[Mode]) -> list[dict[str, float]]:
+def _modes_json(modes: list[ModalEstimate]) -> list[dict[str, float]]:
     return [{"frequency": m.frequency, "damping_ratio": m.damping_ratio} for m in modes]
 
 
