@@ -1,0 +1,174 @@
+"""One modal analysis: FRF, LSCF and ERA order sweeps, stabilization, physical modes, synthesis."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .era import era_sweep
+from .frf import FRF, estimate_frf
+from .lscf import lscf_sweep
+from .poles import PoleSet, lsfd
+from .refine import refine
+from .stabilization import RULE, SelectedMode, candidates, classify, contributing
+
+BAND_DB = 20.0  # default band: where the input spectrum is within 20 dB of its peak
+MAX_ORDER = 160  # highest model order of the sweeps (LSCF denominator degree, ERA states)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """One method's poles by order, their stabilization marks, and the modes chosen."""
+
+    method: str
+    poles: list[PoleSet]
+    labels: list[list[str]]
+    modes: list[SelectedMode]
+    synthesized: np.ndarray  # (outputs, lines) FRF of the chosen modes over the band
+    fit_error: float  # ||H1 - synthesized|| / ||H1|| over the band
+
+
+@dataclass(frozen=True)
+class ModalAnalysis:
+    """Both sweeps, each with the modes it alone selects, and the combined, refined answer."""
+
+    frf: FRF  # the whole estimate
+    band: tuple[float, float]
+    band_frf: FRF  # the lines fitted
+    lscf: Sweep
+    era: Sweep
+    modes: list[SelectedMode]  # the answer (see ``analyse``)
+    synthesized: np.ndarray  # (outputs, lines) FRF of ``modes`` over the band
+    fit_error: float
+
+
+def input_band(frf: FRF, u: np.ndarray, ts: float, db: float = BAND_DB) -> tuple[float, float]:
+    """Lines where the input's power is within ``db`` of its peak (from a Welch spectrum)."""
+    from scipy import signal
+
+    n = len(u)
+    f, puu = signal.welch(u, fs=1 / ts, nperseg=min(n, max(64, n // 8)))
+    inside = f[(puu >= puu.max() * 10 ** (-db / 10)) & (f > 0)]
+    lo = max(float(inside.min()), float(frf.frequency[frf.frequency > 0].min()))
+    return lo, min(float(inside.max()), float(frf.frequency.max()))
+
+
+def _orders(n_lines: int, outputs: int, max_order: int) -> list[int]:
+    top = min(max_order, 2 * ((n_lines * outputs) // 6))
+    return list(range(2, max(4, top) + 1, 2))
+
+
+SUBBAND_RATIO = 3.0  # LSCF: the band is cut into cores fmax/fmin = 3 ...
+SUBBAND_GUARD = 1.25  # ... each fitted with 25 % more on either side; a mode belongs to its core
+MIN_CORE_LINES = 24  # the first core holds at least this many lines
+
+
+def subbands(frequency: np.ndarray, band: tuple[float, float]) -> list[tuple[float, float]]:
+    """Cores [e_k, e_k+1) covering the band, e_k+1 = 3 e_k, the first one >= MIN_CORE_LINES wide."""
+    df = float(np.median(np.diff(frequency))) if len(frequency) > 1 else band[1] - band[0]
+    edges = [band[0], max(band[0] * SUBBAND_RATIO, band[0] + MIN_CORE_LINES * df)]
+    while edges[-1] < band[1]:
+        edges.append(edges[-1] * SUBBAND_RATIO)
+    edges[-1] = band[1]
+    if len(edges) > 2 and (edges[-1] - edges[-2]) < MIN_CORE_LINES * df:
+        del edges[-2]
+    return list(zip(edges[:-1], edges[1:], strict=True))
+
+
+def _lscf_by_subband(part: FRF, band: tuple[float, float], max_order: int) -> Sweep:
+    """LSCF on each guarded core of the band; each core keeps the modes inside it."""
+    all_poles: list[PoleSet] = []
+    all_labels: list[list[str]] = []
+    modes: list[SelectedMode] = []
+    cores = subbands(part.frequency, band)
+    for k, (lo, hi) in enumerate(cores):
+        fit_lo = band[0] if k == 0 else lo / SUBBAND_GUARD
+        fit_hi = band[1] if k == len(cores) - 1 else hi * SUBBAND_GUARD
+        sub = part.band(fit_lo, fit_hi)
+        if len(sub.frequency) < 8:
+            continue
+        orders = _orders(len(sub.frequency), sub.outputs, max_order)
+        sweep = lscf_sweep(sub.frequency, sub.h1, part.ts, orders)
+        labels = classify(sweep)
+        found = candidates(sweep, labels, (fit_lo, fit_hi))
+        last = k == len(cores) - 1
+        modes += [m for m in found if lo <= m.frequency and (m.frequency < hi or last)]
+        all_poles += sweep
+        all_labels += labels
+    modes = contributing(sorted(modes, key=lambda m: m.frequency), part.frequency, part.h1, part.ts)
+    return _finish("LSCF", all_poles, all_labels, modes, part)
+
+
+def synthesize(modes: list[SelectedMode], frf: FRF) -> tuple[np.ndarray, float]:
+    """FRF of the modes (LSFD residues) and its relative error ||H1 - H|| / ||H1|| over ``frf``."""
+    fit = lsfd(
+        np.array([m.s for m in modes], dtype=complex), frf.frequency, frf.h1, frf.ts, contribution=False
+    )
+    error = float(np.linalg.norm(frf.h1 - fit.synthesized) / max(np.linalg.norm(frf.h1), 1e-300))
+    return fit.synthesized, error
+
+
+def _finish(
+    method: str, sweep: list[PoleSet], labels: list[list[str]], modes: list[SelectedMode], frf: FRF
+) -> Sweep:
+    synthesized, error = synthesize(modes, frf)
+    return Sweep(method, sweep, labels, modes, synthesized, error)
+
+
+def combine(lscf: list[SelectedMode], era: list[SelectedMode]) -> list[SelectedMode]:
+    """LSCF's candidates, and ERA's where LSCF has none within TOL_FREQUENCY (1 %)."""
+    from .stabilization import TOL_FREQUENCY
+
+    both = list(lscf)
+    for m in era:
+        if all(abs(m.frequency - o.frequency) / o.frequency >= TOL_FREQUENCY for o in lscf):
+            both.append(m)
+    return sorted(both, key=lambda m: m.frequency)
+
+
+def analyse(
+    u: np.ndarray,
+    y: np.ndarray,
+    ts: float,
+    band: tuple[float, float] | None = None,
+    period: int | None = None,
+    nperseg: int | None = None,
+    max_order: int = MAX_ORDER,
+) -> ModalAnalysis:
+    """FRF of every output, LSCF and ERA sweeps over order, and the stable physical modes.
+
+    The answer: each method's modes (rules of ``stabilization``), LSCF's kept where both found a
+    mode, the union tested again for contribution, refined on the FRF (``refine``) and tested once
+    more.
+    """
+    y = np.atleast_2d(y)
+    frf = estimate_frf(u, y, ts, period=period, nperseg=nperseg)
+    if band is None:
+        band = input_band(frf, u, ts)
+    part = frf.band(*band)
+    if len(part.frequency) < 8:
+        raise ValueError(f"only {len(part.frequency)} FRF lines in the band {band[0]:.4g}-{band[1]:.4g}")
+    lscf = _lscf_by_subband(part, band, max_order)
+    orders = _orders(len(part.frequency), part.outputs, max_order)
+    era_poles = era_sweep(frf, orders, band[1] * 1.1)
+    era_labels = classify(era_poles)
+    era_modes = contributing(candidates(era_poles, era_labels, band), part.frequency, part.h1, ts)
+    era = _finish("ERA", era_poles, era_labels, era_modes, part)
+    joint = contributing(combine(lscf.modes, era.modes), part.frequency, part.h1, ts)
+    modes = contributing(refine(joint, part.frequency, part.h1, ts), part.frequency, part.h1, ts)
+    synthesized, error = synthesize(modes, part)
+    return ModalAnalysis(
+        frf=frf,
+        band=band,
+        band_frf=part,
+        lscf=lscf,
+        era=era,
+        modes=modes,
+        synthesized=synthesized,
+        fit_error=error,
+    )
+
+
+def describe() -> str:
+    return RULE

@@ -1,0 +1,93 @@
+"""Nonlinear least-squares refinement of chosen poles on the measured FRF (variable projection).
+
+The selected poles start a fit of the sampled modal model (``poles.lsfd_basis``) to H1 of all
+outputs over the band: the residues and residual terms are solved linearly inside the residual,
+the poles (log frequency, log damping ratio) by ``scipy.optimize.least_squares``, each bounded
+to within REFINE_FREQUENCY of its start in frequency and a factor REFINE_DAMPING in damping. Each
+output is scaled by its RMS. The standard errors come from the Jacobian at the solution,
+cov = s^2 (J'J)^-1 with s^2 the residual variance. The refined poles are kept only if they lower
+the cost; two poles that end within TOL_MERGE are one mode (the one stable over more orders).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+from scipy import optimize
+
+from .poles import lsfd_basis
+from .stabilization import SelectedMode, pole
+
+REFINE_FREQUENCY = 0.02
+REFINE_DAMPING = 2.0
+TOL_MERGE = 0.002
+
+
+def _residual(x: np.ndarray, frequency: np.ndarray, h: np.ndarray, ts: float) -> np.ndarray:
+    f, z = np.exp(x[0::2]), np.exp(x[1::2])
+    s = np.array([pole(a, b) for a, b in zip(f, z, strict=True)])
+    basis = lsfd_basis(s, frequency, ts)
+    scale = np.linalg.norm(basis, axis=0)
+    scale[scale == 0] = 1.0
+    a = basis / scale
+    normal = (a.conj().T @ a).real
+    right = (a.conj().T @ h.T).real
+    coef, *_ = np.linalg.lstsq(normal, right, rcond=1e-12)
+    e = a @ coef - h.T
+    return np.concatenate([e.real.ravel(), e.imag.ravel()])
+
+
+def refine(modes: list[SelectedMode], frequency: np.ndarray, h: np.ndarray, ts: float) -> list[SelectedMode]:
+    """The modes with frequency and damping refined; frequency_std and damping_std then combine
+    (root sum of squares) the scatter over orders with the fit's standard error."""
+    if not modes:
+        return []
+    h = np.atleast_2d(h)
+    rms = np.sqrt(np.mean(np.abs(h) ** 2, axis=1, keepdims=True))
+    hs = h / np.where(rms > 0, rms, 1.0)
+    x0 = np.ravel([[math.log(m.frequency), math.log(m.damping_ratio)] for m in modes])
+    width = np.tile([math.log(1 + REFINE_FREQUENCY), math.log(REFINE_DAMPING)], len(modes))
+    lower, upper = x0 - width, x0 + width
+    upper[1::2] = np.minimum(upper[1::2], math.log(0.99))
+    r0 = _residual(x0, frequency, hs, ts)
+    try:
+        sol = optimize.least_squares(
+            _residual, x0, bounds=(lower, upper), args=(frequency, hs, ts), x_scale="jac", max_nfev=30
+        )
+    except (np.linalg.LinAlgError, ValueError):
+        return modes
+    if not sol.success and sol.status == 0 and 2 * sol.cost >= float(r0 @ r0):
+        return modes
+    if 2 * sol.cost >= float(r0 @ r0):
+        return modes
+    dof = max(1, len(sol.fun) - len(sol.x))
+    var = 2 * sol.cost / dof
+    try:
+        cov = np.linalg.pinv(sol.jac.T @ sol.jac) * var
+        se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except np.linalg.LinAlgError:
+        se = np.zeros_like(sol.x)
+    refined = []
+    for i, m in enumerate(modes):
+        f, z = math.exp(sol.x[2 * i]), math.exp(sol.x[2 * i + 1])
+        refined.append(
+            replace(
+                m,
+                frequency=f,
+                damping_ratio=z,
+                frequency_std=math.hypot(m.frequency_std, f * se[2 * i]),
+                damping_std=math.hypot(m.damping_std, z * se[2 * i + 1]),
+                s=pole(f, z),
+            )
+        )
+    refined.sort(key=lambda m: m.frequency)
+    kept: list[SelectedMode] = []
+    for m in refined:
+        if kept and abs(m.frequency - kept[-1].frequency) / m.frequency < TOL_MERGE:
+            if m.orders_stable > kept[-1].orders_stable:
+                kept[-1] = m
+            continue
+        kept.append(m)
+    return kept

@@ -1,0 +1,213 @@
+"""Stabilization of poles across model orders, and the automatic choice of the physical ones.
+
+Classification of each pole of order n against the poles of the previous order of the sweep
+(the marks of the stabilization diagram):
+
+* ``stable``: some previous pole lies within TOL_FREQUENCY in frequency, TOL_DAMPING in damping
+  ratio (both relative) and, with two or more outputs, has a mode shape with MAC >= MAC_MIN;
+* ``frequency``: only the frequency agrees;
+* ``unstable``: neither.
+
+Selection of the physical poles (the stated rule):
+
+1. **Clustering.** The stable poles of all orders are grouped, order by order, into clusters: a pole
+   joins the nearest cluster (by its median frequency) within TOL_CLUSTER that has no pole of that
+   order yet, else it starts a new cluster. Two modes of a close pair stay apart because both are
+   present at the same orders.
+2. **Persistence.** A cluster is a mode candidate when it holds stable poles at
+   >= max(MIN_ORDERS, MIN_SHARE x the number of orders in the sweep) orders: noise poles and
+   computational poles move when the order changes.
+3. **Physical range.** Its median damping ratio lies in (0, MAX_DAMPING) and its median frequency
+   inside the band, away from the band edges by EDGE (computational poles gather at the edges).
+4. **Contribution.** With all candidates' median poles, residues are fitted to the FRF (LSFD); a
+   candidate whose own term is less than MIN_CONTRIBUTION of the synthesized FRF magnitude at its
+   frequency (largest over outputs) explains nothing measurable and is rejected as spurious.
+
+Each mode is reported with the median frequency and damping ratio of its cluster, their standard
+deviations over the orders it is stable at (the scatter of the estimate with model order: the
+uncertainty stated), and the number of those orders.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .poles import PoleSet, lsfd
+
+TOL_FREQUENCY = 0.01
+TOL_DAMPING = 0.05
+MAC_MIN = 0.95
+TOL_CLUSTER = 0.005
+MIN_ORDERS = 4
+MIN_SHARE = 0.25
+MAX_DAMPING = 0.1
+EDGE = 0.02
+MIN_CONTRIBUTION = 0.1
+
+RULE = (
+    f"stable pole: frequency within {100 * TOL_FREQUENCY:g} %, damping within "
+    f"{100 * TOL_DAMPING:g} % and MAC >= {MAC_MIN:g} (2+ outputs) of a pole of the previous order; "
+    f"mode: a cluster (frequency within {100 * TOL_CLUSTER:g} %, one pole per order) of stable "
+    f"poles at >= max({MIN_ORDERS}, {100 * MIN_SHARE:g} % of the orders) orders, median damping "
+    f"in (0, {MAX_DAMPING:g}), inside the band by {100 * EDGE:g} %, and contributing >= "
+    f"{100 * MIN_CONTRIBUTION:g} % of the synthesized FRF at its frequency (LSFD)"
+)
+
+
+def mac(a: np.ndarray, b: np.ndarray) -> float:
+    """Modal assurance criterion |a^H b|^2 / (|a|^2 |b|^2) of two complex shape vectors."""
+    den = float(np.vdot(a, a).real * np.vdot(b, b).real)
+    return float(abs(np.vdot(a, b)) ** 2 / den) if den > 0 else 0.0
+
+
+def classify(sweep: list[PoleSet]) -> list[list[str]]:
+    """The stabilization mark of each pole of each order (see the module docstring)."""
+    labels: list[list[str]] = []
+    previous: PoleSet | None = None
+    for poles in sweep:
+        marks = []
+        for i, (f, z) in enumerate(zip(poles.frequency, poles.damping, strict=True)):
+            mark = "unstable"
+            if previous is not None and len(previous.s):
+                df = np.abs(previous.frequency - f) / f
+                close = df < TOL_FREQUENCY
+                if close.any():
+                    mark = "frequency"
+                    dz = np.abs(previous.damping - z) / max(z, 1e-12)
+                    for j in np.flatnonzero(close & (dz < TOL_DAMPING)):
+                        if (
+                            poles.shape.shape[0] < 2
+                            or mac(poles.shape[:, i], previous.shape[:, j]) >= MAC_MIN
+                        ):
+                            mark = "stable"
+                            break
+            marks.append(mark)
+        labels.append(marks)
+        previous = poles
+    return labels
+
+
+@dataclass(frozen=True)
+class SelectedMode:
+    """A physical mode chosen from the stabilization diagram."""
+
+    frequency: float  # Hz (cycles/sample when ts = 1)
+    damping_ratio: float
+    frequency_std: float
+    damping_std: float
+    orders_stable: int
+    orders: tuple[int, ...]
+    s: complex  # the pole, rad/s
+
+    def as_json(self) -> dict[str, float | int]:
+        return {
+            "frequency": self.frequency,
+            "damping_ratio": self.damping_ratio,
+            "frequency_std": self.frequency_std,
+            "damping_std": self.damping_std,
+            "orders_stable": self.orders_stable,
+        }
+
+
+@dataclass
+class _Cluster:
+    frequency: list[float]
+    damping: list[float]
+    orders: list[int]
+    middle: float = 0.0
+
+    def centre(self) -> float:
+        return self.middle
+
+    def add(self, f: float, z: float, order: int) -> None:
+        self.frequency.append(f)
+        self.damping.append(z)
+        self.orders.append(order)
+        self.middle = float(np.median(self.frequency))
+
+
+def _clusters(sweep: list[PoleSet], labels: list[list[str]]) -> list[_Cluster]:
+    clusters: list[_Cluster] = []
+    for poles, marks in zip(sweep, labels, strict=True):
+        stable = [i for i, m in enumerate(marks) if m == "stable"]
+        pairs = []
+        for i in stable:
+            f = float(poles.frequency[i])
+            for c_index, c in enumerate(clusters):
+                d = abs(c.centre() - f) / f
+                if d < TOL_CLUSTER:
+                    pairs.append((d, i, c_index))
+        pairs.sort()
+        used_pole: set[int] = set()
+        used_cluster: set[int] = set()
+        for _, i, c_index in pairs:
+            if i in used_pole or c_index in used_cluster:
+                continue
+            clusters[c_index].add(float(poles.frequency[i]), float(poles.damping[i]), poles.order)
+            used_pole.add(i)
+            used_cluster.add(c_index)
+        for i in stable:
+            if i not in used_pole:
+                c = _Cluster([], [], [])
+                c.add(float(poles.frequency[i]), float(poles.damping[i]), poles.order)
+                clusters.append(c)
+    return clusters
+
+
+def _std(values: list[float]) -> float:
+    return float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+
+
+def candidates(
+    sweep: list[PoleSet], labels: list[list[str]], band: tuple[float, float]
+) -> list[SelectedMode]:
+    """Rules 1-3: persistent clusters of stable poles with a physical damping, inside the band."""
+    need = max(MIN_ORDERS, math.ceil(MIN_SHARE * len(sweep)))
+    lo, hi = band[0] * (1 + EDGE), band[1] * (1 - EDGE)
+    found = []
+    for c in _clusters(sweep, labels):
+        f, z = float(np.median(c.frequency)), float(np.median(c.damping))
+        if len(c.orders) >= need and 0 < z < MAX_DAMPING and lo <= f <= hi:
+            found.append(
+                SelectedMode(
+                    frequency=f,
+                    damping_ratio=z,
+                    frequency_std=_std(c.frequency),
+                    damping_std=_std(c.damping),
+                    orders_stable=len(c.orders),
+                    orders=tuple(c.orders),
+                    s=pole(f, z),
+                )
+            )
+    return sorted(found, key=lambda m: m.frequency)
+
+
+def pole(frequency: float, damping: float) -> complex:
+    """s = -zeta w + i w sqrt(1 - zeta^2), w = 2 pi f."""
+    w = 2 * np.pi * frequency
+    return complex(-damping * w, w * math.sqrt(max(0.0, 1 - damping * damping)))
+
+
+def contributing(
+    modes: list[SelectedMode], frequency: np.ndarray, h: np.ndarray, ts: float
+) -> list[SelectedMode]:
+    """Rule 4: the modes whose own LSFD term reaches MIN_CONTRIBUTION of the FRF at their frequency."""
+    if not modes:
+        return []
+    fit = lsfd(np.array([m.s for m in modes]), frequency, np.atleast_2d(h), ts)
+    return [m for m, share in zip(modes, fit.contribution, strict=True) if share >= MIN_CONTRIBUTION]
+
+
+def select_modes(
+    sweep: list[PoleSet],
+    labels: list[list[str]],
+    band: tuple[float, float],
+    frequency: np.ndarray,
+    h: np.ndarray,
+    ts: float,
+) -> list[SelectedMode]:
+    """The physical modes of one sweep by rules 1-4; sorted by frequency."""
+    return contributing(candidates(sweep, labels, band), frequency, h, ts)
