@@ -30,6 +30,10 @@ import numpy as np
 from scipy import io as sio
 from scipy import optimize, signal, stats
 
+from sim_backend.analysis.modal import engine as modal_engine
+from sim_backend.analysis.modal.frf import FRFError
+from sim_backend.analysis.modal.stabilization import RULE as MODAL_RULE
+
 # --- modes analysis constants ---
 R_MAX = 0.99999  # pole radius bound in the fit: keeps the model stable (damping ratio >= ~1e-5)
 INITIAL_DAMPING = 0.01  # damping ratio a new mode starts from (lightly damped by assumption)
@@ -79,6 +83,9 @@ class Signals:
             have = ", ".join(names[:20]) + (", ..." if len(names) > 20 else "") or "none"
             raise IODataError(f"{self.path}: no {self.kind} {name!r} (it has: {have})")
         value = np.atleast_1d(value)
+        if self.kind == "column" and np.isnan(value).any():
+            row = int(np.flatnonzero(np.isnan(value))[0])
+            raise IODataError(f"{self.path}: column {name!r} is blank at data row {row + 1}")
         if value.ndim > 1:
             raise IODataError(
                 f"{self.path}: {self.kind} {name!r} is a "
@@ -91,7 +98,10 @@ class Signals:
         try:
             value = float(text)
         except ValueError:
-            data = self.get(text)
+            raw = self.values.get(text)
+            if self.kind == "column" and raw is not None and raw.size > 1 and np.isnan(raw[1:]).all():
+                raw = raw[:1]  # a value written on the first row only (a sample rate, a gain)
+            data = self.get(text) if raw is None or raw.size > 1 else raw
             if data.size != 1:
                 raise IODataError(
                     f"{self.path}: {self.kind} {text!r} has {data.size} values, expected one number"
@@ -110,6 +120,38 @@ class Signals:
                 if step > 0:
                     return step
         return None
+
+
+def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
+    """A header row and numeric rows, as data-acquisition systems export them.
+
+    Blank cells read as NaN (an error only when that column is used, see ``Signals.get``); rows
+    may end with a delimiter, and columns blank in the header and in every row are dropped; short
+    rows are padded with blanks. A cell that is not a number is a ValueError naming it.
+    """
+    with open(path, newline="") as f:
+        rows = [row for row in csv.reader(f) if any(cell.strip() for cell in row)]
+    if not rows:
+        raise ValueError("the file is empty")
+    header = [name.strip() for name in rows[0]]
+    width = max(len(header), *(len(row) for row in rows[1:])) if len(rows) > 1 else len(header)
+    table = np.full((len(rows) - 1, width), np.nan)
+    for r, row in enumerate(rows[1:]):
+        for c, cell in enumerate(row):
+            cell = cell.strip()
+            if cell:
+                try:
+                    table[r, c] = float(cell)
+                except ValueError:
+                    raise ValueError(f"row {r + 2}, column {c + 1}: {cell!r} is not a number") from None
+    header += [""] * (width - len(header))
+    keep = [c for c in range(width) if header[c] or not np.isnan(table[:, c]).all()]
+    if not table.size or not keep:
+        raise ValueError("no data rows")
+    names = [header[c] or str(c) for c in keep]
+    if len(set(names)) != len(names):
+        raise ValueError("the header names a column twice")
+    return names, table[:, keep]
 
 
 def load_signals(path: str | Path) -> Signals:
@@ -135,11 +177,7 @@ def load_signals(path: str | Path) -> Signals:
         return Signals(str(path), "variable", values)
     try:
         if suffix == ".csv":
-            with open(path, newline="") as f:
-                header = [name.strip() for name in next(csv.reader(f), [])]
-            table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-            if table.shape[1] != len(header):
-                raise ValueError(f"header has {len(header)} names, rows have {table.shape[1]}")
+            header, table = _read_csv(path)
         else:
             table = np.loadtxt(path, comments=("#", "%"), ndmin=2)
             header = [str(i) for i in range(table.shape[1])]
@@ -469,6 +507,68 @@ def n4sid_comparison(
     return results
 
 
+def modal_analysis(
+    u: np.ndarray,
+    y: np.ndarray,
+    ts: float,
+    band: tuple[float, float] | None = None,
+    period: int | None = None,
+    nperseg: int | None = None,
+    max_order: int = modal_engine.MAX_ORDER,
+) -> modal_engine.ModalAnalysis:
+    """FRFs of every output, LSCF and ERA order sweeps and the physical modes (``modal``).
+
+    ``band`` in Hz (cycles/sample when ts = 1); ``period`` in samples (None: detected when the
+    input repeats at least twice, else Welch with ``nperseg``).
+    """
+    y = np.atleast_2d(y)
+    if band is not None and not 0 <= band[0] < band[1] <= 0.5 / ts:
+        raise IODataError(f"band {band[0]:g}-{band[1]:g} must lie within 0-{0.5 / ts:g} (Nyquist)")
+    if period is not None and not 8 <= period <= len(u):
+        raise IODataError(f"period {period} must be between 8 and the {len(u)} samples")
+    if max_order < 4:
+        raise IODataError(f"the highest model order {max_order} must be >= 4")
+    try:
+        return modal_engine.analyse(u, y, ts, band=band, period=period, nperseg=nperseg, max_order=max_order)
+    except (FRFError, ValueError, np.linalg.LinAlgError) as exc:
+        raise IODataError(f"modal analysis: {exc}") from None
+
+
+def modal_json(analysis: modal_engine.ModalAnalysis, ts: float) -> dict:
+    """The modal analysis for the JSON report: modes sorted by frequency, with how they were got."""
+    part = analysis.band_frf
+
+    def sweep(s: modal_engine.Sweep) -> dict:
+        return {
+            "modes": [m.as_json() for m in s.modes],
+            "orders": sorted({p.order for p in s.poles}),
+            "frf_relative_error": s.fit_error,
+        }
+
+    return {
+        "frf": {
+            "method": analysis.frf.method,
+            "estimator": "H1 = S_uy/S_uu (H2 = S_yy/S_yu and coherence also estimated)",
+            "outputs": analysis.frf.outputs,
+            "averages": analysis.frf.averages,
+            "lines_in_band": int(len(part.frequency)),
+            "mean_coherence_in_band": float(np.mean(part.coherence)),
+        },
+        "band": list(analysis.band),
+        "modes": [m.as_json() for m in analysis.modes],
+        "frf_relative_error": analysis.fit_error,
+        "lscf": sweep(analysis.lscf),
+        "era": sweep(analysis.era),
+        "method": (
+            "LSCF (common denominator, by sub-bands 3:1) and ERA (impulse response of H1) swept "
+            f"over model order; {MODAL_RULE}; LSCF's mode kept where both found one; the union "
+            "refined by nonlinear least squares on H1 (poles free, residues linear) and tested "
+            "again for contribution; frequency_std: scatter over the stable orders and the "
+            "refinement's standard error, root-sum-squared"
+        ),
+    }
+
+
 def modes_report(
     u_est: np.ndarray,
     y_est: np.ndarray,
@@ -476,6 +576,7 @@ def modes_report(
     y_val: np.ndarray,
     ts: float,
     continuous: bool,
+    modal: modal_engine.ModalAnalysis | None = None,
 ) -> dict:
     """Fit lightly damped modes on the estimation record and score them on the validation one.
 
@@ -491,11 +592,26 @@ def modes_report(
     y_est, y_val = y_est - y_mean, y_val - y_mean
     band = excited_band(u_est)
     steps = select_modes(u_est, y_est, band)
-    if not steps:
-        raise IODataError(
-            f"no lightly damped mode found in the excited band {band[0] / ts:.4g}-{band[1] / ts:.4g}"
-        )
     unit = "cycles/sample" if ts == 1 else "Hz"
+    if not steps:
+        if modal is None or not modal.modes:
+            raise IODataError(
+                f"no lightly damped mode found in the excited band {band[0] / ts:.4g}-{band[1] / ts:.4g}"
+            )
+        # many modes: the one-at-a-time output-error search stops at once, the sweep does not
+        return {
+            "model": "modes",
+            "frequency_unit": unit,
+            "excited_band": [band[0] / ts, band[1] / ts],
+            "findings": [],
+            "modes": [m.as_json() for m in modal.modes],
+            "modal": modal_json(modal, ts),
+            "output_error": (
+                "the one-mode-at-a-time output-error search found no mode that explains 30 % of "
+                "the output alone (typical of many modes of similar strength)"
+            ),
+            "method": "modal analysis (see modal.method)",
+        }
 
     def scored(model: ModalModel) -> dict:
         if continuous:
@@ -552,6 +668,11 @@ def modes_report(
             "extended": fits[-1]["validation"]["fit_percent"],
         },
         "n4sid": n4sid_comparison(u_est, y_est, u_val, y_val, orders, ts, band, continuous),
+        **(
+            {"modes": [m.as_json() for m in modal.modes], "modal": modal_json(modal, ts)}
+            if modal is not None
+            else {}
+        ),
         "method": (
             f"output-error fit (variable projection, scipy least_squares) of modes added "
             f"one by one while each explains >= {100 * MIN_EXPLAINED:.0f} % of the "

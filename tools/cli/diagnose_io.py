@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -38,8 +39,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--output",
         required=True,
-        metavar="NAME",
-        help="output column or variable (rigid model: position in m, e.g. qm)",
+        metavar="NAME[,NAME...]",
+        help="output column or variable (rigid model: position in m, e.g. qm); modes model: "
+        "several, comma separated, for FRFs of all of them (the time-domain fit uses the first)",
     )
     p.add_argument(
         "--input-gain",
@@ -85,6 +87,39 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="rigid: known force (N) recorded in DATA2 besides the drive, e.g. force "
         "pulses; auto: pulses_N if DATA2 has it; none: ignore",
     )
+    p.add_argument(
+        "--period",
+        type=int,
+        metavar="N",
+        help="modes: multisine period in samples, FRFs averaged over periods (default: detected "
+        "when the input repeats at least twice, else Welch)",
+    )
+    p.add_argument(
+        "--nperseg",
+        type=int,
+        metavar="N",
+        help="modes: Welch segment length (default: the longest power of two giving 3 averages)",
+    )
+    p.add_argument(
+        "--band",
+        type=float,
+        nargs=2,
+        metavar=("FMIN", "FMAX"),
+        help="modes: frequency band of the modal fit, Hz or cycles/sample (default: where the "
+        "input spectrum is within 20 dB of its peak)",
+    )
+    p.add_argument(
+        "--max-order",
+        type=int,
+        default=160,
+        metavar="N",
+        help="modes: highest model order of the LSCF and ERA sweeps (default 160)",
+    )
+    p.add_argument(
+        "--report",
+        metavar="DIR",
+        help="modes: write report.md, the stabilization diagrams and measured vs synthesized FRFs",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.set_defaults(func=run)
 
@@ -106,18 +141,28 @@ def _gain(args: argparse.Namespace, signals: iodata.Signals, fallback: iodata.Si
         return fallback.scalar(args.input_gain)
 
 
+def _output_names(args: argparse.Namespace) -> list[str]:
+    names = [name.strip() for name in args.output.split(",")]
+    if not all(names):
+        raise UserError(f"--output {args.output!r}: an empty name")
+    return names
+
+
 def _input_output(
     signals: iodata.Signals, args: argparse.Namespace, gain_from: iodata.Signals
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Scaled input and output of one file, checked: same length, finite."""
+    """Scaled input and outputs (one row each) of one file, checked: same length, finite."""
+    names = _output_names(args)
     try:
         u = _gain(args, signals, gain_from) * signals.get(args.input)
-        y = signals.get(args.output)
+        ys = [signals.get(name) for name in names]
     except iodata.IODataError as exc:
         raise UserError(str(exc)) from None
-    if len(u) != len(y):
-        raise UserError(f"{signals.path}: --input has {len(u)} samples, --output {len(y)}")
-    for name, values in ((args.input, u), (args.output, y)):
+    for name, y in zip(names, ys, strict=True):
+        if len(u) != len(y):
+            raise UserError(f"{signals.path}: --input has {len(u)} samples, --output {name!r} {len(y)}")
+    y = np.vstack(ys)
+    for name, values in ((args.input, u), *zip(names, y, strict=True)):
         if not np.isfinite(values).all():
             raise UserError(
                 f"{signals.path}: {name!r} holds NaN or Inf at sample "
@@ -129,12 +174,15 @@ def _input_output(
 def build_report(args: argparse.Namespace) -> dict[str, Any]:
     """The analysis of the arguments' files, as the JSON-ready dict that ``run`` prints."""
     data = _load(args.data)
-    u, y = _input_output(data, args, data)
+    u, y_all = _input_output(data, args, data)
+    y = y_all[0]
     if args.ts is not None and not (math.isfinite(args.ts) and args.ts > 0):
         raise UserError(f"--ts {args.ts} must be a positive number of seconds")
     model, reason = iodata.choose_model(y)
     if args.model != "auto":
         model, reason = args.model, "chosen with --model"
+    if model == "rigid" and len(y_all) > 1:
+        raise UserError("the rigid model takes one --output (the position)")
     ts = args.ts or data.sample_period()
     if ts is None:
         if model == "rigid":
@@ -144,6 +192,7 @@ def build_report(args: argparse.Namespace) -> dict[str, Any]:
     validation = _load(args.validate) if args.validate else None
     if validation is not None:
         u_val, y_val = _input_output(validation, args, data)
+        y_val = y_val[0]
         ts_val = args.ts or validation.sample_period() or ts
         if abs(ts_val - ts) > 0.01 * ts:
             raise UserError(
@@ -160,7 +209,27 @@ def build_report(args: argparse.Namespace) -> dict[str, Any]:
 
     try:
         if model == "modes":
-            report = iodata.modes_report(u_est, y_est, u_val, y_val, ts, continuous=validation is None)
+            for flag, value in (("--period", args.period), ("--nperseg", args.nperseg)):
+                if value is not None and value < 8:
+                    raise UserError(f"{flag} {value} must be >= 8 samples")
+            # the modal fit is of the FRFs of all of DATA (its own check: the synthesized FRF)
+            modal = iodata.modal_analysis(
+                u,
+                y_all,
+                ts,
+                band=None if args.band is None else (args.band[0], args.band[1]),
+                period=args.period,
+                nperseg=args.nperseg,
+                max_order=args.max_order,
+            )
+            report = iodata.modes_report(
+                u_est, y_est, u_val, y_val, ts, continuous=validation is None, modal=modal
+            )
+            if args.report:
+                from tools.reports.modal import write_modal_report
+
+                write_modal_report(modal, Path(args.report), "cycles/sample" if ts == 1 else "Hz")
+                report["report"] = str(Path(args.report) / "report.md")
         else:
             cutoff = args.cutoff_hz or iodata.CUTOFF_FRACTION * 0.5 / ts
             if args.decimate < 1:
@@ -245,14 +314,22 @@ def print_table(report: dict) -> None:
         + ("1 (frequencies in cycles/sample)" if unit == "cycles/sample" else f"{period:.6g} s")
     )
     if report["model"] == "modes":
-        print(f"baseline: {_modes(report['baseline']['modes'], unit)}")
+        if "baseline" in report:
+            print(f"baseline: {_modes(report['baseline']['modes'], unit)}")
+        else:
+            print(f"output-error search: {report['output_error']}")
     else:
         print(f"baseline: {_params(report['baseline']['params'])}")
     print("findings:" if report["findings"] else "findings: none")
     for f in report["findings"]:
         print(f"  {f['effect']} (confidence {f['confidence']:.3f}): {f['evidence']}")
     if report["model"] == "modes":
+        if "modal" in report:
+            _print_modal(report["modal"], unit)
         print(f"modes: {_modes(report['modes'], unit)}")
+        if "baseline" not in report:
+            print(f"method: {report['modal']['method']}")
+            return
     else:
         print(f"extended: {_params(report['extended']['params'])}")
         if "asymmetric" in report["extended"]:
@@ -284,3 +361,23 @@ def print_table(report: dict) -> None:
             f"the axis, {in_drive:.2f} % if in the drive)"
         )
     print(f"method: {report['method']}")
+
+
+def _print_modal(modal: dict, unit: str) -> None:
+    frf = modal["frf"]
+    print(
+        f"FRF: {frf['method']}; {frf['outputs']} output(s), {frf['lines_in_band']} lines in the band "
+        f"{modal['band'][0]:.4g}-{modal['band'][1]:.4g} {unit}, mean coherence "
+        f"{frf['mean_coherence_in_band']:.3f}"
+    )
+    for name in ("lscf", "era"):
+        sweep = modal[name]
+        orders = sweep["orders"]
+        span = f"orders {orders[0]}-{orders[-1]}" if orders else "no order"
+        print(f"  {name.upper()} ({span}): {len(sweep['modes'])} modes")
+    print(f"modal modes (synthesized FRF relative error {100 * modal['frf_relative_error']:.2f} %):")
+    for m in modal["modes"]:
+        print(
+            f"  {m['frequency']:.6g} +/- {m['frequency_std']:.2g} {unit}  damping ratio "
+            f"{m['damping_ratio']:.4g} +/- {m['damping_std']:.2g}  stable over {m['orders_stable']} orders"
+        )

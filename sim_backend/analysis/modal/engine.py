@@ -55,7 +55,9 @@ def input_band(frf: FRF, u: np.ndarray, ts: float, db: float = BAND_DB) -> tuple
 
 
 def _orders(n_lines: int, outputs: int, max_order: int) -> list[int]:
-    top = min(max_order, 2 * ((n_lines * outputs) // 6))
+    """Even orders 2..top: the LSCF unknowns (n + 1 denominator, (n + 1) x outputs numerator
+    coefficients) stay below 60 % of the 2 x lines x outputs real equations."""
+    top = min(max_order, int(0.6 * 2 * n_lines * outputs / (outputs + 1)) - 1)
     return list(range(2, max(4, top) + 1, 2))
 
 

@@ -87,13 +87,14 @@ def detect_period(u: np.ndarray, min_periods: int = 2) -> int | None:
 def welch_frf(u: np.ndarray, y: np.ndarray, ts: float, nperseg: int | None = None) -> FRF:
     """H1, H2, coherence by Welch averaging: Hann window, 50 % overlap, ``nperseg`` samples.
 
-    Default segment: the longest power of two that leaves at least 8 averages (>= 64 samples).
+    Default segment: the longest power of two that leaves at least 3 averages (>= 64 samples):
+    lightly damped modes need the resolution more than the variance reduction.
     """
     u = np.asarray(u, dtype=float)
     y = _outputs(y, len(u))
     n = len(u)
     if nperseg is None:
-        nperseg = max(64, 2 ** int(np.floor(np.log2(max(2, 2 * n / 9)))))
+        nperseg = max(64, 2 ** int(np.floor(np.log2(max(2, n / 2)))))
     nperseg = min(nperseg, n)
     if nperseg < 16:
         raise FRFError(f"{n} samples are too few for an FRF")
@@ -119,7 +120,7 @@ def welch_frf(u: np.ndarray, y: np.ndarray, ts: float, nperseg: int | None = Non
         averages=int(averages),
         method=(
             f"Welch: {averages} segments of {nperseg} samples, Hann window, 50 % overlap "
-            f"(resolution {1 / (nperseg * ts):.4g} Hz)"
+            f"(line spacing {1 / (nperseg * ts):.4g})"
         ),
     )
 
@@ -159,7 +160,7 @@ def periodic_frf(u: np.ndarray, y: np.ndarray, ts: float, period: int, skip: int
         method=(
             f"periodic: {count} periods of {period} samples averaged (rectangular window, no "
             f"overlap; {skip} leading period(s) dropped), {int(excited.sum())} excited lines "
-            f"(resolution {1 / (period * ts):.4g} Hz)"
+            f"(line spacing {1 / (period * ts):.4g})"
         ),
     )
 
