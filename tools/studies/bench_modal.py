@@ -38,7 +38,7 @@ from sim_backend.analysis.modal.stabilization import candidates, classify, pole
 
 TOL_F = 0.01
 TOL_Z = 0.20
-SYNTH_SETS = 10
+SYNTH_SETS = 6
 SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 # DaISy README: two lightly damped modes "near" these (cycles/sample), damping "well under 0.01".
 DAISY_MODES = (0.059, 0.127)
@@ -174,7 +174,13 @@ def _ours(result: engine.ModalAnalysis) -> dict[str, list[tuple[float, float]]]:
 
 
 def _peers(
-    u: np.ndarray, y: np.ndarray, ts: float, result: engine.ModalAnalysis, n4_rows: int, n4_max: int
+    u: np.ndarray,
+    y: np.ndarray,
+    ts: float,
+    result: engine.ModalAnalysis,
+    n4_rows: int,
+    n4_max: int,
+    n4_step: int = 4,
 ) -> dict[str, list[tuple[float, float]] | str]:
     out: dict[str, list[tuple[float, float]] | str] = {}
     full = result.frf
@@ -183,7 +189,9 @@ def _peers(
     except PeerMissing as exc:
         out["sdypy-EMA LSCF"] = str(exc)
     try:
-        out["nfoursid N4SID"] = nfoursid_modes(u, y, ts, result.band, list(range(2, n4_max + 1, 4)), n4_rows)
+        out["nfoursid N4SID"] = nfoursid_modes(
+            u, y, ts, result.band, list(range(2, n4_max + 1, n4_step)), n4_rows
+        )
     except PeerMissing as exc:
         out["nfoursid N4SID"] = str(exc)
     return out
@@ -223,7 +231,7 @@ def real_sets(shared: Path = SHARED) -> list[dict]:
         data = iodata.load_signals(daisy)
         u, y = data.get("0"), data.get("1")
         result = engine.analyse(u, y, 1.0)
-        methods = {**_ours(result), **_peers(u, y, 1.0, result, n4_rows=20, n4_max=20)}
+        methods = {**_ours(result), **_peers(u, y, 1.0, result, n4_rows=40, n4_max=40, n4_step=2)}
         truth: list[tuple[float, float | None]] = [(f, None) for f in DAISY_MODES]
         sets.append(
             {
@@ -262,11 +270,12 @@ def bench_modal(
     """Synthetic sets (seeds printed) and the real records; totals per method."""
     first = int(np.random.SeedSequence().entropy % 10**6) if first_seed is None else first_seed
     synthetic = []
-    for k in range(sets):
-        synthetic.append(synthetic_set(first + k))
-        if progress:
-            progress(f"modal: synthetic set {k + 1}/{sets} (seed {first + k})")
-    real = real_sets()
+    with engine._one_blas_thread():
+        for k in range(sets):
+            synthetic.append(synthetic_set(first + k))
+            if progress:
+                progress(f"modal: synthetic set {k + 1}/{sets} (seed {first + k})")
+        real = real_sets()
     return {"first_seed": first, "synthetic": synthetic, "real": real}
 
 

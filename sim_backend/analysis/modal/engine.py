@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -144,7 +145,28 @@ def analyse(
     mode, the union tested again for contribution, refined on the FRF (``refine``) and tested once
     more.
     """
-    y = np.atleast_2d(y)
+    with _one_blas_thread():
+        return _analyse(u, np.atleast_2d(y), ts, band, period, nperseg, max_order)
+
+
+def _one_blas_thread():
+    """Small matrices, many of them: BLAS threads only contend (10x slower on a loaded host)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return contextlib.nullcontext()
+    return threadpool_limits(1)
+
+
+def _analyse(
+    u: np.ndarray,
+    y: np.ndarray,
+    ts: float,
+    band: tuple[float, float] | None,
+    period: int | None,
+    nperseg: int | None,
+    max_order: int,
+) -> ModalAnalysis:
     frf = estimate_frf(u, y, ts, period=period, nperseg=nperseg)
     if band is None:
         band = input_band(frf, u, ts)
