@@ -17,7 +17,7 @@ def register(sub) -> None:
     p.add_argument(
         "name",
         nargs="?",
-        choices=["loop", "soak", *bench.BENCHES],
+        choices=["loop", "soak", "modal", *bench.BENCHES],
         help="one benchmark (soak: --seconds of CAN moves, default 600; not in CI)",
     )
     p.add_argument("--seconds", type=float, default=10.0, help="real-time loop duration")
@@ -42,6 +42,12 @@ def run(args) -> int:
         path = Path(args.doc).with_name("soak.md")
         bench.write_soak_doc(str(path), doc, seconds)
         print(bench.dumps(doc) if args.json else f"wrote {path}")
+        return 0
+    if args.name == "modal":  # modal analysis against sdypy-EMA and nfoursid (docs/real-data.md)
+        from tools.studies import bench_modal
+
+        doc = bench_modal.bench_modal(progress=lambda m: print(m, file=sys.stderr))
+        print(bench.dumps(bench_modal.jsonable(doc)) if args.json else bench_modal.markdown(doc))
         return 0
     if args.name == "loop":
         opts = RtOptions(
