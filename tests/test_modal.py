@@ -102,8 +102,11 @@ def test_mac_is_one_for_parallel_shapes_and_zero_for_orthogonal() -> None:
 
 
 def test_score_matches_one_to_one() -> None:
+    # the nearest in frequency is matched (10.0, damping 100 % off: found, not accurate)
     s = score([(10.05, 0.011), (10.0, 0.02), (50.0, 0.01)], [(10.0, 0.01), (20.0, 0.01)])
-    assert (s.found, s.accurate, s.missed, s.spurious) == (1, 1, 1, 2)
+    assert (s.found, s.accurate, s.missed, s.spurious) == (1, 0, 1, 2)
+    s = score([(10.05, 0.011), (20.1, 0.0085)], [(10.0, 0.01), (20.0, 0.01)])
+    assert (s.found, s.accurate, s.missed, s.spurious) == (2, 1, 0, 0)
 
 
 # --- many-mode structures: the target -----------------------------------------------------------

@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -22,7 +23,7 @@ MARKS = {
 }
 
 
-def _diagram(ax, sweep: Sweep, analysis: ModalAnalysis, unit: str) -> None:
+def _diagram(ax: Any, sweep: Sweep, analysis: ModalAnalysis, unit: str) -> None:
     for mark, style in MARKS.items():
         f, n = [], []
         for poles, labels in zip(sweep.poles, sweep.labels, strict=True):

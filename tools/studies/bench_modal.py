@@ -28,13 +28,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from sim_backend.analysis.modal import engine, synth
 from sim_backend.analysis.modal.frf import FRF
 from sim_backend.analysis.modal.poles import PoleSet
-from sim_backend.analysis.modal.stabilization import candidates, classify, pole
+from sim_backend.analysis.modal.stabilization import SelectedMode, candidates, classify, pole
 
 TOL_F = 0.01
 TOL_Z = 0.20
@@ -108,7 +109,7 @@ def sdypy_modes(frf: FRF, band: tuple[float, float], max_order: int) -> list[tup
     try:
         from sdypy import EMA
     except ImportError as exc:
-        raise PeerMissing("sdypy-EMA is not installed (pip install sdypy-EMA)") from exc
+        raise PeerMissing("sdypy-EMA is not installed (the sysid extra: pip install -e .[sysid])") from exc
     model = EMA.Model(
         frf=frf.h1,
         freq=frf.frequency,
@@ -139,7 +140,7 @@ def nfoursid_modes(
         import pandas as pd
         from nfoursid.nfoursid import NFourSID
     except ImportError as exc:
-        raise PeerMissing("nfoursid is not installed (pip install nfoursid)") from exc
+        raise PeerMissing("nfoursid is not installed (the sysid extra: pip install -e .[sysid])") from exc
     y = np.atleast_2d(y)
     frame = pd.DataFrame({"u": u, **{f"y{i}": yo for i, yo in enumerate(y)}})
     n4 = NFourSID(
@@ -165,7 +166,9 @@ def nfoursid_modes(
 
 
 def _ours(result: engine.ModalAnalysis) -> dict[str, list[tuple[float, float]]]:
-    as_pairs = lambda modes: [(m.frequency, m.damping_ratio) for m in modes]  # noqa: E731
+    def as_pairs(modes: list[SelectedMode]) -> list[tuple[float, float]]:
+        return [(m.frequency, m.damping_ratio) for m in modes]
+
     return {
         "ours (combined)": as_pairs(result.modes),
         "ours: LSCF": as_pairs(result.lscf.modes),
@@ -197,7 +200,7 @@ def _peers(
     return out
 
 
-def synthetic_set(seed: int) -> dict:
+def synthetic_set(seed: int) -> dict[str, Any]:
     """One random many-mode structure: every method's score."""
     rng = np.random.default_rng(seed)
     structure = synth.random_structure(rng)
@@ -221,7 +224,7 @@ def synthetic_set(seed: int) -> dict:
     }
 
 
-def real_sets(shared: Path = SHARED) -> list[dict]:
+def real_sets(shared: Path = SHARED) -> list[dict[str, Any]]:
     """DaISy (two known modes) and EMPS (a rigid axis: no mode in band) with every method."""
     from sim_backend.analysis import iodata
 
@@ -266,9 +269,10 @@ def real_sets(shared: Path = SHARED) -> list[dict]:
 
 def bench_modal(
     sets: int = SYNTH_SETS, first_seed: int | None = None, progress: Callable[[str], None] | None = None
-) -> dict:
+) -> dict[str, Any]:
     """Synthetic sets (seeds printed) and the real records; totals per method."""
-    first = int(np.random.SeedSequence().entropy % 10**6) if first_seed is None else first_seed
+    entropy = np.random.SeedSequence().entropy
+    first = int(entropy) % 10**6 if first_seed is None else first_seed  # type: ignore[arg-type]
     synthetic = []
     with engine._one_blas_thread():
         for k in range(sets):
@@ -279,9 +283,9 @@ def bench_modal(
     return {"first_seed": first, "synthetic": synthetic, "real": real}
 
 
-def totals(synthetic: list[dict]) -> dict[str, dict]:
+def totals(synthetic: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """Per method: modes, found, accurate, missed, spurious, worst spurious in a set, sets on target."""
-    out: dict[str, dict] = {}
+    out: dict[str, dict[str, Any]] = {}
     for entry in synthetic:
         for method, s in entry["scores"].items():
             if isinstance(s, str):
@@ -309,7 +313,7 @@ def totals(synthetic: list[dict]) -> dict[str, dict]:
     return out
 
 
-def markdown(doc: dict) -> str:
+def markdown(doc: dict[str, Any]) -> str:
     """The tables for docs/real-data.md."""
     n = len(doc["synthetic"])
     lines = [
@@ -350,8 +354,8 @@ def markdown(doc: dict) -> str:
     return "\n".join(lines)
 
 
-def jsonable(doc: dict) -> dict:
-    def conv(x):
+def jsonable(doc: dict[str, Any]) -> dict[str, Any]:
+    def conv(x: Any) -> Any:
         if isinstance(x, Score):
             return x.__dict__
         if isinstance(x, dict):
@@ -362,4 +366,5 @@ def jsonable(doc: dict) -> dict:
             return x if math.isfinite(x) else None
         return x
 
-    return conv(doc)
+    out: dict[str, Any] = conv(doc)
+    return out

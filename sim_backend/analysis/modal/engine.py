@@ -108,7 +108,7 @@ def synthesize(modes: list[SelectedMode], frf: FRF) -> tuple[np.ndarray, float]:
     fit = lsfd(
         np.array([m.s for m in modes], dtype=complex), frf.frequency, frf.h1, frf.ts, contribution=False
     )
-    error = float(np.linalg.norm(frf.h1 - fit.synthesized) / max(np.linalg.norm(frf.h1), 1e-300))
+    error = float(np.linalg.norm(frf.h1 - fit.synthesized)) / max(float(np.linalg.norm(frf.h1)), 1e-300)
     return fit.synthesized, error
 
 
@@ -149,13 +149,14 @@ def analyse(
         return _analyse(u, np.atleast_2d(y), ts, band, period, nperseg, max_order)
 
 
-def _one_blas_thread():
+def _one_blas_thread() -> contextlib.AbstractContextManager[object]:
     """Small matrices, many of them: BLAS threads only contend (10x slower on a loaded host)."""
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:
         return contextlib.nullcontext()
-    return threadpool_limits(1)
+    limits: contextlib.AbstractContextManager[object] = threadpool_limits(1)
+    return limits
 
 
 def _analyse(

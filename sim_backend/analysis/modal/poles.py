@@ -18,21 +18,21 @@ class PoleSet:
     @property
     def frequency(self) -> np.ndarray:
         """Undamped natural frequency |s| / 2 pi (Hz when s is in rad/s)."""
-        return np.abs(self.s) / (2 * np.pi)
+        return np.asarray(np.abs(self.s) / (2 * np.pi), dtype=float)
 
     @property
     def damping(self) -> np.ndarray:
-        return -self.s.real / np.abs(self.s)
+        return np.asarray(-self.s.real / np.abs(self.s), dtype=float)
 
 
 def s_from_z(z: np.ndarray, ts: float) -> np.ndarray:
     """s = ln(z) / ts for sampled poles z."""
-    return np.log(z.astype(complex)) / ts
+    return np.asarray(np.log(z.astype(complex)) / ts, dtype=complex)
 
 
 def physical(s: np.ndarray, fmax: float) -> np.ndarray:
     """Poles that can be modes: Im s > 0 (one of each conjugate pair), decaying, below fmax."""
-    return s[(s.imag > 0) & (s.real < 0) & (np.abs(s) / (2 * np.pi) <= fmax)]
+    return np.asarray(s[(s.imag > 0) & (s.real < 0) & (np.abs(s) / (2 * np.pi) <= fmax)])
 
 
 def lsfd_basis(s: np.ndarray, frequency: np.ndarray, ts: float) -> np.ndarray:

@@ -99,7 +99,7 @@ def sampled_frf(s: Structure, ts: float, frequency: np.ndarray) -> np.ndarray:
     left = np.linalg.solve(vec, bd)[:, 0]
     right = cd @ vec
     z = np.exp(2j * np.pi * frequency * ts)
-    return right @ (left[:, None] / (z[None, :] - lam[:, None])) + dd
+    return np.asarray(right @ (left[:, None] / (z[None, :] - lam[:, None])) + dd, dtype=complex)
 
 
 def multisine_record(
