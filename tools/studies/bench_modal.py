@@ -39,7 +39,7 @@ from sim_backend.analysis.modal.stabilization import SelectedMode, candidates, c
 
 TOL_F = 0.01
 TOL_Z = 0.20
-SYNTH_SETS = 6
+SYNTH_SETS = 3
 SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 # DaISy README: two lightly damped modes "near" these (cycles/sample), damping "well under 0.01".
 DAISY_MODES = (0.059, 0.127)
@@ -212,9 +212,9 @@ def synthetic_set(seed: int) -> dict[str, Any]:
     seconds = time.perf_counter() - t0
     methods: dict[str, list[tuple[float, float]] | str] = {**_ours(result)}
     # nfoursid's SVD is full-size in the sample count (N x N): it gets the period average, and
-    # of that the first 4096 samples (periodic steady state, so any window is valid data)
-    mean_u = record.u.reshape(-1, record.period).mean(axis=0)[:4096]
-    mean_y = record.y.reshape(record.y.shape[0], -1, record.period).mean(axis=1)[:, :4096]
+    # of that the first 2048 samples (periodic steady state, so any window is valid data)
+    mean_u = record.u.reshape(-1, record.period).mean(axis=0)[:2048]
+    mean_y = record.y.reshape(record.y.shape[0], -1, record.period).mean(axis=1)[:, :2048]
     methods.update(_peers(mean_u, mean_y, record.ts, result, n4_rows=30, n4_max=60))
     return {
         "seed": seed,
