@@ -42,6 +42,7 @@ LIGHT_DAMPING = 0.1  # damping ratio below which a mode counts as lightly damped
 SMOOTH_OUTPUT = 0.05  # ||diff(y)|| / ||y - mean(y)|| below which the output is a position
 BAND_DB = 20.0  # the excited band: where the input spectrum is within 20 dB of its peak
 MAX_MODES = 8  # the forward selection stops here at the latest
+N4SID_MAX_SAMPLES = 4096  # the N4SID comparison's cost and memory grow as N^2 (nfoursid: full SVD)
 
 # --- rigid analysis constants (EMPS benchmark scripts, Janot, Gautier, Brunot 2019) ---
 BUTTER_ORDER = 4  # Butterworth order of the position filter (Script_IDIM_LS.m: nfilt = 4)
@@ -667,7 +668,14 @@ def modes_report(
             "baseline": fits[0]["validation"]["fit_percent"],
             "extended": fits[-1]["validation"]["fit_percent"],
         },
-        "n4sid": n4sid_comparison(u_est, y_est, u_val, y_val, orders, ts, band, continuous),
+        "n4sid": (
+            n4sid_comparison(u_est, y_est, u_val, y_val, orders, ts, band, continuous)
+            if len(u_est) <= N4SID_MAX_SAMPLES
+            else {
+                "unavailable": f"skipped: {len(u_est)} samples (nfoursid's SVD is N x N; at most "
+                f"{N4SID_MAX_SAMPLES})"
+            }
+        ),
         **(
             {"modes": [m.as_json() for m in modal.modes], "modal": modal_json(modal, ts)}
             if modal is not None

@@ -213,19 +213,29 @@ def build_report(args: argparse.Namespace) -> dict[str, Any]:
                 if value is not None and value < 8:
                     raise UserError(f"{flag} {value} must be >= 8 samples")
             # the modal fit is of the FRFs of all of DATA (its own check: the synthesized FRF)
-            modal = iodata.modal_analysis(
-                u,
-                y_all,
-                ts,
-                band=None if args.band is None else (args.band[0], args.band[1]),
-                period=args.period,
-                nperseg=args.nperseg,
-                max_order=args.max_order,
-            )
+            modal, modal_error = None, None
+            try:
+                modal = iodata.modal_analysis(
+                    u,
+                    y_all,
+                    ts,
+                    band=None if args.band is None else (args.band[0], args.band[1]),
+                    period=args.period,
+                    nperseg=args.nperseg,
+                    max_order=args.max_order,
+                )
+            except iodata.IODataError as exc:
+                if args.band is not None or args.period is not None or args.max_order < 4:
+                    raise  # what the person asked for cannot be done
+                modal_error = str(exc)
             report = iodata.modes_report(
                 u_est, y_est, u_val, y_val, ts, continuous=validation is None, modal=modal
             )
-            if args.report:
+            if modal_error is not None:
+                report["modal"] = {"unavailable": modal_error}
+            if args.report and modal is None:
+                raise UserError(f"--report: no modal analysis to report ({modal_error})")
+            if args.report and modal is not None:
                 from tools.reports.modal import write_modal_report
 
                 write_modal_report(modal, Path(args.report), "cycles/sample" if ts == 1 else "Hz")
@@ -324,7 +334,9 @@ def print_table(report: dict) -> None:
     for f in report["findings"]:
         print(f"  {f['effect']} (confidence {f['confidence']:.3f}): {f['evidence']}")
     if report["model"] == "modes":
-        if "modal" in report:
+        if "unavailable" in report.get("modal", {}):
+            print(f"modal analysis: {report['modal']['unavailable']}")
+        elif "modal" in report:
             _print_modal(report["modal"], unit)
         print(f"modes: {_modes(report['modes'], unit)}")
         if "baseline" not in report:

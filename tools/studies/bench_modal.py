@@ -113,7 +113,6 @@ def sdypy_modes(frf: FRF, band: tuple[float, float], max_order: int) -> list[tup
     model = EMA.Model(
         frf=frf.h1,
         freq=frf.frequency,
-        dt=frf.ts,
         lower=band[0],
         upper=band[1],
         pol_order_high=max_order // 2,
@@ -339,16 +338,18 @@ def markdown(doc: dict[str, Any]) -> str:
             "",
             f"{entry['dataset']}:",
             "",
-            "| method | known modes | found | missed | spurious | modes reported (frequency, damping) |",
-            "|---|---|---|---|---|---|",
+            "| method | known modes | found | accurate | missed | spurious | modes reported (f, damping) |",
+            "|---|---|---|---|---|---|---|",
         ]
         for method, s in entry["scores"].items():
             modes = entry["modes"][method]
             if isinstance(s, str):
-                lines.append(f"| {method} | {s} | | | | |")
+                lines.append(f"| {method} | {s} | | | | | |")
                 continue
             listed = ", ".join(f"{f:.4g} ({z:.2g})" for f, z in modes) or "none"
-            lines.append(f"| {method} | {s.truth} | {s.found} | {s.missed} | {s.spurious} | {listed} |")
+            lines.append(
+                f"| {method} | {s.truth} | {s.found} | {s.accurate} | {s.missed} | {s.spurious} | {listed} |"
+            )
     lines.append("")
     lines.append(f"(`scara bench modal`, {datetime.date.today().isoformat()})")
     return "\n".join(lines)

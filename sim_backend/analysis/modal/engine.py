@@ -11,8 +11,8 @@ from .era import era_sweep
 from .frf import FRF, estimate_frf
 from .lscf import lscf_sweep
 from .poles import PoleSet, lsfd
-from .refine import refine
-from .stabilization import RULE, SelectedMode, candidates, classify, contributing
+from .refine import refine, refine_time
+from .stabilization import RULE, SelectedMode, candidates, classify, coherent, contributing
 
 BAND_DB = 20.0  # default band: where the input spectrum is within 20 dB of its peak
 MAX_ORDER = 160  # highest model order of the sweeps (LSCF denominator degree, ERA states)
@@ -100,6 +100,7 @@ def _lscf_by_subband(part: FRF, band: tuple[float, float], max_order: int) -> Sw
         all_poles += sweep
         all_labels += labels
     modes = contributing(sorted(modes, key=lambda m: m.frequency), part.frequency, part.h1, part.ts)
+    modes = coherent(modes, part.frequency, part.coherence, part.averages)
     return _finish("LSCF", all_poles, all_labels, modes, part)
 
 
@@ -179,9 +180,15 @@ def _analyse(
     era_poles = era_sweep(frf, orders, band[1] * 1.1)
     era_labels = classify(era_poles)
     era_modes = contributing(candidates(era_poles, era_labels, band), part.frequency, part.h1, ts)
+    era_modes = coherent(era_modes, part.frequency, part.coherence, part.averages)
     era = _finish("ERA", era_poles, era_labels, era_modes, part)
     joint = contributing(combine(lscf.modes, era.modes), part.frequency, part.h1, ts)
-    modes = contributing(refine(joint, part.frequency, part.h1, ts), part.frequency, part.h1, ts)
+    if frf.method.startswith("Welch"):
+        refined = refine_time(joint, u, y, ts)  # the window biases a Welch FRF's damping
+    else:
+        refined = refine(joint, part.frequency, part.h1, ts)
+    modes = contributing(refined, part.frequency, part.h1, ts)
+    modes = coherent(modes, part.frequency, part.coherence, part.averages)
     synthesized, error = synthesize(modes, part)
     return ModalAnalysis(
         frf=frf,

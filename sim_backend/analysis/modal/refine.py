@@ -15,7 +15,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
-from scipy import optimize
+from scipy import optimize, signal
 
 from .poles import lsfd_basis
 from .stabilization import SelectedMode, pole
@@ -91,3 +91,75 @@ def refine(modes: list[SelectedMode], frequency: np.ndarray, h: np.ndarray, ts: 
             continue
         kept.append(m)
     return kept
+
+
+REFINE_DAMPING_TIME = 4.0
+TIME_MAX_SAMPLES = 16384
+TIME_MAX_MODES = 10
+
+
+def _time_columns(x: np.ndarray, u: np.ndarray, ts: float) -> np.ndarray:
+    """Parallel modal model columns: per mode u and a unit impulse through 1/(1 - 2 Re z q^-1 +
+    |z|^2 q^-2), each also delayed by one sample; then u itself (feed-through) and a constant."""
+    n = len(u)
+    impulse = np.zeros(n)
+    impulse[0] = 1.0
+    columns = []
+    for f, z in zip(np.exp(x[0::2]), np.exp(x[1::2]), strict=True):
+        p = np.exp(pole(f, z) * ts)
+        a = [1.0, -2 * p.real, abs(p) ** 2]
+        for drive in (u, impulse):
+            v = signal.lfilter([1.0], a, drive)
+            columns += [v, np.concatenate([[0.0], v[:-1]])]
+    columns += [u, np.ones(n)]
+    return np.column_stack(columns)
+
+
+def _time_residual(x: np.ndarray, u: np.ndarray, y: np.ndarray, ts: float) -> np.ndarray:
+    cols = _time_columns(x, u, ts)
+    coef, *_ = np.linalg.lstsq(cols, y.T, rcond=None)
+    return np.asarray((cols @ coef - y.T).ravel(order="F"))
+
+
+def refine_time(modes: list[SelectedMode], u: np.ndarray, y: np.ndarray, ts: float) -> list[SelectedMode]:
+    """Output-error refinement of the poles on the time records (all outputs, shared poles).
+
+    For a Welch FRF of a short record, whose lines are wider than a lightly damped mode's
+    half-power band, the window biases the damping; the time records carry no such bias. The
+    model is the parallel modal form of ``_time_columns``, residues and initial conditions solved
+    linearly (variable projection), poles bounded to REFINE_FREQUENCY and a factor
+    REFINE_DAMPING_TIME of their start; kept only if the cost drops.
+    """
+    y = np.atleast_2d(y)
+    if not modes or len(u) > TIME_MAX_SAMPLES or len(modes) > TIME_MAX_MODES:
+        return list(modes)
+    y = y / np.maximum(y.std(axis=1, keepdims=True), 1e-300)
+    x0 = np.ravel([[math.log(m.frequency), math.log(m.damping_ratio)] for m in modes])
+    width = np.tile([math.log(1 + REFINE_FREQUENCY), math.log(REFINE_DAMPING_TIME)], len(modes))
+    lower, upper = x0 - width, x0 + width
+    upper[1::2] = np.minimum(upper[1::2], math.log(0.99))
+    r0 = _time_residual(x0, u, y, ts)
+    try:
+        sol = optimize.least_squares(
+            _time_residual, x0, bounds=(lower, upper), args=(u, y, ts), x_scale="jac", max_nfev=40
+        )
+    except (np.linalg.LinAlgError, ValueError):
+        return list(modes)
+    if 2 * sol.cost >= float(r0 @ r0):
+        return list(modes)
+    var = 2 * sol.cost / max(1, len(sol.fun) - len(sol.x))
+    se = np.sqrt(np.clip(np.diag(np.linalg.pinv(sol.jac.T @ sol.jac) * var), 0.0, None))
+    out = []
+    for i, m in enumerate(modes):
+        f, z = math.exp(sol.x[2 * i]), math.exp(sol.x[2 * i + 1])
+        out.append(
+            replace(
+                m,
+                frequency=f,
+                damping_ratio=z,
+                frequency_std=math.hypot(m.frequency_std, f * se[2 * i]),
+                damping_std=math.hypot(m.damping_std, z * se[2 * i + 1]),
+                s=pole(f, z),
+            )
+        )
+    return sorted(out, key=lambda m: m.frequency)

@@ -22,6 +22,10 @@ Selection of the physical poles (the stated rule):
 4. **Contribution.** With all candidates' median poles, residues are fitted to the FRF (LSFD); a
    candidate whose own term is less than MIN_CONTRIBUTION of the synthesized FRF magnitude at its
    frequency (largest over outputs) explains nothing measurable and is rejected as spurious.
+5. **Coherence.** When the FRF was averaged (two or more segments or periods), the median
+   coherence (best output) over the lines within the mode's half-power band (at least the three
+   nearest lines) must reach MIN_COHERENCE: a resonance fitted to noise is not coherent with the
+   input.
 
 Each mode is reported with the median frequency and damping ratio of its cluster, their standard
 deviations over the orders it is stable at (the scatter of the estimate with model order: the
@@ -46,6 +50,7 @@ MIN_SHARE = 0.25
 MAX_DAMPING = 0.1
 EDGE = 0.02
 MIN_CONTRIBUTION = 0.1
+MIN_COHERENCE = 0.6
 
 RULE = (
     f"stable pole: frequency within {100 * TOL_FREQUENCY:g} %, damping within "
@@ -53,7 +58,8 @@ RULE = (
     f"mode: a cluster (frequency within {100 * TOL_CLUSTER:g} %, one pole per order) of stable "
     f"poles at >= max({MIN_ORDERS}, {100 * MIN_SHARE:g} % of the orders) orders, median damping "
     f"in (0, {MAX_DAMPING:g}), inside the band by {100 * EDGE:g} %, and contributing >= "
-    f"{100 * MIN_CONTRIBUTION:g} % of the synthesized FRF at its frequency (LSFD)"
+    f"{100 * MIN_CONTRIBUTION:g} % of the synthesized FRF at its frequency (LSFD), with median "
+    f"coherence >= {MIN_COHERENCE:g} over its half-power band when the FRF was averaged"
 )
 
 
@@ -211,3 +217,21 @@ def select_modes(
 ) -> list[SelectedMode]:
     """The physical modes of one sweep by rules 1-4; sorted by frequency."""
     return contributing(candidates(sweep, labels, band), frequency, h, ts)
+
+
+def coherent(
+    modes: list[SelectedMode], frequency: np.ndarray, coherence: np.ndarray, averages: int
+) -> list[SelectedMode]:
+    """Rule 5 (see the module docstring); every mode passes when the FRF was not averaged."""
+    if averages < 2 or not modes:
+        return list(modes)
+    coherence = np.atleast_2d(coherence)
+    kept = []
+    for m in modes:
+        near = np.abs(frequency - m.frequency) <= m.damping_ratio * m.frequency
+        if near.sum() < 3:
+            near = np.zeros(len(frequency), dtype=bool)
+            near[np.argsort(np.abs(frequency - m.frequency))[:3]] = True
+        if float(np.max(np.median(coherence[:, near], axis=1))) >= MIN_COHERENCE:
+            kept.append(m)
+    return kept
