@@ -17,9 +17,10 @@ def register(sub) -> None:
     p.add_argument(
         "name",
         nargs="?",
-        choices=["loop", "soak", "deploy", *bench.BENCHES],
+        choices=["loop", "soak", "deploy", "modal", *bench.BENCHES],
         help="one benchmark (soak: --seconds of CAN moves, default 600; deploy: --seconds over each "
-        "deployment link against `scara emulate` in another process, default 300; not in CI)",
+        "deployment link against `scara emulate` in another process, default 300; modal: against "
+        "sdypy-EMA and nfoursid; not in CI)",
     )
     p.add_argument("--seconds", type=float, default=10.0, help="real-time loop duration")
     p.add_argument("--period-us", type=float, default=1000.0)
@@ -51,6 +52,12 @@ def run(args) -> int:
         doc = bench_links.bench_links(seconds, progress=lambda m: print(m, file=sys.stderr))
         cmd = "scara bench deploy" + (f" --seconds {seconds:g}" if seconds != 300.0 else "")
         print(bench.dumps(doc) if args.json else bench_links.markdown(doc, cmd))
+        return 0
+    if args.name == "modal":  # modal analysis against sdypy-EMA and nfoursid (docs/real-data.md)
+        from tools.studies import bench_modal
+
+        doc = bench_modal.bench_modal(progress=lambda m: print(m, file=sys.stderr))
+        print(bench.dumps(bench_modal.jsonable(doc)) if args.json else bench_modal.markdown(doc))
         return 0
     if args.name == "loop":
         opts = RtOptions(
