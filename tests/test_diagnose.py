@@ -2,8 +2,8 @@
 
 Each fixture draws the effect's parameters from a seeded generator (strength, tooth period and
 phase, which joint has friction, which runs carry a wafer), records a set with ``scara record``'s
-machinery into a temporary folder, moves ``truth.json`` out of the folder, and only then runs the
-diagnosis on the folder: the code under test cannot read what was chosen.
+machinery into a temporary folder (the truth is never written into it: ``record_truth``), and only
+then runs the diagnosis on the folder: the code under test cannot read what was chosen.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import pytest
 from sim_backend.analysis.diagnose import diagnose
 from sim_backend.measurement import read_set
 from tools import cli
-from tools.studies.record import TRUTH_FILE, RecordOptions, record_set
+from tools.studies.record import RecordOptions, record_set, record_truth
 
 POSITIONS = 24  # 1633 counts: >= 2.3 cycles of the longest tooth period drawn
 RECORD_S = 0.8
@@ -50,10 +50,10 @@ def draw(effect: str) -> dict:
 
 
 def record_hidden(folder, seed: int, positions: int = POSITIONS, **opts):
-    """Record a set, take its truth out of the folder, return (folder, truth)."""
-    record_set(RecordOptions(positions=positions, record_s=RECORD_S, seed=seed, **opts), folder)
-    truth = json.loads((folder / TRUTH_FILE).read_text())
-    (folder / TRUTH_FILE).unlink()
+    """Record a set (its truth is not in the folder), return (folder, truth)."""
+    options = RecordOptions(positions=positions, record_s=RECORD_S, seed=seed, **opts)
+    record_set(options, folder)
+    truth = record_truth(options)
     assert sorted(p.name for p in folder.iterdir()) == ["meta.json", "runs.csv", "samples.csv"]
     return folder, truth
 

@@ -18,7 +18,7 @@ from sim_backend.analysis.identify import B_ACCEL, C_OUT, identify, responses
 from sim_backend.measurement import read_set
 from sim_backend.physics.arm import IDENTIFIED, TABLE1, discretize, modes, state_space
 from tools import cli
-from tools.studies.record import TRUTH_FILE, RecordOptions, record_set
+from tools.studies.record import RecordOptions, record_set, record_truth
 
 POSITIONS = 12
 RECORD_S = 0.6
@@ -32,9 +32,9 @@ def _errors(ident, truth) -> dict[str, float]:
 @pytest.fixture(scope="module")
 def clean(tmp_path_factory):
     path = tmp_path_factory.mktemp("clean")
-    record_set(RecordOptions(positions=POSITIONS, record_s=RECORD_S, seed=3), path)
-    truth = json.loads((path / TRUTH_FILE).read_text())
-    return path, truth
+    opts = RecordOptions(positions=POSITIONS, record_s=RECORD_S, seed=3)
+    record_set(opts, path)
+    return path, record_truth(opts)
 
 
 @pytest.fixture(scope="module")
@@ -43,8 +43,9 @@ def noisy(tmp_path_factory, clean):
     mset = read_set(clean[0])
     amp_mm = max(np.max(np.abs(r.extra["tip_mm"][r.t_s >= 0.06])) for r in mset.runs)
     path = tmp_path_factory.mktemp("noisy")
-    record_set(RecordOptions(positions=POSITIONS, record_s=RECORD_S, seed=3, noise_mm=0.01 * amp_mm), path)
-    return path, json.loads((path / TRUTH_FILE).read_text()), amp_mm
+    opts = RecordOptions(positions=POSITIONS, record_s=RECORD_S, seed=3, noise_mm=0.01 * amp_mm)
+    record_set(opts, path)
+    return path, record_truth(opts), amp_mm
 
 
 def test_record_writes_the_format_and_keeps_the_truth_apart(clean):
@@ -186,7 +187,7 @@ def test_noise_free_clean_set_gives_no_finding(clean, tmp_path):
 
     folder = tmp_path / "set"
     shutil.copytree(clean[0], folder)
-    (folder / TRUTH_FILE).unlink()
+    assert sorted(p.name for p in folder.iterdir()) == ["meta.json", "runs.csv", "samples.csv"]
     diag = diagnose(read_set(folder))
     assert diag.as_json()["findings"] == []
     assert math.isclose(diag.as_json()["gain"]["relative_improvement"], 0.0)

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
+
+import numpy as np
 
 from sim_backend.measurement import MeasurementError, read_set
 from sim_backend.physics.robots import ROBOTS, get_robot
 from tools.errors import UserError
-from tools.files import save_atomic
+from tools.files import check_output_file, save_atomic
+from tools.progress import Progress
 from tools.studies.calibrate import CANDIDATES, calibrate, config_text
 
 
@@ -21,6 +25,10 @@ def register(sub) -> None:
         help="motors, encoders and move of this robot (the belts come from SET)",
     )
     p.add_argument("--config", default="scara.toml", help="configuration to write (default scara.toml)")
+    p.add_argument(
+        "--force", action="store_true", help="replace an existing --config (the old one kept as CONFIG.bak)"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress on standard error")
     p.add_argument("--positions", type=int, default=4, help="positions per prediction (default 4)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
@@ -29,11 +37,25 @@ def register(sub) -> None:
 def run(args) -> int:
     if not 1 <= args.positions <= 64:
         raise UserError(f"--positions must be between 1 and 64, got {args.positions}")
+    check_output_file(args.config, "--config", force=args.force)
+    if not Path(args.set).is_dir():
+        raise UserError(
+            f"{args.set}: not a folder (a measurement set is a folder of meta.json, runs.csv, samples.csv)"
+        )
     try:
         mset = read_set(args.set)
     except MeasurementError as exc:
         raise UserError(str(exc)) from None
-    result = calibrate(mset, get_robot(args.robot), positions=args.positions)
+    try:
+        result = calibrate(
+            mset,
+            get_robot(args.robot),
+            positions=args.positions,
+            progress=Progress("scara calibrate", "simulations", quiet=args.quiet),
+        )
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise UserError(f"{args.set}: cannot identify: {exc}") from None
+    check_output_file(args.config, "--config", force=args.force)  # again: it may have appeared
     save_atomic(args.config, config_text(result))
     doc = {k: v for k, v in result.items() if k != "config"}
     doc["config_path"] = args.config

@@ -10,6 +10,8 @@ import sys
 import numpy as np
 
 from tools.errors import UserError
+from tools.files import check_output_folder, write_atomic
+from tools.progress import Progress
 from tools.studies.compare import CONDITIONS, METHODS, nominal_schedule, run_compare
 
 
@@ -27,24 +29,21 @@ def register(sub) -> None:
         help="method(s) to run (default all; 'original' always runs)",
     )
     p.add_argument("--figures", metavar="DIR", help="write the sensitivity and time-to-settled PNGs")
+    p.add_argument("--quiet", action="store_true", help="no progress on standard error")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     if not 1 <= args.positions <= 200:
         raise UserError(f"--positions must be between 1 and 200, got {args.positions}")
-    if args.figures and os.path.exists(args.figures) and not os.path.isdir(args.figures):
-        raise UserError(f"--figures {args.figures} exists and is not a folder")
+    if args.figures:
+        check_output_folder(args.figures, "--figures")  # before the work: a file, a missing parent
     robots = tuple(args.robot or ("robot1", "robot2"))
     methods = tuple(dict.fromkeys(["original", *(args.method or METHODS)]))
 
-    def progress(done: int, total: int) -> None:
-        if sys.stderr.isatty():
-            print(f"\r  {done}/{total} runs", end="", file=sys.stderr, flush=True)
+    progress = Progress("scara compare", quiet=args.quiet)
 
     doc = run_compare(robots=robots, positions=args.positions, methods=methods, progress=progress)
-    if sys.stderr.isatty():
-        print(file=sys.stderr)
     if args.figures:
         for path in write_figures(doc, args.figures):
             print(f"wrote {path}", file=sys.stderr)
@@ -131,7 +130,7 @@ def write_figures(doc: dict, outdir: str) -> list[str]:
     fig.suptitle(f"Sensitivity curves at the test station ({robot.name}); grey band: +-20 %")
     fig.tight_layout()
     path = os.path.join(outdir, "sensitivity_curves.png")
-    fig.savefig(path, dpi=110)
+    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110), backup=False)
     plt.close(fig)
     paths.append(path)
 
@@ -163,7 +162,7 @@ def write_figures(doc: dict, outdir: str) -> list[str]:
         ax.grid(axis="y", alpha=0.3)
         fig.tight_layout()
         path = os.path.join(outdir, f"time_to_settled_{r}.png")
-        fig.savefig(path, dpi=110)
+        write_atomic(path, lambda tmp, fig=fig: fig.savefig(tmp, dpi=110), backup=False)
         plt.close(fig)
         paths.append(path)
     return paths

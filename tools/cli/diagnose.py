@@ -7,13 +7,13 @@ summary) and writes the ``--report`` folder: report.md with one figure per findi
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 
 from sim_backend.analysis.diagnose import diagnose
 from sim_backend.analysis.identify import TRAIN_FRACTION
 from tools.errors import UserError
+from tools.files import check_output_folder, save_folder_atomic
 from tools.reports.diagnose import write_report
 from tools.reports.identify import load
 
@@ -29,12 +29,17 @@ def register(sub) -> None:
     p.add_argument("set", metavar="SET", help="measurement set folder")
     p.add_argument("--json", action="store_true", help="print the spec's JSON object")
     p.add_argument("--report", metavar="DIR", help="write report.md and its figures here")
+    p.add_argument(
+        "--force", action="store_true", help="replace an existing --report folder (kept as DIR.bak)"
+    )
     p.add_argument("--train-fraction", type=float, default=TRAIN_FRACTION, metavar="F")
     p.add_argument("--seed", type=int, default=0, help="seed of the permutation tests")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    if args.report:  # before the fit: a report that cannot be written is refused at once
+        check_output_folder(args.report, "--report", force=args.force)
     mset = load(args.set)
     if not 0.3 <= args.train_fraction < 1.0:
         raise UserError(
@@ -49,7 +54,9 @@ def run(args) -> int:
         raise UserError(f"{args.set}: cannot diagnose: {exc}") from None
     doc = diag.as_json()
     if args.report:
-        write_report(diag, Path(args.report), args.set)
+        save_folder_atomic(
+            args.report, lambda tmp: write_report(diag, tmp, args.set), force=args.force, what="--report"
+        )
     if args.json:
         print(json.dumps(doc, indent=2))
         return 0

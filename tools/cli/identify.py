@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 
@@ -17,6 +18,7 @@ from sim_backend.analysis.identify import (
     identify,
 )
 from tools.errors import UserError
+from tools.files import check_output_file, write_atomic
 from tools.reports.identify import load, plot_validation
 
 
@@ -94,12 +96,19 @@ def document(ident: Identification) -> dict:
     }
 
 
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
+
 def run(args) -> int:
+    if args.plot:  # before the fit: a plot that cannot be written is refused at once
+        check_output_file(args.plot, "--plot")
+        if Path(args.plot).suffix.lower() not in PLOT_SUFFIXES:
+            raise UserError(f"--plot {args.plot}: give a {', '.join(PLOT_SUFFIXES)} file name")
     mset = load(args.set)
     ident = run_identify(mset, args)
     doc = document(ident)
     if args.plot:
-        plot_validation(ident, args.plot)
+        write_atomic(args.plot, lambda tmp: plot_validation(ident, str(tmp)), backup=False)
     if args.json:
         print(json.dumps(doc, indent=2))
         return 0

@@ -2,18 +2,20 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
+import json
 
 from controller.config import PRESETS
 from sim_backend.physics.robots import PAPER_TOOTH_SPAN_COUNTS, ROBOTS
 from tools.errors import UserError
+from tools.files import check_output_file, check_output_folder, save_atomic
+from tools.progress import Progress
 from tools.studies.record import (
     DEFAULT_POSITIONS,
     DEFAULT_RECORD_S,
     DEFAULT_STEP_COUNTS,
     RecordOptions,
     record_set,
+    record_truth,
 )
 
 
@@ -22,10 +24,18 @@ def register(sub) -> None:
         "record",
         help="record a measurement set from the simulator (a sweep of stop positions)",
         description="The standard move to a sweep of stop positions; writes meta.json, runs.csv and "
-        "samples.csv (docs/measurement-format.md) and, apart, truth.json with what was "
-        "hidden. Effects are off unless switched on here.",
+        "samples.csv (docs/measurement-format.md) into a temporary folder renamed whole to "
+        "OUTDIR, and, with --truth, what was hidden into a file outside the set. Effects are "
+        "off unless switched on here.",
     )
     p.add_argument("outdir", metavar="OUTDIR")
+    p.add_argument(
+        "--truth", metavar="FILE", help="write what was hidden (belts, effects, payload runs) here, as JSON"
+    )
+    p.add_argument(
+        "--force", action="store_true", help="replace an existing OUTDIR (kept as OUTDIR.bak) and --truth"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress on standard error")
     p.add_argument("--robot", default="robot1", choices=sorted(ROBOTS))
     p.add_argument("--preset", default="original", choices=PRESETS)
     p.add_argument(
@@ -154,19 +164,17 @@ def options(args) -> RecordOptions:
 
 def run(args) -> int:
     opts = options(args)
-    out = Path(args.outdir)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"{out} exists and is not a folder")
-
-    def progress(done: int, total: int) -> None:
-        print(
-            f"\r  scara record: {done}/{total} runs",
-            end="" if done < total else "\n",
-            file=sys.stderr,
-            flush=True,
-        )
-
-    mset = record_set(opts, out, progress=progress)
+    out = check_output_folder(args.outdir, "set", force=args.force)
+    truth_path = None
+    if args.truth:
+        truth_path = check_output_file(args.truth, "--truth", force=args.force)
+        if out.resolve() in truth_path.resolve().parents:
+            raise UserError(f"--truth {truth_path} is inside the set {out}; the truth goes outside it")
+    mset = record_set(opts, out, progress=Progress("scara record", quiet=args.quiet), force=args.force)
     n = sum(r.t_s.size for r in mset.runs)
-    print(f"wrote {len(mset.runs)} runs ({n} samples) to {out}; truth in {out / 'truth.json'}")
+    note = ""
+    if truth_path is not None:
+        save_atomic(truth_path, json.dumps(record_truth(opts), indent=2) + "\n")
+        note = f"; truth in {truth_path}"
+    print(f"wrote {len(mset.runs)} runs ({n} samples) to {out}{note}")
     return 0

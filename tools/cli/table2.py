@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import json
-import sys
 
 from tools.errors import UserError
+from tools.progress import Progress
 from tools.studies.table2 import format_table, run_table2
 
 
@@ -19,6 +19,7 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--positions", type=int, default=16, help="arm positions (default 16)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
+    p.add_argument("--quiet", action="store_true", help="no progress on standard error")
     p.set_defaults(func=run)
 
 
@@ -28,13 +29,9 @@ def run(args) -> int:
     if args.workers is not None and not 1 <= args.workers <= 64:
         raise UserError(f"--workers must be between 1 and 64, got {args.workers}")
 
-    def progress(done: int, total: int) -> None:
-        if sys.stderr.isatty():
-            print(f"\r  {done}/{total} runs", end="", file=sys.stderr, flush=True)
+    progress = Progress("scara table2", quiet=args.quiet)
 
     doc = run_table2(positions=args.positions, workers=args.workers, progress=progress)
-    if sys.stderr.isatty():
-        print(file=sys.stderr)
     if args.json:
         print(json.dumps(doc, indent=2))
     else:

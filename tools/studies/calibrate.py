@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -47,6 +48,7 @@ def calibrate(
     positions: int = 4,
     candidates: tuple[str, ...] = CANDIDATES,
     workers: int = 2,
+    progress: Callable[[int, int], None] | None = None,
 ) -> dict:
     ident = identify(mset)
     geom = mset.geometry
@@ -54,7 +56,7 @@ def calibrate(
     schedule = mode_schedule(geom, ident.belts, model, *shaper_reach(model))
     stops = stop_positions_counts(model, n=positions)
     jobs = [(model, schedule, m, c, s) for m in candidates for c in CONDITIONS for s in stops]
-    rows = map_jobs(_job, jobs, workers)
+    rows = map_jobs(_job, jobs, workers, progress)
     predicted: dict = {}
     for m in candidates:
         predicted[m] = {}

@@ -2,9 +2,11 @@
 
 Each run is ``tools.runners.lockstep.simulate_move`` of the chosen robot and preset to one stop position,
 with the effects of ``RecordOptions`` switched on; the samples from motion completion on are
-written in the ``scara-measurement/1`` format (``sim_backend.measurement``). What was hidden in
-the data (the effects, their strengths, which runs carry a wafer, the true belts) goes to a
-separate ``truth.json``: the analysis commands read only the three files of the format.
+written in the ``scara-measurement/1`` format (``sim_backend.measurement``), into a temporary
+folder renamed whole into place (``tools.files.save_folder_atomic``). What was hidden in the data
+(the effects, their strengths, which runs carry a wafer, the true belts) is ``record_truth``: never
+written into the set (``scara record --truth FILE`` puts it elsewhere); the analysis commands read
+only the three files of the format.
 
 Laser noise is added here, not in the plant, from a generator seeded by (seed, run), so a set
 with noise is the noise-free set of the same seed plus noise, and the paper's two laser channels
@@ -13,7 +15,6 @@ with noise is the noise-free set of the same seed plus noise, and the paper's tw
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
@@ -31,11 +32,11 @@ from sim_backend.physics.robots import (
     RobotParams,
     get_robot,
 )
+from tools.files import save_folder_atomic
 from tools.runners.lockstep import run_move_on_link
 from tools.runners.standard import STANDARD_MOVE, controller_config, standard_targets, stop_positions_counts
 from tools.studies.parallel import map_jobs
 
-TRUTH_FILE = "truth.json"
 DEFAULT_POSITIONS = 48
 DEFAULT_STEP_COUNTS = round(0.015 * COUNTS_PER_INCH)  # Sec. 6.1: 0.015 in apart = 71 counts
 DEFAULT_RECORD_S = 1.0
@@ -138,9 +139,14 @@ def _simulate(job: tuple) -> dict:
 
 
 def record_set(
-    opts: RecordOptions, outdir: str | Path, progress: Callable[[int, int], None] | None = None
+    opts: RecordOptions,
+    outdir: str | Path,
+    progress: Callable[[int, int], None] | None = None,
+    *,
+    force: bool = False,
 ) -> MeasurementSet:
-    """Simulate every run of ``opts``, write the set and ``truth.json`` into ``outdir``."""
+    """Simulate every run of ``opts`` and write the set to ``outdir`` atomically (a non-empty
+    ``outdir`` is refused unless ``force``, then kept as ``OUTDIR.bak``)."""
     robot = robot_for(opts)
     stops = stop_positions_counts(robot, n=opts.positions, step_in=opts.step_counts / COUNTS_PER_INCH)
     stops = [stops[0] + i * opts.step_counts for i in range(opts.positions)]  # exact step
@@ -187,17 +193,23 @@ def record_set(
         description=f"scara record: {robot.name}, preset {opts.preset}, {opts.positions} stop "
         f"positions {opts.step_counts} counts apart, seed {opts.seed}",
     )
-    out = Path(outdir)
-    write_set(out, mset)
-    truth = {
+    save_folder_atomic(outdir, lambda tmp: write_set(tmp, mset), force=force)
+    return mset
+
+
+def record_truth(opts: RecordOptions) -> dict:
+    """What ``record_set(opts, ...)`` hid in the data: options, belts, geometry, effects, the
+    runs (numbered from 1) that carry the wafer.  Deterministic in ``opts``."""
+    robot = robot_for(opts)
+    g = robot.geometry
+    wafer = payload_runs(opts)
+    return {
         "options": asdict(opts),
         "belts": asdict(robot.belts),
         "geometry": asdict(g),
         "effects": asdict(robot.effects),
-        "payload_runs": [run.run for run, w in zip(runs, wafer, strict=True) if w],
+        "payload_runs": [i + 1 for i, w in enumerate(wafer) if w],
         "payload_geometry": asdict(with_payload(robot, opts.payload_kg).geometry)
         if opts.payload_kg > 0
         else None,
     }
-    (out / TRUTH_FILE).write_text(json.dumps(truth, indent=2) + "\n", encoding="utf-8")
-    return mset
