@@ -9,6 +9,7 @@ at repr precision, so ``read_set(write_set(mset))`` gives back the same numbers 
 
 from __future__ import annotations
 
+import array
 import csv
 import io
 import json
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_backend.physics.arm import ArmGeometry
+from sim_backend.physics.arm import ArmGeometry, mass_matrix
 
 FORMAT = "scara-measurement/1"
 META_FILE = "meta.json"
@@ -40,6 +41,17 @@ RULE_UNIQUE = "run unique in runs.csv"
 RULE_INCREASING = "t_s strictly increasing"
 RULE_SPACING = "t_s spaced by sample_period_s within 1 %"
 RULE_MATCH = "runs.csv and samples.csv list the same runs"
+RULE_OPTIONAL = "values are finite numbers (an optional column may leave a cell empty, not NaN or Inf)"
+RULE_SIZE = "a set file is at most its stated size (docs/errors.md)"
+RULE_MASS_MATRIX = "M(phi) of Eq. (5) positive definite at every run's phi"
+
+MAX_MASS_KG = 100.0  # a wafer-handling arm link: a heavier one is a unit error (g for kg ...)
+MAX_LENGTH_M = 2.0
+#: Largest file read (bytes): meta.json, runs.csv and samples.csv.  samples.csv is parsed straight
+#: from the file (never held as text); its table takes 8 bytes a cell, about 0.4 x the file's size,
+#: so reading a set needs about 3 x samples.csv at most (the table, its per-run copies, numpy's
+#: sort).  256 MiB is 1.3 million rows of the recorder's 9 columns: 27 minutes of 1 kHz samples.
+MAX_FILE_BYTES = {"meta.json": 1 << 20, "runs.csv": 64 << 20, "samples.csv": 256 << 20}
 
 
 class MeasurementError(ValueError):
@@ -91,6 +103,8 @@ class MeasurementSet:
     tooth_spans_counts: dict[str, float] = field(default_factory=dict)
     description: str = ""
     meta_extra: dict = field(default_factory=dict)
+    #: optional sample columns with an empty cell, and the first samples.csv line holding one
+    empty_cells: dict[str, int] = field(default_factory=dict)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -103,13 +117,30 @@ def read_set(path: str | Path) -> MeasurementSet:
     meta = _read_meta(folder / META_FILE)
     runs_path = folder / RUNS_FILE
     runs, run_lines = _read_runs(runs_path)
+    _check_mass_matrix(folder / META_FILE, runs_path, meta["geometry"], runs, run_lines)
     samples_path = folder / SAMPLES_FILE
-    header, data, lines = _read_samples_table(samples_path)
+    header, data, lines, gaps = _read_samples_table(samples_path)
     _attach_samples(samples_path, runs_path, header, data, lines, runs, run_lines, meta["sample_period_s"])
-    return MeasurementSet(runs=runs, **meta)
+    return MeasurementSet(runs=runs, empty_cells=gaps, **meta)
+
+
+def _check_size(path: Path) -> None:
+    limit = MAX_FILE_BYTES.get(path.name)
+    try:
+        size = path.stat().st_size
+    except OSError:
+        return  # reported by the read that follows
+    if limit is not None and size > limit:
+        raise MeasurementError(
+            path,
+            None,
+            f"{size} bytes is more than the {limit >> 20} MiB a set's {path.name} may hold",
+            RULE_SIZE,
+        )
 
 
 def _read_text(path: Path) -> str:
+    _check_size(path)
     try:
         return path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
@@ -170,6 +201,7 @@ def _read_meta(path: Path) -> dict:
         key: _meta_number(path, geometry, key, required=True, positive=False, prefix="geometry.")
         for key in GEOMETRY_KEYS
     }
+    _check_geometry(path, values)
 
     spans = meta.get("tooth_spans_counts") or {}
     if not isinstance(spans, dict):
@@ -210,6 +242,53 @@ def _read_meta(path: Path) -> dict:
         "description": description,
         "meta_extra": {key: value for key, value in meta.items() if key not in known},
     }
+
+
+def _geometry_limit(key: str) -> tuple[str, float]:
+    if key.startswith("m"):
+        return "mass", MAX_MASS_KG
+    if key.startswith("l"):
+        return "length", MAX_LENGTH_M
+    return "inertia", math.inf
+
+
+def _check_geometry(path: Path, values: dict) -> None:
+    """Masses, lengths and inertias positive; masses at most 100 kg, lengths at most 2 m."""
+    for key in GEOMETRY_KEYS:
+        kind, limit = _geometry_limit(key)
+        value = values[key]
+        unit = {"mass": "kg", "length": "m", "inertia": "kg m^2"}[kind]
+        if value <= 0:
+            raise MeasurementError(
+                path, None, f"geometry.{key} = {value!r} {unit} is not > 0", f"a {kind} is > 0"
+            )
+        if value > limit:
+            raise MeasurementError(
+                path,
+                None,
+                f"geometry.{key} = {value!r} {unit} is not plausible",
+                f"a {kind} is at most {limit:g} {unit}",
+            )
+
+
+def _check_mass_matrix(meta_path: Path, runs_path: Path, geometry: Geometry, runs, lines) -> None:
+    """M(phi) positive definite at every run's phi (and at the extremes of cos phi in between)."""
+    if not runs:
+        return
+    phis = [r.phi_rad for r in runs]
+    lo, hi = min(phis), max(phis)
+    between = [k * math.pi for k in range(math.ceil(lo / math.pi), math.floor(hi / math.pi) + 1)]
+    between = between[:2]  # cos phi reaches +-1 at two consecutive multiples of pi at most
+    for run, phi in [(r, r.phi_rad) for r in runs] + [(None, p) for p in between]:
+        m = mass_matrix(geometry, phi)
+        if not (m[0, 0] > 0 and m[0, 0] * m[1, 1] - m[0, 1] ** 2 > 0):
+            where = f" (run {run.run})" if run is not None else " (between the runs' phi)"
+            raise MeasurementError(
+                meta_path if run is None else runs_path,
+                None if run is None else lines[run.run],
+                f"M(phi) of the geometry in {META_FILE} is not positive definite at phi = {phi!r} rad{where}",
+                RULE_MASS_MATRIX,
+            )
 
 
 def _header(path: Path, cells: list[str] | None, required: tuple[str, ...]) -> list[str]:
@@ -292,60 +371,97 @@ def _read_runs(path: Path) -> tuple[list[Run], dict[int, int]]:
     return runs, lines
 
 
-def _read_samples_table(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
-    """samples.csv as (header, values[rows, columns], line number of each row).
-
-    The fast path hands the body to numpy's C parser; only when it fails, or when blank lines
-    would make its row count disagree with the file's line count, are the rows scanned one by one
-    to find the offending line.
-    """
-    text = _read_text(path)
-    first, _, body = text.partition("\n")
-    header = _header(path, next(csv.reader([first.rstrip("\r")]), None), SAMPLE_COLUMNS)
-    n_lines = body.count("\n") + (0 if body.endswith("\n") or not body else 1)
-    if n_lines == 0:
-        return header, np.empty((0, len(header))), np.empty(0, dtype=int)
+def _count_lines(path: Path) -> int:
+    """Lines of a file (a last line without its newline counts), read in 1 MiB chunks."""
     try:
-        data = np.loadtxt(
-            io.StringIO(body), delimiter=",", comments=None, quotechar='"', ndmin=2, dtype=float
-        )
-        if data.shape == (n_lines, len(header)):
-            return header, data, np.arange(2, n_lines + 2)
-    except ValueError:
-        pass
-    return _scan_samples(path, text, header)
+        with open(path, "rb") as fb:
+            count, last = 0, b""
+            for chunk in iter(lambda: fb.read(1 << 20), b""):
+                count += chunk.count(b"\n")
+                last = chunk[-1:]
+    except FileNotFoundError:
+        raise MeasurementError(path, None, "file not found", RULE_FILES) from None
+    except IsADirectoryError:
+        raise MeasurementError(path, None, "is a folder, not a file", RULE_FILES) from None
+    return count + (1 if last not in (b"", b"\n") else 0)
 
 
-def _scan_samples(path: Path, text: str, header: list[str]) -> tuple[list[str], np.ndarray, np.ndarray]:
-    required = {header.index(name) for name in SAMPLE_COLUMNS}
-    reader = csv.reader(io.StringIO(text, newline=""))
-    next(reader)
-    rows, lines = [], []
-    for cells in reader:
-        if not cells:
-            continue
-        line = reader.line_num
-        if len(cells) != len(header):
-            raise MeasurementError(path, line, f"{len(cells)} cells, header has {len(header)}", RULE_COLUMNS)
-        values = []
-        for column, cell in enumerate(cells):
-            cell = cell.strip()
-            if cell == "":
-                if column in required:
-                    raise MeasurementError(
-                        path, line, f"empty cell in column {header[column]!r}", RULE_FINITE
-                    )
-                values.append(math.nan)  # an optional column may leave a sample out
-                continue
+def _read_samples_table(path: Path) -> tuple[list[str], np.ndarray, np.ndarray, dict[str, int]]:
+    """samples.csv as (header, values[rows, columns], line number of each row, first line of an
+    empty cell in each optional column that has one).
+
+    The file is parsed from disk, never held as text (memory: the table, 8 bytes a cell). The fast
+    path hands the body to numpy's C parser; only when it fails, finds a value that is not finite,
+    or when blank lines would make its row count disagree with the file's line count, are the rows
+    scanned one by one to find the offending line.
+    """
+    _check_size(path)
+    n_lines = _count_lines(path) - 1
+    try:
+        with open(path, encoding="utf-8-sig") as f:
+            first = f.readline()
+            header = _header(path, next(csv.reader([first.rstrip("\r\n")]), None), SAMPLE_COLUMNS)
+            if n_lines <= 0:
+                return header, np.empty((0, len(header))), np.empty(0, dtype=int), {}
             try:
-                values.append(float(cell))
+                data = np.loadtxt(f, delimiter=",", comments=None, quotechar='"', ndmin=2, dtype=float)
             except ValueError:
-                raise MeasurementError(
-                    path, line, f"{header[column]} {cell!r} is not a number", RULE_NUMBER
-                ) from None
-        rows.append(values)
-        lines.append(line)
-    return header, np.array(rows, dtype=float).reshape(-1, len(header)), np.array(lines)
+                data = None
+            if data is not None and data.shape == (n_lines, len(header)) and np.isfinite(data).all():
+                return header, data, np.arange(2, n_lines + 2), {}
+            del data  # before the scan builds its own table
+    except UnicodeDecodeError as exc:
+        raise MeasurementError(path, None, f"not UTF-8 text ({exc.reason})", RULE_FILES) from None
+    return _scan_samples(path, header)
+
+
+def _scan_samples(path: Path, header: list[str]) -> tuple[list[str], np.ndarray, np.ndarray, dict[str, int]]:
+    required = {header.index(name) for name in SAMPLE_COLUMNS}
+    values: array.array = array.array("d")
+    lines: array.array = array.array("q")
+    gaps: dict[str, int] = {}
+    try:
+        with open(path, encoding="utf-8-sig", newline="") as f:
+            reader = csv.reader(f)
+            next(reader)
+            for cells in reader:
+                if not cells:
+                    continue
+                line = reader.line_num
+                if len(cells) != len(header):
+                    raise MeasurementError(
+                        path, line, f"{len(cells)} cells, header has {len(header)}", RULE_COLUMNS
+                    )
+                for column, cell in enumerate(cells):
+                    cell = cell.strip()
+                    if cell == "":
+                        if column in required:
+                            raise MeasurementError(
+                                path, line, f"empty cell in column {header[column]!r}", RULE_FINITE
+                            )
+                        gaps.setdefault(header[column], line)
+                        values.append(math.nan)  # an optional column may leave a sample out
+                        continue
+                    try:
+                        value = float(cell)
+                    except ValueError:
+                        raise MeasurementError(
+                            path, line, f"{header[column]} {cell!r} is not a number", RULE_NUMBER
+                        ) from None
+                    if not math.isfinite(value) and column not in required:
+                        raise MeasurementError(
+                            path, line, f"{header[column]} is {cell}", RULE_OPTIONAL
+                        )  # required columns: reported with their own rule by _attach_samples
+                    values.append(value)
+                lines.append(line)
+    except UnicodeDecodeError as exc:
+        raise MeasurementError(path, None, f"not UTF-8 text ({exc.reason})", RULE_FILES) from None
+    except csv.Error as exc:
+        raise MeasurementError(path, None, f"not a CSV table ({exc})", RULE_COLUMNS) from None
+    table = (
+        np.frombuffer(values, dtype=float).reshape(-1, len(header)) if values else np.empty((0, len(header)))
+    )
+    return header, table, np.frombuffer(lines, dtype=np.int64) if lines else np.empty(0, dtype=int), gaps
 
 
 def _attach_samples(

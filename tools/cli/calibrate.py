@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import numpy as np
 
-from sim_backend.measurement import MeasurementError, read_set
 from sim_backend.physics.robots import ROBOTS, get_robot
+from tools import jsonout
 from tools.errors import UserError
 from tools.files import check_output_file, save_atomic
 from tools.progress import Progress
+from tools.reports.identify import check_inputs, load
 from tools.studies.calibrate import CANDIDATES, calibrate, config_text
 
 
@@ -38,14 +36,8 @@ def run(args) -> int:
     if not 1 <= args.positions <= 64:
         raise UserError(f"--positions must be between 1 and 64, got {args.positions}")
     check_output_file(args.config, "--config", force=args.force)
-    if not Path(args.set).is_dir():
-        raise UserError(
-            f"{args.set}: not a folder (a measurement set is a folder of meta.json, runs.csv, samples.csv)"
-        )
-    try:
-        mset = read_set(args.set)
-    except MeasurementError as exc:
-        raise UserError(str(exc)) from None
+    mset = load(args.set)
+    check_inputs(mset, args.set)
     try:
         result = calibrate(
             mset,
@@ -60,7 +52,7 @@ def run(args) -> int:
     doc = {k: v for k, v in result.items() if k != "config"}
     doc["config_path"] = args.config
     if args.json:
-        print(json.dumps(doc, indent=2))
+        print(jsonout.dumps(doc, indent=2))
         return 0
     ident = doc["identified"]
     print(

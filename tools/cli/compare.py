@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
 
 import numpy as np
 
+from tools import jsonout
 from tools.errors import UserError
 from tools.files import check_output_folder, write_atomic
 from tools.progress import Progress
@@ -48,7 +48,7 @@ def run(args) -> int:
         for path in write_figures(doc, args.figures):
             print(f"wrote {path}", file=sys.stderr)
     if args.json:
-        print(json.dumps(doc, indent=2))
+        print(jsonout.dumps(doc, indent=2))
     else:
         print(format_text(doc))
     return 0

@@ -12,10 +12,11 @@ import numpy as np
 
 from sim_backend.analysis.diagnose import diagnose
 from sim_backend.analysis.identify import TRAIN_FRACTION
+from tools import jsonout
 from tools.errors import UserError
 from tools.files import check_output_folder, save_folder_atomic
 from tools.reports.diagnose import write_report
-from tools.reports.identify import load
+from tools.reports.identify import check_inputs, load
 
 
 def register(sub) -> None:
@@ -41,6 +42,7 @@ def run(args) -> int:
     if args.report:  # before the fit: a report that cannot be written is refused at once
         check_output_folder(args.report, "--report", force=args.force)
     mset = load(args.set)
+    check_inputs(mset, args.set)
     if not 0.3 <= args.train_fraction < 1.0:
         raise UserError(
             f"--train-fraction must be in [0.3, 1) (held-out runs are needed for the "
@@ -58,7 +60,7 @@ def run(args) -> int:
             args.report, lambda tmp: write_report(diag, tmp, args.set), force=args.force, what="--report"
         )
     if args.json:
-        print(json.dumps(doc, indent=2))
+        print(jsonout.dumps(doc, indent=2))
         return 0
     b = doc["baseline"]
     print(

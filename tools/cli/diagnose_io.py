@@ -7,14 +7,19 @@ estimation from validation data, and prints the report as JSON or as a table.
 from __future__ import annotations
 
 import argparse
-import json
 import math
+import os
 from typing import Any
 
 import numpy as np
 
 from sim_backend.analysis import iodata
+from tools import jsonout
 from tools.errors import UserError
+
+#: Largest data file read: its table takes about as much memory as the file (8 bytes a number).
+MAX_DATA_BYTES = 256 << 20
+TIME_TOLERANCE = 0.01  # a time signal's steps agree with their median (and --ts) within 1 %
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -91,6 +96,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _load(path: str) -> iodata.Signals:
     try:
+        size = os.stat(path).st_size
+    except OSError:
+        size = 0  # the reader names what is wrong
+    if size > MAX_DATA_BYTES:
+        raise UserError(f"{path}: {size} bytes, more than the {MAX_DATA_BYTES >> 20} MiB a data file may be")
+    try:
         return iodata.load_signals(path)
     except iodata.IODataError as exc:
         raise UserError(str(exc)) from None
@@ -132,6 +143,8 @@ def build_report(args: argparse.Namespace) -> dict[str, Any]:
     u, y = _input_output(data, args, data)
     if args.ts is not None and not (math.isfinite(args.ts) and args.ts > 0):
         raise UserError(f"--ts {args.ts} must be a positive number of seconds")
+    _check_time(data, args.ts)
+    _check_varies(data, args.output, y)
     model, reason = iodata.choose_model(y)
     if args.model != "auto":
         model, reason = args.model, "chosen with --model"
@@ -144,6 +157,8 @@ def build_report(args: argparse.Namespace) -> dict[str, Any]:
     validation = _load(args.validate) if args.validate else None
     if validation is not None:
         u_val, y_val = _input_output(validation, args, data)
+        _check_time(validation, args.ts)
+        _check_varies(validation, args.output, y_val)
         ts_val = args.ts or validation.sample_period() or ts
         if abs(ts_val - ts) > 0.01 * ts:
             raise UserError(
@@ -172,6 +187,8 @@ def build_report(args: argparse.Namespace) -> dict[str, Any]:
                 report["external_force"]["variable"] = _external_name(args, validation)
     except iodata.IODataError as exc:
         raise UserError(str(exc)) from None
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise UserError(f"{args.data}: cannot fit a {model} model to this data ({exc})") from None
     return {
         "model": report.pop("model"),
         "model_choice": reason,
@@ -184,6 +201,39 @@ def build_report(args: argparse.Namespace) -> dict[str, Any]:
         },
         **report,
     }
+
+
+def _check_time(signals: iodata.Signals, ts: float | None) -> None:
+    """The file's own time signal: strictly increasing, evenly spaced (1 %), and agreeing with
+    ``--ts`` when both are given (an error that names both)."""
+    for name in ("t", "time", "t_s"):
+        t = signals.values.get(name)
+        if t is None or t.ndim != 1 or t.size < 3:
+            continue
+        step = np.diff(t)
+        if not np.isfinite(t).all():
+            raise UserError(f"{signals.path}: time signal {name!r} holds NaN or Inf")
+        if (step <= 0).any():
+            i = int(np.flatnonzero(step <= 0)[0]) + 1
+            raise UserError(f"{signals.path}: time signal {name!r} is not increasing at sample {i}")
+        median = float(np.median(step))
+        off = np.flatnonzero(np.abs(step - median) > TIME_TOLERANCE * median)
+        if off.size:
+            raise UserError(
+                f"{signals.path}: time signal {name!r} is not evenly spaced: step {step[off[0]]:g} s at "
+                f"sample {int(off[0]) + 1}, median {median:g} s"
+            )
+        if ts is not None and abs(ts - median) > TIME_TOLERANCE * median:
+            raise UserError(
+                f"--ts {ts:g} s contradicts {signals.path}'s time signal {name!r} (sample period "
+                f"{median:g} s); leave --ts out or correct it"
+            )
+        return
+
+
+def _check_varies(signals: iodata.Signals, name: str, y: np.ndarray) -> None:
+    if y.size and float(np.ptp(y)) == 0.0:
+        raise UserError(f"{signals.path}: output {name!r} is constant ({y[0]:g}); nothing to identify")
 
 
 def _external_name(args: argparse.Namespace, validation: iodata.Signals | None) -> str | None:
@@ -212,7 +262,7 @@ def _external_force(args: argparse.Namespace, validation: iodata.Signals | None,
 def run(args: argparse.Namespace) -> int:
     report = build_report(args)
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(jsonout.dumps(report, indent=2))
     else:
         print_table(report)
     return 0

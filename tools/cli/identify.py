@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -17,9 +16,10 @@ from sim_backend.analysis.identify import (
     Identification,
     identify,
 )
+from tools import jsonout
 from tools.errors import UserError
 from tools.files import check_output_file, write_atomic
-from tools.reports.identify import load, plot_validation
+from tools.reports.identify import check_inputs, load, plot_validation
 
 
 def register(sub) -> None:
@@ -49,22 +49,37 @@ def register(sub) -> None:
         metavar="S",
         help=f"seconds after completion where the fit starts (default {FIT_START_S})",
     )
-    p.add_argument("--fit-end", type=float, default=FIT_END_S, metavar="S")
+    p.add_argument(
+        "--fit-end",
+        type=float,
+        default=None,
+        metavar="S",
+        help=f"seconds after completion where the fit ends (default {FIT_END_S:g} or the records' end)",
+    )
     p.add_argument(
         "--free-decay", action="store_true", help="ignore recorded motor torques (the paper's U = 0)"
     )
     p.set_defaults(func=run)
 
 
+def records_end_s(mset) -> float:
+    """The last sample time of the longest run (s after completion)."""
+    return max((float(r.t_s[-1]) for r in mset.runs if r.t_s.size), default=0.0)
+
+
 def run_identify(mset, args) -> Identification:
     if not 0.1 <= args.train_fraction <= 1.0:
         raise UserError(f"--train-fraction must be between 0.1 and 1, got {args.train_fraction:g}")
-    if not 0.0 <= args.fit_start < args.fit_end:
-        raise UserError("--fit-start must be >= 0 and below --fit-end")
+    end = records_end_s(mset)
+    fit_end = args.fit_end
+    if fit_end is not None and fit_end > end + mset.sample_period_s:
+        raise UserError(f"--fit-end {fit_end:g} s is beyond the records of {args.set} (end: {end:g} s)")
+    fit_end = min(FIT_END_S, end) if fit_end is None else fit_end
+    if not (0.0 <= args.fit_start < fit_end):
+        raise UserError(f"--fit-start {args.fit_start:g} s must be >= 0 and below the fit end {fit_end:g} s")
+    check_inputs(mset, args.set, free_decay=args.free_decay)
     try:
-        return identify(
-            mset, args.train_fraction, args.fit_start, args.fit_end, use_inputs=not args.free_decay
-        )
+        return identify(mset, args.train_fraction, args.fit_start, fit_end, use_inputs=not args.free_decay)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise UserError(f"{args.set}: cannot identify: {exc}") from None
 
@@ -91,11 +106,18 @@ def document(ident: Identification) -> dict:
             "fit_percent_theta_ee": ident.cross.mean_theta_ee,
             "fit_percent_theta2": ident.cross.mean_theta2,
             "initial_state_from_s": X0_WINDOW_S,
+        }
+        if ident.test
+        else {
+            "fit_percent_theta_ee": None,
+            "fit_percent_theta2": None,
+            "reason": no_cross_validation(ident),
         },
         "residual_rms_rad": ident.residual_rms_rad,
     }
 
 
+MIN_RUNS_CV = 4  # sim_backend.analysis.identify.split_runs holds none out of fewer runs
 PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
 
@@ -110,7 +132,7 @@ def run(args) -> int:
     if args.plot:
         write_atomic(args.plot, lambda tmp: plot_validation(ident, str(tmp)), backup=False)
     if args.json:
-        print(json.dumps(doc, indent=2))
+        print(jsonout.dumps(doc, indent=2))
         return 0
     print(
         f"{args.set}: {len(ident.train)} training runs, {len(ident.test)} held out; "
@@ -133,4 +155,14 @@ def run(args) -> int:
             f"theta2 {ident.cross.mean_theta2:.2f} %  (held-out initial state from the first "
             f"{X0_WINDOW_S:g} s)"
         )
+    else:
+        print(f"  no cross validation: {no_cross_validation(ident)}")
     return 0
+
+
+def no_cross_validation(ident: Identification) -> str:
+    n = len(ident.train) + len(ident.test)
+    return (
+        f"no run held out of the fit ({n} run{'s' if n != 1 else ''}; cross validation needs at least "
+        f"{MIN_RUNS_CV} runs and --train-fraction below 1)"
+    )

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import math
 
 from sim_backend.physics.arm import modes, transfer_functions
 from sim_backend.physics.paper import check_coefficients, paper_modes, paper_zeros
 from sim_backend.physics.robots import SWEEP_CENTER_M, get_robot
 from sim_backend.physics.servo import loop_modes
+from tools import jsonout
 from tools.errors import UserError
 from tools.runners.standard import controller_config
 
@@ -67,7 +67,7 @@ def run(args) -> int:
     ]
     doc["motor_loops"] = motor_loops(robot)
     if args.json:
-        print(json.dumps(doc, indent=2))
+        print(jsonout.dumps(doc, indent=2))
         return 0
     print(
         f"Eq. (5) with Table 1 and {robot.name}'s belts "

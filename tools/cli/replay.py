@@ -12,13 +12,12 @@ log's timestamps (a lock-step recording runs faster than real time).
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
 from sim_backend.analysis.metrics import residual
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import PAPER_SETTLING_THRESHOLD_MM, ROBOTS, get_robot
+from tools import jsonout
 from tools.errors import UserError
 
 
@@ -87,7 +86,7 @@ def run(args) -> int:
     if args.simulate:
         doc["simulated"] = simulate_torques(get_robot(args.simulate), cyc, tq, doc["period_s"])
     if args.json:
-        print(json.dumps(doc, indent=2))
+        print(jsonout.dumps(doc, indent=2))
         return 0
     print(
         f"{args.log}: {n} cycles (logged {doc['log_cycle_s_median'] * 1e3:.3f} ms apart, "

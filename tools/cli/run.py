@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import json
-
 from controller.config import PRESETS
 from sim_backend.physics.robots import ROBOTS
+from tools import jsonout
 from tools.backends.registry import describe
 from tools.runners.backend_move import run_backend
 
@@ -35,7 +34,7 @@ def register(sub) -> None:
 def run(args) -> int:
     doc = run_backend(args.backend, args.robot, args.preset, args.position, args.config, args.can_log)
     if args.json:
-        print(json.dumps(doc, indent=2))
+        print(jsonout.dumps(doc, indent=2))
     else:
         amp = (
             "n/a (no end-effector sensor)"

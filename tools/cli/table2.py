@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import json
-
+from tools import jsonout
 from tools.errors import UserError
 from tools.progress import Progress
 from tools.studies.table2 import format_table, run_table2
@@ -33,7 +32,7 @@ def run(args) -> int:
 
     doc = run_table2(positions=args.positions, workers=args.workers, progress=progress)
     if args.json:
-        print(json.dumps(doc, indent=2))
+        print(jsonout.dumps(doc, indent=2))
     else:
         print(format_table(doc))
     return 0

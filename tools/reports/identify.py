@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from sim_backend.analysis.identify import (
+    INPUT_COLUMNS,
     X0_WINDOW_S,
     Identification,
     held_out_fit,
@@ -25,6 +26,19 @@ def load(path: str):
         return read_set(path)
     except MeasurementError as exc:
         raise UserError(str(exc)) from None
+
+
+def check_inputs(mset, path: str, free_decay: bool = False) -> None:
+    """A recorded motor torque column with an empty cell would silently turn the fit into free
+    decay (the torques drive the model only when every sample has them): refuse it."""
+    if free_decay:
+        return
+    for name in INPUT_COLUMNS:
+        if name in mset.empty_cells:
+            raise UserError(
+                f"{path}/samples.csv row {mset.empty_cells[name]}: empty cell in {name!r}, a recorded "
+                "motor torque that drives the model; fill it, drop the column, or give --free-decay"
+            )
 
 
 def plot_validation(ident: Identification, path: str) -> None:

@@ -15,6 +15,7 @@ with noise is the noise-free set of the same seed plus noise, and the paper's tw
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
@@ -199,11 +200,12 @@ def record_set(
 
 def record_truth(opts: RecordOptions) -> dict:
     """What ``record_set(opts, ...)`` hid in the data: options, belts, geometry, effects, the
-    runs (numbered from 1) that carry the wafer.  Deterministic in ``opts``."""
+    runs (numbered from 1) that carry the wafer, as JSON values (tuples as lists): what
+    ``scara record --truth FILE`` writes.  Deterministic in ``opts``."""
     robot = robot_for(opts)
     g = robot.geometry
     wafer = payload_runs(opts)
-    return {
+    truth = {
         "options": asdict(opts),
         "belts": asdict(robot.belts),
         "geometry": asdict(g),
@@ -213,3 +215,4 @@ def record_truth(opts: RecordOptions) -> dict:
         if opts.payload_kg > 0
         else None,
     }
+    return json.loads(json.dumps(truth))
