@@ -47,6 +47,7 @@ RULE_MASS_MATRIX = "M(phi) of Eq. (5) positive definite at every run's phi"
 
 MAX_MASS_KG = 100.0  # a wafer-handling arm link: a heavier one is a unit error (g for kg ...)
 MAX_LENGTH_M = 2.0
+MAX_INERTIA_KGM2 = MAX_MASS_KG * MAX_LENGTH_M**2  # the most a body within those limits can have
 #: Largest file read (bytes): meta.json, runs.csv and samples.csv.  samples.csv is parsed straight
 #: from the file (never held as text); its table takes 8 bytes a cell, about 0.4 x the file's size,
 #: so reading a set needs about 3 x samples.csv at most (the table, its per-run copies, numpy's
@@ -249,7 +250,7 @@ def _geometry_limit(key: str) -> tuple[str, float]:
         return "mass", MAX_MASS_KG
     if key.startswith("l"):
         return "length", MAX_LENGTH_M
-    return "inertia", math.inf
+    return "inertia", MAX_INERTIA_KGM2
 
 
 def _check_geometry(path: Path, values: dict) -> None:

@@ -77,7 +77,10 @@ def start_can_emulated(
     plant = Plant(robot, dt=cfg.period_s, seed=seed)
     plant.set_motor_positions(*preset_start)
     drive = EmulatedDrive(plant)
-    channel = f"scara-can-{uuid.uuid4().hex[:12]}"
+    # The name must not end in a digit: python-can's BLF writer takes a channel name's trailing
+    # digits as the channel number (can.util.channel2int) and packs number + 1 as an unsigned
+    # short, so "scara-can-<hex>" ending in e.g. "123456" broke every .blf recording of that run.
+    channel = f"scara-{uuid.uuid4().hex[:12]}-can"
     emulator = CanDriveEmulator(drive, channel, sample_at_sync=sample_at_sync).start()
     link_overrides.setdefault("rx_timeout_s", LOCKSTEP_RX_TIMEOUT_S)
     link_overrides.setdefault("heartbeat_period_ms", LOCKSTEP_HEARTBEAT_PERIOD_MS)

@@ -12,6 +12,8 @@ log's timestamps (a lock-step recording runs faster than real time).
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from sim_backend.analysis.metrics import residual
@@ -19,6 +21,7 @@ from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import PAPER_SETTLING_THRESHOLD_MM, ROBOTS, get_robot
 from tools import jsonout
 from tools.errors import UserError
+from tools.files import check_output_file, write_atomic
 
 
 def register(sub) -> None:
@@ -44,16 +47,28 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    import struct
+    import zlib
+
+    from can.io.blf import BLFParseError
+
     from tools.backends.can import decode_cycles, read_can_log
 
+    if args.csv:
+        check_output_file(args.csv, "--csv")
+    if os.path.isdir(args.log):
+        raise UserError(f"{args.log} is a folder, not a CAN log")
     try:
         records = read_can_log(args.log)
-    except (OSError, ValueError) as exc:
-        raise UserError(f"cannot read CAN log {args.log}: {exc}") from None
+    except (OSError, ValueError, EOFError, struct.error, zlib.error, BLFParseError) as exc:
+        raise UserError(f"cannot read CAN log {args.log} (damaged or not a python-can log): {exc}") from None
     cyc = decode_cycles(records)
     n = cyc.t_s.size
     if n < 2:
         raise UserError(f"{args.log}: fewer than two SYNC cycles recorded")
+    for i, name in enumerate("TR"):
+        if np.isnan(cyc.position_counts[:, i]).all():
+            raise UserError(f"{args.log}: no position (TPDO) of drive {name} recorded")
     if not 0.05 <= args.period_ms <= 100:
         raise UserError(f"--period-ms must be between 0.05 and 100, got {args.period_ms}")
     tq = cyc.torque_nm((args.rated_torque, args.rated_torque))
@@ -75,12 +90,11 @@ def run(args) -> int:
     }
     if args.csv:
         table = np.column_stack([cyc.t_s, tq, cyc.position_counts, cyc.statusword])
-        np.savetxt(
+        header = "t_s,torque_t_nm,torque_r_nm,pos_t_counts,pos_r_counts,sw_t,sw_r"
+        write_atomic(
             args.csv,
-            table,
-            delimiter=",",
-            comments="",
-            header="t_s,torque_t_nm,torque_r_nm,pos_t_counts,pos_r_counts,sw_t,sw_r",
+            lambda tmp: np.savetxt(tmp, table, delimiter=",", comments="", header=header),
+            backup=False,
         )
         doc["csv"] = args.csv
     if args.simulate:
