@@ -50,8 +50,8 @@ MAX_LENGTH_M = 2.0
 MAX_INERTIA_KGM2 = MAX_MASS_KG * MAX_LENGTH_M**2  # the most a body within those limits can have
 #: Largest file read (bytes): meta.json, runs.csv and samples.csv.  samples.csv is parsed straight
 #: from the file (never held as text); its table takes 8 bytes a cell, about 0.4 x the file's size,
-#: so reading a set needs about 3 x samples.csv at most (the table, its per-run copies, numpy's
-#: sort).  256 MiB is 1.3 million rows of the recorder's 9 columns: 27 minutes of 1 kHz samples.
+#: and reading a set peaks below 2 x the size of samples.csv (tests/test_hardening.py).  256 MiB is
+#: 1.3 million rows of the recorder's 9 columns: 22 minutes of 1 kHz samples.
 MAX_FILE_BYTES = {"meta.json": 1 << 20, "runs.csv": 64 << 20, "samples.csv": 256 << 20}
 
 
@@ -253,6 +253,10 @@ def _geometry_limit(key: str) -> tuple[str, float]:
     return "inertia", MAX_INERTIA_KGM2
 
 
+def _article(word: str) -> str:
+    return "an" if word[0] in "aeiou" else "a"
+
+
 def _check_geometry(path: Path, values: dict) -> None:
     """Masses, lengths and inertias positive; masses at most 100 kg, lengths at most 2 m."""
     for key in GEOMETRY_KEYS:
@@ -261,14 +265,14 @@ def _check_geometry(path: Path, values: dict) -> None:
         unit = {"mass": "kg", "length": "m", "inertia": "kg m^2"}[kind]
         if value <= 0:
             raise MeasurementError(
-                path, None, f"geometry.{key} = {value!r} {unit} is not > 0", f"a {kind} is > 0"
+                path, None, f"geometry.{key} = {value!r} {unit} is not > 0", f"{_article(kind)} {kind} is > 0"
             )
         if value > limit:
             raise MeasurementError(
                 path,
                 None,
                 f"geometry.{key} = {value!r} {unit} is not plausible",
-                f"a {kind} is at most {limit:g} {unit}",
+                f"{_article(kind)} {kind} is at most {limit:g} {unit}",
             )
 
 

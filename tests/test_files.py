@@ -94,3 +94,36 @@ def test_record_refuses_an_existing_set_and_writes_the_truth_apart(tmp_path, cap
     assert (tmp_path / "set.bak" / "samples.csv").read_bytes() == before
     assert main([*argv, "--force", "--truth", str(out / "truth.json")]) == 2
     assert "inside the set" in capsys.readouterr().err
+
+
+def test_progress_is_shown_without_a_terminal_and_silenced_by_quiet(tmp_path, capsys, monkeypatch):
+    import io
+
+    from tools import progress as progress_module
+    from tools.progress import Progress
+
+    stream = io.StringIO()
+    p = Progress("work", stream=stream, interval_s=3600.0)
+    for i in range(1, 11):
+        p(i, 10)
+    lines = stream.getvalue().splitlines()
+    assert lines[0].startswith("  work: 1/10 runs") and lines[-1].startswith("  work: 10/10 runs")
+    assert len(lines) == 2 and "\r" not in stream.getvalue()  # first and last within the interval
+    clock = iter(range(0, 1000, 4))
+    monkeypatch.setattr(progress_module.time, "monotonic", lambda: float(next(clock)))
+    stream = io.StringIO()
+    p = Progress("work", stream=stream, interval_s=5.0)
+    for i in range(1, 11):
+        p(i, 10)
+    assert 4 <= len(stream.getvalue().splitlines()) <= 7  # a line every few seconds, not every step
+    quiet = io.StringIO()
+    q = Progress("work", stream=quiet, quiet=True)
+    for i in range(1, 11):
+        q(i, 10)
+    assert quiet.getvalue() == ""
+    monkeypatch.undo()
+    argv = ["record", str(tmp_path / "a"), "--positions", "2", "--record-s", "0.1", "--workers", "1"]
+    assert main(argv) == 0
+    assert "scara record: 2/2 runs" in capsys.readouterr().err
+    assert main([*argv[:1], str(tmp_path / "b"), *argv[2:], "--quiet"]) == 0
+    assert capsys.readouterr().err == ""

@@ -369,3 +369,43 @@ def test_fuzz_a_damaged_config_is_a_clean_error_or_the_same_config(tmp_path_fact
         assert "\n" not in str(exc) and str(path) in str(exc)
         return
     assert cfg == original, f"a damaged config loaded as a different one:\n{raw.decode(errors='replace')}"
+
+
+# --- bounded memory ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("empty_cell", [False, True])
+def test_reading_a_set_needs_memory_proportional_to_its_table(tmp_path, empty_cell):
+    """samples.csv is parsed from the file (never held as text): peak Python/numpy memory stays
+    below 2 x the file's size, fast path and row-by-row scan alike (docs/errors.md)."""
+    import tracemalloc
+
+    from sim_backend.measurement import MeasurementSet, Run, read_set, write_set
+    from sim_backend.physics.arm import TABLE1
+
+    n = 20000
+    rng = np.random.default_rng(0)
+    runs = [
+        Run(
+            i + 1,
+            1000 * i,
+            0.5,
+            np.arange(n) * 1e-3,
+            rng.normal(size=n),
+            rng.normal(size=n),
+            extra={k: rng.normal(size=n) for k in ("tip_mm", "torque_cmd")},
+        )
+        for i in range(2)
+    ]
+    if empty_cell:
+        runs[0].extra["tip_mm"][7] = np.nan  # written as an empty cell: the scan path
+    write_set(tmp_path, MeasurementSet(sample_period_s=1e-3, geometry=TABLE1, runs=runs))
+    size = (tmp_path / "samples.csv").stat().st_size
+    tracemalloc.start()
+    try:
+        back = read_set(tmp_path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert back.runs[1].theta2_rad.size == n and (("tip_mm" in back.empty_cells) == empty_cell)
+    assert peak < 2 * size, f"peak {peak} bytes for a {size}-byte samples.csv"

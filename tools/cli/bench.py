@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from tools.errors import UserError
+from tools.files import write_atomic
 from tools.runners.realtime import RtOptions
 from tools.studies import bench
 
@@ -65,8 +66,8 @@ def run(args) -> int:
         loop_seconds=args.seconds, progress=lambda s: print(f"bench: {s}", file=sys.stderr)
     )
     bench.write_doc(args.doc, results)
-    with open(Path(args.doc).with_suffix(".json"), "w", encoding="utf-8") as fh:
-        fh.write(bench.dumps(results) + "\n")
+    text = bench.dumps(results) + "\n"
+    write_atomic(Path(args.doc).with_suffix(".json"), lambda tmp: tmp.write_text(text), backup=False)
     print(bench.dumps(results) if args.json else f"wrote {args.doc}")
     return 0
 

@@ -22,6 +22,7 @@ from controller.loop import Mode, Request, new_state, step
 from hal.sim import SimLink
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import ROBOT1
+from tools.files import write_atomic
 from tools.runners.cycle import loop_inputs
 from tools.runners.realtime import RealTimeRunner, RtOptions
 from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
@@ -342,8 +343,7 @@ def write_soak_doc(path: str, doc: dict, seconds: float) -> None:
         f"| fault | {doc['fault'] or 'none'} |",
         "",
     ]
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write("\n".join(lines))
+    write_atomic(path, lambda tmp: tmp.write_text("\n".join(lines), encoding="utf-8"), backup=False)
 
 
 def write_doc(path: str, results: dict) -> None:
@@ -526,8 +526,7 @@ def write_doc(path: str, results: dict) -> None:
     ]
     for name, extra in results.get("extra", {}).items():
         lines += [f"## {name}", "", extra, ""]
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write("\n".join(lines))
+    write_atomic(path, lambda tmp: tmp.write_text("\n".join(lines), encoding="utf-8"), backup=False)
 
 
 def run_all(loop_seconds: float = 10.0, progress: Callable[[str], None] | None = None) -> dict:

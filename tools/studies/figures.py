@@ -39,6 +39,7 @@ from sim_backend.physics.robots import (
     PAPER_TOOTH_SPAN_COUNTS,
     RobotParams,
 )
+from tools.files import write_atomic
 from tools.runners.simulated import simulate_move
 from tools.runners.standard import STANDARD_MOVE, controller_config, standard_targets, stop_positions_counts
 from tools.studies.parallel import map_jobs
@@ -221,7 +222,7 @@ def command_profile(
 
 # --- drawing ---------------------------------------------------------------------------------
 def _save(fig: Figure, path: Path) -> Path:
-    fig.savefig(path, dpi=DPI)
+    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=DPI), backup=False)
     return path
 
 
