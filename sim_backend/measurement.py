@@ -311,7 +311,17 @@ def _header(path: Path, cells: list[str] | None, required: tuple[str, ...]) -> l
     return names
 
 
+def _number(text: str) -> float:
+    """``float(text)`` for a CSV cell, without Python's literal extensions: ``1_000`` is not the
+    number 1000 in a recording (a damaged cell would otherwise read as a different number)."""
+    if "_" in text:
+        raise ValueError(text)
+    return float(text)
+
+
 def _parse_int(text: str) -> int | None:
+    if "_" in text:
+        return None
     try:
         return int(text)
     except ValueError:
@@ -350,7 +360,7 @@ def _read_runs(path: Path) -> tuple[list[Run], dict[int, int]]:
                 )
             ints[name] = value
         try:
-            phi = float(row["phi_rad"])
+            phi = _number(row["phi_rad"])
         except ValueError:
             raise MeasurementError(
                 path, line, f"phi_rad {row['phi_rad']!r} is not a number", RULE_NUMBER
@@ -448,7 +458,7 @@ def _scan_samples(path: Path, header: list[str]) -> tuple[list[str], np.ndarray,
                         values.append(math.nan)  # an optional column may leave a sample out
                         continue
                     try:
-                        value = float(cell)
+                        value = _number(cell)
                     except ValueError:
                         raise MeasurementError(
                             path, line, f"{header[column]} {cell!r} is not a number", RULE_NUMBER

@@ -235,7 +235,9 @@ def test_blf_recording_with_a_channel_number_beyond_a_ushort(tmp_path, monkeypat
 NOT_A_NUMBER_BYTE = st.sampled_from(
     [b for b in range(256) if chr(b) not in "0123456789.+-eE \t\r"]
 )  # a byte that turns a number into another number is damage no reader can see
-CELL_VALUES = st.sampled_from(["", "nan", "NaN", "inf", "-inf", "abc", "1e999", "0x10", "--1", '"'])
+# TOML reads 0o03, 0x03, 0b11 and 3_000 as numbers: a byte o, x, b or _ in a number is TOML, not damage
+NOT_A_TOML_NUMBER_BYTE = st.sampled_from([b for b in range(256) if chr(b) not in "0123456789.+-eE \t\r_oxb"])
+CELL_VALUES = st.sampled_from(["", "nan", "NaN", "inf", "-inf", "abc", "1e999", "0x10", "--1", '"', "1_0"])
 BAD_GEOMETRY = st.one_of(
     st.floats(max_value=0.0, allow_nan=False),
     st.floats(min_value=1e3, allow_infinity=False),
@@ -344,7 +346,7 @@ def config_damage(draw):
     i = draw(st.integers(0, len(lines) - 1))
     if kind == "byte":
         raw = bytearray(CONFIG_TEXT.encode())
-        raw[draw(st.integers(0, len(raw) - 1))] = draw(NOT_A_NUMBER_BYTE)
+        raw[draw(st.integers(0, len(raw) - 1))] = draw(NOT_A_TOML_NUMBER_BYTE)
         return bytes(raw)
     if kind == "line":
         del lines[i]

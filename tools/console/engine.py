@@ -41,7 +41,7 @@ from sim_backend.physics.robots import (
 )
 from tools.backends.registry import EMULATED, Session, open_backend
 from tools.errors import UserError
-from tools.files import load_config, save_atomic
+from tools.files import load_config, save_atomic, save_folder_atomic
 from tools.runners.realtime import RealTimeRunner, RtOptions
 from tools.runners.standard import STANDARD_MOVE, controller_config, standard_targets, stop_positions_counts
 
@@ -695,8 +695,13 @@ class ConsoleEngine:
                 "controller": ccfg.to_dict(self.cfg),
             },
         )
-        write_set(folder, mset)
-        read_set(folder)  # the set must read back before it is reported written
+        self.captures_dir.mkdir(parents=True, exist_ok=True)
+
+        def write(tmp: Path) -> None:
+            write_set(tmp, mset)
+            read_set(tmp)  # the set must read back before it is renamed into place
+
+        save_folder_atomic(folder, write)
         n = len(self.pending)
         self.pending = []
         self.last_capture_dir = folder
