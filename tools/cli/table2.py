@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import json
-import sys
-
 from controller.config import SMOOTHER_FORMS
+from tools import jsonout
 from tools.errors import UserError
+from tools.progress import Progress
 from tools.studies.table2 import format_table, run_table2
 
 
@@ -27,6 +26,7 @@ def register(sub) -> None:
         help="the smoother's form: iir (the paper's filter, landing rule) or truncated "
         "(the truncated-exponential FIR of landing_s; default)",
     )
+    p.add_argument("--quiet", action="store_true", help="no progress on standard error")
     p.set_defaults(func=run)
 
 
@@ -36,15 +36,11 @@ def run(args) -> int:
     if args.workers is not None and not 1 <= args.workers <= 64:
         raise UserError(f"--workers must be between 1 and 64, got {args.workers}")
 
-    def progress(done: int, total: int) -> None:
-        if sys.stderr.isatty():
-            print(f"\r  {done}/{total} runs", end="", file=sys.stderr, flush=True)
+    progress = Progress("scara table2", quiet=args.quiet)
 
     doc = run_table2(positions=args.positions, workers=args.workers, progress=progress, form=args.smoother)
-    if sys.stderr.isatty():
-        print(file=sys.stderr)
     if args.json:
-        print(json.dumps(doc, indent=2))
+        print(jsonout.dumps(doc, indent=2))
     else:
         print(format_table(doc))
     return 0
