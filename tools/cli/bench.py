@@ -7,7 +7,7 @@ from pathlib import Path
 
 from tools.errors import UserError
 from tools.runners.realtime import RtOptions
-from tools.studies import bench
+from tools.studies import bench, bench_mutation
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 
@@ -17,7 +17,7 @@ def register(sub) -> None:
     p.add_argument(
         "name",
         nargs="?",
-        choices=["loop", "soak", *bench.BENCHES],
+        choices=["loop", "soak", "mutation", *bench.BENCHES],
         help="one benchmark (soak: --seconds of CAN moves, default 600; not in CI)",
     )
     p.add_argument("--seconds", type=float, default=10.0, help="real-time loop duration")
@@ -28,6 +28,7 @@ def register(sub) -> None:
     p.add_argument("--spin-us", type=float, default=200.0)
     p.add_argument("--json", action="store_true")
     p.add_argument("--doc", default=str(DOC), help="where `scara bench` writes its markdown")
+    bench_mutation.add_arguments(p)  # mutation: cosmic-ray, not in CI
     p.set_defaults(func=run)
 
 
@@ -36,6 +37,8 @@ def run(args) -> int:
         raise UserError(f"--seconds must be between 0.1 and 3600, got {args.seconds}")
     if not 50 <= args.period_us <= 100000:
         raise UserError(f"--period-us must be between 50 and 100000, got {args.period_us}")
+    if args.name == "mutation":
+        return bench_mutation.main(args)
     if args.name == "soak":
         seconds = args.seconds if args.seconds != 10.0 else 600.0
         doc = bench.bench_soak(seconds, progress=lambda m: print(m, file=sys.stderr))
@@ -64,7 +67,10 @@ def run(args) -> int:
     results = bench.run_all(
         loop_seconds=args.seconds, progress=lambda s: print(f"bench: {s}", file=sys.stderr)
     )
+    kept = bench_mutation.saved_section(args.doc)
     bench.write_doc(args.doc, results)
+    if kept:  # the mutation section is written by its own, slower, command
+        bench_mutation.write_section(args.doc, kept)
     with open(Path(args.doc).with_suffix(".json"), "w", encoding="utf-8") as fh:
         fh.write(bench.dumps(results) + "\n")
     print(bench.dumps(results) if args.json else f"wrote {args.doc}")

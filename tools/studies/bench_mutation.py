@@ -1,0 +1,334 @@
+"""``scara bench mutation``: mutation testing (cosmic-ray) of controller/, hal/ and the analysis code.
+
+Not in CI: it is slow (one test run per mutant). Each module is mutated in a private copy of the
+repository (the working tree is never touched, and a run killed half-way leaves nothing behind),
+against its own fast subset of the tests (``FAST_TESTS``, run with ``-m "not slow" -x``), so one
+mutant costs one short pytest run. On a small machine the mutants of each module can be sampled
+(``--mutants N`` per module, a seeded uniform sample; 0 runs them all): the score is then an
+estimate and the report gives its 95 % interval. The score per package and every surviving mutant
+are written into their own section of docs/benchmarks.md.
+
+Install the tool with ``pip install -e .[mutation]`` (cosmic-ray).
+"""
+
+from __future__ import annotations
+
+import datetime
+import math
+import os
+import random
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+#: what a private copy holds (the tests import tools, the docs are read by some tests)
+COPY = ("controller", "hal", "sim_backend", "tools", "tests", "docs", "pyproject.toml")
+
+#: package -> module -> the fast subset of tests that covers it (run with -m "not slow" -x).
+FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
+    "controller": {
+        "controller/config.py": ("tests/test_config.py", "tests/test_properties_config.py"),
+        "controller/faults.py": ("tests/test_properties_faults.py", "tests/test_loop.py"),
+        "controller/loop.py": ("tests/test_loop.py", "tests/test_rtloop.py"),
+        "controller/pid.py": ("tests/test_pid.py", "tests/test_loop.py"),
+        "controller/shaping.py": ("tests/test_shapers.py", "tests/test_smoother.py"),
+        "controller/trajectory.py": ("tests/test_trajectory.py", "tests/test_smoother.py"),
+    },
+    "hal": {
+        "hal/interface.py": (
+            "tests/test_properties_faults.py",
+            "tests/test_loop.py",
+            "tests/test_retry_bounds.py",
+        ),
+        "hal/sim.py": ("tests/test_loop.py",),
+        "hal/emulated_drive.py": ("tests/test_retry_bounds.py", "tests/test_modbus_link.py"),
+        "hal/modbus/link.py": ("tests/test_retry_bounds.py", "tests/test_modbus_link.py"),
+        "hal/can/link.py": ("tests/test_retry_bounds.py", "tests/test_can_link.py"),
+    },
+    "analysis": {
+        "sim_backend/measurement.py": ("tests/test_measurement.py", "tests/test_properties_measurement.py"),
+        "sim_backend/analysis/identify.py": (
+            "tests/test_split_and_thresholds.py",
+            "tests/test_record_identify.py",
+        ),
+        "sim_backend/analysis/diagnose.py": ("tests/test_split_and_thresholds.py",),
+        "sim_backend/analysis/metrics.py": ("tests/test_metrics.py",),
+    },
+}
+TARGETS = {"controller": 0.90, "hal": 0.90, "analysis": 0.80}
+BEGIN = "<!-- scara bench mutation: begin -->"
+END = "<!-- scara bench mutation: end -->"
+
+
+@dataclass
+class Survivor:
+    module: str
+    line: int
+    operator: str
+    diff: str
+
+
+@dataclass
+class ModuleScore:
+    module: str
+    total: int  # mutants cosmic-ray generates for the module
+    run: int = 0  # mutants tested (all, or the sample)
+    killed: int = 0  # a test failed (or the run timed out)
+    survived: int = 0
+    incompetent: int = 0  # the mutant could not be tested (not counted in the score)
+    seconds: float = 0.0
+    survivors: list[Survivor] = field(default_factory=list)
+    error: str = ""
+
+
+def test_command(tests: Sequence[str]) -> str:
+    """The pytest command one mutant runs: the module's fast subset, first failure stops it."""
+    return (
+        f"{sys.executable} -m pytest -x -q -p no:cacheprovider -m 'not slow' -W ignore::DeprecationWarning "
+        + " ".join(tests)
+    )
+
+
+def make_copy(dest: Path) -> Path:
+    for name in COPY:
+        src = ROOT / name
+        if src.is_dir():
+            shutil.copytree(src, dest / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        else:
+            shutil.copy2(src, dest / name)
+    return dest
+
+
+def _config(module: str, tests: Sequence[str], timeout_s: float) -> str:
+    return (
+        "[cosmic-ray]\n"
+        f'module-path = "{module}"\n'
+        f"timeout = {timeout_s:.1f}\n"
+        "excluded-modules = []\n"
+        f'test-command = "{test_command(tests)}"\n'
+        '\n[cosmic-ray.distributor]\nname = "local"\n'
+    )
+
+
+def _baseline_seconds(work: Path, tests: Sequence[str], env: dict[str, str]) -> float:
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        test_command(tests), shell=True, cwd=work, env=env, capture_output=True, text=True, check=False
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(f"the unmutated tests fail: {test_command(tests)}\n{proc.stdout[-2000:]}")
+    return time.perf_counter() - t0
+
+
+def mutate_module(
+    module: str, tests: Sequence[str], mutants: int, seed: int, progress: Callable[[str], None] | None = None
+) -> ModuleScore:
+    """Mutation-test one module in a private copy; ``mutants`` > 0 samples that many."""
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import TestOutcome, WorkerOutcome, WorkResult
+
+    with tempfile.TemporaryDirectory(prefix="scara-mutation-") as tmp:
+        work = make_copy(Path(tmp))
+        env = dict(os.environ, PYTHONPATH=str(work), SCARA_BLAS_THREADS="1", PYTHONDONTWRITEBYTECODE="1")
+        score = ModuleScore(module, 0)
+        try:
+            base = _baseline_seconds(work, tests, env)
+        except RuntimeError as exc:
+            score.error = str(exc)
+            return score
+        (work / "cr.toml").write_text(_config(module, tests, max(10.0, 4.0 * base)))
+        subprocess.run(
+            ["cosmic-ray", "init", "cr.toml", "cr.sqlite"], cwd=work, env=env, check=True, capture_output=True
+        )
+        with use_db(str(work / "cr.sqlite"), WorkDB.Mode.open) as db:
+            items = sorted(
+                db.work_items, key=lambda w: (w.mutations[0].operator_name, w.mutations[0].occurrence)
+            )
+            score.total = len(items)
+            if 0 < mutants < len(items):
+                keep = {w.job_id for w in random.Random(f"{seed}:{module}").sample(items, mutants)}
+                skip = [w.job_id for w in items if w.job_id not in keep]
+                db.set_multiple_results(skip, WorkResult(worker_outcome=WorkerOutcome.SKIPPED))
+        if progress:
+            n = mutants if 0 < mutants < score.total else score.total
+            progress(f"{module}: {n} of {score.total} mutants, ~{base:.1f} s each")
+        t0 = time.perf_counter()
+        subprocess.run(
+            ["cosmic-ray", "exec", "cr.toml", "cr.sqlite"],
+            cwd=work,
+            env=env,
+            check=False,
+            capture_output=True,
+        )
+        score.seconds = time.perf_counter() - t0
+        with use_db(str(work / "cr.sqlite"), WorkDB.Mode.open) as db:
+            for item, result in db.completed_work_items:
+                if result.worker_outcome is WorkerOutcome.SKIPPED:
+                    continue
+                score.run += 1
+                if result.worker_outcome is not WorkerOutcome.NORMAL or result.test_outcome is None:
+                    score.incompetent += 1
+                elif result.test_outcome is TestOutcome.INCOMPETENT:
+                    score.incompetent += 1
+                elif result.test_outcome is TestOutcome.SURVIVED:
+                    score.survived += 1
+                    m = item.mutations[0]
+                    score.survivors.append(
+                        Survivor(module, m.start_pos[0], m.operator_name, _diff_lines(result.diff or ""))
+                    )
+                else:
+                    score.killed += 1
+        score.survivors.sort(key=lambda s: s.line)
+        return score
+
+
+def _diff_lines(diff: str) -> str:
+    """The changed lines of a unified diff, '-old' then '+new', stripped."""
+    out = [
+        line[0] + " " + line[1:].strip()
+        for line in diff.splitlines()
+        if line[:1] in "+-" and not line.startswith(("+++", "---"))
+    ]
+    return " / ".join(out)
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a proportion k / n."""
+    if n == 0:
+        return 0.0, 1.0
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return max(0.0, c - h), min(1.0, c + h)
+
+
+def run(
+    packages: Sequence[str],
+    mutants: int,
+    seed: int,
+    jobs: int = 1,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, list[ModuleScore]]:
+    """Mutation-test every module of ``packages`` (``jobs`` modules at a time)."""
+    todo = [(pkg, mod, tests) for pkg in packages for mod, tests in FAST_TESTS[pkg].items()]
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        futures = [
+            (pkg, pool.submit(mutate_module, mod, tests, mutants, seed, progress)) for pkg, mod, tests in todo
+        ]
+        out: dict[str, list[ModuleScore]] = {pkg: [] for pkg in packages}
+        for pkg, fut in futures:
+            score = fut.result()
+            if progress:
+                progress(
+                    f"{score.module}: {score.killed} killed, {score.survived} survived, "
+                    f"{score.incompetent} incompetent in {score.seconds:.0f} s {score.error[:200]}"
+                )
+            out[pkg].append(score)
+    return out
+
+
+def section(results: dict[str, list[ModuleScore]], command: str, mutants: int, seed: int) -> str:
+    """The markdown section of docs/benchmarks.md (between the BEGIN and END markers)."""
+    today = datetime.date.today().isoformat()
+    sampled = f"a seeded sample of {mutants} mutants per module (seed {seed})" if mutants else "every mutant"
+    lines = [
+        BEGIN,
+        "## Mutation testing (`scara bench mutation`)",
+        "",
+        f"`{command}` on {today}: cosmic-ray over {sampled}, each module against its fast test "
+        "subset (`tools/studies/bench_mutation.py` `FAST_TESTS`, `-m 'not slow' -x`). Score = killed / "
+        "(killed + survived); a time-out counts as killed, a mutant that cannot be tested is left out. "
+        "Interval: 95 % Wilson interval of the sampled score.",
+        "",
+        "| package | mutants (tested / generated) | killed | survived | score | 95 % interval | target |",
+        "|---|---:|---:|---:|---:|---|---:|",
+    ]
+    for pkg, scores in results.items():
+        k = sum(s.killed for s in scores)
+        sv = sum(s.survived for s in scores)
+        n, total = sum(s.run for s in scores), sum(s.total for s in scores)
+        lo, hi = wilson(k, k + sv)
+        rate = f"{100 * k / (k + sv):.1f} %" if k + sv else "-"
+        lines.append(
+            f"| `{pkg}/` | {n} / {total} | {k} | {sv} | **{rate}** | {100 * lo:.0f}-{100 * hi:.0f} % | "
+            f"{100 * TARGETS[pkg]:.0f} % |"
+        )
+    lines += [
+        "",
+        "| module | tested / generated | killed | survived | score | time (s) |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for scores in results.values():
+        for s in scores:
+            rate = f"{100 * s.killed / (s.killed + s.survived):.1f} %" if s.killed + s.survived else "-"
+            note = f" ({s.error.splitlines()[0]})" if s.error else ""
+            lines.append(
+                f"| `{s.module}`{note} | {s.run} / {s.total} | {s.killed} | {s.survived} | {rate} "
+                f"| {s.seconds:.0f} |"
+            )
+    survivors = [v for scores in results.values() for s in scores for v in s.survivors]
+    lines += ["", f"Surviving mutants ({len(survivors)}):", ""]
+    for v in survivors:
+        lines.append(f"- `{v.module}:{v.line}` {v.operator}: `{v.diff[:220]}`")
+    lines += ["", END]
+    return "\n".join(lines)
+
+
+def write_section(path: str | Path, text: str) -> None:
+    """Put ``text`` in place of the doc's mutation section (or append it)."""
+    p = Path(path)
+    doc = p.read_text(encoding="utf-8") if p.exists() else "# Benchmarks\n"
+    if BEGIN in doc and END in doc:
+        head, rest = doc.split(BEGIN, 1)
+        tail = rest.split(END, 1)[1]
+        doc = head + text + tail
+    else:
+        doc = doc.rstrip("\n") + "\n\n" + text + "\n"
+    p.write_text(doc, encoding="utf-8")
+
+
+def saved_section(path: str | Path) -> str | None:
+    """The doc's mutation section, so a full ``scara bench`` rewrite can keep it."""
+    p = Path(path)
+    doc = p.read_text(encoding="utf-8") if p.exists() else ""
+    if BEGIN in doc and END in doc:
+        return BEGIN + doc.split(BEGIN, 1)[1].split(END, 1)[0] + END
+    return None
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--mutants", type=int, default=40, help="mutation: mutants sampled per module (0: all)")
+    p.add_argument("--packages", default="controller,hal,analysis", help="mutation: comma-separated packages")
+    p.add_argument("--jobs", type=int, default=1, help="mutation: modules tested at a time")
+    p.add_argument("--seed", type=int, default=None, help="mutation: sample seed (default: fresh)")
+
+
+def main(args) -> int:
+    """The ``scara bench mutation`` command."""
+    try:
+        import cosmic_ray  # noqa: F401
+    except ImportError:
+        print("scara bench mutation needs cosmic-ray: pip install -e .[mutation]", file=sys.stderr)
+        return 2
+    packages = [p.strip() for p in args.packages.split(",") if p.strip()]
+    unknown = [p for p in packages if p not in FAST_TESTS]
+    if unknown:
+        print(f"unknown package {unknown[0]!r} (known: {', '.join(FAST_TESTS)})", file=sys.stderr)
+        return 2
+    seed = args.seed if args.seed is not None else random.SystemRandom().randrange(2**31)
+    command = f"scara bench mutation --packages {','.join(packages)} --mutants {args.mutants} --seed {seed}"
+    results = run(
+        packages, args.mutants, seed, args.jobs, progress=lambda m: print(f"mutation: {m}", file=sys.stderr)
+    )
+    text = section(results, command, args.mutants, seed)
+    write_section(args.doc, text)
+    print(text)
+    return 0
