@@ -31,12 +31,24 @@ ROOT = Path(__file__).resolve().parents[2]
 #: what a private copy holds (the tests import tools, the docs are read by some tests)
 COPY = ("controller", "hal", "sim_backend", "tools", "tests", "docs", "pyproject.toml")
 
+_BOUNDS = "tests/test_retry_bounds.py::test_"
+MODBUS_BOUNDS = tuple(
+    _BOUNDS + name
+    for name in (
+        "modbus_exactly_retries_failures_recover",
+        "modbus_retries_plus_one_failures_fault",
+        "modbus_random_failure_scripts_fault_only_beyond_the_bound",
+    )
+)
+CAN_BOUNDS = tuple(
+    _BOUNDS + name for name in ("can_crc_budget_bound", "can_lost_budget_bound", "can_timeout_cycles_bound")
+)
 #: package -> module -> the fast subset of tests that covers it (run with -m "not slow" -x).
 FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
     "controller": {
         "controller/config.py": ("tests/test_config.py", "tests/test_properties_config.py"),
         "controller/faults.py": ("tests/test_properties_faults.py", "tests/test_loop.py"),
-        "controller/loop.py": ("tests/test_loop.py", "tests/test_rtloop.py"),
+        "controller/loop.py": ("tests/test_loop.py",),
         "controller/pid.py": ("tests/test_pid.py", "tests/test_loop.py"),
         "controller/shaping.py": ("tests/test_shapers.py", "tests/test_smoother.py"),
         "controller/trajectory.py": ("tests/test_trajectory.py", "tests/test_smoother.py"),
@@ -48,9 +60,9 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             "tests/test_retry_bounds.py",
         ),
         "hal/sim.py": ("tests/test_loop.py",),
-        "hal/emulated_drive.py": ("tests/test_retry_bounds.py", "tests/test_modbus_link.py"),
-        "hal/modbus/link.py": ("tests/test_retry_bounds.py", "tests/test_modbus_link.py"),
-        "hal/can/link.py": ("tests/test_retry_bounds.py", "tests/test_can_link.py"),
+        "hal/emulated_drive.py": ("tests/test_modbus_link.py",),
+        "hal/modbus/link.py": (*MODBUS_BOUNDS, "tests/test_modbus_link.py"),
+        "hal/can/link.py": (*CAN_BOUNDS, "tests/test_can_link.py"),
     },
     "analysis": {
         "sim_backend/measurement.py": ("tests/test_measurement.py", "tests/test_properties_measurement.py"),
@@ -88,7 +100,7 @@ class ModuleScore:
     error: str = ""
 
 
-def test_command(tests: Sequence[str]) -> str:
+def pytest_command(tests: Sequence[str]) -> str:
     """The pytest command one mutant runs: the module's fast subset, first failure stops it."""
     return (
         f"{sys.executable} -m pytest -x -q -p no:cacheprovider -m 'not slow' -W ignore::DeprecationWarning "
@@ -112,7 +124,7 @@ def _config(module: str, tests: Sequence[str], timeout_s: float) -> str:
         f'module-path = "{module}"\n'
         f"timeout = {timeout_s:.1f}\n"
         "excluded-modules = []\n"
-        f'test-command = "{test_command(tests)}"\n'
+        f'test-command = "{pytest_command(tests)}"\n'
         '\n[cosmic-ray.distributor]\nname = "local"\n'
     )
 
@@ -120,10 +132,10 @@ def _config(module: str, tests: Sequence[str], timeout_s: float) -> str:
 def _baseline_seconds(work: Path, tests: Sequence[str], env: dict[str, str]) -> float:
     t0 = time.perf_counter()
     proc = subprocess.run(
-        test_command(tests), shell=True, cwd=work, env=env, capture_output=True, text=True, check=False
+        pytest_command(tests), shell=True, cwd=work, env=env, capture_output=True, text=True, check=False
     )
     if proc.returncode != 0:
-        raise RuntimeError(f"the unmutated tests fail: {test_command(tests)}\n{proc.stdout[-2000:]}")
+        raise RuntimeError(f"the unmutated tests fail: {pytest_command(tests)}\n{proc.stdout[-2000:]}")
     return time.perf_counter() - t0
 
 
