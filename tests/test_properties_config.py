@@ -16,6 +16,8 @@ from typing import Any
 
 import pytest
 from controller_fixture import base_dict
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from controller import config as ccfg
 
@@ -208,7 +210,7 @@ def test_missing_required_key_names_key_and_range(section: str, key: str) -> Non
     assert f"missing key {section}.{key}" in msg, msg
     _, lo, hi, above = SECTIONS[section][key]
     if lo is not None and not isinstance(lo, tuple):
-        assert f"<= {hi:g}" in msg, msg
+        assert f"(allowed {'>' if above else '>='} {lo:g} and <= {hi:g})" in msg, msg
 
 
 @pytest.mark.parametrize("method", ccfg.SHAPER_CHOICES)
@@ -223,3 +225,47 @@ def test_every_shaper_choice_is_accepted(method: str) -> None:
         "schedule_z2": [0.02],
     }
     assert ccfg.from_dict(d).shaper.method == method
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    knots=st.lists(st.floats(-100, 100), min_size=1, max_size=6, unique=True),
+    seed=st.integers(0, 2**32 - 1),
+    at=st.floats(-150, 150),
+)
+def test_shaper_schedule_interpolates_and_clamps(knots: list[float], seed: int, at: float) -> None:
+    import random
+
+    rng = random.Random(seed)
+    xs = sorted(knots)
+    cols = [[rng.uniform(1.0, 50.0) for _ in xs] for _ in range(4)]
+    sh = ccfg.ShaperConfig(
+        method="zv",
+        schedule_r_rad=tuple(xs),
+        schedule_f1_hz=tuple(cols[0]),
+        schedule_z1=tuple(cols[1]),
+        schedule_f2_hz=tuple(cols[2]),
+        schedule_z2=tuple(cols[3]),
+    )
+    got = sh.modes_at(at)
+    for value, col in zip(got, cols, strict=True):
+        if at <= xs[0]:
+            want = col[0]
+        elif at >= xs[-1]:
+            want = col[-1]
+        else:
+            i = next(k for k in range(1, len(xs)) if xs[k] >= at)
+            w = (at - xs[i - 1]) / (xs[i] - xs[i - 1])
+            want = col[i - 1] * (1 - w) + col[i] * w
+        assert value == pytest.approx(want, rel=1e-9, abs=1e-9), (xs, at)
+    for x, *vals in zip(xs, *cols, strict=True):  # at the knots: the knots' values
+        assert sh.modes_at(x) == pytest.approx(tuple(vals), rel=1e-12)
+
+
+def test_the_first_unknown_section_and_key_are_named() -> None:
+    d = ccfg.apply_preset(base_dict(), "original")
+    d["zeta"], d["alpha"] = {}, {}
+    assert "unknown section [alpha]" in _error(d)
+    d = ccfg.apply_preset(base_dict(), "original")
+    d["loop"]["zz"], d["loop"]["aa"] = 1, 2
+    assert "unknown key loop.aa" in _error(d)

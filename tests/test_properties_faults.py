@@ -46,6 +46,13 @@ def test_the_latch_keeps_the_first_cause_and_every_flag(seq: list[Fault], tick0:
     assert not latch.active and latch.first is None and latch.flags == Fault.NONE
 
 
+def test_a_cause_without_link_flags_records_none() -> None:
+    latch = FaultLatch()
+    latch.raise_(Fault.ESTOP, 3)
+    assert latch.first == FaultRecord(Fault.ESTOP, None, 3, "", 0) and latch.first.link_flags == 0
+    assert FaultRecord(Fault.TIMING, None, 1, "late").link_flags == 0
+
+
 def test_describe_names_cause_axis_and_tick() -> None:
     r = FaultRecord(Fault.STALE_ENCODER, "R", 42, "no fresh sample for 4 ticks")
     assert r.describe() == "STALE_ENCODER on axis R at tick 42: no fresh sample for 4 ticks"

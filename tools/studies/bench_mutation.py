@@ -48,7 +48,11 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
     "controller": {
         "controller/config.py": ("tests/test_config.py", "tests/test_properties_config.py"),
         "controller/faults.py": ("tests/test_properties_faults.py", "tests/test_loop.py"),
-        "controller/loop.py": ("tests/test_loop.py",),
+        "controller/loop.py": (
+            "tests/test_properties_loop.py",
+            "tests/test_loop.py",
+            "tests/test_shapers.py",
+        ),
         "controller/pid.py": ("tests/test_pid.py", "tests/test_loop.py"),
         "controller/shaping.py": ("tests/test_shapers.py", "tests/test_smoother.py"),
         "controller/trajectory.py": ("tests/test_trajectory.py", "tests/test_smoother.py"),

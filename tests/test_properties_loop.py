@@ -1,0 +1,49 @@
+"""The control step's position limit, on both axes and both ends, just inside and just outside.
+
+An enabled axis whose measured position leaves ``[min_rad - margin, max_rad + margin]`` (margin:
+the following-error limit in rad) latches ``Fault.POSITION_LIMIT`` naming the axis; just inside it
+does not. The axis is enabled holding the limit itself, so the following error stays under its
+own limit just inside.
+"""
+
+from __future__ import annotations
+
+import pytest
+from controller_fixture import example_config
+
+from controller.faults import Fault
+from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
+
+CFG = example_config("original")
+EPS_RAD = 1e-6
+
+
+def _feedback(pos: tuple[float, float], tick: int) -> tuple[AxisFeedback, ...]:
+    return tuple(AxisFeedback(p, tick, True, False) for p in pos)
+
+
+@pytest.mark.parametrize("outside", [False, True], ids=["just-inside", "just-outside"])
+@pytest.mark.parametrize("end", ["min_rad", "max_rad"])
+@pytest.mark.parametrize("axis", [0, 1], ids=["T", "R"])
+def test_position_limit_bound(axis: int, end: str, outside: bool) -> None:
+    hold = [0.5 * (a.min_rad + a.max_rad) for a in CFG.axes]
+    a = CFG.axes[axis]
+    hold[axis] = getattr(a, end)
+    s = new_state(CFG)
+    step(s, LoopInputs(0, _feedback((hold[0], hold[1]), 0), request=Request.ENABLE))
+    step(s, LoopInputs(1, _feedback((hold[0], hold[1]), 1)))
+    assert s.mode is Mode.IDLE and not s.latch.active
+    margin = a.following_error_limit_counts / a.counts_per_rad
+    sign = -1.0 if end == "min_rad" else 1.0
+    pos = list(hold)
+    pos[axis] = hold[axis] + sign * (margin + (EPS_RAD if outside else -EPS_RAD))
+    step(s, LoopInputs(2, _feedback((pos[0], pos[1]), 2)))
+    why = f"axis {a.name} {end} {'outside' if outside else 'inside'}: {s.latch.first}"
+    assert bool(s.latch.flags & Fault.POSITION_LIMIT) == outside, why
+    if outside:
+        assert s.mode is Mode.FAULT, why
+        record = s.latch.first
+        assert record is not None and record.axis == a.name
+        assert s.latch.first.fault in (Fault.POSITION_LIMIT, Fault.FOLLOWING_ERROR), why
+    else:
+        assert not s.latch.active and s.mode is Mode.IDLE, why
