@@ -23,7 +23,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -232,22 +232,32 @@ def run(
     seed: int,
     jobs: int = 1,
     progress: Callable[[str], None] | None = None,
+    on_update: Callable[[dict[str, list[ModuleScore]]], None] | None = None,
 ) -> dict[str, list[ModuleScore]]:
-    """Mutation-test every module of ``packages`` (``jobs`` modules at a time)."""
+    """Mutation-test every module of ``packages`` (``jobs`` modules at a time).
+
+    ``on_update`` gets the results so far after each module (a module not yet done is absent),
+    so a run stopped early still leaves what it measured.
+    """
     todo = [(pkg, mod, tests) for pkg in packages for mod, tests in FAST_TESTS[pkg].items()]
+    out: dict[str, list[ModuleScore]] = {pkg: [] for pkg in packages}
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        futures = [
-            (pkg, pool.submit(mutate_module, mod, tests, mutants, seed, progress)) for pkg, mod, tests in todo
-        ]
-        out: dict[str, list[ModuleScore]] = {pkg: [] for pkg in packages}
-        for pkg, fut in futures:
+        futures = {
+            pool.submit(mutate_module, mod, tests, mutants, seed, progress): pkg for pkg, mod, tests in todo
+        }
+        for fut in as_completed(futures):
             score = fut.result()
             if progress:
                 progress(
                     f"{score.module}: {score.killed} killed, {score.survived} survived, "
                     f"{score.incompetent} incompetent in {score.seconds:.0f} s {score.error[:200]}"
                 )
-            out[pkg].append(score)
+            out[futures[fut]].append(score)
+            order = {mod: k for k, (_, mod, _) in enumerate(todo)}
+            for scores in out.values():
+                scores.sort(key=lambda sc: order[sc.module])
+            if on_update:
+                on_update(out)
     return out
 
 
@@ -290,6 +300,13 @@ def section(results: dict[str, list[ModuleScore]], command: str, mutants: int, s
                 f"| `{s.module}`{note} | {s.run} / {s.total} | {s.killed} | {s.survived} | {rate} "
                 f"| {s.seconds:.0f} |"
             )
+    done = {s.module for scores in results.values() for s in scores}
+    missing = [m for pkg in results for m in FAST_TESTS[pkg] if m not in done]
+    if missing:
+        lines += [
+            "",
+            "Not run (the run was stopped before them): " + ", ".join(f"`{m}`" for m in missing) + ".",
+        ]
     survivors = [v for scores in results.values() for s in scores for v in s.survivors]
     lines += ["", f"Surviving mutants ({len(survivors)}):", ""]
     for v in survivors:
@@ -341,8 +358,17 @@ def main(args) -> int:
         return 2
     seed = args.seed if args.seed is not None else random.SystemRandom().randrange(2**31)
     command = f"scara bench mutation --packages {','.join(packages)} --mutants {args.mutants} --seed {seed}"
+
+    def update(results: dict[str, list[ModuleScore]]) -> None:
+        write_section(args.doc, section(results, command, args.mutants, seed))
+
     results = run(
-        packages, args.mutants, seed, args.jobs, progress=lambda m: print(f"mutation: {m}", file=sys.stderr)
+        packages,
+        args.mutants,
+        seed,
+        args.jobs,
+        progress=lambda m: print(f"mutation: {m}", file=sys.stderr),
+        on_update=update,
     )
     text = section(results, command, args.mutants, seed)
     write_section(args.doc, text)
