@@ -9,7 +9,7 @@ from tools.errors import UserError
 from tools.runners.realtime import RtOptions
 from tools.studies import bench, bench_mutation
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "benchmarks.md"
 
 
 def register(sub) -> None:
