@@ -1,4 +1,4 @@
-"""The control step's position limit, on both axes and both ends, just inside and just outside.
+"""The control step's position limit (both axes, both ends, just inside and outside); shaper dispatch.
 
 An enabled axis whose measured position leaves ``[min_rad - margin, max_rad + margin]`` (margin:
 the following-error limit in rad) latches ``Fault.POSITION_LIMIT`` naming the axis; just inside it
@@ -9,10 +9,12 @@ own limit just inside.
 from __future__ import annotations
 
 import pytest
-from controller_fixture import example_config
+from controller_fixture import base_dict, example_config
 
+from controller import config as ccfg
 from controller.faults import Fault
-from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
+from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, plan_move, step
+from controller.shaping import InputShaped, Unshaped
 
 CFG = example_config("original")
 EPS_RAD = 1e-6
@@ -47,3 +49,20 @@ def test_position_limit_bound(axis: int, end: str, outside: bool) -> None:
         assert s.latch.first.fault in (Fault.POSITION_LIMIT, Fault.FOLLOWING_ERROR), why
     else:
         assert not s.latch.active and s.mode is Mode.IDLE, why
+
+
+@pytest.mark.parametrize("method", [m for m in ccfg.SHAPER_CHOICES if m != "none"])
+def test_every_shaper_method_plans_its_own_kind_of_move(method: str) -> None:
+    d = ccfg.apply_preset(base_dict(), "original")
+    d["shaper"] = {
+        "method": method,
+        "schedule_r_rad": [10.0, 80.0],
+        "schedule_f1_hz": [17.0, 14.0],
+        "schedule_z1": [0.01, 0.01],
+        "schedule_f2_hz": [40.0, 35.0],
+        "schedule_z2": [0.02, 0.02],
+    }
+    cfg = ccfg.from_dict(d)
+    moves = plan_move(cfg, [0.0, 20.0], (1.0, 30.0))
+    want = Unshaped if method == "jerk" else InputShaped
+    assert len(moves) == 2 and all(type(m) is want for m in moves), (method, moves)
