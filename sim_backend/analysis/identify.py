@@ -40,6 +40,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg
 from scipy import optimize, signal
 
 from sim_backend.measurement import MeasurementSet
@@ -275,8 +276,11 @@ def esprit_poles(
         idx = np.arange(0, s.size - window + 1, step)
         h = s[idx[:, None] + np.arange(window)]
         gram += h.T @ h
-    w, u = np.linalg.eigh(gram)
-    us = u[:, np.argsort(w)[::-1][:order]]
+    # the dominant subspace only (LAPACK ?syevr on the top ``order`` eigenpairs: a fraction of a
+    # full decomposition, and it does not depend on how BLAS threads are scheduled)
+    k = min(order, window)
+    w, u = scipy.linalg.eigh(gram, subset_by_index=[window - k, window - 1])
+    us = u[:, np.argsort(w)[::-1]]
     phi, *_ = np.linalg.lstsq(us[:-1], us[1:], rcond=None)
     z = np.linalg.eigvals(phi).astype(complex)
     return np.log(z) / dt

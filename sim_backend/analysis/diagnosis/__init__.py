@@ -1,0 +1,217 @@
+"""Diagnosis: what the identified Eq. (5) model gets wrong across the runs of a set, and why (Sec. 4).
+
+The paper finds, after identifying Eq. (5), that the vibration amplitude varies with the arm's
+extension in a cycle close to the tooth span of a pulley pair (Figs. 7, 8), and that at small
+amplitudes friction and other nonlinear factors dominate. This package does the same for any
+measurement set, by model comparison:
+
+1. ``identify`` fits the baseline Eq. (5) on the training runs (every fourth run is held out).
+2. Screening statistics (``checks``) nominate candidate effects.
+3. Effects on the dynamics (payload, extra mode, dry friction, cubic stiffness) are added by
+   forward selection: each nominated candidate is fitted on the training runs on top of the
+   current model (``extensions``) and compared with it on the held-out runs, dynamics frozen and
+   each held-out run's arrival state fitted (``gain``). The candidate with the largest
+   significant gain is accepted and the round repeats on top of it.
+4. Tooth engagement (an effect on how the arm arrives) is compared by predicting the held-out
+   runs' arrival from their stop positions, with and without the sinusoid found on the training
+   runs.
+5. The combined extension of all findings is compared with the baseline: its gain is reported.
+
+A finding stands only when its comparison is significant (``gain.ALPHA_GAIN``, ``gain.MIN_GAIN``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim_backend.analysis.diagnosis.checks import (
+    check_coulomb,
+    check_cubic,
+    check_extra_mode,
+    check_payload,
+    check_tooth,
+    model_modes,
+    run_views,
+    segment_modes,
+)
+from sim_backend.analysis.diagnosis.extensions import FittedModel, baseline_model, fit_model
+from sim_backend.analysis.diagnosis.gain import (
+    ALPHA_GAIN,
+    METRIC_ARRIVAL,
+    METRIC_DYNAMICS,
+    MIN_GAIN,
+    compare,
+    fitted_arrival,
+    predicted_arrival,
+)
+from sim_backend.analysis.diagnosis.results import (
+    EFFECTS,
+    Comparison,
+    Diagnosis,
+    Finding,
+    HeldOutPredictions,
+    Statistic,
+)
+from sim_backend.analysis.identify import fit_percent, identify, stack_y
+from sim_backend.measurement import MeasurementSet
+
+DYNAMICS_EFFECTS = ("payload_change", "extra_mode", "coulomb_friction", "cubic_stiffness")
+MODE_TOLERANCE = 0.04  # an "extra" mode within 4 % of one of Eq. (5)'s is one of Eq. (5)'s
+
+
+def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) -> Diagnosis:
+    """Baseline identification, screening, forward selection by held-out comparison, combined gain."""
+    rng = np.random.default_rng(seed)
+    base = identify(mset, train_fraction)
+    if len(base.test) < 3:
+        raise ValueError("fewer than 3 held-out runs: the comparison needs more runs")
+    views = run_views(base)
+    phi = float(np.mean([r.phi_rad for r in views.runs]))
+    modes = model_modes(base.geometry, base.belts, phi)[:2]
+    free = views.free[views.is_train] if views.is_train.sum() >= 6 else views.free
+    seg = segment_modes(free, views.dt)
+    stats: dict[str, Statistic] = {
+        "payload_change": check_payload(base, views, rng),
+        "extra_mode": check_extra_mode(views, modes),
+        "coulomb_friction": check_coulomb(seg),
+        "cubic_stiffness": check_cubic(seg),
+    }
+
+    # --- effects on the dynamics: forward selection by held-out comparison
+    ref = baseline_model(base)
+    base_fm = ref
+    _, y_ref = fitted_arrival(base, ref, base.test)
+    y_base_dyn = y_ref
+    comparisons: list[Comparison] = []
+    accepted: dict[str, Comparison] = {}
+    candidates = {e: stats[e] for e in DYNAMICS_EFFECTS if stats[e].nominated}
+    while candidates:
+        tried: dict[str, tuple[Comparison, FittedModel, np.ndarray]] = {}
+        for effect, st in candidates.items():
+            try:
+                fm = fit_model(base, ref.spec.with_effect(effect, st.params), ref)
+                _, y_ext = fitted_arrival(base, fm, base.test)
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+            c = compare(effect, base, ref, fm, y_ref, y_ext, METRIC_DYNAMICS)
+            comparisons.append(c)
+            tried[effect] = (c, fm, y_ext)
+        good = [e for e, (c, fm, _) in tried.items() if c.significant and _plausible(e, fm, modes)]
+        if not good:
+            break
+        best = max(good, key=lambda e: tried[e][0].relative_improvement)
+        accepted[best], ref, y_ref = tried[best]
+        candidates = {
+            e: st
+            for e, st in candidates.items()
+            if e != best and e in tried and tried[e][0].relative_improvement > 0.5 * MIN_GAIN
+        }
+    heavier = ref.spec.heavier_runs
+
+    # --- tooth engagement: arrival predicted from stop position, with and without the sinusoid
+    stats["tooth_engagement"] = check_tooth(views, rng, heavier)
+    tooth_train = None
+    if stats["tooth_engagement"].nominated:
+        tooth_train = check_tooth(views, rng, heavier, use=views.is_train)
+        period = float(tooth_train.params["period_counts"])
+        y_no = predicted_arrival(base, ref, None, heavier)
+        y_yes = predicted_arrival(base, ref, period, heavier)
+        c = compare("tooth_engagement", base, ref, ref, y_no, y_yes, METRIC_ARRIVAL)
+        c = _with_params(c, {"period_counts": period})
+        comparisons.append(c)
+        if c.significant:
+            accepted["tooth_engagement"] = c
+
+    # --- the combined extension against the baseline
+    y_test, _ = stack_y(base.test)
+    if "tooth_engagement" in accepted:
+        period = float(accepted["tooth_engagement"].params["period_counts"])
+        y_b = predicted_arrival(base, base_fm, None, None)
+        y_e = predicted_arrival(base, ref, period, heavier)
+        metric = METRIC_ARRIVAL
+    else:
+        period = None
+        y_b, y_e, metric = y_base_dyn, y_ref, METRIC_DYNAMICS
+    combined = compare("combined", base, base_fm, ref, y_b, y_e, metric)
+    ext_params = dict(ref.params)
+    if period:
+        ext_params["tooth_period_counts"] = period
+    combined = _with_params(combined, ext_params)
+
+    findings = [_finding(e, accepted[e], stats[e], ref, tooth_train) for e in accepted]
+    findings.sort(key=lambda f: -f.confidence)
+    fit_b = float(np.mean([fit_percent(y_test[i, :, 1], y_b[i, :, 1]) for i in range(len(base.test))]))
+    fit_e = float(np.mean([fit_percent(y_test[i, :, 1], y_e[i, :, 1]) for i in range(len(base.test))]))
+    held = HeldOutPredictions(
+        tuple(r.run for r in base.test), base.test[0].t_s + base.fit_start_s, y_test, y_b, y_e, base.dt
+    )
+    ordered = tuple(stats[e] for e in EFFECTS)
+    return Diagnosis(
+        base, tuple(findings), ordered, tuple(comparisons), combined, ext_params, fit_b, fit_e, held
+    )
+
+
+def _plausible(effect: str, fm: FittedModel, modes: list[float]) -> bool:
+    """Physical sanity of a fitted extension (a decaying mode away from Eq. (5)'s; a positive mass)."""
+    if effect == "extra_mode":
+        em = fm.extra_mode
+        return (
+            em is not None
+            and 1e-3 <= em[1] <= 0.5
+            and all(abs(em[0] / m - 1) > MODE_TOLERANCE for m in modes)
+        )
+    if effect == "payload_change":
+        return fm.mass_difference_kg > 0
+    if effect == "coulomb_friction":
+        return max(fm.friction) > 0
+    return True
+
+
+def _with_params(c: Comparison, params: dict) -> Comparison:
+    from dataclasses import replace
+
+    return replace(c, params=params)
+
+
+def _finding(
+    effect: str, c: Comparison, st: Statistic, final: FittedModel, tooth_train: Statistic | None
+) -> Finding:
+    p = final.params
+    if effect == "tooth_engagement":
+        params: dict = {"period_counts": round(float(c.params["period_counts"]), 2)}
+    elif effect == "coulomb_friction":
+        params = {"friction_nm": p["friction_nm"]}
+    elif effect == "cubic_stiffness":
+        params = {"kappa_per_rad2": p["kappa_per_rad2"]}
+    elif effect == "extra_mode":
+        params = {"frequency_hz": p["extra_mode_hz"], "damping_ratio": p["extra_mode_damping"]}
+    else:
+        params = {
+            "heavier_runs": sorted(final.spec.heavier_runs or ()),
+            "lighter_runs": list(st.params.get("lighter_runs", ())),
+            "mass_difference_kg": p["mass_difference_kg"],
+        }
+    return Finding(effect, 1.0 - c.p_value, params, _evidence(effect, c, st), st, c)
+
+
+def _evidence(effect: str, c: Comparison, st: Statistic) -> str:
+    n = len(c.runs)
+    screen = (
+        f"screening: {st.name} = {st.value:.3g} {st.unit} (p = {st.p_value:.2g}; {st.effect_size_name} "
+        f"{st.effect_size:.3g})"
+    )
+    shift = c.baseline_shift
+    moved = ", ".join(f"{k} {100 * v:+.1f} %" for k, v in shift.items() if abs(v) >= 0.005)
+    ref = " + ".join(("Eq. (5)",) + c.reference)
+    text = (
+        f"on {n} held-out runs the model with {effect} lowers the RMS error from "
+        f"{c.rms_reference * 1e6:.3g} to {c.rms_extended * 1e6:.3g} urad against {ref} "
+        f"({100 * c.relative_improvement:.1f} % better; {c.test}: t = {c.statistic:.2f}, "
+        f"p = {c.p_value:.2g} <= {ALPHA_GAIN:g})"
+    )
+    if moved:
+        text += f"; adding it moves {moved}"
+    return f"{text}; {screen}"
+
+
+__all__ = ["EFFECTS", "Comparison", "Diagnosis", "Finding", "Statistic", "diagnose"]

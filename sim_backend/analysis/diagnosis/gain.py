@@ -1,0 +1,185 @@
+"""Held-out comparison of an extended model against a reference model: what decides a finding.
+
+Two metrics, both the RMS error (rad) of each held-out run over both channels:
+
+* ``dynamics`` -- for an effect on the dynamics (dry friction, cubic stiffness, an extra mode,
+  payload): the dynamics of both models are frozen as fitted on the training runs, and each
+  held-out run's own arrival state and offsets are fitted to its record (torque gains, when the
+  data carry torques, fixed to the training median). Arrival scatter is not charged to the
+  dynamics.
+* ``arrival`` -- for an effect on how the arm arrives (tooth engagement): each held-out run's
+  arrival state and offsets are predicted from its stop position by a map fitted on the
+  training runs' arrival states (a quadratic trend, plus the sinusoid of the period found on the
+  training runs; per payload group), then the frozen model simulates the run.
+
+The test (``paired_test``): one-sided paired t test over held-out runs on
+d_i = ln(e_ref,i / e_ext,i); a finding needs p <= ALPHA_GAIN and a relative improvement of the
+pooled held-out RMS of at least MIN_GAIN (an effect size: a model with more freedom always fits a
+little better).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from scipy import stats
+
+from sim_backend.analysis.diagnosis.extensions import (
+    FittedModel,
+    arrival_states,
+    gain_columns,
+    linear_basis,
+    simulate,
+)
+from sim_backend.analysis.diagnosis.results import Comparison
+from sim_backend.analysis.identify import DecayRun, Identification, solve_x0, stack_y
+
+ALPHA_GAIN = 0.01
+MIN_GAIN = 0.05
+TEST = "one-sided paired t test over held-out runs on ln(RMS_reference / RMS_extended)"
+METRIC_DYNAMICS = (
+    "RMS error (rad) of held-out runs, both channels, dynamics frozen from the training runs and "
+    "each held-out run's own arrival state and offsets fitted"
+)
+METRIC_ARRIVAL = (
+    "RMS error (rad) of held-out runs, both channels, simulated from an arrival state and offsets "
+    "predicted from the stop position by a map fitted on the training runs"
+)
+
+
+def fit_fixed_gains(basis: np.ndarray, y: np.ndarray, cols: list[int], values: np.ndarray) -> np.ndarray:
+    """Each run's linear coefficients with the torque-gain columns ``cols`` fixed to ``values``."""
+    lin = np.zeros((basis.shape[0], basis.shape[3]))
+    if not cols:
+        return solve_x0(basis, y)
+    lin[:, cols] = values
+    rest = [i for i in range(basis.shape[3]) if i not in cols]
+    yy = y - np.einsum("rnoi,i->rno", basis[..., cols], values)
+    lin[:, rest] = solve_x0(basis[..., rest], yy)
+    return lin
+
+
+def _gains(fm: FittedModel) -> tuple[list[int], np.ndarray]:
+    cols = gain_columns(fm.spec.n_states, fm.lin_train.shape[1])
+    return cols, np.median(fm.lin_train[:, cols], axis=0) if cols else np.zeros(0)
+
+
+def fitted_arrival(
+    base: Identification, fm: FittedModel, runs: Sequence[DecayRun]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each run's own arrival state and offsets under frozen ``fm``: (lin, yhat (runs, n, 2))."""
+    y, _ = stack_y(runs)
+    basis = linear_basis(base, fm, runs)
+    cols, values = _gains(fm)
+    lin = fit_fixed_gains(basis, y, cols, values)
+    if fm.spec.nonlinear:
+        lin[:, : fm.spec.n_states] = arrival_states(base, fm, runs, lin)
+    return lin, simulate(base, fm, runs, lin)
+
+
+def position_map(
+    stops_train: np.ndarray,
+    lin_train: np.ndarray,
+    stops: np.ndarray,
+    period: float | None,
+    groups_train: np.ndarray | None = None,
+    groups: np.ndarray | None = None,
+) -> np.ndarray:
+    """Coefficients predicted from stop position: quadratic trend (+ sinusoid of ``period``),
+    fitted per group when groups are given."""
+    center = stops_train.mean()
+    span = max(float(np.ptp(stops_train)), 1.0)
+
+    def design(s: np.ndarray) -> np.ndarray:
+        x = (s - center) / span
+        cols = [np.ones_like(x), x, x * x]
+        if period:
+            ph = 2 * math.pi * (s - center) / period
+            cols += [np.cos(ph), np.sin(ph)]
+        return np.column_stack(cols)
+
+    out = np.zeros((stops.size, lin_train.shape[1]))
+    if groups_train is None or groups is None:
+        groups_train = np.zeros(stops_train.size, dtype=int)
+        groups = np.zeros(stops.size, dtype=int)
+    for g in np.unique(groups_train):
+        sel = groups_train == g
+        coef, *_ = np.linalg.lstsq(design(stops_train[sel]), lin_train[sel], rcond=None)
+        tgt = groups == g
+        out[tgt] = design(stops[tgt]) @ coef
+    return out
+
+
+def predicted_arrival(
+    base: Identification, fm: FittedModel, period: float | None, groups: frozenset[int] | None
+) -> np.ndarray:
+    """Held-out outputs of ``fm`` from arrival states mapped from stop position."""
+    train, test = base.train, base.test
+    lin_tr, _ = fitted_arrival(base, fm, train)
+    st_tr = np.array([r.stop_counts for r in train], dtype=float)
+    st_te = np.array([r.stop_counts for r in test], dtype=float)
+    g_tr = g_te = None
+    if groups:
+        g_tr = np.array([r.run in groups for r in train], dtype=int)
+        g_te = np.array([r.run in groups for r in test], dtype=int)
+    lin_te = position_map(st_tr, lin_tr, st_te, period, g_tr, g_te)
+    cols, values = _gains(fm)
+    if cols:
+        lin_te[:, cols] = values
+    return simulate(base, fm, test, lin_te)
+
+
+def per_run_rms(y: np.ndarray, yhat: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean((y - yhat) ** 2, axis=(1, 2)))
+
+
+def paired_test(e_ref: np.ndarray, e_ext: np.ndarray) -> tuple[float, float]:
+    """(t, one-sided p) of the paired t test on ln(e_ref / e_ext) > 0."""
+    d = np.log(np.maximum(e_ref, 1e-300) / np.maximum(e_ext, 1e-300))
+    if d.size < 2:
+        return 0.0, 1.0
+    sd = float(np.std(d, ddof=1))
+    if sd == 0:
+        return (math.inf, 0.0) if d.mean() > 0 else (0.0, 1.0)
+    t = float(d.mean() / (sd / math.sqrt(d.size)))
+    return t, float(stats.t.sf(t, d.size - 1))
+
+
+def compare(
+    effect: str,
+    base: Identification,
+    ref: FittedModel,
+    ext: FittedModel,
+    y_ref: np.ndarray,
+    y_ext: np.ndarray,
+    metric: str,
+) -> Comparison:
+    """The comparison of two sets of held-out predictions (runs, n, 2) of ``base.test``."""
+    y, _ = stack_y(base.test)
+    e_r = per_run_rms(y, y_ref)
+    e_e = per_run_rms(y, y_ext)
+    t, p = paired_test(e_r, e_e)
+    rms_r = float(np.sqrt(np.mean((y - y_ref) ** 2)))
+    rms_e = float(np.sqrt(np.mean((y - y_ext) ** 2)))
+    rel = (rms_r - rms_e) / rms_r if rms_r > 0 else 0.0
+    br, be = ref.belts, ext.belts
+    return Comparison(
+        effect=effect,
+        reference=ref.spec.effects,
+        extended=ext.spec.effects,
+        metric=metric,
+        runs=tuple(r.run for r in base.test),
+        err_reference=tuple(float(v) for v in e_r),
+        err_extended=tuple(float(v) for v in e_e),
+        rms_reference=rms_r,
+        rms_extended=rms_e,
+        test=TEST,
+        statistic=t,
+        p_value=p,
+        significant=bool(p <= ALPHA_GAIN and rel >= MIN_GAIN),
+        belts_reference={"c1": br.c1, "c2": br.c2, "k1": br.k1, "k2": br.k2},
+        belts_extended={"c1": be.c1, "c2": be.c2, "k1": be.k1, "k2": be.k2},
+        params=ext.params,
+    )
