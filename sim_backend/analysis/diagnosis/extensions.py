@@ -43,9 +43,11 @@ from sim_backend.physics.arm import ArmGeometry, BeltParams, inverse_mass_matric
 from sim_backend.physics.plant import FRICTION_SMOOTHING_RAD_S
 
 DECIMATE = 3  # the nonlinear fit compares every third sample (the simulation runs at every one)
-NONLINEAR_SUBSTEPS = 4  # exponential Euler at dt/4 in the extended nonlinear model
+NONLINEAR_SUBSTEPS = 2  # exponential Euler at dt/2 in the extended nonlinear model
 NONLINEAR_MAX_RUNS = 12  # training runs used to fit the nonlinear extensions (speed)
 NONLINEAR_MAX_NFEV = 30
+LINEAR_MAX_NFEV = 20
+LINEAR_MAX_RUNS = 16  # training runs used to fit the linear extensions (speed)
 KAPPA_SCALE = 1e5  # rad^-2 per unit of the fitted parameter
 FRICTION_SCALE = 1e-3  # N m per unit of the fitted parameter
 
@@ -213,17 +215,124 @@ def fit_linear(base: Identification, spec: ModelSpec, start: FittedModel | None 
     if spec.extra_mode is not None:
         em = start.extra_mode if start is not None and start.extra_mode else spec.extra_mode
         theta0 += [math.log(em[0]), math.log(max(em[1], 1e-3))]
-    model = linear_model(base.geometry, train, spec)
-    y, u = stack_y(train)
+    sub = _subset(train, LINEAR_MAX_RUNS)
+    model = linear_model(base.geometry, sub, spec)
+    y, u = stack_y(sub)
     u = stack_inputs(u, spec)
 
     def resid(theta: np.ndarray) -> np.ndarray:
         basis = model_basis(theta, model, y, u, base.dt)
         return (y - predict(basis, solve_x0(basis, y))).reshape(-1)
 
-    sol = optimize.least_squares(resid, np.asarray(theta0), method="lm", x_scale="jac", xtol=1e-9, ftol=1e-11)
-    basis = model_basis(sol.x, model, y, u, base.dt)
+    sol = optimize.least_squares(
+        resid,
+        np.asarray(theta0),
+        method="trf",
+        x_scale="jac",
+        xtol=1e-9,
+        ftol=1e-11,
+        max_nfev=LINEAR_MAX_NFEV,
+    )
+    y, u = stack_y(train)
+    basis = model_basis(sol.x, linear_model(base.geometry, train, spec), y, stack_inputs(u, spec), base.dt)
     return FittedModel(spec, sol.x, lin_train=solve_x0(basis, y))
+
+
+def _subset(runs: Sequence[DecayRun], most: int) -> list[DecayRun]:
+    """At most ``most`` runs spread evenly over the stop positions."""
+    if len(runs) <= most:
+        return list(runs)
+    idx = np.linspace(0, len(runs) - 1, most).round().astype(int)
+    return [runs[i] for i in idx]
+
+
+@dataclass(frozen=True)
+class _Step:
+    """Per-run matrices of one substep of the nonlinear simulation (exponential Euler)."""
+
+    adt: np.ndarray  # (runs, s, s): x_next = x @ adt + ...
+    bqt: np.ndarray  # (runs, 2, s): nonlinear joint torques -> state
+    drive: np.ndarray  # (runs, n, s): the inputs' part, per substep, held over each tick
+    c: np.ndarray  # (o, s)
+    fk: np.ndarray  # (runs, 2) N m
+    kk: np.ndarray  # (runs, 2) kappa k_j, N m / rad^3
+
+
+def _step_matrices(
+    base: Identification,
+    spec: ModelSpec,
+    runs: Sequence[DecayRun],
+    lin: np.ndarray,
+    theta: np.ndarray,
+    friction: tuple[float, float],
+    kappa: float,
+) -> _Step:
+    model = linear_model(base.geometry, runs, spec)
+    y, u = stack_y(runs)
+    u = stack_inputs(u, spec)
+    a, c, b = model(theta)
+    s = a.shape[1]
+    n_runs, n = y.shape[0], y.shape[1]
+    dm = float(theta[4]) if spec.heavier_runs else 0.0
+    minv = inverse_mass_matrices(
+        geometries(base.geometry, runs, spec.heavier_runs, dm), [r.phi_rad for r in runs]
+    )
+    h = base.dt / NONLINEAR_SUBSTEPS
+    b_q = np.zeros((n_runs, s, 2))
+    b_q[:, 0:2, :] = minv
+    lam, v = np.linalg.eig(a)
+    vinv = np.linalg.inv(v)
+    mu = np.exp(lam * h)
+    ad = (v @ (mu[..., None] * vinv)).real
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = np.where(np.abs(lam) > 1e-12, (mu - 1) / lam, h)
+    bd_q = (v @ (g[..., None] * (vinv @ b_q))).real
+    drive = np.zeros((n_runs, n, s))
+    if u is not None and b is not None:
+        bb = np.broadcast_to(b, (n_runs, s, b.shape[-1]))
+        bd_in = (v @ (g[..., None] * (vinv @ bb))).real
+        drive = np.einsum("rsi,rni->rns", bd_in, u * lin[:, None, s:])
+    fk = np.broadcast_to(np.asarray(friction, dtype=float), (n_runs, 2))
+    kk = np.broadcast_to(kappa * np.exp(theta[2:4]), (n_runs, 2))
+    return _Step(ad.transpose(0, 2, 1), bd_q.transpose(0, 2, 1), drive, c, fk, kk)
+
+
+def _propagate(steps: Sequence[_Step], x0s: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Run several simulations as one batch (the loop's cost is per step, not per run)."""
+    adt = np.concatenate([st.adt for st in steps])
+    bqt = np.concatenate([st.bqt for st in steps])
+    drive = np.concatenate([st.drive for st in steps])
+    fk = np.concatenate([st.fk for st in steps])
+    kk = np.concatenate([st.kk for st in steps])
+    x = np.concatenate(x0s).astype(float)
+    n = drive.shape[1]
+    use_f = bool(np.any(fk))
+    use_k = bool(np.any(kk))
+    eps = FRICTION_SMOOTHING_RAD_S
+    hist = np.empty((n,) + x.shape)
+    dtr = drive.transpose(1, 0, 2)
+    for k in range(n):
+        hist[k] = x
+        if k == n - 1:
+            break
+        dk = dtr[k + 1]
+        for _ in range(NONLINEAR_SUBSTEPS):
+            xn = np.matmul(x[:, None, :], adt)[:, 0] + dk
+            if use_f or use_k:
+                tq = np.zeros((x.shape[0], 2))
+                if use_f:
+                    tq -= fk * np.tanh(x[:, 0:2] / eps)
+                if use_k:
+                    q = x[:, 2:4]
+                    tq -= kk * q * q * q
+                xn += np.matmul(tq[:, None, :], bqt)[:, 0]
+            x = xn
+    out, start = [], 0
+    for st in steps:
+        r = st.adt.shape[0]
+        out.append(np.einsum("os,nrs->rno", st.c, hist[:, start : start + r]))
+        start += r
+    return out
 
 
 def simulate(
@@ -243,57 +352,27 @@ def simulate(
     friction = fm.friction if friction is None else friction
     kappa = fm.kappa if kappa is None else kappa
     theta = fm.theta if theta is None else theta
-    model = linear_model(base.geometry, runs, fm.spec)
-    y, u = stack_y(runs)
-    u = stack_inputs(u, fm.spec)
     if not fm.spec.nonlinear:
-        return predict(model_basis(theta, model, y, u, base.dt), lin)
-    a, c, b = model(theta)
-    s = a.shape[1]
-    n_runs, n = y.shape[0], y.shape[1]
-    dm = float(theta[4]) if fm.spec.heavier_runs else 0.0
-    minv = inverse_mass_matrices(
-        geometries(base.geometry, runs, fm.spec.heavier_runs, dm), [r.phi_rad for r in runs]
-    )
-    h = base.dt / NONLINEAR_SUBSTEPS
-    b_q = np.zeros((n_runs, s, 2))
-    b_q[:, 0:2, :] = minv
-    lam, v = np.linalg.eig(a)
-    vinv = np.linalg.inv(v)
-    mu = np.exp(lam * h)
-    ad = (v @ (mu[..., None] * vinv)).real
-    with np.errstate(divide="ignore", invalid="ignore"):
-        g = np.where(np.abs(lam) > 1e-12, (mu - 1) / lam, h)
-    bd_q = (v @ (g[..., None] * (vinv @ b_q))).real
-    x = lin[:, :s].copy()
-    drive = np.zeros((n_runs, n, s))
-    if u is not None and b is not None:
-        bb = np.broadcast_to(b, (n_runs, s, b.shape[-1]))
-        bd_in = (v @ (g[..., None] * (vinv @ bb))).real
-        drive = np.einsum("rsi,rni->rns", bd_in, u * lin[:, None, s:])
-    b1 = math.exp(theta[2])
-    b2 = math.exp(theta[3])
-    kdiag = np.array([b1, b2])
-    f = np.asarray(friction, dtype=float)
-    out = np.empty((n_runs, n, 2))
-    adt = ad.transpose(0, 2, 1)
-    bqt = bd_q.transpose(0, 2, 1)
-    for k in range(n):
-        out[:, k] = x @ c.T if c.ndim == 2 else np.einsum("os,rs->ro", c, x)
-        if k == n - 1:
-            break
-        dk = drive[:, k + 1]
-        for _ in range(NONLINEAR_SUBSTEPS):
-            q = x[:, 2:4]
-            tq = -f * np.tanh(x[:, 0:2] / FRICTION_SMOOTHING_RAD_S) - kappa * kdiag * q**3
-            x = np.einsum("rs,rst->rt", x, adt) + dk + np.einsum("rq,rqs->rs", tq, bqt)
-    return out
+        y, u = stack_y(runs)
+        model = linear_model(base.geometry, runs, fm.spec)
+        return predict(model_basis(theta, model, y, stack_inputs(u, fm.spec), base.dt), lin)
+    st = _step_matrices(base, fm.spec, runs, lin, theta, friction, kappa)
+    return _propagate([st], [lin[:, : fm.spec.n_states]])[0]
 
 
 def fit_model(base: Identification, spec: ModelSpec, start: FittedModel | None = None) -> FittedModel:
     """Fit ``spec`` on the training runs; nonlinear parts start from the fitted linear part."""
     lin_spec = replace(spec, coulomb=False, cubic=False)
-    fl = fit_linear(base, lin_spec, start)
+    if start is not None and start.spec == lin_spec:
+        fl = start  # the linear part is the reference model itself
+    elif (
+        start is not None
+        and start.spec.nonlinear
+        and replace(start.spec, coulomb=False, cubic=False) == lin_spec
+    ):
+        fl = replace(start, spec=lin_spec, friction=(0.0, 0.0), kappa=0.0)
+    else:
+        fl = fit_linear(base, lin_spec, start)
     if not spec.nonlinear:
         return fl
     return _fit_nonlinear(base, spec, fl, start)
@@ -321,7 +400,6 @@ def _fit_nonlinear(
     nr = len(runs)
     scale_x0 = np.abs(lin0[:, :s]).mean(axis=0) + 1e-12
     p0 = np.concatenate([glob0, (lin0[:, :s] / scale_x0).ravel()])
-    proto = FittedModel(spec, fl.theta)
 
     def unpack(p: np.ndarray) -> tuple[np.ndarray, tuple[float, float], float, np.ndarray]:
         i = n_lin
@@ -336,21 +414,52 @@ def _fit_nonlinear(
         lin[:, :s] = p[ng:].reshape(nr, s) * scale_x0
         return p[:n_lin], fr, kap, lin
 
-    def resid(p: np.ndarray) -> np.ndarray:
+    def steps_for(p: np.ndarray) -> tuple[_Step, np.ndarray]:
         th, fr, kap, lin = unpack(p)
-        return (y - simulate(base, proto, runs, lin, fr, kap, th))[:, ::DECIMATE].reshape(-1)
+        return _step_matrices(base, spec, runs, lin, th, fr, kap), lin[:, :s]
 
-    m = y[:, ::DECIMATE].size
-    sparsity = np.zeros((m, p0.size), dtype=bool)
-    sparsity[:, :ng] = True
-    per = m // nr
-    for r in range(nr):
-        sparsity[r * per : (r + 1) * per, ng + s * r : ng + s * r + s] = True
+    def residual_of(out: np.ndarray) -> np.ndarray:
+        return (y - out)[:, ::DECIMATE].reshape(-1)
+
+    def resid(p: np.ndarray) -> np.ndarray:
+        st, x0 = steps_for(p)
+        return residual_of(_propagate([st], [x0])[0])
+
+    def jac(p: np.ndarray) -> np.ndarray:
+        """Forward differences, all columns in one batched simulation: each global parameter
+        alone, and each initial-state component of every run at once (the runs are separate)."""
+        st0, x00 = steps_for(p)
+        hs = 1e-6 * np.maximum(np.abs(p), 1e-2)
+        steps, x0s = [st0], [x00]
+        for g in range(ng):
+            pp = p.copy()
+            pp[g] += hs[g]
+            st, x0 = steps_for(pp)
+            steps.append(st)
+            x0s.append(x0)
+        for k in range(s):
+            x0 = x00.copy()
+            x0[:, k] += 1e-6 * scale_x0[k]
+            steps.append(st0)
+            x0s.append(x0)
+        outs = _propagate(steps, x0s)
+        r0 = residual_of(outs[0])
+        jm = np.zeros((r0.size, p.size))
+        for g in range(ng):
+            jm[:, g] = (residual_of(outs[1 + g]) - r0) / hs[g]
+        per = r0.size // nr
+        for k in range(s):
+            d = (residual_of(outs[1 + ng + k]) - r0) / 1e-6  # per unit of the scaled parameter
+            for r in range(nr):
+                jm[r * per : (r + 1) * per, ng + s * r + k] = d[r * per : (r + 1) * per]
+        return jm
+
     sol = optimize.least_squares(
         resid,
         p0,
-        jac_sparsity=sparsity,
+        jac=jac,
         method="trf",
+        tr_solver="lsmr",
         x_scale="jac",
         max_nfev=NONLINEAR_MAX_NFEV,
         xtol=1e-8,
@@ -364,21 +473,16 @@ def _fit_nonlinear(
 
 
 def arrival_states(
-    base: Identification, fm: FittedModel, runs: Sequence[DecayRun], lin: np.ndarray, steps: int = 3
+    base: Identification, fm: FittedModel, runs: Sequence[DecayRun], lin: np.ndarray, steps: int = 4
 ) -> np.ndarray:
-    """Each run's initial state under the nonlinear ``fm`` (Gauss-Newton from the linear one)."""
+    """Each run's initial state under the nonlinear ``fm``: Gauss-Newton from the linear one, the
+    Jacobian taken as the linear part's free response (the nonlinear torques are small beside the
+    belts' own)."""
     y, _ = stack_y(runs)
     s = fm.spec.n_states
-    x0 = lin[:, :s].copy()
-    scale = np.abs(x0).mean(axis=0) + 1e-12
+    jac = linear_basis(base, fm, runs)[..., :s]
     cur = lin.copy()
     for _ in range(steps):
-        cur[:, :s] = x0
         out = simulate(base, fm, runs, cur)
-        cols = []
-        for j in range(s):
-            xp = cur.copy()
-            xp[:, j] += 1e-3 * scale[j]
-            cols.append((simulate(base, fm, runs, xp) - out) / (1e-3 * scale[j]))
-        x0 = x0 + solve_x0(np.stack(cols, axis=3), y - out)
-    return x0
+        cur[:, :s] = cur[:, :s] + solve_x0(jac, y - out)
+    return cur[:, :s]
