@@ -40,9 +40,9 @@ from sim_backend.analysis.diagnosis.gain import (
     METRIC_ARRIVAL,
     METRIC_DYNAMICS,
     MIN_GAIN,
+    arrival_loo,
     compare,
     fitted_arrival,
-    predicted_arrival,
 )
 from sim_backend.analysis.diagnosis.results import (
     EFFECTS,
@@ -110,40 +110,43 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
 
     # --- tooth engagement: arrival predicted from stop position, with and without the sinusoid
     stats["tooth_engagement"] = check_tooth(views, rng, heavier)
-    tooth_train = None
+    all_runs = sorted(base.train + base.test, key=lambda r: (r.stop_counts, r.run))
     if stats["tooth_engagement"].nominated:
-        tooth_train = check_tooth(views, rng, heavier, use=views.is_train)
-        period = float(tooth_train.params["period_counts"])
-        y_no = predicted_arrival(base, ref, None, heavier)
-        y_yes = predicted_arrival(base, ref, period, heavier)
-        c = compare("tooth_engagement", base, ref, ref, y_no, y_yes, METRIC_ARRIVAL)
-        c = _with_params(c, {"period_counts": period})
+        y_no, _ = arrival_loo(base, ref, all_runs, False, heavier)
+        y_yes, periods = arrival_loo(base, ref, all_runs, True, heavier)
+        period = (
+            float(np.median(periods)) if periods else float(stats["tooth_engagement"].params["period_counts"])
+        )
+        c = compare("tooth_engagement", base, ref, ref, y_no, y_yes, METRIC_ARRIVAL, all_runs)
+        c = _with_params(
+            c, {"period_counts": period, "period_spread_counts": float(np.ptp(periods)) if periods else 0.0}
+        )
         comparisons.append(c)
         if c.significant:
             accepted["tooth_engagement"] = c
 
     # --- the combined extension against the baseline
-    y_test, _ = stack_y(base.test)
     if "tooth_engagement" in accepted:
         period = float(accepted["tooth_engagement"].params["period_counts"])
-        y_b = predicted_arrival(base, base_fm, None, None)
-        y_e = predicted_arrival(base, ref, period, heavier)
-        metric = METRIC_ARRIVAL
+        y_b, _ = arrival_loo(base, base_fm, all_runs, False, None)
+        y_e, _ = arrival_loo(base, ref, all_runs, True, heavier)
+        metric, eval_runs = METRIC_ARRIVAL, all_runs
     else:
         period = None
-        y_b, y_e, metric = y_base_dyn, y_ref, METRIC_DYNAMICS
-    combined = compare("combined", base, base_fm, ref, y_b, y_e, metric)
+        y_b, y_e, metric, eval_runs = y_base_dyn, y_ref, METRIC_DYNAMICS, base.test
+    combined = compare("combined", base, base_fm, ref, y_b, y_e, metric, eval_runs)
     ext_params = dict(ref.params)
     if period:
         ext_params["tooth_period_counts"] = period
     combined = _with_params(combined, ext_params)
+    y_test, _ = stack_y(eval_runs)
 
-    findings = [_finding(e, accepted[e], stats[e], ref, tooth_train) for e in accepted]
+    findings = [_finding(e, accepted[e], stats[e], ref) for e in accepted]
     findings.sort(key=lambda f: -f.confidence)
-    fit_b = float(np.mean([fit_percent(y_test[i, :, 1], y_b[i, :, 1]) for i in range(len(base.test))]))
-    fit_e = float(np.mean([fit_percent(y_test[i, :, 1], y_e[i, :, 1]) for i in range(len(base.test))]))
+    fit_b = float(np.mean([fit_percent(y_test[i, :, 1], y_b[i, :, 1]) for i in range(len(eval_runs))]))
+    fit_e = float(np.mean([fit_percent(y_test[i, :, 1], y_e[i, :, 1]) for i in range(len(eval_runs))]))
     held = HeldOutPredictions(
-        tuple(r.run for r in base.test), base.test[0].t_s + base.fit_start_s, y_test, y_b, y_e, base.dt
+        tuple(r.run for r in eval_runs), eval_runs[0].t_s + base.fit_start_s, y_test, y_b, y_e, base.dt
     )
     ordered = tuple(stats[e] for e in EFFECTS)
     return Diagnosis(
@@ -173,9 +176,7 @@ def _with_params(c: Comparison, params: dict) -> Comparison:
     return replace(c, params=params)
 
 
-def _finding(
-    effect: str, c: Comparison, st: Statistic, final: FittedModel, tooth_train: Statistic | None
-) -> Finding:
+def _finding(effect: str, c: Comparison, st: Statistic, final: FittedModel) -> Finding:
     p = final.params
     if effect == "tooth_engagement":
         params: dict = {"period_counts": round(float(c.params["period_counts"]), 2)}

@@ -552,3 +552,33 @@ def _peak_damping(r: np.ndarray, dt: float, f0: float) -> float:
     if not ms:
         return 0.02
     return float(min(ms, key=lambda m: abs(m.frequency_hz - f0)).damping_ratio)
+
+
+def best_period(stops: np.ndarray, lin: np.ndarray, group: np.ndarray | None = None) -> float | None:
+    """The period (counts) of the sinusoid in stop position that best explains the detrended,
+    standardized arrival coefficients ``lin`` (runs, k): the scan of ``check_tooth`` without its
+    permutation null (used inside the leave-one-out comparison)."""
+    n = stops.size
+    span = float(np.ptp(stops))
+    if n < 8 or span <= 0:
+        return None
+    step = float(np.median(np.diff(np.unique(stops))))
+    if group is not None:
+        feats = np.zeros_like(lin)
+        for g in (group, ~group):
+            if g.sum() > 1:
+                feats[g] = _standardize(lin[g])
+    else:
+        feats = _standardize(lin)
+    freqs = np.arange(TOOTH_MIN_CYCLES / span, 1.0 / (TOOTH_MIN_STEPS * step), 1.0 / (8 * span))
+    if freqs.size < 2:
+        return None
+    x = (stops - stops.mean()) / span
+    cols = [np.ones(n), x, x * x]
+    if group is not None:
+        gf = group.astype(float)
+        cols += [gf, gf * x]
+    qt, _ = np.linalg.qr(np.column_stack(cols))
+    resid = feats - qt @ (qt.T @ feats)
+    share = _share(_sinusoid_bases(stops, freqs, qt, group), resid[None])[0]
+    return 1.0 / _refine_frequency(stops, resid, qt, freqs, int(np.argmax(share)), group)

@@ -7,10 +7,12 @@ Two metrics, both the RMS error (rad) of each held-out run over both channels:
   held-out run's own arrival state and offsets are fitted to its record (torque gains, when the
   data carry torques, fixed to the training median). Arrival scatter is not charged to the
   dynamics.
-* ``arrival`` -- for an effect on how the arm arrives (tooth engagement): each held-out run's
-  arrival state and offsets are predicted from its stop position by a map fitted on the
-  training runs' arrival states (a quadratic trend, plus the sinusoid of the period found on the
-  training runs; per payload group), then the frozen model simulates the run.
+* ``arrival`` -- for an effect on how the arm arrives (tooth engagement): leave-one-out over all
+  runs. Under the dynamics frozen from the training runs, every run's own arrival state and
+  offsets are fitted; then each run in turn is left out, a map of stop position is fitted on the
+  others (a quadratic trend, plus a sinusoid whose period is searched on the others only; per
+  payload group) and predicts the left-out run's arrival state, from which the frozen model
+  simulates it. Every run is held out once, so the test has as many pairs as runs.
 
 The test (``paired_test``): one-sided paired t test over held-out runs on
 d_i = ln(e_ref,i / e_ext,i); a finding needs p <= ALPHA_GAIN and a relative improvement of the
@@ -26,6 +28,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy import stats
 
+from sim_backend.analysis.diagnosis.checks import best_period
 from sim_backend.analysis.diagnosis.extensions import (
     FittedModel,
     arrival_states,
@@ -44,8 +47,9 @@ METRIC_DYNAMICS = (
     "each held-out run's own arrival state and offsets fitted"
 )
 METRIC_ARRIVAL = (
-    "RMS error (rad) of held-out runs, both channels, simulated from an arrival state and offsets "
-    "predicted from the stop position by a map fitted on the training runs"
+    "RMS error (rad) of each run left out in turn, both channels, simulated by the dynamics frozen "
+    "from the training runs from an arrival state and offsets predicted from its stop position by a "
+    "map fitted on the other runs"
 )
 
 
@@ -131,6 +135,42 @@ def predicted_arrival(
     return simulate(base, fm, test, lin_te)
 
 
+def arrival_loo(
+    base: Identification,
+    fm: FittedModel,
+    runs: Sequence[DecayRun],
+    with_sinusoid: bool,
+    groups: frozenset[int] | None,
+) -> tuple[np.ndarray, list[float]]:
+    """Leave-one-out predictions (runs, n, 2) of ``runs`` from stop position, and the periods used."""
+    lin, _ = fitted_arrival(base, fm, runs)
+    stops = np.array([r.stop_counts for r in runs], dtype=float)
+    g = np.array([r.run in groups for r in runs]) if groups else None
+    pred = np.zeros_like(lin)
+    periods: list[float] = []
+    s = fm.spec.n_states
+    for i in range(len(runs)):
+        keep = np.arange(len(runs)) != i
+        period = None
+        if with_sinusoid:
+            period = best_period(stops[keep], lin[keep][:, :s], g[keep] if g is not None else None)
+            if period:
+                periods.append(period)
+        gi = g.astype(int) if g is not None else None
+        pred[i] = position_map(
+            stops[keep],
+            lin[keep],
+            stops[i : i + 1],
+            period,
+            gi[keep] if gi is not None else None,
+            gi[i : i + 1] if gi is not None else None,
+        )[0]
+    cols, values = _gains(fm)
+    if cols:
+        pred[:, cols] = values
+    return simulate(base, fm, runs, pred), periods
+
+
 def per_run_rms(y: np.ndarray, yhat: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean((y - yhat) ** 2, axis=(1, 2)))
 
@@ -155,9 +195,11 @@ def compare(
     y_ref: np.ndarray,
     y_ext: np.ndarray,
     metric: str,
+    runs: Sequence[DecayRun] | None = None,
 ) -> Comparison:
-    """The comparison of two sets of held-out predictions (runs, n, 2) of ``base.test``."""
-    y, _ = stack_y(base.test)
+    """The comparison of two sets of predictions (runs, n, 2) of ``runs`` (default the held-out runs)."""
+    runs = base.test if runs is None else runs
+    y, _ = stack_y(runs)
     e_r = per_run_rms(y, y_ref)
     e_e = per_run_rms(y, y_ext)
     t, p = paired_test(e_r, e_e)
@@ -170,7 +212,7 @@ def compare(
         reference=ref.spec.effects,
         extended=ext.spec.effects,
         metric=metric,
-        runs=tuple(r.run for r in base.test),
+        runs=tuple(r.run for r in runs),
         err_reference=tuple(float(v) for v in e_r),
         err_extended=tuple(float(v) for v in e_e),
         rms_reference=rms_r,
