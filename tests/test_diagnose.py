@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from sim_backend.analysis.diagnose import diagnose
+from sim_backend.analysis.diagnosis import diagnose
 from sim_backend.measurement import read_set
 from tools import cli
 from tools.studies.record import TRUTH_FILE, RecordOptions, record_set

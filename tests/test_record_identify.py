@@ -182,7 +182,7 @@ def test_cli_record_rejects_bad_options(tmp_path, capsys):
 
 
 def test_noise_free_clean_set_gives_no_finding(clean, tmp_path):
-    from sim_backend.analysis.diagnose import diagnose
+    from sim_backend.analysis.diagnosis import diagnose
 
     folder = tmp_path / "set"
     shutil.copytree(clean[0], folder)

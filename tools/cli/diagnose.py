@@ -1,6 +1,6 @@
 """``scara diagnose``: what Eq. (5) gets wrong in a measurement set, the cause, the extended model, the gain.
 
-The analysis is ``sim_backend.analysis.diagnose``; this module reads the set, prints the spec's JSON (or a
+The analysis is ``sim_backend.analysis.diagnosis``; this module reads the set, prints the spec's JSON (or a
 summary) and writes the ``--report`` folder: report.md with one figure per finding.
 """
 
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_backend.analysis.diagnose import diagnose
+from sim_backend.analysis.diagnosis import diagnose
 from sim_backend.analysis.identify import TRAIN_FRACTION
 from tools.errors import UserError
 from tools.reports.diagnose import write_report
@@ -59,7 +59,7 @@ def run(args) -> int:
         f"k1={b['params']['k1']:.5g} k2={b['params']['k2']:.5g}, held-out fit {b['fit_percent']:.2f} %"
     )
     if not doc["findings"]:
-        print("  no finding: the baseline model explains the data (every test below its threshold)")
+        print("  no finding: no extension lowers the held-out error significantly; the baseline stands")
     for f in doc["findings"]:
         print(f"  {f['effect']} (confidence {f['confidence']:.4f}): {json.dumps(f['params'])}")
         print(f"    {f['evidence']}")

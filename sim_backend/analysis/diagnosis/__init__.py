@@ -22,6 +22,8 @@ A finding stands only when its comparison is significant (``gain.ALPHA_GAIN``, `
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sim_backend.analysis.diagnosis.checks import (
@@ -73,7 +75,7 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
     stats: dict[str, Statistic] = {
         "payload_change": check_payload(base, views, rng),
         "extra_mode": check_extra_mode(views, modes),
-        "coulomb_friction": check_coulomb(seg),
+        "coulomb_friction": check_coulomb(views, modes[0], _noise_rad(views.resid)),
         "cubic_stiffness": check_cubic(seg),
     }
 
@@ -152,6 +154,13 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
     return Diagnosis(
         base, tuple(findings), ordered, tuple(comparisons), combined, ext_params, fit_b, fit_e, held
     )
+
+
+def _noise_rad(resid: np.ndarray) -> float:
+    """Laser noise from the residuals' sample-to-sample differences (a white noise of sd s has
+    first differences of sd s sqrt(2)); median absolute deviation, robust to the misfit."""
+    d = np.diff(resid, axis=1)
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / math.sqrt(2))
 
 
 def _plausible(effect: str, fm: FittedModel, modes: list[float]) -> bool:

@@ -277,37 +277,39 @@ def check_payload(base: Identification, views: RunViews, rng: np.random.Generato
     )
 
 
-def decay_envelopes(
-    seg: tuple[np.ndarray, np.ndarray, np.ndarray],
-) -> list[tuple[int, int, np.ndarray, np.ndarray]]:
-    """(run index, mode, t, amplitude) of every modal decay until it first reaches the floor."""
-    t_mid, _, amp = seg
+def peak_envelopes(
+    free: np.ndarray, dt: float, f1_hz: float, floor: float
+) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """(run index, t, amplitude) of each run's half-cycle peaks of |theta2| until they first fall
+    below ``floor`` (rad): the decay envelope with a point every half period."""
     out = []
-    for i in range(amp.shape[0]):
-        for m in range(2):
-            a = amp[i, :, m]
-            ok = np.isfinite(a) & (a > SEGMENT_FLOOR * a[0])
-            ok &= np.cumprod(ok).astype(bool)
-            if ok.sum() >= MIN_SEGMENTS:
-                out.append((i, m, t_mid[ok] - t_mid[0], a[ok]))
+    dist = max(1, int(0.35 / (f1_hz * dt)))
+    for i in range(free.shape[0]):
+        y = np.abs(free[i, :, 0])
+        pk, _ = signal.find_peaks(y, distance=dist)
+        if pk.size == 0:
+            continue
+        a = y[pk]
+        below = np.flatnonzero(a < max(floor, SEGMENT_FLOOR * a[0]))
+        stop = int(below[0]) if below.size else a.size
+        if stop >= MIN_SEGMENTS:
+            out.append((i, pk[:stop] * dt, a[:stop]))
     return out
 
 
-def check_coulomb(seg: tuple[np.ndarray, np.ndarray, np.ndarray]) -> Statistic:
+def check_coulomb(views: RunViews, f1_hz: float, noise_rad: float) -> Statistic:
     """Sag of the log decay envelopes below a straight line (linear against exponential decay)."""
-    name = (
-        "sag of log amplitude below its straight-line (exponential) fit at mid-decay, mean over modal decays"
-    )
-    null = "Student t over the decays (one-sided: dry friction makes the sag positive)"
+    name = "sag of log peak amplitude below its straight-line (exponential) fit at mid-decay, mean over runs"
+    null = "Student t over the runs (one-sided: dry friction makes the sag positive)"
+    free = views.free[views.is_train] if views.is_train.sum() >= 6 else views.free
     sags, fits = [], []
-    for i, m, tt, a in decay_envelopes(seg):
-        span = tt[-1]
-        x = tt / span - 0.5
-        c2, c1, c0 = np.polyfit(x, np.log(a), 2)
+    for i, tt, a in peak_envelopes(free, views.dt, f1_hz, 5 * noise_rad):
+        x = (tt - tt[0]) / max(tt[-1] - tt[0], 1e-9) - 0.5
+        c2, _, _ = np.polyfit(x, np.log(a), 2)
         sags.append(-c2 / 4.0)  # log-amplitude at mid-decay below the chord, neper
-        a0, sig, dry = envelope_fit(tt, a)
-        fits.append((i, m, a0, sig, dry))
-    if len(sags) < 6:
+        a0, sig, dry = envelope_fit(tt - tt[0], a)
+        fits.append((i, tt, a, a0, sig, dry))
+    if len(sags) < 4:
         return Statistic(
             "coulomb_friction",
             name,
@@ -325,7 +327,8 @@ def check_coulomb(seg: tuple[np.ndarray, np.ndarray, np.ndarray]) -> Statistic:
     se = float(np.std(sh, ddof=1) / math.sqrt(sh.size))
     tstat = mean / se if se > 0 else 0.0
     p = float(stats.t.sf(tstat, sh.size - 1))
-    dry = np.array([f[4] / max(f[2], 1e-30) for f in fits])
+    # the dry part's share of the initial decay rate: s d / (s (A0 + d)), in [0, 1] for d >= 0
+    dry = np.array([f[5] / max(f[3] + f[5], 1e-30) for f in fits])
     return Statistic(
         "coulomb_friction",
         name,
@@ -334,11 +337,11 @@ def check_coulomb(seg: tuple[np.ndarray, np.ndarray, np.ndarray]) -> Statistic:
         p,
         null,
         float(np.clip(np.median(dry), -1, 1)),
-        "median dry part d / A0 of the envelopes (A0 + d) exp(-s t) - d",
+        "median dry share d / (A0 + d) of the initial decay rate, envelopes (A0 + d) exp(-s t) - d",
         True,  # the model comparison decides; the envelope statistic is weak at real strengths
         {"t": tstat, "decays": int(sh.size)},
         note="nominated whatever its value: at a few % of the spring torque the envelope sag is small",
-        plot={"t_mid": seg[0], "amp": seg[2], "fits": fits},
+        plot={"fits": fits},
     )
 
 
