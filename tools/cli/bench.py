@@ -17,8 +17,9 @@ def register(sub) -> None:
     p.add_argument(
         "name",
         nargs="?",
-        choices=["loop", "soak", *bench.BENCHES],
-        help="one benchmark (soak: --seconds of CAN moves, default 600; not in CI)",
+        choices=["loop", "soak", "diagnosis", *bench.BENCHES],
+        help="one benchmark (soak: --seconds of CAN moves, default 600; not in CI; "
+        "diagnosis: detection rates of scara diagnose over --seeds per case, docs/diagnosis.md)",
     )
     p.add_argument("--seconds", type=float, default=10.0, help="real-time loop duration")
     p.add_argument("--period-us", type=float, default=1000.0)
@@ -27,6 +28,7 @@ def register(sub) -> None:
     p.add_argument("--mlockall", action="store_true")
     p.add_argument("--spin-us", type=float, default=200.0)
     p.add_argument("--json", action="store_true")
+    p.add_argument("--seeds", type=int, default=20, help="diagnosis: seeds per case")
     p.add_argument("--doc", default=str(DOC), help="where `scara bench` writes its markdown")
     p.set_defaults(func=run)
 
@@ -36,6 +38,10 @@ def run(args) -> int:
         raise UserError(f"--seconds must be between 0.1 and 3600, got {args.seconds}")
     if not 50 <= args.period_us <= 100000:
         raise UserError(f"--period-us must be between 50 and 100000, got {args.period_us}")
+    if args.name == "diagnosis":
+        from tools.studies import bench_diagnosis
+
+        return bench_diagnosis.run_cli(args, Path(args.doc).with_name("diagnosis.md"))
     if args.name == "soak":
         seconds = args.seconds if args.seconds != 10.0 else 600.0
         doc = bench.bench_soak(seconds, progress=lambda m: print(m, file=sys.stderr))

@@ -284,8 +284,11 @@ def peak_envelopes(
     below ``floor`` (rad): the decay envelope with a point every half period."""
     out = []
     dist = max(1, int(0.35 / (f1_hz * dt)))
+    hi = min(1.25 * f1_hz, 0.45 / dt)
+    sos = signal.butter(2, [0.6 * f1_hz, hi], btype="bandpass", fs=1.0 / dt, output="sos")
     for i in range(free.shape[0]):
-        y = np.abs(free[i, :, 0])
+        # mode 1 alone: the two modes beat, and their sum has irregular peaks
+        y = np.abs(signal.sosfiltfilt(sos, free[i, :, 0]))
         pk, _ = signal.find_peaks(y, distance=dist)
         if pk.size == 0:
             continue

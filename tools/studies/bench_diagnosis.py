@@ -1,0 +1,356 @@
+"""``scara bench diagnosis``: detection rates of ``scara diagnose`` on sets of two generators.
+
+Generators: this project's simulator (``tools.studies.record``, the closed-loop move on
+``sim_backend``'s plant, with torques recorded) and the independent plant of the test suite
+(``tests/independent_plant.py``: Eq. (5) in absolute coordinates by ``solve_ivp``, only the
+format's required columns, arrival states scattered independently of stop position). The
+independent plant is loaded from the repository's ``tests/`` folder by file path; an installed
+package has no tests folder, and the bench then says so and runs the simulator's cases only.
+
+Per case (no effect, each effect alone, some pairs) and seed: one set is generated into a
+temporary folder, its truth kept in memory, and the folder diagnosed. Scored: whether every true
+effect is named, how many findings are false, the parameter errors, the held-out gain and the
+time. Seeds are ``base_seed + k``; the table in docs/diagnosis.md names the command that printed it.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import multiprocessing
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+
+INDEPENDENT_PATH = Path(__file__).resolve().parents[2] / "tests" / "independent_plant.py"
+SINGLES = ("tooth_engagement", "coulomb_friction", "cubic_stiffness", "extra_mode", "payload_change")
+PAIRS = (
+    ("tooth_engagement", "coulomb_friction"),
+    ("tooth_engagement", "payload_change"),
+    ("payload_change", "extra_mode"),
+    ("coulomb_friction", "cubic_stiffness"),
+    ("cubic_stiffness", "extra_mode"),
+)
+CASES: tuple[tuple[str, ...], ...] = ((),) + tuple((e,) for e in SINGLES) + PAIRS
+GENERATORS = ("independent", "simulator")
+TARGETS = {
+    "named": 0.95,  # every effect named in >= 95 % of sets
+    "false": 0.05,  # false findings in <= 5 % of sets
+    "clean": 0.95,  # clean sets clean in >= 95 %
+    "gain": 0.2,  # held-out gain >= 0.2 on every set with a finding
+    "tooth_period": 0.03,  # tooth period within 3 %
+}
+
+
+def load_independent() -> ModuleType | None:
+    """The independent plant from the repository's tests folder, or None if it is absent."""
+    if not INDEPENDENT_PATH.is_file():
+        return None
+    spec = importlib.util.spec_from_file_location("independent_plant", INDEPENDENT_PATH)
+    if spec is None or spec.loader is None:
+        return None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@dataclass(frozen=True)
+class Job:
+    generator: str
+    effects: tuple[str, ...]
+    seed: int
+
+
+def _simulator_set(folder: Path, effects: tuple[str, ...], seed: int) -> dict:
+    """A set from ``scara record``'s machinery with effects drawn like tests/test_diagnose.py."""
+    from tools.studies.record import TRUTH_FILE, RecordOptions, record_set
+
+    rng = np.random.default_rng(seed)
+    opts: dict = {}
+    for e in effects:
+        if e == "tooth_engagement":
+            opts |= {
+                "tooth_strength_nm": rng.uniform(0.015, 0.03),
+                "tooth_period_counts": rng.uniform(450, 700),
+                "tooth_phase_rad": rng.uniform(0, 2 * math.pi),
+            }
+        elif e == "coulomb_friction":
+            joint = int(rng.integers(2))
+            f = rng.uniform(0.0012, 0.002) if joint == 0 else rng.uniform(0.002, 0.003)
+            opts["coulomb_nm"] = (f, 0.0) if joint == 0 else (0.0, f)
+        elif e == "cubic_stiffness":
+            opts["cubic_stiffness"] = rng.uniform(8e4, 1.5e5)
+        elif e == "extra_mode":
+            opts |= {
+                "extra_mode_hz": rng.uniform(45, 80),
+                "extra_mode_damping": rng.uniform(0.01, 0.04),
+                "extra_mode_gain": rng.uniform(1.5e-6, 3e-6),
+            }
+        elif e == "payload_change":
+            opts |= {"payload_kg": rng.uniform(0.05, 0.2), "payload_fraction": rng.uniform(0.3, 0.7)}
+    positions = 40 if len(effects) > 1 else 32
+    record_set(
+        RecordOptions(positions=positions, record_s=0.8, seed=seed, noise_mm=0.002, workers=1, **opts), folder
+    )
+    truth = json.loads((folder / TRUTH_FILE).read_text())
+    (folder / TRUTH_FILE).unlink()
+    out: dict = {}
+    if "tooth_engagement" in effects:
+        out["period_counts"] = opts["tooth_period_counts"]
+    if "coulomb_friction" in effects:
+        out["friction_nm"] = list(opts["coulomb_nm"])
+    if "cubic_stiffness" in effects:
+        out["kappa_per_rad2"] = opts["cubic_stiffness"]
+    if "extra_mode" in effects:
+        out["frequency_hz"] = opts["extra_mode_hz"]
+    if "payload_change" in effects:
+        out["mass_kg"] = opts["payload_kg"]
+        out["payload_runs"] = truth.get("payload_runs", [])
+    return out
+
+
+def _independent_set(folder: Path, effects: tuple[str, ...], seed: int) -> dict:
+    mod = load_independent()
+    if mod is None:
+        raise RuntimeError(f"the independent plant {INDEPENDENT_PATH} is absent")
+    truth = mod.make_set(folder, seed, effects)
+    e = truth.effects
+    out: dict = {"runs": truth.shape.runs, "dt": truth.shape.dt, "record_s": truth.shape.record_s}
+    if "tooth_engagement" in e:
+        out["period_counts"] = e["tooth_engagement"]["period_counts"]
+    if "coulomb_friction" in e:
+        out["friction_nm"] = e["coulomb_friction"]["friction_nm"]
+    if "cubic_stiffness" in e:
+        out["kappa_per_rad2"] = e["cubic_stiffness"]["kappa_per_rad2"]
+    if "extra_mode" in e:
+        out["frequency_hz"] = e["extra_mode"]["frequency_hz"]
+    if "payload_change" in e:
+        out["mass_kg"] = e["payload_change"]["mass_kg"]
+        out["payload_runs"] = truth.payload_runs
+    return out
+
+
+def param_errors(doc: dict, truth: dict) -> dict[str, float]:
+    """Relative errors of the named effects' parameters against the truth."""
+    found = {f["effect"]: f["params"] for f in doc["findings"]}
+    err: dict[str, float] = {}
+    if "tooth_engagement" in found and "period_counts" in truth:
+        err["tooth_period"] = abs(found["tooth_engagement"]["period_counts"] / truth["period_counts"] - 1)
+    if "coulomb_friction" in found and "friction_nm" in truth:
+        t = truth["friction_nm"]
+        j = int(np.argmax(t))
+        est = [
+            found["coulomb_friction"]["friction_nm"]["theta2"],
+            found["coulomb_friction"]["friction_nm"]["thetat"],
+        ]
+        err["friction"] = abs(est[j] / t[j] - 1)
+    if "cubic_stiffness" in found and "kappa_per_rad2" in truth:
+        err["kappa"] = abs(found["cubic_stiffness"]["kappa_per_rad2"] / truth["kappa_per_rad2"] - 1)
+    if "extra_mode" in found and "frequency_hz" in truth:
+        err["extra_frequency"] = abs(found["extra_mode"]["frequency_hz"] / truth["frequency_hz"] - 1)
+    if "payload_change" in found and "mass_kg" in truth:
+        err["payload_mass"] = abs(found["payload_change"]["mass_difference_kg"] / truth["mass_kg"] - 1)
+    return err
+
+
+def run_job(job: Job) -> dict:
+    """Generate one set, diagnose it, score it (module level: runs in worker processes)."""
+    from sim_backend.analysis.diagnosis import diagnose
+    from sim_backend.measurement import read_set
+
+    with tempfile.TemporaryDirectory(prefix="scara-bench-diag-") as tmp:
+        folder = Path(tmp) / "set"
+        t0 = time.perf_counter()
+        gen = _independent_set if job.generator == "independent" else _simulator_set
+        truth = gen(folder, job.effects, job.seed)
+        t1 = time.perf_counter()
+        try:
+            doc = diagnose(read_set(folder)).as_json()
+            error = ""
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            doc = {"findings": [], "gain": {"relative_improvement": 0.0}}
+            error = str(exc)
+        t2 = time.perf_counter()
+    named = {f["effect"] for f in doc["findings"]}
+    return {
+        "generator": job.generator,
+        "effects": list(job.effects),
+        "seed": job.seed,
+        "named": sorted(named),
+        "all_named": set(job.effects) <= named,
+        "false": sorted(named - set(job.effects)),
+        "gain": float(doc["gain"]["relative_improvement"]),
+        "errors": param_errors(doc, truth),
+        "generate_s": round(t1 - t0, 2),
+        "diagnose_s": round(t2 - t1, 2),
+        "error": error,
+        "shape": {k: truth[k] for k in ("runs", "dt", "record_s") if k in truth},
+    }
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    """Worker processes started fresh with single-threaded BLAS (2 workers share 2 cores)."""
+    old = os.environ.get("OPENBLAS_NUM_THREADS")
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    try:
+        return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    finally:
+        if old is None:
+            del os.environ["OPENBLAS_NUM_THREADS"]
+        else:
+            os.environ["OPENBLAS_NUM_THREADS"] = old
+
+
+def bench_diagnosis(
+    seeds: int,
+    generators: tuple[str, ...] = GENERATORS,
+    base_seed: int = 1000,
+    workers: int = 2,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """Every case on every generator for ``seeds`` seeds: the rows and the summary per case."""
+    notes = []
+    gens = list(generators)
+    if "independent" in gens and load_independent() is None:
+        gens.remove("independent")
+        notes.append(
+            f"independent plant absent ({INDEPENDENT_PATH}): not run (an installed package has no tests/)"
+        )
+    jobs = [Job(g, case, base_seed + k) for g in gens for case in CASES for k in range(seeds)]
+    rows = []
+    t0 = time.perf_counter()
+    with _pool(workers) as pool:
+        for row in pool.map(run_job, jobs):
+            rows.append(row)
+            if progress:
+                progress(
+                    f"{len(rows)}/{len(jobs)} {row['generator']} {'+'.join(row['effects']) or 'none'} "
+                    f"seed {row['seed']}: named {row['named']} gain {row['gain']:.2f} ({row['diagnose_s']} s)"
+                )
+    return {
+        "seeds": seeds,
+        "base_seed": base_seed,
+        "generators": gens,
+        "notes": notes,
+        "wall_s": round(time.perf_counter() - t0, 1),
+        "summary": summarize(rows),
+        "targets": TARGETS,
+        "rows": rows,
+    }
+
+
+def summarize(rows: list[dict]) -> list[dict]:
+    out = []
+    keys = sorted(
+        {(r["generator"], tuple(r["effects"])) for r in rows}, key=lambda k: (k[0], len(k[1]), k[1])
+    )
+    for gen, effects in keys:
+        sel = [r for r in rows if r["generator"] == gen and tuple(r["effects"]) == effects]
+        n = len(sel)
+        with_finding = [r for r in sel if r["named"]]
+        gains = [r["gain"] for r in with_finding]
+        errs: dict[str, list[float]] = {}
+        for r in sel:
+            for k, v in r["errors"].items():
+                errs.setdefault(k, []).append(v)
+        out.append(
+            {
+                "generator": gen,
+                "effects": list(effects),
+                "sets": n,
+                "named_rate": sum(r["all_named"] for r in sel) / n if effects else None,
+                "per_effect_rate": {e: sum(e in r["named"] for r in sel) / n for e in effects},
+                "clean_rate": sum(not r["named"] for r in sel) / n if not effects else None,
+                "false_sets_rate": sum(bool(r["false"]) for r in sel) / n,
+                "false_per_set": sum(len(r["false"]) for r in sel) / n,
+                "false_names": sorted({e for r in sel for e in r["false"]}),
+                "gain_median": float(np.median(gains)) if gains else None,
+                "gain_worst": float(np.min(gains)) if gains else None,
+                "param_error_median": {k: float(np.median(v)) for k, v in errs.items()},
+                "param_error_worst": {k: float(np.max(v)) for k, v in errs.items()},
+                "diagnose_s_median": float(np.median([r["diagnose_s"] for r in sel])),
+                "diagnose_s_max": float(np.max([r["diagnose_s"] for r in sel])),
+                "errors": [r["error"] for r in sel if r["error"]],
+                "failed_seeds": [r["seed"] for r in sel if (effects and not r["all_named"]) or r["false"]],
+            }
+        )
+    return out
+
+
+def _pct(x: float | None) -> str:
+    return "—" if x is None else f"{100 * x:.0f} %"
+
+
+def write_table(path: str | Path, doc: dict, command: str) -> None:
+    """Replace (or append) the detection-rate section of docs/diagnosis.md."""
+    lines = [
+        "## Detection rates (`scara bench diagnosis`)",
+        "",
+        f"Printed by `{command}` ({doc['seeds']} seeds per case, seeds {doc['base_seed']}.."
+        f"{doc['base_seed'] + doc['seeds'] - 1}, wall {doc['wall_s']} s). Targets on the independent "
+        "generator: every effect named in >= 95 % of sets, false findings in <= 5 % of sets, clean "
+        "sets clean in >= 95 %, held-out gain >= 0.2 on every set with a finding, tooth period within 3 %.",
+        "",
+    ]
+    lines += [f"Note: {n}" for n in doc["notes"]]
+    lines += [
+        "| generator | effects | sets | named (all) | per effect | clean | sets with a false finding | "
+        "false per set | gain median | gain worst | parameter error median (worst) | "
+        "diagnose s median (max) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s in doc["summary"]:
+        per = ", ".join(f"{k.split('_')[0]} {_pct(v)}" for k, v in s["per_effect_rate"].items())
+        pe = ", ".join(
+            f"{k} {100 * v:.1f} % ({100 * s['param_error_worst'][k]:.1f} %)"
+            for k, v in s["param_error_median"].items()
+        )
+        false = _pct(s["false_sets_rate"]) + (f" ({', '.join(s['false_names'])})" if s["false_names"] else "")
+        gm = "—" if s["gain_median"] is None else f"{s['gain_median']:.2f}"
+        gw = "—" if s["gain_worst"] is None else f"{s['gain_worst']:.2f}"
+        lines.append(
+            f"| {s['generator']} | {' + '.join(s['effects']) or 'none'} | {s['sets']} | "
+            f"{_pct(s['named_rate'])} | "
+            f"{per or '—'} | {_pct(s['clean_rate'])} | {false} | {s['false_per_set']:.2f} | {gm} | {gw} | "
+            f"{pe or '—'} | {s['diagnose_s_median']:.1f} ({s['diagnose_s_max']:.1f}) |"
+        )
+    lines.append("")
+    text = "\n".join(lines)
+    p = Path(path)
+    old = p.read_text(encoding="utf-8") if p.exists() else "# Diagnosis\n"
+    marker = "## Detection rates (`scara bench diagnosis`)"
+    if marker in old:
+        head, _, rest = old.partition(marker)
+        nxt = rest.find("\n## ")
+        tail = rest[nxt + 1 :] if nxt >= 0 else ""
+        new = head + text + ("\n" + tail if tail else "")
+    else:
+        new = old.rstrip("\n") + "\n\n" + text
+    p.write_text(new, encoding="utf-8")
+
+
+def run_cli(args, doc_path: Path) -> int:
+    """The ``scara bench diagnosis`` command: run, write the table, print JSON or a line."""
+    import sys
+
+    from tools.errors import UserError
+
+    if not 1 <= args.seeds <= 1000:
+        raise UserError(f"--seeds must be between 1 and 1000, got {args.seeds}")
+    doc = bench_diagnosis(args.seeds, progress=lambda m: print(f"bench diagnosis: {m}", file=sys.stderr))
+    for note in doc["notes"]:
+        print(f"scara bench diagnosis: {note}", file=sys.stderr)
+    write_table(doc_path, doc, f"scara bench diagnosis --seeds {args.seeds}")
+    with open(doc_path.with_name("diagnosis-bench.json"), "w", encoding="utf-8") as fh:
+        json.dump(doc, fh, indent=1)
+        fh.write("\n")
+    print(json.dumps(doc["summary"], indent=1) if args.json else f"wrote {doc_path}")
+    return 0
