@@ -38,7 +38,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -142,10 +142,16 @@ def _rhs(belts: dict, minv: np.ndarray, friction: tuple[float, float], kappa: fl
     return f
 
 
-def make_set(folder: Path, seed: int, effects: tuple[str, ...] = (), vary_shape: bool = True) -> Truth:
-    """Write one set to ``folder`` (meta.json, runs.csv, samples.csv); return its truth."""
+def make_set(
+    folder: Path, seed: int, effects: tuple[str, ...] = (), vary_shape: bool = True, runs: int | None = None
+) -> Truth:
+    """Write one set to ``folder`` (meta.json, runs.csv, samples.csv); return its truth.
+
+    ``runs`` overrides the drawn number of runs (the tests use fewer, for time)."""
     rng = np.random.default_rng(seed)
     shape = draw_shape(rng, vary_shape)
+    if runs is not None:
+        shape = replace(shape, runs=runs)
     belts = {k: v * rng.uniform(0.85, 1.15) for k, v in PAPER.items()}
     truth = Truth(shape, belts)
     for e in effects:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import secrets
 
 import numpy as np
 import pytest
@@ -21,7 +22,8 @@ from tools.studies.record import TRUTH_FILE, RecordOptions, record_set
 
 POSITIONS = 24  # 1633 counts: >= 2.3 cycles of the longest tooth period drawn
 RECORD_S = 0.8
-RNG = np.random.default_rng(20240613)
+SEED = secrets.randbits(32)  # fresh per run; every assert message names it
+RNG = np.random.default_rng(SEED)
 
 
 def draw(effect: str) -> dict:
@@ -72,7 +74,7 @@ def finding(doc, effect) -> dict:
 
 def check_gain(doc) -> None:
     g = doc["gain"]
-    assert g["metric"] and g["extended"] < g["baseline"] and g["relative_improvement"] > 0
+    assert g["metric"] and g["extended"] < g["baseline"] and g["relative_improvement"] > 0, (SEED, g)
     assert doc["extended"]["effects"] == [f["effect"] for f in doc["findings"]]
 
 
@@ -89,7 +91,7 @@ def hidden(request, tmp_path_factory):
 
 def test_the_hidden_effect_is_named_and_nothing_else(hidden):
     effect, opts, _, doc = hidden
-    assert effects(doc) == {effect}, (opts, doc["findings"])
+    assert effects(doc) == {effect}, (SEED, opts, doc["findings"])
     check_gain(doc)
 
 
@@ -97,20 +99,20 @@ def test_the_hidden_effect_parameter_is_estimated(hidden):
     effect, opts, truth, doc = hidden
     p = finding(doc, effect)["params"]
     if effect == "tooth_engagement":
-        assert p["period_counts"] == pytest.approx(opts["tooth_period_counts"], rel=0.03)
+        assert p["period_counts"] == pytest.approx(opts["tooth_period_counts"], rel=0.03), (SEED, opts, p)
     elif effect == "coulomb_friction":
         joint = 0 if opts["coulomb_nm"][0] else 1
         est = [p["friction_nm"]["theta2"], p["friction_nm"]["thetat"]]
-        assert est[joint] > 5 * est[1 - joint]  # the joint with friction
-        assert 0.4 < est[joint] / opts["coulomb_nm"][joint] < 1.5
+        assert est[joint] > 5 * est[1 - joint], (SEED, opts, p)  # the joint with friction
+        assert 0.4 < est[joint] / opts["coulomb_nm"][joint] < 1.5, (SEED, opts, p)
     elif effect == "cubic_stiffness":
-        assert p["kappa_per_rad2"] == pytest.approx(opts["cubic_stiffness"], rel=0.4)
+        assert p["kappa_per_rad2"] == pytest.approx(opts["cubic_stiffness"], rel=0.4), (SEED, opts, p)
     elif effect == "extra_mode":
-        assert p["frequency_hz"] == pytest.approx(opts["extra_mode_hz"], rel=0.02)
-        assert p["damping_ratio"] == pytest.approx(opts["extra_mode_damping"], rel=0.5)
+        assert p["frequency_hz"] == pytest.approx(opts["extra_mode_hz"], rel=0.02), (SEED, opts, p)
+        assert p["damping_ratio"] == pytest.approx(opts["extra_mode_damping"], rel=0.5), (SEED, opts, p)
     elif effect == "payload_change":
-        assert sorted(p["heavier_runs"]) == sorted(truth["payload_runs"])
-        assert p["mass_difference_kg"] == pytest.approx(opts["payload_kg"], rel=0.1)
+        assert sorted(p["heavier_runs"]) == sorted(truth["payload_runs"]), (SEED, opts, p)
+        assert p["mass_difference_kg"] == pytest.approx(opts["payload_kg"], rel=0.1), (SEED, opts, p)
 
 
 def test_every_finding_carries_checkable_evidence(hidden):
@@ -134,11 +136,11 @@ def test_a_pair_of_effects_is_both_found(tmp_path):
     # 40 positions: a payload splits the runs in two groups, each must show the tooth period
     folder, _ = record_hidden(tmp_path / "pair", int(RNG.integers(1000)), positions=40, **opts)
     doc = run_diagnosis(folder)
-    assert effects(doc) == set(pair), (opts, doc["findings"])
+    assert effects(doc) == set(pair), (SEED, opts, doc["findings"])
     check_gain(doc)
     if "tooth_engagement" in pair:
         period = finding(doc, "tooth_engagement")["params"]["period_counts"]
-        assert period == pytest.approx(opts["tooth_period_counts"], rel=0.03)
+        assert period == pytest.approx(opts["tooth_period_counts"], rel=0.03), (SEED, opts, period)
 
 
 def test_clean_noisy_set_gives_no_finding(tmp_path, capsys):
@@ -146,9 +148,9 @@ def test_clean_noisy_set_gives_no_finding(tmp_path, capsys):
     report = tmp_path / "report"
     assert cli.main(["diagnose", str(folder), "--json", "--report", str(report)]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert set(doc) == {"baseline", "findings", "extended", "gain"}
+    assert set(doc) == {"baseline", "findings", "extended", "gain"}, SEED
     assert set(doc["baseline"]["params"]) == {"c1", "c2", "k1", "k2"}
     assert doc["findings"] == [] and doc["extended"]["effects"] == []
     assert doc["gain"]["relative_improvement"] == 0.0
     text = (report / "report.md").read_text()
-    assert "Nothing: every test stays below its threshold" in text
+    assert "Nothing: no extension lowers the held-out error significantly" in text

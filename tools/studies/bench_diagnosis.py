@@ -20,6 +20,7 @@ import json
 import math
 import multiprocessing
 import os
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -52,12 +53,15 @@ TARGETS = {
 
 def load_independent() -> ModuleType | None:
     """The independent plant from the repository's tests folder, or None if it is absent."""
+    if "independent_plant" in sys.modules:
+        return sys.modules["independent_plant"]
     if not INDEPENDENT_PATH.is_file():
         return None
     spec = importlib.util.spec_from_file_location("independent_plant", INDEPENDENT_PATH)
     if spec is None or spec.loader is None:
         return None
     mod = importlib.util.module_from_spec(spec)
+    sys.modules["independent_plant"] = mod  # dataclasses look their module up by name
     spec.loader.exec_module(mod)
     return mod
 
@@ -339,8 +343,6 @@ def write_table(path: str | Path, doc: dict, command: str) -> None:
 
 def run_cli(args, doc_path: Path) -> int:
     """The ``scara bench diagnosis`` command: run, write the table, print JSON or a line."""
-    import sys
-
     from tools.errors import UserError
 
     if not 1 <= args.seeds <= 1000:
