@@ -15,6 +15,7 @@ time. Seeds are ``base_seed + k``; the table in docs/diagnosis.md names the comm
 
 from __future__ import annotations
 
+import argparse
 import importlib.util
 import json
 import math
@@ -28,6 +29,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 
@@ -73,12 +75,12 @@ class Job:
     seed: int
 
 
-def _simulator_set(folder: Path, effects: tuple[str, ...], seed: int) -> dict:
+def _simulator_set(folder: Path, effects: tuple[str, ...], seed: int) -> dict[str, Any]:
     """A set from ``scara record``'s machinery with effects drawn like tests/test_diagnose.py."""
     from tools.studies.record import TRUTH_FILE, RecordOptions, record_set
 
     rng = np.random.default_rng(seed)
-    opts: dict = {}
+    opts: dict[str, Any] = {}
     for e in effects:
         if e == "tooth_engagement":
             opts |= {
@@ -106,7 +108,7 @@ def _simulator_set(folder: Path, effects: tuple[str, ...], seed: int) -> dict:
     )
     truth = json.loads((folder / TRUTH_FILE).read_text())
     (folder / TRUTH_FILE).unlink()
-    out: dict = {}
+    out: dict[str, Any] = {}
     if "tooth_engagement" in effects:
         out["period_counts"] = opts["tooth_period_counts"]
     if "coulomb_friction" in effects:
@@ -121,13 +123,13 @@ def _simulator_set(folder: Path, effects: tuple[str, ...], seed: int) -> dict:
     return out
 
 
-def _independent_set(folder: Path, effects: tuple[str, ...], seed: int) -> dict:
+def _independent_set(folder: Path, effects: tuple[str, ...], seed: int) -> dict[str, Any]:
     mod = load_independent()
     if mod is None:
         raise RuntimeError(f"the independent plant {INDEPENDENT_PATH} is absent")
     truth = mod.make_set(folder, seed, effects)
     e = truth.effects
-    out: dict = {"runs": truth.shape.runs, "dt": truth.shape.dt, "record_s": truth.shape.record_s}
+    out: dict[str, Any] = {"runs": truth.shape.runs, "dt": truth.shape.dt, "record_s": truth.shape.record_s}
     if "tooth_engagement" in e:
         out["period_counts"] = e["tooth_engagement"]["period_counts"]
     if "coulomb_friction" in e:
@@ -142,7 +144,7 @@ def _independent_set(folder: Path, effects: tuple[str, ...], seed: int) -> dict:
     return out
 
 
-def param_errors(doc: dict, truth: dict) -> dict[str, float]:
+def param_errors(doc: dict[str, Any], truth: dict[str, Any]) -> dict[str, float]:
     """Relative errors of the named effects' parameters against the truth."""
     found = {f["effect"]: f["params"] for f in doc["findings"]}
     err: dict[str, float] = {}
@@ -165,7 +167,7 @@ def param_errors(doc: dict, truth: dict) -> dict[str, float]:
     return err
 
 
-def run_job(job: Job) -> dict:
+def run_job(job: Job) -> dict[str, Any]:
     """Generate one set, diagnose it, score it (module level: runs in worker processes)."""
     from sim_backend.analysis.diagnosis import diagnose
     from sim_backend.measurement import read_set
@@ -219,7 +221,7 @@ def bench_diagnosis(
     base_seed: int = 1000,
     workers: int = 2,
     progress: Callable[[str], None] | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """Every case on every generator for ``seeds`` seeds: the rows and the summary per case."""
     notes = []
     gens = list(generators)
@@ -251,7 +253,7 @@ def bench_diagnosis(
     }
 
 
-def summarize(rows: list[dict]) -> list[dict]:
+def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     keys = sorted(
         {(r["generator"], tuple(r["effects"])) for r in rows}, key=lambda k: (k[0], len(k[1]), k[1])
@@ -293,7 +295,7 @@ def _pct(x: float | None) -> str:
     return "—" if x is None else f"{100 * x:.0f} %"
 
 
-def write_table(path: str | Path, doc: dict, command: str) -> None:
+def write_table(path: str | Path, doc: dict[str, Any], command: str) -> None:
     """Replace (or append) the detection-rate section of docs/diagnosis.md."""
     lines = [
         "## Detection rates (`scara bench diagnosis`)",
@@ -341,7 +343,7 @@ def write_table(path: str | Path, doc: dict, command: str) -> None:
     p.write_text(new, encoding="utf-8")
 
 
-def run_cli(args, doc_path: Path) -> int:
+def run_cli(args: argparse.Namespace, doc_path: Path) -> int:
     """The ``scara bench diagnosis`` command: run, write the table, print JSON or a line."""
     from tools.errors import UserError
 

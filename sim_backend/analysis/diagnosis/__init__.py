@@ -23,6 +23,7 @@ A finding stands only when its comparison is significant (``gain.ALPHA_GAIN``, `
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -134,7 +135,7 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
         y_e, _ = arrival_loo(base, ref, all_runs, True, heavier)
         metric, eval_runs = METRIC_ARRIVAL, all_runs
     else:
-        period = None
+        period = 0.0
         y_b, y_e, metric, eval_runs = y_base_dyn, y_ref, METRIC_DYNAMICS, base.test
     combined = compare("combined", base, base_fm, ref, y_b, y_e, metric, eval_runs)
     ext_params = dict(ref.params)
@@ -179,7 +180,7 @@ def _plausible(effect: str, fm: FittedModel, modes: list[float]) -> bool:
     return True
 
 
-def _with_params(c: Comparison, params: dict) -> Comparison:
+def _with_params(c: Comparison, params: dict[str, Any]) -> Comparison:
     from dataclasses import replace
 
     return replace(c, params=params)
@@ -188,7 +189,7 @@ def _with_params(c: Comparison, params: dict) -> Comparison:
 def _finding(effect: str, c: Comparison, st: Statistic, final: FittedModel) -> Finding:
     p = final.params
     if effect == "tooth_engagement":
-        params: dict = {"period_counts": round(float(c.params["period_counts"]), 2)}
+        params: dict[str, Any] = {"period_counts": round(float(c.params["period_counts"]), 2)}
     elif effect == "coulomb_friction":
         params = {"friction_nm": p["friction_nm"]}
     elif effect == "cubic_stiffness":

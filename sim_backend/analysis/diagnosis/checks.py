@@ -305,11 +305,12 @@ def check_coulomb(views: RunViews, f1_hz: float, noise_rad: float) -> Statistic:
     name = "sag of log peak amplitude below its straight-line (exponential) fit at mid-decay, mean over runs"
     null = "Student t over the runs (one-sided: dry friction makes the sag positive)"
     free = views.free[views.is_train] if views.is_train.sum() >= 6 else views.free
-    sags, fits = [], []
+    sags: list[float] = []
+    fits: list[tuple[int, np.ndarray, np.ndarray, float, float, float]] = []
     for i, tt, a in peak_envelopes(free, views.dt, f1_hz, 5 * noise_rad):
         x = (tt - tt[0]) / max(tt[-1] - tt[0], 1e-9) - 0.5
         c2, _, _ = np.polyfit(x, np.log(a), 2)
-        sags.append(-c2 / 4.0)  # log-amplitude at mid-decay below the chord, neper
+        sags.append(float(-c2 / 4.0))  # log-amplitude at mid-decay below the chord, neper
         a0, sig, dry = envelope_fit(tt - tt[0], a)
         fits.append((i, tt, a, a0, sig, dry))
     if len(sags) < 4:
@@ -331,7 +332,7 @@ def check_coulomb(views: RunViews, f1_hz: float, noise_rad: float) -> Statistic:
     tstat = mean / se if se > 0 else 0.0
     p = float(stats.t.sf(tstat, sh.size - 1))
     # the dry part's share of the initial decay rate: s d / (s (A0 + d)), in [0, 1] for d >= 0
-    dry = np.array([f[5] / max(f[3] + f[5], 1e-30) for f in fits])
+    dry_share = np.array([f[5] / max(f[3] + f[5], 1e-30) for f in fits])
     return Statistic(
         "coulomb_friction",
         name,
@@ -339,7 +340,7 @@ def check_coulomb(views: RunViews, f1_hz: float, noise_rad: float) -> Statistic:
         "Np",
         p,
         null,
-        float(np.clip(np.median(dry), -1, 1)),
+        float(np.clip(np.median(dry_share), -1, 1)),
         "median dry share d / (A0 + d) of the initial decay rate, envelopes (A0 + d) exp(-s t) - d",
         True,  # the model comparison decides; the envelope statistic is weak at real strengths
         {"t": tstat, "decays": int(sh.size)},
@@ -450,7 +451,7 @@ def model_modes(geom: ArmGeometry, belts: BeltParams, phi: float) -> list[float]
 def _standardize(a: np.ndarray) -> np.ndarray:
     sd = a.std(axis=0)
     sd[sd == 0] = 1.0
-    return (a - a.mean(axis=0)) / sd
+    return np.asarray((a - a.mean(axis=0)) / sd)
 
 
 def _sinusoid_bases(
@@ -474,7 +475,7 @@ def _share(q: np.ndarray, resid: np.ndarray) -> np.ndarray:
     num = np.sum(proj**2, axis=2)  # (m, f, j)
     den = np.sum(resid**2, axis=1)[:, None, :]
     den[den == 0] = 1.0
-    return np.mean(num / den, axis=2)
+    return np.asarray(np.mean(num / den, axis=2))
 
 
 def _permutation(rng: np.random.Generator, group: np.ndarray | None, n: int) -> np.ndarray:
@@ -488,7 +489,14 @@ def _permutation(rng: np.random.Generator, group: np.ndarray | None, n: int) -> 
     return idx
 
 
-def _refine_frequency(stops, resid, qt, freqs, best, group=None) -> float:
+def _refine_frequency(
+    stops: np.ndarray,
+    resid: np.ndarray,
+    qt: np.ndarray,
+    freqs: np.ndarray,
+    best: int,
+    group: np.ndarray | None = None,
+) -> float:
     lo = freqs[max(best - 1, 0)]
     hi = freqs[min(best + 1, freqs.size - 1)]
     if hi <= lo:
@@ -502,7 +510,7 @@ def _refine_frequency(stops, resid, qt, freqs, best, group=None) -> float:
     return float(sol.x)
 
 
-def _sinusoid_fit(stops, values, trend, period) -> float:
+def _sinusoid_fit(stops: np.ndarray, values: np.ndarray, trend: np.ndarray, period: float) -> float:
     """Relative amplitude of the sinusoid of ``period`` in ``values`` beyond the trend."""
     ph = 2 * math.pi * (stops - stops.mean()) / period
     g = np.column_stack([trend, np.cos(ph), np.sin(ph)])
@@ -539,7 +547,7 @@ def envelope_fit(t: np.ndarray, a: np.ndarray) -> tuple[float, float, float]:
     slope, icpt = np.polyfit(t, np.log(a), 1)
     sigma0 = max(-slope, 1e-3)
 
-    def model(tt, p, sig, d):
+    def model(tt: np.ndarray, p: float, sig: float, d: float) -> np.ndarray:
         return p * np.exp(-sig * tt) - d
 
     try:

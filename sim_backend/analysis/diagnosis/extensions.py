@@ -222,7 +222,7 @@ def fit_linear(base: Identification, spec: ModelSpec, start: FittedModel | None 
 
     def resid(theta: np.ndarray) -> np.ndarray:
         basis = model_basis(theta, model, y, u, base.dt)
-        return (y - predict(basis, solve_x0(basis, y))).reshape(-1)
+        return np.asarray((y - predict(basis, solve_x0(basis, y))).reshape(-1))
 
     sol = optimize.least_squares(
         resid,
@@ -419,7 +419,7 @@ def _fit_nonlinear(
         return _step_matrices(base, spec, runs, lin, th, fr, kap), lin[:, :s]
 
     def residual_of(out: np.ndarray) -> np.ndarray:
-        return (y - out)[:, ::DECIMATE].reshape(-1)
+        return np.asarray((y - out)[:, ::DECIMATE].reshape(-1))
 
     def resid(p: np.ndarray) -> np.ndarray:
         st, x0 = steps_for(p)

@@ -172,7 +172,7 @@ def arrival_loo(
 
 
 def per_run_rms(y: np.ndarray, yhat: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.mean((y - yhat) ** 2, axis=(1, 2)))
+    return np.asarray(np.sqrt(np.mean((y - yhat) ** 2, axis=(1, 2))))
 
 
 def paired_test(e_ref: np.ndarray, e_ext: np.ndarray) -> tuple[float, float]:

@@ -80,7 +80,7 @@ class Finding:
     screening: Statistic
     comparison: Comparison
 
-    def as_json(self) -> dict:
+    def as_json(self) -> dict[str, Any]:
         return {
             "effect": self.effect,
             "confidence": round(self.confidence, 6),
@@ -118,7 +118,7 @@ class Diagnosis:
     def gain(self) -> Comparison | None:
         return self.combined
 
-    def as_json(self) -> dict:
+    def as_json(self) -> dict[str, Any]:
         b = self.baseline.belts
         c = self.combined
         return {
