@@ -29,6 +29,7 @@ def register(sub) -> None:
     p.add_argument("--spin-us", type=float, default=200.0)
     p.add_argument("--json", action="store_true")
     p.add_argument("--seeds", type=int, default=20, help="diagnosis: seeds per case")
+    p.add_argument("--simulator-seeds", type=int, default=None, help="diagnosis: seeds on the simulator")
     p.add_argument("--doc", default=str(DOC), help="where `scara bench` writes its markdown")
     p.set_defaults(func=run)
 

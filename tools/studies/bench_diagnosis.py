@@ -221,6 +221,7 @@ def bench_diagnosis(
     base_seed: int = 1000,
     workers: int = 2,
     progress: Callable[[str], None] | None = None,
+    simulator_seeds: int | None = None,
 ) -> dict[str, Any]:
     """Every case on every generator for ``seeds`` seeds: the rows and the summary per case."""
     notes = []
@@ -230,7 +231,8 @@ def bench_diagnosis(
         notes.append(
             f"independent plant absent ({INDEPENDENT_PATH}): not run (an installed package has no tests/)"
         )
-    jobs = [Job(g, case, base_seed + k) for g in gens for case in CASES for k in range(seeds)]
+    per_gen = {"independent": seeds, "simulator": seeds if simulator_seeds is None else simulator_seeds}
+    jobs = [Job(g, case, base_seed + k) for g in gens for case in CASES for k in range(per_gen[g])]
     rows = []
     t0 = time.perf_counter()
     with _pool(workers) as pool:
@@ -243,6 +245,7 @@ def bench_diagnosis(
                 )
     return {
         "seeds": seeds,
+        "seeds_per_generator": {g: per_gen[g] for g in gens},
         "base_seed": base_seed,
         "generators": gens,
         "notes": notes,
@@ -300,8 +303,9 @@ def write_table(path: str | Path, doc: dict[str, Any], command: str) -> None:
     lines = [
         "## Detection rates (`scara bench diagnosis`)",
         "",
-        f"Printed by `{command}` ({doc['seeds']} seeds per case, seeds {doc['base_seed']}.."
-        f"{doc['base_seed'] + doc['seeds'] - 1}, wall {doc['wall_s']} s). Targets on the independent "
+        f"Printed by `{command}` (seeds per case: "
+        + ", ".join(f"{g} {n}" for g, n in doc["seeds_per_generator"].items())
+        + f", from seed {doc['base_seed']}; wall {doc['wall_s']} s). Targets on the independent "
         "generator: every effect named in >= 95 % of sets, false findings in <= 5 % of sets, clean "
         "sets clean in >= 95 %, held-out gain >= 0.2 on every set with a finding, tooth period within 3 %.",
         "",
@@ -349,10 +353,18 @@ def run_cli(args: argparse.Namespace, doc_path: Path) -> int:
 
     if not 1 <= args.seeds <= 1000:
         raise UserError(f"--seeds must be between 1 and 1000, got {args.seeds}")
-    doc = bench_diagnosis(args.seeds, progress=lambda m: print(f"bench diagnosis: {m}", file=sys.stderr))
+    sim_seeds = args.seeds if args.simulator_seeds is None else args.simulator_seeds
+    doc = bench_diagnosis(
+        args.seeds,
+        progress=lambda m: print(f"bench diagnosis: {m}", file=sys.stderr),
+        simulator_seeds=sim_seeds,
+    )
     for note in doc["notes"]:
         print(f"scara bench diagnosis: {note}", file=sys.stderr)
-    write_table(doc_path, doc, f"scara bench diagnosis --seeds {args.seeds}")
+    command = f"scara bench diagnosis --seeds {args.seeds}"
+    if sim_seeds != args.seeds:
+        command += f" --simulator-seeds {sim_seeds}"
+    write_table(doc_path, doc, command)
     with open(doc_path.with_name("diagnosis-bench.json"), "w", encoding="utf-8") as fh:
         json.dump(doc, fh, indent=1)
         fh.write("\n")

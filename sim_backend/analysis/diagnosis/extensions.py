@@ -48,6 +48,7 @@ NONLINEAR_MAX_RUNS = 12  # training runs used to fit the nonlinear extensions (s
 NONLINEAR_MAX_NFEV = 30
 LINEAR_MAX_NFEV = 20
 LINEAR_MAX_RUNS = 16  # training runs used to fit the linear extensions (speed)
+DIVERGED_RAD = 1.0  # a diverged simulation's output: far off any record (micro-radians)
 KAPPA_SCALE = 1e5  # rad^-2 per unit of the fitted parameter
 FRICTION_SCALE = 1e-3  # N m per unit of the fitted parameter
 
@@ -311,6 +312,30 @@ def _propagate(steps: Sequence[_Step], x0s: Sequence[np.ndarray]) -> list[np.nda
     eps = FRICTION_SMOOTHING_RAD_S
     hist = np.empty((n,) + x.shape)
     dtr = drive.transpose(1, 0, 2)
+    with np.errstate(all="ignore"):  # a trial kappa can make the explicit step diverge: nan, judged below
+        _loop(x, hist, dtr, adt, bqt, fk, kk, use_f, use_k, eps)
+    hist[~np.isfinite(hist)] = DIVERGED_RAD
+    out, start = [], 0
+    for st in steps:
+        r = st.adt.shape[0]
+        out.append(np.einsum("os,nrs->rno", st.c, hist[:, start : start + r]))
+        start += r
+    return out
+
+
+def _loop(
+    x: np.ndarray,
+    hist: np.ndarray,
+    dtr: np.ndarray,
+    adt: np.ndarray,
+    bqt: np.ndarray,
+    fk: np.ndarray,
+    kk: np.ndarray,
+    use_f: bool,
+    use_k: bool,
+    eps: float,
+) -> None:
+    n = hist.shape[0]
     for k in range(n):
         hist[k] = x
         if k == n - 1:
@@ -327,12 +352,6 @@ def _propagate(steps: Sequence[_Step], x0s: Sequence[np.ndarray]) -> list[np.nda
                     tq -= kk * q * q * q
                 xn += np.matmul(tq[:, None, :], bqt)[:, 0]
             x = xn
-    out, start = [], 0
-    for st in steps:
-        r = st.adt.shape[0]
-        out.append(np.einsum("os,nrs->rno", st.c, hist[:, start : start + r]))
-        start += r
-    return out
 
 
 def simulate(

@@ -177,6 +177,8 @@ def per_run_rms(y: np.ndarray, yhat: np.ndarray) -> np.ndarray:
 
 def paired_test(e_ref: np.ndarray, e_ext: np.ndarray) -> tuple[float, float]:
     """(t, one-sided p) of the paired t test on ln(e_ref / e_ext) > 0."""
+    if not (np.all(np.isfinite(e_ref)) and np.all(np.isfinite(e_ext))):
+        return 0.0, 1.0
     d = np.log(np.maximum(e_ref, 1e-300) / np.maximum(e_ext, 1e-300))
     if d.size < 2:
         return 0.0, 1.0
