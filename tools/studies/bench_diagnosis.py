@@ -222,6 +222,7 @@ def bench_diagnosis(
     workers: int = 2,
     progress: Callable[[str], None] | None = None,
     simulator_seeds: int | None = None,
+    partial: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
     """Every case on every generator for ``seeds`` seeds: the rows and the summary per case."""
     notes = []
@@ -232,28 +233,41 @@ def bench_diagnosis(
             f"independent plant absent ({INDEPENDENT_PATH}): not run (an installed package has no tests/)"
         )
     per_gen = {"independent": seeds, "simulator": seeds if simulator_seeds is None else simulator_seeds}
-    jobs = [Job(g, case, base_seed + k) for g in gens for case in CASES for k in range(per_gen[g])]
+    # seed-major order: a sweep stopped early has covered every case about equally
+    jobs = [
+        Job(g, case, base_seed + k)
+        for k in range(max(per_gen[g] for g in gens))
+        for g in gens
+        for case in CASES
+        if k < per_gen[g]
+    ]
     rows = []
     t0 = time.perf_counter()
+
+    def doc_of(rows: list[dict[str, Any]]) -> dict[str, Any]:
+        return {
+            "seeds": seeds,
+            "seeds_per_generator": {g: per_gen[g] for g in gens},
+            "base_seed": base_seed,
+            "generators": gens,
+            "notes": notes + ([f"partial: {len(rows)} of {len(jobs)} sets"] if len(rows) < len(jobs) else []),
+            "wall_s": round(time.perf_counter() - t0, 1),
+            "summary": summarize(rows),
+            "targets": TARGETS,
+            "rows": rows,
+        }
+
     with _pool(workers) as pool:
         for row in pool.map(run_job, jobs):
             rows.append(row)
+            if partial:
+                partial(doc_of(rows))
             if progress:
                 progress(
                     f"{len(rows)}/{len(jobs)} {row['generator']} {'+'.join(row['effects']) or 'none'} "
                     f"seed {row['seed']}: named {row['named']} gain {row['gain']:.2f} ({row['diagnose_s']} s)"
                 )
-    return {
-        "seeds": seeds,
-        "seeds_per_generator": {g: per_gen[g] for g in gens},
-        "base_seed": base_seed,
-        "generators": gens,
-        "notes": notes,
-        "wall_s": round(time.perf_counter() - t0, 1),
-        "summary": summarize(rows),
-        "targets": TARGETS,
-        "rows": rows,
-    }
+    return doc_of(rows)
 
 
 def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -354,19 +368,24 @@ def run_cli(args: argparse.Namespace, doc_path: Path) -> int:
     if not 1 <= args.seeds <= 1000:
         raise UserError(f"--seeds must be between 1 and 1000, got {args.seeds}")
     sim_seeds = args.seeds if args.simulator_seeds is None else args.simulator_seeds
+    command = f"scara bench diagnosis --seeds {args.seeds}"
+    if sim_seeds != args.seeds:
+        command += f" --simulator-seeds {sim_seeds}"
     doc = bench_diagnosis(
         args.seeds,
         progress=lambda m: print(f"bench diagnosis: {m}", file=sys.stderr),
         simulator_seeds=sim_seeds,
+        partial=lambda d: _write(doc_path, d, command),  # a sweep stopped early leaves its table
     )
     for note in doc["notes"]:
         print(f"scara bench diagnosis: {note}", file=sys.stderr)
-    command = f"scara bench diagnosis --seeds {args.seeds}"
-    if sim_seeds != args.seeds:
-        command += f" --simulator-seeds {sim_seeds}"
+    _write(doc_path, doc, command)
+    print(json.dumps(doc["summary"], indent=1) if args.json else f"wrote {doc_path}")
+    return 0
+
+
+def _write(doc_path: Path, doc: dict[str, Any], command: str) -> None:
     write_table(doc_path, doc, command)
     with open(doc_path.with_name("diagnosis-bench.json"), "w", encoding="utf-8") as fh:
         json.dump(doc, fh, indent=1)
         fh.write("\n")
-    print(json.dumps(doc["summary"], indent=1) if args.json else f"wrote {doc_path}")
-    return 0
