@@ -40,7 +40,10 @@ from sim_backend.analysis.diagnosis.results import Comparison
 from sim_backend.analysis.identify import DecayRun, Identification, solve_x0, stack_y
 
 ALPHA_GAIN = 0.01
-MIN_GAIN = 0.05
+# An effect size floor for the held-out RMS: 20x what the extra freedom of a wrong extension
+# gains on clean sets (<= 0.1 %), twice the largest spurious gain seen (1.0 %, cubic stiffness
+# on a dry-friction set); cubic stiffness on the simulator's sets gains 3-4 % at real noise.
+MIN_GAIN = 0.02
 TEST = "one-sided paired t test over held-out runs on ln(RMS_reference / RMS_extended)"
 METRIC_DYNAMICS = (
     "RMS error (rad) of held-out runs, both channels, dynamics frozen from the training runs and "
