@@ -18,9 +18,10 @@ def register(sub) -> None:
     p.add_argument(
         "name",
         nargs="?",
-        choices=["loop", "soak", "deploy", "modal", "mutation", *bench.BENCHES],
+        choices=["loop", "soak", "deploy", "diagnosis", "modal", "mutation", *bench.BENCHES],
         help="one benchmark (soak: --seconds of CAN moves, default 600; deploy: --seconds over each "
-        "deployment link against `scara emulate` in another process, default 300; modal: against "
+        "deployment link against `scara emulate` in another process, default 300; diagnosis: "
+        "detection rates of scara diagnose over --seeds per case, docs/diagnosis.md; modal: against "
         "sdypy-EMA and nfoursid; mutation: cosmic-ray over the packages; not in CI)",
     )
     p.add_argument("--seconds", type=float, default=10.0, help="real-time loop duration")
@@ -30,6 +31,8 @@ def register(sub) -> None:
     p.add_argument("--mlockall", action="store_true")
     p.add_argument("--spin-us", type=float, default=200.0)
     p.add_argument("--json", action="store_true")
+    p.add_argument("--seeds", type=int, default=20, help="diagnosis: seeds per case")
+    p.add_argument("--simulator-seeds", type=int, default=None, help="diagnosis: seeds on the simulator")
     p.add_argument("--doc", default=str(DOC), help="where `scara bench` writes its markdown")
     bench_mutation.add_arguments(p)  # mutation: cosmic-ray, not in CI
     p.set_defaults(func=run)
@@ -42,6 +45,10 @@ def run(args) -> int:
         raise UserError(f"--period-us must be between 50 and 100000, got {args.period_us}")
     if args.name == "mutation":
         return bench_mutation.main(args)
+    if args.name == "diagnosis":
+        from tools.studies import bench_diagnosis
+
+        return bench_diagnosis.run_cli(args, Path(args.doc).with_name("diagnosis.md"))
     if args.name == "soak":
         seconds = args.seconds if args.seconds != 10.0 else 600.0
         doc = bench.bench_soak(seconds, progress=lambda m: print(m, file=sys.stderr))

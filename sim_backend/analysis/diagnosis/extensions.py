@@ -1,0 +1,507 @@
+"""The extended models of a diagnosis: Eq. (5) plus what the findings name, fitted on training runs.
+
+Linear extensions (solved by variable projection like the baseline, ``identify.fit_projected``):
+
+* ``payload_change`` -- the heavier group carries a point mass dm at lt (mt + dm, It + dm lt^2);
+* ``extra_mode`` -- a resonance y'' + 2 zeta w y' + w^2 y = -(joint accelerations) that turns the
+  whole arm: y adds to theta2 and to theta_ee.
+
+Nonlinear extensions (output-error fit of the global parameters and each training run's
+initial state; exponential Euler with the nonlinear torques held over dt / NONLINEAR_SUBSTEPS):
+
+* ``coulomb_friction`` -- a dry-friction torque F_j tanh(q_j' / eps) on each joint (eps is the
+  plant's ``FRICTION_SMOOTHING_RAD_S``);
+* ``cubic_stiffness`` -- belt torque k_j q_j (1 + kappa q_j^2).
+
+Every extension is built on ``arm.state_matrix`` (Eq. 6 in one place). A fitted model's
+dynamics are frozen for the held-out comparison (``gain``), where only each held-out run's
+arrival state and offsets are fitted (or predicted from its stop position).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from scipy import optimize
+
+from sim_backend.analysis.identify import (
+    B_ACCEL,
+    C_OUT,
+    DecayRun,
+    Identification,
+    ModelFn,
+    model_basis,
+    predict,
+    solve_x0,
+    stack_y,
+)
+from sim_backend.physics.arm import ArmGeometry, BeltParams, inverse_mass_matrices, state_matrix
+from sim_backend.physics.plant import FRICTION_SMOOTHING_RAD_S
+
+DECIMATE = 3  # the nonlinear fit compares every third sample (the simulation runs at every one)
+NONLINEAR_SUBSTEPS = 2  # exponential Euler at dt/2 in the extended nonlinear model
+NONLINEAR_MAX_RUNS = 12  # training runs used to fit the nonlinear extensions (speed)
+NONLINEAR_MAX_NFEV = 30
+LINEAR_MAX_NFEV = 20
+LINEAR_MAX_RUNS = 16  # training runs used to fit the linear extensions (speed)
+DIVERGED_RAD = 1.0  # a diverged simulation's output: far off any record (micro-radians)
+KAPPA_SCALE = 1e5  # rad^-2 per unit of the fitted parameter
+FRICTION_SCALE = 1e-3  # N m per unit of the fitted parameter
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """What the model contains beyond Eq. (5)."""
+
+    heavier_runs: frozenset[int] | None = None
+    extra_mode: tuple[float, float] | None = None  # (Hz, zeta) start
+    coulomb: bool = False
+    cubic: bool = False
+
+    @property
+    def effects(self) -> tuple[str, ...]:
+        out = []
+        if self.heavier_runs:
+            out.append("payload_change")
+        if self.extra_mode is not None:
+            out.append("extra_mode")
+        if self.coulomb:
+            out.append("coulomb_friction")
+        if self.cubic:
+            out.append("cubic_stiffness")
+        return tuple(out)
+
+    @property
+    def nonlinear(self) -> bool:
+        return self.coulomb or self.cubic
+
+    @property
+    def n_states(self) -> int:
+        return 6 if self.extra_mode is not None else 4
+
+    def with_effect(self, effect: str, params: Mapping[str, Any]) -> ModelSpec:
+        if effect == "payload_change":
+            return replace(self, heavier_runs=frozenset(params["heavier_runs"]))
+        if effect == "extra_mode":
+            return replace(self, extra_mode=(float(params["frequency_hz"]), float(params["damping_ratio"])))
+        if effect == "coulomb_friction":
+            return replace(self, coulomb=True)
+        if effect == "cubic_stiffness":
+            return replace(self, cubic=True)
+        raise ValueError(f"no extension for {effect}")
+
+
+@dataclass(frozen=True)
+class FittedModel:
+    """An extended model with its dynamics fitted on the training runs."""
+
+    spec: ModelSpec
+    theta: np.ndarray  # the linear part: log(c1, c2, k1, k2) [, dm] [, log f, log zeta]
+    friction: tuple[float, float] = (0.0, 0.0)  # N m on theta2, thetat
+    kappa: float = 0.0  # rad^-2
+    lin_train: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)), repr=False)
+
+    @property
+    def belts(self) -> BeltParams:
+        return BeltParams(*[float(v) for v in np.exp(self.theta[:4])])
+
+    @property
+    def mass_difference_kg(self) -> float:
+        return float(self.theta[4]) if self.spec.heavier_runs else 0.0
+
+    @property
+    def extra_mode(self) -> tuple[float, float] | None:
+        if self.spec.extra_mode is None:
+            return None
+        i = 5 if self.spec.heavier_runs else 4
+        return float(math.exp(self.theta[i])), float(math.exp(self.theta[i + 1]))
+
+    @property
+    def params(self) -> dict[str, Any]:
+        b = self.belts
+        out: dict[str, Any] = {"c1": b.c1, "c2": b.c2, "k1": b.k1, "k2": b.k2}
+        if self.spec.heavier_runs:
+            out["mass_difference_kg"] = self.mass_difference_kg
+        if self.extra_mode is not None:
+            out["extra_mode_hz"], out["extra_mode_damping"] = self.extra_mode
+        if self.spec.coulomb:
+            out["friction_nm"] = {"theta2": self.friction[0], "thetat": self.friction[1]}
+        if self.spec.cubic:
+            out["kappa_per_rad2"] = self.kappa
+        return out
+
+
+def baseline_model(base: Identification) -> FittedModel:
+    b = base.belts
+    return FittedModel(ModelSpec(), np.log([b.c1, b.c2, b.k1, b.k2]), lin_train=base.lin_train)
+
+
+def geometries(
+    geom: ArmGeometry, runs: Sequence[DecayRun], heavier: frozenset[int] | None, dm: float
+) -> list[ArmGeometry]:
+    if not heavier:
+        return [geom] * len(runs)
+    heavy = replace(geom, mt=geom.mt + dm, It=geom.It + dm * geom.lt**2)
+    return [heavy if r.run in heavier else geom for r in runs]
+
+
+def linear_model(geom: ArmGeometry, runs: Sequence[DecayRun], spec: ModelSpec) -> ModelFn:
+    """ModelFn of the linear part: theta = log(c1, c2, k1, k2) [, dm] [, log f, log zeta]."""
+    n_runs = len(runs)
+
+    def model(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        c1, c2, k1, k2 = np.exp(theta[:4])
+        i = 4
+        dm = 0.0
+        if spec.heavier_runs:
+            dm = float(theta[i])
+            i += 1
+        minv = inverse_mass_matrices(geometries(geom, runs, spec.heavier_runs, dm), [r.phi_rad for r in runs])
+        a4 = state_matrix(minv, np.diag([c1, c2]), np.diag([k1, k2]))
+        if spec.extra_mode is None:
+            return a4, C_OUT, B_ACCEL
+        w = 2 * math.pi * math.exp(theta[i])
+        z = math.exp(theta[i + 1])
+        # The extra resonance turns the whole arm (the column / inner-arm belts the paper
+        # suspects): y adds to theta2 and theta_ee; it is driven by the same joint accelerations.
+        a = np.zeros((n_runs, 6, 6))
+        a[:, :4, :4] = a4
+        a[:, 4, 4] = -2 * z * w
+        a[:, 4, 5] = -w * w
+        a[:, 5, 4] = 1.0
+        c = np.zeros((2, 6))
+        c[:, :4] = C_OUT
+        c[:, 5] = 1.0
+        b = np.zeros((6, 8))
+        b[:4, :4] = B_ACCEL
+        b[4, 4:] = [-1.0, -1.0, -1.0, -1.0]
+        return a, c, b
+
+    return model
+
+
+def stack_inputs(u: np.ndarray | None, spec: ModelSpec) -> np.ndarray | None:
+    if u is None or spec.extra_mode is None:
+        return u
+    return np.concatenate([u, u], axis=2)  # the extra mode gets its own input coefficients
+
+
+def linear_basis(base: Identification, fm: FittedModel, runs: Sequence[DecayRun]) -> np.ndarray:
+    """(runs, n, 2, states + inputs) responses of the linear part of ``fm``."""
+    y, u = stack_y(runs)
+    return model_basis(
+        fm.theta, linear_model(base.geometry, runs, fm.spec), y, stack_inputs(u, fm.spec), base.dt
+    )
+
+
+def gain_columns(n_states: int, n_cols: int) -> list[int]:
+    """Columns of the torque gains: inputs come in blocks [tau_T, tau_R, const_T, const_R]."""
+    return [c for c in range(n_states, n_cols) if (c - n_states) % 4 in (0, 1)]
+
+
+# ---------------------------------------------------------------------------------------------
+# fitting on the training runs
+
+
+def fit_linear(base: Identification, spec: ModelSpec, start: FittedModel | None = None) -> FittedModel:
+    """Variable-projection fit of the linear part of ``spec`` on the training runs."""
+    train = base.train
+    theta0 = list(start.theta[:4]) if start is not None else list(baseline_model(base).theta)
+    if spec.heavier_runs:
+        theta0.append(start.mass_difference_kg if start is not None and start.spec.heavier_runs else 0.05)
+    if spec.extra_mode is not None:
+        em = start.extra_mode if start is not None and start.extra_mode else spec.extra_mode
+        theta0 += [math.log(em[0]), math.log(max(em[1], 1e-3))]
+    sub = _subset(train, LINEAR_MAX_RUNS)
+    model = linear_model(base.geometry, sub, spec)
+    y, u = stack_y(sub)
+    u = stack_inputs(u, spec)
+
+    def resid(theta: np.ndarray) -> np.ndarray:
+        basis = model_basis(theta, model, y, u, base.dt)
+        return np.asarray((y - predict(basis, solve_x0(basis, y))).reshape(-1))
+
+    sol = optimize.least_squares(
+        resid,
+        np.asarray(theta0),
+        method="trf",
+        x_scale="jac",
+        xtol=1e-9,
+        ftol=1e-11,
+        max_nfev=LINEAR_MAX_NFEV,
+    )
+    y, u = stack_y(train)
+    basis = model_basis(sol.x, linear_model(base.geometry, train, spec), y, stack_inputs(u, spec), base.dt)
+    return FittedModel(spec, sol.x, lin_train=solve_x0(basis, y))
+
+
+def _subset(runs: Sequence[DecayRun], most: int) -> list[DecayRun]:
+    """At most ``most`` runs spread evenly over the stop positions."""
+    if len(runs) <= most:
+        return list(runs)
+    idx = np.linspace(0, len(runs) - 1, most).round().astype(int)
+    return [runs[i] for i in idx]
+
+
+@dataclass(frozen=True)
+class _Step:
+    """Per-run matrices of one substep of the nonlinear simulation (exponential Euler)."""
+
+    adt: np.ndarray  # (runs, s, s): x_next = x @ adt + ...
+    bqt: np.ndarray  # (runs, 2, s): nonlinear joint torques -> state
+    drive: np.ndarray  # (runs, n, s): the inputs' part, per substep, held over each tick
+    c: np.ndarray  # (o, s)
+    fk: np.ndarray  # (runs, 2) N m
+    kk: np.ndarray  # (runs, 2) kappa k_j, N m / rad^3
+
+
+def _step_matrices(
+    base: Identification,
+    spec: ModelSpec,
+    runs: Sequence[DecayRun],
+    lin: np.ndarray,
+    theta: np.ndarray,
+    friction: tuple[float, float],
+    kappa: float,
+) -> _Step:
+    model = linear_model(base.geometry, runs, spec)
+    y, u = stack_y(runs)
+    u = stack_inputs(u, spec)
+    a, c, b = model(theta)
+    s = a.shape[1]
+    n_runs, n = y.shape[0], y.shape[1]
+    dm = float(theta[4]) if spec.heavier_runs else 0.0
+    minv = inverse_mass_matrices(
+        geometries(base.geometry, runs, spec.heavier_runs, dm), [r.phi_rad for r in runs]
+    )
+    h = base.dt / NONLINEAR_SUBSTEPS
+    b_q = np.zeros((n_runs, s, 2))
+    b_q[:, 0:2, :] = minv
+    lam, v = np.linalg.eig(a)
+    vinv = np.linalg.inv(v)
+    mu = np.exp(lam * h)
+    ad = (v @ (mu[..., None] * vinv)).real
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = np.where(np.abs(lam) > 1e-12, (mu - 1) / lam, h)
+    bd_q = (v @ (g[..., None] * (vinv @ b_q))).real
+    drive = np.zeros((n_runs, n, s))
+    if u is not None and b is not None:
+        bb = np.broadcast_to(b, (n_runs, s, b.shape[-1]))
+        bd_in = (v @ (g[..., None] * (vinv @ bb))).real
+        drive = np.einsum("rsi,rni->rns", bd_in, u * lin[:, None, s:])
+    fk = np.broadcast_to(np.asarray(friction, dtype=float), (n_runs, 2))
+    kk = np.broadcast_to(kappa * np.exp(theta[2:4]), (n_runs, 2))
+    return _Step(ad.transpose(0, 2, 1), bd_q.transpose(0, 2, 1), drive, c, fk, kk)
+
+
+def _propagate(steps: Sequence[_Step], x0s: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Run several simulations as one batch (the loop's cost is per step, not per run)."""
+    adt = np.concatenate([st.adt for st in steps])
+    bqt = np.concatenate([st.bqt for st in steps])
+    drive = np.concatenate([st.drive for st in steps])
+    fk = np.concatenate([st.fk for st in steps])
+    kk = np.concatenate([st.kk for st in steps])
+    x = np.concatenate(x0s).astype(float)
+    n = drive.shape[1]
+    use_f = bool(np.any(fk))
+    use_k = bool(np.any(kk))
+    eps = FRICTION_SMOOTHING_RAD_S
+    hist = np.empty((n,) + x.shape)
+    dtr = drive.transpose(1, 0, 2)
+    with np.errstate(all="ignore"):  # a trial kappa can make the explicit step diverge: nan, judged below
+        _loop(x, hist, dtr, adt, bqt, fk, kk, use_f, use_k, eps)
+    hist[~np.isfinite(hist)] = DIVERGED_RAD
+    out, start = [], 0
+    for st in steps:
+        r = st.adt.shape[0]
+        out.append(np.einsum("os,nrs->rno", st.c, hist[:, start : start + r]))
+        start += r
+    return out
+
+
+def _loop(
+    x: np.ndarray,
+    hist: np.ndarray,
+    dtr: np.ndarray,
+    adt: np.ndarray,
+    bqt: np.ndarray,
+    fk: np.ndarray,
+    kk: np.ndarray,
+    use_f: bool,
+    use_k: bool,
+    eps: float,
+) -> None:
+    n = hist.shape[0]
+    for k in range(n):
+        hist[k] = x
+        if k == n - 1:
+            break
+        dk = dtr[k + 1]
+        for _ in range(NONLINEAR_SUBSTEPS):
+            xn = np.matmul(x[:, None, :], adt)[:, 0] + dk
+            if use_f or use_k:
+                tq = np.zeros((x.shape[0], 2))
+                if use_f:
+                    tq -= fk * np.tanh(x[:, 0:2] / eps)
+                if use_k:
+                    q = x[:, 2:4]
+                    tq -= kk * q * q * q
+                xn += np.matmul(tq[:, None, :], bqt)[:, 0]
+            x = xn
+
+
+def simulate(
+    base: Identification,
+    fm: FittedModel,
+    runs: Sequence[DecayRun],
+    lin: np.ndarray,
+    friction: tuple[float, float] | None = None,
+    kappa: float | None = None,
+    theta: np.ndarray | None = None,
+) -> np.ndarray:
+    """Outputs (runs, n, 2) of ``fm`` for each run's linear coefficients ``lin`` (states, inputs).
+
+    Linear models: the response basis. Nonlinear: exponential Euler of the linear part with the
+    dry-friction and cubic belt torques held over dt / NONLINEAR_SUBSTEPS.
+    """
+    friction = fm.friction if friction is None else friction
+    kappa = fm.kappa if kappa is None else kappa
+    theta = fm.theta if theta is None else theta
+    if not fm.spec.nonlinear:
+        y, u = stack_y(runs)
+        model = linear_model(base.geometry, runs, fm.spec)
+        return predict(model_basis(theta, model, y, stack_inputs(u, fm.spec), base.dt), lin)
+    st = _step_matrices(base, fm.spec, runs, lin, theta, friction, kappa)
+    return _propagate([st], [lin[:, : fm.spec.n_states]])[0]
+
+
+def fit_model(base: Identification, spec: ModelSpec, start: FittedModel | None = None) -> FittedModel:
+    """Fit ``spec`` on the training runs; nonlinear parts start from the fitted linear part."""
+    lin_spec = replace(spec, coulomb=False, cubic=False)
+    if start is not None and start.spec == lin_spec:
+        fl = start  # the linear part is the reference model itself
+    elif (
+        start is not None
+        and start.spec.nonlinear
+        and replace(start.spec, coulomb=False, cubic=False) == lin_spec
+    ):
+        fl = replace(start, spec=lin_spec, friction=(0.0, 0.0), kappa=0.0)
+    else:
+        fl = fit_linear(base, lin_spec, start)
+    if not spec.nonlinear:
+        return fl
+    return _fit_nonlinear(base, spec, fl, start)
+
+
+def _fit_nonlinear(
+    base: Identification, spec: ModelSpec, fl: FittedModel, start: FittedModel | None
+) -> FittedModel:
+    train = base.train
+    idx = np.arange(len(train))
+    if len(train) > NONLINEAR_MAX_RUNS:
+        idx = np.linspace(0, len(train) - 1, NONLINEAR_MAX_RUNS).round().astype(int)
+    runs = [train[i] for i in idx]
+    y, _ = stack_y(runs)
+    s = spec.n_states
+    lin0 = fl.lin_train[idx]
+    glob0 = list(fl.theta)
+    n_lin = len(glob0)
+    if spec.coulomb:
+        f0 = start.friction if start is not None and start.spec.coulomb else (0.1 * FRICTION_SCALE,) * 2
+        glob0 += [f0[0] / FRICTION_SCALE, f0[1] / FRICTION_SCALE]
+    if spec.cubic:
+        glob0 += [start.kappa / KAPPA_SCALE if start is not None and start.spec.cubic else 0.0]
+    ng = len(glob0)
+    nr = len(runs)
+    scale_x0 = np.abs(lin0[:, :s]).mean(axis=0) + 1e-12
+    p0 = np.concatenate([glob0, (lin0[:, :s] / scale_x0).ravel()])
+
+    def unpack(p: np.ndarray) -> tuple[np.ndarray, tuple[float, float], float, np.ndarray]:
+        i = n_lin
+        fr = (0.0, 0.0)
+        kap = 0.0
+        if spec.coulomb:
+            fr = (abs(p[i]) * FRICTION_SCALE, abs(p[i + 1]) * FRICTION_SCALE)
+            i += 2
+        if spec.cubic:
+            kap = float(p[i]) * KAPPA_SCALE
+        lin = lin0.copy()
+        lin[:, :s] = p[ng:].reshape(nr, s) * scale_x0
+        return p[:n_lin], fr, kap, lin
+
+    def steps_for(p: np.ndarray) -> tuple[_Step, np.ndarray]:
+        th, fr, kap, lin = unpack(p)
+        return _step_matrices(base, spec, runs, lin, th, fr, kap), lin[:, :s]
+
+    def residual_of(out: np.ndarray) -> np.ndarray:
+        return np.asarray((y - out)[:, ::DECIMATE].reshape(-1))
+
+    def resid(p: np.ndarray) -> np.ndarray:
+        st, x0 = steps_for(p)
+        return residual_of(_propagate([st], [x0])[0])
+
+    def jac(p: np.ndarray) -> np.ndarray:
+        """Forward differences, all columns in one batched simulation: each global parameter
+        alone, and each initial-state component of every run at once (the runs are separate)."""
+        st0, x00 = steps_for(p)
+        hs = 1e-6 * np.maximum(np.abs(p), 1e-2)
+        steps, x0s = [st0], [x00]
+        for g in range(ng):
+            pp = p.copy()
+            pp[g] += hs[g]
+            st, x0 = steps_for(pp)
+            steps.append(st)
+            x0s.append(x0)
+        for k in range(s):
+            x0 = x00.copy()
+            x0[:, k] += 1e-6 * scale_x0[k]
+            steps.append(st0)
+            x0s.append(x0)
+        outs = _propagate(steps, x0s)
+        r0 = residual_of(outs[0])
+        jm = np.zeros((r0.size, p.size))
+        for g in range(ng):
+            jm[:, g] = (residual_of(outs[1 + g]) - r0) / hs[g]
+        per = r0.size // nr
+        for k in range(s):
+            d = (residual_of(outs[1 + ng + k]) - r0) / 1e-6  # per unit of the scaled parameter
+            for r in range(nr):
+                jm[r * per : (r + 1) * per, ng + s * r + k] = d[r * per : (r + 1) * per]
+        return jm
+
+    sol = optimize.least_squares(
+        resid,
+        p0,
+        jac=jac,
+        method="trf",
+        tr_solver="lsmr",
+        x_scale="jac",
+        max_nfev=NONLINEAR_MAX_NFEV,
+        xtol=1e-8,
+        ftol=1e-8,
+    )
+    th, fr, kap, _ = unpack(sol.x)
+    fm = FittedModel(spec, th, fr, kap)
+    lin_all = fl.lin_train.copy()
+    lin_all[:, :s] = arrival_states(base, fm, train, fl.lin_train)
+    return replace(fm, lin_train=lin_all)
+
+
+def arrival_states(
+    base: Identification, fm: FittedModel, runs: Sequence[DecayRun], lin: np.ndarray, steps: int = 4
+) -> np.ndarray:
+    """Each run's initial state under the nonlinear ``fm``: Gauss-Newton from the linear one, the
+    Jacobian taken as the linear part's free response (the nonlinear torques are small beside the
+    belts' own)."""
+    y, _ = stack_y(runs)
+    s = fm.spec.n_states
+    jac = linear_basis(base, fm, runs)[..., :s]
+    cur = lin.copy()
+    for _ in range(steps):
+        out = simulate(base, fm, runs, cur)
+        cur[:, :s] = cur[:, :s] + solve_x0(jac, y - out)
+    return cur[:, :s]
