@@ -19,15 +19,17 @@ fitted: the motors, the gains (the paper's), the move, the laser's beam angle, t
 truncated kernel's 30 ms.
 
 Fit: the original and smoother rows of both robots (8 cells); held out: the PID-tuning and
-smoother + PID rows (8 cells), which the fit never sees.  Search: a coordinate search in the
-log of each parameter within its range (``SEARCH_STEPS``: up to 3 rounds of factor-2 steps, 2 of
-factor 1.41; each round tries every parameter up and down and keeps each robot's best), on
-``fit_positions`` arm positions; every round is one batch of independent runs on ``map_jobs``.
-The search is coarse by design (minutes, not hours): the fitted values are good to about 20 %.
+smoother + PID rows (8 cells), which the fit never sees.  Search, on ``fit_positions`` arm
+positions: a coarse grid per robot (``GRID``), then a coordinate search in the log of each
+parameter within its range from the best point (``SEARCH_STEPS``: up to 3 rounds of factor-1.41
+steps, each trying every parameter up and down and keeping each robot's best); every stage is
+one batch of independent runs on ``map_jobs``.  Coarse by design (minutes, not hours): the fitted
+values are good to about 20 %.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import sys
 from collections.abc import Callable
@@ -54,8 +56,16 @@ ROBOT_NAMES = ("robot1", "robot2")
 FIT_PRESETS = ("original", "smoother")
 HELD_OUT_PRESETS = ("pid_tuning", "smoother_pid")
 SETTLING_FLOOR_MS = 1.0  # one loop period
-#: The coordinate search: (step factor, at most this many rounds); each round is one batch.
-SEARCH_STEPS = ((2.0, 3), (math.sqrt(2.0), 2))
+#: Stage 1, a coarse grid per robot (every combination; one batch), against local minima of the
+#: coordinate search (the smoother rows' "never left the band" cells are flat almost everywhere).
+GRID = {
+    "damping_scale": (0.1, 0.25, 0.6),
+    "stiffness_scale": (0.8, 1.6),
+    "tooth_strength_nm": (0.02, 0.06),
+}
+#: Stage 2, the coordinate search from the best of baseline and grid: (step factor, at most this
+#: many rounds); each round is one batch.
+SEARCH_STEPS = ((math.sqrt(2.0), 3),)
 METRIC = "mean over scored cells of max(0, |ln(sim/paper)| - ln(1 + u/paper)); settling floored at 1 ms"
 
 
@@ -215,12 +225,29 @@ def fit(
         sims = evaluate_many(models, FIT_PRESETS, positions, workers)
         return [distance(s, FIT_PRESETS) for s in sims]
 
-    best = dict(zip(ROBOT_NAMES, score_batch([(r, current[r]) for r in ROBOT_NAMES]), strict=True))
-    log(f"paperfit: start {', '.join(f'{r} {best[r]:.3f}' for r in ROBOT_NAMES)}")
-    history = [{"step": "start", "distance": dict(best)}]
-    for factor in (2.0, math.sqrt(2.0), 2**0.25, 2**0.125):
+    grid = [dict(zip(GRID, combo, strict=True)) for combo in itertools.product(*GRID.values())]
+    starts = [(r, current[r]) for r in ROBOT_NAMES] + [(r, g) for r in ROBOT_NAMES for g in grid]
+    log(f"paperfit: baseline and a {len(grid)}-point grid per robot ({len(starts)} models)")
+    scores = score_batch(starts)
+    best = {}
+    for (r, v), s in zip(starts, scores, strict=True):
+        if r not in best:
+            log(f"paperfit: baseline {r} {s:.3f}")
+        if r not in best or s < best[r]:
+            best[r], current[r] = s, dict(v)
+    log(
+        "paperfit: grid best "
+        + "; ".join(
+            f"{r} {best[r]:.3f} (" + ", ".join(f"{k} {current[r][k]:.3g}" for k in current[r]) + ")"
+            for r in ROBOT_NAMES
+        )
+    )
+    history = [{"step": "grid", "distance": dict(best)}]
+    for factor, rounds in SEARCH_STEPS:
         improved = True
-        while improved:
+        for _ in range(rounds):
+            if not improved:
+                break
             improved = False
             cands = []
             for r in ROBOT_NAMES:
