@@ -66,3 +66,12 @@ def test_paperfit_document(monkeypatch):
     # The fit can only improve the fit cells on the positions it searched; on the report's
     # positions it is measured, not assumed.
     assert set(doc["fit"]) == {"baseline_distance", "extended_distance"}
+
+
+def test_robot2_is_the_fitted_arm_within_the_ranges():
+    from sim_backend.physics.robots import ROBOT2, ROBOT2_FIT
+
+    fitted = paperfit.make_robot("robot2", ROBOT2_FIT)
+    assert fitted.belts == ROBOT2.belts and fitted.effects == ROBOT2.effects
+    for f in paperfit.FREE:
+        assert f.lo <= ROBOT2_FIT[f.name] <= f.hi, f.name

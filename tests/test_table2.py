@@ -5,7 +5,7 @@ import pytest
 from sim_backend.physics.robots import ROBOT1, ROBOT2
 from sim_backend.physics.servo import loop_modes
 from tools.runners.standard import controller_config
-from tools.studies.table2 import improvement, run_table2
+from tools.studies.table2 import format_table, improvement, run_table2
 
 
 @pytest.fixture(scope="module")
@@ -81,3 +81,22 @@ def test_iir_lands_by_its_rule_and_costs_far_more():
     # Measured from the common instant, the laser sees the command still creeping to target.
     assert r1["smoother"]["amplitude_common_mm"] > 10 * r1["original"]["amplitude_common_mm"]
     assert r1["smoother"]["amplitude_mm"] < r1["original"]["amplitude_mm"]
+
+
+def test_table_prints_what_the_simulator_gets_wrong_per_cell_class(doc):
+    text = format_table(doc)
+    tail = text.split("what the simulator gets wrong", 1)[1].splitlines()
+    assert "scara paperfit" in tail[0]
+    classes = [line.split("(")[0].split(":")[0].strip() for line in tail[1:] if line.startswith("  ")]
+    assert classes == [
+        "original amplitude",
+        "original settling",
+        "smoother amplitude",
+        "smoother settling",
+        "PID tuning amplitude",
+        "completion cost",
+    ]
+    # Set values are labelled as such; the ratios are computed from the run.
+    assert "smoother (set): form truncated" in text
+    r1 = doc["robots"]["robot1"]["original"]["amplitude_mm"] / 0.280
+    assert f"robot1 x{r1:.2f}" in text

@@ -140,7 +140,18 @@ ROBOT2_GUESS = replace(
     description="guessed worn belts: stiffness x0.8, damping x0.45, tooth ripple x1.5",
 )
 
-ROBOT2 = ROBOT2_GUESS
+#: Robot2: the fitted arm.  ``scara paperfit`` re-identified the belts' damping and stiffness
+#: factors and the tooth ripple on Table 2's Robot2 original and smoother rows (its PID rows held
+#: out); these are its values (docs/calibration.md: chosen with those rows in view).
+ROBOT2_FIT = {"damping_scale": 0.1, "stiffness_scale": 1.6, "tooth_strength_nm": 0.0424}
+ROBOT2 = replace(
+    ROBOT1,
+    name="robot2",
+    belts=IDENTIFIED.scaled(damping=ROBOT2_FIT["damping_scale"], stiffness=ROBOT2_FIT["stiffness_scale"]),
+    effects=Effects(tooth_strength_nm=ROBOT2_FIT["tooth_strength_nm"]),
+    description="fitted by scara paperfit to Table 2's Robot2 original and smoother rows: belt damping "
+    "x0.1, stiffness x1.6, tooth ripple 0.0424 N m",
+)
 
 ROBOTS = {"robot1": ROBOT1, "robot2": ROBOT2}
 

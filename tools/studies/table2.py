@@ -15,7 +15,7 @@ import numpy as np
 
 from controller import config as ccfg
 from controller.config import PRESETS
-from sim_backend.physics.robots import PAPER_WAFERS_PER_HOUR, ROBOTS, RobotParams, get_robot
+from sim_backend.physics.robots import PAPER_WAFERS_PER_HOUR, ROBOT2, ROBOTS, RobotParams, get_robot
 from tools.runners.simulated import simulate_move
 from tools.runners.standard import base_config, stop_positions_counts
 from tools.studies.parallel import map_jobs
@@ -209,9 +209,8 @@ def gap_lines(doc: dict) -> list[str]:
 
     out = ["what the simulator gets wrong (sim/paper; causes measured by `scara paperfit`):"]
     out.append(
-        f"  original amplitude ({ratios('original', 'amplitude_mm', 0)}): excitation and belts "
-        "are the paper's identified arm; Robot2's belts are a guess (x0.8 stiffness, x0.45 damping), "
-        "not fitted"
+        f"  original amplitude ({ratios('original', 'amplitude_mm', 0)}): Robot1 is the paper's "
+        f"identified arm (not fitted to this row); Robot2: {ROBOT2.description}"
     )
     out.append(
         f"  original settling ({ratios('original', 'settling_ms', 1)}): the belts' damping decays "
