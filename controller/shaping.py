@@ -28,7 +28,10 @@ all decay as p^k (for the standard move the command is still thousands of counts
 target when the S-curve ends).  Commanded motion completion is therefore a *landing rule*, set
 in the configuration: the first tick at or after the S-curve's end at which the command is within
 ``landing_counts`` of the target and the commanded speed below ``landing_speed_counts_s``; at
-that tick the command snaps to (target, 0, 0) (a jump of at most ``landing_counts``).  Its peak
+that tick the command snaps to (target, 0, 0) (a jump of at most ``landing_counts``).  Known
+cost: the landing tick is found at planning, by running the recursion to it (about 1300 ticks for
+the standard move, several ms of Python per axis at the tick that accepts the move), so a
+real-time runner at 1 kHz sees one long tick; the truncated form plans in microseconds.  Its peak
 acceleration stays below a_max (a convex combination of past accelerations); its mean delay is
 tau.
 
