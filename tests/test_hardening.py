@@ -1,4 +1,4 @@
-"""No traceback reaches a user, and bad input never passes (issue 14).
+"""No traceback reaches a user, and bad input never passes.
 
 Every case of the issue runs through the CLI (``tools.cli.main``): a non-zero exit and one line on
 standard error.  The fuzz tests damage a valid set and a valid configuration at random (bytes,
