@@ -140,9 +140,10 @@ class CanDriveEmulator:
             net.add_node(node)
             node.rpdo[1].add_callback(partial(self._on_rpdo, i))
             self.axes.append(ax)
-        net.subscribe(0, self._on_nmt)  # after the nodes' own NMT handlers
-        net.subscribe(SYNC_COB_ID, self._on_sync)
-        net.subscribe(0x700 + HOST_NODE_ID, self._on_host_heartbeat)
+        # canopen types the callbacks' data as bytearray; they only read it
+        net.subscribe(0, self._on_nmt)  # type: ignore[arg-type]  # after the nodes' own NMT handlers
+        net.subscribe(SYNC_COB_ID, self._on_sync)  # type: ignore[arg-type]
+        net.subscribe(0x700 + HOST_NODE_ID, self._on_host_heartbeat)  # type: ignore[arg-type]
         with self.lock:
             self.axes_counts(self.drive.counts())
         for ax in self.axes:
@@ -315,20 +316,25 @@ class CanDriveEmulator:
         for ax, kinds in zip(self.axes, frames, strict=True):
             for kind in kinds:
                 if kind == "crc":
-                    self.network.bus.send(error_frame("crc"))
+                    self._bus().send(error_frame("crc"))
                 else:
                     pmap = ax.node.tpdo[1]
                     pmap[0x6041].raw = kind[0]
                     pmap[0x6064].raw = kind[1]
                     pmap.transmit()
 
-    def _tpdo_frames(self, ax: _Axis) -> list:
+    def _bus(self) -> can.BusABC:
+        if self.network is None or self.network.bus is None:
+            raise RuntimeError("the emulated drives' bus is not open")
+        return self.network.bus
+
+    def _tpdo_frames(self, ax: _Axis) -> list[str | tuple[int, int]]:
         if not ax.pdo_ready or ax.silent:
             return []
         if ax.drop_tpdos > 0:
             ax.drop_tpdos -= 1
             return []
-        frames = []
+        frames: list[str | tuple[int, int]] = []
         if ax.corrupt_tpdos > 0:
             ax.corrupt_tpdos -= 1
             frames.append("crc")  # receivers flag the CRC error; the transmitter repeats
@@ -410,7 +416,7 @@ class CanDriveEmulator:
         self.bus_state = state
         kind = {can.BusState.ERROR: "bus_off", can.BusState.PASSIVE: "error_passive"}.get(state)
         if kind is not None:
-            self.network.bus.send(error_frame(kind))
+            self._bus().send(error_frame(kind))
 
     # --- introspection ------------------------------------------------------------------
     def states(self) -> tuple[DriveState, ...]:

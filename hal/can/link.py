@@ -232,12 +232,12 @@ def error_frame(kind: str) -> can.Message:
 class _ErrorFrameListener(can.Listener):
     """Sees error frames (canopen's own listener drops them) and hands them to the link."""
 
-    def __init__(self, on_error: Callable[[can.Message], None]) -> None:
-        self.on_error = on_error
+    def __init__(self, on_error_frame: Callable[[can.Message], None]) -> None:
+        self.on_error_frame = on_error_frame
 
     def on_message_received(self, msg: can.Message) -> None:
         if msg.is_error_frame:
-            self.on_error(msg)
+            self.on_error_frame(msg)
 
     def stop(self) -> None:
         pass
@@ -388,15 +388,21 @@ class CanOpenLink(DriveLink):
     def rx_timeout_s(self) -> float:
         return self.cfg.rx_timeout_s if self.cfg.rx_timeout_s is not None else 0.9 * self.cfg.period_s
 
+    def _net(self) -> _Network:
+        """The open network (every cyclic call comes after ``open``)."""
+        if self.network is None:
+            raise CanLinkError("the CAN link is not open")
+        return self.network
+
     # --- open / close -------------------------------------------------------------------
     def open(self) -> None:
         self.check_budget()
         cfg = self.cfg
         net = _Network()
-        net.listeners.append(_ErrorFrameListener(self._on_error_frame))
+        net.listeners.append(_ErrorFrameListener(self._on_error_frame))  # type: ignore[arg-type]
         if cfg.log_path:
             self._logger = _LockedLogger(cfg.log_path)
-            net.listeners.append(self._logger)
+            net.listeners.append(self._logger)  # type: ignore[arg-type]
             net.tx_logger = self._logger
         net.connect(interface=cfg.interface, channel=cfg.channel, **cfg.bus_kwargs)
         self.network = net
@@ -442,18 +448,21 @@ class CanOpenLink(DriveLink):
             raise CanLinkError(f"drive {ax.name}: rated torque 0x6076 is zero")
         ax.scale = AxisScale(ax.scale.counts_per_rad, 1000.0 / ax.rated_torque_nm)
         node.sdo[0x1006].raw = round(cfg.period_s * 1e6)  # communication cycle period, us
+        node_id = node.id
+        assert node_id is not None  # a RemoteNode always has its id
         for pdo, entries, base in (
             (node.rpdo, (0x6040, 0x6071), 0x200),
             (node.tpdo, (0x6041, 0x6064), 0x180),
         ):
+            assert pdo.map is not None  # a RemoteNode's PDO maps exist once it is on a network
             for num, pmap in pdo.map.items():
                 if num != 1:  # drives may ship other PDOs enabled: switch them off
-                    pmap.com_record[1].raw = PDO_NOT_VALID | (base + (num - 1) * 0x100 + node.id)
+                    pmap.com_record[1].raw = PDO_NOT_VALID | (base + (num - 1) * 0x100 + node_id)
             pmap = pdo[1]
             pmap.clear()
             for index in entries:
                 pmap.add_variable(index)
-            pmap.cob_id = base + node.id
+            pmap.cob_id = base + node_id
             pmap.trans_type = TRANS_TYPE_SYNC
             pmap.enabled = True
             pmap.save()
@@ -599,7 +608,7 @@ class CanOpenLink(DriveLink):
         self._cycle += 1
         t0 = time.perf_counter()
         try:
-            self.network.sync.transmit()
+            self._net().sync.transmit()
             self._stats.frames_sent += 1
         except can.CanError as exc:
             self._latch(LinkFault.BUS_OFF, f"SYNC not sent: {exc}")
@@ -658,7 +667,7 @@ class CanOpenLink(DriveLink):
                 state = hooked
         else:
             try:
-                polled = self.network.bus.state
+                polled = self._net().bus.state  # type: ignore[union-attr]
             except (NotImplementedError, AttributeError, can.CanError):
                 polled = can.BusState.ACTIVE
             if polled is not can.BusState.ACTIVE:
@@ -711,7 +720,7 @@ class CanOpenLink(DriveLink):
     def _send_host_heartbeat(self, now: float) -> None:
         self._next_heartbeat = now + self.cfg.heartbeat_period_ms / 1e3
         try:
-            self.network.send_message(0x700 + HOST_NODE_ID, bytes([0x05]))  # operational
+            self._net().send_message(0x700 + HOST_NODE_ID, bytes([0x05]))  # operational
             self._stats.frames_sent += 1
         except can.CanError as exc:
             self._latch(LinkFault.BUS_OFF, f"heartbeat not sent: {exc}")

@@ -414,13 +414,14 @@ class ModbusDriveEmulator:
                 SimData(REG_CONTROL, values=host, datatype=DataType.REGISTERS),
                 SimData(REG_STATUS, values=[0] * DRIVE_REGS, datatype=DataType.REGISTERS, readonly=True),
             ],
-            action=self._action,
+            action=self._action,  # type: ignore[arg-type]  # holding registers only: never list[bool]
         )
 
     # --- threads ---------------------------------------------------------------------------
     async def _serve(self) -> None:
         self._stop = asyncio.Event()
         device = self._device()
+        server: ModbusTcpServer | ModbusSerialServer
         if self.kind == "tcp":
             server = ModbusTcpServer(
                 device,
@@ -430,6 +431,7 @@ class ModbusDriveEmulator:
             )
         else:
             baud, parity, stopbits = self.serial
+            assert self._cable is not None  # made with the emulator, for RTU
             server = ModbusSerialServer(
                 device,
                 port=self._cable.drive_path,
@@ -441,9 +443,10 @@ class ModbusDriveEmulator:
             )
         await server.serve_forever(background=True)
         if self.kind == "tcp":
-            host, port = server.transport.sockets[0].getsockname()[:2]
+            host, port = server.transport.sockets[0].getsockname()[:2]  # type: ignore[attr-defined]
             self.address = f"{host}:{port}"
         else:
+            assert self._cable is not None
             self.address = self._cable.host_path
         self._ready.set()
         await self._stop.wait()

@@ -21,8 +21,10 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntFlag
+from typing import Any
 
 from pymodbus.client import ModbusSerialClient, ModbusTcpClient
 from pymodbus.exceptions import ConnectionException, ModbusException
@@ -283,7 +285,8 @@ class ModbusLink(DriveLink):
         if not self._client.connect():
             raise ConnectionError(f"Modbus {c.kind.upper()}: cannot connect to {where}")
         regs = [OperatingMode.POSITION_INTERPOLATED, c.watchdog_timeout_ms, self.cycle_ticks]
-        first = self._transact(lambda: self._client.write_registers(REG_MODE, regs, device_id=c.device_id))
+        client = self._client
+        first = self._transact(lambda: client.write_registers(REG_MODE, regs, device_id=c.device_id))
         if not isinstance(first, tuple):
             rtts = []
             for _ in range(7 if c.kind == "tcp" else 1):
@@ -322,7 +325,7 @@ class ModbusLink(DriveLink):
             REG_STATUS, count=CYCLE_READ_COUNT, device_id=self.cfg.device_id
         )
 
-    def _transact(self, request) -> object:
+    def _transact(self, request: Callable[[], Any]) -> Any:
         """Run ``request`` with this link's retries: its response, or (LinkFault, detail)."""
         causes = []
         extra = self._stats.extra
@@ -430,9 +433,12 @@ class ModbusLink(DriveLink):
             values.extend(int32_to_regs(c))
         values += [self._watchdog, self._cycle]
         dev = self.cfg.device_id
+        client = self._client
+        if client is None:
+            raise ConnectionError("the Modbus link is not open")
         if self.cfg.use_fc23:
             r = self._transact(
-                lambda: self._client.readwrite_registers(
+                lambda: client.readwrite_registers(
                     read_address=REG_STATUS,
                     read_count=CYCLE_READ_COUNT,
                     write_address=REG_CONTROL,
@@ -441,7 +447,7 @@ class ModbusLink(DriveLink):
                 )
             )
         else:
-            r = self._transact(lambda: self._client.write_registers(REG_CONTROL, values, device_id=dev))
+            r = self._transact(lambda: client.write_registers(REG_CONTROL, values, device_id=dev))
             if not isinstance(r, tuple):
                 r = self._transact(self._read_request)
         self._pending = r if isinstance(r, tuple) else self._decode(r.registers)

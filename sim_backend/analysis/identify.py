@@ -209,7 +209,7 @@ def stack_y(runs: Sequence[DecayRun]) -> tuple[np.ndarray, np.ndarray | None]:
     y = np.stack([r.y for r in runs])
     if any(r.u is None for r in runs):
         return y, None
-    u = np.stack([r.u for r in runs])
+    u = np.stack([r.u for r in runs if r.u is not None])
     return y, np.concatenate(
         [u, (np.arange(y.shape[1]) > 0)[None, :, None] * np.ones((len(runs), 1, 2))], axis=2
     )  # inputs: torque T, torque R, constant T, constant R

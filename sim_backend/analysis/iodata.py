@@ -641,7 +641,7 @@ def modes_report(
                 ),
             }
         )
-    findings.sort(key=lambda item: -item["confidence"])
+    findings.sort(key=lambda item: -float(item["confidence"]))  # type: ignore[arg-type]
     final = steps[-1].model
     modes = [m for m in final.modes(ts) if m.damping_ratio < LIGHT_DAMPING]
     orders = [final.order, 2 * final.order, 3 * final.order]
@@ -855,7 +855,7 @@ def rigid_report(
     final = list(models)[-1]
 
     check = None
-    known = 0.0
+    known: np.ndarray | float = 0.0
     if external_val is not None:
         known_val = observations(external_val, q_val, ts, filt)["force"]
         check = external_force_check(val, models[final].predict(val), known_val)
@@ -905,7 +905,7 @@ def rigid_report(
                 ),
             }
         )
-    findings.sort(key=lambda item: -item["confidence"])
+    findings.sort(key=lambda item: -float(item["confidence"]))  # type: ignore[arg-type]
 
     extended_name = "coulomb" if "coulomb" in models else "baseline"
     extended: dict = {
