@@ -2,15 +2,25 @@
 
 * ``identify.split_runs``: training and held-out runs are disjoint, cover every run, and the
   held-out share is the one asked for (property over run counts and fractions, Hypothesis).
-* The significance level ``diagnose.ALPHA`` exercised just inside and just outside with synthetic
-  statistics: ``check_cubic`` is fed segment data built so its pooled t statistic, hence its
-  p-value, is exactly the one wanted; likewise its t and shift thresholds.
-* ``check_tooth``'s period estimate on synthetic run coefficients with a known period: over
-  several fresh seeds (printed in the message) the median relative error is near zero.
+* The decision of a finding, ``gain.compare``: it stands when the one-sided paired t test over
+  the held-out runs has p <= ``ALPHA_GAIN`` and the pooled held-out RMS drops by >= ``MIN_GAIN``.
+  Synthetic per-run held-out errors are built so the paired test's p-value (resp. the gain) is
+  exactly the one wanted, just inside and just outside the documented levels
+  (docs/diagnosis.md: 0.01 and 2 %); the p-value is also checked against scipy's paired t test.
+* The screening level ``checks.NOMINATE_P`` (and ``EXTRA_MIN_RATIO``), on ``check_extra_mode``:
+  synthetic residuals (an impulse, whose Hann periodogram is flat, plus a sinusoid) whose peak
+  ratio gives exactly the p-value wanted under the documented chi-square/Bonferroni null.
+* The tooth-period estimate (``check_tooth`` and ``best_period``) on synthetic run coefficients
+  with a known period: over several fresh seeds (printed in the message) the median relative
+  error is near zero.
 
-Names these tests depend on: ``sim_backend.analysis.identify.split_runs``;
-``sim_backend.analysis.diagnose``: ``ALPHA``, ``T_CUBIC``, ``CUBIC_MIN_SHIFT``, ``check_cubic``,
-``check_tooth``, ``RunViews``.
+Names these tests depend on: ``sim_backend.analysis.identify``: ``split_runs``, ``DecayRun``;
+``sim_backend.analysis.diagnosis.gain``: ``ALPHA_GAIN``, ``MIN_GAIN``, ``paired_test``,
+``compare`` (reads ``base.test``, ``ref/ext.spec.effects``, ``ref/ext.belts``, ``ext.params``;
+returns a ``results.Comparison`` with ``p_value``, ``significant``, ``relative_improvement``);
+``sim_backend.analysis.diagnosis.checks``: ``NOMINATE_P``, ``EXTRA_MIN_RATIO``, ``BAND_EXCLUDE``,
+``EXTRA_BAND_HZ``, ``check_extra_mode``, ``check_tooth``, ``best_period``, ``RunViews``
+(``Statistic.p_value``, ``.value``, ``.nominated``, ``.params["period_counts"]``).
 """
 
 from __future__ import annotations
@@ -24,14 +34,21 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy import stats
+from scipy import optimize, signal, stats
 
-from sim_backend.analysis import diagnose as dg
-from sim_backend.analysis.identify import split_runs
+from sim_backend.analysis.diagnosis import checks, gain
+from sim_backend.analysis.diagnosis.results import Comparison, Statistic
+from sim_backend.analysis.identify import DecayRun, split_runs
 
 SEED = secrets.randbits(32)
-#: docs/diagnosis.md: "all tests use ALPHA = 1e-3" -- the reference the decisions are held to
-DOC_ALPHA = 1e-3
+DOCS = Path(__file__).parents[1] / "docs" / "diagnosis.md"
+#: docs/diagnosis.md: "p <= `ALPHA_GAIN` = 0.01 **and** ... at least `MIN_GAIN` = 2 %" -- the
+#: references the decisions are held to (not read from the code, so loosening it is caught)
+DOC_ALPHA_GAIN = 0.01
+DOC_MIN_GAIN = 0.02
+#: docs/diagnosis.md: screening nominates at "p <= 0.05"; an extra mode also needs "ratio >= 6"
+DOC_NOMINATE_P = 0.05
+DOC_EXTRA_RATIO = 6.0
 
 # --- split_runs ------------------------------------------------------------------------------
 
@@ -64,81 +81,182 @@ def test_no_held_out_runs_when_training_on_everything() -> None:
     assert split_runs(10, 1.0) == (list(range(10)), [])
 
 
-# --- the significance threshold, with synthetic statistics ----------------------------------
+# --- the decision: held-out comparison, with synthetic per-run errors -----------------------
 
-N_SEG = 6
-
-
-def _cubic_segments(
-    rng: np.random.Generator, n_runs: int, t_target: float, slope: float = 10.0, amp0: float = 0.02
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t_mid, f1, amp) whose pooled frequency-against-amplitude^2 regression has t = t_target.
-
-    Per run the amplitudes decay; the relative frequency is ``slope * (a^2 - mean) + c r`` with r
-    zero-mean per run and orthogonal to the regressor, c chosen so slope / se is t_target.
-    """
-    t_mid = (np.arange(N_SEG) + 0.5) * 0.1
-    amp = np.zeros((n_runs, N_SEG, 2))
-    for i in range(n_runs):
-        decay = rng.uniform(0.15, 0.3)
-        a = amp0 * rng.uniform(0.6, 1.0) * np.exp(-decay * np.arange(N_SEG))
-        amp[i, :, 0] = a
-        amp[i, :, 1] = 0.5 * a
-    amp[0, 0, 0] = amp0  # the largest first amplitude sets the shift
-    a2 = amp[:, :, 0] ** 2
-    x = a2 - a2.mean(axis=1, keepdims=True)
-    r = rng.standard_normal(x.shape)
-    r -= r.mean(axis=1, keepdims=True)
-    r -= x * np.sum(r * x) / np.sum(x * x)
-    dof = x.size - 1 - n_runs
-    se_unit = math.sqrt(np.sum(r * r) / dof / np.sum(x * x))
-    c = slope / t_target / se_unit
-    y = slope * x + c * r
-    f1 = 17.0 * (1.0 + y)
-    return t_mid, f1, amp
+N_SAMPLES = 10
+BELTS = SimpleNamespace(c1=0.293, c2=0.1, k1=439.0, k2=167.5)
 
 
-@pytest.mark.parametrize("n_runs", [4, 5, 7])
-def test_alpha_just_inside_is_a_finding_just_outside_is_not(n_runs: int) -> None:
+def _compare(rng: np.random.Generator, e_ref: np.ndarray, e_ext: np.ndarray) -> Comparison:
+    """``gain.compare`` on held-out runs whose per-run RMS errors are exactly ``e_ref``, ``e_ext``."""
+    n, t_s = e_ref.size, np.arange(N_SAMPLES) * 1e-3
+    runs = [DecayRun(20 + k, 20000 + 71 * k, 0.1, t_s, rng.normal(0, 1e-4, (N_SAMPLES, 2))) for k in range(n)]
+    y = np.stack([r.y for r in runs])
+    sign = rng.choice([-1.0, 1.0], size=(2, n, N_SAMPLES, 2))  # |error| is constant per run
+    ref = SimpleNamespace(spec=SimpleNamespace(effects=()), belts=BELTS, params={})
+    ext = SimpleNamespace(spec=SimpleNamespace(effects=("cubic_stiffness",)), belts=BELTS, params={})
+    return gain.compare(
+        "cubic_stiffness",
+        SimpleNamespace(test=runs),  # type: ignore[arg-type]
+        ref,  # type: ignore[arg-type]
+        ext,  # type: ignore[arg-type]
+        y + sign[0] * e_ref[:, None, None],
+        y + sign[1] * e_ext[:, None, None],
+        gain.METRIC_DYNAMICS,
+    )
+
+
+def _standard(rng: np.random.Generator, n: int) -> np.ndarray:
+    z = rng.standard_normal(n)
+    z -= z.mean()
+    return z / z.std(ddof=1)
+
+
+def _pooled_gain(e_ref: np.ndarray, e_ext: np.ndarray) -> float:
+    """Relative drop of the pooled RMS (every run has as many samples)."""
+    return float(1.0 - math.sqrt(np.sum(e_ext**2) / np.sum(e_ref**2)))
+
+
+@pytest.mark.parametrize("n_runs", [5, 12, 48])
+def test_alpha_gain_just_inside_is_a_finding_just_outside_is_not(n_runs: int) -> None:
+    """ln(e_ref / e_ext) = mu + s z (z standardized): the paired t is mu sqrt(n) / s exactly."""
     rng = np.random.default_rng(SEED + n_runs)
-    dof = n_runs * N_SEG - 1 - n_runs
     for rel in (0.98, 0.999, 1.001, 1.02, 1.5, 5.0):
-        p_target = DOC_ALPHA * rel
-        t_target = float(stats.t.isf(p_target / 2, dof))
-        finding, out = dg.check_cubic(_cubic_segments(rng, n_runs, t_target), t_min=0.0)
-        why = f"SEED={SEED} runs={n_runs} p={p_target:.6g} (documented ALPHA {DOC_ALPHA})"
-        assert out["p_value"] == pytest.approx(p_target, rel=1e-6), why
-        assert out["shift"] >= dg.CUBIC_MIN_SHIFT, why
-        assert (finding is not None) == (rel < 1.0), why
-        if finding:
-            assert finding.confidence == pytest.approx(1.0 - p_target, rel=1e-9)
+        p_target = DOC_ALPHA_GAIN * rel
+        t_target = float(stats.t.isf(p_target, n_runs - 1))
+        mu = 0.3
+        d = mu + mu * math.sqrt(n_runs) / t_target * _standard(rng, n_runs)
+        e_ext = rng.uniform(0.5, 2.0, n_runs) * 1e-5
+        e_ref = e_ext * np.exp(d)
+        c = _compare(rng, e_ref, e_ext)
+        why = (
+            f"SEED={SEED} runs={n_runs} p={p_target:.6g} (documented ALPHA_GAIN {DOC_ALPHA_GAIN}): "
+            f"p={c.p_value:.6g} t={c.statistic:.6g} gain={c.relative_improvement:.4g} "
+            f"significant={c.significant}"
+        )
+        scipy_p = stats.ttest_rel(np.log(e_ref), np.log(e_ext), alternative="greater").pvalue
+        assert float(scipy_p) == pytest.approx(p_target, rel=1e-6), why
+        assert c.statistic == pytest.approx(t_target, rel=1e-6), why
+        assert c.p_value == pytest.approx(p_target, rel=1e-6), why
+        assert c.relative_improvement == pytest.approx(_pooled_gain(e_ref, e_ext), rel=1e-9), why
+        assert c.relative_improvement >= 2 * DOC_MIN_GAIN, why  # the gain is not what decides here
+        assert c.significant == (rel < 1.0), why
 
 
-def test_alpha_is_the_documented_one_in_a_thousand() -> None:
-    assert dg.ALPHA == pytest.approx(DOC_ALPHA)
-    assert "`ALPHA = 1e-3`" in (Path(__file__).parents[1] / "docs" / "diagnosis.md").read_text()
+@pytest.mark.parametrize("n_runs", [5, 12])
+def test_min_gain_just_inside_and_just_outside(n_runs: int) -> None:
+    """ln(e_ref / e_ext) = mu (1 + 0.1 z): p is tiny, mu is solved for the pooled gain wanted."""
+    rng = np.random.default_rng(SEED + 100 + n_runs)
+    z = _standard(rng, n_runs)
+    e_ext = rng.uniform(0.5, 2.0, n_runs) * 1e-5
+
+    def pooled(mu: float) -> float:
+        return _pooled_gain(e_ext * np.exp(mu * (1 + 0.1 * z)), e_ext)
+
+    for rel in (0.98, 0.999, 1.001, 1.02):
+        target = DOC_MIN_GAIN * rel
+        mu = optimize.brentq(lambda m, g=target: pooled(m) - g, 1e-4, 1.0, xtol=1e-15)
+        c = _compare(rng, e_ext * np.exp(mu * (1 + 0.1 * z)), e_ext)
+        why = (
+            f"SEED={SEED} runs={n_runs} gain={c.relative_improvement:.6g} (documented MIN_GAIN "
+            f"{DOC_MIN_GAIN}): p={c.p_value:.3g} significant={c.significant}"
+        )
+        assert c.relative_improvement == pytest.approx(target, rel=1e-7), why
+        assert c.p_value < 1e-4, why  # the p-value is not what decides here
+        assert c.significant == (rel > 1.0), why
 
 
-def test_t_threshold_just_inside_and_just_outside() -> None:
-    rng = np.random.default_rng(SEED)
-    n_runs = 40  # many degrees of freedom: at t = T_CUBIC the p-value is well below ALPHA
-    for rel in (0.99, 1.01):
-        t_target = dg.T_CUBIC * rel
-        finding, out = dg.check_cubic(_cubic_segments(rng, n_runs, t_target))
-        why = f"SEED={SEED} t={t_target:.4g} (T_CUBIC={dg.T_CUBIC}): p={out['p_value']:.3g}"
-        assert out["t"] == pytest.approx(t_target, rel=1e-6) and out["p_value"] < dg.ALPHA, why
-        assert (finding is not None) == (rel > 1.0), why
+def test_paired_test_is_one_sided_and_guards_degenerate_input() -> None:
+    e = np.array([1.0, 1.1, 0.9, 1.05]) * 1e-5
+    worse = e * np.array([1.2, 1.1, 1.3, 1.15])
+    t, p = gain.paired_test(e, worse)  # the extension is worse: no evidence for it
+    assert t < 0 and p > 0.5
+    assert gain.paired_test(e * 1.1, e) == (math.inf, 0.0)  # every run better by the same factor
+    assert gain.paired_test(e[:1] * 2, e[:1]) == (0.0, 1.0)  # one pair: no test
+    assert gain.paired_test(np.array([np.nan, 1.0]), np.array([1.0, 1.0])) == (0.0, 1.0)
 
 
-def test_shift_threshold_just_inside_and_just_outside() -> None:
-    rng = np.random.default_rng(SEED)
-    amp0 = 0.02
-    for rel in (0.98, 1.02):
-        slope = rel * dg.CUBIC_MIN_SHIFT / amp0**2
-        finding, out = dg.check_cubic(_cubic_segments(rng, 6, 30.0, slope=slope, amp0=amp0))
-        why = f"SEED={SEED} shift={out['shift']:.4g} (CUBIC_MIN_SHIFT={dg.CUBIC_MIN_SHIFT})"
-        assert out["shift"] == pytest.approx(rel * dg.CUBIC_MIN_SHIFT, rel=1e-6), why
-        assert (finding is not None) == (rel > 1.0), why
+def test_decision_levels_are_the_documented_ones() -> None:
+    assert gain.ALPHA_GAIN == pytest.approx(DOC_ALPHA_GAIN)
+    assert gain.MIN_GAIN == pytest.approx(DOC_MIN_GAIN)
+    assert checks.NOMINATE_P == pytest.approx(DOC_NOMINATE_P)
+    assert checks.EXTRA_MIN_RATIO == pytest.approx(DOC_EXTRA_RATIO)
+    text = DOCS.read_text()
+    assert "p <= `ALPHA_GAIN` = 0.01" in text and "`MIN_GAIN` = 2 %" in text
+
+
+# --- the screening level, on the extra-mode periodogram -------------------------------------
+
+N_EXTRA = 2000
+DT = 1e-3
+EXCLUDE_HZ = (17.5, 32.0)
+NFFT = 1 << math.ceil(math.log2(2 * N_EXTRA))
+K_PEAK = 504  # the bin of the planted peak (123 Hz)
+
+
+def _extra_residuals(amp: float, n_runs: int) -> np.ndarray:
+    """An impulse at mid-record (its Hann periodogram is flat) plus a cosine on a bin, in phase."""
+    t = (np.arange(N_EXTRA) - N_EXTRA // 2) * DT
+    r = np.zeros((n_runs, N_EXTRA, 2))
+    r[:, N_EXTRA // 2, :] = 1.0
+    return r + amp * np.cos(2 * math.pi * K_PEAK / (NFFT * DT) * t)[None, :, None]
+
+
+def _peak_ratio(r: np.ndarray) -> float:
+    """Periodogram at the planted bin over its local median (the documented statistic)."""
+    win = signal.windows.hann(N_EXTRA)
+    p_avg = (np.abs(np.fft.rfft(r * win[None, :, None], NFFT, axis=1)) ** 2).mean(axis=(0, 2))
+    return float(p_avg[K_PEAK] / np.median(p_avg[K_PEAK - 40 : K_PEAK + 41]))
+
+
+def _bins_searched() -> int:
+    f = np.fft.rfftfreq(NFFT, DT)
+    allowed = (f >= 2.0) & (f <= 0.4 / DT)
+    for fx in EXCLUDE_HZ:
+        allowed &= np.abs(f - fx) > max(checks.BAND_EXCLUDE * fx, checks.EXTRA_BAND_HZ)
+    return int(allowed.sum())
+
+
+def _extra_statistic(ratio: float, n_runs: int) -> Statistic:
+    amp = optimize.brentq(
+        lambda a: _peak_ratio(_extra_residuals(a, n_runs)) - ratio, 0.0, 0.05, xtol=1e-16, rtol=1e-14
+    )
+    r = _extra_residuals(amp, n_runs)
+    views = checks.RunViews(
+        runs=[],
+        is_train=np.ones(n_runs, dtype=bool),
+        y=r,
+        lin=np.zeros((n_runs, 4)),
+        free=r,
+        resid=r,
+        dt=DT,
+    )
+    st = checks.check_extra_mode(views, EXCLUDE_HZ)
+    assert st.params["frequency_hz"] == pytest.approx(K_PEAK / (NFFT * DT)), st
+    assert st.value == pytest.approx(ratio, rel=1e-9), st
+    return st
+
+
+def test_nominate_p_just_inside_and_just_outside() -> None:
+    """One run, two channels: K = 2 averaged spectra, p = bins * P(chi2(2K) / 2K > ratio)."""
+    k, bins = 2, _bins_searched()
+    for rel in (0.98, 0.999, 1.001, 1.02, 1.5):
+        p_target = DOC_NOMINATE_P * rel
+        ratio = float(stats.chi2.isf(p_target / bins, 2 * k)) / (2 * k)
+        st = _extra_statistic(ratio, 1)
+        why = f"p={p_target:.6g} (doc {DOC_NOMINATE_P}) ratio={ratio:.6g}: {st.p_value} {st.nominated}"
+        assert ratio >= DOC_EXTRA_RATIO, why  # the ratio floor is not what decides here
+        assert st.p_value == pytest.approx(p_target, rel=1e-6), why
+        assert st.nominated == (rel < 1.0), why
+
+
+def test_extra_ratio_just_inside_and_just_outside() -> None:
+    """Two runs: K = 4, at a ratio of 6 the p-value is far below the screening level."""
+    for rel in (0.98, 0.999, 1.001, 1.02):
+        st = _extra_statistic(DOC_EXTRA_RATIO * rel, 2)
+        why = f"ratio={st.value:.6g} (documented {DOC_EXTRA_RATIO}): {st.p_value=} {st.nominated=}"
+        assert st.p_value < 0.1 * DOC_NOMINATE_P, why
+        assert st.nominated == (rel > 1.0), why
 
 
 # --- the tooth-period estimate ---------------------------------------------------------------
@@ -147,12 +265,12 @@ POSITIONS = 24
 STEP_COUNTS = 71  # 1633 counts over the sweep: >= 2.3 cycles of the longest period drawn
 
 
-def _tooth_views(rng: np.random.Generator, period: float, noise: float = 0.05) -> dg.RunViews:
+def _tooth_views(rng: np.random.Generator, period: float, noise: float = 0.05) -> checks.RunViews:
     """Run coefficients with a ripple of ``period`` counts in stop position, a trend and noise."""
     stops = 20000 + STEP_COUNTS * np.arange(POSITIONS)
     runs = [SimpleNamespace(run=k + 1, stop_counts=int(s)) for k, s in enumerate(stops)]
     x = (stops - stops.mean()) / np.ptp(stops)
-    n_feat = 6
+    n_feat = 4  # check_tooth looks at the arrival state (the first four coefficients)
     ripple = np.sin(2 * math.pi * stops[:, None] / period + rng.uniform(0, 2 * math.pi, n_feat))
     trend = rng.normal(0, 1, n_feat) * x[:, None] + rng.normal(0, 1, n_feat) * x[:, None] ** 2
     lin = ripple * rng.uniform(0.5, 1.5, n_feat) + trend + rng.normal(0, noise, (POSITIONS, n_feat))
@@ -160,7 +278,7 @@ def _tooth_views(rng: np.random.Generator, period: float, noise: float = 0.05) -
     mod = 1.0 + 0.05 * np.sin(2 * math.pi * stops / period + rng.uniform(0, 2 * math.pi))
     decay = np.exp(-3 * t) * np.sin(2 * math.pi * 17 * t)
     y = np.stack([np.outer(mod, decay), np.outer(mod, decay)], axis=2)
-    return dg.RunViews(
+    return checks.RunViews(
         runs=runs,  # type: ignore[arg-type]
         is_train=np.ones(POSITIONS, dtype=bool),
         y=y,
@@ -172,16 +290,22 @@ def _tooth_views(rng: np.random.Generator, period: float, noise: float = 0.05) -
 
 
 def test_tooth_period_error_has_median_near_zero_over_fresh_seeds() -> None:
-    errors, seeds = [], []
-    for k in range(7):
-        seed = (SEED + 7919 * k) % 2**32
+    errors, scan_errors, seeds = [], [], []
+    for _ in range(7):
+        seed = secrets.randbits(32)
+        seeds.append(seed)
         rng = np.random.default_rng(seed)
         period = float(rng.uniform(450, 700))
-        finding, out = dg.check_tooth(_tooth_views(rng, period), np.random.default_rng(seed))
-        assert finding is not None, f"seed {seed}: period {period:.1f} not found: {out}"
-        errors.append(out["period_counts"] / period - 1.0)
-        seeds.append(seed)
-    text = f"SEED={SEED}: seeds {seeds}, relative errors {[f'{100 * e:+.2f} %' for e in errors]}"
-    # per seed the error scatters by about 0.15 % (sd); a 1 % bias moves the median out of bounds
-    assert abs(float(np.median(errors))) < 0.005, text
-    assert max(abs(e) for e in errors) < 0.015, text
+        views = _tooth_views(rng, period)
+        st = checks.check_tooth(views, np.random.default_rng(seed))
+        assert st.nominated, f"seed {seed}: period {period:.1f} not nominated: {st}"
+        errors.append(st.params["period_counts"] / period - 1.0)
+        stops = np.array([r.stop_counts for r in views.runs], dtype=float)
+        scan = checks.best_period(stops, views.lin[:, :4])
+        assert scan is not None, f"seed {seed}: best_period found no period"
+        scan_errors.append(scan / period - 1.0)
+    for name, err in (("check_tooth", errors), ("best_period", scan_errors)):
+        text = f"{name}: seeds {seeds}, relative errors {[f'{100 * e:+.2f} %' for e in err]}"
+        # per seed the error scatters by about 0.15 % (sd); a 1 % bias moves the median out of bounds
+        assert abs(float(np.median(err))) < 0.005, text
+        assert max(abs(e) for e in err) < 0.015, text

@@ -74,7 +74,8 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             "tests/test_split_and_thresholds.py",
             "tests/test_record_identify.py",
         ),
-        "sim_backend/analysis/diagnose.py": ("tests/test_split_and_thresholds.py",),
+        "sim_backend/analysis/diagnosis/gain.py": ("tests/test_split_and_thresholds.py",),
+        "sim_backend/analysis/diagnosis/checks.py": ("tests/test_split_and_thresholds.py",),
         "sim_backend/analysis/metrics.py": ("tests/test_metrics.py",),
     },
 }
