@@ -247,12 +247,6 @@ def from_dict(data: dict[str, Any]) -> ControllerConfig:
 
 
 def _check_shaper(sh: ShaperConfig, sm: SmootherConfig) -> None:
-    if sh.method == "none":
-        return
-    if sm.enabled:
-        raise ConfigError(
-            f"shaper.method = {sh.method!r} and smoother.enabled = true: choose one command shaper"
-        )
     cols = {
         "schedule_f1_hz": sh.schedule_f1_hz,
         "schedule_z1": sh.schedule_z1,
@@ -260,16 +254,22 @@ def _check_shaper(sh: ShaperConfig, sm: SmootherConfig) -> None:
         "schedule_z2": sh.schedule_z2,
     }
     n = len(sh.schedule_r_rad)
+    for name, col in cols.items():  # a schedule is consistent even where no method reads it
+        if len(col) != n:
+            raise ConfigError(f"shaper.{name} has {len(col)} entries, shaper.schedule_r_rad {n}")
+    if any(b <= a for a, b in zip(sh.schedule_r_rad, sh.schedule_r_rad[1:], strict=False)):
+        raise ConfigError("shaper.schedule_r_rad must be strictly increasing")
+    if sh.method == "none":
+        return
+    if sm.enabled:
+        raise ConfigError(
+            f"shaper.method = {sh.method!r} and smoother.enabled = true: choose one command shaper"
+        )
     if n == 0:
         raise ConfigError(
             f"shaper.method = {sh.method!r} needs a schedule: shaper.schedule_r_rad "
             "and the modes at each angle (scara calibrate writes them)"
         )
-    for name, col in cols.items():
-        if len(col) != n:
-            raise ConfigError(f"shaper.{name} has {len(col)} entries, shaper.schedule_r_rad {n}")
-    if any(b <= a for a, b in zip(sh.schedule_r_rad, sh.schedule_r_rad[1:], strict=False)):
-        raise ConfigError("shaper.schedule_r_rad must be strictly increasing")
 
 
 def loads(text: str) -> ControllerConfig:

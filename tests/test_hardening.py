@@ -235,8 +235,8 @@ def test_blf_recording_with_a_channel_number_beyond_a_ushort(tmp_path, monkeypat
 NOT_A_NUMBER_BYTE = st.sampled_from(
     [b for b in range(256) if chr(b) not in "0123456789.+-eE \t\r"]
 )  # a byte that turns a number into another number is damage no reader can see
-# TOML reads 0o03, 0x03, 0b11 and 3_000 as numbers: a byte o, x, b or _ in a number is TOML, not damage
-NOT_A_TOML_NUMBER_BYTE = st.sampled_from([b for b in range(256) if chr(b) not in "0123456789.+-eE \t\r_oxb"])
+# TOML reads 0o03, 0x03, 0b11, 3_000 and 4#.0 (a comment) as numbers: such a byte is TOML, not damage
+NOT_A_TOML_NUMBER_BYTE = st.sampled_from([b for b in range(256) if chr(b) not in "0123456789.+-eE \t\r_oxb#"])
 CELL_VALUES = st.sampled_from(["", "nan", "NaN", "inf", "-inf", "abc", "1e999", "0x10", "--1", '"', "1_0"])
 BAD_GEOMETRY = st.one_of(
     st.floats(max_value=0.0, allow_nan=False),
