@@ -282,8 +282,8 @@ def _check_mass_matrix(meta_path: Path, runs_path: Path, geometry: Geometry, run
         return
     phis = [r.phi_rad for r in runs]
     lo, hi = min(phis), max(phis)
-    between = [k * math.pi for k in range(math.ceil(lo / math.pi), math.floor(hi / math.pi) + 1)]
-    between = between[:2]  # cos phi reaches +-1 at two consecutive multiples of pi at most
+    first = math.ceil(lo / math.pi)  # cos phi is +-1 at the first two multiples of pi in the range
+    between = [k * math.pi for k in (first, first + 1) if k * math.pi <= hi]
     for run, phi in [(r, r.phi_rad) for r in runs] + [(None, p) for p in between]:
         m = mass_matrix(geometry, phi)
         if not (m[0, 0] > 0 and m[0, 0] * m[1, 1] - m[0, 1] ** 2 > 0):
