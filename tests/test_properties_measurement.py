@@ -20,6 +20,7 @@ import pytest
 
 from sim_backend.measurement import (
     RULE_FINITE,
+    RULE_OPTIONAL,
     RUN_COLUMNS,
     SAMPLE_COLUMNS,
     Geometry,
@@ -114,11 +115,13 @@ def test_the_first_bad_row_is_named_when_several_are_bad(tmp_path: Path) -> None
         )
 
 
-def test_optional_column_may_hold_nan_and_the_set_still_reads(tmp_path: Path) -> None:
+def test_nan_in_an_optional_column_is_refused_with_its_row(tmp_path: Path) -> None:
+    """An optional column is checked like a required one: NaN there names the row and the rule
+    (a silent NaN would change what the fit uses without saying so)."""
     rng = np.random.default_rng(SEED)
     write_set(tmp_path, _set(rng))
     line = int(rng.integers(2, N_RUNS * N_SAMPLES + 2))
     _set_cell(tmp_path / "samples.csv", line, "tip_mm", "nan")
-    mset = read_set(tmp_path)
-    assert sum(int(np.isnan(r.extra["tip_mm"]).sum()) for r in mset.runs) == 1, f"SEED={SEED}"
-    assert all(np.isfinite(r.theta2_rad).all() and np.isfinite(r.theta_ee_rad).all() for r in mset.runs)
+    with pytest.raises(MeasurementError) as info:
+        read_set(tmp_path)
+    assert info.value.row == line and info.value.rule == RULE_OPTIONAL, f"SEED={SEED}: {info.value}"
