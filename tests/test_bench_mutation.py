@@ -38,9 +38,9 @@ def _results() -> dict[str, list[bm.ModuleScore]]:
 
 
 def test_section_has_the_command_scores_survivors_and_modules_not_run(tmp_path: Path) -> None:
-    text = bm.section(_results(), "scara bench mutation --mutants 20", 20, 7)
+    text = bm.section(_results(), ["`scara bench mutation --mutants 20 --seed 7` on 2026-12-15"])
     assert text.startswith(bm.BEGIN) and text.endswith(bm.END)
-    assert "`scara bench mutation --mutants 20`" in text and "seed 7" in text
+    assert "`scara bench mutation --mutants 20 --seed 7` on 2026-12-15" in text
     assert "| `controller/` | 20 / 659 | 19 | 1 | **95.0 %** |" in text
     assert "`controller/config.py:269` core/X" in text
     assert "Not run" in text and "`controller/loop.py`" in text
@@ -49,8 +49,8 @@ def test_section_has_the_command_scores_survivors_and_modules_not_run(tmp_path: 
 def test_write_section_replaces_only_its_own_section(tmp_path: Path) -> None:
     doc = tmp_path / "benchmarks.md"
     doc.write_text("# Benchmarks\n\n## Tick\n\nfigures\n")
-    bm.write_section(doc, bm.section(_results(), "cmd one", 20, 1))
-    bm.write_section(doc, bm.section(_results(), "cmd two", 20, 2))
+    bm.write_section(doc, bm.section(_results(), ["cmd one"]))
+    bm.write_section(doc, bm.section(_results(), ["cmd two"]))
     text = doc.read_text()
     assert text.count(bm.BEGIN) == 1 and "cmd two" in text and "cmd one" not in text
     assert text.startswith("# Benchmarks\n\n## Tick\n\nfigures\n")
@@ -59,6 +59,15 @@ def test_write_section_replaces_only_its_own_section(tmp_path: Path) -> None:
     doc.write_text("# Benchmarks\n\nrewritten by scara bench\n")
     bm.write_section(doc, kept)
     assert "rewritten" in doc.read_text() and "cmd two" in doc.read_text()
+
+
+def test_a_section_parses_back_for_a_partial_rerun() -> None:
+    text = bm.section(_results(), ["`scara bench mutation --mutants 20 --seed 7` on 2026-12-15"])
+    runs, scores = bm.parse_section(text)
+    assert runs == ["`scara bench mutation --mutants 20 --seed 7` on 2026-12-15"]
+    s = scores["controller/config.py"]
+    assert (s.total, s.run, s.killed, s.survived, s.seconds) == (659, 20, 19, 1, 30.0)
+    assert s.survivors == _results()["controller"][0].survivors
 
 
 def test_diff_lines() -> None:

@@ -17,6 +17,7 @@ import datetime
 import math
 import os
 import random
+import re
 import shutil
 import subprocess
 import sys
@@ -39,6 +40,11 @@ MODBUS_BOUNDS = tuple(
         "modbus_retries_plus_one_failures_fault",
         "modbus_random_failure_scripts_fault_only_beyond_the_bound",
     )
+)
+CAN_STANDARD_MOVE = "tests/test_can_link.py::test_standard_move_through_can_matches_sim"
+MODBUS_BUDGETS = (
+    "tests/test_modbus_link.py::test_rtu_budget_refuses_a_cycle_the_line_cannot_carry",
+    "tests/test_modbus_link.py::test_tcp_budget_refusal_and_watchdog_consistency",
 )
 CAN_BOUNDS = tuple(
     _BOUNDS + name for name in ("can_crc_budget_bound", "can_lost_budget_bound", "can_timeout_cycles_bound")
@@ -63,9 +69,14 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             "tests/test_loop.py",
             "tests/test_retry_bounds.py",
         ),
-        "hal/sim.py": ("tests/test_loop.py",),
-        "hal/emulated_drive.py": ("tests/test_modbus_link.py",),
-        "hal/modbus/link.py": (*MODBUS_BOUNDS, "tests/test_modbus_link.py"),
+        "hal/sim.py": ("tests/test_properties_hal.py", "tests/test_loop.py"),
+        "hal/emulated_drive.py": (
+            *CAN_BOUNDS,
+            "tests/test_can_link.py::test_standard_move_through_can_matches_sim",
+        ),
+        # test_modbus_link.py's TCP tests refuse the link when a loaded machine's round trip
+        # exceeds the cycle: only its deterministic budget tests run per mutant
+        "hal/modbus/link.py": (*MODBUS_BOUNDS, *MODBUS_BUDGETS),
         "hal/can/link.py": (*CAN_BOUNDS, "tests/test_can_link.py"),
     },
     "analysis": {
@@ -233,13 +244,19 @@ def run(
     jobs: int = 1,
     progress: Callable[[str], None] | None = None,
     on_update: Callable[[dict[str, list[ModuleScore]]], None] | None = None,
+    modules: Sequence[str] | None = None,
 ) -> dict[str, list[ModuleScore]]:
     """Mutation-test every module of ``packages`` (``jobs`` modules at a time).
 
     ``on_update`` gets the results so far after each module (a module not yet done is absent),
     so a run stopped early still leaves what it measured.
     """
-    todo = [(pkg, mod, tests) for pkg in packages for mod, tests in FAST_TESTS[pkg].items()]
+    todo = [
+        (pkg, mod, tests)
+        for pkg in packages
+        for mod, tests in FAST_TESTS[pkg].items()
+        if modules is None or mod in modules
+    ]
     out: dict[str, list[ModuleScore]] = {pkg: [] for pkg in packages}
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
         futures = {
@@ -261,15 +278,17 @@ def run(
     return out
 
 
-def section(results: dict[str, list[ModuleScore]], command: str, mutants: int, seed: int) -> str:
-    """The markdown section of docs/benchmarks.md (between the BEGIN and END markers)."""
-    today = datetime.date.today().isoformat()
-    sampled = f"a seeded sample of {mutants} mutants per module (seed {seed})" if mutants else "every mutant"
+def section(results: dict[str, list[ModuleScore]], runs: Sequence[str]) -> str:
+    """The markdown section of docs/benchmarks.md (between the BEGIN and END markers).
+
+    ``runs``: each contributing command with its date (``"`command` on YYYY-MM-DD"``).
+    """
     lines = [
         BEGIN,
         "## Mutation testing (`scara bench mutation`)",
         "",
-        f"`{command}` on {today}: cosmic-ray over {sampled}, each module against its fast test "
+        "Runs: " + "; ".join(runs) + ". cosmic-ray over a seeded sample of `--mutants` mutants per "
+        "module (tested / generated below), each module against its fast test "
         "subset (`tools/studies/bench_mutation.py` `FAST_TESTS`, `-m 'not slow' -x`). Score = killed / "
         "(killed + survived); a time-out counts as killed, a mutant that cannot be tested is left out. "
         "Interval: 95 % Wilson interval of the sampled score.",
@@ -337,11 +356,36 @@ def saved_section(path: str | Path) -> str | None:
     return None
 
 
+_RUN = re.compile(r"`(scara bench mutation [^`]*)` on (\d{4}-\d{2}-\d{2})")
+_ROW = re.compile(r"^\| `([^`]+)`(?: \(.*\))? \| (\d+) / (\d+) \| (\d+) \| (\d+) \| [^|]* \| (\d+) \|$")
+_SURVIVOR = re.compile(r"^- `([^`:]+):(\d+)` (\S+): `(.*)`$")
+
+
+def parse_section(text: str) -> tuple[list[str], dict[str, ModuleScore]]:
+    """The runs and per-module scores of a section written by ``section`` (to merge a partial run)."""
+    runs = [f"`{cmd}` on {date}" for cmd, date in _RUN.findall(text)]
+    scores: dict[str, ModuleScore] = {}
+    for line in text.splitlines():
+        if m := _ROW.match(line):
+            mod, n, total, k, sv, sec = m.groups()
+            scores[mod] = ModuleScore(mod, int(total), int(n), int(k), int(sv), 0, float(sec))
+        elif m := _SURVIVOR.match(line):
+            mod, ln, op, diff = m.groups()
+            if mod in scores:
+                scores[mod].survivors.append(Survivor(mod, int(ln), op, diff))
+    return runs, scores
+
+
 def add_arguments(p) -> None:
     p.add_argument("--mutants", type=int, default=40, help="mutation: mutants sampled per module (0: all)")
     p.add_argument("--packages", default="controller,hal,analysis", help="mutation: comma-separated packages")
     p.add_argument("--jobs", type=int, default=1, help="mutation: modules tested at a time")
     p.add_argument("--seed", type=int, default=None, help="mutation: sample seed (default: fresh)")
+    p.add_argument(
+        "--only",
+        default="",
+        help="mutation: comma-separated modules to (re)run; the section keeps the other modules' results",
+    )
 
 
 def main(args) -> int:
@@ -356,11 +400,32 @@ def main(args) -> int:
     if unknown:
         print(f"unknown package {unknown[0]!r} (known: {', '.join(FAST_TESTS)})", file=sys.stderr)
         return 2
+    only = [m.strip() for m in args.only.split(",") if m.strip()]
+    known = {m for pkg in packages for m in FAST_TESTS[pkg]}
+    if any(m not in known for m in only):
+        print(f"--only: not a module of {', '.join(packages)}: {only}", file=sys.stderr)
+        return 2
     seed = args.seed if args.seed is not None else random.SystemRandom().randrange(2**31)
     command = f"scara bench mutation --packages {','.join(packages)} --mutants {args.mutants} --seed {seed}"
+    command += f" --only {','.join(only)}" if only else ""
+    runs: list[str] = []
+    previous: dict[str, ModuleScore] = {}
+    if only:  # keep what earlier runs measured of the other modules
+        old = saved_section(args.doc)
+        if old:
+            runs, previous = parse_section(old)
+    runs = [*runs, f"`{command}` on {datetime.date.today().isoformat()}"]
+
+    def merged(results: dict[str, list[ModuleScore]]) -> dict[str, list[ModuleScore]]:
+        fresh = {s.module: s for scores in results.values() for s in scores}
+        out: dict[str, list[ModuleScore]] = {}
+        for pkg in packages:
+            mods = [m for m in FAST_TESTS[pkg] if m in fresh or m in previous]
+            out[pkg] = [fresh.get(m) or previous[m] for m in mods]
+        return out
 
     def update(results: dict[str, list[ModuleScore]]) -> None:
-        write_section(args.doc, section(results, command, args.mutants, seed))
+        write_section(args.doc, section(merged(results), runs))
 
     results = run(
         packages,
@@ -369,8 +434,9 @@ def main(args) -> int:
         args.jobs,
         progress=lambda m: print(f"mutation: {m}", file=sys.stderr),
         on_update=update,
+        modules=only or None,
     )
-    text = section(results, command, args.mutants, seed)
+    text = section(merged(results), runs)
     write_section(args.doc, text)
     print(text)
     return 0
