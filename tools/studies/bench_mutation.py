@@ -59,8 +59,12 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             "tests/test_loop.py",
             "tests/test_shapers.py",
         ),
-        "controller/pid.py": ("tests/test_pid.py", "tests/test_loop.py"),
-        "controller/shaping.py": ("tests/test_shapers.py", "tests/test_smoother.py"),
+        "controller/pid.py": ("tests/test_properties_pid.py", "tests/test_pid.py", "tests/test_loop.py"),
+        "controller/shaping.py": (
+            "tests/test_properties_loop.py",
+            "tests/test_shapers.py",
+            "tests/test_smoother.py",
+        ),
         "controller/trajectory.py": ("tests/test_trajectory.py", "tests/test_smoother.py"),
     },
     "hal": {
