@@ -66,3 +66,11 @@ def test_sim_link_starts_disabled_and_counts_every_frame(cycles: int) -> None:
     assert (s.frames_sent, s.frames_received) == (cycles, cycles + 1)
     link.write([0.0, 0.0], True, True)  # quick stop: the drives leave their enabled state
     assert all(not a.enabled for a in link.read(cycles + 1).axes)
+
+
+@pytest.mark.parametrize("period_s", [0.0, -0.001])
+def test_can_link_config_refuses_a_period_that_is_not_positive(period_s: float) -> None:
+    from hal.can.link import CanLinkConfig
+
+    with pytest.raises(ValueError, match="period_s must be > 0"):
+        CanLinkConfig(channel="x", counts_per_rad=(636.6, 636.6), period_s=period_s)

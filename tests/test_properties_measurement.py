@@ -122,3 +122,19 @@ def test_optional_column_may_hold_nan_and_the_set_still_reads(tmp_path: Path) ->
     mset = read_set(tmp_path)
     assert sum(int(np.isnan(r.extra["tip_mm"]).sum()) for r in mset.runs) == 1, f"SEED={SEED}"
     assert all(np.isfinite(r.theta2_rad).all() and np.isfinite(r.theta_ee_rad).all() for r in mset.runs)
+
+
+@pytest.mark.parametrize("key", ["sample_period_s", "laser_radius_m", "counts_per_inch"])
+@pytest.mark.parametrize("value", [0, -1.5, 0.0])
+def test_positive_meta_numbers_reject_zero_and_negative(tmp_path: Path, key: str, value: float) -> None:
+    import json
+
+    mset = _set(np.random.default_rng(SEED))
+    mset.laser_radius_m, mset.counts_per_inch = 0.3, 4736.0
+    write_set(tmp_path, mset)
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    meta[key] = value
+    (tmp_path / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(MeasurementError) as info:
+        read_set(tmp_path)
+    assert info.value.rule == f"{key} > 0" and key in info.value.message, str(info.value)

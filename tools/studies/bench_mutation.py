@@ -81,7 +81,7 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
         # test_modbus_link.py's TCP tests refuse the link when a loaded machine's round trip
         # exceeds the cycle: only its deterministic budget tests run per mutant
         "hal/modbus/link.py": (*MODBUS_BOUNDS, *MODBUS_BUDGETS),
-        "hal/can/link.py": (*CAN_BOUNDS, "tests/test_can_link.py"),
+        "hal/can/link.py": ("tests/test_properties_hal.py", *CAN_BOUNDS, "tests/test_can_link.py"),
     },
     "analysis": {
         "sim_backend/measurement.py": ("tests/test_measurement.py", "tests/test_properties_measurement.py"),
@@ -90,7 +90,7 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             "tests/test_record_identify.py",
         ),
         "sim_backend/analysis/diagnose.py": ("tests/test_split_and_thresholds.py",),
-        "sim_backend/analysis/metrics.py": ("tests/test_metrics.py",),
+        "sim_backend/analysis/metrics.py": ("tests/test_properties_metrics.py", "tests/test_metrics.py"),
     },
 }
 TARGETS = {"controller": 0.90, "hal": 0.90, "analysis": 0.80}
