@@ -74,3 +74,15 @@ def test_can_link_config_refuses_a_period_that_is_not_positive(period_s: float) 
 
     with pytest.raises(ValueError, match="period_s must be > 0"):
         CanLinkConfig(channel="x", counts_per_rad=(636.6, 636.6), period_s=period_s)
+
+
+@pytest.mark.parametrize("torque", [float("nan"), float("inf"), float("-inf")])
+def test_can_non_finite_torque_is_no_torque(torque: float) -> None:
+    from types import SimpleNamespace
+
+    from hal.can.link import CanOpenLink
+
+    axis = SimpleNamespace(scale=AxisScale(636.6, 1000.0 / 3.2))
+    assert CanOpenLink._torque_units(axis, torque) == 0  # type: ignore[arg-type]
+    assert CanOpenLink._torque_units(axis, 1e9) == 32767  # type: ignore[arg-type]
+    assert CanOpenLink._torque_units(axis, -1e9) == -32768  # type: ignore[arg-type]
