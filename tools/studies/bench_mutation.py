@@ -69,6 +69,7 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
     },
     "hal": {
         "hal/interface.py": (
+            "tests/test_properties_hal.py",
             "tests/test_properties_faults.py",
             "tests/test_loop.py",
             "tests/test_retry_bounds.py",
