@@ -125,3 +125,19 @@ def test_nan_in_an_optional_column_is_refused_with_its_row(tmp_path: Path) -> No
     with pytest.raises(MeasurementError) as info:
         read_set(tmp_path)
     assert info.value.row == line and info.value.rule == RULE_OPTIONAL, f"SEED={SEED}: {info.value}"
+
+
+@pytest.mark.parametrize("key", ["sample_period_s", "laser_radius_m", "counts_per_inch"])
+@pytest.mark.parametrize("value", [0, -1.5, 0.0])
+def test_positive_meta_numbers_reject_zero_and_negative(tmp_path: Path, key: str, value: float) -> None:
+    import json
+
+    mset = _set(np.random.default_rng(SEED))
+    mset.laser_radius_m, mset.counts_per_inch = 0.3, 4736.0
+    write_set(tmp_path, mset)
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    meta[key] = value
+    (tmp_path / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(MeasurementError) as info:
+        read_set(tmp_path)
+    assert info.value.rule == f"{key} > 0" and key in info.value.message, str(info.value)
