@@ -360,7 +360,7 @@ def run_emulator(args) -> int:
     except KeyError:
         raise UserError(f"unknown robot {args.robot!r}") from None
     cfg = controller_config(robot, getattr(args, "preset", None) or "original")
-    start = emulator_start(robot, int(getattr(args, "position", 0) or 0))
+    start = emulator_start(robot, getattr(args, "position", None))
     plant = Plant(robot, dt=DRIVE_PERIOD_S)
     plant.set_motor_positions(*start)
     warm_up_travel(plant, cfg)

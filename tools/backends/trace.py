@@ -26,7 +26,7 @@ from sim_backend.analysis.metrics import Residual, residual
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams
 from tools.errors import UserError
-from tools.runners.standard import standard_targets, stop_positions_counts
+from tools.runners.standard import STANDARD_MOVE, standard_targets, stop_positions_counts
 
 FIELDS = ("t_s", "theta2", "theta_ee", "laser_mm", "counts_t", "counts_r", "cmd_t", "cmd_r", "enabled")
 
@@ -91,9 +91,13 @@ def move_residual(
 # --- the emulator process ----------------------------------------------------------------
 
 
-def emulator_start(robot: RobotParams, position: int) -> tuple[float, float]:
-    """Where an emulator's arm rests when it comes up: the start of the standard move to stop
-    ``position`` (motor rad).  The host does not rely on it: it plans from what it reads."""
+def emulator_start(robot: RobotParams, position: int | None) -> tuple[float, float]:
+    """Where an emulator's arm rests when it comes up (motor rad): the standard move's start
+    (``STANDARD_MOVE.r_start_m``, the start of the move to the test station's centre), or with
+    ``position`` the start of the standard move to that stop.  The host does not rely on it: it
+    plans from what the drive reports."""
+    if position is None:
+        return 0.0, robot.r_motor_rad(STANDARD_MOVE.r_start_m)
     stops = stop_positions_counts(robot)
     if not 0 <= position < len(stops):
         raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
@@ -111,6 +115,8 @@ def install_signals(on_garble: Callable[[bool], None], on_dump: Callable[[], Non
     """SIGTERM stops the emulator as Ctrl-C does (a trace is written); SIGUSR1 garbles every
     answer on the line, SIGUSR2 clears it (fault injection from another process); SIGHUP writes
     the trace now and keeps serving."""
+    if threading.current_thread() is not threading.main_thread():
+        return  # an emulator run in a thread (tests): its process's signals are not its own
     signal.signal(signal.SIGINT, signal.default_int_handler)  # a shell's '&' job ignores it
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     signal.signal(signal.SIGUSR1, lambda *_: on_garble(True))

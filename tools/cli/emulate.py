@@ -43,8 +43,9 @@ def register(sub) -> None:
     p.add_argument(
         "--position",
         type=int,
-        default=0,
-        help="the arm comes up at rest at the start of the standard move to this stop (0-15)",
+        default=None,
+        help="the arm comes up at rest at the start of the standard move to this stop (0-15); "
+        "default: the standard move's start (r = 0.10 m)",
     )
     p.add_argument(
         "--trace",
@@ -106,7 +107,7 @@ def run_can(args) -> int:
     if args.status_interval <= 0:
         raise UserError(f"--status-interval must be > 0, got {args.status_interval}")
     plant = Plant(robot, dt=PERIOD_S)
-    plant.set_motor_positions(*emulator_start(robot, int(args.position or 0)))
+    plant.set_motor_positions(*emulator_start(robot, args.position))
     slcan = args.interface == "slcan-pty"
     if slcan:  # another process reaches the drives through an SLCAN adapter on a pty
         warm_up_travel(plant, controller_config(robot, args.preset or "original"))
