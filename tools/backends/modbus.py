@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import ipaddress
 import math
-import signal
 import threading
 import time
 from collections.abc import Callable
@@ -28,7 +27,14 @@ from hal.modbus.emulator import ModbusDriveEmulator
 from hal.modbus.link import DRIVE_PERIOD_S, ModbusLink, ModbusLinkConfig, quiet_pymodbus_logging
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams, get_robot
-from tools.backends.trace import ArmTrace, emulator_start, install_signals, save_trace_atomic, warm_up_travel
+from tools.backends.trace import (
+    ArmTrace,
+    emulator_start,
+    ignore_stop_signals,
+    install_signals,
+    save_trace_atomic,
+    warm_up_travel,
+)
 from tools.errors import UserError
 from tools.runners.lockstep import MoveRecord, run_move_on_link
 from tools.runners.standard import (
@@ -423,8 +429,7 @@ def run_emulator(args) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        for sig in (signal.SIGINT, signal.SIGTERM):  # a second signal must not lose the trace
-            signal.signal(sig, signal.SIG_IGN)
+        ignore_stop_signals()  # a second signal must not lose the trace
         emulator.stop()
         if trace is not None and trace_path:
             save_trace_atomic(trace, trace_path, drive.lock)

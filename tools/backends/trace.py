@@ -130,3 +130,10 @@ def save_trace_atomic(trace: ArmTrace, path: str, lock: threading.RLock) -> None
     with lock:
         trace.save(tmp)
     os.replace(tmp, path)
+
+
+def ignore_stop_signals() -> None:
+    """From here on a second Ctrl-C / SIGTERM must not interrupt writing the trace."""
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)

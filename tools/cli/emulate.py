@@ -12,7 +12,6 @@ The Modbus kinds are served by ``tools.backends.modbus.run_emulator``.
 from __future__ import annotations
 
 import os
-import signal
 import threading
 import time
 
@@ -23,7 +22,14 @@ from hal.can.slcan_adapter import SlcanPtyAdapter
 from hal.emulated_drive import EmulatedDrive
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import ROBOTS, get_robot
-from tools.backends.trace import ArmTrace, emulator_start, install_signals, save_trace_atomic, warm_up_travel
+from tools.backends.trace import (
+    ArmTrace,
+    emulator_start,
+    ignore_stop_signals,
+    install_signals,
+    save_trace_atomic,
+    warm_up_travel,
+)
 from tools.errors import UserError
 from tools.runners.standard import PERIOD_S, controller_config
 
@@ -182,8 +188,7 @@ def run_can(args) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_IGN)
+        ignore_stop_signals()
         if adapter is not None:
             adapter.stop()
         emulator.stop()
