@@ -36,7 +36,7 @@ class EmulatorProcess:
         self.spec = ""
         lines: queue.Queue = queue.Queue()
         threading.Thread(target=lambda: [lines.put(x) for x in self.proc.stdout], daemon=True).start()
-        deadline = time.monotonic() + 60.0  # imports and the plant's warm-up, on a loaded machine
+        deadline = time.monotonic() + 120.0  # imports and the plant's warm-up, on a loaded machine
         while time.monotonic() < deadline and self.proc.poll() is None:
             try:
                 line = lines.get(timeout=0.5)

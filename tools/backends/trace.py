@@ -105,10 +105,18 @@ def emulator_start(robot: RobotParams, position: int | None) -> tuple[float, flo
 
 
 def warm_up_travel(plant: Plant, cfg: ControllerConfig) -> int:
-    """Every discretization of the R axis's whole travel, before the emulator serves: a cache
-    miss costs a matrix exponential (about 1 ms, 10 ms on a loaded machine), which a plant on
-    the wall clock cannot pay in its 1 ms period."""
-    return plant.warm_up(cfg.axes[1].min_rad, cfg.axes[1].max_rad)
+    """Every discretization the standard moves use (R from the lowest start to the highest stop
+    of the 16, and the arm's rest), before the emulator serves: a cache miss costs a matrix
+    exponential (about 1 ms, 10 ms on a loaded machine), which a plant on the wall clock cannot
+    pay in its 1 ms period.  A move outside that range computes its own on the way (and may
+    slip behind the wall clock while it does).  ``cfg`` is kept for the axis limits' sake."""
+    robot = plant.robot
+    stops = stop_positions_counts(robot)
+    lo = standard_targets(robot, stops[0])[0][1]
+    hi = standard_targets(robot, stops[-1])[1][1]
+    rest = plant.motor_angles[1]
+    lo, hi = max(min(lo, rest), cfg.axes[1].min_rad), min(max(hi, rest), cfg.axes[1].max_rad)
+    return plant.warm_up(lo, hi)
 
 
 def install_signals(on_garble: Callable[[bool], None], on_dump: Callable[[], None]) -> None:
