@@ -141,35 +141,59 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
     emu = EmulatorProcess(kind, str(tmp_path / f"{kind}-trace.npz"), POSITION)
     try:
         assert emu.spec.startswith(kind + ":"), emu.lines
-        # 1. the standard move, planned from where the drive reports the arm
-        session = open_session(emu.spec)
-        try:
-            mv = run_move_realtime(
-                session.link,
-                session.cfg,
-                TARGET,
-                1.6,  # the residual's 1.5 s, and the drive's lag behind the host's completion
-                loose(session.cfg.period_s),
+        # 1. the standard move, planned from where the drive reports the arm.  Up to 3 attempts:
+        # one that either process spent more than 2 cycles stalled (host lateness, or a gap in
+        # the emulator's servo clock) measures the machine's scheduler, not the link, and is
+        # repeated (from the start again); if all 3 stall, the test fails saying so.
+        ref_mm = bm.simulate_move_modbus(kind.split("-")[1], ROBOT, PRESET, STOP).residual().amplitude_mm
+        stalls = []
+        for attempt in range(3):
+            session = open_session(emu.spec)
+            try:
+                if attempt:  # back to the start, untimed
+                    # (the watchdog may have latched while the last attempt was closing: a reset)
+                    session.link.reset()
+                    back = run_move_realtime(
+                        session.link, session.cfg, START, 0.3, loose(session.cfg.period_s)
+                    )
+                    assert back.faults == "", back.faults
+                mv = run_move_realtime(
+                    session.link,
+                    session.cfg,
+                    TARGET,
+                    1.6,  # the residual's 1.5 s, and the drive's lag behind the host's completion
+                    loose(session.cfg.period_s),
+                )
+            finally:
+                session.close()
+            assert mv.faults == "", mv.faults
+            assert mv.link["frames_received"] > 100 and mv.link["crc_errors"] == 0, mv.link
+            tr = emu.dump_trace()
+            res, first, end = move_residual(tr, mv.target_counts)
+            period = session.cfg.period_s
+            moving = tr["t_s"][max(0, first - round(1.0 / 1e-3)) : first + 1500]
+            emu_gap = float(np.max(np.diff(moving))) if moving.size > 1 else 0.0
+            host_late = mv.timing["lateness_us"]["max"] * 1e-6
+            print(
+                f"{kind}: amplitude {res.amplitude_mm:.4f} mm vs {ref_mm:.4f} mm (host late "
+                f"{host_late * 1e3:.1f} ms, emulator gap {emu_gap * 1e3:.1f} ms); link {mv.link}"
             )
-        finally:
-            session.close()
-        assert mv.faults == "", mv.faults
-        assert mv.link["frames_received"] > 100 and mv.link["crc_errors"] == 0, mv.link
-        tr = emu.dump_trace()
-        res, _, end = move_residual(tr, mv.target_counts)
-        # the host planned from where the drive had the arm when it came up enabled (not from
-        # the standard start it would have assumed)
-        on = int(np.flatnonzero(tr["enabled"] > 0)[0])
-        drive_start = (tr["counts_t"][on], tr["counts_r"][on])
-        # (within 10 counts: the host's reading is a cycle older, the disabled arm creeps)
-        assert all(abs(h - d) <= 10 for h, d in zip(mv.start_counts, drive_start, strict=True)), (
-            mv.start_counts,
-            drive_start,
-        )
-        ref = bm.simulate_move_modbus(kind.split("-")[1], ROBOT, PRESET, STOP)
-        ratio = res.amplitude_mm / ref.residual().amplitude_mm
-        ref_mm = ref.residual().amplitude_mm
-        print(f"{kind}: amplitude {res.amplitude_mm:.4f} mm vs {ref_mm:.4f} mm; link {mv.link}")
+            if host_late <= 2 * period and emu_gap <= 2 * period:
+                break
+            stalls.append((round(host_late * 1e3, 1), round(emu_gap * 1e3, 1)))
+        else:
+            raise AssertionError(f"every attempt stalled over 2 cycles (host, emulator ms): {stalls}")
+        if attempt == 0:
+            # the host planned from where the drive had the arm when it came up enabled (not
+            # from the standard start it would have assumed); within 10 counts: the host's
+            # reading is a cycle older, the disabled arm creeps
+            on = int(np.flatnonzero(tr["enabled"] > 0)[0])
+            drive_start = (tr["counts_t"][on], tr["counts_r"][on])
+            assert all(abs(h - d) <= 10 for h, d in zip(mv.start_counts, drive_start, strict=True)), (
+                mv.start_counts,
+                drive_start,
+            )
+        ratio = res.amplitude_mm / ref_mm
         assert abs(ratio - 1.0) <= 0.10, ratio
         assert all(abs(e - t) <= 1 for e, t in zip(end, mv.target_counts, strict=True)), (
             end,
