@@ -102,6 +102,8 @@ def fault_phase(emu: EmulatorProcess, spec: str, sig: int, expect: str):
     th, times = inject_after_start(sig, emu, started, fault_seen)
     try:
         link.reset()  # the drive may still latch the previous phase's fault: an explicit reset
+        link.sync()  # sent before the runner's first read
+        link.read(0)
         mv = run_move_realtime(
             link,
             cfg,
@@ -153,6 +155,8 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
                 if attempt:  # back to the start, untimed
                     # (the watchdog may have latched while the last attempt was closing: a reset)
                     session.link.reset()
+                    session.link.sync()  # the reset goes out (drive disabled) before the runner reads
+                    session.link.read(0)
                     back = run_move_realtime(
                         session.link, session.cfg, START, 0.3, loose(session.cfg.period_s)
                     )
