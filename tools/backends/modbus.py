@@ -102,14 +102,21 @@ STALE_LIMIT_S = 0.050
 
 
 def link_config(cfg: ControllerConfig, kind: str) -> ControllerConfig:
-    """``cfg`` with the period of the Modbus cycle (the host streams setpoints at this rate).
+    """``cfg`` with the period of the Modbus cycle (the host streams setpoints at this rate)."""
+    return dataclasses.replace(cfg, period_s=LINK_PERIOD_S[kind])
+
+
+def deployment_config(cfg: ControllerConfig, kind: str) -> ControllerConfig:
+    """``link_config`` for a drive on the wall clock (a real backend, or an emulator in another
+    process; the lock-step emulators keep ``link_config``).
 
     The following-error limit of each axis grows by the distance the axis covers at full speed
     in ``TRANSPORT_LAG_CYCLES`` cycles: the host compares its command with a position that is
     that old (a 1 ms loop has no such lag; at 10 ms and 200 rad/s it is 5093 counts).  The
     encoder-staleness bound becomes ``STALE_LIMIT_S`` of cycles.
     """
-    period = LINK_PERIOD_S[kind]
+    cfg = link_config(cfg, kind)
+    period = cfg.period_s
     axes = tuple(
         dataclasses.replace(
             a,
@@ -119,7 +126,7 @@ def link_config(cfg: ControllerConfig, kind: str) -> ControllerConfig:
         for a in cfg.axes
     )
     stale = max(cfg.stale_limit_ticks, math.ceil(STALE_LIMIT_S / period - 1e-9))
-    return dataclasses.replace(cfg, period_s=period, axes=axes, stale_limit_ticks=stale)
+    return dataclasses.replace(cfg, axes=axes, stale_limit_ticks=stale)
 
 
 def _scales(cfg: ControllerConfig) -> tuple[AxisScale, AxisScale]:

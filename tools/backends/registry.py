@@ -113,10 +113,10 @@ def open_backend(
                 link = open_can_real(channel, interface or "socketcan", cfg, **options)
         return Session(spec, link, cfg, None, link.close)
     if spec.startswith(("modbus-rtu:", "modbus-tcp:")):
-        from tools.backends.modbus import link_config, open_modbus_real
+        from tools.backends.modbus import deployment_config, open_modbus_real
 
         kind = spec.split(":")[0].split("-")[1]
-        mcfg = link_config(cfg, kind)
+        mcfg = deployment_config(cfg, kind)
         link = open_modbus_real(spec, mcfg, connect_s)  # open, or a UserError
         return Session(spec, link, mcfg, None, link.close)
     raise UserError(f"unknown backend {spec!r} (backends: {describe()})")
