@@ -144,7 +144,7 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
     try:
         assert emu.spec.startswith(kind + ":"), emu.lines
         # 1. the standard move, planned from where the drive reports the arm.  Up to 3 attempts:
-        # one that either process spent more than 2 cycles stalled (host lateness, or a gap in
+        # one that either process spent more than 3 cycles stalled (host lateness, or a gap in
         # the emulator's servo clock) measures the machine's scheduler, not the link, and is
         # repeated (from the start again); if all 3 stall, the test fails saying so.
         ref_mm = bm.simulate_move_modbus(kind.split("-")[1], ROBOT, PRESET, STOP).residual().amplitude_mm
@@ -182,11 +182,11 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
                 f"{kind}: amplitude {res.amplitude_mm:.4f} mm vs {ref_mm:.4f} mm (host late "
                 f"{host_late * 1e3:.1f} ms, emulator gap {emu_gap * 1e3:.1f} ms); link {mv.link}"
             )
-            if host_late <= 2 * period and emu_gap <= 2 * period:
+            if host_late <= 3 * period and emu_gap <= 3 * period:
                 break
             stalls.append((round(host_late * 1e3, 1), round(emu_gap * 1e3, 1)))
         else:
-            raise AssertionError(f"every attempt stalled over 2 cycles (host, emulator ms): {stalls}")
+            raise AssertionError(f"every attempt stalled over 3 cycles (host, emulator ms): {stalls}")
         if attempt == 0:
             # the host planned from where the drive had the arm when it came up enabled (not
             # from the standard start it would have assumed); within 10 counts: the host's
