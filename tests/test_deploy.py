@@ -150,7 +150,7 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
         ref_mm = bm.simulate_move_modbus(kind.split("-")[1], ROBOT, PRESET, STOP).residual().amplitude_mm
         stalls = []
         for attempt in range(3):
-            session = open_session(emu.spec)
+            session = open_session(spec_with(emu.spec, MODBUS_OPTS))
             try:
                 if attempt:  # back to the start, untimed
                     # (the watchdog may have latched while the last attempt was closing: a reset)
