@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import ipaddress
 import math
-import signal
 import threading
 import time
 from collections.abc import Callable
@@ -28,7 +27,14 @@ from hal.modbus.emulator import ModbusDriveEmulator
 from hal.modbus.link import DRIVE_PERIOD_S, ModbusLink, ModbusLinkConfig, quiet_pymodbus_logging
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams, get_robot
-from tools.backends.trace import ArmTrace, emulator_start, install_signals, save_trace_atomic, warm_up_travel
+from tools.backends.trace import (
+    ArmTrace,
+    emulator_start,
+    ignore_stop_signals,
+    install_signals,
+    save_trace_atomic,
+    warm_up_travel,
+)
 from tools.errors import UserError
 from tools.runners.lockstep import MoveRecord, run_move_on_link
 from tools.runners.standard import (
@@ -96,14 +102,21 @@ STALE_LIMIT_S = 0.050
 
 
 def link_config(cfg: ControllerConfig, kind: str) -> ControllerConfig:
-    """``cfg`` with the period of the Modbus cycle (the host streams setpoints at this rate).
+    """``cfg`` with the period of the Modbus cycle (the host streams setpoints at this rate)."""
+    return dataclasses.replace(cfg, period_s=LINK_PERIOD_S[kind])
+
+
+def deployment_config(cfg: ControllerConfig, kind: str) -> ControllerConfig:
+    """``link_config`` for a drive on the wall clock (a real backend, or an emulator in another
+    process; the lock-step emulators keep ``link_config``).
 
     The following-error limit of each axis grows by the distance the axis covers at full speed
     in ``TRANSPORT_LAG_CYCLES`` cycles: the host compares its command with a position that is
     that old (a 1 ms loop has no such lag; at 10 ms and 200 rad/s it is 5093 counts).  The
     encoder-staleness bound becomes ``STALE_LIMIT_S`` of cycles.
     """
-    period = LINK_PERIOD_S[kind]
+    cfg = link_config(cfg, kind)
+    period = cfg.period_s
     axes = tuple(
         dataclasses.replace(
             a,
@@ -113,7 +126,7 @@ def link_config(cfg: ControllerConfig, kind: str) -> ControllerConfig:
         for a in cfg.axes
     )
     stale = max(cfg.stale_limit_ticks, math.ceil(STALE_LIMIT_S / period - 1e-9))
-    return dataclasses.replace(cfg, period_s=period, axes=axes, stale_limit_ticks=stale)
+    return dataclasses.replace(cfg, axes=axes, stale_limit_ticks=stale)
 
 
 def _scales(cfg: ControllerConfig) -> tuple[AxisScale, AxisScale]:
@@ -361,7 +374,7 @@ def run_emulator(args) -> int:
     except KeyError:
         raise UserError(f"unknown robot {args.robot!r}") from None
     cfg = controller_config(robot, getattr(args, "preset", None) or "original")
-    start = emulator_start(robot, int(getattr(args, "position", 0) or 0))
+    start = emulator_start(robot, getattr(args, "position", None))
     plant = Plant(robot, dt=DRIVE_PERIOD_S)
     plant.set_motor_positions(*start)
     warm_up_travel(plant, cfg)
@@ -424,8 +437,7 @@ def run_emulator(args) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        for sig in (signal.SIGINT, signal.SIGTERM):  # a second signal must not lose the trace
-            signal.signal(sig, signal.SIG_IGN)
+        ignore_stop_signals()  # a second signal must not lose the trace
         emulator.stop()
         if trace is not None and trace_path:
             save_trace_atomic(trace, trace_path, drive.lock)

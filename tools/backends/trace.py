@@ -26,7 +26,7 @@ from sim_backend.analysis.metrics import Residual, residual
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams
 from tools.errors import UserError
-from tools.runners.standard import standard_targets, stop_positions_counts
+from tools.runners.standard import STANDARD_MOVE, standard_targets, stop_positions_counts
 
 FIELDS = ("t_s", "theta2", "theta_ee", "laser_mm", "counts_t", "counts_r", "cmd_t", "cmd_r", "enabled")
 
@@ -91,9 +91,13 @@ def move_residual(
 # --- the emulator process ----------------------------------------------------------------
 
 
-def emulator_start(robot: RobotParams, position: int) -> tuple[float, float]:
-    """Where an emulator's arm rests when it comes up: the start of the standard move to stop
-    ``position`` (motor rad).  The host does not rely on it: it plans from what it reads."""
+def emulator_start(robot: RobotParams, position: int | None) -> tuple[float, float]:
+    """Where an emulator's arm rests when it comes up (motor rad): the standard move's start
+    (``STANDARD_MOVE.r_start_m``, the start of the move to the test station's centre), or with
+    ``position`` the start of the standard move to that stop.  The host does not rely on it: it
+    plans from what the drive reports."""
+    if position is None:
+        return 0.0, robot.r_motor_rad(STANDARD_MOVE.r_start_m)
     stops = stop_positions_counts(robot)
     if not 0 <= position < len(stops):
         raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
@@ -101,16 +105,26 @@ def emulator_start(robot: RobotParams, position: int) -> tuple[float, float]:
 
 
 def warm_up_travel(plant: Plant, cfg: ControllerConfig) -> int:
-    """Every discretization of the R axis's whole travel, before the emulator serves: a cache
-    miss costs a matrix exponential (about 1 ms, 10 ms on a loaded machine), which a plant on
-    the wall clock cannot pay in its 1 ms period."""
-    return plant.warm_up(cfg.axes[1].min_rad, cfg.axes[1].max_rad)
+    """Every discretization the standard moves use (R from the lowest start to the highest stop
+    of the 16, and the arm's rest), before the emulator serves: a cache miss costs a matrix
+    exponential (about 1 ms, 10 ms on a loaded machine), which a plant on the wall clock cannot
+    pay in its 1 ms period.  A move outside that range computes its own on the way (and may
+    slip behind the wall clock while it does).  ``cfg`` is kept for the axis limits' sake."""
+    robot = plant.robot
+    stops = stop_positions_counts(robot)
+    lo = standard_targets(robot, stops[0])[0][1]
+    hi = standard_targets(robot, stops[-1])[1][1]
+    rest = plant.motor_angles[1]
+    lo, hi = max(min(lo, rest), cfg.axes[1].min_rad), min(max(hi, rest), cfg.axes[1].max_rad)
+    return plant.warm_up(lo, hi)
 
 
 def install_signals(on_garble: Callable[[bool], None], on_dump: Callable[[], None]) -> None:
     """SIGTERM stops the emulator as Ctrl-C does (a trace is written); SIGUSR1 garbles every
     answer on the line, SIGUSR2 clears it (fault injection from another process); SIGHUP writes
     the trace now and keeps serving."""
+    if threading.current_thread() is not threading.main_thread():
+        return  # an emulator run in a thread (tests): its process's signals are not its own
     signal.signal(signal.SIGINT, signal.default_int_handler)  # a shell's '&' job ignores it
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     signal.signal(signal.SIGUSR1, lambda *_: on_garble(True))
@@ -124,3 +138,10 @@ def save_trace_atomic(trace: ArmTrace, path: str, lock: threading.RLock) -> None
     with lock:
         trace.save(tmp)
     os.replace(tmp, path)
+
+
+def ignore_stop_signals() -> None:
+    """From here on a second Ctrl-C / SIGTERM must not interrupt writing the trace."""
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)

@@ -12,7 +12,6 @@ The Modbus kinds are served by ``tools.backends.modbus.run_emulator``.
 from __future__ import annotations
 
 import os
-import signal
 import threading
 import time
 
@@ -23,7 +22,14 @@ from hal.can.slcan_adapter import SlcanPtyAdapter
 from hal.emulated_drive import EmulatedDrive
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import ROBOTS, get_robot
-from tools.backends.trace import ArmTrace, emulator_start, install_signals, save_trace_atomic, warm_up_travel
+from tools.backends.trace import (
+    ArmTrace,
+    emulator_start,
+    ignore_stop_signals,
+    install_signals,
+    save_trace_atomic,
+    warm_up_travel,
+)
 from tools.errors import UserError
 from tools.runners.standard import PERIOD_S, controller_config
 
@@ -43,8 +49,9 @@ def register(sub) -> None:
     p.add_argument(
         "--position",
         type=int,
-        default=0,
-        help="the arm comes up at rest at the start of the standard move to this stop (0-15)",
+        default=None,
+        help="the arm comes up at rest at the start of the standard move to this stop (0-15); "
+        "default: the standard move's start (r = 0.10 m)",
     )
     p.add_argument(
         "--trace",
@@ -106,7 +113,7 @@ def run_can(args) -> int:
     if args.status_interval <= 0:
         raise UserError(f"--status-interval must be > 0, got {args.status_interval}")
     plant = Plant(robot, dt=PERIOD_S)
-    plant.set_motor_positions(*emulator_start(robot, int(args.position or 0)))
+    plant.set_motor_positions(*emulator_start(robot, args.position))
     slcan = args.interface == "slcan-pty"
     if slcan:  # another process reaches the drives through an SLCAN adapter on a pty
         warm_up_travel(plant, controller_config(robot, args.preset or "original"))
@@ -181,8 +188,7 @@ def run_can(args) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_IGN)
+        ignore_stop_signals()
         if adapter is not None:
             adapter.stop()
         emulator.stop()
