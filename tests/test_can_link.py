@@ -134,6 +134,7 @@ class QuantizedWalkSimLink(SimLink):
 
 def test_standard_move_through_can_matches_sim():
     s = start_can_emulated(ROBOT, CFG, START)
+    s.plant.set_laser_reference(*TARGET)  # as simulate_move does: the laser at the destination
     try:
         rec = run_move_on_link(s.link, CFG, TARGET, STANDARD_MOVE.record_s, probe=s.probe)
         rated = s.link.rated_torque_nm
@@ -147,6 +148,7 @@ def test_standard_move_through_can_matches_sim():
     # 1. Exactly the simulated link with the two transport effects modelled another way.
     plant = Plant(ROBOT, dt=CFG.period_s)
     plant.set_motor_positions(*START)
+    plant.set_laser_reference(*TARGET)
     model = run_move_on_link(
         QuantizedWalkSimLink(plant, rated),
         CFG,

@@ -203,6 +203,7 @@ def simulate_move_modbus(
     start, target = standard_targets(robot, stop_counts)
     link, probe, close = open_modbus_emulated(kind, robot, cfg, seed=seed, start=start)
     plant = probe.plant
+    plant.set_laser_reference(*target)  # the laser fixture sits at the destination
     trace: list[tuple[float, float, float]] = []
     probe.emulator.on_tick = lambda: trace.append(plant.observe())
     try:

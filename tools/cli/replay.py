@@ -126,6 +126,8 @@ def simulate_torques(robot, cyc, tq: np.ndarray, period_s: float) -> dict:
     kp = [j * TRACK_RAD_S**2 for j in inertia]
     kd = [2 * j * TRACK_RAD_S for j in inertia]
     cpr = robot.counts_per_rad
+    # The laser fixture sits at the destination: the last recorded positions.
+    plant.set_laser_reference(*(float(pos[~np.isnan(pos[:, i]), i][-1]) / cpr for i in range(2)))
     laser = []
     prev = [p / cpr for p in pos0]
     for k in range(cyc.t_s.size):

@@ -44,6 +44,8 @@ def run_backend(
         has_probe, period = True, rec.stats.get("cycle_ms", 0.0) / 1e3
     else:
         session = open_backend(spec, robot, cfg, start, can_log=can_log)
+        if session.plant is not None:
+            session.plant.set_laser_reference(*target)  # the laser fixture sits at the destination
         try:
             rec = run_move_on_link(session.link, session.cfg, target, 1.5, probe=session.probe)
         finally:
