@@ -49,9 +49,12 @@ def test_baseline_is_the_unfitted_model_and_inside_the_ranges():
 @pytest.mark.slow
 def test_paperfit_document(monkeypatch):
     monkeypatch.setattr(paperfit, "SEARCH_STEPS", ((2.0, 1),))
+    monkeypatch.setattr(
+        paperfit, "GRID", {"damping_scale": (0.5,), "stiffness_scale": (1.0,), "tooth_strength_nm": (0.02,)}
+    )
     lines = []
     doc = paperfit.run_paperfit(fit_positions=1, positions=1, workers=2, log=lines.append)
-    assert lines and lines[0].startswith("paperfit: start")
+    assert lines and lines[0].startswith("paperfit: baseline and a 1-point grid")
     assert doc["metric"] == paperfit.METRIC
     assert len(doc["cells"]) == 18
     for c in doc["cells"]:
