@@ -324,7 +324,7 @@ def write_table(path: str | Path, doc: dict[str, Any], command: str) -> None:
         "sets clean in >= 95 %, held-out gain >= 0.2 on every set with a finding, tooth period within 3 %.",
         "",
     ]
-    lines += [f"Note: {n}" for n in doc["notes"]]
+    lines += [f"Note: {n}" for n in doc["notes"]] + ([""] if doc["notes"] else [])
     lines += [
         "| generator | effects | sets | named (all) | per effect | clean | sets with a false finding | "
         "false per set | gain median | gain worst | parameter error median (worst) | "
