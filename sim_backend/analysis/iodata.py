@@ -592,7 +592,8 @@ def modes_report(
     u_est, u_val = u_est - u_mean, u_val - u_mean
     y_est, y_val = y_est - y_mean, y_val - y_mean
     band = excited_band(u_est)
-    steps = select_modes(u_est, y_est, band)
+    many = modal is not None and len(modal.modes) > MAX_MODES
+    steps = [] if many else select_modes(u_est, y_est, band)
     unit = "cycles/sample" if ts == 1 else "Hz"
     if not steps:
         if modal is None or not modal.modes:
@@ -608,8 +609,10 @@ def modes_report(
             "modes": [m.as_json() for m in modal.modes],
             "modal": modal_json(modal, ts),
             "output_error": (
-                "the one-mode-at-a-time output-error search found no mode that explains 30 % of "
-                "the output alone (typical of many modes of similar strength)"
+                f"not run: the modal analysis found more than the {MAX_MODES} modes it handles"
+                if many
+                else "the one-mode-at-a-time output-error search found no mode that explains 30 % "
+                "of the output alone (typical of many modes of similar strength)"
             ),
             "method": "modal analysis (see modal.method)",
         }
