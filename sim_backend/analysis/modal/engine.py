@@ -121,12 +121,15 @@ def _finish(
 
 
 def combine(lscf: list[SelectedMode], era: list[SelectedMode]) -> list[SelectedMode]:
-    """LSCF's candidates, and ERA's where LSCF has none within TOL_FREQUENCY (1 %)."""
+    """LSCF's modes, and ERA's where LSCF has none within the ERA mode's half-power band
+    (relative distance max(TOL_FREQUENCY, 2 zeta)): an ERA pole that wide may be a close pair
+    LSCF separated."""
     from .stabilization import TOL_FREQUENCY
 
     both = list(lscf)
     for m in era:
-        if all(abs(m.frequency - o.frequency) / o.frequency >= TOL_FREQUENCY for o in lscf):
+        reach = max(TOL_FREQUENCY, 2 * m.damping_ratio)
+        if all(abs(m.frequency - o.frequency) / o.frequency > reach for o in lscf):
             both.append(m)
     return sorted(both, key=lambda m: m.frequency)
 
