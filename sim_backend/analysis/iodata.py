@@ -562,10 +562,11 @@ def modal_json(analysis: modal_engine.ModalAnalysis, ts: float) -> dict:
         "era": sweep(analysis.era),
         "method": (
             "LSCF (common denominator, by sub-bands 3:1) and ERA (impulse response of H1) swept "
-            f"over model order; {MODAL_RULE}; LSCF's mode kept where both found one; the union "
-            "refined by nonlinear least squares on H1 (poles free, residues linear) and tested "
-            "again for contribution; frequency_std: scatter over the stable orders and the "
-            "refinement's standard error, root-sum-squared"
+            f"over model order; {MODAL_RULE}; LSCF's modes kept, ERA's added outside their reach; "
+            "ERA's additions refined by nonlinear least squares on a periodic H1 (all modes "
+            "refined on the time records for a Welch H1), then tested again; frequency_std: "
+            "scatter over the stable orders and, where refined, the refinement's standard "
+            "error, root-sum-squared"
         ),
     }
 

@@ -189,7 +189,9 @@ def _analyse(
     if frf.method.startswith("Welch"):
         refined = refine_time(joint, u, y, ts)  # the window biases a Welch FRF's damping
     else:
-        refined = refine(joint, part.frequency, part.h1, ts)
+        # a periodic FRF has no leakage: LSCF's poles stand, ERA's additions are refined
+        lscf_poles = {m.s for m in lscf.modes}
+        refined = refine(joint, part.frequency, part.h1, ts, free=[m.s not in lscf_poles for m in joint])
     modes = contributing(refined, part.frequency, part.h1, ts)
     modes = coherent(modes, part.frequency, part.coherence, part.averages)
     synthesized, error = synthesize(modes, part)

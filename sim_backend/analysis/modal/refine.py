@@ -25,9 +25,11 @@ REFINE_DAMPING = 2.0
 TOL_MERGE = 0.002
 
 
-def _residual(x: np.ndarray, frequency: np.ndarray, h: np.ndarray, ts: float) -> np.ndarray:
+def _residual(
+    x: np.ndarray, frequency: np.ndarray, h: np.ndarray, ts: float, fixed: np.ndarray
+) -> np.ndarray:
     f, z = np.exp(x[0::2]), np.exp(x[1::2])
-    s = np.array([pole(a, b) for a, b in zip(f, z, strict=True)])
+    s = np.concatenate([[pole(a, b) for a, b in zip(f, z, strict=True)], fixed]).astype(complex)
     basis = lsfd_basis(s, frequency, ts)
     scale = np.linalg.norm(basis, axis=0)
     scale[scale == 0] = 1.0
@@ -39,22 +41,41 @@ def _residual(x: np.ndarray, frequency: np.ndarray, h: np.ndarray, ts: float) ->
     return np.concatenate([e.real.ravel(), e.imag.ravel()])
 
 
-def refine(modes: list[SelectedMode], frequency: np.ndarray, h: np.ndarray, ts: float) -> list[SelectedMode]:
+def refine(
+    modes: list[SelectedMode],
+    frequency: np.ndarray,
+    h: np.ndarray,
+    ts: float,
+    free: list[bool] | None = None,
+) -> list[SelectedMode]:
     """The modes with frequency and damping refined; frequency_std and damping_std then combine
-    (root sum of squares) the scatter over orders with the fit's standard error."""
+    (root sum of squares) the scatter over orders with the fit's standard error. Only the modes
+    marked ``free`` move (default all); the others stay in the model as they are."""
     if not modes:
         return []
-    h = np.atleast_2d(h)
+    free = [True] * len(modes) if free is None else free
+    fixed_modes = [m for m, f in zip(modes, free, strict=True) if not f]
+    moving = [m for m, f in zip(modes, free, strict=True) if f]
+    if not moving:
+        return list(modes)
+    fixed = np.array([m.s for m in fixed_modes], dtype=complex)
+    result = _refine(moving, frequency, np.atleast_2d(h), ts, fixed)
+    return sorted(fixed_modes + result, key=lambda m: m.frequency)
+
+
+def _refine(
+    modes: list[SelectedMode], frequency: np.ndarray, h: np.ndarray, ts: float, fixed: np.ndarray
+) -> list[SelectedMode]:
     rms = np.sqrt(np.mean(np.abs(h) ** 2, axis=1, keepdims=True))
     hs = h / np.where(rms > 0, rms, 1.0)
     x0 = np.ravel([[math.log(m.frequency), math.log(m.damping_ratio)] for m in modes])
     width = np.tile([math.log(1 + REFINE_FREQUENCY), math.log(REFINE_DAMPING)], len(modes))
     lower, upper = x0 - width, x0 + width
     upper[1::2] = np.minimum(upper[1::2], math.log(0.99))
-    r0 = _residual(x0, frequency, hs, ts)
+    r0 = _residual(x0, frequency, hs, ts, fixed)
     try:
         sol = optimize.least_squares(
-            _residual, x0, bounds=(lower, upper), args=(frequency, hs, ts), x_scale="jac", max_nfev=30
+            _residual, x0, bounds=(lower, upper), args=(frequency, hs, ts, fixed), x_scale="jac", max_nfev=30
         )
     except (np.linalg.LinAlgError, ValueError):
         return modes
