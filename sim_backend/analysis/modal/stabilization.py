@@ -23,7 +23,7 @@ Selection of the physical poles (the stated rule):
    candidate whose own term is less than MIN_CONTRIBUTION of the synthesized FRF magnitude at its
    frequency (largest over outputs) explains nothing measurable and is rejected as spurious.
 5. **Coherence.** When the FRF was averaged (two or more segments or periods), the median
-   coherence (best output) over the lines within the mode's half-power band (at least the three
+   coherence (best output) over the lines within the mode's half-power band (at least the five
    nearest lines) must reach MIN_COHERENCE: a resonance fitted to noise is not coherent with the
    input.
 
@@ -51,6 +51,7 @@ MAX_DAMPING = 0.1
 EDGE = 0.02
 MIN_CONTRIBUTION = 0.1
 MIN_COHERENCE = 0.6
+COHERENCE_LINES = 5  # at least the 5 nearest lines: a median of fewer is noise itself
 
 RULE = (
     f"stable pole: frequency within {100 * TOL_FREQUENCY:g} %, damping within "
@@ -229,9 +230,9 @@ def coherent(
     kept = []
     for m in modes:
         near = np.abs(frequency - m.frequency) <= m.damping_ratio * m.frequency
-        if near.sum() < 3:
+        if near.sum() < COHERENCE_LINES:
             near = np.zeros(len(frequency), dtype=bool)
-            near[np.argsort(np.abs(frequency - m.frequency))[:3]] = True
+            near[np.argsort(np.abs(frequency - m.frequency))[:COHERENCE_LINES]] = True
         if float(np.max(np.median(coherence[:, near], axis=1))) >= MIN_COHERENCE:
             kept.append(m)
     return kept
