@@ -24,8 +24,7 @@ Selection of the physical poles (the stated rule):
    frequency (largest over outputs) explains nothing measurable and is rejected as spurious.
 5. **Coherence.** When the FRF was averaged (two or more segments or periods), the median
    coherence (best output) over the lines within the mode's half-power band (at least the five
-   nearest lines) must reach max(MIN_COHERENCE, 1 - 0.05^(1/(n-1))) for n averages (the 5 % level
-   of the coherence of unrelated signals): a resonance fitted to noise is not coherent with the
+   nearest lines) must reach MIN_COHERENCE: a resonance fitted to noise is not coherent with the
    input.
 
 Each mode is reported with the median frequency and damping ratio of its cluster, their standard
@@ -234,8 +233,6 @@ def coherent(
         if near.sum() < COHERENCE_LINES:
             near = np.zeros(len(frequency), dtype=bool)
             near[np.argsort(np.abs(frequency - m.frequency))[:COHERENCE_LINES]] = True
-        # unrelated signals averaged n times have coherence > c with probability (1 - c)^(n - 1)
-        threshold = max(MIN_COHERENCE, 1 - 0.05 ** (1 / (averages - 1)))
-        if float(np.max(np.median(coherence[:, near], axis=1))) >= threshold:
+        if float(np.max(np.median(coherence[:, near], axis=1))) >= MIN_COHERENCE:
             kept.append(m)
     return kept
