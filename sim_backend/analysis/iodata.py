@@ -562,10 +562,11 @@ def modal_json(analysis: modal_engine.ModalAnalysis, ts: float) -> dict:
         "era": sweep(analysis.era),
         "method": (
             "LSCF (common denominator, by sub-bands 3:1) and ERA (impulse response of H1) swept "
-            f"over model order; {MODAL_RULE}; LSCF's mode kept where both found one; the union "
-            "refined by nonlinear least squares on H1 (poles free, residues linear) and tested "
-            "again for contribution; frequency_std: scatter over the stable orders and the "
-            "refinement's standard error, root-sum-squared"
+            f"over model order; {MODAL_RULE}; LSCF's modes kept, ERA's added outside their reach; "
+            "ERA's additions refined by nonlinear least squares on a periodic H1 (all modes "
+            "refined on the time records for a Welch H1), then tested again; frequency_std: "
+            "scatter over the stable orders and, where refined, the refinement's standard "
+            "error, root-sum-squared"
         ),
     }
 
@@ -592,7 +593,8 @@ def modes_report(
     u_est, u_val = u_est - u_mean, u_val - u_mean
     y_est, y_val = y_est - y_mean, y_val - y_mean
     band = excited_band(u_est)
-    steps = select_modes(u_est, y_est, band)
+    many = modal is not None and len(modal.modes) > MAX_MODES
+    steps = [] if many else select_modes(u_est, y_est, band)
     unit = "cycles/sample" if ts == 1 else "Hz"
     if not steps:
         if modal is None or not modal.modes:
@@ -608,8 +610,10 @@ def modes_report(
             "modes": [m.as_json() for m in modal.modes],
             "modal": modal_json(modal, ts),
             "output_error": (
-                "the one-mode-at-a-time output-error search found no mode that explains 30 % of "
-                "the output alone (typical of many modes of similar strength)"
+                f"not run: the modal analysis found more than the {MAX_MODES} modes it handles"
+                if many
+                else "the one-mode-at-a-time output-error search found no mode that explains 30 % "
+                "of the output alone (typical of many modes of similar strength)"
             ),
             "method": "modal analysis (see modal.method)",
         }
