@@ -107,9 +107,7 @@ def welch_frf(u: np.ndarray, y: np.ndarray, ts: float, nperseg: int | None = Non
     suy = np.array([signal.csd(u, yo, **kw)[1] for yo in y])
     syy = np.array([signal.welch(yo, **kw)[1] for yo in y])
     syu = np.conj(suy)
-    h1 = suy / suu
-    h2 = syy / np.where(np.abs(syu) > 0, syu, 1e-300)
-    coherence = np.clip(np.abs(suy) ** 2 / (suu * np.maximum(syy, 1e-300)), 0.0, 1.0)
+    h1, h2, coherence = _estimators(suu, suy, syy, syu)
     averages = 1 + (n - nperseg) // (nperseg - overlap)
     return FRF(
         frequency=f,
@@ -147,9 +145,7 @@ def periodic_frf(u: np.ndarray, y: np.ndarray, ts: float, period: int, skip: int
     syy = np.mean(np.abs(yp) ** 2, axis=1)
     suu, suy, syy, f = suu[excited], suy[:, excited], syy[:, excited], f[excited]
     syu = np.conj(suy)
-    h1 = suy / suu
-    h2 = syy / np.where(np.abs(syu) > 0, syu, 1e-300)
-    coherence = np.clip(np.abs(suy) ** 2 / (suu * np.maximum(syy, 1e-300)), 0.0, 1.0)
+    h1, h2, coherence = _estimators(suu, suy, syy, syu)
     return FRF(
         frequency=f,
         h1=h1,
@@ -179,3 +175,14 @@ def estimate_frf(
     if period is not None:
         return periodic_frf(u, y, ts, period, skip_periods)
     return welch_frf(u, y, ts, nperseg)
+
+
+def _estimators(
+    suu: np.ndarray, suy: np.ndarray, syy: np.ndarray, syu: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """H1 = Suy / Suu, H2 = Syy / Syu and the ordinary coherence |Suy|^2 / (Suu Syy), from the
+    averaged auto- and cross-spectra (both estimators and their coherence, one definition)."""
+    h1 = suy / suu
+    h2 = syy / np.where(np.abs(syu) > 0, syu, 1e-300)
+    coherence = np.clip(np.abs(suy) ** 2 / (suu * np.maximum(syy, 1e-300)), 0.0, 1.0)
+    return h1, h2, coherence

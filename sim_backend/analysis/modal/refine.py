@@ -90,20 +90,7 @@ def _refine(
         se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     except np.linalg.LinAlgError:
         se = np.zeros_like(sol.x)
-    refined = []
-    for i, m in enumerate(modes):
-        f, z = math.exp(sol.x[2 * i]), math.exp(sol.x[2 * i + 1])
-        refined.append(
-            replace(
-                m,
-                frequency=f,
-                damping_ratio=z,
-                frequency_std=math.hypot(m.frequency_std, f * se[2 * i]),
-                damping_std=math.hypot(m.damping_std, z * se[2 * i + 1]),
-                s=pole(f, z),
-            )
-        )
-    refined.sort(key=lambda m: m.frequency)
+    refined = _with_fit(modes, sol.x, se)
     kept: list[SelectedMode] = []
     for m in refined:
         if kept and abs(m.frequency - kept[-1].frequency) / m.frequency < TOL_MERGE:
@@ -170,9 +157,15 @@ def refine_time(modes: list[SelectedMode], u: np.ndarray, y: np.ndarray, ts: flo
         return list(modes)
     var = 2 * sol.cost / max(1, len(sol.fun) - len(sol.x))
     se = np.sqrt(np.clip(np.diag(np.linalg.pinv(sol.jac.T @ sol.jac) * var), 0.0, None))
+    return _with_fit(modes, sol.x, se)
+
+
+def _with_fit(modes: list[SelectedMode], x: np.ndarray, se: np.ndarray) -> list[SelectedMode]:
+    """The modes with the fitted log-frequencies and log-damping ratios ``x`` (pairs, in order),
+    their standard errors ``se`` added to the order-sweep scatter; sorted by frequency."""
     out = []
     for i, m in enumerate(modes):
-        f, z = math.exp(sol.x[2 * i]), math.exp(sol.x[2 * i + 1])
+        f, z = math.exp(x[2 * i]), math.exp(x[2 * i + 1])
         out.append(
             replace(
                 m,
