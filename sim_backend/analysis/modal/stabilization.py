@@ -13,7 +13,9 @@ Selection of the physical poles (the stated rule):
 1. **Clustering.** The stable poles of all orders are grouped, order by order, into clusters: a pole
    joins the nearest cluster (by its median frequency) within TOL_CLUSTER that has no pole of that
    order yet, else it starts a new cluster. Two modes of a close pair stay apart because both are
-   present at the same orders.
+   present at the same orders. Two clusters closer than TOL_CLUSTER whose frequencies differ by
+   less than MERGE_SIGMA times their combined stated uncertainty are one mode split in two (the
+   estimate wandered between orders): the one stable at more orders is kept.
 2. **Persistence.** A cluster is a mode candidate when it holds stable poles at
    >= max(MIN_ORDERS, MIN_SHARE x the number of orders in the sweep) orders: noise poles and
    computational poles move when the order changes.
@@ -46,6 +48,7 @@ TOL_DAMPING = 0.05
 MAC_MIN = 0.95
 TOL_CLUSTER = 0.005
 MIN_ORDERS = 4
+MERGE_SIGMA = 3.0
 MIN_SHARE = 0.25
 MAX_DAMPING = 0.1
 EDGE = 0.02
@@ -189,7 +192,21 @@ def candidates(
                     s=pole(f, z),
                 )
             )
-    return sorted(found, key=lambda m: m.frequency)
+    return sorted(distinct(found), key=lambda m: m.frequency)
+
+
+def distinct(modes: list[SelectedMode]) -> list[SelectedMode]:
+    """Rule 1, the split: of candidates closer than TOL_CLUSTER and within MERGE_SIGMA combined
+    standard deviations of each other, only the one stable at the most orders."""
+    kept: list[SelectedMode] = []
+    for m in sorted(modes, key=lambda m: (-m.orders_stable, m.frequency)):
+        if not any(
+            abs(m.frequency - k.frequency) < TOL_CLUSTER * k.frequency
+            and abs(m.frequency - k.frequency) < MERGE_SIGMA * math.hypot(m.frequency_std, k.frequency_std)
+            for k in kept
+        ):
+            kept.append(m)
+    return kept
 
 
 def pole(frequency: float, damping: float) -> complex:
