@@ -12,14 +12,20 @@ try:
     cli.main({argv!r})
 except SystemExit:
     pass
-heavy = ("numpy", "scipy", "matplotlib", "textual", "canopen", "pymodbus")
+heavy = {heavy!r}
 print(json.dumps(sorted(m for m in heavy if m in sys.modules)))
 """
 
 
-def _loaded(argv: list[str]) -> list[str]:
+HEAVY = ("numpy", "scipy", "matplotlib", "textual", "canopen", "pymodbus")
+
+
+def _loaded(argv: list[str], heavy: tuple[str, ...] = HEAVY) -> list[str]:
     out = subprocess.run(
-        [sys.executable, "-c", PROBE.format(argv=argv)], capture_output=True, text=True, check=True
+        [sys.executable, "-c", PROBE.format(argv=argv, heavy=heavy)],
+        capture_output=True,
+        text=True,
+        check=True,
     )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -31,6 +37,10 @@ def test_help_imports_no_heavy_library():
 def test_a_command_imports_only_its_own_libraries():
     loaded = _loaded(["run", "--help"])
     assert "textual" not in loaded and "matplotlib" not in loaded
+
+
+def test_bench_imports_the_mutation_runner_only_to_run_it():
+    assert _loaded(["bench", "--help"], ("tools.studies.bench_mutation",)) == []
 
 
 def test_every_command_is_listed_and_parses(capsys):

@@ -8,7 +8,7 @@ from pathlib import Path
 from tools.errors import UserError
 from tools.files import write_atomic
 from tools.runners.realtime import RtOptions
-from tools.studies import bench, bench_mutation
+from tools.studies import bench
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "benchmarks.md"
 
@@ -34,7 +34,16 @@ def register(sub) -> None:
     p.add_argument("--seeds", type=int, default=20, help="diagnosis: seeds per case")
     p.add_argument("--simulator-seeds", type=int, default=None, help="diagnosis: seeds on the simulator")
     p.add_argument("--doc", default=str(DOC), help="where `scara bench` writes its markdown")
-    bench_mutation.add_arguments(p)  # mutation: cosmic-ray, not in CI
+    # mutation (cosmic-ray, not in CI): tools.studies.bench_mutation is imported only to run it
+    p.add_argument("--mutants", type=int, default=40, help="mutation: mutants sampled per module (0: all)")
+    p.add_argument("--packages", default="controller,hal,analysis", help="mutation: comma-separated packages")
+    p.add_argument("--jobs", type=int, default=1, help="mutation: modules tested at a time")
+    p.add_argument("--seed", type=int, default=None, help="mutation: sample seed (default: fresh)")
+    p.add_argument(
+        "--only",
+        default="",
+        help="mutation: comma-separated modules to (re)run; the section keeps the other modules' results",
+    )
     p.set_defaults(func=run)
 
 
@@ -44,6 +53,8 @@ def run(args) -> int:
     if not 50 <= args.period_us <= 100000:
         raise UserError(f"--period-us must be between 50 and 100000, got {args.period_us}")
     if args.name == "mutation":
+        from tools.studies import bench_mutation
+
         return bench_mutation.main(args)
     if args.name == "diagnosis":
         from tools.studies import bench_diagnosis
@@ -91,6 +102,8 @@ def run(args) -> int:
     results = bench.run_all(
         loop_seconds=args.seconds, progress=lambda s: print(f"bench: {s}", file=sys.stderr)
     )
+    from tools.studies import bench_mutation  # only its doc section: kept across the rewrite
+
     kept = bench_mutation.saved_section(args.doc)
     bench.write_doc(args.doc, results)
     if kept:  # the mutation section is written by its own, slower, command

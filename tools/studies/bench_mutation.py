@@ -382,18 +382,6 @@ def parse_section(text: str) -> tuple[list[str], dict[str, ModuleScore]]:
     return runs, scores
 
 
-def add_arguments(p) -> None:
-    p.add_argument("--mutants", type=int, default=40, help="mutation: mutants sampled per module (0: all)")
-    p.add_argument("--packages", default="controller,hal,analysis", help="mutation: comma-separated packages")
-    p.add_argument("--jobs", type=int, default=1, help="mutation: modules tested at a time")
-    p.add_argument("--seed", type=int, default=None, help="mutation: sample seed (default: fresh)")
-    p.add_argument(
-        "--only",
-        default="",
-        help="mutation: comma-separated modules to (re)run; the section keeps the other modules' results",
-    )
-
-
 def main(args) -> int:
     """The ``scara bench mutation`` command."""
     try:
