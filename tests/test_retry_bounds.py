@@ -165,41 +165,43 @@ def _can_cycles(session: object, n: int, tick: list[int]) -> LinkFault:
     return fault
 
 
-@pytest.mark.parametrize("budget", [1, 4])
-def test_can_crc_budget_bound(budget: int) -> None:
-    with _can(crc_budget=budget) as s:
+#: (link settings, steps): each step injects ``n`` frames on ``axis`` (``corrupt``: bad CRC,
+#: ``drop``: lost TPDOs), runs ``cycles`` cycles and expects ``flag`` (NONE: no fault at all).
+#: Inside the budget no fault; the one frame (or silent cycle) beyond it is the fault.
+CAN_BOUNDS_CASES = {
+    **{
+        f"crc_budget={b}": (
+            {"crc_budget": b},
+            [("corrupt", "R", b, b + 5, LinkFault.NONE), ("corrupt", "T", 1, 5, LinkFault.CRC)],
+        )
+        for b in (1, 4)
+    },
+    **{
+        f"lost_budget={b}": (
+            {"lost_budget": b, "timeout_cycles": 10},
+            [("drop", "R", 1, 3, LinkFault.NONE)] * b + [("drop", "T", 1, 3, LinkFault.LOST_FRAMES)],
+        )
+        for b in (1, 3)
+    },
+    **{
+        f"timeout_cycles={c}": (
+            {"timeout_cycles": c, "lost_budget": 100},
+            [("drop", "R", c - 1, c + 3, LinkFault.NONE), ("drop", "R", c, c + 3, LinkFault.TIMEOUT)],
+        )
+        for c in (2, 4)
+    },
+}
+
+
+@pytest.mark.parametrize("case", CAN_BOUNDS_CASES)
+def test_can_budget_bound(case: str) -> None:
+    overrides, steps = CAN_BOUNDS_CASES[case]
+    with _can(**overrides) as s:
         tick = [0]
         _can_cycles(s, 3, tick)
-        s.emulator.corrupt_tpdos("R", budget)  # type: ignore[attr-defined]
-        fault = _can_cycles(s, budget + 5, tick)
-        assert fault is LinkFault.NONE, f"crc_budget={budget}: {budget} corrupt frames gave {fault!r}"
-        s.emulator.corrupt_tpdos("T", 1)  # type: ignore[attr-defined]
-        fault = _can_cycles(s, 5, tick)
-        assert fault & LinkFault.CRC, f"crc_budget={budget}: {budget + 1} corrupt frames gave {fault!r}"
-
-
-@pytest.mark.parametrize("budget", [1, 3])
-def test_can_lost_budget_bound(budget: int) -> None:
-    with _can(lost_budget=budget, timeout_cycles=10) as s:
-        tick = [0]
-        _can_cycles(s, 3, tick)
-        for _ in range(budget):
-            s.emulator.drop_tpdos("R", 1)  # type: ignore[attr-defined]
-            fault = _can_cycles(s, 3, tick)
-            assert fault is LinkFault.NONE, f"lost_budget={budget}: {fault!r}"
-        s.emulator.drop_tpdos("T", 1)  # type: ignore[attr-defined]
-        fault = _can_cycles(s, 3, tick)
-        assert fault & LinkFault.LOST_FRAMES, f"lost_budget={budget}: {budget + 1} lost gave {fault!r}"
-
-
-@pytest.mark.parametrize("cycles", [2, 4])
-def test_can_timeout_cycles_bound(cycles: int) -> None:
-    with _can(timeout_cycles=cycles, lost_budget=100) as s:
-        tick = [0]
-        _can_cycles(s, 3, tick)
-        s.emulator.drop_tpdos("R", cycles - 1)  # type: ignore[attr-defined]
-        fault = _can_cycles(s, cycles + 3, tick)
-        assert fault is LinkFault.NONE, f"timeout_cycles={cycles}: {cycles - 1} silent cycles gave {fault!r}"
-        s.emulator.drop_tpdos("R", cycles)  # type: ignore[attr-defined]
-        fault = _can_cycles(s, cycles + 3, tick)
-        assert fault & LinkFault.TIMEOUT, f"timeout_cycles={cycles}: {cycles} silent cycles gave {fault!r}"
+        inject = {"corrupt": s.emulator.corrupt_tpdos, "drop": s.emulator.drop_tpdos}  # type: ignore[attr-defined]
+        for action, axis, n, cycles, flag in steps:
+            inject[action](axis, n)
+            fault = _can_cycles(s, cycles, tick)
+            why = f"{case}: {n} x {action} on {axis}, then {cycles} cycles gave {fault!r}"
+            assert (fault is LinkFault.NONE) if flag is LinkFault.NONE else bool(fault & flag), why

@@ -46,9 +46,7 @@ MODBUS_BUDGETS = (
     "tests/test_modbus_link.py::test_rtu_budget_refuses_a_cycle_the_line_cannot_carry",
     "tests/test_modbus_link.py::test_tcp_budget_refusal_and_watchdog_consistency",
 )
-CAN_BOUNDS = tuple(
-    _BOUNDS + name for name in ("can_crc_budget_bound", "can_lost_budget_bound", "can_timeout_cycles_bound")
-)
+CAN_BOUNDS = (_BOUNDS + "can_budget_bound",)  # crc_budget, lost_budget, timeout_cycles
 #: package -> module -> the fast subset of tests that covers it (run with -m "not slow" -x).
 FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
     "controller": {
