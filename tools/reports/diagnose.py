@@ -171,17 +171,70 @@ def _plot_residual_spectrum(h: HeldOutPredictions, path: Path) -> None:
         p = np.mean(np.abs(np.fft.rfft(r, axis=1)) ** 2, axis=(0, 2))
         sel = (f > 1) & (f < min(200.0, f.max()))
         ax.semilogy(f[sel], p[sel], color=col, label=f"residual, {name}")
-    ax.set_xlabel("frequency (Hz)")
-    ax.set_ylabel("averaged periodogram (rad^2)")
-    ax.set_title("residual spectrum of the held-out runs, before and after the extension")
-    ax.legend()
-    _save(fig, path)
+    _finish(fig, ax, path, "residual_spectrum")
 
 
 def _fig(rows: int = 2):
     import matplotlib.pyplot as plt
 
     return plt.subplots(rows, 1, figsize=(8, 3 * rows))
+
+
+#: Each figure's panels, top to bottom: (title, x label, y label); "" is no label.
+_PANELS: dict[str, tuple[tuple[str, str, str], ...]] = {
+    "residual_spectrum": (
+        (
+            "residual spectrum of the held-out runs, before and after the extension",
+            "frequency (Hz)",
+            "averaged periodogram (rad^2)",
+        ),
+    ),
+    "tooth_engagement": (
+        (
+            "Fig. 7: vibration amplitude against arm extension",
+            "stop position (R encoder counts)",
+            "peak-to-peak theta_ee (mrad)",
+        ),
+        (
+            "Fig. 8: spectrum over stop position of the run coefficients",
+            "period (counts per cycle)",
+            "share explained",
+        ),
+    ),
+    "payload_change": (
+        ("per-run mode frequency: two clusters", "stop position (counts)", "mode-1 frequency vs model (%)"),
+    ),
+    "coulomb_friction": (
+        (
+            "decay envelope: viscous (exponential) against viscous + dry (linear part)",
+            "",
+            "peak amplitude (urad)",
+        ),
+        (
+            "every run: an arch = faster than exponential at low amplitude (dry friction)",
+            "time since fit start (s)",
+            "log(peaks / best exponential)",
+        ),
+    ),
+    "cubic_stiffness": (
+        (
+            "instantaneous frequency against amplitude",
+            "squared mode-1 amplitude, centred per run (1e-7 rad^2)",
+            "mode-1 frequency, centred per run (%)",
+        ),
+    ),
+    "extra_mode": (
+        ("residual spectrum of the baseline model", "frequency (Hz)  (grey: Eq. (5)'s modes, excluded)", ""),
+    ),
+}
+
+
+def _finish(fig, axes, path: Path, figure: str) -> None:
+    """Title, axis labels and legend on every panel of ``figure`` (``_PANELS``), then save."""
+    for ax, (title, xlabel, ylabel) in zip(np.atleast_1d(axes), _PANELS[figure], strict=True):
+        ax.set(title=title, xlabel=xlabel, ylabel=ylabel)
+        ax.legend()
+    _save(fig, path)
 
 
 def _save(fig, path: Path) -> None:
@@ -210,18 +263,10 @@ def _plot_tooth(f, path: Path) -> None:
     ax[0].plot(
         fine, gf @ coef_f * 1e3, color="tab:red", label=f"quadratic + sinusoid, period {period:.1f} counts"
     )
-    ax[0].legend()
-    ax[0].set_xlabel("stop position (R encoder counts)")
-    ax[0].set_ylabel("peak-to-peak theta_ee (mrad)")
-    ax[0].set_title("Fig. 7: vibration amplitude against arm extension")
     ax[1].plot(d["periods"], d["share"], color="black")
     ax[1].axhline(d["null_99"], color="tab:red", ls="--", label="99th percentile, permuted runs")
     ax[1].axvline(d["period"], color="tab:blue", ls=":", label=f"found {d['period']:.1f} counts")
-    ax[1].set_xlabel("period (counts per cycle)")
-    ax[1].set_ylabel("share explained")
-    ax[1].set_title("Fig. 8: spectrum over stop position of the run coefficients")
-    ax[1].legend()
-    _save(fig, path)
+    _finish(fig, ax, path, "tooth_engagement")
 
 
 def _plot_payload(f, path: Path) -> None:
@@ -234,11 +279,7 @@ def _plot_payload(f, path: Path) -> None:
     for g, col, name in ((0, "tab:red", "heavier"), (1, "tab:blue", "lighter")):
         sel = d["groups"] == g
         ax[0].plot(stops[sel], shift[sel], "o", color=col, label=name)
-    ax[0].set_xlabel("stop position (counts)")
-    ax[0].set_ylabel("mode-1 frequency vs model (%)")
-    ax[0].set_title("per-run mode frequency: two clusters")
-    ax[0].legend()
-    _save(fig, path)
+    _finish(fig, ax, path, "payload_change")
 
 
 def _plot_coulomb(f, path: Path) -> None:
@@ -268,15 +309,8 @@ def _plot_coulomb(f, path: Path) -> None:
             color="tab:red",
             label=f"(A0 + d) exp(-s t) - d: dry share of the decay rate {dry / max(a0 + dry, 1e-30):.2f}",
         )
-    ax[0].set_ylabel("peak amplitude (urad)")
-    ax[0].set_title("decay envelope: viscous (exponential) against viscous + dry (linear part)")
-    ax[0].legend()
     ax[1].axhline(0, color="black", lw=0.8)
-    ax[1].set_xlabel("time since fit start (s)")
-    ax[1].set_ylabel("log(peaks / best exponential)")
-    ax[1].set_title("every run: an arch = faster than exponential at low amplitude (dry friction)")
-    ax[1].legend()
-    _save(fig, path)
+    _finish(fig, ax, path, "coulomb_friction")
 
 
 def _plot_cubic(f, path: Path) -> None:
@@ -285,11 +319,7 @@ def _plot_cubic(f, path: Path) -> None:
     ax.plot(d["x"] * 1e7, d["y"] * 100, ".", color="black", ms=3)
     xs = np.linspace(d["x"].min(), d["x"].max(), 10)
     ax.plot(xs * 1e7, d["slope"] * xs * 100, color="tab:red", label="pooled slope")
-    ax.set_xlabel("squared mode-1 amplitude, centred per run (1e-7 rad^2)")
-    ax.set_ylabel("mode-1 frequency, centred per run (%)")
-    ax.set_title("instantaneous frequency against amplitude")
-    ax.legend()
-    _save(fig, path)
+    _finish(fig, ax, path, "cubic_stiffness")
 
 
 def _plot_extra(f, path: Path) -> None:
@@ -301,10 +331,7 @@ def _plot_extra(f, path: Path) -> None:
     for fx in d["exclude"]:
         ax.axvspan(fx - 3, fx + 3, color="0.9")
     ax.axvline(d["peak"], color="tab:red", ls=":", label=f"peak {d['peak']:.1f} Hz")
-    ax.set_xlabel("frequency (Hz)  (grey: Eq. (5)'s modes, excluded)")
-    ax.set_title("residual spectrum of the baseline model")
-    ax.legend()
-    _save(fig, path)
+    _finish(fig, ax, path, "extra_mode")
 
 
 _PLOTS = {
