@@ -359,7 +359,11 @@ def config_damage(draw):
     return ("\n".join(lines) + "\n").encode("utf-8")
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=60,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],  # tests/conftest.py
+)
 @given(raw=config_damage())
 def test_fuzz_a_damaged_config_is_a_clean_error_or_the_same_config(tmp_path_factory, raw):
     path = tmp_path_factory.mktemp("cfg") / "c.toml"
