@@ -76,6 +76,7 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
         ),
         "hal/sim.py": ("tests/test_properties_hal.py", "tests/test_loop.py"),
         "hal/emulated_drive.py": (
+            "tests/test_emulated_drive.py",
             *CAN_BOUNDS,
             "tests/test_can_link.py::test_standard_move_through_can_matches_sim",
         ),
