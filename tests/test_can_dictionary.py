@@ -1,0 +1,72 @@
+"""The CiA 402 object dictionary the host assumes of a drive (and the emulator serves), checked
+against the numbers CiA 301 / CiA 402 publish, written here from the standards, not from the code."""
+
+from __future__ import annotations
+
+import pytest
+
+from hal.can import link
+
+NODE = 5
+
+
+@pytest.fixture(scope="module")
+def od():
+    return link.cia402_dictionary(NODE)
+
+
+def test_identity_and_mode_are_the_standard_values(od) -> None:
+    assert od[0x1000].default == 0x0002_0192  # device profile 402, additional info: servo drive
+    assert link.MODE_CST == 10  # CiA 402 modes of operation: 10 = cyclic synchronous torque
+    supported = od[0x6502].default
+    assert od[0x6502].subindex == 0
+    assert supported & (1 << 9)  # CiA 402 0x6502 bit 9: CST supported
+    assert supported & ((1 << 7) | (1 << 8)) == 0  # CSP and CSV are not claimed
+    assert od[0x605A].default == 6  # quick stop: slow down on the quick-stop ramp, stay there
+
+
+@pytest.mark.parametrize(
+    ("com", "mapping", "cob_base", "objects"),
+    [
+        (0x1400, 0x1600, 0x200, [(0x6040, 16), (0x6071, 16)]),  # RPDO1: controlword, target torque
+        (0x1800, 0x1A00, 0x180, [(0x6041, 16), (0x6064, 32)]),  # TPDO1: statusword, position
+    ],
+    ids=["RPDO1", "TPDO1"],
+)
+def test_pdos_are_synchronous_without_timers_and_map_what_the_cycle_carries(
+    od, com, mapping, cob_base, objects
+) -> None:
+    c = od[com]
+    assert c[0].default == 5
+    assert c[1].default == cob_base + NODE  # CiA 301 predefined connection set
+    assert c[2].default == 1  # transmission type 1: every SYNC
+    assert c[3].default == 0  # no inhibit time
+    assert c[5].default == 0  # no event timer: the SYNC alone triggers
+    m = od[mapping]
+    assert m[0].default == len(objects)
+    for sub, (index, bits) in enumerate(objects, start=1):
+        assert m[sub].default == (index << 16) | bits  # index, subindex 0, length in bits
+    for sub in range(len(objects) + 1, 9):
+        assert m[sub].default == 0
+    payload_bits = sum(bits for _, bits in objects)
+    expected = link.RPDO_BYTES if cob_base == 0x200 else link.TPDO_BYTES
+    assert payload_bits == 8 * expected
+    for index, _ in objects:
+        assert od[index].pdo_mappable
+
+
+def test_the_consumer_heartbeat_entry_is_an_array_with_one_producer(od) -> None:
+    hb = od[0x1016]
+    assert hb[0].default == 1
+    assert hb[1].default == 0  # off until open() writes host node << 16 | timeout ms
+
+
+def test_the_bus_load_of_a_cycle_counts_sync_and_both_drives_pdos() -> None:
+    one = link.frame_bits(link.RPDO_BYTES) + link.frame_bits(link.TPDO_BYTES)
+    assert link.cycle_bits(1) == link.frame_bits(0) + one
+    assert link.cycle_bits(2) == link.frame_bits(0) + 2 * one
+    # the worst-case lengths of a classical 11-bit-id data frame (Davis, Burns, Bril, Lukkien
+    # 2007, "Controller Area Network schedulability analysis refuted, revisited and revised")
+    assert [link.frame_bits(n) for n in (0, 1, 4, 6, 8)] == [55, 65, 95, 115, 135]
+    with pytest.raises(ValueError):
+        link.frame_bits(9)
