@@ -93,6 +93,7 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
     "analysis": {
         "sim_backend/measurement.py": ("tests/test_measurement.py", "tests/test_properties_measurement.py"),
         "sim_backend/analysis/identify.py": (
+            "tests/test_identify_fast.py",
             "tests/test_split_and_thresholds.py",
             "tests/test_record_identify.py",
         ),
