@@ -43,7 +43,7 @@ def test_section_has_the_command_scores_survivors_and_modules_not_run(tmp_path: 
     assert "`scara bench mutation --mutants 20 --seed 7` on 2026-12-15" in text
     assert "| `controller/` | 20 / 659 | 19 | 1 | **95.0 %** |" in text
     assert "`controller/config.py:269` core/X" in text
-    assert "Not run" in text and "`controller/loop.py`" in text
+    assert "Not measured yet" in text and "`controller/loop.py`" in text
 
 
 def test_write_section_replaces_only_its_own_section(tmp_path: Path) -> None:
@@ -80,3 +80,19 @@ def test_pytest_command_runs_the_fast_subset(pkg: str) -> None:
     tests = next(iter(bm.FAST_TESTS[pkg].values()))
     cmd = bm.pytest_command(tests)
     assert "-m 'not slow'" in cmd and " -x " in cmd and cmd.endswith(" ".join(tests))
+
+
+def test_a_partial_run_keeps_the_other_packages_results(tmp_path: Path, monkeypatch) -> None:
+    """`--packages hal --only ...` re-measures hal modules; controller's rows stay in the doc."""
+    doc = tmp_path / "benchmarks.md"
+    bm.write_section(doc, bm.section(_results(), ["`scara bench mutation --mutants 20 --seed 7` on 2026-12-15"]))
+    fresh = bm.ModuleScore("hal/sim.py", total=44, run=12, killed=12, survived=0, seconds=9.0)
+    monkeypatch.setattr(bm, "run", lambda *a, **k: {"hal": [fresh]})
+    monkeypatch.setitem(__import__("sys").modules, "cosmic_ray", object())
+    args = type("A", (), {"packages": "hal", "only": "hal/sim.py", "mutants": 12, "seed": 1, "jobs": 1})()
+    args.doc = doc
+    assert bm.main(args) == 0
+    text = doc.read_text()
+    assert "| `controller/config.py` | 20 / 659 | 19 | 1 |" in text
+    assert "| `hal/sim.py` | 12 / 44 | 12 | 0 |" in text
+    assert "--only hal/sim.py" in text and "--seed 7" in text

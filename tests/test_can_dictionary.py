@@ -70,3 +70,47 @@ def test_the_bus_load_of_a_cycle_counts_sync_and_both_drives_pdos() -> None:
     assert [link.frame_bits(n) for n in (0, 1, 4, 6, 8)] == [55, 65, 95, 115, 135]
     with pytest.raises(ValueError):
         link.frame_bits(9)
+
+
+#: CiA 402 Table "Statusword bits for the device states" as the standard prints it: bits 6..0
+#: (switch on disabled, quick stop, voltage enabled ignored where 'x', fault, operation enabled,
+#: switched on, ready to switch on); 'x' is "any".
+CIA402_STATES = {
+    "NOT_READY": "0xx0000",
+    "SWITCH_ON_DISABLED": "1xx0000",
+    "READY_TO_SWITCH_ON": "01x0001",
+    "SWITCHED_ON": "01x0011",
+    "OPERATION_ENABLED": "01x0111",
+    "QUICK_STOP_ACTIVE": "00x0111",
+    "FAULT_REACTION_ACTIVE": "0xx1111",
+    "FAULT": "0xx1000",
+}
+
+
+def _matches(sw: int, pattern: str) -> bool:
+    return all(c == "x" or int(c) == (sw >> (6 - i)) & 1 for i, c in enumerate(pattern))
+
+
+def test_every_statusword_decodes_to_the_state_of_the_cia402_table() -> None:
+    for sw in range(1 << 16):
+        states = [name for name, pattern in CIA402_STATES.items() if _matches(sw, pattern)]
+        assert len(states) <= 1, (hex(sw), states)
+        want = states[0] if states else "NOT_READY"  # patterns the table leaves undefined
+        assert link.decode_statusword(sw).name == want, hex(sw)
+
+
+def test_each_state_reports_a_statusword_of_its_own_pattern() -> None:
+    for state in link.DriveState:
+        assert link.decode_statusword(state.statusword) is state
+        assert state.statusword & link.SW_REMOTE
+
+
+@pytest.mark.parametrize("bit", [14, 15, 11])
+def test_the_sample_toggle_is_read_from_its_configured_bit(bit: int) -> None:
+    lnk = link.CanOpenLink.__new__(link.CanOpenLink)
+    lnk.cfg = link.CanLinkConfig("vcan0", (1000.0, 1000.0), sample_toggle_bit=bit)
+    base = link.DriveState.OPERATION_ENABLED.statusword
+    assert lnk._toggle_of(base & ~(1 << bit)) == 0
+    assert lnk._toggle_of(base | (1 << bit)) == 1
+    lnk.cfg = link.CanLinkConfig("vcan0", (1000.0, 1000.0), sample_toggle_bit=None)
+    assert lnk._toggle_of(base | (1 << 14)) is None

@@ -123,6 +123,7 @@ def test_a_frozen_encoder_holds_its_value_then_refreshes() -> None:
     drive.torque_nm = [0.02, 0.02]
     drive.faults.freeze_encoder = True
     frozen = drive.counts()
+    assert frozen == plant.encoder_counts()  # frozen at the value of the instant it froze
     drive.step(20)
     assert drive.counts() == frozen
     drive.faults.freeze_encoder = False

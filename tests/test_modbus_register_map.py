@@ -66,3 +66,20 @@ def test_the_cycle_counts_span_the_documented_blocks() -> None:
     doc = documented_registers()
     assert link.CYCLE_WRITE_COUNT == doc["CYCLE"] - doc["CONTROL"] + 1 == 7
     assert link.CYCLE_READ_COUNT == doc["ENCODER_SAMPLES_R"] - doc["STATUS"] + 1 == 9
+
+
+@pytest.mark.parametrize(
+    ("value", "registers"),
+    [
+        (0, (0, 0)),
+        (1, (0, 1)),
+        (-1, (0xFFFF, 0xFFFF)),
+        (0x1234_5678, (0x1234, 0x5678)),
+        (-0x1234_5678, (0xEDCB, 0xA988)),
+        (2**31 - 1, (0x7FFF, 0xFFFF)),
+        (-(2**31), (0x8000, 0x0000)),
+    ],
+)
+def test_int32_is_two_registers_high_word_first(value: int, registers: tuple[int, int]) -> None:
+    assert link.int32_to_regs(value) == registers
+    assert link.regs_to_int32(*registers) == value

@@ -86,3 +86,19 @@ def test_can_non_finite_torque_is_no_torque(torque: float) -> None:
     assert CanOpenLink._torque_units(axis, torque) == 0  # type: ignore[arg-type]
     assert CanOpenLink._torque_units(axis, 1e9) == 32767  # type: ignore[arg-type]
     assert CanOpenLink._torque_units(axis, -1e9) == -32768  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("frozen", [0, 1])
+def test_sim_link_freezes_one_encoder_and_keeps_reading_the_other(frozen: int) -> None:
+    link = SimLink(Plant(ROBOT1))
+    link.write([0.0, 0.0], True, False)
+    first = link.read(0)
+    link.freeze_encoder[frozen] = True
+    for tick in range(1, 30):
+        link.write([0.05, 0.05], True, False)
+        link.sync()
+        fb = link.read(tick)
+        assert len(fb.axes) == 2
+        assert fb.axes[frozen] == first.axes[frozen]  # the last sample, repeated
+        assert fb.axes[1 - frozen].sample_tick == tick  # the other axis stays fresh
+    assert fb.axes[1 - frozen].counts != first.axes[1 - frozen].counts

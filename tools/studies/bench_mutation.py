@@ -337,7 +337,7 @@ def section(results: dict[str, list[ModuleScore]], runs: Sequence[str]) -> str:
     if missing:
         lines += [
             "",
-            "Not run (the run was stopped before them): " + ", ".join(f"`{m}`" for m in missing) + ".",
+            "Not measured yet (no run has reached them): " + ", ".join(f"`{m}`" for m in missing) + ".",
         ]
     survivors = [v for scores in results.values() for s in scores for v in s.survivors]
     lines += ["", f"Surviving mutants ({len(survivors)}):", ""]
@@ -432,9 +432,10 @@ def main(args) -> int:
     def merged(results: dict[str, list[ModuleScore]]) -> dict[str, list[ModuleScore]]:
         fresh = {s.module: s for scores in results.values() for s in scores}
         out: dict[str, list[ModuleScore]] = {}
-        for pkg in packages:
+        for pkg in FAST_TESTS:  # every package measured, by this run or an earlier one
             mods = [m for m in FAST_TESTS[pkg] if m in fresh or m in previous]
-            out[pkg] = [fresh.get(m) or previous[m] for m in mods]
+            if mods or pkg in packages:
+                out[pkg] = [fresh.get(m) or previous[m] for m in mods]
         return out
 
     def update(results: dict[str, list[ModuleScore]]) -> None:
