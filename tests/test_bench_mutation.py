@@ -85,7 +85,8 @@ def test_pytest_command_runs_the_fast_subset(pkg: str) -> None:
 def test_a_partial_run_keeps_the_other_packages_results(tmp_path: Path, monkeypatch) -> None:
     """`--packages hal --only ...` re-measures hal modules; controller's rows stay in the doc."""
     doc = tmp_path / "benchmarks.md"
-    bm.write_section(doc, bm.section(_results(), ["`scara bench mutation --mutants 20 --seed 7` on 2026-12-15"]))
+    first = "`scara bench mutation --mutants 20 --seed 7` on 2026-12-15"
+    bm.write_section(doc, bm.section(_results(), [first]))
     fresh = bm.ModuleScore("hal/sim.py", total=44, run=12, killed=12, survived=0, seconds=9.0)
     monkeypatch.setattr(bm, "run", lambda *a, **k: {"hal": [fresh]})
     monkeypatch.setitem(__import__("sys").modules, "cosmic_ray", object())
