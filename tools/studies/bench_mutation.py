@@ -74,17 +74,24 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
         ),
         "hal/sim.py": ("tests/test_properties_hal.py", "tests/test_loop.py"),
         "hal/emulated_drive.py": (
+            "tests/test_emulated_drive.py",
             *CAN_BOUNDS,
             "tests/test_can_link.py::test_standard_move_through_can_matches_sim",
         ),
         # test_modbus_link.py's TCP tests refuse the link when a loaded machine's round trip
         # exceeds the cycle: only its deterministic budget tests run per mutant
-        "hal/modbus/link.py": (*MODBUS_BOUNDS, *MODBUS_BUDGETS),
-        "hal/can/link.py": ("tests/test_properties_hal.py", *CAN_BOUNDS, "tests/test_can_link.py"),
+        "hal/modbus/link.py": ("tests/test_modbus_register_map.py", *MODBUS_BOUNDS, *MODBUS_BUDGETS),
+        "hal/can/link.py": (
+            "tests/test_can_dictionary.py",
+            "tests/test_properties_hal.py",
+            *CAN_BOUNDS,
+            "tests/test_can_link.py",
+        ),
     },
     "analysis": {
         "sim_backend/measurement.py": ("tests/test_measurement.py", "tests/test_properties_measurement.py"),
         "sim_backend/analysis/identify.py": (
+            "tests/test_identify_fast.py",
             "tests/test_split_and_thresholds.py",
             "tests/test_record_identify.py",
         ),
@@ -328,7 +335,7 @@ def section(results: dict[str, list[ModuleScore]], runs: Sequence[str]) -> str:
     if missing:
         lines += [
             "",
-            "Not run (the run was stopped before them): " + ", ".join(f"`{m}`" for m in missing) + ".",
+            "Not measured yet (no run has reached them): " + ", ".join(f"`{m}`" for m in missing) + ".",
         ]
     survivors = [v for scores in results.values() for s in scores for v in s.survivors]
     lines += ["", f"Surviving mutants ({len(survivors)}):", ""]
@@ -411,9 +418,10 @@ def main(args) -> int:
     def merged(results: dict[str, list[ModuleScore]]) -> dict[str, list[ModuleScore]]:
         fresh = {s.module: s for scores in results.values() for s in scores}
         out: dict[str, list[ModuleScore]] = {}
-        for pkg in packages:
+        for pkg in FAST_TESTS:  # every package measured, by this run or an earlier one
             mods = [m for m in FAST_TESTS[pkg] if m in fresh or m in previous]
-            out[pkg] = [fresh.get(m) or previous[m] for m in mods]
+            if mods or pkg in packages:
+                out[pkg] = [fresh.get(m) or previous[m] for m in mods]
         return out
 
     def update(results: dict[str, list[ModuleScore]]) -> None:
