@@ -114,3 +114,57 @@ def test_the_sample_toggle_is_read_from_its_configured_bit(bit: int) -> None:
     assert lnk._toggle_of(base | (1 << bit)) == 1
     lnk.cfg = link.CanLinkConfig("vcan0", (1000.0, 1000.0), sample_toggle_bit=None)
     assert lnk._toggle_of(base | (1 << 14)) is None
+
+
+def test_a_pdo_mapping_entry_is_index_subindex_length() -> None:
+    # CiA 301: bits 31-16 index, 15-8 subindex, 7-0 length in bits
+    assert link._map_entry(0x6064, 0, 32) == 0x6064_0020
+    assert link._map_entry(0x1A00, 3, 8) == 0x1A00_0308
+    assert link._map_entry(0x2001, 0xFF, 16) == 0x2001_FF10
+
+
+def _error_handler() -> link.CanOpenLink:
+    import threading
+
+    import can
+
+    from hal.interface import LinkStats
+
+    lnk = link.CanOpenLink.__new__(link.CanOpenLink)
+    lnk._cond = threading.Condition()
+    lnk._stats = LinkStats()
+    lnk._bus_state_frames = can.BusState.ACTIVE
+    lnk._crc_this_cycle = 0
+    return lnk
+
+
+#: Linux include/uapi/linux/can/error.h, as the kernel defines them
+CAN_ERR_FLAG, ERR_CRTL, ERR_PROT, ERR_BUSOFF = 0x2000_0000, 0x04, 0x08, 0x40
+CRTL_RX_WARNING, CRTL_TX_WARNING, CRTL_RX_PASSIVE, CRTL_TX_PASSIVE = 0x04, 0x08, 0x10, 0x20
+
+
+@pytest.mark.parametrize(
+    ("class_bits", "data1", "state", "protocol_errors"),
+    [
+        (ERR_CRTL, CRTL_RX_WARNING, "ACTIVE", 0),  # a warning level is not passive
+        (ERR_CRTL, CRTL_TX_WARNING | CRTL_RX_WARNING, "ACTIVE", 0),
+        (ERR_CRTL, CRTL_RX_PASSIVE, "PASSIVE", 0),
+        (ERR_CRTL, CRTL_TX_PASSIVE, "PASSIVE", 0),
+        (ERR_PROT, 0, "ACTIVE", 1),  # bit/form/stuff/CRC: a corrupt frame
+        (ERR_BUSOFF, 0, "ERROR", 0),
+        (ERR_BUSOFF | ERR_PROT, 0, "ERROR", 1),
+    ],
+)
+def test_error_frames_set_the_bus_state_and_count_protocol_errors(
+    class_bits, data1, state, protocol_errors
+) -> None:
+    import can
+
+    lnk = _error_handler()
+    msg = can.Message(
+        arbitration_id=CAN_ERR_FLAG | class_bits, is_error_frame=True, data=[0, data1, 0, 0, 0, 0, 0, 0]
+    )
+    lnk._on_error_frame(msg)
+    assert lnk._bus_state_frames is getattr(can.BusState, state)
+    assert lnk._crc_this_cycle == protocol_errors
+    assert lnk._stats.errors == 1

@@ -82,7 +82,12 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
         ),
         # test_modbus_link.py's TCP tests refuse the link when a loaded machine's round trip
         # exceeds the cycle: only its deterministic budget tests run per mutant
-        "hal/modbus/link.py": ("tests/test_modbus_register_map.py", *MODBUS_BOUNDS, *MODBUS_BUDGETS),
+        "hal/modbus/link.py": (
+            "tests/test_modbus_register_map.py",
+            "tests/test_modbus_cycle.py",
+            *MODBUS_BOUNDS,
+            *MODBUS_BUDGETS,
+        ),
         "hal/can/link.py": (
             "tests/test_can_dictionary.py",
             "tests/test_properties_hal.py",
