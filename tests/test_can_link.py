@@ -35,6 +35,7 @@ from hal.sim import SimLink
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import get_robot
 from tools.backends.can import decode_cycles, read_can_log, start_can_emulated
+from tools.backends.registry import open_backend
 from tools.runners.cycle import run_cycle
 from tools.runners.lockstep import run_move_on_link
 from tools.runners.simulated import simulate_move
@@ -133,8 +134,8 @@ class QuantizedWalkSimLink(SimLink):
 
 
 def test_standard_move_through_can_matches_sim():
-    s = start_can_emulated(ROBOT, CFG, START)
-    s.plant.set_laser_reference(*TARGET)  # the laser fixture at the destination, as in simulate_move
+    s = open_backend("can-emu", ROBOT, CFG, START)
+    s.aim_laser(TARGET)  # as every move on an emulated arm (simulate_move, scara run)
     try:
         rec = run_move_on_link(s.link, CFG, TARGET, STANDARD_MOVE.record_s, probe=s.probe)
         rated = s.link.rated_torque_nm
@@ -146,15 +147,14 @@ def test_standard_move_through_can_matches_sim():
     assert stats["frames_received"] == 2 * stats["cycles"]
 
     # 1. Exactly the simulated link with the two transport effects modelled another way.
-    plant = Plant(ROBOT, dt=CFG.period_s)
-    plant.set_motor_positions(*START)
-    plant.set_laser_reference(*TARGET)
+    sim = open_backend("sim", ROBOT, CFG, START)
+    sim.aim_laser(TARGET)
     model = run_move_on_link(
-        QuantizedWalkSimLink(plant, rated),
+        QuantizedWalkSimLink(sim.plant, rated),
         CFG,
         TARGET,
         STANDARD_MOVE.record_s,
-        probe=plant.observe,
+        probe=sim.probe,
     )
     assert rec.laser_mm.shape == model.laser_mm.shape
     np.testing.assert_allclose(rec.laser_mm, model.laser_mm, rtol=0, atol=1e-12)

@@ -27,6 +27,7 @@ from hal.modbus.emulator import ModbusDriveEmulator
 from hal.modbus.link import DRIVE_PERIOD_S, ModbusLink, ModbusLinkConfig, quiet_pymodbus_logging
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams, get_robot
+from tools.backends.registry import Session
 from tools.backends.trace import (
     ArmTrace,
     emulator_start,
@@ -311,8 +312,9 @@ def simulate_move_modbus(
         cfg = dataclasses.replace(cfg, period_s=period_s)
     start, target = standard_targets(robot, stop_counts)
     link, probe, close = open_modbus_emulated(kind, robot, cfg, seed=seed, start=start)
+    # a session by hand (open_backend would give the link its standard cycle, not ``period_s``)
+    Session(f"modbus-{kind}-emu", link, cfg, None, close, probe.plant).aim_laser(target)
     plant = probe.plant
-    plant.set_laser_reference(*target)  # the laser fixture sits at the destination, as in simulate_move
     trace: list[tuple[float, float, float]] = []
     probe.emulator.on_tick = lambda: trace.append(plant.observe())
     try:

@@ -39,6 +39,14 @@ class Session:
     close: Callable[[], None]
     plant: Plant | None = None
 
+    def aim_laser(self, target: tuple[float, float]) -> None:
+        """Zero the emulated arm's laser at the move's ``target`` motor angles (rad): the fixture
+        sits at the destination, so the laser sees the belts and the motors' tracking error
+        (``Plant.set_laser_reference``).  The one place any move on an emulated arm sets it;
+        nothing on hardware, whose laser is an instrument of its own."""
+        if self.plant is not None:
+            self.plant.set_laser_reference(*target)
+
 
 def _open(spec: str, link: DriveLink) -> None:
     """Open a link to hardware; any failure (no such port, no answer, a budget the link cannot

@@ -63,8 +63,7 @@ def run_backend(
         return doc
     else:
         session = open_backend(spec, robot, cfg, start, can_log=can_log)
-        if session.plant is not None:  # an emulated arm: the laser fixture sits at the destination
-            session.plant.set_laser_reference(*target)
+        session.aim_laser(target)
         try:
             rec = run_move_on_link(session.link, session.cfg, target, 1.5, probe=session.probe)
         finally:

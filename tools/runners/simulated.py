@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 from controller import config as ccfg
-from hal.sim import SimLink
-from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import (
     RobotParams,
 )
+from tools.backends.registry import open_backend
 from tools.runners.lockstep import MoveRecord, run_move_on_link
 from tools.runners.standard import STANDARD_MOVE, StandardMove, controller_config, standard_targets
 
@@ -22,12 +21,10 @@ def simulate_move(
 ) -> MoveRecord:
     """The standard move on the simulated robot, through the HAL's simulated link."""
     cfg = cfg or controller_config(robot, preset, move)
-    plant = Plant(robot, dt=cfg.period_s, seed=seed)
     start, target = standard_targets(robot, stop_counts, move)
-    plant.set_motor_positions(*start)
-    plant.set_laser_reference(*target)  # the laser fixture sits at the destination
-    link = SimLink(plant)
-
-    rec = run_move_on_link(link, cfg, target, move.record_s, probe=plant.observe_channels)
+    session = open_backend("sim", robot, cfg, start, seed)
+    session.aim_laser(target)
+    assert session.plant is not None  # the simulated arm
+    rec = run_move_on_link(session.link, cfg, target, move.record_s, probe=session.plant.observe_channels)
     rec.phi_rad = robot.phi(target[1])
     return rec
