@@ -353,3 +353,20 @@ def test_tcp_budget_refusal_and_watchdog_consistency():
     hasty = ModbusLinkConfig("tcp", watchdog_timeout_ms=50, timeout_s=0.03, retries=2)
     with pytest.raises(ValueError, match=r"watchdog timeout 50 ms .* 95 ms"):
         ModbusLink(hasty, _scales(cfg), 0.005).open()
+
+
+def test_a_host_paced_link_measures_no_round_trip_budget():
+    """A lock-step emulator steps with the host's transactions: its round trip is this machine's
+    load, not a drive's, so ``open()`` keeps the assumed budget (a loaded machine once refused the
+    5 ms lock-step TCP link: "one cycle takes 10.51 ms").  The assumed budget still refuses."""
+    cfg = bm.link_config(controller_config(ROBOT, PRESET), "tcp")
+    start, _ = standard_targets(ROBOT, STOP)
+    link, _, close = bm.open_modbus_emulated("tcp", ROBOT, cfg, start=start)
+    try:
+        assert link.cfg.host_paced and link.measured_round_trip_s is None
+    finally:
+        close()
+    assert not ModbusLinkConfig("tcp").host_paced  # a drive on its own clock: measured
+    slow = ModbusLinkConfig("tcp", tcp_round_trip_s=0.006, host_paced=True)
+    with pytest.raises(ValueError, match=r"5 ms cycle: one cycle takes 6.00 ms"):
+        ModbusLink(slow, _scales(cfg), 0.005).open()

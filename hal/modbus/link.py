@@ -154,6 +154,11 @@ class ModbusLinkConfig:
     #: ``open()`` raises it to the median of 7 measured round trips if those are slower.
     tcp_round_trip_s: float = 1.0e-3
     use_fc23: bool = True
+    #: The drive steps with the host's transactions (a lock-step emulator), not on a clock of its
+    #: own: a cycle has no wall-clock budget, so ``open()`` does not raise ``tcp_round_trip_s``
+    #: to the round trip it measures (that would measure this machine's load, and refuse the
+    #: link on a busy one).
+    host_paced: bool = False
 
     @property
     def bits_per_char(self) -> int:
@@ -295,7 +300,7 @@ class ModbusLink(DriveLink):
                 rtts.append(time.perf_counter() - t0)
                 if isinstance(first, tuple):
                     break
-            if c.kind == "tcp" and not isinstance(first, tuple):
+            if c.kind == "tcp" and not c.host_paced and not isinstance(first, tuple):
                 # the median: the budget is the sustained rate; a stall is the timeout's job
                 self._measured_rtt_s = sorted(rtts)[len(rtts) // 2]
         if isinstance(first, tuple):

@@ -176,7 +176,7 @@ def open_modbus_emulated(
         stopbits=EMULATED_STOPBITS,
         seed=seed,
     ).start()
-    link_options = {**EMULATED_LINK_OPTIONS, **link_options}
+    link_options = {**EMULATED_LINK_OPTIONS, "host_paced": lockstep, **link_options}
     if kind == "tcp":
         host, port = emulator.address.rsplit(":", 1)
         lcfg = ModbusLinkConfig("tcp", host=host, tcp_port=int(port), **link_options)
