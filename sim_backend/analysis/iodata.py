@@ -461,7 +461,7 @@ def n4sid_comparison(
         import pandas as pd
         from nfoursid.nfoursid import NFourSID
     except ImportError as exc:
-        return {"unavailable": f"nfoursid is not installed ({exc.name})"}
+        return {"unavailable": f"nfoursid is not installed ({exc.name}; the sysid extra)"}
     frame = pd.DataFrame({"u": u_est, "y": y_est})
     results = []
     for order in orders:

@@ -21,6 +21,7 @@ limit_blas_threads()  # before any command module loads numpy
 
 from tools import __version__  # noqa: E402
 from tools.errors import UserError  # noqa: E402
+from tools.extras import missing_extra  # noqa: E402
 
 SUBCOMMANDS = [
     "tools.cli.table2",
@@ -78,7 +79,13 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     chosen = next((a for a in argv if not a.startswith("-")), "")
     known = {command_name(m) for m in SUBCOMMANDS}
-    parser = build_parser(only=chosen if chosen in known else "")
+    try:
+        parser = build_parser(only=chosen if chosen in known else "")
+    except ImportError as exc:  # a command module that needs an extra, at import
+        if (missing := missing_extra(exc)) is None:
+            raise
+        print(f"scara {chosen}: error: {missing}", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
@@ -87,6 +94,11 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except UserError as exc:
         print(f"scara {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:  # an extra's module reached past the command's own check
+        if (missing := missing_extra(exc)) is None:
+            raise
+        print(f"scara {args.command}: error: {missing}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"scara {args.command}: interrupted", file=sys.stderr)

@@ -10,6 +10,7 @@ import numpy as np
 
 from tools import jsonout
 from tools.errors import UserError
+from tools.extras import require
 from tools.files import check_output_folder, write_atomic
 from tools.progress import Progress
 from tools.studies.compare import CONDITIONS, METHODS, nominal_schedule, run_compare
@@ -38,6 +39,7 @@ def run(args) -> int:
         raise UserError(f"--positions must be between 1 and 200, got {args.positions}")
     if args.figures:
         check_output_folder(args.figures, "--figures")  # before the work: a file, a missing parent
+        require("plots", "--figures")
     robots = tuple(args.robot or ("robot1", "robot2"))
     methods = tuple(dict.fromkeys(["original", *(args.method or METHODS)]))
 

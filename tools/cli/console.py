@@ -7,8 +7,8 @@ import sys
 from controller.config import PRESETS
 from sim_backend.physics.robots import ROBOTS
 from tools.backends.registry import describe
-from tools.console.app import ConsoleApp
 from tools.console.engine import DEFAULT_CONFIG, build_engine, set_switch_interval
+from tools.extras import require
 
 
 def register(sub) -> None:
@@ -44,6 +44,9 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    require("console")  # before the backend opens
+    from tools.console.app import ConsoleApp
+
     engine = build_engine(
         args.backend, args.robot, args.preset, args.config, args.captures, args.lateness_ms, args.fifo
     )

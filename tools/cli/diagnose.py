@@ -14,6 +14,7 @@ from sim_backend.analysis.diagnosis import diagnose
 from sim_backend.analysis.identify import TRAIN_FRACTION
 from tools import jsonout
 from tools.errors import UserError
+from tools.extras import require
 from tools.files import check_output_folder, save_folder_atomic
 from tools.reports.diagnose import write_report
 from tools.reports.identify import check_inputs, load
@@ -41,6 +42,7 @@ def register(sub) -> None:
 def run(args) -> int:
     if args.report:  # before the fit: a report that cannot be written is refused at once
         check_output_folder(args.report, "--report", force=args.force)
+        require("plots", "--report")
     mset = load(args.set)
     check_inputs(mset, args.set)
     if not 0.3 <= args.train_fraction < 1.0:

@@ -17,6 +17,7 @@ import numpy as np
 from sim_backend.analysis import iodata
 from tools import jsonout
 from tools.errors import UserError
+from tools.extras import require
 
 #: Largest data file read: its table takes about as much memory as the file (8 bytes a number).
 MAX_DATA_BYTES = 256 << 20
@@ -339,6 +340,8 @@ def _external_force(args: argparse.Namespace, validation: iodata.Signals | None,
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.report:  # the stabilization diagrams and FRFs are drawn with matplotlib
+        require("plots", "--report")
     report = build_report(args)
     if args.json:
         print(jsonout.dumps(report, indent=2))

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from tools.errors import UserError
+from tools.extras import require
 from tools.studies.frontier import format_frontier, plot_frontier, run_frontier
 
 
@@ -27,6 +28,8 @@ def register(sub) -> None:
 def run(args) -> int:
     if not 1 <= args.positions <= 64:
         raise UserError(f"--positions must be between 1 and 64, got {args.positions}")
+    if args.plot is not None:
+        require("plots", "--plot")
 
     def progress(done: int, total: int) -> None:
         if sys.stderr.isatty():

@@ -19,6 +19,7 @@ from sim_backend.analysis.identify import (
 from sim_backend.analysis.model_export import ArmModel, export, phi_grid
 from tools import jsonout
 from tools.errors import UserError
+from tools.extras import require
 from tools.files import check_output_file, write_atomic
 from tools.reports.identify import check_inputs, load, plot_validation
 
@@ -143,6 +144,7 @@ def run(args) -> int:
         check_output_file(args.plot, "--plot")
         if Path(args.plot).suffix.lower() not in PLOT_SUFFIXES:
             raise UserError(f"--plot {args.plot}: give a {', '.join(PLOT_SUFFIXES)} file name")
+        require("plots", "--plot")
     mset = load(args.set)
     ident = run_identify(mset, args)
     doc = document(ident)

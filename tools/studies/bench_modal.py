@@ -36,6 +36,7 @@ from sim_backend.analysis.modal import engine, synth
 from sim_backend.analysis.modal.frf import FRF
 from sim_backend.analysis.modal.poles import PoleSet
 from sim_backend.analysis.modal.stabilization import SelectedMode, candidates, classify, pole
+from tools.extras import install_hint
 
 TOL_F = 0.01
 TOL_Z = 0.20
@@ -109,7 +110,7 @@ def sdypy_modes(frf: FRF, band: tuple[float, float], max_order: int) -> list[tup
     try:
         from sdypy import EMA
     except ImportError as exc:
-        raise PeerMissing("sdypy-EMA is not installed (the sysid extra: pip install -e .[sysid])") from exc
+        raise PeerMissing(f"sdypy-EMA is not installed (the sysid extra: {install_hint('sysid')})") from exc
     model = EMA.Model(
         frf=frf.h1,
         freq=frf.frequency,
@@ -139,7 +140,7 @@ def nfoursid_modes(
         import pandas as pd
         from nfoursid.nfoursid import NFourSID
     except ImportError as exc:
-        raise PeerMissing("nfoursid is not installed (the sysid extra: pip install -e .[sysid])") from exc
+        raise PeerMissing(f"nfoursid is not installed (the sysid extra: {install_hint('sysid')})") from exc
     y = np.atleast_2d(y)
     frame = pd.DataFrame({"u": u, **{f"y{i}": yo for i, yo in enumerate(y)}})
     n4 = NFourSID(
