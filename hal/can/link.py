@@ -31,6 +31,7 @@ stale-encoder check fires.  Set ``sample_toggle_bit=None`` for drives without it
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
@@ -45,6 +46,8 @@ import canopen
 from canopen import objectdictionary as odict
 
 from hal.interface import AxisReading, AxisScale, CommandMode, DriveLink, Feedback, LinkFault, LinkStats
+
+log = logging.getLogger(__name__)
 
 # --- CiA 402 / CiA 301 constants ------------------------------------------------------------
 
@@ -424,6 +427,16 @@ class CanOpenLink(DriveLink):
             raise
         self._send_host_heartbeat(time.monotonic())
         self._opened = True
+        log.info(
+            "CAN link open: %s on %s at %d bit/s, nodes %s (%s), cycle %g ms, budget %.0f cycles/s",
+            cfg.channel,
+            cfg.interface,
+            cfg.bitrate,
+            list(cfg.node_ids),
+            ", ".join(self.axis_names),
+            cfg.period_s * 1e3,
+            self.max_rate_hz(),
+        )
 
     def _configure(self, ax: _Axis) -> None:
         cfg = self.cfg
@@ -466,6 +479,14 @@ class CanOpenLink(DriveLink):
             pmap.trans_type = TRANS_TYPE_SYNC
             pmap.enabled = True
             pmap.save()
+            log.debug(
+                "drive %s (node %d): %s on COB-ID 0x%03X, sync, mapping %s",
+                ax.name,
+                node_id,
+                pmap.name,
+                pmap.cob_id,
+                ", ".join(f"0x{v.index:04X} {v.name}" for v in pmap.map),
+            )
         node.sdo[0x1016][1].raw = HOST_NODE_ID << 16 | cfg.heartbeat_timeout_ms
         node.sdo[0x1017].raw = cfg.heartbeat_period_ms
         ax.statusword = node.sdo[0x6041].raw
@@ -715,6 +736,7 @@ class CanOpenLink(DriveLink):
     def _latch(self, fault: LinkFault, detail: str) -> None:
         if not self._fault:
             self._fault_detail = f"{fault.name}: {detail}"
+            log.warning("CAN link fault latched: %s", self._fault_detail)
         self._fault |= fault
 
     def _send_host_heartbeat(self, now: float) -> None:

@@ -31,6 +31,8 @@ from pymodbus.exceptions import ConnectionException, ModbusException
 
 from hal.interface import AxisReading, AxisScale, CommandMode, DriveLink, Feedback, LinkFault, LinkStats
 
+log = logging.getLogger(__name__)
+
 # --- the register map (docs/modbus.md); 0-based PDU addresses, holding registers ----------
 #: The drive's servo period: its position loop and interpolator run at 1 kHz.
 DRIVE_PERIOD_S = 1e-3
@@ -222,6 +224,7 @@ class ModbusLink(DriveLink):
         self._pending: tuple[LinkFault, str] | _Answer | None = None
         self._last: list[AxisReading] = []
         self._last_samples: tuple[int, int] | None = None
+        self._failing = False  # the last transaction failed: its successors log at DEBUG only
 
     # --- budget ----------------------------------------------------------------------------
     def budget(self) -> ModbusBudget:
@@ -265,6 +268,7 @@ class ModbusLink(DriveLink):
     def open(self) -> None:
         c = self.cfg
         self._check_period()
+        self._failing = True  # a drive that does not answer yet is the ConnectionError's to report
         if c.kind == "rtu":
             self._client = ModbusSerialClient(
                 c.port,
@@ -307,6 +311,19 @@ class ModbusLink(DriveLink):
         self._check_period()  # again, with the measured TCP round trip
         self._pending = self._decode(first.registers)
         self._setpoint_counts = list(self._pending.counts)
+        self._failing = False
+        serial = f", {c.baudrate} baud {c.parity}{c.stopbits}" if c.kind == "rtu" else ""
+        rtt = f", round trip {self._measured_rtt_s * 1e3:.2f} ms" if self._measured_rtt_s else ""
+        log.info(
+            "Modbus %s link open: %s device id %d%s, cycle %g ms%s; the drive at %s counts",
+            c.kind.upper(),
+            where,
+            c.device_id,
+            serial,
+            self.period_s * 1e3,
+            rtt,
+            list(self._setpoint_counts),
+        )
 
     def close(self) -> None:
         if self._client is None:
@@ -350,17 +367,35 @@ class ModbusLink(DriveLink):
                         else f"no answer in {self.cfg.timeout_s * 1e3:g} ms"
                     )
                     causes.append(("timeout", what))
+                log.debug(
+                    "Modbus attempt %d of %d failed: %s", attempt + 1, self.cfg.retries + 1, causes[-1][1]
+                )
                 continue
             rtt = time.perf_counter() - t0
             self._stats.frames_received += 1
             self._stats.worst_round_trip_s = max(self._stats.worst_round_trip_s, rtt)
             if rr.isError():
                 extra["exception_responses"] += 1
-                return (LinkFault.PROTOCOL, f"the drive answered with an exception: {rr}")
+                return self._failed(LinkFault.PROTOCOL, f"the drive answered with an exception: {rr}")
+            if attempt:
+                log.info(
+                    "Modbus transaction recovered on retry %d (%d retries so far)",
+                    attempt,
+                    self._stats.retries,
+                )
+            self._failing = False
             return rr
         fault = LinkFault.CRC if causes[-1][0] == "crc" else LinkFault.TIMEOUT
         text = "; ".join(f"{k}: {d}" for k, d in causes)
-        return (fault, f"Modbus {self.cfg.kind.upper()} {fault.name}: {len(causes)} attempts failed ({text})")
+        return self._failed(
+            fault, f"Modbus {self.cfg.kind.upper()} {fault.name}: {len(causes)} attempts failed ({text})"
+        )
+
+    def _failed(self, fault: LinkFault, detail: str) -> tuple[LinkFault, str]:
+        """A failed transaction, logged as a warning when it follows a good one."""
+        log.log(logging.DEBUG if self._failing else logging.WARNING, "link fault %s", detail)
+        self._failing = True
+        return (fault, detail)
 
     @staticmethod
     def _decode(regs: list[int]) -> _Answer:
@@ -457,8 +492,3 @@ class ModbusLink(DriveLink):
         self._stats.extra["budget_ms"] = round(b.cycle_s * 1e3, 3)
         self._stats.extra["max_rate_hz"] = round(b.max_rate_hz, 1)
         return self._stats
-
-
-def quiet_pymodbus_logging() -> None:
-    """pymodbus logs every failed attempt as an error; this link counts and reports them."""
-    logging.getLogger("pymodbus").setLevel(logging.CRITICAL)

@@ -24,7 +24,7 @@ from controller.pid import reset as pid_reset
 from hal.emulated_drive import EmulatedDrive
 from hal.interface import AxisScale
 from hal.modbus.emulator import ModbusDriveEmulator
-from hal.modbus.link import DRIVE_PERIOD_S, ModbusLink, ModbusLinkConfig, quiet_pymodbus_logging
+from hal.modbus.link import DRIVE_PERIOD_S, ModbusLink, ModbusLinkConfig
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams, get_robot
 from tools.backends.trace import (
@@ -161,7 +161,6 @@ def open_modbus_emulated(
     """
     if kind not in ("tcp", "rtu"):
         raise ValueError(f"Modbus emulator kind must be 'tcp' or 'rtu', got {kind!r}")
-    quiet_pymodbus_logging()
     plant = Plant(robot, dt=DRIVE_PERIOD_S, seed=seed)
     if start is not None:
         plant.set_motor_positions(*start)
@@ -268,7 +267,6 @@ def open_modbus_real(spec: str, cfg: ControllerConfig, connect_s: float = 0.0) -
     drive's host), a budget the configuration cannot carry is refused at once.
     """
     lcfg = parse_spec(spec)
-    quiet_pymodbus_logging()
     deadline = time.monotonic() + connect_s
     while True:
         link = ModbusLink(lcfg, _scales(cfg), cfg.period_s)

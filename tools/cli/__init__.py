@@ -19,7 +19,7 @@ from tools.blas import limit_blas_threads
 
 limit_blas_threads()  # before any command module loads numpy
 
-from tools import __version__  # noqa: E402
+from tools import __version__, logs  # noqa: E402
 from tools.errors import UserError  # noqa: E402
 from tools.extras import missing_extra  # noqa: E402
 
@@ -66,13 +66,39 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         description="Belt-driven SCARA motion control, simulation and vibration analysis.",
     )
     parser.add_argument("--version", action="version", version=f"scara-vibration {__version__}")
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=0,
+        help="log more on standard error: -v what the links and runners do (link opened, PDO "
+        "mapping, retries, fault latched), -vv their details and the protocol libraries' notes, "
+        "-vvv everything (also after the command: scara run -v ...)",
+    )
+    parser.add_argument(
+        "-q",
+        "--quiet",
+        dest="log_quiet",
+        action="store_true",
+        help="log errors only, and no progress lines",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for module in SUBCOMMANDS:
         if only is None or command_name(module) == only:
             importlib.import_module(module).register(sub)
         else:
             sub.add_parser(command_name(module), help=summary(module).replace("%", "%%"))
+    for command in sub.choices.values():  # -v after the command too
+        if "-v" not in command._option_string_actions:  # noqa: SLF001
+            command.add_argument(
+                "-v", "--verbose", action="count", default=argparse.SUPPRESS, help="as scara -v"
+            )
     return parser
+
+
+def verbosity(args: argparse.Namespace) -> int:
+    """-1 with -q, else the count of -v (``tools.logs``)."""
+    return -1 if getattr(args, "log_quiet", False) else getattr(args, "verbose", 0)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -90,8 +116,11 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    if args.log_quiet and hasattr(args, "quiet"):  # the command's own --quiet: no progress lines
+        args.quiet = True
     try:
-        return int(args.func(args) or 0)
+        with logs.configured(verbosity(args)):
+            return int(args.func(args) or 0)
     except UserError as exc:
         print(f"scara {args.command}: error: {exc}", file=sys.stderr)
         return 2

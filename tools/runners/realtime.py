@@ -30,6 +30,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import gc
+import logging
 import os
 import threading
 import time
@@ -41,6 +42,8 @@ from controller.faults import Fault
 from controller.loop import Mode, Request, new_state
 from hal.interface import DriveLink
 from tools.runners.cycle import StageTimes, run_cycle
+
+log = logging.getLogger(__name__)
 
 PR_SET_TIMERSLACK = 29
 MCL_CURRENT, MCL_FUTURE = 1, 2
@@ -216,6 +219,14 @@ class RealTimeRunner:
         stages = {k: array("q", bytes(8 * ring)) for k in STAGES}
         late_ring = bytearray(LATENESS_WINDOW)
         granted, refused = apply_rt_requests(self.opts)
+        log.info(
+            "real-time loop: %g ms cycle on %s; granted %s; refused %s",
+            self.cfg.period_s * 1e3,
+            type(self.link).__name__,
+            ", ".join(granted) or "nothing",
+            "; ".join(refused) or "nothing",
+        )
+        logged = self.state.latch.first  # the first cause last logged (a reset clears it)
         spin_ns = round(self.opts.spin_s * 1e9)
         bound_ns = round(self.opts.lateness_bound_s * 1e9)
         late_count = 0
@@ -275,6 +286,10 @@ class RealTimeRunner:
                 stages["sync"][slot] = times.sync_ns
                 cost[slot] = clock() - t0
                 self.latest.put(out)
+                if state.latch.first is not logged:  # a fault latched, or cleared by a reset
+                    logged = state.latch.first
+                    if logged is not None:
+                        log.warning("fault latched at tick %d: %s", tick, logged.describe())
                 if self.on_tick is not None:
                     self.on_tick(tick, out)
                 if self.stall_s:
