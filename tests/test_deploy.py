@@ -348,7 +348,9 @@ def test_backend_specs_carry_the_serial_and_link_options():
         with pytest.raises(UserError):
             parse_spec(bad)
     opts = can_spec_options("can:/dev/pts/4@slcan?rx_timeout_ms=5", "slcan", "rx_timeout_ms=5")
-    assert opts == {"rx_timeout_s": 0.005, "bus_kwargs": {"bitrate": 1_000_000}}
+    # the bit rate reaches can.Bus from CanLinkConfig.bitrate on every interface, an slcan
+    # adapter's S command included (tests/test_can_eds.py::test_the_bitrate_and_bus_arguments_reach_can_bus)
+    assert opts == {"rx_timeout_s": 0.005}
     with pytest.raises(UserError):
         can_spec_options("can:x?nope=1", "socketcan", "nope=1")
 

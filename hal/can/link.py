@@ -45,6 +45,7 @@ import can
 import canopen
 from canopen import objectdictionary as odict
 
+from hal.can.eds import load_checked
 from hal.interface import AxisReading, AxisScale, CommandMode, DriveLink, Feedback, LinkFault, LinkStats
 
 log = logging.getLogger(__name__)
@@ -311,7 +312,10 @@ class CanLinkConfig:
     sample_toggle_bit: int | None = 14
     sdo_timeout_s: float = 0.3
     log_path: str | None = None  # record the bus traffic (.asc, .blf: can.Logger)
-    bus_kwargs: dict = field(default_factory=dict)
+    bus_kwargs: dict = field(default_factory=dict)  # more for can.Bus (the bitrate is passed too)
+    # the drives' EDS files (hal.can.eds): none, the built-in dictionary; one, every node's; or
+    # one per node. Each is checked on open for every object the link uses.
+    eds: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("timeout_cycles", "lost_budget", "crc_budget", "budget_window_cycles"):
@@ -319,6 +323,11 @@ class CanLinkConfig:
                 raise ValueError(f"CanLinkConfig.{name} must be >= 1, got {getattr(self, name)}")
         if not self.period_s > 0:
             raise ValueError(f"CanLinkConfig.period_s must be > 0, got {self.period_s}")
+        if len(self.eds) not in (0, 1, len(self.node_ids)):
+            raise ValueError(
+                f"CanLinkConfig.eds: give no EDS, one for every node or one per node "
+                f"({len(self.node_ids)}), got {len(self.eds)}"
+            )
         if self.heartbeat_timeout_ms <= self.heartbeat_period_ms:
             raise ValueError(
                 f"heartbeat_timeout_ms ({self.heartbeat_timeout_ms}) must exceed "
@@ -348,10 +357,20 @@ class CanOpenLink(DriveLink):
 
     command_mode = CommandMode.TORQUE
 
-    def __init__(self, cfg: CanLinkConfig, bus_state_hook: Callable[[], can.BusState] | None = None) -> None:
+    def __init__(
+        self,
+        cfg: CanLinkConfig,
+        bus_state_hook: Callable[[], can.BusState] | None = None,
+        network: canopen.Network | None = None,
+    ) -> None:
+        """``network``: a connected ``canopen.Network`` the cell already runs (its bus carries other
+        nodes): the link adds its drives to it and removes them on close, and leaves it connected;
+        ``cfg.channel``, ``interface`` and ``bus_kwargs`` are then not used."""
         self.cfg = cfg
         self.bus_state_hook = bus_state_hook
-        self.network: _Network | None = None
+        self.given_network = network
+        self._error_listener: _ErrorFrameListener | None = None
+        self.network: canopen.Network | None = None
         self._axes: list[_Axis] = []
         self._cond = threading.Condition()
         self._stats = LinkStats()
@@ -391,7 +410,7 @@ class CanOpenLink(DriveLink):
     def rx_timeout_s(self) -> float:
         return self.cfg.rx_timeout_s if self.cfg.rx_timeout_s is not None else 0.9 * self.cfg.period_s
 
-    def _net(self) -> _Network:
+    def _net(self) -> canopen.Network:
         """The open network (every cyclic call comes after ``open``)."""
         if self.network is None:
             raise CanLinkError("the CAN link is not open")
@@ -401,17 +420,37 @@ class CanOpenLink(DriveLink):
     def open(self) -> None:
         self.check_budget()
         cfg = self.cfg
-        net = _Network()
-        net.listeners.append(_ErrorFrameListener(self._on_error_frame))  # type: ignore[arg-type]
-        if cfg.log_path:
-            self._logger = _LockedLogger(cfg.log_path)
-            net.listeners.append(self._logger)  # type: ignore[arg-type]
-            net.tx_logger = self._logger
-        net.connect(interface=cfg.interface, channel=cfg.channel, **cfg.bus_kwargs)
+        self._error_listener = _ErrorFrameListener(self._on_error_frame)
+        if self.given_network is not None:
+            net: canopen.Network = self.given_network
+            if cfg.log_path:
+                raise CanLinkError("log_path records the link's own bus: on a given network add a can.Logger")
+            if net.notifier is None:
+                raise CanLinkError("the given canopen.Network is not connected")
+            net.notifier.add_listener(self._error_listener)
+        else:
+            own = _Network()
+            own.listeners.append(self._error_listener)  # type: ignore[arg-type]
+            if cfg.log_path:
+                self._logger = _LockedLogger(cfg.log_path)
+                own.listeners.append(self._logger)  # type: ignore[arg-type]
+                own.tx_logger = self._logger
+            # the bus runs at the rate the budget assumes (PCAN, Kvaser ... open at their own default)
+            own.connect(
+                interface=cfg.interface, channel=cfg.channel, **{"bitrate": cfg.bitrate, **cfg.bus_kwargs}
+            )
+            net = own
         self.network = net
         try:
-            for name, node_id, cpr in zip(self.axis_names, cfg.node_ids, cfg.counts_per_rad, strict=True):
-                node = canopen.RemoteNode(node_id, cia402_dictionary(node_id))
+            for i, (name, node_id, cpr) in enumerate(
+                zip(self.axis_names, cfg.node_ids, cfg.counts_per_rad, strict=True)
+            ):
+                od = (
+                    load_checked(cfg.eds[i % len(cfg.eds)], node_id)
+                    if cfg.eds
+                    else cia402_dictionary(node_id)
+                )
+                node = canopen.RemoteNode(node_id, od)
                 node.sdo.RESPONSE_TIMEOUT = cfg.sdo_timeout_s
                 net.add_node(node)
                 self._axes.append(_Axis(node=node, name=name, scale=AxisScale(cpr)))
@@ -428,9 +467,8 @@ class CanOpenLink(DriveLink):
         self._send_host_heartbeat(time.monotonic())
         self._opened = True
         log.info(
-            "CAN link open: %s on %s at %d bit/s, nodes %s (%s), cycle %g ms, budget %.0f cycles/s",
-            cfg.channel,
-            cfg.interface,
+            "CAN link open: %s at %d bit/s, nodes %s (%s), cycle %g ms, budget %.0f cycles/s",
+            "a given network" if net is self.given_network else f"{cfg.channel} on {cfg.interface}",
             cfg.bitrate,
             list(cfg.node_ids),
             ", ".join(self.axis_names),
@@ -518,9 +556,17 @@ class CanOpenLink(DriveLink):
         self._disconnect()
 
     def _disconnect(self) -> None:
-        if self.network is not None:
-            self.network.disconnect()  # stops the notifier, which stops the logger
-            self.network = None
+        net, self.network = self.network, None
+        if net is None:
+            return
+        if net is not self.given_network:
+            net.disconnect()  # stops the notifier, which stops the logger
+            return
+        for ax in self._axes:  # a cell's network: take our drives off it, leave it running
+            if ax.node.id is not None and ax.node.id in net:
+                del net[ax.node.id]
+        if net.notifier is not None and self._error_listener in net.notifier.listeners:
+            net.notifier.remove_listener(self._error_listener)
 
     # --- notifier-thread callbacks ------------------------------------------------------
     def _on_tpdo(self, i: int, pmap) -> None:

@@ -9,12 +9,14 @@ recording decoded back into per-cycle torque and position (``read_can_log``, ``d
 
 from __future__ import annotations
 
+import json
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import can
+import canopen
 import numpy as np
 
 from controller.config import ControllerConfig
@@ -108,9 +110,28 @@ def open_can_emulated(
     return s.link, s.probe, s.close
 
 
+def _node_ids(text: str) -> tuple[int, ...]:
+    ids = tuple(int(x, 0) for x in text.split(","))
+    if len(ids) != 2 or not all(1 <= i <= 127 for i in ids) or ids[0] == ids[1]:
+        raise ValueError(f"two different node ids in 1..127 (T,R), got {text!r}")
+    return ids
+
+
+def _bus_value(text: str) -> object:
+    """A ``bus.KEY=VALUE`` value: a JSON literal (numbers, true/false, null, strings in quotes),
+    else the text itself (a channel name, a file path)."""
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
 #: Options of a CAN ``--backend`` spec (``?key=value&...``): name -> (CanLinkConfig field, parser).
+#: ``bus.KEY=VALUE`` goes to python-can's ``can.Bus`` as KEY (``bus_kwargs``).
 CAN_SPEC_OPTIONS: dict[str, tuple[str, Callable[[str], object]]] = {
     "bitrate": ("bitrate", int),
+    "node_ids": ("node_ids", _node_ids),
+    "eds": ("eds", lambda v: tuple(filter(None, v.split(",")))),
     "rx_timeout_ms": ("rx_timeout_s", lambda v: float(v) / 1e3),
     "timeout_cycles": ("timeout_cycles", int),
     "heartbeat_ms": ("heartbeat_period_ms", int),
@@ -119,30 +140,62 @@ CAN_SPEC_OPTIONS: dict[str, tuple[str, Callable[[str], object]]] = {
 
 
 def can_spec_options(spec: str, interface: str, query: str) -> dict[str, Any]:
-    """The ``?key=value`` options of ``can:CHANNEL@INTERFACE?...`` as CanLinkConfig fields.  An
-    ``slcan`` adapter is told the bus's bit rate (its ``S`` command) when the port opens."""
+    """The ``?key=value`` options of ``can:CHANNEL@INTERFACE?...`` as CanLinkConfig fields (a key
+    given twice is refused: the spec and a flag saying two things)."""
     out: dict[str, Any] = {}
+    bus: dict[str, object] = {}
     for item in filter(None, query.split("&")):
         key, eq, value = item.partition("=")
+        if eq and key.startswith("bus.") and len(key) > 4:
+            if key[4:] in bus:
+                raise UserError(f"option {key!r} given twice in {spec!r}")
+            bus[key[4:]] = _bus_value(value)
+            continue
         if not eq or key not in CAN_SPEC_OPTIONS:
             raise UserError(
-                f"bad option {item!r} in {spec!r}: use {', '.join(CAN_SPEC_OPTIONS)} as key=value"
+                f"bad option {item!r} in {spec!r}: use {', '.join(CAN_SPEC_OPTIONS)} or bus.KEY "
+                "(an argument of python-can's can.Bus) as key=value"
             )
         name, conv = CAN_SPEC_OPTIONS[key]
+        if name in out:
+            raise UserError(f"option {key!r} given twice in {spec!r}")
         try:
             out[name] = conv(value)
-        except ValueError:
-            raise UserError(f"bad value in {item!r} of {spec!r}") from None
-    if interface == "slcan":
-        out["bus_kwargs"] = {"bitrate": out.get("bitrate", 1_000_000)}
+        except ValueError as exc:
+            raise UserError(f"bad value in {item!r} of {spec!r}: {exc}") from None
+    if "bitrate" in bus:
+        raise UserError(f"give the bit rate as bitrate= (the link budget is computed from it), in {spec!r}")
+    if bus:
+        out["bus_kwargs"] = bus
     return out
 
 
-def open_can_real(channel: str, interface: str, cfg: ControllerConfig, **options) -> CanOpenLink:
-    """The link to real CiA 402 drives (node ids 1 = T, 2 = R), not yet opened: use
-    ``with link:`` or ``link.open()``.  ``options`` are CanLinkConfig fields (bitrate,
-    log_path, ...)."""
-    return CanOpenLink(link_config(cfg, channel, interface, **options))
+def python_can_config(channel: str, interface: str) -> tuple[str, str, int | None]:
+    """(channel, interface, bitrate) with what the spec leaves out taken from python-can's own
+    configuration (its config file, ``~/.canrc`` or ``can.ini``, and the ``CAN_INTERFACE``,
+    ``CAN_CHANNEL``, ``CAN_BITRATE`` environment variables); the interface defaults to socketcan."""
+    try:
+        found: dict[str, Any] = dict(can.util.load_config())
+    except can.CanInterfaceNotImplementedError:  # nothing configured
+        found = {}
+    channel = channel or str(found.get("channel") or "")
+    if not channel:
+        raise UserError(
+            "backend can: give a channel, as in can:can0 or can:vcan0@socketcan, or configure "
+            "python-can (~/.canrc, or CAN_INTERFACE and CAN_CHANNEL in the environment)"
+        )
+    bitrate = found.get("bitrate")
+    return channel, interface or str(found.get("interface") or "socketcan"), int(bitrate) if bitrate else None
+
+
+def open_can_real(
+    channel: str, interface: str, cfg: ControllerConfig, network: canopen.Network | None = None, **options
+) -> CanOpenLink:
+    """The link to real CiA 402 drives (node ids 1 = T, 2 = R unless ``node_ids=``), not yet
+    opened: use ``with link:`` or ``link.open()``.  ``options`` are CanLinkConfig fields (bitrate,
+    node_ids, eds, bus_kwargs, log_path, ...); ``network``: a cell's connected canopen.Network
+    to join instead of opening a bus."""
+    return CanOpenLink(link_config(cfg, channel, interface, **options), network=network)
 
 
 # --- recordings -----------------------------------------------------------------------------

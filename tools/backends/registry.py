@@ -8,6 +8,7 @@ drives around the simulator, through the real protocol stacks), and real hardwar
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -21,7 +22,7 @@ from tools.errors import UserError
 
 EMULATED = ("sim", "can-emu", "modbus-tcp-emu", "modbus-rtu-emu")
 REAL_FORMS = (
-    "can:CHANNEL[@INTERFACE][?rx_timeout_ms=&heartbeat_timeout_ms=]",
+    "can:CHANNEL[@INTERFACE][?bitrate=&node_ids=T,R&eds=FILE[,FILE]&bus.KEY=VALUE&rx_timeout_ms=...]",
     "modbus-rtu:PORT[?baud=B&parity=P&stopbits=S]",
     "modbus-tcp:HOST:PORT",
 )
@@ -55,6 +56,57 @@ def _open(spec: str, link: DriveLink) -> None:
 
 def describe() -> str:
     return ", ".join(EMULATED + REAL_FORMS)
+
+
+def add_can_arguments(parser) -> None:
+    """The CAN bus flags of a command that takes ``--backend`` (``with_can_flags`` folds them into
+    a ``can:`` spec, the one place the options are read)."""
+    g = parser.add_argument_group("CAN bus (a can:CHANNEL[@INTERFACE] backend)")
+    g.add_argument(
+        "-b",
+        "--bitrate",
+        type=int,
+        metavar="BIT_S",
+        help="the bus's bit rate, set on the adapter and used for the link budget (default: "
+        "python-can's configuration, else 1000000)",
+    )
+    g.add_argument("--node-ids", metavar="T,R", help="the drives' CANopen node ids (default 1,2)")
+    g.add_argument(
+        "--eds",
+        nargs="+",
+        metavar="FILE",
+        help="the drives' EDS files (one for both or one per node), checked on open for every "
+        "object the link uses; default: the built-in dictionary (hal/can/cia402_cst_drive.eds)",
+    )
+    g.add_argument(
+        "--bus-kwargs",
+        metavar="JSON",
+        help="more arguments for python-can's can.Bus, as a JSON object, e.g. '{\"fd\": false}'",
+    )
+
+
+def with_can_flags(spec: str, args) -> str:
+    """``spec`` with the CAN flags of ``add_can_arguments`` as its ``?key=value`` options."""
+    items = []
+    if getattr(args, "bitrate", None) is not None:
+        items.append(f"bitrate={args.bitrate}")
+    if getattr(args, "node_ids", None):
+        items.append(f"node_ids={args.node_ids}")
+    if getattr(args, "eds", None):
+        items.append("eds=" + ",".join(args.eds))
+    if getattr(args, "bus_kwargs", None):
+        try:
+            extra = json.loads(args.bus_kwargs)
+        except ValueError as exc:
+            raise UserError(f"--bus-kwargs {args.bus_kwargs!r}: not JSON ({exc})") from None
+        if not isinstance(extra, dict):
+            raise UserError(f"--bus-kwargs {args.bus_kwargs!r}: give a JSON object of can.Bus arguments")
+        items += [f"bus.{k}={json.dumps(v)}" for k, v in extra.items()]
+    if not items:
+        return spec
+    if not spec.startswith("can:"):
+        raise UserError(f"--bitrate, --node-ids, --eds and --bus-kwargs are for a can: backend, not {spec!r}")
+    return spec + ("&" if "?" in spec else "?") + "&".join(items)
 
 
 def open_backend(
@@ -91,16 +143,20 @@ def open_backend(
         link, probe, close = open_modbus_emulated(kind, robot, mcfg, seed=seed, start=start)
         return Session(spec, link, mcfg, probe, close, probe.plant)
     if spec.startswith("can:"):
-        from tools.backends.can import can_spec_options, open_can_real
+        from tools.backends.can import can_spec_options, open_can_real, python_can_config
 
         rest, _, query = spec[4:].partition("?")
         channel, _, interface = rest.partition("@")
-        if not channel:
-            raise UserError(f"backend {spec!r}: give a channel, as in can:can0 or can:vcan0@socketcan")
-        options = can_spec_options(spec, interface or "socketcan", query)
+        channel, interface, configured_bitrate = python_can_config(channel, interface)
+        options = can_spec_options(spec, interface, query)
+        if configured_bitrate and "bitrate" not in options:
+            options["bitrate"] = configured_bitrate
         if can_log:
             options["log_path"] = can_log
-        link = open_can_real(channel, interface or "socketcan", cfg, **options)
+        try:
+            link = open_can_real(channel, interface, cfg, **options)
+        except ValueError as exc:  # CanLinkConfig's own checks (an EDS per node ...)
+            raise UserError(f"backend {spec}: {exc}") from None
         deadline = time.monotonic() + connect_s
         while True:
             try:
