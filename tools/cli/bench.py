@@ -1,4 +1,10 @@
-"""``scara bench``: run the benchmarks; with no name, all of them, rewriting docs/benchmarks.md."""
+"""``scara bench``: run the benchmarks and print them; ``--doc PATH`` writes the markdown.
+
+Nothing is written without ``--doc``: an installed package's own folder is site-packages, not a
+place for results.  In a checkout the benchmark pages are ``--doc docs/benchmarks.md`` (every
+benchmark, and the mutation section), ``--doc docs/soak.md``, ``--doc docs/diagnosis.md`` (its
+detection-rate table, with ``diagnosis-bench.json`` beside it).
+"""
 
 from __future__ import annotations
 
@@ -10,11 +16,9 @@ from tools.files import write_atomic
 from tools.runners.realtime import RtOptions
 from tools.studies import bench, bench_mutation
 
-DOC = Path(__file__).resolve().parents[2] / "docs" / "benchmarks.md"
-
 
 def register(sub) -> None:
-    p = sub.add_parser("bench", help="speed benchmarks (all of them rewrite docs/benchmarks.md)")
+    p = sub.add_parser("bench", help="benchmarks: speed, links, detection rates (--doc writes the markdown)")
     p.add_argument(
         "name",
         nargs="?",
@@ -33,7 +37,13 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true")
     p.add_argument("--seeds", type=int, default=20, help="diagnosis: seeds per case")
     p.add_argument("--simulator-seeds", type=int, default=None, help="diagnosis: seeds on the simulator")
-    p.add_argument("--doc", default=str(DOC), help="where `scara bench` writes its markdown")
+    p.add_argument(
+        "--doc",
+        default=None,
+        metavar="PATH",
+        help="write the markdown there (nothing is written without it): docs/benchmarks.md for every "
+        "benchmark or mutation's section, docs/soak.md for soak, docs/diagnosis.md for diagnosis",
+    )
     bench_mutation.add_arguments(p)  # mutation: cosmic-ray, not in CI
     p.set_defaults(func=run)
 
@@ -48,13 +58,13 @@ def run(args) -> int:
     if args.name == "diagnosis":
         from tools.studies import bench_diagnosis
 
-        return bench_diagnosis.run_cli(args, Path(args.doc).with_name("diagnosis.md"))
+        return bench_diagnosis.run_cli(args, Path(args.doc) if args.doc else None)
     if args.name == "soak":
         seconds = args.seconds if args.seconds != 10.0 else 600.0
         doc = bench.bench_soak(seconds, progress=lambda m: print(m, file=sys.stderr))
-        path = Path(args.doc).with_name("soak.md")
-        bench.write_soak_doc(str(path), doc, seconds)
-        print(bench.dumps(doc) if args.json else f"wrote {path}")
+        if args.doc:
+            bench.write_soak_doc(args.doc, doc, seconds)
+        print(bench.dumps(doc) if args.json or not args.doc else f"wrote {args.doc}")
         return 0
     if args.name == "deploy":
         from tools.studies import bench_links
@@ -91,6 +101,9 @@ def run(args) -> int:
     results = bench.run_all(
         loop_seconds=args.seconds, progress=lambda s: print(f"bench: {s}", file=sys.stderr)
     )
+    if not args.doc:
+        print(bench.dumps(results))
+        return 0
     kept = bench_mutation.saved_section(args.doc)
     bench.write_doc(args.doc, results)
     if kept:  # the mutation section is written by its own, slower, command

@@ -328,7 +328,7 @@ def write_soak_doc(path: str, doc: dict, seconds: float) -> None:
     lines = [
         "# Soak: back-and-forth moves through the emulated CAN drives at 1 kHz",
         "",
-        f"`scara bench soak --seconds {seconds:g}` on {m['date']}: {m['cpu']}, {m['cores']} "
+        f"`scara bench soak --seconds {seconds:g} --doc {path}` on {m['date']}: {m['cpu']}, {m['cores']} "
         f"cores, Python {m['python']}. Not part of CI.",
         "",
         "| figure | value |",
@@ -357,7 +357,7 @@ def write_doc(path: str, results: dict) -> None:
     lines = [
         "# Benchmarks",
         "",
-        f"Written by `scara bench` on {m['date']}: {m['cpu']}, {m['cores']} cores, "
+        f"Written by `scara bench --doc {path}` on {m['date']}: {m['cpu']}, {m['cores']} cores, "
         f"Python {m['python']}, {m['platform']}. Shared, noisy machines: compare figures "
         "of one run with each other, not across runs.",
         "",

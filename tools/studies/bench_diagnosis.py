@@ -361,8 +361,9 @@ def write_table(path: str | Path, doc: dict[str, Any], command: str) -> None:
     p.write_text(new, encoding="utf-8")
 
 
-def run_cli(args: argparse.Namespace, doc_path: Path) -> int:
-    """The ``scara bench diagnosis`` command: run, write the table, print JSON or a line."""
+def run_cli(args: argparse.Namespace, doc_path: Path | None) -> int:
+    """The ``scara bench diagnosis`` command: run, write the table into ``doc_path`` (if given),
+    print JSON or a line."""
     from tools.errors import UserError
 
     if not 1 <= args.seeds <= 1000:
@@ -375,10 +376,14 @@ def run_cli(args: argparse.Namespace, doc_path: Path) -> int:
         args.seeds,
         progress=lambda m: print(f"bench diagnosis: {m}", file=sys.stderr),
         simulator_seeds=sim_seeds,
-        partial=lambda d: _write(doc_path, d, command),  # a sweep stopped early leaves its table
+        # a sweep stopped early leaves its table
+        partial=(lambda d: _write(doc_path, d, command)) if doc_path else None,
     )
     for note in doc["notes"]:
         print(f"scara bench diagnosis: {note}", file=sys.stderr)
+    if doc_path is None:
+        print(json.dumps(doc["summary"], indent=1))
+        return 0
     _write(doc_path, doc, command)
     print(json.dumps(doc["summary"], indent=1) if args.json else f"wrote {doc_path}")
     return 0

@@ -399,7 +399,9 @@ def main(args) -> int:
     try:
         import cosmic_ray  # noqa: F401
     except ImportError:
-        print("scara bench mutation needs cosmic-ray: pip install -e .[mutation]", file=sys.stderr)
+        print(
+            "scara bench mutation needs cosmic-ray: pip install 'scara-vibration[mutation]'", file=sys.stderr
+        )
         return 2
     packages = [p.strip() for p in args.packages.split(",") if p.strip()]
     unknown = [p for p in packages if p not in FAST_TESTS]
@@ -416,7 +418,7 @@ def main(args) -> int:
     command += f" --only {','.join(only)}" if only else ""
     runs: list[str] = []
     previous: dict[str, ModuleScore] = {}
-    if only:  # keep what earlier runs measured of the other modules
+    if only and args.doc:  # keep what earlier runs measured of the other modules
         old = saved_section(args.doc)
         if old:
             runs, previous = parse_section(old)
@@ -431,7 +433,8 @@ def main(args) -> int:
         return out
 
     def update(results: dict[str, list[ModuleScore]]) -> None:
-        write_section(args.doc, section(merged(results), runs))
+        if args.doc:
+            write_section(args.doc, section(merged(results), runs))
 
     results = run(
         packages,
@@ -443,6 +446,7 @@ def main(args) -> int:
         modules=only or None,
     )
     text = section(merged(results), runs)
-    write_section(args.doc, text)
+    if args.doc:
+        write_section(args.doc, text)
     print(text)
     return 0
