@@ -152,6 +152,38 @@ def test_cli_identify_json_and_plot(clean, tmp_path, capsys):
     assert png.stat().st_size > 10000
 
 
+def test_cli_identify_bode(clean, tmp_path, capsys):
+    """--bode: the model's modes at the run's phi are the true belts' (within 1 %), and the free
+    response's spectrum of data and model peak at the same line, next to the lower mode."""
+    from sim_backend.physics.arm import BeltParams
+    from tools.reports.identify import frequency_response
+
+    png = tmp_path / "bode.png"
+    assert cli.main(["identify", str(clean[0]), "--json", "--bode", str(png)]) == 0
+    bode = json.loads(capsys.readouterr().out)["bode"]
+    assert png.stat().st_size > 10000 and bode["path"] == str(png)
+    mset = read_set(clean[0])
+    run = next(r for r in mset.runs if r.run == bode["run"])
+    truth = modes(mset.geometry, BeltParams(**clean[1]["belts"]), run.phi_rad)
+    for got, want in zip(bode["model_modes_hz"], (m.frequency_hz for m in truth), strict=True):
+        assert abs(got / want - 1) < 0.01, (bode, truth)
+    assert bode["data_peak_hz"] == bode["model_peak_hz"], bode
+    assert abs(bode["data_peak_hz"] - truth[0].frequency_hz) <= 1.5 * bode["spectral_resolution_hz"], bode
+
+    # the response itself against SciPy's, one input at a time (an independent computation)
+    import scipy.signal
+
+    a = np.array([[0.0, 1.0], [-400.0, -2.0]])
+    b = np.array([[0.0, 0.3], [1.0, 0.5]])
+    c = np.array([[1.0, 0.0]])
+    f = np.array([0.5, 3.0, 3.2, 10.0])
+    h = frequency_response(a, b, c, f)
+    s = 2j * np.pi * f
+    for k in range(2):
+        num, den = scipy.signal.ss2tf(a, b, c, [[0.0, 0.0]], input=k)
+        np.testing.assert_allclose(h[:, 0, k], np.polyval(num[0], s) / np.polyval(den, s), rtol=1e-10)
+
+
 def _corrupt(src, dst, line_no: int, column: str, value: str):
     shutil.copytree(src, dst)
     p = dst / "samples.csv"

@@ -21,7 +21,7 @@ from tools import jsonout
 from tools.errors import UserError
 from tools.extras import require
 from tools.files import check_output_file, write_atomic
-from tools.reports.identify import check_inputs, load, plot_validation
+from tools.reports.identify import check_inputs, load, plot_bode, plot_validation
 
 
 def register(sub) -> None:
@@ -37,6 +37,12 @@ def register(sub) -> None:
     p.add_argument("set", metavar="SET", help="measurement set folder")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="PNG", help="data against model output for a held-out run (Fig. 5)")
+    p.add_argument(
+        "--bode",
+        metavar="PNG",
+        help="the identified model's frequency response (M1, M2 -> theta_ee) at that run's phi, and "
+        "the spectrum of its free response against the data's",
+    )
     p.add_argument(
         "--train-fraction",
         type=float,
@@ -140,11 +146,12 @@ PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
 def run(args) -> int:
     _check_export(args.export)
-    if args.plot:  # before the fit: a plot that cannot be written is refused at once
-        check_output_file(args.plot, "--plot")
-        if Path(args.plot).suffix.lower() not in PLOT_SUFFIXES:
-            raise UserError(f"--plot {args.plot}: give a {', '.join(PLOT_SUFFIXES)} file name")
-        require("plots", "--plot")
+    for option, path in (("--plot", args.plot), ("--bode", args.bode)):
+        if path:  # before the fit: a plot that cannot be written is refused at once
+            check_output_file(path, option)
+            if Path(path).suffix.lower() not in PLOT_SUFFIXES:
+                raise UserError(f"{option} {path}: give a {', '.join(PLOT_SUFFIXES)} file name")
+            require("plots", option)
     mset = load(args.set)
     ident = run_identify(mset, args)
     doc = document(ident)
@@ -156,6 +163,10 @@ def run(args) -> int:
         doc["exported"] = args.export
     if args.plot:
         write_atomic(args.plot, lambda tmp: plot_validation(ident, str(tmp)), backup=False)
+    if args.bode:
+        bode: dict = {}
+        write_atomic(args.bode, lambda tmp: bode.update(plot_bode(ident, str(tmp))), backup=False)
+        doc["bode"] = {"path": args.bode, **bode}
     if args.json:
         print(jsonout.dumps(doc, indent=2))
         return 0
@@ -182,6 +193,15 @@ def run(args) -> int:
         )
     else:
         print(f"  no cross validation: {no_cross_validation(ident)}")
+    if "bode" in doc:
+        b = doc["bode"]
+        print(
+            f"  wrote {b['path']}: run {b['run']} at phi {b['phi_deg']:.1f} deg, model modes "
+            + ", ".join(f"{f:.2f}" for f in b["model_modes_hz"])
+            + f" Hz; the free response's spectrum peaks at {b['data_peak_hz']:.2f} Hz in the data, "
+            f"{b['model_peak_hz']:.2f} Hz in the model output "
+            f"(lines {b['spectral_resolution_hz']:.2f} Hz apart)"
+        )
     return 0
 
 
