@@ -52,6 +52,8 @@ REFUSED = [
     (["console", "--backend", "sim"], "console"),
     (["figures", "out"], "plots"),
     (["identify", "noset", "--plot", "fit.png"], "plots"),
+    (["identify", "noset", "--bode", "bode.png"], "plots"),
+    (["calibrate", "noset", "--report", "rep"], "plots"),
     (["diagnose", "noset", "--report", "rep"], "plots"),
     (["compare", "--figures", "figs"], "plots"),
     (["frontier", "--plot", "f.png"], "plots"),
@@ -59,7 +61,7 @@ REFUSED = [
 ]
 
 
-@pytest.mark.parametrize(("argv", "extra"), REFUSED, ids=[a[0] for a, _ in REFUSED])
+@pytest.mark.parametrize(("argv", "extra"), REFUSED, ids=[" ".join(a[:1] + a[2:3]) for a, _ in REFUSED])
 def test_a_missing_extra_is_one_line_naming_it(argv, extra, tmp_path):
     code, err, _ = _scara(argv, EXTRAS[extra], tmp_path)
     assert code == 2, err

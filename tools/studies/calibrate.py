@@ -83,6 +83,7 @@ def calibrate(
             "cross_validation_fit_percent": round(ident.cross.mean_theta_ee, 2),
         },
         "schedule": schedule,
+        "stiffness_factors": dict(CONDITIONS),  # per condition: the belts' stiffness scaled by
         "predicted": predicted,
         "worst_time_to_settled_s": worst,
         "chosen": best,
