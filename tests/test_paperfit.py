@@ -76,5 +76,6 @@ def test_robot2_is_the_fitted_arm_within_the_ranges():
 
     fitted = paperfit.make_robot("robot2", ROBOT2_FIT)
     assert fitted.belts == ROBOT2.belts and fitted.effects == ROBOT2.effects
-    for f in paperfit.FREE:
-        assert f.lo <= ROBOT2_FIT[f.name] <= f.hi, f.name
+    for f in paperfit.FREE:  # the shared servo-card Ki stays the standard one (not adopted)
+        value = ROBOT2_FIT.get(f.name, paperfit.baseline_params("robot2")[f.name])
+        assert f.lo <= value <= f.hi, f.name

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from tools.errors import UserError
-from tools.studies.paperfit import format_paperfit, run_paperfit
+from tools.studies.paperfit import BANDS_MM, format_paperfit, run_paperfit
 
 
 def register(sub) -> None:
@@ -20,6 +20,13 @@ def register(sub) -> None:
     p.add_argument("--fit-positions", type=int, default=2, help="arm positions per cell in the fit (2)")
     p.add_argument("--positions", type=int, default=4, help="arm positions per cell in the report (4)")
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument(
+        "--band",
+        choices=sorted(BANDS_MM),
+        default="half-width",
+        help="read Sec. 6.1's 0.12 mm settling threshold as the band's half-width (+-0.12 mm, "
+        "scara table2's reading; default) or as its peak-to-peak width (+-0.06 mm)",
+    )
     p.set_defaults(func=run)
 
 
@@ -27,6 +34,6 @@ def run(args) -> int:
     for name in ("fit_positions", "positions"):
         if not 1 <= getattr(args, name) <= 16:
             raise UserError(f"--{name.replace('_', '-')} must be between 1 and 16")
-    doc = run_paperfit(args.fit_positions, args.positions, args.workers)
+    doc = run_paperfit(args.fit_positions, args.positions, args.workers, band=args.band)
     print(json.dumps(doc, indent=2) if args.json else format_paperfit(doc))
     return 0

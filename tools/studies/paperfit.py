@@ -39,8 +39,14 @@ import numpy as np
 
 from controller.config import PRESETS
 from sim_backend.physics.arm import IDENTIFIED
-from sim_backend.physics.robots import PAPER_TOOTH_SPAN_COUNTS, ROBOT1, ROBOT2_GUESS, RobotParams
-from tools.runners.standard import stop_positions_counts
+from sim_backend.physics.robots import (
+    PAPER_SETTLING_THRESHOLD_MM,
+    PAPER_TOOTH_SPAN_COUNTS,
+    ROBOT1,
+    ROBOT2_GUESS,
+    RobotParams,
+)
+from tools.runners.standard import KI, stop_positions_counts
 from tools.studies.parallel import map_jobs
 from tools.studies.table2 import (
     PAPER_COMPLETION_INCREASE_PERCENT,
@@ -58,11 +64,13 @@ HELD_OUT_PRESETS = ("pid_tuning", "smoother_pid")
 SETTLING_FLOOR_MS = 1.0  # one loop period
 #: Stage 1, a coarse grid per robot (every combination; one batch), against local minima of the
 #: coordinate search (the smoother rows' "never left the band" cells are flat almost everywhere).
+#: The shared parameters' grid values are tried for both robots at once (``SHARED_GRID``).
 GRID = {
     "damping_scale": (0.1, 0.25, 0.6),
     "stiffness_scale": (0.8, 1.6),
     "tooth_strength_nm": (0.02, 0.06),
 }
+SHARED_GRID = {"ki": (0.25, 1.0)}
 #: Stage 2, the coordinate search from the best of baseline and grid: (step factor, at most this
 #: many rounds); each round is one batch.
 SEARCH_STEPS = ((math.sqrt(2.0), 3),)
@@ -75,6 +83,7 @@ class Free:
     lo: float
     hi: float
     reason: str
+    shared: bool = False  # one value for both robots (the same servo card)
 
 
 FREE = (
@@ -99,7 +108,24 @@ FREE = (
         "R-motor tooth-engagement torque ripple (Sec. 4.2): at most 6 % of the 3.2 N m amplifier "
         "peak; it excites the arm whatever the command, which the smoother cannot reach",
     ),
+    Free(
+        "ki",
+        0.05,
+        2.0,
+        "the servo card's integral gain (PID units per count-sample), one value for both robots and "
+        "axes and unchanged by the tuning (Sec. 5: 'the integral gains remain unchanged'; the paper "
+        "does not give it): 0.05-2 puts the original loops' integrator zero at 1-44 rad/s, at least "
+        "5x below their 237 rad/s",
+        shared=True,
+    ),
 )
+SHARED = tuple(f.name for f in FREE if f.shared)
+#: The settling band's half-width about the target for each reading of Sec. 6.1's "within a fixed
+#: threshold (set to 0.12mm)": the 0.12 mm as the band's half-width (``scara table2``'s reading),
+#: or as its peak-to-peak width like the amplitude's (+-0.06 mm).  The paper's own Robot1
+#: smoother + PID cell (0.133 mm peak to peak, settling 74 ms) cannot leave a +-0.12 mm band
+#: unless offset by more than 0.053 mm; under the peak-to-peak reading it can.
+BANDS_MM = {"half-width": PAPER_SETTLING_THRESHOLD_MM, "peak-to-peak": PAPER_SETTLING_THRESHOLD_MM / 2}
 
 
 def baseline_params(robot: str) -> dict[str, float]:
@@ -109,11 +135,13 @@ def baseline_params(robot: str) -> dict[str, float]:
             "damping_scale": 1.0,
             "stiffness_scale": 1.0,
             "tooth_strength_nm": ROBOT1.effects.tooth_strength_nm,
+            "ki": KI,
         }
     return {
         "damping_scale": ROBOT2_GUESS.belts.c1 / IDENTIFIED.c1,
         "stiffness_scale": ROBOT2_GUESS.belts.k1 / IDENTIFIED.k1,
         "tooth_strength_nm": ROBOT2_GUESS.effects.tooth_strength_nm,
+        "ki": KI,
     }
 
 
@@ -166,26 +194,33 @@ def cell_distance(sim: float | None, paper: float, unc: float, settling: bool) -
     return max(0.0, abs(math.log(value / paper)) - math.log1p(unc / paper))
 
 
-def _jobs(models: dict[str, RobotParams], presets: tuple[str, ...], positions: int) -> list[Job]:
-    return [
-        Job(r, p, s, params=robot)
-        for r, robot in models.items()
-        for p in presets
-        for s in stop_positions_counts(robot, n=positions)
-    ]
+Values = dict[str, float]  # one robot's free-parameter values (FREE's names)
+
+
+def _jobs(models: dict[str, Values], presets: tuple[str, ...], positions: int, band_mm: float) -> list[Job]:
+    jobs = []
+    for r, values in models.items():
+        robot = make_robot(r, values)
+        jobs += [
+            Job(r, p, s, params=robot, ki=values["ki"], band_mm=band_mm)
+            for p in presets
+            for s in stop_positions_counts(robot, n=positions)
+        ]
+    return jobs
 
 
 def evaluate_many(
-    models: list[dict[str, RobotParams]],
+    models: list[dict[str, Values]],
     presets: tuple[str, ...],
     positions: int,
     workers: int | None,
+    band_mm: float = PAPER_SETTLING_THRESHOLD_MM,
 ) -> list[dict[str, dict[str, dict]]]:
-    """For each model {robot: params}: {robot: {preset: table2 cell}}; one batch of runs."""
+    """For each model {robot: values}: {robot: {preset: table2 cell}}; one batch of runs."""
     jobs: list[Job] = []
     spans = []
     for m in models:
-        js = _jobs(m, presets, positions)
+        js = _jobs(m, presets, positions, band_mm)
         spans.append((len(jobs), len(js)))
         jobs += js
     runs: list[Run] = map_jobs(run_one, jobs, workers)
@@ -211,72 +246,102 @@ def distance(sim: dict[str, dict[str, dict]], presets: tuple[str, ...]) -> float
     return float(np.mean(ds))
 
 
+def _describe(current: dict[str, Values], best: dict[str, float]) -> str:
+    return "; ".join(
+        f"{r} {best[r]:.3f} (" + ", ".join(f"{k} {current[r][k]:.3g}" for k in current[r]) + ")"
+        for r in ROBOT_NAMES
+    )
+
+
 def fit(
     positions: int = 2,
     workers: int | None = None,
     log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
-) -> tuple[dict[str, dict[str, float]], list[dict]]:
-    """Coordinate search per robot (robots are independent) on the fit rows; returns the fitted
-    values and the search history."""
+    band_mm: float = PAPER_SETTLING_THRESHOLD_MM,
+) -> tuple[dict[str, Values], list[dict]]:
+    """Grid, then coordinate search on the fit rows: per-robot parameters robot by robot (the
+    robots are independent), shared ones (``SHARED``) for both robots at once, judged on the sum
+    of both robots' distances.  Returns the fitted values and the search history."""
     current = {r: baseline_params(r) for r in ROBOT_NAMES}
 
-    def score_batch(cands: list[tuple[str, dict[str, float]]]) -> list[float]:
-        models = [{r: make_robot(r, v)} for r, v in cands]
-        sims = evaluate_many(models, FIT_PRESETS, positions, workers)
-        return [distance(s, FIT_PRESETS) for s in sims]
+    def score_batch(cands: list[dict[str, Values]]) -> list[dict[str, float]]:
+        sims = evaluate_many(cands, FIT_PRESETS, positions, workers, band_mm)
+        return [{r: distance({r: s[r]}, FIT_PRESETS) for r in s} for s in sims]
 
     grid = [dict(zip(GRID, combo, strict=True)) for combo in itertools.product(*GRID.values())]
-    starts = [(r, current[r]) for r in ROBOT_NAMES] + [(r, g) for r in ROBOT_NAMES for g in grid]
-    log(f"paperfit: baseline and a {len(grid)}-point grid per robot ({len(starts)} models)")
-    scores = score_batch(starts)
-    best = {}
-    for (r, v), s in zip(starts, scores, strict=True):
-        if r not in best:
-            log(f"paperfit: baseline {r} {s:.3f}")
-        if r not in best or s < best[r]:
-            best[r], current[r] = s, dict(v)
+    shared = [dict(zip(SHARED_GRID, c, strict=True)) for c in itertools.product(*SHARED_GRID.values())]
+    starts = [{r: current[r]} for r in ROBOT_NAMES] + [
+        {r: {**current[r], **g, **sh}} for sh in shared for r in ROBOT_NAMES for g in grid
+    ]
     log(
-        "paperfit: grid best "
-        + "; ".join(
-            f"{r} {best[r]:.3f} (" + ", ".join(f"{k} {current[r][k]:.3g}" for k in current[r]) + ")"
-            for r in ROBOT_NAMES
-        )
+        f"paperfit: baseline and a {len(grid)}-point grid per robot at {len(shared)} shared "
+        f"values ({len(starts)} models)"
     )
+    scores = score_batch(starts)
+    best = {r: scores[i][r] for i, r in enumerate(ROBOT_NAMES)}
+    for r in ROBOT_NAMES:
+        log(f"paperfit: baseline {r} {best[r]:.3f}")
+    # The shared values: each robot's best grid point at that value; keep the value whose sum is
+    # lowest (the baseline counts as a candidate at its own shared value).
+    by_shared: dict[tuple, dict[str, tuple[float, Values]]] = {}
+    for m, sc in zip(starts, scores, strict=True):
+        ((r, v),) = m.items()
+        key = tuple(v[k] for k in SHARED)
+        if r not in by_shared.setdefault(key, {}) or sc[r] < by_shared[key][r][0]:
+            by_shared[key][r] = (sc[r], v)
+    key = min(
+        (k for k in by_shared if set(by_shared[k]) == set(ROBOT_NAMES)),
+        key=lambda k: sum(by_shared[k][r][0] for r in ROBOT_NAMES),
+    )
+    for r in ROBOT_NAMES:
+        best[r], current[r] = by_shared[key][r][0], dict(by_shared[key][r][1])
+    log("paperfit: grid best " + _describe(current, best))
     history = [{"step": "grid", "distance": dict(best)}]
     for factor, rounds in SEARCH_STEPS:
-        improved = True
         for _ in range(rounds):
-            if not improved:
-                break
-            improved = False
-            cands = []
-            for r in ROBOT_NAMES:
-                for f in FREE:
-                    for direction in (factor, 1 / factor):
+            cands: list[dict[str, Values]] = []
+            for f in FREE:
+                for direction in (factor, 1 / factor):
+                    moved = {}
+                    for r in ROBOT_NAMES:
                         v = dict(current[r])
                         v[f.name] = min(f.hi, max(f.lo, v[f.name] * direction))
                         if v[f.name] != current[r][f.name]:
-                            cands.append((r, v))
+                            moved[r] = v
+                    if f.shared and len(moved) == len(ROBOT_NAMES):
+                        cands.append(moved)
+                    elif not f.shared:
+                        cands += [{r: v} for r, v in moved.items()]
             scores = score_batch(cands)
-            for r in ROBOT_NAMES:
-                mine = [(s, v) for (rr, v), s in zip(cands, scores, strict=True) if rr == r]
-                if mine:
-                    s, v = min(mine, key=lambda x: x[0])
-                    if s < best[r] - 1e-3:
-                        best[r], current[r] = s, v
-                        improved = True
-            log(
-                f"paperfit: step x{factor:.3f}: "
-                + "; ".join(
-                    f"{r} {best[r]:.3f} (" + ", ".join(f"{k} {current[r][k]:.3g}" for k in current[r]) + ")"
-                    for r in ROBOT_NAMES
-                )
-            )
+            # Each robot's best own move; the best shared move (both robots); a shared move is
+            # taken alone, when its total gain beats the per-robot moves' together.
+            own: dict[str, tuple[float, Values]] = {}
+            joint: tuple[float, dict[str, Values]] | None = None
+            for m, sc in zip(cands, scores, strict=True):
+                if len(m) == 1:
+                    ((r, v),) = m.items()
+                    if sc[r] < best[r] - 1e-3 and (r not in own or sc[r] < own[r][0]):
+                        own[r] = (sc[r], v)
+                else:
+                    gain = sum(best[r] - sc[r] for r in m)
+                    if gain > 1e-3 and (joint is None or gain > joint[0]):
+                        joint = (gain, m)
+            own_gain = sum(best[r] - own[r][0] for r in own)
+            if joint is not None and joint[0] > own_gain:
+                i = cands.index(joint[1])
+                for r, v in joint[1].items():
+                    best[r], current[r] = scores[i][r], dict(v)
+            else:
+                for r, (sc_r, v) in own.items():
+                    best[r], current[r] = sc_r, dict(v)
+            log(f"paperfit: step x{factor:.3f}: " + _describe(current, best))
             history.append({"step": f"x{factor:.3f}", "distance": dict(best)})
+            if not own and joint is None:
+                break
     return current, history
 
 
-def _cause(name: str, base: float | None, paper: float, moves: dict[str, float]) -> str:
+def _cause(name: str, base: float | None, paper: float, moves: dict[str, float], band_mm: float) -> str:
     """The gap's cause: the free parameter whose move alone (baseline -> fitted) closes most of
     this cell's gap, measured; where none does, the structural reason."""
     robot, preset, key = name.split("/")
@@ -290,8 +355,17 @@ def _cause(name: str, base: float | None, paper: float, moves: dict[str, float])
                 "tooth_strength_nm": "tooth ripple too "
                 + ("weak" if low else "strong")
                 + (": excitation the smoother cannot reach" if "smoother" in preset else ""),
+                "ki": "the servo card's integrator: its charge from the deceleration, released after "
+                "completion, returns the T motor by Ki I / Kp (the laser sees it; more with the tuned "
+                "lower Kp)",
             }[which]
             return f"{text} (moving {which} alone closes {gain:.2f} of ln-distance)"
+    if key == "settling_ms" and base is None:
+        return (
+            f"never left the +-{band_mm:g} mm band: the model's residual after smoothing is smaller "
+            "than the paper's"
+            + (" (the paper's 0.133 mm peak to peak cannot leave +-0.12 mm)" if band_mm > 0.1 else "")
+        )
     if preset in HELD_OUT_PRESETS and key == "amplitude_mm" and not low:
         return "the laser sees the tuned gains' larger tracking lag (no feed-forward in the servo model)"
     return "not explained by the free parameters"
@@ -302,10 +376,12 @@ def run_paperfit(
     positions: int = 4,
     workers: int | None = None,
     log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+    band: str = "half-width",
 ) -> dict:
-    fitted, history = fit(fit_positions, workers, log)
-    base_models = {r: make_robot(r, baseline_params(r)) for r in ROBOT_NAMES}
-    ext_models = {r: make_robot(r, fitted[r]) for r in ROBOT_NAMES}
+    band_mm = BANDS_MM[band]
+    fitted, history = fit(fit_positions, workers, log, band_mm)
+    base_models = {r: baseline_params(r) for r in ROBOT_NAMES}
+    ext_models = fitted
     # One-at-a-time moves (each parameter alone, baseline -> fitted), to name each gap's cause.
     single = []
     labels = []
@@ -313,11 +389,11 @@ def run_paperfit(
         for f in FREE:
             v = dict(baseline_params(r))
             v[f.name] = fitted[r][f.name]
-            single.append({r: make_robot(r, v)})
+            single.append({r: v})
             labels.append((r, f.name))
     log(f"paperfit: evaluating baseline, extended and {len(single)} single moves on {positions} positions")
-    base, ext = evaluate_many([base_models, ext_models], PRESETS, positions, workers)
-    base_few, *singles = evaluate_many([base_models, *single], PRESETS, fit_positions, workers)
+    base, ext = evaluate_many([base_models, ext_models], PRESETS, positions, workers, band_mm)
+    base_few, *singles = evaluate_many([base_models, *single], PRESETS, fit_positions, workers, band_mm)
     cells = paper_cells()
     for c in cells:
         if c.get("scored") is False:
@@ -344,7 +420,7 @@ def run_paperfit(
         for (rr, name), s in zip(labels, singles, strict=True):
             if rr == r:
                 moves[name] = d_few - cell_distance(s[r][p][key], paper, c["paper"]["uncertainty"], settling)
-        c["cause"] = _cause(c["name"], c["baseline"], paper, moves)
+        c["cause"] = _cause(c["name"], c["baseline"], paper, moves, band_mm)
 
     def mean_of(key: str, held: bool) -> float:
         return round(float(np.mean([c[key] for c in cells if c.get("scored") and c["held_out"] == held])), 3)
@@ -353,7 +429,9 @@ def run_paperfit(
     for r in ROBOT_NAMES:
         for f in FREE:
             v = fitted[r][f.name]
-            free[f"{r}.{f.name}"] = {
+            if f.shared and f.name in free:
+                continue
+            free[f.name if f.shared else f"{r}.{f.name}"] = {
                 "value": round(v, 4),
                 "baseline": round(baseline_params(r)[f.name], 4),
                 "range": [f.lo, f.hi],
@@ -365,6 +443,12 @@ def run_paperfit(
         "fit_cells": f"{', '.join(FIT_PRESETS)} rows of both robots ({fit_positions} positions per cell)",
         "held_out_cells": f"{', '.join(HELD_OUT_PRESETS)} rows of both robots",
         "positions": positions,
+        "settling_band": {
+            "reading": band,
+            "half_width_mm": band_mm,
+            "set": "Sec. 6.1's 0.12 mm threshold read as the band's "
+            + ("half-width (scara table2's reading)" if band == "half-width" else "peak-to-peak width"),
+        },
         "smoother": {"set": {"form": "truncated", "landing_s": 0.030, "tau_s": 0.05}},
         "cells": cells,
         "free_parameters": free,
@@ -384,6 +468,7 @@ def format_paperfit(doc: dict) -> str:
     lines = [
         "The paper's Table 2 as measured data: baseline model, re-identified (extended) model",
         f"metric: {doc['metric']}",
+        f"settling band (set): +-{doc['settling_band']['half_width_mm']:g} mm, {doc['settling_band']['set']}",
         "",
         f"{'cell':36s}{'paper':>9s}{'baseline':>10s}{'extended':>10s}  held out  cause (baseline gap)",
     ]

@@ -15,7 +15,14 @@ import numpy as np
 
 from controller import config as ccfg
 from controller.config import PRESETS
-from sim_backend.physics.robots import PAPER_WAFERS_PER_HOUR, ROBOT2, ROBOTS, RobotParams, get_robot
+from sim_backend.physics.robots import (
+    PAPER_SETTLING_THRESHOLD_MM,
+    PAPER_WAFERS_PER_HOUR,
+    ROBOT2,
+    ROBOTS,
+    RobotParams,
+    get_robot,
+)
 from tools.runners.simulated import simulate_move
 from tools.runners.standard import base_config, stop_positions_counts
 from tools.studies.parallel import map_jobs
@@ -69,12 +76,19 @@ class Job:
     form: str = "truncated"
     overrides: tuple[tuple[str, float], ...] = ()  # [smoother] keys, e.g. landing_s
     params: RobotParams | None = None  # a robot other than the named one (the fit)
+    ki: float | None = None  # the servo card's integral gain on both axes (None: the standard KI)
+    #: Half-width of the settling band about the target, mm (the paper's 0.12 mm read as a
+    #: half-width; ``scara paperfit --band peak-to-peak`` reads it as a peak-to-peak width, 0.06).
+    band_mm: float = PAPER_SETTLING_THRESHOLD_MM
 
 
 def job_config(job: Job, robot: RobotParams) -> ccfg.ControllerConfig:
     """The preset's configuration with the smoother's form and any [smoother] overrides."""
     data = ccfg.apply_preset(base_config(robot), job.preset, job.form)
     data["smoother"].update(dict(job.overrides))
+    if job.ki is not None:
+        for axis in data["axis"].values():
+            axis["ki"] = job.ki
     return ccfg.from_dict(data)
 
 
@@ -83,9 +97,11 @@ def run_one(job: Job) -> Run:
     rec = simulate_move(robot, job.preset, job.stop, cfg=job_config(job, robot))
     if rec.faults:
         raise RuntimeError(f"{job.robot}/{job.preset} stop {job.stop}: {rec.faults}")
-    res = rec.residual()
-    common = rec.residual_from(rec.raw_end_tick if rec.raw_end_tick is not None else rec.completion_tick)
-    left = bool(np.any(np.abs(rec.laser_mm[rec.completion_tick :]) > 0.12))
+    res = rec.residual(job.band_mm)
+    common = rec.residual_from(
+        rec.raw_end_tick if rec.raw_end_tick is not None else rec.completion_tick, job.band_mm
+    )
+    left = bool(np.any(np.abs(rec.laser_mm[rec.completion_tick :]) > job.band_mm))
     return Run(
         job.robot,
         job.preset,
