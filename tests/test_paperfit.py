@@ -61,6 +61,13 @@ def test_paperfit_document(monkeypatch):
         assert {"name", "paper", "baseline", "extended", "held_out"} <= set(c)
     held = [c for c in doc["cells"] if c["held_out"]]
     assert len(held) == 8 and all(c["name"].split("/")[1] in paperfit.HELD_OUT_PRESETS for c in held)
+    # The servo card's Ki is one value for both robots: listed once, not per robot.
+    assert "ki" in doc["free_parameters"] and "robot1.ki" not in doc["free_parameters"]
+    assert doc["settling_band"] == {
+        "reading": "half-width",
+        "half_width_mm": 0.12,
+        "set": doc["settling_band"]["set"],
+    }
     for name, f in doc["free_parameters"].items():
         assert f["range"][0] <= f["value"] <= f["range"][1], name
         assert f["reason"]
@@ -79,3 +86,16 @@ def test_robot2_is_the_fitted_arm_within_the_ranges():
     for f in paperfit.FREE:  # the shared servo-card Ki stays the standard one (not adopted)
         value = ROBOT2_FIT.get(f.name, paperfit.baseline_params("robot2")[f.name])
         assert f.lo <= value <= f.hi, f.name
+
+
+def test_the_peak_to_peak_band_reading_is_half_the_half_width_and_settles_later():
+    from sim_backend.physics.robots import ROBOT1
+    from tools.runners.standard import stop_positions_counts
+    from tools.studies.table2 import Job, run_one
+
+    assert paperfit.BANDS_MM == {"half-width": 0.12, "peak-to-peak": 0.06}
+    stop = stop_positions_counts(ROBOT1, n=1)[0]
+    wide = run_one(Job("robot1", "original", stop))
+    narrow = run_one(Job("robot1", "original", stop, band_mm=paperfit.BANDS_MM["peak-to-peak"]))
+    assert narrow.amplitude_mm == wide.amplitude_mm  # the band changes settling only
+    assert narrow.settling_ms > wide.settling_ms > 0.0

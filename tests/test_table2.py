@@ -4,8 +4,8 @@ import pytest
 
 from sim_backend.physics.robots import ROBOT1, ROBOT2
 from sim_backend.physics.servo import loop_modes
-from tools.runners.standard import controller_config
-from tools.studies.table2 import PAPER_TABLE2, format_table, improvement, run_table2
+from tools.runners.standard import KI, controller_config
+from tools.studies.table2 import PAPER_TABLE2, Job, format_table, improvement, job_config, run_table2
 
 
 @pytest.fixture(scope="module")
@@ -116,3 +116,26 @@ def test_table_prints_what_the_simulator_gets_wrong_per_cell_class(doc):
     assert "smoother (set): form truncated" in text
     r1 = doc["robots"]["robot1"]["original"]["amplitude_mm"] / 0.280
     assert f"robot1 x{r1:.2f}" in text
+
+
+def test_job_sets_the_servo_integral_gain_on_both_axes():
+    job = Job("robot1", "pid_tuning", 0, ki=0.25)
+    cfg = job_config(job, ROBOT1)
+    assert [a.ki for a in cfg.axes] == [0.25, 0.25]
+    assert [a.ki for a in job_config(Job("robot1", "pid_tuning", 0), ROBOT1).axes] == [KI, KI]
+
+
+@pytest.mark.slow
+def test_the_servo_integrator_decides_pid_tuning_on_the_laser(doc):
+    """The laser sees the T motor's return to target after completion: the integrator's charge
+    from the deceleration, held as Ki I / Kp of error, larger with the tuned lower Kp.  Without
+    the integrator PID tuning improves the laser's amplitude, as in the paper."""
+    r1 = doc["robots"]["robot1"]
+    assert r1["pid_tuning"]["amplitude_rigid_mm"] > 1.1 * r1["original"]["amplitude_rigid_mm"]
+    assert improvement(doc, "robot1", "pid_tuning", "amplitude_mm") < 0.0
+    no_i = run_table2(positions=4, robots=("robot1",), workers=2, ki=0.0)
+    assert no_i["servo"]["set"]["ki"] == 0.0
+    assert improvement(no_i, "robot1", "pid_tuning", "amplitude_mm") > 10.0
+    c = no_i["robots"]["robot1"]
+    assert c["pid_tuning"]["amplitude_rigid_mm"] < 0.5 * r1["pid_tuning"]["amplitude_rigid_mm"]
+    assert "Ki 0 on both axes" in format_table(no_i)

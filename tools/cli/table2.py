@@ -26,6 +26,13 @@ def register(sub) -> None:
         help="the smoother's form: iir (the paper's filter, landing rule) or truncated "
         "(the truncated-exponential FIR of landing_s; default)",
     )
+    p.add_argument(
+        "--ki",
+        type=float,
+        default=None,
+        help="the servo card's integral gain on both axes, PID units per count-sample (default: "
+        "the standard 1; the paper does not give it): to see what the integrator does to PID tuning",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress on standard error")
     p.set_defaults(func=run)
 
@@ -36,9 +43,13 @@ def run(args) -> int:
     if args.workers is not None and not 1 <= args.workers <= 64:
         raise UserError(f"--workers must be between 1 and 64, got {args.workers}")
 
+    if args.ki is not None and not 0.0 <= args.ki <= 100.0:
+        raise UserError(f"--ki must be between 0 and 100, got {args.ki:g}")
     progress = Progress("scara table2", quiet=args.quiet)
 
-    doc = run_table2(positions=args.positions, workers=args.workers, progress=progress, form=args.smoother)
+    doc = run_table2(
+        positions=args.positions, workers=args.workers, progress=progress, form=args.smoother, ki=args.ki
+    )
     if args.json:
         print(jsonout.dumps(doc, indent=2))
     else:

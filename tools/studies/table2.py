@@ -24,7 +24,7 @@ from sim_backend.physics.robots import (
     get_robot,
 )
 from tools.runners.simulated import simulate_move
-from tools.runners.standard import base_config, stop_positions_counts
+from tools.runners.standard import KI, base_config, stop_positions_counts
 from tools.studies.parallel import map_jobs
 
 #: Table 2 of the paper: mean amplitude (mm) and settling time (ms) over 16 arm positions.
@@ -66,6 +66,9 @@ class Run:
     settling_common_ms: float
     completion_s: float
     amplitude_belt_mm: float  # the belt-only channel, from the own completion
+    #: The motors' rigid share of the laser (laser - belt channel: tracking error through the
+    #: kinematics), peak to peak from the own completion.
+    amplitude_rigid_mm: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -102,6 +105,7 @@ def run_one(job: Job) -> Run:
         rec.raw_end_tick if rec.raw_end_tick is not None else rec.completion_tick, job.band_mm
     )
     left = bool(np.any(np.abs(rec.laser_mm[rec.completion_tick :]) > job.band_mm))
+    belt = rec.laser_belt_mm[rec.completion_tick :] if rec.laser_belt_mm is not None else None
     return Run(
         job.robot,
         job.preset,
@@ -113,9 +117,8 @@ def run_one(job: Job) -> Run:
         common.amplitude_mm,
         common.settling_s * 1e3,
         rec.completion_s,
-        float(np.ptp(rec.laser_belt_mm[rec.completion_tick :]))
-        if rec.laser_belt_mm is not None
-        else math.nan,
+        float(np.ptp(belt)) if belt is not None else math.nan,
+        float(np.ptp(rec.laser_mm[rec.completion_tick :] - belt)) if belt is not None else math.nan,
     )
 
 
@@ -132,6 +135,7 @@ def summarise(runs: list[Run]) -> dict:
         "settling_common_ms": round(float(np.mean([x.settling_common_ms for x in runs])), 1),
         "completion_s": round(float(np.mean([x.completion_s for x in runs])), 4),
         "amplitude_belt_mm": round(float(np.mean([x.amplitude_belt_mm for x in runs])), 4),
+        "amplitude_rigid_mm": round(float(np.mean([x.amplitude_rigid_mm for x in runs])), 4),
         "unsettled_runs": int(sum(1 for x in runs if not x.settled)),
     }
 
@@ -170,16 +174,23 @@ def run_table2(
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     form: str = "truncated",
+    ki: float | None = None,
 ) -> dict:
-    """Every (robot, preset, position) run; returns the ``--json`` document."""
+    """Every (robot, preset, position) run; returns the ``--json`` document.  ``ki`` replaces the
+    servo card's integral gain on both axes (default: the standard ``KI``, set)."""
     jobs = [
-        Job(r, p, s, form)
+        Job(r, p, s, form, ki=ki)
         for r in robots
         for p in PRESETS
         for s in stop_positions_counts(get_robot(r), n=positions)
     ]
     rows = map_jobs(run_one, jobs, workers, progress)
-    out: dict = {"robots": {}, "positions": positions, "smoother": smoother_settings(form)}
+    out: dict = {
+        "robots": {},
+        "positions": positions,
+        "smoother": smoother_settings(form),
+        "servo": {"set": {"ki": KI if ki is None else ki}},
+    }
     for r in robots:
         out["robots"][r] = {}
         for p in PRESETS:
@@ -249,10 +260,16 @@ def gap_lines(doc: dict) -> list[str]:
         + "the residual the model leaves after smoothing is too small or decays too fast"
     )
     belt = ", ".join(f"{r} {improvement(doc, r, 'pid_tuning', 'amplitude_belt_mm'):+.0f} %" for r in robots)
+    rigid = ", ".join(
+        f"{r} {doc['robots'][r]['original']['amplitude_rigid_mm']:.3f} -> "
+        f"{doc['robots'][r]['pid_tuning']['amplitude_rigid_mm']:.3f} mm"
+        for r in robots
+    )
     out.append(
-        f"  PID tuning amplitude ({ratios('pid_tuning', 'amplitude_mm', 0)}): the laser sees the "
-        "motors' tracking lag at completion, larger with the tuned (lower) Kp, and the modelled "
-        f"servo card has no feed-forward (belt-only channel improvement: {belt})"
+        f"  PID tuning amplitude ({ratios('pid_tuning', 'amplitude_mm', 0)}): the laser also sees "
+        "the motors' return to target: the servo integrator's charge from the deceleration holds "
+        "the T motor Ki I / Kp short of it at completion, more with the tuned lower Kp "
+        f"(rigid share {rigid}; belt-only channel improvement: {belt}; `--ki 0` removes it)"
     )
     out.append(
         "  completion cost: "
@@ -274,8 +291,11 @@ def format_table(doc: dict) -> str:
         f"smoother (set): form {sm['form']}, tau {sm['tau_s'] * 1e3:g} ms; {sm['landing_rule']}",
         "amplitude: laser peak-to-peak from each configuration's own commanded completion; "
         "common: from the unsmoothed S-curve's end",
-        "",
     ]
+    ki = doc.get("servo", {}).get("set", {}).get("ki", KI)
+    if ki != KI:
+        lines.append(f"servo card (set): Ki {ki:g} on both axes (standard {KI:g}; the paper gives none)")
+    lines.append("")
     head = (
         f"{'':14s}"
         + "".join(f"{'amp ' + r + ' (mm)':>22s}{'common':>9s}" for r in robots)
