@@ -27,6 +27,12 @@ def register(sub) -> None:
         help="read Sec. 6.1's 0.12 mm settling threshold as the band's half-width (+-0.12 mm, "
         "scara table2's reading; default) or as its peak-to-peak width (+-0.06 mm)",
     )
+    p.add_argument(
+        "--extra-mode",
+        action="store_true",
+        help="also fit an unmodelled mode per robot (frequency and gain; the column / inner-arm "
+        "belts the paper names, Sec. 3.2); off in the baseline",
+    )
     p.set_defaults(func=run)
 
 
@@ -34,6 +40,8 @@ def run(args) -> int:
     for name in ("fit_positions", "positions"):
         if not 1 <= getattr(args, name) <= 16:
             raise UserError(f"--{name.replace('_', '-')} must be between 1 and 16")
-    doc = run_paperfit(args.fit_positions, args.positions, args.workers, band=args.band)
+    doc = run_paperfit(
+        args.fit_positions, args.positions, args.workers, band=args.band, extra=args.extra_mode
+    )
     print(json.dumps(doc, indent=2) if args.json else format_paperfit(doc))
     return 0

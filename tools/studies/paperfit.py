@@ -120,6 +120,26 @@ FREE = (
     ),
 )
 SHARED = tuple(f.name for f in FREE if f.shared)
+#: ``--extra-mode``: an unmodelled mode (``Effects.extra_mode_*``, damping ratio 0.02 set), per
+#: robot; off in the baseline (no values), tried in the grid at ``EXTRA_GRID``.
+EXTRA = (
+    Free(
+        "extra_mode_hz",
+        3.0,
+        40.0,
+        "a resonance of the belts between the motors and the column / inner arm, outside Eq. (5): "
+        "the paper's own candidate for its model's misfit at small amplitudes (Sec. 3.2, cross "
+        "validation); 3-40 Hz, below the original motor loops' 42 Hz",
+    ),
+    Free(
+        "extra_mode_gain",
+        1e-7,
+        1e-5,
+        "that mode's deflection per T-joint acceleration (rad per rad/s^2): at the move's 50 rad/s^2 "
+        "peak 1.5 um to 0.15 mm of quasi-static deflection on the 0.3 m lever arm",
+    ),
+)
+EXTRA_GRID = {"extra_mode_hz": (8.0,), "extra_mode_gain": (1e-7, 1.5e-6)}
 #: The settling band's half-width about the target for each reading of Sec. 6.1's "within a fixed
 #: threshold (set to 0.12mm)": the 0.12 mm as the band's half-width (``scara table2``'s reading),
 #: or as its peak-to-peak width like the amplitude's (+-0.06 mm).  The paper's own Robot1
@@ -147,10 +167,15 @@ def baseline_params(robot: str) -> dict[str, float]:
 
 def make_robot(robot: str, values: dict[str, float]) -> RobotParams:
     base = ROBOT1 if robot == "robot1" else ROBOT2_GUESS
+    effects = replace(base.effects, tooth_strength_nm=values["tooth_strength_nm"])
+    if "extra_mode_gain" in values:
+        effects = replace(
+            effects, extra_mode_hz=values["extra_mode_hz"], extra_mode_gain=values["extra_mode_gain"]
+        )
     return replace(
         base,
         belts=IDENTIFIED.scaled(damping=values["damping_scale"], stiffness=values["stiffness_scale"]),
-        effects=replace(base.effects, tooth_strength_nm=values["tooth_strength_nm"]),
+        effects=effects,
     )
 
 
@@ -258,6 +283,7 @@ def fit(
     workers: int | None = None,
     log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
     band_mm: float = PAPER_SETTLING_THRESHOLD_MM,
+    extra: bool = False,
 ) -> tuple[dict[str, Values], list[dict]]:
     """Grid, then coordinate search on the fit rows: per-robot parameters robot by robot (the
     robots are independent), shared ones (``SHARED``) for both robots at once, judged on the sum
@@ -268,7 +294,9 @@ def fit(
         sims = evaluate_many(cands, FIT_PRESETS, positions, workers, band_mm)
         return [{r: distance({r: s[r]}, FIT_PRESETS) for r in s} for s in sims]
 
-    grid = [dict(zip(GRID, combo, strict=True)) for combo in itertools.product(*GRID.values())]
+    free_set = FREE + (EXTRA if extra else ())
+    grid_axes = {**GRID, **(EXTRA_GRID if extra else {})}
+    grid = [dict(zip(grid_axes, combo, strict=True)) for combo in itertools.product(*grid_axes.values())]
     shared = [dict(zip(SHARED_GRID, c, strict=True)) for c in itertools.product(*SHARED_GRID.values())]
     starts = [{r: current[r]} for r in ROBOT_NAMES] + [
         {r: {**current[r], **g, **sh}} for sh in shared for r in ROBOT_NAMES for g in grid
@@ -300,10 +328,12 @@ def fit(
     for factor, rounds in SEARCH_STEPS:
         for _ in range(rounds):
             cands: list[dict[str, Values]] = []
-            for f in FREE:
+            for f in free_set:
                 for direction in (factor, 1 / factor):
                     moved = {}
                     for r in ROBOT_NAMES:
+                        if f.name not in current[r]:
+                            continue  # the extra mode, off at this robot's point (the baseline)
                         v = dict(current[r])
                         v[f.name] = min(f.hi, max(f.lo, v[f.name] * direction))
                         if v[f.name] != current[r][f.name]:
@@ -355,6 +385,7 @@ def _cause(name: str, base: float | None, paper: float, moves: dict[str, float],
                 "tooth_strength_nm": "tooth ripple too "
                 + ("weak" if low else "strong")
                 + (": excitation the smoother cannot reach" if "smoother" in preset else ""),
+                "extra_mode_gain": "an unmodelled mode (motor-to-column / inner-arm belts) the model lacks",
                 "ki": "the servo card's integrator: its charge from the deceleration, released after "
                 "completion, returns the T motor by Ki I / Kp (the laser sees it; more with the tuned "
                 "lower Kp)",
@@ -377,18 +408,24 @@ def run_paperfit(
     workers: int | None = None,
     log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
     band: str = "half-width",
+    extra: bool = False,
 ) -> dict:
     band_mm = BANDS_MM[band]
-    fitted, history = fit(fit_positions, workers, log, band_mm)
+    free_set = FREE + (EXTRA if extra else ())
+    fitted, history = fit(fit_positions, workers, log, band_mm, extra)
     base_models = {r: baseline_params(r) for r in ROBOT_NAMES}
     ext_models = fitted
     # One-at-a-time moves (each parameter alone, baseline -> fitted), to name each gap's cause.
     single = []
     labels = []
     for r in ROBOT_NAMES:
-        for f in FREE:
+        for f in free_set:
+            if f.name not in fitted[r] or f.name == "extra_mode_hz":
+                continue  # the extra mode moves as one (frequency with its gain)
             v = dict(baseline_params(r))
             v[f.name] = fitted[r][f.name]
+            if f.name == "extra_mode_gain":
+                v["extra_mode_hz"] = fitted[r]["extra_mode_hz"]
             single.append({r: v})
             labels.append((r, f.name))
     log(f"paperfit: evaluating baseline, extended and {len(single)} single moves on {positions} positions")
@@ -427,15 +464,19 @@ def run_paperfit(
 
     free = {}
     for r in ROBOT_NAMES:
-        for f in FREE:
-            v = fitted[r][f.name]
+        for f in free_set:
+            if f.name not in fitted[r]:
+                v = None  # the extra mode, left off by the fit
+            else:
+                v = fitted[r][f.name]
             if f.shared and f.name in free:
                 continue
+            b = baseline_params(r).get(f.name)
             free[f.name if f.shared else f"{r}.{f.name}"] = {
-                "value": round(v, 4),
-                "baseline": round(baseline_params(r)[f.name], 4),
+                "value": None if v is None else float(f"{v:.4g}"),
+                "baseline": None if b is None else round(b, 4),
                 "range": [f.lo, f.hi],
-                "in_range": f.lo <= v <= f.hi,
+                "in_range": v is None or f.lo <= v <= f.hi,
                 "reason": f.reason,
             }
     return {
@@ -443,6 +484,7 @@ def run_paperfit(
         "fit_cells": f"{', '.join(FIT_PRESETS)} rows of both robots ({fit_positions} positions per cell)",
         "held_out_cells": f"{', '.join(HELD_OUT_PRESETS)} rows of both robots",
         "positions": positions,
+        "extra_mode": extra,
         "settling_band": {
             "reading": band,
             "half_width_mm": band_mm,
@@ -485,7 +527,9 @@ def format_paperfit(doc: dict) -> str:
     lines.append("")
     lines.append("free parameters (fitted on the fit cells; range = physically plausible):")
     for name, f in doc["free_parameters"].items():
-        lines.append(f"  {name:30s} {f['value']:>8.4g}  (baseline {f['baseline']:.4g}, range {f['range']})")
+        value = "off" if f["value"] is None else f"{f['value']:.4g}"
+        base = "off" if f["baseline"] is None else f"{f['baseline']:.4g}"
+        lines.append(f"  {name:30s} {value:>8s}  (baseline {base}, range {f['range']})")
     lines.append("")
     lines.append(
         f"fit cells: distance {doc['fit']['baseline_distance']:.3f} -> {doc['fit']['extended_distance']:.3f}"
