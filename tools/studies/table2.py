@@ -265,11 +265,19 @@ def gap_lines(doc: dict) -> list[str]:
         f"{doc['robots'][r]['pid_tuning']['amplitude_rigid_mm']:.3f} mm"
         for r in robots
     )
+    if doc.get("servo", {}).get("set", {}).get("ki", KI):
+        why = (
+            "the laser also sees the motors' return to target: the servo integrator's charge from "
+            "the deceleration holds the T motor Ki I / Kp short of it at completion, more with the "
+            "tuned lower Kp"
+        )
+        then = "; `--ki 0` shows it without the integrator"
+    else:
+        why = "no integrator (Ki 0): the laser sees only the tuned loops' small tracking lag"
+        then = ""
     out.append(
-        f"  PID tuning amplitude ({ratios('pid_tuning', 'amplitude_mm', 0)}): the laser also sees "
-        "the motors' return to target: the servo integrator's charge from the deceleration holds "
-        "the T motor Ki I / Kp short of it at completion, more with the tuned lower Kp "
-        f"(rigid share {rigid}; belt-only channel improvement: {belt}; `--ki 0` removes it)"
+        f"  PID tuning amplitude ({ratios('pid_tuning', 'amplitude_mm', 0)}): {why} "
+        f"(rigid share {rigid}; belt-only channel improvement: {belt}{then})"
     )
     out.append(
         "  completion cost: "
