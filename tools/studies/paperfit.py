@@ -12,17 +12,23 @@ Metric: the mean over scored cells of max(0, |log(sim / paper)| - log(1 + u / pa
 printed uncertainty; a settling time under one loop period (the laser never left the band)
 counts as one period (1 ms), so a cell that never leaves the band is far from the paper's 80 ms.
 
-Free parameters, per robot (``FREE``): the belts' damping and stiffness as factors on the paper's
-identified c1, c2, k1, k2 (identified "for one of the robots"; belt tension and wear change both)
-and the strength of the R motor's tooth-engagement ripple (Sec. 4.2's uneven torque).  Set, not
-fitted: the motors, the gains (the paper's), the move, the laser's beam angle, tau and the
-truncated kernel's 30 ms.
+Free parameters (``FREE``): per robot, the belts' damping and stiffness as factors on the
+paper's identified c1, c2, k1, k2 (identified "for one of the robots"; belt tension and wear
+change both) and the strength of the R motor's tooth-engagement ripple (Sec. 4.2's uneven
+torque); shared by both robots, the servo card's integral gain Ki (the paper keeps it unchanged
+and does not give it).  With ``extra``, per robot an unmodelled mode (``EXTRA``: frequency and
+gain; the column / inner-arm belts the paper names in Sec. 3.2), off in the baseline.  Set, not
+fitted: the motors, Kp and Kd (the paper's), the move, the laser's beam angle, tau and the
+truncated kernel's 30 ms.  The settling band is read as +-0.12 mm (``half-width``, table2's) or
+as 0.12 mm peak to peak (``peak-to-peak``, +-0.06 mm), ``BANDS_MM``.
 
 Fit: the original and smoother rows of both robots (8 cells); held out: the PID-tuning and
 smoother + PID rows (8 cells), which the fit never sees.  Search, on ``fit_positions`` arm
-positions: a coarse grid per robot (``GRID``), then a coordinate search in the log of each
+positions: a coarse grid per robot (``GRID``) at each shared value (``SHARED_GRID``), keeping the
+shared value whose robots' best points sum lowest, then a coordinate search in the log of each
 parameter within its range from the best point (``SEARCH_STEPS``: up to 3 rounds of factor-1.41
-steps, each trying every parameter up and down and keeping each robot's best); every stage is
+steps, each trying every parameter up and down and keeping each robot's best; a shared parameter
+moves for both robots and is judged on their sum); every stage is
 one batch of independent runs on ``map_jobs``.  Coarse by design (minutes, not hours): the fitted
 values are good to about 20 %.
 """
