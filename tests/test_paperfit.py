@@ -99,3 +99,24 @@ def test_the_peak_to_peak_band_reading_is_half_the_half_width_and_settles_later(
     narrow = run_one(Job("robot1", "original", stop, band_mm=paperfit.BANDS_MM["peak-to-peak"]))
     assert narrow.amplitude_mm == wide.amplitude_mm  # the band changes settling only
     assert narrow.settling_ms > wide.settling_ms > 0.0
+
+
+def test_the_extra_mode_is_off_in_the_baseline_and_set_by_its_values():
+    base = paperfit.baseline_params("robot1")
+    assert "extra_mode_gain" not in base
+    assert paperfit.make_robot("robot1", base).effects.extra_mode_gain == 0.0
+    values = {**base, "extra_mode_hz": 8.0, "extra_mode_gain": 1e-6}
+    effects = paperfit.make_robot("robot1", values).effects
+    assert (effects.extra_mode_hz, effects.extra_mode_gain) == (8.0, 1e-6)
+    for f in paperfit.EXTRA:
+        assert f.lo < f.hi and not f.shared and f.reason
+    for name, grid in paperfit.EXTRA_GRID.items():
+        f = next(x for x in paperfit.EXTRA if x.name == name)
+        assert all(f.lo <= g <= f.hi for g in grid), name
+
+
+def test_ki_is_one_shared_value_inside_its_range():
+    (ki,) = [f for f in paperfit.FREE if f.shared]
+    assert ki.name == "ki" and paperfit.SHARED == ("ki",)
+    assert all(ki.lo <= g <= ki.hi for g in paperfit.SHARED_GRID["ki"])
+    assert [paperfit.baseline_params(r)["ki"] for r in paperfit.ROBOT_NAMES] == [1.0, 1.0]
