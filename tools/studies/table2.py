@@ -15,9 +15,16 @@ import numpy as np
 
 from controller import config as ccfg
 from controller.config import PRESETS
-from sim_backend.physics.robots import PAPER_WAFERS_PER_HOUR, ROBOT2, ROBOTS, RobotParams, get_robot
+from sim_backend.physics.robots import (
+    PAPER_SETTLING_THRESHOLD_MM,
+    PAPER_WAFERS_PER_HOUR,
+    ROBOT2,
+    ROBOTS,
+    RobotParams,
+    get_robot,
+)
 from tools.runners.simulated import simulate_move
-from tools.runners.standard import base_config, stop_positions_counts
+from tools.runners.standard import KI, base_config, stop_positions_counts
 from tools.studies.parallel import map_jobs
 
 #: Table 2 of the paper: mean amplitude (mm) and settling time (ms) over 16 arm positions.
@@ -59,6 +66,9 @@ class Run:
     settling_common_ms: float
     completion_s: float
     amplitude_belt_mm: float  # the belt-only channel, from the own completion
+    #: The motors' rigid share of the laser (laser - belt channel: tracking error through the
+    #: kinematics), peak to peak from the own completion.
+    amplitude_rigid_mm: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -69,12 +79,19 @@ class Job:
     form: str = "truncated"
     overrides: tuple[tuple[str, float], ...] = ()  # [smoother] keys, e.g. landing_s
     params: RobotParams | None = None  # a robot other than the named one (the fit)
+    ki: float | None = None  # the servo card's integral gain on both axes (None: the standard KI)
+    #: Half-width of the settling band about the target, mm (the paper's 0.12 mm read as a
+    #: half-width; ``scara paperfit --band peak-to-peak`` reads it as a peak-to-peak width, 0.06).
+    band_mm: float = PAPER_SETTLING_THRESHOLD_MM
 
 
 def job_config(job: Job, robot: RobotParams) -> ccfg.ControllerConfig:
     """The preset's configuration with the smoother's form and any [smoother] overrides."""
     data = ccfg.apply_preset(base_config(robot), job.preset, job.form)
     data["smoother"].update(dict(job.overrides))
+    if job.ki is not None:
+        for axis in data["axis"].values():
+            axis["ki"] = job.ki
     return ccfg.from_dict(data)
 
 
@@ -83,9 +100,12 @@ def run_one(job: Job) -> Run:
     rec = simulate_move(robot, job.preset, job.stop, cfg=job_config(job, robot))
     if rec.faults:
         raise RuntimeError(f"{job.robot}/{job.preset} stop {job.stop}: {rec.faults}")
-    res = rec.residual()
-    common = rec.residual_from(rec.raw_end_tick if rec.raw_end_tick is not None else rec.completion_tick)
-    left = bool(np.any(np.abs(rec.laser_mm[rec.completion_tick :]) > 0.12))
+    res = rec.residual(job.band_mm)
+    common = rec.residual_from(
+        rec.raw_end_tick if rec.raw_end_tick is not None else rec.completion_tick, job.band_mm
+    )
+    left = bool(np.any(np.abs(rec.laser_mm[rec.completion_tick :]) > job.band_mm))
+    belt = rec.laser_belt_mm[rec.completion_tick :] if rec.laser_belt_mm is not None else None
     return Run(
         job.robot,
         job.preset,
@@ -97,9 +117,8 @@ def run_one(job: Job) -> Run:
         common.amplitude_mm,
         common.settling_s * 1e3,
         rec.completion_s,
-        float(np.ptp(rec.laser_belt_mm[rec.completion_tick :]))
-        if rec.laser_belt_mm is not None
-        else math.nan,
+        float(np.ptp(belt)) if belt is not None else math.nan,
+        float(np.ptp(rec.laser_mm[rec.completion_tick :] - belt)) if belt is not None else math.nan,
     )
 
 
@@ -116,6 +135,7 @@ def summarise(runs: list[Run]) -> dict:
         "settling_common_ms": round(float(np.mean([x.settling_common_ms for x in runs])), 1),
         "completion_s": round(float(np.mean([x.completion_s for x in runs])), 4),
         "amplitude_belt_mm": round(float(np.mean([x.amplitude_belt_mm for x in runs])), 4),
+        "amplitude_rigid_mm": round(float(np.mean([x.amplitude_rigid_mm for x in runs])), 4),
         "unsettled_runs": int(sum(1 for x in runs if not x.settled)),
     }
 
@@ -154,16 +174,23 @@ def run_table2(
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     form: str = "truncated",
+    ki: float | None = None,
 ) -> dict:
-    """Every (robot, preset, position) run; returns the ``--json`` document."""
+    """Every (robot, preset, position) run; returns the ``--json`` document.  ``ki`` replaces the
+    servo card's integral gain on both axes (default: the standard ``KI``, set)."""
     jobs = [
-        Job(r, p, s, form)
+        Job(r, p, s, form, ki=ki)
         for r in robots
         for p in PRESETS
         for s in stop_positions_counts(get_robot(r), n=positions)
     ]
     rows = map_jobs(run_one, jobs, workers, progress)
-    out: dict = {"robots": {}, "positions": positions, "smoother": smoother_settings(form)}
+    out: dict = {
+        "robots": {},
+        "positions": positions,
+        "smoother": smoother_settings(form),
+        "servo": {"set": {"ki": KI if ki is None else ki}},
+    }
     for r in robots:
         out["robots"][r] = {}
         for p in PRESETS:
@@ -233,10 +260,24 @@ def gap_lines(doc: dict) -> list[str]:
         + "the residual the model leaves after smoothing is too small or decays too fast"
     )
     belt = ", ".join(f"{r} {improvement(doc, r, 'pid_tuning', 'amplitude_belt_mm'):+.0f} %" for r in robots)
+    rigid = ", ".join(
+        f"{r} {doc['robots'][r]['original']['amplitude_rigid_mm']:.3f} -> "
+        f"{doc['robots'][r]['pid_tuning']['amplitude_rigid_mm']:.3f} mm"
+        for r in robots
+    )
+    if doc.get("servo", {}).get("set", {}).get("ki", KI):
+        why = (
+            "the laser also sees the motors' return to target: the servo integrator's charge from "
+            "the deceleration holds the T motor Ki I / Kp short of it at completion, more with the "
+            "tuned lower Kp"
+        )
+        then = "; `--ki 0` shows it without the integrator"
+    else:
+        why = "no integrator (Ki 0): the laser sees only the tuned loops' small tracking lag"
+        then = ""
     out.append(
-        f"  PID tuning amplitude ({ratios('pid_tuning', 'amplitude_mm', 0)}): the laser sees the "
-        "motors' tracking lag at completion, larger with the tuned (lower) Kp, and the modelled "
-        f"servo card has no feed-forward (belt-only channel improvement: {belt})"
+        f"  PID tuning amplitude ({ratios('pid_tuning', 'amplitude_mm', 0)}): {why} "
+        f"(rigid share {rigid}; belt-only channel improvement: {belt}{then})"
     )
     out.append(
         "  completion cost: "
@@ -258,8 +299,11 @@ def format_table(doc: dict) -> str:
         f"smoother (set): form {sm['form']}, tau {sm['tau_s'] * 1e3:g} ms; {sm['landing_rule']}",
         "amplitude: laser peak-to-peak from each configuration's own commanded completion; "
         "common: from the unsmoothed S-curve's end",
-        "",
     ]
+    ki = doc.get("servo", {}).get("set", {}).get("ki", KI)
+    if ki != KI:
+        lines.append(f"servo card (set): Ki {ki:g} on both axes (standard {KI:g}; the paper gives none)")
+    lines.append("")
     head = (
         f"{'':14s}"
         + "".join(f"{'amp ' + r + ' (mm)':>22s}{'common':>9s}" for r in robots)
