@@ -12,7 +12,7 @@ from .frf import FRF, estimate_frf
 from .lscf import lscf_sweep
 from .poles import PoleSet, lsfd
 from .refine import refine, refine_time
-from .stabilization import RULE, SelectedMode, candidates, classify, coherent, contributing
+from .stabilization import MAX_DAMPING, RULE, SelectedMode, candidates, classify, coherent, contributing, significant
 
 BAND_DB = 20.0  # default band: where the input spectrum is within 20 dB of its peak
 MAX_ORDER = 160  # highest model order of the sweeps (LSCF denominator degree, ERA states)
@@ -79,11 +79,15 @@ def subbands(frequency: np.ndarray, band: tuple[float, float]) -> list[tuple[flo
     return list(zip(edges[:-1], edges[1:], strict=True))
 
 
-def _lscf_by_subband(part: FRF, band: tuple[float, float], max_order: int) -> Sweep:
-    """LSCF on each guarded core of the band; each core keeps the modes inside it."""
+def _lscf_by_subband(
+    part: FRF, band: tuple[float, float], max_order: int
+) -> tuple[Sweep, list[SelectedMode]]:
+    """LSCF on each guarded core of the band; each core keeps the modes inside it. Also the
+    reserve (``candidates(reserve=True)``) of every core, for ``complete``."""
     all_poles: list[PoleSet] = []
     all_labels: list[list[str]] = []
     modes: list[SelectedMode] = []
+    reserve: list[SelectedMode] = []
     cores = subbands(part.frequency, band)
     for k, (lo, hi) in enumerate(cores):
         fit_lo = band[0] if k == 0 else lo / SUBBAND_GUARD
@@ -97,11 +101,13 @@ def _lscf_by_subband(part: FRF, band: tuple[float, float], max_order: int) -> Sw
         found = candidates(sweep, labels, (fit_lo, fit_hi))
         last = k == len(cores) - 1
         modes += [m for m in found if lo <= m.frequency and (m.frequency < hi or last)]
+        pool = candidates(sweep, labels, (fit_lo, fit_hi), reserve=True)
+        reserve += [m for m in pool if lo <= m.frequency and (m.frequency < hi or last)]
         all_poles += sweep
         all_labels += labels
     modes = contributing(sorted(modes, key=lambda m: m.frequency), part.frequency, part.h1, part.ts)
-    modes = coherent(modes, part.frequency, part.coherence, part.averages)
-    return _finish("LSCF", all_poles, all_labels, modes, part)
+    modes = significant(coherent(modes, part.frequency, part.coherence, part.averages), part)
+    return _finish("LSCF", all_poles, all_labels, modes, part), reserve
 
 
 def synthesize(modes: list[SelectedMode], frf: FRF) -> tuple[np.ndarray, float]:
@@ -145,9 +151,9 @@ def analyse(
 ) -> ModalAnalysis:
     """FRF of every output, LSCF and ERA sweeps over order, and the stable physical modes.
 
-    The answer: each method's modes (rules of ``stabilization``), LSCF's kept where both found a
-    mode, the union tested again for contribution, refined on the FRF (``refine``) and tested once
-    more.
+    The answer: each method's modes (rules 1-6 of ``stabilization``), LSCF's kept where both
+    found a mode, the union tested again for contribution, refined on the FRF (``refine``) and
+    tested once more (rules 4-6).
     """
     with _one_blas_thread():
         return _analyse(u, np.atleast_2d(y), ts, band, period, nperseg, max_order)
@@ -178,12 +184,12 @@ def _analyse(
     part = frf.band(*band)
     if len(part.frequency) < 8:
         raise ValueError(f"only {len(part.frequency)} FRF lines in the band {band[0]:.4g}-{band[1]:.4g}")
-    lscf = _lscf_by_subband(part, band, max_order)
+    lscf, reserve = _lscf_by_subband(part, band, max_order)
     orders = _orders(len(part.frequency), part.outputs, max_order)
     era_poles = era_sweep(frf, orders, band[1] * 1.1)
     era_labels = classify(era_poles)
     era_modes = contributing(candidates(era_poles, era_labels, band), part.frequency, part.h1, ts)
-    era_modes = coherent(era_modes, part.frequency, part.coherence, part.averages)
+    era_modes = significant(coherent(era_modes, part.frequency, part.coherence, part.averages), part)
     era = _finish("ERA", era_poles, era_labels, era_modes, part)
     joint = contributing(combine(lscf.modes, era.modes), part.frequency, part.h1, ts)
     if frf.method.startswith("Welch"):
@@ -193,7 +199,9 @@ def _analyse(
         lscf_poles = {m.s for m in lscf.modes}
         refined = refine(joint, part.frequency, part.h1, ts, free=[m.s not in lscf_poles for m in joint])
     modes = contributing(refined, part.frequency, part.h1, ts)
-    modes = coherent(modes, part.frequency, part.coherence, part.averages)
+    modes = significant(coherent(modes, part.frequency, part.coherence, part.averages), part)
+    if frf.method.startswith("periodic"):
+        modes = complete(modes, reserve, part)
     synthesized, error = synthesize(modes, part)
     return ModalAnalysis(
         frf=frf,
@@ -205,6 +213,58 @@ def _analyse(
         synthesized=synthesized,
         fit_error=error,
     )
+
+
+MAX_ADDED = 4  # complete: at most this many modes added from the reserve
+
+
+def complete(modes: list[SelectedMode], reserve: list[SelectedMode], part: FRF) -> list[SelectedMode]:
+    """Modes the stabilization missed, from the reserve, while the FRF asks for them.
+
+    A heavily damped mode beside a close pair is in the LSCF model at most orders, but its damping
+    wanders from order to order by more than TOL_DAMPING, so it is seldom marked stable. Of the
+    reserve clusters (stable or frequency-stable poles within TOL_FREQUENCY, persistent, physical,
+    farther than TOL_FREQUENCY from every mode) the one whose pole lowers the chi-square of the
+    weighted LSFD fit most (rule 6's yardstick, over the fit's misfit) is added, and all the added poles are refined
+    together with the selected ones held; repeated while the best drop reaches rule 6's threshold,
+    up to MAX_ADDED times. The result passes rules 4-6 again (an addition that only stood in for
+    one found later is dropped there). Only for a periodic FRF: without leakage the modal model is
+    exact up to the noise the variance states, so a significant drop is a mode, not a model error.
+    """
+    from .stabilization import TOL_FREQUENCY, chi_square, misfit, significance_threshold
+    from .stabilization import _weights as weights_of
+
+    if part.averages < 2 or not reserve:
+        return modes
+    need = significance_threshold(part)
+    weight = weights_of(part)
+
+    def far(c: SelectedMode, among: list[SelectedMode]) -> bool:
+        return all(abs(c.frequency - m.frequency) > TOL_FREQUENCY * m.frequency for m in among)
+
+    pool = [c for c in reserve if far(c, modes)]
+    added: list[SelectedMode] = []
+    for _ in range(MAX_ADDED):
+        pool = [c for c in pool if far(c, added)]
+        if not pool:
+            break
+        base = chi_square(modes + added, part, weight)
+        gains = [base - chi_square([*modes, *added, c], part, weight) for c in pool]
+        best = int(np.argmax(gains))
+        if gains[best] < need * misfit(base, len(modes) + len(added), part):
+            break
+        trial = [*added, pool.pop(best)]
+        refined = refine(
+            modes + trial, part.frequency, part.h1, part.ts, free=[False] * len(modes) + [True] * len(trial)
+        )
+        moved = [m for m in refined if m not in modes]
+        if len(moved) == len(trial) and all(far(m, modes) and 0 < m.damping_ratio < MAX_DAMPING for m in moved):
+            added = moved
+    if not added:
+        return modes
+    joint = sorted(modes + added, key=lambda m: m.frequency)
+    joint = contributing(joint, part.frequency, part.h1, part.ts)
+    return significant(coherent(joint, part.frequency, part.coherence, part.averages), part)
 
 
 def describe() -> str:

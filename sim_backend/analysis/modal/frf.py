@@ -43,6 +43,15 @@ class FRF:
     def outputs(self) -> int:
         return int(self.h1.shape[0])
 
+    def variance(self) -> np.ndarray:
+        """Variance (outputs, lines) of H1 at each line, from the averaging itself: the residual
+        power of the regression of Y on U over the ``averages`` segments, S_yy (1 - gamma^2) with
+        S_yy / S_uu = |H1| |H2|, over S_uu and (averages - 1) degrees of freedom (Bendat and
+        Piersol's random error of H1). Infinite where there was one average only."""
+        if self.averages < 2:
+            return np.full(self.h1.shape, np.inf)
+        return np.abs(self.h1) * np.abs(self.h2) * (1.0 - self.coherence) / (self.averages - 1)
+
     def band(self, fmin: float, fmax: float) -> FRF:
         """The lines with fmin <= f <= fmax."""
         keep = (self.frequency >= fmin) & (self.frequency <= fmax)

@@ -29,6 +29,17 @@ Selection of the physical poles (the stated rule):
    nearest lines) must reach MIN_COHERENCE: a resonance fitted to noise is not coherent with the
    input.
 
+6. **Significance.** When the FRF was averaged, each line's variance of H1 is known from the
+   averaging (``FRF.variance``, smoothed over VARIANCE_LINES neighbouring lines). The modal model
+   of all modes (LSFD, each output weighted by 1 / standard deviation) is fitted with and without
+   the mode: the drop of chi-square, over the fit's reduced chi-square where that exceeds 1 (an
+   F-test: the misfit, when larger than the stated variance, is the noise to beat), must exceed
+   the chi-square quantile of the mode's parameters
+   (two residue parts per output and the pole's two) at SIGNIFICANCE divided by the number of
+   lines (Bonferroni: a pole may be picked anywhere in the band); the least significant mode is
+   dropped first and the others tested again. A "mode" that only fits the estimate's own noise
+   explains no more than noise does.
+
 Each mode is reported with the median frequency and damping ratio of its cluster, their standard
 deviations over the orders it is stable at (the scatter of the estimate with model order: the
 uncertainty stated), and the number of those orders.
@@ -41,7 +52,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .poles import PoleSet, lsfd
+from .frf import FRF
+from .poles import PoleSet, lsfd, lsfd_basis
 
 TOL_FREQUENCY = 0.01
 TOL_DAMPING = 0.05
@@ -55,6 +67,8 @@ EDGE = 0.02
 MIN_CONTRIBUTION = 0.1
 MIN_COHERENCE = 0.6
 COHERENCE_LINES = 5  # at least the 5 nearest lines: a median of fewer is noise itself
+SIGNIFICANCE = 0.01  # rule 6: chance that noise alone passes one mode somewhere in the band
+VARIANCE_LINES = 7  # rule 6: the variance of H1 is averaged over this many neighbouring lines
 
 RULE = (
     f"stable pole: frequency within {100 * TOL_FREQUENCY:g} %, damping within "
@@ -63,7 +77,8 @@ RULE = (
     f"poles at >= max({MIN_ORDERS}, {100 * MIN_SHARE:g} % of the orders) orders, median damping "
     f"in (0, {MAX_DAMPING:g}), inside the band by {100 * EDGE:g} %, and contributing >= "
     f"{100 * MIN_CONTRIBUTION:g} % of the synthesized FRF at its frequency (LSFD), with median "
-    f"coherence >= {MIN_COHERENCE:g} over its half-power band when the FRF was averaged"
+    f"coherence >= {MIN_COHERENCE:g} over its half-power band when the FRF was averaged, and "
+    f"significant against the FRF's variance (chi-square drop, {SIGNIFICANCE:g} over the band)"
 )
 
 
@@ -139,16 +154,18 @@ class _Cluster:
         self.middle = float(np.median(self.frequency))
 
 
-def _clusters(sweep: list[PoleSet], labels: list[list[str]]) -> list[_Cluster]:
+def _clusters(
+    sweep: list[PoleSet], labels: list[list[str]], kinds: tuple[str, ...], tol: float
+) -> list[_Cluster]:
     clusters: list[_Cluster] = []
     for poles, marks in zip(sweep, labels, strict=True):
-        stable = [i for i, m in enumerate(marks) if m == "stable"]
+        stable = [i for i, m in enumerate(marks) if m in kinds]
         pairs = []
         for i in stable:
             f = float(poles.frequency[i])
             for c_index, c in enumerate(clusters):
                 d = abs(c.centre() - f) / f
-                if d < TOL_CLUSTER:
+                if d < tol:
                     pairs.append((d, i, c_index))
         pairs.sort()
         used_pole: set[int] = set()
@@ -172,13 +189,18 @@ def _std(values: list[float]) -> float:
 
 
 def candidates(
-    sweep: list[PoleSet], labels: list[list[str]], band: tuple[float, float]
+    sweep: list[PoleSet], labels: list[list[str]], band: tuple[float, float], reserve: bool = False
 ) -> list[SelectedMode]:
-    """Rules 1-3: persistent clusters of stable poles with a physical damping, inside the band."""
+    """Rules 1-3: persistent clusters of stable poles with a physical damping, inside the band.
+
+    ``reserve``: the same rules on the stable and frequency-stable poles, clustered within
+    TOL_FREQUENCY (the pool ``engine.complete`` draws missed modes from; heavily damped poles
+    wander in damping from order to order more than TOL_DAMPING)."""
     need = max(MIN_ORDERS, math.ceil(MIN_SHARE * len(sweep)))
     lo, hi = band[0] * (1 + EDGE), band[1] * (1 - EDGE)
     found = []
-    for c in _clusters(sweep, labels):
+    kinds, tol = (("stable", "frequency"), TOL_FREQUENCY) if reserve else (("stable",), TOL_CLUSTER)
+    for c in _clusters(sweep, labels, kinds, tol):
         f, z = float(np.median(c.frequency)), float(np.median(c.damping))
         if len(c.orders) >= need and 0 < z < MAX_DAMPING and lo <= f <= hi:
             found.append(
@@ -192,7 +214,7 @@ def candidates(
                     s=pole(f, z),
                 )
             )
-    return sorted(distinct(found), key=lambda m: m.frequency)
+    return sorted(found if reserve else distinct(found), key=lambda m: m.frequency)
 
 
 def distinct(modes: list[SelectedMode]) -> list[SelectedMode]:
@@ -252,4 +274,74 @@ def coherent(
             near[np.argsort(np.abs(frequency - m.frequency))[:COHERENCE_LINES]] = True
         if float(np.max(np.median(coherence[:, near], axis=1))) >= MIN_COHERENCE:
             kept.append(m)
+    return kept
+
+
+def _weighted_chi2(s: np.ndarray, frequency: np.ndarray, h: np.ndarray, weight: np.ndarray, ts: float) -> float:
+    """Chi-square of the LSFD fit of poles ``s`` to every output, each line weighted (1 / std)."""
+    basis = lsfd_basis(s, frequency, ts)
+    total = 0.0
+    for ho, wo in zip(h, weight, strict=True):
+        a = basis * wo[:, None]
+        a = np.vstack([a.real, a.imag])
+        b = np.concatenate([(ho * wo).real, (ho * wo).imag])
+        coef, *_ = np.linalg.lstsq(a, b, rcond=None)
+        total += float(np.sum((a @ coef - b) ** 2))
+    return total
+
+
+def _weights(frf: FRF) -> np.ndarray:
+    """1 / standard deviation of the real and imaginary parts of H1 (each var / 2), the variance
+    averaged over VARIANCE_LINES neighbouring lines."""
+    var = np.atleast_2d(frf.variance())
+    kernel = np.ones(VARIANCE_LINES) / VARIANCE_LINES
+    smooth = np.array([np.convolve(np.pad(v, VARIANCE_LINES // 2, mode="edge"), kernel, "valid") for v in var])
+    floor = 1e-12 * np.mean(np.abs(np.atleast_2d(frf.h1)) ** 2, axis=1, keepdims=True)
+    return np.asarray(np.sqrt(2.0 / np.maximum(smooth, np.maximum(floor, 1e-300))))
+
+
+def chi_square(modes: list[SelectedMode], frf: FRF, weight: np.ndarray | None = None) -> float:
+    """Chi-square of the weighted LSFD fit of the modes to H1 (rule 6's yardstick)."""
+    weight = _weights(frf) if weight is None else weight
+    s = np.array([m.s for m in modes], dtype=complex)
+    return _weighted_chi2(s, frf.frequency, np.atleast_2d(frf.h1), weight, frf.ts)
+
+
+def significance_threshold(frf: FRF) -> float:
+    """Rule 6: the chi-square drop one mode must bring (its 2 x outputs + 2 parameters)."""
+    from scipy import stats
+
+    return float(stats.chi2.isf(SIGNIFICANCE / len(frf.frequency), 2 * frf.outputs + 2))
+
+
+def misfit(chi2: float, modes: int, frf: FRF) -> float:
+    """The reduced chi-square of a fit with ``modes`` modes, at least 1: where the model misses
+    more than the stated variance (leakage, a missed mode), the misfit is the noise to beat."""
+    dof = 2 * frf.outputs * (len(frf.frequency) - 2 * modes - 2)
+    return max(1.0, chi2 / max(dof, 1))
+
+
+def chi2_drops(modes: list[SelectedMode], frf: FRF) -> np.ndarray:
+    """Rule 6's statistic: the chi-square drop each mode brings to the weighted LSFD fit, over
+    the fit's ``misfit`` (an F-test's scaling)."""
+    weight = _weights(frf)
+    full = chi_square(modes, frf, weight)
+    scale = misfit(full, len(modes), frf)
+    return np.array(
+        [(chi_square(modes[:r] + modes[r + 1 :], frf, weight) - full) / scale for r in range(len(modes))]
+    )
+
+
+def significant(modes: list[SelectedMode], frf: FRF) -> list[SelectedMode]:
+    """Rule 6 (see the module docstring); every mode passes when the FRF was not averaged."""
+    if frf.averages < 2 or not modes:
+        return list(modes)
+    need = significance_threshold(frf)
+    kept = list(modes)
+    while kept:  # backward elimination: the least significant first, then the rest again
+        drops = chi2_drops(kept, frf)
+        worst = int(np.argmin(drops))
+        if drops[worst] >= need:
+            break
+        del kept[worst]
     return kept
