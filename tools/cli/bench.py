@@ -33,6 +33,13 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true")
     p.add_argument("--seeds", type=int, default=20, help="diagnosis: seeds per case")
     p.add_argument("--simulator-seeds", type=int, default=None, help="diagnosis: seeds on the simulator")
+    p.add_argument("--generators", default=None, help="diagnosis: independent,simulator (default both)")
+    p.add_argument(
+        "--cases",
+        default=None,
+        help="diagnosis: comma-separated cases: none, singles, pairs, an effect, or a+b (default all)",
+    )
+    p.add_argument("--base-seed", type=int, default=1000, help="diagnosis: the first seed")
     p.add_argument("--doc", default=str(DOC), help="where `scara bench` writes its markdown")
     bench_mutation.add_arguments(p)  # mutation: cosmic-ray, not in CI
     p.set_defaults(func=run)

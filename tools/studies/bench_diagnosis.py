@@ -24,6 +24,7 @@ import os
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -75,51 +76,75 @@ class Job:
     seed: int
 
 
-def _simulator_set(folder: Path, effects: tuple[str, ...], seed: int) -> dict[str, Any]:
-    """A set from ``scara record``'s machinery with effects drawn like tests/test_diagnose.py."""
-    from tools.studies.record import TRUTH_FILE, RecordOptions, record_set
+SIMULATOR_POSITIONS = 32  # 2272 counts: >= 3.2 cycles of the longest tooth period drawn
+SIMULATOR_PAIR_POSITIONS = 40  # a payload splits the runs in two groups, each must show the tooth period
+SIMULATOR_RECORD_S = 0.8
+SIMULATOR_NOISE_MM = 0.002  # laser noise at the 0.3 m radius: 6.7 micro-radians on each channel
+
+
+def draw_simulator_effect(effect: str, rng: np.random.Generator) -> dict[str, Any]:
+    """Random strength of one effect of the simulator, as ``RecordOptions`` fields (the ranges of
+    tests/test_diagnose.py, which draws from here)."""
+    if effect == "tooth_engagement":
+        return {
+            "tooth_strength_nm": rng.uniform(0.015, 0.03),
+            "tooth_period_counts": rng.uniform(450, 700),
+            "tooth_phase_rad": rng.uniform(0, 2 * math.pi),
+        }
+    if effect == "coulomb_friction":
+        joint = int(rng.integers(2))
+        f = rng.uniform(0.0012, 0.002) if joint == 0 else rng.uniform(0.002, 0.003)
+        return {"coulomb_nm": (f, 0.0) if joint == 0 else (0.0, f)}
+    if effect == "cubic_stiffness":
+        return {"cubic_stiffness": rng.uniform(8e4, 1.5e5)}
+    if effect == "extra_mode":
+        return {
+            "extra_mode_hz": rng.uniform(45, 80),
+            "extra_mode_damping": rng.uniform(0.01, 0.04),
+            "extra_mode_gain": rng.uniform(1.5e-6, 3e-6),
+        }
+    if effect == "payload_change":
+        return {"payload_kg": rng.uniform(0.05, 0.2), "payload_fraction": rng.uniform(0.3, 0.7)}
+    raise ValueError(f"unknown effect {effect}")
+
+
+def simulator_options(effects: tuple[str, ...], seed: int) -> Any:
+    """The ``RecordOptions`` of one simulator set: effects drawn from ``seed``."""
+    from tools.studies.record import RecordOptions
 
     rng = np.random.default_rng(seed)
     opts: dict[str, Any] = {}
     for e in effects:
-        if e == "tooth_engagement":
-            opts |= {
-                "tooth_strength_nm": rng.uniform(0.015, 0.03),
-                "tooth_period_counts": rng.uniform(450, 700),
-                "tooth_phase_rad": rng.uniform(0, 2 * math.pi),
-            }
-        elif e == "coulomb_friction":
-            joint = int(rng.integers(2))
-            f = rng.uniform(0.0012, 0.002) if joint == 0 else rng.uniform(0.002, 0.003)
-            opts["coulomb_nm"] = (f, 0.0) if joint == 0 else (0.0, f)
-        elif e == "cubic_stiffness":
-            opts["cubic_stiffness"] = rng.uniform(8e4, 1.5e5)
-        elif e == "extra_mode":
-            opts |= {
-                "extra_mode_hz": rng.uniform(45, 80),
-                "extra_mode_damping": rng.uniform(0.01, 0.04),
-                "extra_mode_gain": rng.uniform(1.5e-6, 3e-6),
-            }
-        elif e == "payload_change":
-            opts |= {"payload_kg": rng.uniform(0.05, 0.2), "payload_fraction": rng.uniform(0.3, 0.7)}
-    positions = 40 if len(effects) > 1 else 32
-    record_set(
-        RecordOptions(positions=positions, record_s=0.8, seed=seed, noise_mm=0.002, workers=1, **opts), folder
+        opts |= draw_simulator_effect(e, rng)
+    return RecordOptions(
+        positions=SIMULATOR_PAIR_POSITIONS if len(effects) > 1 else SIMULATOR_POSITIONS,
+        record_s=SIMULATOR_RECORD_S,
+        seed=int(rng.integers(1000)),
+        noise_mm=SIMULATOR_NOISE_MM,
+        workers=1,
+        **opts,
     )
-    truth = json.loads((folder / TRUTH_FILE).read_text())
-    (folder / TRUTH_FILE).unlink()
+
+
+def _simulator_set(folder: Path, effects: tuple[str, ...], seed: int) -> dict[str, Any]:
+    """A set from ``scara record``'s machinery (the truth kept in memory, never in the folder)."""
+    from tools.studies.record import record_set, record_truth
+
+    options = simulator_options(effects, seed)
+    record_set(options, folder)
+    truth = record_truth(options)
     out: dict[str, Any] = {}
     if "tooth_engagement" in effects:
-        out["period_counts"] = opts["tooth_period_counts"]
+        out["period_counts"] = options.tooth_period_counts
     if "coulomb_friction" in effects:
-        out["friction_nm"] = list(opts["coulomb_nm"])
+        out["friction_nm"] = list(options.coulomb_nm)
     if "cubic_stiffness" in effects:
-        out["kappa_per_rad2"] = opts["cubic_stiffness"]
+        out["kappa_per_rad2"] = options.cubic_stiffness
     if "extra_mode" in effects:
-        out["frequency_hz"] = opts["extra_mode_hz"]
+        out["frequency_hz"] = options.extra_mode_hz
     if "payload_change" in effects:
-        out["mass_kg"] = opts["payload_kg"]
-        out["payload_runs"] = truth.get("payload_runs", [])
+        out["mass_kg"] = options.payload_kg
+        out["payload_runs"] = truth["payload_runs"]
     return out
 
 
@@ -129,7 +154,12 @@ def _independent_set(folder: Path, effects: tuple[str, ...], seed: int) -> dict[
         raise RuntimeError(f"the independent plant {INDEPENDENT_PATH} is absent")
     truth = mod.make_set(folder, seed, effects)
     e = truth.effects
-    out: dict[str, Any] = {"runs": truth.shape.runs, "dt": truth.shape.dt, "record_s": truth.shape.record_s}
+    out: dict[str, Any] = {
+        "runs": truth.shape.runs,
+        "dt": truth.shape.dt,
+        "record_s": truth.shape.record_s,
+        "belts": dict(truth.belts),
+    }
     if "tooth_engagement" in e:
         out["period_counts"] = e["tooth_engagement"]["period_counts"]
     if "coulomb_friction" in e:
@@ -178,14 +208,26 @@ def run_job(job: Job) -> dict[str, Any]:
         gen = _independent_set if job.generator == "independent" else _simulator_set
         truth = gen(folder, job.effects, job.seed)
         t1 = time.perf_counter()
-        try:
-            doc = diagnose(read_set(folder)).as_json()
-            error = ""
-        except (ValueError, np.linalg.LinAlgError) as exc:
-            doc = {"findings": [], "gain": {"relative_improvement": 0.0}}
-            error = str(exc)
+        false_gain, false_p = 0.0, 1.0
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RuntimeWarning)
+            try:
+                diag = diagnose(read_set(folder))
+                doc = diag.as_json()
+                error = ""
+                # how close a false finding came: the best held-out gain and p of an effect not hidden
+                wrong = [c for c in diag.comparisons if c.effect not in job.effects]
+                false_gain = max((c.relative_improvement for c in wrong), default=0.0)
+                false_p = min((c.p_value for c in wrong), default=1.0)
+            except (ValueError, np.linalg.LinAlgError) as exc:
+                doc = {"findings": [], "gain": {"relative_improvement": 0.0}}
+                error = str(exc)
         t2 = time.perf_counter()
     named = {f["effect"] for f in doc["findings"]}
+    base_err = {}
+    if "belts" in truth and "baseline" in doc:
+        b = doc["baseline"]["params"]
+        base_err = {k: b[k] / truth["belts"][k] - 1 for k in ("c1", "c2", "k1", "k2")}
     return {
         "generator": job.generator,
         "effects": list(job.effects),
@@ -194,10 +236,14 @@ def run_job(job: Job) -> dict[str, Any]:
         "all_named": set(job.effects) <= named,
         "false": sorted(named - set(job.effects)),
         "gain": float(doc["gain"]["relative_improvement"]),
+        "false_gain_max": float(false_gain),
+        "false_p_min": float(false_p),
         "errors": param_errors(doc, truth),
+        "baseline_errors": base_err,
         "generate_s": round(t1 - t0, 2),
         "diagnose_s": round(t2 - t1, 2),
         "error": error,
+        "warnings": sorted({f"{Path(w.filename).name}:{w.lineno}: {w.message}" for w in caught}),
         "shape": {k: truth[k] for k in ("runs", "dt", "record_s") if k in truth},
     }
 
@@ -223,6 +269,7 @@ def bench_diagnosis(
     progress: Callable[[str], None] | None = None,
     simulator_seeds: int | None = None,
     partial: Callable[[dict[str, Any]], None] | None = None,
+    cases: tuple[tuple[str, ...], ...] = CASES,
 ) -> dict[str, Any]:
     """Every case on every generator for ``seeds`` seeds: the rows and the summary per case."""
     notes = []
@@ -238,7 +285,7 @@ def bench_diagnosis(
         Job(g, case, base_seed + k)
         for k in range(max(per_gen[g] for g in gens))
         for g in gens
-        for case in CASES
+        for case in cases
         if k < per_gen[g]
     ]
     rows = []
@@ -301,11 +348,22 @@ def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "param_error_worst": {k: float(np.max(v)) for k, v in errs.items()},
                 "diagnose_s_median": float(np.median([r["diagnose_s"] for r in sel])),
                 "diagnose_s_max": float(np.max([r["diagnose_s"] for r in sel])),
+                "false_gain_max": max(r.get("false_gain_max", 0.0) for r in sel),
+                "false_p_min": min(r.get("false_p_min", 1.0) for r in sel),
+                "baseline_k_error_worst": max(
+                    (abs(r["baseline_errors"][k]) for r in sel if r.get("baseline_errors") for k in KS),
+                    default=None,
+                ),
+                "sets_with_warnings": sum(bool(r.get("warnings")) for r in sel),
                 "errors": [r["error"] for r in sel if r["error"]],
                 "failed_seeds": [r["seed"] for r in sel if (effects and not r["all_named"]) or r["false"]],
             }
         )
     return out
+
+
+MIN_GAIN_NOTE = "0.02 and p <= 0.01: gain.MIN_GAIN, gain.ALPHA_GAIN"
+KS = ("k1", "k2")
 
 
 def _pct(x: float | None) -> str:
@@ -321,15 +379,18 @@ def write_table(path: str | Path, doc: dict[str, Any], command: str) -> None:
         + ", ".join(f"{g} {n}" for g, n in doc["seeds_per_generator"].items())
         + f", from seed {doc['base_seed']}; wall {doc['wall_s']} s). Targets on the independent "
         "generator: every effect named in >= 95 % of sets, false findings in <= 5 % of sets, clean "
-        "sets clean in >= 95 %, held-out gain >= 0.2 on every set with a finding, tooth period within 3 %.",
+        "sets clean in >= 95 %, held-out gain >= 0.2 on every set with a finding, tooth period within 3 %. "
+        "'Best false gain': the largest held-out gain (relative_improvement) of any comparison of an "
+        "effect that was not hidden, and the smallest p of one (a false finding needs gain >= "
+        f"{MIN_GAIN_NOTE}).",
         "",
     ]
     lines += [f"Note: {n}" for n in doc["notes"]] + ([""] if doc["notes"] else [])
     lines += [
         "| generator | effects | sets | named (all) | per effect | clean | sets with a false finding | "
-        "false per set | gain median | gain worst | parameter error median (worst) | "
-        "diagnose s median (max) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "false per set | best false gain (min p) | gain median | gain worst | "
+        "parameter error median (worst) | diagnose s median (max) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in doc["summary"]:
         per = ", ".join(f"{k.split('_')[0]} {_pct(v)}" for k, v in s["per_effect_rate"].items())
@@ -343,7 +404,8 @@ def write_table(path: str | Path, doc: dict[str, Any], command: str) -> None:
         lines.append(
             f"| {s['generator']} | {' + '.join(s['effects']) or 'none'} | {s['sets']} | "
             f"{_pct(s['named_rate'])} | "
-            f"{per or '—'} | {_pct(s['clean_rate'])} | {false} | {s['false_per_set']:.2f} | {gm} | {gw} | "
+            f"{per or '—'} | {_pct(s['clean_rate'])} | {false} | {s['false_per_set']:.2f} | "
+            f"{s['false_gain_max']:.3f} ({s['false_p_min']:.2g}) | {gm} | {gw} | "
             f"{pe or '—'} | {s['diagnose_s_median']:.1f} ({s['diagnose_s_max']:.1f}) |"
         )
     lines.append("")
@@ -361,6 +423,29 @@ def write_table(path: str | Path, doc: dict[str, Any], command: str) -> None:
     p.write_text(new, encoding="utf-8")
 
 
+def parse_cases(text: str | None) -> tuple[tuple[str, ...], ...]:
+    """``--cases`` as cases: comma-separated, ``none`` for the clean case, ``a+b`` for a pair,
+    ``singles`` and ``pairs`` for the bench's own; default every case."""
+    if not text:
+        return CASES
+    out: list[tuple[str, ...]] = []
+    for item in text.split(","):
+        item = item.strip()
+        if item == "singles":
+            out += [(e,) for e in SINGLES]
+        elif item == "pairs":
+            out += list(PAIRS)
+        elif item == "none":
+            out.append(())
+        else:
+            case = tuple(item.split("+"))
+            bad = [e for e in case if e not in SINGLES]
+            if bad:
+                raise ValueError(f"unknown effect {bad[0]!r} (known: {', '.join(SINGLES)})")
+            out.append(case)
+    return tuple(dict.fromkeys(out))
+
+
 def run_cli(args: argparse.Namespace, doc_path: Path) -> int:
     """The ``scara bench diagnosis`` command: run, write the table, print JSON or a line."""
     from tools.errors import UserError
@@ -368,11 +453,27 @@ def run_cli(args: argparse.Namespace, doc_path: Path) -> int:
     if not 1 <= args.seeds <= 1000:
         raise UserError(f"--seeds must be between 1 and 1000, got {args.seeds}")
     sim_seeds = args.seeds if args.simulator_seeds is None else args.simulator_seeds
+    gens = tuple(args.generators.split(",")) if args.generators else GENERATORS
+    if any(g not in GENERATORS for g in gens):
+        raise UserError(f"--generators takes {', '.join(GENERATORS)}, got {args.generators}")
+    try:
+        cases = parse_cases(args.cases)
+    except ValueError as exc:
+        raise UserError(f"--cases: {exc}") from exc
     command = f"scara bench diagnosis --seeds {args.seeds}"
     if sim_seeds != args.seeds:
         command += f" --simulator-seeds {sim_seeds}"
+    if args.generators:
+        command += f" --generators {args.generators}"
+    if args.cases:
+        command += f" --cases {args.cases}"
+    if args.base_seed != 1000:
+        command += f" --base-seed {args.base_seed}"
     doc = bench_diagnosis(
         args.seeds,
+        generators=gens,
+        base_seed=args.base_seed,
+        cases=cases,
         progress=lambda m: print(f"bench diagnosis: {m}", file=sys.stderr),
         simulator_seeds=sim_seeds,
         partial=lambda d: _write(doc_path, d, command),  # a sweep stopped early leaves its table

@@ -55,11 +55,16 @@ from sim_backend.analysis.diagnosis.results import (
     HeldOutPredictions,
     Statistic,
 )
-from sim_backend.analysis.identify import fit_percent, identify, stack_y
+from sim_backend.analysis.identify import Identification, fit_percent, identify, stack_y
 from sim_backend.measurement import MeasurementSet
 
 DYNAMICS_EFFECTS = ("payload_change", "extra_mode", "coulomb_friction", "cubic_stiffness")
 MODE_TOLERANCE = 0.04  # an "extra" mode within 4 % of one of Eq. (5)'s is one of Eq. (5)'s
+# A resonance is a mode when it rings: damping at most 0.2 (an extra mode at zeta 0.38 decays
+# within 0.03 s -- a transient that soaks up whatever the model misses at the start of the
+# record), and resolved from Eq. (5)'s modes: farther from each than its own half-power
+# bandwidth 2 zeta f.
+EXTRA_MAX_DAMPING = 0.2
 
 
 def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) -> Diagnosis:
@@ -109,6 +114,7 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
             for e, st in candidates.items()
             if e != best and e in tried and tried[e][0].relative_improvement > 0.5 * MIN_GAIN
         }
+    ref, y_ref = _prune(base, accepted, comparisons, ref, y_ref)
     heavier = ref.spec.heavier_runs
 
     # --- tooth engagement: arrival predicted from stop position, with and without the sinusoid
@@ -157,6 +163,40 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
     )
 
 
+def _prune(
+    base: Identification,
+    accepted: dict[str, Comparison],
+    comparisons: list[Comparison],
+    ref: FittedModel,
+    y_ref: np.ndarray,
+) -> tuple[FittedModel, np.ndarray]:
+    """Backward elimination: with two or more effects accepted, each must still lower the held-out
+    error of the model that has all the others (an extra mode taken first can explain what a
+    named effect accepted after it explains better). The effect whose removal costs least is
+    dropped while its comparison is not significant; each one kept carries the comparison of the
+    full model against the full model without it."""
+    while len(accepted) >= 2:
+        tried: dict[str, tuple[Comparison, FittedModel, np.ndarray]] = {}
+        for effect in accepted:
+            try:
+                fm = fit_model(base, ref.spec.without(effect), ref)
+                _, y_wo = fitted_arrival(base, fm, base.test)
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+            c = compare(effect, base, fm, ref, y_wo, y_ref, METRIC_DYNAMICS)
+            comparisons.append(c)
+            tried[effect] = (c, fm, y_wo)
+        weak = [e for e, (c, _, _) in tried.items() if not c.significant]
+        if not weak:
+            for e, (c, _, _) in tried.items():
+                accepted[e] = c
+            break
+        drop = min(weak, key=lambda e: tried[e][0].relative_improvement)
+        del accepted[drop]
+        _, ref, y_ref = tried[drop]
+    return ref, y_ref
+
+
 def _noise_rad(resid: np.ndarray) -> float:
     """Laser noise from the residuals' sample-to-sample differences (a white noise of sd s has
     first differences of sd s sqrt(2)); median absolute deviation, robust to the misfit."""
@@ -165,13 +205,13 @@ def _noise_rad(resid: np.ndarray) -> float:
 
 
 def _plausible(effect: str, fm: FittedModel, modes: list[float]) -> bool:
-    """Physical sanity of a fitted extension (a decaying mode away from Eq. (5)'s; a positive mass)."""
+    """Physical sanity of a fitted extension (a ringing mode resolved from Eq. (5)'s; a positive mass)."""
     if effect == "extra_mode":
         em = fm.extra_mode
         return (
             em is not None
-            and 1e-3 <= em[1] <= 0.5
-            and all(abs(em[0] / m - 1) > MODE_TOLERANCE for m in modes)
+            and 1e-3 <= em[1] <= EXTRA_MAX_DAMPING
+            and all(abs(em[0] / m - 1) > max(MODE_TOLERANCE, 2 * em[1]) for m in modes)
         )
     if effect == "payload_change":
         return fm.mass_difference_kg > 0

@@ -49,6 +49,7 @@ NONLINEAR_MAX_NFEV = 30
 LINEAR_MAX_NFEV = 20
 LINEAR_MAX_RUNS = 16  # training runs used to fit the linear extensions (speed)
 DIVERGED_RAD = 1.0  # a diverged simulation's output: far off any record (micro-radians)
+DIVERGED_STATE = 1e3  # a state beyond this (rad, rad/s) has run away: the simulation diverged
 KAPPA_SCALE = 1e5  # rad^-2 per unit of the fitted parameter
 FRICTION_SCALE = 1e-3  # N m per unit of the fitted parameter
 
@@ -92,6 +93,17 @@ class ModelSpec:
             return replace(self, coulomb=True)
         if effect == "cubic_stiffness":
             return replace(self, cubic=True)
+        raise ValueError(f"no extension for {effect}")
+
+    def without(self, effect: str) -> ModelSpec:
+        if effect == "payload_change":
+            return replace(self, heavier_runs=None)
+        if effect == "extra_mode":
+            return replace(self, extra_mode=None)
+        if effect == "coulomb_friction":
+            return replace(self, coulomb=False)
+        if effect == "cubic_stiffness":
+            return replace(self, cubic=False)
         raise ValueError(f"no extension for {effect}")
 
 
@@ -221,9 +233,14 @@ def fit_linear(base: Identification, spec: ModelSpec, start: FittedModel | None 
     y, u = stack_y(sub)
     u = stack_inputs(u, spec)
 
-    def resid(theta: np.ndarray) -> np.ndarray:
+    def raw(theta: np.ndarray) -> np.ndarray:
         basis = model_basis(theta, model, y, u, base.dt)
         return np.asarray((y - predict(basis, solve_x0(basis, y))).reshape(-1))
+
+    unit = _residual_unit(raw(np.asarray(theta0)))
+
+    def resid(theta: np.ndarray) -> np.ndarray:
+        return raw(theta) / unit
 
     sol = optimize.least_squares(
         resid,
@@ -237,6 +254,14 @@ def fit_linear(base: Identification, spec: ModelSpec, start: FittedModel | None 
     y, u = stack_y(train)
     basis = model_basis(sol.x, linear_model(base.geometry, train, spec), y, stack_inputs(u, spec), base.dt)
     return FittedModel(spec, sol.x, lin_train=solve_x0(basis, y))
+
+
+def _residual_unit(r0: np.ndarray) -> float:
+    """The starting residual's RMS: the fits work in units of it. ``least_squares`` (trf) stops
+    when the gradient J^T r is below an absolute ``gtol``; residuals of micro-radians made it stop
+    at its first evaluation, the start returned as the fit (a cubic kappa of exactly 0)."""
+    rms = float(np.sqrt(np.mean(r0 * r0))) if r0.size else 0.0
+    return rms if np.isfinite(rms) and rms > 0 else 1.0
 
 
 def _subset(runs: Sequence[DecayRun], most: int) -> list[DecayRun]:
@@ -314,7 +339,10 @@ def _propagate(steps: Sequence[_Step], x0s: Sequence[np.ndarray]) -> list[np.nda
     dtr = drive.transpose(1, 0, 2)
     with np.errstate(all="ignore"):  # a trial kappa can make the explicit step diverge: nan, judged below
         _loop(x, hist, dtr, adt, bqt, fk, kk, use_f, use_k, eps)
-    hist[~np.isfinite(hist)] = DIVERGED_RAD
+    # A run that ran away is held at DIVERGED_RAD from there on, before the output map: huge
+    # finite states would overflow the squares of every error computed from them.
+    lost = np.logical_or.accumulate(~np.isfinite(hist) | (np.abs(hist) > DIVERGED_STATE), axis=0)
+    hist[lost] = DIVERGED_RAD
     out, start = [], 0
     for st in steps:
         r = st.adt.shape[0]
@@ -379,6 +407,18 @@ def simulate(
     return _propagate([st], [lin[:, : fm.spec.n_states]])[0]
 
 
+def is_stable(base: Identification, fm: FittedModel) -> bool:
+    """Every run's linear part decays (eigenvalues in the left half plane): a negative payload
+    mass, say, makes it grow, and its simulation of a held-out run overflows."""
+    runs = base.train + base.test
+    try:
+        a, _, _ = linear_model(base.geometry, runs, fm.spec)(fm.theta)
+        lam = np.linalg.eigvals(a)
+    except (ValueError, np.linalg.LinAlgError):
+        return False
+    return bool(np.all(np.isfinite(lam)) and np.all(lam.real < 0))
+
+
 def fit_model(base: Identification, spec: ModelSpec, start: FittedModel | None = None) -> FittedModel:
     """Fit ``spec`` on the training runs; nonlinear parts start from the fitted linear part."""
     lin_spec = replace(spec, coulomb=False, cubic=False)
@@ -392,6 +432,8 @@ def fit_model(base: Identification, spec: ModelSpec, start: FittedModel | None =
         fl = replace(start, spec=lin_spec, friction=(0.0, 0.0), kappa=0.0)
     else:
         fl = fit_linear(base, lin_spec, start)
+        if not is_stable(base, fl):
+            raise ValueError(f"the fitted {'+'.join(spec.effects)} model is unstable: rejected")
     if not spec.nonlinear:
         return fl
     return _fit_nonlinear(base, spec, fl, start)
@@ -437,8 +479,10 @@ def _fit_nonlinear(
         th, fr, kap, lin = unpack(p)
         return _step_matrices(base, spec, runs, lin, th, fr, kap), lin[:, :s]
 
+    unit = 1.0
+
     def residual_of(out: np.ndarray) -> np.ndarray:
-        return np.asarray((y - out)[:, ::DECIMATE].reshape(-1))
+        return np.asarray((y - out)[:, ::DECIMATE].reshape(-1)) / unit
 
     def resid(p: np.ndarray) -> np.ndarray:
         st, x0 = steps_for(p)
@@ -473,6 +517,7 @@ def _fit_nonlinear(
                 jm[r * per : (r + 1) * per, ng + s * r + k] = d[r * per : (r + 1) * per]
         return jm
 
+    unit = _residual_unit(resid(p0))
     sol = optimize.least_squares(
         resid,
         p0,

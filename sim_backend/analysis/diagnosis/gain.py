@@ -14,6 +14,10 @@ Two metrics, both the RMS error (rad) of each held-out run over both channels:
   payload group) and predicts the left-out run's arrival state, from which the frozen model
   simulates it. Every run is held out once, so the test has as many pairs as runs.
 
+A prediction that leaves +-DIVERGED_RAD (or is not finite) is a diverged simulation -- an unstable
+extended model, such as a negative payload mass or a softening kappa that runs away from a
+held-out run's arrival state: its errors are taken at that bound and the comparison is a rejection.
+
 The test (``paired_test``): one-sided paired t test over held-out runs on
 d_i = ln(e_ref,i / e_ext,i); a finding needs p <= ALPHA_GAIN and a relative improvement of the
 pooled held-out RMS of at least MIN_GAIN (an effect size: a model with more freedom always fits a
@@ -30,6 +34,7 @@ from scipy import stats
 
 from sim_backend.analysis.diagnosis.checks import best_period
 from sim_backend.analysis.diagnosis.extensions import (
+    DIVERGED_RAD,
     FittedModel,
     arrival_states,
     gain_columns,
@@ -174,8 +179,16 @@ def arrival_loo(
     return simulate(base, fm, runs, pred), periods
 
 
+def bounded(yhat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(predictions held within +-DIVERGED_RAD, per run: did it diverge)."""
+    finite = np.isfinite(yhat)
+    lost = ~finite | (np.abs(np.where(finite, yhat, 0.0)) >= DIVERGED_RAD)
+    out = np.where(lost, DIVERGED_RAD, yhat)
+    return out, lost.any(axis=tuple(range(1, yhat.ndim)))
+
+
 def per_run_rms(y: np.ndarray, yhat: np.ndarray) -> np.ndarray:
-    return np.asarray(np.sqrt(np.mean((y - yhat) ** 2, axis=(1, 2))))
+    return np.asarray(np.sqrt(np.mean((y - bounded(yhat)[0]) ** 2, axis=(1, 2))))
 
 
 def paired_test(e_ref: np.ndarray, e_ext: np.ndarray) -> tuple[float, float]:
@@ -205,12 +218,15 @@ def compare(
     """The comparison of two sets of predictions (runs, n, 2) of ``runs`` (default the held-out runs)."""
     runs = base.test if runs is None else runs
     y, _ = stack_y(runs)
+    y_ref, _ = bounded(y_ref)
+    y_ext, lost = bounded(y_ext)
     e_r = per_run_rms(y, y_ref)
     e_e = per_run_rms(y, y_ext)
     t, p = paired_test(e_r, e_e)
     rms_r = float(np.sqrt(np.mean((y - y_ref) ** 2)))
     rms_e = float(np.sqrt(np.mean((y - y_ext) ** 2)))
     rel = (rms_r - rms_e) / rms_r if rms_r > 0 else 0.0
+    diverged = tuple(r.run for r, bad in zip(runs, lost, strict=True) if bad)
     br, be = ref.belts, ext.belts
     return Comparison(
         effect=effect,
@@ -225,8 +241,9 @@ def compare(
         test=TEST,
         statistic=t,
         p_value=p,
-        significant=bool(p <= ALPHA_GAIN and rel >= MIN_GAIN),
+        significant=bool(p <= ALPHA_GAIN and rel >= MIN_GAIN and not diverged),
         belts_reference={"c1": br.c1, "c2": br.c2, "k1": br.k1, "k2": br.k2},
         belts_extended={"c1": be.c1, "c2": be.c2, "k1": be.k1, "k2": be.k2},
         params=ext.params,
+        diverged_runs=diverged,
     )

@@ -54,6 +54,7 @@ class Comparison:
     belts_reference: Mapping[str, float] = field(default_factory=dict)
     belts_extended: Mapping[str, float] = field(default_factory=dict)
     params: Mapping[str, Any] = field(default_factory=dict)  # fitted parameters of the extension
+    diverged_runs: tuple[int, ...] = ()  # held-out runs the extended model's simulation lost
 
     @property
     def relative_improvement(self) -> float:
