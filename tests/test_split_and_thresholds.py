@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import secrets
+import warnings
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -36,7 +37,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import optimize, signal, stats
 
-from sim_backend.analysis.diagnosis import checks, gain
+from sim_backend.analysis.diagnosis import checks, extensions, gain
 from sim_backend.analysis.diagnosis.results import Comparison, Statistic
 from sim_backend.analysis.identify import DecayRun, split_runs
 
@@ -174,6 +175,39 @@ def test_paired_test_is_one_sided_and_guards_degenerate_input() -> None:
     assert gain.paired_test(e * 1.1, e) == (math.inf, 0.0)  # every run better by the same factor
     assert gain.paired_test(e[:1] * 2, e[:1]) == (0.0, 1.0)  # one pair: no test
     assert gain.paired_test(np.array([np.nan, 1.0]), np.array([1.0, 1.0])) == (0.0, 1.0)
+
+
+def test_a_diverged_prediction_is_a_rejection_not_an_overflow() -> None:
+    """An unstable extension's simulation of a held-out run runs away (1e200, then inf and nan):
+    its errors are taken at the bound, the comparison names the runs and rejects, no warning."""
+    rng = np.random.default_rng(SEED + 7)
+    e_ref = rng.uniform(1.0, 2.0, 8) * 1e-5
+    e_ext = 0.2 * e_ref  # far better on the runs that did not diverge
+    good = _compare(rng, e_ref, e_ext)
+    assert good.significant and good.diverged_runs == (), SEED
+    c = _compare(rng, e_ref, e_ext)
+    runs = [SimpleNamespace(run=r) for r in c.runs]
+    y = np.zeros((8, N_SAMPLES, 2))
+    y_ext = np.full_like(y, 1e-6)
+    y_ext[2, 5:] = 1e200
+    y_ext[5, 3:] = np.inf
+    y_ext[6, 7:] = np.nan
+    base = SimpleNamespace(test=[DecayRun(r.run, 0, 0.1, np.arange(N_SAMPLES) * 1e-3, y[0]) for r in runs])
+    ref = SimpleNamespace(spec=SimpleNamespace(effects=()), belts=BELTS, params={})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        lost = gain.compare(
+            "payload_change",
+            base,  # type: ignore[arg-type]
+            ref,  # type: ignore[arg-type]
+            ref,  # type: ignore[arg-type]
+            np.full_like(y, 1e-5),
+            y_ext,
+            gain.METRIC_DYNAMICS,
+        )
+    assert lost.diverged_runs == (c.runs[2], c.runs[5], c.runs[6]), SEED
+    assert not lost.significant and np.all(np.isfinite(lost.err_extended)), SEED
+    assert max(lost.err_extended) <= 2 * extensions.DIVERGED_RAD, SEED
 
 
 def test_decision_levels_are_the_documented_ones() -> None:
