@@ -537,16 +537,36 @@ def _fit_nonlinear(
 
 
 def arrival_states(
-    base: Identification, fm: FittedModel, runs: Sequence[DecayRun], lin: np.ndarray, steps: int = 4
+    base: Identification, fm: FittedModel, runs: Sequence[DecayRun], lin: np.ndarray, steps: int = 6
 ) -> np.ndarray:
-    """Each run's initial state under the nonlinear ``fm``: Gauss-Newton from the linear one, the
-    Jacobian taken as the linear part's free response (the nonlinear torques are small beside the
-    belts' own)."""
+    """Each run's initial state under the nonlinear ``fm``: Gauss-Newton from the linear one.
+
+    The Jacobian is the nonlinear model's own sensitivity (forward differences, every state
+    component of every run in one batched simulation), and a run takes a step only where it
+    lowers that run's error. (With the linear part's free response as the Jacobian, a hardening
+    of 10-18 % -- the independent plant's -- detuned the phase within a few cycles, Gauss-Newton
+    ran off, and a cubic model fitted to 0.5 % of its kappa predicted held-out runs 3.8 times
+    worse than the baseline.)"""
     y, _ = stack_y(runs)
     s = fm.spec.n_states
-    jac = linear_basis(base, fm, runs)[..., :s]
-    cur = lin.copy()
+    st = _step_matrices(base, fm.spec, runs, lin, fm.theta, fm.friction, fm.kappa)
+    cur = lin[:, :s].astype(float).copy()
+    h = 1e-6 * (np.abs(cur).mean(axis=0) + 1e-12)
+
+    def sse(out: np.ndarray) -> np.ndarray:
+        return np.asarray(np.sum((y - out) ** 2, axis=(1, 2)))
+
+    out = _propagate([st], [cur])[0]
+    err = sse(out)
     for _ in range(steps):
-        out = simulate(base, fm, runs, cur)
-        cur[:, :s] = cur[:, :s] + solve_x0(jac, y - out)
-    return cur[:, :s]
+        probes = [cur + h[k] * np.eye(s)[k] for k in range(s)]
+        outs = _propagate([st] * s, probes)
+        jac = np.stack([(o - out) / h[k] for k, o in enumerate(outs)], axis=-1)
+        trial = cur + solve_x0(jac, y - out)
+        out_t = _propagate([st], [trial])[0]
+        err_t = sse(out_t)
+        better = err_t < err
+        if not better.any():
+            break
+        cur[better], out[better], err[better] = trial[better], out_t[better], err_t[better]
+    return cur
