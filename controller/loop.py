@@ -67,6 +67,7 @@ class AxisFeedback:
     sample_tick: int  # the loop tick at which the encoder value was read
     drive_enabled: bool
     drive_fault: bool
+    drive_fault_detail: str = ""  # what the drive says its fault is, if it says
 
 
 @dataclass(frozen=True)
@@ -228,7 +229,8 @@ def _check_faults(state: ControllerState, inp: LoopInputs) -> None:
     enabled_mode = state.mode in (Mode.IDLE, Mode.MOVING)
     for a, fb in zip(cfg.axes, inp.axes, strict=True):
         if fb.drive_fault:
-            latch.raise_(Fault.DRIVE_FAULT, tick, a.name, "drive reports a fault")
+            said = f": {fb.drive_fault_detail}" if fb.drive_fault_detail else ""
+            latch.raise_(Fault.DRIVE_FAULT, tick, a.name, f"drive reports a fault{said}")
         if tick - fb.sample_tick > cfg.stale_limit_ticks:
             latch.raise_(
                 Fault.STALE_ENCODER,

@@ -40,6 +40,7 @@ class AxisReading:
     enabled: bool
     fault: bool
     fault_code: int = 0
+    fault_detail: str = ""  # the drive's own name for its fault (the latch's first cause)
 
 
 @dataclass(frozen=True)

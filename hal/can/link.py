@@ -548,6 +548,7 @@ class CanOpenLink(DriveLink):
                         enabled=state is DriveState.OPERATION_ENABLED,
                         fault=bool(ax.statusword & SW_FAULT),
                         fault_code=ax.fault_code,
+                        fault_detail=f"EMCY {ax.fault_code:#06x}" if ax.fault_code else "",
                     )
                 )
         return Feedback(

@@ -401,6 +401,7 @@ class ModbusLink(DriveLink):
                     enabled=enabled,
                     fault=axis_fault,
                     fault_code=int(faults),
+                    fault_detail=f"fault word {int(faults):#x} ({faults.name})" if faults else "",
                 )
             )
         self._last_samples = pending.encoder_samples

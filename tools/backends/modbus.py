@@ -29,10 +29,10 @@ from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams, get_robot
 from tools.backends.trace import (
     ArmTrace,
-    emulator_start,
     ignore_stop_signals,
     install_signals,
     save_trace_atomic,
+    set_up_emulated_arm,
     warm_up_travel,
 )
 from tools.errors import UserError
@@ -374,9 +374,8 @@ def run_emulator(args) -> int:
     except KeyError:
         raise UserError(f"unknown robot {args.robot!r}") from None
     cfg = controller_config(robot, getattr(args, "preset", None) or "original")
-    start = emulator_start(robot, getattr(args, "position", None))
     plant = Plant(robot, dt=DRIVE_PERIOD_S)
-    plant.set_motor_positions(*start)
+    set_up_emulated_arm(plant, getattr(args, "position", None))
     warm_up_travel(plant, cfg)
     drive = EmulatedDrive(plant, position_loop=DrivePositionPid(cfg))
     trace_path = getattr(args, "trace", None)

@@ -24,9 +24,9 @@ import numpy as np
 from controller.config import ControllerConfig
 from sim_backend.analysis.metrics import Residual, residual
 from sim_backend.physics.plant import Plant
-from sim_backend.physics.robots import RobotParams
+from sim_backend.physics.robots import SWEEP_CENTER_M, RobotParams
 from tools.errors import UserError
-from tools.runners.standard import STANDARD_MOVE, standard_targets, stop_positions_counts
+from tools.runners.standard import standard_targets, stop_positions_counts
 
 FIELDS = ("t_s", "theta2", "theta_ee", "laser_mm", "counts_t", "counts_r", "cmd_t", "cmd_r", "enabled")
 
@@ -91,17 +91,40 @@ def move_residual(
 # --- the emulator process ----------------------------------------------------------------
 
 
+Pose = tuple[float, float]
+
+
+def emulator_move(robot: RobotParams, position: int | None) -> tuple[Pose, Pose]:
+    """(start, destination) motor angles of the standard move an emulator is set up for: to stop
+    ``position``, or with None to the test station's centre (from ``STANDARD_MOVE.r_start_m``)."""
+    if position is None:  # the stop at the station's centre (not a whole count)
+        centre = robot.r_motor_rad(SWEEP_CENTER_M) * robot.counts_per_rad
+        return standard_targets(robot, centre)  # type: ignore[arg-type]  # int in name only
+    stops = stop_positions_counts(robot)
+    if not 0 <= position < len(stops):
+        raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
+    return standard_targets(robot, stops[position])
+
+
 def emulator_start(robot: RobotParams, position: int | None) -> tuple[float, float]:
     """Where an emulator's arm rests when it comes up (motor rad): the standard move's start
     (``STANDARD_MOVE.r_start_m``, the start of the move to the test station's centre), or with
     ``position`` the start of the standard move to that stop.  The host does not rely on it: it
     plans from what the drive reports."""
-    if position is None:
-        return 0.0, robot.r_motor_rad(STANDARD_MOVE.r_start_m)
-    stops = stop_positions_counts(robot)
-    if not 0 <= position < len(stops):
-        raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
-    return standard_targets(robot, stops[position])[0]
+    return emulator_move(robot, position)[0]
+
+
+def set_up_emulated_arm(plant: Plant, position: int | None) -> tuple[float, float]:
+    """An emulator's plant as the lock-step runs have theirs: the arm at rest at the start of
+    the standard move to ``position`` and the laser fixture at that move's destination
+    (``Plant.set_laser_reference``: the laser sees the belts and the motors' tracking error
+    there, as in ``simulate_move`` and ``simulate_move_modbus``).  Without the fixture the
+    emulator's laser saw the belts only, and a move's residual came out 0.75-0.78 of the
+    lock-step one (docs/modbus.md, "Deployment").  Returns the destination (motor rad)."""
+    start, target = emulator_move(plant.robot, position)
+    plant.set_motor_positions(*start)
+    plant.set_laser_reference(*target)
+    return target
 
 
 def warm_up_travel(plant: Plant, cfg: ControllerConfig) -> int:

@@ -24,10 +24,10 @@ from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import ROBOTS, get_robot
 from tools.backends.trace import (
     ArmTrace,
-    emulator_start,
     ignore_stop_signals,
     install_signals,
     save_trace_atomic,
+    set_up_emulated_arm,
     warm_up_travel,
 )
 from tools.errors import UserError
@@ -113,7 +113,7 @@ def run_can(args) -> int:
     if args.status_interval <= 0:
         raise UserError(f"--status-interval must be > 0, got {args.status_interval}")
     plant = Plant(robot, dt=PERIOD_S)
-    plant.set_motor_positions(*emulator_start(robot, args.position))
+    set_up_emulated_arm(plant, args.position)
     slcan = args.interface == "slcan-pty"
     if slcan:  # another process reaches the drives through an SLCAN adapter on a pty
         warm_up_travel(plant, controller_config(robot, args.preset or "original"))

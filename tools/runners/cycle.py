@@ -27,7 +27,9 @@ def loop_inputs(
     """The controller's inputs for one tick from the link's feedback (HAL -> controller)."""
     return LoopInputs(
         tick=tick,
-        axes=tuple(AxisFeedback(a.position_rad, a.sample_tick, a.enabled, a.fault) for a in fb.axes),
+        axes=tuple(
+            AxisFeedback(a.position_rad, a.sample_tick, a.enabled, a.fault, a.fault_detail) for a in fb.axes
+        ),
         link_fault=fb.link_fault,
         link_fault_detail=fb.link_fault_detail,
         request=request,
