@@ -297,7 +297,9 @@ def test_watchdog_removes_torque_when_the_host_stops(kind):
             time.sleep(0.002)
         elapsed = time.monotonic() - stopped
         assert _no_torque(probe)
-        assert timeout_s * 0.9 <= elapsed <= timeout_s + 0.5, elapsed
+        # the emulator's own pauses (a loaded machine not running its threads) are not counted
+        deaf = probe.emulator.self_stalled_s
+        assert timeout_s * 0.9 <= elapsed <= timeout_s + deaf + 0.5, (elapsed, deaf)
         # The host comes back: the drive reports the latched watchdog fault, torque stays off
         link.write([start[0], start[1]], enable=True, quick_stop=False)
         link.sync()
@@ -315,6 +317,48 @@ def test_watchdog_removes_torque_when_the_host_stops(kind):
         assert link.read(8).axes[0].enabled
     finally:
         close()
+
+
+def test_watchdog_counts_the_hosts_silence_not_the_emulators_own_pauses():
+    """The emulated watchdog on a synthetic clock (no wall time): a silent host trips it after
+    its timeout; a pause of the emulator itself (its process not running, deaf to the host) is
+    not counted, and the host's silence after it still trips it."""
+    from hal.emulated_drive import EmulatedDrive
+    from hal.modbus.emulator import SELF_STALL_S, ModbusDriveEmulator
+    from sim_backend.physics.plant import Plant
+
+    plant = Plant(ROBOT, dt=1e-3)
+    emu = ModbusDriveEmulator(EmulatedDrive(plant), "tcp", lockstep=False)
+    timeout = emu._wd_timeout_s
+
+    def enabled_at(t: float) -> None:
+        emu.drive.set_enabled(True)
+        emu._latched = DriveFault.NONE
+        emu._last_feed = emu._alive_at = t
+
+    def run(t: float, until: float, step: float) -> float:
+        """The servo thread's wakes from t to until; returns when the watchdog tripped."""
+        while t < until:
+            t += step
+            emu._check_watchdog(t)
+            if emu._latched & DriveFault.WATCHDOG:
+                return t
+        return math.inf
+
+    enabled_at(100.0)  # the host goes silent at 100 s; the emulator wakes every 0.5 ms
+    tripped = run(100.0, 101.0, 5e-4)
+    assert timeout < tripped - 100.0 <= timeout + 1e-3 and not emu.drive.enabled
+    enabled_at(200.0)
+    run(200.0, 200.0 + timeout / 2, 5e-4)  # half the timeout of silence while running ...
+    emu._check_watchdog(200.0 + timeout / 2 + 3 * timeout)  # ... then the emulator paused
+    assert not emu._latched and emu.drive.enabled and emu.self_stalls == 1
+    assert emu.worst_self_stall_s == pytest.approx(3 * timeout, abs=1e-3)
+    t = 200.0 + 3.5 * timeout
+    tripped = run(t, t + 1.0, 5e-4)  # the rest of the timeout trips it
+    assert timeout / 2 - 1e-3 <= tripped - t <= timeout / 2 + 1e-3
+    enabled_at(300.0)  # pauses shorter than SELF_STALL_S are the host's time as usual
+    tripped = run(300.0, 301.0, SELF_STALL_S * 0.9)
+    assert tripped - 300.0 <= timeout + SELF_STALL_S
 
 
 # --- the link budget ---------------------------------------------------------------------

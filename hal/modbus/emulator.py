@@ -20,7 +20,9 @@ host's cycle counter (``_CyclePhase``: the earliest arrival of cycle ``c`` at se
 a drive synchronised to its master's cycle does.  A setpoint later than the buffer starts when
 it arrives.
 The watchdog is wall-clock in both: while the drive is enabled, a watchdog counter unchanged for
-``WATCHDOG_TIMEOUT_MS`` removes the torque and latches ``DriveFault.WATCHDOG``.
+``WATCHDOG_TIMEOUT_MS`` removes the torque and latches ``DriveFault.WATCHDOG``; a pause of the
+emulator itself (``SELF_STALL_S``: its process stopped or not scheduled, deaf to the host) is not
+counted, so that a loaded machine's scheduler does not pass for a silent host.
 
 Fault hooks: ``inject(silent=, lose=, corrupt=, garbage=)`` for the line, ``drive.faults``
 (``EmulatedDrive.faults``) for an amplifier fault, a frozen encoder or a dropped enable.
@@ -74,6 +76,11 @@ DEFAULT_WATCHDOG_TIMEOUT_MS = 200
 MAX_CATCH_UP_TICKS = 50  # free-running: a stalled servo thread skips ahead rather than race
 #: Free-running: cycles a setpoint waits after its nominal arrival before it takes effect.
 JITTER_BUFFER_CYCLES = 2
+#: Free-running: a pause longer than this in the emulator's own activity (its servo thread wakes
+#: every half servo period) is the emulator not running -- a stopped or descheduled process, not
+#: a silent host: the watchdog does not count it (``_note_alive``).  A drive's watchdog is a
+#: hardware timer that hears every request; this emulator hears none while it is not running.
+SELF_STALL_S = 0.010
 #: Free-running: every this many cycles the phase follows arrivals that have all come later
 #: (a host clock slower than the drive's), so that the buffer is not eaten by drift.
 PHASE_WINDOW_CYCLES = 200
@@ -205,6 +212,10 @@ class ModbusDriveEmulator:
         self._cycle_ticks = 1
         self._latched = DriveFault.NONE
         self._last_feed = time.monotonic()
+        self._alive_at = self._last_feed
+        self.self_stalls = 0  # pauses of the emulator itself over SELF_STALL_S (not the host's)
+        self.worst_self_stall_s = 0.0
+        self.self_stalled_s = 0.0  # their sum: time the watchdog did not count
         self._host_wants = False
         start = [float(c) for c in drive.plant.encoder_counts()]
         self._from, self._to, self._cmd = list(start), list(start), list(start)
@@ -369,7 +380,19 @@ class ModbusDriveEmulator:
         if self.on_tick is not None:
             self.on_tick()
 
+    def _note_alive(self, now: float) -> None:
+        """The emulator runs at ``now``; a pause since it last ran longer than ``SELF_STALL_S``
+        was its own (no request could be heard): the watchdog's deadline moves by it."""
+        gap = now - self._alive_at
+        if gap > SELF_STALL_S:
+            self._last_feed += gap
+            self.self_stalls += 1
+            self.worst_self_stall_s = max(self.worst_self_stall_s, gap)
+            self.self_stalled_s += gap
+        self._alive_at = max(self._alive_at, now)
+
     def _check_watchdog(self, now: float) -> None:
+        self._note_alive(now)
         if self.drive.enabled and now - self._last_feed > self._wd_timeout_s:
             self._latched |= DriveFault.WATCHDOG
             self.drive.set_enabled(False)
@@ -492,7 +515,7 @@ class ModbusDriveEmulator:
             self.stop()
             raise RuntimeError(f"Modbus {self.kind} emulator did not start: {self._error}")
         with self.drive.lock:
-            self._t0 = time.monotonic()
+            self._t0 = self._alive_at = time.monotonic()
             self._skipped = self._servo_k = 0
         self._servo_thread = threading.Thread(target=self._servo_main, name="modbus-drive-servo", daemon=True)
         self._servo_thread.start()

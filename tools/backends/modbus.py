@@ -29,6 +29,7 @@ from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams, get_robot
 from tools.backends.trace import (
     ArmTrace,
+    ask_for_fifo,
     ignore_stop_signals,
     install_signals,
     save_trace_atomic,
@@ -395,6 +396,7 @@ def run_emulator(args) -> int:
         emulator.on_tick = lambda: trace.record(tuple(drive.position_cmd_counts), drive.enabled)
     dump = threading.Event()
     install_signals(lambda on: emulator.inject(corrupt=-1) if on else emulator.clear_line_faults(), dump.set)
+    ask_for_fifo(getattr(args, "fifo", None))
     try:
         emulator.start()
     except RuntimeError as exc:

@@ -59,6 +59,24 @@ def load(path: str) -> dict[str, np.ndarray]:
         return {k: z[k] for k in z.files}
 
 
+def _at_target(tr: dict[str, np.ndarray], target_counts: tuple[int, ...]) -> np.ndarray:
+    cmd = np.stack([tr["cmd_t"], tr["cmd_r"]], axis=1)
+    return np.all(np.abs(cmd - np.asarray(target_counts, dtype=float)) < 0.5, axis=1)
+
+
+def _residual_at(
+    tr: dict[str, np.ndarray], first: int, record_s: float
+) -> tuple[Residual, int, tuple[int, int]] | None:
+    from sim_backend.physics.robots import PAPER_SETTLING_THRESHOLD_MM
+
+    n = round(record_s / float(tr["period_s"]))
+    y = tr["laser_mm"][first : first + n]
+    if y.size < n:
+        return None
+    end = (int(tr["counts_t"][first + n - 1]), int(tr["counts_r"][first + n - 1]))
+    return residual(y, float(tr["period_s"]), PAPER_SETTLING_THRESHOLD_MM), first, end
+
+
 def move_residual(
     tr: dict[str, np.ndarray], target_counts: tuple[int, ...], record_s: float = 1.5
 ) -> tuple[Residual, int, tuple[int, int]]:
@@ -69,23 +87,32 @@ def move_residual(
     rest of the trace; the residual is the laser over ``record_s`` from there, as in the
     simulator's ``simulate_move``.  Returns (Residual, completion index, counts at the end).
     """
-    from sim_backend.physics.robots import PAPER_SETTLING_THRESHOLD_MM
-
-    cmd = np.stack([tr["cmd_t"], tr["cmd_r"]], axis=1)
-    at = np.all(np.abs(cmd - np.asarray(target_counts, dtype=float)) < 0.5, axis=1)
+    at = _at_target(tr, target_counts)
     off = np.flatnonzero(~at)
     if at.size == 0 or not at[-1]:
         raise ValueError("the drive's command never settled at the target")
-    first = int(off[-1]) + 1 if off.size else 0
     # the interpolator reaches the setpoint at the end of the cycle: sample ``first`` is the one
     # after, as ``simulate_move_modbus`` counts it
-    period = float(tr["period_s"])
-    n = round(record_s / period)
-    y = tr["laser_mm"][first : first + n]
-    if y.size < n:
-        raise ValueError(f"the trace holds {y.size} samples after completion, not {n}")
-    end = (int(tr["counts_t"][first + n - 1]), int(tr["counts_r"][first + n - 1]))
-    return residual(y, period, PAPER_SETTLING_THRESHOLD_MM), first, end
+    first = int(off[-1]) + 1 if off.size else 0
+    out = _residual_at(tr, first, record_s)
+    if out is None:
+        raise ValueError(f"the trace holds {at.size - first} samples after completion, not {record_s:g} s")
+    return out
+
+
+def move_residuals(
+    tr: dict[str, np.ndarray], target_counts: tuple[int, ...], record_s: float = 1.5
+) -> list[tuple[Residual, int, tuple[int, int]]]:
+    """``move_residual`` of every move in a trace that ends at ``target_counts`` and rests there
+    for ``record_s`` or more (a soak's moves to one destination)."""
+    at = _at_target(tr, target_counts).astype(np.int8)
+    starts = np.flatnonzero(np.diff(np.concatenate(([0], at))) == 1)
+    found = (_residual_at(tr, int(k), record_s) for k in starts)
+    return [
+        r
+        for r in found
+        if r is not None and bool(np.all(at[r[1] : r[1] + round(record_s / float(tr["period_s"]))]))
+    ]
 
 
 # --- the emulator process ----------------------------------------------------------------
@@ -140,6 +167,20 @@ def warm_up_travel(plant: Plant, cfg: ControllerConfig) -> int:
     rest = plant.motor_angles[1]
     lo, hi = max(min(lo, rest), cfg.axes[1].min_rad), min(max(hi, rest), cfg.axes[1].max_rad)
     return plant.warm_up(lo, hi)
+
+
+def ask_for_fifo(priority: int | None) -> None:
+    """``scara emulate --fifo PRIO``: SCHED_FIFO for this process's threads (started after this
+    call), said on stdout whether granted or refused."""
+    if priority is None:
+        return
+    from tools.runners.realtime import RtOptions, apply_rt_requests
+
+    granted, refused = apply_rt_requests(RtOptions(fifo_priority=priority))
+    for text in granted:
+        print(f"  real-time: {text} granted", flush=True)
+    for text in refused:
+        print(f"  real-time: {text} refused (running without)", flush=True)
 
 
 def install_signals(on_garble: Callable[[bool], None], on_dump: Callable[[], None]) -> None:

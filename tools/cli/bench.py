@@ -33,6 +33,17 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true")
     p.add_argument("--seeds", type=int, default=20, help="diagnosis: seeds per case")
     p.add_argument("--simulator-seeds", type=int, default=None, help="diagnosis: seeds on the simulator")
+    p.add_argument(
+        "--link",
+        choices=["modbus-tcp", "modbus-rtu"],
+        action="append",
+        help="deploy: soak only this link (repeatable; default both)",
+    )
+    p.add_argument(
+        "--timing-faults",
+        action="store_true",
+        help="deploy: the runner's TIMING rule faults the soak as in deployment (default: counted)",
+    )
     p.add_argument("--doc", default=str(DOC), help="where `scara bench` writes its markdown")
     bench_mutation.add_arguments(p)  # mutation: cosmic-ray, not in CI
     p.set_defaults(func=run)
@@ -60,8 +71,14 @@ def run(args) -> int:
         from tools.studies import bench_links
 
         seconds = args.seconds if args.seconds != 10.0 else 300.0
-        doc = bench_links.bench_links(seconds, progress=lambda m: print(m, file=sys.stderr))
+        links = tuple(args.link) if args.link else bench_links.LINKS
+        doc = bench_links.bench_links(
+            seconds, links, args.timing_faults, progress=lambda m: print(m, file=sys.stderr), fifo=args.fifo
+        )
         cmd = "scara bench deploy" + (f" --seconds {seconds:g}" if seconds != 300.0 else "")
+        cmd += "".join(f" --link {k}" for k in args.link or ()) + (
+            " --timing-faults" if args.timing_faults else ""
+        )
         print(bench.dumps(doc) if args.json else bench_links.markdown(doc, cmd))
         return 0
     if args.name == "modal":  # modal analysis against sdypy-EMA and nfoursid (docs/real-data.md)

@@ -24,6 +24,7 @@ from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import ROBOTS, get_robot
 from tools.backends.trace import (
     ArmTrace,
+    ask_for_fifo,
     ignore_stop_signals,
     install_signals,
     save_trace_atomic,
@@ -57,6 +58,14 @@ def register(sub) -> None:
         "--trace",
         metavar="NPZ",
         help="record the emulated arm every servo period (laser, counts, command) into NPZ at exit",
+    )
+    p.add_argument(
+        "--fifo",
+        type=int,
+        default=None,
+        metavar="PRIO",
+        help="ask for SCHED_FIFO at this priority for the emulator's threads (a drive's servo is "
+        "hardware and does not wait for a busy machine's scheduler; refused: said, and run without)",
     )
     can_opts = p.add_argument_group("can")
     can_opts.add_argument(
@@ -139,6 +148,7 @@ def run_can(args) -> int:
             adapter.garble = on
 
     install_signals(garble, dump.set)
+    ask_for_fifo(args.fifo)
     try:
         emulator.start()
         if adapter is not None:

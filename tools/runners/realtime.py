@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 from controller.config import ControllerConfig
 from controller.faults import Fault
 from controller.loop import Mode, Request, new_state
-from hal.interface import DriveLink
+from hal.interface import DriveLink, Feedback
 from tools.runners.cycle import StageTimes, run_cycle
 
 PR_SET_TIMERSLACK = 29
@@ -206,6 +206,8 @@ class RealTimeRunner:
         self.estop_flag = threading.Event()  # never lost to a later request
         self.stall_s = 0.0  # test hook: stall the loop once for this long
         self.on_tick = None  # optional callable(tick, outputs), called outside the timed stages
+        self.feedback: Feedback | None = None  # what the link reported this tick (for on_tick)
+        self.lateness_ns = 0  # this tick's lateness (for on_tick)
 
     def run(self, seconds: float | None = None, max_ticks: int | None = None) -> RunReport:
         period_ns = round(self.cfg.period_s * 1e9)
@@ -241,7 +243,7 @@ class RealTimeRunner:
                     pass
                 t0 = clock()
                 slot = tick % ring
-                lateness[slot] = t0 - deadline
+                lateness[slot] = self.lateness_ns = t0 - deadline
                 w = tick % LATENESS_WINDOW
                 late = 1 if t0 - deadline > bound_ns else 0
                 late_count += late - late_ring[w]
@@ -258,7 +260,7 @@ class RealTimeRunner:
                     )
                 else:
                     runner_fault, runner_detail = Fault.NONE, ""
-                _, out = run_cycle(
+                self.feedback, out = run_cycle(
                     link,
                     state,
                     tick,

@@ -1,107 +1,222 @@
 """``scara bench deploy``: a real-time soak over each deployment link against ``scara emulate`` in
 another process (docs/benchmarks.md, "Deployment links").
 
-Per link: the emulator comes up in its own process, the host connects through the real-hardware
-backend (``modbus-tcp:...``, ``modbus-rtu:...``), and one real-time runner
-(``tools.runners.realtime.RealTimeRunner``, ``deployment_options``) runs the standard move back
-and forth, with 0.5 s at rest between moves, for ``seconds``.  Reported: moves, the first fault
-(none expected), the link's statistics and the loop's timing.  Late ticks are counted, not
-faulted (``lateness_faults_after`` off, as in ``scara bench loop``); every other fault ends the
-soak of that link.
+Per link: the emulator comes up in its own process (with ``--trace``), the host connects through
+the real-hardware backend (``modbus-tcp:...``, ``modbus-rtu:...``), and one real-time runner
+(``tools.runners.realtime.RealTimeRunner``, ``deployment_options``) runs the standard move to
+stop 3 and back, resting ``REST_S`` between moves, for ``seconds`` or until the first fault.
+
+Reported per link: the load average before and after; moves; the first fault with its latched
+cause; the link's statistics (frames, retries, timeouts, worst round trip); the loop's timing
+(overruns, lateness p99 / max, worst tick cost) and how often its TIMING rule (late past half a
+cycle on more than 50 of the last 1000 ticks) was met -- counted, not faulted, unless
+``timing_faults``; the oldest encoder sample the host was handed (cycles); the emulator's
+longest gap in its servo clock; and the residual of every move to the stop (the emulator's laser
+over the 1.5 s after completion) as a ratio to the lock-step run of the same drive
+(``simulate_move_modbus``): mean, min, max.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
+import tempfile
 import time
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from controller.loop import LoopOutputs, Mode, Request
 from sim_backend.physics.robots import get_robot
 from tools.backends.emulator_process import EmulatorProcess
 from tools.backends.registry import open_backend
-from tools.runners.realtime import RealTimeRunner
+from tools.backends.trace import move_residuals
+from tools.runners.realtime import LATENESS_WINDOW, RealTimeRunner
 from tools.runners.realtime_move import deployment_options
 from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
 
 LINKS = ("modbus-tcp", "modbus-rtu")
-REST_S = 0.5
+#: At rest between moves: the residual's 1.5 s after completion, and a little.
+REST_S = 1.7
+POSITION = 3
 
 
-def soak_link(kind: str, seconds: float, robot_name: str = "robot1", position: int = 3) -> dict:
+def _load() -> list[float]:
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def soak_link(
+    kind: str,
+    seconds: float,
+    robot_name: str = "robot1",
+    position: int = POSITION,
+    timing_faults: bool = False,
+    progress: Callable[[str], None] | None = None,
+    fifo: int | None = None,
+) -> dict[str, Any]:
+    from tools.backends.modbus import simulate_move_modbus
+
     robot = get_robot(robot_name)
     cfg = controller_config(robot, "original")
-    start, target = standard_targets(robot, stop_positions_counts(robot)[position])
-    with EmulatorProcess(kind, position=position) as emu:
-        session = open_backend(emu.spec, robot, cfg, start, connect_s=20.0)
-        try:
-            # lateness is measured, not a fault here (as in ``scara bench loop``): the soak is of the link
-            opts = dataclasses.replace(deployment_options(session.cfg.period_s), lateness_faults_after=10**9)
-            runner = RealTimeRunner(session.link, session.cfg, opts)
-            rest_ticks = round(REST_S / session.cfg.period_s)
-            st = {"moves": 0, "idle_since": None, "next": target, "other": start}
+    stop = stop_positions_counts(robot)[position]
+    start, target = standard_targets(robot, stop)
+    ref_mm = simulate_move_modbus(kind.split("-")[1], robot, "original", stop).residual().amplitude_mm
+    load_before = _load()
+    with tempfile.TemporaryDirectory() as tmp:
+        trace_path = str(Path(tmp) / "trace.npz")
+        extra = ("--fifo", str(fifo)) if fifo is not None else ()
+        with EmulatorProcess(kind, trace_path, position=position, extra=extra) as emu:
+            session = open_backend(emu.spec, robot, cfg, start, connect_s=20.0)
+            try:
+                opts = deployment_options(session.cfg.period_s)
+                if not timing_faults:  # counted below, not faulted: the soak is of the link
+                    opts = dataclasses.replace(opts, lateness_faults_after=10**9)
+                if fifo is not None:
+                    opts = dataclasses.replace(opts, fifo_priority=fifo, timer_slack_ns=1)
+                period = session.cfg.period_s
+                bound_ns = round(deployment_options(period).lateness_bound_s * 1e9)
+                limit = deployment_options(period).lateness_faults_after
+                runner = RealTimeRunner(session.link, session.cfg, opts)
+                rest_ticks = round(REST_S / period)
+                st: dict[str, Any] = {
+                    "moves": 0,
+                    "idle_since": None,
+                    "next": target,
+                    "other": start,
+                    "stale": 0,
+                    "late": bytearray(LATENESS_WINDOW),
+                    "late_n": 0,
+                    "timing_ticks": 0,
+                    "first_timing_s": None,
+                    "t_last": None,
+                }
+                t0 = time.monotonic()
 
-            def on_tick(tick: int, out: LoopOutputs) -> None:
-                mode = runner.state.mode
-                if mode is Mode.FAULT:
-                    runner.stop_flag.set()
-                elif mode is Mode.IDLE:
-                    if st["idle_since"] is None:
-                        st["idle_since"] = tick
-                    elif tick - st["idle_since"] >= rest_ticks:
-                        runner.request(Request.MOVE, tuple(st["next"]))
-                        st["next"], st["other"] = st["other"], st["next"]
+                def on_tick(tick: int, out: LoopOutputs) -> None:
+                    fb = runner.feedback
+                    if fb is not None and fb.axes:
+                        st["stale"] = max(st["stale"], tick - min(a.sample_tick for a in fb.axes))
+                    # the deployment TIMING rule, replayed on this tick's lateness
+                    late = 1 if runner.lateness_ns > bound_ns else 0
+                    w = tick % LATENESS_WINDOW
+                    st["late_n"] += late - st["late"][w]
+                    st["late"][w] = late
+                    if st["late_n"] > limit:
+                        st["timing_ticks"] += 1
+                        if st["first_timing_s"] is None:
+                            st["first_timing_s"] = round(time.monotonic() - t0, 1)
+                    mode = runner.state.mode
+                    if mode is Mode.FAULT:
+                        runner.stop_flag.set()
+                    elif mode is Mode.IDLE:
+                        if st["idle_since"] is None:
+                            st["idle_since"] = tick
+                        elif tick - st["idle_since"] >= rest_ticks:
+                            runner.request(Request.MOVE, tuple(st["next"]))
+                            st["next"], st["other"] = st["other"], st["next"]
+                            st["idle_since"] = None
+                    elif mode is Mode.MOVING:
                         st["idle_since"] = None
-                elif mode is Mode.MOVING:
-                    st["idle_since"] = None
-                if out.move_complete:
-                    st["moves"] += 1
+                    if out.move_complete:
+                        st["moves"] += 1
+                    if progress is not None and tick % round(30.0 / period) == 0 and tick:
+                        progress(f"bench deploy: {kind} {time.monotonic() - t0:.0f} s, {st['moves']} moves")
 
-            runner.on_tick = on_tick
-            runner.request(Request.ENABLE)
-            t0 = time.monotonic()
-            report = runner.run(seconds=seconds)
-            wall = time.monotonic() - t0
-            link = session.link.stats().as_dict()
-        finally:
-            session.close()
+                runner.on_tick = on_tick
+                runner.request(Request.ENABLE)
+                report = runner.run(seconds=seconds)
+                wall = time.monotonic() - t0
+                link = session.link.stats().as_dict()
+                target_counts = tuple(
+                    round(x * a.counts_per_rad) for x, a in zip(target, session.cfg.axes, strict=True)
+                )
+            finally:
+                session.close()
+            tr = emu.dump_trace()
+    load_after = _load()
     summary = report.summary()
     summary.pop("histogram_us", None)
+    gaps = np.diff(tr["t_s"][tr["enabled"] > 0]) if tr["t_s"].size > 1 else np.zeros(1)
+    ratios = [r.amplitude_mm / ref_mm for r, _, _ in move_residuals(tr, target_counts)]
     return {
         "link": kind,
         "spec": emu.spec,
         "seconds": round(wall, 1),
-        "period_ms": session.cfg.period_s * 1e3,
+        "period_ms": period * 1e3,
+        "load_before": load_before,
+        "load_after": load_after,
         "moves": st["moves"],
         "fault": report.fault,
+        "real_time": {
+            "host_granted": report.granted,
+            "host_refused": report.refused,
+            "emulator": [x.strip() for x in emu.lines if "real-time:" in x],
+        },
         "link_stats": link,
         "timing_us": summary,
+        "timing_rule": {
+            "faults": timing_faults,
+            "ticks_over": st["timing_ticks"],
+            "first_s": st["first_timing_s"],
+        },
+        "oldest_sample_cycles": st["stale"],
+        "stale_limit_cycles": session.cfg.stale_limit_ticks,
+        "emulator_gap_ms": {
+            "max": round(float(gaps.max()) * 1e3, 1) if gaps.size else 0.0,
+            "over_10ms": int(np.sum(gaps > 0.010)),
+        },
+        "residual": {
+            "lockstep_mm": round(ref_mm, 4),
+            "moves": len(ratios),
+            "ratio_mean": round(float(np.mean(ratios)), 3) if ratios else None,
+            "ratio_min": round(float(np.min(ratios)), 3) if ratios else None,
+            "ratio_max": round(float(np.max(ratios)), 3) if ratios else None,
+        },
     }
 
 
-def bench_links(seconds: float = 300.0, links=LINKS, progress: Callable[[str], None] | None = None) -> dict:
+def bench_links(
+    seconds: float = 300.0,
+    links=LINKS,
+    timing_faults: bool = False,
+    progress: Callable[[str], None] | None = None,
+    fifo: int | None = None,
+) -> dict:
     out = {}
     for kind in links:
         if progress:
-            progress(f"bench deploy: {kind} for {seconds:g} s")
-        out[kind] = soak_link(kind, seconds)
+            progress(f"bench deploy: {kind} for {seconds:g} s (load {_load()})")
+        out[kind] = soak_link(kind, seconds, timing_faults=timing_faults, progress=progress, fifo=fifo)
     return out
 
 
 def markdown(doc: dict, command: str) -> str:
     lines = [
-        "| link | cycle | run | moves | fault | frames sent / received | retries | errors | worst "
-        "round trip | lateness p99 / max | overruns |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| link | cycle | run | load before / after | moves | fault | frames sent / received | retries "
+        "(timeouts) | worst round trip | lateness p99 / max | overruns | TIMING rule met | oldest "
+        "sample | emulator gap | residual / lock-step (mean, min-max, moves) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for kind, r in doc.items():
-        ls, t = r["link_stats"], r["timing_us"]
+        ls, t, res, tr = r["link_stats"], r["timing_us"], r["residual"], r["timing_rule"]
+        ratio = (
+            f"{res['ratio_mean']:.3f}, {res['ratio_min']:.3f}-{res['ratio_max']:.3f}, {res['moves']}"
+            if res["moves"]
+            else "none"
+        )
+        rule = f"{tr['ticks_over']} ticks (first at {tr['first_s']} s)" if tr["ticks_over"] else "never"
         lines.append(
-            f"| {kind} | {r['period_ms']:g} ms | {r['seconds']:g} s | {r['moves']} | {r['fault'] or 'none'} "
-            f"| {ls['frames_sent']} / {ls['frames_received']} | {ls['retries']} | {ls['errors']} "
+            f"| {kind} | {r['period_ms']:g} ms | {r['seconds']:g} s | {r['load_before'][0]:g} / "
+            f"{r['load_after'][0]:g} | {r['moves']} | {r['fault'] or 'none'} "
+            f"| {ls['frames_sent']} / {ls['frames_received']} | {ls['retries']} ({ls.get('timeouts', 0)}) "
             f"| {ls['worst_round_trip_ms']:.1f} ms | {t['lateness_us']['p99']:.0f} / "
-            f"{t['lateness_us']['max']:.0f} us | {t['overruns']} |"
+            f"{t['lateness_us']['max']:.0f} us | {t['overruns']} | {rule} "
+            f"| {r['oldest_sample_cycles']} / {r['stale_limit_cycles']} cycles "
+            f"| {r['emulator_gap_ms']['max']:.1f} ms ({r['emulator_gap_ms']['over_10ms']} over 10 ms) "
+            f"| {ratio} |"
         )
     lines.append("")
-    lines.append(f"Printed by `{command}`.")
+    lines.append(f"Printed by `{command}` (load: 1-minute average).")
     return "\n".join(lines)
