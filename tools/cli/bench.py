@@ -40,6 +40,13 @@ def register(sub) -> None:
         help="deploy: soak only this link (repeatable; default both)",
     )
     p.add_argument(
+        "--link-options",
+        default="",
+        metavar="OPTS",
+        help="deploy: Modbus spec options for the host, e.g. timeout_ms=100&retries=2&watchdog_ms=1000 "
+        "(default: a real drive's, 30 ms a try, 2 retries, watchdog 200 ms)",
+    )
+    p.add_argument(
         "--timing-faults",
         action="store_true",
         help="deploy: the runner's TIMING rule faults the soak as in deployment (default: counted)",
@@ -73,7 +80,12 @@ def run(args) -> int:
         seconds = args.seconds if args.seconds != 10.0 else 300.0
         links = tuple(args.link) if args.link else bench_links.LINKS
         doc = bench_links.bench_links(
-            seconds, links, args.timing_faults, progress=lambda m: print(m, file=sys.stderr), fifo=args.fifo
+            seconds,
+            links,
+            args.timing_faults,
+            progress=lambda m: print(m, file=sys.stderr),
+            fifo=args.fifo,
+            link_options=args.link_options,
         )
         cmd = "scara bench deploy" + (f" --seconds {seconds:g}" if seconds != 300.0 else "")
         cmd += "".join(f" --link {k}" for k in args.link or ()) + (

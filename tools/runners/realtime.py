@@ -21,7 +21,8 @@ about 30 MB), so a loop can run for as long as it must.  A RESET request also re
 (``DriveLink.reset``: the drives' latched faults).
 
 Real-time requests (SCHED_FIFO, CPU affinity, mlockall, 1 ns timer slack) are made only when
-asked; each that the operating system refuses is reported in ``RunReport.refused``.
+asked; each that the operating system refuses is reported in ``RunReport.refused``; all are
+given back when the run ends (``saved_scheduling``).
 The garbage collector is frozen and disabled for the duration of the loop.
 """
 
@@ -42,7 +43,7 @@ from controller.loop import Mode, Request, new_state
 from hal.interface import DriveLink, Feedback
 from tools.runners.cycle import StageTimes, run_cycle
 
-PR_SET_TIMERSLACK = 29
+PR_SET_TIMERSLACK, PR_GET_TIMERSLACK = 29, 30
 MCL_CURRENT, MCL_FUTURE = 1, 2
 
 
@@ -172,6 +173,35 @@ def apply_rt_requests(opts: RtOptions) -> tuple[list[str], list[str]]:
     return granted, refused
 
 
+def saved_scheduling():
+    """What ``apply_rt_requests`` may change in the calling thread, to give back after a run:
+    a callable that restores the scheduling policy, CPU affinity and timer slack (and undoes
+    ``mlockall``), so that a test or a console that ran a real-time loop does not stay real-time."""
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+        cpus = os.sched_getaffinity(0)
+    except (OSError, AttributeError):
+        return lambda: None
+    name = ctypes.util.find_library("c")
+    libc = ctypes.CDLL(name, use_errno=True) if name else None
+    slack = libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0) if libc is not None else -1
+
+    def restore() -> None:
+        try:
+            if os.sched_getscheduler(0) != policy or os.sched_getparam(0) != param:
+                os.sched_setscheduler(0, policy, param)
+            if os.sched_getaffinity(0) != cpus:
+                os.sched_setaffinity(0, cpus)
+        except (OSError, AttributeError):
+            pass
+        if libc is not None:
+            libc.munlockall()
+            if slack > 0:
+                libc.prctl(PR_SET_TIMERSLACK, slack, 0, 0, 0)
+
+    return restore
+
+
 class Mailbox:
     """Latest-value mailbox between the control thread and another thread (no queue, no block)."""
 
@@ -217,6 +247,7 @@ class RealTimeRunner:
         cost = array("q", bytes(8 * ring))
         stages = {k: array("q", bytes(8 * ring)) for k in STAGES}
         late_ring = bytearray(LATENESS_WINDOW)
+        restore = saved_scheduling()
         granted, refused = apply_rt_requests(self.opts)
         spin_ns = round(self.opts.spin_s * 1e9)
         bound_ns = round(self.opts.lateness_bound_s * 1e9)
@@ -296,6 +327,7 @@ class RealTimeRunner:
             if was_enabled:
                 gc.enable()
             gc.unfreeze()
+            restore()
         if tick < ring:
             for arr in (lateness, cost, *stages.values()):
                 del arr[tick:]

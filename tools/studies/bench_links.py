@@ -55,6 +55,7 @@ def soak_link(
     timing_faults: bool = False,
     progress: Callable[[str], None] | None = None,
     fifo: int | None = None,
+    link_options: str = "",
 ) -> dict[str, Any]:
     from tools.backends.modbus import simulate_move_modbus
 
@@ -68,7 +69,8 @@ def soak_link(
         trace_path = str(Path(tmp) / "trace.npz")
         extra = ("--fifo", str(fifo)) if fifo is not None else ()
         with EmulatorProcess(kind, trace_path, position=position, extra=extra) as emu:
-            session = open_backend(emu.spec, robot, cfg, start, connect_s=20.0)
+            spec = emu.spec + ("&" if "?" in emu.spec else "?") + link_options if link_options else emu.spec
+            session = open_backend(spec, robot, cfg, start, connect_s=20.0)
             try:
                 opts = deployment_options(session.cfg.period_s)
                 if not timing_faults:  # counted below, not faulted: the soak is of the link
@@ -142,7 +144,7 @@ def soak_link(
     ratios = [r.amplitude_mm / ref_mm for r, _, _ in move_residuals(tr, target_counts)]
     return {
         "link": kind,
-        "spec": emu.spec,
+        "spec": spec,
         "seconds": round(wall, 1),
         "period_ms": period * 1e3,
         "load_before": load_before,
@@ -183,12 +185,20 @@ def bench_links(
     timing_faults: bool = False,
     progress: Callable[[str], None] | None = None,
     fifo: int | None = None,
+    link_options: str = "",
 ) -> dict:
     out = {}
     for kind in links:
         if progress:
             progress(f"bench deploy: {kind} for {seconds:g} s (load {_load()})")
-        out[kind] = soak_link(kind, seconds, timing_faults=timing_faults, progress=progress, fifo=fifo)
+        out[kind] = soak_link(
+            kind,
+            seconds,
+            timing_faults=timing_faults,
+            progress=progress,
+            fifo=fifo,
+            link_options=link_options,
+        )
     return out
 
 
