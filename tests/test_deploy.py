@@ -37,11 +37,21 @@ STOP = stop_positions_counts(ROBOT)[POSITION]
 START, TARGET = standard_targets(ROBOT, STOP)
 
 
+#: SCHED_FIFO for the host's loop and the emulator's threads, as a deployment asks for it (a
+#: drive's servo is hardware, it does not wait for a loaded scheduler); where the system refuses,
+#: both run without it, and the stall rule below still applies.  The runner gives the policy
+#: back when its run ends.
+FIFO_PRIORITY = 20
+
+
 #: Loaded-machine timing: a tick counts as late past a whole cycle, and only 300 late ticks in
 #: 1000 make a TIMING fault (the deployment default is half a cycle and 50: ``deployment_options``).
 def loose(period_s: float) -> RtOptions:
     return dataclasses.replace(
-        deployment_options(period_s), lateness_bound_s=period_s, lateness_faults_after=300
+        deployment_options(period_s),
+        lateness_bound_s=period_s,
+        lateness_faults_after=300,
+        fifo_priority=FIFO_PRIORITY,
     )
 
 
@@ -140,13 +150,16 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
     2 (retries + 1) x timeout + 2 cycles + 0.7 s, leaving zero torque."""
     import tools.backends.modbus as bm
 
-    emu = EmulatorProcess(kind, str(tmp_path / f"{kind}-trace.npz"), POSITION)
+    emu = EmulatorProcess(
+        kind, str(tmp_path / f"{kind}-trace.npz"), POSITION, extra=("--fifo", str(FIFO_PRIORITY))
+    )
     try:
         assert emu.spec.startswith(kind + ":"), emu.lines
         # 1. the standard move, planned from where the drive reports the arm.  Up to 3 attempts:
         # one that either process spent more than 3 cycles stalled (host lateness, or a gap in
         # the emulator's servo clock) measures the machine's scheduler, not the link, and is
-        # repeated (from the start again); if all 3 stall, the test fails saying so.
+        # repeated (from the start again); if all 3 stall, every other check still runs and the
+        # residual comparison is reported as not made (an expected failure naming the stalls).
         ref_mm = bm.simulate_move_modbus(kind.split("-")[1], ROBOT, PRESET, STOP).residual().amplitude_mm
         stalls = []
         for attempt in range(3):
@@ -185,8 +198,6 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
             if host_late <= 3 * period and emu_gap <= 3 * period:
                 break
             stalls.append((round(host_late * 1e3, 1), round(emu_gap * 1e3, 1)))
-        else:
-            raise AssertionError(f"every attempt stalled over 3 cycles (host, emulator ms): {stalls}")
         if attempt == 0:
             # the host planned from where the drive had the arm when it came up enabled (not
             # from the standard start it would have assumed); within 10 counts: the host's
@@ -197,9 +208,9 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
                 mv.start_counts,
                 drive_start,
             )
-        # The residual against the lock-step run: the target is 10 %.  Not met yet (docs/modbus.md
-        # "Deployment": 0.77-1.36 on a quiet machine); recorded, and the test ends as an expected
-        # failure after every other check below has passed.
+        # The residual against the lock-step run, within 10 % (docs/modbus.md "Deployment": the
+        # emulator's laser fixture at the destination as in lock-step; measured 0.96-1.01 over
+        # unstalled moves), checked at the end, after the fault phases.
         ratio = res.amplitude_mm / ref_mm
         assert all(abs(e - t) <= 1 for e, t in zip(end, mv.target_counts, strict=True)), (
             end,
@@ -224,8 +235,12 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
             print(f"{kind}: {name} detected after {delay * 1e3:.0f} ms (bound {bound * 1e3:.0f} ms)")
     finally:
         emu.close()
-    if abs(ratio - 1.0) > 0.10:
-        pytest.xfail(f"{kind}: residual {ratio:.2f} x the lock-step run's (target within 10 %)")
+    if len(stalls) == 3:
+        pytest.xfail(
+            f"{kind}: the residual not compared: every attempt stalled over 3 cycles (host, emulator "
+            f"ms): {stalls}; the last gave {ratio:.2f} x the lock-step run's"
+        )
+    assert abs(ratio - 1.0) <= 0.10, f"{kind}: residual {ratio:.3f} x the lock-step run's (within 10 %)"
 
 
 # --- the console over a real path ------------------------------------------------------------

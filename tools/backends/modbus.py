@@ -30,6 +30,7 @@ from sim_backend.physics.robots import RobotParams, get_robot
 from tools.backends.trace import (
     ArmTrace,
     ask_for_fifo,
+    freeze_heap,
     ignore_stop_signals,
     install_signals,
     save_trace_atomic,
@@ -397,6 +398,7 @@ def run_emulator(args) -> int:
     dump = threading.Event()
     install_signals(lambda on: emulator.inject(corrupt=-1) if on else emulator.clear_line_faults(), dump.set)
     ask_for_fifo(getattr(args, "fifo", None))
+    freeze_heap()
     try:
         emulator.start()
     except RuntimeError as exc:

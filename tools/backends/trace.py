@@ -11,6 +11,7 @@ record up with a host's log.
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import signal
@@ -167,6 +168,16 @@ def warm_up_travel(plant: Plant, cfg: ControllerConfig) -> int:
     rest = plant.motor_angles[1]
     lo, hi = max(min(lo, rest), cfg.axes[1].min_rad), min(max(hi, rest), cfg.axes[1].max_rad)
     return plant.warm_up(lo, hi)
+
+
+def freeze_heap() -> None:
+    """Collect once and move every object alive now (the plant's discretization table, the
+    imported modules: some 60 000 objects) out of the garbage collector's reach before the
+    emulator serves.  Without it the collector's full pass over them, every 30 to 60 s of serving,
+    stopped the emulator 100-200 ms on a loaded machine: longer than the host's 3 x 30 ms of
+    retries, a LINK TIMEOUT at 29 s of every RTU soak (docs/benchmarks.md)."""
+    gc.collect()
+    gc.freeze()
 
 
 def ask_for_fifo(priority: int | None) -> None:

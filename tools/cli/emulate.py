@@ -25,6 +25,7 @@ from sim_backend.physics.robots import ROBOTS, get_robot
 from tools.backends.trace import (
     ArmTrace,
     ask_for_fifo,
+    freeze_heap,
     ignore_stop_signals,
     install_signals,
     save_trace_atomic,
@@ -149,6 +150,7 @@ def run_can(args) -> int:
 
     install_signals(garble, dump.set)
     ask_for_fifo(args.fifo)
+    freeze_heap()
     try:
         emulator.start()
         if adapter is not None:
