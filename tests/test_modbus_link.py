@@ -293,7 +293,11 @@ def test_watchdog_removes_torque_when_the_host_stops(kind):
             fb = link.read(tick)
         assert fb.axes[0].enabled and probe.drive.enabled
         stopped = time.monotonic()  # the host stops cycling here
-        while probe.drive.enabled and time.monotonic() - stopped < timeout_s + 1.0:
+        # (the emulator's own pauses, which its watchdog does not count, extend the wait)
+        while (
+            probe.drive.enabled
+            and time.monotonic() - stopped < timeout_s + 1.0 + probe.emulator.self_stalled_s
+        ):
             time.sleep(0.002)
         elapsed = time.monotonic() - stopped
         assert _no_torque(probe)
@@ -317,6 +321,37 @@ def test_watchdog_removes_torque_when_the_host_stops(kind):
         assert link.read(8).axes[0].enabled
     finally:
         close()
+
+
+def test_an_answer_of_the_wrong_shape_is_retried_not_decoded():
+    """RTU has no transaction id: the late answer to an earlier write (no registers) can arrive
+    as the answer to a read.  It is counted as a bad answer and the request retried; after
+    ``retries + 1`` of them the cycle is a link fault, never an IndexError."""
+    from hal.modbus.link import CYCLE_READ_COUNT
+
+    class Answer:
+        def __init__(self, registers):
+            self.registers = registers
+
+        def isError(self):  # noqa: N802  (pymodbus's name)
+            return False
+
+    answers = [Answer([]), Answer([0] * CYCLE_READ_COUNT)]
+
+    class Client:
+        def readwrite_registers(self, **_):
+            return answers.pop(0) if answers else Answer([])
+
+    cfg = bm.link_config(controller_config(ROBOT, PRESET), "rtu")
+    link = ModbusLink(ModbusLinkConfig("rtu", port="/dev/null"), _scales(cfg), cfg.period_s)
+    link._client = Client()  # type: ignore[assignment]
+    link.sync()
+    fb = link.read(1)
+    st = link.stats()
+    assert not fb.link_fault and st.retries == 1 and st.extra["wrong_answers"] == 1, (fb, st)
+    link.sync()  # three wrong answers in a row: a fault with its cause
+    fb = link.read(2)
+    assert fb.link_fault.name == "CRC" and "registers, not" in fb.link_fault_detail, fb
 
 
 def test_watchdog_counts_the_hosts_silence_not_the_emulators_own_pauses():

@@ -209,7 +209,13 @@ class ModbusLink(DriveLink):
         self._client: ModbusSerialClient | ModbusTcpClient | None = None
         self._stats = LinkStats()
         self._stats.extra.update(
-            {"link": f"modbus-{cfg.kind}", "crc_errors": 0, "timeouts": 0, "exception_responses": 0}
+            {
+                "link": f"modbus-{cfg.kind}",
+                "crc_errors": 0,
+                "timeouts": 0,
+                "exception_responses": 0,
+                "wrong_answers": 0,
+            }
         )
         self._measured_rtt_s: float | None = None
         self._control = int(ControlBit.DISABLE)
@@ -291,7 +297,7 @@ class ModbusLink(DriveLink):
             rtts = []
             for _ in range(7 if c.kind == "tcp" else 1):
                 t0 = time.perf_counter()
-                first = self._transact(self._read_request)
+                first = self._transact(self._read_request, CYCLE_READ_COUNT)
                 rtts.append(time.perf_counter() - t0)
                 if isinstance(first, tuple):
                     break
@@ -325,8 +331,12 @@ class ModbusLink(DriveLink):
             REG_STATUS, count=CYCLE_READ_COUNT, device_id=self.cfg.device_id
         )
 
-    def _transact(self, request: Callable[[], Any]) -> Any:
-        """Run ``request`` with this link's retries: its response, or (LinkFault, detail)."""
+    def _transact(self, request: Callable[[], Any], read_count: int = 0) -> Any:
+        """Run ``request`` with this link's retries: its response, or (LinkFault, detail).
+
+        ``read_count``: the registers a good answer carries.  An answer of another shape (on RTU,
+        which has no transaction id, the late answer to an earlier request: a write's, with none)
+        is not this request's: it counts as a bad answer and the request is retried."""
         causes = []
         extra = self._stats.extra
         for attempt in range(self.cfg.retries + 1):
@@ -357,6 +367,12 @@ class ModbusLink(DriveLink):
             if rr.isError():
                 extra["exception_responses"] += 1
                 return (LinkFault.PROTOCOL, f"the drive answered with an exception: {rr}")
+            got = len(getattr(rr, "registers", None) or ())
+            if read_count and got != read_count:
+                self._stats.errors += 1
+                extra["wrong_answers"] += 1
+                causes.append(("crc", f"an answer with {got} registers, not {read_count}"))
+                continue
             return rr
         fault = LinkFault.CRC if causes[-1][0] == "crc" else LinkFault.TIMEOUT
         text = "; ".join(f"{k}: {d}" for k, d in causes)
@@ -445,12 +461,13 @@ class ModbusLink(DriveLink):
                     write_address=REG_CONTROL,
                     values=values,
                     device_id=dev,
-                )
+                ),
+                CYCLE_READ_COUNT,
             )
         else:
             r = self._transact(lambda: client.write_registers(REG_CONTROL, values, device_id=dev))
             if not isinstance(r, tuple):
-                r = self._transact(self._read_request)
+                r = self._transact(self._read_request, CYCLE_READ_COUNT)
         self._pending = r if isinstance(r, tuple) else self._decode(r.registers)
 
     def stats(self) -> LinkStats:
