@@ -266,7 +266,7 @@ def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_proc
     from tools.console.app import ConsoleApp
     from tools.console.engine import MoveSettings, build_engine, set_switch_interval
 
-    with EmulatorProcess("modbus-tcp", position=POSITION) as emu:
+    with EmulatorProcess("modbus-tcp", position=POSITION, extra=("--fifo", str(FIFO_PRIORITY))) as emu:
         engine = build_engine(
             # the screen's start-up stalls this loaded machine's loop for many cycles: lateness
             # is the benchmarks' business here, not a fault (``--lateness-ms 1000``); the link
@@ -277,6 +277,7 @@ def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_proc
             None,
             captures=str(tmp_path / "captures"),
             lateness_ms=1000.0,
+            fifo=FIFO_PRIORITY,  # the loop thread, as a deployment asks (given back at its end)
         )
         engine.move = MoveSettings(t_deg=10.0, position=POSITION, record_s=0.3, dwell_s=0.1)
         app = ConsoleApp(engine)
