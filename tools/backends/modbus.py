@@ -30,10 +30,12 @@ from sim_backend.physics.robots import RobotParams, get_robot
 from tools.backends.registry import Session
 from tools.backends.trace import (
     ArmTrace,
-    emulator_start,
+    ask_for_fifo,
+    freeze_heap,
     ignore_stop_signals,
     install_signals,
     save_trace_atomic,
+    set_up_emulated_arm,
     warm_up_travel,
 )
 from tools.errors import UserError
@@ -374,9 +376,8 @@ def run_emulator(args) -> int:
     except KeyError:
         raise UserError(f"unknown robot {args.robot!r}") from None
     cfg = controller_config(robot, getattr(args, "preset", None) or "original")
-    start = emulator_start(robot, getattr(args, "position", None))
     plant = Plant(robot, dt=DRIVE_PERIOD_S)
-    plant.set_motor_positions(*start)
+    set_up_emulated_arm(plant, getattr(args, "position", None))
     warm_up_travel(plant, cfg)
     drive = EmulatedDrive(plant, position_loop=DrivePositionPid(cfg))
     trace_path = getattr(args, "trace", None)
@@ -396,6 +397,8 @@ def run_emulator(args) -> int:
         emulator.on_tick = lambda: trace.record(tuple(drive.position_cmd_counts), drive.enabled)
     dump = threading.Event()
     install_signals(lambda on: emulator.inject(corrupt=-1) if on else emulator.clear_line_faults(), dump.set)
+    ask_for_fifo(getattr(args, "fifo", None))
+    freeze_heap()
     try:
         emulator.start()
     except RuntimeError as exc:

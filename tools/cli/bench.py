@@ -45,6 +45,24 @@ def register(sub) -> None:
     )
     p.add_argument("--base-seed", type=int, default=1000, help="diagnosis: the first seed")
     p.add_argument(
+        "--link",
+        choices=["modbus-tcp", "modbus-rtu"],
+        action="append",
+        help="deploy: soak only this link (repeatable; default both)",
+    )
+    p.add_argument(
+        "--link-options",
+        default="",
+        metavar="OPTS",
+        help="deploy: Modbus spec options for the host, e.g. timeout_ms=100&retries=2&watchdog_ms=1000 "
+        "(default: a real drive's, 30 ms a try, 2 retries, watchdog 200 ms)",
+    )
+    p.add_argument(
+        "--timing-faults",
+        action="store_true",
+        help="deploy: the runner's TIMING rule faults the soak as in deployment (default: counted)",
+    )
+    p.add_argument(
         "--doc",
         default=None,
         metavar="PATH",
@@ -88,8 +106,19 @@ def run(args) -> int:
         from tools.studies import bench_links
 
         seconds = args.seconds if args.seconds != 10.0 else 300.0
-        doc = bench_links.bench_links(seconds, progress=lambda m: print(m, file=sys.stderr))
+        links = tuple(args.link) if args.link else bench_links.LINKS
+        doc = bench_links.bench_links(
+            seconds,
+            links,
+            args.timing_faults,
+            progress=lambda m: print(m, file=sys.stderr),
+            fifo=args.fifo,
+            link_options=args.link_options,
+        )
         cmd = "scara bench deploy" + (f" --seconds {seconds:g}" if seconds != 300.0 else "")
+        cmd += "".join(f" --link {k}" for k in args.link or ()) + (
+            " --timing-faults" if args.timing_faults else ""
+        )
         print(bench.dumps(doc) if args.json else bench_links.markdown(doc, cmd))
         return 0
     if args.name == "modal":  # modal analysis against sdypy-EMA and nfoursid (docs/real-data.md)

@@ -21,7 +21,8 @@ about 30 MB), so a loop can run for as long as it must.  A RESET request also re
 (``DriveLink.reset``: the drives' latched faults).
 
 Real-time requests (SCHED_FIFO, CPU affinity, mlockall, 1 ns timer slack) are made only when
-asked; each that the operating system refuses is reported in ``RunReport.refused``.
+asked; each that the operating system refuses is reported in ``RunReport.refused``; all are
+given back when the run ends (``saved_scheduling``).
 The garbage collector is frozen and disabled for the duration of the loop.
 """
 
@@ -40,12 +41,12 @@ from dataclasses import dataclass, field
 from controller.config import ControllerConfig
 from controller.faults import Fault
 from controller.loop import Mode, Request, new_state
-from hal.interface import DriveLink
+from hal.interface import DriveLink, Feedback
 from tools.runners.cycle import StageTimes, run_cycle
 
 log = logging.getLogger(__name__)
 
-PR_SET_TIMERSLACK = 29
+PR_SET_TIMERSLACK, PR_GET_TIMERSLACK = 29, 30
 MCL_CURRENT, MCL_FUTURE = 1, 2
 
 
@@ -175,6 +176,35 @@ def apply_rt_requests(opts: RtOptions) -> tuple[list[str], list[str]]:
     return granted, refused
 
 
+def saved_scheduling():
+    """What ``apply_rt_requests`` may change in the calling thread, to give back after a run:
+    a callable that restores the scheduling policy, CPU affinity and timer slack (and undoes
+    ``mlockall``), so that a test or a console that ran a real-time loop does not stay real-time."""
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+        cpus = os.sched_getaffinity(0)
+    except (OSError, AttributeError):
+        return lambda: None
+    name = ctypes.util.find_library("c")
+    libc = ctypes.CDLL(name, use_errno=True) if name else None
+    slack = libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0) if libc is not None else -1
+
+    def restore() -> None:
+        try:
+            if os.sched_getscheduler(0) != policy or os.sched_getparam(0) != param:
+                os.sched_setscheduler(0, policy, param)
+            if os.sched_getaffinity(0) != cpus:
+                os.sched_setaffinity(0, cpus)
+        except (OSError, AttributeError):
+            pass
+        if libc is not None:
+            libc.munlockall()
+            if slack > 0:
+                libc.prctl(PR_SET_TIMERSLACK, slack, 0, 0, 0)
+
+    return restore
+
+
 class Mailbox:
     """Latest-value mailbox between the control thread and another thread (no queue, no block)."""
 
@@ -209,6 +239,8 @@ class RealTimeRunner:
         self.estop_flag = threading.Event()  # never lost to a later request
         self.stall_s = 0.0  # test hook: stall the loop once for this long
         self.on_tick = None  # optional callable(tick, outputs), called outside the timed stages
+        self.feedback: Feedback | None = None  # what the link reported this tick (for on_tick)
+        self.lateness_ns = 0  # this tick's lateness (for on_tick)
 
     def run(self, seconds: float | None = None, max_ticks: int | None = None) -> RunReport:
         period_ns = round(self.cfg.period_s * 1e9)
@@ -218,6 +250,7 @@ class RealTimeRunner:
         cost = array("q", bytes(8 * ring))
         stages = {k: array("q", bytes(8 * ring)) for k in STAGES}
         late_ring = bytearray(LATENESS_WINDOW)
+        restore = saved_scheduling()
         granted, refused = apply_rt_requests(self.opts)
         log.info(
             "real-time loop: %g ms cycle on %s; granted %s; refused %s",
@@ -252,7 +285,7 @@ class RealTimeRunner:
                     pass
                 t0 = clock()
                 slot = tick % ring
-                lateness[slot] = t0 - deadline
+                lateness[slot] = self.lateness_ns = t0 - deadline
                 w = tick % LATENESS_WINDOW
                 late = 1 if t0 - deadline > bound_ns else 0
                 late_count += late - late_ring[w]
@@ -269,7 +302,7 @@ class RealTimeRunner:
                     )
                 else:
                     runner_fault, runner_detail = Fault.NONE, ""
-                _, out = run_cycle(
+                self.feedback, out = run_cycle(
                     link,
                     state,
                     tick,
@@ -309,6 +342,7 @@ class RealTimeRunner:
             if was_enabled:
                 gc.enable()
             gc.unfreeze()
+            restore()
         if tick < ring:
             for arr in (lateness, cost, *stages.values()):
                 del arr[tick:]
