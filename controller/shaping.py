@@ -87,6 +87,10 @@ class Unshaped:
             return (self.target, 0.0, 0.0)
         return self.profile.sample(k * self.period_s)
 
+    def state(self, t: float) -> tuple[float, float, float, float]:
+        """The continuous command at time t [s] since the start: (x, v, a, jerk)."""
+        return (*self.profile.sample(t), self.profile.jerk(t))
+
 
 @dataclass(frozen=True)
 class SmootherParams:
@@ -427,6 +431,18 @@ class InputShaped:
             v += ai * vi
             a += ai * acc
         return (x, v, a)
+
+    def state(self, t: float) -> tuple[float, float, float, float]:
+        """The continuous command at time t [s] since the start: (x, v, a, jerk)."""
+        x = v = a = j = 0.0
+        prof = self.profile
+        for ti, ai in self._pairs:
+            xi, vi, acc = prof.sample(t - ti)
+            x += ai * xi
+            v += ai * vi
+            a += ai * acc
+            j += ai * prof.jerk(t - ti)
+        return (x, v, a, j)
 
 
 def jerk_time_limits(limits: AxisLimits, frequency_hz: float, k: int = 1) -> AxisLimits:
