@@ -63,6 +63,34 @@ class AxisConfig:
     j_max: float  # rad/s^3
     min_rad: float
     max_rad: float
+    #: Controlled-stop (quick-stop) limits, rad/s^2 and rad/s^3; None: the axis's a_max, j_max.
+    #: At least the move limits (a stop must be able to start from any state of a move).
+    quick_stop_a_max: float | None = None
+    quick_stop_j_max: float | None = None
+
+    @property
+    def stop_a_max(self) -> float:
+        return self.a_max if self.quick_stop_a_max is None else self.quick_stop_a_max
+
+    @property
+    def stop_j_max(self) -> float:
+        return self.j_max if self.quick_stop_j_max is None else self.quick_stop_j_max
+
+
+#: The faults whose reaction may be a controlled stop (the servo still has a working link,
+#: encoders and drives, so it can decelerate along the path, then torque off).  Every other
+#: fault is torque off at once: LINK, STALE_ENCODER, DRIVE_FAULT, DRIVE_DISABLED (no command
+#: or no feedback to stop with), FOLLOWING_ERROR (the arm is not following the command, so a
+#: commanded stop would not stop it), ESTOP (stop category 0 by definition).
+CONTROLLED_STOP_FAULTS = ("TIMING", "POSITION_LIMIT")
+
+
+@dataclass(frozen=True)
+class FaultConfig:
+    """``controlled_stop``: the faults (names of ``controller.faults.Fault``) that end a move
+    in a controlled stop, then torque off; the others are torque off at once."""
+
+    controlled_stop: tuple[str, ...] = CONTROLLED_STOP_FAULTS
 
 
 @dataclass(frozen=True)
@@ -140,6 +168,7 @@ class ControllerConfig:
     smoother: SmootherConfig
     axes: tuple[AxisConfig, ...] = field(default_factory=tuple)
     shaper: ShaperConfig = field(default_factory=ShaperConfig)
+    faults: FaultConfig = field(default_factory=FaultConfig)
 
     def axis(self, name: str) -> AxisConfig:
         for a in self.axes:
@@ -194,6 +223,15 @@ _AXIS_KEYS = {
     "min_rad": (float, -1e9, 1e9, False),
     "max_rad": (float, -1e9, 1e9, False),
 }
+#: Optional [axis.*] keys (absent: the axis's own a_max, j_max).
+_AXIS_OPTIONAL_KEYS = {
+    "quick_stop_a_max": (float, 0.0, 1e8, True),
+    "quick_stop_j_max": (float, 0.0, 1e11, True),
+}
+#: Optional [faults] keys (absent: the FaultConfig defaults).
+_FAULT_KEYS = {
+    "controlled_stop": (tuple, CONTROLLED_STOP_FAULTS, None, False),
+}
 
 
 def _range_text(lo: Any, hi: Any, above: bool) -> str:
@@ -215,6 +253,14 @@ def _check(section: str, key: str, value: Any, spec: KeySpec) -> Any:
         if value not in lo:
             raise ConfigError(f"{where} = {value!r} is not allowed: {_range_text(lo, hi, above)}")
         return value
+    if typ is tuple:  # a list of names, each one of ``lo``
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(
+                f"{where} must be a list of names ({_range_text(lo, hi, above)}), got {value!r}"
+            )
+        for i, v in enumerate(value):
+            _check(section, f"{key}[{i}]", v, (str, lo, hi, above))
+        return tuple(value)
     if typ is list:
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{where} must be a list of numbers, got {value!r}")
@@ -268,9 +314,9 @@ def from_dict(data: dict[str, Any]) -> ControllerConfig:
     """Validate a configuration mapping (as parsed from TOML) into a ``ControllerConfig``."""
     if not isinstance(data, dict):
         raise ConfigError("configuration must be a table")
-    unknown = sorted(set(data) - {"loop", "smoother", "axis", "shaper"})
+    unknown = sorted(set(data) - {"loop", "smoother", "axis", "shaper", "faults"})
     if unknown:
-        raise ConfigError(f"unknown section [{unknown[0]}] (known: loop, smoother, shaper, axis)")
+        raise ConfigError(f"unknown section [{unknown[0]}] (known: loop, smoother, shaper, faults, axis)")
     loop = _read_section("loop", data.get("loop", {}), _LOOP_KEYS)
     smoother = SmootherConfig(
         **_read_section(
@@ -287,13 +333,21 @@ def from_dict(data: dict[str, Any]) -> ControllerConfig:
     for name in AXES:
         if name not in axes_data:
             raise ConfigError(f"missing section [axis.{name}]")
-        values = _read_section(f"axis.{name}", axes_data[name], _AXIS_KEYS)
+        values = _read_section(f"axis.{name}", axes_data[name], _AXIS_KEYS, optional=_AXIS_OPTIONAL_KEYS)
         if values["min_rad"] >= values["max_rad"]:
             raise ConfigError(f"axis.{name}.min_rad must be < axis.{name}.max_rad")
+        for key, move_key in (("quick_stop_a_max", "a_max"), ("quick_stop_j_max", "j_max")):
+            if key in values and values[key] < values[move_key]:
+                raise ConfigError(
+                    f"axis.{name}.{key} = {values[key]!r} is out of range: allowed >= "
+                    f"axis.{name}.{move_key} ({values[move_key]:g}), so a stop can start from any "
+                    "state of a move"
+                )
         axes.append(AxisConfig(name=name, **values))
     shaper = ShaperConfig(**_read_section("shaper", data.get("shaper", {}), _SHAPER_KEYS, required=False))
     _check_shaper(shaper, smoother)
-    return ControllerConfig(axes=tuple(axes), smoother=smoother, shaper=shaper, **loop)
+    faults = FaultConfig(**_read_section("faults", data.get("faults", {}), _FAULT_KEYS, required=False))
+    return ControllerConfig(axes=tuple(axes), smoother=smoother, shaper=shaper, faults=faults, **loop)
 
 
 def _check_shaper(sh: ShaperConfig, sm: SmootherConfig) -> None:
@@ -342,7 +396,13 @@ def to_dict(cfg: ControllerConfig) -> dict[str, Any]:
             "landing_counts": cfg.smoother.landing_counts,
             "landing_speed_counts_s": cfg.smoother.landing_speed_counts_s,
         },
-        "axis": {a.name: {k: getattr(a, k) for k in _AXIS_KEYS} for a in cfg.axes},
+        "axis": {
+            a.name: {
+                k: getattr(a, k) for k in (*_AXIS_KEYS, *_AXIS_OPTIONAL_KEYS) if getattr(a, k) is not None
+            }
+            for a in cfg.axes
+        },
+        "faults": {"controlled_stop": list(cfg.faults.controlled_stop)},
         "shaper": {
             k: (
                 list(getattr(cfg.shaper, k))
@@ -372,6 +432,7 @@ def dumps(cfg: ControllerConfig) -> str:
     lines = ["[loop]"] + [f"{k} = {val(v)}" for k, v in d["loop"].items()]
     lines += ["", "[smoother]"] + [f"{k} = {val(v)}" for k, v in d["smoother"].items()]
     lines += ["", "[shaper]"] + [f"{k} = {val(v)}" for k, v in d["shaper"].items()]
+    lines += ["", "[faults]"] + [f"{k} = {val(v)}" for k, v in d["faults"].items()]
     for name, values in d["axis"].items():
         lines += ["", f"[axis.{name}]"] + [f"{k} = {val(v)}" for k, v in values.items()]
     return "\n".join(lines) + "\n"

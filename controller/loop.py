@@ -4,10 +4,15 @@
 arguments (no clock, no I/O) and the same sequence of inputs gives the same sequence of outputs.
 A runner owns the clock: ``tools`` runs it in lock-step with the simulator, or on the wall clock.
 
-Modes: DISABLED -> (ENABLE) -> ENABLING -> (drives report enabled) -> IDLE <-> MOVING.
-Any fault latches (first cause kept) and sends the controller to FAULT: torque zero, quick stop
-and disable requested of the drives.  Only RESET leaves FAULT, to DISABLED; moving again needs a
-new ENABLE.  Nothing moves without an explicit enable.
+Modes: DISABLED -> (ENABLE) -> ENABLING -> (drives report enabled) -> IDLE <-> MOVING, and
+MOVING -> (QUICK_STOP, STOP_CATEGORY1, or a fault whose reaction is a controlled stop) ->
+STOPPING -> IDLE (quick stop: hold), DISABLED (category 1: torque off) or FAULT.  A controlled
+stop decelerates along the move's planned path to rest (``controller.stop``).
+Any fault latches (first cause kept).  The faults named in ``[faults] controlled_stop`` (of
+``config.CONTROLLED_STOP_FAULTS``) raised while MOVING end the move in a controlled stop, then
+FAULT; any other fault sends the controller to FAULT at once: torque zero, quick stop and
+disable requested of the drives.  Only RESET leaves FAULT, to DISABLED; moving again needs a new
+ENABLE.  Nothing moves without an explicit enable.
 
 Fault detection bounds (ticks after the input that shows the cause):
   link fault, drive fault, drive dropped out of enabled, following error, position limit: 0
@@ -18,6 +23,7 @@ Fault detection bounds (ticks after the input that shows the cause):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum, IntFlag
 
@@ -34,7 +40,10 @@ from controller.shaping import (
     jerk_time_limits,
     plan_smoothed,
 )
+from controller.stop import StopLimits, StopPlan, plan_stop
 from controller.trajectory import AxisLimits, plan_synchronized
+
+Derivatives = tuple[float, float, float, float]
 
 #: How long the drives may take to report Operation Enabled after ENABLE (CiA 402 walk), s.
 ENABLE_TIMEOUT_S = 0.5
@@ -50,15 +59,26 @@ class Mode(Enum):
     ENABLING = "enabling"
     IDLE = "idle"
     MOVING = "moving"
+    STOPPING = "stopping"  # a controlled stop along the path (then hold, torque off or FAULT)
     FAULT = "fault"
+
+
+class StopEnd(Enum):
+    """What a controlled stop does at standstill."""
+
+    HOLD = "hold"  # quick stop: hold position, IDLE
+    TORQUE_OFF = "torque_off"  # stop category 1: torque off, DISABLED
+    FAULT = "fault"  # a fault's controlled stop: torque off, FAULT
 
 
 class Request(Enum):
     ENABLE = "enable"
     DISABLE = "disable"
     MOVE = "move"
-    ESTOP = "estop"
+    ESTOP = "estop"  # stop category 0: torque off at once (a fault)
     RESET = "reset"
+    QUICK_STOP = "quick_stop"  # controlled stop along the path, then hold
+    STOP_CATEGORY1 = "stop_category1"  # controlled stop along the path, then torque off
 
 
 @dataclass(frozen=True)
@@ -99,6 +119,7 @@ class LoopOutputs:
     pid_units: list[float]
     mode: Mode
     move_complete: bool = False  # True on the tick of commanded motion completion
+    stop_complete: bool = False  # True on the tick a controlled stop's command reaches rest
     refused: str = ""  # why the request of this tick was refused
 
 
@@ -114,6 +135,9 @@ class ControllerState:
     move_ticks: int = 0
     enable_tick: int = 0
     last_move_ticks: int = 0  # commanded duration of the last move, ticks
+    stop: StopPlan | None = None  # the controlled stop under way (STOPPING)
+    stop_start_tick: int = 0
+    stop_end: StopEnd = StopEnd.HOLD
 
     def __post_init__(self) -> None:
         n = len(self.cfg.axes)
@@ -180,11 +204,23 @@ def _handle_request(state: ControllerState, inp: LoopInputs, positions: list[flo
             state.latch.clear()
             state.mode = Mode.DISABLED
             return ""
+        if state.latch.active:
+            return "reset refused: the fault's controlled stop is under way"
         return "reset refused: no fault latched"
+    if req in (Request.QUICK_STOP, Request.STOP_CATEGORY1):
+        end = StopEnd.HOLD if req is Request.QUICK_STOP else StopEnd.TORQUE_OFF
+        if state.mode is Mode.MOVING:
+            _start_stop(state, inp.tick, end)
+        elif state.mode is Mode.STOPPING and end is StopEnd.TORQUE_OFF and state.stop_end is StopEnd.HOLD:
+            state.stop_end = end
+        elif end is StopEnd.TORQUE_OFF and state.mode in (Mode.IDLE, Mode.ENABLING):
+            state.mode = Mode.DISABLED
+        return ""
     if req is Request.DISABLE:
         if state.mode is not Mode.FAULT:
             state.mode = Mode.DISABLED
             state.moves = []
+            state.stop = None
         return ""
     if req is Request.ENABLE:
         if state.mode is Mode.FAULT:
@@ -214,6 +250,65 @@ def _handle_request(state: ControllerState, inp: LoopInputs, positions: list[flo
     return f"unknown request {req!r}"
 
 
+def _exact_path(moves: list[ShapedMove], period_s: float) -> Callable[[float], list[Derivatives]] | None:
+    """The moves' continuous command as a function of the path parameter (ticks), for the stop
+    planner, where every axis's shaper has one (the smoother is discrete: ``None``)."""
+    continuous = [m for m in moves if isinstance(m, (Unshaped, InputShaped))]
+    if len(continuous) != len(moves):
+        return None
+    t1, t2, t3 = period_s, period_s * period_s, period_s**3
+
+    def at(sigma: float) -> list[Derivatives]:
+        out = []
+        for m in continuous:
+            x, v, a, j = m.state(sigma * period_s)
+            out.append((x, v * t1, a * t2, j * t3))
+        return out
+
+    return at
+
+
+def _start_stop(state: ControllerState, tick: int, end: StopEnd) -> None:
+    """Plan the controlled stop of the move under way; its first sample is this tick's command."""
+    cfg = state.cfg
+    moves = state.moves
+    limits = [StopLimits(a.v_max, a.stop_a_max, a.stop_j_max) for a in cfg.axes]
+    state.stop = plan_stop(
+        lambda k: [m.sample(k)[0] for m in moves],
+        tick - state.move_start_tick,
+        state.move_ticks,
+        limits,
+        cfg.period_s,
+        _exact_path(moves, cfg.period_s),
+    )
+    state.stop_start_tick = tick
+    state.stop_end = end
+    state.mode = Mode.STOPPING
+
+
+def _controlled_stop_mask(cfg: ControllerConfig) -> Fault:
+    mask = Fault.NONE
+    for name in cfg.faults.controlled_stop:
+        mask |= Fault[name]
+    return mask
+
+
+def _react_to_faults(state: ControllerState, tick: int) -> None:
+    """A latched fault: a controlled stop (then FAULT) if every latched cause allows one and the
+    arm is moving, else FAULT (torque off) now."""
+    if state.mode is Mode.FAULT:
+        return
+    stoppable = not (state.latch.flags & ~_controlled_stop_mask(state.cfg))
+    if stoppable and state.mode is Mode.MOVING:
+        _start_stop(state, tick, StopEnd.FAULT)
+    elif stoppable and state.mode is Mode.STOPPING:
+        state.stop_end = StopEnd.FAULT
+    else:
+        state.mode = Mode.FAULT
+        state.moves = []
+        state.stop = None
+
+
 def _check_faults(state: ControllerState, inp: LoopInputs) -> None:
     cfg = state.cfg
     latch = state.latch
@@ -225,7 +320,7 @@ def _check_faults(state: ControllerState, inp: LoopInputs) -> None:
         latch.raise_(Fault.LINK, tick, None, detail, link_flags=int(flags))
     if inp.runner_fault:
         latch.raise_(inp.runner_fault, tick, None, inp.runner_fault_detail)
-    enabled_mode = state.mode in (Mode.IDLE, Mode.MOVING)
+    enabled_mode = state.mode in (Mode.IDLE, Mode.MOVING, Mode.STOPPING)
     for a, fb in zip(cfg.axes, inp.axes, strict=True):
         if fb.drive_fault:
             latch.raise_(Fault.DRIVE_FAULT, tick, a.name, "drive reports a fault")
@@ -265,8 +360,7 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
     refused = _handle_request(state, inp, positions)
     _check_faults(state, inp)
     if state.latch.active:
-        state.mode = Mode.FAULT
-        state.moves = []
+        _react_to_faults(state, inp.tick)
     if state.mode is Mode.ENABLING and all(fb.drive_enabled for fb in inp.axes):
         state.mode = Mode.IDLE
         state.hold_rad = list(positions)
@@ -282,8 +376,21 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
         out.refused = refused
         return out
 
-    complete = False
-    if state.mode is Mode.MOVING:
+    complete = stopped = False
+    torque_off = False
+    if state.mode is Mode.STOPPING and state.stop is not None:
+        m = inp.tick - state.stop_start_tick
+        command = list(state.stop.sample(m))
+        if m >= state.stop.ticks:
+            stopped = True
+            state.hold_rad = list(state.stop.final)
+            state.moves = []
+            state.stop = None
+            if state.stop_end is StopEnd.HOLD:
+                state.mode = Mode.IDLE
+            else:
+                torque_off = True
+    elif state.mode is Mode.MOVING:
         k = inp.tick - state.move_start_tick
         command = [m.sample(k)[0] for m in state.moves]
         if k >= state.move_ticks:
@@ -311,10 +418,13 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
         units[i] = u
         torques[i] = u * a.torque_per_unit
     if state.latch.active:
-        state.mode = Mode.FAULT
-        state.moves = []
-        out = _safe(state, n, positions)
+        _react_to_faults(state, inp.tick)
+    if state.mode is Mode.FAULT or torque_off:
+        if torque_off:  # standstill of a category 1 (or a fault's) stop: torque off now
+            state.mode = Mode.FAULT if state.stop_end is StopEnd.FAULT else Mode.DISABLED
+        out = _safe(state, n, command if torque_off else positions)
         out.refused = refused
+        out.stop_complete = stopped
         return out
     return LoopOutputs(
         torque_nm=torques,
@@ -325,5 +435,6 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
         pid_units=units,
         mode=state.mode,
         move_complete=complete,
+        stop_complete=stopped,
         refused=refused,
     )

@@ -6,7 +6,9 @@ from controller.config import PRESETS
 from sim_backend.physics.robots import ROBOTS
 from tools import jsonout
 from tools.backends.registry import describe
+from tools.errors import UserError
 from tools.runners.backend_move import run_backend
+from tools.runners.stops import STOP_KINDS
 
 
 def register(sub) -> None:
@@ -27,12 +29,36 @@ def register(sub) -> None:
         metavar="PATH",
         help="record the CAN bus (.asc or .blf); `scara replay PATH` reads it back",
     )
+    p.add_argument(
+        "--stop-at",
+        type=float,
+        metavar="S",
+        help="request a stop S seconds after the move starts (sim and can-emu backends)",
+    )
+    p.add_argument(
+        "--stop-kind",
+        default="quick",
+        choices=sorted(STOP_KINDS),
+        help="quick: controlled stop along the path, then hold; category1: then torque off; "
+        "estop: torque off at once",
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    doc = run_backend(args.backend, args.robot, args.preset, args.position, args.config, args.can_log)
+    if args.stop_at is not None and not args.stop_at > 0:
+        raise UserError(f"--stop-at must be a positive number of seconds, got {args.stop_at}")
+    doc = run_backend(
+        args.backend,
+        args.robot,
+        args.preset,
+        args.position,
+        args.config,
+        args.can_log,
+        stop_at_s=args.stop_at,
+        stop_kind=args.stop_kind,
+    )
     if args.json:
         print(jsonout.dumps(doc, indent=2))
     else:
@@ -46,6 +72,8 @@ def run(args) -> int:
             f"{amp}; completion {doc['completion_s']:.3f} s; cycle {doc['period_s'] * 1e3:g} ms"
         )
         print("link: " + ", ".join(f"{k} {v}" for k, v in doc["link"].items()))
+        if "stop" in doc:
+            print("stop: " + ", ".join(f"{k} {v}" for k, v in doc["stop"].items()))
         if doc["faults"]:
             print(f"FAULT: {doc['faults']}")
     return 1 if doc["faults"] else 0

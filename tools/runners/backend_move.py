@@ -17,6 +17,7 @@ from tools.files import load_config
 from tools.runners.lockstep import run_move_on_link
 from tools.runners.realtime_move import run_move_realtime
 from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
+from tools.runners.stops import STOP_KINDS, stop_summary
 
 
 def run_backend(
@@ -27,8 +28,17 @@ def run_backend(
     config_path: str | None = None,
     can_log: str | None = None,
     connect_s: float = 0.0,
+    stop_at_s: float | None = None,
+    stop_kind: str = "quick",
 ) -> dict:
+    """``stop_at_s``: a stop of ``stop_kind`` (``tools.runners.stops.STOP_KINDS``) requested that
+    long after the move starts; the document then has ``stop`` (its figures)."""
     robot = get_robot(robot_name)
+    if stop_at_s is not None and spec not in ("sim", "can-emu"):
+        raise UserError(
+            f"--stop-at runs on the lock-step backends sim and can-emu, not {spec!r} yet "
+            "(the Modbus emulators run their own servo loop; real links run on the wall clock)"
+        )
     stops = stop_positions_counts(robot)
     if not 0 <= position < len(stops):
         raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
@@ -66,7 +76,15 @@ def run_backend(
         if session.plant is not None:  # an emulated arm: the laser fixture sits at the destination
             session.plant.set_laser_reference(*target)
         try:
-            rec = run_move_on_link(session.link, session.cfg, target, 1.5, probe=session.probe)
+            rec = run_move_on_link(
+                session.link,
+                session.cfg,
+                target,
+                1.5,
+                probe=session.probe,
+                stop_at_s=stop_at_s,
+                stop_request=STOP_KINDS[stop_kind],
+            )
         finally:
             session.close()
         has_probe, period = session.probe is not None, session.cfg.period_s
@@ -80,7 +98,12 @@ def run_backend(
         "faults": rec.faults,
         "link": rec.stats,
     }
-    if has_probe and not rec.faults:
+    if stop_at_s is not None:
+        doc["stop"] = stop_summary(rec, session.cfg, has_probe)
+        if stop_kind == "estop" and rec.faults.startswith("ESTOP"):
+            doc["faults"] = ""  # the e-stop asked for, not a fault of the run
+            doc["stop"]["fault"] = rec.faults
+    if has_probe and not doc["faults"]:
         res = rec.residual()
         doc.update(
             amplitude_mm=round(res.amplitude_mm, 4),

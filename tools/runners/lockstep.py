@@ -22,6 +22,20 @@ from tools.runners.cycle import run_cycle
 
 
 @dataclass
+class StopTrace:
+    """A stop requested during a move, as the runner saw it (indices into the record's arrays,
+    which hold one sample per tick from tick 0)."""
+
+    request: Request
+    move_start_tick: int
+    request_tick: int
+    standstill_tick: int | None  # the tick the controller reported the stop's command at rest
+    planned: list  # the move's ShapedMoves (controller.shaping), as planned
+    cmd_rad: np.ndarray  # (ticks, axes) commanded motor angles
+    enc_rad: np.ndarray  # (ticks, axes) encoder motor angles
+
+
+@dataclass
 class MoveRecord:
     """One recorded move: commanded completion tick and the sampled signals."""
 
@@ -44,6 +58,8 @@ class MoveRecord:
     laser_belt_mm: np.ndarray | None = None
     #: Tick (index into the arrays) at which the unsmoothed S-curve of the move ends.
     raw_end_tick: int | None = None
+    #: A stop requested mid-move (``stop_at_s``): what was planned and what was commanded.
+    stop: StopTrace | None = None
 
     @property
     def completion_s(self) -> float:
@@ -65,11 +81,16 @@ def run_move_on_link(
     record_s: float,
     probe=None,
     max_ticks: int = 100000,
+    stop_at_s: float | None = None,
+    stop_request: Request = Request.QUICK_STOP,
 ) -> MoveRecord:
     """Enable, command one move, run until ``record_s`` after commanded completion.
 
     ``probe()`` (optional) returns (theta2, theta_ee, laser_mm[, laser_belt_mm]) after each sync,
-    for links whose plant the runner can see (the simulator and the emulators).
+    for links whose plant the runner can see (the simulator and the emulators).  With
+    ``stop_at_s``, ``stop_request`` (QUICK_STOP, STOP_CATEGORY1 or ESTOP) is sent that long after
+    the move starts; the record then runs ``record_s`` past the stop's standstill (an ESTOP's
+    fault), and ``MoveRecord.stop`` keeps the trace (``tools.runners.stops`` reads it).
     """
     state = new_state(cfg)
     t = [], [], [], [], [], []
@@ -83,17 +104,35 @@ def run_move_on_link(
     record_ticks = round(record_s / cfg.period_s)
     r_cpr = cfg.axes[1].counts_per_rad
     faults = ""
+    cmds: list[list[float]] = []
+    encs: list[list[float]] = []
+    move_tick0 = stop_tick = -1
+    planned: list = []
+    standstill = None
     while tick < max_ticks:
         fb, out = run_cycle(link, state, tick, request, targets)
         request, targets = None, None
+        if stop_at_s is not None:
+            cmds.append(list(out.command_rad))
+            encs.append([a.position_rad for a in fb.axes])
         if state.mode is Mode.IDLE and completion is None and move_ticks == 0:
             request, targets = Request.MOVE, tuple(targets_rad)
             move_ticks = -1
+            move_tick0 = tick + 1
+            if stop_at_s is not None:
+                stop_tick = move_tick0 + max(1, round(stop_at_s / cfg.period_s))
         elif move_ticks == -1 and state.moves and not raw_ticks:
             raw_ticks = max(getattr(m, "raw_ticks", m.ticks) for m in state.moves)
+        if state.mode is Mode.MOVING and tick + 1 == stop_tick:
+            request, planned = stop_request, list(state.moves)
         if out.move_complete:
             completion = len(t[0]) + 1  # the sample after this tick's sync
             move_ticks = state.last_move_ticks
+        if out.stop_complete or (stop_request is Request.ESTOP and planned and state.mode is Mode.FAULT):
+            if completion is None:
+                standstill = tick
+                completion = len(t[0]) + 1
+                move_ticks = tick + 1 - move_tick0
         if probe is not None:
             seen = probe()
             th2, thee, mm = seen[:3]
@@ -110,7 +149,8 @@ def run_move_on_link(
         tick += 1
         if state.mode is Mode.FAULT:
             faults = state.latch.first.describe() if state.latch.first else "fault"
-            break
+            if not (planned and stop_request is Request.ESTOP):
+                break
         if completion is not None and len(t[0]) >= completion + record_ticks:
             break
     if completion is None:
@@ -138,4 +178,15 @@ def run_move_on_link(
         stats=link.stats().as_dict(),
         laser_belt_mm=np.asarray(belt, dtype=float) if len(belt) == n else None,
         raw_end_tick=raw_end,
+        stop=None
+        if not planned
+        else StopTrace(
+            stop_request,
+            move_tick0,
+            stop_tick,
+            standstill,
+            planned,
+            np.asarray(cmds, dtype=float),
+            np.asarray(encs, dtype=float),
+        ),
     )
