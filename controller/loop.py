@@ -31,7 +31,9 @@ from controller.config import ControllerConfig
 from controller.faults import Fault, FaultLatch
 from controller.pid import PidState, pid_step
 from controller.pid import reset as pid_reset
+from controller.retarget import Chained, plan_synchronized_from
 from controller.shaping import (
+    AccelerationSmoother,
     InputShaped,
     ShapedMove,
     SmootherParams,
@@ -41,7 +43,7 @@ from controller.shaping import (
     plan_smoothed,
 )
 from controller.stop import StopLimits, StopPlan, plan_stop
-from controller.trajectory import AxisLimits, plan_synchronized
+from controller.trajectory import AxisLimits, RawProfile, plan_synchronized
 
 Derivatives = tuple[float, float, float, float]
 
@@ -135,6 +137,7 @@ class ControllerState:
     move_ticks: int = 0
     enable_tick: int = 0
     last_move_ticks: int = 0  # commanded duration of the last move, ticks
+    move_limits: list[AxisLimits] = field(default_factory=list)  # the move's, for a retarget
     stop: StopPlan | None = None  # the controlled stop under way (STOPPING)
     stop_start_tick: int = 0
     stop_end: StopEnd = StopEnd.HOLD
@@ -151,32 +154,68 @@ def new_state(cfg: ControllerConfig) -> ControllerState:
     return ControllerState(cfg=cfg)
 
 
-def plan_move(cfg: ControllerConfig, starts: list[float], targets: tuple[float, ...]) -> list[ShapedMove]:
-    """The shaped, synchronised move of every axis (one ``ShapedMove`` each)."""
+def move_limits(cfg: ControllerConfig, targets: tuple[float, ...] | list[float]) -> list[AxisLimits]:
+    """The limits a move to ``targets`` is planned with (the axis limits; for the "jerk" shaper
+    the jerk that makes the jerk phase last ``jerk_periods`` periods of the destination's mode)."""
     limits = [AxisLimits(a.v_max, a.a_max, a.j_max) for a in cfg.axes]
     sh = cfg.shaper
-    if sh.method != "none":
+    if sh.method == "jerk":
+        f1 = sh.modes_at(targets[1])[0]  # scheduled on extension: the destination's R angle
+        limits = [jerk_time_limits(x, f1, sh.jerk_periods) for x in limits]
+    return limits
+
+
+def plan_move(cfg: ControllerConfig, starts: list[float], targets: tuple[float, ...]) -> list[ShapedMove]:
+    """The shaped, synchronised move of every axis (one ``ShapedMove`` each)."""
+    limits = move_limits(cfg, targets)
+    sh = cfg.shaper
+    if sh.method not in ("none", "jerk"):
         # Scheduled on extension: the modes at the destination's R angle (axis index 1).
-        f1, z1, f2, z2 = sh.modes_at(targets[1])
-        if sh.method == "jerk":
-            limits = [jerk_time_limits(x, f1, sh.jerk_periods) for x in limits]
-            return [Unshaped(p, cfg.period_s) for p in plan_synchronized(starts, targets, limits)]
-        imp = design_shaper(sh.method, f1, z1, f2, z2, sh.ei_tolerance)
+        imp = design_shaper(sh.method, *sh.modes_at(targets[1]), sh.ei_tolerance)
         return [InputShaped(p, cfg.period_s, imp) for p in plan_synchronized(starts, targets, limits)]
-    if cfg.smoother.enabled:
-        sm = cfg.smoother
-        params = [
-            SmootherParams(
-                sm.tau_s,
-                sm.landing_s,
-                sm.form,
-                sm.landing_counts / a.counts_per_rad,
-                sm.landing_speed_counts_s / a.counts_per_rad,
-            )
-            for a in cfg.axes
-        ]
-        return list(plan_smoothed(starts, targets, limits, cfg.period_s, params))
+    if sh.method == "none" and cfg.smoother.enabled:
+        return list(plan_smoothed(starts, targets, limits, cfg.period_s, _smoother_params(cfg)))
     return [Unshaped(p, cfg.period_s) for p in plan_synchronized(starts, targets, limits)]
+
+
+def _smoother_params(cfg: ControllerConfig) -> list[SmootherParams]:
+    sm = cfg.smoother
+    return [
+        SmootherParams(
+            sm.tau_s,
+            sm.landing_s,
+            sm.form,
+            sm.landing_counts / a.counts_per_rad,
+            sm.landing_speed_counts_s / a.counts_per_rad,
+        )
+        for a in cfg.axes
+    ]
+
+
+def retarget_moves(
+    cfg: ControllerConfig,
+    moves: list[ShapedMove],
+    k: int,
+    targets: tuple[float, ...],
+    limits: list[AxisLimits],
+) -> list[ShapedMove]:
+    """The moves under way, retargeted at their tick ``k``: each axis's raw profile continues
+    from its state at k to the new target (``controller.retarget``), and the same shaper (as
+    designed when the move was accepted) runs on the chained profile, so the command up to
+    tick k is unchanged and continuous after it."""
+    t = k * cfg.period_s
+    raws: list[RawProfile] = [m.profile for m in moves]
+    new = plan_synchronized_from([r.sample(t) for r in raws], targets, limits)
+    chained = [Chained(r, t, p) for r, p in zip(raws, new, strict=True)]
+    out: list[ShapedMove] = []
+    for m, raw in zip(moves, chained, strict=True):
+        if isinstance(m, InputShaped):
+            out.append(InputShaped(raw, cfg.period_s, m.impulses))
+        elif isinstance(m, AccelerationSmoother):
+            out.append(AccelerationSmoother(raw, cfg.period_s, m.params))
+        else:
+            out.append(Unshaped(raw, cfg.period_s))
+    return out
 
 
 def _safe(state: ControllerState, n: int, positions: list[float]) -> LoopOutputs:
@@ -230,8 +269,8 @@ def _handle_request(state: ControllerState, inp: LoopInputs, positions: list[flo
             state.enable_tick = inp.tick
         return ""
     if req is Request.MOVE:
-        if state.mode is not Mode.IDLE:
-            return f"move refused: controller is {state.mode.value}, not idle"
+        if state.mode not in (Mode.IDLE, Mode.MOVING):
+            return f"move refused: controller is {state.mode.value}, not idle or moving"
         targets = inp.move_targets_rad
         if targets is None or len(targets) != len(cfg.axes):
             return f"move refused: need {len(cfg.axes)} targets"
@@ -241,7 +280,14 @@ def _handle_request(state: ControllerState, inp: LoopInputs, positions: list[flo
                     f"move refused: axis {a.name} target {x:.6g} rad outside "
                     f"[{a.min_rad:.6g}, {a.max_rad:.6g}]"
                 )
+        if state.mode is Mode.MOVING:  # retarget: continue from the current state
+            k = inp.tick - state.move_start_tick
+            state.moves = retarget_moves(cfg, state.moves, k, targets, state.move_limits)
+            state.move_ticks = max(m.ticks for m in state.moves)
+            state.last_move_ticks = state.move_ticks
+            return ""
         state.moves = plan_move(cfg, list(state.hold_rad), targets)
+        state.move_limits = move_limits(cfg, targets)
         state.move_start_tick = inp.tick
         state.move_ticks = max(m.ticks for m in state.moves)
         state.last_move_ticks = state.move_ticks

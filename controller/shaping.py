@@ -57,7 +57,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from controller.config import SMOOTHER_FORMS
-from controller.trajectory import AxisLimits, SCurve, plan_synchronized
+from controller.trajectory import AxisLimits, RawProfile, plan_synchronized
 
 
 class ShapedMove(Protocol):
@@ -68,6 +68,7 @@ class ShapedMove(Protocol):
     ticks: int
     raw_ticks: int
     target: float
+    profile: RawProfile  # the planned (unshaped) profile it shapes
 
     def sample(self, k: int) -> tuple[float, float, float]: ...
 
@@ -75,7 +76,7 @@ class ShapedMove(Protocol):
 class Unshaped:
     """The S-curve sampled at the loop ticks."""
 
-    def __init__(self, profile: SCurve, period_s: float) -> None:
+    def __init__(self, profile: RawProfile, period_s: float) -> None:
         self.profile = profile
         self.period_s = period_s
         self.ticks = math.ceil(profile.duration / period_s - 1e-9) if profile.duration > 0 else 0
@@ -124,7 +125,7 @@ class AccelerationSmoother:
     ticks in between).  Planning a move costs nothing beyond the S-curve.
     """
 
-    def __init__(self, profile: SCurve, period_s: float, params: SmootherParams) -> None:
+    def __init__(self, profile: RawProfile, period_s: float, params: SmootherParams) -> None:
         self.profile = profile
         self.period_s = period_s
         self.params = params
@@ -409,7 +410,7 @@ class InputShaped:
     at the first tick after the S-curve's end plus the shaper's duration.
     """
 
-    def __init__(self, profile: SCurve, period_s: float, impulses: Impulses) -> None:
+    def __init__(self, profile: RawProfile, period_s: float, impulses: Impulses) -> None:
         self.profile = profile
         self.period_s = period_s
         self.impulses = impulses

@@ -22,6 +22,7 @@ from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
+from typing import Protocol
 
 REL_TOL = 1e-9
 """Relative slack allowed on v_max, a_max and j_max for floating-point rounding."""
@@ -30,6 +31,20 @@ SEGMENT_COUNT = 7
 
 State = tuple[float, float, float]
 """(x, v, a): position [axis units], velocity [units/s], acceleration [units/s^2]."""
+
+
+class RawProfile(Protocol):
+    """What a shaper reads of a planned (unshaped) profile: ``SCurve``, and the retargeted
+    profiles of ``controller.retarget``."""
+
+    @property
+    def start(self) -> float: ...
+    @property
+    def target(self) -> float: ...
+    @property
+    def duration(self) -> float: ...
+    def sample(self, t: float) -> State: ...
+    def jerk(self, t: float) -> float: ...
 
 
 def _require_finite(owner: str, name: str, value: object) -> None:

@@ -177,7 +177,9 @@ def test_a_stop_while_both_axes_cruise_takes_the_one_axis_minimum_time(fraction)
     """Cruising, the path is straight: the stop lasts the time-optimal jerk-limited stop of the
     slower-stopping axis (closed form ``stop_time_lower_bound``), to the tick."""
     _, _, req, rest, before = _stop_mid_move(CFG, (0.0, 10.0), (150.0, 80.0), fraction)
-    lower = max(stop_time_lower_bound(v, a, ax.a_max, ax.j_max) for (v, a), ax in zip(before, CFG.axes))
+    lower = max(
+        stop_time_lower_bound(v, a, ax.a_max, ax.j_max) for (v, a), ax in zip(before, CFG.axes, strict=True)
+    )
     assert all(abs(a) < 1e-9 for _, a in before), before  # cruising
     assert abs((rest - req + 1) * CFG.period_s - lower) <= 1.001 * CFG.period_s, (rest - req + 1, lower)
 
@@ -275,7 +277,9 @@ def test_quick_stop_limits_below_the_move_limits_are_refused() -> None:
 def test_fault_reaction_names_are_checked_and_round_trip() -> None:
     d = ccfg.apply_preset(base_dict(), "original")
     d["faults"] = {"controlled_stop": ["TIMING", "LINK"]}
-    with pytest.raises(ccfg.ConfigError, match=r"faults\.controlled_stop\[1\].*one of 'TIMING', 'POSITION_LIMIT'"):
+    with pytest.raises(
+        ccfg.ConfigError, match=r"faults\.controlled_stop\[1\].*one of 'TIMING', 'POSITION_LIMIT'"
+    ):
         ccfg.from_dict(d)
     d["faults"] = {"controlled_stop": ["POSITION_LIMIT"]}
     d["axis"]["T"]["quick_stop_j_max"] = 80000.0
@@ -291,7 +295,10 @@ def test_larger_quick_stop_limits_are_used_to_their_minimum_time() -> None:
         ax["quick_stop_a_max"], ax["quick_stop_j_max"] = 2 * ax["a_max"], 2 * ax["j_max"]
     fast = ccfg.from_dict(d)
     arm, _, req1, rest1, before = _stop_mid_move(fast, (0.0, 10.0), (150.0, 80.0), 0.5)
-    lower = max(stop_time_lower_bound(v, a, x.stop_a_max, x.stop_j_max) for (v, a), x in zip(before, fast.axes))
+    lower = max(
+        stop_time_lower_bound(v, a, x.stop_a_max, x.stop_j_max)
+        for (v, a), x in zip(before, fast.axes, strict=True)
+    )
     # 200 rad/s under 5000 rad/s^2 and 1e5 rad/s^3: a_max is not reached (v j < a^2), 2 sqrt(v/j)
     assert lower == pytest.approx(2 * math.sqrt(200 / 1e5))
     assert abs((rest1 - req1 + 1) * fast.period_s - lower) <= 1.001 * fast.period_s, (rest1 - req1 + 1, lower)

@@ -1,0 +1,263 @@
+"""Retargeting a move while it runs: jerk-limited profiles from an arbitrary state to rest.
+
+A new target accepted mid-move continues each axis's *raw* (unshaped) profile from its state
+(x0, v0, a0) at that instant to (target, 0, 0); the move's shaper then runs on the chained raw
+profile (old up to the instant, new after), so the command stays continuous in position,
+velocity and acceleration and is shaped like any move.
+
+One axis (``plan_from_state``): the profile accelerates (or brakes) to a peak velocity v_p,
+cruises at it, and decelerates to rest::
+
+    (v0, a0) --velocity change--> (v_p, 0) --cruise T_c--> (v_p, 0) --velocity change--> (0, 0)
+
+Each velocity change is the minimum-time jerk-limited one (``_velocity_change``: jerk +-J to a
+peak acceleration sqrt(J |dv| + a0^2/2), capped at A and held).  D(v_p), the distance covered
+without cruise, rises with v_p; the fastest profile cruises at +-V if the distance allows it,
+else solves D(v_p) = distance (bisection to rounding).  This is Ruckig's profile family for a
+target at rest whenever the velocity passes through an extremum; from a state already braking
+hard towards a near target it can be slower than Ruckig (tests/test_retarget.py measures it).
+
+Several axes (``plan_synchronized_from``): every axis is planned alone, then each one faster than
+the slowest is given the slowest one's duration by lowering |v_p| (bisection on the duration);
+where no v_p gives that duration the axis keeps its own profile and waits at its target.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_right
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from controller.trajectory import AxisLimits, RawProfile, State
+
+REL_TOL = 1e-9
+Segment = tuple[float, float]  # (jerk, duration)
+
+
+def _velocity_change(v0: float, a0: float, v1: float, limits: AxisLimits) -> list[Segment]:
+    """Minimum-time segments taking (v0, a0) to (v1, 0) under |a| <= A, |j| <= J."""
+    a_max, j_max = limits.a_max, limits.j_max
+    s = 1.0 if v1 >= v0 + a0 * abs(a0) / (2.0 * j_max) else -1.0
+    dv, a = s * (v1 - v0), s * a0
+    peak = math.sqrt(max(0.0, j_max * dv + a * a / 2.0))
+    if peak <= a_max:
+        return [(s * j_max, max(0.0, (peak - a) / j_max)), (-s * j_max, peak / j_max)]
+    hold = (dv - (2.0 * a_max * a_max - a * a) / (2.0 * j_max)) / a_max
+    return [(s * j_max, (a_max - a) / j_max), (0.0, max(0.0, hold)), (-s * j_max, a_max / j_max)]
+
+
+def _advance(state: State, jerk: float, dt: float) -> State:
+    x, v, a = state
+    return (
+        x + dt * (v + dt * (0.5 * a + dt * jerk / 6.0)),
+        v + dt * (a + dt * 0.5 * jerk),
+        a + dt * jerk,
+    )
+
+
+def _run(state: State, segments: Sequence[Segment]) -> State:
+    for jerk, dt in segments:
+        state = _advance(state, jerk, dt)
+    return state
+
+
+@dataclass(frozen=True)
+class _Shape:
+    peak: float
+    cruise: float
+    segments: tuple[Segment, ...]
+
+    @property
+    def duration(self) -> float:
+        return sum(dt for _, dt in self.segments)
+
+
+def _shape(v0: float, a0: float, distance: float, peak: float, limits: AxisLimits) -> _Shape | None:
+    """The profile through ``peak``, cruising for whatever distance is left (None if that
+    would be negative, i.e. the profile through ``peak`` alone overshoots)."""
+    up = _velocity_change(v0, a0, peak, limits)
+    down = _velocity_change(peak, 0.0, 0.0, limits)
+    covered = _run((0.0, v0, a0), up)[0] + _run((0.0, peak, 0.0), down)[0]
+    rest = distance - covered
+    if peak == 0.0:
+        cruise = 0.0 if abs(rest) <= REL_TOL * max(1.0, abs(distance)) else -1.0
+    else:
+        cruise = rest / peak
+    if cruise < 0.0:
+        return None
+    return _Shape(peak, cruise, (*up, (0.0, cruise), *down))
+
+
+def _covered(v0: float, a0: float, peak: float, limits: AxisLimits) -> float:
+    up = _velocity_change(v0, a0, peak, limits)
+    down = _velocity_change(peak, 0.0, 0.0, limits)
+    return _run((0.0, v0, a0), up)[0] + _run((0.0, peak, 0.0), down)[0]
+
+
+def _fastest(v0: float, a0: float, distance: float, limits: AxisLimits) -> _Shape:
+    v_max = limits.v_max
+    for peak in (v_max, -v_max):
+        shape = _shape(v0, a0, distance, peak, limits)
+        if shape is not None:
+            return shape
+    lo, hi = -v_max, v_max  # D(lo) < distance < D(hi): bisect to rounding
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        if _covered(v0, a0, mid, limits) <= distance:
+            lo = mid
+        else:
+            hi = mid
+    up = _velocity_change(v0, a0, lo, limits)
+    down = _velocity_change(lo, 0.0, 0.0, limits)
+    return _Shape(lo, 0.0, (*up, (0.0, 0.0), *down))
+
+
+def _with_duration(
+    v0: float, a0: float, distance: float, limits: AxisLimits, duration: float
+) -> _Shape | None:
+    """The profile of this family lasting ``duration`` (lower |v_p|, longer cruise), if any."""
+    best = _fastest(v0, a0, distance, limits)
+    if best.duration >= duration * (1.0 - REL_TOL) or best.peak == 0.0:
+        return best if best.duration >= duration * (1.0 - REL_TOL) else None
+    sign = math.copysign(1.0, best.peak)
+    lo, hi = 0.0, abs(best.peak)  # |peak| from hi down towards 0 lengthens the cruise
+    found: _Shape | None = None
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        shape = _shape(v0, a0, distance, sign * mid, limits)
+        if shape is None or shape.duration > duration:
+            lo = mid
+        else:
+            hi, found = mid, shape
+    if found is None or abs(found.duration - duration) > 1e-6 * max(1.0, duration):
+        return None
+    # Stretch the cruise by the last rounding so the axes end on the same instant.
+    segs = list(found.segments)
+    i = len(_velocity_change(v0, a0, found.peak, limits))
+    segs[i] = (0.0, max(0.0, segs[i][1] + duration - found.duration))
+    return _Shape(found.peak, segs[i][1], tuple(segs))
+
+
+@dataclass(frozen=True)
+class JerkProfile:
+    """Piecewise-constant-jerk motion from ``initial`` (x, v, a) to (target, 0, 0) at
+    ``duration``; the same members as ``SCurve`` that the shapers read."""
+
+    initial: State
+    target: float
+    segments: tuple[Segment, ...]
+    _times: tuple[float, ...] = field(init=False, repr=False, compare=False)
+    _states: tuple[State, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        times, states = [0.0], [self.initial]
+        for jerk, dt in self.segments:
+            states.append(_advance(states[-1], jerk, dt))
+            times.append(times[-1] + dt)
+        object.__setattr__(self, "_times", tuple(times))  # frozen: derived fields set once
+        object.__setattr__(self, "_states", tuple(states))
+
+    @property
+    def start(self) -> float:
+        return self.initial[0]
+
+    @property
+    def duration(self) -> float:
+        return self._times[-1]
+
+    def _segment(self, t: float) -> int:
+        return min(bisect_right(self._times, t) - 1, len(self.segments) - 1)
+
+    def sample(self, t: float) -> State:
+        """(x, v, a) at t [s]; (target, 0, 0) exactly from ``duration`` on."""
+        if t >= self.duration:
+            return (self.target, 0.0, 0.0)
+        if t <= 0.0:
+            return self.initial
+        k = self._segment(t)
+        return _advance(self._states[k], self.segments[k][0], t - self._times[k])
+
+    def jerk(self, t: float) -> float:
+        if not 0.0 <= t < self.duration:
+            return 0.0
+        return self.segments[self._segment(t)][0]
+
+    def peaks(self) -> tuple[float, float, float]:
+        """(max |v|, max |a|, max |j|) over the profile (v's interior extrema included)."""
+        states = self._states
+        v_peak = max(abs(v) for _, v, _ in states)
+        for (_, v, a), (jerk, dt) in zip(states, self.segments, strict=False):
+            if jerk and 0.0 < -a / jerk < dt:  # a crosses zero inside: v is extremal there
+                v_peak = max(v_peak, abs(v - a * a / (2.0 * jerk)))
+        a_peak = max(abs(a) for _, _, a in states)
+        j_peak = max((abs(j) for j, dt in self.segments if dt > 0), default=0.0)
+        return v_peak, a_peak, j_peak
+
+
+def plan_from_state(
+    initial: State, target: float, limits: AxisLimits, duration: float | None = None
+) -> JerkProfile:
+    """One axis from ``initial`` to (target, 0, 0): the fastest profile of the family, or the
+    one lasting ``duration`` (then, where none does, the fastest one followed by a wait)."""
+    x0, v0, a0 = initial
+    distance = target - x0
+    shape = _fastest(v0, a0, distance, limits)
+    if duration is not None and duration > shape.duration:
+        timed = _with_duration(v0, a0, distance, limits, duration)
+        segs = timed.segments if timed is not None else (*shape.segments, (0.0, duration - shape.duration))
+    else:
+        segs = shape.segments
+    profile = JerkProfile(initial, target, tuple((j, dt) for j, dt in segs if dt > 0.0))
+    v, a, j = profile.peaks()
+    slack = 1.0 + 1e-6
+    if v > limits.v_max * slack or a > limits.a_max * slack or j > limits.j_max * slack:
+        raise ArithmeticError(f"retarget planner exceeded {limits}: peaks v {v} a {a} j {j}")
+    return profile
+
+
+def plan_synchronized_from(
+    initials: Sequence[State], targets: Sequence[float], limits: Sequence[AxisLimits]
+) -> tuple[JerkProfile, ...]:
+    """Every axis from its state to its target, all ending together where the family allows."""
+    fastest = [plan_from_state(s, t, lim) for s, t, lim in zip(initials, targets, limits, strict=True)]
+    duration = max(p.duration for p in fastest)
+    return tuple(
+        plan_from_state(s, t, lim, duration) for s, t, lim in zip(initials, targets, limits, strict=True)
+    )
+
+
+@dataclass(frozen=True)
+class Chained:
+    """A raw profile that follows ``first`` until ``at`` [s], then ``then`` (whose time 0 is
+    ``at``); the same members as ``SCurve`` that the shapers read."""
+
+    first: RawProfile
+    at: float
+    then: JerkProfile
+
+    @property
+    def start(self) -> float:
+        return self.first.start
+
+    @property
+    def target(self) -> float:
+        return self.then.target
+
+    @property
+    def duration(self) -> float:
+        return self.at + self.then.duration
+
+    def sample(self, t: float) -> State:
+        if t < self.at:
+            return self.first.sample(t)
+        return self.then.sample(t - self.at)
+
+    def jerk(self, t: float) -> float:
+        if t < self.at:
+            return self.first.jerk(t)
+        return self.then.jerk(t - self.at)
