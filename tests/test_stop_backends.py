@@ -1,0 +1,65 @@
+"""``scara run --stop-at``: stops at random instants of the standard move through the lock-step
+backends (the simulator and the CAN emulator), measured from what the drives were sent.
+
+The figures come from ``tools.runners.stops`` (finite differences of the recorded commands, the
+distance to the planned path); the Modbus emulators and the real links are refused with a clear
+message (they are not covered yet: docs/controller.md).
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from tools.cli import main
+from tools.runners.backend_move import run_backend
+
+SLACK = 1e-6
+EXAMPLES = {"sim": 6, "can-emu": 3}
+
+
+def _check(doc: dict, kind: str, stop_at: float) -> None:
+    stop = doc["stop"]
+    why = f"{doc['backend']} {doc['preset']} position {doc['stop_counts']} {kind} at {stop_at:.4f} s: {stop}"
+    assert doc["faults"] == "", why
+    if stop.get("note"):  # requested after the move's own end: nothing to stop
+        return
+    assert stop["kind"] == kind and stop["requested_s"] == pytest.approx(stop_at, abs=1e-3), why
+    assert stop["standstill_s"] >= stop["requested_s"] and stop["duration_s"] >= 0, why
+    assert stop["peak_accel_ratio"] <= 1 + SLACK and stop["peak_jerk_ratio"] <= 1 + SLACK, why
+    assert stop["path_deviation_counts"] <= 1.0, why
+    assert stop["residual_amplitude_mm"] is not None and stop["residual_amplitude_mm"] >= 0, why
+
+
+@pytest.mark.parametrize("backend", sorted(EXAMPLES))
+def test_stops_at_random_instants_stay_within_limits_and_on_the_path(backend) -> None:
+    @settings(max_examples=EXAMPLES[backend], deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    @given(
+        stop_at=st.floats(0.005, 0.95),
+        kind=st.sampled_from(["quick", "category1"]),
+        preset=st.sampled_from(["original", "smoother", "pid_tuning"]),
+        position=st.integers(0, 15),
+    )
+    def run(stop_at, kind, preset, position) -> None:
+        doc = run_backend(backend, "robot1", preset, position, stop_at_s=stop_at, stop_kind=kind)
+        _check(doc, kind, stop_at)
+
+    run()
+
+
+def test_scara_run_stop_json_and_refusals(capsys) -> None:
+    assert main(["run", "--backend", "sim", "--stop-at", "0.4", "--stop-kind", "estop", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    stop = doc["stop"]
+    assert stop["kind"] == "estop" and stop["fault"].startswith("ESTOP")
+    assert stop["peak_accel_ratio"] is None and stop["deviation_measured_on"] == "encoders"
+    # torque off leaves the path: the e-stop's measured deviation is far above a count
+    assert stop["path_deviation_counts"] > 1.0 and stop["duration_s"] > 0
+    assert main(["run", "--backend", "sim", "--stop-at", "-1"]) == 2
+    assert "--stop-at must be a positive" in capsys.readouterr().err
+    assert main(["run", "--backend", "modbus-tcp-emu", "--stop-at", "0.2"]) == 2
+    err = capsys.readouterr().err
+    assert "--stop-at runs on the lock-step backends" in err and "Traceback" not in err
