@@ -314,19 +314,23 @@ def _exact_path(moves: list[ShapedMove], period_s: float) -> Callable[[float], l
     return at
 
 
-def _start_stop(state: ControllerState, tick: int, end: StopEnd) -> None:
-    """Plan the controlled stop of the move under way; its first sample is this tick's command."""
-    cfg = state.cfg
-    moves = state.moves
+def plan_stop_of(cfg: ControllerConfig, moves: list[ShapedMove], k: int, move_ticks: int) -> StopPlan:
+    """The controlled stop of ``moves`` requested at their tick ``k`` (its first sample is the
+    command of tick k), with the axes' quick-stop limits."""
     limits = [StopLimits(a.v_max, a.stop_a_max, a.stop_j_max) for a in cfg.axes]
-    state.stop = plan_stop(
-        lambda k: [m.sample(k)[0] for m in moves],
-        tick - state.move_start_tick,
-        state.move_ticks,
+    return plan_stop(
+        lambda i: [m.sample(i)[0] for m in moves],
+        k,
+        move_ticks,
         limits,
         cfg.period_s,
         _exact_path(moves, cfg.period_s),
     )
+
+
+def _start_stop(state: ControllerState, tick: int, end: StopEnd) -> None:
+    """Plan the controlled stop of the move under way; its first sample is this tick's command."""
+    state.stop = plan_stop_of(state.cfg, state.moves, tick - state.move_start_tick, state.move_ticks)
     state.stop_start_tick = tick
     state.stop_end = end
     state.mode = Mode.STOPPING

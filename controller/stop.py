@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 #: The limit scales tried in turn until the check passes (then the move's own remainder).
 MARGINS = (1.0, 0.99, 0.975, 0.95, 0.92, 0.88, 0.82, 0.75, 0.65, 0.5, 0.35, 0.2)
@@ -123,6 +123,7 @@ class StopPlan:
     margin: float  # the limit scale the plan was made with (1: the limits themselves)
     peak_accel_ratio: float  # max |finite-difference a| / A over the axes, as checked
     peak_jerk_ratio: float
+    remainder: bool = False  # the move's own remainder (no time law was shorter and within limits)
 
     @property
     def ticks(self) -> int:
@@ -249,6 +250,7 @@ def plan_stop(
         limits,
         period_s,
     )
+    plan = replace(plan, remainder=True)
     t2, t3 = period_s * period_s, period_s**3
     for margin in MARGINS:
         scaled = [(margin * lim.a_max * t2, margin * lim.j_max * t3) for lim in limits]

@@ -30,6 +30,7 @@ SUBCOMMANDS = [
     "tools.cli.model",
     "tools.cli.bench",
     "tools.cli.run",
+    "tools.cli.stops",
     "tools.cli.emulate",
     "tools.cli.replay",
     "tools.cli.compare",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from controller import config as ccfg
+from controller.loop import Request
 from hal.sim import SimLink
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import (
@@ -19,8 +20,11 @@ def simulate_move(
     move: StandardMove = STANDARD_MOVE,
     seed: int = 0,
     cfg: ccfg.ControllerConfig | None = None,
+    stop_at_s: float | None = None,
+    stop_request: Request = Request.QUICK_STOP,
 ) -> MoveRecord:
-    """The standard move on the simulated robot, through the HAL's simulated link."""
+    """The standard move on the simulated robot, through the HAL's simulated link (with
+    ``stop_at_s``, stopped by ``stop_request`` that long after its start)."""
     cfg = cfg or controller_config(robot, preset, move)
     plant = Plant(robot, dt=cfg.period_s, seed=seed)
     start, target = standard_targets(robot, stop_counts, move)
@@ -28,6 +32,14 @@ def simulate_move(
     plant.set_laser_reference(*target)  # the laser fixture sits at the destination
     link = SimLink(plant)
 
-    rec = run_move_on_link(link, cfg, target, move.record_s, probe=plant.observe_channels)
+    rec = run_move_on_link(
+        link,
+        cfg,
+        target,
+        move.record_s,
+        probe=plant.observe_channels,
+        stop_at_s=stop_at_s,
+        stop_request=stop_request,
+    )
     rec.phi_rad = robot.phi(target[1])
     return rec

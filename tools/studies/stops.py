@@ -1,0 +1,108 @@
+"""Controlled stops over the whole standard move (``scara stops``): how long, how close to the
+minimum, how costly to plan, and the belt vibration they leave on the simulator.
+
+For each command-shaping method, a stop is requested every ``step_ms`` of the standard move and
+planned by the controller itself (``controller.loop.plan_stop_of``, as the step does).  The
+duration runs from the last on-schedule tick to rest; its lower bound is the slower axis's own
+time-optimal jerk-limited stop from its state there (``controller.stop.stop_time_lower_bound``,
+which ignores the path, so a ratio above 1 is partly the price of staying on the path).  A few
+instants are also run on the simulator (``scara run --stop-at``) for the residual vibration.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.loop import plan_move, plan_stop_of
+from controller.stop import stop_time_lower_bound
+from sim_backend.physics.robots import get_robot
+from tools.runners.simulated import simulate_move
+from tools.runners.standard import standard_targets, stop_positions_counts
+from tools.runners.stops import stop_summary
+from tools.studies.compare import METHODS, method_config, nominal_schedule
+
+STUDY_METHODS = ("original", "smoother", "zvd+zvd", "jerk", "zvd+zvd_fast")
+POSITION = 8  # the test station's stop (the middle of the sweep)
+SIM_FRACTIONS = (0.1, 0.3, 0.5, 0.8)  # of the move, for the simulator runs
+
+
+@dataclass
+class MethodStops:
+    method: str
+    move_s: float
+    stops: int
+    ratio_median: float  # duration / lower bound
+    ratio_p95: float
+    ratio_max: float
+    reduced_share: float  # planned with the limits scaled below 1
+    remainder_share: float  # the move's own remainder was the stop
+    peak_accel_ratio: float
+    peak_jerk_ratio: float
+    plan_ms_median: float
+    plan_ms_max: float
+    sim: list[dict]
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def sweep(robot_name: str, method: str, step_ms: float, with_sim: bool = True) -> MethodStops:
+    robot = get_robot(robot_name)
+    schedule = nominal_schedule(robot_name) if METHODS[method][1] != "none" else {}
+    cfg, move = method_config(robot, method, schedule)
+    start, target = standard_targets(robot, stop_positions_counts(robot)[POSITION], move)
+    moves = plan_move(cfg, list(start), target)
+    n = max(m.ticks for m in moves)
+    step = max(1, round(step_ms * 1e-3 / cfg.period_s))
+    ratios, plan_ms, acc, jerk, reduced, remainder = [], [], [], [], 0, 0
+    for k in range(1, n, step):
+        t0 = time.perf_counter()
+        plan = plan_stop_of(cfg, moves, k, n)
+        plan_ms.append((time.perf_counter() - t0) * 1e3)
+        lower = max(
+            stop_time_lower_bound(*m.sample(k - 1)[1:], a.stop_a_max, a.stop_j_max)
+            for m, a in zip(moves, cfg.axes, strict=True)
+        )
+        duration = (plan.ticks + 1) * cfg.period_s
+        if lower > 2 * cfg.period_s:  # a stop of a tick or two is rounding, not a ratio
+            ratios.append(duration / lower)
+        acc.append(plan.peak_accel_ratio)
+        jerk.append(plan.peak_jerk_ratio)
+        reduced += plan.margin < 1.0
+        remainder += plan.remainder
+    sim = []
+    if with_sim:
+        stop = stop_positions_counts(robot)[POSITION]
+        for f in SIM_FRACTIONS:
+            at = round(f * n * cfg.period_s, 3)
+            rec = simulate_move(robot, "original", stop, move=move, cfg=cfg, stop_at_s=at)
+            got = stop_summary(rec, cfg, has_probe=True)
+            sim.append(
+                {
+                    "stop_at_s": at,
+                    "duration_s": got["duration_s"],
+                    "residual_mm": got["residual_amplitude_mm"],
+                }
+            )
+        own = simulate_move(robot, "original", stop, move=move, cfg=cfg).residual().amplitude_mm
+        sim.append({"stop_at_s": None, "duration_s": None, "residual_mm": round(float(own), 4)})
+    r = np.asarray(ratios)
+    count = len(plan_ms)
+    return MethodStops(
+        method,
+        n * cfg.period_s,
+        count,
+        float(np.median(r)),
+        float(np.percentile(r, 95)),
+        float(r.max()),
+        reduced / count,
+        remainder / count,
+        max(acc),
+        max(jerk),
+        float(np.median(plan_ms)),
+        max(plan_ms),
+        sim,
+    )
