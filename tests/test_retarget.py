@@ -8,6 +8,7 @@ boundary (where Ruckig adds a braking pre-trajectory and the comparison is not l
 
 from __future__ import annotations
 
+import os
 import secrets
 from dataclasses import replace
 
@@ -55,12 +56,13 @@ def _ruckig_duration(ruckig, states, targets, limits) -> float:
 def test_one_axis_profiles_from_any_state_against_ruckig() -> None:
     """Per draw: starts on the state, ends on target at rest, within the limits, and never
     faster than Ruckig (that would break a limit).  Over the draws: the share more than 0.1 %
-    slower than Ruckig (measured 0.37 % of 3000 draws, worst 1.26x) stays under 3 %."""
+    slower than Ruckig stays under 3 % (measured: docs/controller.md; ``RETARGET_DRAWS=N`` and
+    ``-s`` print it for N draws)."""
     ruckig = pytest.importorskip("ruckig", reason="optional extra: pip install -e '.[ruckig]'")
     seed = secrets.randbits(32)
     rng = np.random.default_rng(seed)
-    slower = 0
-    draws = 400
+    slower, worst, failed = 0, 1.0, 0
+    draws = int(os.environ.get("RETARGET_DRAWS", "400"))
     for _ in range(draws):
         lim = _limits(rng)
         state, target = _state(rng, lim), rng.uniform(-150, 150)
@@ -72,9 +74,19 @@ def test_one_axis_profiles_from_any_state_against_ruckig() -> None:
         assert abs(end[0] - target) < 1e-6 and abs(end[1]) < 1e-3, (why, end)
         v, a, j = prof.peaks()
         assert v <= lim.v_max * (1 + SLACK) and a <= lim.a_max * (1 + SLACK) and j <= lim.j_max * (1 + SLACK)
-        reference = _ruckig_duration(ruckig, [state], [target], [lim])
+        try:
+            reference = _ruckig_duration(ruckig, [state], [target], [lim])
+        except ruckig.RuckigError:  # Ruckig's own step 1 fails on a few states: no reference
+            failed += 1
+            continue
         assert prof.duration >= reference * (1 - SLACK), (why, prof.duration, reference)
         slower += prof.duration > reference * 1.001
+        worst = max(worst, prof.duration / reference if reference > 0 else 1.0)
+    print(
+        f"seed {seed}: {slower} of {draws} draws slower than Ruckig by > 0.1 %, worst {worst:.3f}x; "
+        f"Ruckig failed on {failed}"
+    )
+    assert failed < 0.01 * draws, f"seed {seed}: Ruckig failed on {failed} of {draws} states"
     assert slower / draws < 0.03, f"seed {seed}: {slower} of {draws} draws slower than Ruckig by > 0.1 %"
 
 
