@@ -25,8 +25,10 @@ straight (both axes cruising); on a curved stretch it is a greedy approximation 
 The plan is checked before it is handed out, on what the drive will see: the finite differences
 of the commanded positions (three ticks of the move before the stop, the stop, the hold after)
 must stay within V, A, J.  A plan that does not is made again with every limit scaled down
-(``MARGINS`` in turn); ``StopPlan.margin`` records the scale used.  Planning costs one
-pass over the stop's ticks (a few ms of Python for a 200 ms stop), at the tick that asks for it.
+(``MARGINS`` in turn, then one scale between the first that passes and the last that failed);
+``StopPlan.margin`` records the scale used; the move's own remainder is the stop when no time law
+is shorter.  Planning costs a pass over the stop's ticks per scale tried, at the tick that asks
+for it (``scara stops`` measures it).
 """
 
 from __future__ import annotations
@@ -35,15 +37,17 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
-#: The limit scales tried in turn until the check passes (then the move's own remainder).
-MARGINS = (1.0, 0.99, 0.975, 0.95, 0.92, 0.88, 0.82, 0.75, 0.65, 0.5, 0.35, 0.2)
+#: The limit scales tried in turn until the check passes (then one between that and the last
+#: failed one; then the move's own remainder).
+MARGINS = (1.0, 0.95, 0.85, 0.7, 0.5, 0.2)
 #: Finite-difference slack on the check (floating-point rounding of positions ~1e3 rad).
 CHECK_SLACK = 1e-6
 #: A stop never takes longer than this many ticks (a guard against a stalled time law).
 MAX_STOP_TICKS = 100_000
 #: Integration steps of the time law per loop tick.
 SUBSTEPS = 4
-#: The release plans on at least this share of the jerk limit (the rest is the path's own).
+#: The release is timed on at least this share of the jerk limit (the path's own jerk terms,
+#: which take the rest now, fade as the path speed falls).
 RELEASE_FLOOR = 0.5
 
 
@@ -148,9 +152,14 @@ def _interval(lo: float, hi: float, d1: float, bias: float, bound: float) -> tup
 
 
 def _time_law(
-    path: PathSampler, sigma0: float, limits: Sequence[tuple[float, float]], end_sigma: float
-) -> list[float]:
-    """sigma at ticks 0, 1, 2 ... after the request, ending with the rest point (units: ticks).
+    path: PathSampler,
+    sigma0: float,
+    limits: Sequence[tuple[float, float]],
+    end_sigma: float,
+    max_ticks: int = MAX_STOP_TICKS,
+) -> list[float] | None:
+    """sigma at ticks 0, 1, 2 ... after the request, ending with the rest point (units: ticks);
+    None if it would take more than ``max_ticks``.
 
     ``limits`` per axis (A, J) in rad per tick^2 and tick^3, already scaled by the margin.  The
     law is integrated in ``SUBSTEPS`` steps per tick (constant path jerk on each).
@@ -160,6 +169,8 @@ def _time_law(
     out = [sigma]
     tiny = 1e-15
     for n in range(1, MAX_STOP_TICKS * SUBSTEPS):
+        if len(out) > max_ticks + 1:
+            return None
         if sigma >= end_sigma:  # ran into the move's own end: it is at rest there
             out.append(end_sigma)
             return out
@@ -171,40 +182,51 @@ def _time_law(
         # switch within the step): the step's jerk must meet both.
         lo, hi = -math.inf, math.inf
         alpha_low = -math.inf
-        beta_cap = math.inf  # the path jerk the release may use
+        cap = math.inf  # the path jerk a release can count on (near rest the path's own terms fade)
         for point in (ders, path.derivatives(sigma + h * w)):
             for (_, d1, d2, d3), (acc, jerk) in zip(point, limits, strict=True):
-                bias = d3 * w**3 + 3.0 * d2 * w * alpha
-                lo, hi = _interval(lo, hi, d1, bias, jerk)
+                own, coupling = d3 * w**3, 3.0 * d2 * w * alpha
+                lo, hi = _interval(lo, hi, d1, own + coupling, jerk)
                 a_lo, _ = _interval(-math.inf, math.inf, d1, d2 * w * w, acc)
                 alpha_low = max(alpha_low, a_lo)
                 if abs(d1) > tiny:
-                    beta_cap = min(beta_cap, max(RELEASE_FLOOR * jerk, jerk - abs(bias)) / abs(d1))
-        beta = (min(0.0, alpha_low) - alpha) / h
-        beta = 0.5 * (lo + hi) if lo > hi else min(max(beta, lo), hi)
+                    cap = min(cap, max(RELEASE_FLOOR * jerk, jerk - abs(own + coupling)) / abs(d1))
+        beta = _clamp((min(0.0, alpha_low) - alpha) / h, lo, hi)
         beta = max(beta, -2.0 * (w + alpha * h) / (h * h))  # never past rest within the step
         w_next = w + h * (alpha + h * beta / 2.0)
         alpha_next = alpha + h * beta
-        if alpha < 0.0 and (w_next <= 0.0 or 2.0 * w_next * beta_cap < alpha_next * alpha_next):
-            # Release now: alpha rises at gamma and reaches 0 with w, t_end ticks from here.
-            gamma = alpha * alpha / (2.0 * w)
-            t_end = 2.0 * w / -alpha
-            t_now = (n - 1) * h
-            tick = math.floor(t_now + 1e-9) + 1
-            while tick - t_now < t_end:
-                tau = tick - t_now
-                out.append(sigma + tau * (w + tau * (alpha / 2.0 + tau * gamma / 6.0)))
-                tick += 1
-            out.append(sigma + t_end * (w + t_end * (alpha / 2.0 + t_end * gamma / 6.0)))
-            return [min(s, end_sigma) for s in out]
+        # Release now if braking on would need more path jerk to land than the release has.
+        if alpha < 0.0 and (w_next <= 0.0 or alpha_next * alpha_next > 2.0 * w_next * cap):
+            return _land(out, sigma, w, alpha, (n - 1) * h, end_sigma, max_ticks)
         sigma += h * (w + h * (alpha / 2.0 + h * beta / 6.0))
         w, alpha = w_next, alpha_next
         if w <= 0.0:
             out.append(sigma)
-            return out
+            return out if len(out) <= max_ticks + 1 else None
         if n % SUBSTEPS == 0:
             out.append(sigma)
     raise ArithmeticError("controlled stop: the time law did not come to rest")
+
+
+def _clamp(beta: float, lo: float, hi: float) -> float:
+    """``beta`` within [lo, hi]; the middle where no jerk meets every limit (the check decides)."""
+    return 0.5 * (lo + hi) if lo > hi else min(max(beta, lo), hi)
+
+
+def _land(
+    out: list[float], sigma: float, w: float, alpha: float, t_now: float, end_sigma: float, max_ticks: int
+) -> list[float] | None:
+    """The last stretch in closed form: alpha rises at gamma = alpha^2 / (2 w) and reaches 0
+    with w, t_end ticks from ``t_now``; ``out`` gets the ticks up to it and the rest point."""
+    gamma = alpha * alpha / (2.0 * w)
+    t_end = 2.0 * w / -alpha
+    tick = math.floor(t_now + 1e-9) + 1
+    while tick - t_now < t_end:
+        tau = tick - t_now
+        out.append(sigma + tau * (w + tau * (alpha / 2.0 + tau * gamma / 6.0)))
+        tick += 1
+    out.append(sigma + t_end * (w + t_end * (alpha / 2.0 + t_end * gamma / 6.0)))
+    return [min(x, end_sigma) for x in out] if len(out) <= max_ticks + 1 else None
 
 
 def _check(
@@ -238,32 +260,40 @@ def plan_stop(
     path = PathSampler(sample, len(limits), exact)
     sigma0 = float(move_tick - 1)  # the last commanded point, reached on schedule
     pre = [path.at(move_tick - 3), path.at(move_tick - 2)]
+    history = pre + [path.at(move_tick - 1)]
     # The move's own remainder is a stop too (on the path, within the move's limits): the
     # fallback, and the better one late in the move's own deceleration.
-    remainder = [path.at(k) for k in range(move_tick, max(move_tick, move_ticks) + 1)]
-    plan = _checked(
-        pre + [path.at(move_tick - 1)],
-        remainder,
-        sigma0,
-        float(max(move_tick, move_ticks)),
-        1.0,
-        limits,
-        period_s,
-    )
-    plan = replace(plan, remainder=True)
+    end = max(move_tick, move_ticks)
+    remaining = end - move_tick
     t2, t3 = period_s * period_s, period_s**3
-    for margin in MARGINS:
+
+    def attempt(margin: float) -> StopPlan | None:
+        """The time law at ``margin`` if no longer than the remainder (else None)."""
         scaled = [(margin * lim.a_max * t2, margin * lim.j_max * t3) for lim in limits]
-        sigmas = _time_law(path, sigma0, scaled, float(move_ticks))
-        if len(sigmas) - 1 >= plan.ticks:
-            break  # no shorter than the move's own end
+        sigmas = _time_law(path, sigma0, scaled, float(move_ticks), remaining - 1)
+        if sigmas is None:
+            return None
         positions = [path.position(s) for s in sigmas[1:]]
-        greedy = _checked(
-            pre + [path.at(move_tick - 1)], positions, sigma0, sigmas[-1], margin, limits, period_s
-        )
-        if greedy.peak_accel_ratio <= 1.0 + CHECK_SLACK and greedy.peak_jerk_ratio <= 1.0 + CHECK_SLACK:
-            return greedy
-    return plan
+        return _checked(history, positions, sigma0, sigmas[-1], margin, limits, period_s)
+
+    failed = None
+    for margin in MARGINS:
+        plan = attempt(margin)
+        if plan is None:
+            break  # longer than the move's own end (a smaller margin is longer still)
+        if _within(plan):
+            if failed is not None:  # one step back towards the last failed scale
+                between = attempt(0.5 * (margin + failed))
+                if between is not None and _within(between) and between.ticks <= plan.ticks:
+                    return between
+            return plan
+        failed = margin
+    remainder = [path.at(k) for k in range(move_tick, end + 1)]
+    return replace(_checked(history, remainder, sigma0, float(end), 1.0, limits, period_s), remainder=True)
+
+
+def _within(plan: StopPlan) -> bool:
+    return plan.peak_accel_ratio <= 1.0 + CHECK_SLACK and plan.peak_jerk_ratio <= 1.0 + CHECK_SLACK
 
 
 def _checked(

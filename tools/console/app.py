@@ -145,6 +145,7 @@ MODE_STYLE = {
     Mode.ENABLING: "bold black on yellow",
     Mode.IDLE: "bold black on green",
     Mode.MOVING: "bold black on dark_orange",
+    Mode.STOPPING: "bold black on magenta",
     Mode.FAULT: "bold white on red",
 }
 FORM_RIGHT = (
