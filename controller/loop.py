@@ -4,10 +4,15 @@
 arguments (no clock, no I/O) and the same sequence of inputs gives the same sequence of outputs.
 A runner owns the clock: ``tools`` runs it in lock-step with the simulator, or on the wall clock.
 
-Modes: DISABLED -> (ENABLE) -> ENABLING -> (drives report enabled) -> IDLE <-> MOVING.
-Any fault latches (first cause kept) and sends the controller to FAULT: torque zero, quick stop
-and disable requested of the drives.  Only RESET leaves FAULT, to DISABLED; moving again needs a
-new ENABLE.  Nothing moves without an explicit enable.
+Modes: DISABLED -> (ENABLE) -> ENABLING -> (drives report enabled) -> IDLE <-> MOVING, and
+MOVING -> (QUICK_STOP, STOP_CATEGORY1, or a fault whose reaction is a controlled stop) ->
+STOPPING -> IDLE (quick stop: hold), DISABLED (category 1: torque off) or FAULT.  A controlled
+stop decelerates along the move's planned path to rest (``controller.stop``).
+Any fault latches (first cause kept).  The faults named in ``[faults] controlled_stop`` (of
+``config.CONTROLLED_STOP_FAULTS``) raised while MOVING end the move in a controlled stop, then
+FAULT; any other fault sends the controller to FAULT at once: torque zero, quick stop and
+disable requested of the drives.  Only RESET leaves FAULT, to DISABLED; moving again needs a new
+ENABLE.  Nothing moves without an explicit enable.
 
 Fault detection bounds (ticks after the input that shows the cause):
   link fault, drive fault, drive dropped out of enabled, following error, position limit: 0
@@ -18,6 +23,7 @@ Fault detection bounds (ticks after the input that shows the cause):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum, IntFlag
 
@@ -25,7 +31,9 @@ from controller.config import ControllerConfig
 from controller.faults import Fault, FaultLatch
 from controller.pid import PidState, pid_step
 from controller.pid import reset as pid_reset
+from controller.retarget import Chained, plan_synchronized_from
 from controller.shaping import (
+    AccelerationSmoother,
     InputShaped,
     ShapedMove,
     SmootherParams,
@@ -34,7 +42,10 @@ from controller.shaping import (
     jerk_time_limits,
     plan_smoothed,
 )
-from controller.trajectory import AxisLimits, plan_synchronized
+from controller.stop import StopLimits, StopPlan, plan_stop
+from controller.trajectory import AxisLimits, RawProfile, plan_synchronized
+
+Derivatives = tuple[float, float, float, float]
 
 #: How long the drives may take to report Operation Enabled after ENABLE (CiA 402 walk), s.
 ENABLE_TIMEOUT_S = 0.5
@@ -50,15 +61,26 @@ class Mode(Enum):
     ENABLING = "enabling"
     IDLE = "idle"
     MOVING = "moving"
+    STOPPING = "stopping"  # a controlled stop along the path (then hold, torque off or FAULT)
     FAULT = "fault"
+
+
+class StopEnd(Enum):
+    """What a controlled stop does at standstill."""
+
+    HOLD = "hold"  # quick stop: hold position, IDLE
+    TORQUE_OFF = "torque_off"  # stop category 1: torque off, DISABLED
+    FAULT = "fault"  # a fault's controlled stop: torque off, FAULT
 
 
 class Request(Enum):
     ENABLE = "enable"
     DISABLE = "disable"
     MOVE = "move"
-    ESTOP = "estop"
+    ESTOP = "estop"  # stop category 0: torque off at once (a fault)
     RESET = "reset"
+    QUICK_STOP = "quick_stop"  # controlled stop along the path, then hold
+    STOP_CATEGORY1 = "stop_category1"  # controlled stop along the path, then torque off
 
 
 @dataclass(frozen=True)
@@ -100,6 +122,7 @@ class LoopOutputs:
     pid_units: list[float]
     mode: Mode
     move_complete: bool = False  # True on the tick of commanded motion completion
+    stop_complete: bool = False  # True on the tick a controlled stop's command reaches rest
     refused: str = ""  # why the request of this tick was refused
 
 
@@ -115,6 +138,10 @@ class ControllerState:
     move_ticks: int = 0
     enable_tick: int = 0
     last_move_ticks: int = 0  # commanded duration of the last move, ticks
+    move_limits: list[AxisLimits] = field(default_factory=list)  # the move's, for a retarget
+    stop: StopPlan | None = None  # the controlled stop under way (STOPPING)
+    stop_start_tick: int = 0
+    stop_end: StopEnd = StopEnd.HOLD
 
     def __post_init__(self) -> None:
         n = len(self.cfg.axes)
@@ -128,32 +155,68 @@ def new_state(cfg: ControllerConfig) -> ControllerState:
     return ControllerState(cfg=cfg)
 
 
-def plan_move(cfg: ControllerConfig, starts: list[float], targets: tuple[float, ...]) -> list[ShapedMove]:
-    """The shaped, synchronised move of every axis (one ``ShapedMove`` each)."""
+def move_limits(cfg: ControllerConfig, targets: tuple[float, ...] | list[float]) -> list[AxisLimits]:
+    """The limits a move to ``targets`` is planned with (the axis limits; for the "jerk" shaper
+    the jerk that makes the jerk phase last ``jerk_periods`` periods of the destination's mode)."""
     limits = [AxisLimits(a.v_max, a.a_max, a.j_max) for a in cfg.axes]
     sh = cfg.shaper
-    if sh.method != "none":
+    if sh.method == "jerk":
+        f1 = sh.modes_at(targets[1])[0]  # scheduled on extension: the destination's R angle
+        limits = [jerk_time_limits(x, f1, sh.jerk_periods) for x in limits]
+    return limits
+
+
+def plan_move(cfg: ControllerConfig, starts: list[float], targets: tuple[float, ...]) -> list[ShapedMove]:
+    """The shaped, synchronised move of every axis (one ``ShapedMove`` each)."""
+    limits = move_limits(cfg, targets)
+    sh = cfg.shaper
+    if sh.method not in ("none", "jerk"):
         # Scheduled on extension: the modes at the destination's R angle (axis index 1).
-        f1, z1, f2, z2 = sh.modes_at(targets[1])
-        if sh.method == "jerk":
-            limits = [jerk_time_limits(x, f1, sh.jerk_periods) for x in limits]
-            return [Unshaped(p, cfg.period_s) for p in plan_synchronized(starts, targets, limits)]
-        imp = design_shaper(sh.method, f1, z1, f2, z2, sh.ei_tolerance)
+        imp = design_shaper(sh.method, *sh.modes_at(targets[1]), sh.ei_tolerance)
         return [InputShaped(p, cfg.period_s, imp) for p in plan_synchronized(starts, targets, limits)]
-    if cfg.smoother.enabled:
-        sm = cfg.smoother
-        params = [
-            SmootherParams(
-                sm.tau_s,
-                sm.landing_s,
-                sm.form,
-                sm.landing_counts / a.counts_per_rad,
-                sm.landing_speed_counts_s / a.counts_per_rad,
-            )
-            for a in cfg.axes
-        ]
-        return list(plan_smoothed(starts, targets, limits, cfg.period_s, params))
+    if sh.method == "none" and cfg.smoother.enabled:
+        return list(plan_smoothed(starts, targets, limits, cfg.period_s, _smoother_params(cfg)))
     return [Unshaped(p, cfg.period_s) for p in plan_synchronized(starts, targets, limits)]
+
+
+def _smoother_params(cfg: ControllerConfig) -> list[SmootherParams]:
+    sm = cfg.smoother
+    return [
+        SmootherParams(
+            sm.tau_s,
+            sm.landing_s,
+            sm.form,
+            sm.landing_counts / a.counts_per_rad,
+            sm.landing_speed_counts_s / a.counts_per_rad,
+        )
+        for a in cfg.axes
+    ]
+
+
+def retarget_moves(
+    cfg: ControllerConfig,
+    moves: list[ShapedMove],
+    k: int,
+    targets: tuple[float, ...],
+    limits: list[AxisLimits],
+) -> list[ShapedMove]:
+    """The moves under way, retargeted at their tick ``k``: each axis's raw profile continues
+    from its state at k to the new target (``controller.retarget``), and the same shaper (as
+    designed when the move was accepted) runs on the chained profile, so the command up to
+    tick k is unchanged and continuous after it."""
+    t = k * cfg.period_s
+    raws: list[RawProfile] = [m.profile for m in moves]
+    new = plan_synchronized_from([r.sample(t) for r in raws], targets, limits)
+    chained = [Chained(r, t, p) for r, p in zip(raws, new, strict=True)]
+    out: list[ShapedMove] = []
+    for m, raw in zip(moves, chained, strict=True):
+        if isinstance(m, InputShaped):
+            out.append(InputShaped(raw, cfg.period_s, m.impulses))
+        elif isinstance(m, AccelerationSmoother):
+            out.append(AccelerationSmoother(raw, cfg.period_s, m.params))
+        else:
+            out.append(Unshaped(raw, cfg.period_s))
+    return out
 
 
 def _safe(state: ControllerState, n: int, positions: list[float]) -> LoopOutputs:
@@ -181,11 +244,23 @@ def _handle_request(state: ControllerState, inp: LoopInputs, positions: list[flo
             state.latch.clear()
             state.mode = Mode.DISABLED
             return ""
+        if state.latch.active:
+            return "reset refused: the fault's controlled stop is under way"
         return "reset refused: no fault latched"
+    if req in (Request.QUICK_STOP, Request.STOP_CATEGORY1):
+        end = StopEnd.HOLD if req is Request.QUICK_STOP else StopEnd.TORQUE_OFF
+        if state.mode is Mode.MOVING:
+            _start_stop(state, inp.tick, end)
+        elif state.mode is Mode.STOPPING and end is StopEnd.TORQUE_OFF and state.stop_end is StopEnd.HOLD:
+            state.stop_end = end
+        elif end is StopEnd.TORQUE_OFF and state.mode in (Mode.IDLE, Mode.ENABLING):
+            state.mode = Mode.DISABLED
+        return ""
     if req is Request.DISABLE:
         if state.mode is not Mode.FAULT:
             state.mode = Mode.DISABLED
             state.moves = []
+            state.stop = None
         return ""
     if req is Request.ENABLE:
         if state.mode is Mode.FAULT:
@@ -195,8 +270,8 @@ def _handle_request(state: ControllerState, inp: LoopInputs, positions: list[flo
             state.enable_tick = inp.tick
         return ""
     if req is Request.MOVE:
-        if state.mode is not Mode.IDLE:
-            return f"move refused: controller is {state.mode.value}, not idle"
+        if state.mode not in (Mode.IDLE, Mode.MOVING):
+            return f"move refused: controller is {state.mode.value}, not idle or moving"
         targets = inp.move_targets_rad
         if targets is None or len(targets) != len(cfg.axes):
             return f"move refused: need {len(cfg.axes)} targets"
@@ -206,13 +281,83 @@ def _handle_request(state: ControllerState, inp: LoopInputs, positions: list[flo
                     f"move refused: axis {a.name} target {x:.6g} rad outside "
                     f"[{a.min_rad:.6g}, {a.max_rad:.6g}]"
                 )
+        if state.mode is Mode.MOVING:  # retarget: continue from the current state
+            k = inp.tick - state.move_start_tick
+            state.moves = retarget_moves(cfg, state.moves, k, targets, state.move_limits)
+            state.move_ticks = max(m.ticks for m in state.moves)
+            state.last_move_ticks = state.move_ticks
+            return ""
         state.moves = plan_move(cfg, list(state.hold_rad), targets)
+        state.move_limits = move_limits(cfg, targets)
         state.move_start_tick = inp.tick
         state.move_ticks = max(m.ticks for m in state.moves)
         state.last_move_ticks = state.move_ticks
         state.mode = Mode.MOVING
         return ""
     return f"unknown request {req!r}"
+
+
+def _exact_path(moves: list[ShapedMove], period_s: float) -> Callable[[float], list[Derivatives]] | None:
+    """The moves' continuous command as a function of the path parameter (ticks), for the stop
+    planner, where every axis's shaper has one (the smoother is discrete: ``None``)."""
+    continuous = [m for m in moves if isinstance(m, (Unshaped, InputShaped))]
+    if len(continuous) != len(moves):
+        return None
+    t1, t2, t3 = period_s, period_s * period_s, period_s**3
+
+    def at(sigma: float) -> list[Derivatives]:
+        out = []
+        for m in continuous:
+            x, v, a, j = m.state(sigma * period_s)
+            out.append((x, v * t1, a * t2, j * t3))
+        return out
+
+    return at
+
+
+def plan_stop_of(cfg: ControllerConfig, moves: list[ShapedMove], k: int, move_ticks: int) -> StopPlan:
+    """The controlled stop of ``moves`` requested at their tick ``k`` (its first sample is the
+    command of tick k), with the axes' quick-stop limits."""
+    limits = [StopLimits(a.v_max, a.stop_a_max, a.stop_j_max) for a in cfg.axes]
+    return plan_stop(
+        lambda i: [m.sample(i)[0] for m in moves],
+        k,
+        move_ticks,
+        limits,
+        cfg.period_s,
+        _exact_path(moves, cfg.period_s),
+    )
+
+
+def _start_stop(state: ControllerState, tick: int, end: StopEnd) -> None:
+    """Plan the controlled stop of the move under way; its first sample is this tick's command."""
+    state.stop = plan_stop_of(state.cfg, state.moves, tick - state.move_start_tick, state.move_ticks)
+    state.stop_start_tick = tick
+    state.stop_end = end
+    state.mode = Mode.STOPPING
+
+
+def _controlled_stop_mask(cfg: ControllerConfig) -> Fault:
+    mask = Fault.NONE
+    for name in cfg.faults.controlled_stop:
+        mask |= Fault[name]
+    return mask
+
+
+def _react_to_faults(state: ControllerState, tick: int) -> None:
+    """A latched fault: a controlled stop (then FAULT) if every latched cause allows one and the
+    arm is moving, else FAULT (torque off) now."""
+    if state.mode is Mode.FAULT:
+        return
+    stoppable = not (state.latch.flags & ~_controlled_stop_mask(state.cfg))
+    if stoppable and state.mode is Mode.MOVING:
+        _start_stop(state, tick, StopEnd.FAULT)
+    elif stoppable and state.mode is Mode.STOPPING:
+        state.stop_end = StopEnd.FAULT
+    else:
+        state.mode = Mode.FAULT
+        state.moves = []
+        state.stop = None
 
 
 def _check_faults(state: ControllerState, inp: LoopInputs) -> None:
@@ -226,7 +371,7 @@ def _check_faults(state: ControllerState, inp: LoopInputs) -> None:
         latch.raise_(Fault.LINK, tick, None, detail, link_flags=int(flags))
     if inp.runner_fault:
         latch.raise_(inp.runner_fault, tick, None, inp.runner_fault_detail)
-    enabled_mode = state.mode in (Mode.IDLE, Mode.MOVING)
+    enabled_mode = state.mode in (Mode.IDLE, Mode.MOVING, Mode.STOPPING)
     for a, fb in zip(cfg.axes, inp.axes, strict=True):
         if fb.drive_fault:
             said = f": {fb.drive_fault_detail}" if fb.drive_fault_detail else ""
@@ -267,8 +412,7 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
     refused = _handle_request(state, inp, positions)
     _check_faults(state, inp)
     if state.latch.active:
-        state.mode = Mode.FAULT
-        state.moves = []
+        _react_to_faults(state, inp.tick)
     if state.mode is Mode.ENABLING and all(fb.drive_enabled for fb in inp.axes):
         state.mode = Mode.IDLE
         state.hold_rad = list(positions)
@@ -284,8 +428,21 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
         out.refused = refused
         return out
 
-    complete = False
-    if state.mode is Mode.MOVING:
+    complete = stopped = False
+    torque_off = False
+    if state.mode is Mode.STOPPING and state.stop is not None:
+        m = inp.tick - state.stop_start_tick
+        command = list(state.stop.sample(m))
+        if m >= state.stop.ticks:
+            stopped = True
+            state.hold_rad = list(state.stop.final)
+            state.moves = []
+            state.stop = None
+            if state.stop_end is StopEnd.HOLD:
+                state.mode = Mode.IDLE
+            else:
+                torque_off = True
+    elif state.mode is Mode.MOVING:
         k = inp.tick - state.move_start_tick
         command = [m.sample(k)[0] for m in state.moves]
         if k >= state.move_ticks:
@@ -313,10 +470,13 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
         units[i] = u
         torques[i] = u * a.torque_per_unit
     if state.latch.active:
-        state.mode = Mode.FAULT
-        state.moves = []
-        out = _safe(state, n, positions)
+        _react_to_faults(state, inp.tick)
+    if state.mode is Mode.FAULT or torque_off:
+        if torque_off:  # standstill of a category 1 (or a fault's) stop: torque off now
+            state.mode = Mode.FAULT if state.stop_end is StopEnd.FAULT else Mode.DISABLED
+        out = _safe(state, n, command if torque_off else positions)
         out.refused = refused
+        out.stop_complete = stopped
         return out
     return LoopOutputs(
         torque_nm=torques,
@@ -327,5 +487,6 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
         pid_units=units,
         mode=state.mode,
         move_complete=complete,
+        stop_complete=stopped,
         refused=refused,
     )
