@@ -1,6 +1,8 @@
 """``scara figures``: the five PNGs, its errors, and the dominant period of the amplitude sweep."""
 
 import math
+import secrets
+import sys
 
 import numpy as np
 import pytest
@@ -59,10 +61,12 @@ def test_dominant_period_of_a_sampled_sinusoid(period, phase):
     assert figures.dominant_period_counts(stops, amps) == pytest.approx(period, rel=0.01)
 
 
-def test_dominant_period_with_a_trend_a_harmonic_and_noise():
+def _noisy_sweep_error(seed: int) -> float:
+    """Relative error of ``dominant_period_counts`` on the default sweep's stops: a trend, the
+    tooth span's sinusoid, its second harmonic (a third of it) and noise drawn from ``seed``."""
     stops = figures.sweep_stops(ROBOT1)
     x = np.asarray(stops, dtype=float)
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     ph = 2 * math.pi * x / PAPER_TOOTH_SPAN_COUNTS
     amps = (
         0.25
@@ -71,8 +75,23 @@ def test_dominant_period_with_a_trend_a_harmonic_and_noise():
         + 0.004 * np.sin(2 * ph + 1.0)
         + rng.normal(0.0, 0.002, x.size)
     )
-    got = figures.dominant_period_counts(stops, amps)
-    assert got == pytest.approx(PAPER_TOOTH_SPAN_COUNTS, rel=0.02)
+    return figures.dominant_period_counts(stops, amps) / PAPER_TOOTH_SPAN_COUNTS - 1.0
+
+
+#: Fresh draws per run, and how many may miss the 2 % target.  The one-sinusoid fit is biased by
+#: the harmonic: +1.11 % without noise; with it, mean +1.1 %, sd 0.7 %, and 8.3 % of draws miss
+#: 2 % (84 of 1017 draws; `PYTHONPATH=. python tests/test_figures.py 2000` prints the figures).
+#: P(11 or more of 30 miss) at a miss rate of 8.3 % is 1.5e-5 (5e-4 at 12 %).
+NOISY_DRAWS, NOISY_MISSES_ALLOWED = 30, 10
+
+
+def test_dominant_period_with_a_trend_a_harmonic_and_noise():
+    seeds = [secrets.randbits(32) for _ in range(NOISY_DRAWS)]
+    err = np.array([_noisy_sweep_error(s) for s in seeds])
+    why = f"seeds {seeds}: relative errors {np.round(100 * err, 2).tolist()} %"
+    assert np.all(np.abs(err) < 0.05), why  # never another peak (a harmonic is 50 % off)
+    assert abs(float(np.median(err))) < 0.02, why
+    assert int(np.sum(np.abs(err) > 0.02)) <= NOISY_MISSES_ALLOWED, why
 
 
 def test_dominant_period_rejects_unequal_spacing():
@@ -119,3 +138,13 @@ def test_an_unknown_tooth_period_is_found_not_fed_in():
     stops = figures.sweep_stops(robot, 48, 32)
     on = figures.amplitude_sweep(robot, "original", stops, workers=2)
     assert figures.dominant_period_counts(stops, on) == pytest.approx(hidden, rel=0.05)
+
+
+if __name__ == "__main__":  # the rate behind NOISY_MISSES_ALLOWED, over fresh draws
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
+    e = np.array([_noisy_sweep_error(secrets.randbits(32)) for _ in range(n)])
+    miss = int(np.sum(np.abs(e) > 0.02))
+    print(
+        f"{n} draws: mean {100 * e.mean():+.2f} %, sd {100 * e.std():.2f} %, max |error| "
+        f"{100 * np.abs(e).max():.2f} %, {miss} miss 2 % ({100 * miss / n:.1f} %)"
+    )

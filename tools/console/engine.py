@@ -431,9 +431,13 @@ class ConsoleEngine:
             return
         self._stop.set()
         self.runner.stop_flag.set()
-        self._thread.join(5.0)
+        # The loop ticks no more within a tick; what can take seconds is its last act: the
+        # runner keeps the cyclic GC off while it runs (process-wide) and the collection it put
+        # off falls due as run() returns (4.9 and 5.8 s, measured at load average 24, after a
+        # console test's sweep; tens of ms on a quiet machine).  The bound catches a hung loop.
+        self._thread.join(STOP_JOIN_S)
         if self._thread.is_alive():
-            raise ConsoleError("the control loop did not stop within 5 s")
+            raise ConsoleError(f"the control loop did not stop within {STOP_JOIN_S:g} s")
         self._thread = None
 
     @property
@@ -810,6 +814,8 @@ def default_options(
 #: The GIL hand-over interval while the console runs (Python's default is 5 ms): the loop thread
 #: waits at most about this long for the UI thread to let go (measured: docs/console.md).
 SWITCH_INTERVAL_S = 0.0005
+#: How long closing waits for the control loop's thread to end (see ``_stop_runner``).
+STOP_JOIN_S = 30.0
 
 
 def set_switch_interval() -> float:
