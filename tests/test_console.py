@@ -265,7 +265,8 @@ def test_sweep_capture_is_a_measurement_set_for_diagnose(tmp_path):
         await pilot.press("f7")
         await _enable(app, pilot)
         await pilot.press("f6")
-        await _until(pilot, lambda: e.seq is None, timeout=40.0, what="sweep done")
+        # 16 moves on the wall clock: about 20 s quiet; at load 24 one run needed over 40 s
+        await _until(pilot, lambda: e.seq is None, timeout=120.0, what="sweep done")
         assert e.result.kind == "sweep" and e.result.n == 16 and len(e.pending) == 16
         await pilot.press("f9")
         await pilot.pause()

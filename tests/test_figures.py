@@ -79,9 +79,11 @@ def _noisy_sweep_error(seed: int) -> float:
 
 
 #: Fresh draws per run, and how many may miss the 2 % target.  The one-sinusoid fit is biased by
-#: the harmonic: +1.11 % without noise; with it, mean +1.1 %, sd 0.7 %, and 8.3 % of draws miss
-#: 2 % (84 of 1017 draws; `PYTHONPATH=. python tests/test_figures.py 2000` prints the figures).
-#: P(11 or more of 30 miss) at a miss rate of 8.3 % is 1.5e-5 (5e-4 at 12 %).
+#: the harmonic: +1.11 % without noise; with it, over 3782 fresh draws, mean +1.13 %, sd 0.69 %,
+#: max 3.49 %, and 10.5 % miss 2 % (`PYTHONPATH=. python tests/test_figures.py 2000` prints these
+#: figures).  P(11 or more of 30 miss) is 1.4e-4 at 10.5 %, 3.2e-4 at its 95 % upper bound 11.5 %;
+#: the median (sd 0.16 %) and the 5 % bound are over 5 sd away.  (Seed 3, once fixed here, gave
+#: +0.38 %.)
 NOISY_DRAWS, NOISY_MISSES_ALLOWED = 30, 10
 
 
