@@ -5,6 +5,7 @@ configuration) from the ``--backend`` spec and the CAN flags."""
 from __future__ import annotations
 
 import argparse
+import json
 import socket
 import uuid
 from pathlib import Path
@@ -328,3 +329,40 @@ def test_socketcan_on_a_vcan_interface():
             link.close()
     finally:
         emu.stop()
+
+
+def test_pdo_layout_follows_the_dictionarys_mapping_not_a_fixed_one():
+    from tools.backends.can import link_pdo_layouts, pdo_layout
+
+    rx, tx = link_pdo_layouts(7)
+    assert (rx.cob_id, rx.length, tx.cob_id, tx.length) == (0x207, 4, 0x187, 6)
+    od = cia402_dictionary(7)  # a drive mapping target torque first, then the controlword
+    od[0x1600][1].default, od[0x1600][2].default = 0x60710010, 0x60400010
+    od[0x1400][1].default = 0x307
+    swapped = pdo_layout(od, 0x1400, 0x1600)
+    frame = (-250).to_bytes(2, "little", signed=True) + (0x000F).to_bytes(2, "little")
+    assert swapped.cob_id == 0x307 and swapped.decode(frame, 0x6071) == -250.0
+    assert swapped.decode(frame, 0x6040) == 15.0
+
+
+def test_replay_decodes_a_bus_with_other_node_ids(tmp_path, capsys):
+    from tools.cli import main
+
+    emu, channel = _emulator(node_ids=(3, 4))
+    log = tmp_path / "run.asc"
+    try:
+        link = CanOpenLink(link_config(CFG, channel, "virtual", node_ids=(3, 4), log_path=str(log), **SLOW))
+        link.open()
+        try:
+            _enable_and_cycle(link, 20)
+        finally:
+            link.close()
+    finally:
+        emu.stop()
+    assert main(["replay", str(log), "--node-ids", "3,4", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["cycles"] >= 20 and doc["missing_tpdo"][0] <= 2 and doc["missing_rpdo"][0] <= 2, doc
+    assert main(["replay", str(log)]) == 2  # the default node ids 1, 2 are not on this bus
+    assert "no position (TPDO) of drive T (node 1)" in capsys.readouterr().err
+    assert main(["replay", str(log), "--node-ids", "3"]) == 2
+    assert "--node-ids: two different node ids" in capsys.readouterr().err

@@ -18,10 +18,11 @@ from typing import Any
 import can
 import canopen
 import numpy as np
+from canopen import objectdictionary as odict
 
 from controller.config import ControllerConfig
 from hal.can.emulator import CanDriveEmulator
-from hal.can.link import SYNC_COB_ID, CanLinkConfig, CanOpenLink
+from hal.can.link import SYNC_COB_ID, CanLinkConfig, CanOpenLink, cia402_dictionary
 from hal.emulated_drive import EmulatedDrive
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams
@@ -111,10 +112,22 @@ def open_can_emulated(
 
 
 def _node_ids(text: str) -> tuple[int, ...]:
-    ids = tuple(int(x, 0) for x in text.split(","))
+    try:
+        ids = tuple(int(x, 0) for x in text.split(","))
+    except ValueError:
+        ids = ()
     if len(ids) != 2 or not all(1 <= i <= 127 for i in ids) or ids[0] == ids[1]:
         raise ValueError(f"two different node ids in 1..127 (T,R), got {text!r}")
     return ids
+
+
+def parse_node_ids(text: str, option: str) -> tuple[int, int]:
+    """``T,R`` node ids for a command line option; a UserError naming it otherwise."""
+    try:
+        t, r = _node_ids(text)
+    except ValueError as exc:
+        raise UserError(f"{option}: {exc}") from None
+    return t, r
 
 
 def _bus_value(text: str) -> object:
@@ -224,8 +237,56 @@ class CanCycles:
         return self.torque_permille * np.asarray(rated_torque_nm) / 1000.0
 
 
+#: numpy's little-endian dtype of a CANopen data type in a PDO
+_PDO_DTYPES = {
+    odict.UNSIGNED8: "<u1",
+    odict.UNSIGNED16: "<u2",
+    odict.UNSIGNED32: "<u4",
+    odict.INTEGER8: "<i1",
+    odict.INTEGER16: "<i2",
+    odict.INTEGER32: "<i4",
+}
+
+
+@dataclass(frozen=True)
+class PdoLayout:
+    """Where a PDO is and what it carries: COB-ID, length, and per object (index) its byte offset
+    and numpy dtype; read from a dictionary's PDO communication and mapping records."""
+
+    cob_id: int
+    length: int
+    fields: dict[int, tuple[int, str]]
+
+    def decode(self, data: bytes, index: int) -> float:
+        offset, dtype = self.fields[index]
+        return float(np.frombuffer(data[offset : offset + np.dtype(dtype).itemsize], dtype)[0])
+
+
+def pdo_layout(od: odict.ObjectDictionary, com_index: int, map_index: int) -> PdoLayout:
+    """The layout of the PDO whose records are ``com_index`` (COB-ID at sub 1) and ``map_index``
+    (sub 0 the count, subs 1.. ``index << 16 | sub << 8 | bits``)."""
+    com, mapping = od[com_index], od[map_index]
+    fields: dict[int, tuple[int, str]] = {}
+    offset = 0
+    for sub in range(1, int(mapping[0].default) + 1):
+        entry = int(mapping[sub].default)
+        index, bits = entry >> 16, entry & 0xFF
+        fields[index] = (offset, _PDO_DTYPES[od[index].data_type])
+        offset += bits // 8
+    return PdoLayout(int(com[1].default) & 0x7FF, offset, fields)
+
+
+def link_pdo_layouts(node_id: int) -> tuple[PdoLayout, PdoLayout]:
+    """(RPDO1, TPDO1) of a drive as the link maps them at open: the defaults of
+    ``hal.can.link.cia402_dictionary``, the mapping ``CanOpenLink._configure`` writes."""
+    od = cia402_dictionary(node_id)
+    return pdo_layout(od, 0x1400, 0x1600), pdo_layout(od, 0x1800, 0x1A00)
+
+
 def decode_cycles(records: list[tuple[float, int, bytes]], node_ids: tuple[int, int] = (1, 2)) -> CanCycles:
-    """Group frames into cycles: the RPDOs sent before a SYNC and the TPDOs answering it."""
+    """Group frames into cycles: the RPDOs sent before a SYNC and the TPDOs answering it, decoded
+    by the PDO mapping of each node's dictionary (``link_pdo_layouts``)."""
+    layouts = [link_pdo_layouts(nid) for nid in node_ids]
     rows = []
     pending_rpdo = [(np.nan, np.nan), (np.nan, np.nan)]
     current = None
@@ -235,13 +296,11 @@ def decode_cycles(records: list[tuple[float, int, bytes]], node_ids: tuple[int, 
             rows.append(current)
             pending_rpdo = [(np.nan, np.nan), (np.nan, np.nan)]
             continue
-        for i, nid in enumerate(node_ids):
-            if cob == 0x200 + nid and len(data) == 4:
-                cw, tq = np.frombuffer(data[:2], "<u2")[0], np.frombuffer(data[2:4], "<i2")[0]
-                pending_rpdo[i] = (float(cw), float(tq))
-            elif cob == 0x180 + nid and len(data) == 6 and current is not None:
-                sw, pos = np.frombuffer(data[:2], "<u2")[0], np.frombuffer(data[2:6], "<i4")[0]
-                current["tpdo"][i] = (float(sw), float(pos))
+        for i, (rx, tx) in enumerate(layouts):
+            if cob == rx.cob_id and len(data) == rx.length:
+                pending_rpdo[i] = (rx.decode(data, 0x6040), rx.decode(data, 0x6071))
+            elif cob == tx.cob_id and len(data) == tx.length and current is not None:
+                current["tpdo"][i] = (tx.decode(data, 0x6041), tx.decode(data, 0x6064))
     n = len(rows)
     t0 = rows[0]["t"] if rows else 0.0
     arr = {k: np.full((n, 2), np.nan) for k in ("cw", "tq", "sw", "pos")}

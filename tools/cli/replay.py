@@ -40,6 +40,13 @@ def register(sub) -> None:
         metavar="ROBOT",
         help="drive this simulated robot with the recorded torques",
     )
+    p.add_argument(
+        "--node-ids",
+        default="1,2",
+        metavar="T,R",
+        help="the drives' node ids on the recorded bus (default 1,2); the PDOs are decoded by the "
+        "mapping the link writes into each drive's dictionary",
+    )
     p.add_argument("--csv", metavar="OUT", help="write the per-cycle table")
     p.add_argument("--period-ms", type=float, default=1.0, help="the loop period (default 1 ms)")
     p.add_argument("--json", action="store_true")
@@ -52,8 +59,9 @@ def run(args) -> int:
 
     from can.io.blf import BLFParseError
 
-    from tools.backends.can import decode_cycles, read_can_log
+    from tools.backends.can import decode_cycles, parse_node_ids, read_can_log
 
+    node_ids = parse_node_ids(args.node_ids, "--node-ids")
     if args.csv:
         check_output_file(args.csv, "--csv")
     if os.path.isdir(args.log):
@@ -62,13 +70,13 @@ def run(args) -> int:
         records = read_can_log(args.log)
     except (OSError, ValueError, EOFError, struct.error, zlib.error, BLFParseError) as exc:
         raise UserError(f"cannot read CAN log {args.log} (damaged or not a python-can log): {exc}") from None
-    cyc = decode_cycles(records)
+    cyc = decode_cycles(records, node_ids)
     n = cyc.t_s.size
     if n < 2:
         raise UserError(f"{args.log}: fewer than two SYNC cycles recorded")
     for i, name in enumerate("TR"):
         if np.isnan(cyc.position_counts[:, i]).all():
-            raise UserError(f"{args.log}: no position (TPDO) of drive {name} recorded")
+            raise UserError(f"{args.log}: no position (TPDO) of drive {name} (node {node_ids[i]}) recorded")
     if not 0.05 <= args.period_ms <= 100:
         raise UserError(f"--period-ms must be between 0.05 and 100, got {args.period_ms}")
     tq = cyc.torque_nm((args.rated_torque, args.rated_torque))
