@@ -23,7 +23,7 @@ from hal.emulated_drive import EmulatedDrive
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import get_robot
 from tools.backends.can import can_spec_options, link_config, python_can_config, start_can_emulated
-from tools.backends.registry import add_can_arguments, open_backend, with_can_flags
+from tools.backends.registry import add_link_arguments, open_backend, with_link_flags
 from tools.errors import UserError
 from tools.runners.cycle import run_cycle
 from tools.runners.standard import controller_config
@@ -251,19 +251,19 @@ def test_spec_options_node_ids_eds_and_bus_arguments():
 
 def test_the_can_flags_fold_into_the_spec():
     parser = argparse.ArgumentParser()
-    add_can_arguments(parser)
+    add_link_arguments(parser)
     args = parser.parse_args(
         ["-b", "250000", "--node-ids", "5,6", "--eds", "t.eds", "r.eds", "--bus-kwargs", '{"fd": false}']
     )
-    spec = with_can_flags("can:can0@pcan?heartbeat_ms=50", args)
+    spec = with_link_flags("can:can0@pcan?heartbeat_ms=50", args)
     assert spec == "can:can0@pcan?heartbeat_ms=50&bitrate=250000&node_ids=5,6&eds=t.eds,r.eds&bus.fd=false"
     assert can_spec_options(spec, "pcan", spec.partition("?")[2])["bus_kwargs"] == {"fd": False}
-    assert with_can_flags("sim", parser.parse_args([])) == "sim"
+    assert with_link_flags("sim", parser.parse_args([])) == "sim"
     with pytest.raises(UserError, match="for a can: backend"):
-        with_can_flags("modbus-tcp:127.0.0.1:502", parser.parse_args(["-b", "1000000"]))
+        with_link_flags("modbus-tcp:127.0.0.1:502", parser.parse_args(["-b", "1000000"]))
     for bad in ("[1]", "{fd"):
         with pytest.raises(UserError, match="--bus-kwargs"):
-            with_can_flags("can:can0", parser.parse_args(["--bus-kwargs", bad]))
+            with_link_flags("can:can0", parser.parse_args(["--bus-kwargs", bad]))
 
 
 def test_python_cans_configuration_fills_what_the_spec_leaves_out(monkeypatch, tmp_path):
@@ -366,3 +366,25 @@ def test_replay_decodes_a_bus_with_other_node_ids(tmp_path, capsys):
     assert "no position (TPDO) of drive T (node 1)" in capsys.readouterr().err
     assert main(["replay", str(log), "--node-ids", "3"]) == 2
     assert "--node-ids: two different node ids" in capsys.readouterr().err
+
+
+def test_the_modbus_flags_fold_into_the_spec():
+    from tools.backends.modbus import parse_spec
+
+    parser = argparse.ArgumentParser()
+    add_link_arguments(parser)
+    args = parser.parse_args(["--unit-id", "7", "--baud", "19200", "--parity", "E", "--stopbits", "1"])
+    spec = with_link_flags("modbus-rtu:/dev/ttyUSB0", args)
+    assert spec == "modbus-rtu:/dev/ttyUSB0?id=7&baud=19200&parity=E&stopbits=1"
+    cfg = parse_spec(spec)
+    assert (cfg.device_id, cfg.baudrate, cfg.parity, cfg.stopbits) == (7, 19200, "E", 1)
+    tcp = with_link_flags("modbus-tcp:127.0.0.1:502", parser.parse_args(["--unit-id", "3"]))
+    assert parse_spec(tcp).device_id == 3
+    with pytest.raises(UserError, match="for a modbus-rtu: backend"):
+        with_link_flags("modbus-tcp:127.0.0.1:502", parser.parse_args(["--baud", "9600"]))
+    with pytest.raises(UserError, match="for a modbus-rtu: or modbus-tcp: backend"):
+        with_link_flags("can:can0", parser.parse_args(["--unit-id", "2"]))
+    with pytest.raises(UserError, match="for a can: backend"):
+        with_link_flags("modbus-tcp:127.0.0.1:502", parser.parse_args(["--node-ids", "1,2"]))
+    with pytest.raises(UserError, match="given twice"):
+        parse_spec(with_link_flags("modbus-rtu:/dev/x?id=1", parser.parse_args(["--unit-id", "2"])))

@@ -225,6 +225,8 @@ def _spec_options(spec: str, query: str) -> dict[str, Any]:
         if not eq or key not in SPEC_OPTIONS:
             raise UserError(f"bad option {item!r} in {spec!r}: use {', '.join(SPEC_OPTIONS)} as key=value")
         name, conv = SPEC_OPTIONS[key]
+        if name in out:
+            raise UserError(f"option {key!r} given twice in {spec!r}")
         try:
             out[name] = conv(value)
         except ValueError:

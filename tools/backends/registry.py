@@ -58,9 +58,9 @@ def describe() -> str:
     return ", ".join(EMULATED + REAL_FORMS)
 
 
-def add_can_arguments(parser) -> None:
-    """The CAN bus flags of a command that takes ``--backend`` (``with_can_flags`` folds them into
-    a ``can:`` spec, the one place the options are read)."""
+def add_link_arguments(parser) -> None:
+    """The bus flags of a command that takes ``--backend`` (``with_link_flags`` folds them into
+    a ``can:`` or ``modbus-...:`` spec, the one place the options are read)."""
     g = parser.add_argument_group("CAN bus (a can:CHANNEL[@INTERFACE] backend)")
     g.add_argument(
         "-b",
@@ -83,10 +83,28 @@ def add_can_arguments(parser) -> None:
         metavar="JSON",
         help="more arguments for python-can's can.Bus, as a JSON object, e.g. '{\"fd\": false}'",
     )
+    m = parser.add_argument_group("Modbus (a modbus-rtu:PORT or modbus-tcp:HOST:PORT backend)")
+    m.add_argument("--unit-id", type=int, metavar="N", help="the drive's Modbus unit (device) id (default 1)")
+    m.add_argument("--baud", type=int, metavar="B", help="RTU: the line's baud rate (default 115200)")
+    m.add_argument("--parity", choices=("N", "E", "O"), help="RTU: parity (default N)")
+    m.add_argument("--stopbits", type=int, choices=(1, 2), help="RTU: stop bits (default 2)")
 
 
-def with_can_flags(spec: str, args) -> str:
-    """``spec`` with the CAN flags of ``add_can_arguments`` as its ``?key=value`` options."""
+def _modbus_flags(spec: str, args) -> list[str]:
+    items = []
+    if getattr(args, "unit_id", None) is not None:
+        items.append(f"id={args.unit_id}")
+    serial = [(k, getattr(args, k, None)) for k in ("baud", "parity", "stopbits")]
+    if any(v is not None for _, v in serial) and not spec.startswith("modbus-rtu:"):
+        raise UserError(f"--baud, --parity and --stopbits are for a modbus-rtu: backend, not {spec!r}")
+    items += [f"{k}={v}" for k, v in serial if v is not None]
+    if items and not spec.startswith(("modbus-rtu:", "modbus-tcp:")):
+        raise UserError(f"--unit-id is for a modbus-rtu: or modbus-tcp: backend, not {spec!r}")
+    return items
+
+
+def with_link_flags(spec: str, args) -> str:
+    """``spec`` with the flags of ``add_link_arguments`` as its ``?key=value`` options."""
     items = []
     if getattr(args, "bitrate", None) is not None:
         items.append(f"bitrate={args.bitrate}")
@@ -102,10 +120,11 @@ def with_can_flags(spec: str, args) -> str:
         if not isinstance(extra, dict):
             raise UserError(f"--bus-kwargs {args.bus_kwargs!r}: give a JSON object of can.Bus arguments")
         items += [f"bus.{k}={json.dumps(v)}" for k, v in extra.items()]
+    if items and not spec.startswith("can:"):
+        raise UserError(f"--bitrate, --node-ids, --eds and --bus-kwargs are for a can: backend, not {spec!r}")
+    items += _modbus_flags(spec, args)
     if not items:
         return spec
-    if not spec.startswith("can:"):
-        raise UserError(f"--bitrate, --node-ids, --eds and --bus-kwargs are for a can: backend, not {spec!r}")
     return spec + ("&" if "?" in spec else "?") + "&".join(items)
 
 

@@ -6,7 +6,7 @@ import sys
 
 from controller.config import PRESETS
 from sim_backend.physics.robots import ROBOTS
-from tools.backends.registry import add_can_arguments, describe, with_can_flags
+from tools.backends.registry import add_link_arguments, describe, with_link_flags
 from tools.console.engine import DEFAULT_CONFIG, build_engine, set_switch_interval
 from tools.extras import require
 
@@ -40,7 +40,7 @@ def register(sub) -> None:
     p.add_argument(
         "--fifo", type=int, default=None, metavar="PRIO", help="ask for SCHED_FIFO for the loop thread"
     )
-    add_can_arguments(p)
+    add_link_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -49,7 +49,7 @@ def run(args) -> int:
     from tools.console.app import ConsoleApp
 
     engine = build_engine(
-        with_can_flags(args.backend, args),
+        with_link_flags(args.backend, args),
         args.robot,
         args.preset,
         args.config,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from controller.config import PRESETS
 from sim_backend.physics.robots import ROBOTS
 from tools import jsonout
-from tools.backends.registry import add_can_arguments, describe, with_can_flags
+from tools.backends.registry import add_link_arguments, describe, with_link_flags
 from tools.runners.backend_move import run_backend
 
 
@@ -28,13 +28,13 @@ def register(sub) -> None:
         help="record the CAN bus (.asc or .blf); `scara replay PATH` reads it back",
     )
     p.add_argument("--json", action="store_true")
-    add_can_arguments(p)
+    add_link_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     doc = run_backend(
-        with_can_flags(args.backend, args), args.robot, args.preset, args.position, args.config, args.can_log
+        with_link_flags(args.backend, args), args.robot, args.preset, args.position, args.config, args.can_log
     )
     if args.json:
         print(jsonout.dumps(doc, indent=2))
