@@ -159,7 +159,7 @@ def test_the_link_runs_on_the_shipped_eds_per_node():
         s.close()
 
 
-def test_an_eds_without_what_the_link_needs_is_refused_before_any_sdo(tmp_path):
+def test_an_eds_without_what_the_link_needs_is_refused(tmp_path):
     path = _edited_eds(
         tmp_path,
         replace=(
@@ -171,6 +171,18 @@ def test_an_eds_without_what_the_link_needs_is_refused_before_any_sdo(tmp_path):
     )
     with pytest.raises(eds.EdsError, match=r"0x6040 Controlword: access 'ro', the link writes it"):
         start_can_emulated(ROBOT, CFG, (0.0, 0.0), eds=(path,))
+
+
+def test_the_eds_is_checked_before_the_bus_opens(tmp_path, monkeypatch):
+    def no_bus(*args, **kwargs):
+        raise AssertionError("the bus was opened for a dictionary the link cannot run on")
+
+    monkeypatch.setattr(canopen.network.can, "Bus", no_bus)
+    path = _edited_eds(tmp_path, drop=("6064",))
+    link = CanOpenLink(link_config(CFG, "can0", "socketcan", eds=(str(eds.SHIPPED), path)))
+    with pytest.raises(eds.EdsError, match=r"\(node 2\).*0x6064 Position actual value: missing"):
+        link.open()
+    assert link.network is None
 
 
 def _emulator(node_ids=(1, 2)) -> tuple[CanDriveEmulator, str]:

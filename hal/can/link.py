@@ -420,6 +420,11 @@ class CanOpenLink(DriveLink):
     def open(self) -> None:
         self.check_budget()
         cfg = self.cfg
+        # each drive's dictionary, a given EDS checked for what the link uses: before the bus opens
+        dictionaries = [
+            load_checked(cfg.eds[i % len(cfg.eds)], node_id) if cfg.eds else cia402_dictionary(node_id)
+            for i, node_id in enumerate(cfg.node_ids)
+        ]
         self._error_listener = _ErrorFrameListener(self._on_error_frame)
         if self.given_network is not None:
             net: canopen.Network = self.given_network
@@ -442,14 +447,9 @@ class CanOpenLink(DriveLink):
             net = own
         self.network = net
         try:
-            for i, (name, node_id, cpr) in enumerate(
-                zip(self.axis_names, cfg.node_ids, cfg.counts_per_rad, strict=True)
+            for name, node_id, cpr, od in zip(
+                self.axis_names, cfg.node_ids, cfg.counts_per_rad, dictionaries, strict=True
             ):
-                od = (
-                    load_checked(cfg.eds[i % len(cfg.eds)], node_id)
-                    if cfg.eds
-                    else cia402_dictionary(node_id)
-                )
                 node = canopen.RemoteNode(node_id, od)
                 node.sdo.RESPONSE_TIMEOUT = cfg.sdo_timeout_s
                 net.add_node(node)
