@@ -156,6 +156,11 @@ class ModbusLinkConfig:
     #: ``open()`` raises it to the median of 7 measured round trips if those are slower.
     tcp_round_trip_s: float = 1.0e-3
     use_fc23: bool = True
+    #: The drive steps with the host's transactions (a lock-step emulator), not on a clock of its
+    #: own: a cycle has no wall-clock budget, so ``open()`` does not raise ``tcp_round_trip_s``
+    #: to the round trip it measures (that would measure this machine's load, and refuse the
+    #: link on a busy one).
+    host_paced: bool = False
 
     @property
     def bits_per_char(self) -> int:
@@ -211,7 +216,13 @@ class ModbusLink(DriveLink):
         self._client: ModbusSerialClient | ModbusTcpClient | None = None
         self._stats = LinkStats()
         self._stats.extra.update(
-            {"link": f"modbus-{cfg.kind}", "crc_errors": 0, "timeouts": 0, "exception_responses": 0}
+            {
+                "link": f"modbus-{cfg.kind}",
+                "crc_errors": 0,
+                "timeouts": 0,
+                "exception_responses": 0,
+                "wrong_answers": 0,
+            }
         )
         self._measured_rtt_s: float | None = None
         self._control = int(ControlBit.DISABLE)
@@ -295,11 +306,11 @@ class ModbusLink(DriveLink):
             rtts = []
             for _ in range(7 if c.kind == "tcp" else 1):
                 t0 = time.perf_counter()
-                first = self._transact(self._read_request)
+                first = self._transact(self._read_request, CYCLE_READ_COUNT)
                 rtts.append(time.perf_counter() - t0)
                 if isinstance(first, tuple):
                     break
-            if c.kind == "tcp" and not isinstance(first, tuple):
+            if c.kind == "tcp" and not c.host_paced and not isinstance(first, tuple):
                 # the median: the budget is the sustained rate; a stall is the timeout's job
                 self._measured_rtt_s = sorted(rtts)[len(rtts) // 2]
         if isinstance(first, tuple):
@@ -342,8 +353,12 @@ class ModbusLink(DriveLink):
             REG_STATUS, count=CYCLE_READ_COUNT, device_id=self.cfg.device_id
         )
 
-    def _transact(self, request: Callable[[], Any]) -> Any:
-        """Run ``request`` with this link's retries: its response, or (LinkFault, detail)."""
+    def _transact(self, request: Callable[[], Any], read_count: int = 0) -> Any:
+        """Run ``request`` with this link's retries: its response, or (LinkFault, detail).
+
+        ``read_count``: the registers a good answer carries.  An answer of another shape (on RTU,
+        which has no transaction id, the late answer to an earlier request: a write's, with none)
+        is not this request's: it counts as a bad answer and the request is retried."""
         causes = []
         extra = self._stats.extra
         for attempt in range(self.cfg.retries + 1):
@@ -377,6 +392,12 @@ class ModbusLink(DriveLink):
             if rr.isError():
                 extra["exception_responses"] += 1
                 return self._failed(LinkFault.PROTOCOL, f"the drive answered with an exception: {rr}")
+            got = len(getattr(rr, "registers", None) or ())
+            if read_count and got != read_count:
+                self._stats.errors += 1
+                extra["wrong_answers"] += 1
+                causes.append(("crc", f"an answer with {got} registers, not {read_count}"))
+                continue
             if attempt:
                 log.info(
                     "Modbus transaction recovered on retry %d (%d retries so far)",
@@ -436,6 +457,7 @@ class ModbusLink(DriveLink):
                     enabled=enabled,
                     fault=axis_fault,
                     fault_code=int(faults),
+                    fault_detail=f"fault word {int(faults):#x} ({faults.name})" if faults else "",
                 )
             )
         self._last_samples = pending.encoder_samples
@@ -479,12 +501,13 @@ class ModbusLink(DriveLink):
                     write_address=REG_CONTROL,
                     values=values,
                     device_id=dev,
-                )
+                ),
+                CYCLE_READ_COUNT,
             )
         else:
             r = self._transact(lambda: client.write_registers(REG_CONTROL, values, device_id=dev))
             if not isinstance(r, tuple):
-                r = self._transact(self._read_request)
+                r = self._transact(self._read_request, CYCLE_READ_COUNT)
         self._pending = r if isinstance(r, tuple) else self._decode(r.registers)
 
     def stats(self) -> LinkStats:

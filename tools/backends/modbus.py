@@ -27,12 +27,15 @@ from hal.modbus.emulator import ModbusDriveEmulator
 from hal.modbus.link import DRIVE_PERIOD_S, ModbusLink, ModbusLinkConfig
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams, get_robot
+from tools.backends.registry import Session
 from tools.backends.trace import (
     ArmTrace,
-    emulator_start,
+    ask_for_fifo,
+    freeze_heap,
     ignore_stop_signals,
     install_signals,
     save_trace_atomic,
+    set_up_emulated_arm,
     warm_up_travel,
 )
 from tools.errors import UserError
@@ -174,7 +177,7 @@ def open_modbus_emulated(
         stopbits=EMULATED_STOPBITS,
         seed=seed,
     ).start()
-    link_options = {**EMULATED_LINK_OPTIONS, **link_options}
+    link_options = {**EMULATED_LINK_OPTIONS, "host_paced": lockstep, **link_options}
     if kind == "tcp":
         host, port = emulator.address.rsplit(":", 1)
         lcfg = ModbusLinkConfig("tcp", host=host, tcp_port=int(port), **link_options)
@@ -311,8 +314,9 @@ def simulate_move_modbus(
         cfg = dataclasses.replace(cfg, period_s=period_s)
     start, target = standard_targets(robot, stop_counts)
     link, probe, close = open_modbus_emulated(kind, robot, cfg, seed=seed, start=start)
+    # a session by hand (open_backend would give the link its standard cycle, not ``period_s``)
+    Session(f"modbus-{kind}-emu", link, cfg, None, close, probe.plant).aim_laser(target)
     plant = probe.plant
-    plant.set_laser_reference(*target)  # the laser fixture sits at the destination, as in simulate_move
     trace: list[tuple[float, float, float]] = []
     probe.emulator.on_tick = lambda: trace.append(plant.observe())
     try:
@@ -374,9 +378,8 @@ def run_emulator(args) -> int:
     except KeyError:
         raise UserError(f"unknown robot {args.robot!r}") from None
     cfg = controller_config(robot, getattr(args, "preset", None) or "original")
-    start = emulator_start(robot, getattr(args, "position", None))
     plant = Plant(robot, dt=DRIVE_PERIOD_S)
-    plant.set_motor_positions(*start)
+    set_up_emulated_arm(plant, getattr(args, "position", None))
     warm_up_travel(plant, cfg)
     drive = EmulatedDrive(plant, position_loop=DrivePositionPid(cfg))
     trace_path = getattr(args, "trace", None)
@@ -396,6 +399,8 @@ def run_emulator(args) -> int:
         emulator.on_tick = lambda: trace.record(tuple(drive.position_cmd_counts), drive.enabled)
     dump = threading.Event()
     install_signals(lambda on: emulator.inject(corrupt=-1) if on else emulator.clear_line_faults(), dump.set)
+    ask_for_fifo(getattr(args, "fifo", None))
+    freeze_heap()
     try:
         emulator.start()
     except RuntimeError as exc:

@@ -11,6 +11,7 @@ record up with a host's log.
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import signal
@@ -24,9 +25,9 @@ import numpy as np
 from controller.config import ControllerConfig
 from sim_backend.analysis.metrics import Residual, residual
 from sim_backend.physics.plant import Plant
-from sim_backend.physics.robots import RobotParams
+from sim_backend.physics.robots import SWEEP_CENTER_M, RobotParams
 from tools.errors import UserError
-from tools.runners.standard import STANDARD_MOVE, standard_targets, stop_positions_counts
+from tools.runners.standard import standard_targets, stop_positions_counts
 
 FIELDS = ("t_s", "theta2", "theta_ee", "laser_mm", "counts_t", "counts_r", "cmd_t", "cmd_r", "enabled")
 
@@ -59,6 +60,24 @@ def load(path: str) -> dict[str, np.ndarray]:
         return {k: z[k] for k in z.files}
 
 
+def _at_target(tr: dict[str, np.ndarray], target_counts: tuple[int, ...]) -> np.ndarray:
+    cmd = np.stack([tr["cmd_t"], tr["cmd_r"]], axis=1)
+    return np.all(np.abs(cmd - np.asarray(target_counts, dtype=float)) < 0.5, axis=1)
+
+
+def _residual_at(
+    tr: dict[str, np.ndarray], first: int, record_s: float
+) -> tuple[Residual, int, tuple[int, int]] | None:
+    from sim_backend.physics.robots import PAPER_SETTLING_THRESHOLD_MM
+
+    n = round(record_s / float(tr["period_s"]))
+    y = tr["laser_mm"][first : first + n]
+    if y.size < n:
+        return None
+    end = (int(tr["counts_t"][first + n - 1]), int(tr["counts_r"][first + n - 1]))
+    return residual(y, float(tr["period_s"]), PAPER_SETTLING_THRESHOLD_MM), first, end
+
+
 def move_residual(
     tr: dict[str, np.ndarray], target_counts: tuple[int, ...], record_s: float = 1.5
 ) -> tuple[Residual, int, tuple[int, int]]:
@@ -69,26 +88,50 @@ def move_residual(
     rest of the trace; the residual is the laser over ``record_s`` from there, as in the
     simulator's ``simulate_move``.  Returns (Residual, completion index, counts at the end).
     """
-    from sim_backend.physics.robots import PAPER_SETTLING_THRESHOLD_MM
-
-    cmd = np.stack([tr["cmd_t"], tr["cmd_r"]], axis=1)
-    at = np.all(np.abs(cmd - np.asarray(target_counts, dtype=float)) < 0.5, axis=1)
+    at = _at_target(tr, target_counts)
     off = np.flatnonzero(~at)
     if at.size == 0 or not at[-1]:
         raise ValueError("the drive's command never settled at the target")
-    first = int(off[-1]) + 1 if off.size else 0
     # the interpolator reaches the setpoint at the end of the cycle: sample ``first`` is the one
     # after, as ``simulate_move_modbus`` counts it
-    period = float(tr["period_s"])
-    n = round(record_s / period)
-    y = tr["laser_mm"][first : first + n]
-    if y.size < n:
-        raise ValueError(f"the trace holds {y.size} samples after completion, not {n}")
-    end = (int(tr["counts_t"][first + n - 1]), int(tr["counts_r"][first + n - 1]))
-    return residual(y, period, PAPER_SETTLING_THRESHOLD_MM), first, end
+    first = int(off[-1]) + 1 if off.size else 0
+    out = _residual_at(tr, first, record_s)
+    if out is None:
+        raise ValueError(f"the trace holds {at.size - first} samples after completion, not {record_s:g} s")
+    return out
+
+
+def move_residuals(
+    tr: dict[str, np.ndarray], target_counts: tuple[int, ...], record_s: float = 1.5
+) -> list[tuple[Residual, int, tuple[int, int]]]:
+    """``move_residual`` of every move in a trace that ends at ``target_counts`` and rests there
+    for ``record_s`` or more (a soak's moves to one destination)."""
+    at = _at_target(tr, target_counts).astype(np.int8)
+    starts = np.flatnonzero(np.diff(np.concatenate(([0], at))) == 1)
+    found = (_residual_at(tr, int(k), record_s) for k in starts)
+    return [
+        r
+        for r in found
+        if r is not None and bool(np.all(at[r[1] : r[1] + round(record_s / float(tr["period_s"]))]))
+    ]
 
 
 # --- the emulator process ----------------------------------------------------------------
+
+
+Pose = tuple[float, float]
+
+
+def emulator_move(robot: RobotParams, position: int | None) -> tuple[Pose, Pose]:
+    """(start, destination) motor angles of the standard move an emulator is set up for: to stop
+    ``position``, or with None to the test station's centre (from ``STANDARD_MOVE.r_start_m``)."""
+    if position is None:  # the stop at the station's centre (not a whole count)
+        centre = robot.r_motor_rad(SWEEP_CENTER_M) * robot.counts_per_rad
+        return standard_targets(robot, centre)  # type: ignore[arg-type]  # int in name only
+    stops = stop_positions_counts(robot)
+    if not 0 <= position < len(stops):
+        raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
+    return standard_targets(robot, stops[position])
 
 
 def emulator_start(robot: RobotParams, position: int | None) -> tuple[float, float]:
@@ -96,12 +139,20 @@ def emulator_start(robot: RobotParams, position: int | None) -> tuple[float, flo
     (``STANDARD_MOVE.r_start_m``, the start of the move to the test station's centre), or with
     ``position`` the start of the standard move to that stop.  The host does not rely on it: it
     plans from what the drive reports."""
-    if position is None:
-        return 0.0, robot.r_motor_rad(STANDARD_MOVE.r_start_m)
-    stops = stop_positions_counts(robot)
-    if not 0 <= position < len(stops):
-        raise UserError(f"--position must be between 0 and {len(stops) - 1}, got {position}")
-    return standard_targets(robot, stops[position])[0]
+    return emulator_move(robot, position)[0]
+
+
+def set_up_emulated_arm(plant: Plant, position: int | None) -> tuple[float, float]:
+    """An emulator's plant as the lock-step runs have theirs: the arm at rest at the start of
+    the standard move to ``position`` and the laser fixture at that move's destination
+    (``Plant.set_laser_reference``: the laser sees the belts and the motors' tracking error
+    there, as in ``simulate_move`` and ``simulate_move_modbus``).  Without the fixture the
+    emulator's laser saw the belts only, and a move's residual came out 0.75-0.78 of the
+    lock-step one (docs/modbus.md, "Deployment").  Returns the destination (motor rad)."""
+    start, target = emulator_move(plant.robot, position)
+    plant.set_motor_positions(*start)
+    plant.set_laser_reference(*target)
+    return target
 
 
 def warm_up_travel(plant: Plant, cfg: ControllerConfig) -> int:
@@ -117,6 +168,30 @@ def warm_up_travel(plant: Plant, cfg: ControllerConfig) -> int:
     rest = plant.motor_angles[1]
     lo, hi = max(min(lo, rest), cfg.axes[1].min_rad), min(max(hi, rest), cfg.axes[1].max_rad)
     return plant.warm_up(lo, hi)
+
+
+def freeze_heap() -> None:
+    """Collect once and move every object alive now (the plant's discretization table, the
+    imported modules: some 60 000 objects) out of the garbage collector's reach before the
+    emulator serves.  Without it the collector's full pass over them, every 30 to 60 s of serving,
+    stopped the emulator 100-200 ms on a loaded machine: longer than the host's 3 x 30 ms of
+    retries, a LINK TIMEOUT at 29 s of every RTU soak (docs/benchmarks.md)."""
+    gc.collect()
+    gc.freeze()
+
+
+def ask_for_fifo(priority: int | None) -> None:
+    """``scara emulate --fifo PRIO``: SCHED_FIFO for this process's threads (started after this
+    call), said on stdout whether granted or refused."""
+    if priority is None:
+        return
+    from tools.runners.realtime import RtOptions, apply_rt_requests
+
+    granted, refused = apply_rt_requests(RtOptions(fifo_priority=priority))
+    for text in granted:
+        print(f"  real-time: {text} granted", flush=True)
+    for text in refused:
+        print(f"  real-time: {text} refused (running without)", flush=True)
 
 
 def install_signals(on_garble: Callable[[bool], None], on_dump: Callable[[], None]) -> None:

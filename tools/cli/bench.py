@@ -14,7 +14,7 @@ from pathlib import Path
 from tools.errors import UserError
 from tools.files import write_atomic
 from tools.runners.realtime import RtOptions
-from tools.studies import bench, bench_mutation
+from tools.studies import bench
 
 
 def register(sub) -> None:
@@ -37,6 +37,31 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true")
     p.add_argument("--seeds", type=int, default=20, help="diagnosis: seeds per case")
     p.add_argument("--simulator-seeds", type=int, default=None, help="diagnosis: seeds on the simulator")
+    p.add_argument("--generators", default=None, help="diagnosis: independent,simulator (default both)")
+    p.add_argument(
+        "--cases",
+        default=None,
+        help="diagnosis: comma-separated cases: none, singles, pairs, an effect, or a+b (default all)",
+    )
+    p.add_argument("--base-seed", type=int, default=1000, help="diagnosis: the first seed")
+    p.add_argument(
+        "--link",
+        choices=["modbus-tcp", "modbus-rtu"],
+        action="append",
+        help="deploy: soak only this link (repeatable; default both)",
+    )
+    p.add_argument(
+        "--link-options",
+        default="",
+        metavar="OPTS",
+        help="deploy: Modbus spec options for the host, e.g. timeout_ms=100&retries=2&watchdog_ms=1000 "
+        "(default: a real drive's, 30 ms a try, 2 retries, watchdog 200 ms)",
+    )
+    p.add_argument(
+        "--timing-faults",
+        action="store_true",
+        help="deploy: the runner's TIMING rule faults the soak as in deployment (default: counted)",
+    )
     p.add_argument(
         "--doc",
         default=None,
@@ -44,7 +69,16 @@ def register(sub) -> None:
         help="write the markdown there (nothing is written without it): docs/benchmarks.md for every "
         "benchmark or mutation's section, docs/soak.md for soak, docs/diagnosis.md for diagnosis",
     )
-    bench_mutation.add_arguments(p)  # mutation: cosmic-ray, not in CI
+    # mutation (cosmic-ray, not in CI): tools.studies.bench_mutation is imported only to run it
+    p.add_argument("--mutants", type=int, default=40, help="mutation: mutants sampled per module (0: all)")
+    p.add_argument("--packages", default="controller,hal,analysis", help="mutation: comma-separated packages")
+    p.add_argument("--jobs", type=int, default=1, help="mutation: modules tested at a time")
+    p.add_argument("--seed", type=int, default=None, help="mutation: sample seed (default: fresh)")
+    p.add_argument(
+        "--only",
+        default="",
+        help="mutation: comma-separated modules to (re)run; the section keeps the other modules' results",
+    )
     p.set_defaults(func=run)
 
 
@@ -54,6 +88,8 @@ def run(args) -> int:
     if not 50 <= args.period_us <= 100000:
         raise UserError(f"--period-us must be between 50 and 100000, got {args.period_us}")
     if args.name == "mutation":
+        from tools.studies import bench_mutation
+
         return bench_mutation.main(args)
     if args.name == "diagnosis":
         from tools.studies import bench_diagnosis
@@ -70,8 +106,19 @@ def run(args) -> int:
         from tools.studies import bench_links
 
         seconds = args.seconds if args.seconds != 10.0 else 300.0
-        doc = bench_links.bench_links(seconds, progress=lambda m: print(m, file=sys.stderr))
+        links = tuple(args.link) if args.link else bench_links.LINKS
+        doc = bench_links.bench_links(
+            seconds,
+            links,
+            args.timing_faults,
+            progress=lambda m: print(m, file=sys.stderr),
+            fifo=args.fifo,
+            link_options=args.link_options,
+        )
         cmd = "scara bench deploy" + (f" --seconds {seconds:g}" if seconds != 300.0 else "")
+        cmd += "".join(f" --link {k}" for k in args.link or ()) + (
+            " --timing-faults" if args.timing_faults else ""
+        )
         print(bench.dumps(doc) if args.json else bench_links.markdown(doc, cmd))
         return 0
     if args.name == "modal":  # modal analysis against sdypy-EMA and nfoursid (docs/real-data.md)
@@ -104,6 +151,8 @@ def run(args) -> int:
     if not args.doc:
         print(bench.dumps(results))
         return 0
+    from tools.studies import bench_mutation  # only its doc section: kept across the rewrite
+
     kept = bench_mutation.saved_section(args.doc)
     bench.write_doc(args.doc, results)
     if kept:  # the mutation section is written by its own, slower, command
