@@ -12,7 +12,16 @@ from .frf import FRF, estimate_frf
 from .lscf import lscf_sweep
 from .poles import PoleSet, lsfd
 from .refine import refine, refine_time
-from .stabilization import MAX_DAMPING, RULE, SelectedMode, candidates, classify, coherent, contributing, significant
+from .stabilization import (
+    MAX_DAMPING,
+    RULE,
+    SelectedMode,
+    candidates,
+    classify,
+    coherent,
+    contributing,
+    significant,
+)
 
 BAND_DB = 20.0  # default band: where the input spectrum is within 20 dB of its peak
 MAX_ORDER = 160  # highest model order of the sweeps (LSCF denominator degree, ERA states)
@@ -225,11 +234,12 @@ def complete(modes: list[SelectedMode], reserve: list[SelectedMode], part: FRF) 
     wanders from order to order by more than TOL_DAMPING, so it is seldom marked stable. Of the
     reserve clusters (stable or frequency-stable poles within TOL_FREQUENCY, persistent, physical,
     farther than TOL_FREQUENCY from every mode) the one whose pole lowers the chi-square of the
-    weighted LSFD fit most (rule 6's yardstick, over the fit's misfit) is added, and all the added poles are refined
-    together with the selected ones held; repeated while the best drop reaches rule 6's threshold,
-    up to MAX_ADDED times. The result passes rules 4-6 again (an addition that only stood in for
-    one found later is dropped there). Only for a periodic FRF: without leakage the modal model is
-    exact up to the noise the variance states, so a significant drop is a mode, not a model error.
+    weighted LSFD fit most (rule 6's yardstick, over the fit's misfit) is added, and all the added
+    poles are refined together with the selected ones held; repeated while the best drop reaches
+    rule 6's threshold, up to MAX_ADDED times. The result passes rules 4-6 again (an addition that
+    only stood in for one found later is dropped there). Only for a periodic FRF: without leakage
+    the modal model is exact up to the noise the variance states, so a significant drop is a mode,
+    not a model error.
     """
     from .stabilization import TOL_FREQUENCY, chi_square, misfit, significance_threshold
     from .stabilization import _weights as weights_of
@@ -258,7 +268,9 @@ def complete(modes: list[SelectedMode], reserve: list[SelectedMode], part: FRF) 
             modes + trial, part.frequency, part.h1, part.ts, free=[False] * len(modes) + [True] * len(trial)
         )
         moved = [m for m in refined if m not in modes]
-        if len(moved) == len(trial) and all(far(m, modes) and 0 < m.damping_ratio < MAX_DAMPING for m in moved):
+        if len(moved) == len(trial) and all(
+            far(m, modes) and 0 < m.damping_ratio < MAX_DAMPING for m in moved
+        ):
             added = moved
     if not added:
         return modes

@@ -277,7 +277,9 @@ def coherent(
     return kept
 
 
-def _weighted_chi2(s: np.ndarray, frequency: np.ndarray, h: np.ndarray, weight: np.ndarray, ts: float) -> float:
+def _weighted_chi2(
+    s: np.ndarray, frequency: np.ndarray, h: np.ndarray, weight: np.ndarray, ts: float
+) -> float:
     """Chi-square of the LSFD fit of poles ``s`` to every output, each line weighted (1 / std)."""
     basis = lsfd_basis(s, frequency, ts)
     total = 0.0
@@ -295,7 +297,9 @@ def _weights(frf: FRF) -> np.ndarray:
     averaged over VARIANCE_LINES neighbouring lines."""
     var = np.atleast_2d(frf.variance())
     kernel = np.ones(VARIANCE_LINES) / VARIANCE_LINES
-    smooth = np.array([np.convolve(np.pad(v, VARIANCE_LINES // 2, mode="edge"), kernel, "valid") for v in var])
+    smooth = np.array(
+        [np.convolve(np.pad(v, VARIANCE_LINES // 2, mode="edge"), kernel, "valid") for v in var]
+    )
     floor = 1e-12 * np.mean(np.abs(np.atleast_2d(frf.h1)) ** 2, axis=1, keepdims=True)
     return np.asarray(np.sqrt(2.0 / np.maximum(smooth, np.maximum(floor, 1e-300))))
 
