@@ -30,7 +30,9 @@ from tools.runners.standard import controller_config
 
 ROBOT = get_robot("robot1")
 CFG = controller_config(ROBOT, "original")
-SLOW = {"rx_timeout_s": 0.25, "heartbeat_period_ms": 50, "heartbeat_timeout_ms": 500}  # a loaded CI
+# A loaded machine (load average 20 on 2 cores) stalls a process for 0.6 s and more: these tests
+# check what the link does, not its timing, so their wall-clock bounds leave room for that.
+SLOW = {"rx_timeout_s": 0.5, "heartbeat_period_ms": 100, "heartbeat_timeout_ms": 2000}
 
 
 def _entries(od: odict.ObjectDictionary) -> dict[tuple[int, int], tuple]:
@@ -150,7 +152,7 @@ def _enable_and_cycle(link, ticks: int = 30):
 
 
 def test_the_link_runs_on_the_shipped_eds_per_node():
-    s = start_can_emulated(ROBOT, CFG, (0.0, 0.0), eds=(str(eds.SHIPPED), str(eds.SHIPPED)))
+    s = start_can_emulated(ROBOT, CFG, (0.0, 0.0), eds=(str(eds.SHIPPED), str(eds.SHIPPED)), **SLOW)
     try:
         assert all(ax.node.object_dictionary is not None for ax in s.link._axes)
         state = _enable_and_cycle(s.link)
@@ -295,7 +297,7 @@ def test_python_cans_configuration_fills_what_the_spec_leaves_out(monkeypatch, t
 
 def test_a_can_backend_with_node_ids_and_eds_opens_through_the_registry():
     emu, channel = _emulator(node_ids=(3, 4))
-    spec = f"can:{channel}@virtual?node_ids=3,4&eds={eds.SHIPPED}&heartbeat_ms=50&heartbeat_timeout_ms=500"
+    spec = f"can:{channel}@virtual?node_ids=3,4&eds={eds.SHIPPED}&heartbeat_ms=100&heartbeat_timeout_ms=2000"
     try:
         session = open_backend(spec, ROBOT, CFG, (0.0, 0.0))
         try:

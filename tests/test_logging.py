@@ -138,7 +138,8 @@ def test_modbus_logs_the_opened_link(caplog):
 
 def test_can_logs_open_mapping_and_the_latched_fault(caplog):
     caplog.set_level(logging.DEBUG, logger="hal.can.link")
-    s = start_can_emulated(ROBOT, CFG, (0.0, 0.0))
+    # heartbeats wide enough that a stalled process (a loaded CI) does not latch HEARTBEAT first
+    s = start_can_emulated(ROBOT, CFG, (0.0, 0.0), heartbeat_period_ms=100, heartbeat_timeout_ms=2000)
     try:
         msgs = [(r.levelname, r.getMessage()) for r in caplog.records if r.name == "hal.can.link"]
         assert any(lv == "INFO" and m.startswith("CAN link open:") and "1000000 bit/s" in m for lv, m in msgs)
