@@ -5,6 +5,7 @@ Each probe runs ``scara`` in a fresh interpreter where the extra's modules canno
 """
 
 import json
+import os
 import subprocess
 import sys
 import tomllib
@@ -38,7 +39,7 @@ def _scara(argv: list[str], blocked: tuple[str, ...], cwd: Path) -> tuple[int, s
         capture_output=True,
         text=True,
         cwd=cwd,
-        env={**__import__("os").environ, "PYTHONPATH": str(ROOT)},
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
         timeout=600,
     )
     last = json.loads(out.stdout.strip().splitlines()[-1])
@@ -77,14 +78,37 @@ def test_the_hint_names_the_distribution_and_quotes_the_brackets():
     assert install_hint("plots") == "pip install 'scara-vibration[plots]'"
 
 
+EVERY_PARSER = """
+import json, sys
+for name in {blocked!r}:
+    sys.modules[name] = None
+import tools.cli as cli
+failed = {{}}
+for name in {names!r}:
+    try:
+        cli.build_parser(only=name).parse_args([name, "--help"])
+    except SystemExit:
+        pass
+    except ImportError as exc:
+        failed[name] = repr(exc)
+print(json.dumps({{"failed": failed, "loaded": sorted(m for m in {blocked!r} if sys.modules.get(m))}}))
+"""
+
+
 def test_every_core_command_parses_without_any_extra(tmp_path):
     """Every command but the console and the figures (which are the extras' own) loads without
     them: a core module that imports matplotlib or textual at the top fails here."""
     core = [cli.command_name(m) for m in cli.SUBCOMMANDS if cli.command_name(m) not in ("console", "figures")]
-    for name in core:
-        code, err, loaded = _scara([name, "--help"], ALL_EXTRAS, tmp_path)
-        assert code == 0, f"scara {name} --help without extras: {err}"
-        assert loaded == []
+    out = subprocess.run(
+        [sys.executable, "-c", EVERY_PARSER.format(blocked=list(ALL_EXTRAS), names=core)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        timeout=600,
+    )
+    doc = json.loads(out.stdout.strip().splitlines()[-1])
+    assert doc == {"failed": {}, "loaded": []}, (doc, out.stderr[-2000:])
 
 
 def test_a_core_command_runs_without_any_extra(tmp_path):
