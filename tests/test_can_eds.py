@@ -5,6 +5,7 @@ configuration) from the ``--backend`` spec and the CAN flags."""
 from __future__ import annotations
 
 import argparse
+import json
 import socket
 import uuid
 from pathlib import Path
@@ -22,14 +23,16 @@ from hal.emulated_drive import EmulatedDrive
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import get_robot
 from tools.backends.can import can_spec_options, link_config, python_can_config, start_can_emulated
-from tools.backends.registry import add_can_arguments, open_backend, with_can_flags
+from tools.backends.registry import add_link_arguments, open_backend, with_link_flags
 from tools.errors import UserError
 from tools.runners.cycle import run_cycle
 from tools.runners.standard import controller_config
 
 ROBOT = get_robot("robot1")
 CFG = controller_config(ROBOT, "original")
-SLOW = {"rx_timeout_s": 0.25, "heartbeat_period_ms": 50, "heartbeat_timeout_ms": 500}  # a loaded CI
+# A loaded machine (load average 20 on 2 cores) stalls a process for 0.6 s and more: these tests
+# check what the link does, not its timing, so their wall-clock bounds leave room for that.
+SLOW = {"rx_timeout_s": 0.5, "heartbeat_period_ms": 100, "heartbeat_timeout_ms": 2000}
 
 
 def _entries(od: odict.ObjectDictionary) -> dict[tuple[int, int], tuple]:
@@ -149,7 +152,7 @@ def _enable_and_cycle(link, ticks: int = 30):
 
 
 def test_the_link_runs_on_the_shipped_eds_per_node():
-    s = start_can_emulated(ROBOT, CFG, (0.0, 0.0), eds=(str(eds.SHIPPED), str(eds.SHIPPED)))
+    s = start_can_emulated(ROBOT, CFG, (0.0, 0.0), eds=(str(eds.SHIPPED), str(eds.SHIPPED)), **SLOW)
     try:
         assert all(ax.node.object_dictionary is not None for ax in s.link._axes)
         state = _enable_and_cycle(s.link)
@@ -158,7 +161,7 @@ def test_the_link_runs_on_the_shipped_eds_per_node():
         s.close()
 
 
-def test_an_eds_without_what_the_link_needs_is_refused_before_any_sdo(tmp_path):
+def test_an_eds_without_what_the_link_needs_is_refused(tmp_path):
     path = _edited_eds(
         tmp_path,
         replace=(
@@ -170,6 +173,18 @@ def test_an_eds_without_what_the_link_needs_is_refused_before_any_sdo(tmp_path):
     )
     with pytest.raises(eds.EdsError, match=r"0x6040 Controlword: access 'ro', the link writes it"):
         start_can_emulated(ROBOT, CFG, (0.0, 0.0), eds=(path,))
+
+
+def test_the_eds_is_checked_before_the_bus_opens(tmp_path, monkeypatch):
+    def no_bus(*args, **kwargs):
+        raise AssertionError("the bus was opened for a dictionary the link cannot run on")
+
+    monkeypatch.setattr(canopen.network.can, "Bus", no_bus)
+    path = _edited_eds(tmp_path, drop=("6064",))
+    link = CanOpenLink(link_config(CFG, "can0", "socketcan", eds=(str(eds.SHIPPED), path)))
+    with pytest.raises(eds.EdsError, match=r"\(node 2\).*0x6064 Position actual value: missing"):
+        link.open()
+    assert link.network is None
 
 
 def _emulator(node_ids=(1, 2)) -> tuple[CanDriveEmulator, str]:
@@ -250,19 +265,19 @@ def test_spec_options_node_ids_eds_and_bus_arguments():
 
 def test_the_can_flags_fold_into_the_spec():
     parser = argparse.ArgumentParser()
-    add_can_arguments(parser)
+    add_link_arguments(parser)
     args = parser.parse_args(
         ["-b", "250000", "--node-ids", "5,6", "--eds", "t.eds", "r.eds", "--bus-kwargs", '{"fd": false}']
     )
-    spec = with_can_flags("can:can0@pcan?heartbeat_ms=50", args)
+    spec = with_link_flags("can:can0@pcan?heartbeat_ms=50", args)
     assert spec == "can:can0@pcan?heartbeat_ms=50&bitrate=250000&node_ids=5,6&eds=t.eds,r.eds&bus.fd=false"
     assert can_spec_options(spec, "pcan", spec.partition("?")[2])["bus_kwargs"] == {"fd": False}
-    assert with_can_flags("sim", parser.parse_args([])) == "sim"
+    assert with_link_flags("sim", parser.parse_args([])) == "sim"
     with pytest.raises(UserError, match="for a can: backend"):
-        with_can_flags("modbus-tcp:127.0.0.1:502", parser.parse_args(["-b", "1000000"]))
+        with_link_flags("modbus-tcp:127.0.0.1:502", parser.parse_args(["-b", "1000000"]))
     for bad in ("[1]", "{fd"):
         with pytest.raises(UserError, match="--bus-kwargs"):
-            with_can_flags("can:can0", parser.parse_args(["--bus-kwargs", bad]))
+            with_link_flags("can:can0", parser.parse_args(["--bus-kwargs", bad]))
 
 
 def test_python_cans_configuration_fills_what_the_spec_leaves_out(monkeypatch, tmp_path):
@@ -282,7 +297,7 @@ def test_python_cans_configuration_fills_what_the_spec_leaves_out(monkeypatch, t
 
 def test_a_can_backend_with_node_ids_and_eds_opens_through_the_registry():
     emu, channel = _emulator(node_ids=(3, 4))
-    spec = f"can:{channel}@virtual?node_ids=3,4&eds={eds.SHIPPED}&heartbeat_ms=50&heartbeat_timeout_ms=500"
+    spec = f"can:{channel}@virtual?node_ids=3,4&eds={eds.SHIPPED}&heartbeat_ms=100&heartbeat_timeout_ms=2000"
     try:
         session = open_backend(spec, ROBOT, CFG, (0.0, 0.0))
         try:
@@ -328,3 +343,62 @@ def test_socketcan_on_a_vcan_interface():
             link.close()
     finally:
         emu.stop()
+
+
+def test_pdo_layout_follows_the_dictionarys_mapping_not_a_fixed_one():
+    from tools.backends.can import link_pdo_layouts, pdo_layout
+
+    rx, tx = link_pdo_layouts(7)
+    assert (rx.cob_id, rx.length, tx.cob_id, tx.length) == (0x207, 4, 0x187, 6)
+    od = cia402_dictionary(7)  # a drive mapping target torque first, then the controlword
+    od[0x1600][1].default, od[0x1600][2].default = 0x60710010, 0x60400010
+    od[0x1400][1].default = 0x307
+    swapped = pdo_layout(od, 0x1400, 0x1600)
+    frame = (-250).to_bytes(2, "little", signed=True) + (0x000F).to_bytes(2, "little")
+    assert swapped.cob_id == 0x307 and swapped.decode(frame, 0x6071) == -250.0
+    assert swapped.decode(frame, 0x6040) == 15.0
+
+
+def test_replay_decodes_a_bus_with_other_node_ids(tmp_path, capsys):
+    from tools.cli import main
+
+    emu, channel = _emulator(node_ids=(3, 4))
+    log = tmp_path / "run.asc"
+    try:
+        link = CanOpenLink(link_config(CFG, channel, "virtual", node_ids=(3, 4), log_path=str(log), **SLOW))
+        link.open()
+        try:
+            _enable_and_cycle(link, 20)
+        finally:
+            link.close()
+    finally:
+        emu.stop()
+    assert main(["replay", str(log), "--node-ids", "3,4", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["cycles"] >= 20 and doc["missing_tpdo"][0] <= 2 and doc["missing_rpdo"][0] <= 2, doc
+    assert main(["replay", str(log)]) == 2  # the default node ids 1, 2 are not on this bus
+    assert "no position (TPDO) of drive T (node 1)" in capsys.readouterr().err
+    assert main(["replay", str(log), "--node-ids", "3"]) == 2
+    assert "--node-ids: two different node ids" in capsys.readouterr().err
+
+
+def test_the_modbus_flags_fold_into_the_spec():
+    from tools.backends.modbus import parse_spec
+
+    parser = argparse.ArgumentParser()
+    add_link_arguments(parser)
+    args = parser.parse_args(["--unit-id", "7", "--baud", "19200", "--parity", "E", "--stopbits", "1"])
+    spec = with_link_flags("modbus-rtu:/dev/ttyUSB0", args)
+    assert spec == "modbus-rtu:/dev/ttyUSB0?id=7&baud=19200&parity=E&stopbits=1"
+    cfg = parse_spec(spec)
+    assert (cfg.device_id, cfg.baudrate, cfg.parity, cfg.stopbits) == (7, 19200, "E", 1)
+    tcp = with_link_flags("modbus-tcp:127.0.0.1:502", parser.parse_args(["--unit-id", "3"]))
+    assert parse_spec(tcp).device_id == 3
+    with pytest.raises(UserError, match="for a modbus-rtu: backend"):
+        with_link_flags("modbus-tcp:127.0.0.1:502", parser.parse_args(["--baud", "9600"]))
+    with pytest.raises(UserError, match="for a modbus-rtu: or modbus-tcp: backend"):
+        with_link_flags("can:can0", parser.parse_args(["--unit-id", "2"]))
+    with pytest.raises(UserError, match="for a can: backend"):
+        with_link_flags("modbus-tcp:127.0.0.1:502", parser.parse_args(["--node-ids", "1,2"]))
+    with pytest.raises(UserError, match="given twice"):
+        parse_spec(with_link_flags("modbus-rtu:/dev/x?id=1", parser.parse_args(["--unit-id", "2"])))

@@ -5,7 +5,7 @@ from __future__ import annotations
 from controller.config import PRESETS
 from sim_backend.physics.robots import ROBOTS
 from tools import jsonout
-from tools.backends.registry import add_can_arguments, describe, with_can_flags
+from tools.backends.registry import add_link_arguments, describe, with_link_flags
 from tools.errors import UserError
 from tools.runners.backend_move import run_backend
 from tools.runners.stops import STOP_KINDS
@@ -43,7 +43,7 @@ def register(sub) -> None:
         "estop: torque off at once",
     )
     p.add_argument("--json", action="store_true")
-    add_can_arguments(p)
+    add_link_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -51,7 +51,7 @@ def run(args) -> int:
     if args.stop_at is not None and not args.stop_at > 0:
         raise UserError(f"--stop-at must be a positive number of seconds, got {args.stop_at}")
     doc = run_backend(
-        with_can_flags(args.backend, args),
+        with_link_flags(args.backend, args),
         args.robot,
         args.preset,
         args.position,
