@@ -23,6 +23,13 @@ PositionLoop = Callable[[int, float, int], float]
 #: milliseconds instead of letting it run into its end stops.
 DYNAMIC_BRAKE_S = 0.02
 
+#: A pause longer than this in an emulator's own activity (its servo or watchdog thread wakes
+#: every millisecond or two) is the emulator not running -- its process stopped, not scheduled,
+#: or held by a garbage collection -- not a silent host: its watchdog does not count it.  A
+#: drive's watchdog is a hardware timer that hears every message; an emulator hears none while
+#: it is not running.
+SELF_STALL_S = 0.050
+
 
 def dynamic_brake_torque(plant: Plant) -> tuple[float, float]:
     """The braking torque of both disabled amplifiers at the plant's present speeds (N m)."""

@@ -133,7 +133,10 @@ class QuantizedWalkSimLink(SimLink):
 
 
 def test_standard_move_through_can_matches_sim():
-    s = start_can_emulated(ROBOT, CFG, START)
+    # 2 s a wait for the TPDOs and 2 s of heartbeat (lock-step defaults 0.25 s, 0.5 s): a loaded
+    # machine deschedules this process for hundreds of ms, and a retry or a heartbeat fault is
+    # not what this test is about (it wants none)
+    s = start_can_emulated(ROBOT, CFG, START, rx_timeout_s=2.0, heartbeat_timeout_ms=2000)
     s.plant.set_laser_reference(*TARGET)  # the laser fixture at the destination, as in simulate_move
     try:
         rec = run_move_on_link(s.link, CFG, TARGET, STANDARD_MOVE.record_s, probe=s.probe)

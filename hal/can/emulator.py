@@ -13,7 +13,8 @@ dictionary of ``hal.can.link.cia402_dictionary`` and implements:
   transmitted.  Statusword bit 14 toggles on each new encoder sample;
 * heartbeat producer (0x1017, canopen's NMT slave) and consumer of the host (0x1016): if the host's
   heartbeat or its SYNC stops for the consumer time while an axis is in Operation Enabled, the
-  drive quick-stops by itself (torque zero) and sends EMCY 0x8130.
+  drive quick-stops by itself (torque zero) and sends EMCY 0x8130.  A pause of the emulator's
+  own (``hal.emulated_drive.SELF_STALL_S``: its process not running) is not counted as silence.
 
 Fault injection hooks (for tests and for a person at ``scara emulate can``): drop N TPDOs, stop
 answering, corrupt frames (a CRC error frame, then the controller's retransmission), a drive fault
@@ -42,7 +43,7 @@ from hal.can.link import (
     cia402_dictionary,
     error_frame,
 )
-from hal.emulated_drive import EmulatedDrive
+from hal.emulated_drive import SELF_STALL_S, EmulatedDrive
 
 S = DriveState
 EMCY_DRIVE_FAULT = 0x2310  # CiA 402 error code: continuous over-current (the default injected)
@@ -118,6 +119,7 @@ class CanDriveEmulator:
         self.last_sync: float | None = None
         self.last_host_heartbeat: float | None = None
         self.trips: list[WatchdogTrip] = []
+        self.self_stalled_s = 0.0  # pauses of this emulator over SELF_STALL_S, not counted
         self.bus_state = can.BusState.ACTIVE
         self._stop = threading.Event()
         self._watchdog: threading.Thread | None = None
@@ -343,9 +345,17 @@ class CanDriveEmulator:
 
     def _watch(self) -> None:
         """The drive's heartbeat/SYNC consumer: quick stop when the host falls silent."""
+        awake = time.monotonic()
         while not self._stop.wait(WATCHDOG_POLL_S):
             now = time.monotonic()
+            gap, awake = now - awake, now
             with self.lock:
+                if gap > SELF_STALL_S:  # this drive was not running: deaf, not the host silent
+                    self.self_stalled_s += gap
+                    if self.last_host_heartbeat is not None:
+                        self.last_host_heartbeat += gap
+                    if self.last_sync is not None:
+                        self.last_sync += gap
                 for ax in self.axes:
                     if ax.state is not S.OPERATION_ENABLED or ax.consumer_ms <= 0:
                         continue

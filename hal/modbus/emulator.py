@@ -45,7 +45,7 @@ from pymodbus.constants import ExcCodes
 from pymodbus.server import ModbusSerialServer, ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from hal.emulated_drive import EmulatedDrive
+from hal.emulated_drive import SELF_STALL_S, EmulatedDrive
 from hal.modbus.link import (
     AXIS_FAULTS,
     DRIVE_PERIOD_S,
@@ -76,11 +76,6 @@ DEFAULT_WATCHDOG_TIMEOUT_MS = 200
 MAX_CATCH_UP_TICKS = 50  # free-running: a stalled servo thread skips ahead rather than race
 #: Free-running: cycles a setpoint waits after its nominal arrival before it takes effect.
 JITTER_BUFFER_CYCLES = 2
-#: A pause longer than this in the emulator's own activity (its servo thread wakes
-#: every half servo period) is the emulator not running -- a stopped or descheduled process, not
-#: a silent host: the watchdog does not count it (``_note_alive``).  A drive's watchdog is a
-#: hardware timer that hears every request; this emulator hears none while it is not running.
-SELF_STALL_S = 0.050
 #: Free-running: every this many cycles the phase follows arrivals that have all come later
 #: (a host clock slower than the drive's), so that the buffer is not eaten by drift.
 PHASE_WINDOW_CYCLES = 200

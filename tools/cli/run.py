@@ -27,12 +27,21 @@ def register(sub) -> None:
         metavar="PATH",
         help="record the CAN bus (.asc or .blf); `scara replay PATH` reads it back",
     )
+    p.add_argument(
+        "--fifo",
+        type=int,
+        default=None,
+        metavar="PRIO",
+        help="a real backend: ask for SCHED_FIFO for the loop (refused: said in the JSON, run without)",
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    doc = run_backend(args.backend, args.robot, args.preset, args.position, args.config, args.can_log)
+    doc = run_backend(
+        args.backend, args.robot, args.preset, args.position, args.config, args.can_log, fifo=args.fifo
+    )
     if args.json:
         print(jsonout.dumps(doc, indent=2))
     else:

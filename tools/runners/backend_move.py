@@ -9,13 +9,15 @@ reports the arm, and reports that start.
 
 from __future__ import annotations
 
+import dataclasses
+
 from controller import config as ccfg
 from sim_backend.physics.robots import get_robot
 from tools.backends.registry import EMULATED, open_backend
 from tools.errors import UserError
 from tools.files import load_config
 from tools.runners.lockstep import run_move_on_link
-from tools.runners.realtime_move import run_move_realtime
+from tools.runners.realtime_move import deployment_options, run_move_realtime
 from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
 
 
@@ -27,6 +29,7 @@ def run_backend(
     config_path: str | None = None,
     can_log: str | None = None,
     connect_s: float = 0.0,
+    fifo: int | None = None,
 ) -> dict:
     robot = get_robot(robot_name)
     stops = stop_positions_counts(robot)
@@ -54,7 +57,10 @@ def run_backend(
     elif spec not in EMULATED:
         session = open_backend(spec, robot, cfg, start, can_log=can_log, connect_s=connect_s)
         try:
-            mv = run_move_realtime(session.link, session.cfg, target, 1.5)
+            opts = deployment_options(session.cfg.period_s)
+            if fifo is not None:  # SCHED_FIFO for the loop, given back after the move
+                opts = dataclasses.replace(opts, fifo_priority=fifo, timer_slack_ns=1)
+            mv = run_move_realtime(session.link, session.cfg, target, 1.5, opts)
         finally:
             session.close()
         doc = {"backend": spec, "robot": robot.name, "preset": preset, "stop_counts": stops[position]}

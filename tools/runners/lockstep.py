@@ -7,6 +7,7 @@ the wall clock in the real-time runner.
 
 from __future__ import annotations
 
+import gc
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -70,7 +71,30 @@ def run_move_on_link(
 
     ``probe()`` (optional) returns (theta2, theta_ee, laser_mm[, laser_belt_mm]) after each sync,
     for links whose plant the runner can see (the simulator and the emulators).
+
+    As in the real-time runner, the garbage collector is frozen and disabled for the run: a full
+    pass over a big process (a test session's) stops every thread for hundreds of ms on a loaded
+    machine, which an emulated drive in this process takes for a silent host.
     """
+    gc.freeze()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return _run_move_on_link(link, cfg, targets_rad, record_s, probe, max_ticks)
+    finally:
+        if was_enabled:
+            gc.enable()
+        gc.unfreeze()
+
+
+def _run_move_on_link(
+    link: DriveLink,
+    cfg: ccfg.ControllerConfig,
+    targets_rad: tuple,
+    record_s: float,
+    probe,
+    max_ticks: int,
+) -> MoveRecord:
     state = new_state(cfg)
     t = [], [], [], [], [], []
     belt: list[float] = []
