@@ -154,6 +154,9 @@ class ModbusLinkConfig:
     #: ``open()`` raises it to the median of 7 measured round trips if those are slower.
     tcp_round_trip_s: float = 1.0e-3
     use_fc23: bool = True
+    #: TCP: measure the round trip at ``open()`` (off for a lock-step emulator, whose plant
+    #: waits for the host: its wall-clock round trip on a loaded machine is no budget)
+    measure_round_trip: bool = True
 
     @property
     def bits_per_char(self) -> int:
@@ -301,7 +304,7 @@ class ModbusLink(DriveLink):
                 rtts.append(time.perf_counter() - t0)
                 if isinstance(first, tuple):
                     break
-            if c.kind == "tcp" and not isinstance(first, tuple):
+            if c.kind == "tcp" and c.measure_round_trip and not isinstance(first, tuple):
                 # the median: the budget is the sustained rate; a stall is the timeout's job
                 self._measured_rtt_s = sorted(rtts)[len(rtts) // 2]
         if isinstance(first, tuple):

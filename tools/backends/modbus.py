@@ -58,7 +58,11 @@ EMULATED_PARITY, EMULATED_STOPBITS = "N", 2
 #: arm angle costs a matrix exponential) and a loaded machine stalls threads for hundreds of
 #: ms, far beyond a real drive's 1 ms; so the per-attempt timeout and the watchdog are loose
 #: here.  A real drive gets the ``ModbusLinkConfig`` defaults (30 ms, 200 ms).
-EMULATED_LINK_OPTIONS = {"timeout_s": 1.0, "watchdog_timeout_ms": 5000}
+EMULATED_LINK_OPTIONS: dict[str, Any] = {
+    "timeout_s": 1.0,
+    "watchdog_timeout_ms": 5000,
+    "measure_round_trip": False,  # the budget of a lock-step link is its wire's, not the machine's
+}
 
 
 class DrivePositionPid:
