@@ -209,8 +209,8 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
                 drive_start,
             )
         # The residual against the lock-step run, within 10 % (docs/modbus.md "Deployment": the
-        # emulator's laser fixture at the destination as in lock-step; measured 0.96-1.01 over
-        # unstalled moves), checked at the end, after the fault phases.
+        # emulator's laser fixture at the destination as in lock-step; measured 0.97-1.01 here,
+        # 0.966-1.014 over unstalled soak moves), checked at the end, after the fault phases.
         ratio = res.amplitude_mm / ref_mm
         assert all(abs(e - t) <= 1 for e, t in zip(end, mv.target_counts, strict=True)), (
             end,
