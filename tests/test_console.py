@@ -65,9 +65,14 @@ def _engine(tmp_path):
     return e
 
 
-async def _until(pilot, cond, timeout=15.0, what=""):
+async def _until(pilot, cond, timeout=15.0, what="", progress=None):
+    """Wait for ``cond``; with ``progress`` (a callable), ``timeout`` is the longest wait without
+    its value changing (a loaded machine makes a long sequence slow, not stuck)."""
     t0 = time.monotonic()
+    seen = progress() if progress is not None else None
     while not cond():
+        if progress is not None and progress() != seen:
+            seen, t0 = progress(), time.monotonic()
         if time.monotonic() - t0 > timeout:
             e = pilot.app.engine
             raise AssertionError(f"timed out waiting for {what}: {e.messages[-6:]}, {e.mode}")
@@ -265,7 +270,9 @@ def test_sweep_capture_is_a_measurement_set_for_diagnose(tmp_path):
         await pilot.press("f7")
         await _enable(app, pilot)
         await pilot.press("f6")
-        await _until(pilot, lambda: e.seq is None, timeout=40.0, what="sweep done")
+        await _until(
+            pilot, lambda: e.seq is None, timeout=40.0, what="sweep done", progress=lambda: e.messages[-1:]
+        )
         assert e.result.kind == "sweep" and e.result.n == 16 and len(e.pending) == 16
         await pilot.press("f9")
         await pilot.pause()
