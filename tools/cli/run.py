@@ -42,6 +42,13 @@ def register(sub) -> None:
         help="quick: controlled stop along the path, then hold; category1: then torque off; "
         "estop: torque off at once",
     )
+    p.add_argument(
+        "--fifo",
+        type=int,
+        default=None,
+        metavar="PRIO",
+        help="a real backend: ask for SCHED_FIFO for the loop (refused: said in the JSON, run without)",
+    )
     p.add_argument("--json", action="store_true")
     add_link_arguments(p)
     p.set_defaults(func=run)
@@ -59,6 +66,7 @@ def run(args) -> int:
         args.can_log,
         stop_at_s=args.stop_at,
         stop_kind=args.stop_kind,
+        fifo=args.fifo,
     )
     if args.json:
         print(jsonout.dumps(doc, indent=2))

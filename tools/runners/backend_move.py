@@ -9,13 +9,15 @@ reports the arm, and reports that start.
 
 from __future__ import annotations
 
+import dataclasses
+
 from controller import config as ccfg
 from sim_backend.physics.robots import get_robot
 from tools.backends.registry import EMULATED, open_backend
 from tools.errors import UserError
 from tools.files import load_config
 from tools.runners.lockstep import run_move_on_link
-from tools.runners.realtime_move import run_move_realtime
+from tools.runners.realtime_move import deployment_options, run_move_realtime
 from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
 from tools.runners.stops import STOP_KINDS, stop_summary
 
@@ -30,6 +32,7 @@ def run_backend(
     connect_s: float = 0.0,
     stop_at_s: float | None = None,
     stop_kind: str = "quick",
+    fifo: int | None = None,
 ) -> dict:
     """``stop_at_s``: a stop of ``stop_kind`` (``tools.runners.stops.STOP_KINDS``) requested that
     long after the move starts; the document then has ``stop`` (its figures)."""
@@ -64,7 +67,10 @@ def run_backend(
     elif spec not in EMULATED:
         session = open_backend(spec, robot, cfg, start, can_log=can_log, connect_s=connect_s)
         try:
-            mv = run_move_realtime(session.link, session.cfg, target, 1.5)
+            opts = deployment_options(session.cfg.period_s)
+            if fifo is not None:  # SCHED_FIFO for the loop, given back after the move
+                opts = dataclasses.replace(opts, fifo_priority=fifo, timer_slack_ns=1)
+            mv = run_move_realtime(session.link, session.cfg, target, 1.5, opts)
         finally:
             session.close()
         doc = {"backend": spec, "robot": robot.name, "preset": preset, "stop_counts": stops[position]}

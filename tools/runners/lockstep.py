@@ -7,6 +7,7 @@ the wall clock in the real-time runner.
 
 from __future__ import annotations
 
+import gc
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -91,7 +92,32 @@ def run_move_on_link(
     ``stop_at_s``, ``stop_request`` (QUICK_STOP, STOP_CATEGORY1 or ESTOP) is sent that long after
     the move starts; the record then runs ``record_s`` past the stop's standstill (an ESTOP's
     fault), and ``MoveRecord.stop`` keeps the trace (``tools.runners.stops`` reads it).
+
+    As in the real-time runner, the garbage collector is frozen and disabled for the run: a full
+    pass over a big process (a test session's) stops every thread for hundreds of ms on a loaded
+    machine, which an emulated drive in this process takes for a silent host.
     """
+    gc.freeze()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return _run_move_on_link(link, cfg, targets_rad, record_s, probe, max_ticks, stop_at_s, stop_request)
+    finally:
+        if was_enabled:
+            gc.enable()
+        gc.unfreeze()
+
+
+def _run_move_on_link(
+    link: DriveLink,
+    cfg: ccfg.ControllerConfig,
+    targets_rad: tuple,
+    record_s: float,
+    probe,
+    max_ticks: int,
+    stop_at_s: float | None,
+    stop_request: Request,
+) -> MoveRecord:
     state = new_state(cfg)
     t = [], [], [], [], [], []
     belt: list[float] = []
