@@ -122,6 +122,7 @@ retarget_st = st.tuples(
 )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(CONFIGS))
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(m=retarget_st)

@@ -149,6 +149,7 @@ moves_st = st.tuples(
 )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(CONFIGS))
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(m=moves_st, scale=st.tuples(st.floats(0.3, 1.0), st.floats(0.3, 1.0), st.floats(0.2, 1.0)))

@@ -34,6 +34,7 @@ def _check(doc: dict, kind: str, stop_at: float) -> None:
     assert stop["residual_amplitude_mm"] is not None and stop["residual_amplitude_mm"] >= 0, why
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", sorted(EXAMPLES))
 def test_stops_at_random_instants_stay_within_limits_and_on_the_path(backend) -> None:
     @settings(max_examples=EXAMPLES[backend], deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -63,3 +64,13 @@ def test_scara_run_stop_json_and_refusals(capsys) -> None:
     assert main(["run", "--backend", "modbus-tcp-emu", "--stop-at", "0.2"]) == 2
     err = capsys.readouterr().err
     assert "--stop-at runs on the lock-step backends" in err and "Traceback" not in err
+
+
+def test_scara_stops_sweep_json(capsys) -> None:
+    assert main(["stops", "--method", "original", "--no-sim", "--step-ms", "50", "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    assert row["method"] == "original" and row["stops"] == 19  # every 50 ms of the 0.916 s move
+    assert row["peak_accel_ratio"] <= 1 + SLACK and row["peak_jerk_ratio"] <= 1 + SLACK
+    # within the limits no stop beats the one-axis minimum (to the tick the rest is counted on)
+    assert 0.98 <= row["ratio_median"] <= row["ratio_p95"] <= row["ratio_max"]
+    assert main(["stops", "--step-ms", "0"]) == 2

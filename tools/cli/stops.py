@@ -35,13 +35,13 @@ def run(args) -> int:
     print(f"Controlled stops every {args.step_ms:g} ms of the standard move ({args.robot}, stop 8)")
     print(
         f"{'method':<14}{'move s':>8}{'stops':>7}{'t/t_min med':>13}{'p95':>7}{'max':>7}"
-        f"{'scaled':>8}{'remain':>8}{'a/A':>7}{'j/J':>7}{'plan ms med':>13}{'max':>7}"
+        f"{'scaled':>8}{'remain':>8}{'a/A':>7}{'j/J':>7}{'plan cpu ms med':>17}{'max':>7}"
     )
     for r in rows:
         print(
             f"{r.method:<14}{r.move_s:>8.3f}{r.stops:>7}{r.ratio_median:>13.3f}{r.ratio_p95:>7.3f}"
             f"{r.ratio_max:>7.3f}{r.reduced_share:>8.1%}{r.remainder_share:>8.1%}{r.peak_accel_ratio:>7.3f}"
-            f"{r.peak_jerk_ratio:>7.3f}{r.plan_ms_median:>13.1f}{r.plan_ms_max:>7.1f}"
+            f"{r.peak_jerk_ratio:>7.3f}{r.plan_ms_median:>17.1f}{r.plan_ms_max:>7.1f}"
         )
     if any(r.sim for r in rows):
         print("\nResidual vibration on the simulator (laser p-p from standstill, mm; 'move': the move's own)")

@@ -41,7 +41,7 @@ class MethodStops:
     remainder_share: float  # the move's own remainder was the stop
     peak_accel_ratio: float
     peak_jerk_ratio: float
-    plan_ms_median: float
+    plan_ms_median: float  # CPU time of planning one stop, ms
     plan_ms_max: float
     sim: list[dict]
 
@@ -59,9 +59,9 @@ def sweep(robot_name: str, method: str, step_ms: float, with_sim: bool = True) -
     step = max(1, round(step_ms * 1e-3 / cfg.period_s))
     ratios, plan_ms, acc, jerk, reduced, remainder = [], [], [], [], 0, 0
     for k in range(1, n, step):
-        t0 = time.perf_counter()
+        t0 = time.process_time()  # CPU time: the wall clock here is shared with other jobs
         plan = plan_stop_of(cfg, moves, k, n)
-        plan_ms.append((time.perf_counter() - t0) * 1e3)
+        plan_ms.append((time.process_time() - t0) * 1e3)
         lower = max(
             stop_time_lower_bound(*m.sample(k - 1)[1:], a.stop_a_max, a.stop_j_max)
             for m, a in zip(moves, cfg.axes, strict=True)
