@@ -282,7 +282,10 @@ def _handle_request(state: ControllerState, inp: LoopInputs, positions: list[flo
                 )
         if state.mode is Mode.MOVING:  # retarget: continue from the current state
             k = inp.tick - state.move_start_tick
-            state.moves = retarget_moves(cfg, state.moves, k, targets, state.move_limits)
+            try:
+                state.moves = retarget_moves(cfg, state.moves, k, targets, state.move_limits)
+            except (ArithmeticError, ValueError) as exc:  # a planner that would break a limit
+                return f"move refused: no retarget within the limits ({exc})"
             state.move_ticks = max(m.ticks for m in state.moves)
             state.last_move_ticks = state.move_ticks
             return ""
