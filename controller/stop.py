@@ -127,6 +127,7 @@ class StopPlan:
     margin: float  # the limit scale the plan was made with (1: the limits themselves)
     peak_accel_ratio: float  # max |finite-difference a| / A over the axes, as checked
     peak_jerk_ratio: float
+    peak_velocity_ratio: float = 0.0
     remainder: bool = False  # the move's own remainder (no time law was shorter and within limits)
 
     @property
@@ -193,6 +194,7 @@ def _time_law(
                     cap = min(cap, max(RELEASE_FLOOR * jerk, jerk - abs(own + coupling)) / abs(d1))
         beta = _clamp((min(0.0, alpha_low) - alpha) / h, lo, hi)
         beta = max(beta, -2.0 * (w + alpha * h) / (h * h))  # never past rest within the step
+        beta = min(beta, 2.0 * (1.0 - w - alpha * h) / (h * h))  # nor faster than the move
         w_next = w + h * (alpha + h * beta / 2.0)
         alpha_next = alpha + h * beta
         # Release now if braking on would need more path jerk to land than the release has.
@@ -293,7 +295,7 @@ def plan_stop(
 
 
 def _within(plan: StopPlan) -> bool:
-    return plan.peak_accel_ratio <= 1.0 + CHECK_SLACK and plan.peak_jerk_ratio <= 1.0 + CHECK_SLACK
+    return max(plan.peak_velocity_ratio, plan.peak_accel_ratio, plan.peak_jerk_ratio) <= 1.0 + CHECK_SLACK
 
 
 def _checked(
@@ -307,8 +309,8 @@ def _checked(
 ) -> StopPlan:
     """The plan with its peak ratios, checked on the history, the stop and three ticks of hold."""
     rows = history + positions + [positions[-1]] * 3
-    _, acc, jerk = _check(rows, limits, period_s)
-    return StopPlan(tuple(positions), sigma0, sigma_end, margin, acc, jerk)
+    vel, acc, jerk = _check(rows, limits, period_s)
+    return StopPlan(tuple(positions), sigma0, sigma_end, margin, acc, jerk, vel)
 
 
 def stop_time_lower_bound(v: float, a: float, a_max: float, j_max: float) -> float:
