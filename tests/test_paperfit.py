@@ -61,6 +61,13 @@ def test_paperfit_document(monkeypatch):
         assert {"name", "paper", "baseline", "extended", "held_out"} <= set(c)
     held = [c for c in doc["cells"] if c["held_out"]]
     assert len(held) == 8 and all(c["name"].split("/")[1] in paperfit.HELD_OUT_PRESETS for c in held)
+    # The servo card's Ki is one value for both robots: listed once, not per robot.
+    assert "ki" in doc["free_parameters"] and "robot1.ki" not in doc["free_parameters"]
+    assert doc["settling_band"] == {
+        "reading": "half-width",
+        "half_width_mm": 0.12,
+        "set": doc["settling_band"]["set"],
+    }
     for name, f in doc["free_parameters"].items():
         assert f["range"][0] <= f["value"] <= f["range"][1], name
         assert f["reason"]
@@ -76,5 +83,40 @@ def test_robot2_is_the_fitted_arm_within_the_ranges():
 
     fitted = paperfit.make_robot("robot2", ROBOT2_FIT)
     assert fitted.belts == ROBOT2.belts and fitted.effects == ROBOT2.effects
-    for f in paperfit.FREE:
-        assert f.lo <= ROBOT2_FIT[f.name] <= f.hi, f.name
+    for f in paperfit.FREE:  # the shared servo-card Ki stays the standard one (not adopted)
+        value = ROBOT2_FIT.get(f.name, paperfit.baseline_params("robot2")[f.name])
+        assert f.lo <= value <= f.hi, f.name
+
+
+def test_the_peak_to_peak_band_reading_is_half_the_half_width_and_settles_later():
+    from sim_backend.physics.robots import ROBOT1
+    from tools.runners.standard import stop_positions_counts
+    from tools.studies.table2 import Job, run_one
+
+    assert paperfit.BANDS_MM == {"half-width": 0.12, "peak-to-peak": 0.06}
+    stop = stop_positions_counts(ROBOT1, n=1)[0]
+    wide = run_one(Job("robot1", "original", stop))
+    narrow = run_one(Job("robot1", "original", stop, band_mm=paperfit.BANDS_MM["peak-to-peak"]))
+    assert narrow.amplitude_mm == wide.amplitude_mm  # the band changes settling only
+    assert narrow.settling_ms > wide.settling_ms > 0.0
+
+
+def test_the_extra_mode_is_off_in_the_baseline_and_set_by_its_values():
+    base = paperfit.baseline_params("robot1")
+    assert "extra_mode_gain" not in base
+    assert paperfit.make_robot("robot1", base).effects.extra_mode_gain == 0.0
+    values = {**base, "extra_mode_hz": 8.0, "extra_mode_gain": 1e-6}
+    effects = paperfit.make_robot("robot1", values).effects
+    assert (effects.extra_mode_hz, effects.extra_mode_gain) == (8.0, 1e-6)
+    for f in paperfit.EXTRA:
+        assert f.lo < f.hi and not f.shared and f.reason
+    for name, grid in paperfit.EXTRA_GRID.items():
+        f = next(x for x in paperfit.EXTRA if x.name == name)
+        assert all(f.lo <= g <= f.hi for g in grid), name
+
+
+def test_ki_is_one_shared_value_inside_its_range():
+    (ki,) = [f for f in paperfit.FREE if f.shared]
+    assert ki.name == "ki" and paperfit.SHARED == ("ki",)
+    assert all(ki.lo <= g <= ki.hi for g in paperfit.SHARED_GRID["ki"])
+    assert [paperfit.baseline_params(r)["ki"] for r in paperfit.ROBOT_NAMES] == [1.0, 1.0]

@@ -31,6 +31,8 @@ from pymodbus.exceptions import ConnectionException, ModbusException
 
 from hal.interface import AxisReading, AxisScale, CommandMode, DriveLink, Feedback, LinkFault, LinkStats
 
+log = logging.getLogger(__name__)
+
 # --- the register map (docs/modbus.md); 0-based PDU addresses, holding registers ----------
 #: The drive's servo period: its position loop and interpolator run at 1 kHz.
 DRIVE_PERIOD_S = 1e-3
@@ -154,6 +156,11 @@ class ModbusLinkConfig:
     #: ``open()`` raises it to the median of 7 measured round trips if those are slower.
     tcp_round_trip_s: float = 1.0e-3
     use_fc23: bool = True
+    #: The drive steps with the host's transactions (a lock-step emulator), not on a clock of its
+    #: own: a cycle has no wall-clock budget, so ``open()`` does not raise ``tcp_round_trip_s``
+    #: to the round trip it measures (that would measure this machine's load, and refuse the
+    #: link on a busy one).
+    host_paced: bool = False
 
     @property
     def bits_per_char(self) -> int:
@@ -209,7 +216,13 @@ class ModbusLink(DriveLink):
         self._client: ModbusSerialClient | ModbusTcpClient | None = None
         self._stats = LinkStats()
         self._stats.extra.update(
-            {"link": f"modbus-{cfg.kind}", "crc_errors": 0, "timeouts": 0, "exception_responses": 0}
+            {
+                "link": f"modbus-{cfg.kind}",
+                "crc_errors": 0,
+                "timeouts": 0,
+                "exception_responses": 0,
+                "wrong_answers": 0,
+            }
         )
         self._measured_rtt_s: float | None = None
         self._control = int(ControlBit.DISABLE)
@@ -222,6 +235,7 @@ class ModbusLink(DriveLink):
         self._pending: tuple[LinkFault, str] | _Answer | None = None
         self._last: list[AxisReading] = []
         self._last_samples: tuple[int, int] | None = None
+        self._failing = False  # the last transaction failed: its successors log at DEBUG only
 
     # --- budget ----------------------------------------------------------------------------
     def budget(self) -> ModbusBudget:
@@ -265,6 +279,7 @@ class ModbusLink(DriveLink):
     def open(self) -> None:
         c = self.cfg
         self._check_period()
+        self._failing = True  # a drive that does not answer yet is the ConnectionError's to report
         if c.kind == "rtu":
             self._client = ModbusSerialClient(
                 c.port,
@@ -291,11 +306,11 @@ class ModbusLink(DriveLink):
             rtts = []
             for _ in range(7 if c.kind == "tcp" else 1):
                 t0 = time.perf_counter()
-                first = self._transact(self._read_request)
+                first = self._transact(self._read_request, CYCLE_READ_COUNT)
                 rtts.append(time.perf_counter() - t0)
                 if isinstance(first, tuple):
                     break
-            if c.kind == "tcp" and not isinstance(first, tuple):
+            if c.kind == "tcp" and not c.host_paced and not isinstance(first, tuple):
                 # the median: the budget is the sustained rate; a stall is the timeout's job
                 self._measured_rtt_s = sorted(rtts)[len(rtts) // 2]
         if isinstance(first, tuple):
@@ -307,6 +322,19 @@ class ModbusLink(DriveLink):
         self._check_period()  # again, with the measured TCP round trip
         self._pending = self._decode(first.registers)
         self._setpoint_counts = list(self._pending.counts)
+        self._failing = False
+        serial = f", {c.baudrate} baud {c.parity}{c.stopbits}" if c.kind == "rtu" else ""
+        rtt = f", round trip {self._measured_rtt_s * 1e3:.2f} ms" if self._measured_rtt_s else ""
+        log.info(
+            "Modbus %s link open: %s device id %d%s, cycle %g ms%s; the drive at %s counts",
+            c.kind.upper(),
+            where,
+            c.device_id,
+            serial,
+            self.period_s * 1e3,
+            rtt,
+            list(self._setpoint_counts),
+        )
 
     def close(self) -> None:
         if self._client is None:
@@ -325,8 +353,12 @@ class ModbusLink(DriveLink):
             REG_STATUS, count=CYCLE_READ_COUNT, device_id=self.cfg.device_id
         )
 
-    def _transact(self, request: Callable[[], Any]) -> Any:
-        """Run ``request`` with this link's retries: its response, or (LinkFault, detail)."""
+    def _transact(self, request: Callable[[], Any], read_count: int = 0) -> Any:
+        """Run ``request`` with this link's retries: its response, or (LinkFault, detail).
+
+        ``read_count``: the registers a good answer carries.  An answer of another shape (on RTU,
+        which has no transaction id, the late answer to an earlier request: a write's, with none)
+        is not this request's: it counts as a bad answer and the request is retried."""
         causes = []
         extra = self._stats.extra
         for attempt in range(self.cfg.retries + 1):
@@ -350,17 +382,41 @@ class ModbusLink(DriveLink):
                         else f"no answer in {self.cfg.timeout_s * 1e3:g} ms"
                     )
                     causes.append(("timeout", what))
+                log.debug(
+                    "Modbus attempt %d of %d failed: %s", attempt + 1, self.cfg.retries + 1, causes[-1][1]
+                )
                 continue
             rtt = time.perf_counter() - t0
             self._stats.frames_received += 1
             self._stats.worst_round_trip_s = max(self._stats.worst_round_trip_s, rtt)
             if rr.isError():
                 extra["exception_responses"] += 1
-                return (LinkFault.PROTOCOL, f"the drive answered with an exception: {rr}")
+                return self._failed(LinkFault.PROTOCOL, f"the drive answered with an exception: {rr}")
+            got = len(getattr(rr, "registers", None) or ())
+            if read_count and got != read_count:
+                self._stats.errors += 1
+                extra["wrong_answers"] += 1
+                causes.append(("crc", f"an answer with {got} registers, not {read_count}"))
+                continue
+            if attempt:
+                log.info(
+                    "Modbus transaction recovered on retry %d (%d retries so far)",
+                    attempt,
+                    self._stats.retries,
+                )
+            self._failing = False
             return rr
         fault = LinkFault.CRC if causes[-1][0] == "crc" else LinkFault.TIMEOUT
         text = "; ".join(f"{k}: {d}" for k, d in causes)
-        return (fault, f"Modbus {self.cfg.kind.upper()} {fault.name}: {len(causes)} attempts failed ({text})")
+        return self._failed(
+            fault, f"Modbus {self.cfg.kind.upper()} {fault.name}: {len(causes)} attempts failed ({text})"
+        )
+
+    def _failed(self, fault: LinkFault, detail: str) -> tuple[LinkFault, str]:
+        """A failed transaction, logged as a warning when it follows a good one."""
+        log.log(logging.DEBUG if self._failing else logging.WARNING, "link fault %s", detail)
+        self._failing = True
+        return (fault, detail)
 
     @staticmethod
     def _decode(regs: list[int]) -> _Answer:
@@ -401,6 +457,7 @@ class ModbusLink(DriveLink):
                     enabled=enabled,
                     fault=axis_fault,
                     fault_code=int(faults),
+                    fault_detail=f"fault word {int(faults):#x} ({faults.name})" if faults else "",
                 )
             )
         self._last_samples = pending.encoder_samples
@@ -444,12 +501,13 @@ class ModbusLink(DriveLink):
                     write_address=REG_CONTROL,
                     values=values,
                     device_id=dev,
-                )
+                ),
+                CYCLE_READ_COUNT,
             )
         else:
             r = self._transact(lambda: client.write_registers(REG_CONTROL, values, device_id=dev))
             if not isinstance(r, tuple):
-                r = self._transact(self._read_request)
+                r = self._transact(self._read_request, CYCLE_READ_COUNT)
         self._pending = r if isinstance(r, tuple) else self._decode(r.registers)
 
     def stats(self) -> LinkStats:
@@ -457,8 +515,3 @@ class ModbusLink(DriveLink):
         self._stats.extra["budget_ms"] = round(b.cycle_s * 1e3, 3)
         self._stats.extra["max_rate_hz"] = round(b.max_rate_hz, 1)
         return self._stats
-
-
-def quiet_pymodbus_logging() -> None:
-    """pymodbus logs every failed attempt as an error; this link counts and reports them."""
-    logging.getLogger("pymodbus").setLevel(logging.CRITICAL)

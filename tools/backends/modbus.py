@@ -24,15 +24,18 @@ from controller.pid import reset as pid_reset
 from hal.emulated_drive import EmulatedDrive
 from hal.interface import AxisScale
 from hal.modbus.emulator import ModbusDriveEmulator
-from hal.modbus.link import DRIVE_PERIOD_S, ModbusLink, ModbusLinkConfig, quiet_pymodbus_logging
+from hal.modbus.link import DRIVE_PERIOD_S, ModbusLink, ModbusLinkConfig
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams, get_robot
+from tools.backends.registry import Session
 from tools.backends.trace import (
     ArmTrace,
-    emulator_start,
+    ask_for_fifo,
+    freeze_heap,
     ignore_stop_signals,
     install_signals,
     save_trace_atomic,
+    set_up_emulated_arm,
     warm_up_travel,
 )
 from tools.errors import UserError
@@ -161,7 +164,6 @@ def open_modbus_emulated(
     """
     if kind not in ("tcp", "rtu"):
         raise ValueError(f"Modbus emulator kind must be 'tcp' or 'rtu', got {kind!r}")
-    quiet_pymodbus_logging()
     plant = Plant(robot, dt=DRIVE_PERIOD_S, seed=seed)
     if start is not None:
         plant.set_motor_positions(*start)
@@ -175,7 +177,7 @@ def open_modbus_emulated(
         stopbits=EMULATED_STOPBITS,
         seed=seed,
     ).start()
-    link_options = {**EMULATED_LINK_OPTIONS, **link_options}
+    link_options = {**EMULATED_LINK_OPTIONS, "host_paced": lockstep, **link_options}
     if kind == "tcp":
         host, port = emulator.address.rsplit(":", 1)
         lcfg = ModbusLinkConfig("tcp", host=host, tcp_port=int(port), **link_options)
@@ -268,7 +270,6 @@ def open_modbus_real(spec: str, cfg: ControllerConfig, connect_s: float = 0.0) -
     drive's host), a budget the configuration cannot carry is refused at once.
     """
     lcfg = parse_spec(spec)
-    quiet_pymodbus_logging()
     deadline = time.monotonic() + connect_s
     while True:
         link = ModbusLink(lcfg, _scales(cfg), cfg.period_s)
@@ -311,8 +312,9 @@ def simulate_move_modbus(
         cfg = dataclasses.replace(cfg, period_s=period_s)
     start, target = standard_targets(robot, stop_counts)
     link, probe, close = open_modbus_emulated(kind, robot, cfg, seed=seed, start=start)
+    # a session by hand (open_backend would give the link its standard cycle, not ``period_s``)
+    Session(f"modbus-{kind}-emu", link, cfg, None, close, probe.plant).aim_laser(target)
     plant = probe.plant
-    plant.set_laser_reference(*target)  # the laser fixture sits at the destination, as in simulate_move
     trace: list[tuple[float, float, float]] = []
     probe.emulator.on_tick = lambda: trace.append(plant.observe())
     try:
@@ -374,9 +376,8 @@ def run_emulator(args) -> int:
     except KeyError:
         raise UserError(f"unknown robot {args.robot!r}") from None
     cfg = controller_config(robot, getattr(args, "preset", None) or "original")
-    start = emulator_start(robot, getattr(args, "position", None))
     plant = Plant(robot, dt=DRIVE_PERIOD_S)
-    plant.set_motor_positions(*start)
+    set_up_emulated_arm(plant, getattr(args, "position", None))
     warm_up_travel(plant, cfg)
     drive = EmulatedDrive(plant, position_loop=DrivePositionPid(cfg))
     trace_path = getattr(args, "trace", None)
@@ -396,6 +397,8 @@ def run_emulator(args) -> int:
         emulator.on_tick = lambda: trace.record(tuple(drive.position_cmd_counts), drive.enabled)
     dump = threading.Event()
     install_signals(lambda on: emulator.inject(corrupt=-1) if on else emulator.clear_line_faults(), dump.set)
+    ask_for_fifo(getattr(args, "fifo", None))
+    freeze_heap()
     try:
         emulator.start()
     except RuntimeError as exc:

@@ -24,10 +24,12 @@ from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import ROBOTS, get_robot
 from tools.backends.trace import (
     ArmTrace,
-    emulator_start,
+    ask_for_fifo,
+    freeze_heap,
     ignore_stop_signals,
     install_signals,
     save_trace_atomic,
+    set_up_emulated_arm,
     warm_up_travel,
 )
 from tools.errors import UserError
@@ -57,6 +59,14 @@ def register(sub) -> None:
         "--trace",
         metavar="NPZ",
         help="record the emulated arm every servo period (laser, counts, command) into NPZ at exit",
+    )
+    p.add_argument(
+        "--fifo",
+        type=int,
+        default=None,
+        metavar="PRIO",
+        help="ask for SCHED_FIFO at this priority for the emulator's threads (a drive's servo is "
+        "hardware and does not wait for a busy machine's scheduler; refused: said, and run without)",
     )
     can_opts = p.add_argument_group("can")
     can_opts.add_argument(
@@ -113,7 +123,7 @@ def run_can(args) -> int:
     if args.status_interval <= 0:
         raise UserError(f"--status-interval must be > 0, got {args.status_interval}")
     plant = Plant(robot, dt=PERIOD_S)
-    plant.set_motor_positions(*emulator_start(robot, args.position))
+    set_up_emulated_arm(plant, args.position)
     slcan = args.interface == "slcan-pty"
     if slcan:  # another process reaches the drives through an SLCAN adapter on a pty
         warm_up_travel(plant, controller_config(robot, args.preset or "original"))
@@ -139,6 +149,8 @@ def run_can(args) -> int:
             adapter.garble = on
 
     install_signals(garble, dump.set)
+    ask_for_fifo(args.fifo)
+    freeze_heap()
     try:
         emulator.start()
         if adapter is not None:

@@ -46,9 +46,7 @@ MODBUS_BUDGETS = (
     "tests/test_modbus_link.py::test_rtu_budget_refuses_a_cycle_the_line_cannot_carry",
     "tests/test_modbus_link.py::test_tcp_budget_refusal_and_watchdog_consistency",
 )
-CAN_BOUNDS = tuple(
-    _BOUNDS + name for name in ("can_crc_budget_bound", "can_lost_budget_bound", "can_timeout_cycles_bound")
-)
+CAN_BOUNDS = (_BOUNDS + "can_budget_bound",)  # crc_budget, lost_budget, timeout_cycles
 #: package -> module -> the fast subset of tests that covers it (run with -m "not slow" -x).
 FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
     "controller": {
@@ -76,17 +74,29 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
         ),
         "hal/sim.py": ("tests/test_properties_hal.py", "tests/test_loop.py"),
         "hal/emulated_drive.py": (
+            "tests/test_emulated_drive.py",
             *CAN_BOUNDS,
             "tests/test_can_link.py::test_standard_move_through_can_matches_sim",
         ),
         # test_modbus_link.py's TCP tests refuse the link when a loaded machine's round trip
         # exceeds the cycle: only its deterministic budget tests run per mutant
-        "hal/modbus/link.py": (*MODBUS_BOUNDS, *MODBUS_BUDGETS),
-        "hal/can/link.py": ("tests/test_properties_hal.py", *CAN_BOUNDS, "tests/test_can_link.py"),
+        "hal/modbus/link.py": (
+            "tests/test_modbus_register_map.py",
+            "tests/test_modbus_cycle.py",
+            *MODBUS_BOUNDS,
+            *MODBUS_BUDGETS,
+        ),
+        "hal/can/link.py": (
+            "tests/test_can_dictionary.py",
+            "tests/test_properties_hal.py",
+            *CAN_BOUNDS,
+            "tests/test_can_link.py",
+        ),
     },
     "analysis": {
         "sim_backend/measurement.py": ("tests/test_measurement.py", "tests/test_properties_measurement.py"),
         "sim_backend/analysis/identify.py": (
+            "tests/test_identify_fast.py",
             "tests/test_split_and_thresholds.py",
             "tests/test_record_identify.py",
         ),
@@ -330,7 +340,7 @@ def section(results: dict[str, list[ModuleScore]], runs: Sequence[str]) -> str:
     if missing:
         lines += [
             "",
-            "Not run (the run was stopped before them): " + ", ".join(f"`{m}`" for m in missing) + ".",
+            "Not measured yet (no run has reached them): " + ", ".join(f"`{m}`" for m in missing) + ".",
         ]
     survivors = [v for scores in results.values() for s in scores for v in s.survivors]
     lines += ["", f"Surviving mutants ({len(survivors)}):", ""]
@@ -382,24 +392,14 @@ def parse_section(text: str) -> tuple[list[str], dict[str, ModuleScore]]:
     return runs, scores
 
 
-def add_arguments(p) -> None:
-    p.add_argument("--mutants", type=int, default=40, help="mutation: mutants sampled per module (0: all)")
-    p.add_argument("--packages", default="controller,hal,analysis", help="mutation: comma-separated packages")
-    p.add_argument("--jobs", type=int, default=1, help="mutation: modules tested at a time")
-    p.add_argument("--seed", type=int, default=None, help="mutation: sample seed (default: fresh)")
-    p.add_argument(
-        "--only",
-        default="",
-        help="mutation: comma-separated modules to (re)run; the section keeps the other modules' results",
-    )
-
-
 def main(args) -> int:
     """The ``scara bench mutation`` command."""
     try:
         import cosmic_ray  # noqa: F401
     except ImportError:
-        print("scara bench mutation needs cosmic-ray: pip install -e .[mutation]", file=sys.stderr)
+        print(
+            "scara bench mutation needs cosmic-ray: pip install 'scara-vibration[mutation]'", file=sys.stderr
+        )
         return 2
     packages = [p.strip() for p in args.packages.split(",") if p.strip()]
     unknown = [p for p in packages if p not in FAST_TESTS]
@@ -416,7 +416,7 @@ def main(args) -> int:
     command += f" --only {','.join(only)}" if only else ""
     runs: list[str] = []
     previous: dict[str, ModuleScore] = {}
-    if only:  # keep what earlier runs measured of the other modules
+    if only and args.doc:  # keep what earlier runs measured of the other modules
         old = saved_section(args.doc)
         if old:
             runs, previous = parse_section(old)
@@ -425,13 +425,15 @@ def main(args) -> int:
     def merged(results: dict[str, list[ModuleScore]]) -> dict[str, list[ModuleScore]]:
         fresh = {s.module: s for scores in results.values() for s in scores}
         out: dict[str, list[ModuleScore]] = {}
-        for pkg in packages:
+        for pkg in FAST_TESTS:  # every package measured, by this run or an earlier one
             mods = [m for m in FAST_TESTS[pkg] if m in fresh or m in previous]
-            out[pkg] = [fresh.get(m) or previous[m] for m in mods]
+            if mods or pkg in packages:
+                out[pkg] = [fresh.get(m) or previous[m] for m in mods]
         return out
 
     def update(results: dict[str, list[ModuleScore]]) -> None:
-        write_section(args.doc, section(merged(results), runs))
+        if args.doc:
+            write_section(args.doc, section(merged(results), runs))
 
     results = run(
         packages,
@@ -443,6 +445,7 @@ def main(args) -> int:
         modules=only or None,
     )
     text = section(merged(results), runs)
-    write_section(args.doc, text)
+    if args.doc:
+        write_section(args.doc, text)
     print(text)
     return 0

@@ -12,17 +12,23 @@ Metric: the mean over scored cells of max(0, |log(sim / paper)| - log(1 + u / pa
 printed uncertainty; a settling time under one loop period (the laser never left the band)
 counts as one period (1 ms), so a cell that never leaves the band is far from the paper's 80 ms.
 
-Free parameters, per robot (``FREE``): the belts' damping and stiffness as factors on the paper's
-identified c1, c2, k1, k2 (identified "for one of the robots"; belt tension and wear change both)
-and the strength of the R motor's tooth-engagement ripple (Sec. 4.2's uneven torque).  Set, not
-fitted: the motors, the gains (the paper's), the move, the laser's beam angle, tau and the
-truncated kernel's 30 ms.
+Free parameters (``FREE``): per robot, the belts' damping and stiffness as factors on the
+paper's identified c1, c2, k1, k2 (identified "for one of the robots"; belt tension and wear
+change both) and the strength of the R motor's tooth-engagement ripple (Sec. 4.2's uneven
+torque); shared by both robots, the servo card's integral gain Ki (the paper keeps it unchanged
+and does not give it).  With ``extra``, per robot an unmodelled mode (``EXTRA``: frequency and
+gain; the column / inner-arm belts the paper names in Sec. 3.2), off in the baseline.  Set, not
+fitted: the motors, Kp and Kd (the paper's), the move, the laser's beam angle, tau and the
+truncated kernel's 30 ms.  The settling band is read as +-0.12 mm (``half-width``, table2's) or
+as 0.12 mm peak to peak (``peak-to-peak``, +-0.06 mm), ``BANDS_MM``.
 
 Fit: the original and smoother rows of both robots (8 cells); held out: the PID-tuning and
 smoother + PID rows (8 cells), which the fit never sees.  Search, on ``fit_positions`` arm
-positions: a coarse grid per robot (``GRID``), then a coordinate search in the log of each
+positions: a coarse grid per robot (``GRID``) at each shared value (``SHARED_GRID``), keeping the
+shared value whose robots' best points sum lowest, then a coordinate search in the log of each
 parameter within its range from the best point (``SEARCH_STEPS``: up to 3 rounds of factor-1.41
-steps, each trying every parameter up and down and keeping each robot's best); every stage is
+steps, each trying every parameter up and down and keeping each robot's best; a shared parameter
+moves for both robots and is judged on their sum); every stage is
 one batch of independent runs on ``map_jobs``.  Coarse by design (minutes, not hours): the fitted
 values are good to about 20 %.
 """
@@ -39,8 +45,14 @@ import numpy as np
 
 from controller.config import PRESETS
 from sim_backend.physics.arm import IDENTIFIED
-from sim_backend.physics.robots import PAPER_TOOTH_SPAN_COUNTS, ROBOT1, ROBOT2_GUESS, RobotParams
-from tools.runners.standard import stop_positions_counts
+from sim_backend.physics.robots import (
+    PAPER_SETTLING_THRESHOLD_MM,
+    PAPER_TOOTH_SPAN_COUNTS,
+    ROBOT1,
+    ROBOT2_GUESS,
+    RobotParams,
+)
+from tools.runners.standard import KI, stop_positions_counts
 from tools.studies.parallel import map_jobs
 from tools.studies.table2 import (
     PAPER_COMPLETION_INCREASE_PERCENT,
@@ -58,11 +70,13 @@ HELD_OUT_PRESETS = ("pid_tuning", "smoother_pid")
 SETTLING_FLOOR_MS = 1.0  # one loop period
 #: Stage 1, a coarse grid per robot (every combination; one batch), against local minima of the
 #: coordinate search (the smoother rows' "never left the band" cells are flat almost everywhere).
+#: The shared parameters' grid values are tried for both robots at once (``SHARED_GRID``).
 GRID = {
     "damping_scale": (0.1, 0.25, 0.6),
     "stiffness_scale": (0.8, 1.6),
     "tooth_strength_nm": (0.02, 0.06),
 }
+SHARED_GRID = {"ki": (0.25, 1.0)}
 #: Stage 2, the coordinate search from the best of baseline and grid: (step factor, at most this
 #: many rounds); each round is one batch.
 SEARCH_STEPS = ((math.sqrt(2.0), 3),)
@@ -75,6 +89,7 @@ class Free:
     lo: float
     hi: float
     reason: str
+    shared: bool = False  # one value for both robots (the same servo card)
 
 
 FREE = (
@@ -99,7 +114,44 @@ FREE = (
         "R-motor tooth-engagement torque ripple (Sec. 4.2): at most 6 % of the 3.2 N m amplifier "
         "peak; it excites the arm whatever the command, which the smoother cannot reach",
     ),
+    Free(
+        "ki",
+        0.05,
+        2.0,
+        "the servo card's integral gain (PID units per count-sample), one value for both robots and "
+        "axes and unchanged by the tuning (Sec. 5: 'the integral gains remain unchanged'; the paper "
+        "does not give it): 0.05-2 puts the original loops' integrator zero at 1-44 rad/s, at least "
+        "5x below their 237 rad/s",
+        shared=True,
+    ),
 )
+SHARED = tuple(f.name for f in FREE if f.shared)
+#: ``--extra-mode``: an unmodelled mode (``Effects.extra_mode_*``, damping ratio 0.02 set), per
+#: robot; off in the baseline (no values), tried in the grid at ``EXTRA_GRID``.
+EXTRA = (
+    Free(
+        "extra_mode_hz",
+        3.0,
+        40.0,
+        "a resonance of the belts between the motors and the column / inner arm, outside Eq. (5): "
+        "the paper's own candidate for its model's misfit at small amplitudes (Sec. 3.2, cross "
+        "validation); 3-40 Hz, below the original motor loops' 42 Hz",
+    ),
+    Free(
+        "extra_mode_gain",
+        1e-7,
+        1e-5,
+        "that mode's deflection per T-joint acceleration (rad per rad/s^2): at the move's 50 rad/s^2 "
+        "peak 1.5 um to 0.15 mm of quasi-static deflection on the 0.3 m lever arm",
+    ),
+)
+EXTRA_GRID = {"extra_mode_hz": (8.0,), "extra_mode_gain": (1e-7, 1.5e-6)}
+#: The settling band's half-width about the target for each reading of Sec. 6.1's "within a fixed
+#: threshold (set to 0.12mm)": the 0.12 mm as the band's half-width (``scara table2``'s reading),
+#: or as its peak-to-peak width like the amplitude's (+-0.06 mm).  The paper's own Robot1
+#: smoother + PID cell (0.133 mm peak to peak, settling 74 ms) cannot leave a +-0.12 mm band
+#: unless offset by more than 0.053 mm; under the peak-to-peak reading it can.
+BANDS_MM = {"half-width": PAPER_SETTLING_THRESHOLD_MM, "peak-to-peak": PAPER_SETTLING_THRESHOLD_MM / 2}
 
 
 def baseline_params(robot: str) -> dict[str, float]:
@@ -109,20 +161,27 @@ def baseline_params(robot: str) -> dict[str, float]:
             "damping_scale": 1.0,
             "stiffness_scale": 1.0,
             "tooth_strength_nm": ROBOT1.effects.tooth_strength_nm,
+            "ki": KI,
         }
     return {
         "damping_scale": ROBOT2_GUESS.belts.c1 / IDENTIFIED.c1,
         "stiffness_scale": ROBOT2_GUESS.belts.k1 / IDENTIFIED.k1,
         "tooth_strength_nm": ROBOT2_GUESS.effects.tooth_strength_nm,
+        "ki": KI,
     }
 
 
 def make_robot(robot: str, values: dict[str, float]) -> RobotParams:
     base = ROBOT1 if robot == "robot1" else ROBOT2_GUESS
+    effects = replace(base.effects, tooth_strength_nm=values["tooth_strength_nm"])
+    if "extra_mode_gain" in values:
+        effects = replace(
+            effects, extra_mode_hz=values["extra_mode_hz"], extra_mode_gain=values["extra_mode_gain"]
+        )
     return replace(
         base,
         belts=IDENTIFIED.scaled(damping=values["damping_scale"], stiffness=values["stiffness_scale"]),
-        effects=replace(base.effects, tooth_strength_nm=values["tooth_strength_nm"]),
+        effects=effects,
     )
 
 
@@ -166,26 +225,33 @@ def cell_distance(sim: float | None, paper: float, unc: float, settling: bool) -
     return max(0.0, abs(math.log(value / paper)) - math.log1p(unc / paper))
 
 
-def _jobs(models: dict[str, RobotParams], presets: tuple[str, ...], positions: int) -> list[Job]:
-    return [
-        Job(r, p, s, params=robot)
-        for r, robot in models.items()
-        for p in presets
-        for s in stop_positions_counts(robot, n=positions)
-    ]
+Values = dict[str, float]  # one robot's free-parameter values (FREE's names)
+
+
+def _jobs(models: dict[str, Values], presets: tuple[str, ...], positions: int, band_mm: float) -> list[Job]:
+    jobs = []
+    for r, values in models.items():
+        robot = make_robot(r, values)
+        jobs += [
+            Job(r, p, s, params=robot, ki=values["ki"], band_mm=band_mm)
+            for p in presets
+            for s in stop_positions_counts(robot, n=positions)
+        ]
+    return jobs
 
 
 def evaluate_many(
-    models: list[dict[str, RobotParams]],
+    models: list[dict[str, Values]],
     presets: tuple[str, ...],
     positions: int,
     workers: int | None,
+    band_mm: float = PAPER_SETTLING_THRESHOLD_MM,
 ) -> list[dict[str, dict[str, dict]]]:
-    """For each model {robot: params}: {robot: {preset: table2 cell}}; one batch of runs."""
+    """For each model {robot: values}: {robot: {preset: table2 cell}}; one batch of runs."""
     jobs: list[Job] = []
     spans = []
     for m in models:
-        js = _jobs(m, presets, positions)
+        js = _jobs(m, presets, positions, band_mm)
         spans.append((len(jobs), len(js)))
         jobs += js
     runs: list[Run] = map_jobs(run_one, jobs, workers)
@@ -211,72 +277,107 @@ def distance(sim: dict[str, dict[str, dict]], presets: tuple[str, ...]) -> float
     return float(np.mean(ds))
 
 
+def _describe(current: dict[str, Values], best: dict[str, float]) -> str:
+    return "; ".join(
+        f"{r} {best[r]:.3f} (" + ", ".join(f"{k} {current[r][k]:.3g}" for k in current[r]) + ")"
+        for r in ROBOT_NAMES
+    )
+
+
 def fit(
     positions: int = 2,
     workers: int | None = None,
     log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
-) -> tuple[dict[str, dict[str, float]], list[dict]]:
-    """Coordinate search per robot (robots are independent) on the fit rows; returns the fitted
-    values and the search history."""
+    band_mm: float = PAPER_SETTLING_THRESHOLD_MM,
+    extra: bool = False,
+) -> tuple[dict[str, Values], list[dict]]:
+    """Grid, then coordinate search on the fit rows: per-robot parameters robot by robot (the
+    robots are independent), shared ones (``SHARED``) for both robots at once, judged on the sum
+    of both robots' distances.  Returns the fitted values and the search history."""
     current = {r: baseline_params(r) for r in ROBOT_NAMES}
 
-    def score_batch(cands: list[tuple[str, dict[str, float]]]) -> list[float]:
-        models = [{r: make_robot(r, v)} for r, v in cands]
-        sims = evaluate_many(models, FIT_PRESETS, positions, workers)
-        return [distance(s, FIT_PRESETS) for s in sims]
+    def score_batch(cands: list[dict[str, Values]]) -> list[dict[str, float]]:
+        sims = evaluate_many(cands, FIT_PRESETS, positions, workers, band_mm)
+        return [{r: distance({r: s[r]}, FIT_PRESETS) for r in s} for s in sims]
 
-    grid = [dict(zip(GRID, combo, strict=True)) for combo in itertools.product(*GRID.values())]
-    starts = [(r, current[r]) for r in ROBOT_NAMES] + [(r, g) for r in ROBOT_NAMES for g in grid]
-    log(f"paperfit: baseline and a {len(grid)}-point grid per robot ({len(starts)} models)")
-    scores = score_batch(starts)
-    best = {}
-    for (r, v), s in zip(starts, scores, strict=True):
-        if r not in best:
-            log(f"paperfit: baseline {r} {s:.3f}")
-        if r not in best or s < best[r]:
-            best[r], current[r] = s, dict(v)
+    free_set = FREE + (EXTRA if extra else ())
+    grid_axes = {**GRID, **(EXTRA_GRID if extra else {})}
+    grid = [dict(zip(grid_axes, combo, strict=True)) for combo in itertools.product(*grid_axes.values())]
+    shared = [dict(zip(SHARED_GRID, c, strict=True)) for c in itertools.product(*SHARED_GRID.values())]
+    starts = [{r: current[r]} for r in ROBOT_NAMES] + [
+        {r: {**current[r], **g, **sh}} for sh in shared for r in ROBOT_NAMES for g in grid
+    ]
     log(
-        "paperfit: grid best "
-        + "; ".join(
-            f"{r} {best[r]:.3f} (" + ", ".join(f"{k} {current[r][k]:.3g}" for k in current[r]) + ")"
-            for r in ROBOT_NAMES
-        )
+        f"paperfit: baseline and a {len(grid)}-point grid per robot at {len(shared)} shared "
+        f"values ({len(starts)} models)"
     )
+    scores = score_batch(starts)
+    best = {r: scores[i][r] for i, r in enumerate(ROBOT_NAMES)}
+    for r in ROBOT_NAMES:
+        log(f"paperfit: baseline {r} {best[r]:.3f}")
+    # The shared values: each robot's best grid point at that value; keep the value whose sum is
+    # lowest (the baseline counts as a candidate at its own shared value).
+    by_shared: dict[tuple, dict[str, tuple[float, Values]]] = {}
+    for m, sc in zip(starts, scores, strict=True):
+        ((r, v),) = m.items()
+        key = tuple(v[k] for k in SHARED)
+        if r not in by_shared.setdefault(key, {}) or sc[r] < by_shared[key][r][0]:
+            by_shared[key][r] = (sc[r], v)
+    key = min(
+        (k for k in by_shared if set(by_shared[k]) == set(ROBOT_NAMES)),
+        key=lambda k: sum(by_shared[k][r][0] for r in ROBOT_NAMES),
+    )
+    for r in ROBOT_NAMES:
+        best[r], current[r] = by_shared[key][r][0], dict(by_shared[key][r][1])
+    log("paperfit: grid best " + _describe(current, best))
     history = [{"step": "grid", "distance": dict(best)}]
     for factor, rounds in SEARCH_STEPS:
-        improved = True
         for _ in range(rounds):
-            if not improved:
-                break
-            improved = False
-            cands = []
-            for r in ROBOT_NAMES:
-                for f in FREE:
-                    for direction in (factor, 1 / factor):
+            cands: list[dict[str, Values]] = []
+            for f in free_set:
+                for direction in (factor, 1 / factor):
+                    moved = {}
+                    for r in ROBOT_NAMES:
+                        if f.name not in current[r]:
+                            continue  # the extra mode, off at this robot's point (the baseline)
                         v = dict(current[r])
                         v[f.name] = min(f.hi, max(f.lo, v[f.name] * direction))
                         if v[f.name] != current[r][f.name]:
-                            cands.append((r, v))
+                            moved[r] = v
+                    if f.shared and len(moved) == len(ROBOT_NAMES):
+                        cands.append(moved)
+                    elif not f.shared:
+                        cands += [{r: v} for r, v in moved.items()]
             scores = score_batch(cands)
-            for r in ROBOT_NAMES:
-                mine = [(s, v) for (rr, v), s in zip(cands, scores, strict=True) if rr == r]
-                if mine:
-                    s, v = min(mine, key=lambda x: x[0])
-                    if s < best[r] - 1e-3:
-                        best[r], current[r] = s, v
-                        improved = True
-            log(
-                f"paperfit: step x{factor:.3f}: "
-                + "; ".join(
-                    f"{r} {best[r]:.3f} (" + ", ".join(f"{k} {current[r][k]:.3g}" for k in current[r]) + ")"
-                    for r in ROBOT_NAMES
-                )
-            )
+            # Each robot's best own move; the best shared move (both robots); a shared move is
+            # taken alone, when its total gain beats the per-robot moves' together.
+            own: dict[str, tuple[float, Values]] = {}
+            joint: tuple[float, dict[str, Values]] | None = None
+            for m, sc in zip(cands, scores, strict=True):
+                if len(m) == 1:
+                    ((r, v),) = m.items()
+                    if sc[r] < best[r] - 1e-3 and (r not in own or sc[r] < own[r][0]):
+                        own[r] = (sc[r], v)
+                else:
+                    gain = sum(best[r] - sc[r] for r in m)
+                    if gain > 1e-3 and (joint is None or gain > joint[0]):
+                        joint = (gain, m)
+            own_gain = sum(best[r] - own[r][0] for r in own)
+            if joint is not None and joint[0] > own_gain:
+                i = cands.index(joint[1])
+                for r, v in joint[1].items():
+                    best[r], current[r] = scores[i][r], dict(v)
+            else:
+                for r, (sc_r, v) in own.items():
+                    best[r], current[r] = sc_r, dict(v)
+            log(f"paperfit: step x{factor:.3f}: " + _describe(current, best))
             history.append({"step": f"x{factor:.3f}", "distance": dict(best)})
+            if not own and joint is None:
+                break
     return current, history
 
 
-def _cause(name: str, base: float | None, paper: float, moves: dict[str, float]) -> str:
+def _cause(name: str, base: float | None, paper: float, moves: dict[str, float], band_mm: float) -> str:
     """The gap's cause: the free parameter whose move alone (baseline -> fitted) closes most of
     this cell's gap, measured; where none does, the structural reason."""
     robot, preset, key = name.split("/")
@@ -290,8 +391,18 @@ def _cause(name: str, base: float | None, paper: float, moves: dict[str, float])
                 "tooth_strength_nm": "tooth ripple too "
                 + ("weak" if low else "strong")
                 + (": excitation the smoother cannot reach" if "smoother" in preset else ""),
+                "extra_mode_gain": "an unmodelled mode (motor-to-column / inner-arm belts) the model lacks",
+                "ki": "the servo card's integrator: its charge from the deceleration, released after "
+                "completion, returns the T motor by Ki I / Kp (the laser sees it; more with the tuned "
+                "lower Kp)",
             }[which]
             return f"{text} (moving {which} alone closes {gain:.2f} of ln-distance)"
+    if key == "settling_ms" and base is None:
+        return (
+            f"never left the +-{band_mm:g} mm band: the model's residual after smoothing is smaller "
+            "than the paper's"
+            + (" (the paper's 0.133 mm peak to peak cannot leave +-0.12 mm)" if band_mm > 0.1 else "")
+        )
     if preset in HELD_OUT_PRESETS and key == "amplitude_mm" and not low:
         return "the laser sees the tuned gains' larger tracking lag (no feed-forward in the servo model)"
     return "not explained by the free parameters"
@@ -302,22 +413,30 @@ def run_paperfit(
     positions: int = 4,
     workers: int | None = None,
     log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+    band: str = "half-width",
+    extra: bool = False,
 ) -> dict:
-    fitted, history = fit(fit_positions, workers, log)
-    base_models = {r: make_robot(r, baseline_params(r)) for r in ROBOT_NAMES}
-    ext_models = {r: make_robot(r, fitted[r]) for r in ROBOT_NAMES}
+    band_mm = BANDS_MM[band]
+    free_set = FREE + (EXTRA if extra else ())
+    fitted, history = fit(fit_positions, workers, log, band_mm, extra)
+    base_models = {r: baseline_params(r) for r in ROBOT_NAMES}
+    ext_models = fitted
     # One-at-a-time moves (each parameter alone, baseline -> fitted), to name each gap's cause.
     single = []
     labels = []
     for r in ROBOT_NAMES:
-        for f in FREE:
+        for f in free_set:
+            if f.name not in fitted[r] or f.name == "extra_mode_hz":
+                continue  # the extra mode moves as one (frequency with its gain)
             v = dict(baseline_params(r))
             v[f.name] = fitted[r][f.name]
-            single.append({r: make_robot(r, v)})
+            if f.name == "extra_mode_gain":
+                v["extra_mode_hz"] = fitted[r]["extra_mode_hz"]
+            single.append({r: v})
             labels.append((r, f.name))
     log(f"paperfit: evaluating baseline, extended and {len(single)} single moves on {positions} positions")
-    base, ext = evaluate_many([base_models, ext_models], PRESETS, positions, workers)
-    base_few, *singles = evaluate_many([base_models, *single], PRESETS, fit_positions, workers)
+    base, ext = evaluate_many([base_models, ext_models], PRESETS, positions, workers, band_mm)
+    base_few, *singles = evaluate_many([base_models, *single], PRESETS, fit_positions, workers, band_mm)
     cells = paper_cells()
     for c in cells:
         if c.get("scored") is False:
@@ -344,20 +463,26 @@ def run_paperfit(
         for (rr, name), s in zip(labels, singles, strict=True):
             if rr == r:
                 moves[name] = d_few - cell_distance(s[r][p][key], paper, c["paper"]["uncertainty"], settling)
-        c["cause"] = _cause(c["name"], c["baseline"], paper, moves)
+        c["cause"] = _cause(c["name"], c["baseline"], paper, moves, band_mm)
 
     def mean_of(key: str, held: bool) -> float:
         return round(float(np.mean([c[key] for c in cells if c.get("scored") and c["held_out"] == held])), 3)
 
     free = {}
     for r in ROBOT_NAMES:
-        for f in FREE:
-            v = fitted[r][f.name]
-            free[f"{r}.{f.name}"] = {
-                "value": round(v, 4),
-                "baseline": round(baseline_params(r)[f.name], 4),
+        for f in free_set:
+            if f.name not in fitted[r]:
+                v = None  # the extra mode, left off by the fit
+            else:
+                v = fitted[r][f.name]
+            if f.shared and f.name in free:
+                continue
+            b = baseline_params(r).get(f.name)
+            free[f.name if f.shared else f"{r}.{f.name}"] = {
+                "value": None if v is None else float(f"{v:.4g}"),
+                "baseline": None if b is None else round(b, 4),
                 "range": [f.lo, f.hi],
-                "in_range": f.lo <= v <= f.hi,
+                "in_range": v is None or f.lo <= v <= f.hi,
                 "reason": f.reason,
             }
     return {
@@ -365,6 +490,13 @@ def run_paperfit(
         "fit_cells": f"{', '.join(FIT_PRESETS)} rows of both robots ({fit_positions} positions per cell)",
         "held_out_cells": f"{', '.join(HELD_OUT_PRESETS)} rows of both robots",
         "positions": positions,
+        "extra_mode": extra,
+        "settling_band": {
+            "reading": band,
+            "half_width_mm": band_mm,
+            "set": "Sec. 6.1's 0.12 mm threshold read as the band's "
+            + ("half-width (scara table2's reading)" if band == "half-width" else "peak-to-peak width"),
+        },
         "smoother": {"set": {"form": "truncated", "landing_s": 0.030, "tau_s": 0.05}},
         "cells": cells,
         "free_parameters": free,
@@ -384,6 +516,7 @@ def format_paperfit(doc: dict) -> str:
     lines = [
         "The paper's Table 2 as measured data: baseline model, re-identified (extended) model",
         f"metric: {doc['metric']}",
+        f"settling band (set): +-{doc['settling_band']['half_width_mm']:g} mm, {doc['settling_band']['set']}",
         "",
         f"{'cell':36s}{'paper':>9s}{'baseline':>10s}{'extended':>10s}  held out  cause (baseline gap)",
     ]
@@ -400,7 +533,9 @@ def format_paperfit(doc: dict) -> str:
     lines.append("")
     lines.append("free parameters (fitted on the fit cells; range = physically plausible):")
     for name, f in doc["free_parameters"].items():
-        lines.append(f"  {name:30s} {f['value']:>8.4g}  (baseline {f['baseline']:.4g}, range {f['range']})")
+        value = "off" if f["value"] is None else f"{f['value']:.4g}"
+        base = "off" if f["baseline"] is None else f"{f['baseline']:.4g}"
+        lines.append(f"  {name:30s} {value:>8s}  (baseline {base}, range {f['range']})")
     lines.append("")
     lines.append(
         f"fit cells: distance {doc['fit']['baseline_distance']:.3f} -> {doc['fit']['extended_distance']:.3f}"
