@@ -318,15 +318,35 @@ def _exact_path(moves: list[ShapedMove], period_s: float) -> Callable[[float], l
     return at
 
 
-def plan_stop_of(cfg: ControllerConfig, moves: list[ShapedMove], k: int, move_ticks: int) -> StopPlan:
+def stop_limits(cfg: ControllerConfig, planned: list[AxisLimits] | None = None) -> list[StopLimits]:
+    """Each axis's controlled-stop limits: the quick-stop ones (default the axis limits), never
+    below the limits the move was planned with (``planned``), so that a stop can start from any
+    state of the move (the "jerk" shaper plans its jerk from the mode, above the axis j_max
+    where f1 > j_max / a_max)."""
+    out = []
+    for i, a in enumerate(cfg.axes):
+        lim = StopLimits(a.v_max, a.stop_a_max, a.stop_j_max)
+        if planned is not None and i < len(planned):
+            p = planned[i]
+            lim = StopLimits(max(lim.v_max, p.v_max), max(lim.a_max, p.a_max), max(lim.j_max, p.j_max))
+        out.append(lim)
+    return out
+
+
+def plan_stop_of(
+    cfg: ControllerConfig,
+    moves: list[ShapedMove],
+    k: int,
+    move_ticks: int,
+    planned: list[AxisLimits] | None = None,
+) -> StopPlan:
     """The controlled stop of ``moves`` requested at their tick ``k`` (its first sample is the
-    command of tick k), with the axes' quick-stop limits."""
-    limits = [StopLimits(a.v_max, a.stop_a_max, a.stop_j_max) for a in cfg.axes]
+    command of tick k), with ``stop_limits`` (``planned``: the limits the move was planned with)."""
     return plan_stop(
         lambda i: [m.sample(i)[0] for m in moves],
         k,
         move_ticks,
-        limits,
+        stop_limits(cfg, planned),
         cfg.period_s,
         _exact_path(moves, cfg.period_s),
     )
@@ -334,7 +354,8 @@ def plan_stop_of(cfg: ControllerConfig, moves: list[ShapedMove], k: int, move_ti
 
 def _start_stop(state: ControllerState, tick: int, end: StopEnd) -> None:
     """Plan the controlled stop of the move under way; its first sample is this tick's command."""
-    state.stop = plan_stop_of(state.cfg, state.moves, tick - state.move_start_tick, state.move_ticks)
+    k = tick - state.move_start_tick
+    state.stop = plan_stop_of(state.cfg, state.moves, k, state.move_ticks, state.move_limits)
     state.stop_start_tick = tick
     state.stop_end = end
     state.mode = Mode.STOPPING

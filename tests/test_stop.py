@@ -27,8 +27,10 @@ from controller.loop import (
     LoopOutputs,
     Mode,
     Request,
+    move_limits,
     new_state,
     step,
+    stop_limits,
 )
 from controller.shaping import InputShaped, Unshaped
 from controller.stop import stop_time_lower_bound
@@ -305,3 +307,28 @@ def test_larger_quick_stop_limits_are_used_to_their_minimum_time() -> None:
     assert abs((rest1 - req1 + 1) * fast.period_s - lower) <= 1.001 * fast.period_s, (rest1 - req1 + 1, lower)
     _, a, j = _ratios(np.array(arm.commands)[req1 - 3 : rest1 + 5], fast)
     assert a <= 1 + SLACK and j <= 1 + SLACK
+
+
+def test_a_stop_is_held_to_no_less_than_the_moves_own_limits() -> None:
+    """The "jerk" shaper plans its jerk from the mode (a_max f1): at 30 Hz that is 75000 rad/s^3,
+    above the axis's 50000. The stop's limits are then the move's (``stop_limits``), and it
+    stays within them."""
+    d = ccfg.apply_preset(base_dict(), "original")
+    d["shaper"] = {
+        "method": "jerk",
+        "schedule_r_rad": [10.0, 80.0],
+        "schedule_f1_hz": [30.0, 30.0],
+        "schedule_z1": [0.01, 0.01],
+        "schedule_f2_hz": [60.0, 60.0],
+        "schedule_z2": [0.02, 0.02],
+    }
+    cfg = ccfg.from_dict(d)
+    target = (100.0, 60.0)
+    planned = move_limits(cfg, target)
+    assert planned[0].j_max == pytest.approx(75000.0) and planned[0].j_max > cfg.axes[0].j_max
+    arm, _, req, rest, _ = _stop_mid_move(cfg, (0.0, 10.0), target, 0.1)
+    limits = stop_limits(cfg, planned)
+    cmd = np.array(arm.commands)[req - 3 : rest + 5]
+    j = np.abs(np.diff(cmd, 3, axis=0)).max(0) / cfg.period_s**3
+    assert all(j[i] <= lim.j_max * (1 + SLACK) for i, lim in enumerate(limits)), (j, limits)
+    assert j.max() > cfg.axes[0].j_max  # the move's own jerk, which the stop starts from

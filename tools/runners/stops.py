@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from controller import config as ccfg
-from controller.loop import Request
+from controller.loop import Request, move_limits, stop_limits
 from controller.shaping import InputShaped, Unshaped
 from tools.runners.lockstep import MoveRecord, StopTrace
 
@@ -47,14 +47,15 @@ def path_deviation_counts(points: np.ndarray, path: np.ndarray, counts_per_rad: 
     return worst
 
 
-def peak_ratios(cmd: np.ndarray, cfg: ccfg.ControllerConfig) -> tuple[float, float]:
-    """(peak |a| / quick-stop a_max, peak |j| / quick-stop j_max) of the commands' finite
-    differences, worst axis."""
+def peak_ratios(cmd: np.ndarray, cfg: ccfg.ControllerConfig, planned: list) -> tuple[float, float]:
+    """(peak |a| / stop a_max, peak |j| / stop j_max) of the commands' finite differences, worst
+    axis; the stop's limits are ``controller.loop.stop_limits`` for the move ``planned``."""
     t = cfg.period_s
     acc = np.abs(np.diff(cmd, 2, axis=0)).max(axis=0) / t**2
     jerk = np.abs(np.diff(cmd, 3, axis=0)).max(axis=0) / t**3
-    a_lim = np.array([a.stop_a_max for a in cfg.axes])
-    j_lim = np.array([a.stop_j_max for a in cfg.axes])
+    limits = stop_limits(cfg, move_limits(cfg, tuple(m.target for m in planned)))
+    a_lim = np.array([x.a_max for x in limits])
+    j_lim = np.array([x.j_max for x in limits])
     return float((acc / a_lim).max()), float((jerk / j_lim).max())
 
 
@@ -80,7 +81,7 @@ def stop_summary(rec: MoveRecord, cfg: ccfg.ControllerConfig, has_probe: bool) -
         # Up to standstill, then held (after a category 1 stop the drives are off: no command).
         window = np.vstack([tr.cmd_rad[lo : rest + 1], np.repeat(tr.cmd_rad[rest : rest + 1], 3, axis=0)])
         deviation = path_deviation_counts(tr.cmd_rad[tr.request_tick : rest + 1], path, cpr)
-        acc_ratio, jerk_ratio = peak_ratios(window, cfg)
+        acc_ratio, jerk_ratio = peak_ratios(window, cfg, tr.planned)
         measured_on = "commands"
     residual = rec.residual_from(min(rest + 1, len(rec.laser_mm) - 1)).amplitude_mm if has_probe else None
     return {

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.loop import plan_move, plan_stop_of
+from controller.loop import move_limits, plan_move, plan_stop_of, stop_limits
 from controller.stop import stop_time_lower_bound
 from sim_backend.physics.robots import get_robot
 from tools.runners.simulated import simulate_move
@@ -55,16 +55,17 @@ def sweep(robot_name: str, method: str, step_ms: float, with_sim: bool = True) -
     cfg, move = method_config(robot, method, schedule)
     start, target = standard_targets(robot, stop_positions_counts(robot)[POSITION], move)
     moves = plan_move(cfg, list(start), target)
+    limits = stop_limits(cfg, move_limits(cfg, target))
     n = max(m.ticks for m in moves)
     step = max(1, round(step_ms * 1e-3 / cfg.period_s))
     ratios, plan_ms, acc, jerk, reduced, remainder = [], [], [], [], 0, 0
     for k in range(1, n, step):
         t0 = time.process_time()  # CPU time: the wall clock here is shared with other jobs
-        plan = plan_stop_of(cfg, moves, k, n)
+        plan = plan_stop_of(cfg, moves, k, n, move_limits(cfg, target))
         plan_ms.append((time.process_time() - t0) * 1e3)
         lower = max(
-            stop_time_lower_bound(*m.sample(k - 1)[1:], a.stop_a_max, a.stop_j_max)
-            for m, a in zip(moves, cfg.axes, strict=True)
+            stop_time_lower_bound(*m.sample(k - 1)[1:], lim.a_max, lim.j_max)
+            for m, lim in zip(moves, limits, strict=True)
         )
         duration = (plan.ticks + 1) * cfg.period_s
         if lower > 2 * cfg.period_s:  # a stop of a tick or two is rounding, not a ratio
