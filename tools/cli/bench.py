@@ -40,6 +40,9 @@ def register(sub) -> None:
         help="diagnosis: comma-separated cases: none, singles, pairs, an effect, or a+b (default all)",
     )
     p.add_argument("--base-seed", type=int, default=1000, help="diagnosis: the first seed")
+    p.add_argument(
+        "--simulator-noise-mm", type=float, default=0.002, help="diagnosis: the simulator's laser noise"
+    )
     p.add_argument("--doc", default=str(DOC), help="where `scara bench` writes its markdown")
     bench_mutation.add_arguments(p)  # mutation: cosmic-ray, not in CI
     p.set_defaults(func=run)

@@ -69,17 +69,18 @@ def load_independent() -> ModuleType | None:
     return mod
 
 
+SIMULATOR_POSITIONS = 32  # 2272 counts: >= 3.2 cycles of the longest tooth period drawn
+SIMULATOR_PAIR_POSITIONS = 40  # a payload splits the runs in two groups, each must show the tooth period
+SIMULATOR_RECORD_S = 0.8
+SIMULATOR_NOISE_MM = 0.002  # laser noise at the 0.3 m radius: 6.7 micro-radians on each channel
+
+
 @dataclass(frozen=True)
 class Job:
     generator: str
     effects: tuple[str, ...]
     seed: int
-
-
-SIMULATOR_POSITIONS = 32  # 2272 counts: >= 3.2 cycles of the longest tooth period drawn
-SIMULATOR_PAIR_POSITIONS = 40  # a payload splits the runs in two groups, each must show the tooth period
-SIMULATOR_RECORD_S = 0.8
-SIMULATOR_NOISE_MM = 0.002  # laser noise at the 0.3 m radius: 6.7 micro-radians on each channel
+    noise_mm: float = SIMULATOR_NOISE_MM  # the simulator's laser noise
 
 
 def draw_simulator_effect(effect: str, rng: np.random.Generator) -> dict[str, Any]:
@@ -108,7 +109,7 @@ def draw_simulator_effect(effect: str, rng: np.random.Generator) -> dict[str, An
     raise ValueError(f"unknown effect {effect}")
 
 
-def simulator_options(effects: tuple[str, ...], seed: int) -> Any:
+def simulator_options(effects: tuple[str, ...], seed: int, noise_mm: float = SIMULATOR_NOISE_MM) -> Any:
     """The ``RecordOptions`` of one simulator set: effects drawn from ``seed``."""
     from tools.studies.record import RecordOptions
 
@@ -120,17 +121,19 @@ def simulator_options(effects: tuple[str, ...], seed: int) -> Any:
         positions=SIMULATOR_PAIR_POSITIONS if len(effects) > 1 else SIMULATOR_POSITIONS,
         record_s=SIMULATOR_RECORD_S,
         seed=int(rng.integers(1000)),
-        noise_mm=SIMULATOR_NOISE_MM,
+        noise_mm=noise_mm,
         workers=1,
         **opts,
     )
 
 
-def _simulator_set(folder: Path, effects: tuple[str, ...], seed: int) -> dict[str, Any]:
+def _simulator_set(
+    folder: Path, effects: tuple[str, ...], seed: int, noise_mm: float = SIMULATOR_NOISE_MM
+) -> dict[str, Any]:
     """A set from ``scara record``'s machinery (the truth kept in memory, never in the folder)."""
     from tools.studies.record import record_set, record_truth
 
-    options = simulator_options(effects, seed)
+    options = simulator_options(effects, seed, noise_mm)
     record_set(options, folder)
     truth = record_truth(options)
     out: dict[str, Any] = {}
@@ -205,8 +208,10 @@ def run_job(job: Job) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="scara-bench-diag-") as tmp:
         folder = Path(tmp) / "set"
         t0 = time.perf_counter()
-        gen = _independent_set if job.generator == "independent" else _simulator_set
-        truth = gen(folder, job.effects, job.seed)
+        if job.generator == "independent":
+            truth = _independent_set(folder, job.effects, job.seed)
+        else:
+            truth = _simulator_set(folder, job.effects, job.seed, job.noise_mm)
         t1 = time.perf_counter()
         false_gain, false_p = 0.0, 1.0
         with warnings.catch_warnings(record=True) as caught:
@@ -270,6 +275,7 @@ def bench_diagnosis(
     simulator_seeds: int | None = None,
     partial: Callable[[dict[str, Any]], None] | None = None,
     cases: tuple[tuple[str, ...], ...] = CASES,
+    simulator_noise_mm: float = SIMULATOR_NOISE_MM,
 ) -> dict[str, Any]:
     """Every case on every generator for ``seeds`` seeds: the rows and the summary per case."""
     notes = []
@@ -282,7 +288,7 @@ def bench_diagnosis(
     per_gen = {"independent": seeds, "simulator": seeds if simulator_seeds is None else simulator_seeds}
     # seed-major order: a sweep stopped early has covered every case about equally
     jobs = [
-        Job(g, case, base_seed + k)
+        Job(g, case, base_seed + k, simulator_noise_mm)
         for k in range(max(per_gen[g] for g in gens))
         for g in gens
         for case in cases
@@ -296,6 +302,7 @@ def bench_diagnosis(
             "seeds": seeds,
             "seeds_per_generator": {g: per_gen[g] for g in gens},
             "base_seed": base_seed,
+            "simulator_noise_mm": simulator_noise_mm,
             "generators": gens,
             "notes": notes + ([f"partial: {len(rows)} of {len(jobs)} sets"] if len(rows) < len(jobs) else []),
             "wall_s": round(time.perf_counter() - t0, 1),
@@ -469,11 +476,14 @@ def run_cli(args: argparse.Namespace, doc_path: Path) -> int:
         command += f" --cases {args.cases}"
     if args.base_seed != 1000:
         command += f" --base-seed {args.base_seed}"
+    if args.simulator_noise_mm != SIMULATOR_NOISE_MM:
+        command += f" --simulator-noise-mm {args.simulator_noise_mm:g}"
     doc = bench_diagnosis(
         args.seeds,
         generators=gens,
         base_seed=args.base_seed,
         cases=cases,
+        simulator_noise_mm=args.simulator_noise_mm,
         progress=lambda m: print(f"bench diagnosis: {m}", file=sys.stderr),
         simulator_seeds=sim_seeds,
         partial=lambda d: _write(doc_path, d, command),  # a sweep stopped early leaves its table
