@@ -7,9 +7,9 @@ carry a wafer) by the generator ``scara bench diagnosis`` measures its rates on
 without laser noise: a per-draw assertion must fail far less often than once in a thousand runs,
 so every effect must stand far above the detection floor. At the bench's 0.002 mm the simulator's
 cubic stiffness and extra mode are near that floor and are missed in a share of sets that the
-bench measures (docs/diagnosis.md). It records the set with ``scara record``'s machinery into a temporary folder
-(the truth is never written into it: ``record_truth``) and only then runs the diagnosis on the
-folder: the code under test cannot read what was chosen.
+bench measures (docs/diagnosis.md). It records the set with ``scara record``'s machinery into a
+temporary folder (the truth is never written into it: ``record_truth``) and only then runs the
+diagnosis on the folder: the code under test cannot read what was chosen.
 """
 
 from __future__ import annotations
