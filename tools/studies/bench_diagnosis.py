@@ -388,7 +388,8 @@ def write_table(path: str | Path, doc: dict[str, Any], command: str) -> None:
         "generator: every effect named in >= 95 % of sets, false findings in <= 5 % of sets, clean "
         "sets clean in >= 95 %, held-out gain >= 0.2 on every set with a finding, tooth period within 3 %. "
         "'Best false gain': the largest held-out gain (relative_improvement) of any comparison of an "
-        "effect that was not hidden, and the smallest p of one (a false finding needs gain >= "
+        "effect that was not hidden, those rejected as physically implausible included, and the "
+        "smallest p of one (a false finding needs gain >= "
         f"{MIN_GAIN_NOTE}).",
         "",
     ]
