@@ -99,7 +99,7 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
             try:
                 fm = fit_model(base, ref.spec.with_effect(effect, st.params), ref)
                 _, y_ext = fitted_arrival(base, fm, base.test)
-            except (ValueError, np.linalg.LinAlgError):
+            except (ValueError, ArithmeticError, np.linalg.LinAlgError):  # a fit that failed: not tried
                 continue
             c = compare(effect, base, ref, fm, y_ref, y_ext, METRIC_DYNAMICS)
             comparisons.append(c)
@@ -181,7 +181,7 @@ def _prune(
             try:
                 fm = fit_model(base, ref.spec.without(effect), ref)
                 _, y_wo = fitted_arrival(base, fm, base.test)
-            except (ValueError, np.linalg.LinAlgError):
+            except (ValueError, ArithmeticError, np.linalg.LinAlgError):  # a fit that failed: not tried
                 continue
             c = compare(effect, base, fm, ref, y_wo, y_ref, METRIC_DYNAMICS)
             comparisons.append(c)

@@ -223,11 +223,21 @@ def fit_linear(base: Identification, spec: ModelSpec, start: FittedModel | None 
     """Variable-projection fit of the linear part of ``spec`` on the training runs."""
     train = base.train
     theta0 = list(start.theta[:4]) if start is not None else list(baseline_model(base).theta)
+    lower, upper = [-np.inf] * 4, [np.inf] * 4
     if spec.heavier_runs:
         theta0.append(start.mass_difference_kg if start is not None and start.spec.heavier_runs else 0.05)
+        lower.append(-0.5 * base.geometry.mt)  # the heavier group keeps a positive mass
+        upper.append(10 * base.geometry.mt)
     if spec.extra_mode is not None:
         em = start.extra_mode if start is not None and start.extra_mode else spec.extra_mode
         theta0 += [math.log(em[0]), math.log(max(em[1], 1e-3))]
+        # a trial step once sent log(zeta) past exp's range (OverflowError): the mode stays
+        # between 1 Hz and Nyquist, its damping between 1e-4 and 2
+        lower += [0.0, math.log(1e-4)]
+        upper += [math.log(0.5 / base.dt), math.log(2.0)]
+    lo, hi = np.asarray(lower), np.asarray(upper)
+    span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+    theta0 = list(np.clip(theta0, lo + 1e-6 * span, hi - 1e-6 * span))
     sub = _subset(train, LINEAR_MAX_RUNS)
     model = linear_model(base.geometry, sub, spec)
     y, u = stack_y(sub)
@@ -250,6 +260,7 @@ def fit_linear(base: Identification, spec: ModelSpec, start: FittedModel | None 
         xtol=1e-9,
         ftol=1e-11,
         max_nfev=LINEAR_MAX_NFEV,
+        bounds=(lo, hi),
     )
     y, u = stack_y(train)
     basis = model_basis(sol.x, linear_model(base.geometry, train, spec), y, stack_inputs(u, spec), base.dt)
