@@ -45,6 +45,9 @@ def register(sub) -> None:
     )
     p.add_argument("--base-seed", type=int, default=1000, help="diagnosis: the first seed")
     p.add_argument(
+        "--simulator-noise-mm", type=float, default=0.002, help="diagnosis: the simulator's laser noise"
+    )
+    p.add_argument(
         "--link",
         choices=["modbus-tcp", "modbus-rtu"],
         action="append",
