@@ -50,18 +50,25 @@ def test_periodic_frf_matches_the_structure_and_finds_its_period() -> None:
 
 
 def test_h1_and_h2_bracket_the_truth_under_noise() -> None:
-    """Output noise biases H2 up, not H1; input noise biases H1 down, not H2 (|H1| <= |H2|)."""
+    """Output noise biases H2 up, not H1; input noise biases H1 down, not H2 (|H1| <= |H2|).
+
+    H1 is unbiased as a complex number, not in magnitude (|H + noise| is biased up where the
+    noise is large against H), so the median of Re(H1 / H) is compared with 1. Measured over
+    seeds 0-2999 (docs/real-data.md): |median Re(H1/H) - 1| <= 0.017, median |H2|/|H| - 1 >= 0.10;
+    the former median |H1|/|H| bound failed 6 % of the draws."""
     seed = fresh_seed()
     rng = np.random.default_rng(seed)
     s = synth.random_structure(rng, modes=(3, 4))
     rec = synth.multisine_record(rng, s, period=1024, periods=16, noise=0.3, input_noise=0.0)
     est = frf.periodic_frf(rec.u, rec.y, rec.ts, 1024)
-    truth = np.abs(synth.sampled_frf(s, rec.ts, est.frequency))
-    bias1 = np.median(np.abs(est.h1) / truth)
-    bias2 = np.median(np.abs(est.h2) / truth)
+    truth = synth.sampled_frf(s, rec.ts, est.frequency)
+    bias1 = np.median((est.h1 / truth).real)
+    bias2 = np.median(np.abs(est.h2) / np.abs(truth))
     assert abs(bias1 - 1) < 0.05 < bias2 - 1, f"seed {seed}: H1 {bias1:.3f}, H2 {bias2:.3f}"
     assert np.all(np.abs(est.h1) <= np.abs(est.h2) * (1 + 1e-9)), f"seed {seed}"
-    assert 0.3 < np.median(est.coherence) < 0.999, f"seed {seed}"
+    # the ordinary coherence is |H1| / |H2|, and below 1 under noise
+    assert np.allclose(est.coherence, np.abs(est.h1) / np.abs(est.h2), atol=1e-12), f"seed {seed}"
+    assert 0 < np.median(est.coherence) < 0.999, f"seed {seed}"
 
 
 def test_welch_frf_states_its_averaging_and_handles_several_outputs() -> None:

@@ -12,7 +12,16 @@ from .frf import FRF, estimate_frf
 from .lscf import lscf_sweep
 from .poles import PoleSet, lsfd
 from .refine import refine, refine_time
-from .stabilization import MAX_DAMPING, RULE, SelectedMode, candidates, classify, coherent, contributing, significant
+from .stabilization import (
+    MAX_DAMPING,
+    RULE,
+    SelectedMode,
+    candidates,
+    classify,
+    coherent,
+    contributing,
+    significant,
+)
 
 BAND_DB = 20.0  # default band: where the input spectrum is within 20 dB of its peak
 MAX_ORDER = 160  # highest model order of the sweeps (LSCF denominator degree, ERA states)
@@ -225,19 +234,120 @@ def complete(modes: list[SelectedMode], reserve: list[SelectedMode], part: FRF) 
     wanders from order to order by more than TOL_DAMPING, so it is seldom marked stable. Of the
     reserve clusters (stable or frequency-stable poles within TOL_FREQUENCY, persistent, physical,
     farther than TOL_FREQUENCY from every mode) the one whose pole lowers the chi-square of the
-    weighted LSFD fit most (rule 6's yardstick, over the fit's misfit) is added, and all the added poles are refined
-    together with the selected ones held; repeated while the best drop reaches rule 6's threshold,
-    up to MAX_ADDED times. The result passes rules 4-6 again (an addition that only stood in for
+    weighted LSFD fit most (rule 6's yardstick, over the fit's misfit) is added, and all the
+    added poles are refined together with the selected ones held; repeated while the best drop
+    reaches rule 6's threshold, up to MAX_ADDED times. The result passes rules 4-6 again (an
+    addition that only stood in for one found later is dropped there). Only for a periodic FRF:
+    without leakage the modal model is exact up to the noise the variance states, so a
+    significant drop is a mode, not a model error.
+    """
+    from .stabilization import TOL_FREQUENCY
+
+    both = list(lscf)
+    for m in era:
+        reach = max(TOL_FREQUENCY, 2 * m.damping_ratio)
+        if all(abs(m.frequency - o.frequency) / o.frequency > reach for o in lscf):
+            both.append(m)
+    return sorted(both, key=lambda m: m.frequency)
+
+
+def analyse(
+    u: np.ndarray,
+    y: np.ndarray,
+    ts: float,
+    band: tuple[float, float] | None = None,
+    period: int | None = None,
+    nperseg: int | None = None,
+    max_order: int = MAX_ORDER,
+) -> ModalAnalysis:
+    """FRF of every output, LSCF and ERA sweeps over order, and the stable physical modes.
+
+    The answer: each method's modes (rules 1-6 of ``stabilization``), LSCF's kept where both
+    found a mode, the union tested again for contribution, refined on the FRF (``refine``) and
+    tested once more (rules 4-6).
+    """
+    with _one_blas_thread():
+        return _analyse(u, np.atleast_2d(y), ts, band, period, nperseg, max_order)
+
+
+def _one_blas_thread() -> contextlib.AbstractContextManager[object]:
+    """Small matrices, many of them: BLAS threads only contend (10x slower on a loaded host)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return contextlib.nullcontext()
+    limits: contextlib.AbstractContextManager[object] = threadpool_limits(1)
+    return limits
+
+
+def _analyse(
+    u: np.ndarray,
+    y: np.ndarray,
+    ts: float,
+    band: tuple[float, float] | None,
+    period: int | None,
+    nperseg: int | None,
+    max_order: int,
+) -> ModalAnalysis:
+    frf = estimate_frf(u, y, ts, period=period, nperseg=nperseg)
+    if band is None:
+        band = input_band(frf, u, ts)
+    part = frf.band(*band)
+    if len(part.frequency) < 8:
+        raise ValueError(f"only {len(part.frequency)} FRF lines in the band {band[0]:.4g}-{band[1]:.4g}")
+    lscf, reserve = _lscf_by_subband(part, band, max_order)
+    orders = _orders(len(part.frequency), part.outputs, max_order)
+    era_poles = era_sweep(frf, orders, band[1] * 1.1)
+    era_labels = classify(era_poles)
+    era_modes = contributing(candidates(era_poles, era_labels, band), part.frequency, part.h1, ts)
+    era_modes = significant(coherent(era_modes, part.frequency, part.coherence, part.averages), part)
+    era = _finish("ERA", era_poles, era_labels, era_modes, part)
+    joint = contributing(combine(lscf.modes, era.modes), part.frequency, part.h1, ts)
+    if frf.method.startswith("Welch"):
+        refined = refine_time(joint, u, y, ts)  # the window biases a Welch FRF's damping
+    else:
+        # a periodic FRF has no leakage: LSCF's poles stand, ERA's additions are refined
+        lscf_poles = {m.s for m in lscf.modes}
+        refined = refine(joint, part.frequency, part.h1, ts, free=[m.s not in lscf_poles for m in joint])
+    modes = contributing(refined, part.frequency, part.h1, ts)
+    modes = significant(coherent(modes, part.frequency, part.coherence, part.averages), part)
+    if frf.method.startswith("periodic"):
+        modes = complete(modes, reserve, part)
+    synthesized, error = synthesize(modes, part)
+    return ModalAnalysis(
+        frf=frf,
+        band=band,
+        band_frf=part,
+        lscf=lscf,
+        era=era,
+        modes=modes,
+        synthesized=synthesized,
+        fit_error=error,
+    )
+
+
+MAX_ADDED = 4  # complete: at most this many modes added from the reserve
+
+
+def complete(modes: list[SelectedMode], reserve: list[SelectedMode], part: FRF) -> list[SelectedMode]:
+    """Modes the stabilization missed, from the reserve, while the FRF asks for them.
+
+    A heavily damped mode beside a close pair is in the LSCF model at most orders, but its damping
+    wanders from order to order by more than TOL_DAMPING, so it is seldom marked stable. Of the
+    reserve clusters (stable or frequency-stable poles within TOL_FREQUENCY, persistent, physical,
+    farther than TOL_FREQUENCY from every mode) the one whose pole lowers the chi-square of the
+    weighted LSFD fit most (rule 6's yardstick, over the fit's misfit) is added, and all the
+    added poles are refined together with the selected ones held; repeated while the best drop
+    reaches rule 6's threshold, up to MAX_ADDED times. The result passes rules 4-6 again (an addition that only stood in for
     one found later is dropped there). Only for a periodic FRF: without leakage the modal model is
     exact up to the noise the variance states, so a significant drop is a mode, not a model error.
     """
-    from .stabilization import TOL_FREQUENCY, chi_square, misfit, significance_threshold
-    from .stabilization import _weights as weights_of
+    from .stabilization import TOL_FREQUENCY, chi_square, misfit, significance_threshold, weights
 
     if part.averages < 2 or not reserve:
         return modes
     need = significance_threshold(part)
-    weight = weights_of(part)
+    weight = weights(part)
 
     def far(c: SelectedMode, among: list[SelectedMode]) -> bool:
         return all(abs(c.frequency - m.frequency) > TOL_FREQUENCY * m.frequency for m in among)
@@ -258,7 +368,8 @@ def complete(modes: list[SelectedMode], reserve: list[SelectedMode], part: FRF) 
             modes + trial, part.frequency, part.h1, part.ts, free=[False] * len(modes) + [True] * len(trial)
         )
         moved = [m for m in refined if m not in modes]
-        if len(moved) == len(trial) and all(far(m, modes) and 0 < m.damping_ratio < MAX_DAMPING for m in moved):
+        physical = all(far(m, modes) and 0 < m.damping_ratio < MAX_DAMPING for m in moved)
+        if len(moved) == len(trial) and physical:
             added = moved
     if not added:
         return modes

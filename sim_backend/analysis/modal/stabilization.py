@@ -277,7 +277,9 @@ def coherent(
     return kept
 
 
-def _weighted_chi2(s: np.ndarray, frequency: np.ndarray, h: np.ndarray, weight: np.ndarray, ts: float) -> float:
+def _weighted_chi2(
+    s: np.ndarray, frequency: np.ndarray, h: np.ndarray, weight: np.ndarray, ts: float
+) -> float:
     """Chi-square of the LSFD fit of poles ``s`` to every output, each line weighted (1 / std)."""
     basis = lsfd_basis(s, frequency, ts)
     total = 0.0
@@ -290,19 +292,20 @@ def _weighted_chi2(s: np.ndarray, frequency: np.ndarray, h: np.ndarray, weight: 
     return total
 
 
-def _weights(frf: FRF) -> np.ndarray:
+def weights(frf: FRF) -> np.ndarray:
     """1 / standard deviation of the real and imaginary parts of H1 (each var / 2), the variance
     averaged over VARIANCE_LINES neighbouring lines."""
     var = np.atleast_2d(frf.variance())
     kernel = np.ones(VARIANCE_LINES) / VARIANCE_LINES
-    smooth = np.array([np.convolve(np.pad(v, VARIANCE_LINES // 2, mode="edge"), kernel, "valid") for v in var])
+    half = VARIANCE_LINES // 2
+    smooth = np.array([np.convolve(np.pad(v, half, mode="edge"), kernel, "valid") for v in var])
     floor = 1e-12 * np.mean(np.abs(np.atleast_2d(frf.h1)) ** 2, axis=1, keepdims=True)
     return np.asarray(np.sqrt(2.0 / np.maximum(smooth, np.maximum(floor, 1e-300))))
 
 
 def chi_square(modes: list[SelectedMode], frf: FRF, weight: np.ndarray | None = None) -> float:
     """Chi-square of the weighted LSFD fit of the modes to H1 (rule 6's yardstick)."""
-    weight = _weights(frf) if weight is None else weight
+    weight = weights(frf) if weight is None else weight
     s = np.array([m.s for m in modes], dtype=complex)
     return _weighted_chi2(s, frf.frequency, np.atleast_2d(frf.h1), weight, frf.ts)
 
@@ -324,7 +327,7 @@ def misfit(chi2: float, modes: int, frf: FRF) -> float:
 def chi2_drops(modes: list[SelectedMode], frf: FRF) -> np.ndarray:
     """Rule 6's statistic: the chi-square drop each mode brings to the weighted LSFD fit, over
     the fit's ``misfit`` (an F-test's scaling)."""
-    weight = _weights(frf)
+    weight = weights(frf)
     full = chi_square(modes, frf, weight)
     scale = misfit(full, len(modes), frf)
     return np.array(
