@@ -71,6 +71,37 @@ def test_h1_and_h2_bracket_the_truth_under_noise() -> None:
     assert 0 < np.median(est.coherence) < 0.999, f"seed {seed}"
 
 
+def test_frf_variance_is_that_of_h1_about_the_truth() -> None:
+    """FRF.variance against the actual error of H1: with 16 periods the mean of |H1 - H|^2 / var
+    is 30/28 = 1.071 (the variance estimated on 2 x 15 degrees of freedom); measured over seeds
+    0-2999: 0.958-1.178, standard deviation 0.030."""
+    seed = fresh_seed()
+    rng = np.random.default_rng(seed)
+    s = synth.random_structure(rng, modes=(3, 4))
+    rec = synth.multisine_record(rng, s, period=1024, periods=16, noise=0.3, input_noise=0.0)
+    est = frf.periodic_frf(rec.u, rec.y, rec.ts, 1024)
+    truth = synth.sampled_frf(s, rec.ts, est.frequency)
+    ratio = float(np.mean(np.abs(est.h1 - truth) ** 2 / est.variance()))
+    assert 0.9 < ratio < 1.25, f"seed {seed}: mean |H1 - H|^2 / variance = {ratio:.3f}"
+
+
+def test_significance_keeps_true_modes_and_drops_a_pole_on_noise() -> None:
+    """Rule 6: a pole placed where the structure has no mode explains only noise."""
+    seed = fresh_seed()
+    rng = np.random.default_rng(seed)
+    s = synth.random_structure(rng, modes=(3, 3), pairs=(0, 0), band=(2.0, 20.0))
+    rec = synth.multisine_record(rng, s, period=2048, periods=4)
+    est = frf.periodic_frf(rec.u, rec.y, rec.ts, 2048).band(1.0, 60.0)
+
+    def mode(f: float, z: float) -> stabilization.SelectedMode:
+        return stabilization.SelectedMode(f, z, 0.0, 0.0, 10, tuple(range(10)), stabilization.pole(f, z))
+
+    true = [mode(f, z) for f, z in zip(s.frequency, s.damping_ratio, strict=True)]
+    fake = mode(40.0, 0.01)  # the modes lie in 2-20 Hz
+    kept = stabilization.significant([*true, fake], est)
+    assert kept == true, f"seed {seed}: kept {[m.frequency for m in kept]}"
+
+
 def test_welch_frf_states_its_averaging_and_handles_several_outputs() -> None:
     rng = np.random.default_rng(fresh_seed())
     u = rng.normal(size=4096)
@@ -133,9 +164,10 @@ def test_every_mode_of_many_mode_structures() -> None:
     message = f"accurate {100 * rate:.1f} % of the modes; " + "; ".join(
         f"seed {seed}: {s.accurate}/{s.truth} accurate, {s.spurious} spurious" for seed, s in results
     )
-    # the issue's target is every mode of every set; measured (docs/real-data.md) it holds on
-    # most draws, not all (a heavily damped mode beside a close pair can be missed): asserted
-    # here is the detection rate, >= 90 % of the modes accurate, and <= 1 spurious per set
+    # the issue's target is every mode of every set; measured (docs/real-data.md) it held on
+    # every set drawn since engine.complete adds the heavily damped modes beside close pairs
+    # that the stabilization misses, but on too few sets to assert it per draw: asserted here is
+    # the detection rate, >= 90 % of the modes accurate, and <= 1 spurious per set
     assert rate >= 0.9, message
     for _, s in results:
         assert s.spurious <= 1, message
@@ -157,12 +189,10 @@ def test_selected_modes_carry_uncertainty_and_orders() -> None:
     assert result.fit_error < 0.1, f"seed {seed}: synthesized FRF error {result.fit_error:.3f}"
 
 
-@pytest.mark.xfail(
-    reason="known limitation: with 3 Welch averages of unrelated noise, about 1 draw in 4 still "
-    "yields several lightly damped 'modes' (a stricter coherence threshold loses DaISy's 0.127 mode)",
-    strict=False,
-)
 def test_white_noise_output_gives_no_mode() -> None:
+    """Unrelated noise in and out (3 Welch averages): rule 6 (significance against the FRF's own
+    variance) rejects what the other rules let through; before it, 8 of 20 draws gave 2-3 'modes'
+    (seeds 0-19); with it, none of the draws measured (docs/real-data.md)."""
     seed = fresh_seed()
     rng = np.random.default_rng(seed)
     u = rng.normal(size=4096)
