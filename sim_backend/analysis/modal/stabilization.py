@@ -32,12 +32,12 @@ Selection of the physical poles (the stated rule):
 6. **Significance.** When the FRF was averaged, each line's variance of H1 is known from the
    averaging (``FRF.variance``, smoothed over VARIANCE_LINES neighbouring lines). The modal model
    of all modes (LSFD, each output weighted by 1 / standard deviation) is fitted with and without
-   the mode: the drop of chi-square, over the fit's reduced chi-square where that exceeds 1 (an
-   F-test: the misfit, when larger than the stated variance, is the noise to beat), must exceed
-   the chi-square quantile of the mode's parameters
-   (two residue parts per output and the pole's two) at SIGNIFICANCE divided by the number of
-   lines (Bonferroni: a pole may be picked anywhere in the band); the least significant mode is
-   dropped first and the others tested again. A "mode" that only fits the estimate's own noise
+   the mode: the drop of chi-square, over the fit's reduced chi-square where that exceeds 1 (the
+   misfit, when larger than the stated variance, is the noise to beat), must exceed k times the
+   F(k, dof) quantile (an F-test: k = 2 x outputs + 2, the mode's residue parts and pole; dof
+   the variance's, ``variance_dof``) at SIGNIFICANCE divided by the number of lines (Bonferroni:
+   a pole may be picked anywhere in the band); the least significant mode is dropped first and
+   the others tested again. A "mode" that only fits the estimate's own noise
    explains no more than noise does.
 
 Each mode is reported with the median frequency and damping ratio of its cluster, their standard
@@ -78,7 +78,7 @@ RULE = (
     f"in (0, {MAX_DAMPING:g}), inside the band by {100 * EDGE:g} %, and contributing >= "
     f"{100 * MIN_CONTRIBUTION:g} % of the synthesized FRF at its frequency (LSFD), with median "
     f"coherence >= {MIN_COHERENCE:g} over its half-power band when the FRF was averaged, and "
-    f"significant against the FRF's variance (chi-square drop, {SIGNIFICANCE:g} over the band)"
+    f"significant against the FRF's variance (F-test of the chi-square drop, {SIGNIFICANCE:g} over the band)"
 )
 
 
@@ -310,11 +310,25 @@ def chi_square(modes: list[SelectedMode], frf: FRF, weight: np.ndarray | None = 
     return _weighted_chi2(s, frf.frequency, np.atleast_2d(frf.h1), weight, frf.ts)
 
 
+HANN_LINES = 1.8  # Welch (Hann): the variance of a mean of 7 adjacent lines' powers is 1.8 x
+# that of 7 independent ones (adjacent-line power correlation 4/9, next 1/36)
+
+
+def variance_dof(frf: FRF) -> float:
+    """Degrees of freedom of the smoothed variance: 2 (averages - 1) per line, VARIANCE_LINES
+    lines (independent for a periodic FRF; Hann-correlated, so HANN_LINES fewer, for Welch)."""
+    lines = VARIANCE_LINES / (HANN_LINES if frf.method.startswith("Welch") else 1.0)
+    return 2.0 * max(frf.averages - 1, 1) * lines
+
+
 def significance_threshold(frf: FRF) -> float:
-    """Rule 6: the chi-square drop one mode must bring (its 2 x outputs + 2 parameters)."""
+    """Rule 6: the chi-square drop one mode must bring. Its k = 2 x outputs + 2 parameters
+    against a variance estimated on ``variance_dof`` degrees of freedom: k F(k, dof), at
+    SIGNIFICANCE over the lines (with 3 averages the F tail is far heavier than chi-square's)."""
     from scipy import stats
 
-    return float(stats.chi2.isf(SIGNIFICANCE / len(frf.frequency), 2 * frf.outputs + 2))
+    k = 2 * frf.outputs + 2
+    return float(k * stats.f.isf(SIGNIFICANCE / len(frf.frequency), k, variance_dof(frf)))
 
 
 def misfit(chi2: float, modes: int, frf: FRF) -> float:
