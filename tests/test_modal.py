@@ -86,7 +86,9 @@ def test_frf_variance_is_that_of_h1_about_the_truth() -> None:
 
 
 def test_significance_keeps_true_modes_and_drops_a_pole_on_noise() -> None:
-    """Rule 6: a pole placed where the structure has no mode explains only noise."""
+    """Rule 6: a pole placed where the structure has no mode explains only noise. Measured over
+    seeds 0-2999: the fake pole's chi-square drop at most 34.7 (51.0 needed), the true modes' at
+    least 4.8e4."""
     seed = fresh_seed()
     rng = np.random.default_rng(seed)
     s = synth.random_structure(rng, modes=(3, 3), pairs=(0, 0), band=(2.0, 20.0))
@@ -191,8 +193,8 @@ def test_selected_modes_carry_uncertainty_and_orders() -> None:
 
 def test_white_noise_output_gives_no_mode() -> None:
     """Unrelated noise in and out (3 Welch averages): rule 6 (significance against the FRF's own
-    variance) rejects what the other rules let through; before it, 8 of 20 draws gave 2-3 'modes'
-    (seeds 0-19); with it, none of the draws measured (docs/real-data.md)."""
+    variance, an F-test) rejects what the other rules let through; before it, 8 of 20 draws gave
+    2-3 'modes' (seeds 0-19); with it, no draw gave one (docs/real-data.md)."""
     seed = fresh_seed()
     rng = np.random.default_rng(seed)
     u = rng.normal(size=4096)
