@@ -172,7 +172,8 @@ def test_refused_value_changes_nothing(tmp_path):
         await pilot.pause()
         assert e.cfg is before and e.cfg.axis("R").kp == 60.0
         assert "axis.T.kp = -5.0 is out of range: allowed >= 0 and <= 10000" in _log(app)
-        assert "out of range" in str(app.query_one("#log").render())
+        # the panel is repainted on the app's own loop: on a loaded machine after a while
+        await _until(pilot, lambda: "out of range" in str(app.query_one("#log").render()), what="log panel")
         app.query_one("#f-axis-T-kp").value = "abc"
         await pilot.press("f7")
         await pilot.pause()
