@@ -21,7 +21,8 @@ held-out run's arrival state: its errors are taken at that bound and the compari
 The test (``paired_test``): one-sided paired t test over held-out runs on
 d_i = ln(e_ref,i / e_ext,i); a finding needs p <= ALPHA_GAIN and a relative improvement of the
 pooled held-out RMS of at least MIN_GAIN (an effect size: a model with more freedom always fits a
-little better).
+little better), and an error removed of at least MIN_SIGNAL_SHARE of the held-out motion's RMS
+(nothing is found where the reference model is already exact to a few parts in 1e5).
 """
 
 from __future__ import annotations
@@ -49,6 +50,11 @@ ALPHA_GAIN = 0.01
 # gains on clean sets (<= 0.1 %), twice the largest spurious gain seen (1.0 %, cubic stiffness
 # on a dry-friction set); cubic stiffness on the simulator's sets gains 3-4 % at real noise.
 MIN_GAIN = 0.02
+# ... and an absolute one: the error removed must be at least this share of the held-out motion's
+# own RMS. Where the reference model already reproduces the motion to a few parts in 1e5 (a
+# noise-free simulator set: the residual is the simulator's own phi-grid interpolation, ~1e-8
+# rad), a 4 % "gain" of that residual is no effect of the arm (docs/diagnosis.md).
+MIN_SIGNAL_SHARE = 1e-4
 TEST = "one-sided paired t test over held-out runs on ln(RMS_reference / RMS_extended)"
 METRIC_DYNAMICS = (
     "RMS error (rad) of held-out runs, both channels, dynamics frozen from the training runs and "
@@ -226,6 +232,8 @@ def compare(
     rms_r = float(np.sqrt(np.mean((y - y_ref) ** 2)))
     rms_e = float(np.sqrt(np.mean((y - y_ext) ** 2)))
     rel = (rms_r - rms_e) / rms_r if rms_r > 0 else 0.0
+    rms_s = float(np.sqrt(np.mean((y - y.mean(axis=1, keepdims=True)) ** 2)))
+    share = (rms_r - rms_e) / rms_s if rms_s > 0 else 0.0
     diverged = tuple(r.run for r, bad in zip(runs, lost, strict=True) if bad)
     br, be = ref.belts, ext.belts
     return Comparison(
@@ -241,9 +249,10 @@ def compare(
         test=TEST,
         statistic=t,
         p_value=p,
-        significant=bool(p <= ALPHA_GAIN and rel >= MIN_GAIN and not diverged),
+        significant=bool(p <= ALPHA_GAIN and rel >= MIN_GAIN and share >= MIN_SIGNAL_SHARE and not diverged),
         belts_reference={"c1": br.c1, "c2": br.c2, "k1": br.k1, "k2": br.k2},
         belts_extended={"c1": be.c1, "c2": be.c2, "k1": be.k1, "k2": be.k2},
         params=ext.params,
         diverged_runs=diverged,
+        rms_signal=rms_s,
     )

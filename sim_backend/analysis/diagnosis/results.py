@@ -55,6 +55,14 @@ class Comparison:
     belts_extended: Mapping[str, float] = field(default_factory=dict)
     params: Mapping[str, Any] = field(default_factory=dict)  # fitted parameters of the extension
     diverged_runs: tuple[int, ...] = ()  # held-out runs the extended model's simulation lost
+    rms_signal: float = 0.0  # rad, the held-out runs' motion about each run's mean (both channels)
+
+    @property
+    def signal_share(self) -> float:
+        """The RMS error removed, as a share of the held-out motion's RMS (0 without a signal)."""
+        if not self.rms_signal or not np.isfinite(self.rms_reference):
+            return 0.0
+        return float((self.rms_reference - self.rms_extended) / self.rms_signal)
 
     @property
     def relative_improvement(self) -> float:
@@ -138,6 +146,7 @@ class Diagnosis:
                 "baseline": c.rms_reference if c else float("nan"),
                 "extended": c.rms_extended if c else float("nan"),
                 "relative_improvement": round(c.relative_improvement, 6) if c else 0.0,
+                "signal_share": float(f"{c.signal_share:.4g}") if c else 0.0,
                 "test": c.test if c else "",
                 "p_value": c.p_value if c else 1.0,
             },
