@@ -416,10 +416,13 @@ def main(args) -> int:
     command += f" --only {','.join(only)}" if only else ""
     runs: list[str] = []
     previous: dict[str, ModuleScore] = {}
-    if only and args.doc:  # keep what earlier runs measured of the other modules
+    if args.doc and (only or set(packages) != set(FAST_TESTS)):
+        # keep what earlier runs measured of the modules this run does not measure
         old = saved_section(args.doc)
         if old:
             runs, previous = parse_section(old)
+            if not only:  # every module of this run's packages is measured afresh
+                previous = {m: s for m, s in previous.items() if not any(m in FAST_TESTS[p] for p in packages)}
     runs = [*runs, f"`{command}` on {datetime.date.today().isoformat()}"]
 
     def merged(results: dict[str, list[ModuleScore]]) -> dict[str, list[ModuleScore]]:
