@@ -422,7 +422,9 @@ def main(args) -> int:
         if old:
             runs, previous = parse_section(old)
             if not only:  # every module of this run's packages is measured afresh
-                previous = {m: s for m, s in previous.items() if not any(m in FAST_TESTS[p] for p in packages)}
+                previous = {
+                    m: s for m, s in previous.items() if not any(m in FAST_TESTS[p] for p in packages)
+                }
     runs = [*runs, f"`{command}` on {datetime.date.today().isoformat()}"]
 
     def merged(results: dict[str, list[ModuleScore]]) -> dict[str, list[ModuleScore]]:
