@@ -166,9 +166,16 @@ def move_limits(cfg: ControllerConfig, targets: tuple[float, ...] | list[float])
     return limits
 
 
-def plan_move(cfg: ControllerConfig, starts: list[float], targets: tuple[float, ...]) -> list[ShapedMove]:
-    """The shaped, synchronised move of every axis (one ``ShapedMove`` each)."""
-    limits = move_limits(cfg, targets)
+def plan_move(
+    cfg: ControllerConfig,
+    starts: list[float],
+    targets: tuple[float, ...],
+    limits: list[AxisLimits] | None = None,
+) -> list[ShapedMove]:
+    """The shaped, synchronised move of every axis (one ``ShapedMove`` each), with ``limits``
+    (default ``move_limits``: a drive's profile generator passes the limits it was sent)."""
+    if limits is None:
+        limits = move_limits(cfg, targets)
     sh = cfg.shaper
     if sh.method not in ("none", "jerk"):
         # Scheduled on extension: the modes at the destination's R angle (axis index 1).

@@ -4,7 +4,8 @@ Each link's emulator (CAN, Modbus) speaks its protocol on one side and drives an
 ``EmulatedDrive`` on the other.  In torque mode the emulator applies the torque it was sent for
 one plant period per cycle; in position mode the drive closes its own position loop at the
 plant rate (``position_loop``, injected by the wiring layer so that ``hal`` never imports the
-controller: the emulated Modbus drive runs the project's own PID).
+controller: the emulated Modbus drive runs the project's own PID); in profile position it also
+generates the move itself (``profile_generator``, injected the same way).
 """
 
 from __future__ import annotations
@@ -12,11 +13,32 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 from sim_backend.physics.plant import Plant
 
 #: position_loop(axis_index, command_counts, encoder_counts) -> torque N m (called every plant tick)
 PositionLoop = Callable[[int, float, int], float]
+
+
+class ProfilePlan(Protocol):
+    """A move the drive generates itself (profile position), sampled at its servo period."""
+
+    @property
+    def ticks(self) -> int:
+        """Servo periods from the start to the target (``sample(ticks)`` is the target)."""
+        ...
+
+    def sample(self, k: int) -> list[float]:
+        """Both axes' position commands (counts) ``k`` servo periods after the start."""
+        ...
+
+
+#: profile_generator(start_counts, target_counts, limits) -> the move; ``limits`` per axis
+#: (v counts/s, a counts/s^2, j counts/s^3).  Injected by the wiring layer like the position
+#: loop, so that ``hal`` never imports the controller: the emulated Modbus drive runs the
+#: project's own trajectory generator.
+ProfileGenerator = Callable[[list[float], list[float], list[tuple[float, float, float]]], ProfilePlan]
 
 #: A disabled or quick-stopped amplifier shorts the motor windings (dynamic braking): a torque
 #: -J w / DYNAMIC_BRAKE_S, within the amplifier's limit, stops a coasting axis in a few tens of
@@ -53,9 +75,15 @@ class InjectedFaults:
 class EmulatedDrive:
     """Two axes (T, R) on one simulated plant. Thread-safe: emulators run in their own threads."""
 
-    def __init__(self, plant: Plant, position_loop: PositionLoop | None = None) -> None:
+    def __init__(
+        self,
+        plant: Plant,
+        position_loop: PositionLoop | None = None,
+        profile_generator: ProfileGenerator | None = None,
+    ) -> None:
         self.plant = plant
         self.position_loop = position_loop
+        self.profile_generator = profile_generator
         self.lock = threading.RLock()
         self.enabled = False
         self.torque_nm = [0.0, 0.0]

@@ -118,6 +118,19 @@ class DriveLink(ABC):
         reset bit). The runners call it when the controller is asked to RESET.
         """
 
+    #: The drives generate a move themselves from its target and limits (a position link in
+    #: a profile mode): the runner hands them each move (``profile_move``) and takes the motion
+    #: back (``profile_abort``) when the controller's command leaves the plain move.
+    profile_moves: bool = False
+
+    def profile_move(self, targets_rad: list[float], limits: list[tuple[float, float, float]]) -> None:
+        """Send a move to the drives: motor-rad targets, per-axis (v, a, j) in rad/s, rad/s^2,
+        rad/s^3.  Only links with ``profile_moves``; called after ``write``, before ``sync``."""
+        raise NotImplementedError(f"{type(self).__name__} has no profile moves")
+
+    def profile_abort(self) -> None:  # noqa: B027 -- optional: only profile links override it
+        """End the drives' profile move: they follow the cyclic commands again."""
+
     def stats(self) -> LinkStats:
         return LinkStats()
 

@@ -13,6 +13,12 @@ registers to the drive.  Clocks:
 * free-running (``scara emulate``): a servo thread advances the plant at 1 kHz of wall time.
 
 Both interpolate linearly from the previous setpoint to the new one over the cycle, then hold.
+In profile position (``OperatingMode.PROFILE_POSITION``, with the drive's injected
+``profile_generator``) a rising edge of ``NEW_SETPOINT`` starts a move the drive generates
+itself at 1 kHz, from its present command to the setpoint with the profile registers' limits; it
+then holds the target, deaf to the cyclic setpoints, until ``PROFILE_ABORT`` (or the next
+``NEW_SETPOINT``).  Both control bits take effect with their cycle: at once in lock-step, at
+the cycle's due tick free-running.
 Free-running, a setpoint does not take effect when it arrives (the host's transaction time and
 its scheduler jitter, and this process's own, would each shift it): the drive locks to the
 host's cycle counter (``_CyclePhase``: the earliest arrival of cycle ``c`` at servo tick
@@ -45,12 +51,13 @@ from pymodbus.constants import ExcCodes
 from pymodbus.server import ModbusSerialServer, ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from hal.emulated_drive import SELF_STALL_S, EmulatedDrive
+from hal.emulated_drive import SELF_STALL_S, EmulatedDrive, ProfilePlan
 from hal.modbus.link import (
     AXIS_FAULTS,
     DRIVE_PERIOD_S,
     DRIVE_REGS,
     HOST_REGS,
+    PROFILE_REGS,
     REG_CONTROL,
     REG_CYCLE,
     REG_CYCLE_ECHO,
@@ -60,6 +67,9 @@ from hal.modbus.link import (
     REG_FAULT,
     REG_MODE,
     REG_POSITION,
+    REG_PROFILE_ACCELERATION,
+    REG_PROFILE_JERK,
+    REG_PROFILE_VELOCITY,
     REG_SETPOINT,
     REG_STATUS,
     REG_WATCHDOG,
@@ -221,7 +231,16 @@ class ModbusDriveEmulator:
         self._servo_k = 0
         self._cycle_index = 0
         self._phase = _CyclePhase()
-        self._queue: collections.deque[tuple[int, list[float]]] = collections.deque()
+        self._queue: collections.deque[tuple[int, list[float], tuple[bool, bool]]] = collections.deque()
+        # profile position: the move under way (held at its target once done), its tick
+        self._profile: ProfilePlan | None = None
+        self._profile_k = 0
+        self._target_reached = False
+        self._limits: list[tuple[float, float, float]] = []
+        self.ticks_run = 0  # servo periods this emulator has stepped
+        #: ``ticks_run`` when the last profile move reached its target (None: none has)
+        self.profile_end_tick: int | None = None
+        self.profile_moves = 0
         self._samples = [0, 0]
         self._cycle_echo = 0
         self.requests = 0  # requests the server processed
@@ -298,16 +317,37 @@ class ModbusDriveEmulator:
 
     def _on_write(self, regs: list[int], base: int, address: int, values: list[int]) -> ExcCodes | None:
         """Apply a host write (before pymodbus stores it: ``regs`` still hold the old values)."""
-        old = regs[base : base + HOST_REGS]
+        old = regs[base : base + REG_PROFILE_VELOCITY + PROFILE_REGS]
         new = list(old)
         for k, v in enumerate(values):
             new[address + k] = v
+        modes = [OperatingMode.NONE, OperatingMode.POSITION_INTERPOLATED]
+        if self.drive.profile_generator is not None:
+            modes.append(OperatingMode.PROFILE_POSITION)
         if not (
-            new[REG_MODE] in (OperatingMode.NONE, OperatingMode.POSITION_INTERPOLATED)
+            new[REG_MODE] in modes
             and 1 <= new[REG_WATCHDOG_TIMEOUT_MS] <= 60000
             and 1 <= new[REG_CYCLE_TICKS] <= 1000
         ):
             return ExcCodes.ILLEGAL_VALUE
+        control = ControlBit(new[REG_CONTROL] & 0xFFFF)
+        start = bool(
+            control & ControlBit.NEW_SETPOINT
+            and not old[REG_CONTROL] & ControlBit.NEW_SETPOINT
+            and new[REG_MODE] == OperatingMode.PROFILE_POSITION
+        )
+        abort = bool(control & ControlBit.PROFILE_ABORT)
+        if start:
+            limits = [
+                tuple(
+                    float(regs_to_int32(new[r + 2 * i], new[r + 2 * i + 1]) & 0xFFFFFFFF)
+                    for r in (REG_PROFILE_VELOCITY, REG_PROFILE_ACCELERATION, REG_PROFILE_JERK)
+                )
+                for i in range(2)
+            ]
+            if not all(x > 0 for lim in limits for x in lim):
+                return ExcCodes.ILLEGAL_VALUE  # a move without its limits
+            self._limits = limits  # type: ignore[assignment]  # three floats an axis
         self._mode = new[REG_MODE]
         self._wd_timeout_s = new[REG_WATCHDOG_TIMEOUT_MS] * 1e-3
         self._cycle_ticks = new[REG_CYCLE_TICKS]
@@ -315,11 +355,10 @@ class ModbusDriveEmulator:
         self._check_watchdog(now)
         if new[REG_WATCHDOG] != old[REG_WATCHDOG]:
             self._last_feed = now
-        control = ControlBit(new[REG_CONTROL] & 0xFF)
         if control & ControlBit.FAULT_RESET and not old[REG_CONTROL] & ControlBit.FAULT_RESET:
             self._latched = DriveFault.NONE
         wants = bool(control & ControlBit.ENABLE) and not control & ControlBit.DISABLE
-        if wants and self._mode != OperatingMode.POSITION_INTERPOLATED:
+        if wants and self._mode not in (OperatingMode.POSITION_INTERPOLATED, OperatingMode.PROFILE_POSITION):
             self._latched |= DriveFault.BAD_MODE
         setpoint = [
             float(regs_to_int32(new[REG_SETPOINT + 2 * i], new[REG_SETPOINT + 2 * i + 1])) for i in range(2)
@@ -338,11 +377,14 @@ class ModbusDriveEmulator:
                 self._from, self._to, self._cmd = list(setpoint), list(setpoint), list(setpoint)
                 self._phase.reset()
                 self._queue.clear()
+                self._profile, self._target_reached = None, False
         self._host_wants = wants
         new_cycle = new[REG_CYCLE] != old[REG_CYCLE]
+        event = (abort, start and drive.is_enabled())
         if new_cycle:
             self._cycle_echo = new[REG_CYCLE]
             if self.lockstep:
+                self._apply(setpoint, event)
                 self._from, self._to, self._seg_tick = list(self._cmd), setpoint, 0
             else:
                 self._cycle_index += (new[REG_CYCLE] - old[REG_CYCLE]) & 0xFFFF
@@ -350,24 +392,51 @@ class ModbusDriveEmulator:
                 arrival = int((now - self._t0) / DRIVE_PERIOD_S) - self._skipped
                 phase = self._phase.update(arrival - self._cycle_index * n)
                 due = max(arrival, phase + (self._cycle_index + JITTER_BUFFER_CYCLES) * n)
-                self._queue.append((due, setpoint))
+                self._queue.append((due, setpoint, event))
+        elif any(event):  # the control word alone (no new cycle): at once
+            self._apply(setpoint, event)
         if not drive.is_enabled():  # a drive without torque follows its setpoint at once
             self._from, self._to, self._cmd = list(setpoint), list(setpoint), list(setpoint)
             self._queue.clear()
+            self._profile = None
         if new_cycle and self.lockstep:
             for _ in range(self._cycle_ticks):
                 self._tick()
         return None
 
+    def _apply(self, setpoint: list[float], event: tuple[bool, bool]) -> None:
+        """A cycle's profile control bits: (PROFILE_ABORT, a NEW_SETPOINT edge), in that order."""
+        abort, start = event
+        if abort:
+            self._profile = None  # the cyclic setpoints again, from the present command
+        gen = self.drive.profile_generator
+        if start and gen is not None:
+            self._profile = gen(list(self._cmd), list(setpoint), self._limits)
+            self._profile_k = 0
+            self._target_reached = False
+            self.profile_moves += 1
+
     def _tick(self) -> None:
-        """One servo period: interpolate the command, step the drive, sample the encoders."""
+        """One servo period: interpolate the command (or run the profile move), step the
+        drive, sample the encoders."""
         n = self._cycle_ticks
         if not self.lockstep:
             while self._queue and self._queue[0][0] <= self._servo_k:
-                self._from, self._to, self._seg_tick = list(self._cmd), self._queue.popleft()[1], 0
+                _, setpoint, event = self._queue.popleft()
+                self._apply(setpoint, event)
+                self._from, self._to, self._seg_tick = list(self._cmd), setpoint, 0
             self._servo_k += 1
         self._seg_tick = j = min(self._seg_tick + 1, n)
-        self._cmd = [f + (t - f) * j / n for f, t in zip(self._from, self._to, strict=True)]
+        plan = self._profile
+        if plan is not None:
+            self._profile_k = k = min(self._profile_k + 1, plan.ticks)
+            self._cmd = list(plan.sample(k))
+            if k >= plan.ticks and not self._target_reached:
+                self._target_reached = True
+                self.profile_end_tick = self.ticks_run + 1
+        else:
+            self._cmd = [f + (t - f) * j / n for f, t in zip(self._from, self._to, strict=True)]
+        self.ticks_run += 1
         self.drive.position_cmd_counts = list(self._cmd)
         self.drive.step(1)
         if not self.drive.faults.freeze_encoder:
@@ -406,6 +475,10 @@ class ModbusDriveEmulator:
             status |= StatusBit.FAULT
         if self.lockstep:
             status |= StatusBit.LOCKSTEP
+        if self._profile is not None and not self._target_reached:
+            status |= StatusBit.PROFILE_ACTIVE
+        if self._target_reached:
+            status |= StatusBit.TARGET_REACHED
         out = [0] * DRIVE_REGS
         out[REG_STATUS - REG_STATUS] = int(status)
         out[REG_FAULT - REG_STATUS] = int(faults)
@@ -431,6 +504,7 @@ class ModbusDriveEmulator:
             simdata=[
                 SimData(REG_CONTROL, values=host, datatype=DataType.REGISTERS),
                 SimData(REG_STATUS, values=[0] * DRIVE_REGS, datatype=DataType.REGISTERS, readonly=True),
+                SimData(REG_PROFILE_VELOCITY, values=[0] * PROFILE_REGS, datatype=DataType.REGISTERS),
             ],
             action=self._action,  # type: ignore[arg-type]  # holding registers only: never list[bool]
         )

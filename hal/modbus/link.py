@@ -54,6 +54,16 @@ REG_ENCODER_SAMPLES = 23  # 23 axis T, 24 axis R: +1 per fresh encoder sample (1
 REG_DRIVE_TICKS = 25  # drive servo periods elapsed, mod 2^16
 DRIVE_REGS = 10  # registers 16..25 are the drive's
 
+# Profile position (OperatingMode.PROFILE_POSITION): the limits of the drive's own S-curve, per
+# axis, unsigned 32-bit, high word first; written by the host when they change (fc16).  The
+# target is REG_SETPOINT, taken on the rising edge of ControlBit.NEW_SETPOINT (as CiA 402's
+# target position 0x607A serves both its cyclic and its profile modes).
+REG_PROFILE_VELOCITY = 32  # 32-33 axis T, 34-35 axis R: counts/s
+REG_PROFILE_ACCELERATION = 36  # 36-37 T, 38-39 R: counts/s^2
+REG_PROFILE_JERK = 40  # 40-41 T, 42-43 R: counts/s^3
+PROFILE_REGS = 12  # registers 32..43 are the host's (read/write)
+UINT32_MAX = (1 << 32) - 1
+
 #: Per cycle: write REG_CONTROL..REG_CYCLE (7 registers), read REG_STATUS..REG_ENCODER_SAMPLES+1.
 CYCLE_WRITE_COUNT = REG_CYCLE - REG_CONTROL + 1
 CYCLE_READ_COUNT = REG_ENCODER_SAMPLES + 2 - REG_STATUS
@@ -62,7 +72,13 @@ CYCLE_READ_COUNT = REG_ENCODER_SAMPLES + 2 - REG_STATUS
 class ControlBit(IntFlag):
     ENABLE = 1 << 0  # torque on, following the setpoints (needs DISABLE clear and MODE valid)
     DISABLE = 1 << 1  # torque off now: the drive's safe stop (overrides ENABLE)
+    #: profile position: rising edge starts a move from the present command to REG_SETPOINT
+    #: with the profile registers' limits (CiA 402 controlword bit 4, "new set-point")
+    NEW_SETPOINT = 1 << 4
     FAULT_RESET = 1 << 7  # rising edge clears the drive's latched faults (watchdog, mode)
+    #: profile position: end the profile move now and follow REG_SETPOINT cyclically again,
+    #: interpolated from the present command (the host takes the motion back: a stop, a retarget)
+    PROFILE_ABORT = 1 << 8
 
 
 class StatusBit(IntFlag):
@@ -70,6 +86,8 @@ class StatusBit(IntFlag):
     FAULT = 1 << 1  # a bit of the fault word is set
     WATCHDOG_ARMED = 1 << 2  # enabled and supervising the watchdog counter
     LOCKSTEP = 1 << 3  # emulator only: the plant advances with the cycle counter
+    PROFILE_ACTIVE = 1 << 4  # profile position: the drive is running its own move
+    TARGET_REACHED = 1 << 5  # profile position: the last profile move ended at its target
 
 
 class DriveFault(IntFlag):
@@ -77,7 +95,7 @@ class DriveFault(IntFlag):
     AMPLIFIER_T = 1 << 0  # the axis T amplifier reports a fault
     AMPLIFIER_R = 1 << 1
     WATCHDOG = 1 << 2  # the watchdog counter did not change within the timeout: torque off
-    BAD_MODE = 1 << 3  # ENABLE with MODE not POSITION_INTERPOLATED
+    BAD_MODE = 1 << 3  # ENABLE with a MODE the drive does not run
 
 
 AXIS_FAULTS = (DriveFault.AMPLIFIER_T, DriveFault.AMPLIFIER_R)
@@ -87,6 +105,9 @@ SHARED_FAULTS = DriveFault.WATCHDOG | DriveFault.BAD_MODE  # faults of the drive
 class OperatingMode:
     NONE = 0
     POSITION_INTERPOLATED = 1  # cyclic position setpoints, linear interpolation at 1 kHz
+    #: the drive generates the move itself at 1 kHz from a target and limits (CiA 402 "pp");
+    #: between moves, and after PROFILE_ABORT, it follows the cyclic setpoints as in mode 1
+    PROFILE_POSITION = 2
 
 
 def int32_to_regs(value: int) -> tuple[int, int]:
@@ -161,6 +182,10 @@ class ModbusLinkConfig:
     #: to the round trip it measures (that would measure this machine's load, and refuse the
     #: link on a busy one).
     host_paced: bool = False
+    #: Run the drive in OperatingMode.PROFILE_POSITION: a move goes to the drive once, as its
+    #: target and limits (``ModbusLink.profile_move``), and the drive generates it at 1 kHz;
+    #: otherwise (the default) the host streams interpolated setpoints at the link cycle.
+    profile: bool = False
 
     @property
     def bits_per_char(self) -> int:
@@ -213,6 +238,7 @@ class ModbusLink(DriveLink):
         self.scales = scales
         self.period_s = period_s
         self.cycle_ticks = round(period_s / DRIVE_PERIOD_S)
+        self.profile_moves = cfg.profile
         self._client: ModbusSerialClient | ModbusTcpClient | None = None
         self._stats = LinkStats()
         self._stats.extra.update(
@@ -236,6 +262,14 @@ class ModbusLink(DriveLink):
         self._last: list[AxisReading] = []
         self._last_samples: tuple[int, int] | None = None
         self._failing = False  # the last transaction failed: its successors log at DEBUG only
+        # profile position (cfg.profile)
+        self._new_setpoint = False  # NEW_SETPOINT high in the next cycle (then low: an edge)
+        self._abort = False  # PROFILE_ABORT in the next cycle
+        self._profile_running = False  # a profile move was started and not yet given back
+        self._limits_sent: list[int] | None = None
+        self._profile_fault: tuple[LinkFault, str] | None = None
+        if cfg.profile:
+            self._stats.extra.update({"profile_moves": 0, "profile_aborts": 0})
 
     # --- budget ----------------------------------------------------------------------------
     def budget(self) -> ModbusBudget:
@@ -299,7 +333,8 @@ class ModbusLink(DriveLink):
         where = c.port if c.kind == "rtu" else f"{c.host}:{c.tcp_port}"
         if not self._client.connect():
             raise ConnectionError(f"Modbus {c.kind.upper()}: cannot connect to {where}")
-        regs = [OperatingMode.POSITION_INTERPOLATED, c.watchdog_timeout_ms, self.cycle_ticks]
+        mode = OperatingMode.PROFILE_POSITION if c.profile else OperatingMode.POSITION_INTERPOLATED
+        regs = [mode, c.watchdog_timeout_ms, self.cycle_ticks]
         client = self._client
         first = self._transact(lambda: client.write_registers(REG_MODE, regs, device_id=c.device_id))
         if not isinstance(first, tuple):
@@ -471,6 +506,48 @@ class ModbusLink(DriveLink):
         on = enable and not quick_stop
         self._control = int(ControlBit.ENABLE if on else ControlBit.DISABLE)
 
+    def profile_move(self, targets_rad: list[float], limits: list[tuple[float, float, float]]) -> None:
+        """Profile position: this cycle sends the move itself, ``targets_rad`` (motor rad) with
+        the per-axis ``limits`` (v rad/s, a rad/s^2, j rad/s^3) of its S-curve.  The limits go
+        out in one fc16 when they differ from those last sent; the target is the cycle's
+        setpoint, with a rising edge of NEW_SETPOINT.  Call after ``write``, before ``sync``."""
+        if not self.cfg.profile:
+            raise RuntimeError("profile_move needs a link opened with profile=True")
+        regs: list[int] = []
+        for base in range(3):
+            for i in range(2):
+                c = round(limits[i][base] * self.scales[i].counts_per_rad)
+                regs.extend(int32_to_regs(min(max(c, 1), UINT32_MAX)))
+        if regs != self._limits_sent:
+            client = self._client
+            if client is None:
+                raise ConnectionError("the Modbus link is not open")
+            dev = self.cfg.device_id
+            r = self._transact(lambda: client.write_registers(REG_PROFILE_VELOCITY, regs, device_id=dev))
+            if isinstance(r, tuple):
+                self._profile_fault = r  # no move: the next read reports the fault
+                return
+            self._limits_sent = regs
+        for i in range(2):
+            c = round(targets_rad[i] * self.scales[i].counts_per_rad)
+            self._setpoint_counts[i] = min(max(c, INT32_MIN), INT32_MAX)
+        self._new_setpoint = True
+        self._profile_running = True
+        self._stats.extra["profile_moves"] += 1
+        log.debug("profile move to %s counts", list(self._setpoint_counts))
+
+    def profile_abort(self) -> None:
+        """Profile position: take the motion back; from this cycle the drive follows the
+        cyclic setpoints again (a no-op when no profile move is running)."""
+        if self._profile_running:
+            self._profile_running = False
+            self._abort = True
+
+    @property
+    def target_reached(self) -> bool:
+        """Profile position: the drive's last answer says its profile move ended at the target."""
+        return bool(self._answer and self._answer.status & StatusBit.TARGET_REACHED)
+
     def reset(self) -> None:
         """DriveLink.reset: the explicit fault reset."""
         self.reset_faults()
@@ -484,7 +561,12 @@ class ModbusLink(DriveLink):
         self._watchdog = (self._watchdog + 1) & 0xFFFF
         self._cycle = (self._cycle + 1) & 0xFFFF
         control = self._control | (ControlBit.FAULT_RESET if self._fault_reset else 0)
-        self._fault_reset = False
+        if self._new_setpoint:
+            control |= ControlBit.NEW_SETPOINT
+        if self._abort:
+            control |= ControlBit.PROFILE_ABORT
+            self._stats.extra["profile_aborts"] += 1
+        self._fault_reset = self._new_setpoint = self._abort = False
         values = [control]
         for c in self._setpoint_counts:
             values.extend(int32_to_regs(c))
@@ -509,6 +591,8 @@ class ModbusLink(DriveLink):
             if not isinstance(r, tuple):
                 r = self._transact(self._read_request, CYCLE_READ_COUNT)
         self._pending = r if isinstance(r, tuple) else self._decode(r.registers)
+        if self._profile_fault is not None:
+            self._pending, self._profile_fault = self._profile_fault, None
 
     def stats(self) -> LinkStats:
         b = self.budget()

@@ -19,8 +19,11 @@ from typing import Any
 import numpy as np
 
 from controller.config import ControllerConfig
+from controller.loop import plan_move
 from controller.pid import PidState, pid_step
 from controller.pid import reset as pid_reset
+from controller.shaping import ShapedMove
+from controller.trajectory import AxisLimits
 from hal.emulated_drive import EmulatedDrive
 from hal.interface import AxisScale
 from hal.modbus.emulator import ModbusDriveEmulator
@@ -94,6 +97,41 @@ class DrivePositionPid:
             pid_reset(s)
 
 
+class _DriveMove:
+    """A profile move as the drive runs it: the controller's shaped moves, in counts."""
+
+    def __init__(self, moves: list[ShapedMove], cprs: list[float]) -> None:
+        self.moves, self.cprs = moves, cprs
+        self.ticks = max(m.ticks for m in moves)
+
+    def sample(self, k: int) -> list[float]:
+        return [m.sample(k)[0] * c for m, c in zip(self.moves, self.cprs, strict=True)]
+
+
+class DriveProfileGenerator:
+    """The drive's profile-position trajectory generator: ``controller.loop.plan_move`` at the
+    drive's 1 ms servo period, with the limits the host sent (counts/s, /s^2, /s^3) and the
+    configuration's shaper: the move the simulator's controller commands in lock-step, generated
+    in the drive instead of streamed to it."""
+
+    def __init__(self, cfg: ControllerConfig) -> None:
+        self.cfg = dataclasses.replace(cfg, period_s=DRIVE_PERIOD_S)
+        self.cprs = [a.counts_per_rad for a in cfg.axes]
+
+    def __call__(
+        self, start: list[float], target: list[float], limits: list[tuple[float, float, float]]
+    ) -> _DriveMove:
+        c = self.cprs
+        lims = [AxisLimits(v / k, a / k, j / k) for (v, a, j), k in zip(limits, c, strict=True)]
+        moves = plan_move(
+            self.cfg,
+            [x / k for x, k in zip(start, c, strict=True)],
+            tuple(x / k for x, k in zip(target, c, strict=True)),
+            lims,
+        )
+        return _DriveMove(moves, c)
+
+
 #: Cycles between the host's setpoint and the position it reads back for it, on the wall clock:
 #: the drive starts a setpoint two cycles after it nominally arrives (its jitter buffer,
 #: ``hal.modbus.emulator``) and interpolates it over the next cycle, and the position in the
@@ -163,14 +201,15 @@ def open_modbus_emulated(
     """An emulated drive on ``robot`` behind a Modbus ``kind`` ("tcp" or "rtu") link, open.
 
     ``cfg.period_s`` is the link cycle (see ``link_config``); ``start`` the motor angles the arm
-    rests at (rad).  Returns (link, probe, close).
+    rests at (rad); ``profile=True`` (a link option) runs the drive in profile position.
+    Returns (link, probe, close).
     """
     if kind not in ("tcp", "rtu"):
         raise ValueError(f"Modbus emulator kind must be 'tcp' or 'rtu', got {kind!r}")
     plant = Plant(robot, dt=DRIVE_PERIOD_S, seed=seed)
     if start is not None:
         plant.set_motor_positions(*start)
-    drive = EmulatedDrive(plant, position_loop=DrivePositionPid(cfg))
+    drive = EmulatedDrive(plant, DrivePositionPid(cfg), DriveProfileGenerator(cfg))
     emulator = ModbusDriveEmulator(
         drive,
         kind,
@@ -216,11 +255,12 @@ SPEC_OPTIONS: dict[str, tuple[str, Callable[[str], object]]] = {
     "timeout_ms": ("timeout_s", lambda v: float(v) / 1e3),
     "retries": ("retries", int),
     "watchdog_ms": ("watchdog_timeout_ms", int),
+    "mode": ("profile", lambda v: {"interpolated": False, "profile": True}[v]),
 }
 SPEC_HELP = (
     "modbus-rtu:PORT[?baud=115200&parity=N&stopbits=2] (the defaults: what `scara emulate "
     "modbus-rtu` serves) or modbus-tcp:HOST:PORT; options for both: id, timeout_ms, retries, "
-    "watchdog_ms"
+    "watchdog_ms, mode=interpolated|profile (the drive generates the move: docs/modbus.md)"
 )
 
 
@@ -235,7 +275,7 @@ def _spec_options(spec: str, query: str) -> dict[str, Any]:
             raise UserError(f"option {key!r} given twice in {spec!r}")
         try:
             out[name] = conv(value)
-        except ValueError:
+        except (ValueError, KeyError):
             raise UserError(f"bad value in {item!r} of {spec!r}") from None
     if out.get("parity", "N") not in ("N", "E", "O"):
         raise UserError(f"parity must be N, E or O in {spec!r}")
@@ -302,6 +342,7 @@ def simulate_move_modbus(
     seed: int = 0,
     inject: Callable | None = None,
     period_s: float | None = None,
+    profile: bool = False,
 ) -> MoveRecord:
     """The standard move through an emulated Modbus drive: ``simulate_move``'s twin.
 
@@ -309,14 +350,15 @@ def simulate_move_modbus(
     ``simulate_move``, not at the link cycle, so the figures of the two compare.  Host signals
     (setpoint, encoder as read, torque) are held over their cycle.  ``completion_tick`` is the
     sample at which the drive's interpolated command reaches the final setpoint, one cycle
-    after the host sent it.  ``inject(probe, link)``, if given, runs once before the move;
+    after the host sent it; in profile position (``profile``) the sample at which the drive's
+    own move reached its target.  ``inject(probe, link)``, if given, runs once before the move;
     ``period_s`` overrides the link cycle ``LINK_PERIOD_S[kind]``.
     """
     cfg = link_config(controller_config(robot, preset), kind)
     if period_s is not None:
         cfg = dataclasses.replace(cfg, period_s=period_s)
     start, target = standard_targets(robot, stop_counts)
-    link, probe, close = open_modbus_emulated(kind, robot, cfg, seed=seed, start=start)
+    link, probe, close = open_modbus_emulated(kind, robot, cfg, seed=seed, start=start, profile=profile)
     # a session by hand (open_backend would give the link its standard cycle, not ``period_s``)
     Session(f"modbus-{kind}-emu", link, cfg, None, close, probe.plant).aim_laser(target)
     plant = probe.plant
@@ -335,6 +377,8 @@ def simulate_move_modbus(
     # Cycle j (0-based) moves the plant from servo tick j n to (j + 1) n; the host's final
     # setpoint went out in cycle completion_tick - 1 and is reached at its end, sample j n - 1.
     completion = min(max(rec.completion_tick * n - 1, 0), size - 1)
+    if profile and probe.emulator.profile_end_tick is not None:
+        completion = min(probe.emulator.profile_end_tick, size - 1)
     held = [np.repeat(x, n)[:size] for x in (rec.cmd_counts, rec.enc_counts, rec.torque_cmd)]
     out = MoveRecord(
         period_s=DRIVE_PERIOD_S,

@@ -3,7 +3,9 @@
 ``sim`` (lock-step simulator), ``can-emu``, ``modbus-tcp-emu``, ``modbus-rtu-emu`` (the emulated
 drives around the simulator, through the real protocol stacks), and real hardware:
 ``can:CHANNEL[@INTERFACE]`` (any python-can interface; default socketcan),
-``modbus-rtu:PORT`` and ``modbus-tcp:HOST:PORT``.
+``modbus-rtu:PORT`` and ``modbus-tcp:HOST:PORT``.  A Modbus backend takes ``?mode=profile``
+(``modbus-rtu-emu?mode=profile``): the drive generates each move from its target and limits
+(profile position, docs/modbus.md) instead of following interpolated setpoints.
 """
 
 from __future__ import annotations
@@ -23,9 +25,26 @@ from tools.errors import UserError
 EMULATED = ("sim", "can-emu", "modbus-tcp-emu", "modbus-rtu-emu")
 REAL_FORMS = (
     "can:CHANNEL[@INTERFACE][?bitrate=&node_ids=T,R&eds=FILE[,FILE]&bus.KEY=VALUE&rx_timeout_ms=...]",
-    "modbus-rtu:PORT[?baud=B&parity=P&stopbits=S]",
-    "modbus-tcp:HOST:PORT",
+    "modbus-rtu:PORT[?baud=B&parity=P&stopbits=S&mode=profile]",
+    "modbus-tcp:HOST:PORT[?mode=profile]",
 )
+MODBUS_EMULATED = ("modbus-tcp-emu", "modbus-rtu-emu")
+MODBUS_MODES = {"interpolated": False, "profile": True}
+
+
+def modbus_emulated_spec(spec: str) -> tuple[str, bool] | None:
+    """``modbus-tcp-emu`` or ``modbus-rtu-emu``, optionally ``?mode=interpolated|profile`` ->
+    (kind "tcp"/"rtu", profile position?); None for any other backend."""
+    body, _, query = spec.partition("?")
+    if body not in MODBUS_EMULATED:
+        return None
+    profile = False
+    for item in filter(None, query.split("&")):
+        key, _, value = item.partition("=")
+        if key != "mode" or value not in MODBUS_MODES:
+            raise UserError(f"bad option {item!r} in {spec!r}: the emulators take mode=interpolated|profile")
+        profile = MODBUS_MODES[value]
+    return body.split("-")[1], profile
 
 
 @dataclass
@@ -162,12 +181,13 @@ def open_backend(
 
         s = start_can_emulated(robot, cfg, start, seed, log_path=can_log)
         return Session(spec, s.link, cfg, s.probe, s.close, s.plant)
-    if spec in ("modbus-tcp-emu", "modbus-rtu-emu"):
+    emu = modbus_emulated_spec(spec)
+    if emu is not None:
         from tools.backends.modbus import link_config, open_modbus_emulated
 
-        kind = spec.split("-")[1]
+        kind, profile = emu
         mcfg = link_config(cfg, kind)
-        link, probe, close = open_modbus_emulated(kind, robot, mcfg, seed=seed, start=start)
+        link, probe, close = open_modbus_emulated(kind, robot, mcfg, seed=seed, start=start, profile=profile)
         return Session(spec, link, mcfg, probe, close, probe.plant)
     if spec.startswith("can:"):
         from tools.backends.can import can_spec_options, open_can_real, python_can_config

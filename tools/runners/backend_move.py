@@ -13,7 +13,7 @@ import dataclasses
 
 from controller import config as ccfg
 from sim_backend.physics.robots import get_robot
-from tools.backends.registry import EMULATED, open_backend
+from tools.backends.registry import EMULATED, modbus_emulated_spec, open_backend
 from tools.errors import UserError
 from tools.files import load_config
 from tools.runners.lockstep import run_move_on_link
@@ -54,7 +54,8 @@ def run_backend(
     else:
         cfg = controller_config(robot, preset)
     start, target = standard_targets(robot, stops[position])
-    if spec in ("modbus-tcp-emu", "modbus-rtu-emu"):
+    emu = modbus_emulated_spec(spec)
+    if emu is not None:
         if config_path:
             raise UserError(
                 "--config is not supported with the Modbus emulators yet (their drive runs the preset's PID)"
@@ -62,7 +63,7 @@ def run_backend(
         # The laser samples the arm every 1 ms servo period, not at the link's cycle.
         from tools.backends.modbus import simulate_move_modbus
 
-        rec = simulate_move_modbus(spec.split("-")[1], robot, preset, stops[position])
+        rec = simulate_move_modbus(emu[0], robot, preset, stops[position], profile=emu[1])
         has_probe, period = True, rec.stats.get("cycle_ms", 0.0) / 1e3
     elif spec not in EMULATED:
         session = open_backend(spec, robot, cfg, start, can_log=can_log, connect_s=connect_s)

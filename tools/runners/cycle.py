@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from controller.faults import Fault
-from controller.loop import AxisFeedback, ControllerState, LoopInputs, LoopOutputs, Request, step
+from controller.loop import AxisFeedback, ControllerState, LoopInputs, LoopOutputs, Mode, Request, step
 from hal.interface import CommandMode, DriveLink, Feedback
 
 
@@ -42,6 +42,22 @@ def loop_inputs(
 def commands(link: DriveLink, out: LoopOutputs) -> list[float]:
     """What the link is sent: torques (N m) or position setpoints (motor rad), by its mode."""
     return out.torque_nm if link.command_mode is CommandMode.TORQUE else out.command_rad
+
+
+def hand_over_profile(
+    link: DriveLink, state: ControllerState, tick: int, request: Request | None, out: LoopOutputs
+) -> None:
+    """A link whose drives generate the move (``profile_moves``): a move the controller has just
+    accepted from rest goes to the drives as its target and limits, once; when the controller's
+    command leaves that plain move (completed, a stop, a retarget, a fault) the drives are told
+    to follow the cyclic commands again.  The controller still plans the move at the link's
+    cycle: its command is what the following error and the stops are checked against."""
+    started = request is Request.MOVE and not out.refused and state.move_start_tick == tick
+    if state.mode is Mode.MOVING and started:
+        limits = [(x.v_max, x.a_max, x.j_max) for x in state.move_limits]
+        link.profile_move([m.target for m in state.moves], limits)
+    elif state.mode is not Mode.MOVING or request is Request.MOVE:
+        link.profile_abort()
 
 
 @dataclass
@@ -78,6 +94,8 @@ def run_cycle(
     out = step(state, loop_inputs(tick, fb, request, targets, runner_fault, runner_fault_detail))
     t2 = clock() if clock is not None else 0
     link.write(commands(link, out), out.drive_enable, out.quick_stop)
+    if link.profile_moves:
+        hand_over_profile(link, state, tick, request, out)
     t3 = clock() if clock is not None else 0
     link.sync()
     if clock is not None and times is not None:
