@@ -33,6 +33,8 @@ def test_every_register_address_is_the_documented_one() -> None:
     doc = documented_registers()
     # SETPOINT_T/R and POSITION_T/R are one base address in the code, axis T first
     aliases = {"SETPOINT": "SETPOINT_T", "POSITION": "POSITION_T", "ENCODER_SAMPLES": "ENCODER_SAMPLES_T"}
+    per_axis = ("PROFILE_VELOCITY", "PROFILE_ACCELERATION", "PROFILE_JERK")
+    aliases.update({name: f"{name}_T" for name in per_axis})
     code = {
         name.removeprefix("REG_"): value
         for name, value in vars(link).items()
@@ -44,6 +46,9 @@ def test_every_register_address_is_the_documented_one() -> None:
     assert doc["SETPOINT_R"] == link.REG_SETPOINT + 2
     assert doc["POSITION_R"] == link.REG_POSITION + 2
     assert doc["ENCODER_SAMPLES_R"] == link.REG_ENCODER_SAMPLES + 1
+    for name in per_axis:  # int32/uint32 per axis: R two registers after T
+        assert doc[f"{name}_R"] == getattr(link, f"REG_{name}") + 2, name
+    assert doc["PROFILE_JERK_R"] + 2 == link.REG_PROFILE_VELOCITY + link.PROFILE_REGS
 
 
 @pytest.mark.parametrize(

@@ -428,7 +428,7 @@ def run_emulator(args) -> int:
     plant = Plant(robot, dt=DRIVE_PERIOD_S)
     set_up_emulated_arm(plant, getattr(args, "position", None))
     warm_up_travel(plant, cfg)
-    drive = EmulatedDrive(plant, position_loop=DrivePositionPid(cfg))
+    drive = EmulatedDrive(plant, DrivePositionPid(cfg), DriveProfileGenerator(cfg))
     trace_path = getattr(args, "trace", None)
     port = int(getattr(args, "port", 0) or 0)
     emulator = ModbusDriveEmulator(

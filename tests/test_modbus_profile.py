@@ -1,0 +1,100 @@
+"""Modbus profile position (MODE 2): the host sends each move once, as target and limits, and
+the drive generates it at its 1 kHz servo rate; the same move then gives the simulator's motion
+over every link, where streamed setpoints 10 ms apart filter it (docs/modbus.md, "Mode 2").
+
+Lock-step emulated drives: every figure is deterministic.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from controller.loop import Mode, Request, new_state
+from hal.emulated_drive import EmulatedDrive
+from hal.modbus.emulator import ModbusDriveEmulator
+from hal.modbus.link import ModbusLink, ModbusLinkConfig, StatusBit
+from sim_backend.physics.plant import Plant
+from sim_backend.physics.robots import get_robot
+from tools.backends import modbus as bm
+from tools.runners.cycle import run_cycle
+from tools.runners.simulated import simulate_move
+from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
+
+ROBOT = get_robot("robot1")
+PRESET = "original"  # unshaped: the residual is the arm mode's
+STOPS = stop_positions_counts(ROBOT)
+
+
+@pytest.mark.parametrize(("kind", "stop"), [("rtu", 0), ("rtu", 8), ("tcp", 8)])
+def test_profile_move_gives_the_simulators_residual(kind, stop):
+    """Within 10 % of ``simulate_move`` (host loop at 1 kHz).  Measured: RTU 1.005 (stop 0),
+    where the interpolated mode gives 0.875 at stop 0 (``scara run --backend modbus-rtu-emu``)."""
+    ref = simulate_move(ROBOT, PRESET, STOPS[stop]).residual().amplitude_mm
+    seen = {}
+    rec = bm.simulate_move_modbus(
+        kind, ROBOT, PRESET, STOPS[stop], profile=True, inject=lambda probe, link: seen.update(probe=probe)
+    )
+    assert rec.faults == ""
+    ratio = rec.residual().amplitude_mm / ref
+    assert 0.9 <= ratio <= 1.1, (ratio, rec.residual().amplitude_mm, ref)
+    # one move handed over, taken back once at its end; the drive ran it to the target
+    assert rec.stats["profile_moves"] == 1 and rec.stats["profile_aborts"] == 1, rec.stats
+    emulator = seen["probe"].emulator
+    assert emulator.profile_moves == 1 and emulator.profile_end_tick is not None
+    assert abs(rec.enc_counts[-1] - STOPS[stop]) <= 2
+
+
+def test_interpolated_mode_stays_the_default_and_filters_the_move():
+    """Without ``profile`` the link streams setpoints (no profile traffic), and over RTU's 10 ms
+    the residual is visibly filtered: below the profile mode's by more than 5 %."""
+    rec = bm.simulate_move_modbus("rtu", ROBOT, PRESET, STOPS[0])
+    prof = bm.simulate_move_modbus("rtu", ROBOT, PRESET, STOPS[0], profile=True)
+    assert "profile_moves" not in rec.stats
+    assert rec.residual().amplitude_mm < 0.95 * prof.residual().amplitude_mm
+
+
+def test_retarget_takes_the_motion_back_from_the_drive():
+    """A MOVE while moving: the drive's profile is aborted and the host's retargeted command is
+    streamed; the arm ends at the new target without a fault."""
+    cfg = bm.link_config(controller_config(ROBOT, PRESET), "tcp")
+    start, target = standard_targets(ROBOT, STOPS[8])
+    other = (target[0] * 0.5, target[1])
+    link, probe, close = bm.open_modbus_emulated("tcp", ROBOT, cfg, start=start, profile=True)
+    state = new_state(cfg)
+    try:
+        request, targets, moved_at, retarget_at = Request.ENABLE, None, None, None
+        idle_ticks = 0
+        for tick in range(1000):
+            fb, out = run_cycle(link, state, tick, request, targets)
+            request, targets = None, None
+            assert state.mode is not Mode.FAULT, state.latch.first.describe()
+            if state.mode is Mode.IDLE and moved_at is None:
+                request, targets, moved_at = Request.MOVE, target, tick + 1
+            elif moved_at is not None and retarget_at is None and tick == moved_at + 20:
+                request, targets, retarget_at = Request.MOVE, other, tick + 1
+            idle_ticks = idle_ticks + 1 if retarget_at is not None and state.mode is Mode.IDLE else 0
+            if idle_ticks > 300:  # 1.5 s at rest: the arm has settled (as the standard record)
+                break
+        assert idle_ticks > 300
+        stats = link.stats().extra
+        assert stats["profile_moves"] == 1 and stats["profile_aborts"] == 1, stats
+        status = link._answer.status
+        assert not status & StatusBit.PROFILE_ACTIVE
+        for i in range(2):
+            want = other[i] * cfg.axes[i].counts_per_rad
+            assert abs(fb.axes[i].counts - want) <= 3, (i, fb.axes[i].counts, want)
+    finally:
+        close()
+
+
+def test_a_drive_without_a_generator_refuses_profile_mode():
+    cfg = bm.link_config(controller_config(ROBOT, PRESET), "tcp")
+    plant = Plant(ROBOT, dt=1e-3)
+    drive = EmulatedDrive(plant, bm.DrivePositionPid(cfg))  # no profile_generator
+    with ModbusDriveEmulator(drive, "tcp") as emulator:
+        host, port = emulator.address.rsplit(":", 1)
+        opts = {**bm.EMULATED_LINK_OPTIONS, "profile": True}
+        lcfg = ModbusLinkConfig("tcp", host=host, tcp_port=int(port), **opts)
+        scales = bm._scales(cfg)
+        with pytest.raises(ConnectionError, match="exception"):
+            ModbusLink(lcfg, scales, cfg.period_s).open()
