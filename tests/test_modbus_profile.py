@@ -53,16 +53,19 @@ def test_interpolated_mode_stays_the_default_and_filters_the_move():
     assert rec.residual().amplitude_mm < 0.95 * prof.residual().amplitude_mm
 
 
-def test_retarget_takes_the_motion_back_from_the_drive():
-    """A MOVE while moving: the drive's profile is aborted and the host's retargeted command is
-    streamed; the arm ends at the new target without a fault."""
+@pytest.mark.parametrize("second", [Request.MOVE, Request.QUICK_STOP])
+def test_the_host_takes_the_motion_back_from_the_drive(second):
+    """A retarget (MOVE while moving) or a controlled stop (QUICK_STOP) 20 cycles into a profile
+    move: the drive's profile is aborted and the host's command (the retargeted move, the stop
+    along the path) is streamed; the arm ends where the host's command ends, without a fault
+    (the host checks the following error against that command throughout)."""
     cfg = bm.link_config(controller_config(ROBOT, PRESET), "tcp")
     start, target = standard_targets(ROBOT, STOPS[8])
     other = (target[0] * 0.5, target[1])
     link, probe, close = bm.open_modbus_emulated("tcp", ROBOT, cfg, start=start, profile=True)
     state = new_state(cfg)
     try:
-        request, targets, moved_at, retarget_at = Request.ENABLE, None, None, None
+        request, targets, moved_at, second_at = Request.ENABLE, None, None, None
         idle_ticks = 0
         for tick in range(1000):
             fb, out = run_cycle(link, state, tick, request, targets)
@@ -70,19 +73,23 @@ def test_retarget_takes_the_motion_back_from_the_drive():
             assert state.mode is not Mode.FAULT, state.latch.first.describe()
             if state.mode is Mode.IDLE and moved_at is None:
                 request, targets, moved_at = Request.MOVE, target, tick + 1
-            elif moved_at is not None and retarget_at is None and tick == moved_at + 20:
-                request, targets, retarget_at = Request.MOVE, other, tick + 1
-            idle_ticks = idle_ticks + 1 if retarget_at is not None and state.mode is Mode.IDLE else 0
+            elif moved_at is not None and second_at is None and tick == moved_at + 20:
+                assert state.mode is Mode.MOVING
+                request, second_at = second, tick + 1
+                targets = other if second is Request.MOVE else None
+            idle_ticks = idle_ticks + 1 if second_at is not None and state.mode is Mode.IDLE else 0
             if idle_ticks > 300:  # 1.5 s at rest: the arm has settled (as the standard record)
                 break
         assert idle_ticks > 300
         stats = link.stats().extra
         assert stats["profile_moves"] == 1 and stats["profile_aborts"] == 1, stats
-        status = link._answer.status
-        assert not status & StatusBit.PROFILE_ACTIVE
+        assert not link._answer.status & StatusBit.PROFILE_ACTIVE
+        end = other if second is Request.MOVE else state.hold_rad
         for i in range(2):
-            want = other[i] * cfg.axes[i].counts_per_rad
+            want = end[i] * cfg.axes[i].counts_per_rad
             assert abs(fb.axes[i].counts - want) <= 3, (i, fb.axes[i].counts, want)
+        if second is Request.QUICK_STOP:  # stopped short of the target
+            assert abs(state.hold_rad[0] - target[0]) * cfg.axes[0].counts_per_rad > 1000
     finally:
         close()
 
