@@ -3,7 +3,10 @@
 A Modbus link is far too slow for the host to close a 1 kHz torque loop, so this link streams
 position setpoints (``command_mode = "position"``) at the link's cycle and the drive closes its
 own position loop at its 1 kHz servo rate, interpolating linearly between the last two
-setpoints.  Per cycle ``sync()`` makes one fc23 (read/write multiple registers) transaction:
+setpoints.  With ``ModbusLinkConfig(profile=True)`` the drive runs in profile position
+instead: ``profile_move`` sends a move once (its target and S-curve limits) and the drive
+generates it at 1 kHz; the cyclic setpoints carry the host's command again after
+``profile_abort``.  Per cycle ``sync()`` makes one fc23 (read/write multiple registers) transaction:
 control word, setpoints, watchdog and cycle counter out; status, fault word, actual positions,
 cycle echo and encoder sample counters back (or fc16 then fc03 with ``use_fc23=False``).
 

@@ -802,10 +802,11 @@ def default_options(
     the link's cycle ``period_s``, the deployment options of that cycle
     (``tools.runners.realtime_move.deployment_options``: catch up, half a cycle)."""
     base = RtOptions()
-    if backend not in EMULATED and period_s is not None:
+    emulated = backend.partition("?")[0] in EMULATED  # modbus-rtu-emu?mode=profile is emulated
+    if not emulated and period_s is not None:
         base = deployment_options(period_s)
     if lateness_ms is None:
-        lateness_ms = 1000.0 if backend in EMULATED else base.lateness_bound_s * 1e3
+        lateness_ms = 1000.0 if emulated else base.lateness_bound_s * 1e3
     return replace(
         base, lateness_bound_s=lateness_ms / 1e3, fifo_priority=fifo, timer_slack_ns=1 if fifo else None
     )

@@ -13,7 +13,8 @@ cycle on more than 50 of the last 1000 ticks) was met -- counted, not faulted, u
 ``timing_faults``; the oldest encoder sample the host was handed (cycles); the emulator's
 longest gap in its servo clock; and the residual of every move to the stop (the emulator's laser
 over the 1.5 s after completion) as a ratio to the lock-step run of the same drive
-(``simulate_move_modbus``): mean, min, max.
+(``simulate_move_modbus``, in the mode ``link_options`` selects: ``mode=profile`` for profile
+position): mean, min, max.
 """
 
 from __future__ import annotations
@@ -63,7 +64,9 @@ def soak_link(
     cfg = controller_config(robot, "original")
     stop = stop_positions_counts(robot)[position]
     start, target = standard_targets(robot, stop)
-    ref_mm = simulate_move_modbus(kind.split("-")[1], robot, "original", stop).residual().amplitude_mm
+    profile = "mode=profile" in link_options.split("&")  # the same drive mode in lock-step
+    ref_mm = simulate_move_modbus(kind.split("-")[1], robot, "original", stop, profile=profile)
+    ref_mm = ref_mm.residual().amplitude_mm
     load_before = _load()
     with tempfile.TemporaryDirectory() as tmp:
         trace_path = str(Path(tmp) / "trace.npz")
