@@ -131,6 +131,11 @@ class DriveLink(ABC):
     def profile_abort(self) -> None:  # noqa: B027 -- optional: only profile links override it
         """End the drives' profile move: they follow the cyclic commands again."""
 
+    def profile_running(self) -> bool:
+        """A move handed to the drives with ``profile_move`` and not yet taken back: they keep
+        their own clock, so a runner that drops deadlines must keep its tick on the wall clock."""
+        return False
+
     def stats(self) -> LinkStats:
         return LinkStats()
 

@@ -7,6 +7,10 @@ Lock-step emulated drives: every figure is deterministic.
 
 from __future__ import annotations
 
+import dataclasses
+import re
+import time
+
 import pytest
 
 from controller.loop import Mode, Request, new_state
@@ -105,3 +109,63 @@ def test_a_drive_without_a_generator_refuses_profile_mode():
         scales = bm._scales(cfg)
         with pytest.raises(ConnectionError, match="exception"):
             ModbusLink(lcfg, scales, cfg.period_s).open()
+
+
+def test_a_host_stall_mid_profile_keeps_the_reference_on_the_drives_clock():
+    """Wall clock: ``scara emulate modbus-tcp`` in another process (a drive on its own clock), the
+    real-hardware backend with ``?mode=profile`` and the real-time runner.  The host's loop
+    stalls 150 ms, 20 cycles into a profile move; the drive carries on with the move, so the
+    runner skips the dropped deadlines in the controller's tick as well
+    (``DriveLink.profile_running``).  Without that the host's reference lags the arm by about
+    28 cycles and latches a following error of about -16700 counts (the limit is 5546):
+    measured, the drive ahead of the host, every time.
+
+    A loaded machine can stall the emulator's servo clock instead (its drive then falls behind
+    the host's reference): such an attempt is repeated, up to 3; the host lagging the drive is
+    a failure on any attempt."""
+    from tools.backends.emulator_process import EmulatorProcess
+    from tools.backends.registry import open_backend
+    from tools.runners.realtime_move import deployment_options, run_move_realtime
+
+    position = 3
+    start, target = standard_targets(ROBOT, STOPS[position])
+    cfg0 = controller_config(ROBOT, PRESET)
+    faults = []
+    with EmulatorProcess("modbus-tcp", None, position) as emu:
+        spec = emu.spec + ("&" if "?" in emu.spec else "?") + "timeout_ms=100&watchdog_ms=1000&mode=profile"
+        for attempt in range(3):
+            session = open_backend(spec, ROBOT, cfg0, start, connect_s=20.0)
+            link, cfg = session.link, session.cfg
+            # a loaded machine: late past a whole cycle counts, 300 late ticks in 1000 fault
+            opts = dataclasses.replace(
+                deployment_options(cfg.period_s), lateness_bound_s=cfg.period_s, lateness_faults_after=300
+            )
+            seen: dict = {}
+
+            def stall(tick, out, seen=seen, link=link) -> None:  # once, 20 cycles into the move
+                if out.mode is Mode.MOVING and "at" not in seen:
+                    seen["at"] = tick + 20
+                if seen.get("at") == tick:
+                    seen["stalled"] = link.profile_running()
+                    time.sleep(0.150)
+
+            try:
+                if attempt:  # back to the start first (the watchdog may have latched: a reset)
+                    link.reset()
+                    link.sync()
+                    link.read(0)
+                    run_move_realtime(link, cfg, start, 0.3, opts)
+                mv = run_move_realtime(link, cfg, target, 0.5, opts, on_tick=stall)
+            finally:
+                session.close()
+            lag = re.search(r"FOLLOWING_ERROR .*following error (-?\d+) counts", mv.faults)
+            assert not (lag and int(lag.group(1)) < 0), f"the host lagged the drive: {mv.faults}"
+            if seen.get("stalled") and mv.faults == "":
+                break
+            faults.append(mv.faults or f"no stall during the profile move: {seen}")
+        else:
+            pytest.xfail(f"every attempt faulted otherwise (an emulator stall?): {faults}")
+    assert mv.link["profile_moves"] >= 1, mv.link
+    for i in range(2):
+        want = target[i] * cfg.axes[i].counts_per_rad
+        assert abs(mv.final_counts[i] - want) <= 50, (i, mv.final_counts, want)

@@ -546,6 +546,9 @@ class ModbusLink(DriveLink):
             self._profile_running = False
             self._abort = True
 
+    def profile_running(self) -> bool:
+        return self._profile_running
+
     @property
     def target_reached(self) -> bool:
         """Profile position: the drive's last answer says its profile move ended at the target."""

@@ -8,7 +8,10 @@ writes and syncs the link, timing each stage.  The controller step is the same p
 Overrun policy (when a tick ends after the next deadline):
   ``skip``     -- the missed deadlines are dropped: the next tick is the first deadline still in
                   the future (the controller's tick counter still advances by one per executed
-                  tick; missed deadlines are counted in ``overruns``);
+                  tick; missed deadlines are counted in ``overruns``);  while the link's drives
+                  run a profile move of their own (``DriveLink.profile_running``) the tick
+                  counter skips the dropped deadlines too (either policy), so that the
+                  controller's reference stays on the drives' clock;
   ``catch_up`` -- the next tick runs at once, and so on until the schedule is met again; with
                   ``catch_up_max_ticks`` = n, a loop more than n periods behind drops the
                   deadlines beyond n (counted in ``overruns``), so that it is never further
@@ -275,6 +278,7 @@ class RealTimeRunner:
         gc.disable()
         times = StageTimes()
         tick = 0
+        deferred = 0  # dropped deadlines the tick counter skips after the next tick
         deadline = clock() + period_ns
         try:
             while tick < n_ticks and not self.stop_flag.is_set():
@@ -328,16 +332,26 @@ class RealTimeRunner:
                 if self.stall_s:
                     stall, self.stall_s = self.stall_s, 0.0
                     sleep(stall)
-                tick += 1
+                tick += 1 + deferred
+                deferred = 0
                 deadline += period_ns
                 now = clock()
                 if now > deadline:
                     missed = (now - deadline) // period_ns + 1
                     overruns += missed
+                    dropped = 0
                     if not catch_up:
-                        deadline += missed * period_ns
+                        dropped = missed
                     elif max_behind is not None and missed > max_behind:
-                        deadline += (missed - max_behind) * period_ns
+                        dropped = missed - max_behind
+                    deadline += dropped * period_ns
+                    if dropped and link.profile_running():
+                        # The drives run the move on their own clock: the controller's copy of
+                        # it (what the following error is checked against) skips the dropped
+                        # deadlines too, instead of falling behind the arm by them -- after the
+                        # next tick, whose feedback is still the answer fetched before the
+                        # stall.  (The skipped ticks' slots in the timing rings are not written.)
+                        deferred = dropped
         finally:
             if was_enabled:
                 gc.enable()
