@@ -37,15 +37,30 @@ COUNTS_PER_INCH = 4736.0
 SWEEP_CENTER_M = 0.30  # wrist radius of the test station
 
 
+#: Rated speed of both motors: 3000 rpm, the usual rating of the AC servo class whose peak torque
+#: is ~3 N m (e.g. Yaskawa Sigma II SGMSH, User's Manual ch. 8: rated 3000 rpm, maximum 5000).
+#: Set, not from the paper (which names no motor); docs/calibration.md, "Ratings".
+RATED_SPEED_RAD_S = 3000.0 * 2 * math.pi / 60
+#: Amplifier peak torque, the +-32767 DAC full scale of the servo card (set; docs/calibration.md).
+PEAK_TORQUE_NM = 3.2
+#: Shortest zero-to-peak torque ramp the servo card can command: one 1 ms loop period (the card
+#: updates its torque command once per period, so a faster ramp is a step). Sets the rated jerk.
+TORQUE_RISE_S = 1e-3
+
+
 @dataclass(frozen=True)
 class MotorParams:
     """One motor + amplifier + transmission, at the motor shaft."""
 
-    inertia: float  # kg m^2, rotor plus the rigid load reflected through the gear
+    #: kg m^2: rotor plus the rigid parts not in Eq. (5) (column, inner arm), the plant's motor;
+    #: the Eq. (5) arm's own inertia through the gear is ``ratings.reflected_inertia``.
+    inertia: float
     viscous: float  # N m s/rad
     coulomb_nm: float  # N m, dry friction at the motor (an effect, 0 = off)
     torque_limit_nm: float  # amplifier peak torque
     gear_ratio: float  # motor rad per joint rad
+    rated_speed_rad_s: float = RATED_SPEED_RAD_S
+    torque_rise_s: float = TORQUE_RISE_S
 
 
 @dataclass(frozen=True)
@@ -126,8 +141,12 @@ ROBOT1 = RobotParams(
     name="robot1",
     geometry=TABLE1,
     belts=IDENTIFIED,
-    motor_t=MotorParams(inertia=5.0e-5, viscous=1e-5, coulomb_nm=0.0, torque_limit_nm=3.2, gear_ratio=N_T),
-    motor_r=MotorParams(inertia=6.7e-5, viscous=1e-5, coulomb_nm=0.0, torque_limit_nm=3.2, gear_ratio=N_R),
+    motor_t=MotorParams(
+        inertia=5.0e-5, viscous=1e-5, coulomb_nm=0.0, torque_limit_nm=PEAK_TORQUE_NM, gear_ratio=N_T
+    ),
+    motor_r=MotorParams(
+        inertia=6.7e-5, viscous=1e-5, coulomb_nm=0.0, torque_limit_nm=PEAK_TORQUE_NM, gear_ratio=N_R
+    ),
     effects=Effects(tooth_strength_nm=0.02),
     description="Table 1 arm with the identified c1, c2, k1, k2 of Sec. 3.2",
 )

@@ -10,7 +10,7 @@ import numpy as np
 
 from tools import jsonout
 from tools.errors import UserError
-from tools.extras import require
+from tools.extras import install_hint, require
 from tools.files import check_output_folder, write_atomic
 from tools.progress import Progress
 from tools.studies.compare import CONDITIONS, METHODS, nominal_schedule, run_compare
@@ -46,6 +46,12 @@ def run(args) -> int:
     progress = Progress("scara compare", quiet=args.quiet)
 
     doc = run_compare(robots=robots, positions=args.positions, methods=methods, progress=progress)
+    if doc["physical_limit_s"] is None:
+        print(
+            f"scara compare: note: physical_limit_s is null: it needs ruckig (the ruckig extra): "
+            f"{install_hint('ruckig')}",
+            file=sys.stderr,
+        )
     if args.figures:
         for path in write_figures(doc, args.figures):
             print(f"wrote {path}", file=sys.stderr)
@@ -77,6 +83,17 @@ def format_text(doc: dict) -> str:
                 f"{c['nominal']['time_to_settled_s']:12.3f}{s['worst_time_to_settled_s']:8.3f}      "
                 f"{s['amplitude_reduction_nominal_percent']:8.1f}/{s['amplitude_reduction_minus20_percent']:5.1f}"
                 f"/{s['amplitude_reduction_plus20_percent']:5.1f}{s['time_to_settled_reduction_percent']:10.1f}"
+            )
+        pl = data["physical_limit_s"]
+        if pl is not None:
+            lim = data["ratings"]
+            lines.append(
+                f"  physical limit (Ruckig at the ratings, T v {lim['T']['v_max_rad_s']:.0f} rad/s "
+                f"a {lim['T']['a_max_rad_s2']:.0f} rad/s^2, R a {lim['R']['a_max_rad_s2']:.0f} rad/s^2): "
+                f"{pl:.4f} s; worst case / limit: "
+                + ", ".join(
+                    f"{m} {data['summary'][m]['worst_time_to_settled_s'] / pl:.2f}" for m in data["methods"]
+                )
             )
         best = data["summary"]["best"]
         lines.append(

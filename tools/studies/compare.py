@@ -19,6 +19,7 @@ import numpy as np
 from controller import config as ccfg
 from controller.trajectory import AxisLimits, plan_synchronized
 from sim_backend.physics.arm import ArmGeometry, BeltParams, modes
+from sim_backend.physics.ratings import rated_limits
 from sim_backend.physics.robots import PAPER_WAFERS_PER_HOUR, RobotParams, get_robot
 from tools.runners.simulated import simulate_move
 from tools.runners.standard import (
@@ -127,27 +128,61 @@ def _one(job: tuple[str, str, str, int]) -> StopRun:
     return StopRun(robot_name, method, condition, stop, outcome)
 
 
-def ruckig_duration(robot: RobotParams, move: StandardMove = STANDARD_MOVE) -> float | None:
-    """Time-optimal duration of the same two-axis move under the same limits (PyPI ruckig)."""
+def ruckig_time(
+    start: tuple[float, float], target: tuple[float, float], limits: list[AxisLimits]
+) -> float | None:
+    """Time-optimal, time-synchronised rest-to-rest duration under per-axis limits (PyPI ruckig);
+    None when the ruckig extra is not installed."""
     try:
         from ruckig import InputParameter, Ruckig, Trajectory
     except ImportError:
         return None
-    stop = stop_positions_counts(robot)[0]
-    start, target = standard_targets(robot, stop, move)
-    inp = InputParameter(2)
+    n = len(limits)
+    inp = InputParameter(n)
     inp.current_position = list(start)
-    inp.current_velocity = [0.0, 0.0]
-    inp.current_acceleration = [0.0, 0.0]
+    inp.current_velocity = [0.0] * n
+    inp.current_acceleration = [0.0] * n
     inp.target_position = list(target)
-    inp.target_velocity = [0.0, 0.0]
-    inp.target_acceleration = [0.0, 0.0]
-    inp.max_velocity = [move.v_max] * 2
-    inp.max_acceleration = [move.a_max] * 2
-    inp.max_jerk = [move.j_max] * 2
-    traj = Trajectory(2)
-    Ruckig(2).calculate(inp, traj)
+    inp.target_velocity = [0.0] * n
+    inp.target_acceleration = [0.0] * n
+    inp.max_velocity = [lim.v_max for lim in limits]
+    inp.max_acceleration = [lim.a_max for lim in limits]
+    inp.max_jerk = [lim.j_max for lim in limits]
+    traj = Trajectory(n)
+    Ruckig(n).calculate(inp, traj)
     return float(traj.duration)
+
+
+def ruckig_duration(robot: RobotParams, move: StandardMove = STANDARD_MOVE) -> float | None:
+    """Time-optimal duration of the same two-axis move under the same limits (PyPI ruckig)."""
+    start, target = standard_targets(robot, stop_positions_counts(robot)[0], move)
+    return ruckig_time(start, target, [AxisLimits(move.v_max, move.a_max, move.j_max)] * 2)
+
+
+def rated_axis_limits(robot: RobotParams) -> list[AxisLimits]:
+    """The (T, R) limits at the robot's ratings (sim_backend/physics/ratings.py)."""
+    return [AxisLimits(x.v_max, x.a_max, x.j_max) for x in rated_limits(robot)]
+
+
+def physical_limit_s(robot: RobotParams, move: StandardMove = STANDARD_MOVE) -> float | None:
+    """The standard move's time-optimal jerk-limited duration at the ratings (Ruckig)."""
+    start, target = standard_targets(robot, stop_positions_counts(robot)[0], move)
+    return ruckig_time(start, target, rated_axis_limits(robot))
+
+
+def ratings_doc(robot: RobotParams) -> dict:
+    """The ratings and the limits they map to, per axis, for the JSON."""
+    out = {}
+    for name, x in zip(("T", "R"), rated_limits(robot), strict=True):
+        out[name] = {
+            "v_max_rad_s": round(x.v_max, 3),
+            "a_max_rad_s2": round(x.a_max, 1),
+            "j_max_rad_s3": round(x.j_max, 0),
+            "torque_available_nm": round(x.torque_available_nm, 4),
+            "inertia_worst_kgm2": float(f"{x.inertia_worst:.5g}"),
+            "phi_worst_deg": round(math.degrees(x.phi_worst_rad), 2),
+        }
+    return out
 
 
 def unshaped_duration(robot: RobotParams, move: StandardMove = STANDARD_MOVE) -> float:
@@ -200,6 +235,11 @@ def run_compare(
     doc["unshaped_fast_duration_s"] = round(unshaped_duration(robot, FAST_MOVE), 5)
     rkf = ruckig_duration(robot, FAST_MOVE)
     doc["ruckig_fast_duration_s"] = None if rkf is None else round(rkf, 5)
+    for r in robots:
+        pl = physical_limit_s(get_robot(r))
+        doc["robots"][r]["physical_limit_s"] = None if pl is None else round(pl, 5)
+        doc["robots"][r]["ratings"] = ratings_doc(get_robot(r))
+    doc["physical_limit_s"] = doc["robots"][first]["physical_limit_s"]
     for r in robots:
         doc["robots"][r]["summary"] = summarize(doc["robots"][r]["methods"])
     return doc

@@ -1,0 +1,130 @@
+"""The robots' ratings: the inertia the motors see through the gears, the rated limits, the physical limit."""
+
+import math
+
+import numpy as np
+import pytest
+
+from controller.trajectory import plan_synchronized
+from sim_backend.physics.ratings import rated_limits, reflected_inertia, torque_available
+from sim_backend.physics.robots import ROBOT1, ROBOT2
+from tools.runners.standard import standard_targets, stop_positions_counts
+from tools.studies.compare import physical_limit_s, rated_axis_limits, ratings_doc
+
+ROBOTS = [ROBOT1, ROBOT2]
+
+
+@pytest.mark.parametrize("robot", ROBOTS, ids=lambda r: r.name)
+def test_reflected_inertia_against_the_closed_form(robot):
+    g = robot.geometry
+    nr = robot.motor_r.gear_ratio
+    for phi in np.linspace(0, math.pi / 2, 7):
+        j = reflected_inertia(robot, float(phi))
+        # R: L2 about the elbow plus Lt's mass at |l3 + lt e^(i phi)| (the law of cosines)
+        closed_rr = (
+            robot.motor_r.inertia
+            + (g.m2 * g.l2**2 + g.I2 + g.mt * (g.l3**2 + g.lt**2 + 2 * g.l3 * g.lt * math.cos(phi))) / nr**2
+        )
+        assert j[1, 1] == pytest.approx(closed_rr, rel=1e-12)
+        # T turns L2 and Lt together about the elbow (Table 1's M11); the coupling is the rigid
+        # rates' cross term (1/N_T)(1/N_R)(M11 - M12), written out in Table 1's symbols
+        m11 = g.m2 * g.l2**2 + g.I2 + g.It + g.mt * g.l3**2
+        m12 = g.It - g.mt * g.l3 * g.lt * math.cos(phi)
+        nt = robot.motor_t.gear_ratio
+        assert j[0, 0] == pytest.approx(robot.motor_t.inertia + m11 / nt**2, rel=1e-12)
+        assert j[0, 1] == pytest.approx((m11 - m12) / (nt * nr), rel=1e-12) and j[1, 0] == pytest.approx(
+            j[0, 1], rel=1e-12
+        )
+        assert np.all(np.linalg.eigvalsh(j) > 0)
+
+
+def test_the_r_motor_sees_more_inertia_extended():
+    j = [reflected_inertia(ROBOT1, float(p))[1, 1] for p in np.linspace(0, math.pi / 2, 30)]
+    assert all(a > b for a, b in zip(j, j[1:], strict=False)), j
+    # the arm adds 11-17 % to the R motor's own inertia: not negligible, not dominant
+    assert 0.10 < j[0] / ROBOT1.motor_r.inertia - 1 < 0.20
+
+
+@pytest.mark.parametrize("robot", ROBOTS, ids=lambda r: r.name)
+def test_rated_acceleration_is_reachable_at_every_extension_and_tight_at_the_worst(robot):
+    rt, rr = rated_limits(robot)
+    a = np.array([rt.a_max, rr.a_max])
+    tau = np.array(torque_available(robot))
+    need = [np.abs(reflected_inertia(robot, float(p))) @ a for p in np.linspace(0, math.pi / 2, 901)]
+    assert max(float(np.max(n / tau)) for n in need) <= 1 + 1e-9
+    # tight: 1 % more acceleration on either axis needs more than the available torque somewhere
+    for axis in (0, 1):
+        more = a.copy()
+        more[axis] *= 1.01
+        assert (
+            max(
+                float(np.max(np.abs(reflected_inertia(robot, float(p))) @ more / tau))
+                for p in (0.0, rt.phi_worst_rad)
+            )
+            > 1
+        )
+    assert rt.v_max == robot.motor_t.rated_speed_rad_s and rr.v_max == robot.motor_r.rated_speed_rad_s
+    assert rt.j_max == pytest.approx(rt.a_max / robot.motor_t.torque_rise_s)
+    # friction at rated speed and the R ripple come off the peak torque
+    assert tau[0] == pytest.approx(robot.motor_t.torque_limit_nm - robot.motor_t.viscous * rt.v_max)
+    assert tau[1] == pytest.approx(
+        robot.motor_r.torque_limit_nm - robot.motor_r.viscous * rr.v_max - robot.effects.tooth_strength_nm
+    )
+
+
+def test_friction_that_eats_the_peak_torque_is_refused():
+    from dataclasses import replace
+
+    weak = replace(ROBOT1, motor_t=replace(ROBOT1.motor_t, coulomb_nm=3.5))
+    with pytest.raises(ValueError, match="whole peak torque"):
+        rated_limits(weak)
+
+
+@pytest.mark.parametrize("robot", ROBOTS, ids=lambda r: r.name)
+def test_physical_limit_is_between_the_bounds(robot):
+    pytest.importorskip("ruckig", reason="optional extra: pip install -e '.[ruckig]'")
+    t = physical_limit_s(robot)
+    start, target = standard_targets(robot, stop_positions_counts(robot)[0])
+    lim = rated_axis_limits(robot)
+    # lower bound: each axis at its rated speed for the whole stroke, plus v/a to get there
+    lower = max(abs(b - a) / x.v_max + x.v_max / x.a_max for a, b, x in zip(start, target, lim, strict=True))
+    # upper bound: our own synchronised S-curve at the same limits (time-optimal per axis too)
+    upper = max(p.duration for p in plan_synchronized(list(start), target, lim))
+    assert lower - 1e-9 <= t <= upper + 1e-6, (lower, t, upper)
+    doc = ratings_doc(robot)
+    assert doc["T"]["v_max_rad_s"] == pytest.approx(lim[0].v_max, abs=1e-3)
+    assert doc["R"]["phi_worst_deg"] == 0.0
+
+
+PROBE = """
+import sys
+sys.modules["ruckig"] = None
+import tools.cli as cli
+argv = ["compare", "--json", "--quiet", "--positions", "1", "--robot", "robot1", "--method", "original"]
+sys.exit(cli.main(argv))
+"""
+
+
+@pytest.mark.slow
+def test_compare_without_ruckig_says_so_in_one_line(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run(
+        [sys.executable, "-c", PROBE],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(root)},
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    assert doc["physical_limit_s"] is None and doc["robots"]["robot1"]["physical_limit_s"] is None
+    assert doc["robots"]["robot1"]["ratings"]["T"]["v_max_rad_s"] == pytest.approx(314.159, abs=1e-3)
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "pip install 'scara-vibration[ruckig]'" in lines[0], out.stderr
