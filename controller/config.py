@@ -67,6 +67,9 @@ class AxisConfig:
     #: At least the move limits (a stop must be able to start from any state of a move).
     quick_stop_a_max: float | None = None
     quick_stop_j_max: float | None = None
+    #: Torque feed-forward of the commanded acceleration, kg m^2 (torque = this x a, N m, added
+    #: to the PID's output before its clamp); None: off, the paper's servo card (PID only).
+    ff_inertia_kgm2: float | None = None
 
     @property
     def stop_a_max(self) -> float:
@@ -223,10 +226,11 @@ _AXIS_KEYS = {
     "min_rad": (float, -1e9, 1e9, False),
     "max_rad": (float, -1e9, 1e9, False),
 }
-#: Optional [axis.*] keys (absent: the axis's own a_max, j_max).
+#: Optional [axis.*] keys (absent: the axis's own a_max, j_max; no feed-forward).
 _AXIS_OPTIONAL_KEYS = {
     "quick_stop_a_max": (float, 0.0, 1e8, True),
     "quick_stop_j_max": (float, 0.0, 1e11, True),
+    "ff_inertia_kgm2": (float, 0.0, 1.0, False),
 }
 #: Optional [faults] keys (absent: the FaultConfig defaults).
 _FAULT_KEYS = {

@@ -428,6 +428,14 @@ def _check_faults(state: ControllerState, inp: LoopInputs) -> None:
         )
 
 
+def _stop_accel(stop: StopPlan, m: int, period_s: float) -> list[float]:
+    """The stop path's acceleration at tick ``m`` by second differences of its positions
+    (forward at the first tick, where the path starts from the move's state; 0 at rest)."""
+    c = m + 1 if m == 0 else m
+    prev, now, nxt = stop.sample(c - 1), stop.sample(c), stop.sample(c + 1)
+    return [(x2 - 2.0 * x1 + x0) / (period_s * period_s) for x0, x1, x2 in zip(prev, now, nxt, strict=True)]
+
+
 def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
     """Advance the controller one period. Mutates ``state``; returns this tick's outputs."""
     cfg = state.cfg
@@ -454,9 +462,11 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
 
     complete = stopped = False
     torque_off = False
+    accel = [0.0] * n  # the commanded acceleration, rad/s^2, for the feed-forward
     if state.mode is Mode.STOPPING and state.stop is not None:
         m = inp.tick - state.stop_start_tick
         command = list(state.stop.sample(m))
+        accel = _stop_accel(state.stop, m, cfg.period_s)
         if m >= state.stop.ticks:
             stopped = True
             state.hold_rad = list(state.stop.final)
@@ -468,7 +478,9 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
                 torque_off = True
     elif state.mode is Mode.MOVING:
         k = inp.tick - state.move_start_tick
-        command = [m.sample(k)[0] for m in state.moves]
+        samples = [m.sample(k) for m in state.moves]
+        command = [x for x, _, _ in samples]
+        accel = [a for _, _, a in samples]
         if k >= state.move_ticks:
             state.hold_rad = [m.target for m in state.moves]
             state.moves = []
@@ -490,7 +502,8 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
                 a.name,
                 f"following error {e:.0f} counts over the limit {a.following_error_limit_counts:.0f}",
             )
-        u = pid_step(state.pid[i], e, a.kp, a.ki, a.kd, a.output_limit, a.integrator_limit)
+        ff = 0.0 if a.ff_inertia_kgm2 is None else a.ff_inertia_kgm2 * accel[i] / a.torque_per_unit
+        u = pid_step(state.pid[i], e, a.kp, a.ki, a.kd, a.output_limit, a.integrator_limit, ff)
         units[i] = u
         torques[i] = u * a.torque_per_unit
     if state.latch.active:

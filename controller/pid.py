@@ -4,14 +4,16 @@ Per sample k, with the position error in encoder counts ``e[k] = cmd_counts - en
 
     I[k] = clamp(I[k-1] + e[k], +-integrator_limit)     (held while the output saturates
                                                           in the direction of e: anti-windup)
-    u[k] = Kp e[k] + Ki I[k] + Kd (e[k] - e[k-1])
+    u[k] = Kp e[k] + Ki I[k] + Kd (e[k] - e[k-1]) + u_ff[k]
     u_out = clamp(u[k], +-output_limit)                  (PID units, a 16-bit DAC: 32767)
     torque = u_out * torque_per_unit                     (N m)
 
 Gain units: Kp is PID units per count of error; Ki PID units per count-sample of summed error;
 Kd PID units per count of error change in one sample (the derivative sample interval is one
 loop period). The derivative acts on the error, so a step in the command kicks the output;
-the trajectory generator's commands are continuous, so it never sees one.
+the trajectory generator's commands are continuous, so it never sees one.  ``u_ff`` is an
+optional feed-forward (the commanded acceleration's torque, in PID units; 0 on the paper's card),
+inside the clamp so that saturation and anti-windup see the whole output.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ def pid_step(
     kd: float,
     output_limit: float,
     integrator_limit: float,
+    feedforward: float = 0.0,
 ) -> float:
     """Advance one sample; returns the clamped output in PID units and updates ``state``."""
     prev = state.prev_error if state.primed else error_counts
@@ -44,12 +47,12 @@ def pid_step(
         integ = integrator_limit
     elif integ < -integrator_limit:
         integ = -integrator_limit
-    u = kp * error_counts + ki * integ + kd * (error_counts - prev)
+    u = kp * error_counts + ki * integ + kd * (error_counts - prev) + feedforward
     if u > output_limit or u < -output_limit:
         # Anti-windup: keep the old integrator if integrating pushed further into saturation.
         if (u > 0) == (error_counts > 0):
             integ = state.integrator
-            u = kp * error_counts + ki * integ + kd * (error_counts - prev)
+            u = kp * error_counts + ki * integ + kd * (error_counts - prev) + feedforward
         u = output_limit if u > output_limit else (-output_limit if u < -output_limit else u)
         state.saturated = abs(u) >= output_limit
     else:

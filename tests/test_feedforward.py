@@ -1,0 +1,74 @@
+"""Acceleration feed-forward: the commanded acceleration's torque added inside the PID's clamp."""
+
+import pytest
+from controller_fixture import base_dict
+
+from controller import config as ccfg
+from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
+from controller.pid import PidState, pid_step
+
+J_FF = 6.7e-5
+
+
+def test_feedforward_is_inside_the_clamp():
+    s = PidState()
+    assert pid_step(s, 0.0, 10.0, 0.0, 0.0, 1000.0, 100.0, feedforward=250.0) == 250.0
+    assert not s.saturated
+    assert pid_step(s, 0.0, 10.0, 0.0, 0.0, 1000.0, 100.0, feedforward=1500.0) == 1000.0
+    assert s.saturated and s.saturated_count == 1
+    assert pid_step(PidState(), 20.0, 10.0, 0.0, 0.0, 1000.0, 100.0, feedforward=-1200.0) == -1000.0
+
+
+def test_config_reads_and_checks_the_feedforward_inertia():
+    d = base_dict()
+    assert ccfg.from_dict(d).axes[0].ff_inertia_kgm2 is None
+    d["axis"]["R"]["ff_inertia_kgm2"] = J_FF
+    cfg = ccfg.from_dict(d)
+    assert cfg.axes[1].ff_inertia_kgm2 == J_FF
+    assert ccfg.from_dict(ccfg.to_dict(cfg)).axes[1].ff_inertia_kgm2 == J_FF
+    d["axis"]["R"]["ff_inertia_kgm2"] = -1.0
+    with pytest.raises(ccfg.ConfigError, match=r"axis\.R\.ff_inertia_kgm2"):
+        ccfg.from_dict(d)
+
+
+def _torques(ff: float | None) -> list[tuple[float, float, float]]:
+    """(torque R, commanded acceleration R by second differences, mode) over a move with the
+    encoder following the command exactly (zero error: the PID adds nothing)."""
+    d = base_dict()
+    for ax in d["axis"].values():
+        ax["kp"], ax["ki"], ax["kd"] = 0.0, 0.0, 0.0
+        if ff is not None:
+            ax["ff_inertia_kgm2"] = ff
+    cfg = ccfg.from_dict(d)
+    s = new_state(cfg)
+    pos = [0.0, 10.0]
+
+    def fb(tick):
+        return tuple(AxisFeedback(p, tick, True, False) for p in pos)
+
+    step(s, LoopInputs(0, fb(0), request=Request.ENABLE))
+    step(s, LoopInputs(1, fb(1)))
+    out = step(s, LoopInputs(2, fb(2), request=Request.MOVE, move_targets_rad=(0.0, 12.0)))
+    cmds, torques = [], []
+    tick = 3
+    while s.mode is Mode.MOVING and tick < 5000:
+        pos = list(out.command_rad)
+        cmds.append(pos[1])
+        torques.append(out.torque_nm[1])
+        out = step(s, LoopInputs(tick, fb(tick)))
+        tick += 1
+    dt = cfg.period_s
+    return [
+        (torques[i], (cmds[i + 1] - 2 * cmds[i] + cmds[i - 1]) / dt**2, 0.0) for i in range(1, len(cmds) - 1)
+    ]
+
+
+def test_the_torque_is_the_inertia_times_the_commanded_acceleration():
+    rows = _torques(J_FF)
+    peak = max(abs(a) for _, a, _ in rows)
+    assert peak > 1000.0  # the move accelerates
+    # the S-curve's sampled acceleration against its second difference: equal up to the jerk's
+    # change within a tick (j dt = 50 rad/s^2) and the DAC's quantum-free float arithmetic
+    worst = max(abs(t - J_FF * a) for t, a, _ in rows)
+    assert worst <= J_FF * 60.0, worst
+    assert all(t == 0.0 for t, _, _ in _torques(None))
