@@ -70,6 +70,12 @@ class AxisConfig:
     #: Torque feed-forward of the commanded acceleration, kg m^2 (torque = this x a, N m, added
     #: to the PID's output before its clamp); None: off, the paper's servo card (PID only).
     ff_inertia_kgm2: float | None = None
+    #: Feed-forward of a position-periodic torque ripple (the belt's tooth engagement, Sec. 4.2):
+    #: the motor's ripple identified as ripple_ff_nm sin(2 pi counts / ripple_period_counts +
+    #: ripple_phase_rad) is cancelled by its negative; None: off.
+    ripple_ff_nm: float | None = None
+    ripple_period_counts: float | None = None
+    ripple_phase_rad: float | None = None
 
     @property
     def stop_a_max(self) -> float:
@@ -231,6 +237,9 @@ _AXIS_OPTIONAL_KEYS = {
     "quick_stop_a_max": (float, 0.0, 1e8, True),
     "quick_stop_j_max": (float, 0.0, 1e11, True),
     "ff_inertia_kgm2": (float, 0.0, 1.0, False),
+    "ripple_ff_nm": (float, 0.0, 1e3, False),
+    "ripple_period_counts": (float, 0.0, 1e9, True),
+    "ripple_phase_rad": (float, -1e3, 1e3, False),
 }
 #: Optional [faults] keys (absent: the FaultConfig defaults).
 _FAULT_KEYS = {
@@ -340,6 +349,8 @@ def from_dict(data: dict[str, Any]) -> ControllerConfig:
         values = _read_section(f"axis.{name}", axes_data[name], _AXIS_KEYS, optional=_AXIS_OPTIONAL_KEYS)
         if values["min_rad"] >= values["max_rad"]:
             raise ConfigError(f"axis.{name}.min_rad must be < axis.{name}.max_rad")
+        if "ripple_ff_nm" in values and "ripple_period_counts" not in values:
+            raise ConfigError(f"axis.{name}.ripple_ff_nm needs axis.{name}.ripple_period_counts")
         for key, move_key in (("quick_stop_a_max", "a_max"), ("quick_stop_j_max", "j_max")):
             if key in values and values[key] < values[move_key]:
                 raise ConfigError(

@@ -27,7 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum, IntFlag
 
-from controller.config import ControllerConfig
+from controller.config import AxisConfig, ControllerConfig
 from controller.faults import Fault, FaultLatch
 from controller.pid import PidState, pid_step
 from controller.pid import reset as pid_reset
@@ -428,6 +428,17 @@ def _check_faults(state: ControllerState, inp: LoopInputs) -> None:
         )
 
 
+def _feedforward_nm(a: AxisConfig, accel: float, position_rad: float, velocity: float, period_s: float) -> float:
+    """The axis's feed-forward torque (N m): inertia x commanded acceleration, minus the identified
+    ripple at the mid-tick position (encoder position + half a tick at the commanded velocity)."""
+    out = 0.0 if a.ff_inertia_kgm2 is None else a.ff_inertia_kgm2 * accel
+    if a.ripple_ff_nm and a.ripple_period_counts:
+        counts = (position_rad + 0.5 * period_s * velocity) * a.counts_per_rad
+        phase = 0.0 if a.ripple_phase_rad is None else a.ripple_phase_rad
+        out -= a.ripple_ff_nm * math.sin(2 * math.pi * counts / a.ripple_period_counts + phase)
+    return out
+
+
 def _stop_accel(stop: StopPlan, m: int, period_s: float) -> list[float]:
     """The stop path's acceleration at tick ``m`` by second differences of its positions
     (forward at the first tick, where the path starts from the move's state; 0 at rest)."""
@@ -463,6 +474,7 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
     complete = stopped = False
     torque_off = False
     accel = [0.0] * n  # the commanded acceleration, rad/s^2, for the feed-forward
+    velocity = [0.0] * n  # the commanded velocity, rad/s (the ripple's phase over a tick)
     if state.mode is Mode.STOPPING and state.stop is not None:
         m = inp.tick - state.stop_start_tick
         command = list(state.stop.sample(m))
@@ -480,6 +492,7 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
         k = inp.tick - state.move_start_tick
         samples = [m.sample(k) for m in state.moves]
         command = [x for x, _, _ in samples]
+        velocity = [v for _, v, _ in samples]
         accel = [a for _, _, a in samples]
         if k >= state.move_ticks:
             state.hold_rad = [m.target for m in state.moves]
@@ -502,7 +515,7 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
                 a.name,
                 f"following error {e:.0f} counts over the limit {a.following_error_limit_counts:.0f}",
             )
-        ff = 0.0 if a.ff_inertia_kgm2 is None else a.ff_inertia_kgm2 * accel[i] / a.torque_per_unit
+        ff = _feedforward_nm(a, accel[i], positions[i], velocity[i], cfg.period_s) / a.torque_per_unit
         u = pid_step(state.pid[i], e, a.kp, a.ki, a.kd, a.output_limit, a.integrator_limit, ff)
         units[i] = u
         torques[i] = u * a.torque_per_unit

@@ -29,6 +29,15 @@ def register(sub) -> None:
         choices=sorted(METHODS),
         help="method(s) to run (default all; 'original' always runs)",
     )
+    p.add_argument(
+        "--choose",
+        action="store_true",
+        help="also choose a move within the ratings (limits, shaper, feed-forward) for the smallest "
+        "worst-case time-to-settled, and run it as method 'rated'",
+    )
+    p.add_argument(
+        "--choose-positions", type=int, default=2, help="stops the choice is searched on (default 2)"
+    )
     p.add_argument("--figures", metavar="DIR", help="write the sensitivity and time-to-settled PNGs")
     p.add_argument("--quiet", action="store_true", help="no progress on standard error")
     p.set_defaults(func=run)
@@ -45,7 +54,16 @@ def run(args) -> int:
 
     progress = Progress("scara compare", quiet=args.quiet)
 
-    doc = run_compare(robots=robots, positions=args.positions, methods=methods, progress=progress)
+    if not 1 <= args.choose_positions <= 16:
+        raise UserError(f"--choose-positions must be between 1 and 16, got {args.choose_positions}")
+    doc = run_compare(
+        robots=robots,
+        positions=args.positions,
+        methods=methods,
+        progress=progress,
+        choose=args.choose,
+        choose_positions=args.choose_positions,
+    )
     if doc["physical_limit_s"] is None:
         print(
             f"scara compare: note: physical_limit_s is null: it needs ruckig (the ruckig extra): "
@@ -94,6 +112,16 @@ def format_text(doc: dict) -> str:
                 + ", ".join(
                     f"{m} {data['summary'][m]['worst_time_to_settled_s'] / pl:.2f}" for m in data["methods"]
                 )
+            )
+        if "rated_choice" in data:
+            t = data["targets"]
+            lines.append(
+                f"  rated (chosen on {data['rated_choice']['search_positions']} stops: "
+                f"{data['rated_choice']['method']}): worst / limit {t['worst_over_physical_limit']} "
+                f"(target <= 1.2: {'met' if t['worst_over_physical_limit_met'] else 'not met'}), "
+                f"{t['reduction_vs_original_worst_percent']:.1f} % shorter than the original's worst "
+                f"(target >= 35: {'met' if t['reduction_met'] else 'not met'}), residual at most "
+                f"{t['max_residual_mm']:.3f} mm (target <= 0.05: {'met' if t['residual_met'] else 'not met'})"
             )
         best = data["summary"]["best"]
         lines.append(

@@ -12,7 +12,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -86,9 +86,75 @@ def mode_schedule(
     return cols
 
 
+#: The rated method's search: acceleration as a fraction of the rated one, the jerk phase's
+#: length (j = a / that: the rated 1 ms, and one period of each nominal belt mode at the test
+#: station, where an acceleration ramp has a spectral zero), the two-mode shapers.  v is the
+#: rated speed throughout (the standard move is velocity-bound at the ratings: a lower v costs
+#: its stroke / v one for one).
+RATED_A_FRACTIONS = (0.1, 0.2, 0.3, 0.4)
+RATED_SHAPERS = ("zvd+zvd", "ei+ei", "ei2+ei2")
+RATED_PREFIX = "rated"
+
+#: Issue 17's targets for the rated method, on each robot.
+TARGET_LIMIT_RATIO = 1.2  # worst-case time-to-settled at most this x physical_limit_s
+TARGET_REDUCTION_PERCENT = 35.0  # and at least this much shorter than the original's worst case
+TARGET_RESIDUAL_MM = 0.05  # residual (peak to peak) in every condition
+
+
+@dataclass(frozen=True)
+class RatedMove:
+    """A move within the ratings: v rated, a = ``a_fraction`` x the rated acceleration of each
+    axis, j = a / ``jerk_s``, shaped by ``shaper``, with acceleration and ripple feed-forward."""
+
+    a_fraction: float
+    jerk_s: float
+    shaper: str
+
+    @property
+    def name(self) -> str:
+        return f"{RATED_PREFIX} {self.shaper} a{self.a_fraction:g} j{self.jerk_s * 1e3:g}ms"
+
+    @classmethod
+    def parse(cls, name: str) -> RatedMove:
+        _, shaper, a, j = name.split()
+        return cls(float(a[1:]), float(j[1:-2]) * 1e-3, shaper)
+
+
+def rated_config(
+    robot: RobotParams, spec: RatedMove, schedule: dict
+) -> tuple[ccfg.ControllerConfig, StandardMove]:
+    """The controller for ``spec``: the original gains, per-axis rated limits scaled by the spec,
+    feed-forward of the commanded acceleration (the motor inertia the plant has: on a cell, the
+    identified one) and of the R motor's tooth ripple (the robot description's: perfect
+    identification is assumed, its error is not modelled)."""
+    lims = rated_axis_limits(robot)
+    slowest = min(lims, key=lambda x: x.a_max)
+    move = replace(
+        STANDARD_MOVE,
+        v_max=slowest.v_max,
+        a_max=slowest.a_max * spec.a_fraction,
+        j_max=slowest.a_max * spec.a_fraction / spec.jerk_s,
+    )
+    d = ccfg.apply_preset(base_config(robot, move), "original")
+    for name, lim, motor in zip(("T", "R"), lims, (robot.motor_t, robot.motor_r), strict=True):
+        a = lim.a_max * spec.a_fraction
+        d["axis"][name].update(v_max=lim.v_max, a_max=a, j_max=a / spec.jerk_s, ff_inertia_kgm2=motor.inertia)
+    eff = robot.effects
+    if eff.tooth_strength_nm:
+        d["axis"]["R"].update(
+            ripple_ff_nm=eff.tooth_strength_nm,
+            ripple_period_counts=eff.tooth_period_counts,
+            ripple_phase_rad=eff.tooth_phase_rad,
+        )
+    d["shaper"] = {"method": spec.shaper, **schedule}
+    return ccfg.from_dict(d), move
+
+
 def method_config(
     robot: RobotParams, method: str, schedule: dict
 ) -> tuple[ccfg.ControllerConfig, StandardMove]:
+    if method.startswith(RATED_PREFIX + " "):
+        return rated_config(robot, RatedMove.parse(method), schedule)
     preset, shaper, fast = METHODS[method]
     move = FAST_MOVE if fast else STANDARD_MOVE
     d = ccfg.apply_preset(base_config(robot, move), preset)
@@ -192,21 +258,78 @@ def unshaped_duration(robot: RobotParams, move: StandardMove = STANDARD_MOVE) ->
     return max(p.duration for p in plan_synchronized(list(start), target, lim))
 
 
+def rated_jerk_times(robot_name: str) -> tuple[float, ...]:
+    """1 ms (the torque rise) and one period of each nominal mode at the test station (s, to 0.1 ms)."""
+    sched = nominal_schedule(robot_name)
+    mid = len(sched["schedule_r_rad"]) // 2
+    return (0.001, *(round(1.0 / float(sched[f][mid]), 4) for f in ("schedule_f2_hz", "schedule_f1_hz")))
+
+
+def rated_candidates(robot_name: str) -> list[RatedMove]:
+    jerks = rated_jerk_times(robot_name)
+    return [RatedMove(a, j, sh) for a in RATED_A_FRACTIONS for j in jerks for sh in RATED_SHAPERS]
+
+
+def choose_rated(
+    robot_name: str,
+    positions: int = 2,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[RatedMove, list[dict]]:
+    """The rated move with the smallest worst-case time-to-settled over the three belt conditions
+    and ``positions`` stops spread over the sweep (its ends first), among the candidates whose
+    worst residual is within ``TARGET_RESIDUAL_MM`` (if none is, the smallest worst residual);
+    ties by the worst residual.  Returns the choice and every candidate's figures."""
+    all_stops = stop_positions_counts(get_robot(robot_name))
+    idx = sorted({round(i * (len(all_stops) - 1) / max(positions - 1, 1)) for i in range(positions)})
+    stops = [all_stops[i] for i in idx]
+    cands = rated_candidates(robot_name)
+    jobs = [(robot_name, c.name, cond, s) for c in cands for cond in CONDITIONS for s in stops]
+    rows = map_jobs(_one, jobs, workers, progress)
+    table = []
+    for c in cands:
+        sel = [x.outcome for x in rows if x.method == c.name]
+        table.append(
+            {
+                "method": c.name,
+                "worst_time_to_settled_s": round(max(o.time_to_settled_s for o in sel), 4),
+                "worst_amplitude_mm": round(max(o.amplitude_mm for o in sel), 4),
+                "unsettled_runs": sum(1 for o in sel if not o.settled),
+            }
+        )
+    within = [r for r in table if r["worst_amplitude_mm"] <= TARGET_RESIDUAL_MM and not r["unsettled_runs"]]
+    if within:
+        best = min(within, key=lambda r: (r["worst_time_to_settled_s"], r["worst_amplitude_mm"]))
+    else:
+        best = min(table, key=lambda r: (r["worst_amplitude_mm"], r["worst_time_to_settled_s"]))
+    return RatedMove.parse(best["method"]), table
+
+
 def run_compare(
     robots: tuple[str, ...] = ("robot1", "robot2"),
     positions: int = 16,
     methods: tuple[str, ...] = tuple(METHODS),
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    choose: bool = False,
+    choose_positions: int = 2,
 ) -> dict:
+    """Every method of ``methods`` on ``robots``; with ``choose``, also the rated move chosen by
+    ``choose_rated`` on ``choose_positions`` stops, then run like the others (method ``rated``)."""
+    chosen: dict[str, RatedMove] = {}
+    searches: dict[str, list[dict]] = {}
+    if choose:
+        for r in robots:
+            chosen[r], searches[r] = choose_rated(r, choose_positions, workers)
     jobs = [
         (r, m, c, s)
         for r in robots
-        for m in methods
+        for m in (*methods, *([chosen[r].name] if r in chosen else []))
         for c in CONDITIONS
         for s in stop_positions_counts(get_robot(r), n=positions)
     ]
     rows = map_jobs(_one, jobs, workers, progress)
+    rows = [replace(x, method="rated") if x.method.startswith(RATED_PREFIX + " ") else x for x in rows]
     doc: dict = {
         "robots": {},
         "positions": positions,
@@ -214,18 +337,28 @@ def run_compare(
     }
     for r in robots:
         out: dict = {}
-        for m in methods:
+        for m in (*methods, *(["rated"] if r in chosen else [])):
             out[m] = {}
             for c in CONDITIONS:
                 sel = [x.outcome for x in rows if x.robot == r and x.method == m and x.condition == c]
                 out[m][c] = {
                     "amplitude_mm": round(float(np.mean([o.amplitude_mm for o in sel])), 4),
+                    "max_amplitude_mm": round(float(np.max([o.amplitude_mm for o in sel])), 4),
                     "settling_ms": round(float(np.mean([o.settling_s for o in sel])) * 1e3, 1),
                     "completion_s": round(float(np.mean([o.completion_s for o in sel])), 4),
                     "time_to_settled_s": round(float(np.mean([o.time_to_settled_s for o in sel])), 4),
                     "unsettled_runs": sum(1 for o in sel if not o.settled),
                 }
         doc["robots"][r] = {"methods": out}
+        if r in chosen:
+            doc["robots"][r]["rated_choice"] = {
+                "method": chosen[r].name,
+                "a_fraction": chosen[r].a_fraction,
+                "jerk_s": chosen[r].jerk_s,
+                "shaper": chosen[r].shaper,
+                "search_positions": choose_positions,
+                "candidates": searches[r],
+            }
     first = robots[0]
     doc["methods"] = doc["robots"][first]["methods"]
     robot = get_robot(first)
@@ -242,6 +375,8 @@ def run_compare(
     doc["physical_limit_s"] = doc["robots"][first]["physical_limit_s"]
     for r in robots:
         doc["robots"][r]["summary"] = summarize(doc["robots"][r]["methods"])
+        if r in chosen:
+            doc["robots"][r]["targets"] = targets(doc["robots"][r])
     return doc
 
 
@@ -267,3 +402,23 @@ def summarize(methods: dict) -> dict:
     best = min(methods, key=lambda m: max(methods[m][c]["time_to_settled_s"] for c in CONDITIONS))
     out["best"] = best
     return out
+
+
+def targets(robot_doc: dict) -> dict:
+    """The rated method's figures against the targets, each with ``met``."""
+    methods, summ = robot_doc["methods"], robot_doc["summary"]
+    worst = summ["rated"]["worst_time_to_settled_s"]
+    base = summ["original"]["worst_time_to_settled_s"]
+    pl = robot_doc["physical_limit_s"]
+    ratio = None if pl is None else round(worst / pl, 4)
+    reduction = round(100 * (1 - worst / base), 1)
+    # the worst position's residual, not the mean over positions
+    residual = max(methods["rated"][c]["max_amplitude_mm"] for c in CONDITIONS)
+    return {
+        "worst_over_physical_limit": ratio,
+        "worst_over_physical_limit_met": ratio is not None and ratio <= TARGET_LIMIT_RATIO,
+        "reduction_vs_original_worst_percent": reduction,
+        "reduction_met": reduction >= TARGET_REDUCTION_PERCENT,
+        "max_residual_mm": residual,
+        "residual_met": residual <= TARGET_RESIDUAL_MM,
+    }
