@@ -428,12 +428,12 @@ def _check_faults(state: ControllerState, inp: LoopInputs) -> None:
         )
 
 
-def _feedforward_nm(a: AxisConfig, accel: float, position_rad: float, velocity: float, period_s: float) -> float:
+def _feedforward_nm(a: AxisConfig, accel: float, position_rad: float, velocity: float, dt: float) -> float:
     """The axis's feed-forward torque (N m): inertia x commanded acceleration, minus the identified
     ripple at the mid-tick position (encoder position + half a tick at the commanded velocity)."""
     out = 0.0 if a.ff_inertia_kgm2 is None else a.ff_inertia_kgm2 * accel
     if a.ripple_ff_nm and a.ripple_period_counts:
-        counts = (position_rad + 0.5 * period_s * velocity) * a.counts_per_rad
+        counts = (position_rad + 0.5 * dt * velocity) * a.counts_per_rad
         phase = 0.0 if a.ripple_phase_rad is None else a.ripple_phase_rad
         out -= a.ripple_ff_nm * math.sin(2 * math.pi * counts / a.ripple_period_counts + phase)
     return out

@@ -1,5 +1,7 @@
 """Acceleration feed-forward: the commanded acceleration's torque added inside the PID's clamp."""
 
+import math
+
 import pytest
 from controller_fixture import base_dict
 
@@ -72,3 +74,29 @@ def test_the_torque_is_the_inertia_times_the_commanded_acceleration():
     worst = max(abs(t - J_FF * a) for t, a, _ in rows)
     assert worst <= J_FF * 60.0, worst
     assert all(t == 0.0 for t, _, _ in _torques(None))
+
+
+@pytest.mark.parametrize("position_rad", [4.0, 10.37, 33.3, 90.0])
+def test_the_ripple_is_cancelled_at_the_encoder_position(position_rad):
+    """Holding still with zero PID gains, the R torque is minus the identified ripple there."""
+    d = base_dict()
+    for ax in d["axis"].values():
+        ax["kp"], ax["ki"], ax["kd"] = 0.0, 0.0, 0.0
+    d["axis"]["R"].update(ripple_ff_nm=0.04, ripple_period_counts=571.0, ripple_phase_rad=0.3)
+    cfg = ccfg.from_dict(d)
+    s = new_state(cfg)
+    pos = (0.0, position_rad)
+    step(s, LoopInputs(0, tuple(AxisFeedback(p, 0, True, False) for p in pos), request=Request.ENABLE))
+    out = step(s, LoopInputs(1, tuple(AxisFeedback(p, 1, True, False) for p in pos)))
+    assert s.mode is Mode.IDLE
+    counts = position_rad * cfg.axes[1].counts_per_rad
+    want = -0.04 * math.sin(2 * math.pi * counts / 571.0 + 0.3)
+    assert out.torque_nm[1] == pytest.approx(want, abs=1e-12)
+    assert out.torque_nm[0] == 0.0
+
+
+def test_a_ripple_without_its_period_is_refused():
+    d = base_dict()
+    d["axis"]["R"]["ripple_ff_nm"] = 0.04
+    with pytest.raises(ccfg.ConfigError, match=r"axis\.R\.ripple_ff_nm needs axis\.R\.ripple_period_counts"):
+        ccfg.from_dict(d)

@@ -128,3 +128,77 @@ def test_compare_without_ruckig_says_so_in_one_line(tmp_path):
     assert doc["robots"]["robot1"]["ratings"]["T"]["v_max_rad_s"] == pytest.approx(314.159, abs=1e-3)
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "pip install 'scara-vibration[ruckig]'" in lines[0], out.stderr
+
+
+@pytest.mark.parametrize("robot", ROBOTS, ids=lambda r: r.name)
+def test_every_rated_candidate_is_within_the_ratings(robot):
+    from tools.studies.compare import RatedMove, nominal_schedule, rated_candidates, rated_config
+
+    lim = rated_axis_limits(robot)
+    cands = rated_candidates(robot.name)
+    assert len({c.name for c in cands}) == len(cands)
+    for c in cands:
+        assert RatedMove.parse(c.name).shaper == c.shaper
+        cfg, _ = rated_config(robot, RatedMove.parse(c.name), nominal_schedule(robot.name))
+        for ax, x, motor in zip(cfg.axes, lim, (robot.motor_t, robot.motor_r), strict=True):
+            assert (
+                ax.v_max <= x.v_max * (1 + 1e-12) and ax.a_max <= x.a_max and ax.j_max <= x.j_max * (1 + 1e-9)
+            )
+            assert ax.ff_inertia_kgm2 == motor.inertia
+        assert cfg.axes[1].ripple_ff_nm == robot.effects.tooth_strength_nm
+        assert cfg.shaper.method == c.shaper
+
+
+def _fake_rows(values: dict[str, tuple[float, float]]):
+    """StopRuns for every job, each candidate's outcome (time-to-settled, amplitude) as given."""
+    from tools.studies.outcome import MoveOutcome, StopRun
+
+    def fake_map(fn, jobs, workers=None, progress=None):
+        out = []
+        for robot, method, cond, stop in jobs:
+            tts, amp = values.get(method, (9.0, 9.0))
+            out.append(StopRun(robot, method, cond, stop, MoveOutcome(amp, 0.0, tts, True)))
+        return out
+
+    return fake_map
+
+
+def test_the_choice_is_the_fastest_within_the_residual_target(monkeypatch):
+    from tools.studies import compare
+
+    cands = [c.name for c in compare.rated_candidates("robot1")]
+    fast_loud, slower_quiet, slowest_quiet = cands[0], cands[1], cands[2]
+    values = {
+        fast_loud: (0.60, compare.TARGET_RESIDUAL_MM * 1.01),  # fastest, residual just over
+        slower_quiet: (0.65, compare.TARGET_RESIDUAL_MM),  # just within: chosen
+        slowest_quiet: (0.70, 0.01),
+    }
+    monkeypatch.setattr(compare, "map_jobs", _fake_rows(values))
+    best, table = compare.choose_rated("robot1", positions=2)
+    assert best.name == slower_quiet
+    assert len(table) == len(cands)
+    # none within the target: the quietest
+    monkeypatch.setattr(compare, "map_jobs", _fake_rows({fast_loud: (0.6, 0.2), slower_quiet: (0.7, 0.1)}))
+    best, _ = compare.choose_rated("robot1", positions=2)
+    assert best.name == slower_quiet
+
+
+def test_targets_at_their_boundaries():
+    from tools.studies.compare import CONDITIONS, targets
+
+    def doc(worst, base, residual):
+        methods = {
+            m: {
+                c: {"amplitude_mm": residual if m == "rated" else 1.0, "max_amplitude_mm": 2 * residual}
+                for c in CONDITIONS
+            }
+            for m in ("original", "rated")
+        }
+        summary = {"original": {"worst_time_to_settled_s": base}, "rated": {"worst_time_to_settled_s": worst}}
+        return {"methods": methods, "summary": summary, "physical_limit_s": 0.5}
+
+    t = targets(doc(0.6, 0.6 / 0.65, 0.05))
+    assert t["worst_over_physical_limit_met"] and t["reduction_met"] and t["residual_met"], t
+    assert t["worst_position_residual_mm"] == 0.1 and not t["worst_position_residual_met"]
+    t = targets(doc(0.6001, 0.6001 / 0.651, 0.0501))
+    assert not (t["worst_over_physical_limit_met"] or t["reduction_met"] or t["residual_met"]), t

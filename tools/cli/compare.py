@@ -121,7 +121,9 @@ def format_text(doc: dict) -> str:
                 f"(target <= 1.2: {'met' if t['worst_over_physical_limit_met'] else 'not met'}), "
                 f"{t['reduction_vs_original_worst_percent']:.1f} % shorter than the original's worst "
                 f"(target >= 35: {'met' if t['reduction_met'] else 'not met'}), residual at most "
-                f"{t['max_residual_mm']:.3f} mm (target <= 0.05: {'met' if t['residual_met'] else 'not met'})"
+                f"{t['max_residual_mm']:.3f} mm (mean over positions; target <= 0.05: "
+                f"{'met' if t['residual_met'] else 'not met'}; worst position "
+                f"{t['worst_position_residual_mm']:.3f})"
             )
         best = data["summary"]["best"]
         lines.append(

@@ -405,15 +405,17 @@ def summarize(methods: dict) -> dict:
 
 
 def targets(robot_doc: dict) -> dict:
-    """The rated method's figures against the targets, each with ``met``."""
+    """The rated method's figures against the targets, each with ``met``.  The residual is read
+    as the table reads it (the mean over positions, worst condition) and at the worst position."""
     methods, summ = robot_doc["methods"], robot_doc["summary"]
     worst = summ["rated"]["worst_time_to_settled_s"]
     base = summ["original"]["worst_time_to_settled_s"]
     pl = robot_doc["physical_limit_s"]
     ratio = None if pl is None else round(worst / pl, 4)
     reduction = round(100 * (1 - worst / base), 1)
-    # the worst position's residual, not the mean over positions
-    residual = max(methods["rated"][c]["max_amplitude_mm"] for c in CONDITIONS)
+    # the table's residual (the mean over positions, per condition) and the worst position's
+    residual = max(methods["rated"][c]["amplitude_mm"] for c in CONDITIONS)
+    residual_worst = max(methods["rated"][c]["max_amplitude_mm"] for c in CONDITIONS)
     return {
         "worst_over_physical_limit": ratio,
         "worst_over_physical_limit_met": ratio is not None and ratio <= TARGET_LIMIT_RATIO,
@@ -421,4 +423,6 @@ def targets(robot_doc: dict) -> dict:
         "reduction_met": reduction >= TARGET_REDUCTION_PERCENT,
         "max_residual_mm": residual,
         "residual_met": residual <= TARGET_RESIDUAL_MM,
+        "worst_position_residual_mm": residual_worst,
+        "worst_position_residual_met": residual_worst <= TARGET_RESIDUAL_MM,
     }
