@@ -202,3 +202,21 @@ def test_targets_at_their_boundaries():
     assert t["worst_position_residual_mm"] == 0.1 and not t["worst_position_residual_met"]
     t = targets(doc(0.6001, 0.6001 / 0.651, 0.0501))
     assert not (t["worst_over_physical_limit_met"] or t["reduction_met"] or t["residual_met"]), t
+
+
+def test_the_floor_variants_switch_the_feedforwards_off():
+    from tools.studies.compare import FEEDFORWARDS, RatedMove, nominal_schedule, rated_config
+
+    base = RatedMove(0.2, 0.001, "ei+ei")
+    got = {}
+    for ff in FEEDFORWARDS:
+        spec = RatedMove(0.2, 0.001, "ei+ei", ff)
+        assert RatedMove.parse(spec.name) == spec
+        cfg, _ = rated_config(ROBOT2, spec, nominal_schedule("robot2"))
+        got[ff] = (cfg.axes[0].ff_inertia_kgm2, cfg.axes[1].ripple_ff_nm)
+    assert base.name == RatedMove(0.2, 0.001, "ei+ei", FEEDFORWARDS[-1]).name
+    assert got == {
+        "none": (None, None),
+        "inertia": (ROBOT2.motor_t.inertia, None),
+        "inertia+ripple": (ROBOT2.motor_t.inertia, ROBOT2.effects.tooth_strength_nm),
+    }

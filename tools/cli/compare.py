@@ -38,6 +38,12 @@ def register(sub) -> None:
     p.add_argument(
         "--choose-positions", type=int, default=2, help="stops the choice is searched on (default 2)"
     )
+    p.add_argument(
+        "--floor",
+        action="store_true",
+        help="with --choose: the chosen move without feed-forward, with the acceleration's, and with "
+        "the ripple's too (4 stops)",
+    )
     p.add_argument("--figures", metavar="DIR", help="write the sensitivity and time-to-settled PNGs")
     p.add_argument("--quiet", action="store_true", help="no progress on standard error")
     p.set_defaults(func=run)
@@ -54,6 +60,8 @@ def run(args) -> int:
 
     progress = Progress("scara compare", quiet=args.quiet)
 
+    if args.floor and not args.choose:
+        raise UserError("--floor needs --choose (it studies the chosen move)")
     if not 1 <= args.choose_positions <= 16:
         raise UserError(f"--choose-positions must be between 1 and 16, got {args.choose_positions}")
     doc = run_compare(
@@ -63,6 +71,7 @@ def run(args) -> int:
         progress=progress,
         choose=args.choose,
         choose_positions=args.choose_positions,
+        floor=args.floor,
     )
     if doc["physical_limit_s"] is None:
         print(
@@ -124,6 +133,12 @@ def format_text(doc: dict) -> str:
                 f"{t['max_residual_mm']:.3f} mm (mean over positions; target <= 0.05: "
                 f"{'met' if t['residual_met'] else 'not met'}; worst position "
                 f"{t['worst_position_residual_mm']:.3f})"
+            )
+        for f in data.get("feedforward_floor", []):
+            lines.append(
+                f"  floor, feed-forward {f['feedforward']:15s}: worst time-to-settled "
+                f"{f['worst_time_to_settled_s']:.3f} s, worst residual {f['worst_amplitude_mm']:.3f} mm "
+                f"({f['positions']} stops x 3 conditions)"
             )
         best = data["summary"]["best"]
         lines.append(

@@ -109,15 +109,23 @@ class RatedMove:
     a_fraction: float
     jerk_s: float
     shaper: str
+    #: which feed-forwards run (``FEEDFORWARDS``; the others only for the floor study)
+    feedforward: str = "inertia+ripple"
 
     @property
     def name(self) -> str:
-        return f"{RATED_PREFIX} {self.shaper} a{self.a_fraction:g} j{self.jerk_s * 1e3:g}ms"
+        ff = "" if self.feedforward == FEEDFORWARDS[-1] else f" ff:{self.feedforward}"
+        return f"{RATED_PREFIX} {self.shaper} a{self.a_fraction:g} j{self.jerk_s * 1e3:g}ms{ff}"
 
     @classmethod
     def parse(cls, name: str) -> RatedMove:
-        _, shaper, a, j = name.split()
-        return cls(float(a[1:]), float(j[1:-2]) * 1e-3, shaper)
+        _, shaper, a, j, *ff = name.split()
+        return cls(float(a[1:]), float(j[1:-2]) * 1e-3, shaper, ff[0][3:] if ff else FEEDFORWARDS[-1])
+
+
+#: The feed-forward variants: none (the paper's card), the commanded acceleration's torque, and
+#: that plus the R motor's tooth ripple.
+FEEDFORWARDS = ("none", "inertia", "inertia+ripple")
 
 
 def rated_config(
@@ -138,9 +146,11 @@ def rated_config(
     d = ccfg.apply_preset(base_config(robot, move), "original")
     for name, lim, motor in zip(("T", "R"), lims, (robot.motor_t, robot.motor_r), strict=True):
         a = lim.a_max * spec.a_fraction
-        d["axis"][name].update(v_max=lim.v_max, a_max=a, j_max=a / spec.jerk_s, ff_inertia_kgm2=motor.inertia)
+        d["axis"][name].update(v_max=lim.v_max, a_max=a, j_max=a / spec.jerk_s)
+        if spec.feedforward != "none":
+            d["axis"][name]["ff_inertia_kgm2"] = motor.inertia
     eff = robot.effects
-    if eff.tooth_strength_nm:
+    if eff.tooth_strength_nm and spec.feedforward == "inertia+ripple":
         d["axis"]["R"].update(
             ripple_ff_nm=eff.tooth_strength_nm,
             ripple_period_counts=eff.tooth_period_counts,
@@ -305,6 +315,34 @@ def choose_rated(
     return RatedMove.parse(best["method"]), table
 
 
+def feedforward_floor(
+    robot_name: str,
+    spec: RatedMove,
+    positions: int = 4,
+    workers: int | None = None,
+) -> list[dict]:
+    """The floor the feed-forwards lower: ``spec`` without feed-forward, with the acceleration's,
+    and with the ripple's too, on ``positions`` stops and the three belt conditions (worst case
+    of each: time-to-settled and residual)."""
+    all_stops = stop_positions_counts(get_robot(robot_name))
+    idx = sorted({round(i * (len(all_stops) - 1) / max(positions - 1, 1)) for i in range(positions)})
+    variants = [replace(spec, feedforward=ff) for ff in FEEDFORWARDS]
+    jobs = [(robot_name, v.name, c, all_stops[i]) for v in variants for c in CONDITIONS for i in idx]
+    rows = map_jobs(_one, jobs, workers)
+    out = []
+    for v in variants:
+        sel = [x.outcome for x in rows if x.method == v.name]
+        out.append(
+            {
+                "feedforward": v.feedforward,
+                "worst_time_to_settled_s": round(max(o.time_to_settled_s for o in sel), 4),
+                "worst_amplitude_mm": round(max(o.amplitude_mm for o in sel), 4),
+                "positions": len(idx),
+            }
+        )
+    return out
+
+
 def run_compare(
     robots: tuple[str, ...] = ("robot1", "robot2"),
     positions: int = 16,
@@ -313,9 +351,11 @@ def run_compare(
     progress: Callable[[int, int], None] | None = None,
     choose: bool = False,
     choose_positions: int = 2,
+    floor: bool = False,
 ) -> dict:
     """Every method of ``methods`` on ``robots``; with ``choose``, also the rated move chosen by
-    ``choose_rated`` on ``choose_positions`` stops, then run like the others (method ``rated``)."""
+    ``choose_rated`` on ``choose_positions`` stops, then run like the others (method ``rated``),
+    and with ``floor`` too, the chosen move's floor without and with its feed-forwards."""
     chosen: dict[str, RatedMove] = {}
     searches: dict[str, list[dict]] = {}
     if choose:
@@ -359,6 +399,8 @@ def run_compare(
                 "search_positions": choose_positions,
                 "candidates": searches[r],
             }
+            if floor:
+                doc["robots"][r]["feedforward_floor"] = feedforward_floor(r, chosen[r], workers=workers)
     first = robots[0]
     doc["methods"] = doc["robots"][first]["methods"]
     robot = get_robot(first)
