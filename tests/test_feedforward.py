@@ -100,3 +100,38 @@ def test_a_ripple_without_its_period_is_refused():
     d["axis"]["R"]["ripple_ff_nm"] = 0.04
     with pytest.raises(ccfg.ConfigError, match=r"axis\.R\.ripple_ff_nm needs axis\.R\.ripple_period_counts"):
         ccfg.from_dict(d)
+
+
+def test_a_controlled_stop_keeps_the_feedforward_continuous():
+    """Quick stop mid-move with zero PID gains: the torque follows J x the stop path's
+    acceleration, with no step at the request beyond what the stop's jerk allows in a tick."""
+    d = base_dict()
+    for ax in d["axis"].values():
+        ax["kp"], ax["ki"], ax["kd"] = 0.0, 0.0, 0.0
+        ax["ff_inertia_kgm2"] = J_FF
+    cfg = ccfg.from_dict(d)
+    s = new_state(cfg)
+    pos = [0.0, 10.0]
+
+    def fb(tick):
+        return tuple(AxisFeedback(p, tick, True, False) for p in pos)
+
+    step(s, LoopInputs(0, fb(0), request=Request.ENABLE))
+    step(s, LoopInputs(1, fb(1)))
+    out = step(s, LoopInputs(2, fb(2), request=Request.MOVE, move_targets_rad=(0.0, 40.0)))
+    torques, modes = [], []
+    for tick in range(3, 3000):
+        pos = list(out.command_rad)
+        torques.append(out.torque_nm[1])
+        modes.append(s.mode)
+        request = Request.QUICK_STOP if tick == 60 else None  # still accelerating at 60 ms
+        out = step(s, LoopInputs(tick, fb(tick), request=request))
+        if s.mode is Mode.IDLE:
+            break
+    assert Mode.STOPPING in modes and s.mode is Mode.IDLE
+    first = modes.index(Mode.STOPPING)
+    j_step = J_FF * cfg.axes[1].stop_j_max * cfg.period_s  # torque change a tick of jerk allows
+    assert abs(torques[first - 1]) > 30 * j_step  # the move was accelerating (at a_max here)
+    jumps = [abs(b - a) for a, b in zip(torques[first - 2 :], torques[first - 1 :], strict=False)]
+    assert max(jumps) <= 3 * j_step, (max(jumps), j_step)
+    assert abs(torques[-1]) <= 3 * j_step  # at rest: no acceleration left to feed forward
