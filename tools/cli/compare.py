@@ -10,7 +10,7 @@ import numpy as np
 
 from tools import jsonout
 from tools.errors import UserError
-from tools.extras import require
+from tools.extras import install_hint, require
 from tools.files import check_output_folder, write_atomic
 from tools.progress import Progress
 from tools.studies.compare import CONDITIONS, METHODS, nominal_schedule, run_compare
@@ -29,6 +29,21 @@ def register(sub) -> None:
         choices=sorted(METHODS),
         help="method(s) to run (default all; 'original' always runs)",
     )
+    p.add_argument(
+        "--choose",
+        action="store_true",
+        help="also choose a move within the ratings (limits, shaper, feed-forward) for the smallest "
+        "worst-case time-to-settled, and run it as method 'rated'",
+    )
+    p.add_argument(
+        "--choose-positions", type=int, default=2, help="stops the choice is searched on (default 2)"
+    )
+    p.add_argument(
+        "--floor",
+        action="store_true",
+        help="with --choose: the chosen move without feed-forward, with the acceleration's, and with "
+        "the ripple's too (4 stops)",
+    )
     p.add_argument("--figures", metavar="DIR", help="write the sensitivity and time-to-settled PNGs")
     p.add_argument("--quiet", action="store_true", help="no progress on standard error")
     p.set_defaults(func=run)
@@ -45,7 +60,25 @@ def run(args) -> int:
 
     progress = Progress("scara compare", quiet=args.quiet)
 
-    doc = run_compare(robots=robots, positions=args.positions, methods=methods, progress=progress)
+    if args.floor and not args.choose:
+        raise UserError("--floor needs --choose (it studies the chosen move)")
+    if not 1 <= args.choose_positions <= 16:
+        raise UserError(f"--choose-positions must be between 1 and 16, got {args.choose_positions}")
+    doc = run_compare(
+        robots=robots,
+        positions=args.positions,
+        methods=methods,
+        progress=progress,
+        choose=args.choose,
+        choose_positions=args.choose_positions,
+        floor=args.floor,
+    )
+    if doc["physical_limit_s"] is None:
+        print(
+            f"scara compare: note: physical_limit_s is null: it needs ruckig (the ruckig extra): "
+            f"{install_hint('ruckig')}",
+            file=sys.stderr,
+        )
     if args.figures:
         for path in write_figures(doc, args.figures):
             print(f"wrote {path}", file=sys.stderr)
@@ -77,6 +110,35 @@ def format_text(doc: dict) -> str:
                 f"{c['nominal']['time_to_settled_s']:12.3f}{s['worst_time_to_settled_s']:8.3f}      "
                 f"{s['amplitude_reduction_nominal_percent']:8.1f}/{s['amplitude_reduction_minus20_percent']:5.1f}"
                 f"/{s['amplitude_reduction_plus20_percent']:5.1f}{s['time_to_settled_reduction_percent']:10.1f}"
+            )
+        pl = data["physical_limit_s"]
+        if pl is not None:
+            lim = data["ratings"]
+            lines.append(
+                f"  physical limit (Ruckig at the ratings, T v {lim['T']['v_max_rad_s']:.0f} rad/s "
+                f"a {lim['T']['a_max_rad_s2']:.0f} rad/s^2, R a {lim['R']['a_max_rad_s2']:.0f} rad/s^2): "
+                f"{pl:.4f} s; worst case / limit: "
+                + ", ".join(
+                    f"{m} {data['summary'][m]['worst_time_to_settled_s'] / pl:.2f}" for m in data["methods"]
+                )
+            )
+        if "rated_choice" in data:
+            t = data["targets"]
+            lines.append(
+                f"  rated (chosen on {data['rated_choice']['search_positions']} stops: "
+                f"{data['rated_choice']['method']}): worst / limit {t['worst_over_physical_limit']} "
+                f"(target <= 1.2: {'met' if t['worst_over_physical_limit_met'] else 'not met'}), "
+                f"{t['reduction_vs_original_worst_percent']:.1f} % shorter than the original's worst "
+                f"(target >= 35: {'met' if t['reduction_met'] else 'not met'}), residual at most "
+                f"{t['max_residual_mm']:.3f} mm (mean over positions; target <= 0.05: "
+                f"{'met' if t['residual_met'] else 'not met'}; worst position "
+                f"{t['worst_position_residual_mm']:.3f})"
+            )
+        for f in data.get("feedforward_floor", []):
+            lines.append(
+                f"  floor, feed-forward {f['feedforward']:15s}: worst time-to-settled "
+                f"{f['worst_time_to_settled_s']:.3f} s, worst residual {f['worst_amplitude_mm']:.3f} mm "
+                f"({f['positions']} stops x 3 conditions)"
             )
         best = data["summary"]["best"]
         lines.append(

@@ -12,13 +12,14 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from controller import config as ccfg
 from controller.trajectory import AxisLimits, plan_synchronized
 from sim_backend.physics.arm import ArmGeometry, BeltParams, modes
+from sim_backend.physics.ratings import rated_limits
 from sim_backend.physics.robots import PAPER_WAFERS_PER_HOUR, RobotParams, get_robot
 from tools.runners.simulated import simulate_move
 from tools.runners.standard import (
@@ -85,9 +86,85 @@ def mode_schedule(
     return cols
 
 
+#: The rated method's search: acceleration as a fraction of the rated one, the jerk phase's
+#: length (j = a / that: the rated 1 ms, and one period of each nominal belt mode at the test
+#: station, where an acceleration ramp has a spectral zero), the two-mode shapers.  v is the
+#: rated speed throughout (the standard move is velocity-bound at the ratings: a lower v costs
+#: its stroke / v one for one).
+RATED_A_FRACTIONS = (0.1, 0.2, 0.3, 0.4)
+RATED_SHAPERS = ("zvd+zvd", "ei+ei", "ei2+ei2")
+RATED_PREFIX = "rated"
+
+#: Issue 17's targets for the rated method, on each robot.
+TARGET_LIMIT_RATIO = 1.2  # worst-case time-to-settled at most this x physical_limit_s
+TARGET_REDUCTION_PERCENT = 35.0  # and at least this much shorter than the original's worst case
+TARGET_RESIDUAL_MM = 0.05  # residual (peak to peak) in every condition
+
+
+@dataclass(frozen=True)
+class RatedMove:
+    """A move within the ratings: v rated, a = ``a_fraction`` x the rated acceleration of each
+    axis, j = a / ``jerk_s``, shaped by ``shaper``, with acceleration and ripple feed-forward."""
+
+    a_fraction: float
+    jerk_s: float
+    shaper: str
+    #: which feed-forwards run (``FEEDFORWARDS``; the others only for the floor study)
+    feedforward: str = "inertia+ripple"
+
+    @property
+    def name(self) -> str:
+        ff = "" if self.feedforward == FEEDFORWARDS[-1] else f" ff:{self.feedforward}"
+        return f"{RATED_PREFIX} {self.shaper} a{self.a_fraction:g} j{self.jerk_s * 1e3:g}ms{ff}"
+
+    @classmethod
+    def parse(cls, name: str) -> RatedMove:
+        _, shaper, a, j, *ff = name.split()
+        return cls(float(a[1:]), float(j[1:-2]) * 1e-3, shaper, ff[0][3:] if ff else FEEDFORWARDS[-1])
+
+
+#: The feed-forward variants: none (the paper's card), the commanded acceleration's torque, and
+#: that plus the R motor's tooth ripple.
+FEEDFORWARDS = ("none", "inertia", "inertia+ripple")
+
+
+def rated_config(
+    robot: RobotParams, spec: RatedMove, schedule: dict
+) -> tuple[ccfg.ControllerConfig, StandardMove]:
+    """The controller for ``spec``: the original gains, per-axis rated limits scaled by the spec,
+    feed-forward of the commanded acceleration (the motor inertia the plant has: on a cell, the
+    identified one) and of the R motor's tooth ripple (the robot description's: perfect
+    identification is assumed, its error is not modelled)."""
+    lims = rated_axis_limits(robot)
+    slowest = min(lims, key=lambda x: x.a_max)
+    move = replace(
+        STANDARD_MOVE,
+        v_max=slowest.v_max,
+        a_max=slowest.a_max * spec.a_fraction,
+        j_max=slowest.a_max * spec.a_fraction / spec.jerk_s,
+    )
+    d = ccfg.apply_preset(base_config(robot, move), "original")
+    for name, lim, motor in zip(("T", "R"), lims, (robot.motor_t, robot.motor_r), strict=True):
+        a = lim.a_max * spec.a_fraction
+        d["axis"][name].update(v_max=lim.v_max, a_max=a, j_max=a / spec.jerk_s)
+        if spec.feedforward != "none":
+            d["axis"][name]["ff_inertia_kgm2"] = motor.inertia
+    eff = robot.effects
+    if eff.tooth_strength_nm and spec.feedforward == "inertia+ripple":
+        d["axis"]["R"].update(
+            ripple_ff_nm=eff.tooth_strength_nm,
+            ripple_period_counts=eff.tooth_period_counts,
+            ripple_phase_rad=eff.tooth_phase_rad,
+        )
+    d["shaper"] = {"method": spec.shaper, **schedule}
+    return ccfg.from_dict(d), move
+
+
 def method_config(
     robot: RobotParams, method: str, schedule: dict
 ) -> tuple[ccfg.ControllerConfig, StandardMove]:
+    if method.startswith(RATED_PREFIX + " "):
+        return rated_config(robot, RatedMove.parse(method), schedule)
     preset, shaper, fast = METHODS[method]
     move = FAST_MOVE if fast else STANDARD_MOVE
     d = ccfg.apply_preset(base_config(robot, move), preset)
@@ -127,27 +204,61 @@ def _one(job: tuple[str, str, str, int]) -> StopRun:
     return StopRun(robot_name, method, condition, stop, outcome)
 
 
-def ruckig_duration(robot: RobotParams, move: StandardMove = STANDARD_MOVE) -> float | None:
-    """Time-optimal duration of the same two-axis move under the same limits (PyPI ruckig)."""
+def ruckig_time(
+    start: tuple[float, float], target: tuple[float, float], limits: list[AxisLimits]
+) -> float | None:
+    """Time-optimal, time-synchronised rest-to-rest duration under per-axis limits (PyPI ruckig);
+    None when the ruckig extra is not installed."""
     try:
         from ruckig import InputParameter, Ruckig, Trajectory
     except ImportError:
         return None
-    stop = stop_positions_counts(robot)[0]
-    start, target = standard_targets(robot, stop, move)
-    inp = InputParameter(2)
+    n = len(limits)
+    inp = InputParameter(n)
     inp.current_position = list(start)
-    inp.current_velocity = [0.0, 0.0]
-    inp.current_acceleration = [0.0, 0.0]
+    inp.current_velocity = [0.0] * n
+    inp.current_acceleration = [0.0] * n
     inp.target_position = list(target)
-    inp.target_velocity = [0.0, 0.0]
-    inp.target_acceleration = [0.0, 0.0]
-    inp.max_velocity = [move.v_max] * 2
-    inp.max_acceleration = [move.a_max] * 2
-    inp.max_jerk = [move.j_max] * 2
-    traj = Trajectory(2)
-    Ruckig(2).calculate(inp, traj)
+    inp.target_velocity = [0.0] * n
+    inp.target_acceleration = [0.0] * n
+    inp.max_velocity = [lim.v_max for lim in limits]
+    inp.max_acceleration = [lim.a_max for lim in limits]
+    inp.max_jerk = [lim.j_max for lim in limits]
+    traj = Trajectory(n)
+    Ruckig(n).calculate(inp, traj)
     return float(traj.duration)
+
+
+def ruckig_duration(robot: RobotParams, move: StandardMove = STANDARD_MOVE) -> float | None:
+    """Time-optimal duration of the same two-axis move under the same limits (PyPI ruckig)."""
+    start, target = standard_targets(robot, stop_positions_counts(robot)[0], move)
+    return ruckig_time(start, target, [AxisLimits(move.v_max, move.a_max, move.j_max)] * 2)
+
+
+def rated_axis_limits(robot: RobotParams) -> list[AxisLimits]:
+    """The (T, R) limits at the robot's ratings (sim_backend/physics/ratings.py)."""
+    return [AxisLimits(x.v_max, x.a_max, x.j_max) for x in rated_limits(robot)]
+
+
+def physical_limit_s(robot: RobotParams, move: StandardMove = STANDARD_MOVE) -> float | None:
+    """The standard move's time-optimal jerk-limited duration at the ratings (Ruckig)."""
+    start, target = standard_targets(robot, stop_positions_counts(robot)[0], move)
+    return ruckig_time(start, target, rated_axis_limits(robot))
+
+
+def ratings_doc(robot: RobotParams) -> dict:
+    """The ratings and the limits they map to, per axis, for the JSON."""
+    out = {}
+    for name, x in zip(("T", "R"), rated_limits(robot), strict=True):
+        out[name] = {
+            "v_max_rad_s": round(x.v_max, 3),
+            "a_max_rad_s2": round(x.a_max, 1),
+            "j_max_rad_s3": round(x.j_max, 0),
+            "torque_available_nm": round(x.torque_available_nm, 4),
+            "inertia_worst_kgm2": float(f"{x.inertia_worst:.5g}"),
+            "phi_worst_deg": round(math.degrees(x.phi_worst_rad), 2),
+        }
+    return out
 
 
 def unshaped_duration(robot: RobotParams, move: StandardMove = STANDARD_MOVE) -> float:
@@ -157,21 +268,108 @@ def unshaped_duration(robot: RobotParams, move: StandardMove = STANDARD_MOVE) ->
     return max(p.duration for p in plan_synchronized(list(start), target, lim))
 
 
+def rated_jerk_times(robot_name: str) -> tuple[float, ...]:
+    """1 ms (the torque rise) and one period of each nominal mode at the test station (s, to 0.1 ms)."""
+    sched = nominal_schedule(robot_name)
+    mid = len(sched["schedule_r_rad"]) // 2
+    return (0.001, *(round(1.0 / float(sched[f][mid]), 4) for f in ("schedule_f2_hz", "schedule_f1_hz")))
+
+
+def rated_candidates(robot_name: str) -> list[RatedMove]:
+    jerks = rated_jerk_times(robot_name)
+    return [RatedMove(a, j, sh) for a in RATED_A_FRACTIONS for j in jerks for sh in RATED_SHAPERS]
+
+
+def choose_rated(
+    robot_name: str,
+    positions: int = 2,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[RatedMove, list[dict]]:
+    """The rated move with the smallest worst-case time-to-settled over the three belt conditions
+    and ``positions`` stops spread over the sweep (its ends first), among the candidates whose
+    worst residual is within ``TARGET_RESIDUAL_MM`` (if none is, the smallest worst residual);
+    ties by the worst residual.  Returns the choice and every candidate's figures."""
+    all_stops = stop_positions_counts(get_robot(robot_name))
+    idx = sorted({round(i * (len(all_stops) - 1) / max(positions - 1, 1)) for i in range(positions)})
+    stops = [all_stops[i] for i in idx]
+    cands = rated_candidates(robot_name)
+    jobs = [(robot_name, c.name, cond, s) for c in cands for cond in CONDITIONS for s in stops]
+    rows = map_jobs(_one, jobs, workers, progress)
+    table = []
+    for c in cands:
+        sel = [x.outcome for x in rows if x.method == c.name]
+        table.append(
+            {
+                "method": c.name,
+                "worst_time_to_settled_s": round(max(o.time_to_settled_s for o in sel), 4),
+                "worst_amplitude_mm": round(max(o.amplitude_mm for o in sel), 4),
+                "unsettled_runs": sum(1 for o in sel if not o.settled),
+            }
+        )
+    within = [r for r in table if r["worst_amplitude_mm"] <= TARGET_RESIDUAL_MM and not r["unsettled_runs"]]
+    if within:
+        best = min(within, key=lambda r: (r["worst_time_to_settled_s"], r["worst_amplitude_mm"]))
+    else:
+        best = min(table, key=lambda r: (r["worst_amplitude_mm"], r["worst_time_to_settled_s"]))
+    return RatedMove.parse(best["method"]), table
+
+
+def feedforward_floor(
+    robot_name: str,
+    spec: RatedMove,
+    positions: int = 4,
+    workers: int | None = None,
+) -> list[dict]:
+    """The floor the feed-forwards lower: ``spec`` without feed-forward, with the acceleration's,
+    and with the ripple's too, on ``positions`` stops and the three belt conditions (worst case
+    of each: time-to-settled and residual)."""
+    all_stops = stop_positions_counts(get_robot(robot_name))
+    idx = sorted({round(i * (len(all_stops) - 1) / max(positions - 1, 1)) for i in range(positions)})
+    variants = [replace(spec, feedforward=ff) for ff in FEEDFORWARDS]
+    jobs = [(robot_name, v.name, c, all_stops[i]) for v in variants for c in CONDITIONS for i in idx]
+    rows = map_jobs(_one, jobs, workers)
+    out = []
+    for v in variants:
+        sel = [x.outcome for x in rows if x.method == v.name]
+        out.append(
+            {
+                "feedforward": v.feedforward,
+                "worst_time_to_settled_s": round(max(o.time_to_settled_s for o in sel), 4),
+                "worst_amplitude_mm": round(max(o.amplitude_mm for o in sel), 4),
+                "positions": len(idx),
+            }
+        )
+    return out
+
+
 def run_compare(
     robots: tuple[str, ...] = ("robot1", "robot2"),
     positions: int = 16,
     methods: tuple[str, ...] = tuple(METHODS),
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    choose: bool = False,
+    choose_positions: int = 2,
+    floor: bool = False,
 ) -> dict:
+    """Every method of ``methods`` on ``robots``; with ``choose``, also the rated move chosen by
+    ``choose_rated`` on ``choose_positions`` stops, then run like the others (method ``rated``),
+    and with ``floor`` too, the chosen move's floor without and with its feed-forwards."""
+    chosen: dict[str, RatedMove] = {}
+    searches: dict[str, list[dict]] = {}
+    if choose:
+        for r in robots:
+            chosen[r], searches[r] = choose_rated(r, choose_positions, workers)
     jobs = [
         (r, m, c, s)
         for r in robots
-        for m in methods
+        for m in (*methods, *([chosen[r].name] if r in chosen else []))
         for c in CONDITIONS
         for s in stop_positions_counts(get_robot(r), n=positions)
     ]
     rows = map_jobs(_one, jobs, workers, progress)
+    rows = [replace(x, method="rated") if x.method.startswith(RATED_PREFIX + " ") else x for x in rows]
     doc: dict = {
         "robots": {},
         "positions": positions,
@@ -179,18 +377,30 @@ def run_compare(
     }
     for r in robots:
         out: dict = {}
-        for m in methods:
+        for m in (*methods, *(["rated"] if r in chosen else [])):
             out[m] = {}
             for c in CONDITIONS:
                 sel = [x.outcome for x in rows if x.robot == r and x.method == m and x.condition == c]
                 out[m][c] = {
                     "amplitude_mm": round(float(np.mean([o.amplitude_mm for o in sel])), 4),
+                    "max_amplitude_mm": round(float(np.max([o.amplitude_mm for o in sel])), 4),
                     "settling_ms": round(float(np.mean([o.settling_s for o in sel])) * 1e3, 1),
                     "completion_s": round(float(np.mean([o.completion_s for o in sel])), 4),
                     "time_to_settled_s": round(float(np.mean([o.time_to_settled_s for o in sel])), 4),
                     "unsettled_runs": sum(1 for o in sel if not o.settled),
                 }
         doc["robots"][r] = {"methods": out}
+        if r in chosen:
+            doc["robots"][r]["rated_choice"] = {
+                "method": chosen[r].name,
+                "a_fraction": chosen[r].a_fraction,
+                "jerk_s": chosen[r].jerk_s,
+                "shaper": chosen[r].shaper,
+                "search_positions": choose_positions,
+                "candidates": searches[r],
+            }
+            if floor:
+                doc["robots"][r]["feedforward_floor"] = feedforward_floor(r, chosen[r], workers=workers)
     first = robots[0]
     doc["methods"] = doc["robots"][first]["methods"]
     robot = get_robot(first)
@@ -201,7 +411,14 @@ def run_compare(
     rkf = ruckig_duration(robot, FAST_MOVE)
     doc["ruckig_fast_duration_s"] = None if rkf is None else round(rkf, 5)
     for r in robots:
+        pl = physical_limit_s(get_robot(r))
+        doc["robots"][r]["physical_limit_s"] = None if pl is None else round(pl, 5)
+        doc["robots"][r]["ratings"] = ratings_doc(get_robot(r))
+    doc["physical_limit_s"] = doc["robots"][first]["physical_limit_s"]
+    for r in robots:
         doc["robots"][r]["summary"] = summarize(doc["robots"][r]["methods"])
+        if r in chosen:
+            doc["robots"][r]["targets"] = targets(doc["robots"][r])
     return doc
 
 
@@ -227,3 +444,27 @@ def summarize(methods: dict) -> dict:
     best = min(methods, key=lambda m: max(methods[m][c]["time_to_settled_s"] for c in CONDITIONS))
     out["best"] = best
     return out
+
+
+def targets(robot_doc: dict) -> dict:
+    """The rated method's figures against the targets, each with ``met``.  The residual is read
+    as the table reads it (the mean over positions, worst condition) and at the worst position."""
+    methods, summ = robot_doc["methods"], robot_doc["summary"]
+    worst = summ["rated"]["worst_time_to_settled_s"]
+    base = summ["original"]["worst_time_to_settled_s"]
+    pl = robot_doc["physical_limit_s"]
+    ratio = None if pl is None else round(worst / pl, 4)
+    reduction = round(100 * (1 - worst / base), 1)
+    # the table's residual (the mean over positions, per condition) and the worst position's
+    residual = max(methods["rated"][c]["amplitude_mm"] for c in CONDITIONS)
+    residual_worst = max(methods["rated"][c]["max_amplitude_mm"] for c in CONDITIONS)
+    return {
+        "worst_over_physical_limit": ratio,
+        "worst_over_physical_limit_met": ratio is not None and ratio <= TARGET_LIMIT_RATIO,
+        "reduction_vs_original_worst_percent": reduction,
+        "reduction_met": reduction >= TARGET_REDUCTION_PERCENT,
+        "max_residual_mm": residual,
+        "residual_met": residual <= TARGET_RESIDUAL_MM,
+        "worst_position_residual_mm": residual_worst,
+        "worst_position_residual_met": residual_worst <= TARGET_RESIDUAL_MM,
+    }
