@@ -311,6 +311,12 @@ def _growth() -> dict:
     return bench_growth(progress=lambda m: print(f"bench growth: {m}", file=sys.stderr))
 
 
+def _checks() -> dict:
+    from tools.studies.bench_checks import bench_checks
+
+    return bench_checks()
+
+
 BENCHES: dict[str, tuple[str, Callable[[], dict]]] = {
     "tick": ("scara bench tick --json", bench_tick),
     "table2": ("scara bench table2 --json", bench_table2),
@@ -318,6 +324,7 @@ BENCHES: dict[str, tuple[str, Callable[[], dict]]] = {
     "links": ("scara bench links --json", bench_links),
     "load": ("scara bench load --json", _load),
     "growth": ("scara bench growth --json", _growth),
+    "checks": ("scara bench checks --json", _checks),
 }
 
 

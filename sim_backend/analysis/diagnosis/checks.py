@@ -246,7 +246,7 @@ def check_payload(base: Identification, views: RunViews, rng: np.random.Generato
         )
     share, _, groups = _best_split(d[ok])
     n = int(ok.sum())
-    nulls = np.array([_best_split(rng.standard_normal(n))[0] for _ in range(PERMUTATIONS)])
+    nulls = _best_split_shares(rng.standard_normal((PERMUTATIONS, n)))
     p = float((1 + np.sum(nulls >= share)) / (PERMUTATIONS + 1))
     idx = np.flatnonzero(ok)
     lo_group = [views.runs[i].run for i in idx[groups == 0]]
@@ -470,9 +470,11 @@ def _sinusoid_bases(
 
 
 def _share(q: np.ndarray, resid: np.ndarray) -> np.ndarray:
-    """Mean over features of the variance share projected on q: resid (m, n, j) -> (m, freqs)."""
-    proj = np.einsum("fnk,mnj->mfkj", q, resid)
-    num = np.sum(proj**2, axis=2)  # (m, f, j)
+    """Mean over features of the variance share projected on q: resid (m, n, j) -> (m, freqs).
+
+    q is (freqs, n, k): the projection of every permutation on every basis is one BLAS product."""
+    proj = np.tensordot(resid, q, axes=([1], [1]))  # (m, j, f, k)
+    num = np.sum(proj**2, axis=3).transpose(0, 2, 1)  # (m, f, j)
     den = np.sum(resid**2, axis=1)[:, None, :]
     den[den == 0] = 1.0
     return np.asarray(np.mean(num / den, axis=2))
@@ -518,19 +520,35 @@ def _sinusoid_fit(stops: np.ndarray, values: np.ndarray, trend: np.ndarray, peri
     return float(math.hypot(coef[-2], coef[-1]) / max(abs(values.mean()), 1e-30))
 
 
+def _split_ratios(x: np.ndarray) -> np.ndarray:
+    """Between-group share of the variance for every cut of each row's sorted values: x (m, n) ->
+    (m, n - 1), cut k putting the k smallest values in the first group (cumulative sums: every
+    cut of every row at once). A row without variance has share 0 at every cut."""
+    n = x.shape[1]
+    order = np.sort(x, axis=1)
+    mean = order.mean(axis=1, keepdims=True)
+    total = np.sum((x - mean) ** 2, axis=1, keepdims=True)
+    k = np.arange(1, n, dtype=float)
+    head = np.cumsum(order, axis=1)[:, :-1]
+    tail = order.sum(axis=1, keepdims=True) - head
+    between = k * (head / k - mean) ** 2 + (n - k) * (tail / (n - k) - mean) ** 2
+    return np.divide(between, total, out=np.zeros_like(between), where=total > 0)
+
+
 def _best_split(d: np.ndarray) -> tuple[float, float, np.ndarray]:
     """1-D two-means by the best cut of the sorted values: (between share, cut, labels)."""
     order = np.sort(d)
-    total = np.sum((d - d.mean()) ** 2)
-    if total == 0:
+    if d.size < 2 or np.sum((d - d.mean()) ** 2) == 0:
         return 0.0, float(d[0]), np.zeros(d.size, dtype=int)
-    best, cut = 0.0, order[0]
-    for k in range(1, d.size):
-        a, b = order[:k], order[k:]
-        between = k * (a.mean() - d.mean()) ** 2 + (d.size - k) * (b.mean() - d.mean()) ** 2
-        if between / total > best:
-            best, cut = between / total, 0.5 * (order[k - 1] + order[k])
-    return float(best), float(cut), (d > cut).astype(int)
+    ratios = _split_ratios(d[None, :])[0]
+    k = int(np.argmax(ratios)) + 1
+    cut = 0.5 * (order[k - 1] + order[k])
+    return float(ratios[k - 1]), float(cut), (d > cut).astype(int)
+
+
+def _best_split_shares(x: np.ndarray) -> np.ndarray:
+    """The between share of the best cut of each row of x (m, n): the null distribution at once."""
+    return np.asarray(_split_ratios(x).max(axis=1)) if x.shape[1] > 1 else np.zeros(x.shape[0])
 
 
 def _model_modes(geom: ArmGeometry, belts: BeltParams, phi: float) -> list[float]:
