@@ -82,35 +82,30 @@ def test_pytest_command_runs_the_fast_subset(pkg: str) -> None:
     assert "-m 'not slow'" in cmd and " -x " in cmd and cmd.endswith(" ".join(tests))
 
 
-def test_a_partial_run_keeps_the_other_packages_results(tmp_path: Path, monkeypatch) -> None:
-    """`--packages hal --only ...` re-measures hal modules; controller's rows stay in the doc."""
-    doc = tmp_path / "benchmarks.md"
-    first = "`scara bench mutation --mutants 20 --seed 7` on 2026-12-15"
-    bm.write_section(doc, bm.section(_results(), [first]))
+def _rerun_hal_sim(monkeypatch, doc: Path, results: dict[str, list[bm.ModuleScore]], only: str) -> str:
+    """A doc holding ``results``, then `scara bench mutation --packages hal [--only ONLY]` that
+    measures hal/sim.py afresh (12/12 killed): the doc's text after it."""
+    bm.write_section(doc, bm.section(results, ["`scara bench mutation --mutants 20 --seed 7` on 2026-12-15"]))
     fresh = bm.ModuleScore("hal/sim.py", total=44, run=12, killed=12, survived=0, seconds=9.0)
     monkeypatch.setattr(bm, "run", lambda *a, **k: {"hal": [fresh]})
     monkeypatch.setitem(__import__("sys").modules, "cosmic_ray", object())
-    args = type("A", (), {"packages": "hal", "only": "hal/sim.py", "mutants": 12, "seed": 1, "jobs": 1})()
+    args = type("A", (), {"packages": "hal", "only": only, "mutants": 12, "seed": 1, "jobs": 1})()
     args.doc = doc
     assert bm.main(args) == 0
-    text = doc.read_text()
+    return doc.read_text()
+
+
+def test_a_partial_run_keeps_the_other_packages_results(tmp_path: Path, monkeypatch) -> None:
+    """`--packages hal --only ...` re-measures hal modules; controller's rows stay in the doc."""
+    text = _rerun_hal_sim(monkeypatch, tmp_path / "benchmarks.md", _results(), "hal/sim.py")
     assert "| `controller/config.py` | 20 / 659 | 19 | 1 |" in text
     assert "| `hal/sim.py` | 12 / 44 | 12 | 0 |" in text
     assert "--only hal/sim.py" in text and "--seed 7" in text
 
 
 def test_a_package_run_keeps_the_other_packages_and_replaces_its_own(tmp_path: Path, monkeypatch) -> None:
-    doc = tmp_path / "benchmarks.md"
     old_hal = bm.ModuleScore("hal/can/link.py", total=1700, run=12, killed=3, survived=9, seconds=9.0)
-    results = {**_results(), "hal": [old_hal]}
-    bm.write_section(doc, bm.section(results, ["`scara bench mutation --mutants 20 --seed 7` on 2026-12-15"]))
-    fresh = bm.ModuleScore("hal/sim.py", total=44, run=12, killed=12, survived=0, seconds=9.0)
-    monkeypatch.setattr(bm, "run", lambda *a, **k: {"hal": [fresh]})
-    monkeypatch.setitem(__import__("sys").modules, "cosmic_ray", object())
-    args = type("A", (), {"packages": "hal", "only": "", "mutants": 12, "seed": 1, "jobs": 1})()
-    args.doc = doc
-    assert bm.main(args) == 0
-    text = doc.read_text()
+    text = _rerun_hal_sim(monkeypatch, tmp_path / "benchmarks.md", {**_results(), "hal": [old_hal]}, "")
     assert "| `controller/config.py` | 20 / 659 | 19 | 1 |" in text  # another package: kept
     assert "| `hal/sim.py` | 12 / 44 | 12 | 0 |" in text
     assert "hal/can/link.py` | 12 / 1700" not in text  # its own package: measured afresh

@@ -23,16 +23,9 @@ from hal.modbus.link import (
     int32_to_regs,
     regs_to_int32,
 )
+from tests.test_retry_bounds import _Response
 
 CPR = 1000.0
-
-
-class _Response:
-    def __init__(self, registers: list[int]) -> None:
-        self.registers = registers
-
-    def isError(self) -> bool:  # noqa: N802 (pymodbus's name)
-        return False
 
 
 class RecordingClient:
