@@ -29,7 +29,7 @@ from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from controller.trajectory import AxisLimits, RawProfile, State
+from controller.trajectory import AxisLimits, RawProfile, State, _advance
 
 REL_TOL = 1e-9
 Segment = tuple[float, float]  # (jerk, duration)
@@ -45,15 +45,6 @@ def _velocity_change(v0: float, a0: float, v1: float, limits: AxisLimits) -> lis
         return [(s * j_max, max(0.0, (peak - a) / j_max)), (-s * j_max, peak / j_max)]
     hold = (dv - (2.0 * a_max * a_max - a * a) / (2.0 * j_max)) / a_max
     return [(s * j_max, (a_max - a) / j_max), (0.0, max(0.0, hold)), (-s * j_max, a_max / j_max)]
-
-
-def _advance(state: State, jerk: float, dt: float) -> State:
-    x, v, a = state
-    return (
-        x + dt * (v + dt * (0.5 * a + dt * jerk / 6.0)),
-        v + dt * (a + dt * 0.5 * jerk),
-        a + dt * jerk,
-    )
 
 
 def _run(state: State, segments: Sequence[Segment]) -> State:

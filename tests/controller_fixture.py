@@ -65,3 +65,18 @@ def base_dict() -> dict[str, Any]:
 
 def example_config(preset: str = "original") -> ccfg.ControllerConfig:
     return ccfg.from_dict(ccfg.apply_preset(base_dict(), preset))
+
+
+def shaped_config(method: str) -> ccfg.ControllerConfig:
+    """The example configuration with the original preset and a two-mode shaper ``method`` on a
+    schedule over the R stroke."""
+    d = ccfg.apply_preset(base_dict(), "original")
+    d["shaper"] = {
+        "method": method,
+        "schedule_r_rad": [10.0, 80.0],
+        "schedule_f1_hz": [17.0, 14.0],
+        "schedule_z1": [0.01, 0.01],
+        "schedule_f2_hz": [40.0, 35.0],
+        "schedule_z2": [0.02, 0.02],
+    }
+    return ccfg.from_dict(d)

@@ -33,9 +33,13 @@ def test_config_reads_and_checks_the_feedforward_inertia():
         ccfg.from_dict(d)
 
 
-def _torques(ff: float | None) -> list[tuple[float, float, float]]:
-    """(torque R, commanded acceleration R by second differences, mode) over a move with the
-    encoder following the command exactly (zero error: the PID adds nothing)."""
+def _fb(pos, tick: int) -> tuple[AxisFeedback, ...]:
+    return tuple(AxisFeedback(p, tick, True, False) for p in pos)
+
+
+def _move_started(ff: float | None, target_r: float):
+    """Zero PID gains (the encoder will follow the command exactly), ``ff`` on both axes, enabled
+    at rest at (0, 10) rad and a MOVE to (0, ``target_r``) asked at tick 2: (cfg, state, output)."""
     d = base_dict()
     for ax in d["axis"].values():
         ax["kp"], ax["ki"], ax["kd"] = 0.0, 0.0, 0.0
@@ -43,21 +47,24 @@ def _torques(ff: float | None) -> list[tuple[float, float, float]]:
             ax["ff_inertia_kgm2"] = ff
     cfg = ccfg.from_dict(d)
     s = new_state(cfg)
-    pos = [0.0, 10.0]
+    rest = (0.0, 10.0)
+    step(s, LoopInputs(0, _fb(rest, 0), request=Request.ENABLE))
+    step(s, LoopInputs(1, _fb(rest, 1)))
+    out = step(s, LoopInputs(2, _fb(rest, 2), request=Request.MOVE, move_targets_rad=(0.0, target_r)))
+    return cfg, s, out
 
-    def fb(tick):
-        return tuple(AxisFeedback(p, tick, True, False) for p in pos)
 
-    step(s, LoopInputs(0, fb(0), request=Request.ENABLE))
-    step(s, LoopInputs(1, fb(1)))
-    out = step(s, LoopInputs(2, fb(2), request=Request.MOVE, move_targets_rad=(0.0, 12.0)))
+def _torques(ff: float | None) -> list[tuple[float, float, float]]:
+    """(torque R, commanded acceleration R by second differences, mode) over a move with the
+    encoder following the command exactly (zero error: the PID adds nothing)."""
+    cfg, s, out = _move_started(ff, 12.0)
     cmds, torques = [], []
     tick = 3
     while s.mode is Mode.MOVING and tick < 5000:
         pos = list(out.command_rad)
         cmds.append(pos[1])
         torques.append(out.torque_nm[1])
-        out = step(s, LoopInputs(tick, fb(tick)))
+        out = step(s, LoopInputs(tick, _fb(pos, tick)))
         tick += 1
     dt = cfg.period_s
     return [
@@ -86,8 +93,8 @@ def test_the_ripple_is_cancelled_at_the_encoder_position(position_rad):
     cfg = ccfg.from_dict(d)
     s = new_state(cfg)
     pos = (0.0, position_rad)
-    step(s, LoopInputs(0, tuple(AxisFeedback(p, 0, True, False) for p in pos), request=Request.ENABLE))
-    out = step(s, LoopInputs(1, tuple(AxisFeedback(p, 1, True, False) for p in pos)))
+    step(s, LoopInputs(0, _fb(pos, 0), request=Request.ENABLE))
+    out = step(s, LoopInputs(1, _fb(pos, 1)))
     assert s.mode is Mode.IDLE
     counts = position_rad * cfg.axes[1].counts_per_rad
     want = -0.04 * math.sin(2 * math.pi * counts / 571.0 + 0.3)
@@ -105,27 +112,14 @@ def test_a_ripple_without_its_period_is_refused():
 def test_a_controlled_stop_keeps_the_feedforward_continuous():
     """Quick stop mid-move with zero PID gains: the torque follows J x the stop path's
     acceleration, with no step at the request beyond what the stop's jerk allows in a tick."""
-    d = base_dict()
-    for ax in d["axis"].values():
-        ax["kp"], ax["ki"], ax["kd"] = 0.0, 0.0, 0.0
-        ax["ff_inertia_kgm2"] = J_FF
-    cfg = ccfg.from_dict(d)
-    s = new_state(cfg)
-    pos = [0.0, 10.0]
-
-    def fb(tick):
-        return tuple(AxisFeedback(p, tick, True, False) for p in pos)
-
-    step(s, LoopInputs(0, fb(0), request=Request.ENABLE))
-    step(s, LoopInputs(1, fb(1)))
-    out = step(s, LoopInputs(2, fb(2), request=Request.MOVE, move_targets_rad=(0.0, 40.0)))
+    cfg, s, out = _move_started(J_FF, 40.0)
     torques, modes = [], []
     for tick in range(3, 3000):
         pos = list(out.command_rad)
         torques.append(out.torque_nm[1])
         modes.append(s.mode)
         request = Request.QUICK_STOP if tick == 60 else None  # still accelerating at 60 ms
-        out = step(s, LoopInputs(tick, fb(tick), request=request))
+        out = step(s, LoopInputs(tick, _fb(pos, tick), request=request))
         if s.mode is Mode.IDLE:
             break
     assert Mode.STOPPING in modes and s.mode is Mode.IDLE

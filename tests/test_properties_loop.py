@@ -9,7 +9,7 @@ own limit just inside.
 from __future__ import annotations
 
 import pytest
-from controller_fixture import base_dict, example_config
+from controller_fixture import example_config, shaped_config
 
 from controller import config as ccfg
 from controller.faults import Fault
@@ -51,22 +51,9 @@ def test_position_limit_bound(axis: int, end: str, outside: bool) -> None:
         assert not s.latch.active and s.mode is Mode.IDLE, why
 
 
-def _shaped_config(method: str) -> ccfg.ControllerConfig:
-    d = ccfg.apply_preset(base_dict(), "original")
-    d["shaper"] = {
-        "method": method,
-        "schedule_r_rad": [10.0, 80.0],
-        "schedule_f1_hz": [17.0, 14.0],
-        "schedule_z1": [0.01, 0.01],
-        "schedule_f2_hz": [40.0, 35.0],
-        "schedule_z2": [0.02, 0.02],
-    }
-    return ccfg.from_dict(d)
-
-
 @pytest.mark.parametrize("method", [m for m in ccfg.SHAPER_CHOICES if m != "none"])
 def test_every_shaper_method_plans_its_own_kind_of_move(method: str) -> None:
-    moves = plan_move(_shaped_config(method), [0.0, 20.0], (1.0, 30.0))
+    moves = plan_move(shaped_config(method), [0.0, 20.0], (1.0, 30.0))
     want = Unshaped if method == "jerk" else InputShaped
     assert len(moves) == 2 and all(type(m) is want for m in moves), (method, moves)
 
@@ -74,9 +61,9 @@ def test_every_shaper_method_plans_its_own_kind_of_move(method: str) -> None:
 @pytest.mark.parametrize("method", ccfg.SHAPER_CHOICES)
 def test_every_planned_move_ends_exactly_on_target_and_stays(method: str) -> None:
     targets = (25.2345678901, 71.987654321)
-    for move in plan_move(_shaped_config(method), [0.1, 20.3], targets):
+    for move in plan_move(shaped_config(method), [0.1, 20.3], targets):
         assert move.ticks > 300  # past CPython's small-int cache: the tick count is compared, not identity
         for k in (move.ticks, move.ticks + 1, move.ticks + 7, move.ticks + 1000):
             assert move.sample(k) == (move.target, 0.0, 0.0), (method, k)
         assert move.sample(move.ticks - 1) != (move.target, 0.0, 0.0)
-    assert {m.target for m in plan_move(_shaped_config(method), [0.1, 20.3], targets)} == set(targets)
+    assert {m.target for m in plan_move(shaped_config(method), [0.1, 20.3], targets)} == set(targets)

@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from controller_fixture import base_dict, example_config
+from controller_fixture import base_dict, example_config, shaped_config
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
@@ -39,22 +39,9 @@ CFG = example_config("original")
 SLACK = 1e-6  # relative, on the finite-difference ratios (rounding of positions ~1e2 rad)
 
 
-def _shaped(method: str) -> ccfg.ControllerConfig:
-    d = ccfg.apply_preset(base_dict(), "original")
-    d["shaper"] = {
-        "method": method,
-        "schedule_r_rad": [10.0, 80.0],
-        "schedule_f1_hz": [17.0, 14.0],
-        "schedule_z1": [0.01, 0.01],
-        "schedule_f2_hz": [40.0, 35.0],
-        "schedule_z2": [0.02, 0.02],
-    }
-    return ccfg.from_dict(d)
-
-
 CONFIGS = {
     "unshaped": CFG,
-    "zvd+zv": _shaped("zvd+zv"),
+    "zvd+zv": shaped_config("zvd+zv"),
     "smoother": example_config("smoother"),
 }
 

@@ -280,6 +280,23 @@ def rated_candidates(robot_name: str) -> list[RatedMove]:
     return [RatedMove(a, j, sh) for a in RATED_A_FRACTIONS for j in jerks for sh in RATED_SHAPERS]
 
 
+def _spread_stops(robot_name: str, positions: int) -> list[int]:
+    """``positions`` stops spread over the robot's sweep, its ends first."""
+    all_stops = stop_positions_counts(get_robot(robot_name))
+    idx = sorted({round(i * (len(all_stops) - 1) / max(positions - 1, 1)) for i in range(positions)})
+    return [all_stops[i] for i in idx]
+
+
+def _worst(rows: list, method: str) -> dict:
+    """Worst time-to-settled and residual of ``method``'s runs among ``rows``."""
+    sel = [x.outcome for x in rows if x.method == method]
+    return {
+        "worst_time_to_settled_s": round(max(o.time_to_settled_s for o in sel), 4),
+        "worst_amplitude_mm": round(max(o.amplitude_mm for o in sel), 4),
+        "unsettled_runs": sum(1 for o in sel if not o.settled),
+    }
+
+
 def choose_rated(
     robot_name: str,
     positions: int = 2,
@@ -290,23 +307,11 @@ def choose_rated(
     and ``positions`` stops spread over the sweep (its ends first), among the candidates whose
     worst residual is within ``TARGET_RESIDUAL_MM`` (if none is, the smallest worst residual);
     ties by the worst residual.  Returns the choice and every candidate's figures."""
-    all_stops = stop_positions_counts(get_robot(robot_name))
-    idx = sorted({round(i * (len(all_stops) - 1) / max(positions - 1, 1)) for i in range(positions)})
-    stops = [all_stops[i] for i in idx]
+    stops = _spread_stops(robot_name, positions)
     cands = rated_candidates(robot_name)
     jobs = [(robot_name, c.name, cond, s) for c in cands for cond in CONDITIONS for s in stops]
     rows = map_jobs(_one, jobs, workers, progress)
-    table = []
-    for c in cands:
-        sel = [x.outcome for x in rows if x.method == c.name]
-        table.append(
-            {
-                "method": c.name,
-                "worst_time_to_settled_s": round(max(o.time_to_settled_s for o in sel), 4),
-                "worst_amplitude_mm": round(max(o.amplitude_mm for o in sel), 4),
-                "unsettled_runs": sum(1 for o in sel if not o.settled),
-            }
-        )
+    table = [{"method": c.name, **_worst(rows, c.name)} for c in cands]
     within = [r for r in table if r["worst_amplitude_mm"] <= TARGET_RESIDUAL_MM and not r["unsettled_runs"]]
     if within:
         best = min(within, key=lambda r: (r["worst_time_to_settled_s"], r["worst_amplitude_mm"]))
@@ -324,20 +329,19 @@ def feedforward_floor(
     """The floor the feed-forwards lower: ``spec`` without feed-forward, with the acceleration's,
     and with the ripple's too, on ``positions`` stops and the three belt conditions (worst case
     of each: time-to-settled and residual)."""
-    all_stops = stop_positions_counts(get_robot(robot_name))
-    idx = sorted({round(i * (len(all_stops) - 1) / max(positions - 1, 1)) for i in range(positions)})
+    stops = _spread_stops(robot_name, positions)
     variants = [replace(spec, feedforward=ff) for ff in FEEDFORWARDS]
-    jobs = [(robot_name, v.name, c, all_stops[i]) for v in variants for c in CONDITIONS for i in idx]
+    jobs = [(robot_name, v.name, c, s) for v in variants for c in CONDITIONS for s in stops]
     rows = map_jobs(_one, jobs, workers)
     out = []
     for v in variants:
-        sel = [x.outcome for x in rows if x.method == v.name]
+        w = _worst(rows, v.name)
         out.append(
             {
                 "feedforward": v.feedforward,
-                "worst_time_to_settled_s": round(max(o.time_to_settled_s for o in sel), 4),
-                "worst_amplitude_mm": round(max(o.amplitude_mm for o in sel), 4),
-                "positions": len(idx),
+                "worst_time_to_settled_s": w["worst_time_to_settled_s"],
+                "worst_amplitude_mm": w["worst_amplitude_mm"],
+                "positions": len(stops),
             }
         )
     return out
