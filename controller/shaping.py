@@ -447,6 +447,10 @@ class InputShaped:
 
 
 def jerk_time_limits(limits: AxisLimits, frequency_hz: float, k: int = 1) -> AxisLimits:
-    """Limits whose jerk phase lasts k / f (where a_max is reached): an acceleration ramp of
-    that length has a spectral zero at f, so the move leaves the mode (nearly) still."""
-    return AxisLimits(limits.v_max, limits.a_max, limits.a_max * frequency_hz / k)
+    """Limits whose jerk phase lasts a whole number of periods of f (where a_max is reached):
+    an acceleration ramp of that length has a spectral zero at f, so the move leaves the mode
+    (nearly) still.  The phase lasts k / f, or the fewest whole periods beyond k whose jerk
+    a_max f / periods stays within ``limits.j_max`` (a mode above j_max / a_max = 20 Hz at the
+    standard limits would otherwise ask for more jerk than the axis allows)."""
+    periods = max(k, math.ceil(limits.a_max * frequency_hz / limits.j_max * (1 - 1e-12)))
+    return AxisLimits(limits.v_max, limits.a_max, limits.a_max * frequency_hz / periods)

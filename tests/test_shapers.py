@@ -112,6 +112,19 @@ def test_jerk_time_is_placed_at_the_mode_period():
     assert lim.a_max / lim.j_max == pytest.approx(1 / F)
 
 
+@pytest.mark.parametrize("f", [5.0, 19.9, 20.0, 22.16, 47.3, 120.0])
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_jerk_time_never_exceeds_the_axis_jerk(f: float, k: int) -> None:
+    # The jerk phase lasts a whole number of periods (>= k) of f, the fewest within j_max.
+    axis = AxisLimits(200.0, 2500.0, 50000.0)
+    lim = jerk_time_limits(axis, f, k)
+    periods = lim.a_max / lim.j_max * f
+    assert lim.j_max <= axis.j_max * (1 + 1e-12), (f, k, lim.j_max)
+    assert periods == pytest.approx(round(periods), abs=1e-9) and round(periods) >= k
+    if round(periods) > k:  # one period fewer would break j_max
+        assert axis.a_max * f / (round(periods) - 1) > axis.j_max
+
+
 def test_shaper_is_scheduled_on_extension():
     lo, hi = ROBOT1.r_motor_rad(0.25), ROBOT1.r_motor_rad(0.35)
     sched = mode_schedule(ROBOT1.geometry, ROBOT1.belts, ROBOT1, lo, hi)
