@@ -328,8 +328,8 @@ def _exact_path(moves: list[ShapedMove], period_s: float) -> Callable[[float], l
 def stop_limits(cfg: ControllerConfig, planned: list[AxisLimits] | None = None) -> list[StopLimits]:
     """Each axis's controlled-stop limits: the quick-stop ones (default the axis limits), never
     below the limits the move was planned with (``planned``), so that a stop can start from any
-    state of the move (the "jerk" shaper plans its jerk from the mode, above the axis j_max
-    where f1 > j_max / a_max)."""
+    state of the move (a guard: ``move_limits`` keeps every move within the axis limits,
+    the "jerk" shaper included)."""
     out = []
     for i, a in enumerate(cfg.axes):
         lim = StopLimits(a.v_max, a.stop_a_max, a.stop_j_max)

@@ -297,9 +297,10 @@ def test_larger_quick_stop_limits_are_used_to_their_minimum_time() -> None:
 
 
 def test_a_stop_is_held_to_no_less_than_the_moves_own_limits() -> None:
-    """The "jerk" shaper plans its jerk from the mode (a_max f1): at 30 Hz that is 75000 rad/s^3,
-    above the axis's 50000. The stop's limits are then the move's (``stop_limits``), and it
-    stays within them."""
+    """The "jerk" shaper plans its jerk from the mode: at 30 Hz one period would ask a_max f1 =
+    75000 rad/s^3, above the axis's 50000, so the jerk phase lasts two periods (37500). The
+    stop's limits are the move's where those are higher (``stop_limits``, never lower than the
+    axis's), and the move and its stop stay within the axis's limits."""
     d = ccfg.apply_preset(base_dict(), "original")
     d["shaper"] = {
         "method": "jerk",
@@ -312,10 +313,10 @@ def test_a_stop_is_held_to_no_less_than_the_moves_own_limits() -> None:
     cfg = ccfg.from_dict(d)
     target = (100.0, 60.0)
     planned = move_limits(cfg, target)
-    assert planned[0].j_max == pytest.approx(75000.0) and planned[0].j_max > cfg.axes[0].j_max
-    arm, _, req, rest, _ = _stop_mid_move(cfg, (0.0, 10.0), target, 0.1)
+    assert planned[0].j_max == pytest.approx(37500.0) and planned[0].j_max <= cfg.axes[0].j_max
     limits = stop_limits(cfg, planned)
-    cmd = np.array(arm.commands)[req - 3 : rest + 5]
+    assert [lim.j_max for lim in limits] == [a.j_max for a in cfg.axes]
+    arm, _, req, rest, _ = _stop_mid_move(cfg, (0.0, 10.0), target, 0.1)
+    cmd = np.array(arm.commands)[: rest + 5]
     j = np.abs(np.diff(cmd, 3, axis=0)).max(0) / cfg.period_s**3
     assert all(j[i] <= lim.j_max * (1 + SLACK) for i, lim in enumerate(limits)), (j, limits)
-    assert j.max() > cfg.axes[0].j_max  # the move's own jerk, which the stop starts from
