@@ -210,7 +210,7 @@ def _analyse(
     modes = contributing(refined, part.frequency, part.h1, ts)
     modes = significant(coherent(modes, part.frequency, part.coherence, part.averages), part)
     if frf.method.startswith("periodic"):
-        modes = complete(modes, reserve, part)
+        modes = polish(complete(modes, reserve, part), part)
     synthesized, error = synthesize(modes, part)
     return ModalAnalysis(
         frf=frf,
@@ -275,6 +275,34 @@ def complete(modes: list[SelectedMode], reserve: list[SelectedMode], part: FRF) 
     joint = sorted(modes + added, key=lambda m: m.frequency)
     joint = contributing(joint, part.frequency, part.h1, part.ts)
     return significant(coherent(joint, part.frequency, part.coherence, part.averages), part)
+
+
+POLISH_DAMPING = 10.0  # polish: each damping ratio within this factor of its start
+
+
+def polish(modes: list[SelectedMode], part: FRF) -> list[SelectedMode]:
+    """Every mode refined together on H1 weighted by 1 / its standard deviation (periodic FRF).
+
+    Until here LSCF's poles stand as its order sweep left them, and the poles ``complete`` adds
+    are refined with those held. Where two heavily damped modes overlap (a close pair whose
+    half-power bands cover each other) neither estimate is right alone: LSCF may mark one of
+    them stable at a damping several times off, with its neighbour absorbing the rest. Fitting
+    all poles at once, each line weighted by the FRF's own variance (rule 6's weights: the
+    least-squares fit is then the maximum-likelihood one), moves such a pair to the poles the
+    data ask for. Each pole stays within REFINE_FREQUENCY of its start and POLISH_DAMPING in
+    damping; the result is kept only if the weighted misfit drops, and passes rules 3-6 again.
+    Only for a periodic FRF, where the modal model is exact up to that variance.
+    """
+    from .stabilization import weights
+
+    if part.averages < 2 or not modes:
+        return modes
+    moved = refine(
+        modes, part.frequency, part.h1, part.ts, weight=weights(part), damping_factor=POLISH_DAMPING
+    )
+    moved = [m for m in moved if 0 < m.damping_ratio < MAX_DAMPING]
+    moved = contributing(moved, part.frequency, part.h1, part.ts)
+    return significant(coherent(moved, part.frequency, part.coherence, part.averages), part)
 
 
 def describe() -> str:

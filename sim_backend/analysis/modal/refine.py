@@ -26,7 +26,12 @@ TOL_MERGE = 0.002
 
 
 def _residual(
-    x: np.ndarray, frequency: np.ndarray, h: np.ndarray, ts: float, fixed: np.ndarray
+    x: np.ndarray,
+    frequency: np.ndarray,
+    h: np.ndarray,
+    ts: float,
+    fixed: np.ndarray,
+    weight: np.ndarray | None = None,
 ) -> np.ndarray:
     f, z = np.exp(x[0::2]), np.exp(x[1::2])
     s = np.concatenate([[pole(a, b) for a, b in zip(f, z, strict=True)], fixed]).astype(complex)
@@ -34,11 +39,19 @@ def _residual(
     scale = np.linalg.norm(basis, axis=0)
     scale[scale == 0] = 1.0
     a = basis / scale
-    normal = (a.conj().T @ a).real
-    right = (a.conj().T @ h.T).real
-    coef, *_ = np.linalg.lstsq(normal, right, rcond=1e-12)
-    e = a @ coef - h.T
-    return np.concatenate([e.real.ravel(), e.imag.ravel()])
+    if weight is None:  # every output on the same lines: one solve, several right-hand sides
+        normal = (a.conj().T @ a).real
+        right = (a.conj().T @ h.T).real
+        coef, *_ = np.linalg.lstsq(normal, right, rcond=1e-12)
+        e = a @ coef - h.T
+        return np.concatenate([e.real.ravel(), e.imag.ravel()])
+    parts = []
+    for ho, wo in zip(h, weight, strict=True):  # each output's own weights: its own solve
+        aw = a * wo[:, None]
+        coef, *_ = np.linalg.lstsq((aw.conj().T @ aw).real, (aw.conj().T @ (ho * wo)).real, rcond=1e-12)
+        e = aw @ coef - ho * wo
+        parts += [e.real, e.imag]
+    return np.concatenate(parts)
 
 
 def refine(
@@ -47,10 +60,15 @@ def refine(
     h: np.ndarray,
     ts: float,
     free: list[bool] | None = None,
+    weight: np.ndarray | None = None,
+    damping_factor: float = REFINE_DAMPING,
 ) -> list[SelectedMode]:
     """The modes with frequency and damping refined; frequency_std and damping_std then combine
     (root sum of squares) the scatter over orders with the fit's standard error. Only the modes
-    marked ``free`` move (default all); the others stay in the model as they are."""
+    marked ``free`` move (default all); the others stay in the model as they are. ``weight``
+    (outputs, lines): each line's residual weighted so (1 / standard deviation of H1, a weighted
+    least-squares fit); without it each output is scaled by its RMS. Each damping ratio stays
+    within ``damping_factor`` of its start."""
     if not modes:
         return []
     free = [True] * len(modes) if free is None else free
@@ -59,23 +77,33 @@ def refine(
     if not moving:
         return list(modes)
     fixed = np.array([m.s for m in fixed_modes], dtype=complex)
-    result = _refine(moving, frequency, np.atleast_2d(h), ts, fixed)
+    result = _refine(moving, frequency, np.atleast_2d(h), ts, fixed, weight, damping_factor)
     return sorted(fixed_modes + result, key=lambda m: m.frequency)
 
 
 def _refine(
-    modes: list[SelectedMode], frequency: np.ndarray, h: np.ndarray, ts: float, fixed: np.ndarray
+    modes: list[SelectedMode],
+    frequency: np.ndarray,
+    h: np.ndarray,
+    ts: float,
+    fixed: np.ndarray,
+    weight: np.ndarray | None,
+    damping_factor: float,
 ) -> list[SelectedMode]:
-    rms = np.sqrt(np.mean(np.abs(h) ** 2, axis=1, keepdims=True))
-    hs = h / np.where(rms > 0, rms, 1.0)
+    if weight is None:
+        rms = np.sqrt(np.mean(np.abs(h) ** 2, axis=1, keepdims=True))
+        hs = h / np.where(rms > 0, rms, 1.0)
+    else:
+        hs = h
     x0 = np.ravel([[math.log(m.frequency), math.log(m.damping_ratio)] for m in modes])
-    width = np.tile([math.log(1 + REFINE_FREQUENCY), math.log(REFINE_DAMPING)], len(modes))
+    width = np.tile([math.log(1 + REFINE_FREQUENCY), math.log(damping_factor)], len(modes))
     lower, upper = x0 - width, x0 + width
     upper[1::2] = np.minimum(upper[1::2], math.log(0.99))
-    r0 = _residual(x0, frequency, hs, ts, fixed)
+    args = (frequency, hs, ts, fixed, weight)
+    r0 = _residual(x0, *args)
     try:
         sol = optimize.least_squares(
-            _residual, x0, bounds=(lower, upper), args=(frequency, hs, ts, fixed), x_scale="jac", max_nfev=30
+            _residual, x0, bounds=(lower, upper), args=args, x_scale="jac", max_nfev=30
         )
     except (np.linalg.LinAlgError, ValueError):
         return modes
