@@ -203,6 +203,20 @@ def test_white_noise_output_gives_no_mode() -> None:
     assert len(result.modes) <= 1, f"seed {seed}: {[(m.frequency, m.damping_ratio) for m in result.modes]}"
 
 
+def test_daisy_modes_and_welch_synthesis_match_the_record() -> None:
+    """DaISy's flexible arm (Welch FRF, lines wider than either mode): both modes, damping under
+    0.01, and the FRF synthesized from them through the same Welch estimator within 10 % of H1
+    (measured 4.3 %; the modes' own FRF against the smeared H1 was 73 % off)."""
+    from sim_backend.analysis import iodata
+    from tests.test_iodata import DAISY_MODES, need
+
+    data = iodata.load_signals(need("daisy_robot_arm/robot_arm.dat"))
+    result = engine.analyse(data.get("0"), data.get("1"), 1.0)
+    assert [m.frequency for m in result.modes] == pytest.approx(DAISY_MODES, rel=0.03)
+    assert all(m.damping_ratio < 0.01 for m in result.modes)
+    assert result.fit_error < 0.1, f"synthesized FRF error {result.fit_error:.3f}"
+
+
 # --- the command ----------------------------------------------------------------------------------
 
 

@@ -8,10 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .era import era_sweep
-from .frf import FRF, estimate_frf
+from .frf import FRF, estimate_frf, welch_frf
 from .lscf import lscf_sweep
 from .poles import PoleSet, lsfd
-from .refine import refine, refine_time
+from .refine import refine, refine_time, time_response
 from .stabilization import (
     MAX_DAMPING,
     RULE,
@@ -128,6 +128,21 @@ def synthesize(modes: list[SelectedMode], frf: FRF) -> tuple[np.ndarray, float]:
     return fit.synthesized, error
 
 
+def synthesize_welch(
+    modes: list[SelectedMode], u: np.ndarray, y: np.ndarray, frf: FRF, part: FRF
+) -> tuple[np.ndarray, float]:
+    """For a Welch FRF: the modes' response to the recorded input (``refine.time_response``, the
+    model the modes were refined with), put through the same Welch estimator as the measured H1,
+    and its relative error against H1 over ``part``. The Hann window widens a mode narrower than
+    one line in the measured H1; the FRF of the modes themselves (``synthesize``) has no such
+    smear, so against H1 it would show the window, not the modes. Here like meets like."""
+    nperseg = round(1.0 / ((frf.frequency[1] - frf.frequency[0]) * frf.ts))
+    model = welch_frf(u, time_response(modes, u, y, frf.ts), frf.ts, nperseg=nperseg)
+    synthesized = model.band(float(part.frequency[0]), float(part.frequency[-1])).h1
+    error = float(np.linalg.norm(part.h1 - synthesized)) / max(float(np.linalg.norm(part.h1)), 1e-300)
+    return synthesized, error
+
+
 def _finish(
     method: str, sweep: list[PoleSet], labels: list[list[str]], modes: list[SelectedMode], frf: FRF
 ) -> Sweep:
@@ -211,7 +226,10 @@ def _analyse(
     modes = significant(coherent(modes, part.frequency, part.coherence, part.averages), part)
     if frf.method.startswith("periodic"):
         modes = polish(complete(modes, reserve, part), part)
-    synthesized, error = synthesize(modes, part)
+    if frf.method.startswith("Welch"):
+        synthesized, error = synthesize_welch(modes, u, y, frf, part)
+    else:
+        synthesized, error = synthesize(modes, part)
     return ModalAnalysis(
         frf=frf,
         band=band,

@@ -157,6 +157,17 @@ def _time_residual(x: np.ndarray, u: np.ndarray, y: np.ndarray, ts: float) -> np
     return np.asarray((cols @ coef - y.T).ravel(order="F"))
 
 
+def time_response(modes: list[SelectedMode], u: np.ndarray, y: np.ndarray, ts: float) -> np.ndarray:
+    """The modes' response (outputs, samples) to ``u``: the parallel modal model of
+    ``_time_columns`` with its residues, initial conditions, feed-through and offset fitted to
+    ``y`` by linear least squares (the poles as given)."""
+    y = np.atleast_2d(y)
+    x = np.ravel([[math.log(m.frequency), math.log(m.damping_ratio)] for m in modes])
+    cols = _time_columns(x, np.asarray(u, dtype=float), ts)
+    coef, *_ = np.linalg.lstsq(cols, y.T, rcond=None)
+    return np.asarray((cols @ coef).T)
+
+
 def refine_time(modes: list[SelectedMode], u: np.ndarray, y: np.ndarray, ts: float) -> list[SelectedMode]:
     """Output-error refinement of the poles on the time records (all outputs, shared poles).
 
