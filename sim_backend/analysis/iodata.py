@@ -564,7 +564,9 @@ def modal_json(analysis: modal_engine.ModalAnalysis, ts: float) -> dict:
             "LSCF (common denominator, by sub-bands 3:1) and ERA (impulse response of H1) swept "
             f"over model order; {MODAL_RULE}; LSCF's modes kept, ERA's added outside their reach; "
             "ERA's additions refined by nonlinear least squares on a periodic H1 (all modes "
-            "refined on the time records for a Welch H1), then tested again; frequency_std: "
+            "refined on the time records for a Welch H1), then tested again; on a periodic H1 "
+            "missed modes added from the frequency-stable reserve while significant, then every "
+            "mode refined together on H1 weighted by its variance and tested again; frequency_std: "
             "scatter over the stable orders and, where refined, the refinement's standard "
             "error, root-sum-squared"
         ),
