@@ -45,6 +45,11 @@ SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 # DaISy README: two lightly damped modes "near" these (cycles/sample), damping "well under 0.01".
 DAISY_MODES = (0.059, 0.127)
 DAISY_TOL_F = 0.03
+# EMPS: the estimation record, and the validation record with force pulses the input omits
+EMPS_RECORDS = (
+    ("DATA_EMPS.mat", "DATA_EMPS.mat"),
+    ("DATA_EMPS_PULSES.mat", "DATA_EMPS_PULSES.mat (force pulses)"),
+)
 
 
 @dataclass(frozen=True)
@@ -225,7 +230,8 @@ def synthetic_set(seed: int) -> dict[str, Any]:
 
 
 def real_sets(shared: Path = SHARED) -> list[dict[str, Any]]:
-    """DaISy (two known modes) and EMPS (a rigid axis: no mode in band) with every method."""
+    """DaISy (two known modes) and both EMPS records (a rigid axis: no mode in band) with every
+    method."""
     from sim_backend.analysis import iodata
 
     sets = []
@@ -246,8 +252,10 @@ def real_sets(shared: Path = SHARED) -> list[dict[str, Any]]:
                 "modes": {k: v for k, v in methods.items()},
             }
         )
-    emps = shared / "emps" / "DATA_EMPS.mat"
-    if emps.exists():
+    for name, label in EMPS_RECORDS:
+        emps = shared / "emps" / name
+        if not emps.exists():
+            continue
         data = iodata.load_signals(emps)
         u, y = data.scalar("gtau") * data.get("vir"), data.get("qm")
         ts = data.sample_period() or 1e-3
@@ -259,7 +267,7 @@ def real_sets(shared: Path = SHARED) -> list[dict[str, Any]]:
         methods = {**_ours(result), **_peers(u10, y10, 10 * ts, result, n4_rows=20, n4_max=20)}
         sets.append(
             {
-                "dataset": "EMPS rigid axis (Hz; no mode in band)",
+                "dataset": f"EMPS {label} (Hz; a rigid axis, no mode in band)",
                 "scores": {k: (score(v, []) if isinstance(v, list) else v) for k, v in methods.items()},
                 "modes": {k: v for k, v in methods.items()},
             }
