@@ -85,6 +85,11 @@ def test_frf_variance_is_that_of_h1_about_the_truth() -> None:
     assert 0.9 < ratio < 1.25, f"seed {seed}: mean |H1 - H|^2 / variance = {ratio:.3f}"
 
 
+def _mode(f: float, z: float) -> stabilization.SelectedMode:
+    """A selected mode at (f, z), as if stable over 10 orders."""
+    return stabilization.SelectedMode(f, z, 0.0, 0.0, 10, tuple(range(10)), stabilization.pole(f, z))
+
+
 def test_significance_keeps_true_modes_and_drops_a_pole_on_noise() -> None:
     """Rule 6: a pole placed where the structure has no mode explains only noise. Measured over
     seeds 0-2999: the fake pole's chi-square drop at most 34.7 (51.0 needed), the true modes' at
@@ -94,12 +99,8 @@ def test_significance_keeps_true_modes_and_drops_a_pole_on_noise() -> None:
     s = synth.random_structure(rng, modes=(3, 3), pairs=(0, 0), band=(2.0, 20.0))
     rec = synth.multisine_record(rng, s, period=2048, periods=4)
     est = frf.periodic_frf(rec.u, rec.y, rec.ts, 2048).band(1.0, 60.0)
-
-    def mode(f: float, z: float) -> stabilization.SelectedMode:
-        return stabilization.SelectedMode(f, z, 0.0, 0.0, 10, tuple(range(10)), stabilization.pole(f, z))
-
-    true = [mode(f, z) for f, z in zip(s.frequency, s.damping_ratio, strict=True)]
-    fake = mode(40.0, 0.01)  # the modes lie in 2-20 Hz
+    true = [_mode(f, z) for f, z in zip(s.frequency, s.damping_ratio, strict=True)]
+    fake = _mode(40.0, 0.01)  # the modes lie in 2-20 Hz
     kept = stabilization.significant([*true, fake], est)
     assert kept == true, f"seed {seed}: kept {[m.frequency for m in kept]}"
 
@@ -173,6 +174,34 @@ def test_every_mode_of_many_mode_structures() -> None:
     assert rate >= 0.9, message
     for _, s in results:
         assert s.spurious <= 1, message
+
+
+def test_polish_separates_an_overlapping_heavily_damped_pair() -> None:
+    """The failure class of seed 2022 (2.734 Hz, damping 0.042 and 2.822 Hz, 0.050 found as 2.749
+    Hz, 0.048 and 2.86 Hz, 0.010): a pair 2.5-3.5 % apart, both damped 4-5 %, so their half-power
+    bands cover each other, started as the order sweep left it (one pole 1.3 % high with a
+    damping 4.5 times too small, its neighbour too damped); the joint weighted fit
+    (``engine.polish``) moves both to within 1 % and 20 %. Measured: see docs/real-data.md."""
+    seed = fresh_seed()
+    rng = np.random.default_rng(seed)
+    f0 = float(np.exp(rng.uniform(math.log(2.5), math.log(20.0))))
+    freqs = np.array([0.9 * f0, f0, f0 * (1 + rng.uniform(0.025, 0.035)), 1.7 * f0])
+    damping = np.array([rng.uniform(0.01, 0.03), *rng.uniform(0.04, 0.05, size=2), rng.uniform(0.005, 0.02)])
+    shape_in = rng.choice([-1.0, 1.0], size=4) * rng.uniform(0.5, 1.0, size=4)
+    shape_out = rng.normal(size=(3, 4))
+    shape_out[0] = shape_in
+    s = synth.Structure(freqs, damping, shape_in, shape_out)
+    rec = synth.multisine_record(rng, s, period=8192, periods=3)
+    part = frf.periodic_frf(rec.u, rec.y, rec.ts, 8192).band(f0 / 2, 2.5 * f0)
+    truth = list(zip(freqs, damping, strict=True))
+    start = [(1.0, 1.0), (1.005, 1.15), (1.013, 1 / 4.5), (1.0, 1.0)]
+    modes = [_mode(f * a, z * b) for (f, z), (a, b) in zip(truth, start, strict=True)]
+    assert score([(m.frequency, m.damping_ratio) for m in modes], truth).accurate == 3
+    polished = engine.polish(modes, part)
+    sc = score([(m.frequency, m.damping_ratio) for m in polished], truth)
+    assert sc.accurate == 4 and sc.spurious == 0, (
+        f"seed {seed}: {sc}; {[(round(m.frequency, 4), round(m.damping_ratio, 4)) for m in polished]}"
+    )
 
 
 def test_selected_modes_carry_uncertainty_and_orders() -> None:
