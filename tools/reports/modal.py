@@ -4,7 +4,8 @@
   frequency-stable: open circle; unstable: small cross), over the magnitude of H1 (sum of the
   outputs), the selected modes as vertical lines;
 * ``frf.png``: measured H1 against the FRF synthesized from the selected modes, magnitude and
-  phase, every output.
+  phase, every output (for a Welch FRF the modes' response through the same estimator,
+  ``engine.synthesize_welch``), and the coherence of each output.
 """
 
 from __future__ import annotations
@@ -62,13 +63,16 @@ def write_modal_report(analysis: ModalAnalysis, out: Path, unit: str) -> None:
     plt.close(fig)
 
     part = analysis.band_frf
-    fig, (mag, phase) = plt.subplots(2, 1, figsize=(11, 8), sharex=True)
+    fig, (mag, phase, coherence) = plt.subplots(
+        3, 1, figsize=(11, 10), sharex=True, gridspec_kw={"height_ratios": [3, 2, 1]}
+    )
     for o in range(part.outputs):
         line = mag.semilogy(part.frequency, np.abs(part.h1[o]), lw=0.8, label=f"measured H1, output {o}")
         colour = line[0].get_color()
         mag.semilogy(part.frequency, np.abs(analysis.synthesized[o]), "--", color=colour, lw=0.8)
         phase.plot(part.frequency, np.degrees(np.angle(part.h1[o])), lw=0.8, color=colour)
         phase.plot(part.frequency, np.degrees(np.angle(analysis.synthesized[o])), "--", lw=0.8, color=colour)
+        coherence.plot(part.frequency, part.coherence[o], lw=0.8, color=colour)
     for m in analysis.modes:
         mag.axvline(m.frequency, color="tab:red", lw=0.5, alpha=0.5)
     mag.set_ylabel("|H|")
@@ -78,7 +82,9 @@ def write_modal_report(analysis: ModalAnalysis, out: Path, unit: str) -> None:
     )
     mag.legend(fontsize=7)
     phase.set_ylabel("phase (deg)")
-    phase.set_xlabel(f"frequency ({unit})")
+    coherence.set_ylabel("coherence")
+    coherence.set_ylim(0, 1.05)
+    coherence.set_xlabel(f"frequency ({unit})")
     fig.tight_layout()
     fig.savefig(out / "frf.png", dpi=110)
     plt.close(fig)
@@ -87,6 +93,9 @@ def write_modal_report(analysis: ModalAnalysis, out: Path, unit: str) -> None:
         "# Modal analysis",
         "",
         f"FRF: {analysis.frf.method}; band {analysis.band[0]:.4g}-{analysis.band[1]:.4g} {unit}.",
+        "",
+        f"Synthesized FRF relative error {100 * analysis.fit_error:.2f} % over the band; mean "
+        f"coherence {float(np.mean(part.coherence)):.3f}.",
         "",
         "![stabilization](stabilization.png)",
         "",
