@@ -36,6 +36,7 @@ def register(sub) -> None:
     p.add_argument("--spin-us", type=float, default=200.0)
     p.add_argument("--json", action="store_true")
     p.add_argument("--seeds", type=int, default=20, help="diagnosis: seeds per case")
+    p.add_argument("--sets", type=int, default=None, help="modal: synthesized structures (default 3)")
     p.add_argument("--simulator-seeds", type=int, default=None, help="diagnosis: seeds on the simulator")
     p.add_argument("--generators", default=None, help="diagnosis: independent,simulator (default both)")
     p.add_argument(
@@ -127,7 +128,10 @@ def run(args) -> int:
     if args.name == "modal":  # modal analysis against sdypy-EMA and nfoursid (docs/real-data.md)
         from tools.studies import bench_modal
 
-        doc = bench_modal.bench_modal(progress=lambda m: print(m, file=sys.stderr))
+        sets = bench_modal.SYNTH_SETS if args.sets is None else args.sets
+        if sets < 1:
+            raise UserError(f"--sets {sets}: at least one synthesized structure")
+        doc = bench_modal.bench_modal(sets=sets, progress=lambda m: print(m, file=sys.stderr))
         print(bench.dumps(bench_modal.jsonable(doc)) if args.json else bench_modal.markdown(doc))
         return 0
     if args.name == "loop":

@@ -360,7 +360,8 @@ def markdown(doc: dict[str, Any]) -> str:
                 f"| {method} | {s.truth} | {s.found} | {s.accurate} | {s.missed} | {s.spurious} | {listed} |"
             )
     lines.append("")
-    lines.append(f"(`scara bench modal`, {datetime.date.today().isoformat()})")
+    command = "scara bench modal" + (f" --sets {n}" if n != SYNTH_SETS else "")
+    lines.append(f"(`{command}`, {datetime.date.today().isoformat()})")
     return "\n".join(lines)
 
 
