@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -296,6 +297,16 @@ def complete(modes: list[SelectedMode], reserve: list[SelectedMode], part: FRF) 
 
 
 POLISH_DAMPING = 10.0  # polish: each damping ratio within this factor of its start
+POLISH_ROUNDS = 3  # polish: refitted from where it stopped while a pole ends on its bound
+
+
+def _at_bound(before: SelectedMode, after: SelectedMode) -> bool:
+    """A refined pole stopped at (within 1 % of) the frequency or damping bound of ``polish``."""
+    from .refine import REFINE_FREQUENCY
+
+    df = abs(math.log(after.frequency / before.frequency)) / math.log(1 + REFINE_FREQUENCY)
+    dz = abs(math.log(after.damping_ratio / before.damping_ratio)) / math.log(POLISH_DAMPING)
+    return max(df, dz) > 0.99
 
 
 def polish(modes: list[SelectedMode], part: FRF) -> list[SelectedMode]:
@@ -308,16 +319,21 @@ def polish(modes: list[SelectedMode], part: FRF) -> list[SelectedMode]:
     all poles at once, each line weighted by the FRF's own variance (rule 6's weights: the
     least-squares fit is then the maximum-likelihood one), moves such a pair to the poles the
     data ask for. Each pole stays within REFINE_FREQUENCY of its start and POLISH_DAMPING in
-    damping; the result is kept only if the weighted misfit drops, and passes rules 3-6 again.
+    damping; the result is kept only if the weighted misfit drops; while a pole ends on its bound
+    the fit is repeated from there, up to POLISH_ROUNDS fits. The result passes rules 3-6 again.
     Only for a periodic FRF, where the modal model is exact up to that variance.
     """
     from .stabilization import weights
 
     if part.averages < 2 or not modes:
         return modes
-    moved = refine(
-        modes, part.frequency, part.h1, part.ts, weight=weights(part), damping_factor=POLISH_DAMPING
-    )
+    weight = weights(part)
+    moved = modes
+    for _ in range(POLISH_ROUNDS):
+        start = moved
+        moved = refine(start, part.frequency, part.h1, part.ts, weight=weight, damping_factor=POLISH_DAMPING)
+        if len(moved) != len(start) or not any(map(_at_bound, start, moved)):
+            break
     moved = [m for m in moved if 0 < m.damping_ratio < MAX_DAMPING]
     moved = contributing(moved, part.frequency, part.h1, part.ts)
     return significant(coherent(moved, part.frequency, part.coherence, part.averages), part)
