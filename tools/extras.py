@@ -20,6 +20,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "console": ("textual", "rich"),
     "plots": ("matplotlib",),
     "sysid": ("nfoursid", "pandas", "sdypy"),
+    "fast": ("numba",),  # optional even for its user: the diagnosis falls back to NumPy
 }
 MODULE_EXTRA = {module: extra for extra, modules in EXTRAS.items() for module in modules}
 

@@ -317,6 +317,12 @@ def _checks() -> dict:
     return bench_checks()
 
 
+def _simulate() -> dict:
+    from tools.studies.bench_simulate import bench_simulate
+
+    return bench_simulate()
+
+
 BENCHES: dict[str, tuple[str, Callable[[], dict]]] = {
     "tick": ("scara bench tick --json", bench_tick),
     "table2": ("scara bench table2 --json", bench_table2),
@@ -325,6 +331,7 @@ BENCHES: dict[str, tuple[str, Callable[[], dict]]] = {
     "load": ("scara bench load --json", _load),
     "growth": ("scara bench growth --json", _growth),
     "checks": ("scara bench checks --json", _checks),
+    "simulate": ("scara bench simulate --json", _simulate),
 }
 
 

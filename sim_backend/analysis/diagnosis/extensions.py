@@ -20,8 +20,10 @@ arrival state and offsets are fitted (or predicted from its stop position).
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Mapping, Sequence
+import os
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -328,7 +330,7 @@ def _step_matrices(
     if u is not None and b is not None:
         bb = np.broadcast_to(b, (n_runs, s, b.shape[-1]))
         bd_in = (v @ (g[..., None] * (vinv @ bb))).real
-        drive = np.einsum("rsi,rni->rns", bd_in, u * lin[:, None, s:])
+        drive = (u * lin[:, None, s:]) @ bd_in.transpose(0, 2, 1)  # (runs, n, s)
     fk = np.broadcast_to(np.asarray(friction, dtype=float), (n_runs, 2))
     kk = np.broadcast_to(kappa * np.exp(theta[2:4]), (n_runs, 2))
     return _Step(ad.transpose(0, 2, 1), bd_q.transpose(0, 2, 1), drive, c, fk, kk)
@@ -346,10 +348,31 @@ def _propagate(steps: Sequence[_Step], x0s: Sequence[np.ndarray]) -> list[np.nda
     use_f = bool(np.any(fk))
     use_k = bool(np.any(kk))
     eps = FRICTION_SMOOTHING_RAD_S
+    kernel = _compiled()
+    if kernel is not None:  # the outputs straight from the compiled loop (no state history kept)
+        c = np.concatenate([np.broadcast_to(st.c, (st.adt.shape[0],) + st.c.shape) for st in steps])
+        out_all = np.empty((x.shape[0], n, c.shape[1]))
+        kernel(
+            x,
+            out_all,
+            c,
+            drive,
+            adt,
+            bqt,
+            fk,
+            kk,
+            use_f,
+            use_k,
+            eps,
+            NONLINEAR_SUBSTEPS,
+            DIVERGED_STATE,
+            DIVERGED_RAD,
+        )
+        sizes = np.cumsum([st.adt.shape[0] for st in steps])[:-1]
+        return list(np.split(out_all, sizes))
     hist = np.empty((n,) + x.shape)
-    dtr = drive.transpose(1, 0, 2)
     with np.errstate(all="ignore"):  # a trial kappa can make the explicit step diverge: nan, judged below
-        _loop(x, hist, dtr, adt, bqt, fk, kk, use_f, use_k, eps)
+        _loop(x, hist, drive.transpose(1, 0, 2), adt, bqt, fk, kk, use_f, use_k, eps)
     # A run that ran away is held at DIVERGED_RAD from there on, before the output map: huge
     # finite states would overflow the squares of every error computed from them.
     lost = np.logical_or.accumulate(~np.isfinite(hist) | (np.abs(hist) > DIVERGED_STATE), axis=0)
@@ -357,9 +380,42 @@ def _propagate(steps: Sequence[_Step], x0s: Sequence[np.ndarray]) -> list[np.nda
     out, start = [], 0
     for st in steps:
         r = st.adt.shape[0]
-        out.append(np.einsum("os,nrs->rno", st.c, hist[:, start : start + r]))
+        # one matrix product over every sample and run (a stacked matmul of (n, r, s) is n tiny ones)
+        flat = hist[:, start : start + r].reshape(n * r, -1) @ st.c.T
+        out.append(flat.reshape(n, r, -1).transpose(1, 0, 2))
         start += r
     return out
+
+
+_KERNEL: list[Any] = []
+
+
+def _compiled() -> Any:
+    """``euler_kernel.euler`` when Numba is installed (the ``fast`` extra), else None;
+    ``SCARA_NUMBA=0`` asks for the NumPy form."""
+    if not _KERNEL:
+        kernel: Any = None
+        if os.environ.get("SCARA_NUMBA", "1") != "0":
+            try:
+                from sim_backend.analysis.diagnosis import euler_kernel
+
+                kernel = euler_kernel.euler
+            except ImportError:
+                kernel = None
+        _KERNEL.append(kernel)
+    return _KERNEL[0]
+
+
+@contextlib.contextmanager
+def numpy_form() -> Iterator[None]:
+    """Within it, the simulation runs its NumPy form even where Numba is installed (tests, bench)."""
+    _compiled()
+    saved = _KERNEL[0]
+    _KERNEL[0] = None
+    try:
+        yield
+    finally:
+        _KERNEL[0] = saved
 
 
 def _loop(
@@ -374,23 +430,48 @@ def _loop(
     use_k: bool,
     eps: float,
 ) -> None:
+    """Exponential Euler of every simulation of the batch, ``hist[k]`` the states at sample k.
+
+    The NumPy form of ``euler_kernel.euler`` (used when Numba is not installed).  Its cost is
+    Python's per time step, not per simulation: the states are kept runs-last,
+    ``z = [x, nonlinear torques]``, so a substep is one product with ``[adt; bqt]`` (one
+    ``einsum``) after a handful of in-place ufuncs.  The arithmetic of the loop it replaced
+    (``tools/studies/bench_simulate.loop_form``; within rounding, ``tests/test_vectorised_simulate.py``)."""
     n = hist.shape[0]
+    nb, s = x.shape
+    nonlinear = use_f or use_k
+    m = np.concatenate([adt, bqt], axis=1) if nonlinear else adt  # (runs, s [+ 2], s)
+    m = np.ascontiguousarray(m.transpose(1, 2, 0))  # (i, j, runs): x_next[j] = sum_i z[i] m[i, j]
+    drive = np.ascontiguousarray(dtr.transpose(0, 2, 1))  # (n, s, runs)
+    neg_fk = np.ascontiguousarray(-fk.T)
+    neg_kk = np.ascontiguousarray(-kk.T)
+    z = np.zeros((m.shape[0], nb))
+    z_next = np.zeros_like(z)
+    z[:s] = x.T
+    cube = np.empty((2, nb))
     for k in range(n):
-        hist[k] = x
+        hist[k] = z[:s].T
         if k == n - 1:
             break
-        dk = dtr[k + 1]
+        dk = drive[k + 1]
         for _ in range(NONLINEAR_SUBSTEPS):
-            xn = np.matmul(x[:, None, :], adt)[:, 0] + dk
-            if use_f or use_k:
-                tq = np.zeros((x.shape[0], 2))
+            if nonlinear:
+                tq = z[s:]
                 if use_f:
-                    tq -= fk * np.tanh(x[:, 0:2] / eps)
+                    np.divide(z[0:2], eps, out=tq)
+                    np.tanh(tq, out=tq)
+                    tq *= neg_fk
+                else:
+                    tq[...] = 0.0
                 if use_k:
-                    q = x[:, 2:4]
-                    tq -= kk * q * q * q
-                xn += np.matmul(tq[:, None, :], bqt)[:, 0]
-            x = xn
+                    q = z[2:4]
+                    np.multiply(q, q, out=cube)
+                    cube *= q
+                    cube *= neg_kk
+                    tq += cube
+            np.einsum("ijr,ir->jr", m, z, out=z_next[:s])
+            z_next[:s] += dk
+            z, z_next = z_next, z
 
 
 def simulate(
@@ -495,14 +576,22 @@ def _fit_nonlinear(
     def residual_of(out: np.ndarray) -> np.ndarray:
         return np.asarray((y - out)[:, ::DECIMATE].reshape(-1)) / unit
 
+    last: dict[bytes, tuple[_Step, np.ndarray, np.ndarray]] = {}  # the last residual's simulation
+
     def resid(p: np.ndarray) -> np.ndarray:
         st, x0 = steps_for(p)
-        return residual_of(_propagate([st], [x0])[0])
+        out = _propagate([st], [x0])[0]
+        last.clear()
+        last[p.tobytes()] = (st, x0, out)
+        return residual_of(out)
 
     def jac(p: np.ndarray) -> np.ndarray:
         """Forward differences, all columns in one batched simulation: each global parameter
-        alone, and each initial-state component of every run at once (the runs are separate)."""
-        st0, x00 = steps_for(p)
+        alone, and each initial-state component of every run at once (the runs are separate).
+        At the point of the last residual (least_squares asks for the Jacobian where it has just
+        accepted a step) that residual's simulation is the base column's."""
+        seen = last.get(p.tobytes())
+        st0, x00 = (seen[0], seen[1]) if seen is not None else steps_for(p)
         hs = 1e-6 * np.maximum(np.abs(p), 1e-2)
         steps, x0s = [st0], [x00]
         for g in range(ng):
@@ -516,7 +605,10 @@ def _fit_nonlinear(
             x0[:, k] += 1e-6 * scale_x0[k]
             steps.append(st0)
             x0s.append(x0)
-        outs = _propagate(steps, x0s)
+        if seen is not None:  # the base simulation is the residual's: not run again
+            outs = [seen[2], *_propagate(steps[1:], x0s[1:])]
+        else:
+            outs = _propagate(steps, x0s)
         r0 = residual_of(outs[0])
         jm = np.zeros((r0.size, p.size))
         for g in range(ng):
@@ -567,17 +659,22 @@ def arrival_states(
     def sse(out: np.ndarray) -> np.ndarray:
         return np.asarray(np.sum((y - out) ** 2, axis=(1, 2)))
 
-    out = _propagate([st], [cur])[0]
+    def probed(x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Outputs at x0 and their sensitivity, in one batched simulation (x0, x0 + h_k e_k):
+        a trial is simulated with its own probes, so a run that takes the step has its next
+        Jacobian already, and one that does not keeps the one it had."""
+        outs = _propagate([st] * (s + 1), [x0] + [x0 + h[k] * np.eye(s)[k] for k in range(s)])
+        return outs[0], np.stack([(o - outs[0]) / h[k] for k, o in enumerate(outs[1:])], axis=-1)
+
+    out, jac = probed(cur)
     err = sse(out)
     for _ in range(steps):
-        probes = [cur + h[k] * np.eye(s)[k] for k in range(s)]
-        outs = _propagate([st] * s, probes)
-        jac = np.stack([(o - out) / h[k] for k, o in enumerate(outs)], axis=-1)
         trial = cur + solve_x0(jac, y - out)
-        out_t = _propagate([st], [trial])[0]
+        out_t, jac_t = probed(trial)
         err_t = sse(out_t)
         better = err_t < err
         if not better.any():
             break
         cur[better], out[better], err[better] = trial[better], out_t[better], err_t[better]
+        jac[better] = jac_t[better]
     return cur

@@ -1,0 +1,76 @@
+"""The diagnosis' nonlinear simulation gives today's results (issue 18: within 1e-9 where the
+method is unchanged): its NumPy form and its compiled form (Numba, the ``fast`` extra) against the
+loop form they replaced (kept in tools/studies/bench_simulate.py). Fresh draws each run."""
+
+from __future__ import annotations
+
+import secrets
+
+import numpy as np
+import pytest
+
+from sim_backend.analysis.diagnosis import extensions
+from tools.studies.bench_simulate import example_steps, propagate_loop_form
+
+SEED = secrets.randbits(32)
+
+CASES = {
+    "friction": {"friction": (2e-3, 1e-3), "kappa": 0.0},
+    "cubic": {"friction": (0.0, 0.0), "kappa": 1.2e5},
+    "both": {"friction": (1e-3, 5e-4), "kappa": 8e4},
+    "extra mode": {"friction": (1e-3, 1e-3), "kappa": 5e4, "extra_mode": True},
+    "linear part only": {"friction": (0.0, 0.0), "kappa": 0.0},
+}
+
+
+def _forms() -> list[str]:
+    forms = ["numpy"]
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return forms
+    return [*forms, "compiled"]
+
+
+def _propagate(form: str, steps, x0s) -> list[np.ndarray]:
+    if form == "numpy":
+        with extensions.numpy_form():
+            return extensions._propagate(steps, x0s)
+    assert extensions._compiled() is not None
+    return extensions._propagate(steps, x0s)
+
+
+@pytest.mark.parametrize("form", _forms())
+@pytest.mark.parametrize("case", list(CASES))
+def test_propagate_is_the_loop_form(form: str, case: str) -> None:
+    rng = np.random.default_rng([SEED, len(case)])
+    st, x0 = example_steps(rng, runs=5, samples=600, **CASES[case])
+    other, x1 = example_steps(rng, runs=3, samples=600, **CASES[case])
+    steps, x0s = [st, st, other], [x0, x0 * 1.001, x1]  # a batch as a Jacobian makes it
+    got = _propagate(form, steps, x0s)
+    ref = propagate_loop_form(steps, x0s)
+    assert len(got) == len(ref) == 3
+    for g, r in zip(got, ref, strict=True):
+        assert g.shape == r.shape
+        assert np.all(np.isfinite(r)) and np.max(np.abs(r)) > 0, f"seed {SEED}"
+        np.testing.assert_allclose(g, r, rtol=0, atol=1e-9 * np.max(np.abs(r)), err_msg=f"seed {SEED} {case}")
+
+
+@pytest.mark.parametrize("form", _forms())
+def test_a_run_that_runs_away_is_held_where_the_loop_form_holds_it(form: str) -> None:
+    rng = np.random.default_rng(SEED)
+    st, x0 = example_steps(rng, runs=4, samples=400, friction=(0.0, 0.0), kappa=-3e9)  # softening
+    calm, x1 = example_steps(rng, runs=2, samples=400, friction=(0.0, 0.0), kappa=0.0)
+    steps = [st, calm]
+    x0s = [x0 * np.array([[1.0], [1.0], [30.0], [30.0]]), x1]
+    got = _propagate(form, steps, x0s)
+    ref = propagate_loop_form(steps, x0s)
+    held = ref[0] == extensions.DIVERGED_RAD
+    assert held.any(), f"seed {SEED}: the softening runs did not run away"
+    assert not (ref[1] == extensions.DIVERGED_RAD).any()
+    for g, r in zip(got, ref, strict=True):
+        assert np.all(np.isfinite(g)), f"seed {SEED}"
+        np.testing.assert_array_equal(
+            g == extensions.DIVERGED_RAD, r == extensions.DIVERGED_RAD, f"seed {SEED}"
+        )
+        np.testing.assert_allclose(g, r, rtol=0, atol=1e-9 * extensions.DIVERGED_RAD, err_msg=f"seed {SEED}")

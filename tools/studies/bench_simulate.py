@@ -1,0 +1,151 @@
+"""``scara bench simulate``: the diagnosis' nonlinear simulation (``extensions._propagate``, the
+finite-difference Jacobians of the friction and cubic-stiffness fits) against the loop form it
+replaced (issue 18), as ratios measured in one run (a shared, noisy machine: never a timed test).
+The loop form lives here, once: ``tests/test_vectorised_simulate.py`` checks the new one gives its
+results."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from sim_backend.analysis.diagnosis import extensions
+from sim_backend.analysis.diagnosis.extensions import NONLINEAR_SUBSTEPS
+from tools.studies.bench_checks import _best_of
+
+
+def loop_form(
+    x: np.ndarray,
+    hist: np.ndarray,
+    dtr: np.ndarray,
+    adt: np.ndarray,
+    bqt: np.ndarray,
+    fk: np.ndarray,
+    kk: np.ndarray,
+    use_f: bool,
+    use_k: bool,
+    eps: float,
+) -> None:
+    """The former ``extensions._loop``: runs-first states, two batched ``matmul`` per substep."""
+    n = hist.shape[0]
+    for k in range(n):
+        hist[k] = x
+        if k == n - 1:
+            break
+        dk = dtr[k + 1]
+        for _ in range(NONLINEAR_SUBSTEPS):
+            xn = np.matmul(x[:, None, :], adt)[:, 0] + dk
+            if use_f or use_k:
+                tq = np.zeros((x.shape[0], 2))
+                if use_f:
+                    tq -= fk * np.tanh(x[:, 0:2] / eps)
+                if use_k:
+                    q = x[:, 2:4]
+                    tq -= kk * q * q * q
+                xn += np.matmul(tq[:, None, :], bqt)[:, 0]
+            x = xn
+
+
+def propagate_loop_form(steps: list[extensions._Step], x0s: list[np.ndarray]) -> list[np.ndarray]:
+    """The former ``extensions._propagate``: ``loop_form``, then the divergence hold and the output
+    map by ``einsum``."""
+    adt = np.concatenate([st.adt for st in steps])
+    bqt = np.concatenate([st.bqt for st in steps])
+    drive = np.concatenate([st.drive for st in steps])
+    fk = np.concatenate([st.fk for st in steps])
+    kk = np.concatenate([st.kk for st in steps])
+    x = np.concatenate(x0s).astype(float)
+    hist = np.empty((drive.shape[1],) + x.shape)
+    with np.errstate(all="ignore"):
+        loop_form(
+            x,
+            hist,
+            drive.transpose(1, 0, 2),
+            adt,
+            bqt,
+            fk,
+            kk,
+            bool(np.any(fk)),
+            bool(np.any(kk)),
+            extensions.FRICTION_SMOOTHING_RAD_S,
+        )
+    lost = np.logical_or.accumulate(~np.isfinite(hist) | (np.abs(hist) > extensions.DIVERGED_STATE), axis=0)
+    hist[lost] = extensions.DIVERGED_RAD
+    out, start = [], 0
+    for st in steps:
+        r = st.adt.shape[0]
+        out.append(np.einsum("os,nrs->rno", st.c, hist[:, start : start + r]))
+        start += r
+    return out
+
+
+def example_steps(
+    rng: np.random.Generator,
+    runs: int = 12,
+    samples: int = 1000,
+    dt: float = 1e-3,
+    friction: tuple[float, float] = (2e-3, 1e-3),
+    kappa: float = 1e5,
+    extra_mode: bool = False,
+) -> tuple[extensions._Step, np.ndarray]:
+    """One batch of the nonlinear simulation as a diagnosis builds it (``_step_matrices``): the
+    paper's arm at scattered stop angles, belts within 15 % of the identified ones, random torques
+    and arrival states of a fraction of a milliradian."""
+    from types import SimpleNamespace
+
+    from sim_backend.analysis.identify import DecayRun
+    from sim_backend.physics.arm import IDENTIFIED, TABLE1
+
+    spec = extensions.ModelSpec(
+        extra_mode=(40.0, 0.02) if extra_mode else None, coulomb=any(friction), cubic=kappa != 0.0
+    )
+    base: Any = SimpleNamespace(geometry=TABLE1, dt=dt)
+    t = np.arange(samples) * dt
+    decay = [
+        DecayRun(
+            i + 1,
+            30000 + 71 * i,
+            float(np.radians(rng.uniform(70, 120))),
+            t,
+            np.zeros((samples, 2)),
+            0.05 * rng.standard_normal((samples, 2)),
+        )
+        for i in range(runs)
+    ]
+    b = IDENTIFIED
+    theta = np.log([b.c1, b.c2, b.k1, b.k2]) + rng.uniform(-0.15, 0.15, 4)
+    if extra_mode:
+        theta = np.concatenate([theta, [np.log(40.0), np.log(0.02)]])
+    s = spec.n_states
+    scale = np.array([0.05, 0.05, 5e-4, 5e-4, 0.01, 1e-4])[:s]
+    lin = np.concatenate(
+        [scale * rng.standard_normal((runs, s)), 1e-2 * rng.standard_normal((runs, 4 if s == 4 else 8))],
+        axis=1,
+    )
+    st = extensions._step_matrices(base, spec, decay, lin, theta, friction, kappa)
+    return st, lin[:, :s]
+
+
+def bench_simulate() -> dict:
+    """One Jacobian-sized batch (12 runs x 11 perturbations, 1000 samples): the loop form, the
+    NumPy form and (if installed) the compiled form of ``extensions._propagate``."""
+    rng = np.random.default_rng(0)
+    st, x0 = example_steps(rng)
+    steps, x0s = [st] * 11, [x0 * (1 + 1e-6 * k) for k in range(11)]
+    kernel = extensions._compiled()
+    rows = {"loop form (before)": _best_of(lambda: propagate_loop_form(steps, x0s))}
+    with extensions.numpy_form():
+        rows["NumPy form"] = _best_of(lambda: extensions._propagate(steps, x0s))
+    if kernel is not None:
+        extensions._propagate(steps, x0s)  # compile (or load the cached code) first
+        rows["compiled (Numba)"] = _best_of(lambda: extensions._propagate(steps, x0s))
+    before = rows["loop form (before)"]
+    return {
+        "simulations": 132,
+        "samples": 1000,
+        "rows": [
+            {"form": k, "seconds": round(v, 4), "ratio": round(before / v, 1) if v > 0 else None}
+            for k, v in rows.items()
+        ],
+    }
