@@ -31,8 +31,9 @@ import math
 from collections import OrderedDict
 
 import numpy as np
+import scipy.linalg
 
-from sim_backend.physics.arm import discretize, state_space, stiffness_damping
+from sim_backend.physics.arm import state_space, stiffness_damping
 from sim_backend.physics.robots import RobotParams
 
 PHI_GRID_RAD = math.radians(0.05)
@@ -40,24 +41,101 @@ NONLINEAR_SUBSTEPS = 10
 FRICTION_SMOOTHING_RAD_S = 1e-3  # tanh(v / eps) in place of sign(v)
 
 # Discretizations shared by every plant of the same robot and step (expm costs ~1 ms): one table
-# per (robot, dt, substeps), indexed by phi grid point.  The robot is hashed once per plant, not
-# per tick; the number of tables is bounded (least recently opened dropped first), and a table
-# holds at most one entry per grid point of the arm's phi range (0.05 deg: 3600 over 180 deg).
+# per (robot, dt, substeps), one array of [Ad | Bd] over the grid points of phi, indexed by grid
+# point.  The robot is hashed once per plant, not per tick; the number of tables is bounded (least
+# recently opened dropped first), and so is a table (MAX_GRID_POINTS, 0.05 deg: 7200 over 360 deg;
+# past it the table starts again).  ``cache_snapshot`` / ``install_cache`` hand a process's tables
+# to pool workers, which then start warm.
 MAX_CACHED_ROBOTS = 32
-_DISCRETE_CACHE: OrderedDict[tuple[object, float, int], dict[int, tuple[np.ndarray, np.ndarray]]] = (
-    OrderedDict()
-)
+MAX_GRID_POINTS = 7200
+GRID_BLOCK = 256  # a table grows by this many grid points at a time
 
 
-def _table(key: tuple[object, float, int]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+class GridTable:
+    """[Ad | Bd] (n x (n + 4)) at phi = i PHI_GRID_RAD for the grid points i seen so far, in one
+    array, with each point's difference to the next (the interpolation's slope) kept beside it."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self._reset()
+
+    def _reset(self) -> None:
+        n = self.n
+        self.lo = 0  # grid index of row 0
+        self.ab = np.zeros((0, n, n + 4))
+        self.slope = np.zeros((0, n, n + 4))
+        self.have = np.zeros(0, dtype=bool)
+        self.have_slope = np.zeros(0, dtype=bool)
+
+    def __len__(self) -> int:
+        return int(self.have.sum())
+
+    def row(self, i: int) -> int | None:
+        """The row of grid point i, or None if it is not filled."""
+        k = i - self.lo
+        return k if 0 <= k < self.have.size and self.have[k] else None
+
+    def cover(self, first: int, last: int) -> None:
+        """Grow the arrays (in blocks) so that grid points first..last have rows."""
+        size = self.have.size
+        if size == 0:
+            self.lo = first - first % GRID_BLOCK
+        lo = min(self.lo, first - first % GRID_BLOCK)
+        hi = max(self.lo + size, last + GRID_BLOCK - last % GRID_BLOCK)
+        if size and hi - lo > MAX_GRID_POINTS:  # beyond the bound: start again around first..last
+            self._reset()
+            self.cover(first, last)
+            return
+        if lo == self.lo and hi == self.lo + size:
+            return
+        before, after = self.lo - lo, hi - self.lo - size
+        pad = ((before, after), (0, 0), (0, 0))
+        self.ab = np.pad(self.ab, pad)
+        self.slope = np.pad(self.slope, pad)
+        self.have = np.pad(self.have, (before, after))
+        self.have_slope = np.pad(self.have_slope, (before, after))
+        self.lo = lo
+
+    def fill(self, first: int, ab: np.ndarray) -> None:
+        """Rows for grid points first, first + 1, ... (``ab`` (points, n, n + 4))."""
+        self.cover(first, first + len(ab) - 1)
+        k = first - self.lo
+        self.ab[k : k + len(ab)] = ab
+        self.have[k : k + len(ab)] = True
+
+    def slope_row(self, k: int) -> np.ndarray:
+        """ab[k + 1] - ab[k] (both rows filled)."""
+        if not self.have_slope[k]:
+            np.subtract(self.ab[k + 1], self.ab[k], out=self.slope[k])
+            self.have_slope[k] = True
+        return self.slope[k]
+
+
+_DISCRETE_CACHE: OrderedDict[tuple[object, float, int], GridTable] = OrderedDict()
+
+
+def _table(key: tuple[object, float, int], n: int) -> GridTable:
     table = _DISCRETE_CACHE.get(key)
     if table is None:
-        table = _DISCRETE_CACHE[key] = {}
+        table = _DISCRETE_CACHE[key] = GridTable(n)
         while len(_DISCRETE_CACHE) > MAX_CACHED_ROBOTS:
             _DISCRETE_CACHE.popitem(last=False)
     else:
         _DISCRETE_CACHE.move_to_end(key)
     return table
+
+
+def cache_snapshot() -> list[tuple[tuple[object, float, int], GridTable]]:
+    """This process's discretization tables (picklable), for ``install_cache`` in a pool worker."""
+    return list(_DISCRETE_CACHE.items())
+
+
+def install_cache(snapshot: list[tuple[tuple[object, float, int], GridTable]]) -> None:
+    """Start with the tables of ``cache_snapshot`` (a pool worker's initializer)."""
+    for key, table in snapshot:
+        _DISCRETE_CACHE[key] = table
+        while len(_DISCRETE_CACHE) > MAX_CACHED_ROBOTS:
+            _DISCRETE_CACHE.popitem(last=False)
 
 
 class Plant:
@@ -77,10 +155,9 @@ class Plant:
         self.substeps = NONLINEAR_SUBSTEPS if eff.arm_nonlinear else 1
         self.torque_applied = [0.0, 0.0]
         self._k, _ = stiffness_damping(robot.belts)
-        self._grid_table = _table((robot, dt, self.substeps))
-        # Reused per tick: the interpolated discretization (no new n x n arrays per step).
-        self._ad = np.zeros((self.n, self.n))
-        self._bd = np.zeros((self.n, 4))
+        self._grid_table = _table((robot, dt, self.substeps), self.n)
+        # Reused per tick: the interpolated discretization [Ad | Bd] (no new arrays per step).
+        self._ab = np.zeros((self.n, self.n + 4))
         self._laser_ref: tuple[float, float] | None = None
 
     # --- set-up ---------------------------------------------------------------------------
@@ -138,12 +215,31 @@ class Plant:
             a[9, 8] = 1.0
         return a, b
 
-    def _grid(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        hit = self._grid_table.get(i)
-        if hit is None:
-            a, b = self.continuous(i * PHI_GRID_RAD)
-            hit = self._grid_table[i] = discretize(a, b, self.dt / self.substeps)
-        return hit
+    def _augmented(self, i: int) -> np.ndarray:
+        """expm([[A, B], [0, 0]] dt) at grid point i (scipy's expm: one, or a stack of them)."""
+        a, b = self.continuous(i * PHI_GRID_RAD)
+        aug = np.zeros((self.n + 4, self.n + 4))
+        aug[: self.n, : self.n] = a
+        aug[: self.n, self.n :] = b
+        return aug * (self.dt / self.substeps)
+
+    def _fill(self, first: int, last: int) -> None:
+        """Discretize the missing grid points of first..last, all in one (stacked) expm."""
+        table = self._grid_table
+        missing = [i for i in range(first, last + 1) if table.row(i) is None]
+        if not missing:
+            return
+        e = scipy.linalg.expm(np.stack([self._augmented(i) for i in missing]))[:, : self.n]
+        for i, ab in zip(missing, e, strict=True):  # rows one by one: the gaps between them stay
+            table.fill(i, ab[None])
+
+    def _row(self, i: int) -> int:
+        k = self._grid_table.row(i)
+        if k is None:
+            self._fill(i, i)
+            k = self._grid_table.row(i)
+            assert k is not None
+        return k
 
     def _discrete(self, phi: float) -> tuple[np.ndarray, np.ndarray]:
         """The discretization at ``phi``: linear interpolation between the two neighbouring grid
@@ -152,29 +248,29 @@ class Plant:
         u = phi / PHI_GRID_RAD
         i = math.floor(u)
         w = u - i
-        a0, b0 = self._grid(i)
+        n = self.n
+        table = self._grid_table
+        k = self._row(i)
         if w < 1e-9:
-            return a0, b0
-        a1, b1 = self._grid(i + 1)
-        ad, bd = self._ad, self._bd  # a0 + w (a1 - a0), computed in place
-        np.subtract(a1, a0, out=ad)
-        ad *= w
-        ad += a0
-        np.subtract(b1, b0, out=bd)
-        bd *= w
-        bd += b0
-        return ad, bd
+            ab = table.ab[k]
+            return ab[:, :n], ab[:, n:]
+        self._row(i + 1)  # may grow the table: rows are looked up again below
+        k = self._row(i)
+        ab = self._ab  # ab[k] + w (ab[k + 1] - ab[k]), computed in place
+        np.multiply(table.slope_row(k), w, out=ab)
+        ab += table.ab[k]
+        return ab[:, :n], ab[:, n:]
 
     def warm_up(self, r_motor_from: float, r_motor_to: float) -> int:
         """Compute every cached discretization an R move between two angles will use.
 
         A cache miss costs a matrix exponential (about 1 ms): a real-time runner calls this
-        before its loop so that no tick pays for one. Returns the number of grid points.
+        before its loop so that no tick pays for one; a pool's parent calls it so that its workers
+        start warm (``cache_snapshot``). Returns the number of grid points.
         """
         lo, hi = sorted((self.robot.phi(r_motor_from), self.robot.phi(r_motor_to)))
         first, last = round(lo / PHI_GRID_RAD) - 1, round(hi / PHI_GRID_RAD) + 1
-        for i in range(first, last + 2):
-            self._grid(i)
+        self._fill(first, last + 1)
         return last - first + 1
 
     # --- stepping --------------------------------------------------------------------------

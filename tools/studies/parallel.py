@@ -5,12 +5,36 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 from tools.blas import limit_blas_threads
 
+if TYPE_CHECKING:
+    from sim_backend.physics.robots import RobotParams
+
 T = TypeVar("T")
 R = TypeVar("R")
+
+
+def _worker_start(snapshot: list) -> None:
+    """A pool worker: one BLAS thread, and the parent's discretization tables."""
+    from sim_backend.physics.plant import install_cache
+
+    limit_blas_threads()
+    install_cache(snapshot)
+
+
+def warm_plants(moves: Iterable[tuple[RobotParams, float, float]], dt: float = 1e-3) -> None:
+    """Fill this process's discretization tables for R moves (robot, from rad, to rad) before a
+    pool starts, so that its workers do not each compute the same matrix exponentials."""
+    from sim_backend.physics.plant import Plant
+
+    spans: dict[RobotParams, list[float]] = {}
+    for robot, a, b in moves:
+        lo_hi = spans.setdefault(robot, [min(a, b), max(a, b)])
+        lo_hi[0], lo_hi[1] = min(lo_hi[0], a, b), max(lo_hi[1], a, b)
+    for robot, (lo, hi) in spans.items():
+        Plant(robot, dt).warm_up(lo, hi)
 
 
 def map_jobs(
@@ -27,7 +51,12 @@ def map_jobs(
     workers = workers or min(2, os.cpu_count() or 1)
     rows: list[R] = []
     if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=workers, initializer=limit_blas_threads) as pool:
+        from sim_backend.physics.plant import cache_snapshot
+
+        # the workers start with this process's discretization tables (warm_plants fills them)
+        with ProcessPoolExecutor(
+            max_workers=workers, initializer=_worker_start, initargs=(cache_snapshot(),)
+        ) as pool:
             for row in pool.map(fn, jobs, chunksize=4):
                 rows.append(row)
                 if progress:

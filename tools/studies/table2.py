@@ -24,8 +24,8 @@ from sim_backend.physics.robots import (
     get_robot,
 )
 from tools.runners.simulated import simulate_move
-from tools.runners.standard import KI, base_config, stop_positions_counts
-from tools.studies.parallel import map_jobs
+from tools.runners.standard import KI, base_config, standard_targets, stop_positions_counts
+from tools.studies.parallel import map_jobs, warm_plants
 
 #: Table 2 of the paper: mean amplitude (mm) and settling time (ms) over 16 arm positions.
 PAPER_TABLE2 = {
@@ -168,6 +168,15 @@ def smoother_settings(form: str, overrides: dict | None = None) -> dict:
     return {"set": values}
 
 
+def _r_moves(jobs: list[Job]) -> list[tuple[RobotParams, float, float]]:
+    out = []
+    for job in jobs:
+        robot = job.params or get_robot(job.robot)
+        start, target = standard_targets(robot, job.stop)
+        out.append((robot, start[1], target[1]))
+    return out
+
+
 def run_table2(
     positions: int = 16,
     robots: tuple[str, ...] = tuple(ROBOTS),
@@ -184,6 +193,7 @@ def run_table2(
         for p in PRESETS
         for s in stop_positions_counts(get_robot(r), n=positions)
     ]
+    warm_plants(_r_moves(jobs))  # the workers start with every discretization the moves use
     rows = map_jobs(run_one, jobs, workers, progress)
     out: dict = {
         "robots": {},
