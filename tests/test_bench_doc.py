@@ -50,3 +50,26 @@ def test_bench_doc_has_no_default():
 
     args = cli.build_parser(only="bench").parse_args(["bench"])
     assert args.doc is None
+
+
+def test_a_bench_section_is_written_between_its_markers_and_replaced_in_place(tmp_path):
+    from tools.studies import bench
+
+    page = tmp_path / "benchmarks.md"
+    page.write_text("# Benchmarks\n\nhand-written\n\n<!-- scara bench mutation: begin -->\nM\n")
+    doc = {
+        "load": 3.5,
+        "simulations": 132,
+        "samples": 1000,
+        "rows": [{"form": "loop form (before)", "seconds": 0.2, "ratio": 1.0}],
+    }
+    bench.write_section(str(page), "simulate", doc, "scara bench simulate --doc X")
+    first = page.read_text()
+    assert first.index("hand-written") < first.index("scara bench simulate: begin")
+    assert first.index("scara bench simulate: end") < first.index("scara bench mutation: begin")
+    assert "| loop form (before) | 0.2 | 1.0 |" in first and "load average 3.5" in first
+    doc["rows"][0]["seconds"] = 0.3
+    bench.write_section(str(page), "simulate", doc, "scara bench simulate --doc X")
+    second = page.read_text()
+    assert second.count("scara bench simulate: begin") == 1 and "| 0.3 |" in second
+    assert "| 0.2 |" not in second and second.endswith("M\n") and "hand-written" in second

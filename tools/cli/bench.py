@@ -80,7 +80,13 @@ def register(sub) -> None:
     p.add_argument(
         "--only",
         default="",
-        help="mutation: comma-separated modules to (re)run; the section keeps the other modules' results",
+        help="mutation: comma-separated modules to (re)run; the section keeps the other modules' results; "
+        "load: comma-separated jobs (record, diagnose, table2, compare)",
+    )
+    p.add_argument(
+        "--runs",
+        default="",
+        help="growth: comma-separated numbers of runs of the diagnosed sets (default 12,48,192,1000)",
     )
     p.set_defaults(func=run)
 
@@ -145,7 +151,21 @@ def run(args) -> int:
         print(bench.dumps(doc) if args.json else _loop_text(doc))
         return 0
     if args.name:
-        doc = bench.BENCHES[args.name][1]()
+        command = f"scara bench {args.name}"
+        if args.name == "load":
+            only = tuple(x.strip() for x in args.only.split(",") if x.strip())
+            doc = bench._load(only)
+            command += f" --only {args.only}" if only else ""
+        elif args.name == "growth":
+            runs = _runs(args.runs)
+            doc = bench._growth(runs)
+            command += f" --runs {args.runs}" if args.runs else ""
+        else:
+            doc = bench.BENCHES[args.name][1]()
+        if args.doc and args.name in bench.SECTIONS:
+            bench.write_section(args.doc, args.name, doc, command + f" --doc {args.doc}")
+            print(bench.dumps(doc) if args.json else f"wrote {args.doc}")
+            return 0
         print(bench.dumps(doc))
         return 0
     results = bench.run_all(
@@ -164,6 +184,18 @@ def run(args) -> int:
     write_atomic(Path(args.doc).with_suffix(".json"), lambda tmp: tmp.write_text(text), backup=False)
     print(bench.dumps(results) if args.json else f"wrote {args.doc}")
     return 0
+
+
+def _runs(text: str) -> tuple[int, ...]:
+    if not text:
+        return (12, 48, 192, 1000)
+    try:
+        runs = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise UserError(f"--runs must be comma-separated integers, got {text!r}") from None
+    if not runs or any(not 8 <= n <= 5000 for n in runs):
+        raise UserError(f"--runs: each between 8 and 5000 (a diagnosis needs 8), got {text}")
+    return runs
 
 
 def _loop_text(doc: dict) -> str:

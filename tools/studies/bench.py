@@ -17,6 +17,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import replace
+from pathlib import Path
 
 from controller.loop import Mode, Request, new_state, step
 from hal.sim import SimLink
@@ -299,16 +300,16 @@ def machine() -> dict:
 
 
 #: name -> (command that prints it, function)
-def _load() -> dict:
+def _load(only: tuple[str, ...] = ()) -> dict:
     from tools.studies.bench_load import bench_load
 
-    return bench_load(progress=lambda m: print(f"bench load: {m}", file=sys.stderr))
+    return bench_load(progress=lambda m: print(f"bench load: {m}", file=sys.stderr), only=only)
 
 
-def _growth() -> dict:
+def _growth(runs: tuple[int, ...] = (12, 48, 192, 1000)) -> dict:
     from tools.studies.bench_load import bench_growth
 
-    return bench_growth(progress=lambda m: print(f"bench growth: {m}", file=sys.stderr))
+    return bench_growth(runs, progress=lambda m: print(f"bench growth: {m}", file=sys.stderr))
 
 
 def _checks() -> dict:
@@ -333,6 +334,67 @@ BENCHES: dict[str, tuple[str, Callable[[], dict]]] = {
     "checks": ("scara bench checks --json", _checks),
     "simulate": ("scara bench simulate --json", _simulate),
 }
+
+
+def section_markdown(name: str, doc: dict, command: str) -> list[str]:
+    """The markdown of one benchmark's own section (``scara bench NAME --doc PATH``)."""
+    if name == "load":
+        from tools.studies.bench_load import load_markdown
+
+        return ["## Alone and beside a copy of itself (`scara bench load`)", "", *load_markdown(doc, command)]
+    if name == "growth":
+        from tools.studies.bench_load import growth_markdown
+
+        return [
+            "## Diagnosis against the number of runs (`scara bench growth`)",
+            "",
+            *growth_markdown(doc, command),
+        ]
+    if name == "simulate":
+        lines = [
+            "## The diagnosis' nonlinear simulation (`scara bench simulate`)",
+            "",
+            f"Printed by `{command}` (load average {doc.get('load', '?')}): one Jacobian-sized batch "
+            f"({doc['simulations']} simulations, {doc['samples']} samples, 2 substeps each) of "
+            "`extensions._propagate`, best of 3, against the loop form it replaced "
+            "(`tools/studies/bench_simulate.py`; `tests/test_vectorised_simulate.py` checks they agree "
+            "within 1e-9).",
+            "",
+            "| form | seconds | ratio to the loop form |",
+            "|---|---:|---:|",
+        ]
+        lines += [f"| {r['form']} | {r['seconds']} | {r['ratio']} |" for r in doc["rows"]]
+        return [*lines, ""]
+    raise ValueError(f"no doc section for bench {name}")
+
+
+SECTIONS = ("load", "growth", "simulate")
+
+
+def write_section(path: str, name: str, doc: dict, command: str) -> None:
+    """Write (or replace) one benchmark's section of ``path`` between its markers, the rest of the
+    page as it was; a new section goes before the mutation section (or at the end)."""
+    begin, end = f"<!-- scara bench {name}: begin -->", f"<!-- scara bench {name}: end -->"
+    m = machine()
+    body = [
+        begin,
+        *section_markdown(name, doc, command),
+        f"({m['date']}: {m['cpu']}, {m['cores']} cores, Python {m['python']}.)",
+        "",
+        end,
+    ]
+    block = "\n".join(body)
+    text = Path(path).read_text(encoding="utf-8") if Path(path).exists() else "# Benchmarks\n\n"
+    if begin in text and end in text:
+        head, rest = text.split(begin, 1)
+        tail = rest.split(end, 1)[1]
+        text = head + block + tail
+    elif "<!-- scara bench mutation: begin -->" in text:
+        head, tail = text.split("<!-- scara bench mutation: begin -->", 1)
+        text = head + block + "\n\n<!-- scara bench mutation: begin -->" + tail
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    write_atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8"), backup=False)
 
 
 def write_soak_doc(path: str, doc: dict, seconds: float) -> None:
@@ -419,37 +481,16 @@ def write_doc(path: str, results: dict) -> None:
         ]
     ld = results.get("load")
     if ld:
-        lines += [
-            "## Alone and beside a copy of itself (`scara bench load --json`)",
-            "",
-            "Each job as its own process (start-up included), alone, then two copies started "
-            f"together; ratio = pair / alone (target <= {ld['ratio_target']}: one BLAS thread per "
-            "process, `tools/blas.py`).",
-            "",
-            "| job | alone (s) | beside a copy (s) | ratio | target met |",
-            "|---|---:|---:|---:|---|",
-        ]
-        for v in ld["jobs"].values():
-            lines.append(
-                f"| `{v['command']}` | {v['idle_s']} | {v['beside_a_copy_s']} | {v['ratio']} | "
-                f"{'met' if v['met'] else 'not met'} |"
-            )
-        lines.append("")
+        from tools.studies.bench_load import load_markdown
+
+        lines += ["## Alone and beside a copy of itself (`scara bench load --json`)", ""]
+        lines += load_markdown(ld, "scara bench load --json")
     gr = results.get("growth")
     if gr:
-        lines += [
-            "## Diagnosis against the number of runs (`scara bench growth --json`)",
-            "",
-            "| runs | `scara diagnose` (s) | peak resident (MiB) |",
-            "|---:|---:|---:|",
-        ]
-        lines += [f"| {r['runs']} | {r['diagnose_s']} | {r['peak_rss_mib']} |" for r in gr["rows"]]
-        lines += [
-            "",
-            f"Seconds per run: {gr['seconds_per_run']}; at most linear: "
-            f"{'yes' if gr['at_most_linear'] else 'no'}.",
-            "",
-        ]
+        from tools.studies.bench_load import growth_markdown
+
+        lines += ["## Diagnosis against the number of runs (`scara bench growth --json`)", ""]
+        lines += growth_markdown(gr, "scara bench growth --json")
     lk = results.get("links")
     if lk:
         lines += [

@@ -60,11 +60,42 @@ def peak_rss_mib_of(argv: list[str]) -> tuple[float, float]:
     return wall, usage.ru_maxrss / 1024.0
 
 
-def bench_load(progress: Callable[[str], None] | None = None) -> dict:
-    """Each job idle and beside a copy of itself; ``ratio`` = beside / idle (target <= 1.3)."""
+def load_average() -> float:
+    """The 1-minute load average (what else the shared machine was doing)."""
+    return round(os.getloadavg()[0], 2)
+
+
+def independent_set(folder: Path, effects: tuple[str, ...], seed: int, runs: int) -> bool:
+    """A set of the test suite's independent plant (``tests/independent_plant.py``) in
+    ``folder``; False where the checkout has no tests folder (an installed package)."""
+    from tools.studies.bench_diagnosis import load_independent
+
+    mod = load_independent()
+    if mod is None:
+        return False
+    mod.make_set(folder, seed, effects, runs=runs)
+    return True
+
+
+#: The independent plant's set of the ``diagnose`` jobs: the slowest case (cubic stiffness, the
+#: nonlinear fits), seed 3000 (docs/diagnosis.md's examples), 48 runs.
+INDEPENDENT_EFFECTS = ("cubic_stiffness",)
+INDEPENDENT_SEED = 3000
+DIAGNOSE_TARGET_S = 5.0  # a 48-run diagnose of another simulator's data, idle
+COMPARE_TARGET_S = 30.0  # scara compare, idle
+
+
+def bench_load(progress: Callable[[str], None] | None = None, only: tuple[str, ...] = ()) -> dict:
+    """Each job idle and beside a copy of itself; ``ratio`` = beside / idle (target <= 1.3).
+
+    The load average is taken before and after each measurement: on a shared machine a figure
+    means little without it.  ``only`` runs just the named jobs."""
     say = progress or (lambda _m: None)
     with tempfile.TemporaryDirectory() as tmp:
         set_path = str(Path(tmp) / "set48")
+        ind_path = Path(tmp) / "independent48"
+        say("independent plant: a 48-run set (cubic stiffness, seed 3000)")
+        has_independent = independent_set(ind_path, INDEPENDENT_EFFECTS, INDEPENDENT_SEED, 48)
         say("record a 48-run set")
         subprocess.run(
             [
@@ -84,13 +115,25 @@ def bench_load(progress: Callable[[str], None] | None = None) -> dict:
         jobs = {
             "record": ["record", str(Path(tmp) / "r{n}"), "--positions", "48"],
             "diagnose": ["diagnose", set_path, "--json"],
+            "diagnose (independent)": ["diagnose", str(ind_path), "--json"],
             "table2": ["table2", "--json"],
             "compare": ["compare", "--json"],
         }
-        out: dict = {"ratio_target": RATIO_TARGET, "jobs": {}}
+        if not has_independent:
+            del jobs["diagnose (independent)"]
+        if only:
+            jobs = {k: v for k, v in jobs.items() if k in only or k.split(" ")[0] in only}
+        out: dict = {
+            "ratio_target": RATIO_TARGET,
+            "diagnose_target_s": DIAGNOSE_TARGET_S,
+            "compare_target_s": COMPARE_TARGET_S,
+            "jobs": {},
+        }
         for name, argv in jobs.items():
             say(f"{name}: alone")
+            load0 = load_average()
             idle = timed([a.format(n="a") for a in argv])
+            load1 = load_average()
             say(f"{name}: two copies")
             # two copies of record must not write the same folder
             if name == "record":
@@ -107,41 +150,92 @@ def bench_load(progress: Callable[[str], None] | None = None) -> dict:
                 "beside_a_copy_s": round(pair, 2),
                 "ratio": round(pair / idle, 2),
                 "met": pair / idle <= RATIO_TARGET,
+                "load_alone": [load0, load1],
+                "load_beside": [load1, load_average()],
             }
     return out
 
 
 def bench_growth(
-    runs: tuple[int, ...] = (12, 48, 192), progress: Callable[[str], None] | None = None
+    runs: tuple[int, ...] = (12, 48, 192, 1000), progress: Callable[[str], None] | None = None
 ) -> dict:
-    """``scara diagnose`` wall time and peak memory against the number of runs in the set."""
+    """``scara diagnose`` wall time and peak memory against the number of runs in the set.
+
+    The sets are the independent plant's (cubic stiffness, seed 3000, the number of runs
+    overridden), or recorded by ``scara record`` where the checkout has no tests folder."""
     say = progress or (lambda _m: None)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in runs:
-            path = str(Path(tmp) / f"set{n}")
-            say(f"record {n} runs")
-            subprocess.run(
-                [
-                    sys.executable,
-                    "-m",
-                    "tools",
-                    "record",
-                    path,
-                    "--positions",
-                    str(n),
-                    "--tooth-strength",
-                    "0.02",
-                ],
-                check=True,
-                capture_output=True,
-            )
+            path = Path(tmp) / f"set{n}"
+            say(f"a set of {n} runs")
+            source = "independent"
+            if not independent_set(path, INDEPENDENT_EFFECTS, INDEPENDENT_SEED, n):
+                source = "record"
+                argv = ["record", str(path), "--positions", str(n), "--tooth-strength", "0.02"]
+                subprocess.run([sys.executable, "-m", "tools", *argv], check=True, capture_output=True)
             say(f"diagnose {n} runs")
-            wall, rss = peak_rss_mib_of(["diagnose", path, "--json"])
-            rows.append({"runs": n, "diagnose_s": round(wall, 2), "peak_rss_mib": round(rss, 1)})
+            load0 = load_average()
+            wall, rss = peak_rss_mib_of(["diagnose", str(path), "--json"])
+            rows.append(
+                {
+                    "runs": n,
+                    "set": source,
+                    "diagnose_s": round(wall, 2),
+                    "peak_rss_mib": round(rss, 1),
+                    "load": [load0, load_average()],
+                }
+            )
     per_run = [r["diagnose_s"] / r["runs"] for r in rows]
+    mem_per_run = [r["peak_rss_mib"] / r["runs"] for r in rows]
     return {
         "rows": rows,
         "seconds_per_run": [round(x, 4) for x in per_run],
         "at_most_linear": per_run[-1] <= 1.2 * per_run[0],
+        "memory_at_most_linear": mem_per_run[-1] <= 1.2 * mem_per_run[0],
     }
+
+
+def load_markdown(ld: dict, command: str) -> list[str]:
+    """The section of ``bench_load``'s results (docs/benchmarks.md)."""
+    lines = [
+        f"Printed by `{command}`. Each job as its own process (start-up included), alone, then two "
+        "copies started together; ratio = pair / alone (target <= "
+        f"{ld['ratio_target']}: one BLAS thread per process, `tools/blas.py`). The load average "
+        "(1 minute) before and after each measurement says what else the shared 2-core machine "
+        "was running: a figure taken at load 10 is not an idle one.",
+        "",
+        "| job | alone (s) | load (alone) | beside a copy (s) | load (pair) | ratio | target met |",
+        "|---|---:|---|---:|---|---:|---|",
+    ]
+    for v in ld["jobs"].values():
+        la, lb = v.get("load_alone", ["", ""]), v.get("load_beside", ["", ""])
+        lines.append(
+            f"| `{v['command']}` | {v['idle_s']} | {la[0]}-{la[1]} | {v['beside_a_copy_s']} | "
+            f"{lb[0]}-{lb[1]} | {v['ratio']} | {'met' if v['met'] else 'not met'} |"
+        )
+    lines.append("")
+    return lines
+
+
+def growth_markdown(gr: dict, command: str) -> list[str]:
+    lines = [
+        f"Printed by `{command}`.",
+        "",
+        "| runs | set | `scara diagnose` (s) | peak resident (MiB) | load |",
+        "|---:|---|---:|---:|---|",
+    ]
+    for r in gr["rows"]:
+        ld = r.get("load", ["", ""])
+        lines.append(
+            f"| {r['runs']} | {r.get('set', 'record')} | {r['diagnose_s']} | {r['peak_rss_mib']} | "
+            f"{ld[0]}-{ld[1]} |"
+        )
+    lines += [
+        "",
+        f"Seconds per run: {gr['seconds_per_run']}; time at most linear (the largest set's seconds "
+        f"per run within 1.2x of the smallest's): {'yes' if gr['at_most_linear'] else 'no'}; "
+        f"memory: {'yes' if gr.get('memory_at_most_linear') else 'no'}.",
+        "",
+    ]
+    return lines

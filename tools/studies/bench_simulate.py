@@ -6,6 +6,7 @@ results."""
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
@@ -142,6 +143,7 @@ def bench_simulate() -> dict:
         rows["compiled (Numba)"] = _best_of(lambda: extensions._propagate(steps, x0s))
     before = rows["loop form (before)"]
     return {
+        "load": round(os.getloadavg()[0], 2),
         "simulations": 132,
         "samples": 1000,
         "rows": [
