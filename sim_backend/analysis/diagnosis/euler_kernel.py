@@ -41,41 +41,43 @@ def euler(
     (``extensions._propagate`` does the same in NumPy)."""
     nb, n, o = out.shape
     s = x.shape[1]
-    xs = x.copy()  # (runs, s): walked sample by sample, every run at each (memory in order)
+    xs = np.empty(s)
     xn = np.empty(s)
     held = np.empty(s)
-    lost = np.zeros((nb, s), dtype=np.bool_)
-    for k in range(n):
-        for r in range(nb):
+    lost = np.zeros(s, dtype=np.bool_)
+    for r in range(nb):  # run by run: drive[r] and out[r] are walked in memory order
+        for j in range(s):
+            xs[j] = x[r, j]
+            lost[j] = False
+        for k in range(n):
             for j in range(s):
-                v = xs[r, j]
-                if not lost[r, j] and not (abs(v) <= diverged_state):  # nan compares False
-                    lost[r, j] = True
-                held[j] = diverged_value if lost[r, j] else v
+                v = xs[j]
+                if not lost[j] and not (abs(v) <= diverged_state):  # nan compares False
+                    lost[j] = True
+                held[j] = diverged_value if lost[j] else v
             for m in range(o):
                 acc = 0.0
                 for j in range(s):
                     acc += c[r, m, j] * held[j]
                 out[r, k, m] = acc
-        if k == n - 1:
-            break
-        for r in range(nb):
+            if k == n - 1:
+                break
             for _ in range(substeps):
                 for j in range(s):
                     acc = 0.0
                     for i in range(s):
-                        acc += xs[r, i] * adt[r, i, j]
+                        acc += xs[i] * adt[r, i, j]
                     xn[j] = acc + drive[r, k + 1, j]
                 if use_f or use_k:
                     t0 = 0.0
                     t1 = 0.0
                     if use_f:
-                        t0 -= fk[r, 0] * math.tanh(xs[r, 0] / eps)
-                        t1 -= fk[r, 1] * math.tanh(xs[r, 1] / eps)
+                        t0 -= fk[r, 0] * math.tanh(xs[0] / eps)
+                        t1 -= fk[r, 1] * math.tanh(xs[1] / eps)
                     if use_k:
-                        t0 -= kk[r, 0] * xs[r, 2] * xs[r, 2] * xs[r, 2]
-                        t1 -= kk[r, 1] * xs[r, 3] * xs[r, 3] * xs[r, 3]
+                        t0 -= kk[r, 0] * xs[2] * xs[2] * xs[2]
+                        t1 -= kk[r, 1] * xs[3] * xs[3] * xs[3]
                     for j in range(s):
                         xn[j] += t0 * bqt[r, 0, j] + t1 * bqt[r, 1, j]
                 for j in range(s):
-                    xs[r, j] = xn[j]
+                    xs[j] = xn[j]
