@@ -44,8 +44,9 @@ def timed(argv: list[str], copies: int = 1) -> float:
     return sum(walls) / len(walls)
 
 
-def peak_rss_mib_of(argv: list[str]) -> tuple[float, float]:
-    """(wall s, peak resident MiB) of one run of ``scara argv``, from that child's own rusage."""
+def peak_rss_mib_of(argv: list[str]) -> tuple[float, float, float]:
+    """(wall s, peak resident MiB, CPU s) of one run of ``scara argv``, from that child's own
+    rusage (the CPU time, user + system, is what a loaded machine's wall time hides)."""
     t0 = time.perf_counter()
     p = run_command(argv)
     assert p.stderr is not None
@@ -57,7 +58,7 @@ def peak_rss_mib_of(argv: list[str]) -> tuple[float, float]:
         raise RuntimeError(
             f"scara {' '.join(argv)} exited {p.returncode}: {err.decode(errors='replace')[-200:]}"
         )
-    return wall, usage.ru_maxrss / 1024.0
+    return wall, usage.ru_maxrss / 1024.0, usage.ru_utime + usage.ru_stime
 
 
 def load_average() -> float:
@@ -176,17 +177,18 @@ def bench_growth(
                 subprocess.run([sys.executable, "-m", "tools", *argv], check=True, capture_output=True)
             say(f"diagnose {n} runs")
             load0 = load_average()
-            wall, rss = peak_rss_mib_of(["diagnose", str(path), "--json"])
+            wall, rss, cpu = peak_rss_mib_of(["diagnose", str(path), "--json"])
             rows.append(
                 {
                     "runs": n,
                     "set": source,
                     "diagnose_s": round(wall, 2),
+                    "cpu_s": round(cpu, 2),
                     "peak_rss_mib": round(rss, 1),
                     "load": [load0, load_average()],
                 }
             )
-    per_run = [r["diagnose_s"] / r["runs"] for r in rows]
+    per_run = [r["cpu_s"] / r["runs"] for r in rows]  # CPU: the wall time follows the load
     mem_per_run = [r["peak_rss_mib"] / r["runs"] for r in rows]
     return {
         "rows": rows,
@@ -222,18 +224,18 @@ def growth_markdown(gr: dict, command: str) -> list[str]:
     lines = [
         f"Printed by `{command}`.",
         "",
-        "| runs | set | `scara diagnose` (s) | peak resident (MiB) | load |",
-        "|---:|---|---:|---:|---|",
+        "| runs | set | `scara diagnose` wall (s) | CPU (s) | peak resident (MiB) | load |",
+        "|---:|---|---:|---:|---:|---|",
     ]
     for r in gr["rows"]:
         ld = r.get("load", ["", ""])
         lines.append(
-            f"| {r['runs']} | {r.get('set', 'record')} | {r['diagnose_s']} | {r['peak_rss_mib']} | "
-            f"{ld[0]}-{ld[1]} |"
+            f"| {r['runs']} | {r.get('set', 'record')} | {r['diagnose_s']} | {r.get('cpu_s', '')} | "
+            f"{r['peak_rss_mib']} | {ld[0]}-{ld[1]} |"
         )
     lines += [
         "",
-        f"Seconds per run: {gr['seconds_per_run']}; time at most linear (the largest set's seconds "
+        f"CPU seconds per run: {gr['seconds_per_run']}; time at most linear (the largest set's "
         f"per run within 1.2x of the smallest's): {'yes' if gr['at_most_linear'] else 'no'}; "
         f"memory: {'yes' if gr.get('memory_at_most_linear') else 'no'}.",
         "",
