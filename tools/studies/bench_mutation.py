@@ -94,7 +94,11 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
         ),
     },
     "analysis": {
-        "sim_backend/measurement.py": ("tests/test_measurement.py", "tests/test_properties_measurement.py"),
+        "sim_backend/measurement.py": (
+            "tests/test_measurement.py",
+            "tests/test_properties_measurement.py",
+            "tests/test_measurement_limits.py",
+        ),
         "sim_backend/analysis/identify.py": (
             "tests/test_identify_fast.py",
             "tests/test_split_and_thresholds.py",
