@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import secrets
 from pathlib import Path
 
 import numpy as np
@@ -106,35 +107,45 @@ def effects(report: dict) -> list[str]:
     return [f["effect"] for f in report["findings"]]
 
 
+@pytest.fixture
+def seed() -> int:
+    """A fresh seed per test (``SEED=<n>`` replays one); it is in every assertion message. The
+    per-draw failure rates are measured in docs/testing.md (tests/draw_rates.py)."""
+    drawn = int(os.environ.get("SEED", secrets.randbits(32)))
+    print(f"seed {drawn} (replay: SEED={drawn})")
+    return drawn
+
+
 # --- modes --------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_two_mode_system_is_recovered(seed: int) -> None:
+@pytest.mark.parametrize("draw", [0, 1])
+def test_two_mode_system_is_recovered(seed: int, draw: int) -> None:
     truth = [(0.07, 0.004), (0.15, 0.01)]
     u_est, u_val, y_est, y_val = halves(*modal_record(seed, truth))
     report = iodata.modes_report(u_est, y_est, u_val, y_val, 1.0, continuous=True)
     modes = report["modes"]
-    assert len(modes) == 2
+    assert len(modes) == 2, f"seed {seed}: {modes}"
     for m, (f, z) in zip(modes, truth, strict=True):
-        assert m["frequency"] == pytest.approx(f, rel=1e-3)
-        assert m["damping_ratio"] == pytest.approx(z, rel=0.05)
-    assert effects(report) == ["extra_mode"]
-    assert report["fit"]["validation"]["fit_percent"] > 97  # 1 % output noise
+        assert m["frequency"] == pytest.approx(f, rel=1e-3), f"seed {seed}: {modes}"
+        assert m["damping_ratio"] == pytest.approx(z, rel=0.05), f"seed {seed}: {modes}"
+    assert effects(report) == ["extra_mode"], f"seed {seed}"
+    assert report["fit"]["validation"]["fit_percent"] > 97, f"seed {seed}"  # 1 % output noise
 
 
-def test_one_mode_system_has_no_extra_mode() -> None:
-    u_est, u_val, y_est, y_val = halves(*modal_record(3, [(0.11, 0.006)]))
+def test_one_mode_system_has_no_extra_mode(seed: int) -> None:
+    u_est, u_val, y_est, y_val = halves(*modal_record(seed, [(0.11, 0.006)]))
     report = iodata.modes_report(u_est, y_est, u_val, y_val, 1.0, continuous=True)
-    assert report["findings"] == []
-    assert [round(m["frequency"], 4) for m in report["modes"]] == [0.11]
+    assert report["findings"] == [], f"seed {seed}: {report['findings']}"
+    assert [round(m["frequency"], 4) for m in report["modes"]] == [0.11], f"seed {seed}"
 
 
-def test_modes_in_hz_with_a_sample_period() -> None:
-    u_est, u_val, y_est, y_val = halves(*modal_record(4, [(0.07, 0.004), (0.15, 0.01)]))
+def test_modes_in_hz_with_a_sample_period(seed: int) -> None:
+    u_est, u_val, y_est, y_val = halves(*modal_record(seed, [(0.07, 0.004), (0.15, 0.01)]))
     report = iodata.modes_report(u_est, y_est, u_val, y_val, 1e-3, continuous=False)
     assert report["frequency_unit"] == "Hz"
-    assert [m["frequency"] for m in report["modes"]] == pytest.approx([70.0, 150.0], rel=1e-3)
+    freqs = [m["frequency"] for m in report["modes"]]
+    assert freqs == pytest.approx([70.0, 150.0], rel=1e-3), f"seed {seed}: {freqs}"
 
 
 def test_mode_of_pole_matches_the_continuous_pole() -> None:
@@ -147,54 +158,54 @@ def test_mode_of_pole_matches_the_continuous_pole() -> None:
 # --- rigid axis -------------------------------------------------------------------------------
 
 
-def test_rigid_axis_parameters_are_recovered() -> None:
-    report = rigid(0)
+def test_rigid_axis_parameters_are_recovered(seed: int) -> None:
+    report = rigid(seed)
     p = report["extended"]["params"]
-    assert p["M"] == pytest.approx(80.0, rel=0.02)
-    assert p["Fv"] == pytest.approx(150.0, rel=0.02)
-    assert p["Fc"] == pytest.approx(15.0, rel=0.02)
-    assert p["offset"] == pytest.approx(-2.0, abs=0.1)
-    assert effects(report) == ["coulomb_friction"]
-    assert report["findings"][0]["params"]["Fc"] == pytest.approx(15.0, rel=0.02)
-    assert report["gain"]["coulomb"] < 0.5 * report["gain"]["baseline"]
+    assert p["M"] == pytest.approx(80.0, rel=0.02), f"seed {seed}: {p}"
+    assert p["Fv"] == pytest.approx(150.0, rel=0.02), f"seed {seed}: {p}"
+    assert p["Fc"] == pytest.approx(15.0, rel=0.02), f"seed {seed}: {p}"
+    assert p["offset"] == pytest.approx(-2.0, abs=0.1), f"seed {seed}: {p}"
+    assert effects(report) == ["coulomb_friction"], f"seed {seed}"
+    assert report["findings"][0]["params"]["Fc"] == pytest.approx(15.0, rel=0.02), f"seed {seed}"
+    assert report["gain"]["coulomb"] < 0.5 * report["gain"]["baseline"], f"seed {seed}"
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_clean_linear_axis_gives_no_finding(seed: int) -> None:
+@pytest.mark.parametrize("draw", range(4))
+def test_clean_linear_axis_gives_no_finding(seed: int, draw: int) -> None:
     report = rigid(seed, Fc=0.0)
-    assert report["findings"] == []
+    assert report["findings"] == [], f"seed {seed}: {report['findings']}"
     p = report["extended"]["params"]
-    assert "Fc" not in p
-    assert (p["M"], p["Fv"]) == pytest.approx((80.0, 150.0), rel=0.02)
+    assert "Fc" not in p, f"seed {seed}"
+    assert (p["M"], p["Fv"]) == pytest.approx((80.0, 150.0), rel=0.02), f"seed {seed}: {p}"
 
 
-@pytest.mark.parametrize("seed", range(3))
-def test_symmetric_friction_is_not_called_asymmetric(seed: int) -> None:
-    assert "asymmetric_friction" not in effects(rigid(seed + 10))
+@pytest.mark.parametrize("draw", range(3))
+def test_symmetric_friction_is_not_called_asymmetric(seed: int, draw: int) -> None:
+    assert "asymmetric_friction" not in effects(rigid(seed)), f"seed {seed}"
 
 
-def test_asymmetric_viscous_friction_is_found() -> None:
-    report = rigid(5, dFv=30.0)
-    assert set(effects(report)) == {"coulomb_friction", "asymmetric_friction"}
+def test_asymmetric_viscous_friction_is_found(seed: int) -> None:
+    report = rigid(seed, dFv=30.0)
+    assert set(effects(report)) == {"coulomb_friction", "asymmetric_friction"}, f"seed {seed}"
     p = report["extended"]["asymmetric"]["params"]
-    assert (p["Fv+"], p["Fv-"]) == pytest.approx((180.0, 120.0), rel=0.02)
-    assert (p["Fc+"], p["Fc-"]) == pytest.approx((13.0, 17.0), abs=0.3)  # Fc +/- offset
-    assert report["fit"]["model"] == "asymmetric"
-    assert report["gain"]["asymmetric"] < report["gain"]["coulomb"]
+    assert (p["Fv+"], p["Fv-"]) == pytest.approx((180.0, 120.0), rel=0.02), f"seed {seed}: {p}"
+    assert (p["Fc+"], p["Fc-"]) == pytest.approx((13.0, 17.0), abs=0.3), f"seed {seed}: {p}"  # Fc +/- offset
+    assert report["fit"]["model"] == "asymmetric", f"seed {seed}"
+    assert report["gain"]["asymmetric"] < report["gain"]["coulomb"], f"seed {seed}"
 
 
-def test_force_on_the_axis_is_subtracted_when_the_data_say_so() -> None:
-    force, q = rigid_axis(6)
+def test_force_on_the_axis_is_subtracted_when_the_data_say_so(seed: int) -> None:
+    force, q = rigid_axis(seed)
     pulses = np.where((np.arange(len(q)) // 500) % 2 == 1, 8.0, 0.0)
     f_est, f_val, q_est, q_val, _, p_val = halves(force, q, pulses)
     on_axis = iodata.rigid_report(f_est, q_est, f_val - p_val, q_val, TS, FILTER, p_val)
-    assert on_axis["external_force"]["on_axis"]
+    assert on_axis["external_force"]["on_axis"], f"seed {seed}"
     inside = iodata.rigid_report(f_est, q_est, f_val, q_val, TS, FILTER, p_val)
-    assert not inside["external_force"]["on_axis"]
+    assert not inside["external_force"]["on_axis"], f"seed {seed}"
     for report in (on_axis, inside):
         assert report["fit"]["validation"]["relative_error_percent"] == pytest.approx(
             inside["fit"]["validation"]["relative_error_percent"], rel=0.05
-        )
+        ), f"seed {seed}"
 
 
 # --- real data ---------------------------------------------------------------------------------
@@ -252,8 +263,8 @@ def scara(monkeypatch, capsys):
 
 
 @pytest.fixture
-def rigid_mat(tmp_path: Path) -> Path:
-    force, q = rigid_axis(7)
+def rigid_mat(tmp_path: Path, seed: int) -> Path:
+    force, q = rigid_axis(seed)
     path = tmp_path / "axis.mat"
     sio.savemat(path, {"vir": force / 20.0, "gtau": 20.0, "qm": q, "t": np.arange(len(q)) * TS})
     return path
@@ -295,22 +306,22 @@ def test_cli_not_a_table(scara, tmp_path: Path) -> None:
     one_line_error(*scara(path, "--input", "u", "--output", "y"), "not a numeric table")
 
 
-def test_cli_rigid_json_on_a_mat_file(scara, rigid_mat: Path) -> None:
+def test_cli_rigid_json_on_a_mat_file(scara, rigid_mat: Path, seed: int) -> None:
     code, out, _ = scara(rigid_mat, "--input", "vir", "--input-gain", "gtau", "--output", "qm", "--json")
     assert code == 0
     report = json.loads(out)
     assert report["model"] == "rigid"
-    assert [f["effect"] for f in report["findings"]] == ["coulomb_friction"]
-    assert report["extended"]["params"]["M"] == pytest.approx(80.0, rel=0.02)
+    assert [f["effect"] for f in report["findings"]] == ["coulomb_friction"], f"seed {seed}"
+    assert report["extended"]["params"]["M"] == pytest.approx(80.0, rel=0.02), f"seed {seed}"
     assert set(report["fit"]) >= {"estimation", "validation"}
     assert report["data"]["sample_period_s"] == pytest.approx(TS)
 
 
-def test_cli_modes_table_on_a_csv_file(scara, tmp_path: Path) -> None:
-    u, y = modal_record(8, [(0.07, 0.004), (0.15, 0.01)])
+def test_cli_modes_table_on_a_csv_file(scara, tmp_path: Path, seed: int) -> None:
+    u, y = modal_record(seed, [(0.07, 0.004), (0.15, 0.01)])
     path = tmp_path / "arm.csv"
     np.savetxt(path, np.column_stack([u, y]), delimiter=",", header="u,y", comments="")
     code, out, _ = scara(path, "--input", "u", "--output", "y", "--ts", "1")
     assert code == 0
-    assert out.startswith("model: modes")
-    assert "extra_mode" in out and "N4SID order 4" in out
+    assert out.startswith("model: modes"), f"seed {seed}"
+    assert "extra_mode" in out and "N4SID order 4" in out, f"seed {seed}: {out}"

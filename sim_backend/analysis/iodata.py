@@ -42,6 +42,7 @@ LIGHT_DAMPING = 0.1  # damping ratio below which a mode counts as lightly damped
 SMOOTH_OUTPUT = 0.05  # ||diff(y)|| / ||y - mean(y)|| below which the output is a position
 BAND_DB = 20.0  # the excited band: where the input spectrum is within 20 dB of its peak
 MAX_MODES = 8  # the forward selection stops here at the latest
+CANDIDATE_PEAKS = 3  # transfer-function peaks each step of the forward selection tries
 N4SID_MAX_SAMPLES = 4096  # the N4SID comparison's cost and memory grow as N^2 (nfoursid: full SVD)
 
 # --- rigid analysis constants (EMPS benchmark scripts, Janot, Gautier, Brunot 2019) ---
@@ -381,10 +382,13 @@ def select_modes(
 ) -> list[ModeStep]:
     """Add modes one at a time while each explains >= MIN_EXPLAINED of the remaining residual.
 
-    Each new mode starts at the peak (inside the excited band, away from the modes already in)
-    of the empirical transfer function from u to the current residual, with damping
-    INITIAL_DAMPING; then all modes are refitted together. A candidate whose modes leave the band
-    or stop being lightly damped ends the search.
+    Each new mode starts at one of the CANDIDATE_PEAKS highest local peaks (inside the excited
+    band, away from the modes already in) of the empirical transfer function from u to the
+    current residual, with damping INITIAL_DAMPING; all modes are refitted together, and the
+    candidate that leaves the least residual is kept. (The highest Welch peak alone is not enough:
+    a segment of 256 samples smears a mode with damping 0.004 below a weaker but broader one, and
+    that mode then explains too little: 3 failures in 300 draws of tests/test_iodata.py's two-mode system.) A kept candidate whose modes
+    leave the band or stop being lightly damped ends the search.
     """
     steps: list[ModeStep] = []
     residual = y - y.mean()
@@ -397,10 +401,15 @@ def select_modes(
             allowed &= np.abs(f - w / (2 * math.pi)) > 3 * (f[1] - f[0])
         if not allowed.any():
             break
-        w0 = 2 * math.pi * f[allowed][np.argmax(gain[allowed])]
-        model = fit_modal_model(u, y, np.concatenate([poles, [math.exp(-INITIAL_DAMPING * w0), w0]]))
-        fitted = model.simulate(u)
-        rss = float((y - fitted) @ (y - fitted))
+        best: tuple[float, ModalModel, np.ndarray] | None = None
+        for w0 in 2 * math.pi * _peak_frequencies(f, gain, allowed, CANDIDATE_PEAKS):
+            model = fit_modal_model(u, y, np.concatenate([poles, [math.exp(-INITIAL_DAMPING * w0), w0]]))
+            fitted = model.simulate(u)
+            rss = float((y - fitted) @ (y - fitted))
+            if best is None or rss < best[0]:
+                best = (rss, model, fitted)
+        assert best is not None
+        rss, model, fitted = best
         explained = 1 - rss / rss_prev
         modes = model.modes(1.0)
         if explained < MIN_EXPLAINED or not all(
@@ -410,6 +419,20 @@ def select_modes(
         steps.append(ModeStep(model=model, rss=rss, explained=explained))
         poles, residual, rss_prev = model.poles, y - fitted, rss
     return steps
+
+
+def _peak_frequencies(f: np.ndarray, gain: np.ndarray, allowed: np.ndarray, count: int) -> np.ndarray:
+    """The frequencies of the ``count`` highest local maxima of ``gain`` where ``allowed`` (the
+    highest allowed line when no local maximum is allowed), highest first."""
+    g = np.where(allowed, gain, -np.inf)
+    inner = np.zeros(len(g), dtype=bool)
+    inner[1:-1] = (g[1:-1] >= g[:-2]) & (g[1:-1] >= g[2:])
+    inner[0] = len(g) > 1 and g[0] >= g[1]
+    inner[-1] = len(g) > 1 and g[-1] >= g[-2]
+    peaks = np.flatnonzero(inner & allowed)
+    if peaks.size == 0:
+        peaks = np.array([int(np.argmax(g))])
+    return f[peaks[np.argsort(-g[peaks], kind="stable")][:count]]
 
 
 def _modes_json(modes: list[ModalEstimate]) -> list[dict[str, float]]:
