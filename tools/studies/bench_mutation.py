@@ -101,6 +101,7 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
         ),
         "sim_backend/analysis/identify.py": (
             "tests/test_identify_fast.py",
+            "tests/test_identify_edges.py",
             "tests/test_split_and_thresholds.py",
             "tests/test_record_identify.py",
         ),
