@@ -109,7 +109,10 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             "tests/test_split_and_thresholds.py",
             "tests/test_gain_position_map.py",
         ),
-        "sim_backend/analysis/diagnosis/checks.py": ("tests/test_split_and_thresholds.py",),
+        "sim_backend/analysis/diagnosis/checks.py": (
+            "tests/test_split_and_thresholds.py",
+            "tests/test_checks_units.py",
+        ),
         "sim_backend/analysis/metrics.py": ("tests/test_properties_metrics.py", "tests/test_metrics.py"),
     },
 }

@@ -1,0 +1,156 @@
+"""The diagnosis' screening statistics piece by piece, on noise-free synthetic data with a known
+answer (sim_backend/analysis/diagnosis/checks.py): the per-run views, the segment modes and
+amplitudes of a free decay, the pooled cubic-stiffness slope, the decay envelope and its fit,
+and the between-group share of every cut.
+
+Written against mutants of checks.py that survived its fast subset (docs/benchmarks.md). Fresh
+draws every run; the seed is in every assertion message (``SEED=<n>`` replays one).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import secrets
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from sim_backend.analysis.diagnosis import checks
+from sim_backend.analysis.identify import DecayRun
+
+SEED = int(os.environ.get("SEED", secrets.randbits(32)))
+DT = 1e-3
+
+
+def _modes(rng: np.random.Generator, ratio=(2.0, 3.0)) -> list[tuple[float, float]]:
+    """Two lightly damped modes (Hz, damping ratio) a factor ``ratio`` apart (Eq. (5)'s: 2-3)."""
+    f1 = rng.uniform(12.0, 20.0)
+    return [(f1, rng.uniform(0.01, 0.03)), (f1 * rng.uniform(*ratio), rng.uniform(0.005, 0.02))]
+
+
+def _decay(rng: np.random.Generator, modes, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(free (n, 2): both channels a different mix of the modes, amplitude (mode, channel, 2))."""
+    t = np.arange(n) * DT
+    out = np.zeros((n, 2))
+    coef = rng.uniform(0.5, 2.0, (2, 2, 2)) * rng.choice([-1.0, 1.0], (2, 2, 2))
+    for k, (f, z) in enumerate(modes):
+        w = 2 * math.pi * f
+        sig, wd = -z * w, w * math.sqrt(1 - z * z)
+        for ch in range(2):
+            c, s = coef[k, ch]
+            out[:, ch] += np.exp(sig * t) * (c * np.cos(wd * t) + s * np.sin(wd * t))
+    return 1e-4 * out, 1e-4 * coef
+
+
+def test_run_views_sort_every_run_by_stop_and_mark_the_training_ones() -> None:
+    rng = np.random.default_rng(SEED)
+    n, k = 50, 6
+    runs = [
+        DecayRun(r + 1, int(s), 0.5, np.arange(n) * DT, rng.normal(0, 1, (n, 2)))
+        for r, s in enumerate(rng.permutation(np.arange(10)) * 71 + 20000)
+    ]
+    train, test = runs[:7], runs[7:]
+    bases = {r.run: rng.normal(0, 1, (n, 2, k)) for r in runs}
+    base = SimpleNamespace(
+        train=train, test=test, dt=DT, basis=lambda rs: np.stack([bases[r.run] for r in rs])
+    )
+    v = checks.run_views(base)  # type: ignore[arg-type]
+    why = f"seed {SEED}"
+    assert [r.stop_counts for r in v.runs] == sorted(r.stop_counts for r in runs), why
+    assert sorted(r.run for r in v.runs) == list(range(1, 11)), why
+    assert list(v.is_train) == [r in train for r in v.runs], why
+    for i, r in enumerate(v.runs):
+        g = bases[r.run].reshape(-1, k)
+        coef, *_ = np.linalg.lstsq(g, r.y.reshape(-1), rcond=None)
+        np.testing.assert_allclose(v.lin[i], coef, rtol=1e-8, atol=1e-10, err_msg=why)
+        np.testing.assert_allclose(v.resid[i], r.y - (g @ coef).reshape(n, 2), atol=1e-9, err_msg=why)
+        forced = (bases[r.run][..., 4:] @ coef[4:]).reshape(n, 2)
+        np.testing.assert_allclose(v.free[i], r.y - forced, atol=1e-9, err_msg=why)
+    assert v.dt == DT
+
+
+def test_segment_modes_of_a_noise_free_decay() -> None:
+    """Segment mid times, mode 1's frequency in every segment, and both modes' amplitudes
+    decaying exactly as exp(-zeta w t) from segment to segment."""
+    rng = np.random.default_rng(SEED)
+    modes = _modes(rng)
+    n, segments = 800, 8
+    free = np.stack([_decay(rng, modes, n)[0] for _ in range(3)])
+    t_mid, f1, amp = checks.segment_modes(free, DT, segments)
+    length = n // segments
+    why = f"seed {SEED}: modes {modes}"
+    np.testing.assert_allclose(t_mid, (np.arange(segments) + 0.5) * length * DT, rtol=1e-12, err_msg=why)
+    np.testing.assert_allclose(f1, modes[0][0], rtol=1e-4, err_msg=why)
+    for k, (f, z) in enumerate(modes):
+        decay = np.exp(-z * 2 * math.pi * f * np.arange(segments) * length * DT)
+        np.testing.assert_allclose(
+            amp[:, :, k] / amp[:, :1, k], np.tile(decay, (3, 1)), rtol=1e-4, err_msg=why
+        )
+
+
+def test_cubic_slope_and_shift_are_recovered_exactly() -> None:
+    """Relative frequency 1 + slope a^2 per run (each run its own base frequency): the pooled
+    slope is ``slope`` and the shift slope * max(a0)^2."""
+    rng = np.random.default_rng(SEED)
+    runs, segments = 6, 10
+    slope = rng.uniform(-80, 80)
+    amp = np.zeros((runs, segments, 2))
+    amp[:, :, 0] = rng.uniform(2e-4, 2e-3, (runs, 1)) * np.exp(-0.3 * np.arange(segments))
+    amp[:, :, 1] = 0.3 * amp[:, :, 0]
+    f1 = rng.uniform(14, 18, (runs, 1)) * (1 + slope * amp[:, :, 0] ** 2)
+    st = checks.check_cubic((np.arange(segments) * 0.05, f1, amp))
+    why = f"seed {SEED}: slope {slope}, {st}"
+    # a small second-order term: the run's mean frequency, not its base, divides (1 + slope a^2)
+    assert st.value == pytest.approx(slope, rel=2e-3), why
+    assert st.effect_size == pytest.approx(st.value * np.max(amp[:, 0, 0]) ** 2, rel=1e-12), why
+    assert st.params["kappa_per_rad2"] == pytest.approx(st.value * 8 / 3, rel=1e-12), why
+
+
+@pytest.mark.parametrize("d_share", [0.0, 0.3, 0.8])
+def test_envelope_fit_recovers_viscous_and_dry_parts(d_share: float) -> None:
+    rng = np.random.default_rng([SEED, int(10 * d_share)])
+    a0, sigma = rng.uniform(1e-4, 1e-3), rng.uniform(1.0, 5.0)
+    d = a0 * d_share
+    # to where the envelope has fallen to 1.5 d (dry friction stops the arm at d)
+    t_end = math.log((a0 + d) / (2.5 * d)) / sigma if d else 0.6
+    t = np.linspace(0, t_end, 20)
+    a = (a0 + d) * np.exp(-sigma * t) - d
+    got = checks.envelope_fit(t, a)
+    why = f"seed {SEED}: a0 {a0} sigma {sigma} d {d}: {got}"
+    assert got[0] == pytest.approx(a0, rel=1e-5), why
+    assert got[1] == pytest.approx(sigma, rel=1e-5), why
+    assert got[2] == pytest.approx(d, rel=1e-4, abs=1e-6 * a0), why
+
+
+def test_peak_envelopes_follow_mode_one_alone() -> None:
+    """Half-cycle peaks of theta2, mode 2 filtered out: they decay at mode 1's rate zeta1 w1."""
+    rng = np.random.default_rng(SEED)
+    modes = _modes(rng, ratio=(2.5, 3.5))  # mode 2 where the band-pass has cut it to a few %
+    free = np.stack([_decay(rng, modes, 1500)[0] for _ in range(2)])
+    env = checks.peak_envelopes(free, DT, modes[0][0], floor=0.0)
+    why = f"seed {SEED}: modes {modes}"
+    assert [i for i, _, _ in env] == [0, 1], why
+    f, z = modes[0]
+    for _, t, a in env:
+        inner = slice(2, -2)  # the filter's edges aside
+        gaps = np.diff(t[inner])  # a peak every half period (to a few samples: peaks are sampled)
+        assert abs(np.mean(gaps) - 0.5 / f) <= DT and np.all(np.abs(gaps - 0.5 / f) <= 4.01 * DT), why
+        rate = -np.polyfit(t[inner], np.log(a[inner]), 1)[0]  # the peaks wobble by a few % (mode 2's leak)
+        assert rate == pytest.approx(z * 2 * math.pi * f, rel=0.1), f"{why}: rate {rate}"
+
+
+def test_split_ratios_are_the_between_share_of_every_cut() -> None:
+    rng = np.random.default_rng(SEED)
+    x = rng.normal(0, 1, (20, 9)) * rng.uniform(0.1, 10, (20, 1))
+    got = checks._split_ratios(x)
+    for row, shares in zip(x, got, strict=True):
+        s = np.sort(row)
+        for k in range(1, s.size):
+            lo, hi = s[:k], s[k:]
+            between = lo.size * (lo.mean() - s.mean()) ** 2 + hi.size * (hi.mean() - s.mean()) ** 2
+            assert shares[k - 1] == pytest.approx(between / np.sum((s - s.mean()) ** 2), rel=1e-9), (
+                f"seed {SEED}: row {row}, cut {k}"
+            )
+    assert np.all(checks._split_ratios(np.ones((2, 5))) == 0)
