@@ -1,6 +1,7 @@
 """`scara calibrate`: identify a recorded set, choose the shaper, write the config atomically."""
 
 import os
+import secrets
 
 import pytest
 
@@ -10,11 +11,20 @@ from tools.cli import main
 from tools.files import load_config, save_atomic
 from tools.studies.calibrate import calibrate, config_text
 
+#: names the recorded set only: it has no laser noise and no payload, so the set is the same for
+#: every seed (docs/testing.md)
+SEED = int(os.environ.get("SEED", secrets.randbits(32)))  # fresh per run; SEED=<n> replays one
+
+
+@pytest.fixture(autouse=True)
+def _show_seed() -> None:
+    print(f"SEED={SEED}")  # in the captured output of any failure
+
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     out = tmp_path_factory.mktemp("set") / "clean"
-    assert main(["record", str(out), "--positions", "6", "--seed", "3"]) == 0
+    assert main(["record", str(out), "--positions", "6", "--seed", str(SEED)]) == 0
     return out
 
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import os
+import secrets
 import shutil
 import uuid
 from pathlib import Path
@@ -26,6 +28,14 @@ from tools.cli import main
 from tools.files import load_config
 from tools.runners.standard import controller_config
 from tools.studies.record import RecordOptions, record_set
+
+SEED = int(os.environ.get("SEED", secrets.randbits(32)))  # fresh per run; SEED=<n> replays one
+
+
+@pytest.fixture(autouse=True)
+def _show_seed() -> None:
+    print(f"SEED={SEED}")  # in the captured output of any failure
+
 
 SET_FILES = ("meta.json", "runs.csv", "samples.csv")
 
@@ -51,7 +61,7 @@ def refused(argv: list[str], *needles: str) -> str:
 @pytest.fixture(scope="module")
 def small_set(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("hardening") / "set"
-    record_set(RecordOptions(positions=5, record_s=0.3, seed=2, workers=1), path)
+    record_set(RecordOptions(positions=5, record_s=0.3, seed=SEED, workers=1), path)
     return path
 
 
@@ -142,7 +152,7 @@ def test_too_few_runs_for_cross_validation_say_so_in_strict_json(small_set, tmp_
 
 def test_constant_output_in_diagnose_io_is_one_line(tmp_path):
     data = tmp_path / "c.dat"
-    np.savetxt(data, np.column_stack([np.random.default_rng(0).normal(size=500), np.ones(500)]))
+    np.savetxt(data, np.column_stack([np.random.default_rng(SEED).normal(size=500), np.ones(500)]))
     refused(["diagnose-io", data, "--input", "0", "--output", "1"], "constant")
 
 
@@ -390,7 +400,7 @@ def test_reading_a_set_needs_memory_proportional_to_its_table(tmp_path, empty_ce
     from sim_backend.physics.arm import TABLE1
 
     n = 20000
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(SEED)
     runs = [
         Run(
             i + 1,
@@ -414,4 +424,4 @@ def test_reading_a_set_needs_memory_proportional_to_its_table(tmp_path, empty_ce
     finally:
         tracemalloc.stop()
     assert back.runs[1].theta2_rad.size == n and (("tip_mm" in back.empty_cells) == empty_cell)
-    assert peak < 2 * size, f"peak {peak} bytes for a {size}-byte samples.csv"
+    assert peak < 2 * size, f"SEED={SEED}: peak {peak} bytes for a {size}-byte samples.csv"

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import secrets
 from pathlib import Path
 
 import numpy as np
@@ -24,10 +26,17 @@ from sim_backend.measurement import (
 TS = 0.001
 N_SAMPLES = 5  # per run: samples.csv lines 2-6 are run 1, 7-11 run 2, 12-16 run 3
 GEOMETRY = Geometry(m2=0.533, mt=0.533, l2=0.115, lt=0.095, I2=0.0035, It=0.00137, l3=0.19)
+SEED = int(os.environ.get("SEED", secrets.randbits(32)))  # fresh per run; SEED=<n> replays one
+
+
+@pytest.fixture(autouse=True)
+def _show_seed() -> None:
+    print(f"SEED={SEED}")  # in the captured output of any failure
 
 
 def make_set(n_runs: int = 3, seed: int = 0) -> MeasurementSet:
-    rng = np.random.default_rng(seed)
+    """The same set for the same ``seed`` within a run; fresh values every run (SEED)."""
+    rng = np.random.default_rng([SEED, seed])
     runs = []
     for i in range(n_runs):
         t = (np.arange(N_SAMPLES) - 1) * TS

@@ -9,13 +9,17 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
+import secrets
 import shutil
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sim_backend.analysis.identify import B_ACCEL, C_OUT, identify, responses
-from sim_backend.measurement import read_set
+from sim_backend.measurement import read_set, write_set
 from sim_backend.physics.arm import IDENTIFIED, TABLE1, discretize, modes, state_space
 from tools import cli
 from tools.studies.record import RecordOptions, record_set, record_truth
@@ -23,6 +27,14 @@ from tools.studies.record import RecordOptions, record_set, record_truth
 POSITIONS = 12
 RECORD_S = 0.6
 PARAMS = ("c1", "c2", "k1", "k2")
+#: the laser noise of the noisy set (the clean set and the payload subset's size do not depend on
+#: it); per-draw failure rates in docs/testing.md
+SEED = int(os.environ.get("SEED", secrets.randbits(32)))  # fresh per run; SEED=<n> replays one
+
+
+@pytest.fixture(autouse=True)
+def _show_seed() -> None:
+    print(f"SEED={SEED}")  # in the captured output of any failure
 
 
 def _errors(ident, truth) -> dict[str, float]:
@@ -32,7 +44,7 @@ def _errors(ident, truth) -> dict[str, float]:
 @pytest.fixture(scope="module")
 def clean(tmp_path_factory):
     path = tmp_path_factory.mktemp("clean")
-    opts = RecordOptions(positions=POSITIONS, record_s=RECORD_S, seed=3)
+    opts = RecordOptions(positions=POSITIONS, record_s=RECORD_S, seed=SEED)
     record_set(opts, path)
     return path, record_truth(opts)
 
@@ -43,7 +55,7 @@ def noisy(tmp_path_factory, clean):
     mset = read_set(clean[0])
     amp_mm = max(np.max(np.abs(r.extra["tip_mm"][r.t_s >= 0.06])) for r in mset.runs)
     path = tmp_path_factory.mktemp("noisy")
-    opts = RecordOptions(positions=POSITIONS, record_s=RECORD_S, seed=3, noise_mm=0.01 * amp_mm)
+    opts = RecordOptions(positions=POSITIONS, record_s=RECORD_S, seed=SEED, noise_mm=0.01 * amp_mm)
     record_set(opts, path)
     return path, record_truth(opts), amp_mm
 
@@ -70,11 +82,11 @@ def test_record_writes_the_format_and_keeps_the_truth_apart(clean):
 
 
 def test_payload_runs_are_a_seeded_subset(tmp_path):
-    opts = RecordOptions(positions=10, payload_kg=0.1, payload_fraction=0.4, seed=5)
+    opts = RecordOptions(positions=10, payload_kg=0.1, payload_fraction=0.4, seed=SEED)
     from tools.studies.record import payload_runs, robot_for, with_payload
 
     chosen = payload_runs(opts)
-    assert sum(chosen) == 4 and chosen == payload_runs(opts)
+    assert sum(chosen) == 4 and chosen == payload_runs(opts), f"SEED={SEED}: {chosen}"
     g = with_payload(robot_for(opts), 0.1).geometry
     assert g.mt == pytest.approx(TABLE1.mt + 0.1)
     assert g.It == pytest.approx(TABLE1.It + 0.1 * TABLE1.lt**2)
@@ -84,7 +96,7 @@ def test_responses_equal_powers_of_the_exact_discretization():
     """The eigenvector form of the free and forced responses against arm.discretize's Ad, Bd."""
     a, _ = state_space(TABLE1, IDENTIFIED, 0.66)
     ad, bd = discretize(a, B_ACCEL, 1e-3)
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(SEED)
     n = 300
     u = rng.normal(size=(n, 4))
     u[0] = 0.0
@@ -126,10 +138,12 @@ def test_identify_within_5_percent_at_1_percent_laser_noise(noisy):
     path, truth, _ = noisy
     ident = identify(read_set(path))
     err = _errors(ident, truth)
-    assert max(abs(e) for e in err.values()) < 0.05, err
+    assert max(abs(e) for e in err.values()) < 0.05, f"SEED={SEED}: {err}"
     # the standard errors are of the right size: every error within 5 of them
     for k in PARAMS:
-        assert abs(err[k]) * truth["belts"][k] < 5 * ident.std_errors[k] + 1e-3 * truth["belts"][k]
+        assert abs(err[k]) * truth["belts"][k] < 5 * ident.std_errors[k] + 1e-3 * truth["belts"][k], (
+            f"SEED={SEED}: {k} error {err[k]:+.4f}, standard error {ident.std_errors[k]:.4g}"
+        )
 
 
 def test_free_decay_is_the_papers_model_and_is_biased_by_motor_dither(clean):
@@ -223,3 +237,54 @@ def test_noise_free_clean_set_gives_no_finding(clean, tmp_path):
     diag = diagnose(read_set(folder))
     assert diag.as_json()["findings"] == []
     assert math.isclose(diag.as_json()["gain"]["relative_improvement"], 0.0)
+
+
+def _noisy_errors(clean_path, truth: dict, amp_mm: float, seed: int) -> tuple[float, float]:
+    """(largest relative error, largest error in standard errors) of the noisy test for ``seed``.
+
+    The noisy set is the clean one plus the recorder's laser noise (tools/studies/record.py: a
+    generator seeded by (seed, run), theta2 then theta_ee): the same numbers as recording it."""
+    mset = read_set(clean_path)
+    noise_rad = 0.01 * amp_mm / (mset.laser_radius_m * 1000.0)
+    for i, r in enumerate(mset.runs):
+        rng = np.random.default_rng([seed, i])
+        r.theta2_rad = r.theta2_rad + rng.normal(0.0, noise_rad, r.t_s.size)
+        r.theta_ee_rad = r.theta_ee_rad + rng.normal(0.0, noise_rad, r.t_s.size)
+    with tempfile.TemporaryDirectory() as tmp:
+        write_set(Path(tmp) / "set", mset)
+        ident = identify(read_set(Path(tmp) / "set"))
+    err = _errors(ident, truth)
+    excess = max(
+        (abs(err[k]) * truth["belts"][k] - 1e-3 * truth["belts"][k]) / ident.std_errors[k] for k in PARAMS
+    )
+    return max(abs(e) for e in err.values()), excess
+
+
+if __name__ == "__main__":  # the per-draw rate of test_identify_within_5_percent_at_1_percent_laser_noise
+    import sys
+
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 100
+    with tempfile.TemporaryDirectory() as tmp:
+        clean_path = Path(tmp) / "clean"
+        opts = RecordOptions(positions=POSITIONS, record_s=RECORD_S, seed=SEED)
+        record_set(opts, clean_path)
+        mset = read_set(clean_path)
+        amp_mm = max(np.max(np.abs(r.extra["tip_mm"][r.t_s >= 0.06])) for r in mset.runs)
+        noisy_opts = RecordOptions(positions=POSITIONS, record_s=RECORD_S, seed=SEED, noise_mm=0.01 * amp_mm)
+        recorded = record_set(noisy_opts, Path(tmp) / "noisy")  # once: the re-noised set is this one
+        again = read_set(clean_path)
+        noise_rad = 0.01 * amp_mm / (again.laser_radius_m * 1000.0)
+        for i, (r, want) in enumerate(zip(again.runs, recorded.runs, strict=True)):
+            rng = np.random.default_rng([SEED, i])
+            np.testing.assert_array_equal(
+                r.theta2_rad + rng.normal(0.0, noise_rad, r.t_s.size), want.theta2_rad
+            )
+        truth = record_truth(noisy_opts)
+        results = [_noisy_errors(clean_path, truth, amp_mm, secrets.randbits(32)) for _ in range(n)]
+    rel = np.array([r[0] for r in results])
+    sig = np.array([r[1] for r in results])
+    print(
+        f"{n} fresh draws: largest relative error median {100 * np.median(rel):.2f} %, max "
+        f"{100 * rel.max():.2f} % (bound 5 %); largest error in standard errors median "
+        f"{np.median(sig):.2f}, max {sig.max():.2f} (bound 5); {int(np.sum((rel >= 0.05) | (sig >= 5)))} fail"
+    )
