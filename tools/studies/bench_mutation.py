@@ -113,7 +113,11 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             "tests/test_split_and_thresholds.py",
             "tests/test_checks_units.py",
         ),
-        "sim_backend/analysis/metrics.py": ("tests/test_properties_metrics.py", "tests/test_metrics.py"),
+        "sim_backend/analysis/metrics.py": (
+            "tests/test_properties_metrics.py",
+            "tests/test_metrics.py",
+            "tests/test_metrics_settling.py",
+        ),
     },
 }
 TARGETS = {"controller": 0.90, "hal": 0.90, "analysis": 0.80}
