@@ -94,15 +94,30 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
         ),
     },
     "analysis": {
-        "sim_backend/measurement.py": ("tests/test_measurement.py", "tests/test_properties_measurement.py"),
+        "sim_backend/measurement.py": (
+            "tests/test_measurement.py",
+            "tests/test_properties_measurement.py",
+            "tests/test_measurement_limits.py",
+        ),
         "sim_backend/analysis/identify.py": (
             "tests/test_identify_fast.py",
+            "tests/test_identify_edges.py",
             "tests/test_split_and_thresholds.py",
             "tests/test_record_identify.py",
         ),
-        "sim_backend/analysis/diagnosis/gain.py": ("tests/test_split_and_thresholds.py",),
-        "sim_backend/analysis/diagnosis/checks.py": ("tests/test_split_and_thresholds.py",),
-        "sim_backend/analysis/metrics.py": ("tests/test_properties_metrics.py", "tests/test_metrics.py"),
+        "sim_backend/analysis/diagnosis/gain.py": (
+            "tests/test_split_and_thresholds.py",
+            "tests/test_gain_position_map.py",
+        ),
+        "sim_backend/analysis/diagnosis/checks.py": (
+            "tests/test_split_and_thresholds.py",
+            "tests/test_checks_units.py",
+        ),
+        "sim_backend/analysis/metrics.py": (
+            "tests/test_properties_metrics.py",
+            "tests/test_metrics.py",
+            "tests/test_metrics_settling.py",
+        ),
     },
 }
 TARGETS = {"controller": 0.90, "hal": 0.90, "analysis": 0.80}
