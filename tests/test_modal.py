@@ -167,10 +167,11 @@ def test_every_mode_of_many_mode_structures() -> None:
     message = f"accurate {100 * rate:.1f} % of the modes; " + "; ".join(
         f"seed {seed}: {s.accurate}/{s.truth} accurate, {s.spurious} spurious" for seed, s in results
     )
-    # the issue's target is every mode of every set and <= 1 spurious in each; it is measured
-    # over many sets (docs/real-data.md: SETS_MEASURED), too few to show a per-set failure rate
-    # well under 0.1 %. Asserted is a rate over the two sets: >= 90 % of the modes accurate (3 or
-    # more of ~23 modes missed), and <= 2 spurious modes in all (3 or more), each measured never
+    # the issue's target is every mode of every set and <= 1 spurious in each: measured on
+    # seeds 5000-5099, 100 of 100 sets on target, none spurious (docs/real-data.md), too few sets to show a per-set failure rate well under
+    # 0.1 %. Asserted is a rate over the two sets: >= 90 % of their modes accurate and <= 2
+    # spurious in all; failing needs 3 or more of ~23 modes missed, or 3 or more spurious, and no
+    # set measured had more than 1 of either
     assert rate >= 0.9, message
     assert sum(s.spurious for _, s in results) <= 2, message
 
@@ -180,7 +181,8 @@ def test_polish_separates_an_overlapping_heavily_damped_pair() -> None:
     Hz, 0.048 and 2.86 Hz, 0.010): a pair 2.5-3.5 % apart, both damped 4-5 %, so their half-power
     bands cover each other, started as the order sweep left it (one pole 1.3 % high with a
     damping 4.5 times too small, its neighbour too damped); the joint weighted fit
-    (``engine.polish``) moves both to within 1 % and 20 %. Measured: see docs/real-data.md."""
+    (``engine.polish``) moves both to within 1 % and 20 %. Measured: 0 of 3000 draws failing
+    (seeds 10000-12999, one fit), 0 of 500 with the refit at a bound (seeds 20000-20499)."""
     seed = fresh_seed()
     rng = np.random.default_rng(seed)
     f0 = float(np.exp(rng.uniform(math.log(2.5), math.log(20.0))))
