@@ -168,10 +168,10 @@ def test_every_mode_of_many_mode_structures() -> None:
         f"seed {seed}: {s.accurate}/{s.truth} accurate, {s.spurious} spurious" for seed, s in results
     )
     # the target is every mode of every set and <= 1 spurious in each: measured on
-    # seeds 5000-5099, 100 of 100 sets on target, none spurious (docs/real-data.md), too few sets to show a per-set failure rate well under
-    # 0.1 %. Asserted is a rate over the two sets: >= 90 % of their modes accurate and <= 2
-    # spurious in all; failing needs 3 or more of ~23 modes missed, or 3 or more spurious, and no
-    # set measured had more than 1 of either
+    # seeds 5000-5099 (100 of 100 sets on target, none spurious; docs/real-data.md), too few
+    # sets to show a per-set failure rate well under 0.1 %. Asserted is a rate over the two
+    # sets: >= 90 % of their modes accurate and <= 2 spurious in all; failing needs 3 or more of
+    # ~23 modes missed, or 3 or more spurious, and no set measured had more than 1 of either
     assert rate >= 0.9, message
     assert sum(s.spurious for _, s in results) <= 2, message
 
