@@ -42,7 +42,7 @@ from controller.shaping import (
     jerk_time_limits,
     plan_smoothed,
 )
-from controller.stop import StopLimits, StopPlan, plan_stop
+from controller.stop import StopLimits, StopPlan, StopRun, plan_stop
 from controller.trajectory import AxisLimits, RawProfile, plan_synchronized
 
 Derivatives = tuple[float, float, float, float]
@@ -139,7 +139,7 @@ class ControllerState:
     enable_tick: int = 0
     last_move_ticks: int = 0  # commanded duration of the last move, ticks
     move_limits: list[AxisLimits] = field(default_factory=list)  # the move's, for a retarget
-    stop: StopPlan | None = None  # the controlled stop under way (STOPPING)
+    stop: StopRun | None = None  # the controlled stop under way (STOPPING), planned as it runs
     stop_start_tick: int = 0
     stop_end: StopEnd = StopEnd.HOLD
 
@@ -359,10 +359,30 @@ def plan_stop_of(
     )
 
 
+def stop_run_of(
+    cfg: ControllerConfig,
+    moves: list[ShapedMove],
+    k: int,
+    move_ticks: int,
+    planned: list[AxisLimits] | None = None,
+) -> StopRun:
+    """The controlled stop of ``moves`` requested at their tick ``k``, to be planned as it runs
+    (``StopRun``: bounded work per tick), with ``stop_limits``."""
+    return StopRun(
+        lambda i: [m.sample(i)[0] for m in moves],
+        k,
+        move_ticks,
+        stop_limits(cfg, planned),
+        cfg.period_s,
+        _exact_path(moves, cfg.period_s),
+        [a.counts_per_rad for a in cfg.axes],
+    )
+
+
 def _start_stop(state: ControllerState, tick: int, end: StopEnd) -> None:
-    """Plan the controlled stop of the move under way; its first sample is this tick's command."""
+    """Start the controlled stop of the move under way; its first sample is this tick's command."""
     k = tick - state.move_start_tick
-    state.stop = plan_stop_of(state.cfg, state.moves, k, state.move_ticks, state.move_limits)
+    state.stop = stop_run_of(state.cfg, state.moves, k, state.move_ticks, state.move_limits)
     state.stop_start_tick = tick
     state.stop_end = end
     state.mode = Mode.STOPPING
@@ -446,11 +466,11 @@ def _feedforward_nm(a: AxisConfig, accel: float, position_rad: float, velocity: 
     return out
 
 
-def _stop_accel(stop: StopPlan, m: int, period_s: float) -> list[float]:
+def _stop_accel(stop: StopRun, m: int, period_s: float) -> list[float]:
     """The stop path's acceleration at tick ``m`` by second differences of its positions
     (forward at the first tick, where the path starts from the move's state; 0 at rest)."""
     c = m + 1 if m == 0 else m
-    prev, now, nxt = stop.sample(c - 1), stop.sample(c), stop.sample(c + 1)
+    prev, now, nxt = stop.command(c - 1), stop.command(c), stop.command(c + 1)
     return [(x2 - 2.0 * x1 + x0) / (period_s * period_s) for x0, x1, x2 in zip(prev, now, nxt, strict=True)]
 
 
@@ -484,11 +504,12 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
     velocity = [0.0] * n  # the commanded velocity, rad/s (the ripple's phase over a tick)
     if state.mode is Mode.STOPPING and state.stop is not None:
         m = inp.tick - state.stop_start_tick
-        command = list(state.stop.sample(m))
+        state.stop.advance()  # this tick's share of the planning (bounded)
+        command = list(state.stop.command(m))
         accel = _stop_accel(state.stop, m, cfg.period_s)
-        if m >= state.stop.ticks:
+        if state.stop.ticks is not None and m >= state.stop.ticks:
             stopped = True
-            state.hold_rad = list(state.stop.final)
+            state.hold_rad = command
             state.moves = []
             state.stop = None
             if state.stop_end is StopEnd.HOLD:

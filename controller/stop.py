@@ -42,6 +42,14 @@ from dataclasses import dataclass, replace
 MARGINS = (1.0, 0.95, 0.85, 0.7, 0.5, 0.2)
 #: Finite-difference slack on the check (floating-point rounding of positions ~1e3 rad).
 CHECK_SLACK = 1e-6
+#: Ticks of the stop planned per loop tick, ahead of the commands (``StopRun.advance``).
+PLAN_AHEAD_TICKS = 4
+#: How far back a repair re-plans from the tick that broke a limit.
+REPAIR_BACK_TICKS = 8
+#: The move's own remainder is the stop when it is within this factor of the one-axis bound.
+REMAINDER_WITHIN = 3.0
+#: Ticks a clipped command may take to settle on the rest point once the time law has landed.
+MAX_SETTLE_TICKS = 100
 #: A stop never takes longer than this many ticks (a guard against a stalled time law).
 MAX_STOP_TICKS = 100_000
 #: Integration steps of the time law per loop tick.
@@ -49,6 +57,11 @@ SUBSTEPS = 4
 #: The release is timed on at least this share of the jerk limit (the path's own jerk terms,
 #: which take the rest now, fade as the path speed falls).
 RELEASE_FLOOR = 0.5
+#: Path evaluations (``sample`` or ``exact`` calls) one planned tick may cost: two per step of
+#: the time law, one for the position.  A loop tick plans ``PLAN_AHEAD_TICKS`` of them; a
+#: stop's first tick also reads the three commands before it.
+EVALS_PER_TICK = 2 * SUBSTEPS + 1
+EVALS_PER_LOOP_TICK = PLAN_AHEAD_TICKS * EVALS_PER_TICK + 3
 
 
 @dataclass(frozen=True)
@@ -129,6 +142,8 @@ class StopPlan:
     peak_jerk_ratio: float
     peak_velocity_ratio: float = 0.0
     remainder: bool = False  # the move's own remainder (no time law was shorter and within limits)
+    clipped_ticks: int = 0  # ticks clipped to the limits axis by axis (no room to repair)
+    repairs: int = 0  # local re-plans at a lower margin
 
     @property
     def ticks(self) -> int:
@@ -152,99 +167,283 @@ def _interval(lo: float, hi: float, d1: float, bias: float, bound: float) -> tup
     return max(lo, x1), min(hi, x2)
 
 
-def _time_law(
-    path: PathSampler,
-    sigma0: float,
-    limits: Sequence[tuple[float, float]],
-    end_sigma: float,
-    max_ticks: int = MAX_STOP_TICKS,
-) -> list[float] | None:
-    """sigma at ticks 0, 1, 2 ... after the request, ending with the rest point (units: ticks);
-    None if it would take more than ``max_ticks``.
+class _TimeLaw:
+    """The time law, one loop tick per ``next_tick`` call (``SUBSTEPS`` steps of constant path
+    jerk, each reading the path's derivatives twice: a bounded cost per tick).
 
-    ``limits`` per axis (A, J) in rad per tick^2 and tick^3, already scaled by the margin.  The
-    law is integrated in ``SUBSTEPS`` steps per tick (constant path jerk on each).
+    ``limits`` per axis (A, J) in rad per tick^2 and tick^3.  ``done`` once the returned sigma is
+    the rest point (the release landed, the path stood still or the move's own end was reached).
     """
-    h = 1.0 / SUBSTEPS
-    sigma, w, alpha = sigma0, 1.0, 0.0
-    out = [sigma]
-    tiny = 1e-15
-    for n in range(1, MAX_STOP_TICKS * SUBSTEPS):
-        if len(out) > max_ticks + 1:
-            return None
-        if sigma >= end_sigma:  # ran into the move's own end: it is at rest there
-            out.append(end_sigma)
-            return out
-        ders = path.derivatives(sigma)
-        if all(abs(d1) <= tiny for _, d1, _, _ in ders):
-            out.append(sigma)
-            return out  # the path stands still here: stopped
-        # The limits at the step's start and at its predicted end (the path's own jerk may
-        # switch within the step): the step's jerk must meet both.
-        lo, hi = -math.inf, math.inf
-        alpha_low = -math.inf
-        cap = math.inf  # the path jerk a release can count on (near rest the path's own terms fade)
-        for point in (ders, path.derivatives(sigma + h * w)):
-            for (_, d1, d2, d3), (acc, jerk) in zip(point, limits, strict=True):
-                own, coupling = d3 * w**3, 3.0 * d2 * w * alpha
-                lo, hi = _interval(lo, hi, d1, own + coupling, jerk)
-                a_lo, _ = _interval(-math.inf, math.inf, d1, d2 * w * w, acc)
-                alpha_low = max(alpha_low, a_lo)
-                if abs(d1) > tiny:
-                    cap = min(cap, max(RELEASE_FLOOR * jerk, jerk - abs(own + coupling)) / abs(d1))
-        beta = _clamp((min(0.0, alpha_low) - alpha) / h, lo, hi)
-        beta = max(beta, -2.0 * (w + alpha * h) / (h * h))  # never past rest within the step
-        beta = min(beta, 2.0 * (1.0 - w - alpha * h) / (h * h))  # nor faster than the move
-        w_next = w + h * (alpha + h * beta / 2.0)
-        alpha_next = alpha + h * beta
-        # Release now if braking on would need more path jerk to land than the release has.
-        if alpha < 0.0 and (w_next <= 0.0 or alpha_next * alpha_next > 2.0 * w_next * cap):
-            return _land(out, sigma, w, alpha, (n - 1) * h, end_sigma, max_ticks)
-        sigma += h * (w + h * (alpha / 2.0 + h * beta / 6.0))
-        w, alpha = w_next, alpha_next
-        if w <= 0.0:
-            out.append(sigma)
-            return out if len(out) <= max_ticks + 1 else None
-        if n % SUBSTEPS == 0:
-            out.append(sigma)
-    raise ArithmeticError("controlled stop: the time law did not come to rest")
+
+    def __init__(
+        self, path: PathSampler, sigma0: float, limits: Sequence[tuple[float, float]], end_sigma: float
+    ) -> None:
+        self.path = path
+        self.limits = limits
+        self.end_sigma = end_sigma
+        self.sigma, self.w, self.alpha = sigma0, 1.0, 0.0
+        self.tick = 0  # ticks produced
+        self.done = False
+        self._release: tuple[float, float, float, float, float, float] | None = None
+
+    def next_tick(self) -> float:
+        """sigma at the next tick (units: ticks of the move)."""
+        self.tick += 1
+        if self._release is not None:
+            return self._landing()
+        h = 1.0 / SUBSTEPS
+        tiny = 1e-15
+        for sub in range(SUBSTEPS):
+            sigma, w, alpha = self.sigma, self.w, self.alpha
+            if sigma >= self.end_sigma:  # ran into the move's own end: it is at rest there
+                return self._rest(self.end_sigma)
+            ders = self.path.derivatives(sigma)
+            if all(abs(d1) <= tiny for _, d1, _, _ in ders):
+                return self._rest(sigma)  # the path stands still here: stopped
+            # The limits at the step's start and at its predicted end (the path's own jerk may
+            # switch within the step): the step's jerk must meet both.
+            lo, hi = -math.inf, math.inf
+            alpha_low = -math.inf
+            cap = math.inf  # the path jerk a release can count on (near rest the path's terms fade)
+            for point in (ders, self.path.derivatives(sigma + h * w)):
+                for (_, d1, d2, d3), (acc, jerk) in zip(point, self.limits, strict=True):
+                    own, coupling = d3 * w**3, 3.0 * d2 * w * alpha
+                    lo, hi = _interval(lo, hi, d1, own + coupling, jerk)
+                    a_lo, _ = _interval(-math.inf, math.inf, d1, d2 * w * w, acc)
+                    alpha_low = max(alpha_low, a_lo)
+                    if abs(d1) > tiny:
+                        cap = min(cap, max(RELEASE_FLOOR * jerk, jerk - abs(own + coupling)) / abs(d1))
+            beta = _clamp((min(0.0, alpha_low) - alpha) / h, lo, hi)
+            beta = max(beta, -2.0 * (w + alpha * h) / (h * h))  # never past rest within the step
+            beta = min(beta, 2.0 * (1.0 - w - alpha * h) / (h * h))  # nor faster than the move
+            w_next = w + h * (alpha + h * beta / 2.0)
+            alpha_next = alpha + h * beta
+            # Release now if braking on would need more path jerk to land than the release has.
+            if alpha < 0.0 and (w_next <= 0.0 or alpha_next * alpha_next > 2.0 * w_next * cap):
+                gamma = alpha * alpha / (2.0 * w)
+                self._release = (sigma, w, alpha, gamma, self.tick - 1 + sub * h, 2.0 * w / -alpha)
+                return self._landing()
+            self.sigma = sigma + h * (w + h * (alpha / 2.0 + h * beta / 6.0))
+            self.w, self.alpha = w_next, alpha_next
+            if self.w <= 0.0:
+                return self._rest(self.sigma)
+        return self.sigma
+
+    def snapshot(self) -> tuple[float, float, float, int, bool]:
+        """(sigma, w, alpha, tick, done) at the last tick produced (a release as its state)."""
+        if self._release is None or self.done:
+            return (self.sigma, self.w, self.alpha, self.tick, self.done)
+        sigma, w, alpha, gamma, t_release, _ = self._release
+        tau = self.tick - t_release
+        return (
+            sigma + tau * (w + tau * (alpha / 2.0 + tau * gamma / 6.0)),
+            w + tau * (alpha + tau * gamma / 2.0),
+            alpha + tau * gamma,
+            self.tick,
+            False,
+        )
+
+    def restore(self, snap: tuple[float, float, float, int, bool], limits: Sequence[tuple[float, float]]) -> None:
+        """Continue from ``snap`` with ``limits`` (braking again: a release is decided anew)."""
+        self.sigma, self.w, self.alpha, self.tick, self.done = snap
+        self.limits = limits
+        self._release = None
+
+    def _rest(self, sigma: float) -> float:
+        self.done = True
+        self.sigma, self.w, self.alpha = sigma, 0.0, 0.0
+        return sigma
+
+    def _landing(self) -> float:
+        """The last stretch in closed form: alpha rises at gamma = alpha^2 / (2 w) from the
+        release and reaches 0 with w, t_end ticks after it."""
+        assert self._release is not None
+        sigma, w, alpha, gamma, t_release, t_end = self._release
+        tau = min(self.tick - t_release, t_end)
+        at = min(sigma + tau * (w + tau * (alpha / 2.0 + tau * gamma / 6.0)), self.end_sigma)
+        if tau >= t_end:
+            return self._rest(at)
+        return at
 
 
 def _clamp(beta: float, lo: float, hi: float) -> float:
-    """``beta`` within [lo, hi]; the middle where no jerk meets every limit (the check decides)."""
+    """``beta`` within [lo, hi]; the middle where no jerk meets every limit (the guard decides)."""
     return 0.5 * (lo + hi) if lo > hi else min(max(beta, lo), hi)
 
 
-def _land(
-    out: list[float], sigma: float, w: float, alpha: float, t_now: float, end_sigma: float, max_ticks: int
-) -> list[float] | None:
-    """The last stretch in closed form: alpha rises at gamma = alpha^2 / (2 w) and reaches 0
-    with w, t_end ticks from ``t_now``; ``out`` gets the ticks up to it and the rest point."""
-    gamma = alpha * alpha / (2.0 * w)
-    t_end = 2.0 * w / -alpha
-    tick = math.floor(t_now + 1e-9) + 1
-    while tick - t_now < t_end:
-        tau = tick - t_now
-        out.append(sigma + tau * (w + tau * (alpha / 2.0 + tau * gamma / 6.0)))
-        tick += 1
-    out.append(sigma + t_end * (w + t_end * (alpha / 2.0 + t_end * gamma / 6.0)))
-    return [min(x, end_sigma) for x in out] if len(out) <= max_ticks + 1 else None
+class StopRun:
+    """A controlled stop planned while it runs: ``advance()`` once per loop tick plans up to
+    ``PLAN_AHEAD_TICKS`` more ticks of it (at most ``EVALS_PER_TICK`` path evaluations each);
+    ``command(m)`` is the command at stop tick m (m = 0 is the request tick); from ``ticks`` on
+    (``None`` while unknown) the command is ``final``.
 
+    Every planned tick is checked as it is made, on the finite differences the drive will see
+    (three commands of the move before it, the stop, three ticks of hold after it).  A tick that
+    breaks a limit is repaired locally: the law goes back ``REPAIR_BACK_TICKS`` (never to a tick
+    already commanded) and continues from its state there with every limit scaled by the next of
+    ``MARGINS``.  Planning runs ahead of the commands by up to ``PLAN_AHEAD_TICKS`` per tick, so a
+    repair nearly always has room; where it has none, the command is clipped to the limits axis
+    by axis (``clipped_ticks``, ``max_clip_counts``: how far from the path).  The move's own
+    remainder is the stop when it is within ``REMAINDER_WITHIN`` of the slower axis's one-axis
+    bound from the request's state (``stop_time_lower_bound``), where no time law is shorter.
+    """
 
-def _check(
-    rows: Sequence[Sequence[float]], limits: Sequence[StopLimits], period_s: float
-) -> tuple[float, float, float]:
-    """(peak v, a, j ratio) of the finite differences of ``rows`` (positions per tick)."""
-    peaks = [0.0, 0.0, 0.0]
-    for i, lim in enumerate(limits):
-        x = [r[i] for r in rows]
-        v = [(b - a) / period_s for a, b in zip(x, x[1:], strict=False)]
-        a = [(q - p) / period_s for p, q in zip(v, v[1:], strict=False)]
-        j = [(q - p) / period_s for p, q in zip(a, a[1:], strict=False)]
-        peaks[0] = max(peaks[0], max((abs(z) for z in v), default=0.0) / lim.v_max)
-        peaks[1] = max(peaks[1], max((abs(z) for z in a), default=0.0) / lim.a_max)
-        peaks[2] = max(peaks[2], max((abs(z) for z in j), default=0.0) / lim.j_max)
-    return peaks[0], peaks[1], peaks[2]
+    def __init__(
+        self,
+        sample: Callable[[int], Sequence[float]],
+        move_tick: int,
+        move_ticks: int,
+        limits: Sequence[StopLimits],
+        period_s: float,
+        exact: Callable[[float], list[tuple[float, float, float, float]]] | None = None,
+        counts_per_rad: Sequence[float] | None = None,
+    ) -> None:
+        self.path = PathSampler(sample, len(limits), exact)
+        self.limits = list(limits)
+        self.period_s = period_s
+        self.sigma_start = float(move_tick - 1)  # the last commanded point, reached on schedule
+        self.sigma_end = self.sigma_start
+        self._move_tick = move_tick
+        self._end = max(move_tick, move_ticks)
+        t = period_s
+        self._bounds = [(x.v_max * t, x.a_max * t * t, x.j_max * t**3) for x in limits]
+        self._cpr = list(counts_per_rad) if counts_per_rad is not None else [1.0] * len(limits)
+        self._history = [self.path.at(move_tick - 3), self.path.at(move_tick - 2), self.path.at(move_tick - 1)]
+        self.remainder = self._remainder_is_the_stop(move_ticks - move_tick)
+        self.margin = 1.0
+        self._law = _TimeLaw(self.path, self.sigma_start, self._scaled(1.0), float(move_ticks))
+        self.planned: list[tuple[float, ...]] = []  # checked commands, stop tick 0 on
+        self._snaps: list[tuple[float, float, float, int, bool]] = []  # the law after each
+        self.commanded = 0  # ticks handed out (never replanned)
+        self.ticks: int | None = None
+        self.repairs = 0
+        self._settle = 0
+        self.clipped_ticks = 0
+        self.max_clip_counts = 0.0
+
+    def _scaled(self, margin: float) -> list[tuple[float, float]]:
+        t = self.period_s
+        return [(margin * x.a_max * t * t, margin * x.j_max * t**3) for x in self.limits]
+
+    def _remainder_is_the_stop(self, remaining: int) -> bool:
+        """The move's own remainder, where it is already braking (the slower axis's velocity and
+        acceleration of opposite signs) and ends within ``REMAINDER_WITHIN`` of the one-axis
+        bound: there the time law, which cannot brake much harder than the move, would be
+        longer (and its release meets the move's own jerk)."""
+        t = self.period_s
+        x0, x1, x2 = self._history
+        lower, braking = 0.0, False
+        for i, lim in enumerate(self.limits):
+            v = (x2[i] - x1[i]) / t
+            a = (x2[i] - 2.0 * x1[i] + x0[i]) / (t * t)
+            bound = stop_time_lower_bound(v, a, lim.a_max, lim.j_max)
+            if bound > lower:
+                lower, braking = bound, v * a < 0.0
+        return braking and remaining * t <= REMAINDER_WITHIN * lower
+
+    @property
+    def final(self) -> tuple[float, ...] | None:
+        return self.planned[self.ticks] if self.ticks is not None else None
+
+    def advance(self) -> None:
+        """One loop tick's planning: up to ``PLAN_AHEAD_TICKS`` ticks."""
+        for _ in range(PLAN_AHEAD_TICKS):
+            if self.ticks is not None:
+                return
+            self._plan_one()
+
+    def command(self, m: int) -> tuple[float, ...]:
+        """The command at stop tick ``m``; plans on the spot only if planning fell behind."""
+        while self.ticks is None and len(self.planned) <= m:
+            self._plan_one()
+        self.commanded = max(self.commanded, m + 1)
+        return self.planned[m if self.ticks is None else min(m, self.ticks)]
+
+    def _rows(self, n: int) -> list[tuple[float, ...]]:
+        """The three commands before stop tick ``n``."""
+        rows = (self._history + self.planned[max(0, n - 3) : n])[-3:]
+        return rows
+
+    def _plan_one(self) -> None:
+        n = len(self.planned)
+        if self.remainder:
+            k = min(self._move_tick + n, self._end)
+            point, at_rest = self.path.at(k), k >= self._end
+            self.sigma_end = float(k)
+        elif self._law.done:  # landed; the guard clipped the way to the rest point
+            point, at_rest = self.path.position(self.sigma_end), True
+            self._settle += 1
+            if self._settle > MAX_SETTLE_TICKS:
+                raise ArithmeticError("controlled stop: the command did not settle at the rest point")
+        else:
+            sigma = self._law.next_tick()
+            point, at_rest = self.path.position(sigma), self._law.done
+            self.sigma_end = sigma
+        rows = self._rows(n)
+        held = [point] * (4 if at_rest else 1)  # at rest: three ticks of hold after it
+        if not self._within(rows + held) and not self.remainder and self._repair(n):
+            return
+        settled = self._within(rows + held)
+        if not self._within(rows + [point]):
+            point = self._clip(rows, point)
+        self.planned.append(point)
+        self._snaps.append(self._law.snapshot())
+        if at_rest and settled:
+            self.ticks = n
+
+    def _within(self, rows: Sequence[tuple[float, ...]]) -> bool:
+        for i, (vb, ab, jb) in enumerate(self._bounds):
+            x = [r[i] for r in rows]
+            for j in range(3, len(x)):
+                v = x[j] - x[j - 1]
+                a = v - (x[j - 1] - x[j - 2])
+                jerk = a - (x[j - 1] - 2.0 * x[j - 2] + x[j - 3])
+                if abs(v) > vb * (1 + CHECK_SLACK) or abs(a) > ab * (1 + CHECK_SLACK):
+                    return False
+                if abs(jerk) > jb * (1 + CHECK_SLACK):
+                    return False
+        return True
+
+    def _repair(self, n: int) -> bool:
+        """Go back and plan on at the next margin; False when there is no room (or no margin)."""
+        back = self.commanded
+        lower = [m for m in MARGINS if m < self.margin]
+        if back >= n or not lower:
+            return False
+        self.margin = lower[0]
+        self.repairs += 1
+        del self.planned[back:]
+        del self._snaps[back:]
+        snap = self._snaps[-1] if self._snaps else (self.sigma_start, 1.0, 0.0, 0, False)
+        self._law.restore(snap, self._scaled(self.margin))
+        return True
+
+    def _clip(self, rows: list[tuple[float, ...]], point: tuple[float, ...]) -> tuple[float, ...]:
+        """Each axis's command clipped to the velocity, then acceleration, then jerk limit."""
+        x3, x2, x1 = rows
+        out = []
+        for i, (vb, ab, jb) in enumerate(self._bounds):
+            x = point[i]
+            for centre, bound in ((x1[i], vb), (2.0 * x1[i] - x2[i], ab), (3.0 * (x1[i] - x2[i]) + x3[i], jb)):
+                x = min(max(x, centre - bound), centre + bound)
+            out.append(x)
+            self.max_clip_counts = max(self.max_clip_counts, abs(x - point[i]) * self._cpr[i])
+        self.clipped_ticks += 1
+        return tuple(out)
+
+    def peaks(self) -> tuple[float, float, float]:
+        """(v, a, j) peak ratios of the finite differences: history, stop, three ticks of hold."""
+        assert self.ticks is not None
+        rows = self._history + self.planned[: self.ticks + 1] + [self.planned[self.ticks]] * 3
+        peaks = [0.0, 0.0, 0.0]
+        for i, lim in enumerate(self.limits):
+            x = [r[i] for r in rows]
+            v = [(b - a) / self.period_s for a, b in zip(x, x[1:], strict=False)]
+            a = [(q - p) / self.period_s for p, q in zip(v, v[1:], strict=False)]
+            j = [(q - p) / self.period_s for p, q in zip(a, a[1:], strict=False)]
+            for slot, values, bound in ((0, v, lim.v_max), (1, a, lim.a_max), (2, j, lim.j_max)):
+                peaks[slot] = max(peaks[slot], max((abs(z) for z in values), default=0.0) / bound)
+        return peaks[0], peaks[1], peaks[2]
 
 
 def plan_stop(
@@ -255,62 +454,31 @@ def plan_stop(
     period_s: float,
     exact: Callable[[float], list[tuple[float, float, float, float]]] | None = None,
 ) -> StopPlan:
-    """The controlled stop of a move whose command at tick k is ``sample(k)``, requested at move
-    tick ``move_tick`` (the command of that tick is the stop's first sample); ``move_ticks`` is
-    the move's commanded completion tick (the path stands still after it); ``exact`` the
-    continuous path (``PathSampler``), where the shaper has one."""
-    path = PathSampler(sample, len(limits), exact)
-    sigma0 = float(move_tick - 1)  # the last commanded point, reached on schedule
-    pre = [path.at(move_tick - 3), path.at(move_tick - 2)]
-    history = pre + [path.at(move_tick - 1)]
-    # The move's own remainder is a stop too (on the path, within the move's limits): the
-    # fallback, and the better one late in the move's own deceleration.
-    end = max(move_tick, move_ticks)
-    remaining = end - move_tick
-    t2, t3 = period_s * period_s, period_s**3
-
-    def attempt(margin: float) -> StopPlan | None:
-        """The time law at ``margin`` if no longer than the remainder (else None)."""
-        scaled = [(margin * lim.a_max * t2, margin * lim.j_max * t3) for lim in limits]
-        sigmas = _time_law(path, sigma0, scaled, float(move_ticks), remaining - 1)
-        if sigmas is None:
-            return None
-        positions = [path.position(s) for s in sigmas[1:]]
-        return _checked(history, positions, sigma0, sigmas[-1], margin, limits, period_s)
-
-    failed = None
-    for margin in MARGINS:
-        plan = attempt(margin)
-        if plan is None:
-            break  # longer than the move's own end (a smaller margin is longer still)
-        if _within(plan):
-            if failed is not None:  # one step back towards the last failed scale
-                between = attempt(0.5 * (margin + failed))
-                if between is not None and _within(between) and between.ticks <= plan.ticks:
-                    return between
-            return plan
-        failed = margin
-    remainder = [path.at(k) for k in range(move_tick, end + 1)]
-    return replace(_checked(history, remainder, sigma0, float(end), 1.0, limits, period_s), remainder=True)
-
-
-def _within(plan: StopPlan) -> bool:
-    return max(plan.peak_velocity_ratio, plan.peak_accel_ratio, plan.peak_jerk_ratio) <= 1.0 + CHECK_SLACK
-
-
-def _checked(
-    history: list[tuple[float, ...]],
-    positions: list[tuple[float, ...]],
-    sigma0: float,
-    sigma_end: float,
-    margin: float,
-    limits: Sequence[StopLimits],
-    period_s: float,
-) -> StopPlan:
-    """The plan with its peak ratios, checked on the history, the stop and three ticks of hold."""
-    rows = history + positions + [positions[-1]] * 3
-    vel, acc, jerk = _check(rows, limits, period_s)
-    return StopPlan(tuple(positions), sigma0, sigma_end, margin, acc, jerk, vel)
+    """The whole stop of ``StopRun`` at once, ticks handed out as the loop does (for studies
+    and tests; the step runs it a tick at a time)."""
+    run = StopRun(sample, move_tick, move_ticks, limits, period_s, exact)
+    m = 0
+    while run.ticks is None or m <= run.ticks:
+        run.advance()
+        run.command(m)
+        run.command(m + 1)
+        m += 1
+        if m > MAX_STOP_TICKS:
+            raise ArithmeticError("controlled stop: the time law did not come to rest")
+    assert run.ticks is not None
+    vel, acc, jerk = run.peaks()
+    return StopPlan(
+        tuple(run.planned[: run.ticks + 1]),
+        run.sigma_start,
+        run.sigma_end,
+        run.margin,
+        acc,
+        jerk,
+        vel,
+        run.remainder,
+        run.clipped_ticks,
+        run.repairs,
+    )
 
 
 def stop_time_lower_bound(v: float, a: float, a_max: float, j_max: float) -> float:
