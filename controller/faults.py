@@ -20,6 +20,7 @@ class Fault(IntFlag):
     POSITION_LIMIT = 1 << 5  # measured position outside the axis limits
     ESTOP = 1 << 6  # emergency stop requested
     TIMING = 1 << 7  # the runner reports lateness over its bound
+    STOP_PLAN = 1 << 8  # a controlled stop could not stay within its limits and on its path
 
 
 @dataclass(frozen=True)

@@ -507,6 +507,13 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
         state.stop.advance()  # this tick's share of the planning (bounded)
         command = list(state.stop.command(m))
         accel = _stop_accel(state.stop, m, cfg.period_s)
+        if state.stop.failed:
+            state.latch.raise_(
+                Fault.STOP_PLAN,
+                inp.tick,
+                None,
+                f"controlled stop left its path by {state.stop.max_clip_counts:.3g} counts at stop tick {m}",
+            )
         if state.stop.ticks is not None and m >= state.stop.ticks:
             stopped = True
             state.hold_rad = command

@@ -39,7 +39,7 @@ from dataclasses import dataclass, replace
 
 #: The limit scales tried in turn until the check passes (then one between that and the last
 #: failed one; then the move's own remainder).
-MARGINS = (1.0, 0.95, 0.85, 0.7, 0.5, 0.2)
+MARGINS = (1.0, 0.99, 0.95, 0.85, 0.7, 0.5)
 #: Finite-difference slack on the check (floating-point rounding of positions ~1e3 rad).
 CHECK_SLACK = 1e-6
 #: Ticks of the stop planned per loop tick, ahead of the commands (``StopRun.advance``).
@@ -48,6 +48,9 @@ PLAN_AHEAD_TICKS = 4
 REPAIR_BACK_TICKS = 8
 #: The move's own remainder is the stop when it is within this factor of the one-axis bound.
 REMAINDER_WITHIN = 3.0
+#: A clipped command this far from the path (counts, any axis) ends the stop: the step then
+#: latches ``Fault.STOP_PLAN`` (torque off).  The issue's path tolerance is one count.
+CLIP_LIMIT_COUNTS = 1.0
 #: Ticks a clipped command may take to settle on the rest point once the time law has landed.
 MAX_SETTLE_TICKS = 100
 #: A stop never takes longer than this many ticks (a guard against a stalled time law).
@@ -62,6 +65,10 @@ RELEASE_FLOOR = 0.5
 #: stop's first tick also reads the three commands before it.
 EVALS_PER_TICK = 2 * SUBSTEPS + 1
 EVALS_PER_LOOP_TICK = PLAN_AHEAD_TICKS * EVALS_PER_TICK + 3
+
+
+#: The time law's state at a tick: (sigma, w, alpha, tick, done).
+Snapshot = tuple[float, float, float, int, bool]
 
 
 @dataclass(frozen=True)
@@ -176,10 +183,16 @@ class _TimeLaw:
     """
 
     def __init__(
-        self, path: PathSampler, sigma0: float, limits: Sequence[tuple[float, float]], end_sigma: float
+        self,
+        path: PathSampler,
+        sigma0: float,
+        limits: Sequence[tuple[float, float]],
+        end_sigma: float,
+        hard: Sequence[tuple[float, float]] | None = None,
     ) -> None:
         self.path = path
         self.limits = limits
+        self.hard = limits if hard is None else hard  # the unscaled limits, where scaled ones leave no jerk
         self.end_sigma = end_sigma
         self.sigma, self.w, self.alpha = sigma0, 1.0, 0.0
         self.tick = 0  # ticks produced
@@ -203,16 +216,22 @@ class _TimeLaw:
             # The limits at the step's start and at its predicted end (the path's own jerk may
             # switch within the step): the step's jerk must meet both.
             lo, hi = -math.inf, math.inf
+            hard_lo, hard_hi = -math.inf, math.inf
             alpha_low = -math.inf
             cap = math.inf  # the path jerk a release can count on (near rest the path's terms fade)
-            for point in (ders, self.path.derivatives(sigma + h * w)):
-                for (_, d1, d2, d3), (acc, jerk) in zip(point, self.limits, strict=True):
+            points = (ders, self.path.derivatives(sigma + h * w))
+            for point in points:
+                for (_, d1, d2, d3), (acc, jerk), (_, hard_jerk) in zip(point, self.limits, self.hard, strict=True):
                     own, coupling = d3 * w**3, 3.0 * d2 * w * alpha
                     lo, hi = _interval(lo, hi, d1, own + coupling, jerk)
+                    hard_lo, hard_hi = _interval(hard_lo, hard_hi, d1, own + coupling, hard_jerk)
                     a_lo, _ = _interval(-math.inf, math.inf, d1, d2 * w * w, acc)
                     alpha_low = max(alpha_low, a_lo)
                     if abs(d1) > tiny:
                         cap = min(cap, max(RELEASE_FLOOR * jerk, jerk - abs(own + coupling)) / abs(d1))
+            if lo > hi:  # the path's own jerk leaves the scaled limits no room: the limits
+                lo, hi = hard_lo, hard_hi
+            cap = min(cap, max(hi, 0.0))  # a release's jerk starts now, on top of the path's own
             beta = _clamp((min(0.0, alpha_low) - alpha) / h, lo, hi)
             beta = max(beta, -2.0 * (w + alpha * h) / (h * h))  # never past rest within the step
             beta = min(beta, 2.0 * (1.0 - w - alpha * h) / (h * h))  # nor faster than the move
@@ -229,7 +248,7 @@ class _TimeLaw:
                 return self._rest(self.sigma)
         return self.sigma
 
-    def snapshot(self) -> tuple[float, float, float, int, bool]:
+    def snapshot(self) -> Snapshot:
         """(sigma, w, alpha, tick, done) at the last tick produced (a release as its state)."""
         if self._release is None or self.done:
             return (self.sigma, self.w, self.alpha, self.tick, self.done)
@@ -243,7 +262,7 @@ class _TimeLaw:
             False,
         )
 
-    def restore(self, snap: tuple[float, float, float, int, bool], limits: Sequence[tuple[float, float]]) -> None:
+    def restore(self, snap: Snapshot, limits: Sequence[tuple[float, float]]) -> None:
         """Continue from ``snap`` with ``limits`` (braking again: a release is decided anew)."""
         self.sigma, self.w, self.alpha, self.tick, self.done = snap
         self.limits = limits
@@ -311,12 +330,13 @@ class StopRun:
         self._history = [self.path.at(move_tick - 3), self.path.at(move_tick - 2), self.path.at(move_tick - 1)]
         self.remainder = self._remainder_is_the_stop(move_ticks - move_tick)
         self.margin = 1.0
-        self._law = _TimeLaw(self.path, self.sigma_start, self._scaled(1.0), float(move_ticks))
+        self._law = _TimeLaw(self.path, self.sigma_start, self._scaled(1.0), float(move_ticks), self._scaled(1.0))
         self.planned: list[tuple[float, ...]] = []  # checked commands, stop tick 0 on
-        self._snaps: list[tuple[float, float, float, int, bool]] = []  # the law after each
+        self._snaps: list[Snapshot] = []  # the law's state after each planned tick
         self.commanded = 0  # ticks handed out (never replanned)
         self.ticks: int | None = None
         self.repairs = 0
+        self.failed = False  # a clipped command left the path by more than CLIP_LIMIT_COUNTS
         self._settle = 0
         self.clipped_ticks = 0
         self.max_clip_counts = 0.0
@@ -348,14 +368,16 @@ class StopRun:
     def advance(self) -> None:
         """One loop tick's planning: up to ``PLAN_AHEAD_TICKS`` ticks."""
         for _ in range(PLAN_AHEAD_TICKS):
-            if self.ticks is not None:
+            if self.ticks is not None or self.failed:
                 return
             self._plan_one()
 
     def command(self, m: int) -> tuple[float, ...]:
         """The command at stop tick ``m``; plans on the spot only if planning fell behind."""
-        while self.ticks is None and len(self.planned) <= m:
+        while self.ticks is None and not self.failed and len(self.planned) <= m:
             self._plan_one()
+        if len(self.planned) <= m:  # failed: the last command (the step turns torque off)
+            return self.planned[-1] if self.planned else self._history[-1]
         self.commanded = max(self.commanded, m + 1)
         return self.planned[m if self.ticks is None else min(m, self.ticks)]
 
@@ -370,11 +392,11 @@ class StopRun:
             k = min(self._move_tick + n, self._end)
             point, at_rest = self.path.at(k), k >= self._end
             self.sigma_end = float(k)
-        elif self._law.done:  # landed; the guard clipped the way to the rest point
+        elif self._law.done:  # landed; clipped commands on their way to the rest point
             point, at_rest = self.path.position(self.sigma_end), True
             self._settle += 1
             if self._settle > MAX_SETTLE_TICKS:
-                raise ArithmeticError("controlled stop: the command did not settle at the rest point")
+                self.failed = True
         else:
             sigma = self._law.next_tick()
             point, at_rest = self.path.position(sigma), self._law.done
@@ -429,6 +451,7 @@ class StopRun:
             out.append(x)
             self.max_clip_counts = max(self.max_clip_counts, abs(x - point[i]) * self._cpr[i])
         self.clipped_ticks += 1
+        self.failed = self.failed or self.max_clip_counts > CLIP_LIMIT_COUNTS
         return tuple(out)
 
     def peaks(self) -> tuple[float, float, float]:
@@ -463,8 +486,8 @@ def plan_stop(
         run.command(m)
         run.command(m + 1)
         m += 1
-        if m > MAX_STOP_TICKS:
-            raise ArithmeticError("controlled stop: the time law did not come to rest")
+        if run.failed or m > MAX_STOP_TICKS:
+            raise ArithmeticError(f"controlled stop: no stop within the limits and on the path (tick {m})")
     assert run.ticks is not None
     vel, acc, jerk = run.peaks()
     return StopPlan(
