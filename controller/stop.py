@@ -22,30 +22,33 @@ gamma = alpha^2 / (2 w), which lands w = 0 and alpha = 0 at the same instant (a 
 the stop ends exactly at rest).  That is the minimum-time jerk-limited stop where the path is
 straight (both axes cruising); on a curved stretch it is a greedy approximation of it.
 
-The plan is checked before it is handed out, on what the drive will see: the finite differences
-of the commanded positions (three ticks of the move before the stop, the stop, the hold after)
-must stay within V, A, J.  A plan that does not is made again with every limit scaled down
-(``MARGINS`` in turn, then one scale between the first that passes and the last that failed);
-``StopPlan.margin`` records the scale used; the move's own remainder is the stop when no time law
-is shorter.  Planning costs a pass over the stop's ticks per scale tried, at the tick that asks
-for it (``scara stops`` measures it).
+The stop is planned while it runs, a few ticks ahead of the commands (``StopRun``): the work
+of one loop tick is bounded (``EVALS_PER_LOOP_TICK`` path evaluations, whatever the move or the
+instant), where planning the whole stop at the requesting tick took 4-15 ms of Python, up to
+113 ms.  Each planned tick is checked on what the drive will see (the finite differences of the
+commanded positions: three ticks of the move before the stop, the stop, the hold after) against
+V, A, J; a tick that fails is re-planned from the first tick not yet commanded with every limit
+scaled down (``MARGINS``).  The move's own remainder is the stop where the move is already
+braking and ends within ``REMAINDER_WITHIN`` of the one-axis bound.  Where no repair has room,
+the command is clipped axis by axis to the limits; a clip beyond ``CLIP_LIMIT_COUNTS`` from the
+path fails the stop, and the step turns the torque off (``Fault.STOP_PLAN``, the price of a
+bounded tick: measured in ``docs/controller.md``).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
-#: The limit scales tried in turn until the check passes (then one between that and the last
-#: failed one; then the move's own remainder).
+#: The limit scales a repair steps down (and then again from the top, up to ``MAX_REPAIRS``).
 MARGINS = (1.0, 0.99, 0.95, 0.85, 0.7, 0.5)
 #: Finite-difference slack on the check (floating-point rounding of positions ~1e3 rad).
 CHECK_SLACK = 1e-6
 #: Ticks of the stop planned per loop tick, ahead of the commands (``StopRun.advance``).
 PLAN_AHEAD_TICKS = 4
-#: How far back a repair re-plans from the tick that broke a limit.
-REPAIR_BACK_TICKS = 8
+#: Repairs one stop may make (the ladder of ``MARGINS`` several times over).
+MAX_REPAIRS = 60
 #: The move's own remainder is the stop when it is within this factor of the one-axis bound.
 REMAINDER_WITHIN = 3.0
 #: A clipped command this far from the path (counts, any axis) ends the stop: the step then
@@ -54,7 +57,7 @@ CLIP_LIMIT_COUNTS = 1.0
 #: Ticks a clipped command may take to settle on the rest point once the time law has landed.
 MAX_SETTLE_TICKS = 100
 #: A stop never takes longer than this many ticks (a guard against a stalled time law).
-MAX_STOP_TICKS = 100_000
+MAX_STOP_TICKS = 20_000
 #: Integration steps of the time law per loop tick.
 SUBSTEPS = 4
 #: The release is timed on at least this share of the jerk limit (the path's own jerk terms,
@@ -64,7 +67,9 @@ RELEASE_FLOOR = 0.5
 #: the time law, one for the position.  A loop tick plans ``PLAN_AHEAD_TICKS`` of them; a
 #: stop's first tick also reads the three commands before it.
 EVALS_PER_TICK = 2 * SUBSTEPS + 1
-EVALS_PER_LOOP_TICK = PLAN_AHEAD_TICKS * EVALS_PER_TICK + 3
+#: The bound on one loop tick: ``PLAN_AHEAD_TICKS`` planned (or repaired) ticks, two more planned
+#: on the spot where repairs left planning behind the commands, the three commands before a stop.
+EVALS_PER_LOOP_TICK = (PLAN_AHEAD_TICKS + 2) * EVALS_PER_TICK + 3
 
 
 #: The time law's state at a tick: (sigma, w, alpha, tick, done).
@@ -219,19 +224,20 @@ class _TimeLaw:
             hard_lo, hard_hi = -math.inf, math.inf
             alpha_low = -math.inf
             cap = math.inf  # the path jerk a release can count on (near rest the path's terms fade)
-            points = (ders, self.path.derivatives(sigma + h * w))
-            for point in points:
-                for (_, d1, d2, d3), (acc, jerk), (_, hard_jerk) in zip(point, self.limits, self.hard, strict=True):
+            limits = list(zip(self.limits, self.hard, strict=True))
+            for point in (ders, self.path.derivatives(sigma + h * w)):
+                for (_, d1, d2, d3), ((acc, jerk), (_, stiff)) in zip(point, limits, strict=True):
                     own, coupling = d3 * w**3, 3.0 * d2 * w * alpha
                     lo, hi = _interval(lo, hi, d1, own + coupling, jerk)
-                    hard_lo, hard_hi = _interval(hard_lo, hard_hi, d1, own + coupling, hard_jerk)
+                    hard_lo, hard_hi = _interval(hard_lo, hard_hi, d1, own + coupling, stiff)
                     a_lo, _ = _interval(-math.inf, math.inf, d1, d2 * w * w, acc)
                     alpha_low = max(alpha_low, a_lo)
                     if abs(d1) > tiny:
                         cap = min(cap, max(RELEASE_FLOOR * jerk, jerk - abs(own + coupling)) / abs(d1))
             if lo > hi:  # the path's own jerk leaves the scaled limits no room: the limits
                 lo, hi = hard_lo, hard_hi
-            cap = min(cap, max(hi, 0.0))  # a release's jerk starts now, on top of the path's own
+            if hi > 0.0:  # a release's jerk starts now, on top of the path's own
+                cap = min(cap, hi)
             beta = _clamp((min(0.0, alpha_low) - alpha) / h, lo, hi)
             beta = max(beta, -2.0 * (w + alpha * h) / (h * h))  # never past rest within the step
             beta = min(beta, 2.0 * (1.0 - w - alpha * h) / (h * h))  # nor faster than the move
@@ -298,11 +304,13 @@ class StopRun:
 
     Every planned tick is checked as it is made, on the finite differences the drive will see
     (three commands of the move before it, the stop, three ticks of hold after it).  A tick that
-    breaks a limit is repaired locally: the law goes back ``REPAIR_BACK_TICKS`` (never to a tick
-    already commanded) and continues from its state there with every limit scaled by the next of
-    ``MARGINS``.  Planning runs ahead of the commands by up to ``PLAN_AHEAD_TICKS`` per tick, so a
-    repair nearly always has room; where it has none, the command is clipped to the limits axis
-    by axis (``clipped_ticks``, ``max_clip_counts``: how far from the path).  The move's own
+    breaks a limit is repaired: the law goes back to the first tick not yet commanded and
+    continues from its state there with every limit scaled by the next of ``MARGINS``.  Planning
+    runs ahead of the commands by up to ``PLAN_AHEAD_TICKS`` per tick, so a repair usually has
+    room; where it has none, the command is clipped to the limits axis by axis
+    (``clipped_ticks``; ``max_clip_counts``, how far from the path, thousandths of a count on the
+    standard moves).  A clip of more than ``CLIP_LIMIT_COUNTS`` is a failed stop (``failed``: the
+    step latches ``Fault.STOP_PLAN``, torque off).  The move's own
     remainder is the stop when it is within ``REMAINDER_WITHIN`` of the slower axis's one-axis
     bound from the request's state (``stop_time_lower_bound``), where no time law is shorter.
     """
@@ -327,10 +335,11 @@ class StopRun:
         t = period_s
         self._bounds = [(x.v_max * t, x.a_max * t * t, x.j_max * t**3) for x in limits]
         self._cpr = list(counts_per_rad) if counts_per_rad is not None else [1.0] * len(limits)
-        self._history = [self.path.at(move_tick - 3), self.path.at(move_tick - 2), self.path.at(move_tick - 1)]
+        self._history = [self.path.at(move_tick - back) for back in (3, 2, 1)]
         self.remainder = self._remainder_is_the_stop(move_ticks - move_tick)
         self.margin = 1.0
-        self._law = _TimeLaw(self.path, self.sigma_start, self._scaled(1.0), float(move_ticks), self._scaled(1.0))
+        unscaled = self._scaled(1.0)
+        self._law = _TimeLaw(self.path, self.sigma_start, unscaled, float(move_ticks), unscaled)
         self.planned: list[tuple[float, ...]] = []  # checked commands, stop tick 0 on
         self._snaps: list[Snapshot] = []  # the law's state after each planned tick
         self.commanded = 0  # ticks handed out (never replanned)
@@ -410,6 +419,7 @@ class StopRun:
             point = self._clip(rows, point)
         self.planned.append(point)
         self._snaps.append(self._law.snapshot())
+        self.failed = self.failed or len(self.planned) > MAX_STOP_TICKS
         if at_rest and settled:
             self.ticks = n
 
@@ -429,10 +439,10 @@ class StopRun:
     def _repair(self, n: int) -> bool:
         """Go back and plan on at the next margin; False when there is no room (or no margin)."""
         back = self.commanded
-        lower = [m for m in MARGINS if m < self.margin]
-        if back >= n or not lower:
+        if back >= n or self.repairs >= MAX_REPAIRS:
             return False
-        self.margin = lower[0]
+        lower = [m for m in MARGINS if m < self.margin]
+        self.margin = lower[0] if lower else MARGINS[0]  # the ladder again, from where it stands
         self.repairs += 1
         del self.planned[back:]
         del self._snaps[back:]
@@ -446,7 +456,8 @@ class StopRun:
         out = []
         for i, (vb, ab, jb) in enumerate(self._bounds):
             x = point[i]
-            for centre, bound in ((x1[i], vb), (2.0 * x1[i] - x2[i], ab), (3.0 * (x1[i] - x2[i]) + x3[i], jb)):
+            centres = (x1[i], 2.0 * x1[i] - x2[i], 3.0 * (x1[i] - x2[i]) + x3[i])
+            for centre, bound in zip(centres, (vb, ab, jb), strict=True):
                 x = min(max(x, centre - bound), centre + bound)
             out.append(x)
             self.max_clip_counts = max(self.max_clip_counts, abs(x - point[i]) * self._cpr[i])

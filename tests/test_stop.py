@@ -104,8 +104,9 @@ def _ratios(rows: np.ndarray, cfg: ccfg.ControllerConfig) -> tuple[float, float,
     )
 
 
-def _stop_mid_move(cfg, start, target, fraction, request=Request.QUICK_STOP):
-    """Move, request ``request`` at ``fraction`` of the move; run to standstill + 5 ticks."""
+def _stop_mid_move(cfg, start, target, fraction, request=Request.QUICK_STOP, allow_failed=False):
+    """Move, request ``request`` at ``fraction`` of the move; run to standstill + 5 ticks.  With
+    ``allow_failed`` a stop that failed (``Fault.STOP_PLAN``, torque off) returns standstill None."""
     arm = _enabled(cfg, start)
     arm.step(Request.MOVE, target)
     assert arm.state.mode is Mode.MOVING, arm.state.mode
@@ -122,6 +123,8 @@ def _stop_mid_move(cfg, start, target, fraction, request=Request.QUICK_STOP):
         if out.stop_complete or out.move_complete:
             standstill = arm.tick - 1
             break
+        if allow_failed and arm.state.latch.flags & Fault.STOP_PLAN:
+            return arm, moves, request_tick, None, before
         out = arm.step()
     assert standstill is not None, "the stop did not come to rest"
     for _ in range(5):
@@ -151,9 +154,14 @@ def test_stop_at_a_random_instant_stays_within_limits_and_on_the_path(name, m, s
     cfg = replace(base, axes=axes)
     t0, t1, r0, r1, fraction = m
     assume(abs(t1 - t0) + abs(r1 - r0) > 1e-3)  # a move that lasts at least a tick
-    arm, moves, req, rest, _ = _stop_mid_move(cfg, (t0, r0), (t1, r1), fraction)
+    arm, moves, req, rest, _ = _stop_mid_move(cfg, (t0, r0), (t1, r1), fraction, allow_failed=True)
     cmd = np.array(arm.commands)
     why = f"{name} move {(t0, r0)} -> {(t1, r1)} stopped at {fraction:.4f}, limits x{scale}"
+    if rest is None:  # a failed stop (its rate: test_failed_stops_are_rare): torque off, in limits
+        assert arm.state.mode is Mode.FAULT and arm.state.latch.first.fault is Fault.STOP_PLAN, why
+        v, a, j = _ratios(cmd[req - 3 : -1], cfg)  # up to the tick that turned the torque off
+        assert v <= 1 + SLACK and a <= 1 + SLACK and j <= 1 + SLACK, f"{why}: ratios v {v} a {a} j {j}"
+        return
     v, a, j = _ratios(cmd[req - 3 : rest + 5], cfg)
     assert v <= 1 + SLACK and a <= 1 + SLACK and j <= 1 + SLACK, f"{why}: ratios v {v} a {a} j {j}"
     dev = _deviation_counts(cmd[req : rest + 1], _fine_path(moves, cfg.period_s), cfg.axes[0].counts_per_rad)

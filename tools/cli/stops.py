@@ -35,12 +35,14 @@ def run(args) -> int:
     print(f"Controlled stops every {args.step_ms:g} ms of the standard move ({args.robot}, stop 8)")
     print(
         f"{'method':<14}{'move s':>8}{'stops':>7}{'t/t_min med':>13}{'p95':>7}{'max':>7}"
-        f"{'scaled':>8}{'remain':>8}{'a/A':>7}{'j/J':>7}{'plan cpu ms med':>17}{'max':>7}"
+        f"{'repair':>8}{'clip':>7}{'fail':>5}{'remain':>8}{'a/A':>7}{'j/J':>7}"
+        f"{'tick cpu ms med':>17}{'max':>7}"
     )
     for r in rows:
         print(
             f"{r.method:<14}{r.move_s:>8.3f}{r.stops:>7}{r.ratio_median:>13.3f}{r.ratio_p95:>7.3f}"
-            f"{r.ratio_max:>7.3f}{r.reduced_share:>8.1%}{r.remainder_share:>8.1%}{r.peak_accel_ratio:>7.3f}"
+            f"{r.ratio_max:>7.3f}{r.reduced_share:>8.1%}{r.clipped_share:>7.1%}{r.failed:>5d}"
+            f"{r.remainder_share:>8.1%}{r.peak_accel_ratio:>7.3f}"
             f"{r.peak_jerk_ratio:>7.3f}{r.plan_ms_median:>17.1f}{r.plan_ms_max:>7.1f}"
         )
     if any(r.sim for r in rows):
@@ -55,7 +57,8 @@ def run(args) -> int:
             print(f"{r.method:<14}" + "; ".join(cells))
     print(
         "\nt/t_min: stop duration over the slower axis's own time-optimal stop from its state (ignores the "
-        "path); scaled: share planned with limits scaled below 1; remain: share where the move's own "
-        "remainder was the stop"
+        "path); repair: share re-planned with limits scaled below 1; clip: share with a command clipped "
+        "to the limits; fail: stops that failed (torque off); remain: share where the move's own "
+        "remainder was the stop; tick cpu: the worst loop tick of planning in each stop (median, max)"
     )
     return 0

@@ -2,7 +2,9 @@
 minimum, how costly to plan, and the belt vibration they leave on the simulator.
 
 For each command-shaping method, a stop is requested every ``step_ms`` of the standard move and
-planned by the controller itself (``controller.loop.plan_stop_of``, as the step does).  The
+planned by the controller itself, a tick at a time as the step runs it (``controller.loop.stop_run_of``:
+``advance`` then the commands of that tick and the next); the CPU time of the worst loop tick of
+each stop is kept (``process_time``, so other jobs on the machine do not count).  The
 duration runs from the last on-schedule tick to rest; its lower bound is the slower axis's own
 time-optimal jerk-limited stop from its state there (``controller.stop.stop_time_lower_bound``,
 which ignores the path, so a ratio above 1 is partly the price of staying on the path).  A few
@@ -16,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.loop import move_limits, plan_move, plan_stop_of, stop_limits
+from controller.loop import move_limits, plan_move, stop_limits, stop_run_of
 from controller.stop import stop_time_lower_bound
 from sim_backend.physics.robots import get_robot
 from tools.runners.simulated import simulate_move
@@ -37,12 +39,14 @@ class MethodStops:
     ratio_median: float  # duration / lower bound
     ratio_p95: float
     ratio_max: float
-    reduced_share: float  # planned with the limits scaled below 1
+    reduced_share: float  # repaired: re-planned with the limits scaled below 1
     remainder_share: float  # the move's own remainder was the stop
     peak_accel_ratio: float
     peak_jerk_ratio: float
-    plan_ms_median: float  # CPU time of planning one stop, ms
-    plan_ms_max: float
+    plan_ms_median: float  # CPU time of a stop's worst loop tick of planning, ms (median over stops)
+    plan_ms_max: float  # ... the worst over every stop
+    failed: int = 0  # stops that failed (Fault.STOP_PLAN in the step: torque off)
+    clipped_share: float = 0.0  # stops with a command clipped to the limits (no room to repair)
     sim: list[dict]
 
     def as_dict(self) -> dict:
@@ -59,21 +63,34 @@ def sweep(robot_name: str, method: str, step_ms: float, with_sim: bool = True) -
     n = max(m.ticks for m in moves)
     step = max(1, round(step_ms * 1e-3 / cfg.period_s))
     ratios, plan_ms, acc, jerk, reduced, remainder = [], [], [], [], 0, 0
+    failed = clipped = 0
     for k in range(1, n, step):
-        t0 = time.process_time()  # CPU time: the wall clock here is shared with other jobs
-        plan = plan_stop_of(cfg, moves, k, n, move_limits(cfg, target))
-        plan_ms.append((time.process_time() - t0) * 1e3)
+        run = stop_run_of(cfg, moves, k, n, move_limits(cfg, target))
+        worst, m = 0.0, 0
+        while not run.failed and (run.ticks is None or m <= run.ticks):
+            t0 = time.process_time()  # CPU time: the wall clock here is shared with other jobs
+            run.advance()
+            run.command(m)
+            run.command(m + 1)
+            worst = max(worst, time.process_time() - t0)
+            m += 1
+        plan_ms.append(worst * 1e3)
+        if run.failed or run.ticks is None:
+            failed += 1
+            continue
         lower = max(
-            stop_time_lower_bound(*m.sample(k - 1)[1:], lim.a_max, lim.j_max)
-            for m, lim in zip(moves, limits, strict=True)
+            stop_time_lower_bound(*mv.sample(k - 1)[1:], lim.a_max, lim.j_max)
+            for mv, lim in zip(moves, limits, strict=True)
         )
-        duration = (plan.ticks + 1) * cfg.period_s
+        duration = (run.ticks + 1) * cfg.period_s
         if lower > 2 * cfg.period_s:  # a stop of a tick or two is rounding, not a ratio
             ratios.append(duration / lower)
-        acc.append(plan.peak_accel_ratio)
-        jerk.append(plan.peak_jerk_ratio)
-        reduced += plan.margin < 1.0
-        remainder += plan.remainder
+        _, a_peak, j_peak = run.peaks()
+        acc.append(a_peak)
+        jerk.append(j_peak)
+        reduced += run.repairs > 0
+        remainder += run.remainder
+        clipped += run.clipped_ticks > 0
     sim = []
     if with_sim:
         stop = stop_positions_counts(robot)[POSITION]
@@ -106,4 +123,6 @@ def sweep(robot_name: str, method: str, step_ms: float, with_sim: bool = True) -
         float(np.median(plan_ms)),
         max(plan_ms),
         sim,
+        failed,
+        clipped / count,
     )
