@@ -63,6 +63,24 @@ def dynamic_brake_torque(plant: Plant) -> tuple[float, float]:
     return out[0], out[1]
 
 
+#: A drive's own quick-stop ramp (CiA 402 0x605A codes 1, 2, 5, 6): its speed loop follows a
+#: speed reference ramped to zero at the quick-stop deceleration.  The proportional gain puts
+#: the pole of the motor's own inertia at this value per plant period (the load through the belt
+#: only adds inertia, which slows the loop and keeps it stable).
+RAMP_POLE = 0.5
+#: The ramp is over when its reference is zero and the motor turns slower than this, rad/s.
+RAMP_STILL_RAD_S = 0.5
+
+
+def ramp_torque(plant: Plant, axis: int, speed_ref_rad_s: float) -> float:
+    """The torque (N m) of a drive's own speed loop holding ``axis`` to ``speed_ref_rad_s``,
+    within the amplifier's limit (the drive's quick-stop ramp, as a real servo drive runs it)."""
+    motor = (plant.robot.motor_t, plant.robot.motor_r)[axis]
+    gain = (1.0 - RAMP_POLE) * motor.inertia / plant.dt
+    tq = gain * (speed_ref_rad_s - plant.motor_speeds[axis])
+    return max(-motor.torque_limit_nm, min(motor.torque_limit_nm, tq))
+
+
 @dataclass
 class InjectedFaults:
     """Switches a test flips to make the emulated drive misbehave."""

@@ -11,9 +11,14 @@ dictionary of ``hal.can.link.cia402_dictionary`` and implements:
   rated torque 0x6076) is applied to the plant for one period (``EmulatedDrive.step(1)``) by
   every axis in Operation Enabled (zero otherwise), then TPDO1 (statusword, position counts) is
   transmitted.  Statusword bit 14 toggles on each new encoder sample;
+* quick stop (controlword bit 2 low) as the quick stop option code 0x605A says: 0 torque off
+  at once (Switch On Disabled); 1, 2, 5, 6 the drive's own ramp at 0x6085 (counts/s^2) in Quick
+  Stop Active, a speed loop of its own (``hal.emulated_drive.ramp_torque``), then Switch On
+  Disabled (1, 2) or holding zero speed there (5, 6, the default 6);
 * heartbeat producer (0x1017, canopen's NMT slave) and consumer of the host (0x1016): if the host's
   heartbeat or its SYNC stops for the consumer time while an axis is in Operation Enabled, the
-  drive quick-stops by itself (torque zero) and sends EMCY 0x8130.  A pause of the emulator's
+  drive reacts as the abort connection option code 0x6007 says (0 nothing, 1 fault, 2 disable
+  voltage, 3 quick stop as 0x605A says, the default) and sends EMCY 0x8130.  A pause of the emulator's
   own (``hal.emulated_drive.SELF_STALL_S``: its process not running) is not counted as silence.
 
 Fault injection hooks (for tests and for a person at ``scara emulate can``): drop N TPDOs, stop
@@ -33,17 +38,22 @@ import can
 import canopen
 
 from hal.can.link import (
+    ABORT_DISABLE_VOLTAGE,
+    ABORT_FAULT,
+    ABORT_QUICK_STOP,
     CW_FAULT_RESET,
     EMCY_HEARTBEAT,
     HOST_NODE_ID,
     MODE_CST,
+    QUICK_STOP_DECEL_DEFAULT,
+    QUICK_STOP_OPTIONS,
     SW_SAMPLE_TOGGLE,
     SYNC_COB_ID,
     DriveState,
     cia402_dictionary,
     error_frame,
 )
-from hal.emulated_drive import SELF_STALL_S, EmulatedDrive
+from hal.emulated_drive import RAMP_STILL_RAD_S, SELF_STALL_S, EmulatedDrive, ramp_torque
 
 S = DriveState
 EMCY_DRIVE_FAULT = 0x2310  # CiA 402 error code: continuous over-current (the default injected)
@@ -70,6 +80,10 @@ class _Axis:
     toggle: int = 0
     pdo_ready: bool = False
     consumer_ms: int = 0
+    quick_stop_option: int = 6  # 0x605A
+    abort_option: int = ABORT_QUICK_STOP  # 0x6007: the reaction to a lost master
+    decel_counts_s2: int = QUICK_STOP_DECEL_DEFAULT  # 0x6085
+    ramp_rad_s: float | None = None  # the drive's own quick-stop ramp: its speed reference
     # injected faults
     fault_code: int = 0  # non-zero: the drive is in fault with this 0x603F code
     drop_tpdos: int = 0
@@ -203,6 +217,18 @@ class CanDriveEmulator:
             elif index == 0x1016 and subindex == 1:
                 host_id, ms = value >> 16 & 0x7F, value & 0xFFFF
                 ax.consumer_ms = ms if host_id == HOST_NODE_ID else 0
+            elif index == 0x605A:
+                if value not in QUICK_STOP_OPTIONS:
+                    raise canopen.SdoAbortedError(SDO_ABORT_VALUE_RANGE)
+                ax.quick_stop_option = value
+            elif index == 0x6007:
+                if not 0 <= value <= ABORT_QUICK_STOP:
+                    raise canopen.SdoAbortedError(SDO_ABORT_VALUE_RANGE)
+                ax.abort_option = value
+            elif index == 0x6085:
+                if value <= 0:
+                    raise canopen.SdoAbortedError(SDO_ABORT_VALUE_RANGE)
+                ax.decel_counts_s2 = value
 
     def _on_rpdo(self, i: int, pmap) -> None:
         with self.lock:
@@ -249,12 +275,11 @@ class CanDriveEmulator:
             return
         if not cw & 0x02:  # disable voltage
             new = S.SWITCH_ON_DISABLED
-        elif not cw & 0x04:  # quick stop
-            new = (
-                S.QUICK_STOP_ACTIVE
-                if st is S.OPERATION_ENABLED
-                else (st if st is S.QUICK_STOP_ACTIVE else S.SWITCH_ON_DISABLED)
-            )
+        elif not cw & 0x04:  # quick stop: the reaction 0x605A names
+            if st is S.OPERATION_ENABLED:
+                self._quick_stop(ax)
+                return
+            new = st if st is S.QUICK_STOP_ACTIVE else S.SWITCH_ON_DISABLED
         elif cw & 0x07 == 0x06:  # shutdown
             new = st if st is S.QUICK_STOP_ACTIVE else S.READY_TO_SWITCH_ON
         elif cw & 0x0F == 0x07:  # switch on (or disable operation)
@@ -272,6 +297,36 @@ class CanDriveEmulator:
         ax.state = new
         if new is not S.OPERATION_ENABLED:
             ax.torque_units = 0
+        if new is not S.QUICK_STOP_ACTIVE:
+            ax.ramp_rad_s = None
+
+    def _quick_stop(self, ax: _Axis) -> None:
+        """Quick stop from Operation Enabled, as 0x605A says: code 0 disables the drive function
+        (torque off, Switch On Disabled); 1, 2, 5, 6 brake on the drive's own ramp (0x6085) in
+        Quick Stop Active, ending in Switch On Disabled (1, 2) or holding there (5, 6)."""
+        ax.torque_units = 0
+        if ax.quick_stop_option == 0:
+            ax.state = S.SWITCH_ON_DISABLED
+            ax.ramp_rad_s = None
+            return
+        ax.state = S.QUICK_STOP_ACTIVE
+        ax.ramp_rad_s = self.drive.plant.motor_speeds[self.axes.index(ax)]
+
+    def _ramp_step(self, i: int, ax: _Axis) -> float:
+        """One plant period of the drive's own quick-stop ramp: its torque (N m)."""
+        assert ax.ramp_rad_s is not None
+        plant = self.drive.plant
+        decel = ax.decel_counts_s2 / plant.robot.counts_per_rad * plant.dt
+        ref = ax.ramp_rad_s
+        ax.ramp_rad_s = ref = max(0.0, ref - decel) if ref > 0 else min(0.0, ref + decel)
+        if ref == 0.0 and abs(plant.motor_speeds[i]) < RAMP_STILL_RAD_S and ax.quick_stop_option in (1, 2):
+            ax.state = S.SWITCH_ON_DISABLED  # at rest: the ramp's end
+            ax.ramp_rad_s = None
+            return 0.0
+        return ramp_torque(plant, i, ref)
+
+    def _ramping(self, ax: _Axis) -> bool:
+        return ax.state is S.QUICK_STOP_ACTIVE and ax.ramp_rad_s is not None
 
     # --- the cycle ----------------------------------------------------------------------
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
@@ -296,11 +351,12 @@ class CanDriveEmulator:
                 if ax.state is not S.OPERATION_ENABLED:
                     ax.torque_units = 0
             torques = []
-            for ax in self.axes:
+            for i, ax in enumerate(self.axes):
                 max_units = 3000  # 0x6072 default, per mille of rated
                 units = max(-max_units, min(max_units, ax.torque_units))
-                torques.append(units * ax.rated_torque_nm / 1000.0)
-            drive.set_enabled(any(ax.state is S.OPERATION_ENABLED for ax in self.axes))
+                own = self._ramping(ax)
+                torques.append(self._ramp_step(i, ax) if own else units * ax.rated_torque_nm / 1000.0)
+            drive.set_enabled(any(ax.state is S.OPERATION_ENABLED or self._ramping(ax) for ax in self.axes))
             if drive.enabled:
                 drive.torque_nm = torques
             if self.sample_at_sync:
@@ -365,19 +421,30 @@ class CanDriveEmulator:
                         cause, silent = "host heartbeat", now - self.last_host_heartbeat
                     elif self.last_sync is not None and now - self.last_sync > limit:
                         cause, silent = "SYNC", now - self.last_sync
-                    if cause:
-                        ax.state = S.QUICK_STOP_ACTIVE
-                        ax.torque_units = 0
+                    if cause and ax.abort_option:
+                        self._lost_master(ax)
                         ax.error_code = EMCY_HEARTBEAT
                         self.trips.append(WatchdogTrip(ax.name, cause, silent))
                         ax.node.emcy.send(EMCY_HEARTBEAT, 0x10)  # error register: comm.
-                if not any(ax.state is S.OPERATION_ENABLED for ax in self.axes):
+                if not any(ax.state is S.OPERATION_ENABLED or self._ramping(ax) for ax in self.axes):
                     self.drive.set_enabled(False)
                 else:
                     self.drive.torque_nm = [
                         t if ax.state is S.OPERATION_ENABLED else 0.0
                         for t, ax in zip(self.drive.torque_nm, self.axes, strict=True)
                     ]
+
+    def _lost_master(self, ax: _Axis) -> None:
+        """The reaction 0x6007 names to a silent host: fault, disable voltage, or quick stop (as
+        0x605A says; the ramp runs on the SYNCs that still arrive: the emulated plant advances
+        only on SYNC, so with the host silent the axis holds its state).  0: no action."""
+        ax.torque_units = 0
+        if ax.abort_option == ABORT_FAULT:
+            ax.state = S.FAULT
+        elif ax.abort_option == ABORT_DISABLE_VOLTAGE:
+            ax.state = S.SWITCH_ON_DISABLED
+        else:
+            self._quick_stop(ax)
 
     # --- fault injection ----------------------------------------------------------------
     def _axis(self, axis: int | str) -> _Axis:
@@ -439,6 +506,6 @@ class CanDriveEmulator:
             if not self.drive.enabled:
                 return (0.0, 0.0)
             return tuple(
-                t if ax.state is S.OPERATION_ENABLED else 0.0
+                t if ax.state is S.OPERATION_ENABLED or self._ramping(ax) else 0.0
                 for t, ax in zip(self.drive.torque_nm, self.axes, strict=True)
             )

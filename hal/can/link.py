@@ -168,6 +168,18 @@ def _map_entry(index: int, sub: int, bits: int) -> int:
     return index << 16 | sub << 8 | bits
 
 
+#: CiA 402 0x605A quick stop option codes the emulated drive implements: 0 disable the drive
+#: function (torque off at once), 1 / 2 slow down on the slow-down / quick-stop ramp then Switch
+#: On Disabled, 5 / 6 the same ramps then stay in Quick Stop Active (both ramps are 0x6085 here).
+QUICK_STOP_OPTIONS = (0, 1, 2, 5, 6)
+#: CiA 402 0x6007 abort connection option codes (the drive's reaction to a lost master: heartbeat
+#: or SYNC silent for the consumer time): 0 none, 1 fault, 2 disable voltage, 3 quick stop.
+ABORT_NONE, ABORT_FAULT, ABORT_DISABLE_VOLTAGE, ABORT_QUICK_STOP = 0, 1, 2, 3
+#: 0x6085 quick stop deceleration in encoder counts/s^2 (the drive's own ramp; a set value:
+#: 5000 rad/s^2 at the motor, the fast shaped move's acceleration, at 4000 counts per revolution).
+QUICK_STOP_DECEL_DEFAULT = 3_183_099
+
+
 def cia402_dictionary(node_id: int, rated_torque_mnm: int = 1000) -> odict.ObjectDictionary:
     """The object dictionary of one CST servo drive (docs/can.md has the table).
 
@@ -184,6 +196,7 @@ def cia402_dictionary(node_id: int, rated_torque_mnm: int = 1000) -> odict.Objec
         _var("Error code", 0x603F, 0, odict.UNSIGNED16, "ro", 0, True),
         _var("Controlword", 0x6040, 0, odict.UNSIGNED16, "rw", 0, True),
         _var("Statusword", 0x6041, 0, odict.UNSIGNED16, "ro", 0, True),
+        _var("Abort connection option code", 0x6007, 0, odict.INTEGER16, "rw", ABORT_QUICK_STOP),
         _var("Quick stop option code", 0x605A, 0, odict.INTEGER16, "rw", 6),
         _var("Modes of operation", 0x6060, 0, odict.INTEGER8, "rw", 0, True),
         _var("Modes of operation display", 0x6061, 0, odict.INTEGER8, "ro", 0, True),
@@ -192,6 +205,7 @@ def cia402_dictionary(node_id: int, rated_torque_mnm: int = 1000) -> odict.Objec
         _var("Max torque", 0x6072, 0, odict.UNSIGNED16, "rw", 3000),
         _var("Motor rated torque", 0x6076, 0, odict.UNSIGNED32, "rw", rated_torque_mnm),
         _var("Torque actual value", 0x6077, 0, odict.INTEGER16, "ro", 0, True),
+        _var("Quick stop deceleration", 0x6085, 0, odict.UNSIGNED32, "rw", QUICK_STOP_DECEL_DEFAULT),
         _var("Supported drive modes", 0x6502, 0, odict.UNSIGNED32, "ro", 1 << 9),  # bit 9: CST
     ):
         od.add_object(v)
@@ -316,8 +330,23 @@ class CanLinkConfig:
     # the drives' EDS files (hal.can.eds): none, the built-in dictionary; one, every node's; or
     # one per node. Each is checked on open for every object the link uses.
     eds: tuple[str, ...] = ()
+    # The drives' own reactions, written at open() where the drive's dictionary has them:
+    # 0x605A to a quick stop (QUICK_STOP_OPTIONS), 0x6007 to a lost master (ABORT_*), 0x6085 the
+    # quick-stop ramp in counts/s^2 (None: leave the drive's).
+    quick_stop_option: int = 6
+    abort_connection_option: int = ABORT_QUICK_STOP
+    quick_stop_decel_counts_s2: int | None = None
 
     def __post_init__(self) -> None:
+        if self.quick_stop_option not in QUICK_STOP_OPTIONS:
+            raise ValueError(
+                f"CanLinkConfig.quick_stop_option must be one of {QUICK_STOP_OPTIONS}, "
+                f"got {self.quick_stop_option}"
+            )
+        if not ABORT_NONE <= self.abort_connection_option <= ABORT_QUICK_STOP:
+            raise ValueError(
+                f"CanLinkConfig.abort_connection_option must be 0..3, got {self.abort_connection_option}"
+            )
         for name in ("timeout_cycles", "lost_budget", "crc_budget", "budget_window_cycles"):
             if getattr(self, name) < 1:
                 raise ValueError(f"CanLinkConfig.{name} must be >= 1, got {getattr(self, name)}")
@@ -527,6 +556,13 @@ class CanOpenLink(DriveLink):
             )
         node.sdo[0x1016][1].raw = HOST_NODE_ID << 16 | cfg.heartbeat_timeout_ms
         node.sdo[0x1017].raw = cfg.heartbeat_period_ms
+        for index, value in (
+            (0x605A, cfg.quick_stop_option),
+            (0x6007, cfg.abort_connection_option),
+            (0x6085, cfg.quick_stop_decel_counts_s2),
+        ):
+            if value is not None and index in node.object_dictionary:
+                node.sdo[index].raw = value
         ax.statusword = node.sdo[0x6041].raw
         ax.counts = node.sdo[0x6064].raw
         ax.toggle = self._toggle_of(ax.statusword)

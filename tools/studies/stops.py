@@ -45,9 +45,9 @@ class MethodStops:
     peak_jerk_ratio: float
     plan_ms_median: float  # CPU time of a stop's worst loop tick of planning, ms (median over stops)
     plan_ms_max: float  # ... the worst over every stop
+    sim: list[dict]
     failed: int = 0  # stops that failed (Fault.STOP_PLAN in the step: torque off)
     clipped_share: float = 0.0  # stops with a command clipped to the limits (no room to repair)
-    sim: list[dict]
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
