@@ -28,7 +28,7 @@ DECEL_RAD_S2 = 500.0
 DECEL_COUNTS = round(DECEL_RAD_S2 * ROBOT.counts_per_rad)
 
 
-def _spin_up(s, cycles: int = 120, torque_nm: float = 0.4) -> float:
+def _spin_up(s, cycles: int = 60, torque_nm: float = 0.05) -> float:
     """Enable through the 402 walk and drive the T axis at a constant torque; its speed, rad/s."""
     link = s.link
     for tick in range(cycles):
@@ -64,7 +64,7 @@ def test_quick_stop_brakes_on_the_drives_own_ramp(option) -> None:
         w0 = _spin_up(s)
         assert w0 > 20.0, w0
         ramp_s = w0 / DECEL_RAD_S2
-        speeds, states = _after_quick_stop(s, 120, round(2 * ramp_s / CFG.period_s) + 40)
+        speeds, states = _after_quick_stop(s, 60, round(2 * ramp_s / CFG.period_s) + 40)
     finally:
         s.close()
     dt = CFG.period_s
@@ -84,7 +84,7 @@ def test_quick_stop_option_0_is_torque_off_at_once() -> None:
     s = start_can_emulated(ROBOT, CFG, START, quick_stop_option=0, quick_stop_decel_counts_s2=DECEL_COUNTS)
     try:
         assert _spin_up(s) > 20.0
-        _, states = _after_quick_stop(s, 120, 5)
+        _, states = _after_quick_stop(s, 60, 5)
         torque = s.emulator.applied_torque_nm()
         amplifier = s.emulator.drive.enabled
     finally:
