@@ -67,9 +67,11 @@ RELEASE_FLOOR = 0.5
 #: the time law, one for the position.  A loop tick plans ``PLAN_AHEAD_TICKS`` of them; a
 #: stop's first tick also reads the three commands before it.
 EVALS_PER_TICK = 2 * SUBSTEPS + 1
-#: The bound on one loop tick: ``PLAN_AHEAD_TICKS`` planned (or repaired) ticks, two more planned
-#: on the spot where repairs left planning behind the commands, the three commands before a stop.
-EVALS_PER_LOOP_TICK = (PLAN_AHEAD_TICKS + 2) * EVALS_PER_TICK + 3
+#: The bound on one loop tick: ``PLAN_AHEAD_TICKS`` planned (or repaired) ticks, and the ticks
+#: planned on the spot where repairs left planning behind what the loop asks for (at most three,
+#: on a stop's first tick: its command, the next two for the feed-forward's second difference;
+#: one on later ticks), and on the first tick the three commands before the stop.
+EVALS_PER_LOOP_TICK = (PLAN_AHEAD_TICKS + 3) * EVALS_PER_TICK + 3
 
 
 #: The time law's state at a tick: (sigma, w, alpha, tick, done).
