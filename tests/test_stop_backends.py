@@ -1,9 +1,10 @@
 """``scara run --stop-at``: stops at random instants of the standard move through the lock-step
-backends (the simulator and the CAN emulator), measured from what the drives were sent.
+backends (the simulator, the CAN emulator, the Modbus emulators in interpolated position),
+measured from what the drives were sent.
 
 The figures come from ``tools.runners.stops`` (finite differences of the recorded commands, the
-distance to the planned path); the Modbus emulators and the real links are refused with a clear
-message (they are not covered yet: docs/controller.md).
+distance to the planned path); profile position (the drive runs the move itself) and the real
+links are refused with a clear message (not covered yet: docs/controller.md).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from tools.cli import main
 from tools.runners.backend_move import run_backend
 
 SLACK = 1e-6
-EXAMPLES = {"sim": 6, "can-emu": 3}
+EXAMPLES = {"sim": 6, "can-emu": 3, "modbus-tcp-emu": 2}
 
 
 def _check(doc: dict, kind: str, stop_at: float) -> None:
@@ -61,9 +62,18 @@ def test_scara_run_stop_json_and_refusals(capsys) -> None:
     assert stop["path_deviation_counts"] > 1.0 and stop["duration_s"] > 0
     assert main(["run", "--backend", "sim", "--stop-at", "-1"]) == 2
     assert "--stop-at must be a positive" in capsys.readouterr().err
-    assert main(["run", "--backend", "modbus-tcp-emu", "--stop-at", "0.2"]) == 2
+    assert main(["run", "--backend", "modbus-tcp-emu?mode=profile", "--stop-at", "0.2"]) == 2
     err = capsys.readouterr().err
     assert "--stop-at runs on the lock-step backends" in err and "Traceback" not in err
+
+
+def test_a_quick_stop_through_the_modbus_emulator(capsys) -> None:
+    """A stop mid-cruise through the emulated Modbus drive (5 ms cycle): on the path, within the
+    limits (checked on the host's commands at the link cycle), the residual on the 1 ms laser."""
+    assert main(["run", "--backend", "modbus-tcp-emu", "--stop-at", "0.4", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    _check(doc, "quick", 0.4)
+    assert doc["stop"]["duration_s"] > 0.05, doc["stop"]  # a stop, not the move's end
 
 
 def test_scara_stops_sweep_json(capsys) -> None:

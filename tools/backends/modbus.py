@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from controller.config import ControllerConfig
-from controller.loop import plan_move
+from controller.loop import Request, plan_move
 from controller.pid import PidState, pid_step
 from controller.pid import reset as pid_reset
 from controller.shaping import ShapedMove
@@ -343,6 +343,8 @@ def simulate_move_modbus(
     inject: Callable | None = None,
     period_s: float | None = None,
     profile: bool = False,
+    stop_at_s: float | None = None,
+    stop_request: Request = Request.QUICK_STOP,
 ) -> MoveRecord:
     """The standard move through an emulated Modbus drive: ``simulate_move``'s twin.
 
@@ -352,7 +354,10 @@ def simulate_move_modbus(
     sample at which the drive's interpolated command reaches the final setpoint, one cycle
     after the host sent it; in profile position (``profile``) the sample at which the drive's
     own move reached its target.  ``inject(probe, link)``, if given, runs once before the move;
-    ``period_s`` overrides the link cycle ``LINK_PERIOD_S[kind]``.
+    ``period_s`` overrides the link cycle ``LINK_PERIOD_S[kind]``.  ``stop_at_s``: a stop
+    (``stop_request``) that long after the move's start; the record's ``stop`` is the host's
+    trace of it, in link cycles (``tools.runners.stops.stop_summary`` maps them onto the 1 ms
+    samples).
     """
     cfg = link_config(controller_config(robot, preset), kind)
     if period_s is not None:
@@ -367,7 +372,9 @@ def simulate_move_modbus(
     try:
         if inject is not None:
             inject(probe, link)
-        rec = run_move_on_link(link, cfg, target, STANDARD_MOVE.record_s)
+        rec = run_move_on_link(
+            link, cfg, target, STANDARD_MOVE.record_s, stop_at_s=stop_at_s, stop_request=stop_request
+        )
     finally:
         close()
     n = round(cfg.period_s / DRIVE_PERIOD_S)
@@ -396,6 +403,7 @@ def simulate_move_modbus(
         faults=rec.faults,
         stats=dict(rec.stats, cycle_ms=cfg.period_s * 1e3),
     )
+    out.stop = rec.stop
     return out
 
 

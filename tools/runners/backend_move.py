@@ -37,10 +37,13 @@ def run_backend(
     """``stop_at_s``: a stop of ``stop_kind`` (``tools.runners.stops.STOP_KINDS``) requested that
     long after the move starts; the document then has ``stop`` (its figures)."""
     robot = get_robot(robot_name)
-    if stop_at_s is not None and spec not in ("sim", "can-emu"):
+    emu = modbus_emulated_spec(spec)
+    lockstep = spec in ("sim", "can-emu") or (emu is not None and not emu[1])
+    if stop_at_s is not None and not lockstep:
         raise UserError(
-            f"--stop-at runs on the lock-step backends sim and can-emu, not {spec!r} yet "
-            "(the Modbus emulators run their own servo loop; real links run on the wall clock)"
+            f"--stop-at runs on the lock-step backends (sim, can-emu, modbus-tcp-emu, modbus-rtu-emu), "
+            f"not {spec!r} yet (in profile position the drive runs the move itself; real links run "
+            "on the wall clock)"
         )
     stops = stop_positions_counts(robot)
     if not 0 <= position < len(stops):
@@ -54,17 +57,26 @@ def run_backend(
     else:
         cfg = controller_config(robot, preset)
     start, target = standard_targets(robot, stops[position])
-    emu = modbus_emulated_spec(spec)
     if emu is not None:
         if config_path:
             raise UserError(
                 "--config is not supported with the Modbus emulators yet (their drive runs the preset's PID)"
             )
         # The laser samples the arm every 1 ms servo period, not at the link's cycle.
+        from tools.backends.modbus import link_config as modbus_link_config
         from tools.backends.modbus import simulate_move_modbus
 
-        rec = simulate_move_modbus(emu[0], robot, preset, stops[position], profile=emu[1])
+        rec = simulate_move_modbus(
+            emu[0],
+            robot,
+            preset,
+            stops[position],
+            profile=emu[1],
+            stop_at_s=stop_at_s,
+            stop_request=STOP_KINDS[stop_kind],
+        )
         has_probe, period = True, rec.stats.get("cycle_ms", 0.0) / 1e3
+        stop_cfg = modbus_link_config(cfg, emu[0])
     elif spec not in EMULATED:
         session = open_backend(spec, robot, cfg, start, can_log=can_log, connect_s=connect_s)
         try:
@@ -94,6 +106,7 @@ def run_backend(
         finally:
             session.close()
         has_probe, period = session.probe is not None, session.cfg.period_s
+        stop_cfg = session.cfg
     doc = {
         "backend": spec,
         "robot": robot.name,
@@ -105,7 +118,7 @@ def run_backend(
         "link": rec.stats,
     }
     if stop_at_s is not None:
-        doc["stop"] = stop_summary(rec, session.cfg, has_probe)
+        doc["stop"] = stop_summary(rec, stop_cfg, has_probe)
         if stop_kind == "estop" and rec.faults.startswith("ESTOP"):
             doc["faults"] = ""  # the e-stop asked for, not a fault of the run
             doc["stop"]["fault"] = rec.faults

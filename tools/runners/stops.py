@@ -83,7 +83,11 @@ def stop_summary(rec: MoveRecord, cfg: ccfg.ControllerConfig, has_probe: bool) -
         deviation = path_deviation_counts(tr.cmd_rad[tr.request_tick : rest + 1], path, cpr)
         acc_ratio, jerk_ratio = peak_ratios(window, cfg, tr.planned)
         measured_on = "commands"
-    residual = rec.residual_from(min(rest + 1, len(rec.laser_mm) - 1)).amplitude_mm if has_probe else None
+    # The record may sample the arm finer than the controller's tick (the Modbus emulators: 1 ms
+    # servo samples, a longer link cycle): tick k ends at sample (k + 1) n - 1.
+    n = max(1, round(cfg.period_s / rec.period_s))
+    after = min((rest + 1) * n, len(rec.laser_mm) - 1)
+    residual = rec.residual_from(after).amplitude_mm if has_probe else None
     return {
         "kind": {v: k for k, v in STOP_KINDS.items()}[tr.request],
         "requested_s": round((tr.request_tick - tr.move_start_tick) * t, 6),
