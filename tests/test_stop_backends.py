@@ -28,7 +28,8 @@ def _check(doc: dict, kind: str, stop_at: float) -> None:
     assert doc["faults"] == "", why
     if stop.get("note"):  # requested after the move's own end: nothing to stop
         return
-    assert stop["kind"] == kind and stop["requested_s"] == pytest.approx(stop_at, abs=1e-3), why
+    on_tick = max(1e-3, doc["period_s"] / 2 + 1e-9)  # the request lands on a tick of the link's cycle
+    assert stop["kind"] == kind and stop["requested_s"] == pytest.approx(stop_at, abs=on_tick), why
     assert stop["standstill_s"] >= stop["requested_s"] and stop["duration_s"] >= 0, why
     assert stop["peak_accel_ratio"] <= 1 + SLACK and stop["peak_jerk_ratio"] <= 1 + SLACK, why
     assert stop["path_deviation_counts"] <= 1.0, why
