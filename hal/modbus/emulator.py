@@ -58,6 +58,8 @@ from hal.modbus.link import (
     DRIVE_REGS,
     HOST_REGS,
     PROFILE_REGS,
+    QUICK_STOP_DECEL_DEFAULT,
+    QUICK_STOP_OPTIONS,
     REG_CONTROL,
     REG_CYCLE,
     REG_CYCLE_ECHO,
@@ -70,10 +72,15 @@ from hal.modbus.link import (
     REG_PROFILE_ACCELERATION,
     REG_PROFILE_JERK,
     REG_PROFILE_VELOCITY,
+    REG_QUICK_STOP_DECEL,
+    REG_QUICK_STOP_OPTION,
     REG_SETPOINT,
     REG_STATUS,
     REG_WATCHDOG,
+    REG_WATCHDOG_REACTION,
     REG_WATCHDOG_TIMEOUT_MS,
+    WATCHDOG_FAULT,
+    WATCHDOG_QUICK_STOP,
     ControlBit,
     DriveFault,
     OperatingMode,
@@ -234,6 +241,10 @@ class ModbusDriveEmulator:
         self._queue: collections.deque[tuple[int, list[float], tuple[bool, bool]]] = collections.deque()
         # profile position: the move under way (held at its target once done), its tick
         self._profile: ProfilePlan | None = None
+        self._prev_cmd = list(self._cmd)  # the command one servo period ago (its velocity)
+        self._qs_velocity: list[float] | None = None  # the own quick stop: counts per period
+        self._qs_option, self._wd_reaction = 6, WATCHDOG_FAULT
+        self._qs_decel = float(QUICK_STOP_DECEL_DEFAULT)
         self._profile_k = 0
         self._target_reached = False
         self._limits: list[tuple[float, float, float]] = []
@@ -328,6 +339,9 @@ class ModbusDriveEmulator:
             new[REG_MODE] in modes
             and 1 <= new[REG_WATCHDOG_TIMEOUT_MS] <= 60000
             and 1 <= new[REG_CYCLE_TICKS] <= 1000
+            and new[REG_QUICK_STOP_OPTION] in QUICK_STOP_OPTIONS
+            and new[REG_WATCHDOG_REACTION] in (WATCHDOG_FAULT, WATCHDOG_QUICK_STOP)
+            and regs_to_int32(new[REG_QUICK_STOP_DECEL], new[REG_QUICK_STOP_DECEL + 1]) > 0
         ):
             return ExcCodes.ILLEGAL_VALUE
         control = ControlBit(new[REG_CONTROL] & 0xFFFF)
@@ -349,6 +363,8 @@ class ModbusDriveEmulator:
                 return ExcCodes.ILLEGAL_VALUE  # a move without its limits
             self._limits = limits  # type: ignore[assignment]  # three floats an axis
         self._mode = new[REG_MODE]
+        self._qs_option, self._wd_reaction = new[REG_QUICK_STOP_OPTION], new[REG_WATCHDOG_REACTION]
+        self._qs_decel = float(regs_to_int32(new[REG_QUICK_STOP_DECEL], new[REG_QUICK_STOP_DECEL + 1]))
         self._wd_timeout_s = new[REG_WATCHDOG_TIMEOUT_MS] * 1e-3
         self._cycle_ticks = new[REG_CYCLE_TICKS]
         now = time.monotonic()
@@ -379,6 +395,12 @@ class ModbusDriveEmulator:
                 self._queue.clear()
                 self._profile, self._target_reached = None, False
         self._host_wants = wants
+        if wants and drive.is_enabled() and control & ControlBit.QUICK_STOP:
+            if self._qs_velocity is None:
+                self._quick_stop()
+        elif self._qs_velocity is not None and drive.is_enabled():  # the bit cleared: follow again
+            self._qs_velocity = None
+            self._from, self._to, self._seg_tick = list(self._cmd), list(self._cmd), 0
         new_cycle = new[REG_CYCLE] != old[REG_CYCLE]
         event = (abort, start and drive.is_enabled())
         if new_cycle:
@@ -416,9 +438,33 @@ class ModbusDriveEmulator:
             self._target_reached = False
             self.profile_moves += 1
 
+    def latched_faults(self) -> DriveFault:
+        """The drive's latched faults (watchdog, mode), as its fault word reports them."""
+        with self.drive.lock:
+            return self._latched
+
+    def _quick_stop(self) -> None:
+        """The drive's own quick stop, as REG_QUICK_STOP_OPTION says: 0 torque off now; 2, 6 its
+        command brakes at REG_QUICK_STOP_DECEL from its present velocity to rest, then torque
+        off (2) or holding there (6).  The cyclic setpoints and a profile move are ignored."""
+        if self._qs_option == 0:
+            self.drive.set_enabled(False)
+            return
+        self._profile = None
+        self._qs_velocity = [c - p for c, p in zip(self._cmd, self._prev_cmd, strict=True)]
+
+    def _quick_stop_tick(self) -> None:
+        assert self._qs_velocity is not None
+        step = self._qs_decel * DRIVE_PERIOD_S * DRIVE_PERIOD_S
+        v = [max(0.0, x - step) if x > 0 else min(0.0, x + step) for x in self._qs_velocity]
+        self._qs_velocity = v
+        self._cmd = [c + x for c, x in zip(self._cmd, v, strict=True)]
+        if self._qs_option == 2 and not any(v):
+            self.drive.set_enabled(False)  # at rest: torque off
+
     def _tick(self) -> None:
-        """One servo period: interpolate the command (or run the profile move), step the
-        drive, sample the encoders."""
+        """One servo period: interpolate the command (or run the profile move, or the drive's own
+        quick stop), step the drive, sample the encoders."""
         n = self._cycle_ticks
         if not self.lockstep:
             while self._queue and self._queue[0][0] <= self._servo_k:
@@ -428,7 +474,10 @@ class ModbusDriveEmulator:
             self._servo_k += 1
         self._seg_tick = j = min(self._seg_tick + 1, n)
         plan = self._profile
-        if plan is not None:
+        self._prev_cmd = list(self._cmd)
+        if self._qs_velocity is not None and self.drive.is_enabled():
+            self._quick_stop_tick()
+        elif plan is not None:
             self._profile_k = k = min(self._profile_k + 1, plan.ticks)
             self._cmd = list(plan.sample(k))
             if k >= plan.ticks and not self._target_reached:
@@ -458,8 +507,14 @@ class ModbusDriveEmulator:
     def _check_watchdog(self, now: float) -> None:
         self._note_alive(now)
         if self.drive.enabled and now - self._last_feed > self._wd_timeout_s:
-            self._latched |= DriveFault.WATCHDOG
-            self.drive.set_enabled(False)
+            if not self._latched & DriveFault.WATCHDOG:
+                self._latched |= DriveFault.WATCHDOG
+                if self._wd_reaction == WATCHDOG_QUICK_STOP:
+                    if self._qs_velocity is None:
+                        self._quick_stop()
+                    return
+            if self._qs_velocity is None:
+                self.drive.set_enabled(False)
 
     def _refresh(self, regs: list[int], base: int) -> None:
         drive = self.drive
@@ -477,6 +532,8 @@ class ModbusDriveEmulator:
             status |= StatusBit.LOCKSTEP
         if self._profile is not None and not self._target_reached:
             status |= StatusBit.PROFILE_ACTIVE
+        if self._qs_velocity is not None and enabled:
+            status |= StatusBit.QUICK_STOP_ACTIVE
         if self._target_reached:
             status |= StatusBit.TARGET_REACHED
         out = [0] * DRIVE_REGS
@@ -499,6 +556,9 @@ class ModbusDriveEmulator:
             host[REG_SETPOINT + 2 * i : REG_SETPOINT + 2 * i + 2] = int32_to_regs(c)
         host[REG_WATCHDOG_TIMEOUT_MS] = DEFAULT_WATCHDOG_TIMEOUT_MS
         host[REG_CYCLE_TICKS] = 1
+        host[REG_QUICK_STOP_OPTION] = 6
+        host[REG_WATCHDOG_REACTION] = WATCHDOG_FAULT
+        host[REG_QUICK_STOP_DECEL : REG_QUICK_STOP_DECEL + 2] = int32_to_regs(QUICK_STOP_DECEL_DEFAULT)
         return SimDevice(
             id=self.device_id,
             simdata=[

@@ -47,7 +47,10 @@ REG_CYCLE = 6  # the host increments it every cycle: a change makes the new setp
 REG_MODE = 7  # OperatingMode; written once at open
 REG_WATCHDOG_TIMEOUT_MS = 8  # 1..60000 ms; written once at open
 REG_CYCLE_TICKS = 9  # host cycle in drive periods (1..1000); written once at open
-HOST_REGS = 10  # registers 0..9 are the host's (read/write)
+REG_QUICK_STOP_OPTION = 10  # the drive's own quick stop, QUICK_STOP_OPTIONS; written once at open
+REG_WATCHDOG_REACTION = 11  # the reaction to a silent host, WATCHDOG_REACTIONS; written once at open
+REG_QUICK_STOP_DECEL = 12  # 12-13: the drive's quick-stop ramp, uint32 counts/s^2; at open
+HOST_REGS = 14  # registers 0..13 are the host's (read/write)
 
 REG_STATUS = 16  # status word, StatusBit (read only, from here on)
 REG_FAULT = 17  # fault word, DriveFault
@@ -78,6 +81,9 @@ class ControlBit(IntFlag):
     #: profile position: rising edge starts a move from the present command to REG_SETPOINT
     #: with the profile registers' limits (CiA 402 controlword bit 4, "new set-point")
     NEW_SETPOINT = 1 << 4
+    #: the drive's own quick stop (CiA 402 controlword bit 2, here active high): its ramp at
+    #: REG_QUICK_STOP_DECEL, then as REG_QUICK_STOP_OPTION says; DISABLE overrides it
+    QUICK_STOP = 1 << 2
     FAULT_RESET = 1 << 7  # rising edge clears the drive's latched faults (watchdog, mode)
     #: profile position: end the profile move now and follow REG_SETPOINT cyclically again,
     #: interpolated from the present command (the host takes the motion back: a stop, a retarget)
@@ -91,6 +97,7 @@ class StatusBit(IntFlag):
     LOCKSTEP = 1 << 3  # emulator only: the plant advances with the cycle counter
     PROFILE_ACTIVE = 1 << 4  # profile position: the drive is running its own move
     TARGET_REACHED = 1 << 5  # profile position: the last profile move ended at its target
+    QUICK_STOP_ACTIVE = 1 << 6  # the drive's own quick stop: ramping, or holding after it
 
 
 class DriveFault(IntFlag):
@@ -103,6 +110,16 @@ class DriveFault(IntFlag):
 
 AXIS_FAULTS = (DriveFault.AMPLIFIER_T, DriveFault.AMPLIFIER_R)
 SHARED_FAULTS = DriveFault.WATCHDOG | DriveFault.BAD_MODE  # faults of the drive, both axes
+
+
+#: REG_QUICK_STOP_OPTION, as CiA 402 0x605A: 0 torque off at once, 2 the ramp then torque off,
+#: 6 the ramp then hold position (torque on).
+QUICK_STOP_OPTIONS = (0, 2, 6)
+#: REG_WATCHDOG_REACTION, as CiA 402 0x6007: 1 fault (torque off, WATCHDOG latched: the default),
+#: 3 quick stop as REG_QUICK_STOP_OPTION says (WATCHDOG latched too).
+WATCHDOG_FAULT, WATCHDOG_QUICK_STOP = 1, 3
+#: The quick-stop ramp's default, counts/s^2 (5000 rad/s^2 at 4000 counts per revolution; set).
+QUICK_STOP_DECEL_DEFAULT = 3_183_099
 
 
 class OperatingMode:
@@ -189,6 +206,11 @@ class ModbusLinkConfig:
     #: target and limits (``ModbusLink.profile_move``), and the drive generates it at 1 kHz;
     #: otherwise (the default) the host streams interpolated setpoints at the link cycle.
     profile: bool = False
+    #: The drive's own reactions, written at open(): to its QUICK_STOP bit (QUICK_STOP_OPTIONS),
+    #: to a silent host (WATCHDOG_FAULT or WATCHDOG_QUICK_STOP), and its ramp (counts/s^2).
+    quick_stop_option: int = 6
+    watchdog_reaction: int = WATCHDOG_FAULT
+    quick_stop_decel_counts_s2: int = QUICK_STOP_DECEL_DEFAULT
 
     @property
     def bits_per_char(self) -> int:
@@ -255,6 +277,9 @@ class ModbusLink(DriveLink):
         )
         self._measured_rtt_s: float | None = None
         self._control = int(ControlBit.DISABLE)
+        #: Set by a host that wants the drive's own quick stop (ControlBit.QUICK_STOP) while
+        #: enabled; the controller's torque off is DISABLE, whatever this says.
+        self.drive_quick_stop = False
         self._setpoint_counts = [0, 0]
         self._watchdog = 0
         self._cycle = 0
@@ -337,7 +362,14 @@ class ModbusLink(DriveLink):
         if not self._client.connect():
             raise ConnectionError(f"Modbus {c.kind.upper()}: cannot connect to {where}")
         mode = OperatingMode.PROFILE_POSITION if c.profile else OperatingMode.POSITION_INTERPOLATED
-        regs = [mode, c.watchdog_timeout_ms, self.cycle_ticks]
+        regs = [
+            mode,
+            c.watchdog_timeout_ms,
+            self.cycle_ticks,
+            c.quick_stop_option,
+            c.watchdog_reaction,
+            *int32_to_regs(c.quick_stop_decel_counts_s2),
+        ]
         client = self._client
         first = self._transact(lambda: client.write_registers(REG_MODE, regs, device_id=c.device_id))
         if not isinstance(first, tuple):
@@ -508,6 +540,8 @@ class ModbusLink(DriveLink):
             self._setpoint_counts[i] = min(max(c, INT32_MIN), INT32_MAX)
         on = enable and not quick_stop
         self._control = int(ControlBit.ENABLE if on else ControlBit.DISABLE)
+        if on and self.drive_quick_stop:
+            self._control |= ControlBit.QUICK_STOP
 
     def profile_move(self, targets_rad: list[float], limits: list[tuple[float, float, float]]) -> None:
         """Profile position: this cycle sends the move itself, ``targets_rad`` (motor rad) with
@@ -553,6 +587,11 @@ class ModbusLink(DriveLink):
     def target_reached(self) -> bool:
         """Profile position: the drive's last answer says its profile move ended at the target."""
         return bool(self._answer and self._answer.status & StatusBit.TARGET_REACHED)
+
+    @property
+    def drive_quick_stop_active(self) -> bool:
+        """The drive's last answer says its own quick stop is ramping or holding."""
+        return bool(self._answer and self._answer.status & StatusBit.QUICK_STOP_ACTIVE)
 
     def reset(self) -> None:
         """DriveLink.reset: the explicit fault reset."""
