@@ -10,6 +10,7 @@ torque off with ``Fault.STOP_PLAN``.  Its rate is asserted over fresh draws.
 
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 
 import numpy as np
@@ -114,13 +115,14 @@ def test_the_bound_is_what_a_stop_costs_at_most() -> None:
 @pytest.mark.slow
 def test_failed_stops_are_rare() -> None:
     """Stops at random instants of random moves (random limits) on the three shapers: failed
-    (``Fault.STOP_PLAN``) in 21 of 1350 draws when measured (1.6 %).  Asserted: at most 9 of 90
-    fresh draws (P < 1e-5 at 1.6 %)."""
+    (``Fault.STOP_PLAN``) in 9 of 900 draws when measured (1.0 %; up to 1.6 % while the planner
+    was developed).  Asserted: at most 9 of 90 fresh draws (P < 1e-5 at 1.6 %)."""
     seed = int(np.random.SeedSequence().entropy % 2**32)
     rng = np.random.default_rng(seed)
+    draws = int(os.environ.get("STOP_DRAWS", "90"))  # more to measure the rate (printed)
     failed = total = 0
     names = sorted(CONFIGS)
-    while total < 90:
+    while total < draws:
         name = names[total % len(names)]
         t0, t1 = rng.uniform(-150, 150, 2)
         r0, r1 = rng.uniform(5, 90, 2)
@@ -133,4 +135,5 @@ def test_failed_stops_are_rare() -> None:
         if mode is Mode.FAULT:
             assert first is Fault.STOP_PLAN, (seed, first)
             failed += 1
-    assert failed <= 9, f"seed {seed}: {failed} of {total} stops failed"
+    print(f"failed stops: {failed} of {total} ({failed / total:.2%}), seed {seed}")
+    assert failed <= 9 * total / 90, f"seed {seed}: {failed} of {total} stops failed"
