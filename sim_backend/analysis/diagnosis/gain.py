@@ -38,6 +38,7 @@ from sim_backend.analysis.diagnosis.extensions import (
     DIVERGED_RAD,
     FittedModel,
     arrival_states,
+    baseline_model,
     gain_columns,
     linear_basis,
     simulate,
@@ -87,14 +88,36 @@ def _gains(fm: FittedModel) -> tuple[list[int], np.ndarray]:
 def fitted_arrival(
     base: Identification, fm: FittedModel, runs: Sequence[DecayRun]
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Each run's own arrival state and offsets under frozen ``fm``: (lin, yhat (runs, n, 2))."""
+    """Each run's own arrival state and offsets under frozen ``fm``: (lin, yhat (runs, n, 2)).
+
+    A nonlinear model's arrival state is found by Gauss-Newton (``arrival_states``) from two
+    starts, each run keeping the one that ends with the lower error: the linear part's own fit,
+    and Eq. (5)'s (the baseline belts). With dry friction the linear part is lightly damped
+    (the friction does the damping) and its free-response fit of a decay that friction stops
+    can be far off; Gauss-Newton from there stalled on 2 of 6 held-out runs of an independent
+    set (seed 472520652: errors 5x the baseline's, held-out gain -2.2 for a friction model whose
+    fit was right; from both starts the gain is 0.63)."""
     y, _ = stack_y(runs)
     basis = linear_basis(base, fm, runs)
     cols, values = _gains(fm)
     lin = fit_fixed_gains(basis, y, cols, values)
-    if fm.spec.nonlinear:
-        lin[:, : fm.spec.n_states] = arrival_states(base, fm, runs, lin)
-    return lin, simulate(base, fm, runs, lin)
+    if not fm.spec.nonlinear:
+        return lin, simulate(base, fm, runs, lin)
+    s = fm.spec.n_states
+    alt = lin.copy()
+    alt[:, :4] = fitted_arrival(base, baseline_model(base), runs)[0][:, :4]
+    best_lin, best_y, best_e = lin, np.zeros(0), np.full(len(runs), np.inf)
+    for start in (lin, alt):
+        cand = lin.copy()
+        cand[:, :s] = arrival_states(base, fm, runs, start)
+        out = simulate(base, fm, runs, cand)
+        e = np.sum((y - bounded(out)[0]) ** 2, axis=(1, 2))
+        better = e < best_e
+        if not best_y.size:
+            best_lin, best_y, best_e = cand, out, e
+        else:
+            best_lin[better], best_y[better], best_e[better] = cand[better], out[better], e[better]
+    return best_lin, best_y
 
 
 def position_map(
