@@ -7,7 +7,7 @@
   Synthetic per-run held-out errors are built so the paired test's p-value (resp. the gain) is
   exactly the one wanted, just inside and just outside the documented levels
   (docs/diagnosis.md: 0.01 and 2 %); the p-value is also checked against scipy's paired t test.
-* The screening level ``checks.NOMINATE_P`` (and ``EXTRA_MIN_RATIO``), on ``check_extra_mode``:
+* The screening level ``checks.NOMINATE_P``, on ``check_extra_mode``:
   synthetic residuals (an impulse, whose Hann periodogram is flat, plus a sinusoid) whose peak
   ratio gives exactly the p-value wanted under the documented chi-square/Bonferroni null.
 * The tooth-period estimate (``check_tooth`` and ``best_period``) on synthetic run coefficients
@@ -18,7 +18,7 @@ Names these tests depend on: ``sim_backend.analysis.identify``: ``split_runs``, 
 ``sim_backend.analysis.diagnosis.gain``: ``ALPHA_GAIN``, ``MIN_GAIN``, ``paired_test``,
 ``compare`` (reads ``base.test``, ``ref/ext.spec.effects``, ``ref/ext.belts``, ``ext.params``;
 returns a ``results.Comparison`` with ``p_value``, ``significant``, ``relative_improvement``);
-``sim_backend.analysis.diagnosis.checks``: ``NOMINATE_P``, ``EXTRA_MIN_RATIO``, ``BAND_EXCLUDE``,
+``sim_backend.analysis.diagnosis.checks``: ``NOMINATE_P``, ``BAND_EXCLUDE``,
 ``EXTRA_BAND_HZ``, ``check_extra_mode``, ``check_tooth``, ``best_period``, ``RunViews``
 (``Statistic.p_value``, ``.value``, ``.nominated``, ``.params["period_counts"]``).
 """
@@ -47,9 +47,8 @@ DOCS = Path(__file__).parents[1] / "docs" / "diagnosis.md"
 #: references the decisions are held to (not read from the code, so loosening it is caught)
 DOC_ALPHA_GAIN = 0.01
 DOC_MIN_GAIN = 0.02
-#: docs/diagnosis.md: screening nominates at "p <= 0.05"; an extra mode also needs "ratio >= 6"
+#: docs/diagnosis.md: screening nominates at "p <= 0.05" (an extra mode on its p value alone)
 DOC_NOMINATE_P = 0.05
-DOC_EXTRA_RATIO = 6.0
 
 # --- split_runs ------------------------------------------------------------------------------
 
@@ -214,7 +213,6 @@ def test_decision_levels_are_the_documented_ones() -> None:
     assert gain.ALPHA_GAIN == pytest.approx(DOC_ALPHA_GAIN)
     assert gain.MIN_GAIN == pytest.approx(DOC_MIN_GAIN)
     assert checks.NOMINATE_P == pytest.approx(DOC_NOMINATE_P)
-    assert checks.EXTRA_MIN_RATIO == pytest.approx(DOC_EXTRA_RATIO)
     text = DOCS.read_text()
     assert "p <= `ALPHA_GAIN` = 0.01" in text and "`MIN_GAIN` = 2 %" in text
 
@@ -279,18 +277,17 @@ def test_nominate_p_just_inside_and_just_outside() -> None:
         ratio = float(stats.chi2.isf(p_target / bins, 2 * k)) / (2 * k)
         st = _extra_statistic(ratio, 1)
         why = f"p={p_target:.6g} (doc {DOC_NOMINATE_P}) ratio={ratio:.6g}: {st.p_value} {st.nominated}"
-        assert ratio >= DOC_EXTRA_RATIO, why  # the ratio floor is not what decides here
         assert st.p_value == pytest.approx(p_target, rel=1e-6), why
         assert st.nominated == (rel < 1.0), why
 
 
-def test_extra_ratio_just_inside_and_just_outside() -> None:
-    """Two runs: K = 4, at a ratio of 6 the p-value is far below the screening level."""
-    for rel in (0.98, 0.999, 1.001, 1.02):
-        st = _extra_statistic(DOC_EXTRA_RATIO * rel, 2)
-        why = f"ratio={st.value:.6g} (documented {DOC_EXTRA_RATIO}): {st.p_value=} {st.nominated=}"
-        assert st.p_value < 0.1 * DOC_NOMINATE_P, why
-        assert st.nominated == (rel > 1.0), why
+def test_a_weak_peak_of_many_spectra_is_nominated_on_its_p_value() -> None:
+    """Eight runs: K = 16 averaged spectra, a peak 3-5 times its local median is far beyond the
+    noise (p < 5e-4) and is nominated however small its ratio: the held-out comparison decides."""
+    for ratio in (3.0, 4.0, 5.0):
+        st = _extra_statistic(ratio, 8)
+        why = f"ratio={st.value:.6g}: {st.p_value=} {st.nominated=}"
+        assert st.p_value < 1e-2 * DOC_NOMINATE_P and st.nominated, why
 
 
 # --- the tooth-period estimate ---------------------------------------------------------------

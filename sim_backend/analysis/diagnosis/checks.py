@@ -53,7 +53,6 @@ TOOTH_MIN_CYCLES = 2.0  # periods searched: at least two cycles in the sweep ...
 TOOTH_MIN_STEPS = 3.0  # ... and at least three stop positions per cycle
 PAYLOAD_MIN_SHIFT = 0.003  # groups' mode-1 frequencies differ by >= 0.3 %
 PAYLOAD_MIN_SHARE = 0.8  # between-group share of the variance of the frequency shifts
-EXTRA_MIN_RATIO = 6.0  # spectral peak / local median of the averaged residual periodogram
 EXTRA_MIN_DAMPING = 1e-3  # a resonance decays; a sustained (driven) oscillation is not a mode
 BAND_EXCLUDE = 0.06  # +-6 % around Eq. (5)'s modes (the extension comparison judges the rest)
 EXTRA_BAND_HZ = 2.5  # ... and at least +-2.5 Hz (the Hann main lobe of a 1 s record is +-2 Hz)
@@ -428,7 +427,12 @@ def check_extra_mode(views: RunViews, exclude_hz: Sequence[float]) -> Statistic:
     band = np.abs(f - f[i]) <= 3 * (1.0 / (n * views.dt))
     share = float(np.sum(p_avg[band]) / np.sum(p_avg[f >= 1.0]))
     zeta = _peak_damping(r, views.dt, float(f[i]))
-    nominated = p <= NOMINATE_P and ratio[i] >= EXTRA_MIN_RATIO
+    # Nominated on the p value alone: the held-out comparison decides. (A floor of 6 on the
+    # ratio kept a 66.5 Hz mode of this simulator's set seed 3885670062 at 0.002 mm from being
+    # compared at all -- ratio 5.63, p = 1.9e-80; compared, it is found at 66.519 Hz against a
+    # true 66.516, p = 2.3e-8. On clean sets the p value alone does not nominate: 0.33-1.0 on
+    # three independent and one simulator set.)
+    nominated = p <= NOMINATE_P
     return Statistic(
         "extra_mode",
         name,
