@@ -214,6 +214,7 @@ def run_job(job: Job) -> dict[str, Any]:
             truth = _simulator_set(folder, job.effects, job.seed, job.noise_mm)
         t1 = time.perf_counter()
         false_gain, false_p = 0.0, 1.0
+        hidden: dict[str, dict[str, float]] = {}
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RuntimeWarning)
             try:
@@ -224,6 +225,12 @@ def run_job(job: Job) -> dict[str, Any]:
                 wrong = [c for c in diag.comparisons if c.effect not in job.effects]
                 false_gain = max((c.relative_improvement for c in wrong), default=0.0)
                 false_p = min((c.p_value for c in wrong), default=1.0)
+                # how close a miss came: each hidden effect's best comparison (gain, p)
+                for e in job.effects:
+                    mine = [c for c in diag.comparisons if c.effect == e]
+                    if mine:
+                        best = max(mine, key=lambda c: c.relative_improvement)
+                        hidden[e] = {"gain": float(best.relative_improvement), "p": float(best.p_value)}
             except (ValueError, np.linalg.LinAlgError) as exc:
                 doc = {"findings": [], "gain": {"relative_improvement": 0.0}}
                 error = str(exc)
@@ -243,6 +250,7 @@ def run_job(job: Job) -> dict[str, Any]:
         "gain": float(doc["gain"]["relative_improvement"]),
         "false_gain_max": float(false_gain),
         "false_p_min": float(false_p),
+        "hidden_best": hidden,
         "errors": param_errors(doc, truth),
         "baseline_errors": base_err,
         "generate_s": round(t1 - t0, 2),
