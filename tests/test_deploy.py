@@ -21,10 +21,11 @@ import numpy as np
 import pytest
 
 from controller.loop import Mode
+from hal.modbus.link import DRIVE_PERIOD_S
 from sim_backend.physics.robots import get_robot
 from tools.backends.emulator_process import EmulatorProcess
 from tools.backends.registry import open_backend
-from tools.backends.trace import move_residual
+from tools.backends.trace import disturbance, last_enable, move_residual
 from tools.runners.realtime import RtOptions
 from tools.runners.realtime_move import deployment_options, run_move_realtime
 from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
@@ -156,49 +157,40 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
     try:
         assert emu.spec.startswith(kind + ":"), emu.lines
         # 1. the standard move, planned from where the drive reports the arm.  Up to 3 attempts:
-        # one that either process spent more than 3 cycles stalled (host lateness, or a gap in
-        # the emulator's servo clock) measures the machine's scheduler, not the link, and is
-        # repeated (from the start again); if all 3 stall, every other check still runs and the
-        # residual comparison is reported as not made (an expected failure naming the stalls).
-        ref_mm = bm.simulate_move_modbus(kind.split("-")[1], ROBOT, PRESET, STOP).residual().amplitude_mm
+        # one the wall clock disturbed -- a slip of the drive's setpoint stream (a setpoint past
+        # its jitter buffer: the host or the link stalled, the drive's command held; or the
+        # drive's grid of the host's cycles moved a tick mid-move), or a gap of over 3 cycles in the
+        # emulator's servo clock -- measures the machine, not the link, and is repeated (from
+        # the start again), also when the disturbance made the host fault (a following error).
+        # This VM's hypervisor takes a vCPU away for 100 ms a few times a minute under load (a
+        # SCHED_FIFO sleeper sees the gap, /proc/stat the 10 jiffies of steal: docs/modbus.md,
+        # "Deployment").  If all 3 are disturbed, every other check still runs and the residual
+        # comparison is reported as not made (an expected failure naming the disturbances).
+        ref_mm = bm.lockstep_reference_mm(kind.split("-")[1], ROBOT, PRESET, STOP)
         stalls = []
         for attempt in range(3):
-            session = open_session(spec_with(emu.spec, MODBUS_OPTS))
-            try:
-                if attempt:  # back to the start, untimed
-                    # (the watchdog may have latched while the last attempt was closing: a reset)
-                    session.link.reset()
-                    session.link.sync()  # the reset goes out (drive disabled) before the runner reads
-                    session.link.read(0)
-                    back = run_move_realtime(
-                        session.link, session.cfg, START, 0.3, loose(session.cfg.period_s)
-                    )
-                    assert back.faults == "", back.faults
-                mv = run_move_realtime(
-                    session.link,
-                    session.cfg,
-                    TARGET,
-                    1.6,  # the residual's 1.5 s, and the drive's lag behind the host's completion
-                    loose(session.cfg.period_s),
-                )
-            finally:
-                session.close()
-            assert mv.faults == "", mv.faults
-            assert mv.link["frames_received"] > 100 and mv.link["crc_errors"] == 0, mv.link
-            tr = emu.dump_trace()
-            res, first, end = move_residual(tr, mv.target_counts)
-            period = session.cfg.period_s
-            moving = tr["t_s"][max(0, first - round(1.0 / 1e-3)) : first + 1500]
-            emu_gap = float(np.max(np.diff(moving))) if moving.size > 1 else 0.0
-            host_late = mv.timing["lateness_us"]["max"] * 1e-6
+            mv, tr, dist = _standard_move_attempt(emu, attempt)
+            period = mv.period_s
+            host_gap = float(np.max(np.diff(mv.log.t_s))) if len(mv.log.t_s) > 1 else 0.0
             print(
-                f"{kind}: amplitude {res.amplitude_mm:.4f} mm vs {ref_mm:.4f} mm (host late "
-                f"{host_late * 1e3:.1f} ms, emulator gap {emu_gap * 1e3:.1f} ms); link {mv.link}"
+                f"{kind}: attempt {attempt}: {mv.faults or 'no fault'}; {dist}, host tick gap "
+                f"{host_gap * 1e3:.1f} ms; link {mv.link}"
             )
-            if host_late <= 3 * period and emu_gap <= 3 * period:
+            if not dist.over(period):
                 break
-            stalls.append((round(host_late * 1e3, 1), round(emu_gap * 1e3, 1)))
-        if attempt == 0:
+            stalls.append((dist.stream_slips, round(dist.servo_gap_s * 1e3, 1), mv.faults[:40]))
+        compared = not mv.faults
+        if compared:
+            assert mv.link["frames_received"] > 100 and mv.link["crc_errors"] == 0, mv.link
+            res, first, end = move_residual(tr, mv.target_counts)
+            ratio = res.amplitude_mm / ref_mm
+            print(f"{kind}: amplitude {res.amplitude_mm:.4f} mm vs {ref_mm:.4f} mm ({ratio:.3f})")
+            assert all(abs(e - t) <= 1 for e, t in zip(end, mv.target_counts, strict=True)), (
+                end,
+                mv.target_counts,
+            )
+            assert all(abs(e - t) <= 1 for e, t in zip(mv.final_counts, mv.target_counts, strict=True))
+        if attempt == 0 and compared:
             # the host planned from where the drive had the arm when it came up enabled (not
             # from the standard start it would have assumed); within 10 counts: the host's
             # reading is a cycle older, the disabled arm creeps
@@ -211,12 +203,6 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
         # The residual against the lock-step run, within 10 % (docs/modbus.md "Deployment": the
         # emulator's laser fixture at the destination as in lock-step; measured 0.97-1.01 here,
         # 0.966-1.014 over unstalled soak moves), checked at the end, after the fault phases.
-        ratio = res.amplitude_mm / ref_mm
-        assert all(abs(e - t) <= 1 for e, t in zip(end, mv.target_counts, strict=True)), (
-            end,
-            mv.target_counts,
-        )
-        assert all(abs(e - t) <= 1 for e, t in zip(mv.final_counts, mv.target_counts, strict=True))
         # 2.-4. faults in the emulator process
         spec = spec_with(emu.spec, MODBUS_OPTS)
         for sig, expect in (
@@ -237,10 +223,56 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
         emu.close()
     if len(stalls) == 3:
         pytest.xfail(
-            f"{kind}: the residual not compared: every attempt stalled over 3 cycles (host, emulator "
-            f"ms): {stalls}; the last gave {ratio:.2f} x the lock-step run's"
+            f"{kind}: the residual not compared: the wall clock disturbed every attempt (stream "
+            f"slips, emulator gap ms, fault): {stalls}"
+            + (f"; the last gave {ratio:.2f} x the lock-step run's" if compared else "")
         )
     assert abs(ratio - 1.0) <= 0.10, f"{kind}: residual {ratio:.3f} x the lock-step run's (within 10 %)"
+
+
+def _standard_move_attempt(emu: EmulatorProcess, attempt: int):
+    """One attempt at the standard move (after the first, back to the start untimed first):
+    (RealtimeMove, the emulator's trace, the Disturbance over the move).  A fault the wall clock
+    did not cause (no disturbance) fails here."""
+    mv = None
+    if attempt:  # back to the start, untimed, in a session of its own: closing it disables the
+        # drive, so that the measured move, as the first attempt's, starts from the drive's
+        # enable (where it locks to the host's cycles afresh; still locked to the back move's
+        # runner, every setpoint of the move would come off its grid)
+        session = open_session(spec_with(emu.spec, MODBUS_OPTS))
+        try:
+            # (the watchdog may have latched while the last attempt was closing, or the last
+            # attempt faulted: a reset)
+            session.link.reset()
+            session.link.sync()  # the reset goes out (drive disabled) before the runner reads
+            session.link.read(0)
+            back = run_move_realtime(session.link, session.cfg, START, 1.5, loose(session.cfg.period_s))
+        finally:
+            session.close()
+        if back.faults:
+            mv = back
+    if mv is None:
+        session = open_session(spec_with(emu.spec, MODBUS_OPTS))
+        try:
+            mv = run_move_realtime(
+                session.link,
+                session.cfg,
+                TARGET,
+                1.6,  # the residual's 1.5 s, and the drive's lag behind the host's completion
+                loose(session.cfg.period_s),
+            )
+        finally:
+            session.close()
+    tr = emu.dump_trace()
+    if mv.faults:  # from the drive's last enable on
+        dist = disturbance(tr, last_enable(tr), tr["t_s"].size)
+        assert dist.over(mv.period_s), f"{mv.faults} ({dist}; link {mv.link})"
+    else:  # over the move: the drive's command from the move's start to the target (a slip
+        # before it, while the drive holds the start and settles its grid, moves nothing)
+        _, first, _ = move_residual(tr, mv.target_counts)
+        cycle_ticks = round(mv.period_s / DRIVE_PERIOD_S)
+        dist = disturbance(tr, max(0, first - mv.move_ticks * cycle_ticks), first + 1)
+    return mv, tr, dist
 
 
 # --- the console over a real path ------------------------------------------------------------
@@ -261,10 +293,13 @@ def _pilot_does_not_wait_for_an_idle_process(monkeypatch):
 
 def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_process):
     """``scara console --backend modbus-tcp:127.0.0.1:PORT`` against ``scara emulate`` in another
-    process: enable, a test move that ends at its stop, and the capture refused with its reason
-    (a drive has no end-effector sensor: a measurement set needs theta_ee)."""
+    process: enable, a capture trigger, a test move that ends at its stop, and the capture
+    written as a link capture (a drive has no end-effector sensor: the command, the motor
+    encoders as read over the link and the following error, labelled as such), in which the
+    move's response shows: the encoders go from the start to the stop."""
     from tools.console.app import ConsoleApp
-    from tools.console.engine import MoveSettings, build_engine, set_switch_interval
+    from tools.console.engine import CaptureSettings, MoveSettings, build_engine, set_switch_interval
+    from tools.console.link_capture import KIND, read_link_capture
 
     with EmulatorProcess("modbus-tcp", position=POSITION, extra=("--fifo", str(FIFO_PRIORITY))) as emu:
         engine = build_engine(
@@ -278,8 +313,11 @@ def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_proc
             captures=str(tmp_path / "captures"),
             lateness_ms=1000.0,
             fifo=FIFO_PRIORITY,  # the loop thread, as a deployment asks (given back at its end)
+            connect_s=20.0,  # a round trip measured over the budget at a busy moment: measured again
         )
         engine.move = MoveSettings(t_deg=10.0, position=POSITION, record_s=0.3, dwell_s=0.1)
+        # from 0.1 s before the move's first tick to 1.5 s after it (5 ms cycles)
+        engine.capture = CaptureSettings(pre=20, post=300)
         app = ConsoleApp(engine)
 
         async def until(pilot, cond, what, timeout=30.0):
@@ -293,10 +331,12 @@ def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_proc
                 await pilot.pause()
                 await pilot.press("f2")
                 await until(pilot, lambda: engine.mode is Mode.IDLE, "IDLE after F2")
+                await pilot.press("f8")  # trigger: the move's start
+                await until(pilot, lambda: engine.capture.trigger == "start", "trigger after F8")
                 await pilot.press("f5")
                 await until(pilot, lambda: engine.seq is None and engine.result is not None, "move result")
-                await pilot.press("f8")
-                await pilot.pause(0.2)
+                await pilot.press("f9")
+                await until(pilot, lambda: engine.last_capture_dir is not None, "capture written after F9")
 
         old = set_switch_interval()
         try:
@@ -313,6 +353,30 @@ def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_proc
         assert abs(engine.runner.state.hold_rad[1] * engine.cfg.axes[1].counts_per_rad - STOP) < 1e-6
         log = "\n".join(t for _, t in engine.messages)
         assert "does not measure the end effector" in log, log
+        meta, cols = read_link_capture(engine.last_capture_dir)
+        assert meta["kind"] == KIND and "no end-effector measurement" in meta["not_measured"], meta
+        assert meta["backend"].startswith("modbus-tcp:") and meta["period_s"] == 0.005, meta
+        # a position link carries no torque: the capture has none
+        assert set(cols) == {
+            "run",
+            "position",
+            "stop_counts",
+            "t_s",
+            "cmd_T",
+            "cmd_R",
+            "enc_T",
+            "enc_R",
+            "ferr_T",
+            "ferr_R",
+        }
+        assert cols["t_s"].size == 320 and np.all(cols["stop_counts"] == STOP), cols["t_s"].size
+        # the response: the R encoder from where the move started to the stop, behind the
+        # command (the position is read a cycle or more after it is sampled); 1.5 s after the
+        # start it rests at the stop within 2 counts
+        enc, cmd = cols["enc_R"], cols["cmd_R"]
+        assert abs(enc[-1] - STOP) <= 2 and abs(cmd[-1] - STOP) < 1, (enc[-1], cmd[-1])
+        assert abs(enc[0] - cmd[0]) <= 2 and abs(enc[0] - STOP) > 1000, (enc[0], cmd[0])
+        assert np.max(np.abs(cols["ferr_R"])) > 10, "the capture shows no following error: no move"
 
 
 # --- CAN across processes: an SLCAN adapter on a pty ------------------------------------------

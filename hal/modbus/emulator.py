@@ -1,8 +1,8 @@
 """The emulated Modbus drive: an ``EmulatedDrive`` served by a pymodbus server (docs/modbus.md).
 
-TCP binds 127.0.0.1 only (port 0 picks a free one).  RTU runs over real pseudo-terminals: two
-``os.openpty`` pairs joined by a relay thread (the RS-485 cable), the pymodbus serial server on
-one slave, the host's client on the other (``address``), so both ends are real ttys.
+TCP binds 127.0.0.1 only (port 0 picks a free one).  RTU runs over a real pseudo-terminal
+(``_PtyLine``): the host's client on its slave (``address``, a real tty), the pymodbus serial
+server on its master.
 
 The server's datastore is the register map of ``hal.modbus.link``; its action hook maps the
 registers to the drive.  Clocks:
@@ -24,7 +24,7 @@ its scheduler jitter, and this process's own, would each shift it): the drive lo
 host's cycle counter (``_CyclePhase``: the earliest arrival of cycle ``c`` at servo tick
 ``phase + c n``) and starts setpoint ``c`` at ``phase + (c + JITTER_BUFFER_CYCLES) n``, the way
 a drive synchronised to its master's cycle does.  A setpoint later than the buffer starts when
-it arrives.
+it arrives (counted in ``stream_slips``, with the moves of the phase).
 The watchdog is wall-clock in both: while the drive is enabled, a watchdog counter unchanged for
 ``WATCHDOG_TIMEOUT_MS`` removes the torque and latches ``DriveFault.WATCHDOG``; a pause of the
 emulator itself (``SELF_STALL_S``: its process stopped or not scheduled, deaf to the host) is not
@@ -40,7 +40,6 @@ import asyncio
 import collections
 import os
 import random
-import select
 import threading
 import time
 import tty
@@ -81,6 +80,7 @@ from hal.modbus.link import (
     int32_to_regs,
     regs_to_int32,
 )
+from hal.modbus.protocol_ptymaster import PTY_MASTER_SCHEME, register_pty_master
 
 DEFAULT_WATCHDOG_TIMEOUT_MS = 200
 MAX_CATCH_UP_TICKS = 50  # free-running: a stalled servo thread skips ahead rather than race
@@ -134,46 +134,28 @@ def _take(faults: LineFaults, name: str) -> bool:
     return True
 
 
-class _PtyCable:
-    """Two pty pairs joined master to master: a null-modem cable between two real ttys."""
+class _PtyLine:
+    """One pty pair as the RS-485 line: the host's end is the slave, a real tty with a path
+    (pymodbus's serial client, mbpoll, any serial program opens it), the drive serves the master
+    it holds (``ptymaster://FD``, ``hal.modbus.protocol_ptymaster``).
+
+    One pair, not two joined master to master by a relay thread: every pass through a pty is a
+    kernel work item at normal priority (the tty layer's flip-buffer push), which on a loaded
+    machine waits behind the load whatever the readers' scheduling class (a SCHED_FIFO round
+    trip through one pty: p99 1.7 ms, p99.9 10.7 ms, worst 32 ms at load 13, where a socket
+    pair's is 0.17 / 0.44 / 2.6 ms; docs/modbus.md, "RTU over a pty").  Two pairs made four such
+    passes a transaction, one pair makes two.  The emulator keeps the slave open as well, so the
+    master never sees a hang-up while the host reconnects."""
 
     def __init__(self) -> None:
-        self.drive_master, self.drive_slave = os.openpty()
-        self.host_master, self.host_slave = os.openpty()
-        for fd in (self.drive_slave, self.host_slave):
-            tty.setraw(fd)  # no echo, no line discipline, before either end opens its path
-        self.drive_path = os.ttyname(self.drive_slave)
-        self.host_path = os.ttyname(self.host_slave)
-        self._wake_r, self._wake_w = os.pipe()
-        self._thread = threading.Thread(target=self._relay, name="modbus-pty-cable", daemon=True)
-        self._thread.start()
-
-    def _relay(self) -> None:
-        peer = {self.drive_master: self.host_master, self.host_master: self.drive_master}
-        while True:
-            ready, _, _ = select.select([self.drive_master, self.host_master, self._wake_r], [], [])
-            if self._wake_r in ready:
-                return
-            for fd in ready:
-                try:
-                    data = os.read(fd, 4096)
-                except OSError:  # the other side not open (yet): nothing to carry
-                    time.sleep(0.001)
-                    continue
-                if data:
-                    os.write(peer[fd], data)
+        self.master, self.slave = os.openpty()
+        for fd in (self.master, self.slave):
+            tty.setraw(fd)  # no echo, no line discipline, before the host opens its path
+        self.host_path = os.ttyname(self.slave)
+        self.drive_url = f"{PTY_MASTER_SCHEME}://{self.master}"
 
     def close(self) -> None:
-        os.write(self._wake_w, b"x")
-        self._thread.join(timeout=2)
-        for fd in (
-            self.drive_master,
-            self.drive_slave,
-            self.host_master,
-            self.host_slave,
-            self._wake_r,
-            self._wake_w,
-        ):
+        for fd in (self.master, self.slave):
             os.close(fd)
 
 
@@ -232,6 +214,12 @@ class ModbusDriveEmulator:
         self._cycle_index = 0
         self._phase = _CyclePhase()
         self._queue: collections.deque[tuple[int, list[float], tuple[bool, bool]]] = collections.deque()
+        #: free-running, enabled: setpoints that did not start on the drive's grid of the host's
+        #: cycles: one past the jitter buffer (the command held before it: a real drive's
+        #: interpolation underflow), or the grid itself moved (``_CyclePhase``: an arrival
+        #: earlier than any before shortens a segment, a window of late ones lengthens one) --
+        #: a motion the lock-step run, whose stream never slips, does not make
+        self.stream_slips = 0
         # profile position: the move under way (held at its target once done), its tick
         self._profile: ProfilePlan | None = None
         self._profile_k = 0
@@ -247,7 +235,7 @@ class ModbusDriveEmulator:
         #: called after every servo period, under the drive lock (instrumentation: 1 kHz traces)
         self.on_tick: Callable[[], None] | None = None
         # threads
-        self._cable: _PtyCable | None = None
+        self._cable: _PtyLine | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None
         self._ready = threading.Event()
@@ -390,9 +378,12 @@ class ModbusDriveEmulator:
                 self._cycle_index += (new[REG_CYCLE] - old[REG_CYCLE]) & 0xFFFF
                 n = self._cycle_ticks
                 arrival = int((now - self._t0) / DRIVE_PERIOD_S) - self._skipped
+                before = self._phase.phase
                 phase = self._phase.update(arrival - self._cycle_index * n)
-                due = max(arrival, phase + (self._cycle_index + JITTER_BUFFER_CYCLES) * n)
-                self._queue.append((due, setpoint, event))
+                due = phase + (self._cycle_index + JITTER_BUFFER_CYCLES) * n
+                if drive.is_enabled() and (arrival > due or before not in (None, phase)):
+                    self.stream_slips += 1
+                self._queue.append((max(arrival, due), setpoint, event))
         elif any(event):  # the control word alone (no new cycle): at once
             self._apply(setpoint, event)
         if not drive.is_enabled():  # a drive without torque follows its setpoint at once
@@ -526,7 +517,7 @@ class ModbusDriveEmulator:
             assert self._cable is not None  # made with the emulator, for RTU
             server = ModbusSerialServer(
                 device,
-                port=self._cable.drive_path,
+                port=self._cable.drive_url,
                 baudrate=baud,
                 parity=parity,
                 stopbits=stopbits,
@@ -574,7 +565,8 @@ class ModbusDriveEmulator:
 
     def start(self) -> ModbusDriveEmulator:
         if self.kind == "rtu":
-            self._cable = _PtyCable()
+            register_pty_master()
+            self._cable = _PtyLine()
         self._running = True
         self._server_thread = threading.Thread(
             target=self._server_main, name=f"modbus-{self.kind}-server", daemon=True

@@ -334,6 +334,21 @@ def open_modbus_real(spec: str, cfg: ControllerConfig, connect_s: float = 0.0) -
         time.sleep(0.2)
 
 
+def lockstep_reference_mm(
+    kind: str, robot: RobotParams, preset: str, stop_counts: int, profile: bool = False
+) -> float:
+    """The residual (mm p-p) of the lock-step run a deployment over ``kind`` ("tcp" or "rtu") is
+    compared with: the same drive at the same link cycle, run over the in-process TCP lock-step
+    emulator for both.  In lock-step the plant advances with the cycle counter, so the
+    transport cannot change the motion -- except that over a pty on a loaded machine a retried
+    RTU transaction did (0.532 mm with 8 timeouts against 0.297 mm without, 40 s against 1.2 s:
+    docs/modbus.md, "Deployment"); the reference must not depend on the machine's load."""
+    rec = simulate_move_modbus(
+        "tcp", robot, preset, stop_counts, period_s=LINK_PERIOD_S[kind], profile=profile
+    )
+    return rec.residual().amplitude_mm
+
+
 def simulate_move_modbus(
     kind: str,
     robot: RobotParams,
@@ -443,7 +458,9 @@ def run_emulator(args) -> int:
     )
     trace = ArmTrace(plant) if trace_path else None
     if trace is not None:
-        emulator.on_tick = lambda: trace.record(tuple(drive.position_cmd_counts), drive.enabled)
+        emulator.on_tick = lambda: trace.record(
+            tuple(drive.position_cmd_counts), drive.enabled, emulator.stream_slips
+        )
     dump = threading.Event()
     install_signals(lambda on: emulator.inject(corrupt=-1) if on else emulator.clear_line_faults(), dump.set)
     ask_for_fifo(getattr(args, "fifo", None))

@@ -3,10 +3,12 @@ the start-up and signal handling every ``scara emulate`` process shares.
 
 A drive in another process has no channel for the laser: ``scara emulate ... --trace PATH``
 records, every servo period of the emulated plant, the arm (theta2, theta_ee, laser mm), the
-encoder counts and the drive's position command (counts; NaN in torque mode), and writes them
-as one ``.npz`` when the emulator stops (Ctrl-C or SIGTERM).  Samples are plant periods, so the
-record does not depend on the wall clock; ``t_s`` (``time.monotonic``) is there to line the
-record up with a host's log.
+encoder counts, the drive's position command (counts; NaN in torque mode) and how many times
+so far the drive's setpoint stream slipped off its grid of the host's cycles
+(``stream_slips``, Modbus free-running; 0 on CAN), and writes them as one ``.npz`` when the
+emulator stops (Ctrl-C or SIGTERM).  Samples are plant periods, so the record does not depend
+on the wall clock; ``t_s`` (``time.monotonic``) is there to line the record up with a host's
+log.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -29,7 +32,18 @@ from sim_backend.physics.robots import SWEEP_CENTER_M, RobotParams
 from tools.errors import UserError
 from tools.runners.standard import standard_targets, stop_positions_counts
 
-FIELDS = ("t_s", "theta2", "theta_ee", "laser_mm", "counts_t", "counts_r", "cmd_t", "cmd_r", "enabled")
+FIELDS = (
+    "t_s",
+    "theta2",
+    "theta_ee",
+    "laser_mm",
+    "counts_t",
+    "counts_r",
+    "cmd_t",
+    "cmd_r",
+    "enabled",
+    "stream_slips",
+)
 
 
 class ArmTrace:
@@ -41,11 +55,14 @@ class ArmTrace:
         self.data = np.zeros((max_samples, len(FIELDS)))
         self.n = 0
 
-    def record(self, cmd_counts: tuple[float, ...] | None = None, enabled: bool = False) -> None:
+    def record(
+        self, cmd_counts: tuple[float, ...] | None = None, enabled: bool = False, stream_slips: int = 0
+    ) -> None:
         th2, thee, mm = self.plant.observe()
         ct, cr = self.plant.encoder_counts()
         c = cmd_counts if cmd_counts is not None else (math.nan, math.nan)
-        self.data[self.n % self.size] = (time.monotonic(), th2, thee, mm, ct, cr, c[0], c[1], float(enabled))
+        row = (time.monotonic(), th2, thee, mm, ct, cr, c[0], c[1], float(enabled), float(stream_slips))
+        self.data[self.n % self.size] = row
         self.n += 1
 
     def save(self, path: str) -> None:
@@ -99,6 +116,38 @@ def move_residual(
     if out is None:
         raise ValueError(f"the trace holds {at.size - first} samples after completion, not {record_s:g} s")
     return out
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """What the wall clock did to a move in a trace, between two samples (``disturbance``):
+    the longest gap in the emulator's servo clock (s), and the slips of the drive's setpoint
+    stream (``hal.modbus.emulator``: a setpoint past the jitter buffer, the command held before
+    it; or the drive's grid of the host's cycles moved, a segment shortened or lengthened)."""
+
+    servo_gap_s: float
+    stream_slips: int
+
+    def over(self, period_s: float, cycles: float = 3.0) -> bool:
+        """A move the lock-step run does not make: the stream slipped, or the emulator itself
+        stopped for more than ``cycles`` link cycles (its plant skips what it cannot catch up)."""
+        return self.stream_slips > 0 or self.servo_gap_s > cycles * period_s
+
+
+def disturbance(tr: dict[str, np.ndarray], first: int, last: int) -> Disturbance:
+    """``Disturbance`` over the samples ``first`` .. ``last`` - 1 of a trace."""
+    t = tr["t_s"][first:last]
+    gap = float(np.max(np.diff(t))) if t.size > 1 else 0.0
+    slips = tr["stream_slips"][first:last]
+    return Disturbance(gap, int(slips[-1] - slips[0]) if slips.size else 0)
+
+
+def last_enable(tr: dict[str, np.ndarray], before: int | None = None) -> int:
+    """The sample at which the drive last came up enabled (before ``before``; 0 if it never
+    did, or was enabled from the first sample)."""
+    en = tr["enabled"][:before] > 0
+    rises = np.flatnonzero(en[1:] & ~en[:-1]) + 1
+    return int(rises[-1]) if rises.size else 0
 
 
 def move_residuals(

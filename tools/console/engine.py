@@ -30,6 +30,7 @@ from controller import config as ccfg
 from controller.config import ConfigError, ControllerConfig
 from controller.faults import Fault
 from controller.loop import Mode, Request
+from hal.interface import CommandMode
 from sim_backend.analysis.metrics import residual
 from sim_backend.measurement import Geometry, MeasurementSet, Run, read_set, write_set
 from sim_backend.physics.robots import (
@@ -40,6 +41,7 @@ from sim_backend.physics.robots import (
     get_robot,
 )
 from tools.backends.registry import EMULATED, Session, open_backend
+from tools.console.link_capture import LinkRun, columns_for, write_link_capture
 from tools.errors import UserError
 from tools.files import load_config, save_atomic, save_folder_atomic
 from tools.runners.realtime import RealTimeRunner, RtOptions
@@ -369,7 +371,9 @@ class ConsoleEngine:
         self.result: Figures | None = None
         self.results: list[MoveResult] = []
         self.baseline: Figures | None = None
-        self.pending: list[Run] = []  # captured runs not yet written
+        #: captured runs not yet written: measurement-set runs, or link captures where the
+        #: backend does not measure the end effector (``link_capture``)
+        self.pending: list[Run | LinkRun] = []
         self.last_capture_dir: Path | None = None
         self.loop_error = ""
         self.runner: RealTimeRunner | None = None
@@ -521,12 +525,13 @@ class ConsoleEngine:
     def cycle_trigger(self) -> str:
         i = TRIGGERS.index(self.capture.trigger)
         trig = TRIGGERS[(i + 1) % len(TRIGGERS)]
-        if trig != "off" and self.session.probe is None:
-            raise ConsoleError(
-                "capture refused: this backend does not measure the end effector "
-                "(a measurement set needs theta_ee)"
-            )
         self.capture = replace(self.capture, trigger=trig)
+        if trig != "off" and self.session.probe is None:
+            return self.say(
+                f"capture trigger: {trig}: a link capture (this backend does not measure the end "
+                "effector: the capture holds the command, the motor encoders as read over the link "
+                "and the following error, not a measurement set)"
+            )
         return self.say(f"capture trigger: {trig}")
 
     # the sequencer (UI thread, at screen rate) -------------------------------------------------
@@ -640,6 +645,9 @@ class ConsoleEngine:
         rows = self.ring.window(first, last)
         first = last - len(rows)
         n = np.arange(first, last)
+        if self.session.probe is None:
+            self._capture_link(seq, stop, rows, n)
+            return
         if not np.all(np.isfinite(rows[:, [CH["theta2"], CH["theta_ee"]]])):
             self.say("capture skipped: the end effector was not measured for the whole window", "error")
             return
@@ -664,6 +672,30 @@ class ConsoleEngine:
         )
         self.say(f"captured run {len(self.pending)} (stop {stop}, {len(rows)} samples)")
 
+    def _capture_link(self, seq: Sequence, stop: int, rows: np.ndarray, n: np.ndarray) -> None:
+        """A capture without an end-effector sensor: the link's own signals (``link_capture``)."""
+        torque = self.session.link.command_mode is CommandMode.TORQUE
+        cpr = {ax: a.counts_per_rad for ax, a in zip("TR", self.cfg.axes, strict=True)}
+        scale = {"cmd": cpr, "enc": cpr, "ferr": {"T": 1.0, "R": 1.0}, "torque": {"T": 1.0, "R": 1.0}}
+        ring = {"cmd": "cmd", "enc": "pos", "ferr": "ferr", "torque": "torque"}
+        cols = {}
+        for name, _, _ in columns_for(torque):
+            sig, ax = name.split("_")
+            cols[name] = rows[:, CH[f"{ring[sig]}_{ax}"]] * scale[sig][ax]
+        run = LinkRun(
+            len(self.pending) + 1,
+            seq.positions[seq.i],
+            stop,
+            self.capture.trigger,
+            (n - seq.complete_n) * self.cfg.period_s,
+            cols,
+        )
+        self.pending.append(run)
+        self.say(
+            f"captured run {run.run} (stop {stop}, {len(rows)} samples): link signals only "
+            "(command, motor encoders, following error; no end-effector measurement)"
+        )
+
     def _finish(self) -> None:
         seq = self.seq
         self.seq = None
@@ -683,6 +715,8 @@ class ConsoleEngine:
         while folder.exists():
             k += 1
             folder = self.captures_dir / f"console-{stamp}-{k}"
+        if isinstance(self.pending[0], LinkRun):
+            return self._write_link_capture(folder)
         g = self.robot.geometry
         mset = MeasurementSet(
             sample_period_s=self.cfg.period_s,
@@ -711,6 +745,25 @@ class ConsoleEngine:
         self.pending = []
         self.last_capture_dir = folder
         self.say(f"wrote {n} run{'s' if n > 1 else ''} to {folder}")
+        return folder
+
+    def _write_link_capture(self, folder: Path) -> Path:
+        runs = self.pending
+        meta = {
+            "source": "scara console",
+            "backend": self.session.name,
+            "robot": self.robot.name,
+            "period_s": self.cfg.period_s,
+            "trigger": self.capture.trigger,
+            "controller": ccfg.to_dict(self.cfg),
+        }
+        self.captures_dir.mkdir(parents=True, exist_ok=True)
+        save_folder_atomic(folder, lambda tmp: write_link_capture(tmp, runs, meta), what="capture")
+        self.pending = []
+        self.last_capture_dir = folder
+        n = len(runs)
+        runs_text = f"{n} run{'s' if n > 1 else ''}"
+        self.say(f"wrote {runs_text} of link signals (no end-effector measurement) to {folder}")
         return folder
 
     # configuration -----------------------------------------------------------------------------
@@ -836,8 +889,10 @@ def build_engine(
     captures: str = "captures",
     lateness_ms: float | None = None,
     fifo: int | None = None,
+    connect_s: float = 0.0,
 ) -> ConsoleEngine:
-    """Open the backend and start the loop; every bad input is a UserError, before the screen."""
+    """Open the backend and start the loop; every bad input is a UserError, before the screen.
+    ``connect_s``: how long a real link keeps trying (``open_backend``; 0: one try)."""
     robot = get_robot(robot_name)
     path = config_path or DEFAULT_CONFIG
     try:
@@ -848,7 +903,7 @@ def build_engine(
         raise UserError(f"--lateness-ms must be between 0.01 and 10000, got {lateness_ms}")
     start, _ = standard_targets(robot, stop_positions_counts(robot)[0])
     try:
-        session = open_backend(backend, robot, cfg, start)
+        session = open_backend(backend, robot, cfg, start, connect_s=connect_s)
     except UserError:
         raise
     except Exception as exc:  # a bus that does not answer, a port that does not open

@@ -58,15 +58,14 @@ def soak_link(
     fifo: int | None = None,
     link_options: str = "",
 ) -> dict[str, Any]:
-    from tools.backends.modbus import simulate_move_modbus
+    from tools.backends.modbus import lockstep_reference_mm
 
     robot = get_robot(robot_name)
     cfg = controller_config(robot, "original")
     stop = stop_positions_counts(robot)[position]
     start, target = standard_targets(robot, stop)
     profile = "mode=profile" in link_options.split("&")  # the same drive mode in lock-step
-    ref_mm = simulate_move_modbus(kind.split("-")[1], robot, "original", stop, profile=profile)
-    ref_mm = ref_mm.residual().amplitude_mm
+    ref_mm = lockstep_reference_mm(kind.split("-")[1], robot, "original", stop, profile=profile)
     load_before = _load()
     with tempfile.TemporaryDirectory() as tmp:
         trace_path = str(Path(tmp) / "trace.npz")
