@@ -142,8 +142,8 @@ class _PtyLine:
     One pair, not two joined master to master by a relay thread: every pass through a pty is a
     kernel work item at normal priority (the tty layer's flip-buffer push), which on a loaded
     machine waits behind the load whatever the readers' scheduling class (a SCHED_FIFO round
-    trip through one pty: p99 1.7 ms, p99.9 10.7 ms, worst 32 ms at load 13, where a socket
-    pair's is 0.17 / 0.44 / 2.6 ms; docs/modbus.md, "RTU over a pty").  Two pairs made four such
+    trip through one pty at load 19: p99 1.2 ms, p99.9 22 ms, worst 205 ms, where a socket
+    pair's is 0.12 / 0.28 / 3.8 ms; docs/modbus.md, "RTU over a pty").  Two pairs made four such
     passes a transaction, one pair makes two.  The emulator keeps the slave open as well, so the
     master never sees a hang-up while the host reconnects."""
 

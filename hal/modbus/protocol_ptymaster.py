@@ -31,8 +31,6 @@ class Serial(PosixSerial):
     """The pty master ``ptymaster://FD`` (a descriptor of this process), non-blocking."""
 
     def open(self) -> None:
-        if self.is_open:
-            raise serial.SerialException("Port is already open.")
         scheme, _, fd = self.portstr.partition("://")
         if scheme.lower() != PTY_MASTER_SCHEME or not fd.isdigit():
             raise serial.SerialException(f"not a {PTY_MASTER_SCHEME}://FD URL: {self.portstr!r}")
