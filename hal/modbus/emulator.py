@@ -1,8 +1,8 @@
 """The emulated Modbus drive: an ``EmulatedDrive`` served by a pymodbus server (docs/modbus.md).
 
-TCP binds 127.0.0.1 only (port 0 picks a free one).  RTU runs over a real pseudo-terminal
-(``_PtyLine``): the host's client on its slave (``address``, a real tty), the pymodbus serial
-server on its master.
+TCP binds 127.0.0.1 only (port 0 picks a free one).  RTU runs over real pseudo-terminals: two
+``os.openpty`` pairs joined by a relay thread (the RS-485 cable), the pymodbus serial server on
+one slave, the host's client on the other (``address``), so both ends are real ttys.
 
 The server's datastore is the register map of ``hal.modbus.link``; its action hook maps the
 registers to the drive.  Clocks:
@@ -40,6 +40,7 @@ import asyncio
 import collections
 import os
 import random
+import select
 import threading
 import time
 import tty
@@ -80,7 +81,6 @@ from hal.modbus.link import (
     int32_to_regs,
     regs_to_int32,
 )
-from hal.modbus.protocol_ptymaster import PTY_MASTER_SCHEME, register_pty_master
 
 DEFAULT_WATCHDOG_TIMEOUT_MS = 200
 MAX_CATCH_UP_TICKS = 50  # free-running: a stalled servo thread skips ahead rather than race
@@ -134,28 +134,46 @@ def _take(faults: LineFaults, name: str) -> bool:
     return True
 
 
-class _PtyLine:
-    """One pty pair as the RS-485 line: the host's end is the slave, a real tty with a path
-    (pymodbus's serial client, mbpoll, any serial program opens it), the drive serves the master
-    it holds (``ptymaster://FD``, ``hal.modbus.protocol_ptymaster``).
-
-    One pair, not two joined master to master by a relay thread: every pass through a pty is a
-    kernel work item at normal priority (the tty layer's flip-buffer push), which on a loaded
-    machine waits behind the load whatever the readers' scheduling class (a SCHED_FIFO round
-    trip through one pty at load 19: p99 1.2 ms, p99.9 22 ms, worst 205 ms, where a socket
-    pair's is 0.12 / 0.28 / 3.8 ms; docs/modbus.md, "RTU over a pty").  Two pairs made four such
-    passes a transaction, one pair makes two.  The emulator keeps the slave open as well, so the
-    master never sees a hang-up while the host reconnects."""
+class _PtyCable:
+    """Two pty pairs joined master to master: a null-modem cable between two real ttys."""
 
     def __init__(self) -> None:
-        self.master, self.slave = os.openpty()
-        for fd in (self.master, self.slave):
-            tty.setraw(fd)  # no echo, no line discipline, before the host opens its path
-        self.host_path = os.ttyname(self.slave)
-        self.drive_url = f"{PTY_MASTER_SCHEME}://{self.master}"
+        self.drive_master, self.drive_slave = os.openpty()
+        self.host_master, self.host_slave = os.openpty()
+        for fd in (self.drive_slave, self.host_slave):
+            tty.setraw(fd)  # no echo, no line discipline, before either end opens its path
+        self.drive_path = os.ttyname(self.drive_slave)
+        self.host_path = os.ttyname(self.host_slave)
+        self._wake_r, self._wake_w = os.pipe()
+        self._thread = threading.Thread(target=self._relay, name="modbus-pty-cable", daemon=True)
+        self._thread.start()
+
+    def _relay(self) -> None:
+        peer = {self.drive_master: self.host_master, self.host_master: self.drive_master}
+        while True:
+            ready, _, _ = select.select([self.drive_master, self.host_master, self._wake_r], [], [])
+            if self._wake_r in ready:
+                return
+            for fd in ready:
+                try:
+                    data = os.read(fd, 4096)
+                except OSError:  # the other side not open (yet): nothing to carry
+                    time.sleep(0.001)
+                    continue
+                if data:
+                    os.write(peer[fd], data)
 
     def close(self) -> None:
-        for fd in (self.master, self.slave):
+        os.write(self._wake_w, b"x")
+        self._thread.join(timeout=2)
+        for fd in (
+            self.drive_master,
+            self.drive_slave,
+            self.host_master,
+            self.host_slave,
+            self._wake_r,
+            self._wake_w,
+        ):
             os.close(fd)
 
 
@@ -235,7 +253,7 @@ class ModbusDriveEmulator:
         #: called after every servo period, under the drive lock (instrumentation: 1 kHz traces)
         self.on_tick: Callable[[], None] | None = None
         # threads
-        self._cable: _PtyLine | None = None
+        self._cable: _PtyCable | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None
         self._ready = threading.Event()
@@ -517,7 +535,7 @@ class ModbusDriveEmulator:
             assert self._cable is not None  # made with the emulator, for RTU
             server = ModbusSerialServer(
                 device,
-                port=self._cable.drive_url,
+                port=self._cable.drive_path,
                 baudrate=baud,
                 parity=parity,
                 stopbits=stopbits,
@@ -565,8 +583,7 @@ class ModbusDriveEmulator:
 
     def start(self) -> ModbusDriveEmulator:
         if self.kind == "rtu":
-            register_pty_master()
-            self._cable = _PtyLine()
+            self._cable = _PtyCable()
         self._running = True
         self._server_thread = threading.Thread(
             target=self._server_main, name=f"modbus-{self.kind}-server", daemon=True
