@@ -104,8 +104,9 @@ def _ratios(rows: np.ndarray, cfg: ccfg.ControllerConfig) -> tuple[float, float,
     )
 
 
-def _stop_mid_move(cfg, start, target, fraction, request=Request.QUICK_STOP):
-    """Move, request ``request`` at ``fraction`` of the move; run to standstill + 5 ticks."""
+def _stop_mid_move(cfg, start, target, fraction, request=Request.QUICK_STOP, allow_failed=False):
+    """Move, request ``request`` at ``fraction`` of the move; run to standstill + 5 ticks.  With
+    ``allow_failed`` a stop that failed (``Fault.STOP_PLAN``, torque off) returns standstill None."""
     arm = _enabled(cfg, start)
     arm.step(Request.MOVE, target)
     assert arm.state.mode is Mode.MOVING, arm.state.mode
@@ -122,6 +123,8 @@ def _stop_mid_move(cfg, start, target, fraction, request=Request.QUICK_STOP):
         if out.stop_complete or out.move_complete:
             standstill = arm.tick - 1
             break
+        if allow_failed and arm.state.latch.flags & Fault.STOP_PLAN:
+            return arm, moves, request_tick, None, before
         out = arm.step()
     assert standstill is not None, "the stop did not come to rest"
     for _ in range(5):
@@ -151,9 +154,14 @@ def test_stop_at_a_random_instant_stays_within_limits_and_on_the_path(name, m, s
     cfg = replace(base, axes=axes)
     t0, t1, r0, r1, fraction = m
     assume(abs(t1 - t0) + abs(r1 - r0) > 1e-3)  # a move that lasts at least a tick
-    arm, moves, req, rest, _ = _stop_mid_move(cfg, (t0, r0), (t1, r1), fraction)
+    arm, moves, req, rest, _ = _stop_mid_move(cfg, (t0, r0), (t1, r1), fraction, allow_failed=True)
     cmd = np.array(arm.commands)
     why = f"{name} move {(t0, r0)} -> {(t1, r1)} stopped at {fraction:.4f}, limits x{scale}"
+    if rest is None:  # a failed stop (its rate: test_failed_stops_are_rare): torque off, in limits
+        assert arm.state.mode is Mode.FAULT and arm.state.latch.first.fault is Fault.STOP_PLAN, why
+        v, a, j = _ratios(cmd[req - 3 : -1], cfg)  # up to the tick that turned the torque off
+        assert v <= 1 + SLACK and a <= 1 + SLACK and j <= 1 + SLACK, f"{why}: ratios v {v} a {a} j {j}"
+        return
     v, a, j = _ratios(cmd[req - 3 : rest + 5], cfg)
     assert v <= 1 + SLACK and a <= 1 + SLACK and j <= 1 + SLACK, f"{why}: ratios v {v} a {a} j {j}"
     dev = _deviation_counts(cmd[req : rest + 1], _fine_path(moves, cfg.period_s), cfg.axes[0].counts_per_rad)
@@ -297,9 +305,10 @@ def test_larger_quick_stop_limits_are_used_to_their_minimum_time() -> None:
 
 
 def test_a_stop_is_held_to_no_less_than_the_moves_own_limits() -> None:
-    """The "jerk" shaper plans its jerk from the mode (a_max f1): at 30 Hz that is 75000 rad/s^3,
-    above the axis's 50000. The stop's limits are then the move's (``stop_limits``), and it
-    stays within them."""
+    """The "jerk" shaper plans its jerk from the mode: at 30 Hz one period would ask a_max f1 =
+    75000 rad/s^3, above the axis's 50000, so the jerk phase lasts two periods (37500). The
+    stop's limits are the move's where those are higher (``stop_limits``, never lower than the
+    axis's), and the move and its stop stay within the axis's limits."""
     d = ccfg.apply_preset(base_dict(), "original")
     d["shaper"] = {
         "method": "jerk",
@@ -312,10 +321,10 @@ def test_a_stop_is_held_to_no_less_than_the_moves_own_limits() -> None:
     cfg = ccfg.from_dict(d)
     target = (100.0, 60.0)
     planned = move_limits(cfg, target)
-    assert planned[0].j_max == pytest.approx(75000.0) and planned[0].j_max > cfg.axes[0].j_max
-    arm, _, req, rest, _ = _stop_mid_move(cfg, (0.0, 10.0), target, 0.1)
+    assert planned[0].j_max == pytest.approx(37500.0) and planned[0].j_max <= cfg.axes[0].j_max
     limits = stop_limits(cfg, planned)
-    cmd = np.array(arm.commands)[req - 3 : rest + 5]
+    assert [lim.j_max for lim in limits] == [a.j_max for a in cfg.axes]
+    arm, _, req, rest, _ = _stop_mid_move(cfg, (0.0, 10.0), target, 0.1)
+    cmd = np.array(arm.commands)[: rest + 5]
     j = np.abs(np.diff(cmd, 3, axis=0)).max(0) / cfg.period_s**3
     assert all(j[i] <= lim.j_max * (1 + SLACK) for i, lim in enumerate(limits)), (j, limits)
-    assert j.max() > cfg.axes[0].j_max  # the move's own jerk, which the stop starts from

@@ -36,6 +36,7 @@ def register(sub) -> None:
     p.add_argument("--spin-us", type=float, default=200.0)
     p.add_argument("--json", action="store_true")
     p.add_argument("--seeds", type=int, default=20, help="diagnosis: seeds per case")
+    p.add_argument("--sets", type=int, default=None, help="modal: synthesized structures (default 3)")
     p.add_argument("--simulator-seeds", type=int, default=None, help="diagnosis: seeds on the simulator")
     p.add_argument("--generators", default=None, help="diagnosis: independent,simulator (default both)")
     p.add_argument(
@@ -80,7 +81,13 @@ def register(sub) -> None:
     p.add_argument(
         "--only",
         default="",
-        help="mutation: comma-separated modules to (re)run; the section keeps the other modules' results",
+        help="mutation: comma-separated modules to (re)run; the section keeps the other modules' results; "
+        "load: comma-separated jobs (record, diagnose, table2, compare)",
+    )
+    p.add_argument(
+        "--runs",
+        default="",
+        help="growth: comma-separated numbers of runs of the diagnosed sets (default 12,48,192,1000)",
     )
     p.set_defaults(func=run)
 
@@ -127,7 +134,10 @@ def run(args) -> int:
     if args.name == "modal":  # modal analysis against sdypy-EMA and nfoursid (docs/real-data.md)
         from tools.studies import bench_modal
 
-        doc = bench_modal.bench_modal(progress=lambda m: print(m, file=sys.stderr))
+        sets = bench_modal.SYNTH_SETS if args.sets is None else args.sets
+        if sets < 1:
+            raise UserError(f"--sets {sets}: at least one synthesized structure")
+        doc = bench_modal.bench_modal(sets=sets, progress=lambda m: print(m, file=sys.stderr))
         print(bench.dumps(bench_modal.jsonable(doc)) if args.json else bench_modal.markdown(doc))
         return 0
     if args.name == "loop":
@@ -145,7 +155,21 @@ def run(args) -> int:
         print(bench.dumps(doc) if args.json else _loop_text(doc))
         return 0
     if args.name:
-        doc = bench.BENCHES[args.name][1]()
+        command = f"scara bench {args.name}"
+        if args.name == "load":
+            only = tuple(x.strip() for x in args.only.split(",") if x.strip())
+            doc = bench._load(only)
+            command += f" --only {args.only}" if only else ""
+        elif args.name == "growth":
+            runs = _runs(args.runs)
+            doc = bench._growth(runs)
+            command += f" --runs {args.runs}" if args.runs else ""
+        else:
+            doc = bench.BENCHES[args.name][1]()
+        if args.doc and args.name in bench.SECTIONS:
+            bench.write_section(args.doc, args.name, doc, command + f" --doc {args.doc}")
+            print(bench.dumps(doc) if args.json else f"wrote {args.doc}")
+            return 0
         print(bench.dumps(doc))
         return 0
     results = bench.run_all(
@@ -164,6 +188,18 @@ def run(args) -> int:
     write_atomic(Path(args.doc).with_suffix(".json"), lambda tmp: tmp.write_text(text), backup=False)
     print(bench.dumps(results) if args.json else f"wrote {args.doc}")
     return 0
+
+
+def _runs(text: str) -> tuple[int, ...]:
+    if not text:
+        return (12, 48, 192, 1000)
+    try:
+        runs = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise UserError(f"--runs must be comma-separated integers, got {text!r}") from None
+    if not runs or any(not 8 <= n <= 5000 for n in runs):
+        raise UserError(f"--runs: each between 8 and 5000 (a diagnosis needs 8), got {text}")
+    return runs
 
 
 def _loop_text(doc: dict) -> str:

@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import contextlib
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .era import era_sweep
-from .frf import FRF, estimate_frf
+from .frf import FRF, estimate_frf, welch_frf
 from .lscf import lscf_sweep
 from .poles import PoleSet, lsfd
-from .refine import refine, refine_time
+from .refine import refine, refine_time, time_response
 from .stabilization import (
     MAX_DAMPING,
     RULE,
@@ -128,6 +129,21 @@ def synthesize(modes: list[SelectedMode], frf: FRF) -> tuple[np.ndarray, float]:
     return fit.synthesized, error
 
 
+def synthesize_welch(
+    modes: list[SelectedMode], u: np.ndarray, y: np.ndarray, frf: FRF, part: FRF
+) -> tuple[np.ndarray, float]:
+    """For a Welch FRF: the modes' response to the recorded input (``refine.time_response``, the
+    model the modes were refined with), put through the same Welch estimator as the measured H1,
+    and its relative error against H1 over ``part``. The Hann window widens a mode narrower than
+    one line in the measured H1; the FRF of the modes themselves (``synthesize``) has no such
+    smear, so against H1 it would show the window, not the modes. Here like meets like."""
+    nperseg = round(1.0 / ((frf.frequency[1] - frf.frequency[0]) * frf.ts))
+    model = welch_frf(u, time_response(modes, u, y, frf.ts), frf.ts, nperseg=nperseg)
+    synthesized = model.band(float(part.frequency[0]), float(part.frequency[-1])).h1
+    error = float(np.linalg.norm(part.h1 - synthesized)) / max(float(np.linalg.norm(part.h1)), 1e-300)
+    return synthesized, error
+
+
 def _finish(
     method: str, sweep: list[PoleSet], labels: list[list[str]], modes: list[SelectedMode], frf: FRF
 ) -> Sweep:
@@ -210,8 +226,11 @@ def _analyse(
     modes = contributing(refined, part.frequency, part.h1, ts)
     modes = significant(coherent(modes, part.frequency, part.coherence, part.averages), part)
     if frf.method.startswith("periodic"):
-        modes = complete(modes, reserve, part)
-    synthesized, error = synthesize(modes, part)
+        modes = polish(complete(modes, reserve, part), part)
+    if frf.method.startswith("Welch"):
+        synthesized, error = synthesize_welch(modes, u, y, frf, part)
+    else:
+        synthesized, error = synthesize(modes, part)
     return ModalAnalysis(
         frf=frf,
         band=band,
@@ -275,6 +294,49 @@ def complete(modes: list[SelectedMode], reserve: list[SelectedMode], part: FRF) 
     joint = sorted(modes + added, key=lambda m: m.frequency)
     joint = contributing(joint, part.frequency, part.h1, part.ts)
     return significant(coherent(joint, part.frequency, part.coherence, part.averages), part)
+
+
+POLISH_DAMPING = 10.0  # polish: each damping ratio within this factor of its start
+POLISH_ROUNDS = 3  # polish: refitted from where it stopped while a pole ends on its bound
+
+
+def _at_bound(before: SelectedMode, after: SelectedMode) -> bool:
+    """A refined pole stopped at (within 1 % of) the frequency or damping bound of ``polish``."""
+    from .refine import REFINE_FREQUENCY
+
+    df = abs(math.log(after.frequency / before.frequency)) / math.log(1 + REFINE_FREQUENCY)
+    dz = abs(math.log(after.damping_ratio / before.damping_ratio)) / math.log(POLISH_DAMPING)
+    return max(df, dz) > 0.99
+
+
+def polish(modes: list[SelectedMode], part: FRF) -> list[SelectedMode]:
+    """Every mode refined together on H1 weighted by 1 / its standard deviation (periodic FRF).
+
+    Until here LSCF's poles stand as its order sweep left them, and the poles ``complete`` adds
+    are refined with those held. Where two heavily damped modes overlap (a close pair whose
+    half-power bands cover each other) neither estimate is right alone: LSCF may mark one of
+    them stable at a damping several times off, with its neighbour absorbing the rest. Fitting
+    all poles at once, each line weighted by the FRF's own variance (rule 6's weights: the
+    least-squares fit is then the maximum-likelihood one), moves such a pair to the poles the
+    data ask for. Each pole stays within REFINE_FREQUENCY of its start and POLISH_DAMPING in
+    damping; the result is kept only if the weighted misfit drops; while a pole ends on its bound
+    the fit is repeated from there, up to POLISH_ROUNDS fits. The result passes rules 3-6 again.
+    Only for a periodic FRF, where the modal model is exact up to that variance.
+    """
+    from .stabilization import weights
+
+    if part.averages < 2 or not modes:
+        return modes
+    weight = weights(part)
+    moved = modes
+    for _ in range(POLISH_ROUNDS):
+        start = moved
+        moved = refine(start, part.frequency, part.h1, part.ts, weight=weight, damping_factor=POLISH_DAMPING)
+        if len(moved) != len(start) or not any(map(_at_bound, start, moved)):
+            break
+    moved = [m for m in moved if 0 < m.damping_ratio < MAX_DAMPING]
+    moved = contributing(moved, part.frequency, part.h1, part.ts)
+    return significant(coherent(moved, part.frequency, part.coherence, part.averages), part)
 
 
 def describe() -> str:
