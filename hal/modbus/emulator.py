@@ -24,7 +24,7 @@ its scheduler jitter, and this process's own, would each shift it): the drive lo
 host's cycle counter (``_CyclePhase``: the earliest arrival of cycle ``c`` at servo tick
 ``phase + c n``) and starts setpoint ``c`` at ``phase + (c + JITTER_BUFFER_CYCLES) n``, the way
 a drive synchronised to its master's cycle does.  A setpoint later than the buffer starts when
-it arrives.
+it arrives (counted in ``stream_slips``, with the moves of the phase).
 The watchdog is wall-clock in both: while the drive is enabled, a watchdog counter unchanged for
 ``WATCHDOG_TIMEOUT_MS`` removes the torque and latches ``DriveFault.WATCHDOG``; a pause of the
 emulator itself (``SELF_STALL_S``: its process stopped or not scheduled, deaf to the host) is not
@@ -239,6 +239,12 @@ class ModbusDriveEmulator:
         self._cycle_index = 0
         self._phase = _CyclePhase()
         self._queue: collections.deque[tuple[int, list[float], tuple[bool, bool]]] = collections.deque()
+        #: free-running, enabled: setpoints that did not start on the drive's grid of the host's
+        #: cycles: one past the jitter buffer (the command held before it: a real drive's
+        #: interpolation underflow), or the grid itself moved (``_CyclePhase``: an arrival
+        #: earlier than any before shortens a segment, a window of late ones lengthens one) --
+        #: a motion the lock-step run, whose stream never slips, does not make
+        self.stream_slips = 0
         # profile position: the move under way (held at its target once done), its tick
         self._profile: ProfilePlan | None = None
         self._prev_cmd = list(self._cmd)  # the command one servo period ago (its velocity)
@@ -412,9 +418,12 @@ class ModbusDriveEmulator:
                 self._cycle_index += (new[REG_CYCLE] - old[REG_CYCLE]) & 0xFFFF
                 n = self._cycle_ticks
                 arrival = int((now - self._t0) / DRIVE_PERIOD_S) - self._skipped
+                before = self._phase.phase
                 phase = self._phase.update(arrival - self._cycle_index * n)
-                due = max(arrival, phase + (self._cycle_index + JITTER_BUFFER_CYCLES) * n)
-                self._queue.append((due, setpoint, event))
+                due = phase + (self._cycle_index + JITTER_BUFFER_CYCLES) * n
+                if drive.is_enabled() and (arrival > due or before not in (None, phase)):
+                    self.stream_slips += 1
+                self._queue.append((max(arrival, due), setpoint, event))
         elif any(event):  # the control word alone (no new cycle): at once
             self._apply(setpoint, event)
         if not drive.is_enabled():  # a drive without torque follows its setpoint at once
