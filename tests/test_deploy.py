@@ -227,6 +227,8 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
             f"slips, emulator gap ms, fault): {stalls}"
             + (f"; the last gave {ratio:.2f} x the lock-step run's" if compared else "")
         )
+    # an undisturbed attempt that faulted is a failure of the link, named as such
+    assert compared, f"{kind}: the undisturbed attempt {attempt} faulted: {mv.faults}"
     assert abs(ratio - 1.0) <= 0.10, f"{kind}: residual {ratio:.3f} x the lock-step run's (within 10 %)"
 
 
