@@ -6,6 +6,7 @@ import json
 import math
 import os
 import secrets
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -112,7 +113,8 @@ def seed() -> int:
     """A fresh seed per test (``SEED=<n>`` replays one); it is in every assertion message. The
     per-draw failure rates are measured in docs/testing.md (tests/draw_rates.py)."""
     drawn = int(os.environ.get("SEED", secrets.randbits(32)))
-    print(f"seed {drawn} (replay: SEED={drawn})")
+    # to the process's stderr (in the report of a failure), never into a test's capsys
+    print(f"seed {drawn} (replay: SEED={drawn})", file=sys.__stderr__)
     return drawn
 
 
@@ -308,9 +310,9 @@ def test_cli_not_a_table(scara, tmp_path: Path) -> None:
 
 def test_cli_rigid_json_on_a_mat_file(scara, rigid_mat: Path, seed: int) -> None:
     code, out, _ = scara(rigid_mat, "--input", "vir", "--input-gain", "gtau", "--output", "qm", "--json")
-    assert code == 0
+    assert code == 0, f"seed {seed}"
     report = json.loads(out)
-    assert report["model"] == "rigid"
+    assert report["model"] == "rigid", f"seed {seed}"
     assert [f["effect"] for f in report["findings"]] == ["coulomb_friction"], f"seed {seed}"
     assert report["extended"]["params"]["M"] == pytest.approx(80.0, rel=0.02), f"seed {seed}"
     assert set(report["fit"]) >= {"estimation", "validation"}
@@ -322,6 +324,6 @@ def test_cli_modes_table_on_a_csv_file(scara, tmp_path: Path, seed: int) -> None
     path = tmp_path / "arm.csv"
     np.savetxt(path, np.column_stack([u, y]), delimiter=",", header="u,y", comments="")
     code, out, _ = scara(path, "--input", "u", "--output", "y", "--ts", "1")
-    assert code == 0
+    assert code == 0, f"seed {seed}"
     assert out.startswith("model: modes"), f"seed {seed}"
     assert "extra_mode" in out and "N4SID order 4" in out, f"seed {seed}: {out}"
