@@ -56,6 +56,10 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             "tests/test_properties_loop.py",
             "tests/test_loop.py",
             "tests/test_shapers.py",
+            "tests/test_feedforward.py",
+            "tests/test_stop.py",
+            "tests/test_retarget.py",
+            "tests/test_loop_late_moves.py",
         ),
         "controller/pid.py": ("tests/test_properties_pid.py", "tests/test_pid.py", "tests/test_loop.py"),
         "controller/shaping.py": (
