@@ -50,7 +50,11 @@ CAN_BOUNDS = (_BOUNDS + "can_budget_bound",)  # crc_budget, lost_budget, timeout
 #: package -> module -> the fast subset of tests that covers it (run with -m "not slow" -x).
 FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
     "controller": {
-        "controller/config.py": ("tests/test_config.py", "tests/test_properties_config.py"),
+        "controller/config.py": (
+            "tests/test_config.py",
+            "tests/test_properties_config.py",
+            "tests/test_properties_config_optional.py",
+        ),
         "controller/faults.py": ("tests/test_properties_faults.py", "tests/test_loop.py"),
         "controller/loop.py": (
             "tests/test_properties_loop.py",
@@ -61,7 +65,12 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             "tests/test_retarget.py",
             "tests/test_loop_late_moves.py",
         ),
-        "controller/pid.py": ("tests/test_properties_pid.py", "tests/test_pid.py", "tests/test_loop.py"),
+        "controller/pid.py": (
+            "tests/test_properties_pid.py",
+            "tests/test_pid.py",
+            "tests/test_loop.py",
+            "tests/test_pid_saturation_flag.py",
+        ),
         "controller/shaping.py": (
             "tests/test_properties_loop.py",
             "tests/test_shapers.py",

@@ -1,0 +1,40 @@
+"""The PID's saturation flag and count: saturated only when the returned output sits at a limit,
+and always when it was clamped to it, over random gains and error sequences (Hypothesis);
+including the anti-windup case, where the recomputed output falls back inside. A survivor of ``scara bench mutation`` (pid.py's flag,
+docs/benchmarks.md)."""
+
+from __future__ import annotations
+
+from hypothesis import given
+from hypothesis import strategies as st
+
+from controller.pid import PidState, pid_step
+
+errors = st.lists(st.floats(-5000, 5000, allow_nan=False), min_size=1, max_size=40)
+
+
+@given(
+    seq=errors,
+    kp=st.floats(0, 20),
+    ki=st.floats(0, 5),
+    kd=st.floats(0, 20),
+    out_lim=st.floats(1, 3e4),
+    int_lim=st.floats(1, 1e5),
+)
+def test_saturated_exactly_when_the_output_is_at_a_limit(seq, kp, ki, kd, out_lim, int_lim) -> None:
+    s = PidState()
+    count = 0
+    for e in seq:
+        u = pid_step(s, e, kp, ki, kd, out_lim, int_lim)
+        # (an output exactly at the limit without clamping is not counted as saturated)
+        assert s.saturated is (abs(u) >= out_lim) or abs(u) == out_lim, (e, u, out_lim)
+        assert not s.saturated or abs(u) == out_lim, (e, u, out_lim)
+        count = count + 1 if s.saturated else 0
+        assert s.saturated_count == count, (e, u, count)
+
+
+def test_anti_windup_that_falls_back_inside_is_not_saturated() -> None:
+    """Integrating would push past the limit; without that step the output is inside."""
+    s = PidState(integrator=90.0)
+    u = pid_step(s, 20.0, 0.0, 1.0, 0.0, 100.0, 1000.0)  # 90 + 20 > 100: keep the old 90
+    assert u == 90.0 and not s.saturated and s.saturated_count == 0
