@@ -166,7 +166,10 @@ def _share_case(rng: np.random.Generator, share: float):
 def test_signal_share_floor_is_one_part_in_ten_thousand_of_the_motion(factor: float) -> None:
     rng = np.random.default_rng([SEED, int(factor * 100)])
     c = _share_case(rng, DOC_MIN_SIGNAL_SHARE * factor)
-    why = f"seed {SEED} factor {factor}: share {c.signal_share:.6g}, p {c.p_value:.3g}, gain {c.relative_improvement:.3g}"
+    why = (
+        f"seed {SEED} factor {factor}: share {c.signal_share:.6g}, p {c.p_value:.3g}, "
+        f"gain {c.relative_improvement:.3g}"
+    )
     assert c.rms_signal == pytest.approx(MOTION_RMS, rel=1e-9), why
     assert c.signal_share == pytest.approx(DOC_MIN_SIGNAL_SHARE * factor, rel=1e-6), why
     assert c.p_value < 1e-6 and c.relative_improvement == pytest.approx(0.5, rel=1e-6), why

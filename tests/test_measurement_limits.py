@@ -126,7 +126,9 @@ def test_a_folder_in_place_of_a_set_file_names_that_file(tmp_path: Path, name: s
 
 
 @given(st.lists(st.binary(max_size=40).map(lambda b: b.replace(b"\n", b"")), max_size=30), st.booleans())
-def test_line_count_is_what_readlines_sees(tmp_path_factory, lines: list[bytes], newline_at_end: bool) -> None:
+def test_line_count_is_what_readlines_sees(
+    tmp_path_factory, lines: list[bytes], newline_at_end: bool
+) -> None:
     data = b"\n".join(lines) + (b"\n" if newline_at_end and lines else b"")
     path = tmp_path_factory.mktemp("lines") / "f.csv"
     path.write_bytes(data)

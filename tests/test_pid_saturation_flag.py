@@ -1,7 +1,7 @@
 """The PID's saturation flag and count: saturated only when the returned output sits at a limit,
 and always when it was clamped to it, over random gains and error sequences (Hypothesis);
-including the anti-windup case, where the recomputed output falls back inside. A survivor of ``scara bench mutation`` (pid.py's flag,
-docs/benchmarks.md)."""
+including the anti-windup case, where the recomputed output falls back inside. A survivor of
+``scara bench mutation`` (pid.py's flag, docs/benchmarks.md)."""
 
 from __future__ import annotations
 

@@ -387,8 +387,9 @@ def select_modes(
     current residual, with damping INITIAL_DAMPING; all modes are refitted together, and the
     candidate that leaves the least residual is kept. (The highest Welch peak alone is not enough:
     a segment of 256 samples smears a mode with damping 0.004 below a weaker but broader one, and
-    that mode then explains too little: 3 failures in 300 draws of tests/test_iodata.py's two-mode system.) A kept candidate whose modes
-    leave the band or stop being lightly damped ends the search.
+    the weaker mode then explains too little: 16 of 800 draws of tests/test_iodata.py's two-mode
+    system found no mode.) A kept candidate whose modes leave the band or stop being lightly
+    damped ends the search.
     """
     steps: list[ModeStep] = []
     residual = y - y.mean()
