@@ -75,6 +75,7 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             "tests/test_properties_loop.py",
             "tests/test_shapers.py",
             "tests/test_smoother.py",
+            "tests/test_shaped_state.py",
         ),
         "controller/trajectory.py": ("tests/test_trajectory.py", "tests/test_smoother.py"),
     },
