@@ -43,6 +43,7 @@ SMOOTH_OUTPUT = 0.05  # ||diff(y)|| / ||y - mean(y)|| below which the output is 
 BAND_DB = 20.0  # the excited band: where the input spectrum is within 20 dB of its peak
 MAX_MODES = 8  # the forward selection stops here at the latest
 CANDIDATE_PEAKS = 3  # transfer-function peaks each step of the forward selection tries
+MIN_CYCLES = 2.0  # a mode completes at least this many cycles in the record (slower: a drift)
 N4SID_MAX_SAMPLES = 4096  # the N4SID comparison's cost and memory grow as N^2 (nfoursid: full SVD)
 
 # --- rigid analysis constants (EMPS benchmark scripts, Janot, Gautier, Brunot 2019) ---
@@ -388,8 +389,9 @@ def select_modes(
     candidate that leaves the least residual is kept. (The highest Welch peak alone is not enough:
     a segment of 256 samples smears a mode with damping 0.004 below a weaker but broader one, and
     the weaker mode then explains too little: 16 of 800 draws of tests/test_iodata.py's two-mode
-    system found no mode.) A kept candidate whose modes leave the band or stop being lightly
-    damped ends the search.
+    system found no mode.) A kept candidate whose modes leave the band, complete fewer than
+    MIN_CYCLES cycles in the record (a drift, not a mode: with three candidates a near-DC one was
+    kept in 3 of 300 draws before this bound) or stop being lightly damped ends the search.
     """
     steps: list[ModeStep] = []
     residual = y - y.mean()
@@ -414,7 +416,8 @@ def select_modes(
         explained = 1 - rss / rss_prev
         modes = model.modes(1.0)
         if explained < MIN_EXPLAINED or not all(
-            band[0] <= m.frequency <= band[1] and m.damping_ratio < LIGHT_DAMPING for m in modes
+            max(band[0], MIN_CYCLES / len(u)) <= m.frequency <= band[1] and m.damping_ratio < LIGHT_DAMPING
+            for m in modes
         ):
             break
         steps.append(ModeStep(model=model, rss=rss, explained=explained))
