@@ -73,11 +73,10 @@ def test_a_long_late_stop_ends_at_rest() -> None:
     for _ in range(int(0.5 * arm.state.move_ticks)):
         arm.step()
     out = arm.step(Request.QUICK_STOP)
-    ticks = arm.state.stop.ticks
-    for _ in range(20000):
-        if out.stop_complete:
-            break
+    ticks = 0  # the stop is planned while it runs (StopRun): its length is known at its end
+    while not out.stop_complete and ticks < 20000:
         out = arm.step()
+        ticks += 1
     why = f"seed {SEED}: a stop of {ticks} ticks"
     assert ticks > 300, why  # past the small-int cache
     assert out.stop_complete and arm.state.mode is Mode.IDLE, why
