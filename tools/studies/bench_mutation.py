@@ -85,6 +85,7 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             "tests/test_properties_faults.py",
             "tests/test_loop.py",
             "tests/test_retry_bounds.py",
+            "tests/test_hal_defaults.py",
         ),
         "hal/sim.py": ("tests/test_properties_hal.py", "tests/test_loop.py"),
         "hal/emulated_drive.py": (
@@ -99,12 +100,14 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             "tests/test_modbus_cycle.py",
             *MODBUS_BOUNDS,
             *MODBUS_BUDGETS,
+            "tests/test_hal_defaults.py",
         ),
         "hal/can/link.py": (
             "tests/test_can_dictionary.py",
             "tests/test_properties_hal.py",
             *CAN_BOUNDS,
             "tests/test_can_link.py",
+            "tests/test_hal_defaults.py",
         ),
     },
     "analysis": {
