@@ -76,8 +76,13 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             "tests/test_shapers.py",
             "tests/test_smoother.py",
             "tests/test_shaped_state.py",
+            "tests/test_controller_edges.py",
         ),
-        "controller/trajectory.py": ("tests/test_trajectory.py", "tests/test_smoother.py"),
+        "controller/trajectory.py": (
+            "tests/test_trajectory.py",
+            "tests/test_smoother.py",
+            "tests/test_controller_edges.py",
+        ),
     },
     "hal": {
         "hal/interface.py": (
