@@ -42,7 +42,7 @@ from controller.shaping import (
     jerk_time_limits,
     plan_smoothed,
 )
-from controller.stop import StopLimits, StopPlan, StopRun, plan_stop
+from controller.stop import StopLimits, StopRun
 from controller.trajectory import AxisLimits, RawProfile, plan_synchronized
 
 Derivatives = tuple[float, float, float, float]
@@ -338,25 +338,6 @@ def stop_limits(cfg: ControllerConfig, planned: list[AxisLimits] | None = None) 
             lim = StopLimits(max(lim.v_max, p.v_max), max(lim.a_max, p.a_max), max(lim.j_max, p.j_max))
         out.append(lim)
     return out
-
-
-def plan_stop_of(
-    cfg: ControllerConfig,
-    moves: list[ShapedMove],
-    k: int,
-    move_ticks: int,
-    planned: list[AxisLimits] | None = None,
-) -> StopPlan:
-    """The controlled stop of ``moves`` requested at their tick ``k`` (its first sample is the
-    command of tick k), with ``stop_limits`` (``planned``: the limits the move was planned with)."""
-    return plan_stop(
-        lambda i: [m.sample(i)[0] for m in moves],
-        k,
-        move_ticks,
-        stop_limits(cfg, planned),
-        cfg.period_s,
-        _exact_path(moves, cfg.period_s),
-    )
 
 
 def stop_run_of(

@@ -143,34 +143,6 @@ class PathSampler:
         return tuple(d[0] for d in self.derivatives(sigma))
 
 
-@dataclass(frozen=True)
-class StopPlan:
-    """A planned stop: ``positions[m]`` is the command at tick m after the request (m = 0 is the
-    request tick); from ``ticks`` on the command is ``positions[-1]`` (standstill)."""
-
-    positions: tuple[tuple[float, ...], ...]
-    sigma_start: float  # path parameter (ticks of the move) at the request
-    sigma_end: float  # where on the path the stop comes to rest
-    margin: float  # the limit scale the plan was made with (1: the limits themselves)
-    peak_accel_ratio: float  # max |finite-difference a| / A over the axes, as checked
-    peak_jerk_ratio: float
-    peak_velocity_ratio: float = 0.0
-    remainder: bool = False  # the move's own remainder (no time law was shorter and within limits)
-    clipped_ticks: int = 0  # ticks clipped to the limits axis by axis (no room to repair)
-    repairs: int = 0  # local re-plans at a lower margin
-
-    @property
-    def ticks(self) -> int:
-        return len(self.positions) - 1
-
-    @property
-    def final(self) -> tuple[float, ...]:
-        return self.positions[-1]
-
-    def sample(self, m: int) -> tuple[float, ...]:
-        return self.positions[min(max(m, 0), len(self.positions) - 1)]
-
-
 def _interval(lo: float, hi: float, d1: float, bias: float, bound: float) -> tuple[float, float]:
     """Intersect [lo, hi] with {x : |bias + d1 x| <= bound}."""
     if d1 == 0.0:
@@ -480,41 +452,6 @@ class StopRun:
             for slot, values, bound in ((0, v, lim.v_max), (1, a, lim.a_max), (2, j, lim.j_max)):
                 peaks[slot] = max(peaks[slot], max((abs(z) for z in values), default=0.0) / bound)
         return peaks[0], peaks[1], peaks[2]
-
-
-def plan_stop(
-    sample: Callable[[int], Sequence[float]],
-    move_tick: int,
-    move_ticks: int,
-    limits: Sequence[StopLimits],
-    period_s: float,
-    exact: Callable[[float], list[tuple[float, float, float, float]]] | None = None,
-) -> StopPlan:
-    """The whole stop of ``StopRun`` at once, ticks handed out as the loop does (for studies
-    and tests; the step runs it a tick at a time)."""
-    run = StopRun(sample, move_tick, move_ticks, limits, period_s, exact)
-    m = 0
-    while run.ticks is None or m <= run.ticks:
-        run.advance()
-        run.command(m)
-        run.command(m + 1)
-        m += 1
-        if run.failed or m > MAX_STOP_TICKS:
-            raise ArithmeticError(f"controlled stop: no stop within the limits and on the path (tick {m})")
-    assert run.ticks is not None
-    vel, acc, jerk = run.peaks()
-    return StopPlan(
-        tuple(run.planned[: run.ticks + 1]),
-        run.sigma_start,
-        run.sigma_end,
-        run.margin,
-        acc,
-        jerk,
-        vel,
-        run.remainder,
-        run.clipped_ticks,
-        run.repairs,
-    )
 
 
 def stop_time_lower_bound(v: float, a: float, a_max: float, j_max: float) -> float:

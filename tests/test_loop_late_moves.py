@@ -11,7 +11,7 @@ import secrets
 
 import numpy as np
 from controller_fixture import base_dict
-from test_stop import CONFIGS, _enabled, _ratios
+from test_stop import CONFIGS, _enabled, _ratios, _until_move_complete
 
 from controller import config as ccfg
 from controller.loop import Mode, Request
@@ -41,10 +41,7 @@ def test_a_late_retarget_continues_from_where_the_move_is() -> None:
     out = arm.step(Request.MOVE, target)
     why = f"seed {SEED}: retarget at tick {k} of the move, started at {arm.state.move_start_tick}"
     assert out.refused == "", (why, out.refused)
-    for _ in range(20000):
-        if out.move_complete:
-            break
-        out = arm.step()
+    out = _until_move_complete(arm, out)
     assert out.move_complete and arm.state.mode is Mode.IDLE, why
     cmd = np.array(arm.commands)
     assert np.allclose(cmd[-1], target, atol=1e-9, rtol=0), (why, cmd[-1])

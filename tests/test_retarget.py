@@ -17,7 +17,7 @@ import pytest
 from controller_fixture import base_dict, example_config
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
-from test_stop import CONFIGS, Arm, _enabled, _ratios
+from test_stop import CONFIGS, Arm, _enabled, _ratios, _until_move_complete
 
 from controller import config as ccfg
 from controller.loop import Mode, Request
@@ -141,10 +141,7 @@ def test_move_while_moving_continues_within_limits_to_the_new_target(name, m) ->
     out = arm.step(Request.MOVE, (t2, r2))
     why = f"{name}: {(t0, r0)} -> {(t1, r1)}, at {fraction:.3f} -> {(t2, r2)}"
     assert out.refused == "", (why, out.refused)
-    for _ in range(20000):
-        if out.move_complete:
-            break
-        out = arm.step()
+    out = _until_move_complete(arm, out)
     assert out.move_complete and arm.state.mode is Mode.IDLE, why
     cmd = np.array(arm.commands)
     assert np.allclose(cmd[-1], (t2, r2), atol=1e-9, rtol=0), (why, cmd[-1])

@@ -92,6 +92,16 @@ def _deviation_counts(points: np.ndarray, path: np.ndarray, cpr: float) -> float
     return worst
 
 
+def _until_move_complete(arm: Arm, out, limit: int = 20000):
+    """Step ``arm`` on from the output ``out`` until its move completes (at most ``limit``
+    ticks); the last output."""
+    for _ in range(limit):
+        if out.move_complete:
+            break
+        out = arm.step()
+    return out
+
+
 def _ratios(rows: np.ndarray, cfg: ccfg.ControllerConfig) -> tuple[float, float, float]:
     t = cfg.period_s
     v = np.abs(np.diff(rows, 1, axis=0)).max(0) / t
