@@ -133,6 +133,7 @@ SHAPER_CHOICES = (
     "ei2+zvd",
     "ei2+ei2",
     "jerk",
+    "kernel",
 )
 
 
@@ -152,6 +153,10 @@ class ShaperConfig:
     schedule_z1: tuple[float, ...] = ()
     schedule_f2_hz: tuple[float, ...] = ()
     schedule_z2: tuple[float, ...] = ()
+    #: "kernel": a designed non-negative impulse sequence (times from 0 s, amplitudes summing to
+    #: 1), the same for every destination; ``tools.studies.kernel`` designs it for a band of modes.
+    kernel_times_s: tuple[float, ...] = ()
+    kernel_amplitudes: tuple[float, ...] = ()
 
     def modes_at(self, r_rad: float) -> tuple[float, float, float, float]:
         """(f1, zeta1, f2, zeta2) at R-motor angle ``r_rad`` (linear interpolation, clamped)."""
@@ -216,6 +221,8 @@ _SHAPER_KEYS = {
     "schedule_z1": (list, 0.0, 0.99, False),
     "schedule_f2_hz": (list, 0.0, 1e4, True),
     "schedule_z2": (list, 0.0, 0.99, False),
+    "kernel_times_s": (list, 0.0, 10.0, False),
+    "kernel_amplitudes": (list, 0.0, 1.0, False),
 }
 _AXIS_KEYS = {
     "kp": (float, 0.0, 10000.0, False),
@@ -384,11 +391,34 @@ def _check_shaper(sh: ShaperConfig, sm: SmootherConfig) -> None:
         raise ConfigError(
             f"shaper.method = {sh.method!r} and smoother.enabled = true: choose one command shaper"
         )
+    if sh.method == "kernel":
+        _check_kernel(sh)
+        return
     if n == 0:
         raise ConfigError(
             f"shaper.method = {sh.method!r} needs a schedule: shaper.schedule_r_rad "
             "and the modes at each angle (scara calibrate writes them)"
         )
+
+
+#: How far the kernel's amplitudes may sum from 1 (a TOML round trip of a designed kernel).
+KERNEL_SUM_TOLERANCE = 1e-6
+
+
+def _check_kernel(sh: ShaperConfig) -> None:
+    """A kernel is impulses at strictly increasing times from 0 with non-negative amplitudes
+    summing to 1: the shaped command is then a convex combination of S-curve states and keeps
+    the axis limits."""
+    t, a = sh.kernel_times_s, sh.kernel_amplitudes
+    if not t or len(t) != len(a):
+        raise ConfigError(
+            f"shaper.method = \"kernel\" needs shaper.kernel_times_s and shaper.kernel_amplitudes "
+            f"of the same length, at least 1 (got {len(t)} and {len(a)})"
+        )
+    if t[0] != 0.0 or any(y <= x for x, y in zip(t, t[1:], strict=False)):
+        raise ConfigError("shaper.kernel_times_s must start at 0 and be strictly increasing")
+    if abs(sum(a) - 1.0) > KERNEL_SUM_TOLERANCE:
+        raise ConfigError(f"shaper.kernel_amplitudes must sum to 1 (they sum to {sum(a):.9g})")
 
 
 def loads(text: str) -> ControllerConfig:

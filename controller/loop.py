@@ -34,6 +34,7 @@ from controller.pid import reset as pid_reset
 from controller.retarget import Chained, plan_synchronized_from
 from controller.shaping import (
     AccelerationSmoother,
+    Impulses,
     InputShaped,
     ShapedMove,
     SmootherParams,
@@ -177,6 +178,10 @@ def plan_move(
     if limits is None:
         limits = move_limits(cfg, targets)
     sh = cfg.shaper
+    if sh.method == "kernel":  # one designed kernel for every destination
+        total = sum(sh.kernel_amplitudes)  # 1 within KERNEL_SUM_TOLERANCE: made exact
+        imp = Impulses(sh.kernel_times_s, tuple(a / total for a in sh.kernel_amplitudes))
+        return [InputShaped(p, cfg.period_s, imp) for p in plan_synchronized(starts, targets, limits)]
     if sh.method not in ("none", "jerk"):
         # Scheduled on extension: the modes at the destination's R angle (axis index 1).
         imp = design_shaper(sh.method, *sh.modes_at(targets[1]), sh.ei_tolerance)

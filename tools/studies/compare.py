@@ -29,6 +29,7 @@ from tools.runners.standard import (
     standard_targets,
     stop_positions_counts,
 )
+from tools.studies.kernel import Kernel, kernel_bands, mode_weights, robust_kernel
 from tools.studies.outcome import MoveOutcome, StopRun
 from tools.studies.parallel import map_jobs
 from tools.studies.table2 import MOVES_PER_WAFER
@@ -86,13 +87,12 @@ def mode_schedule(
     return cols
 
 
-#: The rated method's search: acceleration as a fraction of the rated one, the jerk phase's
-#: length (j = a / that: the rated 1 ms, and one period of each nominal belt mode at the test
-#: station, where an acceleration ramp has a spectral zero), the two-mode shapers.  v is the
-#: rated speed throughout (the standard move is velocity-bound at the ratings: a lower v costs
-#: its stroke / v one for one).
-RATED_A_FRACTIONS = (0.1, 0.2, 0.3, 0.4)
-RATED_SHAPERS = ("zvd+zvd", "ei+ei", "ei2+ei2")
+#: The rated method's search: v the rated speed and a the rated acceleration of each axis, the
+#: jerk phase the rated 1 ms (the standard move is velocity-bound at the ratings: every ms the
+#: command spends below them costs a ms), shaped by the robust kernel (tools/studies/kernel.py)
+#: of each of these durations (ms).  The kernel's residual falls as it lengthens: the search
+#: bisects for the shortest within the residual target.
+RATED_KERNEL_MS = (95, 100, 105, 110, 115, 120, 125, 130, 140)
 RATED_PREFIX = "rated"
 
 #: Issue 17's targets for the rated method, on each robot.
@@ -156,8 +156,38 @@ def rated_config(
             ripple_period_counts=eff.tooth_period_counts,
             ripple_phase_rad=eff.tooth_phase_rad,
         )
-    d["shaper"] = {"method": spec.shaper, **schedule}
+    if spec.shaper.startswith(KERNEL_PREFIX):
+        k = rated_kernel_of(robot.name, spec)
+        d["shaper"] = {
+            "method": "kernel",
+            **schedule,
+            "kernel_times_s": list(k.times_s),
+            "kernel_amplitudes": list(k.amplitudes),
+        }
+    else:
+        d["shaper"] = {"method": spec.shaper, **schedule}
     return ccfg.from_dict(d), move
+
+
+#: A rated move's shaper ``kernelD``: the robust kernel (tools/studies/kernel.py) of D ms.
+KERNEL_PREFIX = "kernel"
+
+
+@functools.lru_cache(maxsize=32)
+def rated_kernel(robot_name: str, duration_s: float) -> Kernel:
+    """The robust kernel of ``duration_s`` for the standard move on ``robot_name``'s nominal model:
+    its destinations' modes over the schedule and its start's modes decayed over the move at the
+    ratings, +-20 %, weighted by each mode's share of the unshaped residual."""
+    robot = get_robot(robot_name)
+    start, _ = standard_targets(robot, stop_positions_counts(robot)[0], STANDARD_MOVE)
+    cruise = physical_limit_s(robot) or 0.0  # without Ruckig: no decay credited to the start
+    bands = kernel_bands(robot, nominal_schedule(robot_name), start[1], cruise, mode_weights(robot_name))
+    return robust_kernel(bands, duration_s)
+
+
+def rated_kernel_of(robot_name: str, spec: RatedMove) -> Kernel:
+    """The kernel of a rated move whose shaper is ``kernelD`` (D in ms)."""
+    return rated_kernel(robot_name, float(spec.shaper[len(KERNEL_PREFIX) :]) * 1e-3)
 
 
 def method_config(
@@ -268,16 +298,10 @@ def unshaped_duration(robot: RobotParams, move: StandardMove = STANDARD_MOVE) ->
     return max(p.duration for p in plan_synchronized(list(start), target, lim))
 
 
-def rated_jerk_times(robot_name: str) -> tuple[float, ...]:
-    """1 ms (the torque rise) and one period of each nominal mode at the test station (s, to 0.1 ms)."""
-    sched = nominal_schedule(robot_name)
-    mid = len(sched["schedule_r_rad"]) // 2
-    return (0.001, *(round(1.0 / float(sched[f][mid]), 4) for f in ("schedule_f2_hz", "schedule_f1_hz")))
-
-
 def rated_candidates(robot_name: str) -> list[RatedMove]:
-    jerks = rated_jerk_times(robot_name)
-    return [RatedMove(a, j, sh) for a in RATED_A_FRACTIONS for j in jerks for sh in RATED_SHAPERS]
+    """The rated moves the search may choose, the shortest kernel first (the same on every robot:
+    the kernels themselves are designed from each robot's modes)."""
+    return [RatedMove(1.0, 0.001, f"{KERNEL_PREFIX}{d:g}") for d in RATED_KERNEL_MS]
 
 
 def _spread_stops(robot_name: str, positions: int) -> list[int]:
@@ -303,20 +327,35 @@ def choose_rated(
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> tuple[RatedMove, list[dict]]:
-    """The rated move with the smallest worst-case time-to-settled over the three belt conditions
-    and ``positions`` stops spread over the sweep (its ends first), among the candidates whose
-    worst residual is within ``TARGET_RESIDUAL_MM`` (if none is, the smallest worst residual);
-    ties by the worst residual.  Returns the choice and every candidate's figures."""
+    """The rated move with the shortest kernel whose worst residual over the three belt conditions
+    and ``positions`` stops spread over the sweep (its ends first) is within ``TARGET_RESIDUAL_MM``,
+    found by bisection over ``rated_candidates`` (the residual falls as the kernel lengthens, so a
+    candidate is run only where the bisection asks: ceil(log2(n + 1)) of n); if none is within,
+    the quietest run.  Returns the choice and the figures of every candidate run."""
     stops = _spread_stops(robot_name, positions)
     cands = rated_candidates(robot_name)
-    jobs = [(robot_name, c.name, cond, s) for c in cands for cond in CONDITIONS for s in stops]
-    rows = map_jobs(_one, jobs, workers, progress)
-    table = [{"method": c.name, **_worst(rows, c.name)} for c in cands]
-    within = [r for r in table if r["worst_amplitude_mm"] <= TARGET_RESIDUAL_MM and not r["unsettled_runs"]]
-    if within:
-        best = min(within, key=lambda r: (r["worst_time_to_settled_s"], r["worst_amplitude_mm"]))
-    else:
-        best = min(table, key=lambda r: (r["worst_amplitude_mm"], r["worst_time_to_settled_s"]))
+    table: list[dict] = []
+
+    def run(c: RatedMove) -> dict:
+        rated_kernel_of(robot_name, c)  # designed before the pool forks: its workers share it
+        jobs = [(robot_name, c.name, cond, s) for cond in CONDITIONS for s in stops]
+        row = {"method": c.name, **_worst(map_jobs(_one, jobs, workers, progress), c.name)}
+        table.append(row)
+        return row
+
+    def within(r: dict) -> bool:
+        return r["worst_amplitude_mm"] <= TARGET_RESIDUAL_MM and not r["unsettled_runs"]
+
+    lo, hi, found = 0, len(cands) - 1, None
+    while lo <= hi:
+        mid = (lo + hi) // 2
+        row = run(cands[mid])
+        if within(row):
+            found, hi = row, mid - 1
+        else:
+            lo = mid + 1
+    best = found or min(table, key=lambda r: (r["worst_amplitude_mm"], r["worst_time_to_settled_s"]))
+    table.sort(key=lambda r: RATED_KERNEL_MS.index(int(RatedMove.parse(r["method"]).shaper[len(KERNEL_PREFIX) :])))
     return RatedMove.parse(best["method"]), table
 
 
