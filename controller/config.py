@@ -412,7 +412,7 @@ def _check_kernel(sh: ShaperConfig) -> None:
     t, a = sh.kernel_times_s, sh.kernel_amplitudes
     if not t or len(t) != len(a):
         raise ConfigError(
-            f"shaper.method = \"kernel\" needs shaper.kernel_times_s and shaper.kernel_amplitudes "
+            f'shaper.method = "kernel" needs shaper.kernel_times_s and shaper.kernel_amplitudes '
             f"of the same length, at least 1 (got {len(t)} and {len(a)})"
         )
     if t[0] != 0.0 or any(y <= x for x, y in zip(t, t[1:], strict=False)):

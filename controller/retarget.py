@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 from controller.trajectory import AxisLimits, RawProfile, State, _advance
 
 REL_TOL = 1e-9
+#: A bisection's iteration cap (a double's 64 bits end it long before: "to rounding").
+BISECT_STEPS = 200
 Segment = tuple[float, float]  # (jerk, duration)
 
 
@@ -93,7 +95,7 @@ def _fastest(v0: float, a0: float, distance: float, limits: AxisLimits) -> _Shap
         if shape is not None:
             return shape
     lo, hi = -v_max, v_max  # D(lo) < distance < D(hi): bisect to rounding
-    for _ in range(200):
+    for _ in range(BISECT_STEPS):
         mid = 0.5 * (lo + hi)
         if mid in (lo, hi):
             break
@@ -107,16 +109,16 @@ def _fastest(v0: float, a0: float, distance: float, limits: AxisLimits) -> _Shap
 
 
 def _with_duration(
-    v0: float, a0: float, distance: float, limits: AxisLimits, duration: float
+    v0: float, a0: float, distance: float, limits: AxisLimits, duration: float, best: _Shape
 ) -> _Shape | None:
-    """The profile of this family lasting ``duration`` (lower |v_p|, longer cruise), if any."""
-    best = _fastest(v0, a0, distance, limits)
+    """The profile of this family lasting ``duration`` (lower |v_p|, longer cruise), if any;
+    ``best`` is the fastest one (``_fastest``)."""
     if best.duration >= duration * (1.0 - REL_TOL) or best.peak == 0.0:
         return best if best.duration >= duration * (1.0 - REL_TOL) else None
     sign = math.copysign(1.0, best.peak)
     lo, hi = 0.0, abs(best.peak)  # |peak| from hi down towards 0 lengthens the cruise
     found: _Shape | None = None
-    for _ in range(200):
+    for _ in range(BISECT_STEPS):
         mid = 0.5 * (lo + hi)
         if mid in (lo, hi):
             break
@@ -195,11 +197,18 @@ def plan_from_state(
 ) -> JerkProfile:
     """One axis from ``initial`` to (target, 0, 0): the fastest profile of the family, or the
     one lasting ``duration`` (then, where none does, the fastest one followed by a wait)."""
+    shape = _fastest(initial[1], initial[2], target - initial[0], limits)
+    return _profile(initial, target, limits, duration, shape)
+
+
+def _profile(
+    initial: State, target: float, limits: AxisLimits, duration: float | None, shape: _Shape
+) -> JerkProfile:
+    """``plan_from_state`` with the fastest shape already found (``shape``)."""
     x0, v0, a0 = initial
     distance = target - x0
-    shape = _fastest(v0, a0, distance, limits)
     if duration is not None and duration > shape.duration:
-        timed = _with_duration(v0, a0, distance, limits, duration)
+        timed = _with_duration(v0, a0, distance, limits, duration, shape)
         segs = timed.segments if timed is not None else (*shape.segments, (0.0, duration - shape.duration))
     else:
         segs = shape.segments
@@ -214,12 +223,12 @@ def plan_from_state(
 def plan_synchronized_from(
     initials: Sequence[State], targets: Sequence[float], limits: Sequence[AxisLimits]
 ) -> tuple[JerkProfile, ...]:
-    """Every axis from its state to its target, all ending together where the family allows."""
-    fastest = [plan_from_state(s, t, lim) for s, t, lim in zip(initials, targets, limits, strict=True)]
-    duration = max(p.duration for p in fastest)
-    return tuple(
-        plan_from_state(s, t, lim, duration) for s, t, lim in zip(initials, targets, limits, strict=True)
-    )
+    """Every axis from its state to its target, all ending together where the family allows
+    (each axis's fastest shape found once, then stretched to the slowest one's duration)."""
+    axes = list(zip(initials, targets, limits, strict=True))
+    shapes = [_fastest(s[1], s[2], t - s[0], lim) for s, t, lim in axes]
+    duration = max(sum(dt for _, dt in sh.segments if dt > 0.0) for sh in shapes)
+    return tuple(_profile(s, t, lim, duration, sh) for (s, t, lim), sh in zip(axes, shapes, strict=True))
 
 
 @dataclass(frozen=True)

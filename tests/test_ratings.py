@@ -146,16 +146,22 @@ def test_every_rated_candidate_is_within_the_ratings(robot):
             )
             assert ax.ff_inertia_kgm2 == motor.inertia
         assert cfg.axes[1].ripple_ff_nm == robot.effects.tooth_strength_nm
-        assert cfg.shaper.method == c.shaper
+        assert cfg.shaper.method == "kernel"
+        amps = cfg.shaper.kernel_amplitudes
+        assert min(amps) >= 0 and sum(amps) == pytest.approx(1.0, abs=1e-12)  # a convex combination
+        assert cfg.shaper.kernel_times_s[-1] == pytest.approx(float(c.shaper[len("kernel") :]) * 1e-3)
 
 
-def _fake_rows(values: dict[str, tuple[float, float]]):
-    """StopRuns for every job, each candidate's outcome (time-to-settled, amplitude) as given."""
+def _fake_rows(values: dict[str, tuple[float, float]], seen: list[str]):
+    """StopRuns for every job, each candidate's outcome (time-to-settled, amplitude) as given;
+    ``seen`` collects the candidates run."""
     from tools.studies.outcome import MoveOutcome, StopRun
 
     def fake_map(fn, jobs, workers=None, progress=None):
         out = []
         for robot, method, cond, stop in jobs:
+            if method not in seen:
+                seen.append(method)
             tts, amp = values.get(method, (9.0, 9.0))
             out.append(StopRun(robot, method, cond, stop, MoveOutcome(amp, 0.0, tts, True)))
         return out
@@ -163,24 +169,27 @@ def _fake_rows(values: dict[str, tuple[float, float]]):
     return fake_map
 
 
-def test_the_choice_is_the_fastest_within_the_residual_target(monkeypatch):
+@pytest.mark.parametrize("first_within", range(10))
+def test_the_choice_is_the_shortest_kernel_within_the_residual_target(monkeypatch, first_within):
     from tools.studies import compare
 
+    monkeypatch.setattr(compare, "rated_kernel_of", lambda robot, spec: None)  # no design: faked runs
     cands = [c.name for c in compare.rated_candidates("robot1")]
-    fast_loud, slower_quiet, slowest_quiet = cands[0], cands[1], cands[2]
+    assert len(cands) == 9
+    # the residual falls as the kernel lengthens: over the target before ``first_within``
     values = {
-        fast_loud: (0.60, compare.TARGET_RESIDUAL_MM * 1.01),  # fastest, residual just over
-        slower_quiet: (0.65, compare.TARGET_RESIDUAL_MM),  # just within: chosen
-        slowest_quiet: (0.70, 0.01),
+        m: (0.6 + 0.01 * i, compare.TARGET_RESIDUAL_MM * (1.01 if i < first_within else 1.0))
+        for i, m in enumerate(cands)
     }
-    monkeypatch.setattr(compare, "map_jobs", _fake_rows(values))
+    seen: list[str] = []
+    monkeypatch.setattr(compare, "map_jobs", _fake_rows(values, seen))
     best, table = compare.choose_rated("robot1", positions=2)
-    assert best.name == slower_quiet
-    assert len(table) == len(cands)
-    # none within the target: the quietest
-    monkeypatch.setattr(compare, "map_jobs", _fake_rows({fast_loud: (0.6, 0.2), slower_quiet: (0.7, 0.1)}))
-    best, _ = compare.choose_rated("robot1", positions=2)
-    assert best.name == slower_quiet
+    if first_within < len(cands):
+        assert best.name == cands[first_within]
+    else:  # none within the target: the quietest run (the longest: residuals tie, then time)
+        assert best.name == min(seen, key=lambda m: values[m][::-1])
+    assert len(seen) <= math.ceil(math.log2(len(cands) + 1))  # a bisection, not the whole family
+    assert [r["method"] for r in table] == [m for m in cands if m in seen]
 
 
 def test_targets_at_their_boundaries():

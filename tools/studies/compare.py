@@ -355,7 +355,8 @@ def choose_rated(
         else:
             lo = mid + 1
     best = found or min(table, key=lambda r: (r["worst_amplitude_mm"], r["worst_time_to_settled_s"]))
-    table.sort(key=lambda r: RATED_KERNEL_MS.index(int(RatedMove.parse(r["method"]).shaper[len(KERNEL_PREFIX) :])))
+    order = [c.name for c in cands]
+    table.sort(key=lambda r: order.index(r["method"]))
     return RatedMove.parse(best["method"]), table
 
 

@@ -179,8 +179,6 @@ def mode_weights(robot_name: str) -> tuple[float, float]:
     rec = simulate_move(robot, "original", stop, move=move, cfg=cfg)
     belt = rec.laser_belt_mm if rec.laser_belt_mm is not None else rec.laser_mm
     m = modes(robot.geometry, robot.belts, rec.phi_rad)
-    a1, a2 = fit_mode_amplitudes(
-        np.asarray(belt[rec.completion_tick :]), rec.period_s, [(x.frequency_hz, x.damping_ratio) for x in m[:2]]
-    )
+    pairs = [(x.frequency_hz, x.damping_ratio) for x in m[:2]]
+    a1, a2 = fit_mode_amplitudes(np.asarray(belt[rec.completion_tick :]), rec.period_s, pairs)
     return a1, a2
-

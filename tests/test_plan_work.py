@@ -1,0 +1,83 @@
+"""The work of the tick that asks for a move or a retarget, counted (not timed: docs/controller.md,
+"Planning inside the tick", has the wall-clock figures from ``scara bench tick``).
+
+A rest-to-rest move is closed form: one S-curve per axis and one shaper design, whatever the move.
+A retarget bisects (``controller.retarget``): its work is bounded by the bisections' cap, and the
+measured counts over random states are printed against that bound.
+"""
+
+from __future__ import annotations
+
+import secrets
+
+import numpy as np
+from test_retarget import _limits, _state
+
+import controller.loop as loop
+import controller.retarget as retarget
+from controller import config as ccfg
+from controller.trajectory import AxisLimits
+from sim_backend.physics.robots import ROBOT1
+from tools.runners.standard import base_config
+
+#: Velocity changes one axis's retarget may evaluate: ``_fastest`` once (two trial peaks of two
+#: each, then a bisection of two per step, then the profile's two) and ``_with_duration`` (a
+#: bisection of two per step), each bisection capped at ``BISECT_STEPS``.
+PER_AXIS_BOUND = (4 + 2 * retarget.BISECT_STEPS + 2) + 2 * retarget.BISECT_STEPS
+
+
+def _counting(monkeypatch, module, name):
+    calls = [0]
+    real = getattr(module, name)
+
+    def counted(*args, **kwargs):
+        calls[0] += 1
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, counted)
+    return calls
+
+
+def test_a_retarget_does_bounded_work(monkeypatch):
+    calls = _counting(monkeypatch, retarget, "_velocity_change")
+    seed = secrets.randbits(32)
+    rng = np.random.default_rng(seed)
+    counts = []
+    for _ in range(500):
+        lims = [_limits(rng), _limits(rng)]
+        states = [_state(rng, x) for x in lims]
+        targets = [rng.uniform(-150, 150), rng.uniform(-150, 150)]
+        calls[0] = 0
+        retarget.plan_synchronized_from(states, targets, lims)
+        counts.append(calls[0])
+    c = np.array(counts)
+    print(f"seed {seed}: velocity changes per two-axis retarget p50 {np.median(c):.0f}, max {c.max()}")
+    assert c.max() <= 2 * PER_AXIS_BOUND, f"seed {seed}: {c.max()} > {2 * PER_AXIS_BOUND}"
+    # a bisection ends at rounding, long before its cap (a double has 64 bits): measured at most
+    # 351 of the bound's 1612 over 2000 draws (docs/controller.md)
+    assert c.max() <= 2 * (6 + 2 * 2 * 64), f"seed {seed}: {c.max()}"
+
+
+def test_planning_a_move_is_closed_form(monkeypatch):
+    """Whatever the move and shaper: one S-curve per axis, no profile evaluated at planning."""
+    scurves = _counting(monkeypatch, loop, "plan_synchronized")
+    import controller.trajectory as trajectory
+
+    samples = _counting(monkeypatch, trajectory.SCurve, "sample")
+    seed = secrets.randbits(32)
+    rng = np.random.default_rng(seed)
+    for method in ("none", "zvd+zvd", "ei2+ei2", "kernel"):
+        d = ccfg.apply_preset(base_config(ROBOT1), "original")
+        sched = {"schedule_r_rad": [0.0, 100.0], "schedule_f1_hz": [17.0, 18.0], "schedule_z1": [0.03, 0.03]}
+        sched |= {"schedule_f2_hz": [31.0, 32.0], "schedule_z2": [0.06, 0.06]}
+        if method == "kernel":
+            sched |= {"kernel_times_s": [0.0, 0.02, 0.05], "kernel_amplitudes": [0.25, 0.5, 0.25]}
+        d["shaper"] = {"method": method, **sched}
+        cfg = ccfg.from_dict(d)
+        for _ in range(20):
+            scurves[0] = samples[0] = 0
+            starts = [rng.uniform(-100, 100), rng.uniform(10, 90)]
+            targets = (rng.uniform(-100, 100), rng.uniform(10, 90))
+            lims = [AxisLimits(rng.uniform(50, 300), rng.uniform(500, 5000), rng.uniform(1e4, 1e5))] * 2
+            loop.plan_move(cfg, starts, targets, lims)
+            assert (scurves[0], samples[0]) == (1, 0), f"seed {seed}: {method} {scurves[0]} {samples[0]}"
