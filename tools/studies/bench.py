@@ -80,10 +80,25 @@ def bench_tick(repeats: int = 3) -> dict:
         t0 = time.perf_counter_ns()
         plan_move(cfg, list(start), target)
         plan.append(time.perf_counter_ns() - t0)
+    # A retarget at mid-move (the standard move's first stop to its last): the tick that asks.
+    from controller.loop import move_limits, retarget_moves
+
+    cfg = controller_config(robot, "original")
+    stops = stop_positions_counts(robot)
+    _, other = standard_targets(robot, stops[-1])
+    moves = plan_move(cfg, list(start), target)
+    lims = move_limits(cfg, target)
+    mid = max(m.ticks for m in moves) // 2
+    again = []
+    for _ in range(20):
+        t0 = time.perf_counter_ns()
+        retarget_moves(cfg, moves, mid, other, lims)
+        again.append(time.perf_counter_ns() - t0)
     return {
         "controller_step_us": _percentiles(step_ns),
         "sim_step_us": _percentiles(plant_ns),
         "move_planning_us": _percentiles(plan),
+        "retarget_us": _percentiles(again),
     }
 
 
@@ -452,7 +467,10 @@ def write_doc(path: str, results: dict) -> None:
             ("controller_step_us", "controller step (generator + smoother + 2x PID)"),
             ("sim_step_us", "simulator step (8-state exact ZOH + effects)"),
             ("move_planning_us", "planning one smoothed move (the accepting tick)"),
+            ("retarget_us", "retargeting the standard move at mid-move (the asking tick)"),
         ):
+            if key not in tick:  # a page written before the figure existed
+                continue
             v = tick[key]
             lines.append(f"| {label} | {v['p50']} | {v['p99']} | {v['max']} |")
         lines.append("")

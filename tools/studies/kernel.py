@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import linprog
@@ -182,3 +182,50 @@ def mode_weights(robot_name: str) -> tuple[float, float]:
     pairs = [(x.frequency_hz, x.damping_ratio) for x in m[:2]]
     a1, a2 = fit_mode_amplitudes(np.asarray(belt[rec.completion_tick :]), rec.period_s, pairs)
     return a1, a2
+
+
+def residual_split(robot_name: str, method: str, positions: int = 4) -> dict[str, dict[str, float]]:
+    """Where a rated move's residual comes from, per belt condition (worst over ``positions``
+    stops, mm peak to peak after completion): the laser, its belt share (the end effector's
+    deflection on the lever arm), and the rest (the motors' tracking error through the
+    kinematics: ``laser - belt``)."""
+    from tools.studies.compare import CONDITIONS, _spread_stops, method_config, nominal_schedule
+
+    robot = get_robot(robot_name)
+    cfg, move = method_config(robot, method, nominal_schedule(robot_name))
+    out: dict[str, dict[str, float]] = {}
+    for cond, stiffness in CONDITIONS.items():
+        plant = replace(robot, belts=robot.belts.scaled(stiffness=stiffness))
+        worst = {"laser_mm": 0.0, "belt_mm": 0.0, "motors_mm": 0.0}
+        for stop in _spread_stops(robot_name, positions):
+            rec = simulate_move(plant, "original", stop, move=move, cfg=cfg)
+            y = np.asarray(rec.laser_mm[rec.completion_tick :])
+            b = np.asarray(
+                (rec.laser_belt_mm if rec.laser_belt_mm is not None else rec.laser_mm)[rec.completion_tick :]
+            )
+            for key, sig in (("laser_mm", y), ("belt_mm", b), ("motors_mm", y - b)):
+                worst[key] = max(worst[key], round(float(np.ptp(sig)), 4))
+        out[cond] = worst
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m tools.studies.kernel ROBOT METHOD...``: each method's residual split."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m tools.studies.kernel", description=residual_split.__doc__)
+    p.add_argument("robot")
+    p.add_argument("methods", nargs="+", help='rated moves by name, e.g. "rated kernel120 a1 j1ms"')
+    p.add_argument("--positions", type=int, default=4)
+    args = p.parse_args(argv)
+    for m in args.methods:
+        for cond, w in residual_split(args.robot, m, args.positions).items():
+            print(
+                f"{args.robot} {m:28s} {cond:8s} laser {w['laser_mm']:.4f}  belt {w['belt_mm']:.4f}  "
+                f"motors {w['motors_mm']:.4f} mm (worst of {args.positions} stops)"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
