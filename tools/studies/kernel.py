@@ -215,9 +215,24 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m tools.studies.kernel", description=residual_split.__doc__)
     p.add_argument("robot")
-    p.add_argument("methods", nargs="+", help='rated moves by name, e.g. "rated kernel120 a1 j1ms"')
+    p.add_argument("methods", nargs="*", help='rated moves by name, e.g. "rated kernel120 a1 j1ms"')
     p.add_argument("--positions", type=int, default=4)
+    p.add_argument(
+        "--bounds",
+        default="",
+        help="comma-separated kernel durations (ms): the programme's bound for each (no simulation)",
+    )
     args = p.parse_args(argv)
+    if args.bounds:
+        from tools.studies.compare import rated_kernel
+
+        for ms in (float(x) for x in args.bounds.split(",")):
+            k = rated_kernel(args.robot, ms * 1e-3)
+            parts = " ".join(f"{x:.4f}" for x in k.band_residual_mm)
+            print(
+                f"{args.robot} kernel {ms:g} ms: {len(k.times_s)} impulses, bound per band (mm; "
+                f"destinations f1 f2, start f1 f2) {parts}, sum {sum(k.band_residual_mm):.4f}"
+            )
     for m in args.methods:
         for cond, w in residual_split(args.robot, m, args.positions).items():
             print(
