@@ -13,12 +13,13 @@ cruises at it, and decelerates to rest::
 Each velocity change is the minimum-time jerk-limited one (``_velocity_change``: jerk +-J to a
 peak acceleration sqrt(J |dv| + a0^2/2), capped at A and held).  D(v_p), the distance covered
 without cruise, rises with v_p; the fastest profile cruises at +-V if the distance allows it,
-else solves D(v_p) = distance (bisection to rounding).  This is Ruckig's profile family for a
-target at rest whenever the velocity passes through an extremum; from a state already braking
-hard towards a near target it can be slower than Ruckig (tests/test_retarget.py measures it).
+else solves D(v_p) = distance (``_boundary``: regula falsi, to rounding).  This is Ruckig's
+profile family for a target at rest whenever the velocity passes through an extremum; from a
+state already braking hard towards a near target it can be slower than Ruckig
+(tests/test_retarget.py measures it).
 
 Several axes (``plan_synchronized_from``): every axis is planned alone, then each one faster than
-the slowest is given the slowest one's duration by lowering |v_p| (bisection on the duration);
+the slowest is given the slowest one's duration by lowering |v_p| (``_boundary`` on the duration);
 where no v_p gives that duration the axis keeps its own profile and waits at its target.
 """
 
@@ -26,13 +27,13 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from controller.trajectory import AxisLimits, RawProfile, State, _advance
 
 REL_TOL = 1e-9
-#: A bisection's iteration cap (a double's 64 bits end it long before: "to rounding").
+#: A root search's cap on evaluations (rounding ends it long before: tests/test_plan_work.py).
 BISECT_STEPS = 200
 Segment = tuple[float, float]  # (jerk, duration)
 
@@ -88,21 +89,52 @@ def _covered(v0: float, a0: float, peak: float, limits: AxisLimits) -> float:
     return _run((0.0, v0, a0), up)[0] + _run((0.0, peak, 0.0), down)[0]
 
 
+def _boundary(
+    f: Callable[[float], float | None], lo: float, hi: float, f_lo: float | None, f_hi: float
+) -> tuple[float, float]:
+    """The bracket [lo, hi] around the zero of an increasing ``f`` (f(lo) <= 0 < f(hi); None:
+    a point on the low side whose value is unknown), shrunk to rounding.
+
+    Regula falsi with the Illinois halving (Dowell & Jarratt 1971: the end kept twice in a row
+    has its value halved, so both ends close in, superlinearly), a bisection step where it has no
+    value to use or its point falls outside the bracket; at most ``BISECT_STEPS`` evaluations of
+    ``f``.  About a dozen for the retarget's functions, against some 60 for plain bisection.
+    """
+    kept = 0  # +1: hi was kept by the last step, -1: lo was
+    for _ in range(BISECT_STEPS):
+        mid = 0.5 * (lo + hi)
+        if f_lo is not None and f_hi != f_lo:
+            guess = lo - f_lo * (hi - lo) / (f_hi - f_lo)
+            if lo < guess < hi:
+                mid = guess
+        if mid in (lo, hi):
+            break
+        fm = f(mid)
+        if fm is None or fm <= 0.0:
+            lo, f_lo = mid, fm
+            if kept > 0:
+                f_hi *= 0.5
+            kept = 1
+        else:
+            hi, f_hi = mid, fm
+            if kept < 0 and f_lo is not None:
+                f_lo *= 0.5
+            kept = -1
+    return lo, hi
+
+
 def _fastest(v0: float, a0: float, distance: float, limits: AxisLimits) -> _Shape:
     v_max = limits.v_max
     for peak in (v_max, -v_max):
         shape = _shape(v0, a0, distance, peak, limits)
         if shape is not None:
             return shape
-    lo, hi = -v_max, v_max  # D(lo) < distance < D(hi): bisect to rounding
-    for _ in range(BISECT_STEPS):
-        mid = 0.5 * (lo + hi)
-        if mid in (lo, hi):
-            break
-        if _covered(v0, a0, mid, limits) <= distance:
-            lo = mid
-        else:
-            hi = mid
+
+    def excess(peak: float) -> float:
+        return _covered(v0, a0, peak, limits) - distance
+
+    # D(-V) < distance < D(V) (neither fits with a cruise): to rounding, D(lo) <= distance
+    lo, _ = _boundary(excess, -v_max, v_max, excess(-v_max), excess(v_max))
     up = _velocity_change(v0, a0, lo, limits)
     down = _velocity_change(lo, 0.0, 0.0, limits)
     return _Shape(lo, 0.0, (*up, (0.0, 0.0), *down))
@@ -116,17 +148,20 @@ def _with_duration(
     if best.duration >= duration * (1.0 - REL_TOL) or best.peak == 0.0:
         return best if best.duration >= duration * (1.0 - REL_TOL) else None
     sign = math.copysign(1.0, best.peak)
-    lo, hi = 0.0, abs(best.peak)  # |peak| from hi down towards 0 lengthens the cruise
-    found: _Shape | None = None
-    for _ in range(BISECT_STEPS):
-        mid = 0.5 * (lo + hi)
-        if mid in (lo, hi):
-            break
-        shape = _shape(v0, a0, distance, sign * mid, limits)
-        if shape is None or shape.duration > duration:
-            lo = mid
-        else:
-            hi, found = mid, shape
+    shapes: dict[float, _Shape] = {}
+
+    def spare(peak: float) -> float | None:
+        """The time left to ``duration`` through |v_p| = ``peak`` (None: it overshoots)."""
+        shape = _shape(v0, a0, distance, sign * peak, limits)
+        if shape is None:
+            return None
+        shapes[peak] = shape
+        return duration - shape.duration
+
+    # |peak| from the fastest one's down towards 0 lengthens the cruise
+    top = abs(best.peak)
+    _, hi = _boundary(spare, 0.0, top, None, duration - best.duration)
+    found = shapes.get(hi) if hi < top else None
     if found is None or abs(found.duration - duration) > 1e-6 * max(1.0, duration):
         return None
     # Stretch the cruise by the last rounding so the axes end on the same instant.

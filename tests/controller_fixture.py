@@ -79,4 +79,9 @@ def shaped_config(method: str) -> ccfg.ControllerConfig:
         "schedule_f2_hz": [40.0, 35.0],
         "schedule_z2": [0.02, 0.02],
     }
+    if method == "kernel":  # a designed kernel is data: here a ZVD of the first mode's 17 Hz
+        d["shaper"] |= {
+            "kernel_times_s": [0.0, 0.5 / 17.0, 1.0 / 17.0],
+            "kernel_amplitudes": [0.25, 0.5, 0.25],
+        }
     return ccfg.from_dict(d)

@@ -2,8 +2,8 @@
 "Planning inside the tick", has the wall-clock figures from ``scara bench tick``).
 
 A rest-to-rest move is closed form: one S-curve per axis and one shaper design, whatever the move.
-A retarget bisects (``controller.retarget``): its work is bounded by the bisections' cap, and the
-measured counts over random states are printed against that bound.
+A retarget searches roots (``controller.retarget._boundary``): its work is bounded by the searches'
+cap, and the measured counts over random states are printed against that bound.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ from sim_backend.physics.robots import ROBOT1
 from tools.runners.standard import base_config
 
 #: Velocity changes one axis's retarget may evaluate: ``_fastest`` once (two trial peaks of two
-#: each, then a bisection of two per step, then the profile's two) and ``_with_duration`` (a
-#: bisection of two per step), each bisection capped at ``BISECT_STEPS``.
+#: each, then a root search of two per step, then the profile's two) and ``_with_duration`` (a
+#: root search of two per step), each search capped at ``BISECT_STEPS`` steps.
 PER_AXIS_BOUND = (4 + 2 * retarget.BISECT_STEPS + 2) + 2 * retarget.BISECT_STEPS
 
 
@@ -53,9 +53,11 @@ def test_a_retarget_does_bounded_work(monkeypatch):
     c = np.array(counts)
     print(f"seed {seed}: velocity changes per two-axis retarget p50 {np.median(c):.0f}, max {c.max()}")
     assert c.max() <= 2 * PER_AXIS_BOUND, f"seed {seed}: {c.max()} > {2 * PER_AXIS_BOUND}"
-    # a bisection ends at rounding, long before its cap (a double has 64 bits): measured at most
-    # 351 of the bound's 1612 over 2000 draws (docs/controller.md)
+    # the search ends at rounding long before its cap: within two bisections to a double's 64 bits
+    # per axis (measured at most 235 in 3000 draws), and the regula falsi's median is under the
+    # plain bisection's (53 against 115 measured: docs/controller.md)
     assert c.max() <= 2 * (6 + 2 * 2 * 64), f"seed {seed}: {c.max()}"
+    assert np.median(c) <= 80, f"seed {seed}: median {np.median(c)}"
 
 
 def test_planning_a_move_is_closed_form(monkeypatch):

@@ -42,6 +42,8 @@ REFERENCE: dict[str, dict[str, ccfg.KeySpec]] = {
         "schedule_z1": (list, 0.0, 0.99, False),
         "schedule_f2_hz": (list, 0.0, 1e4, True),
         "schedule_z2": (list, 0.0, 0.99, False),
+        "kernel_times_s": (list, 0.0, 10.0, False),
+        "kernel_amplitudes": (list, 0.0, 1.0, False),
     },
     "axis": {
         "kp": (float, 0.0, 10000.0, False),
@@ -224,6 +226,8 @@ def test_every_shaper_choice_is_accepted(method: str) -> None:
         "schedule_f2_hz": [40.0],
         "schedule_z2": [0.02],
     }
+    if method == "kernel":
+        d["shaper"] |= {"kernel_times_s": [0.0, 0.03], "kernel_amplitudes": [0.5, 0.5]}
     assert ccfg.from_dict(d).shaper.method == method
 
 
