@@ -99,7 +99,42 @@ def bench_tick(repeats: int = 3) -> dict:
         "sim_step_us": _percentiles(plant_ns),
         "move_planning_us": _percentiles(plan),
         "retarget_us": _percentiles(again),
+        "retarget_random_us": _random_retargets(),
     }
+
+
+def _random_retargets(draws: int = 300, repeats: int = 3, seed: int = 17) -> dict[str, float]:
+    """Two-axis retargets from states of random moves (tests/test_retarget.py's draws), each the
+    best of ``repeats`` (a load's pause is not the planner's): p50, p99 and max over the draws."""
+    import random
+
+    from controller.retarget import plan_synchronized_from
+    from controller.trajectory import AxisLimits, plan_scurve, time_scaled
+
+    rng = random.Random(seed)
+
+    def limits() -> AxisLimits:
+        return AxisLimits(rng.uniform(50, 300), rng.uniform(500, 5000), rng.uniform(1e4, 1e5))
+
+    def state(lim: AxisLimits) -> tuple[float, float, float]:
+        slower = AxisLimits(0.99 * lim.v_max, lim.a_max, lim.j_max)
+        p = plan_scurve(rng.uniform(-100, 100), rng.uniform(-100, 100), slower)
+        if rng.random() < 0.5 and p.duration > 0:
+            p = time_scaled(p, p.duration * rng.uniform(1, 3))
+        return p.sample(rng.uniform(0, p.duration))
+
+    best = []
+    for _ in range(draws):
+        lims = [limits(), limits()]
+        states = [state(x) for x in lims]
+        targets = [rng.uniform(-150, 150), rng.uniform(-150, 150)]
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter_ns()
+            plan_synchronized_from(states, targets, lims)
+            times.append(time.perf_counter_ns() - t0)
+        best.append(min(times))
+    return _percentiles(best)
 
 
 def bench_table2() -> dict:
@@ -468,6 +503,7 @@ def write_doc(path: str, results: dict) -> None:
             ("sim_step_us", "simulator step (8-state exact ZOH + effects)"),
             ("move_planning_us", "planning one smoothed move (the accepting tick)"),
             ("retarget_us", "retargeting the standard move at mid-move (the asking tick)"),
+            ("retarget_random_us", "a retarget from a random move's state (best of 3 each, 300 draws)"),
         ):
             if key not in tick:  # a page written before the figure existed
                 continue
