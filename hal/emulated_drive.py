@@ -21,6 +21,15 @@ from sim_backend.physics.plant import Plant
 PositionLoop = Callable[[int, float, int], float]
 
 
+class AxisServo(Protocol):
+    """A drive's own position loop that one axis can be reset in (the CAN drive in cyclic
+    synchronous position resets an axis' loop when it enters Operation Enabled)."""
+
+    def __call__(self, axis: int, command_counts: float, encoder_counts: int) -> float: ...
+
+    def reset_axis(self, axis: int) -> None: ...
+
+
 class ProfilePlan(Protocol):
     """A move the drive generates itself (profile position), sampled at its servo period."""
 

@@ -18,10 +18,12 @@ def od():
 def test_identity_and_mode_are_the_standard_values(od) -> None:
     assert od[0x1000].default == 0x0002_0192  # device profile 402, additional info: servo drive
     assert link.MODE_CST == 10  # CiA 402 modes of operation: 10 = cyclic synchronous torque
+    assert link.MODE_CSP == 8  # 8 = cyclic synchronous position
     supported = od[0x6502].default
     assert od[0x6502].subindex == 0
     assert supported & (1 << 9)  # CiA 402 0x6502 bit 9: CST supported
-    assert supported & ((1 << 7) | (1 << 8)) == 0  # CSP and CSV are not claimed
+    assert supported & (1 << 7)  # bit 7: CSP supported
+    assert supported & (1 << 8) == 0  # CSV is not claimed
     assert od[0x605A].default == 6  # quick stop: slow down on the quick-stop ramp, stay there
 
 

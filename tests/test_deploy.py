@@ -70,8 +70,10 @@ def spec_with(spec: str, opts: str) -> str:
 
 
 def open_session(spec: str):
+    """The backend as a deployment opens it: the loop's SCHED_FIFO priority also for a CAN link's
+    receive thread (``open_backend(fifo=)``; a Modbus link has none)."""
     cfg = controller_config(ROBOT, PRESET)
-    return open_backend(spec, ROBOT, cfg, START, connect_s=20.0)
+    return open_backend(spec, ROBOT, cfg, START, connect_s=20.0, fifo=FIFO_PRIORITY)
 
 
 def fresh_status(link, tries: int = 20):
@@ -106,7 +108,9 @@ def inject_after_start(sig: int, emu: EmulatorProcess, started: threading.Event,
     return th, times
 
 
-def fault_phase(emu: EmulatorProcess, spec: str, sig: int, expect: str):
+def fault_phase(emu: EmulatorProcess, spec: str, sig: int, expect: str, bound_of=None):
+    """One injected fault: detected as a LINK fault naming ``expect`` within the bound
+    (``bound_of(link, cfg)``, s; default the Modbus one), then zero torque."""
     session = open_session(spec)
     link, cfg = session.link, session.cfg
     started, fault_seen = threading.Event(), threading.Event()
@@ -132,8 +136,11 @@ def fault_phase(emu: EmulatorProcess, spec: str, sig: int, expect: str):
         session.close()
     assert "t0" in times, mv.faults
     assert mv.faults.startswith("LINK") and expect in mv.faults, mv.faults
-    lcfg = link.cfg
-    bound = 2 * (lcfg.retries + 1) * lcfg.timeout_s + 2 * cfg.period_s + SLACK_S
+    if bound_of is not None:
+        bound = bound_of(link, cfg)
+    else:
+        lcfg = link.cfg
+        bound = 2 * (lcfg.retries + 1) * lcfg.timeout_s + 2 * cfg.period_s + SLACK_S
     delay = mv.fault_time_s - times["t0"]
     assert 0.0 < delay <= bound, (delay, bound)
     # zero torque: from the fault on, the host sends its safe stop every cycle
@@ -232,7 +239,7 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
     assert abs(ratio - 1.0) <= 0.10, f"{kind}: residual {ratio:.3f} x the lock-step run's (within 10 %)"
 
 
-def _standard_move_attempt(emu: EmulatorProcess, attempt: int):
+def _standard_move_attempt(emu: EmulatorProcess, attempt: int, opts: str = MODBUS_OPTS):
     """One attempt at the standard move (after the first, back to the start untimed first):
     (RealtimeMove, the emulator's trace, the Disturbance over the move).  A fault the wall clock
     did not cause (no disturbance) fails here."""
@@ -241,7 +248,7 @@ def _standard_move_attempt(emu: EmulatorProcess, attempt: int):
         # drive, so that the measured move, as the first attempt's, starts from the drive's
         # enable (where it locks to the host's cycles afresh; still locked to the back move's
         # runner, every setpoint of the move would come off its grid)
-        session = open_session(spec_with(emu.spec, MODBUS_OPTS))
+        session = open_session(spec_with(emu.spec, opts))
         try:
             # (the watchdog may have latched while the last attempt was closing, or the last
             # attempt faulted: a reset)
@@ -254,7 +261,7 @@ def _standard_move_attempt(emu: EmulatorProcess, attempt: int):
         if back.faults:
             mv = back
     if mv is None:
-        session = open_session(spec_with(emu.spec, MODBUS_OPTS))
+        session = open_session(spec_with(emu.spec, opts))
         try:
             mv = run_move_realtime(
                 session.link,
@@ -385,21 +392,117 @@ def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_proc
 
 # --- CAN across processes: an SLCAN adapter on a pty ------------------------------------------
 
+#: The CSP cycle over the SLCAN adapter on a pty (what ``scara emulate can --interface slcan-pty``
+#: suggests): the drives close the position loop at 1 kHz and interpolate the host's setpoints
+#: over the cycle (docs/can.md, "Across processes", has the measured round trips).
+CAN_CYCLE_S = 0.010
+#: Host link options for every CAN phase, from the path's measured latency (docs/can.md,
+#: "Across processes": a pty pass waits up to 205 ms at load 19, a vCPU is stolen for 100 ms):
+#: one silence of up to 250 ms is tolerated -- TIMEOUT after 25 cycles without a TPDO, LOST_FRAMES
+#: past 50 missing TPDOs (two a cycle) in 1000 cycles, HEARTBEAT after 300 ms on both sides (the
+#: drives' consumer time) -- and a dead drive is still detected within ``can_bound_s``.  CRC
+#: after more than 3 corrupt frames in 1000 cycles, as by default.
+CAN_OPTS = "timeout_cycles=25&lost_budget=50&heartbeat_timeout_ms=300"
 
-def test_can_over_slcan_from_another_process():
-    """``scara emulate can --interface slcan-pty`` in another process, the host through python-can's
-    ``slcan`` interface (``can:PTY@slcan``): the link opens (SDO configuration of both drives,
-    heartbeats both ways), reads the drives' 402 state, sees fresh TPDOs after SYNC, and closes.
-    The 1 kHz move over this path is not asserted: on this machine the SLCAN round trip through
-    two Python processes misses the 0.9 ms TPDO deadline (docs/can.md, "Across processes")."""
+
+def can_bound_s(link, cfg) -> float:
+    """The detection bound of a CAN link fault: the slowest of its rules to trip on a silent or
+    garbled drive -- ``timeout_cycles`` cycles without a TPDO, the heartbeat timeout, or
+    ``crc_budget + 1`` corrupt TPDOs at two a cycle -- plus 2 cycles (the fault's tick and the
+    one the TPDO wait ends in), plus ``SLACK_S`` for a loaded scheduler."""
+    lc = link.cfg
+    rules = (
+        lc.timeout_cycles * cfg.period_s,
+        lc.heartbeat_timeout_ms / 1e3,
+        (lc.lost_budget + 2) // 2 * cfg.period_s,
+        (lc.crc_budget + 2) // 2 * cfg.period_s,
+    )
+    return max(rules) + 2 * cfg.period_s + SLACK_S
+
+
+def test_can_deployment_end_to_end_over_slcan(tmp_path):
+    """``scara emulate can --interface slcan-pty`` in another process, the host through
+    python-can's ``slcan`` interface in cyclic synchronous position at 10 ms on the real-time
+    runner: the standard move (the emulator's trace against the lock-step run of the same drives
+    at the same cycle, within 10 %; at rest within 1 count), then a garbled line (SIGUSR1:
+    CRC), a stalled drive (SIGSTOP) and a killed one (SIGKILL), each detected within
+    ``can_bound_s`` with zero torque.  Attempts the wall clock disturbed are repeated, as for
+    Modbus (a gap of over 3 cycles in the drives' SYNC clock: this path's plant advances only on
+    SYNC, so nothing else of the machine's can change the motion)."""
+    from tools.backends.can import lockstep_reference_can
+
+    emu = EmulatorProcess(
+        "can",
+        str(tmp_path / "can-trace.npz"),
+        POSITION,
+        extra=("--interface", "slcan-pty", "--fifo", str(FIFO_PRIORITY)),
+    )
+    try:
+        assert emu.spec.startswith("can:/dev/pts/") and "@slcan?mode=csp&cycle_ms=10" in emu.spec, emu.lines
+        ref_tr, ref_target = lockstep_reference_can(ROBOT, PRESET, STOP, CAN_CYCLE_S)
+        ref_mm = move_residual(ref_tr, ref_target)[0].amplitude_mm
+        stalls = []
+        for attempt in range(3):
+            mv, tr, dist = _standard_move_attempt(emu, attempt, CAN_OPTS)
+            host_gap = float(np.max(np.diff(mv.log.t_s))) if len(mv.log.t_s) > 1 else 0.0
+            print(
+                f"can: attempt {attempt}: {mv.faults or 'no fault'}; {dist}, host tick gap "
+                f"{host_gap * 1e3:.1f} ms; link {mv.link}"
+            )
+            assert mv.period_s == CAN_CYCLE_S and mv.link["mode"] == "csp", mv.link
+            if not dist.over(mv.period_s):
+                break
+            stalls.append((round(dist.servo_gap_s * 1e3, 1), mv.faults[:60]))
+        compared = not mv.faults
+        if compared:
+            assert mv.target_counts == ref_target, (mv.target_counts, ref_target)
+            res, _, end = move_residual(tr, mv.target_counts)
+            ratio = res.amplitude_mm / ref_mm
+            print(f"can: amplitude {res.amplitude_mm:.4f} mm vs {ref_mm:.4f} mm ({ratio:.3f})")
+            assert all(abs(e - t) <= 1 for e, t in zip(end, mv.target_counts, strict=True)), end
+            assert all(abs(e - t) <= 1 for e, t in zip(mv.final_counts, mv.target_counts, strict=True))
+        spec = spec_with(emu.spec, CAN_OPTS)
+        for sig, expect in (
+            (signal.SIGUSR1, "CRC"),
+            (signal.SIGSTOP, "TIMEOUT"),  # 25 cycles; LOST_FRAMES would be at the 26th
+            # the adapter dies with the emulator here: its line closes and the next frame the
+            # host sends fails (a real adapter outlives its drives: TIMEOUT, as for SIGSTOP)
+            (signal.SIGKILL, "BUS_OFF"),
+        ):
+            try:
+                delay, bound, link = fault_phase(emu, spec, sig, expect, can_bound_s)
+            finally:
+                if sig == signal.SIGUSR1:
+                    emu.signal(signal.SIGUSR2)
+            name = signal.Signals(sig).name
+            print(f"can: {name} detected after {delay * 1e3:.0f} ms (bound {bound * 1e3:.0f} ms); {link}")
+    finally:
+        emu.close()
+    if len(stalls) == 3:
+        pytest.xfail(
+            "can: the residual not compared: the wall clock disturbed every attempt (SYNC gap ms, "
+            f"fault): {stalls}"
+        )
+    assert compared, f"can: the undisturbed attempt {attempt} faulted: {mv.faults}"
+    assert abs(ratio - 1.0) <= 0.10, f"can: residual {ratio:.3f} x the lock-step run's (within 10 %)"
+
+
+def test_can_over_slcan_in_torque_mode():
+    """The same adapter in cyclic synchronous torque at the controller's 1 ms (``can:PTY@slcan``
+    without options): the link opens (SDO configuration of both drives, heartbeats both ways),
+    reads the drives' 402 state, sees fresh TPDOs after SYNC, and closes.  The 1 kHz move over
+    this path is not asserted: the SLCAN round trip through two Python processes misses the
+    0.9 ms TPDO deadline most cycles (docs/can.md, "Across processes")."""
     from hal.can.link import DriveState
 
     with EmulatorProcess("can", position=POSITION, extra=("--interface", "slcan-pty")) as emu:
-        assert emu.spec.startswith("can:/dev/pts/") and emu.spec.endswith("@slcan"), emu.lines
-        session = open_session(emu.spec + "?rx_timeout_ms=50")
+        plain = emu.spec.partition("?")[0]
+        assert plain.startswith("can:/dev/pts/") and plain.endswith("@slcan"), emu.lines
+        session = open_session(plain + "?rx_timeout_ms=50")
         try:
             link = session.link
             assert link.drive_states() == (DriveState.SWITCH_ON_DISABLED,) * 2
+            assert session.cfg.period_s == 0.001 and link.stats().extra["mode"] == "cst"
             fresh = 0
             for tick in range(20):
                 link.write([0.0, 0.0], enable=False, quick_stop=False)

@@ -73,6 +73,12 @@ REQUIRED: tuple[Needed, ...] = (
     Needed(0x6071, 0, "Target torque", odict.INTEGER16, "w", "rx"),
     Needed(0x6076, 0, "Motor rated torque", odict.UNSIGNED32, "r"),
 )
+#: A link in cyclic synchronous position (``CanLinkConfig.mode="csp"``) maps the target position
+#: into the RPDO instead of the target torque.
+REQUIRED_CSP: tuple[Needed, ...] = tuple(n for n in REQUIRED if n.index != 0x6071) + (
+    Needed(0x607A, 0, "Target position", odict.INTEGER32, "w", "rx"),
+)
+MODE_CSP = 8  # hal.can.link.MODE_CSP (the link imports this module)
 
 # the emulated drive is on python-can's virtual bus, which carries any rate; these are the rates
 # the shipped file declares (the link budget is computed at the one the bus runs at)
@@ -91,10 +97,11 @@ def _entry(od: odict.ObjectDictionary, index: int, sub: int) -> odict.ODVariable
     return obj[sub] if sub in obj else None
 
 
-def problems(od: odict.ObjectDictionary) -> list[str]:
-    """What ``od`` lacks or describes otherwise than the link needs; empty when it can run."""
+def problems(od: odict.ObjectDictionary, mode: int = 10) -> list[str]:
+    """What ``od`` lacks or describes otherwise than the link needs in ``mode`` (0x6060: 10 CST,
+    8 CSP); empty when it can run."""
     out = []
-    for n in REQUIRED:
+    for n in REQUIRED_CSP if mode == MODE_CSP else REQUIRED:
         where = f"0x{n.index:04X}" + (f"sub{n.sub}" if n.sub or 0x1400 <= n.index < 0x2000 else "")
         var = _entry(od, n.index, n.sub)
         if var is None:
@@ -113,16 +120,16 @@ def problems(od: odict.ObjectDictionary) -> list[str]:
     return out
 
 
-def load_checked(path: str | Path, node_id: int) -> odict.ObjectDictionary:
+def load_checked(path: str | Path, node_id: int, mode: int = 10) -> odict.ObjectDictionary:
     """A drive's EDS (or DCF) as the dictionary of node ``node_id``; an EdsError names the file
-    and lists every missing or mismatched object."""
+    and lists every missing or mismatched object the link needs in ``mode`` (0x6060)."""
     try:
         od = canopen.import_od(str(path), node_id)
     except FileNotFoundError:
         raise EdsError(f"EDS {path}: no such file") from None
     except Exception as exc:  # configparser's and canopen's own errors: the file is not an EDS
         raise EdsError(f"EDS {path}: cannot be read as an EDS ({type(exc).__name__}: {exc})") from None
-    found = problems(od)
+    found = problems(od, mode)
     if found:
         raise EdsError(
             f"EDS {path} (node {node_id}): the link cannot run on this drive's dictionary: "
@@ -148,7 +155,7 @@ def write_shipped(path: str | Path = SHIPPED) -> None:
     od.node_id = None
     info = od.device_information
     info.vendor_name = "scara-vibration"
-    info.product_name = "emulated CiA 402 CST servo drive (hal.can.emulator)"
+    info.product_name = "emulated CiA 402 CST/CSP servo drive (hal.can.emulator)"
     info.allowed_baudrates = set(EMULATED_BITRATES)
     info.nr_of_RXPDO = info.nr_of_TXPDO = 1
     export(od, path)

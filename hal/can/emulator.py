@@ -8,9 +8,15 @@ dictionary of ``hal.can.link.cia402_dictionary`` and implements:
 * the CiA 402 power state machine, driven by the controlword (RPDO, applied at SYNC as a
   synchronous RPDO is, or SDO, applied at once); fault reset on the rising edge of bit 7;
 * cyclic synchronous torque: on each SYNC the torque last received (0x6071, per mille of the
-  rated torque 0x6076) is applied to the plant for one period (``EmulatedDrive.step(1)``) by
+  rated torque 0x6076) is applied to the plant for one communication cycle (0x1006, which the
+  host writes at open: ``cycle_steps`` plant periods of 1 ms; one period while 0x1006 is 0) by
   every axis in Operation Enabled (zero otherwise), then TPDO1 (statusword, position counts) is
   transmitted.  Statusword bit 14 toggles on each new encoder sample;
+* cyclic synchronous position (mode 8, offered when the wiring gives the drive a position loop
+  of its own, ``position_loop``): on each SYNC the target position last received (0x607A) is
+  reached by linear interpolation from the previous one over the cycle, the drive's loop
+  closed every plant period (CiA 402 CSP with linear interpolation); an axis entering
+  Operation Enabled starts from where it stands;
 * quick stop (controlword bit 2 low) as the quick stop option code 0x605A says: 0 torque off
   at once (Switch On Disabled); 1, 2, 5, 6 the drive's own ramp at 0x6085 (counts/s^2) in Quick
   Stop Active, a speed loop of its own (``hal.emulated_drive.ramp_torque``), then Switch On
@@ -44,6 +50,7 @@ from hal.can.link import (
     CW_FAULT_RESET,
     EMCY_HEARTBEAT,
     HOST_NODE_ID,
+    MODE_CSP,
     MODE_CST,
     QUICK_STOP_DECEL_DEFAULT,
     QUICK_STOP_OPTIONS,
@@ -53,7 +60,7 @@ from hal.can.link import (
     cia402_dictionary,
     error_frame,
 )
-from hal.emulated_drive import RAMP_STILL_RAD_S, SELF_STALL_S, EmulatedDrive, ramp_torque
+from hal.emulated_drive import RAMP_STILL_RAD_S, SELF_STALL_S, AxisServo, EmulatedDrive, ramp_torque
 
 S = DriveState
 EMCY_DRIVE_FAULT = 0x2310  # CiA 402 error code: continuous over-current (the default injected)
@@ -72,7 +79,7 @@ class _Axis:
     rated_torque_nm: float
     state: DriveState = S.SWITCH_ON_DISABLED
     controlword: int = 0
-    pending: tuple[int, int] | None = None  # (controlword, torque units) from the last RPDO
+    pending: tuple[int, int] | None = None  # (controlword, torque units or target counts) from the last RPDO
     torque_units: int = 0
     mode: int = 0
     error_code: int = 0
@@ -80,6 +87,10 @@ class _Axis:
     toggle: int = 0
     pdo_ready: bool = False
     consumer_ms: int = 0
+    cycle_us: int = 0  # 0x1006 communication cycle period (0: not set)
+    target: float | None = None  # CSP: the last target position (counts), where the next segment starts
+    goal: float | None = None  # CSP: the target of this cycle's segment (counts)
+    command: float = float("nan")  # CSP: the position command of the present plant period (counts)
     quick_stop_option: int = 6  # 0x605A
     abort_option: int = ABORT_QUICK_STOP  # 0x6007: the reaction to a lost master
     decel_counts_s2: int = QUICK_STOP_DECEL_DEFAULT  # 0x6085
@@ -116,11 +127,16 @@ class CanDriveEmulator:
         node_ids: tuple[int, int] = (1, 2),
         sample_at_sync: bool = False,
         bus_kwargs: dict | None = None,
+        position_loop: AxisServo | None = None,
     ) -> None:
         """``sample_at_sync=True`` latches the encoder at SYNC before stepping (a real drive's
         timing: the TPDO then carries the position one period old); the default samples after
-        the step, so that lock-step runs match the simulated link exactly."""
+        the step, so that lock-step runs match the simulated link exactly.  ``position_loop``:
+        the drive's own position loop (torque N m from command and encoder counts, every plant
+        period), which makes it offer cyclic synchronous position (mode 8)."""
         self.drive = drive
+        self.position_loop = position_loop
+        self.modes = (MODE_CST, MODE_CSP) if position_loop is not None else (MODE_CST,)
         self.channel = channel
         self.interface = interface
         self.node_ids = node_ids
@@ -209,9 +225,11 @@ class CanDriveEmulator:
         value = od.decode_raw(data)
         with self.lock:
             if index == 0x6060:
-                if value != MODE_CST:
+                if value not in self.modes:
                     raise canopen.SdoAbortedError(SDO_ABORT_VALUE_RANGE)
                 ax.mode = value
+            elif index == 0x1006:
+                ax.cycle_us = value
             elif index == 0x6040:
                 self._apply_controlword(ax, value)
             elif index == 0x1016 and subindex == 1:
@@ -231,8 +249,11 @@ class CanDriveEmulator:
                 ax.decel_counts_s2 = value
 
     def _on_rpdo(self, i: int, pmap) -> None:
+        values = {var.index: var.raw for var in pmap.map}
         with self.lock:
-            self.axes[i].pending = (pmap[0x6040].raw, pmap[0x6071].raw)
+            ax = self.axes[i]
+            target = values.get(0x607A) if ax.mode == MODE_CSP else values.get(0x6071)
+            ax.pending = (values.get(0x6040, 0), int(target or 0))
 
     def _on_nmt(self, can_id: int, data: bytes, timestamp: float) -> None:
         with self.lock:
@@ -292,11 +313,16 @@ class CanDriveEmulator:
             }.get(st, st)
         else:
             new = st
-        if new is S.OPERATION_ENABLED and ax.mode != MODE_CST:
+        if new is S.OPERATION_ENABLED and ax.mode not in self.modes:
             new = st  # no operation without the configured mode
+        if new is S.OPERATION_ENABLED and st is not S.OPERATION_ENABLED and ax.mode == MODE_CSP:
+            ax.target = float(ax.counts)  # the first segment starts where the axis stands
+            if self.position_loop is not None:
+                self.position_loop.reset_axis(self.axes.index(ax))
         ax.state = new
         if new is not S.OPERATION_ENABLED:
             ax.torque_units = 0
+            ax.target = ax.goal = None
         if new is not S.QUICK_STOP_ACTIVE:
             ax.ramp_rad_s = None
 
@@ -329,17 +355,28 @@ class CanDriveEmulator:
         return ax.state is S.QUICK_STOP_ACTIVE and ax.ramp_rad_s is not None
 
     # --- the cycle ----------------------------------------------------------------------
+    @property
+    def cycle_steps(self) -> int:
+        """Plant periods per SYNC: the communication cycle 0x1006 the host wrote (the first axis
+        that has one), in whole plant periods; 1 while none is set."""
+        us = next((ax.cycle_us for ax in self.axes if ax.cycle_us > 0), 0)
+        return max(1, round(us * 1e-6 / self.drive.plant.dt)) if us else 1
+
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
         drive = self.drive
         with self.lock:
             self.last_sync = time.monotonic()
             self.syncs += 1
             for i, ax in enumerate(self.axes):
+                ax.goal = ax.target  # no new setpoint this cycle: hold the last one
                 if ax.pdo_ready and ax.pending is not None:
-                    cw, units = ax.pending
+                    cw, value = ax.pending
                     ax.pending = None
                     self._apply_controlword(ax, cw)
-                    ax.torque_units = units if ax.state is S.OPERATION_ENABLED else 0
+                    csp = ax.state is S.OPERATION_ENABLED and ax.mode == MODE_CSP
+                    if csp:
+                        ax.goal = float(value)
+                    ax.torque_units = value if ax.state is S.OPERATION_ENABLED and not csp else 0
                 code = self._fault_active(i)
                 if code and ax.state not in (S.FAULT, S.FAULT_REACTION_ACTIVE):
                     ax.state = S.FAULT
@@ -350,20 +387,12 @@ class CanDriveEmulator:
                     ax.state = S.SWITCH_ON_DISABLED
                 if ax.state is not S.OPERATION_ENABLED:
                     ax.torque_units = 0
-            torques = []
-            for i, ax in enumerate(self.axes):
-                max_units = 3000  # 0x6072 default, per mille of rated
-                units = max(-max_units, min(max_units, ax.torque_units))
-                own = self._ramping(ax)
-                torques.append(self._ramp_step(i, ax) if own else units * ax.rated_torque_nm / 1000.0)
-            drive.set_enabled(any(ax.state is S.OPERATION_ENABLED or self._ramping(ax) for ax in self.axes))
-            if drive.enabled:
-                drive.torque_nm = torques
-            if self.sample_at_sync:
-                counts = drive.counts()
-                drive.step(1)
-            else:
-                drive.step(1)
+                    ax.target = ax.goal = None
+            n = self.cycle_steps
+            counts = drive.counts() if self.sample_at_sync else None
+            for k in range(n):
+                self._servo_period(k, n)
+            if counts is None:
                 counts = drive.counts()
             fresh = not drive.faults.freeze_encoder
             for ax, c in zip(self.axes, counts, strict=True):
@@ -380,6 +409,41 @@ class CanDriveEmulator:
                     pmap[0x6041].raw = kind[0]
                     pmap[0x6064].raw = kind[1]
                     pmap.transmit()
+
+    def _servo_period(self, k: int, n: int) -> None:
+        """Plant period ``k`` of the ``n`` in this cycle: each axis' torque (held CST torque, the
+        CSP loop on the interpolated command, or the drive's own quick-stop ramp), then the step."""
+        drive = self.drive
+        enc = drive.plant.encoder_counts()
+        torques = []
+        for i, ax in enumerate(self.axes):
+            if self._ramping(ax):
+                torques.append(self._ramp_step(i, ax))
+            elif ax.state is S.OPERATION_ENABLED and ax.target is not None and ax.goal is not None:
+                assert self.position_loop is not None  # CSP is offered only with a loop
+                ax.command = ax.target + (ax.goal - ax.target) * (k + 1) / n
+                torques.append(self.position_loop(i, ax.command, enc[i]))
+            else:
+                max_units = 3000  # 0x6072 default, per mille of rated
+                units = max(-max_units, min(max_units, ax.torque_units))
+                torques.append(units * ax.rated_torque_nm / 1000.0)
+        drive.set_enabled(any(ax.state is S.OPERATION_ENABLED or self._ramping(ax) for ax in self.axes))
+        if drive.enabled:
+            drive.torque_nm = torques
+        drive.step(1)
+        if k == n - 1:
+            for ax in self.axes:
+                if ax.target is not None:
+                    ax.target = ax.goal  # the segment's end: where the next one starts
+
+    def command_counts(self) -> tuple[float, float] | None:
+        """The CSP position commands of the present plant period (counts; after a disable the
+        last one, NaN before the first), or None when no axis is in CSP: the trace's command
+        columns."""
+        with self.lock:
+            if not any(ax.mode == MODE_CSP for ax in self.axes):
+                return None
+            return self.axes[0].command, self.axes[1].command
 
     def _bus(self) -> can.BusABC:
         if self.network is None or self.network.bus is None:

@@ -3,9 +3,13 @@
 One ``canopen.Network`` on a python-can bus (``interface="virtual"`` for the emulator, socketcan
 or any other python-can interface for hardware).  ``open()`` configures each drive by SDO (mode
 of operation 10 = CST, RPDO1 = controlword + target torque, TPDO1 = statusword + position actual
-value, both synchronous, producer heartbeat), checks the link budget and starts the nodes.  Per
-cycle ``write()`` sends the two RPDOs, ``sync()`` sends SYNC and waits for the two TPDOs of that
-cycle, ``read()`` returns the latest values with the tick they arrived.
+value, both synchronous, the cycle period 0x1006, producer heartbeat), checks the link budget
+and starts the nodes.  Per cycle ``write()`` sends the two RPDOs, ``sync()`` sends SYNC and
+waits for the two TPDOs of that cycle, ``read()`` returns the latest values with the tick they
+arrived.  With ``mode="csp"`` the drives run cyclic synchronous position (mode 8, RPDO1 =
+controlword + target position): they close the position loop at their own servo rate and
+interpolate the host's setpoint over the cycle, so the host's cycle can be slower than the loop
+(a USB-CAN adapter's serial line: docs/can.md, "Across processes").
 
 Fault detection (sticky until ``reset()``; bounds in docs/can.md):
 
@@ -31,12 +35,14 @@ stale-encoder check fires.  Set ``sample_toggle_bit=None`` for drives without it
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import os
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from enum import Enum
 from functools import partial
@@ -53,6 +59,9 @@ log = logging.getLogger(__name__)
 # --- CiA 402 / CiA 301 constants ------------------------------------------------------------
 
 MODE_CST = 10  # 0x6060 modes of operation: cyclic synchronous torque (CiA 402)
+MODE_CSP = 8  # cyclic synchronous position: the drive closes the position loop between SYNCs
+#: ``CanLinkConfig.mode`` names -> 0x6060 values
+MODES = {"cst": MODE_CST, "csp": MODE_CSP}
 DEVICE_TYPE_402 = 0x00020192  # 0x1000: profile 402 (0x192), additional info 2 = servo drive
 HOST_NODE_ID = 0x7F  # the host's heartbeat producer id (drives consume it through 0x1016)
 TRANS_TYPE_SYNC = 1  # PDO transmission type: synchronous, every SYNC (CiA 301)
@@ -124,12 +133,13 @@ def frame_bits(n_bytes: int) -> int:
 
 SYNC_BYTES = 0
 RPDO_BYTES = 4  # controlword U16 + target torque I16
+RPDO_CSP_BYTES = 6  # controlword U16 + target position I32 (cyclic synchronous position)
 TPDO_BYTES = 6  # statusword U16 + position actual value I32
 
 
-def cycle_bits(n_drives: int = 2) -> int:
+def cycle_bits(n_drives: int = 2, rpdo_bytes: int = RPDO_BYTES) -> int:
     """Bits on the bus per control cycle: SYNC + one RPDO and one TPDO per drive."""
-    return frame_bits(SYNC_BYTES) + n_drives * (frame_bits(RPDO_BYTES) + frame_bits(TPDO_BYTES))
+    return frame_bits(SYNC_BYTES) + n_drives * (frame_bits(rpdo_bytes) + frame_bits(TPDO_BYTES))
 
 
 # --- the drives' object dictionary ----------------------------------------------------------
@@ -202,11 +212,13 @@ def cia402_dictionary(node_id: int, rated_torque_mnm: int = 1000) -> odict.Objec
         _var("Modes of operation display", 0x6061, 0, odict.INTEGER8, "ro", 0, True),
         _var("Position actual value", 0x6064, 0, odict.INTEGER32, "ro", 0, True),
         _var("Target torque", 0x6071, 0, odict.INTEGER16, "rw", 0, True),
+        _var("Target position", 0x607A, 0, odict.INTEGER32, "rw", 0, True),
         _var("Max torque", 0x6072, 0, odict.UNSIGNED16, "rw", 3000),
         _var("Motor rated torque", 0x6076, 0, odict.UNSIGNED32, "rw", rated_torque_mnm),
         _var("Torque actual value", 0x6077, 0, odict.INTEGER16, "ro", 0, True),
         _var("Quick stop deceleration", 0x6085, 0, odict.UNSIGNED32, "rw", QUICK_STOP_DECEL_DEFAULT),
-        _var("Supported drive modes", 0x6502, 0, odict.UNSIGNED32, "ro", 1 << 9),  # bit 9: CST
+        # bit 7: CSP, bit 9: CST
+        _var("Supported drive modes", 0x6502, 0, odict.UNSIGNED32, "ro", 1 << 7 | 1 << 9),
     ):
         od.add_object(v)
     hb = odict.ODArray("Consumer heartbeat time", 0x1016)
@@ -247,15 +259,30 @@ def error_frame(kind: str) -> can.Message:
     return can.Message(arbitration_id=arb, is_error_frame=True, is_extended_id=False, data=bytes(data))
 
 
-class _ErrorFrameListener(can.Listener):
-    """Sees error frames (canopen's own listener drops them) and hands them to the link."""
+#: What python-can's serial interfaces raise on a line they cannot decode as a frame.
+DECODE_ERRORS = (ValueError, IndexError)
 
-    def __init__(self, on_error_frame: Callable[[can.Message], None]) -> None:
+
+class _ErrorFrameListener(can.Listener):
+    """Sees error frames (canopen's own listener drops them) and hands them to the link; and a
+    frame the interface cannot decode (a serial adapter's line noise: python-can's ``slcan``
+    reader raises ValueError on an identifier that is not hex), which would otherwise stop the
+    receive thread, is handed over as a corrupt frame and the thread goes on."""
+
+    def __init__(
+        self, on_error_frame: Callable[[can.Message], None], on_bad_frame: Callable[[Exception], None]
+    ) -> None:
         self.on_error_frame = on_error_frame
+        self.on_bad_frame = on_bad_frame
 
     def on_message_received(self, msg: can.Message) -> None:
         if msg.is_error_frame:
             self.on_error_frame(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        if not isinstance(exc, DECODE_ERRORS):
+            raise NotImplementedError  # not a frame's fault: python-can stops the thread as before
+        self.on_bad_frame(exc)
 
     def stop(self) -> None:
         pass
@@ -284,6 +311,15 @@ class _Network(canopen.Network):
     tx_logger: _LockedLogger | None = None
     NOTIFIER_CYCLE = 0.05  # s; bounds how long close() waits for the receive thread
 
+    def check(self) -> None:
+        """canopen raises the receive thread's last exception at every send and at disconnect:
+        not one the link has counted as a corrupt frame (``_ErrorFrameListener.on_error``),
+        after which the thread went on receiving."""
+        notifier = self.notifier
+        if notifier is not None and isinstance(notifier.exception, DECODE_ERRORS):
+            notifier.exception = None
+        super().check()
+
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         super().send_message(can_id, data, remote)
         if self.tx_logger is not None:
@@ -302,6 +338,26 @@ class _Network(canopen.Network):
 # --- the link -------------------------------------------------------------------------------
 
 
+@contextlib.contextmanager
+def _scheduling_for_new_threads(priority: int | None) -> Iterator[str]:
+    """SCHED_FIFO ``priority`` for the calling thread while the block runs (threads started in
+    it inherit the policy), then the thread's own policy back.  Yields what happened, for the
+    log: "" (nothing asked), "granted" or the refusal."""
+    if priority is None:
+        yield ""
+        return
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        yield f"refused ({exc})"
+        return
+    try:
+        yield "granted"
+    finally:
+        os.sched_setscheduler(0, policy, param)
+
+
 class CanLinkError(RuntimeError):
     """The CAN link could not be opened (no drive answered, wrong device type ...)."""
 
@@ -312,7 +368,7 @@ class CanLinkConfig:
 
     channel: str
     counts_per_rad: tuple[float, float]
-    period_s: float = 1e-3
+    period_s: float = 1e-3  # the cycle: SYNC period, written to the drives' 0x1006
     interface: str = "virtual"
     bitrate: int = 1_000_000  # bit/s; the budget is computed from it
     node_ids: tuple[int, int] = (1, 2)  # T, R
@@ -336,8 +392,20 @@ class CanLinkConfig:
     quick_stop_option: int = 6
     abort_connection_option: int = ABORT_QUICK_STOP
     quick_stop_decel_counts_s2: int | None = None
+    # "cst": the host closes the position loop and sends torque (0x6071) every cycle; "csp": the
+    # drives close it at their own servo rate and the host sends a position setpoint (0x607A)
+    # every cycle, which the drive interpolates over the cycle 0x1006 (a slow cycle: an SLCAN
+    # adapter, a bus shared with other nodes)
+    mode: str = "cst"
+    # SCHED_FIFO at this priority for python-can's receive thread (canopen's notifier, which
+    # runs the TPDO callbacks): asked for while the bus opens, so that the thread inherits it.
+    # A loop thread at SCHED_FIFO waits for TPDOs that a normal-priority receive thread hands
+    # over behind the machine's load (docs/can.md, "Across processes"); None: not asked.
+    rx_fifo_priority: int | None = None
 
     def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"CanLinkConfig.mode must be one of {', '.join(MODES)}, got {self.mode!r}")
         if self.quick_stop_option not in QUICK_STOP_OPTIONS:
             raise ValueError(
                 f"CanLinkConfig.quick_stop_option must be one of {QUICK_STOP_OPTIONS}, "
@@ -382,9 +450,10 @@ class _Axis:
 
 
 class CanOpenLink(DriveLink):
-    """CiA 402 CST drives on CANopen. See the module docstring for the cycle and the faults."""
+    """CiA 402 CST (or CSP) drives on CANopen. See the module docstring for the cycle and the
+    faults."""
 
-    command_mode = CommandMode.TORQUE
+    command_mode = CommandMode.TORQUE  # CommandMode.POSITION for a CSP link (set per instance)
 
     def __init__(
         self,
@@ -396,6 +465,8 @@ class CanOpenLink(DriveLink):
         nodes): the link adds its drives to it and removes them on close, and leaves it connected;
         ``cfg.channel``, ``interface`` and ``bus_kwargs`` are then not used."""
         self.cfg = cfg
+        self.csp = cfg.mode == "csp"
+        self.command_mode = CommandMode.POSITION if self.csp else CommandMode.TORQUE
         self.bus_state_hook = bus_state_hook
         self.given_network = network
         self._error_listener: _ErrorFrameListener | None = None
@@ -415,20 +486,25 @@ class CanOpenLink(DriveLink):
         self._next_heartbeat = 0.0
         self._logger: _LockedLogger | None = None
         self._opened = False
+        self.rx_fifo = ""  # what became of ``cfg.rx_fifo_priority`` at open: "", "granted", a refusal
 
     # --- budget -------------------------------------------------------------------------
+    @property
+    def rpdo_bytes(self) -> int:
+        return RPDO_CSP_BYTES if self.csp else RPDO_BYTES
+
     def max_rate_hz(self) -> float:
-        return self.cfg.bitrate / cycle_bits(len(self.cfg.node_ids))
+        return self.cfg.bitrate / cycle_bits(len(self.cfg.node_ids), self.rpdo_bytes)
 
     def check_budget(self) -> None:
         """Refuse a period the bus cannot carry, with the numbers."""
-        bits = cycle_bits(len(self.cfg.node_ids))
+        bits = cycle_bits(len(self.cfg.node_ids), self.rpdo_bytes)
         rate = self.max_rate_hz()
         if 1.0 / self.cfg.period_s > rate:
             raise ValueError(
                 f"CAN link budget: a {self.cfg.period_s * 1e3:.3g} ms cycle "
                 f"({1.0 / self.cfg.period_s:.0f} Hz) needs {bits} bits per cycle "
-                f"(SYNC {frame_bits(SYNC_BYTES)} + 2 x RPDO {frame_bits(RPDO_BYTES)} + "
+                f"(SYNC {frame_bits(SYNC_BYTES)} + 2 x RPDO {frame_bits(self.rpdo_bytes)} + "
                 f"2 x TPDO {frame_bits(TPDO_BYTES)}, worst-case stuffing) = "
                 f"{bits / self.cfg.period_s / 1e3:.0f} kbit/s; the bus at "
                 f"{self.cfg.bitrate / 1e3:.0f} kbit/s carries at most {rate:.0f} cycles/s "
@@ -451,10 +527,12 @@ class CanOpenLink(DriveLink):
         cfg = self.cfg
         # each drive's dictionary, a given EDS checked for what the link uses: before the bus opens
         dictionaries = [
-            load_checked(cfg.eds[i % len(cfg.eds)], node_id) if cfg.eds else cia402_dictionary(node_id)
+            load_checked(cfg.eds[i % len(cfg.eds)], node_id, MODES[cfg.mode])
+            if cfg.eds
+            else cia402_dictionary(node_id)
             for i, node_id in enumerate(cfg.node_ids)
         ]
-        self._error_listener = _ErrorFrameListener(self._on_error_frame)
+        self._error_listener = _ErrorFrameListener(self._on_error_frame, self._on_bad_frame)
         if self.given_network is not None:
             net: canopen.Network = self.given_network
             if cfg.log_path:
@@ -470,9 +548,13 @@ class CanOpenLink(DriveLink):
                 own.listeners.append(self._logger)  # type: ignore[arg-type]
                 own.tx_logger = self._logger
             # the bus runs at the rate the budget assumes (PCAN, Kvaser ... open at their own default)
-            own.connect(
-                interface=cfg.interface, channel=cfg.channel, **{"bitrate": cfg.bitrate, **cfg.bus_kwargs}
-            )
+            with _scheduling_for_new_threads(cfg.rx_fifo_priority) as rx_fifo:
+                own.connect(
+                    interface=cfg.interface, channel=cfg.channel, **{"bitrate": cfg.bitrate, **cfg.bus_kwargs}
+                )
+            self.rx_fifo = rx_fifo
+            if rx_fifo:
+                log.info("CAN receive thread SCHED_FIFO %d: %s", cfg.rx_fifo_priority, rx_fifo)
             net = own
         self.network = net
         try:
@@ -518,11 +600,16 @@ class CanOpenLink(DriveLink):
             ) from exc
         if device_type & 0xFFFF != DEVICE_TYPE_402 & 0xFFFF:
             raise CanLinkError(f"node {node.id} is not a CiA 402 drive (device type 0x{device_type:08X})")
-        node.sdo[0x6060].raw = MODE_CST
-        if node.sdo[0x6061].raw != MODE_CST:
+        mode = MODES[cfg.mode]
+        name = "cyclic synchronous position" if self.csp else "cyclic synchronous torque"
+        try:
+            node.sdo[0x6060].raw = mode
+        except canopen.SdoAbortedError as exc:
             raise CanLinkError(
-                f"drive {ax.name} (node {node.id}) refused mode {MODE_CST} (cyclic synchronous torque)"
-            )
+                f"drive {ax.name} (node {node.id}) refused mode {mode} ({name}): {exc}"
+            ) from exc
+        if node.sdo[0x6061].raw != mode:
+            raise CanLinkError(f"drive {ax.name} (node {node.id}) refused mode {mode} ({name})")
         ax.rated_torque_nm = node.sdo[0x6076].raw / 1000.0  # 0x6076 in mN m
         if ax.rated_torque_nm <= 0:
             raise CanLinkError(f"drive {ax.name}: rated torque 0x6076 is zero")
@@ -531,7 +618,7 @@ class CanOpenLink(DriveLink):
         node_id = node.id
         assert node_id is not None  # a RemoteNode always has its id
         for pdo, entries, base in (
-            (node.rpdo, (0x6040, 0x6071), 0x200),
+            (node.rpdo, (0x6040, 0x607A if self.csp else 0x6071), 0x200),
             (node.tpdo, (0x6041, 0x6064), 0x180),
         ):
             assert pdo.map is not None  # a RemoteNode's PDO maps exist once it is on a network
@@ -582,7 +669,7 @@ class CanOpenLink(DriveLink):
         if self._opened and self.network is not None:
             try:
                 for ax in self._axes:
-                    self._send_rpdo(ax, CW_DISABLE_VOLTAGE, 0)
+                    self._send_rpdo(ax, CW_DISABLE_VOLTAGE, ax.counts if self.csp else 0)
                 self.network.sync.transmit()
                 for ax in self._axes:
                     ax.node.nmt.state = "PRE-OPERATIONAL"
@@ -596,7 +683,10 @@ class CanOpenLink(DriveLink):
         if net is None:
             return
         if net is not self.given_network:
-            net.disconnect()  # stops the notifier, which stops the logger
+            try:
+                net.disconnect()  # stops the notifier, which stops the logger
+            except can.CanError as exc:  # an adapter that is gone (its serial line closed)
+                log.warning("CAN bus did not close cleanly: %s", exc)
             return
         for ax in self._axes:  # a cell's network: take our drives off it, leave it running
             if ax.node.id is not None and ax.node.id in net:
@@ -620,6 +710,14 @@ class CanOpenLink(DriveLink):
     def _on_emcy(self, i: int, err) -> None:
         with self._cond:
             self._axes[i].fault_code = err.code  # 0: the drive's "error reset" EMCY
+
+    def _on_bad_frame(self, exc: Exception) -> None:
+        """A frame the interface could not decode (notifier thread): a corrupt frame, counted
+        against ``crc_budget`` (``_Network.check`` does not raise it again)."""
+        with self._cond:
+            self._stats.errors += 1
+            self._crc_this_cycle += 1
+        log.debug("CAN frame the interface could not decode: %s", exc)
 
     def _on_error_frame(self, msg: can.Message) -> None:
         with self._cond:
@@ -659,10 +757,12 @@ class CanOpenLink(DriveLink):
         )
 
     def write(self, commands: list[float], enable: bool, quick_stop: bool) -> None:
+        """Torques (N m) on a CST link; position setpoints (motor rad) on a CSP link, where an
+        axis not in Operation Enabled is sent its own position (enabling starts from rest)."""
         stop = quick_stop or bool(self._fault)
         for ax, cmd in zip(self._axes, commands, strict=True):
             state = decode_statusword(ax.statusword)
-            torque = 0
+            value = ax.counts if self.csp else 0
             if self._reset_pending and state is DriveState.FAULT:
                 cw = CW_FAULT_RESET  # rising edge: in FAULT the previous word had bit 7 low
             elif stop:
@@ -681,8 +781,8 @@ class CanOpenLink(DriveLink):
                     DriveState.SWITCH_ON_DISABLED: CW_SHUTDOWN,
                 }.get(state, CW_DISABLE_VOLTAGE)
                 if state is DriveState.OPERATION_ENABLED:
-                    torque = self._torque_units(ax, cmd)
-            self._send_rpdo(ax, cw, torque)
+                    value = self._position_counts(ax, cmd) if self.csp else self._torque_units(ax, cmd)
+            self._send_rpdo(ax, cw, value)
         self._reset_pending = False
 
     @staticmethod
@@ -693,10 +793,18 @@ class CanOpenLink(DriveLink):
         units = round(torque_nm * ax.scale.torque_units_per_nm)
         return max(-32768, min(32767, units))
 
-    def _send_rpdo(self, ax: _Axis, cw: int, torque_units: int) -> None:
+    @staticmethod
+    def _position_counts(ax: _Axis, position_rad: float) -> int:
+        """Motor rad -> 0x607A counts, clamped to INTEGER32 (a non-finite command: hold)."""
+        if not math.isfinite(position_rad):
+            return ax.counts
+        return max(-(2**31), min(2**31 - 1, round(position_rad * ax.scale.counts_per_rad)))
+
+    def _send_rpdo(self, ax: _Axis, cw: int, value: int) -> None:
+        """RPDO1: the controlword and the target torque (CST) or target position (CSP)."""
         pmap = ax.node.rpdo[1]
         pmap[0x6040].raw = cw
-        pmap[0x6071].raw = torque_units
+        pmap[0x607A if self.csp else 0x6071].raw = value
         ax.prev_cw = cw
         try:
             pmap.transmit()
@@ -856,10 +964,13 @@ class CanOpenLink(DriveLink):
     def stats(self) -> LinkStats:
         s = self._stats
         lost = sum(1 for _ in self._lost_cycles)
-        s.extra = {
+        s.extra = {"receive_fifo": self.rx_fifo} if self.rx_fifo else {}
+        s.extra |= {
             "cycles": self._cycle,
             "tpdo_lost_in_window": lost,
             "crc_in_window": len(self._crc_cycles),
             "bus_budget_hz": round(self.max_rate_hz(), 1),
+            "cycle_ms": round(self.cfg.period_s * 1e3, 3),
+            "mode": self.cfg.mode,
         }
         return s

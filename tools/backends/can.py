@@ -9,6 +9,7 @@ recording decoded back into per-cycle torque and position (``read_can_log``, ``d
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import uuid
 from collections.abc import Callable
@@ -22,10 +23,12 @@ from canopen import objectdictionary as odict
 
 from controller.config import ControllerConfig
 from hal.can.emulator import CanDriveEmulator
-from hal.can.link import SYNC_COB_ID, CanLinkConfig, CanOpenLink, cia402_dictionary
+from hal.can.link import MODES, SYNC_COB_ID, CanLinkConfig, CanOpenLink, cia402_dictionary
 from hal.emulated_drive import EmulatedDrive
+from hal.modbus.link import DRIVE_PERIOD_S
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams
+from tools.backends.servo import DrivePositionPid, supervision_config
 from tools.errors import UserError
 
 #: In lock-step nothing is late, only slow: wait this long for a TPDO before counting it lost
@@ -34,6 +37,10 @@ from tools.errors import UserError
 LOCKSTEP_RX_TIMEOUT_S = 0.25
 LOCKSTEP_HEARTBEAT_PERIOD_MS = 50
 LOCKSTEP_HEARTBEAT_TIMEOUT_MS = 500
+#: Cycles between the host's position setpoint on a CSP link and the position it reads back for
+#: it: the drive interpolates the setpoint over the cycle after its SYNC and answers at the end
+#: of it, read at the host's next tick; one more for a TPDO that missed its cycle.
+CSP_LAG_CYCLES = 2
 
 Probe = Callable[[], tuple[float, float, float]]
 
@@ -78,15 +85,20 @@ def start_can_emulated(
     sample_at_sync: bool = False,
     **link_overrides,
 ) -> CanEmulatedSession:
-    """Emulated drives and an opened CAN link on a fresh virtual channel."""
-    plant = Plant(robot, dt=cfg.period_s, seed=seed)
+    """Emulated drives and an opened CAN link on a fresh virtual channel.  ``mode="csp"`` (a link
+    override): cyclic synchronous position at the cycle ``cfg.period_s``, the drives' own loop
+    (``DrivePositionPid``) on a 1 ms plant, ``cfg.period_s / 1 ms`` plant periods per SYNC."""
+    csp = link_overrides.get("mode") == "csp"
+    plant = Plant(robot, dt=DRIVE_PERIOD_S if csp else cfg.period_s, seed=seed)
     plant.set_motor_positions(*preset_start)
     drive = EmulatedDrive(plant)
     # The name must not end in a digit: python-can's BLF writer takes a channel name's trailing
     # digits as the channel number (can.util.channel2int) and packs number + 1 as an unsigned
     # short, so "scara-can-<hex>" ending in e.g. "123456" broke every .blf recording of that run.
     channel = f"scara-{uuid.uuid4().hex[:12]}-can"
-    emulator = CanDriveEmulator(drive, channel, sample_at_sync=sample_at_sync).start()
+    emulator = CanDriveEmulator(
+        drive, channel, sample_at_sync=sample_at_sync, position_loop=DrivePositionPid(cfg)
+    ).start()
     link_overrides.setdefault("rx_timeout_s", LOCKSTEP_RX_TIMEOUT_S)
     link_overrides.setdefault("heartbeat_period_ms", LOCKSTEP_HEARTBEAT_PERIOD_MS)
     link_overrides.setdefault("heartbeat_timeout_ms", LOCKSTEP_HEARTBEAT_TIMEOUT_MS)
@@ -109,6 +121,52 @@ def open_can_emulated(
     plant after each sync, and the function that closes link and emulator."""
     s = start_can_emulated(robot, cfg, preset_start, seed, **options)
     return s.link, s.probe, s.close
+
+
+def csp_config(cfg: ControllerConfig, period_s: float, timeout_cycles: int = 3) -> ControllerConfig:
+    """The controller configuration for a CSP link at the cycle ``period_s`` on the wall clock:
+    the host streams setpoints at that cycle and supervises (``supervision_config``).  The
+    encoder-staleness bound is at least 2 cycles past the link's own TPDO timeout
+    (``timeout_cycles``), so that a drive that falls silent is named by the link's rule
+    (TIMEOUT) and one silence the link is set to tolerate does not stop the arm."""
+    out = supervision_config(dataclasses.replace(cfg, period_s=period_s), CSP_LAG_CYCLES)
+    return dataclasses.replace(out, stale_limit_ticks=max(out.stale_limit_ticks, timeout_cycles + 2))
+
+
+def lockstep_reference_can(
+    robot: RobotParams, preset: str, stop_counts: int, period_s: float, record_s: float = 1.6
+) -> tuple[dict[str, np.ndarray], tuple[int, int]]:
+    """The lock-step run a CSP deployment at the cycle ``period_s`` is compared with: the same
+    emulated drives in this process, stepped by the host's SYNCs (``start_can_emulated``), the
+    standard move to ``stop_counts``, the arm recorded every plant period as ``scara emulate
+    --trace`` records it (``ArmTrace``).  Returns (the trace's columns, the target counts):
+    ``tools.backends.trace.move_residual`` of them is the reference residual.  On this path the
+    wall clock cannot change the motion: the plant advances one cycle per SYNC."""
+    from tools.backends.trace import ArmTrace
+    from tools.runners.lockstep import run_move_on_link
+    from tools.runners.standard import controller_config, standard_targets
+
+    cfg = csp_config(controller_config(robot, preset), period_s)
+    start, target = standard_targets(robot, stop_counts)
+    s = start_can_emulated(robot, cfg, start, mode="csp")
+    try:
+        s.plant.set_laser_reference(*target)  # the fixture at the destination, as the emulator's
+        trace = ArmTrace(s.plant)
+        drive, plain_step = s.emulator.drive, s.emulator.drive.step
+
+        def step(n: int = 1) -> None:
+            for _ in range(n):
+                plain_step(1)
+                trace.record(s.emulator.command_counts(), drive.enabled)
+
+        drive.step = step  # type: ignore[method-assign]
+        rec = run_move_on_link(s.link, cfg, target, record_s)
+    finally:
+        s.close()
+    if rec.faults:
+        raise RuntimeError(f"the lock-step CSP reference faulted: {rec.faults}")
+    counts = tuple(round(x * a.counts_per_rad) for x, a in zip(target, cfg.axes, strict=True))
+    return trace.columns(), (counts[0], counts[1])
 
 
 def _node_ids(text: str) -> tuple[int, ...]:
@@ -147,9 +205,22 @@ CAN_SPEC_OPTIONS: dict[str, tuple[str, Callable[[str], object]]] = {
     "eds": ("eds", lambda v: tuple(filter(None, v.split(",")))),
     "rx_timeout_ms": ("rx_timeout_s", lambda v: float(v) / 1e3),
     "timeout_cycles": ("timeout_cycles", int),
+    "lost_budget": ("lost_budget", int),
     "heartbeat_ms": ("heartbeat_period_ms", int),
     "heartbeat_timeout_ms": ("heartbeat_timeout_ms", int),
+    "mode": ("mode", lambda v: v if v in MODES else _bad_mode(v)),
+    "cycle_ms": ("period_s", lambda v: _positive(float(v)) / 1e3),
 }
+
+
+def _bad_mode(v: str) -> str:
+    raise ValueError(f"mode {v!r}: use {' or '.join(MODES)}")
+
+
+def _positive(x: float) -> float:
+    if not x > 0:
+        raise ValueError(f"{x:g} is not > 0")
+    return x
 
 
 def can_spec_options(spec: str, interface: str, query: str) -> dict[str, Any]:
@@ -178,6 +249,11 @@ def can_spec_options(spec: str, interface: str, query: str) -> dict[str, Any]:
             raise UserError(f"bad value in {item!r} of {spec!r}: {exc}") from None
     if "bitrate" in bus:
         raise UserError(f"give the bit rate as bitrate= (the link budget is computed from it), in {spec!r}")
+    if "period_s" in out and out.get("mode") != "csp":
+        raise UserError(
+            f"cycle_ms is for mode=csp (the drives close the loop), in {spec!r}: a CST link runs at the "
+            "controller's loop period (loop.period_s in the configuration; its gains are per sample)"
+        )
     if bus:
         out["bus_kwargs"] = bus
     return out

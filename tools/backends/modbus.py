@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import ipaddress
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -20,8 +19,6 @@ import numpy as np
 
 from controller.config import ControllerConfig
 from controller.loop import Request, plan_move
-from controller.pid import PidState, pid_step
-from controller.pid import reset as pid_reset
 from controller.shaping import ShapedMove
 from controller.trajectory import AxisLimits
 from hal.emulated_drive import EmulatedDrive
@@ -31,6 +28,7 @@ from hal.modbus.link import DRIVE_PERIOD_S, ModbusLink, ModbusLinkConfig
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams, get_robot
 from tools.backends.registry import Session
+from tools.backends.servo import DrivePositionPid, supervision_config
 from tools.backends.trace import (
     ArmTrace,
     ask_for_fifo,
@@ -66,35 +64,6 @@ EMULATED_LINK_OPTIONS: dict[str, Any] = {
     "timeout_s": 1.0,
     "watchdog_timeout_ms": 5000,
 }
-
-
-class DrivePositionPid:
-    """The drive's position loop: ``pid_step`` per axis with the configuration's gains, 1 kHz.
-
-    Gains are per servo sample; the drive's sample is ``DRIVE_PERIOD_S`` (1 ms), the period the
-    gains were set for on the host (``tools.runners.lockstep.PERIOD_S``).
-    """
-
-    def __init__(self, cfg: ControllerConfig) -> None:
-        self.axes = cfg.axes
-        self.states = [PidState() for _ in cfg.axes]
-
-    def __call__(self, axis: int, command_counts: float, encoder_counts: int) -> float:
-        a = self.axes[axis]
-        u = pid_step(
-            self.states[axis],
-            command_counts - encoder_counts,
-            a.kp,
-            a.ki,
-            a.kd,
-            a.output_limit,
-            a.integrator_limit,
-        )
-        return u * a.torque_per_unit
-
-    def reset(self) -> None:
-        for s in self.states:
-            pid_reset(s)
 
 
 class _DriveMove:
@@ -139,12 +108,6 @@ class DriveProfileGenerator:
 TRANSPORT_LAG_CYCLES = 4
 
 
-#: The host's encoder-staleness bound on a position link, in time: the drive closes its own loop,
-#: the host supervises; a 1 kHz loop's 3 ticks would be 3 cycles here, less than a catch-up
-#: burst of the host (ticks back to back, before the drive's next sample) or a scheduler stall.
-STALE_LIMIT_S = 0.050
-
-
 def link_config(cfg: ControllerConfig, kind: str) -> ControllerConfig:
     """``cfg`` with the period of the Modbus cycle (the host streams setpoints at this rate)."""
     return dataclasses.replace(cfg, period_s=LINK_PERIOD_S[kind])
@@ -152,25 +115,9 @@ def link_config(cfg: ControllerConfig, kind: str) -> ControllerConfig:
 
 def deployment_config(cfg: ControllerConfig, kind: str) -> ControllerConfig:
     """``link_config`` for a drive on the wall clock (a real backend, or an emulator in another
-    process; the lock-step emulators keep ``link_config``).
-
-    The following-error limit of each axis grows by the distance the axis covers at full speed
-    in ``TRANSPORT_LAG_CYCLES`` cycles: the host compares its command with a position that is
-    that old (a 1 ms loop has no such lag; at 10 ms and 200 rad/s it is 5093 counts).  The
-    encoder-staleness bound becomes ``STALE_LIMIT_S`` of cycles.
-    """
-    cfg = link_config(cfg, kind)
-    period = cfg.period_s
-    axes = tuple(
-        dataclasses.replace(
-            a,
-            following_error_limit_counts=a.following_error_limit_counts
-            + TRANSPORT_LAG_CYCLES * period * a.v_max * a.counts_per_rad,
-        )
-        for a in cfg.axes
-    )
-    stale = max(cfg.stale_limit_ticks, math.ceil(STALE_LIMIT_S / period - 1e-9))
-    return dataclasses.replace(cfg, axes=axes, stale_limit_ticks=stale)
+    process; the lock-step emulators keep ``link_config``): ``supervision_config`` with the
+    ``TRANSPORT_LAG_CYCLES`` of a streamed setpoint."""
+    return supervision_config(link_config(cfg, kind), TRANSPORT_LAG_CYCLES)
 
 
 def _scales(cfg: ControllerConfig) -> tuple[AxisScale, AxisScale]:

@@ -24,7 +24,7 @@ from tools.errors import UserError
 
 EMULATED = ("sim", "can-emu", "modbus-tcp-emu", "modbus-rtu-emu")
 REAL_FORMS = (
-    "can:CHANNEL[@INTERFACE][?bitrate=&node_ids=T,R&eds=FILE[,FILE]&bus.KEY=VALUE&rx_timeout_ms=...]",
+    "can:CHANNEL[@INTERFACE][?bitrate=&node_ids=T,R&eds=FILE[,FILE]&bus.KEY=VALUE&rx_timeout_ms=...&mode=csp&cycle_ms=...]",
     "modbus-rtu:PORT[?baud=B&parity=P&stopbits=S&mode=profile]",
     "modbus-tcp:HOST:PORT[?mode=profile]",
 )
@@ -163,11 +163,14 @@ def open_backend(
     seed: int = 0,
     can_log: str | None = None,
     connect_s: float = 0.0,
+    fifo: int | None = None,
 ) -> Session:
     """Open ``spec``; the emulated robot rests at motor angles ``start`` (rad).
 
     ``can_log``: record a CAN backend's bus traffic there (python-can's .asc or .blf).
-    ``connect_s``: how long a real link keeps trying to reach its drive (0: one try)."""
+    ``connect_s``: how long a real link keeps trying to reach its drive (0: one try).
+    ``fifo``: the SCHED_FIFO priority the loop will ask for; a real CAN link asks the same for
+    its receive thread (``CanLinkConfig.rx_fifo_priority``)."""
     if can_log and not (spec == "can-emu" or spec.startswith("can:")):
         raise UserError(f"--can-log records a CAN bus; backend {spec!r} is not one")
     if spec == "sim":
@@ -190,16 +193,20 @@ def open_backend(
         link, probe, close = open_modbus_emulated(kind, robot, mcfg, seed=seed, start=start, profile=profile)
         return Session(spec, link, mcfg, probe, close, probe.plant)
     if spec.startswith("can:"):
-        from tools.backends.can import can_spec_options, open_can_real, python_can_config
+        from tools.backends.can import can_spec_options, csp_config, open_can_real, python_can_config
 
         rest, _, query = spec[4:].partition("?")
         channel, _, interface = rest.partition("@")
         channel, interface, configured_bitrate = python_can_config(channel, interface)
         options = can_spec_options(spec, interface, query)
+        if options.get("mode") == "csp":  # the drives close the loop: the host supervises
+            cfg = csp_config(cfg, options.pop("period_s", cfg.period_s), options.get("timeout_cycles", 3))
         if configured_bitrate and "bitrate" not in options:
             options["bitrate"] = configured_bitrate
         if can_log:
             options["log_path"] = can_log
+        if fifo is not None:
+            options["rx_fifo_priority"] = fifo
         try:
             link = open_can_real(channel, interface, cfg, **options)
         except ValueError as exc:  # CanLinkConfig's own checks (an EDS per node ...)

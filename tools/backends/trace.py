@@ -65,11 +65,16 @@ class ArmTrace:
         self.data[self.n % self.size] = row
         self.n += 1
 
-    def save(self, path: str) -> None:
+    def columns(self) -> dict[str, Any]:
+        """The record as ``load`` returns a saved one: a column per field, and ``period_s``."""
         n = min(self.n, self.size)
         rows = np.roll(self.data, -(self.n % self.size), axis=0)[-n:] if self.n > self.size else self.data[:n]
-        columns: dict[str, Any] = {k: rows[:, i] for i, k in enumerate(FIELDS)}
-        np.savez(path, period_s=self.plant.dt, **columns)
+        columns: dict[str, Any] = {k: rows[:, i].copy() for i, k in enumerate(FIELDS)}
+        columns["period_s"] = np.asarray(self.plant.dt)
+        return columns
+
+    def save(self, path: str) -> None:
+        np.savez(path, **self.columns())
 
 
 def load(path: str) -> dict[str, np.ndarray]:

@@ -2,10 +2,12 @@
 another program to talk to.
 
 ``can``: two CiA 402 drives (node ids 1 = T, 2 = R; docs/can.md) on a python-can channel, the
-plant stepping one period per SYNC the host sends.  ``--interface virtual`` is in-process only
-(another program cannot reach it): use ``--interface socketcan --channel vcan0`` where the
-kernel has vcan, or ``--interface slcan-pty`` anywhere (an SLCAN USB-CAN adapter emulated on a
-pty: ``hal.can.slcan_adapter``; the host uses ``--backend can:/dev/pts/N@slcan``).
+plant stepping one communication cycle (0x1006, written by the host) per SYNC the host sends,
+in cyclic synchronous torque or position (the drives' own loop: ``DrivePositionPid``).
+``--interface virtual`` is in-process only (another program cannot reach it): use
+``--interface socketcan --channel vcan0`` where the kernel has vcan, or ``--interface slcan-pty``
+anywhere (an SLCAN USB-CAN adapter emulated on a pty: ``hal.can.slcan_adapter``; the host uses
+``--backend 'can:/dev/pts/N@slcan?mode=csp&cycle_ms=10'``).
 The Modbus kinds are served by ``tools.backends.modbus.run_emulator``.
 """
 
@@ -22,6 +24,7 @@ from hal.can.slcan_adapter import SlcanPtyAdapter
 from hal.emulated_drive import EmulatedDrive
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import ROBOTS, get_robot
+from tools.backends.servo import DrivePositionPid
 from tools.backends.trace import (
     ArmTrace,
     ask_for_fifo,
@@ -36,6 +39,9 @@ from tools.errors import UserError
 from tools.runners.standard import PERIOD_S, controller_config
 
 KINDS = ("can", "modbus-tcp", "modbus-rtu")
+#: The spec options an SLCAN adapter on a pty is suggested with: cyclic synchronous position at
+#: a cycle the path holds on a loaded machine (docs/can.md, "Across processes").
+SLCAN_OPTIONS = "?mode=csp&cycle_ms=10"
 
 
 def register(sub) -> None:
@@ -128,6 +134,10 @@ def run_can(args) -> int:
     if slcan:  # another process reaches the drives through an SLCAN adapter on a pty
         warm_up_travel(plant, controller_config(robot, args.preset or "original"))
     drive = EmulatedDrive(plant)
+    channel = f"scara-slcan-{os.getpid()}" if slcan else args.channel
+    interface = "virtual" if slcan else args.interface
+    servo = DrivePositionPid(controller_config(robot, args.preset or "original"))
+    emulator = CanDriveEmulator(drive, channel, interface=interface, node_ids=node_ids, position_loop=servo)
     trace = ArmTrace(plant) if args.trace else None
     if trace is not None:
         plain_step = drive.step
@@ -135,12 +145,9 @@ def run_can(args) -> int:
         def step(n: int = 1) -> None:
             for _ in range(n):
                 plain_step(1)
-                trace.record(None, drive.enabled)
+                trace.record(emulator.command_counts(), drive.enabled)
 
         drive.step = step  # type: ignore[method-assign]
-    channel = f"scara-slcan-{os.getpid()}" if slcan else args.channel
-    interface = "virtual" if slcan else args.interface
-    emulator = CanDriveEmulator(drive, channel, interface=interface, node_ids=node_ids)
     adapter = SlcanPtyAdapter(channel) if slcan else None
     dump = threading.Event()
 
@@ -160,17 +167,19 @@ def run_can(args) -> int:
         raise UserError(f"cannot open {args.interface} channel {args.channel!r}: {exc}") from None
     where = f"slcan on {adapter.path}" if adapter is not None else f"{args.interface}:{args.channel}"
     print(
-        f"emulated {robot.name} drives: CiA 402 CST, node ids T={node_ids[0]} "
+        f"emulated {robot.name} drives: CiA 402 CST/CSP, node ids T={node_ids[0]} "
         f"R={node_ids[1]} on {where} (docs/can.md)",
         flush=True,
     )
     counts = plant.encoder_counts()
     print(f"  arm at rest at counts T={counts[0]} R={counts[1]}", flush=True)
     if adapter is not None:
-        print(f"  connect: scara run --backend 'can:{adapter.path}@slcan'", flush=True)
+        # through a serial line the cycle is the line's, not the loop's: the drives close the
+        # position loop (CSP) and the host streams setpoints (docs/can.md, "Across processes")
+        print(f"  connect: scara run --backend 'can:{adapter.path}@slcan{SLCAN_OPTIONS}'", flush=True)
     elif args.interface != "virtual":
         print(f"  connect: scara run --backend 'can:{args.channel}@{args.interface}'", flush=True)
-    print("stepping one period per SYNC; Ctrl-C to stop", flush=True)
+    print("stepping one communication cycle (0x1006) per SYNC; Ctrl-C to stop", flush=True)
     print("serving until Ctrl-C" if args.duration <= 0 else f"serving for {args.duration:g} s", flush=True)
     t_end = time.monotonic() + args.duration if args.duration > 0 else float("inf")
     last_syncs, last_t = 0, time.monotonic()

@@ -903,7 +903,7 @@ def build_engine(
         raise UserError(f"--lateness-ms must be between 0.01 and 10000, got {lateness_ms}")
     start, _ = standard_targets(robot, stop_positions_counts(robot)[0])
     try:
-        session = open_backend(backend, robot, cfg, start, connect_s=connect_s)
+        session = open_backend(backend, robot, cfg, start, connect_s=connect_s, fifo=fifo)
     except UserError:
         raise
     except Exception as exc:  # a bus that does not answer, a port that does not open

@@ -78,7 +78,7 @@ def run_backend(
         has_probe, period = True, rec.stats.get("cycle_ms", 0.0) / 1e3
         stop_cfg = modbus_link_config(cfg, emu[0])
     elif spec not in EMULATED:
-        session = open_backend(spec, robot, cfg, start, can_log=can_log, connect_s=connect_s)
+        session = open_backend(spec, robot, cfg, start, can_log=can_log, connect_s=connect_s, fifo=fifo)
         try:
             opts = deployment_options(session.cfg.period_s)
             if fifo is not None:  # SCHED_FIFO for the loop, given back after the move

@@ -11,6 +11,8 @@ through one pty (slave -> master) and through a socket pair, SCHED_FIFO, as perc
 ``python -m tools.studies.bench_machine slcan CYCLES``: SYNC -> both TPDOs over python-can's
 ``slcan`` interface against ``scara emulate can --interface slcan-pty`` in another process,
 paced at 5 ms, as percentiles and the share over 0.9 of each cycle the CAN link could run at.
+``slcan-rx-fifo CYCLES``: the same with SCHED_FIFO asked for before the link opens, so that
+python-can's receive thread inherits it (with ``slcan`` only the sending thread has it).
 
 Each asks for SCHED_FIFO priority 20 and says whether it was granted.  Not part of CI.
 """
@@ -108,7 +110,7 @@ def pty(seconds: float) -> dict:
     }
 
 
-def slcan(cycles: int) -> dict:
+def slcan(cycles: int, receive_fifo: bool = False) -> dict:
     from sim_backend.physics.robots import get_robot
     from tools.backends.emulator_process import EmulatorProcess
     from tools.backends.registry import open_backend
@@ -119,10 +121,12 @@ def slcan(cycles: int) -> dict:
     load = os.getloadavg()[0]
     extra = ("--interface", "slcan-pty", "--fifo", str(PRIORITY))
     with EmulatorProcess("can", position=3, extra=extra) as emu:
-        session = open_backend(
-            emu.spec + "?rx_timeout_ms=50", robot, controller_config(robot, "original"), start, connect_s=20.0
-        )
-        fifo = _fifo()
+        # receive_fifo: SCHED_FIFO before the link opens, so that python-can's receive thread
+        # (started by the open) inherits it; otherwise only this sending thread has it
+        fifo = _fifo() if receive_fifo else ""
+        spec = emu.spec.partition("?")[0] + "?rx_timeout_ms=50"
+        session = open_backend(spec, robot, controller_config(robot, "original"), start, connect_s=20.0)
+        fifo = fifo or _fifo()
         rt, missed = [], 0
         try:
             link = session.link
@@ -142,6 +146,7 @@ def slcan(cycles: int) -> dict:
     v = np.asarray(rt)
     return {
         "fifo": fifo,
+        "receive_thread_fifo": receive_fifo,
         "load": [round(load, 1), round(os.getloadavg()[0], 1)],
         "cycles": cycles,
         "missed_50ms": missed,
@@ -152,7 +157,12 @@ def slcan(cycles: int) -> dict:
 
 def main(argv: list[str]) -> int:
     what, n = argv[0], float(argv[1])
-    doc = {"steal": steal, "pty": pty, "slcan": lambda c: slcan(int(c))}[what](n)
+    doc = {
+        "steal": steal,
+        "pty": pty,
+        "slcan": lambda c: slcan(int(c)),
+        "slcan-rx-fifo": lambda c: slcan(int(c), receive_fifo=True),
+    }[what](n)
     print(json.dumps(doc, indent=1))
     return 0
 
