@@ -50,9 +50,10 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--link",
-        choices=["modbus-tcp", "modbus-rtu"],
+        choices=["modbus-tcp", "modbus-rtu", "can"],
         action="append",
-        help="deploy: soak only this link (repeatable; default both)",
+        help="deploy: soak only this link (repeatable; default all three; can: an SLCAN adapter on a "
+        "pty, cyclic synchronous position at 10 ms)",
     )
     p.add_argument(
         "--link-options",
@@ -60,6 +61,13 @@ def register(sub) -> None:
         metavar="OPTS",
         help="deploy: Modbus spec options for the host, e.g. timeout_ms=100&retries=2&watchdog_ms=1000 "
         "(default: a real drive's, 30 ms a try, 2 retries, watchdog 200 ms)",
+    )
+    p.add_argument(
+        "--can-options",
+        default=None,
+        metavar="OPTS",
+        help="deploy: CAN spec options for the host (default: "
+        "timeout_cycles=25&lost_budget=50&heartbeat_timeout_ms=300, one 250 ms silence tolerated)",
     )
     p.add_argument(
         "--timing-faults",
@@ -124,11 +132,18 @@ def run(args) -> int:
             progress=lambda m: print(m, file=sys.stderr),
             fifo=args.fifo,
             link_options=args.link_options,
+            can_options=args.can_options if args.can_options is not None else bench_links.CAN_OPTIONS,
         )
         cmd = "scara bench deploy" + (f" --seconds {seconds:g}" if seconds != 300.0 else "")
         cmd += "".join(f" --link {k}" for k in args.link or ()) + (
             " --timing-faults" if args.timing_faults else ""
         )
+        if args.fifo is not None:
+            cmd += f" --fifo {args.fifo}"
+        if args.link_options:
+            cmd += f" --link-options '{args.link_options}'"
+        if args.can_options is not None:
+            cmd += f" --can-options '{args.can_options}'"
         print(bench.dumps(doc) if args.json else bench_links.markdown(doc, cmd))
         return 0
     if args.name == "modal":  # modal analysis against sdypy-EMA and nfoursid (docs/real-data.md)

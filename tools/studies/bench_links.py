@@ -33,15 +33,20 @@ from controller.loop import LoopOutputs, Mode, Request
 from sim_backend.physics.robots import get_robot
 from tools.backends.emulator_process import EmulatorProcess
 from tools.backends.registry import open_backend
-from tools.backends.trace import move_residuals
+from tools.backends.trace import move_residual, move_residuals
 from tools.runners.realtime import LATENESS_WINDOW, RealTimeRunner
 from tools.runners.realtime_move import deployment_options
 from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
 
-LINKS = ("modbus-tcp", "modbus-rtu")
+LINKS = ("modbus-tcp", "modbus-rtu", "can")
+#: The host's options over the CAN link, an SLCAN adapter on a pty in CSP at 10 ms (the spec
+#: ``scara emulate can --interface slcan-pty`` suggests): tolerating one silence of 250 ms, from
+#: the path's measured latency (docs/can.md, "Across processes"; tests/test_deploy.py CAN_OPTS).
+CAN_OPTIONS = "timeout_cycles=25&lost_budget=50&heartbeat_timeout_ms=300"
 #: At rest between moves: the residual's 1.5 s after completion, and a little.
 REST_S = 1.7
 POSITION = 3
+CAN_CYCLE_S = 0.010  # the cycle_ms of the spec the emulator suggests
 
 
 def _load() -> list[float]:
@@ -58,21 +63,20 @@ def soak_link(
     fifo: int | None = None,
     link_options: str = "",
 ) -> dict[str, Any]:
-    from tools.backends.modbus import lockstep_reference_mm
-
     robot = get_robot(robot_name)
     cfg = controller_config(robot, "original")
     stop = stop_positions_counts(robot)[position]
     start, target = standard_targets(robot, stop)
-    profile = "mode=profile" in link_options.split("&")  # the same drive mode in lock-step
-    ref_mm = lockstep_reference_mm(kind.split("-")[1], robot, "original", stop, profile=profile)
+    ref_mm = _reference_mm(kind, robot, stop, link_options)
     load_before = _load()
     with tempfile.TemporaryDirectory() as tmp:
         trace_path = str(Path(tmp) / "trace.npz")
         extra = ("--fifo", str(fifo)) if fifo is not None else ()
+        if kind == "can":
+            extra += ("--interface", "slcan-pty")
         with EmulatorProcess(kind, trace_path, position=position, extra=extra) as emu:
             spec = emu.spec + ("&" if "?" in emu.spec else "?") + link_options if link_options else emu.spec
-            session = open_backend(spec, robot, cfg, start, connect_s=20.0)
+            session = open_backend(spec, robot, cfg, start, connect_s=20.0, fifo=fifo)
             try:
                 opts = deployment_options(session.cfg.period_s)
                 if not timing_faults:  # counted below, not faulted: the soak is of the link
@@ -181,6 +185,19 @@ def soak_link(
     }
 
 
+def _reference_mm(kind: str, robot, stop: int, link_options: str) -> float:
+    """The residual of the lock-step run of the same drive at the same cycle (mm p-p)."""
+    if kind == "can":
+        from tools.backends.can import lockstep_reference_can
+
+        tr, target_counts = lockstep_reference_can(robot, "original", stop, CAN_CYCLE_S)
+        return move_residual(tr, target_counts)[0].amplitude_mm
+    from tools.backends.modbus import lockstep_reference_mm
+
+    profile = "mode=profile" in link_options.split("&")  # the same drive mode in lock-step
+    return lockstep_reference_mm(kind.split("-")[1], robot, "original", stop, profile=profile)
+
+
 def bench_links(
     seconds: float = 300.0,
     links=LINKS,
@@ -188,7 +205,9 @@ def bench_links(
     progress: Callable[[str], None] | None = None,
     fifo: int | None = None,
     link_options: str = "",
+    can_options: str = CAN_OPTIONS,
 ) -> dict:
+    """``link_options`` for the Modbus links, ``can_options`` for CAN."""
     out = {}
     for kind in links:
         if progress:
@@ -199,7 +218,7 @@ def bench_links(
             timing_faults=timing_faults,
             progress=progress,
             fifo=fifo,
-            link_options=link_options,
+            link_options=can_options if kind == "can" else link_options,
         )
     return out
 
