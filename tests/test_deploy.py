@@ -64,6 +64,18 @@ MODBUS_OPTS = "timeout_ms=100&retries=2&watchdog_ms=1000"
 #: plus 0.7 s for a loaded scheduler.
 SLACK_S = 0.7
 
+#: The CSP cycle over the SLCAN adapter on a pty (what ``scara emulate can --interface slcan-pty``
+#: suggests): the drives close the position loop at 1 kHz and interpolate the host's setpoints
+#: over the cycle (docs/can.md, "Across processes", has the measured round trips).
+CAN_CYCLE_S = 0.010
+#: Host link options for every CAN phase, from the path's measured latency (docs/can.md,
+#: "Across processes": a pty pass waits up to 205 ms at load 19, a vCPU is stolen for 100 ms):
+#: one silence of up to 250 ms is tolerated -- TIMEOUT after 25 cycles without a TPDO, LOST_FRAMES
+#: past 50 missing TPDOs (two a cycle) in 1000 cycles, HEARTBEAT after 300 ms on both sides (the
+#: drives' consumer time) -- and a dead drive is still detected within ``can_bound_s``.  CRC
+#: after more than 3 corrupt frames in 1000 cycles, as by default.
+CAN_OPTS = "timeout_cycles=25&lost_budget=50&heartbeat_timeout_ms=300"
+
 
 def spec_with(spec: str, opts: str) -> str:
     return spec + ("&" if "?" in spec else "?") + opts if opts else spec
@@ -300,22 +312,34 @@ def _pilot_does_not_wait_for_an_idle_process(monkeypatch):
     monkeypatch.setattr(textual.app, "wait_for_idle", settle)
 
 
-def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_process):
-    """``scara console --backend modbus-tcp:127.0.0.1:PORT`` against ``scara emulate`` in another
-    process: enable, a capture trigger, a test move that ends at its stop, and the capture
-    written as a link capture (a drive has no end-effector sensor: the command, the motor
-    encoders as read over the link and the following error, labelled as such), in which the
-    move's response shows: the encoders go from the start to the stop."""
+#: The console over each real path: (emulator kind, its extra arguments, the host's options, cycle).
+CONSOLE_PATHS = {
+    "modbus-tcp": ("modbus-tcp", (), "MODBUS", 0.005),
+    "modbus-rtu": ("modbus-rtu", (), "MODBUS", 0.010),
+    "can": ("can", ("--interface", "slcan-pty"), "CAN", CAN_CYCLE_S),
+}
+
+
+@pytest.mark.parametrize("path", list(CONSOLE_PATHS))
+def test_console_over_a_real_path(path, tmp_path, _pilot_does_not_wait_for_an_idle_process):
+    """``scara console --backend modbus-tcp:127.0.0.1:PORT`` (and ``modbus-rtu:PTY``,
+    ``can:PTY@slcan?mode=csp&cycle_ms=10``) against ``scara emulate`` in another process: enable,
+    a capture trigger, a test move that ends at its stop, and the capture written as a link
+    capture (a drive has no end-effector sensor: the command, the motor encoders as read over
+    the link and the following error, labelled as such), in which the move's response shows:
+    the encoders go from the start to the stop."""
     from tools.console.app import ConsoleApp
     from tools.console.engine import CaptureSettings, MoveSettings, build_engine, set_switch_interval
     from tools.console.link_capture import KIND, read_link_capture
 
-    with EmulatorProcess("modbus-tcp", position=POSITION, extra=("--fifo", str(FIFO_PRIORITY))) as emu:
+    kind, extra, opts, period = CONSOLE_PATHS[path]
+    opts = {"MODBUS": MODBUS_OPTS, "CAN": CAN_OPTS}[opts]
+    with EmulatorProcess(kind, position=POSITION, extra=(*extra, "--fifo", str(FIFO_PRIORITY))) as emu:
         engine = build_engine(
             # the screen's start-up stalls this loaded machine's loop for many cycles: lateness
             # is the benchmarks' business here, not a fault (``--lateness-ms 1000``); the link
-            # gets the fault tests' timeouts (100 ms a try) for the same reason
-            spec_with(emu.spec, MODBUS_OPTS),
+            # gets the fault tests' timeouts (100 ms a try, or CAN's 250 ms) for the same reason
+            spec_with(emu.spec, opts),
             "robot1",
             PRESET,
             None,
@@ -325,7 +349,7 @@ def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_proc
             connect_s=20.0,  # a round trip measured over the budget at a busy moment: measured again
         )
         engine.move = MoveSettings(t_deg=10.0, position=POSITION, record_s=0.3, dwell_s=0.1)
-        # from 0.1 s before the move's first tick to 1.5 s after it (5 ms cycles)
+        # from 20 cycles before the move's first tick to 300 after it (1.5 s at 5 ms, 3 s at 10)
         engine.capture = CaptureSettings(pre=20, post=300)
         app = ConsoleApp(engine)
 
@@ -353,7 +377,7 @@ def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_proc
         finally:
             engine.close()
             sys.setswitchinterval(old)
-        assert engine.opts.overrun_policy == "catch_up" and engine.cfg.period_s == 0.005
+        assert engine.opts.overrun_policy == "catch_up" and engine.cfg.period_s == period
         r = engine.results[0]
         assert r.stop_counts == STOP and r.amplitude_mm is None and 0.1 < r.completion_s < 1.5
         # after the move, only the runner's own TIMING fault is allowed: a scheduler stall of this
@@ -364,8 +388,8 @@ def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_proc
         assert "does not measure the end effector" in log, log
         meta, cols = read_link_capture(engine.last_capture_dir)
         assert meta["kind"] == KIND and "no end-effector measurement" in meta["not_measured"], meta
-        assert meta["backend"].startswith("modbus-tcp:") and meta["period_s"] == 0.005, meta
-        # a position link carries no torque: the capture has none
+        assert meta["backend"].startswith(kind + ":") and meta["period_s"] == period, meta
+        # a position link (Modbus, CAN in CSP) carries no torque: the capture has none
         assert set(cols) == {
             "run",
             "position",
@@ -391,18 +415,6 @@ def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_proc
 
 
 # --- CAN across processes: an SLCAN adapter on a pty ------------------------------------------
-
-#: The CSP cycle over the SLCAN adapter on a pty (what ``scara emulate can --interface slcan-pty``
-#: suggests): the drives close the position loop at 1 kHz and interpolate the host's setpoints
-#: over the cycle (docs/can.md, "Across processes", has the measured round trips).
-CAN_CYCLE_S = 0.010
-#: Host link options for every CAN phase, from the path's measured latency (docs/can.md,
-#: "Across processes": a pty pass waits up to 205 ms at load 19, a vCPU is stolen for 100 ms):
-#: one silence of up to 250 ms is tolerated -- TIMEOUT after 25 cycles without a TPDO, LOST_FRAMES
-#: past 50 missing TPDOs (two a cycle) in 1000 cycles, HEARTBEAT after 300 ms on both sides (the
-#: drives' consumer time) -- and a dead drive is still detected within ``can_bound_s``.  CRC
-#: after more than 3 corrupt frames in 1000 cycles, as by default.
-CAN_OPTS = "timeout_cycles=25&lost_budget=50&heartbeat_timeout_ms=300"
 
 
 def can_bound_s(link, cfg) -> float:

@@ -38,9 +38,13 @@ LOCKSTEP_RX_TIMEOUT_S = 0.25
 LOCKSTEP_HEARTBEAT_PERIOD_MS = 50
 LOCKSTEP_HEARTBEAT_TIMEOUT_MS = 500
 #: Cycles between the host's position setpoint on a CSP link and the position it reads back for
-#: it: the drive interpolates the setpoint over the cycle after its SYNC and answers at the end
-#: of it, read at the host's next tick; one more for a TPDO that missed its cycle.
-CSP_LAG_CYCLES = 2
+#: it, on the wall clock: the setpoint and its SYNC travel to the drive (through a USB-CAN
+#: adapter's serial line, a cycle at the line's p99.9), the drive interpolates it over the cycle
+#: after the SYNC and answers at the end of it, the answer travels back, and the host reads it at
+#: its next tick -- as ``tools.backends.modbus.TRANSPORT_LAG_CYCLES`` for a streamed Modbus
+#: setpoint.  With 2 the 10 ms soak over the SLCAN pty faulted FOLLOWING_ERROR at 4.8 s with its
+#: oldest sample 4 cycles old (docs/can.md, "Across processes").
+CSP_LAG_CYCLES = 4
 
 Probe = Callable[[], tuple[float, float, float]]
 
