@@ -142,6 +142,9 @@ class ControllerState:
     stop: StopRun | None = None  # the controlled stop under way (STOPPING), planned as it runs
     stop_start_tick: int = 0
     stop_end: StopEnd = StopEnd.HOLD
+    # (tick, command) of the last stale_limit_ticks + 1 ticks: a stale encoder sample's following
+    # error is checked against the command of the tick the sample was fresh at
+    recent_commands: list[tuple[int, list[float]]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         n = len(self.cfg.axes)
@@ -455,6 +458,17 @@ def _stop_accel(stop: StopRun, m: int, period_s: float) -> list[float]:
     return [(x2 - 2.0 * x1 + x0) / (period_s * period_s) for x0, x1, x2 in zip(prev, now, nxt, strict=True)]
 
 
+def _command_at(state: ControllerState, tick: int) -> list[float]:
+    """The command of ``tick`` (the latest recorded at or before it; the oldest kept if it is
+    older than all of them: the staleness check faults such a sample)."""
+    found = state.recent_commands[0][1]
+    for t, command in state.recent_commands:
+        if t > tick:
+            break
+        found = command
+    return found
+
+
 def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
     """Advance the controller one period. Mutates ``state``; returns this tick's outputs."""
     cfg = state.cfg
@@ -521,15 +535,26 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
     torques = [0.0] * n
     errors = [0.0] * n
     units = [0.0] * n
+    state.recent_commands.append((inp.tick, list(command)))
+    del state.recent_commands[: -(cfg.stale_limit_ticks + 1)]
     for i, a in enumerate(cfg.axes):
         e = (command[i] - positions[i]) * a.counts_per_rad
         errors[i] = e
-        if abs(e) > a.following_error_limit_counts:
+        # checked against the command of the tick the sample is from: a sample a link hands
+        # over late (a drive's answer held up on its line) is as far behind the present command
+        # as the line was slow, not as the arm is off its path
+        fresh = inp.axes[i].sample_tick >= inp.tick
+        checked = (
+            e if fresh else (_command_at(state, inp.axes[i].sample_tick)[i] - positions[i]) * a.counts_per_rad
+        )
+        if abs(checked) > a.following_error_limit_counts:
+            late = "" if fresh else f" (against the command of tick {inp.axes[i].sample_tick}, the sample's)"
             state.latch.raise_(
                 Fault.FOLLOWING_ERROR,
                 inp.tick,
                 a.name,
-                f"following error {e:.0f} counts over the limit {a.following_error_limit_counts:.0f}",
+                f"following error {checked:.0f} counts over the limit "
+                f"{a.following_error_limit_counts:.0f}{late}",
             )
         ff = _feedforward_nm(a, accel[i], positions[i], velocity[i], cfg.period_s) / a.torque_per_unit
         u = pid_step(state.pid[i], e, a.kp, a.ki, a.kd, a.output_limit, a.integrator_limit, ff)

@@ -146,7 +146,11 @@ def soak_link(
     load_after = _load()
     summary = report.summary()
     summary.pop("histogram_us", None)
-    gaps = np.diff(tr["t_s"][tr["enabled"] > 0]) if tr["t_s"].size > 1 else np.zeros(1)
+    t_on = tr["t_s"][tr["enabled"] > 0]
+    gaps = np.diff(t_on) if t_on.size > 1 else np.zeros(1)
+    # what the drive's clock saw in the 2 s before the run ended (a fault ends it): a stall of
+    # the emulator or of its line just before is the measured cause of a wall-clock fault
+    recent = np.diff(t_on[t_on >= t_on[-1] - 2.0]) if t_on.size > 1 else np.zeros(1)
     ratios = [r.amplitude_mm / ref_mm for r, _, _ in move_residuals(tr, target_counts)]
     return {
         "link": kind,
@@ -174,6 +178,7 @@ def soak_link(
         "emulator_gap_ms": {
             "max": round(float(gaps.max()) * 1e3, 1) if gaps.size else 0.0,
             "over_10ms": int(np.sum(gaps > 0.010)),
+            "last_2s_max": round(float(recent.max()) * 1e3, 1) if recent.size else 0.0,
         },
         "residual": {
             "lockstep_mm": round(ref_mm, 4),
@@ -245,7 +250,8 @@ def markdown(doc: dict, command: str) -> str:
             f"| {ls['worst_round_trip_ms']:.1f} ms | {t['lateness_us']['p99']:.0f} / "
             f"{t['lateness_us']['max']:.0f} us | {t['overruns']} | {rule} "
             f"| {r['oldest_sample_cycles']} / {r['stale_limit_cycles']} cycles "
-            f"| {r['emulator_gap_ms']['max']:.1f} ms ({r['emulator_gap_ms']['over_10ms']} over 10 ms) "
+            f"| {r['emulator_gap_ms']['max']:.1f} ms ({r['emulator_gap_ms']['over_10ms']} over 10 ms; "
+            f"{r['emulator_gap_ms'].get('last_2s_max', 0.0):.1f} ms in the last 2 s) "
             f"| {ratio} |"
         )
     lines.append("")
