@@ -389,17 +389,29 @@ class CanDriveEmulator:
                     ax.torque_units = 0
                     ax.target = ax.goal = None
             n = self.cycle_steps
-            counts = drive.counts() if self.sample_at_sync else None
+            # a real drive latches its encoder at SYNC and answers at once (``sample_at_sync``):
+            # the TPDO goes out before the cycle is computed; otherwise after it
+            frames = self._latch(drive.counts()) if self.sample_at_sync else None
+        if frames is not None:
+            self._transmit(frames)
+        with self.lock:
             for k in range(n):
                 self._servo_period(k, n)
-            if counts is None:
-                counts = drive.counts()
-            fresh = not drive.faults.freeze_encoder
-            for ax, c in zip(self.axes, counts, strict=True):
-                if fresh:
-                    ax.toggle ^= 1
-                ax.counts = c
-            frames = [self._tpdo_frames(ax) for ax in self.axes]
+            after = self._latch(drive.counts()) if frames is None else None
+        if after is not None:
+            self._transmit(after)
+
+    def _latch(self, counts: tuple[int, int]) -> list[list[str | tuple[int, int]]]:
+        """The encoder sample of this SYNC into each axis (its toggle flipped unless the encoder is
+        frozen), and the TPDO frames that carry it."""
+        fresh = not self.drive.faults.freeze_encoder
+        for ax, c in zip(self.axes, counts, strict=True):
+            if fresh:
+                ax.toggle ^= 1
+            ax.counts = c
+        return [self._tpdo_frames(ax) for ax in self.axes]
+
+    def _transmit(self, frames: list[list[str | tuple[int, int]]]) -> None:
         for ax, kinds in zip(self.axes, frames, strict=True):
             for kind in kinds:
                 if kind == "crc":

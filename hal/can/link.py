@@ -481,6 +481,7 @@ class CanOpenLink(DriveLink):
         self._lost_cycles: deque[int] = deque()
         self._crc_cycles: deque[int] = deque()
         self._crc_this_cycle = 0
+        self._late = 0  # TPDOs that came after their cycle's wait, before the next SYNC
         self._bus_state_frames = can.BusState.ACTIVE
         self._reset_pending = False
         self._next_heartbeat = 0.0
@@ -815,6 +816,12 @@ class CanOpenLink(DriveLink):
     def sync(self) -> None:
         with self._cond:
             for ax in self._axes:
+                if ax.rx is not None and ax.missed_in_row and self._cycle in self._lost_cycles:
+                    # the last cycle's TPDO came after its wait but before this SYNC: late, not
+                    # lost (a serial adapter's line, a busy receive thread); not counted against
+                    # ``lost_budget``, and its cycle still counts towards TIMEOUT
+                    self._lost_cycles.remove(self._cycle)
+                    self._late += 1
                 ax.rx = None
             self._crc_this_cycle = 0
         self._cycle += 1
@@ -968,6 +975,7 @@ class CanOpenLink(DriveLink):
         s.extra |= {
             "cycles": self._cycle,
             "tpdo_lost_in_window": lost,
+            "tpdo_late": self._late,
             "crc_in_window": len(self._crc_cycles),
             "bus_budget_hz": round(self.max_rate_hz(), 1),
             "cycle_ms": round(self.cfg.period_s * 1e3, 3),

@@ -142,18 +142,22 @@ def lockstep_reference_can(
 ) -> tuple[dict[str, np.ndarray], tuple[int, int]]:
     """The lock-step run a CSP deployment at the cycle ``period_s`` is compared with: the same
     emulated drives in this process, stepped by the host's SYNCs (``start_can_emulated``), the
-    standard move to ``stop_counts``, the arm recorded every plant period as ``scara emulate
-    --trace`` records it (``ArmTrace``).  Returns (the trace's columns, the target counts):
+    standard move to ``stop_counts``, the encoder latched at SYNC as ``scara emulate can``
+    does, the arm recorded every plant period as ``scara emulate --trace`` records it
+    (``ArmTrace``).  Returns (the trace's columns, the target counts):
     ``tools.backends.trace.move_residual`` of them is the reference residual.  On this path the
     wall clock cannot change the motion: the plant advances one cycle per SYNC."""
-    from tools.backends.trace import ArmTrace
+    from tools.backends.trace import ArmTrace, warm_up_travel
     from tools.runners.lockstep import run_move_on_link
     from tools.runners.standard import controller_config, standard_targets
 
     cfg = csp_config(controller_config(robot, preset), period_s)
     start, target = standard_targets(robot, stop_counts)
-    s = start_can_emulated(robot, cfg, start, mode="csp")
+    # the encoder latched at SYNC as ``scara emulate can`` does; nothing is late in lock-step,
+    # only slow (a loaded machine): the TPDO wait of the Modbus lock-step references, 1 s
+    s = start_can_emulated(robot, cfg, start, mode="csp", sample_at_sync=True, rx_timeout_s=1.0)
     try:
+        warm_up_travel(s.plant, cfg)  # every discretization of the standard moves, as the emulator's
         s.plant.set_laser_reference(*target)  # the fixture at the destination, as the emulator's
         trace = ArmTrace(s.plant)
         drive, plain_step = s.emulator.drive, s.emulator.drive.step

@@ -137,7 +137,11 @@ def run_can(args) -> int:
     channel = f"scara-slcan-{os.getpid()}" if slcan else args.channel
     interface = "virtual" if slcan else args.interface
     servo = DrivePositionPid(controller_config(robot, args.preset or "original"))
-    emulator = CanDriveEmulator(drive, channel, interface=interface, node_ids=node_ids, position_loop=servo)
+    # a real drive's timing: the encoder latched at SYNC and answered at once, before the cycle
+    # is computed (the host's wait for the TPDOs then does not include the plant's steps)
+    emulator = CanDriveEmulator(
+        drive, channel, interface=interface, node_ids=node_ids, position_loop=servo, sample_at_sync=True
+    )
     trace = ArmTrace(plant) if args.trace else None
     if trace is not None:
         plain_step = drive.step
