@@ -46,7 +46,7 @@ CAN_OPTIONS = "timeout_cycles=25&lost_budget=50&heartbeat_timeout_ms=300"
 #: At rest between moves: the residual's 1.5 s after completion, and a little.
 REST_S = 1.7
 POSITION = 3
-CAN_CYCLE_S = 0.010  # the cycle_ms of the spec the emulator suggests
+CAN_CYCLE_S = 0.010  # the cycle_ms of the spec the emulator suggests (``--can-options`` may set another)
 
 
 def _load() -> list[float]:
@@ -76,6 +76,8 @@ def soak_link(
             extra += ("--interface", "slcan-pty")
         with EmulatorProcess(kind, trace_path, position=position, extra=extra) as emu:
             spec = emu.spec + ("&" if "?" in emu.spec else "?") + link_options if link_options else emu.spec
+            if kind == "can":  # the emulator's suggested mode and cycle, unless the options say
+                spec = emu.spec.partition("?")[0] + "?" + _can_options(link_options)
             session = open_backend(spec, robot, cfg, start, connect_s=20.0, fifo=fifo)
             try:
                 opts = deployment_options(session.cfg.period_s)
@@ -190,12 +192,28 @@ def soak_link(
     }
 
 
+def _can_options(link_options: str) -> str:
+    """The CAN spec options of a soak: ``mode=csp&cycle_ms=10`` (what the emulator suggests)
+    first unless ``link_options`` gives a mode, then ``link_options``."""
+    if "mode=" in link_options:
+        return link_options
+    return f"mode=csp&cycle_ms={CAN_CYCLE_S * 1e3:g}" + ("&" + link_options if link_options else "")
+
+
+def _can_cycle_s(link_options: str) -> float:
+    for item in _can_options(link_options).split("&"):
+        key, _, value = item.partition("=")
+        if key == "cycle_ms":
+            return float(value) / 1e3
+    return CAN_CYCLE_S
+
+
 def _reference_mm(kind: str, robot, stop: int, link_options: str) -> float:
     """The residual of the lock-step run of the same drive at the same cycle (mm p-p)."""
     if kind == "can":
         from tools.backends.can import lockstep_reference_can
 
-        tr, target_counts = lockstep_reference_can(robot, "original", stop, CAN_CYCLE_S)
+        tr, target_counts = lockstep_reference_can(robot, "original", stop, _can_cycle_s(link_options))
         return move_residual(tr, target_counts)[0].amplitude_mm
     from tools.backends.modbus import lockstep_reference_mm
 
