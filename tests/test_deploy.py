@@ -1,10 +1,11 @@
 """The deployment path end to end: ``scara emulate ...`` in another process, the host on the wall
 clock (``tools.runners.realtime``) through the real-hardware backends (docs/modbus.md, docs/can.md).
 
-One emulator process per link serves, in order: the standard move (the emulator's trace of the
+One emulator process per link (Modbus TCP, Modbus RTU, CAN through an SLCAN adapter on a pty in
+cyclic synchronous position) serves, in order: the standard move (the emulator's trace of the
 arm compared with the in-process lock-step run of the same drive), a garbled line (SIGUSR1), a
 stalled drive (SIGSTOP), and a killed drive (SIGKILL).  Bounds are generous for a loaded 2-core
-machine and stated with each test; timing targets live in ``scara bench links``.
+machine and stated with each test; timing targets live in ``scara bench deploy``.
 """
 
 from __future__ import annotations

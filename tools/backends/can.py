@@ -25,7 +25,6 @@ from controller.config import ControllerConfig
 from hal.can.emulator import CanDriveEmulator
 from hal.can.link import MODES, SYNC_COB_ID, CanLinkConfig, CanOpenLink, cia402_dictionary
 from hal.emulated_drive import EmulatedDrive
-from hal.modbus.link import DRIVE_PERIOD_S
 from sim_backend.physics.plant import Plant
 from sim_backend.physics.robots import RobotParams
 from tools.backends.servo import DrivePositionPid, supervision_config
@@ -37,6 +36,9 @@ from tools.errors import UserError
 LOCKSTEP_RX_TIMEOUT_S = 0.25
 LOCKSTEP_HEARTBEAT_PERIOD_MS = 50
 LOCKSTEP_HEARTBEAT_TIMEOUT_MS = 500
+#: The emulated drives' servo period in cyclic synchronous position: their plant's step, and the
+#: sample their PID gains are per (the controller's 1 ms, ``tools.runners.standard.PERIOD_S``).
+SERVO_PERIOD_S = 1e-3
 #: Cycles between the host's position setpoint on a CSP link and the position it reads back for
 #: it, on the wall clock: the setpoint and its SYNC travel to the drive (through a USB-CAN
 #: adapter's serial line, a cycle at the line's p99.9), the drive interpolates it over the cycle
@@ -93,7 +95,7 @@ def start_can_emulated(
     override): cyclic synchronous position at the cycle ``cfg.period_s``, the drives' own loop
     (``DrivePositionPid``) on a 1 ms plant, ``cfg.period_s / 1 ms`` plant periods per SYNC."""
     csp = link_overrides.get("mode") == "csp"
-    plant = Plant(robot, dt=DRIVE_PERIOD_S if csp else cfg.period_s, seed=seed)
+    plant = Plant(robot, dt=SERVO_PERIOD_S if csp else cfg.period_s, seed=seed)
     plant.set_motor_positions(*preset_start)
     drive = EmulatedDrive(plant)
     # The name must not end in a digit: python-can's BLF writer takes a channel name's trailing
