@@ -543,12 +543,11 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
         # checked against the command of the tick the sample is from: a sample a link hands
         # over late (a drive's answer held up on its line) is as far behind the present command
         # as the line was slow, not as the arm is off its path
-        fresh = inp.axes[i].sample_tick >= inp.tick
-        checked = (
-            e if fresh else (_command_at(state, inp.axes[i].sample_tick)[i] - positions[i]) * a.counts_per_rad
-        )
+        sampled = inp.axes[i].sample_tick
+        fresh = sampled >= inp.tick
+        checked = e if fresh else (_command_at(state, sampled)[i] - positions[i]) * a.counts_per_rad
         if abs(checked) > a.following_error_limit_counts:
-            late = "" if fresh else f" (against the command of tick {inp.axes[i].sample_tick}, the sample's)"
+            late = "" if fresh else f" (against the command of tick {sampled}, the sample's)"
             state.latch.raise_(
                 Fault.FOLLOWING_ERROR,
                 inp.tick,

@@ -1,0 +1,157 @@
+"""CAN in cyclic synchronous position at a slower cycle, without processes or the wall clock: the
+emulated drives step the communication cycle (0x1006) the host wrote per SYNC, CSP follows the
+host's setpoints to the target, the spec options, and the controller's following error of a late
+sample (docs/can.md, "Across processes"; docs/controller.md)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+from controller_fixture import example_config
+
+from controller.faults import Fault
+from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
+from hal.can.link import DriveState
+from sim_backend.physics.robots import get_robot
+from tools.backends.can import can_spec_options, csp_config, lockstep_reference_can, start_can_emulated
+from tools.backends.trace import move_residual
+from tools.errors import UserError
+from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
+
+ROBOT = get_robot("robot1")
+STOP = stop_positions_counts(ROBOT)[3]
+START, _ = standard_targets(ROBOT, STOP)
+
+
+@pytest.mark.parametrize(
+    ("mode", "period_s", "steps"), [("cst", 0.001, 1), ("csp", 0.010, 10), ("csp", 0.005, 5)]
+)
+def test_the_drives_step_the_cycle_the_host_wrote_per_sync(mode, period_s, steps):
+    cfg = controller_config(ROBOT, "original")
+    cfg = csp_config(cfg, period_s) if mode == "csp" else cfg
+    s = start_can_emulated(ROBOT, cfg, START, mode=mode)
+    try:
+        assert s.emulator.cycle_steps == steps
+        assert all(ax.cycle_us == round(period_s * 1e6) for ax in s.emulator.axes)
+        before = s.emulator.drive.ticks
+        for tick in range(7):
+            s.link.read(tick)
+            s.link.write([0.0, START[1]] if mode == "csp" else [0.0, 0.0], enable=False, quick_stop=False)
+            s.link.sync()
+        assert s.emulator.drive.ticks - before == 7 * steps
+        assert s.link.stats().extra["mode"] == mode
+    finally:
+        s.close()
+
+
+def test_csp_enables_from_where_the_arm_stands_and_follows_a_setpoint():
+    """Enabled in CSP the drives hold where they stand (no jump), then reach a setpoint 200
+    counts away, interpolated over the cycle and held by their own loop."""
+    cfg = csp_config(controller_config(ROBOT, "original"), 0.010)
+    s = start_can_emulated(ROBOT, cfg, START, mode="csp")
+    try:
+        cpr = ROBOT.counts_per_rad
+        rest = None
+        for tick in range(8):
+            fb = s.link.read(tick)
+            if rest is None:
+                rest = [a.counts for a in fb.axes]
+            s.link.write([c / cpr for c in rest], enable=True, quick_stop=False)
+            s.link.sync()
+        assert s.emulator.states() == (DriveState.OPERATION_ENABLED,) * 2
+        fb = s.link.read(8)
+        assert all(abs(a.counts - r) <= 2 for a, r in zip(fb.axes, rest, strict=True)), (fb, rest)
+        goal = [rest[0], rest[1] + 200]
+        for tick in range(9, 60):
+            s.link.read(tick)
+            s.link.write([c / cpr for c in goal], enable=True, quick_stop=False)
+            s.link.sync()
+        fb = s.link.read(60)
+        assert abs(fb.axes[1].counts - goal[1]) <= 2 and abs(fb.axes[0].counts - goal[0]) <= 2, fb
+        assert s.emulator.command_counts() == (float(goal[0]), float(goal[1]))
+    finally:
+        s.close()
+
+
+def test_the_lockstep_csp_reference_reaches_the_stop():
+    tr, target = lockstep_reference_can(ROBOT, "original", STOP, 0.010)
+    res, _, end = move_residual(tr, target)
+    assert target[1] == STOP and all(abs(e - t) <= 1 for e, t in zip(end, target, strict=True)), end
+    assert 0.0 < res.amplitude_mm < 1.0, res
+
+
+def test_the_spec_options_of_a_csp_link():
+    opts = can_spec_options(
+        "can:x@slcan?mode=csp&cycle_ms=10&lost_budget=50", "slcan", "mode=csp&cycle_ms=10&lost_budget=50"
+    )
+    assert opts == {"mode": "csp", "period_s": 0.010, "lost_budget": 50}
+    for bad in ("cycle_ms=10", "mode=csv", "mode=csp&cycle_ms=0", "mode=csp&cycle_ms=x"):
+        with pytest.raises(UserError):
+            can_spec_options(f"can:x?{bad}", "slcan", bad)  # a CST link runs at the loop's period
+
+
+def test_csp_config_supervises_the_link_at_its_cycle():
+    base = controller_config(ROBOT, "original")
+    cfg = csp_config(base, 0.010, timeout_cycles=25)
+    assert cfg.period_s == 0.010 and cfg.stale_limit_ticks == 27
+    a, b = cfg.axes[0], base.axes[0]
+    assert a.following_error_limit_counts == pytest.approx(
+        b.following_error_limit_counts + 4 * 0.010 * b.v_max * b.counts_per_rad
+    )
+    assert csp_config(base, 0.010).stale_limit_ticks == 5  # 50 ms
+
+
+# --- the controller: a late sample's following error ------------------------------------------
+
+CFG = dataclasses.replace(example_config("original"), stale_limit_ticks=40)  # as a slow link's
+
+
+def _moving(n_ticks: int):
+    """A state moving R from 10 to 80 rad (0.5 s at the axis limits), stepped ``n_ticks`` with
+    fresh samples on the command; returns (state, the last command)."""
+    s = new_state(CFG)
+    step(s, LoopInputs(0, _fb([0.0, 10.0], 0, False), request=Request.ENABLE))
+    out = step(s, LoopInputs(1, _fb([0.0, 10.0], 1)))
+    out = step(s, LoopInputs(2, _fb([0.0, 10.0], 2), request=Request.MOVE, move_targets_rad=(0.0, 80.0)))
+    assert s.mode is Mode.MOVING and s.move_ticks > 2 * n_ticks, s.move_ticks
+    for tick in range(3, 3 + n_ticks):
+        out = step(s, LoopInputs(tick, _fb(out.command_rad, tick)))
+    return s, out.command_rad
+
+
+def _fb(pos, tick, enabled=True):
+    return tuple(AxisFeedback(p, tick, enabled, False) for p in pos)
+
+
+def test_a_late_sample_is_checked_against_the_command_of_its_tick():
+    """Mid-move the link stops refreshing the encoder (a drive's answers held up on its line):
+    the sample of tick k, still handed over ticks later, is as far from the present command as
+    the axis moved since, but on the command of tick k: no following error until the staleness
+    bound; the same position as a fresh sample is one."""
+    lim = CFG.axis("R").following_error_limit_counts / CFG.axis("R").counts_per_rad
+    s, cmd = _moving(150)
+    k = 3 + 150 - 1  # the last tick whose sample was fresh
+    held = list(cmd)
+    late = None
+    for tick in range(k + 1, k + 1 + CFG.stale_limit_ticks):
+        out = step(s, LoopInputs(tick, _fb(held, k)))
+        late = out.command_rad
+        assert s.mode is Mode.MOVING, (tick, s.latch.first)
+    assert abs(late[1] - held[1]) > lim, "the move is too slow to test the late sample"
+    # the same move, the same position at the same tick, handed over as a fresh sample
+    s2, _ = _moving(150 + CFG.stale_limit_ticks - 1)
+    tick = 3 + 150 + CFG.stale_limit_ticks - 1
+    step(s2, LoopInputs(tick, _fb(held, tick)))
+    assert s2.latch.first is not None and s2.latch.first.fault is Fault.FOLLOWING_ERROR, s2.latch.first
+
+
+def test_a_late_sample_off_its_own_command_is_a_following_error():
+    lim = CFG.axis("R").following_error_limit_counts / CFG.axis("R").counts_per_rad
+    s, cmd = _moving(100)
+    k = 3 + 100 - 1
+    off = [cmd[0], cmd[1] - 1.5 * lim]
+    step(s, LoopInputs(k + 1, _fb(cmd, k + 1)))
+    step(s, LoopInputs(k + 2, _fb(off, k + 1)))  # the sample of tick k + 1, off by 1.5 limits
+    assert s.latch.first is not None and s.latch.first.fault is Fault.FOLLOWING_ERROR
+    assert "the sample's" in s.latch.first.detail and s.latch.first.axis == "R"
