@@ -1,17 +1,12 @@
 """CAN in cyclic synchronous position at a slower cycle, without processes or the wall clock: the
 emulated drives step the communication cycle (0x1006) the host wrote per SYNC, CSP follows the
-host's setpoints to the target, the spec options, and the controller's following error of a late
-sample (docs/can.md, "Across processes"; docs/controller.md)."""
+host's setpoints to the target, and the spec options (docs/can.md, "Across processes").  The
+controller's following error of a late sample: tests/test_loop.py."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import pytest
-from controller_fixture import example_config
 
-from controller.faults import Fault
-from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, step
 from hal.can.link import DriveState
 from sim_backend.physics.robots import get_robot
 from tools.backends.can import can_spec_options, csp_config, lockstep_reference_can, start_can_emulated
@@ -100,58 +95,3 @@ def test_csp_config_supervises_the_link_at_its_cycle():
         b.following_error_limit_counts + 4 * 0.010 * b.v_max * b.counts_per_rad
     )
     assert csp_config(base, 0.010).stale_limit_ticks == 5  # 50 ms
-
-
-# --- the controller: a late sample's following error ------------------------------------------
-
-CFG = dataclasses.replace(example_config("original"), stale_limit_ticks=40)  # as a slow link's
-
-
-def _moving(n_ticks: int):
-    """A state moving R from 10 to 80 rad (0.5 s at the axis limits), stepped ``n_ticks`` with
-    fresh samples on the command; returns (state, the last command)."""
-    s = new_state(CFG)
-    step(s, LoopInputs(0, _fb([0.0, 10.0], 0, False), request=Request.ENABLE))
-    out = step(s, LoopInputs(1, _fb([0.0, 10.0], 1)))
-    out = step(s, LoopInputs(2, _fb([0.0, 10.0], 2), request=Request.MOVE, move_targets_rad=(0.0, 80.0)))
-    assert s.mode is Mode.MOVING and s.move_ticks > 2 * n_ticks, s.move_ticks
-    for tick in range(3, 3 + n_ticks):
-        out = step(s, LoopInputs(tick, _fb(out.command_rad, tick)))
-    return s, out.command_rad
-
-
-def _fb(pos, tick, enabled=True):
-    return tuple(AxisFeedback(p, tick, enabled, False) for p in pos)
-
-
-def test_a_late_sample_is_checked_against_the_command_of_its_tick():
-    """Mid-move the link stops refreshing the encoder (a drive's answers held up on its line):
-    the sample of tick k, still handed over ticks later, is as far from the present command as
-    the axis moved since, but on the command of tick k: no following error until the staleness
-    bound; the same position as a fresh sample is one."""
-    lim = CFG.axis("R").following_error_limit_counts / CFG.axis("R").counts_per_rad
-    s, cmd = _moving(150)
-    k = 3 + 150 - 1  # the last tick whose sample was fresh
-    held = list(cmd)
-    late = None
-    for tick in range(k + 1, k + 1 + CFG.stale_limit_ticks):
-        out = step(s, LoopInputs(tick, _fb(held, k)))
-        late = out.command_rad
-        assert s.mode is Mode.MOVING, (tick, s.latch.first)
-    assert abs(late[1] - held[1]) > lim, "the move is too slow to test the late sample"
-    # the same move, the same position at the same tick, handed over as a fresh sample
-    s2, _ = _moving(150 + CFG.stale_limit_ticks - 1)
-    tick = 3 + 150 + CFG.stale_limit_ticks - 1
-    step(s2, LoopInputs(tick, _fb(held, tick)))
-    assert s2.latch.first is not None and s2.latch.first.fault is Fault.FOLLOWING_ERROR, s2.latch.first
-
-
-def test_a_late_sample_off_its_own_command_is_a_following_error():
-    lim = CFG.axis("R").following_error_limit_counts / CFG.axis("R").counts_per_rad
-    s, cmd = _moving(100)
-    k = 3 + 100 - 1
-    off = [cmd[0], cmd[1] - 1.5 * lim]
-    step(s, LoopInputs(k + 1, _fb(cmd, k + 1)))
-    step(s, LoopInputs(k + 2, _fb(off, k + 1)))  # the sample of tick k + 1, off by 1.5 limits
-    assert s.latch.first is not None and s.latch.first.fault is Fault.FOLLOWING_ERROR
-    assert "the sample's" in s.latch.first.detail and s.latch.first.axis == "R"
