@@ -168,17 +168,13 @@ def _moving(n_ticks: int):
     """A state moving R from 10 to 80 rad (0.5 s at the axis limits), stepped ``n_ticks`` with
     fresh samples on the command; returns (state, the last command)."""
     s = new_state(SLOW_LINK)
-    step(s, LoopInputs(0, _fb([0.0, 10.0], 0, False), request=Request.ENABLE))
-    out = step(s, LoopInputs(1, _fb([0.0, 10.0], 1)))
-    out = step(s, LoopInputs(2, _fb([0.0, 10.0], 2), request=Request.MOVE, move_targets_rad=(0.0, 80.0)))
+    step(s, LoopInputs(0, fb([0.0, 10.0], 0, False), request=Request.ENABLE))
+    out = step(s, LoopInputs(1, fb([0.0, 10.0], 1)))
+    out = step(s, LoopInputs(2, fb([0.0, 10.0], 2), request=Request.MOVE, move_targets_rad=(0.0, 80.0)))
     assert s.mode is Mode.MOVING and s.move_ticks > 2 * n_ticks, s.move_ticks
     for tick in range(3, 3 + n_ticks):
-        out = step(s, LoopInputs(tick, _fb(out.command_rad, tick)))
+        out = step(s, LoopInputs(tick, fb(out.command_rad, tick)))
     return s, out.command_rad
-
-
-def _fb(pos, tick, enabled=True):
-    return tuple(AxisFeedback(p, tick, enabled, False) for p in pos)
 
 
 def test_a_late_sample_is_checked_against_the_command_of_its_tick():
@@ -192,14 +188,14 @@ def test_a_late_sample_is_checked_against_the_command_of_its_tick():
     held = list(cmd)
     late = None
     for tick in range(k + 1, k + 1 + SLOW_LINK.stale_limit_ticks):
-        out = step(s, LoopInputs(tick, _fb(held, k)))
+        out = step(s, LoopInputs(tick, fb(held, k)))
         late = out.command_rad
         assert s.mode is Mode.MOVING, (tick, s.latch.first)
     assert abs(late[1] - held[1]) > lim, "the move is too slow to test the late sample"
     # the same move, the same position at the same tick, handed over as a fresh sample
     s2, _ = _moving(150 + SLOW_LINK.stale_limit_ticks - 1)
     tick = 3 + 150 + SLOW_LINK.stale_limit_ticks - 1
-    step(s2, LoopInputs(tick, _fb(held, tick)))
+    step(s2, LoopInputs(tick, fb(held, tick)))
     assert s2.latch.first is not None and s2.latch.first.fault is Fault.FOLLOWING_ERROR, s2.latch.first
 
 
@@ -208,7 +204,7 @@ def test_a_late_sample_off_its_own_command_is_a_following_error():
     s, cmd = _moving(100)
     k = 3 + 100 - 1
     off = [cmd[0], cmd[1] - 1.5 * lim]
-    step(s, LoopInputs(k + 1, _fb(cmd, k + 1)))
-    step(s, LoopInputs(k + 2, _fb(off, k + 1)))  # the sample of tick k + 1, off by 1.5 limits
+    step(s, LoopInputs(k + 1, fb(cmd, k + 1)))
+    step(s, LoopInputs(k + 2, fb(off, k + 1)))  # the sample of tick k + 1, off by 1.5 limits
     assert s.latch.first is not None and s.latch.first.fault is Fault.FOLLOWING_ERROR
     assert "the sample's" in s.latch.first.detail and s.latch.first.axis == "R"
