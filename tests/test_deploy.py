@@ -1,10 +1,11 @@
 """The deployment path end to end: ``scara emulate ...`` in another process, the host on the wall
 clock (``tools.runners.realtime``) through the real-hardware backends (docs/modbus.md, docs/can.md).
 
-One emulator process per link serves, in order: the standard move (the emulator's trace of the
+One emulator process per link (Modbus TCP, Modbus RTU, CAN through an SLCAN adapter on a pty in
+cyclic synchronous position) serves, in order: the standard move (the emulator's trace of the
 arm compared with the in-process lock-step run of the same drive), a garbled line (SIGUSR1), a
 stalled drive (SIGSTOP), and a killed drive (SIGKILL).  Bounds are generous for a loaded 2-core
-machine and stated with each test; timing targets live in ``scara bench links``.
+machine and stated with each test; timing targets live in ``scara bench deploy``.
 """
 
 from __future__ import annotations
@@ -64,14 +65,28 @@ MODBUS_OPTS = "timeout_ms=100&retries=2&watchdog_ms=1000"
 #: plus 0.7 s for a loaded scheduler.
 SLACK_S = 0.7
 
+#: The CSP cycle over the SLCAN adapter on a pty (what ``scara emulate can --interface slcan-pty``
+#: suggests): the drives close the position loop at 1 kHz and interpolate the host's setpoints
+#: over the cycle (docs/can.md, "Across processes", has the measured round trips).
+CAN_CYCLE_S = 0.010
+#: Host link options for every CAN phase, from the path's measured latency (docs/can.md,
+#: "Across processes": a pty pass waits up to 205 ms at load 19, a vCPU is stolen for 100 ms):
+#: one silence of up to 250 ms is tolerated -- TIMEOUT after 25 cycles without a TPDO, LOST_FRAMES
+#: past 50 missing TPDOs (two a cycle) in 1000 cycles, HEARTBEAT after 300 ms on both sides (the
+#: drives' consumer time) -- and a dead drive is still detected within ``can_bound_s``.  CRC
+#: after more than 3 corrupt frames in 1000 cycles, as by default.
+CAN_OPTS = "timeout_cycles=25&lost_budget=50&heartbeat_timeout_ms=300"
+
 
 def spec_with(spec: str, opts: str) -> str:
     return spec + ("&" if "?" in spec else "?") + opts if opts else spec
 
 
 def open_session(spec: str):
+    """The backend as a deployment opens it: the loop's SCHED_FIFO priority also for a CAN link's
+    receive thread (``open_backend(fifo=)``; a Modbus link has none)."""
     cfg = controller_config(ROBOT, PRESET)
-    return open_backend(spec, ROBOT, cfg, START, connect_s=20.0)
+    return open_backend(spec, ROBOT, cfg, START, connect_s=20.0, fifo=FIFO_PRIORITY)
 
 
 def fresh_status(link, tries: int = 20):
@@ -106,7 +121,9 @@ def inject_after_start(sig: int, emu: EmulatorProcess, started: threading.Event,
     return th, times
 
 
-def fault_phase(emu: EmulatorProcess, spec: str, sig: int, expect: str):
+def fault_phase(emu: EmulatorProcess, spec: str, sig: int, expect: str, bound_of=None):
+    """One injected fault: detected as a LINK fault naming ``expect`` within the bound
+    (``bound_of(link, cfg)``, s; default the Modbus one), then zero torque."""
     session = open_session(spec)
     link, cfg = session.link, session.cfg
     started, fault_seen = threading.Event(), threading.Event()
@@ -132,8 +149,11 @@ def fault_phase(emu: EmulatorProcess, spec: str, sig: int, expect: str):
         session.close()
     assert "t0" in times, mv.faults
     assert mv.faults.startswith("LINK") and expect in mv.faults, mv.faults
-    lcfg = link.cfg
-    bound = 2 * (lcfg.retries + 1) * lcfg.timeout_s + 2 * cfg.period_s + SLACK_S
+    if bound_of is not None:
+        bound = bound_of(link, cfg)
+    else:
+        lcfg = link.cfg
+        bound = 2 * (lcfg.retries + 1) * lcfg.timeout_s + 2 * cfg.period_s + SLACK_S
     delay = mv.fault_time_s - times["t0"]
     assert 0.0 < delay <= bound, (delay, bound)
     # zero torque: from the fault on, the host sends its safe stop every cycle
@@ -232,7 +252,7 @@ def test_modbus_deployment_end_to_end(kind, tmp_path):
     assert abs(ratio - 1.0) <= 0.10, f"{kind}: residual {ratio:.3f} x the lock-step run's (within 10 %)"
 
 
-def _standard_move_attempt(emu: EmulatorProcess, attempt: int):
+def _standard_move_attempt(emu: EmulatorProcess, attempt: int, opts: str = MODBUS_OPTS):
     """One attempt at the standard move (after the first, back to the start untimed first):
     (RealtimeMove, the emulator's trace, the Disturbance over the move).  A fault the wall clock
     did not cause (no disturbance) fails here."""
@@ -241,7 +261,7 @@ def _standard_move_attempt(emu: EmulatorProcess, attempt: int):
         # drive, so that the measured move, as the first attempt's, starts from the drive's
         # enable (where it locks to the host's cycles afresh; still locked to the back move's
         # runner, every setpoint of the move would come off its grid)
-        session = open_session(spec_with(emu.spec, MODBUS_OPTS))
+        session = open_session(spec_with(emu.spec, opts))
         try:
             # (the watchdog may have latched while the last attempt was closing, or the last
             # attempt faulted: a reset)
@@ -254,7 +274,7 @@ def _standard_move_attempt(emu: EmulatorProcess, attempt: int):
         if back.faults:
             mv = back
     if mv is None:
-        session = open_session(spec_with(emu.spec, MODBUS_OPTS))
+        session = open_session(spec_with(emu.spec, opts))
         try:
             mv = run_move_realtime(
                 session.link,
@@ -293,22 +313,34 @@ def _pilot_does_not_wait_for_an_idle_process(monkeypatch):
     monkeypatch.setattr(textual.app, "wait_for_idle", settle)
 
 
-def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_process):
-    """``scara console --backend modbus-tcp:127.0.0.1:PORT`` against ``scara emulate`` in another
-    process: enable, a capture trigger, a test move that ends at its stop, and the capture
-    written as a link capture (a drive has no end-effector sensor: the command, the motor
-    encoders as read over the link and the following error, labelled as such), in which the
-    move's response shows: the encoders go from the start to the stop."""
+#: The console over each real path: (emulator kind, its extra arguments, the host's options, cycle).
+CONSOLE_PATHS = {
+    "modbus-tcp": ("modbus-tcp", (), "MODBUS", 0.005),
+    "modbus-rtu": ("modbus-rtu", (), "MODBUS", 0.010),
+    "can": ("can", ("--interface", "slcan-pty"), "CAN", CAN_CYCLE_S),
+}
+
+
+@pytest.mark.parametrize("path", list(CONSOLE_PATHS))
+def test_console_over_a_real_path(path, tmp_path, _pilot_does_not_wait_for_an_idle_process):
+    """``scara console --backend modbus-tcp:127.0.0.1:PORT`` (and ``modbus-rtu:PTY``,
+    ``can:PTY@slcan?mode=csp&cycle_ms=10``) against ``scara emulate`` in another process: enable,
+    a capture trigger, a test move that ends at its stop, and the capture written as a link
+    capture (a drive has no end-effector sensor: the command, the motor encoders as read over
+    the link and the following error, labelled as such), in which the move's response shows:
+    the encoders go from the start to the stop."""
     from tools.console.app import ConsoleApp
     from tools.console.engine import CaptureSettings, MoveSettings, build_engine, set_switch_interval
     from tools.console.link_capture import KIND, read_link_capture
 
-    with EmulatorProcess("modbus-tcp", position=POSITION, extra=("--fifo", str(FIFO_PRIORITY))) as emu:
+    kind, extra, opts, period = CONSOLE_PATHS[path]
+    opts = {"MODBUS": MODBUS_OPTS, "CAN": CAN_OPTS}[opts]
+    with EmulatorProcess(kind, position=POSITION, extra=(*extra, "--fifo", str(FIFO_PRIORITY))) as emu:
         engine = build_engine(
             # the screen's start-up stalls this loaded machine's loop for many cycles: lateness
             # is the benchmarks' business here, not a fault (``--lateness-ms 1000``); the link
-            # gets the fault tests' timeouts (100 ms a try) for the same reason
-            spec_with(emu.spec, MODBUS_OPTS),
+            # gets the fault tests' timeouts (100 ms a try, or CAN's 250 ms) for the same reason
+            spec_with(emu.spec, opts),
             "robot1",
             PRESET,
             None,
@@ -318,7 +350,7 @@ def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_proc
             connect_s=20.0,  # a round trip measured over the budget at a busy moment: measured again
         )
         engine.move = MoveSettings(t_deg=10.0, position=POSITION, record_s=0.3, dwell_s=0.1)
-        # from 0.1 s before the move's first tick to 1.5 s after it (5 ms cycles)
+        # from 20 cycles before the move's first tick to 300 after it (1.5 s at 5 ms, 3 s at 10)
         engine.capture = CaptureSettings(pre=20, post=300)
         app = ConsoleApp(engine)
 
@@ -346,19 +378,27 @@ def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_proc
         finally:
             engine.close()
             sys.setswitchinterval(old)
-        assert engine.opts.overrun_policy == "catch_up" and engine.cfg.period_s == 0.005
+        assert engine.opts.overrun_policy == "catch_up" and engine.cfg.period_s == period
         r = engine.results[0]
         assert r.stop_counts == STOP and r.amplitude_mm is None and 0.1 < r.completion_s < 1.5
         # after the move, only the runner's own TIMING fault is allowed: a scheduler stall of this
-        # loaded machine (over a second: --lateness-ms 1000), which the runner is right to fault
-        assert engine.mode is not Mode.FAULT or engine.fault_text()[0] == "TIMING", engine.fault_text()
+        # loaded machine (over a second: --lateness-ms 1000), which the runner is right to fault;
+        # on CAN also LOST_FRAMES: its TPDOs are taken by python-can's receive thread, which
+        # waits for the interpreter while the screen and the capture writer hold it (a Modbus
+        # link does its I/O in the loop thread, which ``set_switch_interval`` favours); seen
+        # once in 3 runs at load 20 (docs/console.md)
+        allowed = ("TIMING", "LINK") if kind == "can" else ("TIMING",)
+        fault = engine.fault_text()
+        assert engine.mode is not Mode.FAULT or set(fault[0].split("|")) <= set(allowed), fault
+        if engine.mode is Mode.FAULT and "LINK" in fault[0].split("|"):
+            assert "LOST_FRAMES" in fault[1], fault
         assert abs(engine.runner.state.hold_rad[1] * engine.cfg.axes[1].counts_per_rad - STOP) < 1e-6
         log = "\n".join(t for _, t in engine.messages)
         assert "does not measure the end effector" in log, log
         meta, cols = read_link_capture(engine.last_capture_dir)
         assert meta["kind"] == KIND and "no end-effector measurement" in meta["not_measured"], meta
-        assert meta["backend"].startswith("modbus-tcp:") and meta["period_s"] == 0.005, meta
-        # a position link carries no torque: the capture has none
+        assert meta["backend"].startswith(kind + ":") and meta["period_s"] == period, meta
+        # a position link (Modbus, CAN in CSP) carries no torque: the capture has none
         assert set(cols) == {
             "run",
             "position",
@@ -386,20 +426,104 @@ def test_console_over_modbus_tcp(tmp_path, _pilot_does_not_wait_for_an_idle_proc
 # --- CAN across processes: an SLCAN adapter on a pty ------------------------------------------
 
 
-def test_can_over_slcan_from_another_process():
-    """``scara emulate can --interface slcan-pty`` in another process, the host through python-can's
-    ``slcan`` interface (``can:PTY@slcan``): the link opens (SDO configuration of both drives,
-    heartbeats both ways), reads the drives' 402 state, sees fresh TPDOs after SYNC, and closes.
-    The 1 kHz move over this path is not asserted: on this machine the SLCAN round trip through
-    two Python processes misses the 0.9 ms TPDO deadline (docs/can.md, "Across processes")."""
+def can_bound_s(link, cfg) -> float:
+    """The detection bound of a CAN link fault: the slowest of its rules to trip on a silent or
+    garbled drive -- ``timeout_cycles`` cycles without a TPDO, the heartbeat timeout, or
+    ``crc_budget + 1`` corrupt TPDOs at two a cycle -- plus 2 cycles (the fault's tick and the
+    one the TPDO wait ends in), plus ``SLACK_S`` for a loaded scheduler."""
+    lc = link.cfg
+    rules = (
+        lc.timeout_cycles * cfg.period_s,
+        lc.heartbeat_timeout_ms / 1e3,
+        (lc.lost_budget + 2) // 2 * cfg.period_s,
+        (lc.crc_budget + 2) // 2 * cfg.period_s,
+    )
+    return max(rules) + 2 * cfg.period_s + SLACK_S
+
+
+def test_can_deployment_end_to_end_over_slcan(tmp_path):
+    """``scara emulate can --interface slcan-pty`` in another process, the host through
+    python-can's ``slcan`` interface in cyclic synchronous position at 10 ms on the real-time
+    runner: the standard move (the emulator's trace against the lock-step run of the same drives
+    at the same cycle, within 10 %; at rest within 1 count), then a garbled line (SIGUSR1:
+    CRC), a stalled drive (SIGSTOP) and a killed one (SIGKILL), each detected within
+    ``can_bound_s`` with zero torque.  Attempts the wall clock disturbed are repeated, as for
+    Modbus (a gap of over 3 cycles in the drives' SYNC clock: this path's plant advances only on
+    SYNC, so nothing else of the machine's can change the motion)."""
+    from tools.backends.can import lockstep_reference_can
+
+    emu = EmulatorProcess(
+        "can",
+        str(tmp_path / "can-trace.npz"),
+        POSITION,
+        extra=("--interface", "slcan-pty", "--fifo", str(FIFO_PRIORITY)),
+    )
+    try:
+        assert emu.spec.startswith("can:/dev/pts/") and "@slcan?mode=csp&cycle_ms=10" in emu.spec, emu.lines
+        ref_tr, ref_target = lockstep_reference_can(ROBOT, PRESET, STOP, CAN_CYCLE_S)
+        ref_mm = move_residual(ref_tr, ref_target)[0].amplitude_mm
+        stalls = []
+        for attempt in range(3):
+            mv, tr, dist = _standard_move_attempt(emu, attempt, CAN_OPTS)
+            host_gap = float(np.max(np.diff(mv.log.t_s))) if len(mv.log.t_s) > 1 else 0.0
+            print(
+                f"can: attempt {attempt}: {mv.faults or 'no fault'}; {dist}, host tick gap "
+                f"{host_gap * 1e3:.1f} ms; link {mv.link}"
+            )
+            assert mv.period_s == CAN_CYCLE_S and mv.link["mode"] == "csp", mv.link
+            if not dist.over(mv.period_s):
+                break
+            stalls.append((round(dist.servo_gap_s * 1e3, 1), mv.faults[:60]))
+        compared = not mv.faults
+        if compared:
+            assert mv.target_counts == ref_target, (mv.target_counts, ref_target)
+            res, _, end = move_residual(tr, mv.target_counts)
+            ratio = res.amplitude_mm / ref_mm
+            print(f"can: amplitude {res.amplitude_mm:.4f} mm vs {ref_mm:.4f} mm ({ratio:.3f})")
+            assert all(abs(e - t) <= 1 for e, t in zip(end, mv.target_counts, strict=True)), end
+            assert all(abs(e - t) <= 1 for e, t in zip(mv.final_counts, mv.target_counts, strict=True))
+        spec = spec_with(emu.spec, CAN_OPTS)
+        for sig, expect in (
+            (signal.SIGUSR1, "CRC"),
+            (signal.SIGSTOP, "TIMEOUT"),  # 25 cycles; LOST_FRAMES would be at the 26th
+            # the adapter dies with the emulator here: its line closes and the next frame the
+            # host sends fails (a real adapter outlives its drives: TIMEOUT, as for SIGSTOP)
+            (signal.SIGKILL, "BUS_OFF"),
+        ):
+            try:
+                delay, bound, link = fault_phase(emu, spec, sig, expect, can_bound_s)
+            finally:
+                if sig == signal.SIGUSR1:
+                    emu.signal(signal.SIGUSR2)
+            name = signal.Signals(sig).name
+            print(f"can: {name} detected after {delay * 1e3:.0f} ms (bound {bound * 1e3:.0f} ms); {link}")
+    finally:
+        emu.close()
+    if len(stalls) == 3:
+        pytest.xfail(
+            "can: the residual not compared: the wall clock disturbed every attempt (SYNC gap ms, "
+            f"fault): {stalls}"
+        )
+    assert compared, f"can: the undisturbed attempt {attempt} faulted: {mv.faults}"
+    assert abs(ratio - 1.0) <= 0.10, f"can: residual {ratio:.3f} x the lock-step run's (within 10 %)"
+
+
+def test_can_over_slcan_in_torque_mode():
+    """The same adapter in cyclic synchronous torque at the controller's 1 ms (``can:PTY@slcan``
+    without options): the link opens (SDO configuration of both drives, heartbeats both ways),
+    reads the drives' 402 state, sees fresh TPDOs after SYNC, and closes.  The 1 kHz move over
+    this path is not asserted: the SLCAN round trip through two Python processes misses the
+    0.9 ms TPDO deadline most cycles (docs/can.md, "Across processes")."""
     from hal.can.link import DriveState
 
     with EmulatorProcess("can", position=POSITION, extra=("--interface", "slcan-pty")) as emu:
-        assert emu.spec.startswith("can:/dev/pts/") and emu.spec.endswith("@slcan"), emu.lines
-        session = open_session(emu.spec + "?rx_timeout_ms=50")
+        plain = emu.spec.partition("?")[0]
+        assert plain.startswith("can:/dev/pts/") and plain.endswith("@slcan"), emu.lines
+        session = open_session(plain + "?rx_timeout_ms=50")
         try:
             link = session.link
             assert link.drive_states() == (DriveState.SWITCH_ON_DISABLED,) * 2
+            assert session.cfg.period_s == 0.001 and link.stats().extra["mode"] == "cst"
             fresh = 0
             for tick in range(20):
                 link.write([0.0, 0.0], enable=False, quick_stop=False)

@@ -33,15 +33,20 @@ from controller.loop import LoopOutputs, Mode, Request
 from sim_backend.physics.robots import get_robot
 from tools.backends.emulator_process import EmulatorProcess
 from tools.backends.registry import open_backend
-from tools.backends.trace import move_residuals
+from tools.backends.trace import move_residual, move_residuals
 from tools.runners.realtime import LATENESS_WINDOW, RealTimeRunner
 from tools.runners.realtime_move import deployment_options
 from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
 
-LINKS = ("modbus-tcp", "modbus-rtu")
+LINKS = ("modbus-tcp", "modbus-rtu", "can")
+#: The host's options over the CAN link, an SLCAN adapter on a pty in CSP at 10 ms (the spec
+#: ``scara emulate can --interface slcan-pty`` suggests): tolerating one silence of 250 ms, from
+#: the path's measured latency (docs/can.md, "Across processes"; tests/test_deploy.py CAN_OPTS).
+CAN_OPTIONS = "timeout_cycles=25&lost_budget=50&heartbeat_timeout_ms=300"
 #: At rest between moves: the residual's 1.5 s after completion, and a little.
 REST_S = 1.7
 POSITION = 3
+CAN_CYCLE_S = 0.010  # the cycle_ms of the spec the emulator suggests (``--can-options`` may set another)
 
 
 def _load() -> list[float]:
@@ -58,21 +63,22 @@ def soak_link(
     fifo: int | None = None,
     link_options: str = "",
 ) -> dict[str, Any]:
-    from tools.backends.modbus import lockstep_reference_mm
-
     robot = get_robot(robot_name)
     cfg = controller_config(robot, "original")
     stop = stop_positions_counts(robot)[position]
     start, target = standard_targets(robot, stop)
-    profile = "mode=profile" in link_options.split("&")  # the same drive mode in lock-step
-    ref_mm = lockstep_reference_mm(kind.split("-")[1], robot, "original", stop, profile=profile)
+    ref_mm = _reference_mm(kind, robot, stop, link_options)
     load_before = _load()
     with tempfile.TemporaryDirectory() as tmp:
         trace_path = str(Path(tmp) / "trace.npz")
         extra = ("--fifo", str(fifo)) if fifo is not None else ()
+        if kind == "can":
+            extra += ("--interface", "slcan-pty")
         with EmulatorProcess(kind, trace_path, position=position, extra=extra) as emu:
             spec = emu.spec + ("&" if "?" in emu.spec else "?") + link_options if link_options else emu.spec
-            session = open_backend(spec, robot, cfg, start, connect_s=20.0)
+            if kind == "can":  # the emulator's suggested mode and cycle, unless the options say
+                spec = emu.spec.partition("?")[0] + "?" + _can_options(link_options)
+            session = open_backend(spec, robot, cfg, start, connect_s=20.0, fifo=fifo)
             try:
                 opts = deployment_options(session.cfg.period_s)
                 if not timing_faults:  # counted below, not faulted: the soak is of the link
@@ -142,7 +148,11 @@ def soak_link(
     load_after = _load()
     summary = report.summary()
     summary.pop("histogram_us", None)
-    gaps = np.diff(tr["t_s"][tr["enabled"] > 0]) if tr["t_s"].size > 1 else np.zeros(1)
+    t_on = tr["t_s"][tr["enabled"] > 0]
+    gaps = np.diff(t_on) if t_on.size > 1 else np.zeros(1)
+    # what the drive's clock saw in the 2 s before the run ended (a fault ends it): a stall of
+    # the emulator or of its line just before is the measured cause of a wall-clock fault
+    recent = np.diff(t_on[t_on >= t_on[-1] - 2.0]) if t_on.size > 1 else np.zeros(1)
     ratios = [r.amplitude_mm / ref_mm for r, _, _ in move_residuals(tr, target_counts)]
     return {
         "link": kind,
@@ -170,6 +180,7 @@ def soak_link(
         "emulator_gap_ms": {
             "max": round(float(gaps.max()) * 1e3, 1) if gaps.size else 0.0,
             "over_10ms": int(np.sum(gaps > 0.010)),
+            "last_2s_max": round(float(recent.max()) * 1e3, 1) if recent.size else 0.0,
         },
         "residual": {
             "lockstep_mm": round(ref_mm, 4),
@@ -181,6 +192,35 @@ def soak_link(
     }
 
 
+def _can_options(link_options: str) -> str:
+    """The CAN spec options of a soak: ``mode=csp&cycle_ms=10`` (what the emulator suggests)
+    first unless ``link_options`` gives a mode, then ``link_options``."""
+    if "mode=" in link_options:
+        return link_options
+    return f"mode=csp&cycle_ms={CAN_CYCLE_S * 1e3:g}" + ("&" + link_options if link_options else "")
+
+
+def _can_cycle_s(link_options: str) -> float:
+    for item in _can_options(link_options).split("&"):
+        key, _, value = item.partition("=")
+        if key == "cycle_ms":
+            return float(value) / 1e3
+    return CAN_CYCLE_S
+
+
+def _reference_mm(kind: str, robot, stop: int, link_options: str) -> float:
+    """The residual of the lock-step run of the same drive at the same cycle (mm p-p)."""
+    if kind == "can":
+        from tools.backends.can import lockstep_reference_can
+
+        tr, target_counts = lockstep_reference_can(robot, "original", stop, _can_cycle_s(link_options))
+        return move_residual(tr, target_counts)[0].amplitude_mm
+    from tools.backends.modbus import lockstep_reference_mm
+
+    profile = "mode=profile" in link_options.split("&")  # the same drive mode in lock-step
+    return lockstep_reference_mm(kind.split("-")[1], robot, "original", stop, profile=profile)
+
+
 def bench_links(
     seconds: float = 300.0,
     links=LINKS,
@@ -188,7 +228,9 @@ def bench_links(
     progress: Callable[[str], None] | None = None,
     fifo: int | None = None,
     link_options: str = "",
+    can_options: str = CAN_OPTIONS,
 ) -> dict:
+    """``link_options`` for the Modbus links, ``can_options`` for CAN."""
     out = {}
     for kind in links:
         if progress:
@@ -199,7 +241,7 @@ def bench_links(
             timing_faults=timing_faults,
             progress=progress,
             fifo=fifo,
-            link_options=link_options,
+            link_options=can_options if kind == "can" else link_options,
         )
     return out
 
@@ -226,7 +268,8 @@ def markdown(doc: dict, command: str) -> str:
             f"| {ls['worst_round_trip_ms']:.1f} ms | {t['lateness_us']['p99']:.0f} / "
             f"{t['lateness_us']['max']:.0f} us | {t['overruns']} | {rule} "
             f"| {r['oldest_sample_cycles']} / {r['stale_limit_cycles']} cycles "
-            f"| {r['emulator_gap_ms']['max']:.1f} ms ({r['emulator_gap_ms']['over_10ms']} over 10 ms) "
+            f"| {r['emulator_gap_ms']['max']:.1f} ms ({r['emulator_gap_ms']['over_10ms']} over 10 ms; "
+            f"{r['emulator_gap_ms'].get('last_2s_max', 0.0):.1f} ms in the last 2 s) "
             f"| {ratio} |"
         )
     lines.append("")
