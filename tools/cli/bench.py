@@ -76,7 +76,12 @@ def register(sub) -> None:
     # mutation (cosmic-ray, not in CI): tools.studies.bench_mutation is imported only to run it
     p.add_argument("--mutants", type=int, default=40, help="mutation: mutants sampled per module (0: all)")
     p.add_argument("--packages", default="controller,hal,analysis", help="mutation: comma-separated packages")
-    p.add_argument("--jobs", type=int, default=1, help="mutation: modules tested at a time")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        help="mutation: modules tested at a time (default 1); diagnosis: worker processes (default 2)",
+    )
     p.add_argument("--seed", type=int, default=None, help="mutation: sample seed (default: fresh)")
     p.add_argument(
         "--only",

@@ -488,9 +488,13 @@ def run_cli(args: argparse.Namespace, doc_path: Path | None) -> int:
         command += f" --base-seed {args.base_seed}"
     if args.simulator_noise_mm != SIMULATOR_NOISE_MM:
         command += f" --simulator-noise-mm {args.simulator_noise_mm:g}"
+    workers = 2 if args.jobs is None else args.jobs
+    if not 1 <= workers <= 8:
+        raise UserError(f"--jobs must be between 1 and 8, got {workers}")
     doc = bench_diagnosis(
         args.seeds,
         generators=gens,
+        workers=workers,
         base_seed=args.base_seed,
         cases=cases,
         simulator_noise_mm=args.simulator_noise_mm,

@@ -481,7 +481,7 @@ def main(args) -> int:
         packages,
         args.mutants,
         seed,
-        args.jobs,
+        args.jobs or 1,
         progress=lambda m: print(f"mutation: {m}", file=sys.stderr),
         on_update=update,
         modules=only or None,
