@@ -23,7 +23,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -295,6 +295,17 @@ class _Step:
     c: np.ndarray  # (o, s)
     fk: np.ndarray  # (runs, 2) N m
     kk: np.ndarray  # (runs, 2) kappa k_j, N m / rad^3
+    # (runs, inputs, n, s): each input's part of ``drive`` for a unit coefficient; ``drive`` is
+    # linear in the runs' input coefficients (torque gains, offsets), so a fit of them needs no
+    # new discretization (``_with_inputs``)
+    drive_cols: np.ndarray | None = None
+
+
+def _with_inputs(st: _Step, coefs: np.ndarray) -> _Step:
+    """``st`` with each run's input coefficients (runs, inputs) replaced."""
+    if st.drive_cols is None or not st.drive_cols.shape[1]:
+        return st
+    return replace(st, drive=np.einsum("rins,ri->rns", st.drive_cols, coefs))
 
 
 def _step_matrices(
@@ -327,13 +338,15 @@ def _step_matrices(
         g = np.where(np.abs(lam) > 1e-12, (mu - 1) / lam, h)
     bd_q = (v @ (g[..., None] * (vinv @ b_q))).real
     drive = np.zeros((n_runs, n, s))
+    drive_cols = None
     if u is not None and b is not None:
         bb = np.broadcast_to(b, (n_runs, s, b.shape[-1]))
-        bd_in = (v @ (g[..., None] * (vinv @ bb))).real
-        drive = (u * lin[:, None, s:]) @ bd_in.transpose(0, 2, 1)  # (runs, n, s)
+        bd_in = (v @ (g[..., None] * (vinv @ bb))).real  # (runs, s, inputs)
+        drive_cols = u.transpose(0, 2, 1)[..., None] * bd_in.transpose(0, 2, 1)[:, :, None, :]
+        drive = np.einsum("rins,ri->rns", drive_cols, lin[:, s:])  # (runs, n, s)
     fk = np.broadcast_to(np.asarray(friction, dtype=float), (n_runs, 2))
     kk = np.broadcast_to(kappa * np.exp(theta[2:4]), (n_runs, 2))
-    return _Step(ad.transpose(0, 2, 1), bd_q.transpose(0, 2, 1), drive, c, fk, kk)
+    return _Step(ad.transpose(0, 2, 1), bd_q.transpose(0, 2, 1), drive, c, fk, kk, drive_cols)
 
 
 def _propagate(steps: Sequence[_Step], x0s: Sequence[np.ndarray]) -> list[np.ndarray]:
@@ -542,6 +555,7 @@ def _fit_nonlinear(
     y, _ = stack_y(runs)
     s = spec.n_states
     lin0 = fl.lin_train[idx]
+    k_lin = lin0.shape[1]  # each run's initial state and, with torques, its input coefficients
     glob0 = list(fl.theta)
     n_lin = len(glob0)
     if spec.coulomb:
@@ -551,8 +565,12 @@ def _fit_nonlinear(
         glob0 += [start.kappa / KAPPA_SCALE if start is not None and start.spec.cubic else 0.0]
     ng = len(glob0)
     nr = len(runs)
-    scale_x0 = np.abs(lin0[:, :s]).mean(axis=0) + 1e-12
-    p0 = np.concatenate([glob0, (lin0[:, :s] / scale_x0).ravel()])
+    # The torque gains and offsets are fitted with the states: those of the linear part's fit
+    # absorb what it lacks (cubic stiffness on simulator set 5000: gain 433 for the true
+    # 1/(J N) = 400, offsets -0.004 rad/s^2 for 0), and held fixed they left 1.13 of the 2.8
+    # micro-radians the baseline misses even with the true belts and kappa (0.13 refitted).
+    scale_x0 = np.abs(lin0).mean(axis=0) + 1e-12
+    p0 = np.concatenate([glob0, (lin0 / scale_x0).ravel()])
 
     def unpack(p: np.ndarray) -> tuple[np.ndarray, tuple[float, float], float, np.ndarray]:
         i = n_lin
@@ -563,13 +581,12 @@ def _fit_nonlinear(
             i += 2
         if spec.cubic:
             kap = float(p[i]) * KAPPA_SCALE
-        lin = lin0.copy()
-        lin[:, :s] = p[ng:].reshape(nr, s) * scale_x0
+        lin = p[ng:].reshape(nr, k_lin) * scale_x0
         return p[:n_lin], fr, kap, lin
 
     def steps_for(p: np.ndarray) -> tuple[_Step, np.ndarray]:
         th, fr, kap, lin = unpack(p)
-        return _step_matrices(base, spec, runs, lin, th, fr, kap), lin[:, :s]
+        return _step_matrices(base, spec, runs, lin, th, fr, kap), lin
 
     unit = 1.0
 
@@ -579,32 +596,34 @@ def _fit_nonlinear(
     last: dict[bytes, tuple[_Step, np.ndarray, np.ndarray]] = {}  # the last residual's simulation
 
     def resid(p: np.ndarray) -> np.ndarray:
-        st, x0 = steps_for(p)
-        out = _propagate([st], [x0])[0]
+        st, lin = steps_for(p)
+        out = _propagate([st], [lin[:, :s]])[0]
         last.clear()
-        last[p.tobytes()] = (st, x0, out)
+        last[p.tobytes()] = (st, lin, out)
         return residual_of(out)
 
     def jac(p: np.ndarray) -> np.ndarray:
         """Forward differences, all columns in one batched simulation: each global parameter
-        alone, and each initial-state component of every run at once (the runs are separate).
-        At the point of the last residual (least_squares asks for the Jacobian where it has just
-        accepted a step) that residual's simulation is the base column's."""
+        alone, and each linear coefficient (initial-state component, input coefficient) of every
+        run at once (the runs are separate). At the point of the last residual (least_squares
+        asks for the Jacobian where it has just accepted a step) that residual's simulation is
+        the base column's."""
         seen = last.get(p.tobytes())
-        st0, x00 = (seen[0], seen[1]) if seen is not None else steps_for(p)
+        st0, lin00 = (seen[0], seen[1]) if seen is not None else steps_for(p)
+        x00 = lin00[:, :s]
         hs = 1e-6 * np.maximum(np.abs(p), 1e-2)
         steps, x0s = [st0], [x00]
         for g in range(ng):
             pp = p.copy()
             pp[g] += hs[g]
-            st, x0 = steps_for(pp)
+            st, lin = steps_for(pp)
             steps.append(st)
-            x0s.append(x0)
-        for k in range(s):
-            x0 = x00.copy()
-            x0[:, k] += 1e-6 * scale_x0[k]
-            steps.append(st0)
-            x0s.append(x0)
+            x0s.append(lin[:, :s])
+        for k in range(k_lin):
+            lin = lin00.copy()
+            lin[:, k] += 1e-6 * scale_x0[k]
+            steps.append(st0 if k < s else _with_inputs(st0, lin[:, s:]))
+            x0s.append(lin[:, :s])
         if seen is not None:  # the base simulation is the residual's: not run again
             outs = [seen[2], *_propagate(steps[1:], x0s[1:])]
         else:
@@ -614,10 +633,10 @@ def _fit_nonlinear(
         for g in range(ng):
             jm[:, g] = (residual_of(outs[1 + g]) - r0) / hs[g]
         per = r0.size // nr
-        for k in range(s):
+        for k in range(k_lin):
             d = (residual_of(outs[1 + ng + k]) - r0) / 1e-6  # per unit of the scaled parameter
             for r in range(nr):
-                jm[r * per : (r + 1) * per, ng + s * r + k] = d[r * per : (r + 1) * per]
+                jm[r * per : (r + 1) * per, ng + k_lin * r + k] = d[r * per : (r + 1) * per]
         return jm
 
     unit = _residual_unit(resid(p0))
@@ -632,17 +651,29 @@ def _fit_nonlinear(
         xtol=1e-8,
         ftol=1e-8,
     )
-    th, fr, kap, _ = unpack(sol.x)
+    th, fr, kap, lin_fit = unpack(sol.x)
     fm = FittedModel(spec, th, fr, kap)
-    lin_all = fl.lin_train.copy()
-    lin_all[:, :s] = arrival_states(base, fm, train, fl.lin_train)
+    start_all = fl.lin_train.copy()
+    start_all[idx] = lin_fit
+    # every training run's coefficients under the fitted model, torque gains free per run (their
+    # median is what the held-out runs use)
+    lin_all = arrival_states(base, fm, train, start_all, free=range(k_lin))
     return replace(fm, lin_train=lin_all)
 
 
 def arrival_states(
-    base: Identification, fm: FittedModel, runs: Sequence[DecayRun], lin: np.ndarray, steps: int = 6
+    base: Identification,
+    fm: FittedModel,
+    runs: Sequence[DecayRun],
+    lin: np.ndarray,
+    steps: int = 6,
+    free: Iterable[int] | None = None,
 ) -> np.ndarray:
-    """Each run's initial state under the nonlinear ``fm``: Gauss-Newton from the linear one.
+    """Each run's linear coefficients under the nonlinear ``fm``: Gauss-Newton from ``lin``.
+
+    Fitted: the columns ``free`` -- by default the initial state and, where the data carry
+    torques, the offsets (the torque gains stay as given: the training median for a held-out
+    run). Returns every column, those not fitted as given.
 
     The Jacobian is the nonlinear model's own sensitivity (forward differences, every state
     component of every run in one batched simulation), and a run takes a step only where it
@@ -652,24 +683,31 @@ def arrival_states(
     worse than the baseline.)"""
     y, _ = stack_y(runs)
     s = fm.spec.n_states
+    k_lin = lin.shape[1]
+    if free is None:
+        gains = set(gain_columns(s, k_lin))
+        free = [k for k in range(k_lin) if k not in gains]
+    cols = sorted(free)
     st = _step_matrices(base, fm.spec, runs, lin, fm.theta, fm.friction, fm.kappa)
-    cur = lin[:, :s].astype(float).copy()
+    cur = lin.astype(float).copy()
     h = 1e-6 * (np.abs(cur).mean(axis=0) + 1e-12)
 
     def sse(out: np.ndarray) -> np.ndarray:
         return np.asarray(np.sum((y - out) ** 2, axis=(1, 2)))
 
-    def probed(x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Outputs at x0 and their sensitivity, in one batched simulation (x0, x0 + h_k e_k):
-        a trial is simulated with its own probes, so a run that takes the step has its next
-        Jacobian already, and one that does not keeps the one it had."""
-        outs = _propagate([st] * (s + 1), [x0] + [x0 + h[k] * np.eye(s)[k] for k in range(s)])
-        return outs[0], np.stack([(o - outs[0]) / h[k] for k, o in enumerate(outs[1:])], axis=-1)
+    def probed(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Outputs at coefficients c and their sensitivity, in one batched simulation (c,
+        c + h_k e_k): a trial is simulated with its own probes, so a run that takes the step has
+        its next Jacobian already, and one that does not keeps the one it had."""
+        trials = [c] + [c + h[k] * np.eye(k_lin)[k] for k in cols]
+        outs = _propagate([_with_inputs(st, t[:, s:]) for t in trials], [t[:, :s] for t in trials])
+        return outs[0], np.stack([(o - outs[0]) / h[k] for k, o in zip(cols, outs[1:], strict=True)], axis=-1)
 
     out, jac = probed(cur)
     err = sse(out)
     for _ in range(steps):
-        trial = cur + solve_x0(jac, y - out)
+        trial = cur.copy()
+        trial[:, cols] += solve_x0(jac, y - out)
         out_t, jac_t = probed(trial)
         err_t = sse(out_t)
         better = err_t < err

@@ -103,13 +103,11 @@ def fitted_arrival(
     lin = fit_fixed_gains(basis, y, cols, values)
     if not fm.spec.nonlinear:
         return lin, simulate(base, fm, runs, lin)
-    s = fm.spec.n_states
     alt = lin.copy()
     alt[:, :4] = fitted_arrival(base, baseline_model(base), runs)[0][:, :4]
     best_lin, best_y, best_e = lin, np.zeros(0), np.full(len(runs), np.inf)
     for start in (lin, alt):
-        cand = lin.copy()
-        cand[:, :s] = arrival_states(base, fm, runs, start)
+        cand = arrival_states(base, fm, runs, start)
         out = simulate(base, fm, runs, cand)
         e = np.sum((y - bounded(out)[0]) ** 2, axis=(1, 2))
         better = e < best_e
