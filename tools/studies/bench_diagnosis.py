@@ -131,12 +131,12 @@ def _simulator_set(
     folder: Path, effects: tuple[str, ...], seed: int, noise_mm: float = SIMULATOR_NOISE_MM
 ) -> dict[str, Any]:
     """A set from ``scara record``'s machinery (the truth kept in memory, never in the folder)."""
-    from tools.studies.record import record_set, record_truth
+    from tools.studies.record import record_set, record_truth, robot_for
 
     options = simulator_options(effects, seed, noise_mm)
     record_set(options, folder)
     truth = record_truth(options)
-    out: dict[str, Any] = {}
+    out: dict[str, Any] = {"noise_rad": noise_mm / (robot_for(options).laser_radius_m * 1000.0)}
     if "tooth_engagement" in effects:
         out["period_counts"] = options.tooth_period_counts
     if "coulomb_friction" in effects:
@@ -162,6 +162,7 @@ def _independent_set(folder: Path, effects: tuple[str, ...], seed: int) -> dict[
         "dt": truth.shape.dt,
         "record_s": truth.shape.record_s,
         "belts": dict(truth.belts),
+        "noise_rad": truth.shape.noise_rad,
     }
     if "tooth_engagement" in e:
         out["period_counts"] = e["tooth_engagement"]["period_counts"]
@@ -203,6 +204,7 @@ def param_errors(doc: dict[str, Any], truth: dict[str, Any]) -> dict[str, float]
 def run_job(job: Job) -> dict[str, Any]:
     """Generate one set, diagnose it, score it (module level: runs in worker processes)."""
     from sim_backend.analysis.diagnosis import diagnose
+    from sim_backend.analysis.diagnosis.gain import METRIC_DYNAMICS
     from sim_backend.measurement import read_set
 
     with tempfile.TemporaryDirectory(prefix="scara-bench-diag-") as tmp:
@@ -236,6 +238,12 @@ def run_job(job: Job) -> dict[str, Any]:
                 error = str(exc)
         t2 = time.perf_counter()
     named = {f["effect"] for f in doc["findings"]}
+    g = doc["gain"]
+    # The largest held-out gain any model can show on the dynamics metric: an exact model still
+    # leaves the laser noise (sd noise_rad on each channel), so 1 - noise / baseline RMS.
+    ceiling = None
+    if g.get("baseline") and "noise_rad" in truth and g.get("metric") == METRIC_DYNAMICS:
+        ceiling = 1.0 - truth["noise_rad"] / g["baseline"]
     base_err = {}
     if "belts" in truth and "baseline" in doc:
         b = doc["baseline"]["params"]
@@ -248,6 +256,9 @@ def run_job(job: Job) -> dict[str, Any]:
         "all_named": set(job.effects) <= named,
         "false": sorted(named - set(job.effects)),
         "gain": float(doc["gain"]["relative_improvement"]),
+        "gain_rms_rad": [g.get("baseline"), g.get("extended")],
+        "noise_rad": truth.get("noise_rad"),
+        "gain_ceiling": ceiling,
         "false_gain_max": float(false_gain),
         "false_p_min": float(false_p),
         "hidden_best": hidden,
@@ -372,6 +383,11 @@ def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "sets_with_warnings": sum(bool(r.get("warnings")) for r in sel),
                 "errors": [r["error"] for r in sel if r["error"]],
                 "failed_seeds": [r["seed"] for r in sel if (effects and not r["all_named"]) or r["false"]],
+                "low_gain": [
+                    {"seed": r["seed"], "gain": r["gain"], "ceiling": r.get("gain_ceiling")}
+                    for r in with_finding
+                    if r["gain"] < TARGETS["gain"]
+                ],
             }
         )
     return out
@@ -424,6 +440,18 @@ def write_table(path: str | Path, doc: dict[str, Any], command: str) -> None:
             f"{s['false_gain_max']:.3f} ({s['false_p_min']:.2g}) | {gm} | {gw} | "
             f"{pe or '—'} | {s['diagnose_s_median']:.1f} ({s['diagnose_s_max']:.1f}) |"
         )
+    low = [(s, x) for s in doc["summary"] for x in s.get("low_gain", ())]
+    if low:
+        lines += [
+            "",
+            "Sets with a finding and a held-out gain below 0.2, with the largest gain any model could show "
+            "there (1 - laser noise / baseline held-out RMS; only for the dynamics metric):",
+            "",
+        ]
+        for s, x in low:
+            ceil = "—" if x["ceiling"] is None else f"{x['ceiling']:.3f}"
+            case = " + ".join(s["effects"]) or "none"
+            lines.append(f"- {s['generator']} {case} seed {x['seed']}: gain {x['gain']:.3f}, ceiling {ceil}")
     lines.append("")
     text = "\n".join(lines)
     p = Path(path)
