@@ -45,7 +45,12 @@ from sim_backend.physics.arm import ArmGeometry, BeltParams, inverse_mass_matric
 from sim_backend.physics.plant import FRICTION_SMOOTHING_RAD_S
 
 DECIMATE = 3  # the nonlinear fit compares every third sample (the simulation runs at every one)
-NONLINEAR_SUBSTEPS = 2  # exponential Euler at dt/2 in the extended nonlinear model
+# Exponential Euler at dt/4 in the extended nonlinear model. With the true belts and friction of
+# a noise-free simulator friction set (225049330), each held-out run's arrival, gains and offsets
+# fitted, the model leaves 0.37 urad at dt/2, 0.14 at dt/4, 0.022 at dt/10 (the plant's own step)
+# of the 9 urad the baseline misses; at dt/2 that residue took a false 52 Hz extra mode (1.03e-4
+# of the motion, the MIN_SIGNAL_SHARE floor 1e-4). The compiled loop makes dt/4 cost little more.
+NONLINEAR_SUBSTEPS = 4
 NONLINEAR_MAX_RUNS = 12  # training runs used to fit the nonlinear extensions (speed)
 NONLINEAR_MAX_NFEV = 30
 LINEAR_MAX_NFEV = 20
