@@ -176,6 +176,21 @@ def test_paired_test_is_one_sided_and_guards_degenerate_input() -> None:
     assert gain.paired_test(np.array([np.nan, 1.0]), np.array([1.0, 1.0])) == (0.0, 1.0)
 
 
+def test_the_arrival_test_is_one_sided_on_squared_errors_and_guards_degenerate_input() -> None:
+    e = np.array([1.0, 1.1, 0.9, 1.05]) * 1e-5
+    worse = e * np.array([1.2, 1.1, 1.3, 1.15])
+    t, p = gain.paired_sq_test(e, worse)
+    assert t < 0 and p > 0.5
+    d = e**2 - (0.5 * e) ** 2  # the differences the test is on, against scipy's paired t test
+    t, p = gain.paired_sq_test(e, 0.5 * e)
+    ref = stats.ttest_1samp(d, 0.0, alternative="greater")
+    assert t == pytest.approx(ref.statistic, rel=1e-9) and p == pytest.approx(ref.pvalue, rel=1e-9)
+    assert gain.paired_sq_test(e[:1] * 2, e[:1]) == (0.0, 1.0)
+    assert gain.paired_sq_test(np.array([np.nan, 1.0]), np.array([1.0, 1.0])) == (0.0, 1.0)
+    same = np.full(4, 1e-5)
+    assert gain.paired_sq_test(2 * same, same) == (math.inf, 0.0)
+
+
 def test_a_diverged_prediction_is_a_rejection_not_an_overflow() -> None:
     """An unstable extension's simulation of a held-out run runs away (1e200, then inf and nan):
     its errors are taken at the bound, the comparison names the runs and rejects, no warning."""

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from sim_backend.analysis.diagnosis import Diagnosis
-from sim_backend.analysis.diagnosis.gain import ALPHA_GAIN, MIN_GAIN, TEST
+from sim_backend.analysis.diagnosis.gain import ALPHA_GAIN, MIN_GAIN, TEST, TEST_ARRIVAL
 from sim_backend.analysis.diagnosis.results import HeldOutPredictions
 from tools.reports.identify import plot_validation
 
@@ -79,7 +79,8 @@ def write_report(diag: Diagnosis, out: Path, set_name: str) -> None:
         "",
         "### Every held-out comparison (decides)",
         "",
-        f"Test: {TEST}; a finding needs p <= {ALPHA_GAIN:g} and a relative improvement >= {MIN_GAIN:g}.",
+        f"Test: {TEST} (tooth engagement, judged by arrival: {TEST_ARRIVAL}); a finding needs "
+        f"p <= {ALPHA_GAIN:g} and a relative improvement >= {MIN_GAIN:g}.",
         "",
         "| effect added | to | runs | RMS reference (urad) | RMS extended (urad) | improvement | t | p | "
         "stands |",

@@ -57,6 +57,11 @@ MIN_GAIN = 0.02
 # rad), a 4 % "gain" of that residual is no effect of the arm (docs/diagnosis.md).
 MIN_SIGNAL_SHARE = 1e-4
 TEST = "one-sided paired t test over held-out runs on ln(RMS_reference / RMS_extended)"
+# The arrival metric's test: each run's error there is mostly its own arrival scatter, which no
+# map of stop position can predict, so the per-run log ratios spread widely (-1.1..+1.3 on an
+# independent tooth set) whatever the effect; the differences of squared errors add up to the
+# pooled drop that the gain reports (a Diebold-Mariano test of equal predictive accuracy).
+TEST_ARRIVAL = "one-sided paired t test over held-out runs on RMS_reference^2 - RMS_extended^2"
 METRIC_DYNAMICS = (
     "RMS error (rad) of held-out runs, both channels, dynamics frozen from the training runs and "
     "each held-out run's own arrival state and offsets fitted"
@@ -232,6 +237,18 @@ def paired_test(e_ref: np.ndarray, e_ext: np.ndarray) -> tuple[float, float]:
     return t, float(stats.t.sf(t, d.size - 1))
 
 
+def paired_sq_test(e_ref: np.ndarray, e_ext: np.ndarray) -> tuple[float, float]:
+    """(t, one-sided p) of the paired t test on e_ref^2 - e_ext^2 > 0."""
+    if not (np.all(np.isfinite(e_ref)) and np.all(np.isfinite(e_ext))) or e_ref.size < 2:
+        return 0.0, 1.0
+    d = e_ref**2 - e_ext**2
+    sd = float(np.std(d, ddof=1))
+    if sd == 0:
+        return (math.inf, 0.0) if d.mean() > 0 else (0.0, 1.0)
+    t = float(d.mean() / (sd / math.sqrt(d.size)))
+    return t, float(stats.t.sf(t, d.size - 1))
+
+
 def compare(
     effect: str,
     base: Identification,
@@ -249,7 +266,8 @@ def compare(
     y_ext, lost = bounded(y_ext)
     e_r = per_run_rms(y, y_ref)
     e_e = per_run_rms(y, y_ext)
-    t, p = paired_test(e_r, e_e)
+    arrival = metric == METRIC_ARRIVAL
+    t, p = paired_sq_test(e_r, e_e) if arrival else paired_test(e_r, e_e)
     rms_r = float(np.sqrt(np.mean((y - y_ref) ** 2)))
     rms_e = float(np.sqrt(np.mean((y - y_ext) ** 2)))
     rel = (rms_r - rms_e) / rms_r if rms_r > 0 else 0.0
@@ -267,7 +285,7 @@ def compare(
         err_extended=tuple(float(v) for v in e_e),
         rms_reference=rms_r,
         rms_extended=rms_e,
-        test=TEST,
+        test=TEST_ARRIVAL if arrival else TEST,
         statistic=t,
         p_value=p,
         significant=bool(p <= ALPHA_GAIN and rel >= MIN_GAIN and share >= MIN_SIGNAL_SHARE and not diverged),

@@ -1,0 +1,152 @@
+"""The tooth-engagement held-out test on the independent plant: power on tooth sets, size on clean ones.
+
+``python -m tools.studies.tooth_power run CASE BASE_SEED N OUT.jsonl``: for seeds BASE_SEED ..
+BASE_SEED + N - 1, an independent set (``tests/independent_plant.py``; CASE ``tooth_engagement``
+or ``none``) is identified and, under the baseline dynamics, every run's arrival is predicted
+from its stop position leave-one-out without and with the sinusoid (``gain.arrival_loo``, what
+``diagnose`` compares when nothing else is found). One JSON row per set: the screening p
+(``checks.check_tooth``) and every run's squared error under both maps. The comparison is
+computed whether or not the screening nominates it, so the rows give the test's own null rate.
+
+``python -m tools.studies.tooth_power table OUT.jsonl [...]``: per set the p of each test --
+``t_log``: the paired t test on ln(RMS ratio) (``gain.paired_test``, the arrival test until
+issue 11's second session), ``t_sq``: the paired t test on the differences of squared errors
+(``gain.paired_sq_test``, the arrival test since), a Wilcoxon signed-rank test on the log
+ratios -- and the gain; then, per case, how many sets each test names (screening p <= 0.05,
+test p <= ALPHA_GAIN, gain >= MIN_GAIN) with a one-sided 95 % binomial bound. Not part of CI.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+
+def run(case: str, base_seed: int, n: int, out_path: str) -> None:
+    from sim_backend.analysis.diagnosis import checks, extensions, gain
+    from sim_backend.analysis.identify import identify, stack_y
+    from sim_backend.measurement import read_set
+    from tools.studies.bench_diagnosis import load_independent
+
+    mod = load_independent()
+    if mod is None:
+        raise SystemExit("the independent plant (tests/independent_plant.py) is absent")
+    effects = () if case == "none" else (case,)
+    with open(out_path, "a", encoding="utf-8") as out:
+        for seed in range(base_seed, base_seed + n):
+            t0 = time.perf_counter()
+            with tempfile.TemporaryDirectory() as tmp:
+                folder = Path(tmp) / "set"
+                truth = mod.make_set(folder, seed, effects)
+                mset = read_set(folder)
+            base = identify(mset)
+            st = checks.check_tooth(checks.run_views(base), np.random.default_rng(0), None)
+            ref = extensions.baseline_model(base)
+            runs = sorted(base.train + base.test, key=lambda r: (r.stop_counts, r.run))
+            y, _ = stack_y(runs)
+            _, y_fit = gain.fitted_arrival(base, ref, runs)
+            y_no, _ = gain.arrival_loo(base, ref, runs, False, None)
+            y_yes, periods = gain.arrival_loo(base, ref, runs, True, None)
+
+            def sse(yhat: np.ndarray, y: np.ndarray = y) -> list[float]:
+                return [float(v) for v in np.sum((y - yhat) ** 2, axis=(1, 2))]
+
+            row = {
+                "case": case,
+                "seed": seed,
+                "runs": len(runs),
+                "screen_p": st.p_value,
+                "nominated": bool(st.nominated),
+                "sse_no": sse(y_no),
+                "sse_yes": sse(y_yes),
+                "sse_fit": sse(y_fit),
+                "period": float(np.median(periods)) if periods else None,
+                "true_period": truth.effects.get("tooth_engagement", {}).get("period_counts"),
+                "s": round(time.perf_counter() - t0, 1),
+            }
+            out.write(json.dumps(row) + "\n")
+            out.flush()
+            print(f"{case} seed {seed}: {len(runs)} runs, {row['s']} s", file=sys.stderr)
+
+
+def tests(row: dict[str, Any]) -> dict[str, float]:
+    """The p of each candidate test on one row, and the pooled gain."""
+    from sim_backend.analysis.diagnosis import gain
+
+    a, b = np.sqrt(np.array(row["sse_no"])), np.sqrt(np.array(row["sse_yes"]))
+    d = np.log(a / b)
+    return {
+        "t_log": gain.paired_test(a, b)[1],
+        "t_sq": gain.paired_sq_test(a, b)[1],
+        "wilcoxon": float(stats.wilcoxon(d, alternative="greater").pvalue),
+        "gain": 1.0 - math.sqrt(float(np.sum(b**2) / np.sum(a**2))),
+    }
+
+
+def upper_bound(k: int, n: int, conf: float = 0.95) -> float:
+    """One-sided Clopper-Pearson upper bound of a rate seen k times in n."""
+    return 1.0 if k >= n else float(stats.beta.ppf(conf, k + 1, n - k))
+
+
+def lower_bound(k: int, n: int, conf: float = 0.95) -> float:
+    """One-sided Clopper-Pearson lower bound of a rate seen k times in n."""
+    return 0.0 if k <= 0 else float(stats.beta.ppf(1 - conf, k, n - k + 1))
+
+
+def table(paths: list[str]) -> str:
+    from sim_backend.analysis.diagnosis.gain import ALPHA_GAIN, MIN_GAIN
+
+    rows = [json.loads(ln) for p in paths for ln in Path(p).read_text(encoding="utf-8").splitlines() if ln]
+    lines = [
+        "| case | seed | runs | screening p | t_log p | t_sq p | wilcoxon p | gain |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    named: dict[str, dict[str, int]] = {}
+    for r in rows:
+        t = tests(r)
+        lines.append(
+            f"| {r['case']} | {r['seed']} | {r['runs']} | {r['screen_p']:.3g} | {t['t_log']:.3g} | "
+            f"{t['t_sq']:.3g} | {t['wilcoxon']:.3g} | {t['gain']:.3f} |"
+        )
+        c = named.setdefault(r["case"], {"sets": 0, "t_log": 0, "t_sq": 0, "wilcoxon": 0})
+        c["sets"] += 1
+        for k in ("t_log", "t_sq", "wilcoxon"):
+            c[k] += int(r["nominated"] and t[k] <= ALPHA_GAIN and t["gain"] >= MIN_GAIN)
+    lines += [
+        "",
+        "| case | sets | named by t_log | named by t_sq | named by wilcoxon |",
+        "|---|---|---|---|---|",
+    ]
+    for case, c in named.items():
+        n = c["sets"]
+
+        def cell(k: int, n: int = n, case: str = case) -> str:
+            if case == "none":
+                return f"{k}/{n} (rate <= {100 * upper_bound(k, n):.1f} %)"
+            return f"{k}/{n} (rate >= {100 * lower_bound(k, n):.1f} %)"
+
+        lines.append(f"| {case} | {n} | {cell(c['t_log'])} | {cell(c['t_sq'])} | {cell(c['wilcoxon'])} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) == 5 and argv[0] == "run":
+        run(argv[1], int(argv[2]), int(argv[3]), argv[4])
+        return 0
+    if len(argv) >= 2 and argv[0] == "table":
+        print(table(argv[1:]))
+        return 0
+    print(__doc__, file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
