@@ -59,6 +59,9 @@ DIVERGED_RAD = 1.0  # a diverged simulation's output: far off any record (micro-
 DIVERGED_STATE = 1e3  # a state beyond this (rad, rad/s) has run away: the simulation diverged
 KAPPA_SCALE = 1e5  # rad^-2 per unit of the fitted parameter
 FRICTION_SCALE = 1e-3  # N m per unit of the fitted parameter
+# The smallest scale of an input coefficient (an offset: rad/s^2; a torque gain is ~1e2): a
+# column of zeros (offsets of a set without static torque) must still be probed and stepped.
+INPUT_COEF_FLOOR = 1e-3
 
 
 @dataclass(frozen=True)
@@ -574,7 +577,7 @@ def _fit_nonlinear(
     # absorb what it lacks (cubic stiffness on simulator set 5000: gain 433 for the true
     # 1/(J N) = 400, offsets -0.004 rad/s^2 for 0), and held fixed they left 1.13 of the 2.8
     # micro-radians the baseline misses even with the true belts and kappa (0.13 refitted).
-    scale_x0 = np.abs(lin0).mean(axis=0) + 1e-12
+    scale_x0 = _coef_scale(lin0, s)
     p0 = np.concatenate([glob0, (lin0 / scale_x0).ravel()])
 
     def unpack(p: np.ndarray) -> tuple[np.ndarray, tuple[float, float], float, np.ndarray]:
@@ -666,6 +669,14 @@ def _fit_nonlinear(
     return replace(fm, lin_train=lin_all)
 
 
+def _coef_scale(lin: np.ndarray, n_states: int) -> np.ndarray:
+    """Each linear coefficient's scale: its mean magnitude over the runs (inputs at least
+    INPUT_COEF_FLOOR)."""
+    scale = np.abs(lin).mean(axis=0) + 1e-12
+    scale[n_states:] = np.maximum(scale[n_states:], INPUT_COEF_FLOOR)
+    return scale
+
+
 def arrival_states(
     base: Identification,
     fm: FittedModel,
@@ -695,7 +706,7 @@ def arrival_states(
     cols = sorted(free)
     st = _step_matrices(base, fm.spec, runs, lin, fm.theta, fm.friction, fm.kappa)
     cur = lin.astype(float).copy()
-    h = 1e-6 * (np.abs(cur).mean(axis=0) + 1e-12)
+    h = 1e-6 * _coef_scale(cur, s)
 
     def sse(out: np.ndarray) -> np.ndarray:
         return np.asarray(np.sum((y - out) ** 2, axis=(1, 2)))
