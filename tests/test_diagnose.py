@@ -99,8 +99,10 @@ def test_the_hidden_effect_is_named(hidden):
 
 @pytest.mark.slow
 @pytest.mark.xfail(
-    reason="known, not yet fixed: on this simulator's sets the held-out comparison sometimes also "
-    "accepts a false finding (docs/diagnosis.md, 'Not met', with the measured rate)",
+    reason="known: on this simulator's noise-free sets the held-out comparison accepted a false "
+    "finding beside cubic stiffness and payload (docs/diagnosis.md, 'Rates before and after issue "
+    "11'); since the nonlinear models fit their own torque gains, none in the 17 noise-free sets "
+    "measured (docs/diagnosis.md, 'Not met'): too few to enforce a per-draw rate under 0.1 %",
     strict=False,
 )
 def test_nothing_but_the_hidden_effect_is_named(hidden):
