@@ -154,3 +154,54 @@ def test_split_ratios_are_the_between_share_of_every_cut() -> None:
                 f"seed {SEED}: row {row}, cut {k}"
             )
     assert np.all(checks._split_ratios(np.ones((2, 5))) == 0)
+
+
+# --- check_tooth: the trend it removes, and its screening level ------------------------------
+
+
+def _tooth(rng: np.random.Generator) -> checks.RunViews:
+    """24 runs whose arrival state has a ripple of a random tooth period (450-700 counts)."""
+    from test_split_and_thresholds import _tooth_views
+
+    return _tooth_views(rng, float(rng.uniform(450, 700)))
+
+
+@pytest.mark.parametrize("grouped", [False, True], ids=["one group", "payload groups"])
+def test_the_tooth_trend_is_a_shared_quadratic_plus_each_groups_level_and_slope(grouped: bool) -> None:
+    """The trend removed before the sinusoid search (docstring: "with payload groups the trend
+    is fitted per group"): a quadratic in stop position shared by every run, and with groups a
+    level and a slope of the heavier group's own, nothing else (its column space, exactly)."""
+    rng = np.random.default_rng(SEED)
+    views = _tooth(rng)
+    heavier = frozenset(int(r) for r in rng.choice(np.arange(1, 25), 12, replace=False)) if grouped else None
+    st = checks.check_tooth(views, np.random.default_rng(SEED), heavier=heavier)
+    stops = np.array([r.stop_counts for r in views.runs], dtype=float)
+    x = (stops - stops.mean()) / np.ptp(stops)
+    cols = [np.ones_like(x), x, x * x]
+    if grouped:
+        g = np.array([r.run in heavier for r in views.runs], dtype=float)
+        cols += [g, g * x]
+    want = np.column_stack(cols)
+    trend = np.asarray(st.plot["trend"])
+    why = f"seed {SEED}, groups {sorted(heavier) if heavier else None}"
+    assert np.linalg.matrix_rank(trend) == trend.shape[1] == want.shape[1], why
+    for m, name in ((want, "expected in the trend"), (trend, "trend in the expected")):
+        other = trend if m is want else want
+        coef, *_ = np.linalg.lstsq(other, m, rcond=None)
+        assert np.max(np.abs(other @ coef - m)) < 1e-9, f"{why}: a column {name} is missing"
+
+
+@pytest.mark.parametrize("grouped", [False, True], ids=["one group", "payload groups"])
+def test_a_tooth_p_value_at_the_screening_level_nominates_and_just_above_it_does_not(grouped, monkeypatch) -> None:
+    """Nominated at p <= NOMINATE_P (docs/diagnosis.md: "p <= 0.05"): the level set to the very
+    p-value a clear ripple gets, the same draw is nominated; set one ulp below it, it is not."""
+    rng = np.random.default_rng(SEED)
+    views = _tooth(rng)
+    heavier = frozenset(range(1, 25, 2)) if grouped else None
+    st = checks.check_tooth(views, np.random.default_rng(SEED), heavier=heavier)
+    why = f"seed {SEED}: {st.p_value=}, {st.value=}, {st.nominated=}"
+    assert st.nominated and st.value >= checks.TOOTH_MIN_SHARE, why
+    for level, nominated in ((st.p_value, True), (math.nextafter(st.p_value, 0.0), False)):
+        monkeypatch.setattr(checks, "NOMINATE_P", level)
+        again = checks.check_tooth(views, np.random.default_rng(SEED), heavier=heavier)
+        assert again.p_value == st.p_value and again.nominated is nominated, f"{why}; level {level!r}"

@@ -4,19 +4,37 @@ of `scara bench mutation`'s seed-24 sample, docs/benchmarks.md).
 Each of these was a mutant no test noticed: a reading's default fault code, the report's
 round-trip resolution, a frozen scale, the CiA 402 statusword patterns, the drive dictionary's
 power-on values, the CAN link's default receive window, and the round trip a Modbus TCP link
-measures at open().
+measures at open(). Later (session 5): the quick-stop deceleration's default against both
+documents, and the PDOs a drive ships beyond the two the link uses, disabled at open() on their
+CiA 301 COB-IDs.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import re
+from pathlib import Path
 
 import pytest
 
-from hal.can.link import CanLinkConfig, CanOpenLink, DriveState, cia402_dictionary, decode_statusword
+import hal.can.emulator
+from hal.can import eds
+from hal.can.link import (
+    PDO_NOT_VALID,
+    QUICK_STOP_DECEL_DEFAULT,
+    CanLinkConfig,
+    CanOpenLink,
+    DriveState,
+    _pdo_records,
+    cia402_dictionary,
+    decode_statusword,
+)
+from hal.modbus import link as modbus_link
 from hal.interface import AxisReading, AxisScale, LinkStats
 from sim_backend.physics.robots import ROBOT1
 from tools.backends import modbus as bm
+from tools.backends.can import start_can_emulated
 from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
 
 
@@ -78,3 +96,70 @@ def test_a_tcp_link_on_a_drive_clock_measures_its_round_trip_at_open() -> None:
         assert 0.0 < rtt < link.cfg.timeout_s * (link.cfg.retries + 1), rtt
     finally:
         close()
+
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+@pytest.mark.parametrize(
+    "doc, pattern",
+    [
+        ("can.md", r"\| 0x6085 \|[^\n]*default (\d+) \((\d+) rad/s\^2\)"),
+        ("modbus.md", r"\| QUICK_STOP_DECEL \|[^\n]*default (\d+): (\d+) rad/s\^2\)"),
+    ],
+)
+def test_the_quick_stop_deceleration_default_is_the_documented_one(doc: str, pattern: str) -> None:
+    """Both drives' own ramp: the documented counts/s^2, which are the documented rad/s^2 at the
+    motor at 4000 counts per revolution (1000 lines, quadrature), rounded to a whole count."""
+    m = re.search(pattern, (DOCS / doc).read_text(encoding="utf-8"))
+    assert m, f"docs/{doc} no longer states the quick-stop deceleration's default"
+    counts, rad_s2 = int(m[1]), int(m[2])
+    assert counts == round(rad_s2 * 4000 / (2 * math.pi)), (doc, counts, rad_s2)
+    assert QUICK_STOP_DECEL_DEFAULT == modbus_link.QUICK_STOP_DECEL_DEFAULT == counts
+    assert cia402_dictionary(3)[0x6085].default == counts
+    assert modbus_link.ModbusLinkConfig("tcp").quick_stop_decel_counts_s2 == counts
+
+
+#: CiA 301's predefined connection set: the COB-ID of PDO n is base + (n - 1) * 0x100 + node id
+PREDEFINED_COB_BASE = {
+    ("RPDO", 2): 0x300,
+    ("RPDO", 3): 0x400,
+    ("RPDO", 4): 0x500,
+    ("TPDO", 2): 0x280,
+    ("TPDO", 3): 0x380,
+    ("TPDO", 4): 0x480,
+}
+PDO_COM_INDEX = {"RPDO": 0x1400, "TPDO": 0x1800}
+PDO_MAP_INDEX = {"RPDO": 0x1600, "TPDO": 0x1A00}
+
+
+def _drive_with_four_pdos(node_id: int, rated_torque_mnm: int = 1000):
+    """A drive's dictionary that ships PDOs 2-4 both ways, enabled on their predefined COB-IDs."""
+    od = cia402_dictionary(node_id, rated_torque_mnm)
+    for (kind, n), base in PREDEFINED_COB_BASE.items():
+        _pdo_records(od, PDO_COM_INDEX[kind] + n - 1, PDO_MAP_INDEX[kind] + n - 1, f"{kind} {n}", base + node_id, [])
+    return od
+
+
+def test_open_disables_the_other_pdos_a_drive_ships_on_their_own_cob_ids(tmp_path, monkeypatch) -> None:
+    """A drive with PDOs 2-4 enabled (its EDS lists them): open() leaves only PDO 1 of each
+    direction valid and writes each other one's predefined COB-ID with the not-valid bit 31."""
+    monkeypatch.setattr(hal.can.emulator, "cia402_dictionary", _drive_with_four_pdos)
+    paths = []
+    for node_id in (1, 2):
+        path = tmp_path / f"drive{node_id}.eds"
+        eds.export(_drive_with_four_pdos(node_id), path)
+        paths.append(str(path))
+    cfg = controller_config(ROBOT1, "original")
+    start, _ = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
+    s = start_can_emulated(ROBOT1, cfg, start, eds=tuple(paths), rx_timeout_s=0.5)
+    try:
+        for ax in s.emulator.axes:
+            node_id = ax.node.id
+            for (kind, n), base in PREDEFINED_COB_BASE.items():
+                got = ax.node.sdo[PDO_COM_INDEX[kind] + n - 1][1].raw
+                assert got == PDO_NOT_VALID | (base + node_id), (node_id, kind, n, hex(got))
+            for kind, base in (("RPDO", 0x200), ("TPDO", 0x180)):
+                assert ax.node.sdo[PDO_COM_INDEX[kind]][1].raw == base + node_id, (node_id, kind)
+    finally:
+        s.close()

@@ -14,7 +14,9 @@ from hal.modbus.link import (
     REG_CONTROL,
     REG_ENCODER_SAMPLES,
     REG_FAULT,
+    REG_PROFILE_VELOCITY,
     REG_STATUS,
+    UINT32_MAX,
     ControlBit,
     DriveFault,
     ModbusLink,
@@ -30,7 +32,8 @@ CPR = 1000.0
 
 class RecordingClient:
     def __init__(self) -> None:
-        self.writes: list[list[int]] = []
+        self.writes: list[list[int]] = []  # the cycles' writes, CONTROL .. CYCLE
+        self.other_writes: list[tuple[int, list[int]]] = []  # (address, values) elsewhere
         self.status = 0
         self.fault = 0
         self.samples = [0, 0]
@@ -49,7 +52,9 @@ class RecordingClient:
         return self._answer()
 
     def write_registers(self, address: int, values: list[int], **_: object) -> _Response:
-        assert address == REG_CONTROL
+        if address != REG_CONTROL:
+            self.other_writes.append((address, list(values)))
+            return _Response([])
         self.writes.append(list(values))
         return _Response([])
 
@@ -57,9 +62,11 @@ class RecordingClient:
         return self._answer()
 
 
-def _link(use_fc23: bool = True) -> tuple[ModbusLink, RecordingClient]:
+def _link(use_fc23: bool = True, profile: bool = False) -> tuple[ModbusLink, RecordingClient]:
     link = ModbusLink(
-        ModbusLinkConfig("tcp", port="127.0.0.1", use_fc23=use_fc23), (AxisScale(CPR), AxisScale(CPR)), 0.004
+        ModbusLinkConfig("tcp", port="127.0.0.1", use_fc23=use_fc23, profile=profile),
+        (AxisScale(CPR), AxisScale(CPR)),
+        0.004,
     )
     client = RecordingClient()
     link._client = client  # type: ignore[assignment]
@@ -134,3 +141,67 @@ def test_a_sample_counter_that_did_not_move_keeps_the_samples_tick() -> None:
     link.sync()
     fb = link.read(2)
     assert [a.sample_tick for a in fb.axes] == [2, 1]
+
+
+def _uint32_regs(x: float) -> list[int]:
+    """A profile limit as the drive reads it: counts, at least 1, at most 2^32 - 1, high word first."""
+    c = min(max(round(x * CPR), 1), UINT32_MAX)
+    return [c >> 16, c & 0xFFFF]
+
+
+def test_a_profile_move_sends_its_limits_once_and_its_targets_as_clamped_counts() -> None:
+    """Profile position: the limits (v, a, j of T then R, docs/modbus.md) in one fc16 when they
+    change, the targets as the cycle's setpoints (rounded counts, clamped to int32) with a
+    one-cycle NEW_SETPOINT edge."""
+    link, client = _link(profile=True)
+    limits = [(12.5, 800.0, 4.0e4), (7.25, 1e-9, 9e9)]  # R: a limit under one count, one over uint32
+    link.write([0.0, 0.0], True, False)
+    link.profile_move([1.2345, -2.0004], limits)
+    link.sync()
+    expected = [r for base in range(3) for i in range(2) for r in _uint32_regs(limits[i][base])]
+    assert client.other_writes == [(REG_PROFILE_VELOCITY, expected)], client.other_writes
+    w = client.writes[-1]
+    assert w[0] == int(ControlBit.ENABLE | ControlBit.NEW_SETPOINT), w
+    assert regs_to_int32(w[1], w[2]) == round(1.2345 * CPR) and regs_to_int32(w[3], w[4]) == round(-2.0004 * CPR)
+    link.write([1.2345, -2.0004], True, False)
+    link.sync()
+    assert client.writes[-1][0] == int(ControlBit.ENABLE)  # an edge: low again
+    link.write([0.0, 0.0], True, False)
+    link.profile_move([1e12, -1e12], limits)  # the same limits: not sent again
+    link.sync()
+    assert len(client.other_writes) == 1, client.other_writes
+    w = client.writes[-1]
+    assert (w[1], w[2]) == int32_to_regs(2**31 - 1) and (w[3], w[4]) == int32_to_regs(-(2**31)), w
+    assert w[0] == int(ControlBit.ENABLE | ControlBit.NEW_SETPOINT), w
+    link.profile_move([0.0, 0.0], [(12.5, 800.0, 4.0e4), (7.25, 1.0, 9e9)])  # a limit changed: sent
+    assert len(client.other_writes) == 2 and client.other_writes[1][1][6:8] == _uint32_regs(1.0)
+
+
+@pytest.mark.parametrize("kind", ["tcp", "rtu"])
+def test_pymodbus_leaves_a_silent_drives_connection_to_the_link(kind: str, monkeypatch) -> None:
+    """The link decides when a silent drive is lost (its retries, then a LINK fault the host
+    resets); pymodbus, left alone, closes the connection after ``retries + 3`` unanswered
+    requests. open() must raise pymodbus's count beyond a day of a silent drive at 1 kHz with
+    every try the configuration allows (the count pymodbus is told, through its public call)."""
+    from hal.modbus import link as modbus_link
+
+    told: list[int] = []
+    base = {"tcp": modbus_link.ModbusTcpClient, "rtu": modbus_link.ModbusSerialClient}[kind]
+
+    class Spy(base):  # type: ignore[misc, valid-type]
+        def set_max_no_responses(self, max_count: int) -> None:
+            told.append(max_count)
+            super().set_max_no_responses(max_count)
+
+        def connect(self) -> bool:  # no drive: open() stops at the connection
+            return False
+
+    monkeypatch.setattr(modbus_link, {"tcp": "ModbusTcpClient", "rtu": "ModbusSerialClient"}[kind], Spy)
+    cfg = ModbusLinkConfig(
+        kind, port="/dev/null-scara", tcp_port=1, retries=10, timeout_s=0.01, watchdog_timeout_ms=1000
+    )
+    link = ModbusLink(cfg, (AxisScale(CPR), AxisScale(CPR)), 0.02)
+    with pytest.raises(ConnectionError):
+        link.open()
+    day_of_tries = 86_400 * 1000 * (cfg.retries + 1)
+    assert len(told) == 1 and isinstance(told[0], int) and told[0] >= day_of_tries, (told, day_of_tries)

@@ -9,12 +9,12 @@ own limit just inside.
 from __future__ import annotations
 
 import pytest
-from controller_fixture import example_config, shaped_config
+from controller_fixture import base_dict, example_config, shaped_config
 
 from controller import config as ccfg
 from controller.faults import Fault
 from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, plan_move, step
-from controller.shaping import InputShaped, Unshaped
+from controller.shaping import AccelerationSmoother, InputShaped, Unshaped
 
 CFG = example_config("original")
 EPS_RAD = 1e-6
@@ -56,6 +56,19 @@ def test_every_shaper_method_plans_its_own_kind_of_move(method: str) -> None:
     moves = plan_move(shaped_config(method), [0.0, 20.0], (1.0, 30.0))
     want = Unshaped if method == "jerk" else InputShaped
     assert len(moves) == 2 and all(type(m) is want for m in moves), (method, moves)
+
+
+@pytest.mark.parametrize("preset", ["original", "smoother", "pid_tuning", "smoother_pid"])
+def test_without_a_shaper_the_smoother_alone_decides_the_kind_of_move(preset: str) -> None:
+    """Shaper "none": a smoothed move exactly when [smoother] is enabled. The method's text is
+    a fresh string, as a parsed file gives it (not the interned literal), so the dispatch must
+    compare it by value."""
+    d = ccfg.apply_preset(base_dict(), preset)
+    d.setdefault("shaper", {})["method"] = "".join(["no", "ne"])
+    cfg = ccfg.from_dict(d)
+    moves = plan_move(cfg, [0.0, 20.0], (1.0, 30.0))
+    want = AccelerationSmoother if cfg.smoother.enabled else Unshaped
+    assert len(moves) == 2 and all(type(m) is want for m in moves), (preset, cfg.smoother, moves)
 
 
 @pytest.mark.parametrize("method", ccfg.SHAPER_CHOICES)

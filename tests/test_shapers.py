@@ -171,3 +171,36 @@ def test_unshaped_generator_matches_ruckig():
     if rk is None:
         pytest.skip("ruckig is not installed (optional extra: pip install -e '.[ruckig]')")
     assert abs(unshaped_duration(ROBOT1) / rk - 1) < 0.01
+
+
+#: impulse times of each base shaper, in damped periods Td = 1 / (f sqrt(1 - z^2)) (the papers'
+#: closed forms: ZV, ZVD, EI at half periods, MZV at 3/8 periods, two-hump EI at half periods)
+GRID_PERIODS = {
+    "zv": (0.0, 0.5),
+    "zvd": (0.0, 0.5, 1.0),
+    "ei": (0.0, 0.5, 1.0),
+    "mzv": (0.0, 0.375, 0.75),
+    "ei2": (0.0, 0.5, 1.0, 1.5),
+}
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    method=st.sampled_from(sorted(GRID_PERIODS)),
+    f=st.floats(0.5, 500.0),
+    z=st.floats(0.0, 0.6),
+    tol=st.floats(0.01, 0.3),
+)
+def test_every_shaper_sits_on_the_damped_period_at_any_damping(method, f, z, tol):
+    """At heavy damping the damped period differs from the undamped one by 1 / sqrt(1 - z^2)
+    (25 % at z = 0.6): each shaper's impulses are where the closed form puts them in damped
+    periods, and its amplitudes are positive and sum to 1. (A survivor of ``scara bench
+    mutation``: EI's half period computed as f / sqrt(1 - z^2) changes the belts' z = 0.02 case
+    by 0.04 %, which no residual check sees.)"""
+    imp = design_shaper(method, f, z, ei_tolerance=tol)
+    td = 1.0 / (f * math.sqrt(1.0 - z * z))
+    expected = [c * td for c in GRID_PERIODS[method]]
+    assert imp.times_s == pytest.approx(expected, rel=1e-12, abs=1e-15), (method, f, z, imp.times_s, expected)
+    assert abs(sum(imp.amplitudes) - 1.0) < 1e-12 and min(imp.amplitudes) > 0, (method, f, z, imp)
+    if method in ("zv", "zvd", "mzv", "ei2"):  # exact cancellation of the design mode, damped
+        assert imp.residual(f, z) < 1e-9, (method, f, z, imp.residual(f, z))

@@ -534,10 +534,14 @@ class ModbusLink(DriveLink):
         self._last = axes
         return Feedback(tick=tick, axes=tuple(axes))
 
-    def write(self, commands: list[float], enable: bool, quick_stop: bool) -> None:
+    def _set_setpoints(self, positions_rad: list[float]) -> None:
+        """The next cycle's setpoints: counts, rounded, clamped to int32."""
         for i in range(2):
-            c = round(commands[i] * self.scales[i].counts_per_rad)
+            c = round(positions_rad[i] * self.scales[i].counts_per_rad)
             self._setpoint_counts[i] = min(max(c, INT32_MIN), INT32_MAX)
+
+    def write(self, commands: list[float], enable: bool, quick_stop: bool) -> None:
+        self._set_setpoints(commands)
         on = enable and not quick_stop
         self._control = int(ControlBit.ENABLE if on else ControlBit.DISABLE)
         if on and self.drive_quick_stop:
@@ -565,9 +569,7 @@ class ModbusLink(DriveLink):
                 self._profile_fault = r  # no move: the next read reports the fault
                 return
             self._limits_sent = regs
-        for i in range(2):
-            c = round(targets_rad[i] * self.scales[i].counts_per_rad)
-            self._setpoint_counts[i] = min(max(c, INT32_MIN), INT32_MAX)
+        self._set_setpoints(targets_rad)
         self._new_setpoint = True
         self._profile_running = True
         self._stats.extra["profile_moves"] += 1
