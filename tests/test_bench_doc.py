@@ -1,48 +1,78 @@
 """``scara bench`` writes a doc only where ``--doc PATH`` says (an installed package's own docs
-folder is site-packages): without it the results are printed and no file anywhere changes."""
+folder is site-packages): without it the results are printed and no file anywhere changes.
+
+The bench runs from a private copy of the packages and docs/ (``_private_tree``), so the check
+that its docs/ did not change sees only what the bench did: another process editing the working
+tree's docs/ while the test runs (a session at work, a concurrent ``scara bench --doc``) cannot
+fail it, and a bench writing next to its own package still does."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+#: what ``python -m tools bench`` imports, and the docs it could write next to itself
+PACKAGES = ("controller", "hal", "sim_backend", "tools", "docs")
 
 
-def _tree_state(root: Path) -> dict[str, float]:
-    return {str(p): p.stat().st_mtime_ns for p in (root / "docs").rglob("*") if p.is_file()}
+def _tree_state(root: Path) -> dict[str, str]:
+    """Every file of ``root``/docs by its content (a rewrite with the same text is no change)."""
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted((root / "docs").rglob("*"))
+        if p.is_file()
+    }
 
 
-def _scara(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+def _private_tree(dest: Path) -> Path:
+    for name in PACKAGES:
+        shutil.copytree(ROOT / name, dest / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    return dest
+
+
+def _scara(args: list[str], cwd: Path, root: Path = ROOT) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "tools", *args],
         capture_output=True,
         text=True,
         cwd=cwd,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        env={**os.environ, "PYTHONPATH": str(root), "PYTHONDONTWRITEBYTECODE": "1"},
         timeout=600,
     )
 
 
-def test_bench_soak_prints_without_doc_and_writes_only_the_given_path(tmp_path):
-    before = _tree_state(ROOT)
-    run = _scara(["bench", "soak", "--seconds", "0.3"], tmp_path)
+def test_bench_soak_prints_without_doc_and_writes_only_the_given_path(tmp_path, tmp_path_factory):
+    root = _private_tree(tmp_path_factory.mktemp("tree"))
+    before = _tree_state(root)
+    assert "docs/benchmarks.md" in before, "the private tree has no docs"
+    run = _scara(["bench", "soak", "--seconds", "0.3"], tmp_path, root)
     assert run.returncode == 0, run.stderr
     doc = json.loads(run.stdout)  # the results, printed
     assert doc["period_us"] == 1000.0 and doc["ticks"] > 0, doc
-    assert list(tmp_path.iterdir()) == [] and _tree_state(ROOT) == before
+    assert list(tmp_path.iterdir()) == [] and _tree_state(root) == before
 
     target = tmp_path / "out" / "soak.md"
     target.parent.mkdir()
-    run = _scara(["bench", "soak", "--seconds", "0.3", "--doc", str(target)], tmp_path)
+    run = _scara(["bench", "soak", "--seconds", "0.3", "--doc", str(target)], tmp_path, root)
     assert run.returncode == 0, run.stderr
     assert run.stdout.strip() == f"wrote {target}"
     assert f"`scara bench soak --seconds 0.3 --doc {target}`" in target.read_text()
     assert sorted(p.name for p in tmp_path.rglob("*")) == ["out", "soak.md"]
-    assert _tree_state(ROOT) == before
+    assert _tree_state(root) == before
+
+
+def test_the_docs_check_sees_a_doc_written_next_to_the_package(tmp_path) -> None:
+    """The check itself can fail: a bench that wrote docs/soak.md of its own tree is seen."""
+    root = _private_tree(tmp_path / "tree")
+    before = _tree_state(root)
+    (root / "docs" / "soak.md").write_text("# a soak the bench should not have written\n")
+    assert _tree_state(root) != before
 
 
 def test_bench_doc_has_no_default():

@@ -90,6 +90,20 @@ def test_segment_modes_of_a_noise_free_decay() -> None:
         )
 
 
+def test_a_third_unmodelled_mode_does_not_pull_mode_one_in_a_segment() -> None:
+    """The segments' ESPRIT has room for three modes: a third one above mode 2 (a belt mode the
+    model lacks) leaves mode 1's frequency exact in every segment (with room for two, it is off
+    by about 3 % or lost)."""
+    rng = np.random.default_rng(SEED)
+    modes = _modes(rng)
+    third = [(modes[0][0] * rng.uniform(3.5, 5.0), rng.uniform(0.005, 0.02))]
+    n, segments = 800, 8
+    free = np.stack([_decay(rng, modes, n)[0] + 0.5 * _decay(rng, third, n)[0] for _ in range(3)])
+    _, f1, _ = checks.segment_modes(free, DT, segments)
+    why = f"seed {SEED}: modes {modes}, third {third}"
+    np.testing.assert_allclose(f1, modes[0][0], rtol=1e-6, err_msg=why)
+
+
 def test_cubic_slope_and_shift_are_recovered_exactly() -> None:
     """Relative frequency 1 + slope a^2 per run (each run its own base frequency): the pooled
     slope is ``slope`` and the shift slope * max(a0)^2."""
