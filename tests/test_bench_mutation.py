@@ -109,3 +109,85 @@ def test_a_package_run_keeps_the_other_packages_and_replaces_its_own(tmp_path: P
     assert "| `controller/config.py` | 20 / 659 | 19 | 1 |" in text  # another package: kept
     assert "| `hal/sim.py` | 12 / 44 | 12 | 0 |" in text
     assert "hal/can/link.py` | 12 / 1700" not in text  # its own package: measured afresh
+
+
+def test_a_package_run_drops_the_runs_it_replaces(tmp_path: Path, monkeypatch) -> None:
+    doc = tmp_path / "benchmarks.md"
+    old_hal = bm.ModuleScore("hal/sim.py", total=44, run=8, killed=3, survived=5, seconds=9.0)
+    runs = [
+        "`scara bench mutation --packages controller --mutants 8 --seed 3` on 2026-12-14",
+        "`scara bench mutation --packages hal --mutants 8 --seed 4` on 2026-12-14",
+    ]
+    bm.write_section(doc, bm.section({**_results(), "hal": [old_hal]}, runs))
+    fresh = bm.ModuleScore("hal/sim.py", total=44, run=12, killed=12, survived=0, seconds=9.0)
+    monkeypatch.setattr(bm, "run", lambda *a, **k: {"hal": [fresh]})
+    monkeypatch.setitem(__import__("sys").modules, "cosmic_ray", object())
+    args = type("A", (), {"packages": "hal", "only": "", "mutants": 12, "seed": 1, "jobs": 1, "doc": doc})()
+    assert bm.main(args) == 0
+    text = doc.read_text()
+    assert "--seed 3` on 2026-12-14" in text  # controller's run: its rows are still in the doc
+    assert "--seed 4`" not in text and "--packages hal --mutants 12 --seed 1`" in text
+
+
+ANNOTATED = '''from __future__ import annotations
+
+LIMIT: int | None = 1 | 2
+
+
+def f(x: int | None = 4 | 8, *rest: list[int] | None, **kw: dict[str, int] | None) -> tuple[int, int] | None:
+    y: int | None = x | 16
+    return (y, 32 | 64) if y else None
+'''
+
+
+def test_annotation_spans_cover_the_annotations_and_nothing_else() -> None:
+    spans = bm.annotation_spans(ANNOTATED)
+    lines = ANNOTATED.splitlines()
+
+    def pos(line: int, text: str, nth: int = 0) -> tuple[int, int]:
+        col = -1
+        for _ in range(nth + 1):
+            col = lines[line - 1].index(text, col + 1)
+        return line, col
+
+    inside = [pos(3, "|"), pos(6, "|"), pos(6, "| None", 1), pos(6, "| None", 2), pos(6, "| None", 3), pos(7, "|")]
+    outside = [pos(3, "| 2"), pos(6, "| 8"), pos(7, "| 16"), pos(8, "| 64"), pos(3, "1"), pos(6, "4")]
+    assert all(bm.in_spans(p, spans) for p in inside), [p for p in inside if not bm.in_spans(p, spans)]
+    assert not any(bm.in_spans(p, spans) for p in outside), [p for p in outside if bm.in_spans(p, spans)]
+    # without the __future__ import the annotations are evaluated at definition time: kept
+    assert bm.annotation_spans(ANNOTATED.replace("from __future__ import annotations", "")) == []
+
+
+def test_the_mutants_left_out_are_cosmic_rays_own_annotation_mutants(tmp_path: Path) -> None:
+    """cosmic-ray's positions (parso's) against ``annotation_spans`` (ast's): of the module
+    above, every ``|`` mutant of an annotation is left out, every other mutant is kept."""
+    pytest.importorskip("cosmic_ray")
+    import subprocess
+    import sys
+
+    from cosmic_ray.work_db import WorkDB, use_db
+
+    (tmp_path / "annotated.py").write_text(ANNOTATED)
+    (tmp_path / "cr.toml").write_text(bm._config("annotated.py", ["tests"], 10.0))
+    subprocess.run(
+        [sys.executable, "-m", "cosmic_ray.cli", "init", "cr.toml", "cr.sqlite"],
+        cwd=tmp_path,
+        check=True,
+        capture_output=True,
+    )
+    spans = bm.annotation_spans(ANNOTATED)
+    with use_db(str(tmp_path / "cr.sqlite"), WorkDB.Mode.open) as db:
+        mutations = [w.mutations[0] for w in db.work_items]
+    out = [m for m in mutations if bm.in_spans(m.start_pos, spans)]
+    kept = [m for m in mutations if not bm.in_spans(m.start_pos, spans)]
+    lines = ANNOTATED.splitlines()
+    assert out and kept
+    for m in out:  # an operator inside an annotation: the text there is a type's
+        line, col = m.start_pos
+        assert lines[line - 1][col] == "|" and "BitOr" in m.operator_name, m
+    # each annotation's "|" gets the operators a value's "|" gets, and all of them are left out
+    value_bar = len([m for m in kept if m.start_pos == (6, lines[5].index("| 8"))])
+    sites = {m.start_pos for m in out}
+    assert value_bar >= 5 and len(out) == value_bar * len(sites) and len(sites) >= 4, (value_bar, sites)
+    assert {m.start_pos[0] for m in kept} >= {3, 6, 7, 8}  # the values' mutants are all kept
+    assert len(kept) == len(mutations) - len(out)

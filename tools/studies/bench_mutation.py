@@ -13,6 +13,7 @@ Install the tool with ``pip install -e .[mutation]`` (cosmic-ray).
 
 from __future__ import annotations
 
+import ast
 import datetime
 import math
 import os
@@ -166,6 +167,38 @@ class ModuleScore:
     seconds: float = 0.0
     survivors: list[Survivor] = field(default_factory=list)
     error: str = ""
+    annotations: int = 0  # mutants of a never-evaluated annotation, left out before sampling
+
+
+def annotation_spans(source: str) -> list[tuple[tuple[int, int], tuple[int, int]]]:
+    """Where a module's annotations are, (line, column) from and to, when the module never
+    evaluates them (``from __future__ import annotations``, PEP 563: each stays a string that
+    nothing here reads, no ``typing.get_type_hints``). A mutant inside one is equivalent by
+    construction (``X | None`` -> ``X - None`` only changes that string), so the bench leaves
+    them out before sampling and says how many. A module without the import evaluates its
+    annotations at definition time: none is left out."""
+    tree = ast.parse(source)
+    future = any(
+        isinstance(n, ast.ImportFrom) and n.module == "__future__" and any(a.name == "annotations" for a in n.names)
+        for n in tree.body
+    )
+    if not future:
+        return []
+    found: list[ast.expr] = []
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            a = node.args
+            args = [*a.posonlyargs, *a.args, *a.kwonlyargs, a.vararg, a.kwarg]
+            found += [x.annotation for x in args if x is not None and x.annotation is not None]
+            if node.returns is not None:
+                found.append(node.returns)
+        elif isinstance(node, ast.AnnAssign):
+            found.append(node.annotation)
+    return [((e.lineno, e.col_offset), (e.end_lineno or e.lineno, e.end_col_offset or 0)) for e in found]
+
+
+def in_spans(pos: tuple[int, int], spans: Sequence[tuple[tuple[int, int], tuple[int, int]]]) -> bool:
+    return any(lo <= tuple(pos) < hi for lo, hi in spans)
 
 
 def pytest_command(tests: Sequence[str]) -> str:
@@ -232,13 +265,23 @@ def mutate_module(
                 db.work_items, key=lambda w: (w.mutations[0].operator_name, w.mutations[0].occurrence)
             )
             score.total = len(items)
+            spans = annotation_spans((work / module).read_text(encoding="utf-8"))
+            skip = [w.job_id for w in items if in_spans(w.mutations[0].start_pos, spans)]
+            score.annotations = len(skip)
+            left_out = set(skip)
+            items = [w for w in items if w.job_id not in left_out]
             if 0 < mutants < len(items):
                 keep = {w.job_id for w in random.Random(f"{seed}:{module}").sample(items, mutants)}
-                skip = [w.job_id for w in items if w.job_id not in keep]
+                skip += [w.job_id for w in items if w.job_id not in keep]
+            if skip:
                 db.set_multiple_results(skip, WorkResult(worker_outcome=WorkerOutcome.SKIPPED))
         if progress:
-            n = mutants if 0 < mutants < score.total else score.total
-            progress(f"{module}: {n} of {score.total} mutants, ~{base:.1f} s each")
+            left = score.total - score.annotations
+            n = mutants if 0 < mutants < left else left
+            progress(
+                f"{module}: {n} of {score.total} mutants ({score.annotations} in annotations left out), "
+                f"~{base:.1f} s each"
+            )
         t0 = time.perf_counter()
         subprocess.run(
             ["cosmic-ray", "exec", "cr.toml", "cr.sqlite"],
@@ -372,6 +415,14 @@ def section(results: dict[str, list[ModuleScore]], runs: Sequence[str]) -> str:
                 f"| `{s.module}`{note} | {s.run} / {s.total} | {s.killed} | {s.survived} | {rate} "
                 f"| {s.seconds:.0f} |"
             )
+    left_out = [(s.module, s.annotations) for scores in results.values() for s in scores if s.annotations]
+    if left_out:
+        lines += [
+            "",
+            "Left out before sampling, as equivalent by construction (a mutant inside an annotation "
+            "of a module with `from __future__ import annotations`, which nothing evaluates; "
+            "`annotation_spans`): " + ", ".join(f"`{m}` {n}" for m, n in left_out) + ".",
+        ]
     done = {s.module for scores in results.values() for s in scores}
     missing = [m for pkg in results for m in FAST_TESTS[pkg] if m not in done]
     if missing:
@@ -412,6 +463,7 @@ def saved_section(path: str | Path) -> str | None:
 _RUN = re.compile(r"`(scara bench mutation [^`]*)` on (\d{4}-\d{2}-\d{2})")
 _ROW = re.compile(r"^\| `([^`]+)`(?: \(.*\))? \| (\d+) / (\d+) \| (\d+) \| (\d+) \| [^|]* \| (\d+) \|$")
 _SURVIVOR = re.compile(r"^- `([^`:]+):(\d+)` (\S+): `(.*)`$")
+_LEFT_OUT = re.compile(r"`([^`]+)` (\d+)")
 
 
 def parse_section(text: str) -> tuple[list[str], dict[str, ModuleScore]]:
@@ -426,7 +478,20 @@ def parse_section(text: str) -> tuple[list[str], dict[str, ModuleScore]]:
             mod, ln, op, diff = m.groups()
             if mod in scores:
                 scores[mod].survivors.append(Survivor(mod, int(ln), op, diff))
+        elif line.startswith("Left out before sampling"):
+            for mod, n in _LEFT_OUT.findall(line.split("):", 1)[-1]):
+                if mod in scores:
+                    scores[mod].annotations = int(n)
     return runs, scores
+
+
+def _run_packages(run: str) -> list[str]:
+    """The packages a run's command measured (its ``--packages``, default all); none for an
+    ``--only`` run, which measured some modules only."""
+    if " --only " in run:
+        return []
+    m = re.search(r"--packages (\S+)", run)
+    return m[1].strip("`").split(",") if m else list(FAST_TESTS)
 
 
 def main(args) -> int:
@@ -462,6 +527,8 @@ def main(args) -> int:
                 previous = {
                     m: s for m, s in previous.items() if not any(m in FAST_TESTS[p] for p in packages)
                 }
+    if not only:  # an earlier run whose packages this one measures afresh no longer stands
+        runs = [r for r in runs if not set(_run_packages(r)) <= set(packages)]
     runs = [*runs, f"`{command}` on {datetime.date.today().isoformat()}"]
 
     def merged(results: dict[str, list[ModuleScore]]) -> dict[str, list[ModuleScore]]:
