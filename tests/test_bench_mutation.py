@@ -129,7 +129,7 @@ def test_a_package_run_drops_the_runs_it_replaces(tmp_path: Path, monkeypatch) -
     assert "--seed 4`" not in text and "--packages hal --mutants 12 --seed 1`" in text
 
 
-ANNOTATED = '''from __future__ import annotations
+ANNOTATED = """from __future__ import annotations
 
 LIMIT: int | None = 1 | 2
 
@@ -137,7 +137,7 @@ LIMIT: int | None = 1 | 2
 def f(x: int | None = 4 | 8, *rest: list[int] | None, **kw: dict[str, int] | None) -> tuple[int, int] | None:
     y: int | None = x | 16
     return (y, 32 | 64) if y else None
-'''
+"""
 
 
 def test_annotation_spans_cover_the_annotations_and_nothing_else() -> None:
@@ -150,7 +150,14 @@ def test_annotation_spans_cover_the_annotations_and_nothing_else() -> None:
             col = lines[line - 1].index(text, col + 1)
         return line, col
 
-    inside = [pos(3, "|"), pos(6, "|"), pos(6, "| None", 1), pos(6, "| None", 2), pos(6, "| None", 3), pos(7, "|")]
+    inside = [
+        pos(3, "|"),
+        pos(6, "|"),
+        pos(6, "| None", 1),
+        pos(6, "| None", 2),
+        pos(6, "| None", 3),
+        pos(7, "|"),
+    ]
     outside = [pos(3, "| 2"), pos(6, "| 8"), pos(7, "| 16"), pos(8, "| 64"), pos(3, "1"), pos(6, "4")]
     assert all(bm.in_spans(p, spans) for p in inside), [p for p in inside if not bm.in_spans(p, spans)]
     assert not any(bm.in_spans(p, spans) for p in outside), [p for p in outside if bm.in_spans(p, spans)]

@@ -206,7 +206,9 @@ def test_the_tooth_trend_is_a_shared_quadratic_plus_each_groups_level_and_slope(
 
 
 @pytest.mark.parametrize("grouped", [False, True], ids=["one group", "payload groups"])
-def test_a_tooth_p_value_at_the_screening_level_nominates_and_just_above_it_does_not(grouped, monkeypatch) -> None:
+def test_a_tooth_p_value_at_the_screening_level_nominates_and_just_above_it_does_not(
+    grouped, monkeypatch
+) -> None:
     """Nominated at p <= NOMINATE_P (docs/diagnosis.md: "p <= 0.05"): the level set to the very
     p-value a clear ripple gets, the same draw is nominated; set one ulp below it, it is not."""
     rng = np.random.default_rng(SEED)

@@ -30,8 +30,8 @@ from hal.can.link import (
     cia402_dictionary,
     decode_statusword,
 )
-from hal.modbus import link as modbus_link
 from hal.interface import AxisReading, AxisScale, LinkStats
+from hal.modbus import link as modbus_link
 from sim_backend.physics.robots import ROBOT1
 from tools.backends import modbus as bm
 from tools.backends.can import start_can_emulated
@@ -137,7 +137,9 @@ def _drive_with_four_pdos(node_id: int, rated_torque_mnm: int = 1000):
     """A drive's dictionary that ships PDOs 2-4 both ways, enabled on their predefined COB-IDs."""
     od = cia402_dictionary(node_id, rated_torque_mnm)
     for (kind, n), base in PREDEFINED_COB_BASE.items():
-        _pdo_records(od, PDO_COM_INDEX[kind] + n - 1, PDO_MAP_INDEX[kind] + n - 1, f"{kind} {n}", base + node_id, [])
+        _pdo_records(
+            od, PDO_COM_INDEX[kind] + n - 1, PDO_MAP_INDEX[kind] + n - 1, f"{kind} {n}", base + node_id, []
+        )
     return od
 
 

@@ -6,6 +6,8 @@ tests/test_modbus_link.py; this file is the fast subset.)"""
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from hal.interface import AxisScale
@@ -162,7 +164,9 @@ def test_a_profile_move_sends_its_limits_once_and_its_targets_as_clamped_counts(
     assert client.other_writes == [(REG_PROFILE_VELOCITY, expected)], client.other_writes
     w = client.writes[-1]
     assert w[0] == int(ControlBit.ENABLE | ControlBit.NEW_SETPOINT), w
-    assert regs_to_int32(w[1], w[2]) == round(1.2345 * CPR) and regs_to_int32(w[3], w[4]) == round(-2.0004 * CPR)
+    assert regs_to_int32(w[1], w[2]) == round(1.2345 * CPR) and regs_to_int32(w[3], w[4]) == round(
+        -2.0004 * CPR
+    )
     link.write([1.2345, -2.0004], True, False)
     link.sync()
     assert client.writes[-1][0] == int(ControlBit.ENABLE)  # an edge: low again
@@ -205,3 +209,31 @@ def test_pymodbus_leaves_a_silent_drives_connection_to_the_link(kind: str, monke
         link.open()
     day_of_tries = 86_400 * 1000 * (cfg.retries + 1)
     assert len(told) == 1 and isinstance(told[0], int) and told[0] >= day_of_tries, (told, day_of_tries)
+
+
+@pytest.mark.parametrize(
+    "baud, use_fc23, chars, n, t35_ms",
+    [
+        (115200, True, 50, 1, 1.75),  # fc23: 27 B request + 23 B response; t3.5 fixed above 19200
+        (115200, False, 62, 2, 1.75),  # fc16 + fc03: two transactions
+        (9600, True, 50, 1, 3.5 * 11 / 9600 * 1e3),  # t3.5 is 3.5 characters at or below 19200
+    ],
+)
+def test_the_rtu_budget_explains_its_cycle_time_term_by_term(baud, use_fc23, chars, n, t35_ms) -> None:
+    """The refusal message's arithmetic (docs/modbus.md's RTU budget): characters on the wire,
+    2 t3.5 gaps a transaction, a turnaround each; the terms add up to the cycle time."""
+    b = ModbusLinkConfig("rtu", port="x", baudrate=baud, parity="E", stopbits=1, use_fc23=use_fc23).budget()
+    m = re.search(
+        r"(\d+) baud, (\d+) bits/char: .* = (\d+) chars = ([\d.]+) ms, "
+        r"(\d+) x t3.5 ([\d.]+) ms = ([\d.]+) ms, (\d+) x turnaround ([\d.]+) ms",
+        b.detail,
+    )
+    assert m, b.detail
+    wire_ms = chars * 11 / baud * 1e3
+    assert (int(m[1]), int(m[2]), int(m[3])) == (baud, 11, chars), b.detail
+    assert float(m[4]) == pytest.approx(wire_ms, abs=0.005), b.detail
+    assert int(m[5]) == 2 * n and float(m[6]) == pytest.approx(t35_ms, abs=0.0005), b.detail
+    assert float(m[7]) == pytest.approx(2 * n * t35_ms, abs=0.005), b.detail
+    assert int(m[8]) == n and float(m[9]) == pytest.approx(1.0, abs=0.005), b.detail
+    total_ms = float(m[4]) + float(m[7]) + n * float(m[9])
+    assert b.cycle_s * 1e3 == pytest.approx(total_ms, abs=0.02), (b.cycle_s, b.detail)

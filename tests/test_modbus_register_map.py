@@ -73,7 +73,9 @@ def test_the_cycle_counts_span_the_documented_blocks() -> None:
     assert link.CYCLE_READ_COUNT == doc["ENCODER_SAMPLES_R"] - doc["STATUS"] + 1 == 9
     # the drive's read-only block: STATUS .. DRIVE_TICKS, the last register of the table's block
     assert link.DRIVE_REGS == doc["DRIVE_TICKS"] - doc["STATUS"] + 1 == 10
-    assert max(a for a in doc.values() if doc["STATUS"] <= a < doc["PROFILE_VELOCITY_T"]) == doc["DRIVE_TICKS"]
+    assert (
+        max(a for a in doc.values() if doc["STATUS"] <= a < doc["PROFILE_VELOCITY_T"]) == doc["DRIVE_TICKS"]
+    )
 
 
 @pytest.mark.parametrize(

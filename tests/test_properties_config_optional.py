@@ -156,7 +156,9 @@ def test_every_set_of_the_allowed_faults_is_a_controlled_stop_reaction() -> None
     assert ccfg.from_dict(d).faults.controlled_stop == allowed  # absent: both, the default
 
 
-@pytest.mark.parametrize("fault", [f.name for f in Fault if f.name not in ("NONE", "TIMING", "POSITION_LIMIT")])
+@pytest.mark.parametrize(
+    "fault", [f.name for f in Fault if f.name not in ("NONE", "TIMING", "POSITION_LIMIT")]
+)
 @pytest.mark.parametrize("at", [0, 1])
 def test_a_torque_off_fault_as_a_controlled_stop_is_refused_naming_the_key(fault: str, at: int) -> None:
     """Every other fault of ``controller.faults.Fault`` (the enum, not the schema's table), alone

@@ -13,8 +13,19 @@ from controller_fixture import base_dict, example_config, shaped_config
 
 from controller import config as ccfg
 from controller.faults import Fault
-from controller.loop import AxisFeedback, LoopInputs, Mode, Request, new_state, plan_move, step
+from controller.loop import (
+    AxisFeedback,
+    LoopInputs,
+    Mode,
+    Request,
+    enable_timeout_ticks,
+    move_limits,
+    new_state,
+    plan_move,
+    step,
+)
 from controller.shaping import AccelerationSmoother, InputShaped, Unshaped
+from controller.trajectory import AxisLimits
 
 CFG = example_config("original")
 EPS_RAD = 1e-6
@@ -80,3 +91,34 @@ def test_every_planned_move_ends_exactly_on_target_and_stays(method: str) -> Non
             assert move.sample(k) == (move.target, 0.0, 0.0), (method, k)
         assert move.sample(move.ticks - 1) != (move.target, 0.0, 0.0)
     assert {m.target for m in plan_move(shaped_config(method), [0.1, 20.3], targets)} == set(targets)
+
+
+#: docs/controller.md: the drives have 0.5 s to report Operation Enabled after ENABLE
+DOC_ENABLE_TIMEOUT_S = 0.5
+
+
+@pytest.mark.parametrize("period_s", [1e-3, 2e-3, 4e-3, 5e-3, 1e-2, 0.1, 3e-3, 7e-4, 1.3e-3, 1e-5])
+def test_the_enable_timeout_is_the_fewest_ticks_that_cover_it(period_s: float) -> None:
+    """Exact divisors of 0.5 s (1, 2, 4, 5, 10, 100 ms) give exactly 0.5 s, not a tick less;
+    others round up."""
+    n = enable_timeout_ticks(period_s)
+    why = f"period {period_s}: {n} ticks"
+    assert n * period_s >= DOC_ENABLE_TIMEOUT_S * (1 - 1e-12), why
+    assert (n - 1) * period_s < DOC_ENABLE_TIMEOUT_S * (1 - 1e-12), why
+    if abs(DOC_ENABLE_TIMEOUT_S / period_s - round(DOC_ENABLE_TIMEOUT_S / period_s)) < 1e-9:
+        assert n == round(DOC_ENABLE_TIMEOUT_S / period_s), why
+
+
+@pytest.mark.parametrize("method", ccfg.SHAPER_CHOICES)
+def test_only_the_jerk_shaper_changes_the_limits_a_move_is_planned_with(method: str) -> None:
+    cfg = shaped_config(method)
+    got = move_limits(cfg, (1.0, 30.0))
+    axis = [AxisLimits(a.v_max, a.a_max, a.j_max) for a in cfg.axes]
+    if method == "jerk":
+        f1 = cfg.shaper.modes_at(30.0)[0]
+        assert all(g.j_max < a.j_max for g, a in zip(got, axis, strict=True)), (got, axis)
+        for g in got:  # the jerk phase a whole number of the destination mode's periods
+            periods = g.a_max / g.j_max * f1
+            assert periods == pytest.approx(round(periods), abs=1e-9) and round(periods) >= 1, (g, f1)
+    else:
+        assert got == axis, (method, got, axis)

@@ -217,6 +217,41 @@ def test_category1_stop_ends_with_torque_off() -> None:
     assert not out.drive_enable and out.torque_nm == [0.0, 0.0]
 
 
+@pytest.mark.parametrize(
+    "first, then, mode",
+    [
+        (Request.QUICK_STOP, Request.STOP_CATEGORY1, Mode.DISABLED),
+        (Request.STOP_CATEGORY1, Request.QUICK_STOP, Mode.DISABLED),
+        (Request.QUICK_STOP, Request.QUICK_STOP, Mode.IDLE),
+    ],
+)
+def test_a_stop_asked_for_again_ends_in_torque_off_if_either_request_was(first, then, mode) -> None:
+    """A quick stop (hold) under way becomes a category 1 stop (torque off at rest) when one is
+    asked for; a category 1 stop is never turned back into a hold. The path is not replanned."""
+    arm = _enabled(CFG, (0.0, 10.0))
+    arm.step(Request.MOVE, (100.0, 60.0))
+    for _ in range(arm.state.move_ticks // 2):
+        arm.step()
+    arm.step(first)
+    assert arm.state.mode is Mode.STOPPING, arm.state.mode
+    stop = arm.state.stop
+    for _ in range(5):
+        arm.step()
+    out = arm.step(then)
+    assert arm.state.mode is Mode.STOPPING and arm.state.stop is stop, (first, then, arm.state.mode)
+    for _ in range(20000):
+        if out.stop_complete:
+            break
+        out = arm.step()
+    assert out.stop_complete and arm.state.mode is mode and not arm.state.latch.active, (
+        first,
+        then,
+        arm.state.mode,
+    )
+    out = arm.step()
+    assert out.drive_enable is (mode is Mode.IDLE), (first, then, out)
+
+
 def test_estop_is_torque_off_on_the_same_tick() -> None:
     arm = _enabled(CFG, (0.0, 10.0))
     arm.step(Request.MOVE, (100.0, 60.0))

@@ -179,7 +179,9 @@ def annotation_spans(source: str) -> list[tuple[tuple[int, int], tuple[int, int]
     annotations at definition time: none is left out."""
     tree = ast.parse(source)
     future = any(
-        isinstance(n, ast.ImportFrom) and n.module == "__future__" and any(a.name == "annotations" for a in n.names)
+        isinstance(n, ast.ImportFrom)
+        and n.module == "__future__"
+        and any(a.name == "annotations" for a in n.names)
         for n in tree.body
     )
     if not future:
