@@ -21,7 +21,7 @@ import pytest
 import hal.can.emulator
 from hal.can import eds
 from hal.can.link import (
-    PDO_NOT_VALID,
+    ABORT_FAULT,
     QUICK_STOP_DECEL_DEFAULT,
     CanLinkConfig,
     CanOpenLink,
@@ -120,6 +120,8 @@ def test_the_quick_stop_deceleration_default_is_the_documented_one(doc: str, pat
     assert modbus_link.ModbusLinkConfig("tcp").quick_stop_decel_counts_s2 == counts
 
 
+#: CiA 301: bit 31 of a PDO's COB-ID set means the PDO does not exist (is not valid)
+CIA301_NOT_VALID = 0x8000_0000
 #: CiA 301's predefined connection set: the COB-ID of PDO n is base + (n - 1) * 0x100 + node id
 PREDEFINED_COB_BASE = {
     ("RPDO", 2): 0x300,
@@ -160,8 +162,30 @@ def test_open_disables_the_other_pdos_a_drive_ships_on_their_own_cob_ids(tmp_pat
             node_id = ax.node.id
             for (kind, n), base in PREDEFINED_COB_BASE.items():
                 got = ax.node.sdo[PDO_COM_INDEX[kind] + n - 1][1].raw
-                assert got == PDO_NOT_VALID | (base + node_id), (node_id, kind, n, hex(got))
+                assert got == CIA301_NOT_VALID | (base + node_id), (node_id, kind, n, hex(got))
             for kind, base in (("RPDO", 0x200), ("TPDO", 0x180)):
                 assert ax.node.sdo[PDO_COM_INDEX[kind]][1].raw == base + node_id, (node_id, kind)
+    finally:
+        s.close()
+
+
+def test_open_writes_the_configured_reactions_into_each_drive() -> None:
+    """0x605A, 0x6007 and 0x6085 as configured (none of them the drive's power-on value) reach
+    both drives at open()."""
+    cfg = controller_config(ROBOT1, "original")
+    start, _ = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
+    od = cia402_dictionary(1)
+    options = {
+        "quick_stop_option": 2,
+        "abort_connection_option": ABORT_FAULT,
+        "quick_stop_decel_counts_s2": 123_457,
+    }
+    assert (od[0x605A].default, od[0x6007].default, od[0x6085].default) != tuple(options.values())
+    assert od[0x6007].default != ABORT_FAULT and od[0x605A].default != 2
+    s = start_can_emulated(ROBOT1, cfg, start, rx_timeout_s=0.5, **options)
+    try:
+        for ax in s.emulator.axes:
+            got = (ax.quick_stop_option, ax.abort_option, ax.decel_counts_s2)
+            assert got == (2, ABORT_FAULT, 123_457), (ax.name, got)
     finally:
         s.close()
