@@ -221,3 +221,18 @@ def test_a_tooth_p_value_at_the_screening_level_nominates_and_just_above_it_does
         monkeypatch.setattr(checks, "NOMINATE_P", level)
         again = checks.check_tooth(views, np.random.default_rng(SEED), heavier=heavier)
         assert again.p_value == st.p_value and again.nominated is nominated, f"{why}; level {level!r}"
+
+
+@pytest.mark.parametrize("grouped", [False, True], ids=["one group", "payload groups"])
+def test_best_period_is_check_tooths_scan_without_the_null(grouped: bool) -> None:
+    """``best_period`` (the leave-one-out's period search) is documented as ``check_tooth``'s scan
+    without its permutation null: on the same runs and groups both give the same period."""
+    rng = np.random.default_rng(SEED)
+    views = _tooth(rng)
+    heavier = frozenset(int(r) for r in rng.choice(np.arange(1, 25), 12, replace=False)) if grouped else None
+    st = checks.check_tooth(views, np.random.default_rng(SEED), heavier=heavier)
+    stops = np.array([r.stop_counts for r in views.runs], dtype=float)
+    group = np.array([r.run in heavier for r in views.runs]) if heavier else None
+    scan = checks.best_period(stops, views.lin[:, :4], group)
+    why = f"seed {SEED}, groups {sorted(heavier) if heavier else None}: {scan} against {st.params}"
+    assert scan is not None and scan == pytest.approx(st.params["period_counts"], rel=1e-9), why
