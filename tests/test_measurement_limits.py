@@ -172,3 +172,40 @@ def test_mass_matrix_is_checked_between_the_runs_phi(tmp_path: Path, k: int) -> 
     one_side = tmp_path / "one-side"
     write_set(one_side, _set([lo, lo + 0.5 * (k * math.pi - lo)], NEAR_SINGULAR))
     assert len(read_set(one_side).runs) == 2, f"seed {SEED}"
+
+
+def _two_runs(extra_first: dict[str, np.ndarray]) -> MeasurementSet:
+    n = 50
+    t = np.arange(n) * TS
+    runs = [
+        Run(k, 1000 * k, 0.1 * k, t, 1e-3 * np.sin(50 * t + k), 1e-3 * np.cos(50 * t), extra=dict(extra))
+        for k, extra in ((1, extra_first), (2, {}))
+    ]
+    return MeasurementSet(TS, GEOMETRY, runs)
+
+
+def test_a_column_one_run_lacks_is_written_empty_and_read_back_as_nan(tmp_path: Path) -> None:
+    """Run 1 carries an optional sample column, run 2 does not: the file has the column, run
+    2's cells are empty (its first one at line 2 + 50 samples of run 1), read back as NaN."""
+    laser = np.linspace(0.0, 1.0, 50)
+    write_set(tmp_path, _two_runs({"laser_mm": laser}))
+    rows = (tmp_path / SAMPLES_FILE).read_text(encoding="utf-8").splitlines()
+    assert rows[0].endswith(",laser_mm") and all(r.endswith(",") for r in rows[51:]), rows[49:53]
+    back = read_set(tmp_path)
+    assert back.empty_cells == {"laser_mm": 52}, back.empty_cells
+    np.testing.assert_array_equal(back.runs[0].extra["laser_mm"], laser)
+    assert np.isnan(back.runs[1].extra["laser_mm"]).all()
+
+
+def test_an_unknown_run_is_named_by_its_first_line(tmp_path: Path) -> None:
+    """Two runs of samples.csv missing from runs.csv: the error names the first one's line and
+    its run, not another's."""
+    write_set(tmp_path, _two_runs({}))
+    rows = (tmp_path / SAMPLES_FILE).read_text(encoding="utf-8").splitlines()
+    rows = [rows[0]] + [r.replace("2,", "8,", 1) if r.startswith("2,") else r for r in rows[1:]]
+    rows = rows[:11] + [rows[60].replace("8,", "7,", 1)] + rows[11:]  # run 7 first, at line 12
+    (tmp_path / SAMPLES_FILE).write_text("\n".join(rows) + "\n", encoding="utf-8")
+    with pytest.raises(MeasurementError) as info:
+        read_set(tmp_path)
+    msg = str(info.value)
+    assert "row 12: run 7 is not in runs.csv" in msg, msg

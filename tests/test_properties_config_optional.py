@@ -183,3 +183,23 @@ def test_an_unknown_faults_key_is_named() -> None:
     d["faults"]["controlled_stops"] = ["TIMING"]
     with pytest.raises(ccfg.ConfigError, match=r"unknown key faults\.controlled_stops"):
         ccfg.from_dict(d)
+
+
+def test_a_smoother_without_landing_s_gets_the_papers_landing_and_tau() -> None:
+    """docs/controller.md: "`landing_s` (0.030 s, the paper's "30 ms per motion" ...)" and the
+    paper's tau of 50 ms, read from the doc: a preset applied to a file that leaves both out
+    uses them."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "controller.md").read_text(encoding="utf-8")
+    landing = re.search(r"`landing_s` \(([\d.]+) s, the paper's", text.replace("\n", " "))
+    tau = re.search(r"tau = (\d+) ms", text)
+    assert landing and tau, "docs/controller.md no longer states the paper's landing and tau"
+    assert ccfg.PAPER_LANDING_S == float(landing[1]) and ccfg.PAPER_TAU_S == float(tau[1]) / 1e3
+    for preset in ("smoother", "smoother_pid"):
+        d = base_dict()
+        d["smoother"].pop("landing_s")
+        d["smoother"].pop("tau_s")
+        sm = ccfg.from_dict(ccfg.apply_preset(d, preset)).smoother
+        assert sm.enabled and sm.landing_s == float(landing[1]) and sm.tau_s == float(tau[1]) / 1e3, sm
