@@ -129,3 +129,32 @@ def test_a_controlled_stop_keeps_the_feedforward_continuous():
     jumps = [abs(b - a) for a, b in zip(torques[first - 2 :], torques[first - 1 :], strict=False)]
     assert max(jumps) <= 3 * j_step, (max(jumps), j_step)
     assert abs(torques[-1]) <= 3 * j_step  # at rest: no acceleration left to feed forward
+
+
+def test_while_moving_the_ripple_is_taken_at_the_mid_tick_position():
+    """Moving, the ripple is cancelled half a tick ahead of the encoder at the commanded
+    velocity (docs/controller.md: "the encoder position plus half a tick at the commanded
+    velocity"), not at the encoder itself."""
+    d = base_dict()
+    for ax in d["axis"].values():
+        ax["kp"], ax["ki"], ax["kd"] = 0.0, 0.0, 0.0
+    d["axis"]["R"].update(ripple_ff_nm=0.04, ripple_period_counts=571.0, ripple_phase_rad=0.3)
+    cfg = ccfg.from_dict(d)
+    cpr, dt = cfg.axes[1].counts_per_rad, cfg.period_s
+    s = new_state(cfg)
+    rest = (0.0, 10.0)
+    step(s, LoopInputs(0, _fb(rest, 0), request=Request.ENABLE))
+    step(s, LoopInputs(1, _fb(rest, 1)))
+    out = step(s, LoopInputs(2, _fb(rest, 2), request=Request.MOVE, move_targets_rad=(0.0, 14.0)))
+    tick, apart = 3, 0.0
+    while s.mode is Mode.MOVING:
+        pos = list(out.command_rad)
+        velocity = s.moves[1].sample(tick - s.move_start_tick)[1]
+        out = step(s, LoopInputs(tick, _fb(pos, tick)))
+        mid = -0.04 * math.sin(2 * math.pi * (pos[1] + 0.5 * dt * velocity) * cpr / 571.0 + 0.3)
+        at_encoder = -0.04 * math.sin(2 * math.pi * pos[1] * cpr / 571.0 + 0.3)
+        if s.mode is Mode.MOVING:
+            assert out.torque_nm[1] == pytest.approx(mid, abs=1e-12), (tick, velocity)
+            apart = max(apart, abs(mid - at_encoder))
+        tick += 1
+    assert apart > 1e-3, apart  # the two positions are told apart by the move

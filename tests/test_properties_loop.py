@@ -122,3 +122,24 @@ def test_only_the_jerk_shaper_changes_the_limits_a_move_is_planned_with(method: 
             assert periods == pytest.approx(round(periods), abs=1e-9) and round(periods) >= 1, (g, f1)
     else:
         assert got == axis, (method, got, axis)
+
+
+@pytest.mark.parametrize("method", ["none", "zvd", "jerk"])
+def test_a_move_completes_on_its_last_tick_and_not_one_later(method: str) -> None:
+    """With perfect tracking, MOVING until tick start + move_ticks - 1; on tick start + move_ticks
+    the move is complete, the arm IDLE holding the target."""
+    cfg = shaped_config(method)
+    s = new_state(cfg)
+    pos = (0.0, 20.0)
+    step(s, LoopInputs(0, _feedback(pos, 0), request=Request.ENABLE))
+    step(s, LoopInputs(1, _feedback(pos, 1)))
+    out = step(s, LoopInputs(2, _feedback(pos, 2), request=Request.MOVE, move_targets_rad=(1.0, 30.0)))
+    start, ticks = s.move_start_tick, s.move_ticks
+    tick = 3
+    while tick < start + ticks:
+        out = step(s, LoopInputs(tick, _feedback((out.command_rad[0], out.command_rad[1]), tick)))
+        assert s.mode is Mode.MOVING and not out.move_complete, (method, tick, start, ticks)
+        tick += 1
+    out = step(s, LoopInputs(tick, _feedback((out.command_rad[0], out.command_rad[1]), tick)))
+    assert out.move_complete and s.mode is Mode.IDLE, (method, tick, start, ticks, s.mode)
+    assert list(out.command_rad) == [1.0, 30.0], out.command_rad
