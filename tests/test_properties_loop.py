@@ -69,14 +69,16 @@ def test_every_shaper_method_plans_its_own_kind_of_move(method: str) -> None:
     assert len(moves) == 2 and all(type(m) is want for m in moves), (method, moves)
 
 
+@pytest.mark.parametrize("fresh", [False, True], ids=["literal", "parsed"])
 @pytest.mark.parametrize("preset", ["original", "smoother", "pid_tuning", "smoother_pid"])
-def test_without_a_shaper_the_smoother_alone_decides_the_kind_of_move(preset: str) -> None:
+def test_without_a_shaper_the_smoother_alone_decides_the_kind_of_move(preset: str, fresh: bool) -> None:
     """Shaper "none": a smoothed move exactly when [smoother] is enabled. The method's text is
-    a fresh string, as a parsed file gives it (not the interned literal), so the dispatch must
-    compare it by value."""
+    the literal or a fresh string, as a parsed file gives it (equal, not the same object), so
+    the dispatch must compare it by value."""
     d = ccfg.apply_preset(base_dict(), preset)
-    d.setdefault("shaper", {})["method"] = "".join(["no", "ne"])
+    d.setdefault("shaper", {})["method"] = "".join(["no", "ne"]) if fresh else "none"
     cfg = ccfg.from_dict(d)
+    assert (cfg.shaper.method is "none") is not fresh  # noqa: F632 (the identity is the point)
     moves = plan_move(cfg, [0.0, 20.0], (1.0, 30.0))
     want = AccelerationSmoother if cfg.smoother.enabled else Unshaped
     assert len(moves) == 2 and all(type(m) is want for m in moves), (preset, cfg.smoother, moves)
