@@ -36,3 +36,37 @@ def test_a_move_too_long_to_time_is_refused(v_max: float) -> None:
     with pytest.raises(ValueError, match="too long"):
         plan_scurve(0.0, 1e308, AxisLimits(v_max, 1.0, 1.0))
     assert math.isfinite(plan_scurve(0.0, 1e3, AxisLimits(v_max * 1e300, 1.0, 1.0)).duration)
+
+
+@pytest.mark.parametrize("method", ["zv", "zvd", "ei"])
+@pytest.mark.parametrize("distance", [3.0, 2.2345])
+def test_a_shaped_moves_raw_ticks_are_where_its_s_curve_ends(method: str, distance: float) -> None:
+    """``raw_ticks``: the tick at which the unshaped S-curve ends (module docstring), the first
+    tick at or after its duration; exactly duration / T when that is whole (3 rad: 5 s)."""
+    prof = plan_scurve(0.0, distance, AxisLimits(1.0, 1.0, 1.0))
+    m = InputShaped(prof, 1e-3, design_shaper(method, 7.3, 0.02))
+    assert (m.raw_ticks - 1) * 1e-3 < prof.duration <= m.raw_ticks * 1e-3 + 1e-12, (
+        m.raw_ticks,
+        prof.duration,
+    )
+    if distance == 3.0:
+        assert m.raw_ticks == 5000
+    assert m.raw_ticks < m.ticks
+
+
+@pytest.mark.parametrize("form", ["truncated", "iir"])
+def test_a_smoothed_moves_peak_jerk_is_its_largest_acceleration_step_per_tick(form: str) -> None:
+    """``peak_jerk`` against the move's own sampled accelerations: the largest change from one
+    tick to the next, divided by the period (rad/s^3), within the S-curve's jerk limit."""
+    from controller.config import PAPER_LANDING_S, PAPER_TAU_S
+    from controller.shaping import AccelerationSmoother, SmootherParams
+
+    limits = AxisLimits(200.0, 2500.0, 50000.0)
+    period = 1e-3
+    params = SmootherParams(PAPER_TAU_S, PAPER_LANDING_S, form, *((1e-3, 0.1) if form == "iir" else ()))
+    m = AccelerationSmoother(plan_scurve(0.0, 157.0, limits), period, params)
+    acc = [m.sample(k)[2] for k in range(m.ticks + 2)]
+    want = max(abs(b - a) for a, b in zip(acc, acc[1:], strict=False)) / period
+    assert want > 1000.0  # the move has jerk
+    assert m.peak_jerk == pytest.approx(want, rel=1e-9), (form, m.peak_jerk, want)
+    assert m.peak_jerk <= limits.j_max * (1 + 1e-9), (form, m.peak_jerk)

@@ -237,3 +237,40 @@ def test_the_rtu_budget_explains_its_cycle_time_term_by_term(baud, use_fc23, cha
     assert int(m[8]) == n and float(m[9]) == pytest.approx(1.0, abs=0.005), b.detail
     total_ms = float(m[4]) + float(m[7]) + n * float(m[9])
     assert b.cycle_s * 1e3 == pytest.approx(total_ms, abs=0.02), (b.cycle_s, b.detail)
+
+
+def test_the_first_cycle_is_a_change_from_the_drives_power_on_count() -> None:
+    """The drive acts on a CYCLE that differs from the last one it saw, and powers on at 0
+    (docs/modbus.md: "a change makes the setpoints effective"): the link's first cycle is 1,
+    its watchdog likewise."""
+    link, client = _link()
+    link.write([0.0, 0.0], True, False)
+    link.sync()
+    assert (client.writes[0][6], client.writes[0][5]) == (1, 1), client.writes[0]
+
+
+def test_a_lost_cycle_names_the_timeout_and_logs_each_attempt(caplog) -> None:
+    from tests.test_retry_bounds import _cycle
+    from tests.test_retry_bounds import _link as scripted_link
+
+    link, _ = scripted_link("tcp", 2, True, ["timeout"] * 3)
+    with caplog.at_level("DEBUG", logger="hal.modbus.link"):
+        fault, detail, _ = _cycle(link, 1)
+    assert fault.name == "TIMEOUT" and "no answer in 30 ms" in detail, detail
+    attempts = [r.getMessage() for r in caplog.records if "Modbus attempt" in r.getMessage()]
+    assert attempts == [f"Modbus attempt {k} of 3 failed: no answer in 30 ms" for k in (1, 2, 3)], attempts
+
+
+@pytest.mark.parametrize(
+    "kind, budget_ms, rate_hz",
+    [
+        ("tcp", 1.0, 1000.0),
+        ("rtu", 50 * 11 / 115.2 + 2 * 1.75 + 1.0, 1e3 / (50 * 11 / 115.2 + 2 * 1.75 + 1.0)),
+    ],
+)
+def test_the_link_report_gives_its_budget_in_ms_and_hz(kind: str, budget_ms: float, rate_hz: float) -> None:
+    """TCP: one fc23 transaction at the assumed 1 ms round trip; RTU at 115200 baud, 11 bits a
+    character: 50 characters, two 1.75 ms gaps, a 1 ms turnaround (docs/modbus.md)."""
+    link = ModbusLink(ModbusLinkConfig(kind, port="x"), (AxisScale(CPR), AxisScale(CPR)), 0.01)
+    extra = link.stats().extra
+    assert extra["budget_ms"] == round(budget_ms, 3) and extra["max_rate_hz"] == round(rate_hz, 1), extra
