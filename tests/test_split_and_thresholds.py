@@ -33,7 +33,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy import optimize, signal, stats
 
@@ -55,6 +55,9 @@ DOC_NOMINATE_P = 0.05
 
 @settings(max_examples=300, deadline=None)
 @given(n=st.integers(0, 400), train_fraction=st.floats(0.5, 0.95))
+@example(n=3, train_fraction=0.75)  # the boundary of "fewer than 4 runs: all train", always tried
+@example(n=4, train_fraction=0.75)
+@example(n=3, train_fraction=0.5)
 def test_split_is_disjoint_covering_and_of_the_asked_share(n: int, train_fraction: float) -> None:
     train, test = split_runs(n, train_fraction)
     assert not set(train) & set(test), (n, train_fraction)
@@ -75,6 +78,14 @@ def test_split_default_holds_out_a_quarter(n: int) -> None:
     train, test = split_runs(n)
     assert sorted(train + test) == list(range(n)) and not set(train) & set(test)
     assert len(test) == n // 4
+
+
+@pytest.mark.parametrize("train_fraction", [0.0, 0.1, 0.3, 0.49])
+def test_at_most_every_second_run_is_held_out(train_fraction: float) -> None:
+    """A training share under one half asks for more held-out runs than training ones: the split
+    holds out every second run at most (m >= 2), so the training runs stay interleaved."""
+    train, test = split_runs(12, train_fraction)
+    assert test == [1, 3, 5, 7, 9, 11] and train == [0, 2, 4, 6, 8, 10], (train_fraction, train, test)
 
 
 def test_no_held_out_runs_when_training_on_everything() -> None:
