@@ -189,3 +189,48 @@ def test_open_writes_the_configured_reactions_into_each_drive() -> None:
             assert got == (2, ABORT_FAULT, 123_457), (ax.name, got)
     finally:
         s.close()
+
+
+def test_the_heartbeat_emergency_code_is_the_documented_one() -> None:
+    """docs/can.md: a drive that loses its master "quick-stops itself, EMCY 0x8130" (CiA 301's
+    life guard / heartbeat error); the drive and the host share the constant."""
+    from hal.can.link import EMCY_HEARTBEAT
+
+    codes = set(re.findall(r"EMCY (0x[0-9A-F]{4})", (DOCS / "can.md").read_text(encoding="utf-8")))
+    assert codes == {"0x8130"} and EMCY_HEARTBEAT == 0x8130, codes
+
+
+@pytest.mark.parametrize("shown", [-1, 0, 9, 11])
+def test_a_drive_that_shows_another_mode_than_cst_is_refused(shown: int, monkeypatch) -> None:
+    """0x6061 (modes of operation display) other than 10 after the link asked for 10: refused at
+    open(), whichever side of 10 the drive's mode is."""
+    from hal.can.emulator import CanDriveEmulator
+    from hal.can.link import CanLinkError
+
+    real = CanDriveEmulator._on_read
+
+    def shows(self, i, index, subindex, od):
+        return shown if index == 0x6061 else real(self, i, index, subindex, od)
+
+    monkeypatch.setattr(CanDriveEmulator, "_on_read", shows)
+    cfg = controller_config(ROBOT1, "original")
+    start, _ = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
+    with pytest.raises(CanLinkError, match=r"refused mode 10"):
+        start_can_emulated(ROBOT1, cfg, start, rx_timeout_s=0.5)
+
+
+def test_the_can_link_reports_the_round_trip_of_a_cycle_it_received() -> None:
+    """A cycle whose TPDOs all arrived sets the report's worst round trip (SYNC sent to the
+    last TPDO received): after a few clean cycles it is above zero."""
+    cfg = controller_config(ROBOT1, "original")
+    start, _ = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
+    s = start_can_emulated(ROBOT1, cfg, start, rx_timeout_s=0.5)
+    try:
+        for tick in range(5):
+            s.link.read(tick)
+            s.link.write([0.0, 0.0], False, False)
+            s.link.sync()
+        stats = s.link.stats()
+        assert stats.frames_received >= 10 and stats.worst_round_trip_s > 0.0, stats
+    finally:
+        s.close()
