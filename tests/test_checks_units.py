@@ -236,3 +236,66 @@ def test_best_period_is_check_tooths_scan_without_the_null(grouped: bool) -> Non
     scan = checks.best_period(stops, views.lin[:, :4], group)
     why = f"seed {SEED}, groups {sorted(heavier) if heavier else None}: {scan} against {st.params}"
     assert scan is not None and scan == pytest.approx(st.params["period_counts"], rel=1e-9), why
+
+
+# --- more of the diagnosis' screening (survivors of session 5's sample) ----------------------
+
+
+def test_the_best_split_finds_two_clear_groups_and_cuts_between_them() -> None:
+    """Two groups of run frequency shifts far apart (shuffled): the best cut is midway between
+    the groups' nearest values, the labels are the groups, the share is their between share."""
+    rng = np.random.default_rng(SEED)
+    lo, hi = rng.normal(0.0, 0.01, 7), rng.normal(1.0, 0.01, 5)
+    d = np.concatenate([lo, hi])
+    perm = rng.permutation(d.size)
+    share, cut, labels = checks._best_split(d[perm])
+    why = f"seed {SEED}"
+    assert cut == pytest.approx(0.5 * (lo.max() + hi.min()), rel=1e-12), why
+    np.testing.assert_array_equal(labels, (perm >= 7).astype(int), err_msg=why)
+    between = (7 * (lo.mean() - d.mean()) ** 2 + 5 * (hi.mean() - d.mean()) ** 2) / np.sum(
+        (d - d.mean()) ** 2
+    )
+    assert share == pytest.approx(between, rel=1e-9), why
+
+
+def test_the_tooth_modulation_is_the_relative_amplitude_of_the_ripple_in_the_decay_size() -> None:
+    """The effect size of ``check_tooth``: the decays' peak-to-peak size modulated by 5 % at the
+    tooth period (``_tooth_views``) is found as 0.05 of its mean, at the estimated period."""
+    rng = np.random.default_rng(SEED)
+    views = _tooth(rng)
+    st = checks.check_tooth(views, np.random.default_rng(SEED))
+    assert st.effect_size == pytest.approx(0.05, rel=0.02), f"seed {SEED}: {st.effect_size}, {st.params}"
+
+
+def test_a_tooth_search_over_runs_at_one_stop_is_refused() -> None:
+    """Twelve runs or more at a single stop position: no span to search a period over; the
+    statistic says so and nominates nothing."""
+    from test_split_and_thresholds import _tooth_views
+
+    views = _tooth_views(np.random.default_rng(SEED), 500.0)
+    for r in views.runs:
+        r.stop_counts = 20000
+    st = checks.check_tooth(views, np.random.default_rng(SEED))
+    assert not st.nominated and math.isnan(st.value) and st.note == "fewer than 12 runs", st
+
+
+def test_the_coulomb_sag_looks_at_the_training_runs_when_there_are_six() -> None:
+    """With six training runs or more the envelope statistic is computed from them alone: held-out
+    runs of another decay change nothing; with fewer every run is used."""
+    rng = np.random.default_rng(SEED)
+    modes = _modes(rng, ratio=(2.5, 3.5))
+    train = np.stack([_decay(rng, modes, 1500)[0] for _ in range(6)])
+    other = np.stack([3.0 * _decay(rng, [(modes[0][0], 0.06), modes[1]], 1500)[0] for _ in range(4)])
+
+    def views(free: np.ndarray, is_train: np.ndarray) -> checks.RunViews:
+        return checks.RunViews(
+            runs=[], is_train=is_train, y=free, lin=np.zeros((len(free), 4)), free=free, resid=free, dt=DT
+        )
+
+    alone = checks.check_coulomb(views(train, np.ones(6, dtype=bool)), modes[0][0], 1e-9)
+    mixed = np.concatenate([train, other])
+    with_held_out = checks.check_coulomb(views(mixed, np.arange(10) < 6), modes[0][0], 1e-9)
+    why = f"seed {SEED}: {alone.value} {with_held_out.value}"
+    assert with_held_out.value == alone.value and with_held_out.params == alone.params, why
+    few = checks.check_coulomb(views(mixed, np.arange(10) < 5), modes[0][0], 1e-9)
+    assert few.params["decays"] > 6 and few.value != alone.value, f"{why} {few.value} {few.params}"
