@@ -209,3 +209,23 @@ def test_an_unknown_run_is_named_by_its_first_line(tmp_path: Path) -> None:
         read_set(tmp_path)
     msg = str(info.value)
     assert "row 12: run 7 is not in runs.csv" in msg, msg
+
+
+def test_a_clean_samples_file_is_read_by_the_fast_path_alone(tmp_path: Path, monkeypatch) -> None:
+    """The reader's docstring: the rows are scanned one by one only when numpy's parser fails,
+    finds a value that is not finite, or its row count disagrees with the file's line count. A
+    clean file never reaches the scan (its memory and time are the fast path's); one with an
+    empty cell does."""
+    write_set(tmp_path, _two_runs({"laser_mm": np.linspace(0.0, 1.0, 50)}))
+    scans: list[Path] = []
+    real = measurement._scan_samples
+
+    def counted(path, header):
+        scans.append(path)
+        return real(path, header)
+
+    monkeypatch.setattr(measurement, "_scan_samples", counted)
+    clean = tmp_path / "clean"
+    write_set(clean, _two_runs({}))
+    assert len(read_set(clean).runs) == 2 and scans == []
+    assert np.isnan(read_set(tmp_path).runs[1].extra["laser_mm"]).all() and len(scans) == 1
