@@ -70,3 +70,29 @@ def test_a_smoothed_moves_peak_jerk_is_its_largest_acceleration_step_per_tick(fo
     assert want > 1000.0  # the move has jerk
     assert m.peak_jerk == pytest.approx(want, rel=1e-9), (form, m.peak_jerk, want)
     assert m.peak_jerk <= limits.j_max * (1 + 1e-9), (form, m.peak_jerk)
+
+
+def test_profiles_are_equal_by_their_definition_not_their_lookups() -> None:
+    """Two plans of the same move are equal, whatever was read from either (the derived lookup
+    tables and peaks are no part of a profile's identity; being functions of it, comparing them
+    too would change nothing: trajectory.py:98's mutant is equivalent); another move is not."""
+    a, b = plan_scurve(0.0, 3.0, AxisLimits(1.0, 1.0, 1.0)), plan_scurve(0.0, 3.0, AxisLimits(1.0, 1.0, 1.0))
+    assert (
+        a.peak_acceleration == pytest.approx(1.0)
+        and a == b
+        and hash(a.boundary_times) == hash(b.boundary_times)
+    )
+    assert a != plan_scurve(0.0, 3.5, AxisLimits(1.0, 1.0, 1.0))
+
+
+@pytest.mark.parametrize("extra", [-1, 1])
+def test_a_profile_with_a_boundary_too_many_or_too_few_is_refused(extra: int) -> None:
+    import dataclasses
+
+    p = plan_scurve(0.0, 3.0, AxisLimits(1.0, 1.0, 1.0))
+    times = p.boundary_times[:-1] + (p.duration,) * (1 + extra) if extra > 0 else p.boundary_times[1:]
+    with pytest.raises(ValueError, match="boundary times and states"):
+        dataclasses.replace(p, boundary_times=times)
+    states = p.boundary_states + p.boundary_states[-1:] if extra > 0 else p.boundary_states[1:]
+    with pytest.raises(ValueError, match="boundary times and states"):
+        dataclasses.replace(p, boundary_states=states)

@@ -38,3 +38,17 @@ def test_anti_windup_that_falls_back_inside_is_not_saturated() -> None:
     s = PidState(integrator=90.0)
     u = pid_step(s, 20.0, 0.0, 1.0, 0.0, 100.0, 1000.0)  # 90 + 20 > 100: keep the old 90
     assert u == 90.0 and not s.saturated and s.saturated_count == 0
+
+
+def test_an_output_landing_exactly_on_the_limit_is_not_clamped_and_keeps_integrating() -> None:
+    """u exactly at the output limit (integrator 99 + error 1, ki 1, limit 100) is inside the
+    range: the integrator advances to 100 and the output is 100, unsaturated. Anti-windup acts
+    only beyond the limit; at one count beyond it, the integrator holds and the output falls
+    back inside."""
+    for sign in (1.0, -1.0):
+        s = PidState(integrator=99.0 * sign, primed=True, prev_error=sign)
+        assert pid_step(s, sign, 0.0, 1.0, 0.0, 100.0, 1e6) == 100.0 * sign
+        assert s.integrator == 100.0 * sign and not s.saturated and s.saturated_count == 0, s
+        beyond = PidState(integrator=100.0 * sign, primed=True, prev_error=sign)
+        assert pid_step(beyond, sign, 0.0, 1.0, 0.0, 100.0, 1e6) == 100.0 * sign
+        assert beyond.integrator == 100.0 * sign, beyond  # held: integrating pushed beyond
