@@ -174,3 +174,21 @@ def test_signal_share_floor_is_one_part_in_ten_thousand_of_the_motion(factor: fl
     assert c.signal_share == pytest.approx(DOC_MIN_SIGNAL_SHARE * factor, rel=1e-6), why
     assert c.p_value < 1e-6 and c.relative_improvement == pytest.approx(0.5, rel=1e-6), why
     assert c.significant is (factor > 1), why
+
+
+@pytest.mark.parametrize("cols", [[], [4], [4, 6]], ids=["no gains", "one gain", "two gains"])
+def test_fixed_gains_keep_their_values_and_the_rest_is_the_least_squares_fit(cols: list[int]) -> None:
+    """``fit_fixed_gains`` on noise-free responses of known coefficients: the torque-gain
+    columns come back as the values they were fixed to, every other coefficient exactly (the
+    fixed columns' response is taken out of the data first); with no gain column, plain least
+    squares."""
+    rng = np.random.default_rng(SEED)
+    runs, n, outputs, k = 5, 60, 2, 7
+    basis = rng.normal(0.0, 1.0, (runs, n, outputs, k))
+    values = rng.normal(0.0, 2.0, len(cols))
+    lin = rng.normal(0.0, 1.0, (runs, k))
+    lin[:, cols] = values  # every run shares the fixed gains
+    y = np.einsum("rnok,rk->rno", basis, lin)
+    got = gain.fit_fixed_gains(basis, y, cols, values)
+    assert got.shape == (runs, k), f"seed {SEED}: {got.shape}"
+    np.testing.assert_allclose(got, lin, rtol=1e-7, atol=1e-9, err_msg=f"seed {SEED}, cols {cols}")
