@@ -93,3 +93,9 @@ def test_the_cycle_counts_span_the_documented_blocks() -> None:
 def test_int32_is_two_registers_high_word_first(value: int, registers: tuple[int, int]) -> None:
     assert link.int32_to_regs(value) == registers
     assert link.regs_to_int32(*registers) == value
+
+
+def test_a_tcp_link_defaults_to_the_registered_modbus_port() -> None:
+    """Modbus/TCP's registered port is 502 (the Modbus Messaging on TCP/IP guide): a drive on
+    a cell network answers there unless its configuration says otherwise."""
+    assert link.ModbusLinkConfig("tcp").tcp_port == 502
