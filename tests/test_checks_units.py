@@ -122,6 +122,8 @@ def test_cubic_slope_and_shift_are_recovered_exactly() -> None:
     assert st.value == pytest.approx(slope, rel=2e-3), why
     assert st.effect_size == pytest.approx(st.value * np.max(amp[:, 0, 0]) ** 2, rel=1e-12), why
     assert st.params["kappa_per_rad2"] == pytest.approx(st.value * 8 / 3, rel=1e-12), why
+    # noise-free: the slope's standard error is tiny and its t statistic huge (p two-sided ~ 0)
+    assert st.p_value < 1e-6 or abs(slope) < 1.0, why
 
 
 @pytest.mark.parametrize("d_share", [0.0, 0.3, 0.8])
@@ -301,3 +303,16 @@ def test_the_coulomb_sag_looks_at_the_training_runs_when_there_are_six() -> None
     assert with_held_out.value == alone.value and with_held_out.params == alone.params, why
     few = checks.check_coulomb(views(mixed, np.arange(10) < 5), modes[0][0], 1e-9)
     assert few.params["decays"] > 6 and few.value != alone.value, f"{why} {few.value} {few.params}"
+
+
+def test_standardizing_gives_each_feature_zero_mean_and_unit_spread_and_leaves_a_constant_zero() -> None:
+    """``check_tooth`` compares features of different units: each column is centred and divided
+    by its own standard deviation; a constant column stays zero (not divided by 0)."""
+    rng = np.random.default_rng(SEED)
+    a = rng.normal(0.0, 1.0, (24, 4)) * np.array([1e-4, 3.0, 50.0, 1.0]) + np.array([1.0, -2.0, 0.0, 5.0])
+    a[:, 3] = 5.0
+    z = checks._standardize(a)
+    why = f"seed {SEED}"
+    np.testing.assert_allclose(z[:, :3].mean(axis=0), 0.0, atol=1e-9, err_msg=why)
+    np.testing.assert_allclose(z[:, :3].std(axis=0), 1.0, rtol=1e-9, err_msg=why)
+    assert np.all(z[:, 3] == 0.0), why
