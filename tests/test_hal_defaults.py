@@ -171,7 +171,7 @@ def test_open_disables_the_other_pdos_a_drive_ships_on_their_own_cob_ids(tmp_pat
 
 def test_open_writes_the_configured_reactions_into_each_drive() -> None:
     """0x605A, 0x6007 and 0x6085 as configured (none of them the drive's power-on value) reach
-    both drives at open()."""
+    both drives at open(), and 0x1006 the cycle period."""
     cfg = controller_config(ROBOT1, "original")
     start, _ = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
     od = cia402_dictionary(1)
@@ -187,6 +187,11 @@ def test_open_writes_the_configured_reactions_into_each_drive() -> None:
         for ax in s.emulator.axes:
             got = (ax.quick_stop_option, ax.abort_option, ax.decel_counts_s2)
             assert got == (2, ABORT_FAULT, 123_457), (ax.name, got)
+            # CiA 301 0x1006, the communication cycle period in microseconds
+            assert ax.node.sdo[0x1006].raw == round(cfg.period_s * 1e6) > 0, (
+                ax.name,
+                ax.node.sdo[0x1006].raw,
+            )
     finally:
         s.close()
 
