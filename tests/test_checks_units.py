@@ -284,11 +284,11 @@ def test_a_tooth_search_over_runs_at_one_stop_is_refused() -> None:
 
 
 def test_the_coulomb_sag_looks_at_the_training_runs_when_there_are_six() -> None:
-    """With six training runs or more the envelope statistic is computed from them alone: held-out
-    runs of another decay change nothing; with fewer every run is used."""
+    """With six training runs or more (seven here) the envelope statistic is computed from them
+    alone: held-out runs of another decay change nothing; with fewer every run is used."""
     rng = np.random.default_rng(SEED)
     modes = _modes(rng, ratio=(2.5, 3.5))
-    train = np.stack([_decay(rng, modes, 1500)[0] for _ in range(6)])
+    train = np.stack([_decay(rng, modes, 1500)[0] for _ in range(7)])
     other = np.stack([3.0 * _decay(rng, [(modes[0][0], 0.06), modes[1]], 1500)[0] for _ in range(4)])
 
     def views(free: np.ndarray, is_train: np.ndarray) -> checks.RunViews:
@@ -296,13 +296,13 @@ def test_the_coulomb_sag_looks_at_the_training_runs_when_there_are_six() -> None
             runs=[], is_train=is_train, y=free, lin=np.zeros((len(free), 4)), free=free, resid=free, dt=DT
         )
 
-    alone = checks.check_coulomb(views(train, np.ones(6, dtype=bool)), modes[0][0], 1e-9)
+    alone = checks.check_coulomb(views(train, np.ones(7, dtype=bool)), modes[0][0], 1e-9)
     mixed = np.concatenate([train, other])
-    with_held_out = checks.check_coulomb(views(mixed, np.arange(10) < 6), modes[0][0], 1e-9)
+    with_held_out = checks.check_coulomb(views(mixed, np.arange(11) < 7), modes[0][0], 1e-9)
     why = f"seed {SEED}: {alone.value} {with_held_out.value}"
     assert with_held_out.value == alone.value and with_held_out.params == alone.params, why
-    few = checks.check_coulomb(views(mixed, np.arange(10) < 5), modes[0][0], 1e-9)
-    assert few.params["decays"] > 6 and few.value != alone.value, f"{why} {few.value} {few.params}"
+    few = checks.check_coulomb(views(mixed, np.arange(11) < 5), modes[0][0], 1e-9)
+    assert few.params["decays"] > 7 and few.value != alone.value, f"{why} {few.value} {few.params}"
 
 
 def test_standardizing_gives_each_feature_zero_mean_and_unit_spread_and_leaves_a_constant_zero() -> None:
