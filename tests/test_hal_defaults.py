@@ -239,3 +239,51 @@ def test_the_can_link_reports_the_round_trip_of_a_cycle_it_received() -> None:
         assert stats.frames_received >= 10 and stats.worst_round_trip_s > 0.0, stats
     finally:
         s.close()
+
+
+def test_every_documented_quick_stop_option_is_accepted_and_reaches_the_drive() -> None:
+    """docs/can.md's 0x605A table (0; 1, 2; 5, 6): each code is a configuration the link takes
+    and writes, and the emulated drive holds; 3 (not in the table) is refused at once."""
+    from hal.can.link import CanLinkError
+
+    text = (DOCS / "can.md").read_text(encoding="utf-8")
+    rows = re.findall(r"^\| (?:0x605A quick stop)? ?\| ([\d, ]+?)(?: \(default \d\))? \|", text, flags=re.M)
+    codes = sorted({int(c) for row in rows for c in row.split(",")})
+    assert codes == [0, 1, 2, 5, 6], rows
+    cfg = controller_config(ROBOT1, "original")
+    start, _ = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
+    for code in codes:
+        s = start_can_emulated(ROBOT1, cfg, start, rx_timeout_s=0.5, quick_stop_option=code)
+        try:
+            assert [ax.quick_stop_option for ax in s.emulator.axes] == [code, code], code
+        finally:
+            s.close()
+    with pytest.raises((CanLinkError, ValueError), match="quick_stop_option"):
+        CanLinkConfig("unused", (651.9, 651.9), quick_stop_option=3)
+
+
+def test_the_host_heartbeat_is_an_nmt_operational_frame_of_the_host_node() -> None:
+    """CiA 301: a heartbeat is COB-ID 0x700 + the producer's node id, one byte of NMT state
+    (0x05 operational); the drives consume the host's (node 0x7F) through 0x1016."""
+    import can
+
+    cfg = controller_config(ROBOT1, "original")
+    start, _ = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
+    s = start_can_emulated(ROBOT1, cfg, start, rx_timeout_s=0.5, heartbeat_period_ms=10)
+    bus = can.Bus(interface="virtual", channel=s.channel, receive_own_messages=False)
+    try:
+        seen: list[tuple[int, bytes]] = []
+        beats: list[bytes] = []
+        for tick in range(5000):  # until three heartbeats (10 ms apart) are seen, however fast
+            s.link.read(tick)
+            s.link.write([0.0, 0.0], False, False)
+            s.link.sync()
+            while (msg := bus.recv(0.0)) is not None:
+                seen.append((msg.arbitration_id, bytes(msg.data)))
+            beats = [data for cob, data in seen if cob == 0x700 + 0x7F]
+            if len(beats) >= 3:
+                break
+        assert len(beats) >= 3 and all(d == b"\x05" for d in beats), sorted({c for c, _ in seen})
+    finally:
+        bus.shutdown()
+        s.close()
