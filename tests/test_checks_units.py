@@ -90,6 +90,22 @@ def test_segment_modes_of_a_noise_free_decay() -> None:
         )
 
 
+def test_a_third_unmodelled_mode_does_not_pull_mode_one_in_a_segment() -> None:
+    """The segments' ESPRIT has room for three modes: a third one above mode 2 (a belt mode the
+    model lacks, a fifth of their size) leaves mode 1's frequency exact in every segment (with
+    room for two, it is off by about 3 % or lost). A third mode half their size also pulls the
+    whole record's order-4 estimate off by over 10 % in 0.6 % of draws (6 of 1000), and the
+    segments are then not measured at all: a limit of ``segment_modes``, not tested here."""
+    rng = np.random.default_rng(SEED)
+    modes = _modes(rng)
+    third = [(modes[0][0] * rng.uniform(3.5, 5.0), rng.uniform(0.005, 0.02))]
+    n, segments = 800, 8
+    free = np.stack([_decay(rng, modes, n)[0] + 0.2 * _decay(rng, third, n)[0] for _ in range(3)])
+    _, f1, _ = checks.segment_modes(free, DT, segments)
+    why = f"seed {SEED}: modes {modes}, third {third}"
+    np.testing.assert_allclose(f1, modes[0][0], rtol=1e-6, err_msg=why)
+
+
 def test_cubic_slope_and_shift_are_recovered_exactly() -> None:
     """Relative frequency 1 + slope a^2 per run (each run its own base frequency): the pooled
     slope is ``slope`` and the shift slope * max(a0)^2."""
@@ -106,6 +122,8 @@ def test_cubic_slope_and_shift_are_recovered_exactly() -> None:
     assert st.value == pytest.approx(slope, rel=2e-3), why
     assert st.effect_size == pytest.approx(st.value * np.max(amp[:, 0, 0]) ** 2, rel=1e-12), why
     assert st.params["kappa_per_rad2"] == pytest.approx(st.value * 8 / 3, rel=1e-12), why
+    # noise-free: the slope's standard error is tiny and its t statistic huge (p two-sided ~ 0)
+    assert st.p_value < 1e-6 or abs(slope) < 1.0, why
 
 
 @pytest.mark.parametrize("d_share", [0.0, 0.3, 0.8])
@@ -154,3 +172,147 @@ def test_split_ratios_are_the_between_share_of_every_cut() -> None:
                 f"seed {SEED}: row {row}, cut {k}"
             )
     assert np.all(checks._split_ratios(np.ones((2, 5))) == 0)
+
+
+# --- check_tooth: the trend it removes, and its screening level ------------------------------
+
+
+def _tooth(rng: np.random.Generator) -> checks.RunViews:
+    """24 runs whose arrival state has a ripple of a random tooth period (450-700 counts)."""
+    from test_split_and_thresholds import _tooth_views
+
+    return _tooth_views(rng, float(rng.uniform(450, 700)))
+
+
+@pytest.mark.parametrize("grouped", [False, True], ids=["one group", "payload groups"])
+def test_the_tooth_trend_is_a_shared_quadratic_plus_each_groups_level_and_slope(grouped: bool) -> None:
+    """The trend removed before the sinusoid search (docstring: "with payload groups the trend
+    is fitted per group"): a quadratic in stop position shared by every run, and with groups a
+    level and a slope of the heavier group's own, nothing else (its column space, exactly)."""
+    rng = np.random.default_rng(SEED)
+    views = _tooth(rng)
+    heavier = frozenset(int(r) for r in rng.choice(np.arange(1, 25), 12, replace=False)) if grouped else None
+    st = checks.check_tooth(views, np.random.default_rng(SEED), heavier=heavier)
+    stops = np.array([r.stop_counts for r in views.runs], dtype=float)
+    x = (stops - stops.mean()) / np.ptp(stops)
+    cols = [np.ones_like(x), x, x * x]
+    if grouped:
+        g = np.array([r.run in heavier for r in views.runs], dtype=float)
+        cols += [g, g * x]
+    want = np.column_stack(cols)
+    trend = np.asarray(st.plot["trend"])
+    why = f"seed {SEED}, groups {sorted(heavier) if heavier else None}"
+    assert np.linalg.matrix_rank(trend) == trend.shape[1] == want.shape[1], why
+    for m, name in ((want, "expected in the trend"), (trend, "trend in the expected")):
+        other = trend if m is want else want
+        coef, *_ = np.linalg.lstsq(other, m, rcond=None)
+        assert np.max(np.abs(other @ coef - m)) < 1e-9, f"{why}: a column {name} is missing"
+
+
+@pytest.mark.parametrize("grouped", [False, True], ids=["one group", "payload groups"])
+def test_a_tooth_p_value_at_the_screening_level_nominates_and_just_above_it_does_not(
+    grouped, monkeypatch
+) -> None:
+    """Nominated at p <= NOMINATE_P (docs/diagnosis.md: "p <= 0.05"): the level set to the very
+    p-value a clear ripple gets, the same draw is nominated; set one ulp below it, it is not."""
+    rng = np.random.default_rng(SEED)
+    views = _tooth(rng)
+    heavier = frozenset(range(1, 25, 2)) if grouped else None
+    st = checks.check_tooth(views, np.random.default_rng(SEED), heavier=heavier)
+    why = f"seed {SEED}: {st.p_value=}, {st.value=}, {st.nominated=}"
+    assert st.nominated and st.value >= checks.TOOTH_MIN_SHARE, why
+    for level, nominated in ((st.p_value, True), (math.nextafter(st.p_value, 0.0), False)):
+        monkeypatch.setattr(checks, "NOMINATE_P", level)
+        again = checks.check_tooth(views, np.random.default_rng(SEED), heavier=heavier)
+        assert again.p_value == st.p_value and again.nominated is nominated, f"{why}; level {level!r}"
+
+
+@pytest.mark.parametrize("grouped", [False, True], ids=["one group", "payload groups"])
+def test_best_period_is_check_tooths_scan_without_the_null(grouped: bool) -> None:
+    """``best_period`` (the leave-one-out's period search) is documented as ``check_tooth``'s scan
+    without its permutation null: on the same runs and groups both give the same period."""
+    rng = np.random.default_rng(SEED)
+    views = _tooth(rng)
+    heavier = frozenset(int(r) for r in rng.choice(np.arange(1, 25), 12, replace=False)) if grouped else None
+    st = checks.check_tooth(views, np.random.default_rng(SEED), heavier=heavier)
+    stops = np.array([r.stop_counts for r in views.runs], dtype=float)
+    group = np.array([r.run in heavier for r in views.runs]) if heavier else None
+    scan = checks.best_period(stops, views.lin[:, :4], group)
+    why = f"seed {SEED}, groups {sorted(heavier) if heavier else None}: {scan} against {st.params}"
+    assert scan is not None and scan == pytest.approx(st.params["period_counts"], rel=1e-9), why
+
+
+# --- more of the diagnosis' screening (survivors of session 5's sample) ----------------------
+
+
+def test_the_best_split_finds_two_clear_groups_and_cuts_between_them() -> None:
+    """Two groups of run frequency shifts far apart (shuffled): the best cut is midway between
+    the groups' nearest values, the labels are the groups, the share is their between share."""
+    rng = np.random.default_rng(SEED)
+    lo, hi = rng.normal(0.0, 0.01, 7), rng.normal(1.0, 0.01, 5)
+    d = np.concatenate([lo, hi])
+    perm = rng.permutation(d.size)
+    share, cut, labels = checks._best_split(d[perm])
+    why = f"seed {SEED}"
+    assert cut == pytest.approx(0.5 * (lo.max() + hi.min()), rel=1e-12), why
+    np.testing.assert_array_equal(labels, (perm >= 7).astype(int), err_msg=why)
+    between = (7 * (lo.mean() - d.mean()) ** 2 + 5 * (hi.mean() - d.mean()) ** 2) / np.sum(
+        (d - d.mean()) ** 2
+    )
+    assert share == pytest.approx(between, rel=1e-9), why
+
+
+def test_the_tooth_modulation_is_the_relative_amplitude_of_the_ripple_in_the_decay_size() -> None:
+    """The effect size of ``check_tooth``: the decays' peak-to-peak size modulated by 5 % at the
+    tooth period (``_tooth_views``) is found as 0.05 of its mean, at the estimated period."""
+    rng = np.random.default_rng(SEED)
+    views = _tooth(rng)
+    st = checks.check_tooth(views, np.random.default_rng(SEED))
+    assert st.effect_size == pytest.approx(0.05, rel=0.02), f"seed {SEED}: {st.effect_size}, {st.params}"
+
+
+def test_a_tooth_search_over_runs_at_one_stop_is_refused() -> None:
+    """Twelve runs or more at a single stop position: no span to search a period over; the
+    statistic says so and nominates nothing."""
+    from test_split_and_thresholds import _tooth_views
+
+    views = _tooth_views(np.random.default_rng(SEED), 500.0)
+    for r in views.runs:
+        r.stop_counts = 20000
+    st = checks.check_tooth(views, np.random.default_rng(SEED))
+    assert not st.nominated and math.isnan(st.value) and st.note == "fewer than 12 runs", st
+
+
+def test_the_coulomb_sag_looks_at_the_training_runs_when_there_are_six() -> None:
+    """With six training runs or more (seven here) the envelope statistic is computed from them
+    alone: held-out runs of another decay change nothing; with fewer every run is used."""
+    rng = np.random.default_rng(SEED)
+    modes = _modes(rng, ratio=(2.5, 3.5))
+    train = np.stack([_decay(rng, modes, 1500)[0] for _ in range(7)])
+    other = np.stack([3.0 * _decay(rng, [(modes[0][0], 0.06), modes[1]], 1500)[0] for _ in range(4)])
+
+    def views(free: np.ndarray, is_train: np.ndarray) -> checks.RunViews:
+        return checks.RunViews(
+            runs=[], is_train=is_train, y=free, lin=np.zeros((len(free), 4)), free=free, resid=free, dt=DT
+        )
+
+    alone = checks.check_coulomb(views(train, np.ones(7, dtype=bool)), modes[0][0], 1e-9)
+    mixed = np.concatenate([train, other])
+    with_held_out = checks.check_coulomb(views(mixed, np.arange(11) < 7), modes[0][0], 1e-9)
+    why = f"seed {SEED}: {alone.value} {with_held_out.value}"
+    assert with_held_out.value == alone.value and with_held_out.params == alone.params, why
+    few = checks.check_coulomb(views(mixed, np.arange(11) < 5), modes[0][0], 1e-9)
+    assert few.params["decays"] > 7 and few.value != alone.value, f"{why} {few.value} {few.params}"
+
+
+def test_standardizing_gives_each_feature_zero_mean_and_unit_spread_and_leaves_a_constant_zero() -> None:
+    """``check_tooth`` compares features of different units: each column is centred and divided
+    by its own standard deviation; a constant column stays zero (not divided by 0)."""
+    rng = np.random.default_rng(SEED)
+    a = rng.normal(0.0, 1.0, (24, 4)) * np.array([1e-4, 3.0, 50.0, 1.0]) + np.array([1.0, -2.0, 0.0, 5.0])
+    a[:, 3] = 5.0
+    z = checks._standardize(a)
+    why = f"seed {SEED}"
+    np.testing.assert_allclose(z[:, :3].mean(axis=0), 0.0, atol=1e-9, err_msg=why)
+    np.testing.assert_allclose(z[:, :3].std(axis=0), 1.0, rtol=1e-9, err_msg=why)
+    assert np.all(z[:, 3] == 0.0), why

@@ -4,19 +4,37 @@ of `scara bench mutation`'s seed-24 sample, docs/benchmarks.md).
 Each of these was a mutant no test noticed: a reading's default fault code, the report's
 round-trip resolution, a frozen scale, the CiA 402 statusword patterns, the drive dictionary's
 power-on values, the CAN link's default receive window, and the round trip a Modbus TCP link
-measures at open().
+measures at open(). Later (session 5): the quick-stop deceleration's default against both
+documents, and the PDOs a drive ships beyond the two the link uses, disabled at open() on their
+CiA 301 COB-IDs.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import re
+from pathlib import Path
 
 import pytest
 
-from hal.can.link import CanLinkConfig, CanOpenLink, DriveState, cia402_dictionary, decode_statusword
+import hal.can.emulator
+from hal.can import eds
+from hal.can.link import (
+    ABORT_FAULT,
+    QUICK_STOP_DECEL_DEFAULT,
+    CanLinkConfig,
+    CanOpenLink,
+    DriveState,
+    _pdo_records,
+    cia402_dictionary,
+    decode_statusword,
+)
 from hal.interface import AxisReading, AxisScale, LinkStats
+from hal.modbus import link as modbus_link
 from sim_backend.physics.robots import ROBOT1
 from tools.backends import modbus as bm
+from tools.backends.can import start_can_emulated
 from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
 
 
@@ -78,3 +96,194 @@ def test_a_tcp_link_on_a_drive_clock_measures_its_round_trip_at_open() -> None:
         assert 0.0 < rtt < link.cfg.timeout_s * (link.cfg.retries + 1), rtt
     finally:
         close()
+
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+@pytest.mark.parametrize(
+    "doc, pattern",
+    [
+        ("can.md", r"\| 0x6085 \|[^\n]*default (\d+) \((\d+) rad/s\^2\)"),
+        ("modbus.md", r"\| QUICK_STOP_DECEL \|[^\n]*default (\d+): (\d+) rad/s\^2\)"),
+    ],
+)
+def test_the_quick_stop_deceleration_default_is_the_documented_one(doc: str, pattern: str) -> None:
+    """Both drives' own ramp: the documented counts/s^2, which are the documented rad/s^2 at the
+    motor at 4000 counts per revolution (1000 lines, quadrature), rounded to a whole count."""
+    m = re.search(pattern, (DOCS / doc).read_text(encoding="utf-8"))
+    assert m, f"docs/{doc} no longer states the quick-stop deceleration's default"
+    counts, rad_s2 = int(m[1]), int(m[2])
+    assert counts == round(rad_s2 * 4000 / (2 * math.pi)), (doc, counts, rad_s2)
+    assert QUICK_STOP_DECEL_DEFAULT == modbus_link.QUICK_STOP_DECEL_DEFAULT == counts
+    assert cia402_dictionary(3)[0x6085].default == counts
+    assert modbus_link.ModbusLinkConfig("tcp").quick_stop_decel_counts_s2 == counts
+
+
+#: CiA 301: bit 31 of a PDO's COB-ID set means the PDO does not exist (is not valid)
+CIA301_NOT_VALID = 0x8000_0000
+#: CiA 301's predefined connection set: the COB-ID of PDO n is base + (n - 1) * 0x100 + node id
+PREDEFINED_COB_BASE = {
+    ("RPDO", 2): 0x300,
+    ("RPDO", 3): 0x400,
+    ("RPDO", 4): 0x500,
+    ("TPDO", 2): 0x280,
+    ("TPDO", 3): 0x380,
+    ("TPDO", 4): 0x480,
+}
+PDO_COM_INDEX = {"RPDO": 0x1400, "TPDO": 0x1800}
+PDO_MAP_INDEX = {"RPDO": 0x1600, "TPDO": 0x1A00}
+
+
+def _drive_with_four_pdos(node_id: int, rated_torque_mnm: int = 1000):
+    """A drive's dictionary that ships PDOs 2-4 both ways, enabled on their predefined COB-IDs."""
+    od = cia402_dictionary(node_id, rated_torque_mnm)
+    for (kind, n), base in PREDEFINED_COB_BASE.items():
+        _pdo_records(
+            od, PDO_COM_INDEX[kind] + n - 1, PDO_MAP_INDEX[kind] + n - 1, f"{kind} {n}", base + node_id, []
+        )
+    return od
+
+
+def test_open_disables_the_other_pdos_a_drive_ships_on_their_own_cob_ids(tmp_path, monkeypatch) -> None:
+    """A drive with PDOs 2-4 enabled (its EDS lists them): open() leaves only PDO 1 of each
+    direction valid and writes each other one's predefined COB-ID with the not-valid bit 31."""
+    monkeypatch.setattr(hal.can.emulator, "cia402_dictionary", _drive_with_four_pdos)
+    paths = []
+    for node_id in (1, 2):
+        path = tmp_path / f"drive{node_id}.eds"
+        eds.export(_drive_with_four_pdos(node_id), path)
+        paths.append(str(path))
+    cfg = controller_config(ROBOT1, "original")
+    start, _ = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
+    s = start_can_emulated(ROBOT1, cfg, start, eds=tuple(paths), rx_timeout_s=0.5)
+    try:
+        for ax in s.emulator.axes:
+            node_id = ax.node.id
+            for (kind, n), base in PREDEFINED_COB_BASE.items():
+                got = ax.node.sdo[PDO_COM_INDEX[kind] + n - 1][1].raw
+                assert got == CIA301_NOT_VALID | (base + node_id), (node_id, kind, n, hex(got))
+            for kind, base in (("RPDO", 0x200), ("TPDO", 0x180)):
+                assert ax.node.sdo[PDO_COM_INDEX[kind]][1].raw == base + node_id, (node_id, kind)
+    finally:
+        s.close()
+
+
+def test_open_writes_the_configured_reactions_into_each_drive() -> None:
+    """0x605A, 0x6007 and 0x6085 as configured (none of them the drive's power-on value) reach
+    both drives at open(), and 0x1006 the cycle period."""
+    cfg = controller_config(ROBOT1, "original")
+    start, _ = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
+    od = cia402_dictionary(1)
+    options = {
+        "quick_stop_option": 2,
+        "abort_connection_option": ABORT_FAULT,
+        "quick_stop_decel_counts_s2": 123_457,
+    }
+    assert (od[0x605A].default, od[0x6007].default, od[0x6085].default) != tuple(options.values())
+    assert od[0x6007].default != ABORT_FAULT and od[0x605A].default != 2
+    s = start_can_emulated(ROBOT1, cfg, start, rx_timeout_s=0.5, **options)
+    try:
+        for ax in s.emulator.axes:
+            got = (ax.quick_stop_option, ax.abort_option, ax.decel_counts_s2)
+            assert got == (2, ABORT_FAULT, 123_457), (ax.name, got)
+            # CiA 301 0x1006, the communication cycle period in microseconds
+            assert ax.node.sdo[0x1006].raw == round(cfg.period_s * 1e6) > 0, (
+                ax.name,
+                ax.node.sdo[0x1006].raw,
+            )
+    finally:
+        s.close()
+
+
+def test_the_heartbeat_emergency_code_is_the_documented_one() -> None:
+    """docs/can.md: a drive that loses its master "quick-stops itself, EMCY 0x8130" (CiA 301's
+    life guard / heartbeat error); the drive and the host share the constant."""
+    from hal.can.link import EMCY_HEARTBEAT
+
+    codes = set(re.findall(r"EMCY (0x[0-9A-F]{4})", (DOCS / "can.md").read_text(encoding="utf-8")))
+    assert codes == {"0x8130"} and EMCY_HEARTBEAT == 0x8130, codes
+
+
+@pytest.mark.parametrize("shown", [-1, 0, 9, 11])
+def test_a_drive_that_shows_another_mode_than_cst_is_refused(shown: int, monkeypatch) -> None:
+    """0x6061 (modes of operation display) other than 10 after the link asked for 10: refused at
+    open(), whichever side of 10 the drive's mode is."""
+    from hal.can.emulator import CanDriveEmulator
+    from hal.can.link import CanLinkError
+
+    real = CanDriveEmulator._on_read
+
+    def shows(self, i, index, subindex, od):
+        return shown if index == 0x6061 else real(self, i, index, subindex, od)
+
+    monkeypatch.setattr(CanDriveEmulator, "_on_read", shows)
+    cfg = controller_config(ROBOT1, "original")
+    start, _ = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
+    with pytest.raises(CanLinkError, match=r"refused mode 10"):
+        start_can_emulated(ROBOT1, cfg, start, rx_timeout_s=0.5)
+
+
+def test_the_can_link_reports_the_round_trip_of_a_cycle_it_received() -> None:
+    """A cycle whose TPDOs all arrived sets the report's worst round trip (SYNC sent to the
+    last TPDO received): after a few clean cycles it is above zero."""
+    cfg = controller_config(ROBOT1, "original")
+    start, _ = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
+    s = start_can_emulated(ROBOT1, cfg, start, rx_timeout_s=0.5)
+    try:
+        for tick in range(5):
+            s.link.read(tick)
+            s.link.write([0.0, 0.0], False, False)
+            s.link.sync()
+        stats = s.link.stats()
+        assert stats.frames_received >= 10 and stats.worst_round_trip_s > 0.0, stats
+    finally:
+        s.close()
+
+
+def test_every_documented_quick_stop_option_is_accepted_and_reaches_the_drive() -> None:
+    """docs/can.md's 0x605A table (0; 1, 2; 5, 6): each code is a configuration the link takes
+    and writes, and the emulated drive holds; 3 (not in the table) is refused at once."""
+    from hal.can.link import CanLinkError
+
+    text = (DOCS / "can.md").read_text(encoding="utf-8")
+    rows = re.findall(r"^\| (?:0x605A quick stop)? ?\| ([\d, ]+?)(?: \(default \d\))? \|", text, flags=re.M)
+    codes = sorted({int(c) for row in rows for c in row.split(",")})
+    assert codes == [0, 1, 2, 5, 6], rows
+    cfg = controller_config(ROBOT1, "original")
+    start, _ = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
+    for code in codes:
+        s = start_can_emulated(ROBOT1, cfg, start, rx_timeout_s=0.5, quick_stop_option=code)
+        try:
+            assert [ax.quick_stop_option for ax in s.emulator.axes] == [code, code], code
+        finally:
+            s.close()
+    with pytest.raises((CanLinkError, ValueError), match="quick_stop_option"):
+        CanLinkConfig("unused", (651.9, 651.9), quick_stop_option=3)
+
+
+def test_the_host_heartbeat_is_an_nmt_operational_frame_of_the_host_node() -> None:
+    """CiA 301: a heartbeat is COB-ID 0x700 + the producer's node id, one byte of NMT state
+    (0x05 operational); the drives consume the host's (node 0x7F) through 0x1016."""
+    import can
+
+    cfg = controller_config(ROBOT1, "original")
+    start, _ = standard_targets(ROBOT1, stop_positions_counts(ROBOT1)[0])
+    s = start_can_emulated(ROBOT1, cfg, start, rx_timeout_s=0.5, heartbeat_period_ms=10)
+    bus = can.Bus(interface="virtual", channel=s.channel, receive_own_messages=False)
+    try:
+        seen: list[tuple[int, bytes]] = []
+        beats: list[bytes] = []
+        for tick in range(5000):  # until three heartbeats (10 ms apart) are seen, however fast
+            s.link.read(tick)
+            s.link.write([0.0, 0.0], False, False)
+            s.link.sync()
+            while (msg := bus.recv(0.0)) is not None:
+                seen.append((msg.arbitration_id, bytes(msg.data)))
+            beats = [data for cob, data in seen if cob == 0x700 + 0x7F]
+            if len(beats) >= 3:
+                break
+        assert len(beats) >= 3 and all(d == b"\x05" for d in beats), sorted({c for c, _ in seen})
+    finally:
+        bus.shutdown()
+        s.close()

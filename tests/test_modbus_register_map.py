@@ -71,6 +71,11 @@ def test_the_cycle_counts_span_the_documented_blocks() -> None:
     doc = documented_registers()
     assert link.CYCLE_WRITE_COUNT == doc["CYCLE"] - doc["CONTROL"] + 1 == 7
     assert link.CYCLE_READ_COUNT == doc["ENCODER_SAMPLES_R"] - doc["STATUS"] + 1 == 9
+    # the drive's read-only block: STATUS .. DRIVE_TICKS, the last register of the table's block
+    assert link.DRIVE_REGS == doc["DRIVE_TICKS"] - doc["STATUS"] + 1 == 10
+    assert (
+        max(a for a in doc.values() if doc["STATUS"] <= a < doc["PROFILE_VELOCITY_T"]) == doc["DRIVE_TICKS"]
+    )
 
 
 @pytest.mark.parametrize(
@@ -88,3 +93,9 @@ def test_the_cycle_counts_span_the_documented_blocks() -> None:
 def test_int32_is_two_registers_high_word_first(value: int, registers: tuple[int, int]) -> None:
     assert link.int32_to_regs(value) == registers
     assert link.regs_to_int32(*registers) == value
+
+
+def test_a_tcp_link_defaults_to_the_registered_modbus_port() -> None:
+    """Modbus/TCP's registered port is 502 (the Modbus Messaging on TCP/IP guide): a drive on
+    a cell network answers there unless its configuration says otherwise."""
+    assert link.ModbusLinkConfig("tcp").tcp_port == 502
