@@ -150,23 +150,44 @@ def responses(
     sum_{j=1..k} C Ad^(k-j) Bd u_j (the response to each input). Ad = expm(A dt) and
     Bd = int_0^dt expm(A t) dt B (exact zero-order hold) from the eigenvectors of A, which equal
     ``arm.discretize`` (tests compare the two) at a fraction of its cost per run.
+
+    C Ad^k is built by doubling (rows k < m times Ad^m give rows m .. 2m - 1): about log2(n)
+    real batched products instead of a complex exponential of every (k, eigenvalue) pair; the
+    former form is ``tools/studies/bench_responses.eigen_form`` (``tests/test_vectorised_responses.py``:
+    the same within 1e-9).
     """
     lam, v = np.linalg.eig(a)
     vinv = np.linalg.inv(v)
     mu = np.exp(lam * dt)
-    powers = np.exp(np.arange(n)[None, :, None] * (lam * dt)[:, None, :])  # mu^k, (runs, n, s)
-    cv = np.einsum("oi,rij->roj", c.astype(complex), v)
-    w = np.einsum("roi,rij->rioj", cv, vinv).reshape(a.shape[0], a.shape[1], -1)
-    free = (powers @ w).real.reshape(a.shape[0], n, c.shape[0], a.shape[1])
+    free = _free_response_doubling((v @ (mu[..., None] * vinv)).real, c, n)
     if b is None or u is None:
         return free
     b = np.broadcast_to(b, (a.shape[0],) + b.shape[-2:])
     with np.errstate(divide="ignore", invalid="ignore"):
         gain = np.where(np.abs(lam) > 1e-12, (mu - 1) / lam, dt)
     bd = (v @ (gain[..., None] * (vinv @ b))).real  # (runs, s, i)
-    h = np.einsum("rkos,rsi->rkoi", free, bd)
+    r, _, o, s = free.shape
+    h = (free.reshape(r, n * o, s) @ bd).reshape(r, n, o, -1)
     forced = signal.fftconvolve(h, u[:, :, None, :], axes=1)[:, :n]
     return np.concatenate([free, forced], axis=3)
+
+
+def _free_response_doubling(ad: np.ndarray, c: np.ndarray, n: int) -> np.ndarray:
+    """(runs, n, o, s) C Ad^k, k = 0 .. n-1, for ad (runs, s, s): each block of rows is the
+    rows before it times Ad^m, one batched product of (m o, s) by (s, s) matrices per doubling."""
+    r, s = ad.shape[0], ad.shape[1]
+    o = c.shape[0]
+    f = np.empty((r, n * o, s))
+    f[:, :o] = c
+    m, p = 1, ad
+    with np.errstate(all="ignore"):  # a trial model that grows overflows here as it did in exp
+        while m < n:
+            k = min(m, n - m)
+            np.matmul(f[:, : k * o], p, out=f[:, m * o : (m + k) * o])
+            m += k
+            if m < n:
+                p = p @ p
+    return f.reshape(r, n, o, s)
 
 
 def free_response(a: np.ndarray, c: np.ndarray, dt: float, n: int) -> np.ndarray:
@@ -191,15 +212,21 @@ class ProjectedFit:
 
 
 def solve_x0(basis: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Least-squares linear coefficients: basis (runs, n, outputs, k), y (runs, n, outputs)."""
+    """Least-squares linear coefficients: basis (runs, n, outputs, k), y (runs, n, outputs).
+
+    The normal equations of the column-scaled basis, with a ridge for a column the data cannot
+    see; the Gram matrix and the right-hand side are two batched BLAS products of the unscaled
+    basis, scaled afterwards (the same equations as scaling the basis first, without its copy)."""
     r, n, o, s = basis.shape
     g = basis.reshape(r, n * o, s)
-    scale = np.sqrt(np.einsum("rks,rks->rs", g, g))  # (runs, k): column scaling
-    scale[scale == 0] = 1.0
-    gs = g / scale[:, None, :]
-    gram = gs.transpose(0, 2, 1) @ gs + 1e-12 * np.eye(s)  # ridge: a column the data cannot see
-    rhs = np.einsum("rks,rk->rs", gs, y.reshape(r, n * o))
-    return np.linalg.solve(gram, rhs[..., None])[..., 0] / scale
+    gt = g.transpose(0, 2, 1)
+    gram = gt @ g
+    scale = np.sqrt(np.diagonal(gram, axis1=1, axis2=2))  # (runs, k): column norms
+    scale = np.where(scale == 0, 1.0, scale)
+    inv = 1.0 / scale
+    gram = gram * inv[:, :, None] * inv[:, None, :] + 1e-12 * np.eye(s)
+    rhs = (gt @ y.reshape(r, n * o, 1))[..., 0] * inv
+    return np.linalg.solve(gram, rhs[..., None])[..., 0] * inv
 
 
 def stack_y(runs: Sequence[DecayRun]) -> tuple[np.ndarray, np.ndarray | None]:
@@ -228,7 +255,7 @@ def projected_residuals(
     """Residuals of every run with its linear coefficients eliminated; y (runs, n, outputs)."""
     basis = model_basis(theta, model, y, u, dt)
     lin = solve_x0(basis, y)
-    r = (y - np.einsum("rnos,rs->rno", basis, lin)).reshape(-1)
+    r = (y - predict(basis, lin)).reshape(-1)
     return (r, lin) if want_lin else r
 
 
@@ -437,7 +464,8 @@ def held_out_fit(basis: np.ndarray, y: np.ndarray, n_fit: int, gains: np.ndarray
 
 def predict(basis: np.ndarray, lin: np.ndarray) -> np.ndarray:
     """Model outputs (runs, n, outputs) from the basis and each run's linear coefficients."""
-    return np.einsum("rnoi,ri->rno", basis, lin)
+    r, n, o, k = basis.shape
+    return (basis.reshape(r, n * o, k) @ lin[:, :, None]).reshape(r, n, o)
 
 
 def identify(
