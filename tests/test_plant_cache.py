@@ -86,3 +86,30 @@ def test_pool_workers_start_with_the_parents_tables() -> None:
     cold = _robot("cold")
     rows = map_jobs(_rows_at, [(robot, i), (robot, i), (cold, i), (cold, i)], workers=2)
     assert rows == [1, 1, 0, 0]  # the warmed robot's table arrived; an unknown robot's is empty
+
+
+def test_compare_warms_every_plant_its_moves_use(monkeypatch) -> None:
+    """``scara compare``'s parent fills the tables of every belt condition and stroke before its
+    pool starts: its moves then compute no matrix exponential, with the outcomes of a cold run."""
+    from sim_backend.physics.robots import get_robot
+    from tools.runners.standard import stop_positions_counts
+    from tools.studies import compare
+
+    stops = stop_positions_counts(get_robot("robot1"), n=16)
+    stop = stops[secrets.randbelow(len(stops))]
+    jobs = [("robot1", m, c, stop) for m in ("original", "zvd+zvd_fast") for c in compare.CONDITIONS]
+    monkeypatch.setattr(plant_module, "_DISCRETE_CACHE", type(plant_module._DISCRETE_CACHE)())
+    cold = [compare._one(j).outcome for j in jobs]
+    monkeypatch.setattr(plant_module, "_DISCRETE_CACHE", type(plant_module._DISCRETE_CACHE)())
+    compare._warm(jobs)
+    missed: list[int] = []
+    fill = Plant._fill
+
+    def spy(self: Plant, first: int, last: int) -> None:
+        missed.extend(i for i in range(first, last + 1) if self._grid_table.row(i) is None)
+        fill(self, first, last)
+
+    monkeypatch.setattr(Plant, "_fill", spy)
+    warm = [compare._one(j).outcome for j in jobs]
+    assert missed == [], f"stop {stop}: {len(missed)} grid points computed after the warm-up"
+    assert warm == cold, f"stop {stop}"

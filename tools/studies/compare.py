@@ -30,7 +30,7 @@ from tools.runners.standard import (
     stop_positions_counts,
 )
 from tools.studies.outcome import MoveOutcome, StopRun
-from tools.studies.parallel import map_jobs
+from tools.studies.parallel import map_jobs, warm_plants
 from tools.studies.table2 import MOVES_PER_WAFER
 
 #: Conditions: belt stiffness factor (mode frequencies scale as its square root).
@@ -197,6 +197,20 @@ def nominal_schedule(robot_name: str) -> dict:
     return mode_schedule(robot.geometry, robot.belts, robot, *shaper_reach(robot))
 
 
+def _warm(jobs: list[tuple[str, str, str, int]]) -> None:
+    """Fill this process's discretization tables for every plant (robot and belt condition) and R
+    stroke of ``jobs`` before the pool starts: the workers then start with them (``map_jobs``)
+    instead of each computing the same matrix exponentials for each condition."""
+    moves = {}
+    for robot_name, method, condition, stop in jobs:
+        robot = get_robot(robot_name)
+        _, move = method_config(robot, method, nominal_schedule(robot_name))
+        plant_robot = replace(robot, belts=robot.belts.scaled(stiffness=CONDITIONS[condition]))
+        start, target = standard_targets(robot, stop, move)
+        moves[(plant_robot, start[1], target[1])] = None
+    warm_plants(moves)
+
+
 def _one(job: tuple[str, str, str, int]) -> StopRun:
     robot_name, method, condition, stop = job
     nominal = get_robot(robot_name)
@@ -310,6 +324,7 @@ def choose_rated(
     stops = _spread_stops(robot_name, positions)
     cands = rated_candidates(robot_name)
     jobs = [(robot_name, c.name, cond, s) for c in cands for cond in CONDITIONS for s in stops]
+    _warm(jobs)
     rows = map_jobs(_one, jobs, workers, progress)
     table = [{"method": c.name, **_worst(rows, c.name)} for c in cands]
     within = [r for r in table if r["worst_amplitude_mm"] <= TARGET_RESIDUAL_MM and not r["unsettled_runs"]]
@@ -372,6 +387,7 @@ def run_compare(
         for c in CONDITIONS
         for s in stop_positions_counts(get_robot(r), n=positions)
     ]
+    _warm(jobs)
     rows = map_jobs(_one, jobs, workers, progress)
     rows = [replace(x, method="rated") if x.method.startswith(RATED_PREFIX + " ") else x for x in rows]
     doc: dict = {
