@@ -324,6 +324,12 @@ def _simulate() -> dict:
     return bench_simulate()
 
 
+def _responses() -> dict:
+    from tools.studies.bench_responses import bench_responses
+
+    return bench_responses()
+
+
 BENCHES: dict[str, tuple[str, Callable[[], dict]]] = {
     "tick": ("scara bench tick --json", bench_tick),
     "table2": ("scara bench table2 --json", bench_table2),
@@ -333,6 +339,7 @@ BENCHES: dict[str, tuple[str, Callable[[], dict]]] = {
     "growth": ("scara bench growth --json", _growth),
     "checks": ("scara bench checks --json", _checks),
     "simulate": ("scara bench simulate --json", _simulate),
+    "responses": ("scara bench responses --json", _responses),
 }
 
 
@@ -365,10 +372,27 @@ def section_markdown(name: str, doc: dict, command: str) -> list[str]:
         ]
         lines += [f"| {r['form']} | {r['seconds']} | {r['ratio']} |" for r in doc["rows"]]
         return [*lines, ""]
+    if name == "responses":
+        lines = [
+            "## The linear models' response basis (`scara bench responses`)",
+            "",
+            f"Printed by `{command}` (load average {doc.get('load', '?')}): one variable-projection "
+            f"residual of a {doc['runs']}-run, {doc['samples']}-sample training set (the size of the "
+            "independent plant's 48-run set), the least CPU time of 5 calls: `identify.responses` "
+            "(C Ad^k by doubling), "
+            "`solve_x0` (BLAS normal equations) and `predict` against the forms they replaced "
+            "(`tools/studies/bench_responses.py`; `tests/test_vectorised_responses.py` checks they "
+            "agree within 1e-9).",
+            "",
+            "| step | before (ms) | after (ms) | ratio |",
+            "|---|---:|---:|---:|",
+        ]
+        lines += [f"| {r['what']} | {r['before_ms']} | {r['after_ms']} | {r['ratio']} |" for r in doc["rows"]]
+        return [*lines, ""]
     raise ValueError(f"no doc section for bench {name}")
 
 
-SECTIONS = ("load", "growth", "simulate")
+SECTIONS = ("load", "growth", "simulate", "responses")
 
 
 def write_section(path: str, name: str, doc: dict, command: str) -> None:

@@ -7,12 +7,13 @@ linear extension fits) against the forms they replaced (issue 18), as ratios mea
 from __future__ import annotations
 
 import os
+import time
+from collections.abc import Callable
 
 import numpy as np
 from scipy import signal
 
 from sim_backend.analysis import identify
-from tools.studies.bench_checks import _best_of
 
 
 def eigen_form(
@@ -53,6 +54,17 @@ def scaled_copy_solve(basis: np.ndarray, y: np.ndarray) -> np.ndarray:
 def einsum_predict(basis: np.ndarray, lin: np.ndarray) -> np.ndarray:
     """The former ``identify.predict``."""
     return np.einsum("rnoi,ri->rno", basis, lin)
+
+
+def _best_of(fn: Callable[[], object], repeats: int) -> float:
+    """The least CPU time (s) of ``repeats`` calls: this process's own time, which a loaded
+    machine's queue does not add to (the wall clock there measures the other jobs)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.process_time()
+        fn()
+        times.append(time.process_time() - t0)
+    return min(times)
 
 
 def example_model(
@@ -117,6 +129,7 @@ def bench_responses() -> dict:
     }
     return {
         "load": round(os.getloadavg()[0], 2),
+        "clock": "CPU time of the process (time.process_time)",
         "runs": a.shape[0],
         "samples": n,
         "rows": [
