@@ -78,3 +78,15 @@ def test_a_zero_column_is_left_at_zero() -> None:
     assert np.all(lin[:, -1] == 0), f"seed {SEED}"
     ref = scaled_copy_solve(basis, y)
     assert np.all(np.abs(lin - ref) <= 1e-9 * np.max(np.abs(ref), axis=0)), f"seed {SEED}"
+
+
+def test_the_bench_section_names_its_command() -> None:
+    """``scara bench responses --doc`` writes a table of the three steps (no timing is asserted)."""
+    from tools.studies.bench import section_markdown
+    from tools.studies.bench_responses import bench_responses
+
+    doc = bench_responses()
+    assert [r["what"] for r in doc["rows"]] == ["basis", "projection", "prediction"]
+    text = "\n".join(section_markdown("responses", doc, "scara bench responses --doc X"))
+    assert "Printed by `scara bench responses --doc X`" in text
+    assert all(f"| {r['what']} | {r['before_ms']} |" in text for r in doc["rows"])
