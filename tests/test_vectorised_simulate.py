@@ -20,6 +20,7 @@ CASES = {
     "both": {"friction": (1e-3, 5e-4), "kappa": 8e4},
     "extra mode": {"friction": (1e-3, 1e-3), "kappa": 5e4, "extra_mode": True},
     "linear part only": {"friction": (0.0, 0.0), "kappa": 0.0},
+    "no torques": {"friction": (1e-3, 2e-3), "kappa": 1e5, "inputs": False},
 }
 
 
@@ -74,3 +75,18 @@ def test_a_run_that_runs_away_is_held_where_the_loop_form_holds_it(form: str) ->
             g == extensions.DIVERGED_RAD, r == extensions.DIVERGED_RAD, f"seed {SEED}"
         )
         np.testing.assert_allclose(g, r, rtol=0, atol=1e-9 * extensions.DIVERGED_RAD, err_msg=f"seed {SEED}")
+
+
+@pytest.mark.parametrize("form", _forms())
+def test_a_batch_of_free_decays_and_driven_runs_is_the_loop_form(form: str) -> None:
+    """A free decay (no torques: its drive is not copied) batched with driven runs."""
+    rng = np.random.default_rng([SEED, 99])
+    free, x0 = example_steps(rng, runs=3, samples=500, friction=(1e-3, 1e-3), kappa=6e4, inputs=False)
+    driven, x1 = example_steps(rng, runs=2, samples=500, friction=(1e-3, 1e-3), kappa=6e4)
+    assert not free.driven and driven.driven
+    for steps, x0s in (([free, driven, free], [x0, x1, x0 * 1.001]), ([free, free], [x0, x0 * 0.999])):
+        got = _propagate(form, steps, x0s)
+        ref = propagate_loop_form(steps, x0s)
+        for g, r in zip(got, ref, strict=True):
+            assert np.max(np.abs(r)) > 0, f"seed {SEED}"
+            np.testing.assert_allclose(g, r, rtol=0, atol=1e-9 * np.max(np.abs(r)), err_msg=f"seed {SEED}")

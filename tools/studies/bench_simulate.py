@@ -89,10 +89,12 @@ def example_steps(
     friction: tuple[float, float] = (2e-3, 1e-3),
     kappa: float = 1e5,
     extra_mode: bool = False,
+    inputs: bool = True,
 ) -> tuple[extensions._Step, np.ndarray]:
     """One batch of the nonlinear simulation as a diagnosis builds it (``_step_matrices``): the
     paper's arm at scattered stop angles, belts within 15 % of the identified ones, random torques
-    and arrival states of a fraction of a milliradian."""
+    and arrival states of a fraction of a milliradian (``inputs=False``: no torques, a free decay
+    as the independent plant's sets record it)."""
     from types import SimpleNamespace
 
     from sim_backend.analysis.identify import DecayRun
@@ -110,7 +112,7 @@ def example_steps(
             float(np.radians(rng.uniform(70, 120))),
             t,
             np.zeros((samples, 2)),
-            0.05 * rng.standard_normal((samples, 2)),
+            0.05 * rng.standard_normal((samples, 2)) if inputs else None,
         )
         for i in range(runs)
     ]

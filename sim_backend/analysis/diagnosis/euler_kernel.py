@@ -1,4 +1,4 @@
-"""The nonlinear simulation's time loop compiled by Numba (the ``fast`` extra), one run at a time.
+"""The nonlinear simulation's time loop compiled by Numba (the ``fast`` extra), the runs side by side.
 
 ``extensions._loop`` calls it when Numba is installed, else runs its NumPy form (the same
 arithmetic, a handful of ufuncs per time step).  A diagnosis runs about a hundred batched
@@ -16,7 +16,7 @@ import numba
 import numpy as np
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
 def euler(
     x: np.ndarray,
     out: np.ndarray,
@@ -28,56 +28,78 @@ def euler(
     kk: np.ndarray,
     use_f: bool,
     use_k: bool,
+    use_drive: bool,
     eps: float,
     substeps: int,
     diverged_state: float,
     diverged_value: float,
 ) -> None:  # pragma: no cover - compiled (its results are tested against the loop form)
-    """out[r, k] = c[r] @ (state of run r at sample k): x_next = x adt + drive + torques(x) bqt.
+    """out[k, :, r] = c[:, :, r] @ (state of run r at sample k): x_next = x adt + drive + torques(x) bqt.
 
-    x (runs, s) initial states; out (runs, n, o); c (runs, o, s); drive (runs, n, s);
-    adt (runs, s, s); bqt (runs, 2, s); fk, kk (runs, 2).  A state component that is not finite
-    or beyond ``diverged_state`` is recorded as ``diverged_value`` from that sample on
-    (``extensions._propagate`` does the same in NumPy)."""
-    nb, n, o = out.shape
-    s = x.shape[1]
-    xs = np.empty(s)
-    xn = np.empty(s)
-    held = np.empty(s)
-    lost = np.zeros(s, dtype=np.bool_)
-    for r in range(nb):  # run by run: drive[r] and out[r] are walked in memory order
+    Every array runs-last (the batch's simulations along the last, contiguous axis): x (s, runs)
+    initial states; out (n, o, runs); c (o, s, runs); drive (n, s, runs); adt (s, s, runs);
+    bqt (2, s, runs); fk, kk (2, runs).  Without ``use_drive`` (no inputs: a zero drive) ``drive``
+    is not read.  Each innermost loop walks the runs of one row, which the
+    compiler turns into vector instructions (the runs are independent); per run the arithmetic is
+    the run-by-run loop's, in its order.  A state component that is not finite or beyond
+    ``diverged_state`` is recorded as ``diverged_value`` from that sample on (``extensions._propagate``
+    does the same in NumPy)."""
+    s, nb = x.shape
+    n, o = out.shape[0], out.shape[1]
+    xs = x.copy()
+    xn = np.empty((s, nb))
+    held = np.empty((s, nb))
+    lost = np.zeros((s, nb))
+    t0 = np.zeros(nb)
+    t1 = np.zeros(nb)
+    for k in range(n):
         for j in range(s):
-            xs[j] = x[r, j]
-            lost[j] = False
-        for k in range(n):
+            xj, lj, hj = xs[j], lost[j], held[j]
+            for r in range(nb):
+                v = xj[r]
+                if not (abs(v) <= diverged_state):  # nan compares False
+                    lj[r] = 1.0
+                hj[r] = diverged_value if lj[r] != 0.0 else v
+        for m in range(o):
+            om = out[k, m]
+            for r in range(nb):
+                om[r] = 0.0
             for j in range(s):
-                v = xs[j]
-                if not lost[j] and not (abs(v) <= diverged_state):  # nan compares False
-                    lost[j] = True
-                held[j] = diverged_value if lost[j] else v
-            for m in range(o):
-                acc = 0.0
+                cmj, hj = c[m, j], held[j]
+                for r in range(nb):
+                    om[r] += cmj[r] * hj[r]
+        if k == n - 1:
+            break
+        dk = drive[k + 1] if use_drive else drive[0]
+        for _ in range(substeps):
+            for j in range(s):
+                xj = xn[j]
+                for r in range(nb):
+                    xj[r] = 0.0
+                for i in range(s):
+                    xi, aij = xs[i], adt[i, j]
+                    for r in range(nb):
+                        xj[r] += xi[r] * aij[r]
+                if use_drive:
+                    dj = dk[j]
+                    for r in range(nb):
+                        xj[r] += dj[r]
+            if use_f or use_k:
+                for r in range(nb):
+                    t0[r] = 0.0
+                    t1[r] = 0.0
+                if use_f:
+                    f0, f1, v0, v1 = fk[0], fk[1], xs[0], xs[1]
+                    for r in range(nb):
+                        t0[r] -= f0[r] * math.tanh(v0[r] / eps)
+                        t1[r] -= f1[r] * math.tanh(v1[r] / eps)
+                if use_k:
+                    k0, k1, q0, q1 = kk[0], kk[1], xs[2], xs[3]
+                    for r in range(nb):
+                        t0[r] -= k0[r] * q0[r] * q0[r] * q0[r]
+                        t1[r] -= k1[r] * q1[r] * q1[r] * q1[r]
                 for j in range(s):
-                    acc += c[r, m, j] * held[j]
-                out[r, k, m] = acc
-            if k == n - 1:
-                break
-            for _ in range(substeps):
-                for j in range(s):
-                    acc = 0.0
-                    for i in range(s):
-                        acc += xs[i] * adt[r, i, j]
-                    xn[j] = acc + drive[r, k + 1, j]
-                if use_f or use_k:
-                    t0 = 0.0
-                    t1 = 0.0
-                    if use_f:
-                        t0 -= fk[r, 0] * math.tanh(xs[0] / eps)
-                        t1 -= fk[r, 1] * math.tanh(xs[1] / eps)
-                    if use_k:
-                        t0 -= kk[r, 0] * xs[2] * xs[2] * xs[2]
-                        t1 -= kk[r, 1] * xs[3] * xs[3] * xs[3]
-                    for j in range(s):
-                        xn[j] += t0 * bqt[r, 0, j] + t1 * bqt[r, 1, j]
-                for j in range(s):
-                    xs[j] = xn[j]
+                    xj, b0, b1 = xn[j], bqt[0, j], bqt[1, j]
+                    for r in range(nb):
+                        xj[r] += t0[r] * b0[r] + t1[r] * b1[r]
+            xs, xn = xn, xs

@@ -295,6 +295,7 @@ class _Step:
     c: np.ndarray  # (o, s)
     fk: np.ndarray  # (runs, 2) N m
     kk: np.ndarray  # (runs, 2) kappa k_j, N m / rad^3
+    driven: bool = True  # False: no inputs, ``drive`` is zero (the compiled loop skips it)
 
 
 def _step_matrices(
@@ -333,43 +334,25 @@ def _step_matrices(
         drive = (u * lin[:, None, s:]) @ bd_in.transpose(0, 2, 1)  # (runs, n, s)
     fk = np.broadcast_to(np.asarray(friction, dtype=float), (n_runs, 2))
     kk = np.broadcast_to(kappa * np.exp(theta[2:4]), (n_runs, 2))
-    return _Step(ad.transpose(0, 2, 1), bd_q.transpose(0, 2, 1), drive, c, fk, kk)
+    driven = u is not None and b is not None
+    return _Step(ad.transpose(0, 2, 1), bd_q.transpose(0, 2, 1), drive, c, fk, kk, driven)
 
 
 def _propagate(steps: Sequence[_Step], x0s: Sequence[np.ndarray]) -> list[np.ndarray]:
     """Run several simulations as one batch (the loop's cost is per step, not per run)."""
+    x = np.concatenate(x0s).astype(float)
+    use_f = any(bool(np.any(st.fk)) for st in steps)
+    use_k = any(bool(np.any(st.kk)) for st in steps)
+    kernel = _compiled()
+    if kernel is not None:  # the outputs straight from the compiled loop (no state history kept)
+        return _propagate_compiled(kernel, steps, x, use_f, use_k)
     adt = np.concatenate([st.adt for st in steps])
     bqt = np.concatenate([st.bqt for st in steps])
     drive = np.concatenate([st.drive for st in steps])
     fk = np.concatenate([st.fk for st in steps])
     kk = np.concatenate([st.kk for st in steps])
-    x = np.concatenate(x0s).astype(float)
     n = drive.shape[1]
-    use_f = bool(np.any(fk))
-    use_k = bool(np.any(kk))
     eps = FRICTION_SMOOTHING_RAD_S
-    kernel = _compiled()
-    if kernel is not None:  # the outputs straight from the compiled loop (no state history kept)
-        c = np.concatenate([np.broadcast_to(st.c, (st.adt.shape[0],) + st.c.shape) for st in steps])
-        out_all = np.empty((x.shape[0], n, c.shape[1]))
-        kernel(
-            x,
-            out_all,
-            c,
-            drive,
-            adt,
-            bqt,
-            fk,
-            kk,
-            use_f,
-            use_k,
-            eps,
-            NONLINEAR_SUBSTEPS,
-            DIVERGED_STATE,
-            DIVERGED_RAD,
-        )
-        sizes = np.cumsum([st.adt.shape[0] for st in steps])[:-1]
-        return list(np.split(out_all, sizes))
     hist = np.empty((n,) + x.shape)
     with np.errstate(all="ignore"):  # a trial kappa can make the explicit step diverge: nan, judged below
         _loop(x, hist, drive.transpose(1, 0, 2), adt, bqt, fk, kk, use_f, use_k, eps)
@@ -385,6 +368,54 @@ def _propagate(steps: Sequence[_Step], x0s: Sequence[np.ndarray]) -> list[np.nda
         out.append(flat.reshape(n, r, -1).transpose(1, 0, 2))
         start += r
     return out
+
+
+def _propagate_compiled(
+    kernel: Any, steps: Sequence[_Step], x: np.ndarray, use_f: bool, use_k: bool
+) -> list[np.ndarray]:
+    """``euler_kernel.euler`` on the batch laid out runs-last (each step's arrays copied into
+    place, as the concatenation did); each simulation's outputs (runs, n, o) a view of the result."""
+    nb, s = x.shape
+    n = steps[0].drive.shape[1]
+    o = steps[0].c.shape[0]
+    driven = any(st.driven for st in steps)  # a set without torques: no drive to copy or add
+    drive = np.empty((n, s, nb) if driven else (1, s, nb))
+    adt = np.empty((s, s, nb))
+    bqt = np.empty((2, s, nb))
+    c = np.empty((o, s, nb))
+    fk = np.empty((2, nb))
+    kk = np.empty((2, nb))
+    bounds, start = [], 0
+    for st in steps:
+        end = start + st.adt.shape[0]
+        if driven:
+            drive[:, :, start:end] = st.drive.transpose(1, 2, 0)
+        adt[:, :, start:end] = st.adt.transpose(1, 2, 0)
+        bqt[:, :, start:end] = st.bqt.transpose(1, 2, 0)
+        c[:, :, start:end] = st.c[:, :, None]
+        fk[:, start:end] = st.fk.T
+        kk[:, start:end] = st.kk.T
+        bounds.append((start, end))
+        start = end
+    out = np.empty((n, o, nb))
+    kernel(
+        np.ascontiguousarray(x.T),
+        out,
+        c,
+        drive,
+        adt,
+        bqt,
+        fk,
+        kk,
+        use_f,
+        use_k,
+        driven,
+        FRICTION_SMOOTHING_RAD_S,
+        NONLINEAR_SUBSTEPS,
+        DIVERGED_STATE,
+        DIVERGED_RAD,
+    )
+    return [out[:, :, a:b].transpose(2, 0, 1) for a, b in bounds]
 
 
 _KERNEL: list[Any] = []
