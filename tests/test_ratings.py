@@ -174,6 +174,7 @@ def test_the_choice_is_the_shortest_kernel_within_the_residual_target(monkeypatc
     from tools.studies import compare
 
     monkeypatch.setattr(compare, "rated_kernel_of", lambda robot, spec: None)  # no design: faked runs
+    monkeypatch.setattr(compare, "_warm", lambda jobs: None)  # no plant to warm for faked runs
     cands = [c.name for c in compare.rated_candidates("robot1")]
     assert len(cands) == 9
     # the residual falls as the kernel lengthens: over the target before ``first_within``
