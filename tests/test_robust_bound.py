@@ -1,0 +1,73 @@
+"""The robust time-optimal bound (tools/studies/robust_bound.py) on a small move, checked another
+way: its command integrated through Eq. (5) by RK4 with phi from the command itself, and its
+limits evaluated between the ticks."""
+
+import numpy as np
+import pytest
+
+from sim_backend.physics.ratings import rated_limits
+from sim_backend.physics.robots import ROBOT1
+from tools.studies import robust_bound as rb
+
+#: A short move of both axes (motor rad) from the test station's side, at the ratings.
+START = (0.0, 30.0)
+TARGET = (4.0, 31.5)
+FACTORS = (0.8, 0.9, 1.0, 1.1, 1.2)
+
+
+def _problem(measure: str = "modal") -> rb.Problem:
+    lims = tuple(rb.Limits(x.v_max, x.a_max, x.j_max) for x in rated_limits(ROBOT1))
+    return rb.Problem(ROBOT1, START, TARGET, (lims[0], lims[1]), FACTORS, measure)
+
+
+@pytest.fixture(scope="module")
+def solved() -> rb.Command:
+    cmd = rb.solve(_problem(), 70)
+    assert cmd is not None
+    return cmd
+
+
+def test_command_is_rest_to_rest_within_the_ratings(solved):
+    p = _problem()
+    for axis in range(2):
+        assert solved.position[axis, -1] == pytest.approx(TARGET[axis], abs=1e-6)
+        assert abs(solved.velocity[axis, -1]) < 1e-6 * p.limits[axis].v_max
+        assert abs(solved.accel[axis, -1]) < 1e-6 * p.limits[axis].a_max
+    for name, ratio in rb.limit_ratios(p, solved, fine=50).items():
+        assert ratio <= 1.0 + 1e-3, (name, ratio)  # between ticks too (v checked 50 x a tick)
+
+
+def test_residual_of_the_command_integrated_independently(solved):
+    """RK4 at 10 substeps a tick with phi from the command's own R position at every substep,
+    then the free response: the peak to peak is within the programme's bound at each condition
+    (the modal bound, 2 sum 2|beta| with |beta| from a polygon that circumscribes it), and the
+    bound is tight (the integrated residual is not far below it: the programme measured the
+    arm it claims to)."""
+    assert solved.residual_mm > 1e-3  # a move this short cannot be quiet: the check has teeth
+    sims = [rb.simulate_residual(ROBOT1, solved, s, record_s=1.0) for s in FACTORS]
+    assert max(sims) <= solved.residual_mm + 1e-4, (sims, solved.residual_mm)
+    assert max(sims) >= 0.5 * solved.residual_mm, (sims, solved.residual_mm)
+
+
+def test_final_state_map_matches_rk4(solved):
+    """The programme's end state (its exact per-tick discretisation) against RK4's, per condition."""
+    phis = np.array([ROBOT1.phi(float(r)) for r in 0.5 * (solved.position[1, :-1] + solved.position[1, 1:])])
+    g = rb.rigid_jacobian(ROBOT1)
+    for s in (0.8, 1.2):
+        xa = np.einsum("ijk,jl->ilk", rb.final_state_map(ROBOT1, phis, s, solved.period_s), g)
+        mapped = xa[:, 0] @ solved.accel[0] + xa[:, 1] @ solved.accel[1]
+        rk4 = rb.simulate_arm(ROBOT1, solved, s)
+        np.testing.assert_allclose(mapped, rk4, rtol=1e-3, atol=1e-6 * np.max(np.abs(rk4)))
+
+
+def test_samples_measure_is_the_weaker_and_longer_moves_are_quieter():
+    """The samples measure (the peak to peak at ticks: necessary) never exceeds the modal bound
+    (sufficient) at the same move time, and the quietest residual falls with the move time."""
+    modal = [rb.solve(_problem("modal"), n).residual_mm for n in (60, 80)]
+    samples = rb.solve(_problem("samples"), 60).residual_mm
+    assert samples <= modal[0] + 1e-9, (samples, modal)
+    assert modal[1] < modal[0], modal
+
+
+def test_too_short_for_the_ratings_is_none():
+    assert rb.solve(_problem(), 10) is None  # 4 rad at 314 rad/s needs 13 ticks

@@ -1,0 +1,525 @@
+"""The robust time-optimal bound of the standard move: the shortest command of any shape, within
+the motors' ratings, whose belt vibration at the end of the move stays within the target over the
++-20 % belt conditions (issue 17, part 2).
+
+The rated kernel (``tools/studies/kernel.py``) is one family of commands: a non-negative kernel
+convolved with a rated S-curve.  This study drops the family.  Its variables are the jerk of
+each axis at every control period, j_T[k] and j_R[k] (k = 0 .. n-1, held over a tick of
+``PERIOD_S``), and the command is their exact triple integral from rest:
+
+    a[k+1] = a[k] + j dt,  v[k+1] = v[k] + a dt + j dt^2/2,  p[k+1] = p[k] + v dt + a dt^2/2 + j dt^3/6
+
+Constraints (all linear in the jerks):
+
+- the ratings at every tick: |j| <= j_max, |a| <= a_max, |v| <= v_max (``rated_limits``: rated
+  speed, peak torque over the worst extension's inertia with both axes accelerating at once, the
+  servo card's torque rise);
+- rest to rest over the move's distance: a[n] = v[n] = 0, p[n] = the distance of each axis;
+- the belts' residual at the end of the move.  The arm (Eq. 5) is driven by the rigid motion's
+  accelerations, q'' = -q_r'' + M(phi)^-1 (-C q' - K q), q_r'' = G [a_T, a_R] (plant.py's
+  excitation model, perfect tracking: the motors follow the command).  Over a tick the input is
+  the tick's mean acceleration (what the velocity change needs), held, and the arm's matrix is
+  the one at the tick's phi on the move's R path, so the arm's state at the end, x_n, is linear in
+  the jerks for each belt condition.  The conditions are the belt stiffness scaled by s^2 for
+  ``BAND_POINTS`` frequency factors s over [0.8, 1.2] (compare's x0.64 .. x1.44 and every
+  condition between).  After the move the arm rests at the destination and the laser's belt
+  share y(t) = c exp(A t) x_n (mm) is a free response.  Two measures of it:
+
+  * ``modal`` (sufficient): y = sum_m 2 Re(beta_m e^{lambda_m t}); its peak to peak is at most
+    2 sum_m 2|beta_m|.  |beta| <= e_m / cos(pi/P) when its projections on ``PHASES`` directions
+    are at most e_m, so the programme bounds the peak to peak by 4 sum_m e_m / cos(pi/P).
+  * ``samples`` (necessary): the peak to peak of y at the ticks of the first ``HORIZON_S`` after
+    the move, exactly (ymax - ymin of the samples, two variables per condition).  Any command
+    that meets the target on the continuous record meets it on these samples.
+
+  So, in this model, the shortest move of the ``samples`` programme is a lower bound on any
+  command's, and the ``modal`` programme's command is one that meets the target.
+
+For a move time T = n dt the programme minimises the worst residual over the conditions (an
+epigraph variable); bisection on n finds the shortest move whose optimum is within the target.
+The R path that sets phi over the move is a fixed reference (a quintic from start to target over
+T, then the programme's own R path, ``PATH_ITERATIONS`` times); the arm's reaction on the motors,
+the servo's tracking error, the tooth ripple and the motors' friction are not in the programme:
+they can only add to the residual, so leaving them out keeps the bound a lower one.
+
+``python -m tools.studies.robust_bound ROBOT [--measure modal|samples] [--positions N]``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse
+from scipy.optimize import linprog
+
+from sim_backend.physics.arm import inverse_mass_matrices, mass_matrix, state_matrix, stiffness_damping
+from sim_backend.physics.ratings import rated_limits, rigid_jacobian
+from sim_backend.physics.robots import RobotParams, get_robot
+from tools.runners.standard import PERIOD_S, STANDARD_MOVE, standard_targets
+
+#: The residual target (mm peak to peak, issue 17) and the conditions' frequency factors.
+TARGET_MM = 0.05
+TOLERANCE = 0.2
+BAND_POINTS = 21
+PHASES = 8
+#: The ``samples`` measure's record after the move (s) and its step (ticks).
+HORIZON_S = 0.3
+SAMPLE_TICKS = 2
+
+
+@dataclass(frozen=True, slots=True)
+class Limits:
+    """One axis's ratings at the motor shaft (rad/s, rad/s^2, rad/s^3)."""
+
+    v_max: float
+    a_max: float
+    j_max: float
+
+
+@dataclass(frozen=True, slots=True)
+class Problem:
+    """A rest-to-rest move of both axes from ``start`` to ``target`` (motor rad) within ``limits``,
+    its residual measured on ``robot``'s belts scaled over the frequency factors ``factors``."""
+
+    robot: RobotParams
+    start: tuple[float, float]
+    target: tuple[float, float]
+    limits: tuple[Limits, Limits]
+    factors: tuple[float, ...]
+    measure: str = "modal"
+    period_s: float = PERIOD_S
+
+
+@dataclass(frozen=True)
+class Command:
+    """The programme's command at ``n`` ticks: jerk, acceleration, velocity and position of each
+    axis (arrays (2, n) for the jerk, (2, n + 1) for the rest), and its worst residual (mm) as the
+    programme measures it."""
+
+    n: int
+    period_s: float
+    jerk: np.ndarray
+    accel: np.ndarray
+    velocity: np.ndarray
+    position: np.ndarray
+    residual_mm: float
+
+    @property
+    def duration_s(self) -> float:
+        return self.n * self.period_s
+
+
+def integrators(n: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Ma, Mv, Mp), each (n + 1, n): acceleration, velocity and position at ticks 0..n of a
+    jerk held over each tick, from rest at 0."""
+    ma = np.zeros((n + 1, n))
+    mv = np.zeros((n + 1, n))
+    mp = np.zeros((n + 1, n))
+    for k in range(n):
+        ma[k + 1] = ma[k]
+        ma[k + 1, k] += dt
+        mv[k + 1] = mv[k] + dt * ma[k]
+        mv[k + 1, k] += dt * dt / 2
+        mp[k + 1] = mp[k] + dt * mv[k] + dt * dt / 2 * ma[k]
+        mp[k + 1, k] += dt**3 / 6
+    return ma, mv, mp
+
+
+def arm_matrices(robot: RobotParams, phis: np.ndarray, factor: float) -> np.ndarray:
+    """A (len(phis), 4, 4) of Eq. (6) at each phi, the belts' stiffness scaled by ``factor``^2."""
+    belts = robot.belts.scaled(stiffness=factor * factor)
+    k, c = stiffness_damping(belts)
+    minv = inverse_mass_matrices([robot.geometry] * len(phis), list(phis))
+    return state_matrix(minv, c, k)
+
+
+def _laser_row(robot: RobotParams) -> np.ndarray:
+    """The laser's belt share (mm) of the arm state [q1', q2', q1, q2]: (q1 + q2) on the lever arm."""
+    return np.array([0.0, 0.0, 1.0, 1.0]) * robot.laser_radius_m * 1000.0
+
+
+def final_state_map(robot: RobotParams, phis: np.ndarray, factor: float, dt: float) -> np.ndarray:
+    """(4, 2, n + 1): the arm's state at the end of n ticks per unit rigid acceleration q_r'' at
+    each tick 0..n, the acceleration linear between ticks (a held jerk), tick k's arm matrix at
+    ``phis[k]``, from rest.  Exact: expm of [[A, B, 0], [0, 0, I], [0, 0, 0]] dt gives the state's
+    response to the tick's start value and to its slope."""
+    n = len(phis)
+    a = arm_matrices(robot, phis, factor)
+    aug = np.zeros((n, 8, 8))
+    aug[:, :4, :4] = a
+    aug[:, 0, 4] = aug[:, 1, 5] = -1.0  # q'' = -q_r'' + ...
+    aug[:, 4, 6] = aug[:, 5, 7] = 1.0  # the input's slope
+    e = scipy.linalg.expm(aug * dt)
+    ad, g0, g1 = e[:, :4, :4], e[:, :4, 4:6], e[:, :4, 6:8] / dt
+    # x[k+1] = Ad x[k] + G0 u[k] + G1 (u[k+1] - u[k])
+    out = np.zeros((4, 2, n + 1))
+    w = np.eye(4)
+    for k in range(n - 1, -1, -1):
+        out[:, :, k] += w @ (g0[k] - g1[k])
+        out[:, :, k + 1] += w @ g1[k]
+        w = w @ ad[k]
+    return out
+
+
+def free_response(robot: RobotParams, phi: float, factor: float, dt: float, ticks: int) -> np.ndarray:
+    """(ticks, 4): the laser's belt share at 0, dt, .. per unit of each arm state at rest at ``phi``."""
+    a = arm_matrices(robot, np.array([phi]), factor)[0]
+    step = scipy.linalg.expm(a * dt)
+    c = _laser_row(robot)
+    rows, m = [], np.eye(4)
+    for _ in range(ticks):
+        rows.append(c @ m)
+        m = step @ m
+    return np.array(rows)
+
+
+def modal_rows(robot: RobotParams, phi: float, factor: float) -> np.ndarray:
+    """(2, 4) complex: beta_m per arm state, y(t) = sum_m 2 Re(beta_m e^{lambda_m t}), lowest mode first."""
+    a = arm_matrices(robot, np.array([phi]), factor)[0]
+    lam, vec = np.linalg.eig(a)
+    inv = np.linalg.inv(vec)
+    c = _laser_row(robot)
+    up = [i for i in np.argsort(np.abs(lam)) if lam[i].imag > 0]
+    return np.array([(c @ vec[:, i]) * inv[i] for i in up])
+
+
+def r_command(distance: float, n: int, dt: float) -> np.ndarray:
+    """R's jerk over n ticks (held over each): the quintic rest-to-rest path's jerk at the tick
+    midpoints, projected so that the acceleration and velocity end at zero, scaled to ``distance``.
+    Its spectrum falls as 1/f^3 past 1/T: at the belt modes over a half-second move it leaves
+    micrometres (``simulate_arm`` measures it), and T's command is designed around it."""
+    s = (np.arange(n) + 0.5) / n
+    jerk = 60 - 360 * s + 360 * s * s  # d^3/ds^3 of 10 s^3 - 15 s^4 + 6 s^5
+    ma, mv, mp = integrators(n, dt)
+    ends = np.vstack([ma[-1], mv[-1]])
+    jerk = jerk - ends.T @ np.linalg.solve(ends @ ends.T, ends @ jerk)
+    return jerk * distance / float(mp[-1] @ jerk)
+
+
+def _solve(p: Problem, n: int) -> Command | None:
+    """The quietest command of n ticks; None when the ratings alone make the move impossible.
+
+    R runs ``r_command`` (a fixed smooth path: it sets phi over the move, so the arm's matrices
+    are known at every tick and the programme is exact in the linear model); T's command is the
+    programme's.  Variables, scaled by T's ratings: u = j / j_max (n), alpha = a / a_max and
+    nu = v / v_max (n + 1 each, the ratings as their bounds, rest at both ends); then each
+    condition's residual variables and the worst residual E.  The integrators are sparse
+    equality rows; only the residual rows are dense (over T's accelerations)."""
+    dt = p.period_s
+    g = rigid_jacobian(p.robot)
+    ma, mv, mp = integrators(n, dt)
+    r_jerk = r_command(p.target[1] - p.start[1], n, dt)
+    r_acc, r_pos = ma @ r_jerk, p.start[1] + mp @ r_jerk
+    if np.max(np.abs(r_acc)) > p.limits[1].a_max or np.max(np.abs(mv @ r_jerk)) > p.limits[1].v_max:
+        return None
+    phis = np.array([p.robot.phi(float(r)) for r in 0.5 * (r_pos[:-1] + r_pos[1:])])
+    phi_end = p.robot.phi(p.target[1])
+    lim = p.limits[0]
+    off_u, off_a, off_v = 0, n, 2 * n + 1
+    nv = 3 * n + 2
+    groups: list[tuple[np.ndarray, np.ndarray]] = []  # per condition: (rows over T's alpha, R's share)
+    for s in p.factors:
+        xa = np.einsum("ijk,jl->ilk", final_state_map(p.robot, phis, s, dt), g)  # (4, axis, n + 1)
+        x_t, x_r = xa[:, 0] * lim.a_max, xa[:, 1] @ r_acc
+        if p.measure == "modal":
+            m = modal_rows(p.robot, phi_end, s)
+        else:
+            ticks = int(round(HORIZON_S / dt))
+            m = free_response(p.robot, phi_end, s, dt, ticks)[::SAMPLE_TICKS]
+        groups.append((m @ x_t, m @ x_r))
+    per = 2
+    nx = nv + per * len(groups) + 1
+    acc_cols = np.arange(off_a, off_a + n + 1)
+    dense_rows: list[np.ndarray] = []
+    rhs: list[float] = []
+    extras: list[dict[int, float]] = []
+    phases = np.linspace(0.0, 2 * math.pi, PHASES, endpoint=False)
+    for gi, (rows, share) in enumerate(groups):
+        base = nv + per * gi
+        if p.measure == "modal":
+            for mode in range(2):
+                for th in phases:
+                    rot = np.exp(1j * th)
+                    dense_rows.append(np.real(rows[mode] * rot))
+                    rhs.append(-float(np.real(share[mode] * rot)))
+                    extras.append({base + mode: -1.0})
+        else:
+            for y, y0 in zip(rows, share, strict=True):
+                dense_rows.append(y)
+                rhs.append(-float(y0))
+                extras.append({base: -1.0})  # y <= ymax
+                dense_rows.append(-y)
+                rhs.append(float(y0))
+                extras.append({base + 1: 1.0})  # ymin <= y
+    nd = len(dense_rows)
+    sparse_ub: list[dict[int, float]] = []
+    for gi in range(len(groups)):
+        base = nv + per * gi
+        if p.measure == "modal":  # peak to peak <= 2 sum_m 2 |beta_m| <= E (|beta| <= e / cos(pi/P))
+            c4 = 4.0 / math.cos(math.pi / PHASES)
+            sparse_ub.append({base: c4, base + 1: c4, nx - 1: -1.0})
+        else:  # ymax - ymin <= E
+            sparse_ub.append({base: 1.0, base + 1: -1.0, nx - 1: -1.0})
+    er, ec, ev = [], [], []
+    for i, ex in enumerate([*extras, *sparse_ub]):
+        for col, val in ex.items():
+            er.append(i)
+            ec.append(col)
+            ev.append(val)
+    a_ub = scipy.sparse.csr_matrix(
+        (
+            np.concatenate([np.array(dense_rows).ravel(), ev]),
+            (
+                np.concatenate([np.repeat(np.arange(nd), n + 1), er]),
+                np.concatenate([np.tile(acc_cols, nd), ec]),
+            ),
+        ),
+        shape=(nd + len(sparse_ub), nx),
+    )
+    # |v| <= v_max at each tick's midpoint too (the ticks' bounds are the variables'): the
+    # velocity is quadratic within a tick, so between ticks it could pass the rating otherwise
+    k = np.arange(n)
+    mid = scipy.sparse.csr_matrix(
+        (
+            np.concatenate(
+                [np.full(n, lim.v_max), np.full(n, lim.a_max * dt / 2), np.full(n, lim.j_max * dt * dt / 8)]
+            ),
+            (np.tile(k, 3), np.concatenate([off_v + k, off_a + k, off_u + k])),
+        ),
+        shape=(n, nx),
+    )
+    a_ub = scipy.sparse.vstack([a_ub, mid, -mid]).tocsr()
+    b_ub = np.concatenate([rhs, np.zeros(len(sparse_ub)), np.full(2 * n, lim.v_max)])
+    # integrators: alpha[k+1] - alpha[k] - (j_max dt / a_max) u[k] = 0,
+    # v_max (nu[k+1] - nu[k]) - a_max dt alpha[k] - j_max dt^2 / 2 u[k] = 0, and the distance
+    k = np.arange(n)
+    trip = [
+        (k, off_a + k + 1, 1.0),
+        (k, off_a + k, -1.0),
+        (k, off_u + k, -lim.j_max * dt / lim.a_max),
+        (n + k, off_v + k + 1, lim.v_max),
+        (n + k, off_v + k, -lim.v_max),
+        (n + k, off_a + k, -lim.a_max * dt),
+        (n + k, off_u + k, -lim.j_max * dt * dt / 2),
+        (np.full(n, 2 * n), off_v + k, lim.v_max * dt),
+        (np.full(n, 2 * n), off_a + k, lim.a_max * dt * dt / 2),
+        (np.full(n, 2 * n), off_u + k, lim.j_max * dt**3 / 6),
+    ]
+    a_eq = scipy.sparse.csr_matrix(
+        (
+            np.concatenate([np.full(n, v) for _, _, v in trip]),
+            (np.concatenate([r for r, _, _ in trip]), np.concatenate([c for _, c, _ in trip])),
+        ),
+        shape=(2 * n + 1, nx),
+    )
+    b_eq = np.zeros(2 * n + 1)
+    b_eq[-1] = p.target[0] - p.start[0]
+    rest = [(0.0, 0.0)] + [(-1.0, 1.0)] * (n - 1) + [(0.0, 0.0)]
+    bounds = [(-1.0, 1.0)] * n + rest + rest + [(None, None)] * (nx - nv)
+    cost = np.zeros(nx)
+    cost[-1] = 1.0
+    res = linprog(cost, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
+    if res.status == 2:  # infeasible: T's ratings alone
+        return None
+    if not res.success:
+        raise RuntimeError(f"robust bound at {n} ticks: {res.message}")
+    jerk = np.vstack([res.x[off_u : off_u + n] * lim.j_max, r_jerk])
+    return Command(
+        n=n,
+        period_s=dt,
+        jerk=jerk,
+        accel=np.array([ma @ j for j in jerk]),
+        velocity=np.array([mv @ j for j in jerk]),
+        position=np.array([p.start[i] + mp @ jerk[i] for i in range(2)]),
+        residual_mm=float(res.x[-1]),
+    )
+
+
+def solve(p: Problem, n: int) -> Command | None:
+    """The quietest command of n ticks (``_solve``)."""
+    return _solve(p, n)
+
+
+def shortest(
+    p: Problem, lo: int, hi: int, target_mm: float = TARGET_MM
+) -> tuple[Command, list[tuple[int, float]]]:
+    """Bisection on the ticks in [lo, hi] for the shortest command within ``target_mm``
+    (the quietest residual falls as the move lengthens: more time, a larger feasible set).
+    Returns the command and every (ticks, residual) tried."""
+    tried: list[tuple[int, float]] = []
+    best: Command | None = None
+    while lo <= hi:
+        mid = (lo + hi) // 2
+        cmd = solve(p, mid)
+        tried.append((mid, math.inf if cmd is None else cmd.residual_mm))
+        if cmd is not None and cmd.residual_mm <= target_mm:
+            best, hi = cmd, mid - 1
+        else:
+            lo = mid + 1
+    if best is None:
+        raise ValueError(f"no command within {target_mm} mm up to {hi} ticks")
+    return best, sorted(tried)
+
+
+def standard_problem(
+    robot: RobotParams, stop_counts: int, measure: str = "modal", points: int = BAND_POINTS
+) -> Problem:
+    """The standard move to ``stop_counts`` at the robot's ratings."""
+    start, target = standard_targets(robot, stop_counts, STANDARD_MOVE)
+    lims = tuple(Limits(x.v_max, x.a_max, x.j_max) for x in rated_limits(robot))
+    factors = tuple(float(x) for x in np.linspace(1 - TOLERANCE, 1 + TOLERANCE, points))
+    return Problem(robot, start, target, (lims[0], lims[1]), factors, measure)
+
+
+# --- the independent check: the command through the arm, integrated on its own --------------------
+
+
+def simulate_arm(robot: RobotParams, cmd: Command, factor: float, substeps: int = 10) -> np.ndarray:
+    """The arm's state [q1', q2', q1, q2] at the end of ``cmd`` with the belts' stiffness scaled
+    by ``factor``^2: Eq. (5) integrated by RK4 at ``substeps`` per tick, phi from the command's
+    own R position at each substep and the rigid accelerations the command's (its jerk integrated
+    within the tick), from rest."""
+    belts = robot.belts.scaled(stiffness=factor * factor)
+    k, c = stiffness_damping(belts)
+    g = rigid_jacobian(robot)
+    dt = cmd.period_s
+    h = dt / substeps
+
+    def deriv(kk: int, tau: float, x: np.ndarray) -> np.ndarray:
+        a = cmd.accel[:, kk] + cmd.jerk[:, kk] * tau
+        r = (
+            cmd.position[1, kk]
+            + cmd.velocity[1, kk] * tau
+            + cmd.accel[1, kk] * tau**2 / 2
+            + cmd.jerk[1, kk] * tau**3 / 6
+        )
+        minv = np.linalg.inv(mass_matrix(robot.geometry, robot.phi(float(r))))
+        qdd = -(g @ a) + minv @ (-c @ x[:2] - k @ x[2:])
+        return np.concatenate([qdd, x[:2]])
+
+    x = np.zeros(4)
+    for kk in range(cmd.n):
+        for i in range(substeps):
+            tau = i * h
+            k1 = deriv(kk, tau, x)
+            k2 = deriv(kk, tau + h / 2, x + h / 2 * k1)
+            k3 = deriv(kk, tau + h / 2, x + h / 2 * k2)
+            k4 = deriv(kk, tau + h, x + h * k3)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def simulate_residual(robot: RobotParams, cmd: Command, factor: float, record_s: float = 1.0) -> float:
+    """The laser's belt share, peak to peak after the move (mm): ``simulate_arm``'s end state, then
+    the arm at rest at the destination sampled every 0.1 ms for ``record_s`` (exact free response)."""
+    x = simulate_arm(robot, cmd, factor)
+    a = arm_matrices(robot, np.array([robot.phi(float(cmd.position[1, -1]))]), factor)[0]
+    h = 1e-4
+    step = scipy.linalg.expm(a * h)
+    row = _laser_row(robot)
+    ys = []
+    for _ in range(int(round(record_s / h)) + 1):
+        ys.append(float(row @ x))
+        x = step @ x
+    return float(max(ys) - min(ys))
+
+
+def dense_worst(p: Problem, cmd: Command, points: int = 201) -> float:
+    """The command's worst modal residual bound (mm, 2 sum_m 2|beta_m|) over ``points`` frequency
+    factors across the band, on the exact per-tick map with phi from the command's own R path:
+    the programme's figure between its conditions."""
+    phis = np.array([p.robot.phi(float(r)) for r in 0.5 * (cmd.position[1, :-1] + cmd.position[1, 1:])])
+    g = rigid_jacobian(p.robot)
+    phi_end = p.robot.phi(float(cmd.position[1, -1]))
+    worst = 0.0
+    for s in np.linspace(1 - TOLERANCE, 1 + TOLERANCE, points):
+        xa = np.einsum("ijk,jl->ilk", final_state_map(p.robot, phis, float(s), cmd.period_s), g)
+        x = xa[:, 0] @ cmd.accel[0] + xa[:, 1] @ cmd.accel[1]
+        worst = max(worst, 4 * float(np.sum(np.abs(modal_rows(p.robot, phi_end, float(s)) @ x))))
+    return worst
+
+
+def limit_ratios(p: Problem, cmd: Command, fine: int = 20) -> dict[str, float]:
+    """The command's peaks over its ratings, |v|, |a|, |j| per axis, evaluated ``fine`` times a tick."""
+    out = {}
+    dt = cmd.period_s
+    tau = np.linspace(0.0, dt, fine, endpoint=False)
+    for i, (axis, lim) in enumerate(zip("TR", p.limits, strict=True)):
+        v = cmd.velocity[i, :-1, None] + cmd.accel[i, :-1, None] * tau + cmd.jerk[i, :, None] * tau**2 / 2
+        out[f"{axis}_v"] = float(np.max(np.abs(v)) / lim.v_max)
+        out[f"{axis}_a"] = float(np.max(np.abs(cmd.accel[i])) / lim.a_max)
+        out[f"{axis}_j"] = float(np.max(np.abs(cmd.jerk[i])) / lim.j_max)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the bound per stop against 1.2 x ``physical_limit_s``."""
+    import argparse
+
+    from tools.studies.compare import TARGET_LIMIT_RATIO, _spread_stops, physical_limit_s
+
+    ap = argparse.ArgumentParser(
+        prog="python -m tools.studies.robust_bound", description=__doc__.split("\n")[0]
+    )
+    ap.add_argument("robots", nargs="+")
+    ap.add_argument("--measure", choices=("modal", "samples"), default="modal")
+    ap.add_argument("--positions", type=int, default=4, help="stops spread over the sweep (compare's)")
+    ap.add_argument("--points", type=int, default=BAND_POINTS, help="frequency factors over 0.8..1.2")
+    ap.add_argument(
+        "--ticks",
+        default="",
+        help="comma-separated move times (ticks) to solve at; 'budget' = 1.2 x the limit",
+    )
+    ap.add_argument(
+        "--span-ms", type=int, default=0, help="bisect from the physical limit to this much above it"
+    )
+    ap.add_argument("--check", action="store_true", help="check each command (RK4, dense band, limits)")
+    args = ap.parse_args(argv)
+    for name in args.robots:
+        robot = get_robot(name)
+        pl = physical_limit_s(robot)
+        if pl is None:
+            raise SystemExit("physical_limit_s needs ruckig (the ruckig extra)")
+        budget = int(math.floor(TARGET_LIMIT_RATIO * pl / PERIOD_S + 1e-9))
+        lo = int(math.ceil(pl / PERIOD_S))
+        for stop in _spread_stops(name, args.positions):
+            p = standard_problem(robot, stop, args.measure, args.points)
+            cmds: list[tuple[str, Command]] = []
+            for tok in filter(None, args.ticks.split(",")):
+                n = budget if tok == "budget" else int(tok)
+                cmd = solve(p, n)
+                head = f"{name} stop {stop} ({args.measure}, {len(p.factors)} conditions) at {n} ticks"
+                head += f" = {n * PERIOD_S / pl:.3f} x physical_limit_s {pl:.4f} s"
+                if cmd is None:
+                    print(f"{head}: infeasible within the ratings", flush=True)
+                    continue
+                print(f"{head}: quietest residual {cmd.residual_mm:.4f} mm (target {TARGET_MM})", flush=True)
+                cmds.append((f"{n} ticks", cmd))
+            if args.span_ms:
+                cmd, tried = shortest(p, lo, lo + args.span_ms)
+                print(
+                    f"{name} stop {stop} ({args.measure}, {len(p.factors)} conditions): shortest within "
+                    f"{TARGET_MM} mm {cmd.duration_s:.3f} s = {cmd.duration_s / pl:.3f} x physical_limit_s "
+                    f"{pl:.4f} s (1.2 x = {budget} ticks); ticks:residual tried "
+                    + ", ".join(f"{n}:{r:.4f}" for n, r in tried),
+                    flush=True,
+                )
+                cmds.append(("shortest", cmd))
+            if args.check:
+                for what, cmd in cmds:
+                    sims = [simulate_residual(robot, cmd, s) for s in (0.8, 1.0, 1.2)]
+                    print(
+                        f"  check {what}: RK4 belt residual at x0.8/1.0/1.2 "
+                        + " / ".join(f"{x:.4f}" for x in sims)
+                        + f" mm; modal bound over 101 conditions {dense_worst(p, cmd, 101):.4f} mm; peaks/ratings "
+                        + " ".join(f"{k} {v:.3f}" for k, v in limit_ratios(p, cmd).items()),
+                        flush=True,
+                    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
