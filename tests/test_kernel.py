@@ -125,3 +125,14 @@ def test_kernel_shaped_moves_land_exactly_and_keep_limits(d, v, a, j, duration):
     for i in range(0, m.ticks + 1, max(1, m.ticks // 200)):
         _, vel, acc = m.sample(i)
         assert abs(vel) <= v * (1 + 1e-9) and abs(acc) <= a * (1 + 1e-9)
+
+
+def test_signed_kernel_keeps_its_running_sum_and_is_no_worse():
+    """Negative lobes allowed (the running sum within [0, 1]): the non-negative kernel is one of
+    its feasible points, so the signed optimum's bound is no larger."""
+    signed = robust_kernel(BANDS, 0.09, signed=True)
+    plain = robust_kernel(BANDS, 0.09)
+    run = np.cumsum(signed.amplitudes)
+    assert run.min() >= -1e-9 and run.max() <= 1 + 1e-9 and run[-1] == pytest.approx(1.0, abs=1e-12)
+    assert min(signed.amplitudes) < 0  # it does use them
+    assert sum(signed.band_residual_mm) <= sum(plain.band_residual_mm) + 1e-9

@@ -174,15 +174,16 @@ KERNEL_PREFIX = "kernel"
 
 
 @functools.lru_cache(maxsize=32)
-def rated_kernel(robot_name: str, duration_s: float) -> Kernel:
+def rated_kernel(robot_name: str, duration_s: float, signed: bool = False) -> Kernel:
     """The robust kernel of ``duration_s`` for the standard move on ``robot_name``'s nominal model:
     its destinations' modes over the schedule and its start's modes decayed over the move at the
-    ratings, +-20 %, weighted by each mode's share of the unshaped residual."""
+    ratings, +-20 %, weighted by each mode's share of the unshaped residual (``signed``: with
+    negative lobes, ``robust_kernel``'s study)."""
     robot = get_robot(robot_name)
     start, _ = standard_targets(robot, stop_positions_counts(robot)[0], STANDARD_MOVE)
     cruise = physical_limit_s(robot) or 0.0  # without Ruckig: no decay credited to the start
     bands = kernel_bands(robot, nominal_schedule(robot_name), start[1], cruise, mode_weights(robot_name))
-    return robust_kernel(bands, duration_s)
+    return robust_kernel(bands, duration_s, signed=signed)
 
 
 def rated_kernel_of(robot_name: str, spec: RatedMove) -> Kernel:

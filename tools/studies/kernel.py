@@ -85,8 +85,15 @@ def residual_ratio(times_s: np.ndarray, amplitudes: np.ndarray, frequency_hz: fl
     return float(abs(np.sum(e * np.exp(1j * wd * times_s))))
 
 
-def robust_kernel(bands: list[Band], duration_s: float, step_s: float = KERNEL_STEP_S) -> Kernel:
-    """The kernel of ``duration_s`` minimising the sum over ``bands`` of the worst weighted residual."""
+def robust_kernel(
+    bands: list[Band], duration_s: float, step_s: float = KERNEL_STEP_S, signed: bool = False
+) -> Kernel:
+    """The kernel of ``duration_s`` minimising the sum over ``bands`` of the worst weighted residual.
+
+    ``signed``: amplitudes of either sign whose running sum stays within [0, 1] (the shaped
+    velocity of a move cruising at v_max then stays within [0, v_max] wherever the S-curve's
+    ramps do not overlap the impulses' spread; a study of how much negative lobes could gain,
+    not a shaper the controller accepts)."""
     n = int(round(duration_s / step_s))
     t = np.arange(n + 1) * step_s
     rows, which = [], []
@@ -105,19 +112,24 @@ def robust_kernel(bands: list[Band], duration_s: float, step_s: float = KERNEL_S
     bound[np.arange(len(rows)), which] = -1.0
     cost = np.concatenate([np.zeros(n + 1), np.ones(nb)])
     eq = np.concatenate([np.ones(n + 1), np.zeros(nb)])[None, :]
+    a_ub, b_ub = np.hstack([a, bound]), np.zeros(len(rows))
+    if signed:  # 0 <= running sum <= 1
+        run = np.hstack([np.tril(np.ones((n + 1, n + 1))), np.zeros((n + 1, nb))])
+        a_ub = np.vstack([a_ub, run, -run])
+        b_ub = np.concatenate([b_ub, np.ones(n + 1), np.zeros(n + 1)])
     res = linprog(
         cost,
-        A_ub=np.hstack([a, bound]),
-        b_ub=np.zeros(len(rows)),
+        A_ub=a_ub,
+        b_ub=b_ub,
         A_eq=eq,
         b_eq=[1.0],
-        bounds=[(0.0, None)] * (n + 1 + nb),
+        bounds=[(None, None) if signed else (0.0, None)] * (n + 1) + [(0.0, None)] * nb,
         method="highs",
     )
     if not res.success:
         raise RuntimeError(f"kernel design of {duration_s:g} s failed: {res.message}")
     h = res.x[: n + 1]
-    keep = h > _NEGLIGIBLE
+    keep = np.abs(h) > _NEGLIGIBLE
     times = t[keep] - t[keep][0]
     amps = h[keep] / h[keep].sum()
     worst = res.x[n + 1 :] / math.cos(math.pi / _PHASES)
@@ -217,6 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("robot")
     p.add_argument("methods", nargs="*", help='rated moves by name, e.g. "rated kernel120 a1 j1ms"')
     p.add_argument("--positions", type=int, default=4)
+    p.add_argument("--signed", action="store_true", help="--bounds of kernels with negative lobes too")
     p.add_argument(
         "--bounds",
         default="",
@@ -227,11 +240,13 @@ def main(argv: list[str] | None = None) -> int:
         from tools.studies.compare import rated_kernel
 
         for ms in (float(x) for x in args.bounds.split(",")):
-            k = rated_kernel(args.robot, ms * 1e-3)
+            k = rated_kernel(args.robot, ms * 1e-3, args.signed)
             parts = " ".join(f"{x:.4f}" for x in k.band_residual_mm)
+            kind = "signed " if args.signed else ""
             print(
-                f"{args.robot} kernel {ms:g} ms: {len(k.times_s)} impulses, bound per band (mm; "
-                f"destinations f1 f2, start f1 f2) {parts}, sum {sum(k.band_residual_mm):.4f}"
+                f"{args.robot} {kind}kernel {ms:g} ms: {len(k.times_s)} impulses, bound per band (mm; "
+                f"destinations f1 f2, start f1 f2) {parts}, sum {sum(k.band_residual_mm):.4f}; "
+                f"sum |h| {sum(abs(x) for x in k.amplitudes):.2f}"
             )
     for m in args.methods:
         for cond, w in residual_split(args.robot, m, args.positions).items():

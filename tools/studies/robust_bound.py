@@ -468,6 +468,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--measure", choices=("modal", "samples"), default="modal")
     ap.add_argument("--positions", type=int, default=4, help="stops spread over the sweep (compare's)")
     ap.add_argument("--points", type=int, default=BAND_POINTS, help="frequency factors over 0.8..1.2")
+    ap.add_argument("--stops", default="", help="comma-separated R stop counts (instead of --positions)")
     ap.add_argument(
         "--ticks",
         default="",
@@ -477,6 +478,9 @@ def main(argv: list[str] | None = None) -> int:
         "--span-ms", type=int, default=0, help="bisect from the physical limit to this much above it"
     )
     ap.add_argument("--check", action="store_true", help="check each command (RK4, dense band, limits)")
+    ap.add_argument(
+        "--play", action="store_true", help="play each command on the simulated robot (x0.8/1/1.2)"
+    )
     args = ap.parse_args(argv)
     for name in args.robots:
         robot = get_robot(name)
@@ -485,7 +489,8 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit("physical_limit_s needs ruckig (the ruckig extra)")
         budget = int(math.floor(TARGET_LIMIT_RATIO * pl / PERIOD_S + 1e-9))
         lo = int(math.ceil(pl / PERIOD_S))
-        for stop in _spread_stops(name, args.positions):
+        stops = [int(x) for x in args.stops.split(",")] if args.stops else _spread_stops(name, args.positions)
+        for stop in stops:
             p = standard_problem(robot, stop, args.measure, args.points)
             cmds: list[tuple[str, Command]] = []
             for tok in filter(None, args.ticks.split(",")):
@@ -514,8 +519,22 @@ def main(argv: list[str] | None = None) -> int:
                     print(
                         f"  check {what}: RK4 belt residual at x0.8/1.0/1.2 "
                         + " / ".join(f"{x:.4f}" for x in sims)
-                        + f" mm; modal bound over 101 conditions {dense_worst(p, cmd, 101):.4f} mm; peaks/ratings "
+                        + f" mm; modal bound over 41 conditions {dense_worst(p, cmd, 41):.4f} mm;"
+                        + " peaks/ratings "
                         + " ".join(f"{k} {v:.3f}" for k, v in limit_ratios(p, cmd).items()),
+                        flush=True,
+                    )
+            if args.play:
+                for what, cmd in cmds:
+                    runs = [play(name, stop, cmd, s) for s in (0.8, 1.0, 1.2)]
+                    print(
+                        f"  played {what} (controller, servo, feed-forwards; x0.8/1.0/1.2): laser residual "
+                        + " / ".join(f"{x[0]:.4f}" for x in runs)
+                        + " mm, belt share "
+                        + " / ".join(f"{x[1]:.4f}" for x in runs)
+                        + " mm, time to settled "
+                        + " / ".join(f"{x[2]:.3f}" for x in runs)
+                        + " s",
                         flush=True,
                     )
     return 0
@@ -523,3 +542,72 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+# --- playing the bound's command on the simulated robot ---------------------------------------
+
+
+@dataclass
+class TabulatedMove:
+    """A ``controller.shaping.ShapedMove`` that plays a command tick by tick (position, velocity,
+    acceleration at ticks 0..n; (target, 0, 0) from tick n on)."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    accel: np.ndarray
+    profile: object
+
+    @property
+    def ticks(self) -> int:
+        return len(self.position) - 1
+
+    @property
+    def raw_ticks(self) -> int:
+        return self.ticks
+
+    @property
+    def target(self) -> float:
+        return float(self.position[-1])
+
+    def sample(self, k: int) -> tuple[float, float, float]:
+        if k >= self.ticks:
+            return (self.target, 0.0, 0.0)
+        k = max(k, 0)
+        return (float(self.position[k]), float(self.velocity[k]), float(self.accel[k]))
+
+
+def play(robot_name: str, stop_counts: int, cmd: Command, factor: float) -> tuple[float, float, float]:
+    """``cmd`` played by the controller on the simulated robot (servo, feed-forward of the
+    acceleration and of the tooth ripple, as the rated method runs; the belts' stiffness scaled by
+    ``factor``^2): (laser residual mm, belt share mm, time to settled s).
+
+    A measurement harness, not a controller feature: for this one run the loop's ``plan_move``
+    hands out the tabulated command instead of planning one (restored afterwards)."""
+    import controller.loop as loop
+    from controller.trajectory import plan_synchronized
+    from tools.runners.simulated import simulate_move
+    from tools.studies.compare import RatedMove, nominal_schedule, rated_config
+
+    robot = get_robot(robot_name)
+    cfg, move = rated_config(robot, RatedMove(1.0, 0.001, "none"), nominal_schedule(robot_name))
+    plant = replace(robot, belts=robot.belts.scaled(stiffness=factor * factor))
+    original = loop.plan_move
+
+    def tabulated(cfg_, starts, targets, limits=None):  # noqa: ANN001, ANN202 - plan_move's signature
+        raws = plan_synchronized(list(starts), targets, limits or loop.move_limits(cfg_, targets))
+        return [TabulatedMove(cmd.position[i], cmd.velocity[i], cmd.accel[i], raws[i]) for i in range(2)]
+
+    loop.plan_move = tabulated
+    try:
+        rec = simulate_move(plant, "original", stop_counts, move=move, cfg=cfg)
+    finally:
+        loop.plan_move = original
+    if rec.faults:
+        raise RuntimeError(f"{robot_name} stop {stop_counts} x{factor}: {rec.faults}")
+    res = rec.residual()
+    belt = np.asarray(rec.laser_belt_mm[rec.completion_tick :]) if rec.laser_belt_mm is not None else None
+    return (
+        res.amplitude_mm,
+        float(np.ptp(belt)) if belt is not None else math.nan,
+        rec.completion_s + res.settling_s,
+    )
