@@ -540,10 +540,6 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
-
-
 # --- playing the bound's command on the simulated robot ---------------------------------------
 
 
@@ -611,3 +607,7 @@ def play(robot_name: str, stop_counts: int, cmd: Command, factor: float) -> tupl
         float(np.ptp(belt)) if belt is not None else math.nan,
         rec.completion_s + res.settling_s,
     )
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
