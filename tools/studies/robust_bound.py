@@ -1,48 +1,48 @@
-"""The robust time-optimal bound of the standard move: the shortest command of any shape, within
+"""The robust time-optimal bound of the standard move: the shortest command of free shape, within
 the motors' ratings, whose belt vibration at the end of the move stays within the target over the
 +-20 % belt conditions (issue 17, part 2).
 
 The rated kernel (``tools/studies/kernel.py``) is one family of commands: a non-negative kernel
-convolved with a rated S-curve.  This study drops the family.  Its variables are the jerk of
-each axis at every control period, j_T[k] and j_R[k] (k = 0 .. n-1, held over a tick of
-``PERIOD_S``), and the command is their exact triple integral from rest:
+convolved with a rated S-curve.  This study drops the family.  Its variables are T's jerk at
+every control period, j[k] (k = 0 .. n-1, held over a tick of ``PERIOD_S``), with T's
+acceleration and velocity at the ticks; the command is their exact integral from rest:
 
     a[k+1] = a[k] + j dt,  v[k+1] = v[k] + a dt + j dt^2/2,  p[k+1] = p[k] + v dt + a dt^2/2 + j dt^3/6
 
-Constraints (all linear in the jerks):
+R runs a fixed smooth path (``r_command``: a quintic over the move, far inside R's ratings).  It
+sets phi over the move, so the arm's matrices are known at every tick and everything below is
+linear in T's command, exactly.  Constraints:
 
-- the ratings at every tick: |j| <= j_max, |a| <= a_max, |v| <= v_max (``rated_limits``: rated
+- T's ratings at every tick: |j| <= j_max, |a| <= a_max, |v| <= v_max (``rated_limits``: rated
   speed, peak torque over the worst extension's inertia with both axes accelerating at once, the
-  servo card's torque rise);
-- rest to rest over the move's distance: a[n] = v[n] = 0, p[n] = the distance of each axis;
+  servo card's torque rise), and |v| <= v_max at every tick's midpoint too;
+- rest to rest over the move's distance: a[n] = v[n] = 0, p[n] = T's distance;
 - the belts' residual at the end of the move.  The arm (Eq. 5) is driven by the rigid motion's
   accelerations, q'' = -q_r'' + M(phi)^-1 (-C q' - K q), q_r'' = G [a_T, a_R] (plant.py's
-  excitation model, perfect tracking: the motors follow the command).  Over a tick the input is
-  the tick's mean acceleration (what the velocity change needs), held, and the arm's matrix is
-  the one at the tick's phi on the move's R path, so the arm's state at the end, x_n, is linear in
-  the jerks for each belt condition.  The conditions are the belt stiffness scaled by s^2 for
-  ``BAND_POINTS`` frequency factors s over [0.8, 1.2] (compare's x0.64 .. x1.44 and every
-  condition between).  After the move the arm rests at the destination and the laser's belt
+  excitation model, perfect tracking: the motors follow the command).  The acceleration is
+  linear within a tick (the held jerk's) and the arm's matrix is the one at the tick's phi
+  (``final_state_map``: exact discretisation), so the arm's state at the end, x_n, is affine in
+  T's accelerations for each belt condition.  The conditions are the belt stiffness scaled by
+  s^2 for ``BAND_POINTS`` frequency factors s over [0.8, 1.2] (compare's x0.64 .. x1.44 and the
+  conditions between).  After the move the arm rests at the destination and the laser's belt
   share y(t) = c exp(A t) x_n (mm) is a free response.  Two measures of it:
 
   * ``modal`` (sufficient): y = sum_m 2 Re(beta_m e^{lambda_m t}); its peak to peak is at most
     2 sum_m 2|beta_m|.  |beta| <= e_m / cos(pi/P) when its projections on ``PHASES`` directions
     are at most e_m, so the programme bounds the peak to peak by 4 sum_m e_m / cos(pi/P).
-  * ``samples`` (necessary): the peak to peak of y at the ticks of the first ``HORIZON_S`` after
-    the move, exactly (ymax - ymin of the samples, two variables per condition).  Any command
-    that meets the target on the continuous record meets it on these samples.
-
-  So, in this model, the shortest move of the ``samples`` programme is a lower bound on any
-  command's, and the ``modal`` programme's command is one that meets the target.
+  * ``samples`` (necessary): the peak to peak of y at every ``SAMPLE_TICKS``-th tick of the first
+    ``HORIZON_S`` after the move (ymax - ymin of the samples, two variables per condition).
 
 For a move time T = n dt the programme minimises the worst residual over the conditions (an
-epigraph variable); bisection on n finds the shortest move whose optimum is within the target.
-The R path that sets phi over the move is a fixed reference (a quintic from start to target over
-T, then the programme's own R path, ``PATH_ITERATIONS`` times); the arm's reaction on the motors,
-the servo's tracking error, the tooth ripple and the motors' friction are not in the programme:
-they can only add to the residual, so leaving them out keeps the bound a lower one.
+epigraph variable); ``shortest`` bisects on n for the shortest move whose optimum is within the
+target.  With the ``modal`` measure the command meets the target on the sampled conditions in
+this model: the figure is a command that exists (R's path is chosen, not optimised), an upper
+bound on the shortest move of this kind.  Not in the model: the servo's tracking error, the
+tooth ripple, the motors' friction and the arm's reaction on them; ``play`` runs the command on
+the simulated robot, where they are.
 
-``python -m tools.studies.robust_bound ROBOT [--measure modal|samples] [--positions N]``.
+``python -m tools.studies.robust_bound ROBOT... [--ticks budget,N] [--span-ms MS] [--check] [--play]``
+(docs/shaping.md).
 """
 
 from __future__ import annotations
