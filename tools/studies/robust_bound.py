@@ -469,6 +469,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--positions", type=int, default=4, help="stops spread over the sweep (compare's)")
     ap.add_argument("--points", type=int, default=BAND_POINTS, help="frequency factors over 0.8..1.2")
     ap.add_argument("--stops", default="", help="comma-separated R stop counts (instead of --positions)")
+    ap.add_argument("--jerk-fraction", type=float, default=1.0, help="T's jerk limit over its rating")
     ap.add_argument(
         "--ticks",
         default="",
@@ -492,6 +493,9 @@ def main(argv: list[str] | None = None) -> int:
         stops = [int(x) for x in args.stops.split(",")] if args.stops else _spread_stops(name, args.positions)
         for stop in stops:
             p = standard_problem(robot, stop, args.measure, args.points)
+            if args.jerk_fraction != 1.0:
+                t = p.limits[0]
+                p = replace(p, limits=(replace(t, j_max=t.j_max * args.jerk_fraction), p.limits[1]))
             cmds: list[tuple[str, Command]] = []
             for tok in filter(None, args.ticks.split(",")):
                 n = budget if tok == "budget" else int(tok)
