@@ -8,6 +8,10 @@ Written against mutants of gain.py that survived its fast subset (docs/benchmark
 * ``arrival_loo``: every run is predicted from the others only, within its own group, and the
   period search sees the kept runs with their groups (the fitted arrival states and the
   simulation are replaced by the identity: only the leave-one-out logic is under test);
+* ``fitted_arrival``: a linear model keeps its linear fit; a nonlinear one is refined from two
+  starts (its linear fit, and Eq. (5)'s first four states) and each run keeps the start of lower
+  squared error; ``predicted_arrival`` fixes the torque gains to the training median (the fits
+  and the simulation replaced by stand-ins);
 * ``compare``: the error removed must be ``MIN_SIGNAL_SHARE`` (docs/diagnosis.md: 1e-4) of the
   held-out motion's RMS, taken about each run's and channel's own mean over time.
 
@@ -192,3 +196,89 @@ def test_fixed_gains_keep_their_values_and_the_rest_is_the_least_squares_fit(col
     got = gain.fit_fixed_gains(basis, y, cols, values)
     assert got.shape == (runs, k), f"seed {SEED}: {got.shape}"
     np.testing.assert_allclose(got, lin, rtol=1e-7, atol=1e-9, err_msg=f"seed {SEED}, cols {cols}")
+
+
+def _arrival_case(monkeypatch, rng: np.random.Generator, nonlinear: bool):
+    """``fitted_arrival`` with the linear fits, the Gauss-Newton refinement and the simulation
+    replaced: a start's candidate is the start plus one, and its simulated error per run is drawn
+    so that, run by run, one start is the better (a small positive residual) and the other the
+    worse (a larger negative one: only the squared error ranks them right)."""
+    n_runs, n, k = 9, 40, 6
+    y = rng.normal(0, 1e-3, (n_runs, n, 2))
+    lin_ext = rng.normal(0, 1, (n_runs, k))
+    lin_ext[:, 0] = 10.0  # marks the linear part's own start
+    lin_base = rng.normal(0, 1, (n_runs, k))
+    lin_base[:, 0] = 20.0  # marks Eq. (5)'s start
+    alt_better = rng.random(n_runs) < 0.5
+    good, bad = rng.uniform(1e-5, 1e-4, n_runs), rng.uniform(2e-4, 1e-3, n_runs)
+    fm = SimpleNamespace(spec=SimpleNamespace(nonlinear=nonlinear, n_states=4), lin0=lin_ext)
+    base_fm = SimpleNamespace(spec=SimpleNamespace(nonlinear=False, n_states=4), lin0=lin_base)
+    starts: list[np.ndarray] = []
+
+    def simulate(base, model, runs, coeffs):
+        if model is base_fm:
+            return y + 0.5  # Eq. (5)'s own output: never the arrival state
+        from_alt = coeffs[:, 0] == 21.0
+        err = np.where(from_alt == alt_better, good, -bad)
+        return y - err[:, None, None] * np.ones((1, n, 2))
+
+    def arrival_states(base, model, runs, start):
+        assert model is fm
+        starts.append(start.copy())
+        return start + 1.0
+
+    monkeypatch.setattr(gain, "stack_y", lambda runs: (y, None))
+    monkeypatch.setattr(gain, "linear_basis", lambda base, model, runs: model)
+    monkeypatch.setattr(gain, "_gains", lambda model: ([], np.zeros(0)))
+    monkeypatch.setattr(gain, "fit_fixed_gains", lambda basis, yy, cols, values: basis.lin0.copy())
+    monkeypatch.setattr(gain, "baseline_model", lambda base: base_fm)
+    monkeypatch.setattr(gain, "simulate", simulate)
+    monkeypatch.setattr(gain, "arrival_states", arrival_states)
+    runs = [SimpleNamespace(run=r + 1) for r in range(n_runs)]
+    lin, yhat = gain.fitted_arrival(None, fm, runs)  # type: ignore[arg-type]
+    return lin, yhat, starts, lin_ext, lin_base, alt_better, y, good
+
+
+@pytest.mark.parametrize("nonlinear", [False, True])
+def test_fitted_arrival_keeps_each_runs_better_start(monkeypatch, nonlinear: bool) -> None:
+    """A linear model's arrival state is its linear fit, simulated; a nonlinear model's is
+    Gauss-Newton from the linear fit and from Eq. (5)'s (its first four states), each run
+    keeping the start whose simulation has the lower squared error."""
+    rng = np.random.default_rng([SEED, nonlinear])
+    lin, yhat, starts, lin_ext, lin_base, alt_better, y, good = _arrival_case(monkeypatch, rng, nonlinear)
+    why = f"seed {SEED} nonlinear {nonlinear} alt better {alt_better.astype(int)}"
+    if not nonlinear:
+        assert starts == [], why  # no refinement of a linear model
+        np.testing.assert_array_equal(lin, lin_ext, err_msg=why)
+        return
+    assert len(starts) == 2, why
+    alt = lin_ext.copy()
+    alt[:, :4] = lin_base[:, :4]
+    np.testing.assert_array_equal(starts[0], lin_ext, err_msg=why)
+    np.testing.assert_array_equal(starts[1], alt, err_msg=why)
+    want = np.where(alt_better[:, None], alt, lin_ext) + 1.0
+    np.testing.assert_array_equal(lin, want, err_msg=why)
+    np.testing.assert_allclose(yhat, y - good[:, None, None], rtol=0, atol=1e-15, err_msg=why)
+
+
+def test_predicted_arrival_fixes_the_torque_gains_to_the_training_median(monkeypatch) -> None:
+    """The held-out arrival states come from the stop-position map, except the torque-gain
+    columns, which take the training median."""
+    rng = np.random.default_rng(SEED)
+    n_tr, n_te, k = 10, 5, 6
+    st_tr, st_te = _stops(rng, n_tr), _stops(rng, n_te)
+    lin_tr = _truth(rng, st_tr, k, None)
+    cols, values = [4, 5], rng.normal(0, 1, 2)
+    monkeypatch.setattr(gain, "fitted_arrival", lambda base, fm, runs: (lin_tr.copy(), None))
+    monkeypatch.setattr(gain, "simulate", lambda base, fm, runs, coeffs: coeffs)
+    monkeypatch.setattr(gain, "_gains", lambda fm: (cols, values))
+    base = SimpleNamespace(
+        train=[SimpleNamespace(run=i + 1, stop_counts=s) for i, s in enumerate(st_tr)],
+        test=[SimpleNamespace(run=n_tr + i + 1, stop_counts=s) for i, s in enumerate(st_te)],
+    )
+    out = gain.predicted_arrival(base, None, None, None)  # type: ignore[arg-type]
+    why = f"seed {SEED}"
+    want = gain.position_map(st_tr, lin_tr, st_te, None)
+    want[:, cols] = values
+    np.testing.assert_allclose(out, want, rtol=0, atol=1e-9, err_msg=why)
+    np.testing.assert_array_equal(out[:, cols], np.broadcast_to(values, (n_te, 2)), err_msg=why)
