@@ -1,7 +1,8 @@
 """The diagnosis' screening statistics piece by piece, on noise-free synthetic data with a known
 answer (sim_backend/analysis/diagnosis/checks.py): the per-run views, the segment modes and
 amplitudes of a free decay, the pooled cubic-stiffness slope, the decay envelope and its fit,
-and the between-group share of every cut.
+and the between-group share of every cut; ``check_payload``'s guards (six runs with mode 1,
+the share and shift levels, two runs a group) and its effect size, on drawn frequency shifts.
 
 Written against mutants of checks.py that survived its fast subset (docs/benchmarks.md). Fresh
 draws every run; the seed is in every assertion message (``SEED=<n>`` replays one).
@@ -316,3 +317,82 @@ def test_standardizing_gives_each_feature_zero_mean_and_unit_spread_and_leaves_a
     np.testing.assert_allclose(z[:, :3].mean(axis=0), 0.0, atol=1e-9, err_msg=why)
     np.testing.assert_allclose(z[:, :3].std(axis=0), 1.0, rtol=1e-9, err_msg=why)
     assert np.all(z[:, 3] == 0.0), why
+
+
+# --- check_payload: its guards and its effect size -------------------------------------------
+
+
+def _payload(monkeypatch, rng: np.random.Generator, n_lo: int, n_hi: int, n_nan: int = 0):
+    """``check_payload`` on drawn run frequency shifts: a lighter group ``n_hi`` runs about 1 %
+    above a heavier one of ``n_lo``, and ``n_nan`` runs with no mode 1 (nan), shuffled; the null
+    set to zeros (so p = 1 / (PERMUTATIONS + 1), under the screening level)."""
+    d = np.concatenate([rng.normal(0.0, 1e-4, n_lo), rng.normal(0.01, 1e-4, n_hi), np.full(n_nan, np.nan)])
+    perm = rng.permutation(d.size)
+    d = d[perm]
+    monkeypatch.setattr(checks, "run_frequency_shifts", lambda base, views: d.copy())
+    monkeypatch.setattr(checks, "_best_split_shares", lambda x: np.zeros(x.shape[0]))
+    runs = [SimpleNamespace(run=100 + k, stop_counts=20000 + 71 * k) for k in range(d.size)]
+    views = SimpleNamespace(runs=runs)
+    ok = np.isfinite(d)
+    lighter = [100 + k for k in np.flatnonzero(ok & (d > 0.005))]
+    heavier = [100 + k for k in np.flatnonzero(ok & (d < 0.005))]
+    diff = float(np.mean(d[ok & (d > 0.005)]) - np.mean(d[ok & (d < 0.005)])) if lighter and heavier else 0.0
+    return views, d, heavier, lighter, diff
+
+
+@pytest.mark.parametrize(("n_lo", "n_hi", "n_nan"), [(4, 2, 0), (3, 5, 3), (7, 6, 2)])
+def test_a_payload_split_reports_its_groups_and_their_frequency_difference(
+    monkeypatch, n_lo, n_hi, n_nan
+) -> None:
+    """The effect size is the lighter group's mean shift minus the heavier one's; the groups are
+    named by run; runs without mode 1 are in neither."""
+    rng = np.random.default_rng([SEED, n_lo, n_hi, n_nan])
+    views, d, heavier, lighter, diff = _payload(monkeypatch, rng, n_lo, n_hi, n_nan)
+    st = checks.check_payload(None, views, rng)  # type: ignore[arg-type]
+    why = f"seed {SEED}: d {d}, {st}"
+    assert st.p_value == 1 / (checks.PERMUTATIONS + 1) and st.nominated, why
+    assert sorted(st.params["heavier_runs"]) == heavier and sorted(st.params["lighter_runs"]) == lighter, why
+    assert st.effect_size == pytest.approx(diff, rel=1e-12) and diff > 0.009, why
+
+
+def test_a_payload_split_needs_six_runs_with_mode_one(monkeypatch) -> None:
+    """Six runs with a mode 1 are screened; five (the rest without) are refused."""
+    rng = np.random.default_rng(SEED)
+    for n_hi, screened in ((3, True), (2, False)):
+        views, d, *_ = _payload(monkeypatch, rng, 3, n_hi, n_nan=4)
+        st = checks.check_payload(None, views, rng)  # type: ignore[arg-type]
+        why = f"seed {SEED}: {6 if screened else 5} runs, {st}"
+        if screened:
+            assert st.nominated and math.isfinite(st.value) and st.note == "", why
+        else:
+            assert not st.nominated and math.isnan(st.value) and st.note == "too few runs with two modes", why
+
+
+@pytest.mark.parametrize("level", ["PAYLOAD_MIN_SHARE", "PAYLOAD_MIN_SHIFT"])
+def test_a_payload_split_is_nominated_at_its_share_and_shift_levels_and_not_just_above(
+    monkeypatch, level
+) -> None:
+    """Nominated at share >= PAYLOAD_MIN_SHARE and shift >= PAYLOAD_MIN_SHIFT: the level set just
+    below, at, and one ulp above the draw's own value."""
+    rng = np.random.default_rng(SEED)
+    views, _, _, _, diff = _payload(monkeypatch, rng, 4, 4)
+    st = checks.check_payload(None, views, np.random.default_rng(SEED))  # type: ignore[arg-type]
+    own = st.value if level == "PAYLOAD_MIN_SHARE" else st.effect_size
+    assert st.nominated and own > 0, f"seed {SEED}: {st}"
+    for at, nominated in (
+        (math.nextafter(own, 0.0), True),
+        (own, True),
+        (math.nextafter(own, math.inf), False),
+    ):
+        monkeypatch.setattr(checks, level, at)
+        again = checks.check_payload(None, views, np.random.default_rng(SEED))  # type: ignore[arg-type]
+        assert again.nominated is nominated, f"seed {SEED}: {level} {at!r}, own {own!r}, {again}"
+
+
+def test_a_payload_split_needs_two_runs_in_each_group(monkeypatch) -> None:
+    """A group of one run is no payload group: nominated with two or three in the smaller group."""
+    rng = np.random.default_rng(SEED)
+    for n_hi, nominated in ((1, False), (2, True), (3, True)):
+        views, *_ = _payload(monkeypatch, rng, 6, n_hi)
+        st = checks.check_payload(None, views, rng)  # type: ignore[arg-type]
+        assert st.nominated is nominated, f"seed {SEED}: smaller group {n_hi}, {st}"
