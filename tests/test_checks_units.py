@@ -396,3 +396,28 @@ def test_a_payload_split_needs_two_runs_in_each_group(monkeypatch) -> None:
         views, *_ = _payload(monkeypatch, rng, 6, n_hi)
         st = checks.check_payload(None, views, rng)  # type: ignore[arg-type]
         assert st.nominated is nominated, f"seed {SEED}: smaller group {n_hi}, {st}"
+
+
+def test_the_coulomb_effect_size_is_the_dry_share_at_each_envelopes_first_peak(monkeypatch) -> None:
+    """The effect size of ``check_coulomb``: the median dry share d / (A0 + d), each envelope's
+    time counted from its own first peak (A0 the amplitude there): envelopes of a known dry share
+    that start late in their records give it back."""
+    rng = np.random.default_rng(SEED)
+    d_share = float(rng.uniform(0.2, 0.6))
+    envs = []
+    for i in range(6):
+        a0, sigma, t0 = rng.uniform(1e-4, 1e-3), rng.uniform(1.0, 5.0), rng.uniform(0.2, 0.8)
+        d = a0 * d_share
+        t_end = math.log((a0 + d) / (2.5 * d)) / sigma
+        t = np.linspace(0, t_end, 20)
+        envs.append((i, t0 + t, (a0 + d) * np.exp(-sigma * t) - d))
+    monkeypatch.setattr(checks, "peak_envelopes", lambda free, dt, f1, floor: envs)
+    free = np.zeros((6, 10, 2))
+    views = checks.RunViews(
+        runs=[], is_train=np.ones(6, dtype=bool), y=free, lin=np.zeros((6, 4)), free=free, resid=free, dt=DT
+    )
+    st = checks.check_coulomb(views, 2.0, 1e-9)
+    why = f"seed {SEED}: dry share {d_share}, {st.effect_size}"
+    assert st.effect_size == pytest.approx(d_share / (1 + d_share), rel=1e-4), why  # d = d_share A0
+    for (_, _, _, a0, _, _), (_, _, a_in) in zip(st.plot["fits"], envs, strict=True):
+        assert a0 == pytest.approx(a_in[0], rel=1e-5), why  # the amplitude at the first peak
