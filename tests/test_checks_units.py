@@ -421,3 +421,24 @@ def test_the_coulomb_effect_size_is_the_dry_share_at_each_envelopes_first_peak(m
     assert st.effect_size == pytest.approx(d_share / (1 + d_share), rel=1e-4), why  # d = d_share A0
     for (_, _, _, a0, _, _), (_, _, a_in) in zip(st.plot["fits"], envs, strict=True):
         assert a0 == pytest.approx(a_in[0], rel=1e-5), why  # the amplitude at the first peak
+
+
+def test_the_sinusoid_fit_gives_the_ripples_amplitude_exactly_beyond_the_trend() -> None:
+    """``_sinusoid_fit`` (the tooth modulation): a quadratic trend plus a ripple of the given
+    period, noise-free, at stops in no relation to the period: the ripple's amplitude relative to
+    the values' mean, exactly (to rounding)."""
+    rng = np.random.default_rng(SEED)
+    period = float(rng.uniform(450, 700))
+    stops = 20000 + 71 * np.arange(24) + rng.uniform(-5, 5, 24)
+    x = (stops - stops.mean()) / np.ptp(stops)
+    trend = np.column_stack([np.ones_like(x), x, x * x])
+    amp = float(rng.uniform(0.01, 0.1))
+    values = (
+        1.0
+        + trend[:, 1:] @ rng.normal(0, 0.2, 2)
+        + amp * np.sin(2 * math.pi * stops / period + rng.uniform(0, 7))
+    )
+    got = checks._sinusoid_fit(stops, values, trend, period)
+    assert got == pytest.approx(amp / abs(values.mean()), rel=1e-9), (
+        f"seed {SEED}: period {period}, {got} {amp}"
+    )
