@@ -442,3 +442,29 @@ def test_the_sinusoid_fit_gives_the_ripples_amplitude_exactly_beyond_the_trend()
     assert got == pytest.approx(amp / abs(values.mean()), rel=1e-9), (
         f"seed {SEED}: period {period}, {got} {amp}"
     )
+
+
+def test_the_tooth_p_value_counts_the_null_draws_at_or_above_the_observed_share(monkeypatch) -> None:
+    """p = (1 + #{null maxima >= observed}) / (PERMUTATIONS + 1): the permutation null's maxima
+    set above, equal to (ties count) and below the observed best share."""
+    rng = np.random.default_rng(SEED)
+    views = _tooth(rng)
+    n_above, n_tie = int(rng.integers(0, 40)), int(rng.integers(1, 6))
+    factor = np.ones(checks.PERMUTATIONS)
+    factor[:n_above] = rng.uniform(1.01, 2.0, n_above)
+    factor[n_above + n_tie :] = rng.uniform(0.1, 0.99, checks.PERMUTATIONS - n_above - n_tie)
+    factor = rng.permutation(factor)
+    real, observed = checks._share, []
+
+    def share(q, x):
+        s = real(q, x)
+        if x.shape[0] == 1:
+            observed.append(float(s[0].max()))
+            return s
+        return factor[:, None] * observed[0] * np.ones_like(s)  # the null draws, set
+
+    monkeypatch.setattr(checks, "_share", share)
+    st = checks.check_tooth(views, np.random.default_rng(SEED))
+    why = f"seed {SEED}: {n_above} above, {n_tie} tied: p {st.p_value}"
+    assert st.value == observed[0], why
+    assert st.p_value == (1 + n_above + n_tie) / (checks.PERMUTATIONS + 1), why
