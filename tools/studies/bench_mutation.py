@@ -114,6 +114,10 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             *CAN_BOUNDS,
             "tests/test_can_link.py",
             "tests/test_hal_defaults.py",
+            # the dictionary's every entry (name, type, access, PDO-mappable flag, default)
+            # against the shipped EDS: milliseconds, and the only test of the flags of objects
+            # the link does not map (0x6077, docs/benchmarks.md)
+            "tests/test_can_eds.py::test_the_shipped_eds_is_the_dictionary_in_code",
         ),
     },
     "analysis": {
