@@ -9,6 +9,7 @@ torque.  Bounds are the ones in docs/can.md.
 from __future__ import annotations
 
 import math
+import re
 import time
 
 import can
@@ -396,6 +397,12 @@ def test_host_detects_lost_drive_heartbeat(h):
     # bound: heartbeat_timeout_ms after the last heartbeat (which came <= one period before
     # the stop), plus one cycle; wall-clock, so with a margin for a loaded machine.
     assert timeout_s - period_s - 0.005 <= elapsed <= timeout_s + 0.1, elapsed
+    # the message gives the age of the last heartbeat seen, in whole ms: the timeout or past it, no more
+    # than the time since it now (the link's clock is time.time(), as canopen's timestamps)
+    now = time.time()
+    last = next(ax.node.nmt.timestamp for ax in h.link._axes if ax.name == "T")
+    age_ms = float(re.search(r"for (\d+) ms \(timeout", first.detail).group(1))
+    assert h.link.cfg.heartbeat_timeout_ms <= age_ms <= (now - last) * 1e3 + 1, (age_ms, first.detail)
     h.assert_safe()
 
 
