@@ -77,7 +77,7 @@ def run(case: str, base_seed: int, n: int, out_path: str) -> None:
             print(f"{case} seed {seed}: {len(runs)} runs, {row['s']} s", file=sys.stderr)
 
 
-def tests(row: dict[str, Any]) -> dict[str, float]:
+def both_tests(row: dict[str, Any]) -> dict[str, float]:
     """The p of each candidate test on one row, and the pooled gain."""
     from sim_backend.analysis.diagnosis import gain
 
@@ -111,7 +111,7 @@ def table(paths: list[str]) -> str:
     ]
     named: dict[str, dict[str, int]] = {}
     for r in rows:
-        t = tests(r)
+        t = both_tests(r)
         lines.append(
             f"| {r['case']} | {r['seed']} | {r['runs']} | {r['screen_p']:.3g} | {t['t_log']:.3g} | "
             f"{t['t_sq']:.3g} | {t['wilcoxon']:.3g} | {t['gain']:.3f} |"
