@@ -63,3 +63,10 @@ def test_version_comes_from_the_package_metadata(capsys):
         cli.main(["--version"])
     assert exc.value.code == 0
     assert capsys.readouterr().out.strip() == f"scara-vibration {version('scara-vibration')}"
+
+
+def test_diagnose_help_imports_no_analysis():
+    """The diagnosis' libraries (NumPy, SciPy's signal and stats, Numba) load in its run(), not
+    for its help (issue 18: about 1 s of CPU at start-up)."""
+    loaded = _loaded(["diagnose", "--help"], (*HEAVY, "numba", "sim_backend.analysis"))
+    assert loaded == []

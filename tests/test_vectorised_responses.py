@@ -90,3 +90,20 @@ def test_the_bench_section_names_its_command() -> None:
     text = "\n".join(section_markdown("responses", doc, "scara bench responses --doc X"))
     assert "Printed by `scara bench responses --doc X`" in text
     assert all(f"| {r['what']} | {r['before_ms']} |" in text for r in doc["rows"])
+
+
+def test_batched_inverse_mass_matrices_are_the_one_by_one_inverses() -> None:
+    """``arm.inverse_mass_matrices`` inverts the stack in one call: the same numbers, bitwise, as
+    inverting each M(phi) alone (the form it replaced), over mixed geometries."""
+    from sim_backend.physics.arm import ArmGeometry, inverse_mass_matrices, mass_matrix
+
+    rng = np.random.default_rng([SEED, 99])
+    for _ in range(200):
+        kinds = [ArmGeometry(*rng.uniform(0.05, 5.0, 7)) for _ in range(3)]
+        n = int(rng.integers(1, 60))
+        geoms = [kinds[int(rng.integers(3))] for _ in range(n)]
+        phis = [float(p) for p in rng.uniform(-3.2, 3.2, n)]
+        one_by_one = np.stack([np.linalg.inv(mass_matrix(g, p)) for g, p in zip(geoms, phis, strict=True)])
+        got = inverse_mass_matrices(geoms, phis)
+        assert got.shape == one_by_one.shape == (n, 2, 2), f"seed {SEED}"
+        assert np.array_equal(got, one_by_one), f"seed {SEED}: {np.max(np.abs(got - one_by_one))}"

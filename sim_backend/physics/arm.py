@@ -66,11 +66,17 @@ class NaturalMode:
     damping_ratio: float
 
 
-def mass_matrix(geom: ArmGeometry, phi: float) -> np.ndarray:
-    """M(phi) of Eq. (5), 2x2, kg m^2."""
+def _mass_entries(geom: ArmGeometry, phi: float) -> tuple[float, float, float]:
+    """M11, M12 (= M21) and M22 of Eq. (5), kg m^2."""
     m11 = geom.m2 * geom.l2**2 + geom.I2 + geom.It + geom.mt * geom.l3**2
     m12 = geom.It - geom.mt * geom.l3 * geom.lt * math.cos(phi)
     m22 = geom.mt * geom.lt**2 + geom.It
+    return m11, m12, m22
+
+
+def mass_matrix(geom: ArmGeometry, phi: float) -> np.ndarray:
+    """M(phi) of Eq. (5), 2x2, kg m^2."""
+    m11, m12, m22 = _mass_entries(geom, phi)
     return np.array([[m11, m12], [m12, m22]])
 
 
@@ -81,7 +87,12 @@ def stiffness_damping(belts: BeltParams) -> tuple[np.ndarray, np.ndarray]:
 
 def inverse_mass_matrices(geoms: Sequence[ArmGeometry], phis: Sequence[float]) -> np.ndarray:
     """M(phi)^-1 of Eq. (5) for each (geometry, phi) pair: (n, 2, 2), 1/(kg m^2)."""
-    return np.stack([np.linalg.inv(mass_matrix(g, phi)) for g, phi in zip(geoms, phis, strict=True)])
+    # One batched inverse (the same LAPACK solve per matrix as inverting them one by one: the
+    # same numbers, bitwise; tests/test_vectorised_responses.py); the diagnosis' fits call this
+    # about a thousand times a set.
+    e = np.array([_mass_entries(g, phi) for g, phi in zip(geoms, phis, strict=True)]).reshape(-1, 3)
+    m = np.stack([e[:, 0], e[:, 1], e[:, 1], e[:, 2]], axis=-1).reshape(-1, 2, 2)
+    return np.linalg.inv(m)
 
 
 def state_matrix(minv: np.ndarray, c: np.ndarray, k: np.ndarray) -> np.ndarray:

@@ -8,16 +8,13 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
-
-from sim_backend.analysis.diagnosis import diagnose
-from sim_backend.analysis.identify import TRAIN_FRACTION
 from tools import jsonout
 from tools.errors import UserError
 from tools.extras import require
 from tools.files import check_output_folder, save_folder_atomic
-from tools.reports.diagnose import write_report
-from tools.reports.identify import check_inputs, load
+
+# The analysis (NumPy, SciPy's optimize, signal and stats, Numba: about 1 s of CPU) is imported
+# by run(), not here: ``scara diagnose --help`` and a refused argument start at once.
 
 
 def register(sub) -> None:
@@ -34,12 +31,27 @@ def register(sub) -> None:
     p.add_argument(
         "--force", action="store_true", help="replace an existing --report folder (kept as DIR.bak)"
     )
-    p.add_argument("--train-fraction", type=float, default=TRAIN_FRACTION, metavar="F")
+    p.add_argument(
+        "--train-fraction",
+        type=float,
+        default=None,
+        metavar="F",
+        help="share of the runs the models are fitted on (default: the identification's)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the permutation tests")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    import numpy as np
+
+    from sim_backend.analysis.diagnosis import diagnose
+    from sim_backend.analysis.identify import TRAIN_FRACTION
+    from tools.reports.diagnose import write_report
+    from tools.reports.identify import check_inputs, load
+
+    if args.train_fraction is None:
+        args.train_fraction = TRAIN_FRACTION
     if args.report:  # before the fit: a report that cannot be written is refused at once
         check_output_folder(args.report, "--report", force=args.force)
         require("plots", "--report")
