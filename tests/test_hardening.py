@@ -161,13 +161,13 @@ def _never(*args, **kwargs):
 
 
 def test_output_paths_are_checked_before_the_work(small_set, tmp_path, monkeypatch):
+    import sim_backend.analysis.diagnosis as diagnosis  # imported by scara diagnose's run()
     import tools.cli.calibrate as cal
-    import tools.cli.diagnose as diag
     import tools.cli.identify as ident
 
     monkeypatch.setattr(cal, "calibrate", _never)
     monkeypatch.setattr(ident, "identify", _never)
-    monkeypatch.setattr(diag, "diagnose", _never)
+    monkeypatch.setattr(diagnosis, "diagnose", _never)
     refused(["calibrate", small_set / "meta.json"], "not a folder")
     refused(["calibrate", small_set, "--config", tmp_path / "missing" / "c.toml"], "does not exist")
     refused(["calibrate", small_set, "--config", tmp_path], "is a folder")

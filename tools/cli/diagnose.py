@@ -14,7 +14,7 @@ from tools.extras import require
 from tools.files import check_output_folder, save_folder_atomic
 
 # The analysis (NumPy, SciPy's optimize, signal and stats, Numba: about 1 s of CPU) is imported
-# by run(), not here: ``scara diagnose --help`` and a refused argument start at once.
+# by run(), not here: ``scara diagnose --help`` and a refused ``--report`` answer at once.
 
 
 def register(sub) -> None:
@@ -43,6 +43,9 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    if args.report:  # before the fit: a report that cannot be written is refused at once
+        check_output_folder(args.report, "--report", force=args.force)
+        require("plots", "--report")
     import numpy as np
 
     from sim_backend.analysis.diagnosis import diagnose
@@ -52,9 +55,6 @@ def run(args) -> int:
 
     if args.train_fraction is None:
         args.train_fraction = TRAIN_FRACTION
-    if args.report:  # before the fit: a report that cannot be written is refused at once
-        check_output_folder(args.report, "--report", force=args.force)
-        require("plots", "--report")
     mset = load(args.set)
     check_inputs(mset, args.set)
     if not 0.3 <= args.train_fraction < 1.0:
