@@ -6,7 +6,9 @@ from __future__ import annotations
 import math
 
 import pytest
+from controller_fixture import base_dict
 
+from controller import config as ccfg
 from controller.shaping import Impulses, InputShaped, design_shaper
 from controller.trajectory import AxisLimits, plan_scurve
 
@@ -96,3 +98,12 @@ def test_a_profile_with_a_boundary_too_many_or_too_few_is_refused(extra: int) ->
     states = p.boundary_states + p.boundary_states[-1:] if extra > 0 else p.boundary_states[1:]
     with pytest.raises(ValueError, match="boundary times and states"):
         dataclasses.replace(p, boundary_states=states)
+
+
+def test_a_shaper_without_a_schedule_is_refused() -> None:
+    """A mode-based shaper needs the modes at each R angle; none given is a configuration error
+    naming the method (a survivor of ``scara bench mutation`` seed 1980388997, config.py:397)."""
+    d = ccfg.apply_preset(base_dict(), "original")
+    d["shaper"] = {"method": "zv"}
+    with pytest.raises(ccfg.ConfigError, match="'zv' needs a schedule"):
+        ccfg.from_dict(d)

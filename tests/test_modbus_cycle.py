@@ -274,3 +274,12 @@ def test_the_link_report_gives_its_budget_in_ms_and_hz(kind: str, budget_ms: flo
     link = ModbusLink(ModbusLinkConfig(kind, port="x"), (AxisScale(CPR), AxisScale(CPR)), 0.01)
     extra = link.stats().extra
     assert extra["budget_ms"] == round(budget_ms, 3) and extra["max_rate_hz"] == round(rate_hz, 1), extra
+
+
+def test_a_cycle_off_the_drive_period_is_refused_in_ms() -> None:
+    """A host cycle that is not a whole number of the drive's 1 ms periods is refused at open(),
+    the message giving both in ms (a survivor of ``scara bench mutation`` seed 1980388997,
+    modbus/link.py:318: the cycle divided instead of multiplied)."""
+    link = ModbusLink(ModbusLinkConfig("tcp", port="x"), (AxisScale(CPR), AxisScale(CPR)), 0.0105)
+    with pytest.raises(ValueError, match=r"Modbus cycle 10\.5 ms is not a whole number of the drive's 1 ms"):
+        link.open()

@@ -52,3 +52,12 @@ def test_an_output_landing_exactly_on_the_limit_is_not_clamped_and_keeps_integra
         beyond = PidState(integrator=100.0 * sign, primed=True, prev_error=sign)
         assert pid_step(beyond, sign, 0.0, 1.0, 0.0, 100.0, 1e6) == 100.0 * sign
         assert beyond.integrator == 100.0 * sign, beyond  # held: integrating pushed beyond
+
+
+def test_anti_windup_below_a_unit_output_limit() -> None:
+    """An output limit under one unit: a negative output past the limit with a negative error
+    keeps the old integrator (the sign test is ``u > 0``, not ``u > -1``; a survivor of
+    ``scara bench mutation`` seed 1980388997, pid.py:53)."""
+    s = PidState(integrator=-0.4)
+    u = pid_step(s, -0.3, 0.0, 1.0, 0.0, 0.5, 10.0)  # -0.4 - 0.3 = -0.7 < -0.5: keep the old -0.4
+    assert u == -0.4 and s.integrator == -0.4 and not s.saturated, (u, s)
