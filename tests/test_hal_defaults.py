@@ -287,3 +287,36 @@ def test_the_host_heartbeat_is_an_nmt_operational_frame_of_the_host_node() -> No
     finally:
         bus.shutdown()
         s.close()
+
+
+def test_a_fresh_can_link_reports_no_late_tpdo() -> None:
+    """The report's ``tpdo_late`` starts at zero (a survivor of ``scara bench mutation`` seed
+    1980388997, can/link.py ``self._late = 0``)."""
+    link = CanOpenLink(CanLinkConfig("unused", (651.9, 651.9), period_s=1e-3))
+    assert link.stats().extra["tpdo_late"] == 0
+
+
+def test_a_protocol_error_frame_counts_a_crc_and_leaves_the_bus_active() -> None:
+    """A protocol-violation error frame (CAN_ERR_PROT) is a CRC for the budget; its data[1] is
+    not a controller-state byte, so passive bits there do not make the bus passive: only a frame
+    with CAN_ERR_CRTL set does (a survivor of seed 1980388997: ``&`` -> ``|`` on CAN_ERR_CRTL)."""
+    import can
+
+    from hal.can.link import CAN_ERR_CRTL, CAN_ERR_CRTL_RX_PASSIVE, CAN_ERR_PROT
+
+    link = CanOpenLink(CanLinkConfig("unused", (651.9, 651.9), period_s=1e-3))
+    data = bytes([0, CAN_ERR_CRTL_RX_PASSIVE, 0, 0, 0, 0, 0, 0])
+    link._on_error_frame(can.Message(arbitration_id=CAN_ERR_PROT, is_error_frame=True, data=data))
+    assert link._bus_state_frames is can.BusState.ACTIVE and link._crc_this_cycle == 1
+    link._on_error_frame(can.Message(arbitration_id=CAN_ERR_CRTL, is_error_frame=True, data=data))
+    assert link._bus_state_frames is can.BusState.PASSIVE
+
+
+@pytest.mark.parametrize("position_rad, counts", [(1e12, 2**31 - 1), (-1e12, -(2**31))])
+def test_a_csp_target_past_integer32_is_clamped_to_it(position_rad: float, counts: int) -> None:
+    """0x607A is INTEGER32: a target beyond it is clamped to its ends, not wrapped or beyond (a
+    survivor of seed 1980388997: ``2**31 - 1`` -> ``2**31 + 1``)."""
+    from types import SimpleNamespace
+
+    ax = SimpleNamespace(scale=AxisScale(651.9), counts=7)
+    assert CanOpenLink._position_counts(ax, position_rad) == counts  # type: ignore[arg-type]
