@@ -95,3 +95,55 @@ def test_csp_config_supervises_the_link_at_its_cycle():
         b.following_error_limit_counts + 4 * 0.010 * b.v_max * b.counts_per_rad
     )
     assert csp_config(base, 0.010).stale_limit_ticks == 5  # 50 ms
+
+
+def test_a_burst_of_answers_after_a_stall_is_read_late_not_new():
+    """The drives' line stalls mid-move (the emulator holds its lock, as a stalled process or pty
+    would): SYNCs and setpoints queue, then the answers to the older SYNCs come in a burst.  Each
+    sample carries the tick of the SYNC it answers, so the controller checks it against that
+    tick's command and the move goes on; read as the answer to the SYNC just sent (the soak's
+    FOLLOWING_ERROR, docs/benchmarks.md "CAN at low load") a position 9 cycles old was compared
+    with the present command at full speed."""
+    from controller.loop import Mode, Request, new_state
+    from tools.runners.cycle import run_cycle
+
+    timeout_cycles, stalled = 25, 9
+    cfg = csp_config(controller_config(ROBOT, "original"), 0.010, timeout_cycles)
+    s = start_can_emulated(
+        ROBOT, cfg, START, mode="csp", timeout_cycles=timeout_cycles, lost_budget=50, rx_timeout_s=0.03
+    )
+    state = new_state(cfg)
+    tick = 0
+
+    def cycle(request=None, targets=None):
+        nonlocal tick
+        fb, _ = run_cycle(s.link, state, tick, request, targets)
+        tick += 1
+        return fb
+
+    try:
+        cycle(Request.ENABLE)
+        while state.mode is not Mode.IDLE and tick < 30:
+            cycle()
+        assert state.mode is Mode.IDLE, state.latch.first
+        _, target = standard_targets(ROBOT, STOP)
+        cycle(Request.MOVE, target)
+        while max(abs(c) for c in state.recent_commands[-1][1]) == 0 or tick < 45:
+            cycle()  # into the move, at speed
+        now, before = state.recent_commands[-1][1], state.recent_commands[-2][1]
+        per_cycle = max(abs(a - b) for a, b in zip(now, before, strict=True)) * ROBOT.counts_per_rad
+        limit = max(a.following_error_limit_counts for a in cfg.axes)
+        assert per_cycle * stalled > 1.2 * limit, (per_cycle, limit)  # a stall's lag is over the limit
+        with s.emulator.lock:  # the line stalls
+            for _ in range(stalled):
+                cycle()
+        ages = []
+        for _ in range(4):  # the burst
+            fb = cycle()
+            ages.append(fb.tick - min(a.sample_tick for a in fb.axes))
+        while state.mode is Mode.MOVING and tick < 400:
+            cycle()
+        first = state.latch.first
+        assert state.mode is Mode.IDLE and first is None, (first, ages, s.link.stats())
+    finally:
+        s.close()

@@ -31,6 +31,16 @@ The per-axis encoder-refresh check uses statusword bit 14 (manufacturer specific
 the drive toggles it each time it latches a new encoder sample.  A TPDO whose toggle did not
 flip carries a stale position; the reading keeps its old ``sample_tick`` so the controller's
 stale-encoder check fires.  Set ``sample_toggle_bit=None`` for drives without it.
+
+Each sample carries the tick of the SYNC it answers: a drive answers every SYNC with one TPDO and
+one adapter keeps the frames in order, so the link counts, per drive, the SYNCs not yet answered
+and gives each TPDO the oldest.  After a stall of the line (a serial adapter, a busy machine) the
+answers to the older SYNCs arrive in a burst and are read as late (the controller checks a late
+sample against the command of its own tick, and faults STALE_ENCODER past its limit), not as the
+answer to the SYNC just sent.  A lost TPDO is found by the toggle (it did not flip although a
+later SYNC is outstanding) and the count moves on; an even run of lost TPDOs is not seen, and the
+samples then read that many ticks older than they are (the safe side: STALE_ENCODER if more than
+the limit); ``reset()`` forgets the SYNCs not answered.
 """
 
 from __future__ import annotations
@@ -80,6 +90,8 @@ CW_FAULT_RESET = 0x80
 SW_FAULT = 1 << 3
 SW_VOLTAGE_ENABLED = 1 << 4
 SW_REMOTE = 1 << 9
+#: SYNCs a drive may leave unanswered before the oldest is forgotten (TIMEOUT latches long before)
+PENDING_SYNCS = 256
 SW_SAMPLE_TOGGLE = 1 << 14  # manufacturer specific: toggles on each new encoder sample
 
 
@@ -447,6 +459,11 @@ class _Axis:
     prev_cw: int = 0
     rx: tuple[int, int] | None = None  # (statusword, counts) received this cycle
     rx_t: float = 0.0
+    # the (sample tick, cycle) of each SYNC sent and not yet answered, oldest first: the drive
+    # answers every SYNC with one TPDO, in order, so each TPDO answers the oldest (a burst after
+    # a stall of the line is late, not new)
+    pending: deque[tuple[int, int]] = field(default_factory=lambda: deque(maxlen=PENDING_SYNCS))
+    sample: tuple[int, int] | None = None  # (counts, sample tick) of the newest new sample, not yet read
 
 
 class CanOpenLink(DriveLink):
@@ -703,8 +720,19 @@ class CanOpenLink(DriveLink):
                 self._crc_this_cycle += 1
                 return
             ax = self._axes[i]
-            ax.rx = (pmap[0x6041].raw, pmap[0x6064].raw)
+            sw, counts = pmap[0x6041].raw, pmap[0x6064].raw
+            ax.rx = (sw, counts)
             ax.rx_t = now
+            tick = ax.pending.popleft()[0] if ax.pending else self._read_tick + 1
+            toggle = self._toggle_of(sw)
+            if toggle is None or toggle != ax.toggle:
+                ax.sample = (counts, tick)
+            elif ax.pending:
+                # the toggle did not flip and a later SYNC is outstanding: the TPDO before this one
+                # was lost (two flips), this one answers the next SYNC. Its sample is still taken
+                # as stale (a frozen encoder looks the same): the reading keeps its old tick
+                ax.pending.popleft()
+            ax.toggle = toggle
             if all(a.rx is not None for a in self._axes):
                 self._cond.notify_all()
 
@@ -825,6 +853,9 @@ class CanOpenLink(DriveLink):
                 ax.rx = None
             self._crc_this_cycle = 0
         self._cycle += 1
+        with self._cond:  # before the SYNC goes out: its answer may come at once
+            for ax in self._axes:
+                ax.pending.append((self._read_tick + 1, self._cycle))  # the tick the next read serves
         t0 = time.perf_counter()
         try:
             self._net().sync.transmit()
@@ -851,6 +882,12 @@ class CanOpenLink(DriveLink):
         cycle = self._cycle
         last_rx = t0
         for ax, (rx, rx_t) in zip(self._axes, received, strict=True):
+            with self._cond:
+                if ax.sample is not None:  # with the tick of the SYNC it answers (``_on_tpdo``)
+                    ax.counts, ax.sample_tick = ax.sample
+                    ax.sample = None
+                if rx is not None:
+                    ax.statusword = rx[0]
             if rx is None:
                 ax.missed_in_row += 1
                 self._stats.errors += 1
@@ -861,14 +898,6 @@ class CanOpenLink(DriveLink):
             if ax.missed_in_row:
                 self._stats.retries += 1  # recovered on the next SYNC
             ax.missed_in_row = 0
-            sw, counts = rx
-            with self._cond:
-                ax.statusword = sw
-                toggle = self._toggle_of(sw)
-                if toggle is None or toggle != ax.toggle:
-                    ax.counts = counts
-                    ax.sample_tick = self._read_tick + 1  # the tick the next read serves
-                ax.toggle = toggle
         if all(rx is not None for rx, _ in received):
             self._stats.worst_round_trip_s = max(self._stats.worst_round_trip_s, last_rx - t0)
         for _ in range(crc):
@@ -957,6 +986,7 @@ class CanOpenLink(DriveLink):
             self._bus_state_frames = can.BusState.ACTIVE
             for ax in self._axes:
                 ax.missed_in_row = 0
+                ax.pending.clear()  # SYNCs a silent drive never answered: not waited for again
         self._reset_pending = True
 
     # --- introspection ------------------------------------------------------------------
