@@ -280,6 +280,21 @@ def test_single_lost_tpdo_recovers_and_is_counted(h):
     assert h.state.mode is Mode.MOVING and not h.state.latch.active
     st = h.link.stats()
     assert (st.errors, st.retries) == (1, 1)
+    # the toggle (not flipped over the lost TPDO) put the count of answered SYNCs right: the
+    # samples are of the present tick again, not one older
+    assert [a.sample_tick for a in h.fb.axes] == [h.fb.tick, h.fb.tick], h.fb
+
+
+def test_two_lost_tpdos_in_a_row_leave_samples_older_not_newer(h):
+    """An even run of lost TPDOs is not seen by the toggle (hal/can/link.py): the samples then
+    read that many ticks older than they are, never newer (the controller's checks are the safer
+    for it)."""
+    h.start_move(50)
+    h.emu.drop_tpdos("R", 2)
+    for _ in range(20):
+        h.cycle()
+    assert not h.state.latch.active, h.state.latch.first
+    assert [h.fb.tick - a.sample_tick for a in h.fb.axes] == [0, 2], h.fb
 
 
 def test_single_crc_error_is_retried_not_fatal(h):
