@@ -283,3 +283,12 @@ def test_a_cycle_off_the_drive_period_is_refused_in_ms() -> None:
     link = ModbusLink(ModbusLinkConfig("tcp", port="x"), (AxisScale(CPR), AxisScale(CPR)), 0.0105)
     with pytest.raises(ValueError, match=r"Modbus cycle 10\.5 ms is not a whole number of the drive's 1 ms"):
         link.open()
+
+
+def test_a_cycle_the_rtu_line_cannot_carry_is_refused_in_ms() -> None:
+    """At 115200 baud one RTU cycle takes about 9 ms (docs/modbus.md): a 1 ms cycle is refused at
+    open(), the message giving the cycle in ms (a survivor of ``scara bench mutation`` seed
+    545655586, modbus/link.py:323: the cycle minus 1e3 instead of times)."""
+    link = ModbusLink(ModbusLinkConfig("rtu", port="x"), (AxisScale(CPR), AxisScale(CPR)), 0.001)
+    with pytest.raises(ValueError, match=r"Modbus RTU cannot carry a 1 ms cycle"):
+        link.open()

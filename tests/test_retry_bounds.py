@@ -46,8 +46,10 @@ class ScriptedClient:
         self.link = link
         self.script = list(script)
         self.answers = 0
+        self.transactions = 0  # every request the link sent, answered or not
 
     def _transaction(self) -> _Response:
+        self.transactions += 1
         outcome = self.script.pop(0) if self.script else "ok"
         if outcome == "crc":
             self.link._trace(False, b"\x01\x17\x00\xff")
@@ -97,6 +99,7 @@ def test_modbus_exactly_retries_failures_recover(kind: str, retries: int, cause:
     s = link.stats()
     assert s.retries == retries and s.errors == retries, why
     assert s.extra["crc_errors" if cause == "crc" else "timeouts"] == retries, why
+    assert s.frames_sent == client.transactions, why  # one frame a request, retries included
     assert _cycle(link, 2)[0] is LinkFault.NONE, why  # and the next cycle is clean
 
 
