@@ -320,3 +320,38 @@ def test_a_csp_target_past_integer32_is_clamped_to_it(position_rad: float, count
 
     ax = SimpleNamespace(scale=AxisScale(651.9), counts=7)
     assert CanOpenLink._position_counts(ax, position_rad) == counts  # type: ignore[arg-type]
+
+
+def test_the_receive_thread_priority_is_given_back_to_the_calling_thread() -> None:
+    """``_scheduling_for_new_threads`` raises the calling thread to SCHED_FIFO while the block
+    runs, then gives the thread its own policy and priority back, not another process's (a
+    survivor of ``scara bench mutation`` seed 1980388997: ``sched_getparam(0)`` -> ``(1)``, PID 1's
+    parameters). Run in a thread of its own at SCHED_FIFO 3, so that the two differ."""
+    import os
+    import threading
+
+    from hal.can.link import _scheduling_for_new_threads
+
+    seen: dict[str, object] = {}
+
+    def body() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(3))
+        except (OSError, AttributeError) as exc:
+            seen["skip"] = exc
+            return
+        try:
+            with _scheduling_for_new_threads(20) as what:
+                seen["inside"] = (what, os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+            seen["after"] = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+        except Exception as exc:  # noqa: BLE001 (reported to the test's thread)
+            seen["error"] = exc
+
+    t = threading.Thread(target=body)
+    t.start()
+    t.join()
+    if "skip" in seen:
+        pytest.skip(f"SCHED_FIFO refused here: {seen['skip']}")
+    assert "error" not in seen, seen
+    assert seen["inside"] == ("granted", os.SCHED_FIFO, 20), seen
+    assert seen["after"] == (os.SCHED_FIFO, 3), seen
