@@ -355,3 +355,23 @@ def test_the_receive_thread_priority_is_given_back_to_the_calling_thread() -> No
     assert "error" not in seen, seen
     assert seen["inside"] == ("granted", os.SCHED_FIFO, 20), seen
     assert seen["after"] == (os.SCHED_FIFO, 3), seen
+
+
+def test_a_tpdo_with_no_sync_outstanding_serves_the_next_read() -> None:
+    """A TPDO that answers no SYNC on record (the first after open(), or after ``reset()`` cleared
+    the outstanding ones) is stamped with the tick the next read serves, not an older one (a
+    survivor of ``scara bench mutation`` seed 545655586, can/link.py: ``+ 1`` -> ``- 1``)."""
+    from types import SimpleNamespace
+
+    from hal.can.link import TPDO_BYTES, _Axis
+
+    link = CanOpenLink(CanLinkConfig("unused", (651.9, 651.9), period_s=1e-3))
+    ax = _Axis(node=None, name="T", scale=AxisScale(651.9))  # type: ignore[arg-type]
+    link._axes = [ax]
+    link._read_tick = 41
+
+    class Pdo(dict):
+        data = bytes(TPDO_BYTES)
+
+    link._on_tpdo(0, Pdo({0x6041: SimpleNamespace(raw=0x4027), 0x6064: SimpleNamespace(raw=1234)}))
+    assert ax.sample == (1234, 42) and not ax.pending, ax
