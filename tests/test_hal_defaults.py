@@ -375,3 +375,43 @@ def test_a_tpdo_with_no_sync_outstanding_serves_the_next_read() -> None:
 
     link._on_tpdo(0, Pdo({0x6041: SimpleNamespace(raw=0x4027), 0x6064: SimpleNamespace(raw=1234)}))
     assert ax.sample == (1234, 42) and not ax.pending, ax
+
+
+def test_a_closed_sim_link_is_disabled() -> None:
+    """``close()`` takes the simulated amplifier out of enable: a reading after it says so and the
+    next period brakes instead of applying the last torque (a survivor of ``scara bench
+    mutation`` seed 1643352976, sim.py ``close``)."""
+    from hal.sim import SimLink
+    from sim_backend.physics.plant import Plant
+
+    link = SimLink(Plant(ROBOT1, 1e-3))
+    link.write([1.0, 1.0], True, False)
+    assert all(a.enabled for a in link.read(0).axes)
+    link.close()
+    assert not any(a.enabled for a in link.read(1).axes)
+
+
+def test_a_modbus_link_is_on_a_drive_clock_unless_told() -> None:
+    """``host_paced`` is for the lock-step emulator only: a real drive runs on its own clock, so
+    by default ``open()`` measures the TCP round trip against the cycle (a survivor of seed
+    1643352976, modbus/link.py ``host_paced: bool = False``)."""
+    assert modbus_link.ModbusLinkConfig("tcp", port="x").host_paced is False
+    assert modbus_link.ModbusLinkConfig("rtu", port="x").host_paced is False
+
+
+def test_the_next_host_heartbeat_is_one_period_after_this_one() -> None:
+    """The host heartbeat is sent every ``heartbeat_period_ms`` (CiA 301 0x1017 of the host), so
+    the next is due one period after the one just sent (a survivor of seed 1643352976,
+    can/link.py: ``now + period`` -> ``now / period``)."""
+    from types import SimpleNamespace
+
+    sent: list[int] = []
+    link = CanOpenLink(
+        CanLinkConfig(
+            "unused", (651.9, 651.9), period_s=1e-3, heartbeat_period_ms=250, heartbeat_timeout_ms=1000
+        )
+    )
+    net = SimpleNamespace(send_message=lambda cob, data: sent.append(cob))
+    link._net = lambda: net  # type: ignore[method-assign]
+    link._send_host_heartbeat(100.0)
+    assert link._next_heartbeat == pytest.approx(100.25, abs=1e-12) and sent == [0x77F], sent
