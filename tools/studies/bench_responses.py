@@ -14,6 +14,7 @@ import numpy as np
 from scipy import signal
 
 from sim_backend.analysis import identify
+from tools.studies.bench_simulate import synthetic_decays
 
 
 def eigen_form(
@@ -81,18 +82,7 @@ def example_model(
     from sim_backend.physics.arm import IDENTIFIED, TABLE1
 
     dt = 1e-3
-    t = np.arange(samples) * dt
-    decay = [
-        identify.DecayRun(
-            i + 1,
-            30000 + 71 * i,
-            float(np.radians(rng.uniform(70, 120))),
-            t,
-            np.zeros((samples, 2)),
-            0.05 * rng.standard_normal((samples, 2)) if inputs else None,
-        )
-        for i in range(runs)
-    ]
+    decay = synthetic_decays(rng, runs, samples, dt, inputs)
     spec = ModelSpec(extra_mode=(rng.uniform(40, 80), rng.uniform(0.01, 0.05)) if extra_mode else None)
     b0 = IDENTIFIED
     theta = np.log([b0.c1, b0.c2, b0.k1, b0.k2]) + rng.uniform(-0.15, 0.15, 4)

@@ -16,6 +16,25 @@ from sim_backend.analysis.diagnosis.extensions import NONLINEAR_SUBSTEPS
 from tools.studies.bench_checks import _best_of
 
 
+def synthetic_decays(rng: np.random.Generator, runs: int, samples: int, dt: float, inputs: bool) -> list:
+    """``runs`` decay runs of ``samples`` at ``dt`` for a benchmark: stops 30000 + 71 i, phi drawn
+    in 70-120 deg, zero records, and random torques if ``inputs`` (the shape of a measured set)."""
+    from sim_backend.analysis.identify import DecayRun
+
+    t = np.arange(samples) * dt
+    return [
+        DecayRun(
+            i + 1,
+            30000 + 71 * i,
+            float(np.radians(rng.uniform(70, 120))),
+            t,
+            np.zeros((samples, 2)),
+            0.05 * rng.standard_normal((samples, 2)) if inputs else None,
+        )
+        for i in range(runs)
+    ]
+
+
 def loop_form(
     x: np.ndarray,
     hist: np.ndarray,
@@ -97,25 +116,13 @@ def example_steps(
     as the independent plant's sets record it)."""
     from types import SimpleNamespace
 
-    from sim_backend.analysis.identify import DecayRun
     from sim_backend.physics.arm import IDENTIFIED, TABLE1
 
     spec = extensions.ModelSpec(
         extra_mode=(40.0, 0.02) if extra_mode else None, coulomb=any(friction), cubic=kappa != 0.0
     )
     base: Any = SimpleNamespace(geometry=TABLE1, dt=dt)
-    t = np.arange(samples) * dt
-    decay = [
-        DecayRun(
-            i + 1,
-            30000 + 71 * i,
-            float(np.radians(rng.uniform(70, 120))),
-            t,
-            np.zeros((samples, 2)),
-            0.05 * rng.standard_normal((samples, 2)) if inputs else None,
-        )
-        for i in range(runs)
-    ]
+    decay = synthetic_decays(rng, runs, samples, dt, inputs)
     b = IDENTIFIED
     theta = np.log([b.c1, b.c2, b.k1, b.k2]) + rng.uniform(-0.15, 0.15, 4)
     if extra_mode:
