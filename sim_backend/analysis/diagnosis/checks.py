@@ -134,6 +134,73 @@ def segment_modes(
 # the tests
 
 
+@dataclass
+class ToothScan:
+    """The period scan of the arrival coefficients: what ``check_tooth`` and ``best_period`` share.
+
+    ``trend`` (runs, t) is the quadratic in stop position (with payload groups, plus each group's
+    level and slope), ``qt`` its orthonormal basis, ``resid`` the standardized coefficients less
+    the trend, ``bases`` (freqs, runs, 2 or 4) the sinusoids orthogonal to the trend and ``share``
+    the share of ``resid`` each explains."""
+
+    stops: np.ndarray
+    basis_group: np.ndarray | None  # the groups of the sinusoid bases (None: one for all runs)
+    trend: np.ndarray
+    qt: np.ndarray
+    resid: np.ndarray
+    freqs: np.ndarray
+    bases: np.ndarray
+    share: np.ndarray
+
+    def best_period(self) -> float:
+        """The period of the largest share, refined between the grid's neighbours (least squares)."""
+        best = int(np.argmax(self.share))
+        return 1.0 / _refine_frequency(self.stops, self.resid, self.qt, self.freqs, best, self.basis_group)
+
+
+def tooth_scan(
+    stops: np.ndarray, lin: np.ndarray, group: np.ndarray | None = None, shared: bool = False
+) -> ToothScan | None:
+    """The share of the detrended, standardized ``lin`` (runs, k) that a sinusoid in stop position
+    explains, over the periods searched (None if the sweep is too short to search any).
+
+    With payload groups the trend has each group's level and slope and the sinusoid is each
+    group's own; with ``shared`` (the groups' states in one frame: ``gain.completion_states``) the
+    trend has each group's level only and one sinusoid serves both groups (the map of
+    ``gain.position_map(shared=True)``)."""
+    n = stops.size
+    span = float(np.ptp(stops)) if n else 0.0
+    if span <= 0:
+        return None
+    step = float(np.median(np.diff(np.unique(stops))))
+    if group is not None and shared:  # one scale per coefficient for both groups, as one sinusoid
+        dev = lin - _group_means(lin, group)
+        sd = np.sqrt(np.mean(dev**2, axis=0))
+        feats = dev / np.where(sd > 0, sd, 1.0)
+    elif group is not None:  # standardize within each group: the groups' arrival states differ
+        feats = np.zeros_like(lin)
+        for g in (group, ~group):
+            if g.sum() > 1:
+                feats[g] = _standardize(lin[g])
+    else:
+        feats = _standardize(lin)
+    freqs = np.arange(TOOTH_MIN_CYCLES / span, 1.0 / (TOOTH_MIN_STEPS * step), 1.0 / (8 * span))
+    if freqs.size < 2:
+        return None
+    x = (stops - stops.mean()) / span
+    cols = [np.ones(n), x, x * x]
+    if group is not None:
+        gf = group.astype(float)
+        cols += [gf] if shared else [gf, gf * x]  # per-group level (and slope), shared curvature
+    trend = np.column_stack(cols)
+    qt, _ = np.linalg.qr(trend)
+    resid = feats - qt @ (qt.T @ feats)
+    basis_group = None if shared else group
+    bases = _sinusoid_bases(stops, freqs, qt, basis_group)
+    share = _share(bases, resid[None])[0]
+    return ToothScan(stops, basis_group, trend, qt, resid, freqs, bases, share)
+
+
 def check_tooth(
     views: RunViews,
     rng: np.random.Generator,
@@ -155,43 +222,24 @@ def check_tooth(
         return Statistic(
             "tooth_engagement", name, float("nan"), "1", 1.0, null, 0.0, "", False, note="fewer than 12 runs"
         )
-    step = float(np.median(np.diff(np.unique(stops))))
     group = np.array([r.run in heavier for r in runs]) if heavier else None
-    if group is not None:  # standardize within each group: the groups' arrival states differ
-        feats = np.zeros_like(lin)
-        for g in (group, ~group):
-            if g.sum() > 1:
-                feats[g] = _standardize(lin[g])
-    else:
-        feats = _standardize(lin)
-    amp_pp = np.ptp(views.y[sel_runs][:, :, 1], axis=1)
-    f_lo, f_hi = TOOTH_MIN_CYCLES / span, 1.0 / (TOOTH_MIN_STEPS * step)
-    freqs = np.arange(f_lo, f_hi, 1.0 / (8 * span))
-    if freqs.size < 2:
+    scan = tooth_scan(stops, lin, group)
+    if scan is None:
         return Statistic(
             "tooth_engagement", name, float("nan"), "1", 1.0, null, 0.0, "", False, note="sweep too short"
         )
-    x = (stops - stops.mean()) / max(span, 1.0)
-    cols = [np.ones(n), x, x * x]
-    if group is not None:
-        gf = group.astype(float)
-        cols += [gf, gf * x]  # per-group level and slope, shared curvature
-    trend = np.column_stack(cols)
-    qt, _ = np.linalg.qr(trend)
-    resid = feats - qt @ (qt.T @ feats)
-    q = _sinusoid_bases(stops, freqs, qt, group)
-    share = _share(q, resid[None])[0]
-    best = int(np.argmax(share))
+    share, resid, best = scan.share, scan.resid, int(np.argmax(scan.share))
     perms = np.stack([resid[_permutation(rng, group, n)] for _ in range(PERMUTATIONS)])
-    null_max = _share(q, perms).max(axis=1)
+    null_max = _share(scan.bases, perms).max(axis=1)
     p = float((1 + np.sum(null_max >= share[best])) / (PERMUTATIONS + 1))
-    period = 1.0 / _refine_frequency(stops, resid, qt, freqs, best, group)
-    modulation = _sinusoid_fit(stops, amp_pp, trend, period)
+    period = scan.best_period()
+    amp_pp = np.ptp(views.y[sel_runs][:, :, 1], axis=1)
+    modulation = _sinusoid_fit(stops, amp_pp, scan.trend, period)
     plot = {
         "stops": stops,
         "amp_pp": amp_pp,
-        "trend": trend,
-        "periods": 1.0 / freqs,
+        "trend": scan.trend,
+        "periods": 1.0 / scan.freqs,
         "share": share,
         "null_99": float(np.quantile(null_max, 0.99)),
         "period": period,
@@ -452,6 +500,15 @@ def model_modes(geom: ArmGeometry, belts: BeltParams, phi: float) -> list[float]
     return _model_modes(geom, belts, phi)
 
 
+def _group_means(a: np.ndarray, group: np.ndarray) -> np.ndarray:
+    """Each row replaced by the mean of its group's rows."""
+    out = np.empty_like(a)
+    for g in (group, ~group):
+        if g.any():
+            out[g] = a[g].mean(axis=0)
+    return out
+
+
 def _standardize(a: np.ndarray) -> np.ndarray:
     sd = a.std(axis=0)
     sd[sd == 0] = 1.0
@@ -590,31 +647,13 @@ def _peak_damping(r: np.ndarray, dt: float, f0: float) -> float:
     return float(min(ms, key=lambda m: abs(m.frequency_hz - f0)).damping_ratio)
 
 
-def best_period(stops: np.ndarray, lin: np.ndarray, group: np.ndarray | None = None) -> float | None:
+def best_period(
+    stops: np.ndarray, lin: np.ndarray, group: np.ndarray | None = None, shared: bool = False
+) -> float | None:
     """The period (counts) of the sinusoid in stop position that best explains the detrended,
     standardized arrival coefficients ``lin`` (runs, k): the scan of ``check_tooth`` without its
-    permutation null (used inside the leave-one-out comparison)."""
-    n = stops.size
-    span = float(np.ptp(stops))
-    if n < 8 or span <= 0:
+    permutation null (used inside the leave-one-out comparison; ``shared``: ``tooth_scan``)."""
+    if stops.size < 8:
         return None
-    step = float(np.median(np.diff(np.unique(stops))))
-    if group is not None:
-        feats = np.zeros_like(lin)
-        for g in (group, ~group):
-            if g.sum() > 1:
-                feats[g] = _standardize(lin[g])
-    else:
-        feats = _standardize(lin)
-    freqs = np.arange(TOOTH_MIN_CYCLES / span, 1.0 / (TOOTH_MIN_STEPS * step), 1.0 / (8 * span))
-    if freqs.size < 2:
-        return None
-    x = (stops - stops.mean()) / span
-    cols = [np.ones(n), x, x * x]
-    if group is not None:
-        gf = group.astype(float)
-        cols += [gf, gf * x]
-    qt, _ = np.linalg.qr(np.column_stack(cols))
-    resid = feats - qt @ (qt.T @ feats)
-    share = _share(_sinusoid_bases(stops, freqs, qt, group), resid[None])[0]
-    return 1.0 / _refine_frequency(stops, resid, qt, freqs, int(np.argmax(share)), group)
+    scan = tooth_scan(stops, lin, group, shared)
+    return None if scan is None else scan.best_period()

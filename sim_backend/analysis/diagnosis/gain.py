@@ -31,7 +31,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import stats
+from scipy import linalg, stats
 
 from sim_backend.analysis.diagnosis.checks import best_period
 from sim_backend.analysis.diagnosis.extensions import (
@@ -41,6 +41,7 @@ from sim_backend.analysis.diagnosis.extensions import (
     baseline_model,
     gain_columns,
     linear_basis,
+    linear_model,
     simulate,
 )
 from sim_backend.analysis.diagnosis.results import Comparison
@@ -130,9 +131,12 @@ def position_map(
     period: float | None,
     groups_train: np.ndarray | None = None,
     groups: np.ndarray | None = None,
+    shared: bool = False,
 ) -> np.ndarray:
     """Coefficients predicted from stop position: quadratic trend (+ sinusoid of ``period``),
-    fitted per group when groups are given."""
+    fitted per group when groups are given. With ``shared`` (the groups' coefficients in one
+    frame, ``completion_states``), one map for all runs: each group's own level, the slope,
+    curvature and sinusoid common to every group (one period and phase)."""
     center = stops_train.mean()
     span = max(float(np.ptp(stops_train)), 1.0)
 
@@ -148,7 +152,16 @@ def position_map(
     if groups_train is None or groups is None:
         groups_train = np.zeros(stops_train.size, dtype=int)
         groups = np.zeros(stops.size, dtype=int)
-    for g in np.unique(groups_train):
+    labels = np.unique(groups_train)
+    if shared and labels.size > 1:
+
+        def joint(s: np.ndarray, g: np.ndarray) -> np.ndarray:
+            levels = [(g == lab).astype(float)[:, None] for lab in labels]
+            return np.column_stack(levels + [design(s)[:, 1:]])
+
+        coef, *_ = np.linalg.lstsq(joint(stops_train, groups_train), lin_train, rcond=None)
+        return np.asarray(joint(stops, groups) @ coef)
+    for g in labels:
         sel = groups_train == g
         coef, *_ = np.linalg.lstsq(design(stops_train[sel]), lin_train[sel], rcond=None)
         tgt = groups == g
@@ -186,29 +199,49 @@ def arrival_loo(
     lin, _ = fitted_arrival(base, fm, runs)
     stops = np.array([r.stop_counts for r in runs], dtype=float)
     g = np.array([r.run in groups for r in runs]) if groups else None
+    s = fm.spec.n_states
+    back = None
+    feats = lin
+    if g is not None:  # the groups compared in one frame: their states at completion
+        back = completion_states(base, fm, runs)
+        feats = lin.copy()
+        feats[:, :s] = np.einsum("rij,rj->ri", back, lin[:, :s])
     pred = np.zeros_like(lin)
     periods: list[float] = []
-    s = fm.spec.n_states
     for i in range(len(runs)):
         keep = np.arange(len(runs)) != i
         period = None
         if with_sinusoid:
-            period = best_period(stops[keep], lin[keep][:, :s], g[keep] if g is not None else None)
+            period = best_period(
+                stops[keep], feats[keep][:, :s], g[keep] if g is not None else None, shared=True
+            )
             if period:
                 periods.append(period)
         gi = g.astype(int) if g is not None else None
         pred[i] = position_map(
             stops[keep],
-            lin[keep],
+            feats[keep],
             stops[i : i + 1],
             period,
             gi[keep] if gi is not None else None,
             gi[i : i + 1] if gi is not None else None,
+            shared=True,
         )[0]
+    if back is not None:
+        pred[:, :s] = np.linalg.solve(back, pred[:, :s, None])[..., 0]
     cols, values = _gains(fm)
     if cols:
         pred[:, cols] = values
     return simulate(base, fm, runs, pred), periods
+
+
+def completion_states(base: Identification, fm: FittedModel, runs: Sequence[DecayRun]) -> np.ndarray:
+    """(runs, s, s): each run's state at completion (t = 0) from its state at the start of the
+    fit window (``base.fit_start_s`` later), by ``fm``'s linear part run backwards. The fitted
+    states are those of the window's start, where two payload groups that arrived alike differ by
+    their own dynamics over the first fit_start_s; at completion they share the tooth's ripple."""
+    a, _, _ = linear_model(base.geometry, runs, fm.spec)(fm.theta)
+    return np.asarray(linalg.expm(-a * base.fit_start_s))
 
 
 def bounded(yhat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
