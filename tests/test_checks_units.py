@@ -243,6 +243,34 @@ def test_best_period_is_check_tooths_scan_without_the_null(grouped: bool) -> Non
     assert scan is not None and scan == pytest.approx(st.params["period_counts"], rel=1e-9), why
 
 
+def test_the_shared_tooth_scan_has_a_level_per_group_and_one_sinusoid() -> None:
+    """``tooth_scan(shared=True)`` (the leave-one-out's search with payload groups, the groups'
+    states in one frame): the trend is one quadratic plus the heavier group's level, the
+    sinusoid bases have two columns for all runs, and coefficients made of each group's own
+    level, one quadratic and one sinusoid (no noise) give back the sinusoid's period."""
+    rng = np.random.default_rng(SEED)
+    n, period = 24, float(rng.uniform(450, 700))
+    stops = 20000.0 + 71.0 * np.arange(n)
+    group = rng.permutation(np.arange(n) % 2).astype(bool)
+    x = (stops - stops.mean()) / np.ptp(stops)
+    ripple = np.sin(2 * math.pi * stops[:, None] / period + rng.uniform(0, 2 * math.pi, 4))
+    lin = (
+        rng.uniform(0.5, 1.5, 4) * ripple
+        + rng.normal(0, 1, 4) * x[:, None]
+        + rng.normal(0, 1, 4) * x[:, None] ** 2
+        + group[:, None] * rng.normal(0, 5, 4)
+    )
+    scan = checks.tooth_scan(stops, lin, group, shared=True)
+    why = f"seed {SEED}, period {period:.2f}"
+    assert scan is not None and scan.bases.shape[2] == 2 and scan.basis_group is None, why
+    want = np.column_stack([np.ones(n), x, x * x, group.astype(float)])
+    coef, *_ = np.linalg.lstsq(scan.trend, want, rcond=None)
+    assert scan.trend.shape[1] == 4 and np.max(np.abs(scan.trend @ coef - want)) < 1e-9, why
+    assert scan.best_period() == pytest.approx(period, rel=1e-4), why
+    again = checks.best_period(stops, lin, group, shared=True)
+    assert again == pytest.approx(scan.best_period(), rel=1e-12), why
+
+
 # --- more of the diagnosis' screening (survivors of session 5's sample) ----------------------
 
 

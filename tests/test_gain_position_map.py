@@ -7,7 +7,11 @@ Written against mutants of gain.py that survived its fast subset (docs/benchmark
   predicted exactly at new stops, per payload group;
 * ``arrival_loo``: every run is predicted from the others only, within its own group, and the
   period search sees the kept runs with their groups (the fitted arrival states and the
-  simulation are replaced by the identity: only the leave-one-out logic is under test);
+  simulation are replaced by the identity: only the leave-one-out logic is under test); with
+  payload groups the map is fitted in the frame of the states at completion
+  (``completion_states``) and its predictions are mapped back;
+* ``position_map(shared=True)``: each group's own level, one slope, curvature and sinusoid;
+  ``completion_states``: the fitted states (at the fit window's start) run back to completion;
 * ``fitted_arrival``: a linear model keeps its linear fit; a nonlinear one is refined from two
   starts (its linear fit, and Eq. (5)'s first four states) and each run keeps the start of lower
   squared error; ``predicted_arrival`` fixes the torque gains to the training median (the fits
@@ -73,14 +77,18 @@ def test_position_map_fits_each_payload_group_on_its_own() -> None:
     np.testing.assert_allclose(pred, coef[30:], atol=1e-7, err_msg=f"seed {SEED}")
 
 
-def _loo(monkeypatch, lin: np.ndarray, stops: np.ndarray, groups, with_sinusoid: bool, period):
-    """``arrival_loo`` with the fitted arrival states ``lin`` and an identity simulation."""
+def _loo(monkeypatch, lin: np.ndarray, stops: np.ndarray, groups, with_sinusoid: bool, period, back=None):
+    """``arrival_loo`` with the fitted arrival states ``lin`` and an identity simulation; ``back``
+    (runs, 4, 4) stands for ``completion_states`` (default the identity)."""
     calls: list[tuple[np.ndarray, np.ndarray | None]] = []
 
-    def fake_period(s, coeffs, g):
+    def fake_period(s, coeffs, g, shared=False):
+        assert shared, f"seed {SEED}: the leave-one-out searches the shared scan"
         calls.append((np.asarray(s).copy(), None if g is None else np.asarray(g).copy()))
         return period
 
+    frames = np.broadcast_to(np.eye(4), (len(stops), 4, 4)) if back is None else back
+    monkeypatch.setattr(gain, "completion_states", lambda base, fm, runs: frames.copy())
     monkeypatch.setattr(gain, "fitted_arrival", lambda base, fm, runs: (lin.copy(), None))
     monkeypatch.setattr(gain, "simulate", lambda base, fm, runs, coeffs: coeffs)
     monkeypatch.setattr(gain, "_gains", lambda fm: ([], np.zeros(0)))
@@ -101,8 +109,8 @@ def test_leave_one_out_predicts_each_run_from_the_others_in_its_group(
     stops = _stops(rng, n)
     period = 571.0 if with_sinusoid else None
     member = rng.permutation(np.arange(n) % 2).astype(bool) if grouped else np.zeros(n, dtype=bool)
-    per_group = [_truth(rng, stops, 6, period), _truth(rng, stops, 6, period) - 2.0]
-    lin = np.where(member[:, None], per_group[1], per_group[0])
+    # the grouped map: each group's own level, one trend and sinusoid for both
+    lin = _truth(rng, stops, 6, period) + np.where(member[:, None], rng.normal(0, 3, 6), 0.0)
     groups = frozenset(int(k + 1) for k in np.flatnonzero(member)) if grouped else None
     pred, periods, calls = _loo(monkeypatch, lin, stops, groups, with_sinusoid, period)
     why = f"seed {SEED} sinusoid {with_sinusoid} grouped {grouped}"
@@ -131,6 +139,85 @@ def test_leave_one_out_does_not_see_the_left_out_run(monkeypatch) -> None:
         moved[i] += rng.normal(0, 10, 4)
         again, _, _ = _loo(monkeypatch, moved, stops, None, False, None)
         np.testing.assert_allclose(again[i], pred[i], atol=1e-9, err_msg=f"seed {SEED} run {i}")
+
+
+def test_grouped_leave_one_out_maps_in_the_completion_frame_and_back(monkeypatch) -> None:
+    """Two groups whose fitted states are each run's own linear image F_i x_i of states x_i at
+    completion that follow one map (a level per group, one trend and sinusoid): the map is fitted
+    on F_i^-1 of the fitted states and its prediction goes back through F_i, so every run is
+    predicted exactly; fitted on the states as they are, it is not."""
+    rng = np.random.default_rng(SEED)
+    n, period = 24, 571.0
+    stops = _stops(rng, n)
+    member = rng.permutation(np.arange(n) % 2).astype(bool)
+    x = _truth(rng, stops, 6, period) + np.where(member[:, None], rng.normal(0, 3, 6), 0.0)
+    frame = [np.eye(4) + rng.normal(0, 0.5, (4, 4)) for _ in range(2)]  # one per group's dynamics
+    f_run = np.stack([frame[int(m)] for m in member])
+    lin = x.copy()
+    lin[:, :4] = np.einsum("rij,rj->ri", f_run, x[:, :4])
+    groups = frozenset(int(k + 1) for k in np.flatnonzero(member))
+    back = np.linalg.inv(f_run)
+    pred, _, _ = _loo(monkeypatch, lin, stops, groups, True, period, back=back)
+    np.testing.assert_allclose(pred, lin, atol=1e-6, err_msg=f"seed {SEED}")
+    raw, _, _ = _loo(monkeypatch, lin, stops, groups, True, period)
+    assert np.max(np.abs(raw - lin)) > 1e-3, f"seed {SEED}: the frame made no difference"
+
+
+def test_shared_position_map_has_one_sinusoid_and_a_level_per_group() -> None:
+    """``shared``: exact for each group's level plus one quadratic trend and one sinusoid; two
+    runs of the two groups at the same stop differ by the levels alone."""
+    rng = np.random.default_rng(SEED)
+    stops_tr = _stops(rng, 24)
+    g_tr = rng.permutation(np.arange(24) % 2)
+    stops_new = np.repeat(stops_tr[:-1] + rng.uniform(5, 60, 23), 2)
+    g_new = np.tile([0, 1], 23)
+    levels = rng.normal(0, 3, 5)
+    both = np.concatenate([stops_tr, stops_new])
+    coef = _truth(rng, both, 5, 463.0) + np.concatenate([g_tr, g_new])[:, None] * levels
+    pred = gain.position_map(stops_tr, coef[:24], stops_new, 463.0, g_tr, g_new, shared=True)
+    why = f"seed {SEED}"
+    np.testing.assert_allclose(pred, coef[24:], atol=1e-7, err_msg=why)
+    step = pred[1::2] - pred[0::2]
+    np.testing.assert_allclose(step, np.broadcast_to(levels, (23, 5)), atol=1e-7, err_msg=why)
+    # one group alone: the shared map is the plain one
+    one = gain.position_map(stops_tr, coef[:24], stops_new, 463.0, np.zeros(24), np.zeros(46), shared=True)
+    plain = gain.position_map(stops_tr, coef[:24], stops_new, 463.0)
+    np.testing.assert_allclose(one, plain, atol=1e-9, err_msg=why)
+
+
+def test_completion_states_run_the_fitted_states_back_over_the_fit_start(monkeypatch) -> None:
+    """``completion_states``: for each run's own (stable) dynamics A_i, the matrix that takes the
+    state fit_start_s after completion, expm(A_i t0) x0, back to x0."""
+    from scipy.linalg import expm
+
+    rng = np.random.default_rng(SEED)
+    runs, t0 = 5, 0.06
+    a = []
+    for _ in range(runs):
+        w, z = rng.uniform(60, 400, 2), rng.uniform(0.005, 0.05, 2)
+        # each mode in coordinates (w q, q'): a matrix of norm ~ w, as well conditioned as the arm's
+        blocks = [np.array([[0.0, wi], [-wi, -2 * zi * wi]]) for wi, zi in zip(w, z, strict=True)]
+        t = np.linalg.qr(rng.normal(0, 1, (4, 4)))[0]
+        m = np.zeros((4, 4))
+        m[:2, :2], m[2:, 2:] = blocks
+        a.append(t @ m @ t.T)
+    a_runs = np.stack(a)
+    seen = {}
+
+    def fake_model(geom, rs, spec):
+        seen["runs"], seen["spec"] = rs, spec
+        return lambda theta: (a_runs, None, None)
+
+    monkeypatch.setattr(gain, "linear_model", fake_model)
+    base = SimpleNamespace(geometry=None, fit_start_s=t0)
+    fm = SimpleNamespace(spec="spec", theta=np.zeros(4))
+    run_list = [SimpleNamespace(run=k) for k in range(runs)]
+    back = gain.completion_states(base, fm, run_list)  # type: ignore[arg-type]
+    x0 = rng.normal(0, 1, (runs, 4))
+    at_start = np.stack([expm(a_runs[i] * t0) @ x0[i] for i in range(runs)])
+    got = np.einsum("rij,rj->ri", back, at_start)
+    np.testing.assert_allclose(got, x0, rtol=0, atol=1e-9, err_msg=f"seed {SEED}")
+    assert seen == {"runs": run_list, "spec": "spec"}, f"seed {SEED}"
 
 
 def _share_case(rng: np.random.Generator, share: float):
