@@ -1,12 +1,16 @@
 """The tooth-engagement held-out test on the independent plant: power on tooth sets, size on clean ones.
 
-``python -m tools.studies.tooth_power run CASE BASE_SEED N OUT.jsonl``: for seeds BASE_SEED ..
-BASE_SEED + N - 1, an independent set (``tests/independent_plant.py``; CASE ``tooth_engagement``
-or ``none``) is identified and, under the baseline dynamics, every run's arrival is predicted
-from its stop position leave-one-out without and with the sinusoid (``gain.arrival_loo``, what
-``diagnose`` compares when nothing else is found). One JSON row per set: the screening p
-(``checks.check_tooth``) and every run's squared error under both maps. The comparison is
-computed whether or not the screening nominates it, so the rows give the test's own null rate.
+``python -m tools.studies.tooth_power run CASE BASE_SEED N OUT.jsonl [RUNS]``: for seeds BASE_SEED ..
+BASE_SEED + N - 1, an independent set (``tests/independent_plant.py``; CASE ``tooth_engagement``,
+``none``, ``tooth_engagement+payload_change`` or ``payload_change``; RUNS overrides the number of
+runs drawn) is identified and every run's arrival is predicted from its stop position
+leave-one-out without and with the sinusoid (``gain.arrival_loo``, what ``diagnose`` compares).
+Without a payload, under the baseline dynamics (what ``diagnose`` compares when nothing else is
+found); with one, under the payload model fitted with the screening's groups
+(``checks.check_payload``; the true groups if it does not nominate), the map per group. One JSON
+row per set: the screening p (``checks.check_tooth``), every run's squared error under both maps
+and the period. The comparison is computed whether or not the screening nominates it, so the
+rows give the test's own null rate.
 
 ``python -m tools.studies.tooth_power table OUT.jsonl [...]``: per set the p of each test --
 ``t_log``: the paired t test on ln(RMS ratio) (``gain.paired_test``, the arrival test until
@@ -30,7 +34,7 @@ import numpy as np
 from scipy import stats
 
 
-def run(case: str, base_seed: int, n: int, out_path: str) -> None:
+def run(case: str, base_seed: int, n: int, out_path: str, runs_override: int | None = None) -> None:
     from sim_backend.analysis.diagnosis import checks, extensions, gain
     from sim_backend.analysis.identify import identify, stack_y
     from sim_backend.measurement import read_set
@@ -39,22 +43,31 @@ def run(case: str, base_seed: int, n: int, out_path: str) -> None:
     mod = load_independent()
     if mod is None:
         raise SystemExit("the independent plant (tests/independent_plant.py) is absent")
-    effects = () if case == "none" else (case,)
+    effects = () if case == "none" else tuple(case.split("+"))
     with open(out_path, "a", encoding="utf-8") as out:
         for seed in range(base_seed, base_seed + n):
             t0 = time.perf_counter()
             with tempfile.TemporaryDirectory() as tmp:
                 folder = Path(tmp) / "set"
-                truth = mod.make_set(folder, seed, effects)
+                truth = mod.make_set(folder, seed, effects, runs=runs_override)
                 mset = read_set(folder)
             base = identify(mset)
-            st = checks.check_tooth(checks.run_views(base), np.random.default_rng(0), None)
+            views = checks.run_views(base)
             ref = extensions.baseline_model(base)
+            heavier = None
+            if "payload_change" in effects:
+                pay = checks.check_payload(base, views, np.random.default_rng(0))
+                found = pay.params.get("heavier_runs") if pay.nominated else None
+                heavier = frozenset(found) if found else frozenset(truth.payload_runs)
+                ref = extensions.fit_model(
+                    base, ref.spec.with_effect("payload_change", {"heavier_runs": heavier}), ref
+                )
+            st = checks.check_tooth(views, np.random.default_rng(0), heavier)
             runs = sorted(base.train + base.test, key=lambda r: (r.stop_counts, r.run))
             y, _ = stack_y(runs)
             _, y_fit = gain.fitted_arrival(base, ref, runs)
-            y_no, _ = gain.arrival_loo(base, ref, runs, False, None)
-            y_yes, periods = gain.arrival_loo(base, ref, runs, True, None)
+            y_no, _ = gain.arrival_loo(base, ref, runs, False, heavier)
+            y_yes, periods = gain.arrival_loo(base, ref, runs, True, heavier)
 
             def sse(yhat: np.ndarray, y: np.ndarray = y) -> list[float]:
                 return [float(v) for v in np.sum((y - yhat) ** 2, axis=(1, 2))]
@@ -63,6 +76,7 @@ def run(case: str, base_seed: int, n: int, out_path: str) -> None:
                 "case": case,
                 "seed": seed,
                 "runs": len(runs),
+                "groups": heavier is not None,
                 "screen_p": st.p_value,
                 "nominated": bool(st.nominated),
                 "sse_no": sse(y_no),
@@ -106,24 +120,27 @@ def table(paths: list[str]) -> str:
 
     rows = [json.loads(ln) for p in paths for ln in Path(p).read_text(encoding="utf-8").splitlines() if ln]
     lines = [
-        "| case | seed | runs | screening p | t_log p | t_sq p | wilcoxon p | gain |",
-        "|---|---|---|---|---|---|---|---|",
+        "| case | seed | runs | screening p | t_log p | t_sq p | wilcoxon p | gain | period error |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     named: dict[str, dict[str, int]] = {}
     for r in rows:
         t = both_tests(r)
+        err = r["period"] / r["true_period"] - 1 if r.get("period") and r.get("true_period") else None
         lines.append(
             f"| {r['case']} | {r['seed']} | {r['runs']} | {r['screen_p']:.3g} | {t['t_log']:.3g} | "
-            f"{t['t_sq']:.3g} | {t['wilcoxon']:.3g} | {t['gain']:.3f} |"
+            f"{t['t_sq']:.3g} | {t['wilcoxon']:.3g} | {t['gain']:.3f} | "
+            f"{'—' if err is None else f'{100 * err:+.1f} %'} |"
         )
-        c = named.setdefault(r["case"], {"sets": 0, "t_log": 0, "t_sq": 0, "wilcoxon": 0})
+        c = named.setdefault(r["case"], {"sets": 0, "t_log": 0, "t_sq": 0, "wilcoxon": 0, "period": 0})
         c["sets"] += 1
+        c["period"] += int(err is not None and abs(err) <= 0.03)
         for k in ("t_log", "t_sq", "wilcoxon"):
             c[k] += int(r["nominated"] and t[k] <= ALPHA_GAIN and t["gain"] >= MIN_GAIN)
     lines += [
         "",
-        "| case | sets | named by t_log | named by t_sq | named by wilcoxon |",
-        "|---|---|---|---|---|",
+        "| case | sets | named by t_log | named by t_sq | named by wilcoxon | period within 3 % |",
+        "|---|---|---|---|---|---|",
     ]
     for case, c in named.items():
         n = c["sets"]
@@ -133,13 +150,16 @@ def table(paths: list[str]) -> str:
                 return f"{k}/{n} (rate <= {100 * upper_bound(k, n):.1f} %)"
             return f"{k}/{n} (rate >= {100 * lower_bound(k, n):.1f} %)"
 
-        lines.append(f"| {case} | {n} | {cell(c['t_log'])} | {cell(c['t_sq'])} | {cell(c['wilcoxon'])} |")
+        lines.append(
+            f"| {case} | {n} | {cell(c['t_log'])} | {cell(c['t_sq'])} | {cell(c['wilcoxon'])} | "
+            f"{c['period']}/{n if 'tooth' in case else 0} |"
+        )
     return "\n".join(lines)
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) == 5 and argv[0] == "run":
-        run(argv[1], int(argv[2]), int(argv[3]), argv[4])
+    if len(argv) in (5, 6) and argv[0] == "run":
+        run(argv[1], int(argv[2]), int(argv[3]), argv[4], int(argv[5]) if len(argv) == 6 else None)
         return 0
     if len(argv) >= 2 and argv[0] == "table":
         print(table(argv[1:]))
