@@ -18,6 +18,15 @@ issue 11's second session), ``t_sq``: the paired t test on the differences of sq
 (``gain.paired_sq_test``, the arrival test since), a Wilcoxon signed-rank test on the log
 ratios -- and the gain; then, per case, how many sets each test names (screening p <= 0.05,
 test p <= ALPHA_GAIN, gain >= MIN_GAIN) with a one-sided 95 % binomial bound. Not part of CI.
+
+``python -m tools.studies.tooth_power bound RUNS DRAWS SEED``: the Cramer-Rao bound on the
+tooth period from RUNS arrival states of the independent plant's model (``make_set``: a nominal
+state times U(0.9, 1.1) plus 8 % of the set's amplitude scale per component, all times
+1 + m sin(2 pi stop / P + ph), stops 71 counts apart), for the map ``diagnose`` fits (each
+coefficient its own quadratic trend and its own sinusoid, one period) with the noise covariance
+known: per draw the period's relative standard deviation at the bound, then its median and the
+mean over the draws of P(|error| > 3 %) for an unbiased Gaussian estimate of that sd (an
+efficient estimator's rate of missing the issue's 3 % on such sets; a real one does worse).
 """
 
 from __future__ import annotations
@@ -157,9 +166,53 @@ def table(paths: list[str]) -> str:
     return "\n".join(lines)
 
 
+def period_bound(rng: np.random.Generator, runs: int) -> tuple[float, float]:
+    """(relative sd of the period at the Cramer-Rao bound, modulation m) for one drawn set."""
+    stops = 71.0 * np.arange(runs)
+    s = stops - stops.mean()
+    x = s / np.ptp(s)
+    amp = rng.uniform(0.4e-3, 1.2e-3)
+    nom = amp * np.array([1.0, rng.uniform(-0.6, 0.6), rng.uniform(-40, 40), rng.uniform(-60, 60)])
+    scale = np.array([amp, amp, amp * 100, amp * 100])
+    m, period, ph = rng.uniform(0.15, 0.35), rng.uniform(450, 700), rng.uniform(0, 2 * math.pi)
+    w = 2 * math.pi / period
+    a, b = nom * m * math.sin(ph), nom * m * math.cos(ph)  # x_j = nom_j + a_j cos(w s) + b_j sin(w s)
+    info = np.zeros((1 + 4 * 5, 1 + 4 * 5))
+    for i in range(runs):
+        mod = 1 + m * math.sin(w * s[i] + ph)
+        cov = mod**2 * (0.2**2 / 12 * np.outer(nom, nom) + np.diag((0.08 * scale) ** 2))
+        d = np.zeros((4, 1 + 4 * 5))
+        d[:, 0] = (-a * math.sin(w * s[i]) + b * math.cos(w * s[i])) * 2 * math.pi * s[i]  # d/d(1/P)
+        for j in range(4):
+            d[j, 1 + 5 * j : 6 + 5 * j] = [1.0, x[i], x[i] ** 2, math.cos(w * s[i]), math.sin(w * s[i])]
+        info += d.T @ np.linalg.solve(cov, d)
+    return math.sqrt(float(np.linalg.inv(info)[0, 0])) * period, m
+
+
+def bound(runs: int, draws: int, seed: int) -> str:
+    rng = np.random.default_rng(seed)
+    got = np.array([period_bound(rng, runs) for _ in range(draws)])
+    sd, m = got[:, 0], got[:, 1]
+    lines = [
+        f"Cramer-Rao bound on the tooth period, {runs} runs, {draws} draws (seed {seed}):",
+        f"  relative sd: median {100 * np.median(sd):.2f} %; P(|error| > 3 %) = "
+        f"{np.mean(2 * stats.norm.sf(0.03 / sd)):.3f} for an unbiased Gaussian estimate at the bound",
+    ]
+    for lo in (0.15, 0.2, 0.25, 0.3):
+        sel = (m >= lo) & (m < lo + 0.05)
+        lines.append(
+            f"  modulation {lo:.2f}-{lo + 0.05:.2f}: median sd {100 * np.median(sd[sel]):.2f} %, "
+            f"P(|error| > 3 %) = {np.mean(2 * stats.norm.sf(0.03 / sd[sel])):.3f}"
+        )
+    return "\n".join(lines)
+
+
 def main(argv: list[str]) -> int:
     if len(argv) in (5, 6) and argv[0] == "run":
         run(argv[1], int(argv[2]), int(argv[3]), argv[4], int(argv[5]) if len(argv) == 6 else None)
+        return 0
+    if len(argv) == 4 and argv[0] == "bound":
+        print(bound(int(argv[1]), int(argv[2]), int(argv[3])))
         return 0
     if len(argv) >= 2 and argv[0] == "table":
         print(table(argv[1:]))
