@@ -155,7 +155,7 @@ def table(paths: list[str]) -> str:
         n = c["sets"]
 
         def cell(k: int, n: int = n, case: str = case) -> str:
-            if case == "none":
+            if "tooth" not in case:  # no tooth hidden: a false-finding rate
                 return f"{k}/{n} (rate <= {100 * upper_bound(k, n):.1f} %)"
             return f"{k}/{n} (rate >= {100 * lower_bound(k, n):.1f} %)"
 
