@@ -166,27 +166,64 @@ def table(paths: list[str]) -> str:
     return "\n".join(lines)
 
 
-def period_bound(rng: np.random.Generator, runs: int) -> tuple[float, float]:
-    """(relative sd of the period at the Cramer-Rao bound, modulation m) for one drawn set."""
-    stops = 71.0 * np.arange(runs)
-    s = stops - stops.mean()
-    x = s / np.ptp(s)
+def arrival_model(rng: np.random.Generator, runs: int) -> dict[str, Any]:
+    """One set of the independent plant's arrival model (``make_set``): stops 71 counts apart, the
+    nominal state, the scatter's scale, the modulation m, the period and the phase."""
+    s = 71.0 * np.arange(runs)
+    s = s - s.mean()
     amp = rng.uniform(0.4e-3, 1.2e-3)
     nom = amp * np.array([1.0, rng.uniform(-0.6, 0.6), rng.uniform(-40, 40), rng.uniform(-60, 60)])
     scale = np.array([amp, amp, amp * 100, amp * 100])
     m, period, ph = rng.uniform(0.15, 0.35), rng.uniform(450, 700), rng.uniform(0, 2 * math.pi)
+    return {"s": s, "nom": nom, "scale": scale, "m": m, "period": period, "phase": ph}
+
+
+def period_bound(rng: np.random.Generator, runs: int) -> tuple[float, float]:
+    """(relative sd of the period at the Cramer-Rao bound, modulation m) for one drawn set."""
+    d = arrival_model(rng, runs)
+    s, nom, scale, m, period, ph = (d[k] for k in ("s", "nom", "scale", "m", "period", "phase"))
+    x = s / np.ptp(s)
     w = 2 * math.pi / period
     a, b = nom * m * math.sin(ph), nom * m * math.cos(ph)  # x_j = nom_j + a_j cos(w s) + b_j sin(w s)
     info = np.zeros((1 + 4 * 5, 1 + 4 * 5))
     for i in range(runs):
         mod = 1 + m * math.sin(w * s[i] + ph)
         cov = mod**2 * (0.2**2 / 12 * np.outer(nom, nom) + np.diag((0.08 * scale) ** 2))
-        d = np.zeros((4, 1 + 4 * 5))
-        d[:, 0] = (-a * math.sin(w * s[i]) + b * math.cos(w * s[i])) * 2 * math.pi * s[i]  # d/d(1/P)
+        dx = np.zeros((4, 1 + 4 * 5))
+        dx[:, 0] = (-a * math.sin(w * s[i]) + b * math.cos(w * s[i])) * 2 * math.pi * s[i]  # d/d(1/P)
         for j in range(4):
-            d[j, 1 + 5 * j : 6 + 5 * j] = [1.0, x[i], x[i] ** 2, math.cos(w * s[i]), math.sin(w * s[i])]
-        info += d.T @ np.linalg.solve(cov, d)
+            dx[j, 1 + 5 * j : 6 + 5 * j] = [1.0, x[i], x[i] ** 2, math.cos(w * s[i]), math.sin(w * s[i])]
+        info += dx.T @ np.linalg.solve(cov, dx)
     return math.sqrt(float(np.linalg.inv(info)[0, 0])) * period, m
+
+
+def coverage(runs: int, draws: int, seed: int) -> str:
+    """The leave-one-out period (median of ``checks.best_period`` on each run left out, what
+    ``diagnose`` reports) and its jackknife standard error (``diagnosis.jackknife_se``) on arrival
+    states drawn from ``arrival_model`` with the plant's scatter: how often the error is within
+    3 % and within 1, 2 and 3 standard errors."""
+    from sim_backend.analysis.diagnosis import checks, jackknife_se
+
+    rng = np.random.default_rng(seed)
+    err, z = [], []
+    for _ in range(draws):
+        d = arrival_model(rng, runs)
+        mod = 1 + d["m"] * np.sin(2 * math.pi * d["s"] / d["period"] + d["phase"])
+        u = rng.uniform(0.9, 1.1, (runs, 1))
+        x = (d["nom"] * u + 0.08 * d["scale"] * rng.standard_normal((runs, 4))) * mod[:, None]
+        keep = [np.arange(runs) != i for i in range(runs)]
+        periods = [checks.best_period(d["s"][k], x[k]) for k in keep]
+        found = [p for p in periods if p]
+        est, se = float(np.median(found)), jackknife_se(found)
+        err.append(est / d["period"] - 1)
+        z.append(abs(est - d["period"]) / se if se > 0 else math.inf)
+    e, zz = np.abs(np.array(err)), np.array(z)
+    return (
+        f"leave-one-out period, {runs} runs, {draws} draws (seed {seed}): "
+        f"within 3 % {np.mean(e <= 0.03):.3f}, median |error| {100 * np.median(e):.2f} %; "
+        "within 1, 2, 3 jackknife SE: "
+        f"{np.mean(zz <= 1):.3f}, {np.mean(zz <= 2):.3f}, {np.mean(zz <= 3):.3f}"
+    )
 
 
 def bound(runs: int, draws: int, seed: int) -> str:
@@ -211,8 +248,8 @@ def main(argv: list[str]) -> int:
     if len(argv) in (5, 6) and argv[0] == "run":
         run(argv[1], int(argv[2]), int(argv[3]), argv[4], int(argv[5]) if len(argv) == 6 else None)
         return 0
-    if len(argv) == 4 and argv[0] == "bound":
-        print(bound(int(argv[1]), int(argv[2]), int(argv[3])))
+    if len(argv) == 4 and argv[0] in ("bound", "coverage"):
+        print((bound if argv[0] == "bound" else coverage)(int(argv[1]), int(argv[2]), int(argv[3])))
         return 0
     if len(argv) >= 2 and argv[0] == "table":
         print(table(argv[1:]))

@@ -128,7 +128,12 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
         )
         c = compare("tooth_engagement", base, ref, ref, y_no, y_yes, METRIC_ARRIVAL, all_runs)
         c = _with_params(
-            c, {"period_counts": period, "period_spread_counts": float(np.ptp(periods)) if periods else 0.0}
+            c,
+            {
+                "period_counts": period,
+                "period_spread_counts": float(np.ptp(periods)) if periods else 0.0,
+                "period_se_counts": jackknife_se(periods),
+            },
         )
         comparisons.append(c)
         if c.significant:
@@ -197,6 +202,16 @@ def _prune(
     return ref, y_ref
 
 
+def jackknife_se(estimates: list[float]) -> float:
+    """Jackknife standard error from the leave-one-out estimates: sqrt((n - 1) / n sum (x_i - mean)^2)
+    (the tooth period's, from the period each left-out run's map was searched with; 0 for fewer
+    than two)."""
+    x = np.asarray(estimates, dtype=float)
+    if x.size < 2:
+        return 0.0
+    return float(math.sqrt((x.size - 1) / x.size * np.sum((x - x.mean()) ** 2)))
+
+
 def _noise_rad(resid: np.ndarray) -> float:
     """Laser noise from the residuals' sample-to-sample differences (a white noise of sd s has
     first differences of sd s sqrt(2)); median absolute deviation, robust to the misfit."""
@@ -229,7 +244,10 @@ def _with_params(c: Comparison, params: dict[str, Any]) -> Comparison:
 def _finding(effect: str, c: Comparison, st: Statistic, final: FittedModel) -> Finding:
     p = final.params
     if effect == "tooth_engagement":
-        params: dict[str, Any] = {"period_counts": round(float(c.params["period_counts"]), 2)}
+        params: dict[str, Any] = {
+            "period_counts": round(float(c.params["period_counts"]), 2),
+            "period_se_counts": round(float(c.params.get("period_se_counts", 0.0)), 2),
+        }
     elif effect == "coulomb_friction":
         params = {"friction_nm": p["friction_nm"]}
     elif effect == "cubic_stiffness":
