@@ -271,6 +271,19 @@ def test_the_shared_tooth_scan_has_a_level_per_group_and_one_sinusoid() -> None:
     assert again == pytest.approx(scan.best_period(), rel=1e-12), why
 
 
+def test_the_jackknife_of_leave_one_out_means_is_the_standard_error_of_the_mean() -> None:
+    """``jackknife_se`` (the tooth period's standard error from its leave-one-out searches): for
+    the leave-one-out means of a sample it is exactly s / sqrt(n); under two estimates, 0."""
+    from sim_backend.analysis.diagnosis import jackknife_se
+
+    rng = np.random.default_rng(SEED)
+    x = rng.normal(rng.uniform(-5, 5), rng.uniform(0.1, 3), int(rng.integers(3, 60)))
+    loo = [float(np.delete(x, i).mean()) for i in range(x.size)]
+    why = f"seed {SEED}, n {x.size}"
+    assert jackknife_se(loo) == pytest.approx(float(np.std(x, ddof=1)) / math.sqrt(x.size), rel=1e-9), why
+    assert jackknife_se([]) == 0.0 and jackknife_se([571.0]) == 0.0, why
+
+
 # --- more of the diagnosis' screening (survivors of session 5's sample) ----------------------
 
 
