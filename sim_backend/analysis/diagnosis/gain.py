@@ -10,9 +10,11 @@ Two metrics, both the RMS error (rad) of each held-out run over both channels:
 * ``arrival`` -- for an effect on how the arm arrives (tooth engagement): leave-one-out over all
   runs. Under the dynamics frozen from the training runs, every run's own arrival state and
   offsets are fitted; then each run in turn is left out, a map of stop position is fitted on the
-  others (a quadratic trend, plus a sinusoid whose period is searched on the others only; per
-  payload group) and predicts the left-out run's arrival state, from which the frozen model
-  simulates it. Every run is held out once, so the test has as many pairs as runs.
+  others (a quadratic trend, plus a sinusoid whose period is searched on the others only; with
+  payload groups, on the states run back to completion, each group's level beside one trend and
+  sinusoid: ``completion_states``, ``position_map(shared=True)``) and predicts the left-out run's
+  arrival state, from which the frozen model simulates it. Every run is held out once, so the
+  test has as many pairs as runs.
 
 A prediction that leaves +-DIVERGED_RAD (or is not finite) is a diverged simulation -- an unstable
 extended model, such as a negative payload mass or a softening kappa that runs away from a
