@@ -7,7 +7,7 @@ runs drawn) is identified and every run's arrival is predicted from its stop pos
 leave-one-out without and with the sinusoid (``gain.arrival_loo``, what ``diagnose`` compares).
 Without a payload, under the baseline dynamics (what ``diagnose`` compares when nothing else is
 found); with one, under the payload model fitted with the screening's groups
-(``checks.check_payload``; the true groups if it does not nominate), the map per group. One JSON
+(``checks.check_payload``; the true groups if it does not nominate) and the grouped map. One JSON
 row per set: the screening p (``checks.check_tooth``), every run's squared error under both maps
 and the period. The comparison is computed whether or not the screening nominates it, so the
 rows give the test's own null rate.
