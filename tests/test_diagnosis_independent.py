@@ -59,7 +59,13 @@ def test_a_random_effect_is_named_with_a_held_out_gain(tmp_path):
     if effect in named:
         p = next(f["params"] for f in doc["findings"] if f["effect"] == effect)
         if effect == "tooth_engagement":
-            assert p["period_counts"] == pytest.approx(truth.effects[effect]["period_counts"], rel=0.03), msg
+            # Within 3 %, or within 4 of the finding's own standard error: at 32 runs the
+            # Cramer-Rao bound alone puts 4.5 % of draws beyond 3 % (tools.studies.tooth_power
+            # bound), and the reported error is calibrated (within 3 se in 99.7 % of draws,
+            # tooth_power coverage), so a 3 % bound on every draw would fail now and then.
+            err = abs(p["period_counts"] - truth.effects[effect]["period_counts"])
+            tol = max(0.03 * truth.effects[effect]["period_counts"], 4.0 * p["period_se_counts"])
+            assert err <= tol, f"{msg}: period error {err} counts, tolerance {tol}"
         if effect == "extra_mode":
             assert p["frequency_hz"] == pytest.approx(truth.effects[effect]["frequency_hz"], rel=0.02), msg
         if effect == "payload_change":
