@@ -297,12 +297,19 @@ def esprit_poles(
 ) -> np.ndarray:
     """Continuous-time poles shared by ``signals`` (1-D arrays), by ESPRIT on stacked Hankel rows."""
     gram = np.zeros((window, window))
+    used = 0
     for s in signals:
         if s.size <= window:
             continue
         idx = np.arange(0, s.size - window + 1, step)
         h = s[idx[:, None] + np.arange(window)]
         gram += h.T @ h
+        used += 1
+    if not used:
+        # every signal shorter than the window (a band search below the record's lowest
+        # frequency): no data, no poles. The decomposition of the zero matrix gave only poles at
+        # -inf (log 0, no mode) after a full eigensolve of up to 1638 x 1638 (0.3 s).
+        return np.zeros(0, dtype=complex)
     # the dominant subspace only (LAPACK ?syevr on the top ``order`` eigenpairs: a fraction of a
     # full decomposition, and it does not depend on how BLAS threads are scheduled)
     k = min(order, window)
