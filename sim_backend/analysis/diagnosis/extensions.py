@@ -171,9 +171,29 @@ def geometries(
     return [heavy if r.run in heavier else geom for r in runs]
 
 
-def linear_model(geom: ArmGeometry, runs: Sequence[DecayRun], spec: ModelSpec) -> ModelFn:
+class _InverseMass:
+    """Each run's M^-1 for a payload dm, the last one kept: only dm changes it, and the fits ask
+    for the same dm many times (every dm without a payload)."""
+
+    def __init__(self, geom: ArmGeometry, runs: Sequence[DecayRun], heavier: frozenset[int] | None):
+        self.geom, self.runs, self.heavier = geom, runs, heavier
+        self.dm: float | None = None
+        self.minv = np.zeros((0, 2, 2))
+
+    def __call__(self, dm: float) -> np.ndarray:
+        if self.dm is None or dm != self.dm:
+            geoms = geometries(self.geom, self.runs, self.heavier, dm)
+            self.minv = inverse_mass_matrices(geoms, [r.phi_rad for r in self.runs])
+            self.dm = dm
+        return self.minv
+
+
+def linear_model(
+    geom: ArmGeometry, runs: Sequence[DecayRun], spec: ModelSpec, inverse_mass: _InverseMass | None = None
+) -> ModelFn:
     """ModelFn of the linear part: theta = log(c1, c2, k1, k2) [, dm] [, log f, log zeta]."""
     n_runs = len(runs)
+    minv_of = inverse_mass or _InverseMass(geom, runs, spec.heavier_runs)
 
     def model(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         c1, c2, k1, k2 = np.exp(theta[:4])
@@ -182,7 +202,7 @@ def linear_model(geom: ArmGeometry, runs: Sequence[DecayRun], spec: ModelSpec) -
         if spec.heavier_runs:
             dm = float(theta[i])
             i += 1
-        minv = inverse_mass_matrices(geometries(geom, runs, spec.heavier_runs, dm), [r.phi_rad for r in runs])
+        minv = minv_of(dm)
         a4 = state_matrix(minv, np.diag([c1, c2]), np.diag([k1, k2]))
         if spec.extra_mode is None:
             return a4, C_OUT, B_ACCEL
@@ -325,17 +345,16 @@ def _step_matrices(
     theta: np.ndarray,
     friction: tuple[float, float],
     kappa: float,
+    inverse_mass: _InverseMass | None = None,
 ) -> _Step:
-    model = linear_model(base.geometry, runs, spec)
+    minv_of = inverse_mass or _InverseMass(base.geometry, runs, spec.heavier_runs)
+    model = linear_model(base.geometry, runs, spec, minv_of)
     y, u = stack_y(runs)
     u = stack_inputs(u, spec)
     a, c, b = model(theta)
     s = a.shape[1]
     n_runs, n = y.shape[0], y.shape[1]
-    dm = float(theta[4]) if spec.heavier_runs else 0.0
-    minv = inverse_mass_matrices(
-        geometries(base.geometry, runs, spec.heavier_runs, dm), [r.phi_rad for r in runs]
-    )
+    minv = minv_of(float(theta[4]) if spec.heavier_runs else 0.0)  # the model's own, not inverted again
     h = base.dt / NONLINEAR_SUBSTEPS
     b_q = np.zeros((n_runs, s, 2))
     b_q[:, 0:2, :] = minv
@@ -623,9 +642,11 @@ def _fit_nonlinear(
         lin = p[ng:].reshape(nr, k_lin) * scale_x0
         return p[:n_lin], fr, kap, lin
 
+    minv_of = _InverseMass(base.geometry, runs, spec.heavier_runs)
+
     def steps_for(p: np.ndarray) -> tuple[_Step, np.ndarray]:
         th, fr, kap, lin = unpack(p)
-        return _step_matrices(base, spec, runs, lin, th, fr, kap), lin
+        return _step_matrices(base, spec, runs, lin, th, fr, kap, minv_of), lin
 
     unit = 1.0
 
