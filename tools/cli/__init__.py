@@ -16,8 +16,10 @@ import importlib.util
 import sys
 
 from tools.blas import limit_blas_threads
+from tools.malloc import keep_freed_memory
 
 limit_blas_threads()  # before any command module loads numpy
+keep_freed_memory()  # large arrays freed are reused, not faulted in again
 
 from tools import __version__, logs  # noqa: E402
 from tools.errors import UserError  # noqa: E402

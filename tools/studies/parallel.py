@@ -8,6 +8,7 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import TYPE_CHECKING, TypeVar
 
 from tools.blas import limit_blas_threads
+from tools.malloc import keep_freed_memory
 
 if TYPE_CHECKING:
     from sim_backend.physics.robots import RobotParams
@@ -17,10 +18,11 @@ R = TypeVar("R")
 
 
 def _worker_start(snapshot: list) -> None:
-    """A pool worker: one BLAS thread, and the parent's discretization tables."""
+    """A pool worker: one BLAS thread, freed memory kept, and the parent's discretization tables."""
     from sim_backend.physics.plant import install_cache
 
     limit_blas_threads()
+    keep_freed_memory()
     install_cache(snapshot)
 
 
