@@ -763,24 +763,40 @@ def arrival_states(
     def sse(out: np.ndarray) -> np.ndarray:
         return np.asarray(np.sum((y - out) ** 2, axis=(1, 2)))
 
-    def probed(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def probed(c: np.ndarray, st: _Step, base_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Outputs at coefficients c and their sensitivity, in one batched simulation (c,
-        c + h_k e_k): a trial is simulated with its own probes, so a run that takes the step has
-        its next Jacobian already, and one that does not keeps the one it had."""
-        trials = [c] + [c + h[k] * np.eye(k_lin)[k] for k in cols]
+        c + h_k e_k); ``base_out``: the outputs at c, already simulated."""
+        trials = ([] if base_out is not None else [c]) + [c + h[k] * np.eye(k_lin)[k] for k in cols]
         outs = _propagate([_with_inputs(st, t[:, s:]) for t in trials], [t[:, :s] for t in trials])
-        return outs[0], np.stack([(o - outs[0]) / h[k] for k, o in zip(cols, outs[1:], strict=True)], axis=-1)
+        if base_out is None:
+            base_out, outs = outs[0], outs[1:]
+        return base_out, np.stack([(o - base_out) / h[k] for k, o in zip(cols, outs, strict=True)], axis=-1)
 
-    out, jac = probed(cur)
+    out, jac = probed(cur, st)
     err = sse(out)
-    for _ in range(steps):
+    for step in range(steps):
         trial = cur.copy()
         trial[:, cols] += solve_x0(jac, y - out)
-        out_t, jac_t = probed(trial)
+        out_t = _propagate([_with_inputs(st, trial[:, s:])], [trial[:, :s]])[0]
         err_t = sse(out_t)
         better = err_t < err
         if not better.any():
             break
         cur[better], out[better], err[better] = trial[better], out_t[better], err_t[better]
-        jac[better] = jac_t[better]
+        if step < steps - 1:  # the sensitivity at the new point, of the runs that took the step only
+            jac[better] = probed(trial[better], _runs_of(st, better), out_t[better])[1]
     return cur
+
+
+def _runs_of(st: _Step, pick: np.ndarray) -> _Step:
+    """``st`` for some of its runs (a boolean mask or indices)."""
+    cols = None if st.drive_cols is None else st.drive_cols[pick]
+    return replace(
+        st,
+        adt=st.adt[pick],
+        bqt=st.bqt[pick],
+        drive=st.drive[pick],
+        fk=st.fk[pick],
+        kk=st.kk[pick],
+        drive_cols=cols,
+    )
