@@ -372,10 +372,18 @@ def _step_matrices(
         bd_in = (v @ (g[..., None] * (vinv @ bb))).real  # (runs, s, inputs)
         drive_cols = u.transpose(0, 2, 1)[..., None] * bd_in.transpose(0, 2, 1)[:, :, None, :]
         drive = np.einsum("rins,ri->rns", drive_cols, lin[:, s:])  # (runs, n, s)
-    fk = np.broadcast_to(np.asarray(friction, dtype=float), (n_runs, 2))
-    kk = np.broadcast_to(kappa * np.exp(theta[2:4]), (n_runs, 2))
     driven = u is not None and b is not None
+    fk, kk = _friction_rows(friction, n_runs), _kappa_rows(kappa, theta, n_runs)
     return _Step(ad.transpose(0, 2, 1), bd_q.transpose(0, 2, 1), drive, c, fk, kk, drive_cols, driven)
+
+
+def _friction_rows(friction: tuple[float, float], n_runs: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(friction, dtype=float), (n_runs, 2))
+
+
+def _kappa_rows(kappa: float, theta: np.ndarray, n_runs: int) -> np.ndarray:
+    """kappa k_j of each run (theta's log k1, log k2)."""
+    return np.broadcast_to(kappa * np.exp(theta[2:4]), (n_runs, 2))
 
 
 def _propagate(steps: Sequence[_Step], x0s: Sequence[np.ndarray]) -> list[np.ndarray]:
@@ -676,7 +684,11 @@ def _fit_nonlinear(
         for g in range(ng):
             pp = p.copy()
             pp[g] += hs[g]
-            st, lin = steps_for(pp)
+            if g < n_lin:
+                st, lin = steps_for(pp)
+            else:  # a friction or kappa: the same discretization, other torques
+                _, fr, kap, lin = unpack(pp)
+                st = replace(st0, fk=_friction_rows(fr, nr), kk=_kappa_rows(kap, p[:4], nr))
             steps.append(st)
             x0s.append(lin[:, :s])
         for k in range(k_lin):
