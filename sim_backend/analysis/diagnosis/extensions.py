@@ -704,11 +704,12 @@ def _fit_nonlinear(
         jm = np.zeros((r0.size, p.size))
         for g in range(ng):
             jm[:, g] = (residual_of(outs[1 + g]) - r0) / hs[g]
-        per = r0.size // nr
+        rows = np.arange(r0.size)
+        run_col = ng + k_lin * (rows // (r0.size // nr))  # each row's run's first coefficient column
         for k in range(k_lin):
-            d = (residual_of(outs[1 + ng + k]) - r0) / 1e-6  # per unit of the scaled parameter
-            for r in range(nr):
-                jm[r * per : (r + 1) * per, ng + k_lin * r + k] = d[r * per : (r + 1) * per]
+            jm[rows, run_col + k] = (
+                residual_of(outs[1 + ng + k]) - r0
+            ) / 1e-6  # per unit of the scaled parameter
         return jm
 
     unit = _residual_unit(resid(p0))
