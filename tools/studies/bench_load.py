@@ -32,16 +32,28 @@ def run_command(argv: list[str], env: dict[str, str] | None = None) -> subproces
 
 def timed(argv: list[str], copies: int = 1) -> float:
     """Mean wall time (s) of ``copies`` simultaneous runs of ``scara argv``; a failure raises."""
+    return timed_cpu([argv] * copies)[0]
+
+
+def timed_cpu(argvs: list[list[str]]) -> tuple[float, float]:
+    """(mean wall s, mean CPU s) of the commands ``argvs`` started together, each from its own
+    rusage (user + system, its children included).  The CPU time tells contention from sharing:
+    two jobs that only share the cores take twice the wall time at the same CPU time; jobs that
+    fight over memory, caches or spinning threads take more CPU beside each other."""
     t0 = time.perf_counter()
-    procs = [run_command(argv) for _ in range(copies)]
-    walls = []
-    for p in procs:
-        _, err = p.communicate()
+    procs = [run_command(argv) for argv in argvs]
+    walls, cpus = [], []
+    for p, argv in zip(procs, argvs, strict=True):
+        assert p.stderr is not None
+        err = p.stderr.read()
+        _, status, usage = os.wait4(p.pid, 0)
+        p.returncode = os.waitstatus_to_exitcode(status)
         walls.append(time.perf_counter() - t0)
+        cpus.append(usage.ru_utime + usage.ru_stime)
         if p.returncode != 0:
             last = err.decode(errors="replace").strip().splitlines()[-1:] or [""]
             raise RuntimeError(f"scara {' '.join(argv)} exited {p.returncode}: {last[0]}")
-    return sum(walls) / len(walls)
+    return sum(walls) / len(walls), sum(cpus) / len(cpus)
 
 
 def peak_rss_mib_of(argv: list[str]) -> tuple[float, float, float]:
@@ -133,23 +145,19 @@ def bench_load(progress: Callable[[str], None] | None = None, only: tuple[str, .
         for name, argv in jobs.items():
             say(f"{name}: alone")
             load0 = load_average()
-            idle = timed([a.format(n="a") for a in argv])
+            idle, cpu_idle = timed_cpu([[a.format(n="a") for a in argv]])
             load1 = load_average()
             say(f"{name}: two copies")
             # two copies of record must not write the same folder
-            if name == "record":
-                t0 = time.perf_counter()
-                procs = [run_command([a.format(n=f"b{i}") for a in argv]) for i in range(2)]
-                for p in procs:
-                    p.communicate()
-                pair = time.perf_counter() - t0
-            else:
-                pair = timed(argv, copies=2)
+            pair, cpu_pair = timed_cpu([[a.format(n=f"b{i}") for a in argv] for i in range(2)])
             out["jobs"][name] = {
                 "command": "scara " + " ".join(argv).replace(tmp, "TMP"),
                 "idle_s": round(idle, 2),
                 "beside_a_copy_s": round(pair, 2),
                 "ratio": round(pair / idle, 2),
+                "cpu_alone_s": round(cpu_idle, 2),
+                "cpu_beside_s": round(cpu_pair, 2),
+                "cpu_ratio": round(cpu_pair / cpu_idle, 2),
                 "met": pair / idle <= RATIO_TARGET,
                 "load_alone": [load0, load1],
                 "load_beside": [load1, load_average()],
@@ -205,16 +213,22 @@ def load_markdown(ld: dict, command: str) -> list[str]:
         "copies started together; ratio = pair / alone (target <= "
         f"{ld['ratio_target']}: one BLAS thread per process, `tools/blas.py`). The load average "
         "(1 minute) before and after each measurement says what else the shared 2-core machine "
-        "was running: a figure taken at load 10 is not an idle one.",
+        "was running: a figure taken at load 10 is not an idle one. CPU: user + system seconds of "
+        "one copy (its pool's workers included) alone and beside the other: the same CPU at twice "
+        "the wall time is two jobs sharing the cores; more CPU beside a copy is contention (memory, "
+        "caches, the page-fault path, spinning threads).",
         "",
-        "| job | alone (s) | load (alone) | beside a copy (s) | load (pair) | ratio | target met |",
-        "|---|---:|---|---:|---|---:|---|",
+        "| job | alone (s) | load (alone) | beside a copy (s) | load (pair) | ratio "
+        "| CPU alone / beside (s) | CPU ratio | target met |",
+        "|---|---:|---|---:|---|---:|---:|---:|---|",
     ]
     for v in ld["jobs"].values():
         la, lb = v.get("load_alone", ["", ""]), v.get("load_beside", ["", ""])
+        cpu = f"{v['cpu_alone_s']} / {v['cpu_beside_s']}" if "cpu_alone_s" in v else ""
         lines.append(
             f"| `{v['command']}` | {v['idle_s']} | {la[0]}-{la[1]} | {v['beside_a_copy_s']} | "
-            f"{lb[0]}-{lb[1]} | {v['ratio']} | {'met' if v['met'] else 'not met'} |"
+            f"{lb[0]}-{lb[1]} | {v['ratio']} | {cpu} | {v.get('cpu_ratio', '')} | "
+            f"{'met' if v['met'] else 'not met'} |"
         )
     lines.append("")
     return lines
