@@ -83,3 +83,14 @@ def test_standard_errors_match_the_scatter_of_the_estimates() -> None:
         errors.append(np.sqrt(np.diag(fit.cov_theta)))
     ratio = np.std(estimates, axis=0, ddof=1) / np.mean(errors, axis=0)
     assert np.all((ratio > 0.5) & (ratio < 2.0)), f"seed {SEED}: scatter / standard error {ratio}"
+
+
+def test_esprit_with_every_signal_shorter_than_the_window_finds_no_pole():
+    """A band search below a record's lowest frequency asks for a window longer than the record:
+    no data, no poles (it used to eigensolve a zero matrix of the window's size, then log 0)."""
+    from sim_backend.analysis.identify import modes_of_poles
+
+    sig = np.sin(np.arange(300) * 0.3)
+    poles = esprit_poles([sig, sig], 2, 1e-3, window=400)
+    assert poles.size == 0 and modes_of_poles(poles) == []
+    assert modes_of_poles(esprit_poles([sig, sig], 2, 1e-3, window=40))  # long enough: the mode

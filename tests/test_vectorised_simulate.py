@@ -4,6 +4,7 @@ loop form they replaced (kept in tools/studies/bench_simulate.py). Fresh draws e
 
 from __future__ import annotations
 
+import dataclasses
 import secrets
 
 import numpy as np
@@ -90,3 +91,63 @@ def test_a_batch_of_free_decays_and_driven_runs_is_the_loop_form(form: str) -> N
         for g, r in zip(got, ref, strict=True):
             assert np.max(np.abs(r)) > 0, f"seed {SEED}"
             np.testing.assert_allclose(g, r, rtol=0, atol=1e-9 * np.max(np.abs(r)), err_msg=f"seed {SEED}")
+
+
+def _arrival_case(rng: np.random.Generator, inputs: bool):
+    """Runs made by a friction + cubic model with noise, and a start off their true coefficients:
+    the Gauss-Newton steps of ``arrival_states`` have work to do, and some runs refuse a step."""
+    from types import SimpleNamespace
+
+    from sim_backend.analysis.identify import DecayRun
+    from sim_backend.physics.arm import IDENTIFIED, TABLE1
+    from tools.studies.bench_simulate import synthetic_decays
+
+    base = SimpleNamespace(geometry=TABLE1, dt=1e-3)
+    runs = synthetic_decays(rng, 6, 500, base.dt, inputs)
+    b = IDENTIFIED
+    fm = extensions.FittedModel(
+        extensions.ModelSpec(coulomb=True, cubic=True),
+        np.log([b.c1, b.c2, b.k1, b.k2]) + rng.uniform(-0.1, 0.1, 4),
+        friction=(rng.uniform(1e-3, 3e-3), rng.uniform(0.0, 2e-3)),
+        kappa=rng.uniform(5e4, 1.5e5),
+    )
+    states = np.column_stack([rng.normal(0, 0.02, (6, 2)), rng.normal(0, 3e-4, (6, 2))])
+    lin = states if not inputs else np.column_stack([states, 1e-2 * rng.standard_normal((6, 4))])
+    y = extensions.simulate(base, fm, runs, lin) + rng.normal(0, 3e-6, (6, 500, 2))
+    runs = [DecayRun(r.run, r.stop_counts, r.phi_rad, r.t_s, y[i], r.u) for i, r in enumerate(runs)]
+    start = lin * (1 + rng.normal(0, 0.1, lin.shape))
+    return base, fm, runs, start
+
+
+@pytest.mark.parametrize("inputs", [False, True])
+def test_arrival_states_is_the_former_form(inputs: bool) -> None:
+    """Issue 18: the trial simulated alone, then the probes of the runs that took the step only
+    (none after the last step), the mass matrices inverted once: the same coefficients."""
+    from tools.studies.bench_simulate import arrival_states_former
+
+    rng = np.random.default_rng([SEED, 7, int(inputs)])
+    base, fm, runs, start = _arrival_case(rng, inputs)
+    got = extensions.arrival_states(base, fm, runs, start)
+    ref = arrival_states_former(base, fm, runs, start)
+    assert not np.array_equal(ref, start), f"seed {SEED}: no step taken"
+    np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-15, err_msg=f"seed {SEED}")
+
+
+def test_a_friction_or_kappa_column_reuses_the_discretization() -> None:
+    """The nonlinear fit's Jacobian perturbs a friction or kappa on the base step's matrices (only
+    the torques change): equal to discretizing again, bit for bit."""
+    rng = np.random.default_rng([SEED, 11])
+    base, fm, runs, start = _arrival_case(rng, True)
+    st0 = extensions._step_matrices(base, fm.spec, runs, start, fm.theta, fm.friction, fm.kappa)
+    fr, kap = (fm.friction[0] * 1.001, fm.friction[1] + 1e-9), fm.kappa * 1.001
+    again = extensions._step_matrices(base, fm.spec, runs, start, fm.theta, fr, kap)
+    shared = extensions._InverseMass(base.geometry, runs, None)
+    reused = extensions._step_matrices(base, fm.spec, runs, start, fm.theta, fm.friction, fm.kappa, shared)
+    reused = dataclasses.replace(
+        reused,
+        fk=extensions._friction_rows(fr, len(runs)),
+        kk=extensions._kappa_rows(kap, fm.theta, len(runs)),
+    )
+    for name in ("adt", "bqt", "drive", "fk", "kk", "drive_cols"):
+        np.testing.assert_array_equal(getattr(reused, name), getattr(again, name), f"seed {SEED} {name}")
+    np.testing.assert_array_equal(st0.adt, again.adt, f"seed {SEED}")

@@ -100,6 +100,47 @@ def propagate_loop_form(steps: list[extensions._Step], x0s: list[np.ndarray]) ->
     return out
 
 
+def arrival_states_former(
+    base: Any, fm: extensions.FittedModel, runs: list, lin: np.ndarray, steps: int = 6, free: Any = None
+) -> np.ndarray:
+    """The former ``extensions.arrival_states``: each Gauss-Newton trial simulated with the probes
+    of every run, the last step's included (computed and dropped); the mass matrices inverted
+    twice per discretization. Kept as the reference of ``tests/test_vectorised_simulate.py``."""
+    from sim_backend.analysis.identify import solve_x0, stack_y
+
+    y, _ = stack_y(runs)
+    s = fm.spec.n_states
+    k_lin = lin.shape[1]
+    if free is None:
+        gains = set(extensions.gain_columns(s, k_lin))
+        free = [k for k in range(k_lin) if k not in gains]
+    cols = sorted(free)
+    st = extensions._step_matrices(base, fm.spec, runs, lin, fm.theta, fm.friction, fm.kappa)
+    cur = lin.astype(float).copy()
+    h = 1e-6 * extensions._coef_scale(cur, s)
+
+    def probed(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        trials = [c] + [c + h[k] * np.eye(k_lin)[k] for k in cols]
+        outs = extensions._propagate(
+            [extensions._with_inputs(st, t[:, s:]) for t in trials], [t[:, :s] for t in trials]
+        )
+        return outs[0], np.stack([(o - outs[0]) / h[k] for k, o in zip(cols, outs[1:], strict=True)], axis=-1)
+
+    out, jac = probed(cur)
+    err = np.sum((y - out) ** 2, axis=(1, 2))
+    for _ in range(steps):
+        trial = cur.copy()
+        trial[:, cols] += solve_x0(jac, y - out)
+        out_t, jac_t = probed(trial)
+        err_t = np.sum((y - out_t) ** 2, axis=(1, 2))
+        better = err_t < err
+        if not better.any():
+            break
+        cur[better], out[better], err[better] = trial[better], out_t[better], err_t[better]
+        jac[better] = jac_t[better]
+    return cur
+
+
 def example_steps(
     rng: np.random.Generator,
     runs: int = 12,
