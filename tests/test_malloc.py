@@ -44,7 +44,8 @@ def _faults(mode: str) -> int:
 def test_the_cli_reuses_freed_arrays():
     default, kept = _faults("plain"), _faults("cli")
     pages = 3 * 8_000_000 // 4096  # one allocation's pages, faulted in once
-    assert default > 3 * pages, f"the default allocator did not return the memory: {default} faults"
+    if default < 3 * pages:  # transparent huge pages for every allocation: few faults either way
+        pytest.skip(f"the default allocator faulted only {default} times here")
     assert kept < default / 5, f"{kept} faults with the CLI's settings, {default} without"
     assert kept < 2 * pages, f"{kept} faults with the CLI's settings ({default} without)"
 
