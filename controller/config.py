@@ -19,6 +19,8 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from controller.retarget import JerkProfile
+
 AXES = ("T", "R")
 
 #: Sec. 5 of the paper: "reduce Kp from 45/60 to 35/30 and increase Kd from 180/240 to 300/400.
@@ -134,7 +136,36 @@ SHAPER_CHOICES = (
     "ei2+ei2",
     "jerk",
     "kernel",
+    "table",
 )
+
+
+@dataclass(frozen=True)
+class TableEntry:
+    """One destination of the "table" shaper: the move from ``start_rad`` to ``target_rad`` (one
+    value per axis) as each axis's jerk at every tick (rad/s^3, held over a tick of
+    ``period_s``), designed off-line (``tools.studies.robust_bound``).  ``profiles`` are its
+    exact integrals from rest (``JerkProfile``, built once when the configuration is read) and
+    ``peaks`` their (max |v|, max |a|, max |j|) per axis."""
+
+    start_rad: tuple[float, ...]
+    target_rad: tuple[float, ...]
+    jerk: tuple[tuple[float, ...], ...]
+    period_s: float
+    profiles: tuple[JerkProfile, ...] = field(init=False, repr=False, compare=False)
+    peaks: tuple[tuple[float, float, float], ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        profs = tuple(
+            JerkProfile((x0, 0.0, 0.0), x1, tuple((j, self.period_s) for j in js))
+            for x0, x1, js in zip(self.start_rad, self.target_rad, self.jerk, strict=True)
+        )
+        object.__setattr__(self, "profiles", profs)  # frozen: derived fields set once
+        object.__setattr__(self, "peaks", tuple(p.peaks() for p in profs))
+
+    @property
+    def ticks(self) -> int:
+        return len(self.jerk[0]) if self.jerk else 0
 
 
 @dataclass(frozen=True)
@@ -157,6 +188,13 @@ class ShaperConfig:
     #: 1), the same for every destination; ``tools.studies.kernel`` designs it for a band of modes.
     kernel_times_s: tuple[float, ...] = ()
     kernel_amplitudes: tuple[float, ...] = ()
+    #: "table": one designed command per destination (``[[shaper.table]]``), for the loop period
+    #: ``table_period_s``; a move whose start and target are each within ``table_match_counts``
+    #: of an entry's plays it (scaled to the exact start and target), any other move falls back
+    #: to the kernel above if one is given, else the S-curve (``controller.table``).
+    table: tuple[TableEntry, ...] = ()
+    table_period_s: float = 0.0
+    table_match_counts: float = 1.0
 
     def modes_at(self, r_rad: float) -> tuple[float, float, float, float]:
         """(f1, zeta1, f2, zeta2) at R-motor angle ``r_rad`` (linear interpolation, clamped)."""
@@ -223,7 +261,15 @@ _SHAPER_KEYS = {
     "schedule_z2": (list, 0.0, 0.99, False),
     "kernel_times_s": (list, 0.0, 10.0, False),
     "kernel_amplitudes": (list, 0.0, 1.0, False),
+    "table_period_s": (float, 0.0, 0.1, False),
+    "table_match_counts": (float, 0.0, 1e6, True),
 }
+#: The keys of one ``[[shaper.table]]`` entry besides ``jerk_<axis>`` (one per axis).
+_TABLE_ENTRY_KEYS = ("start_rad", "target_rad")
+#: A table's command may exceed the axis limits by this fraction (the design's rounding), end
+#: within ``TABLE_END_COUNTS`` of its target and stop within one tick's jerk.
+TABLE_LIMIT_SLACK = 1e-6
+TABLE_END_COUNTS = 0.5
 _AXIS_KEYS = {
     "kp": (float, 0.0, 10000.0, False),
     "ki": (float, 0.0, 10000.0, False),
@@ -366,8 +412,15 @@ def from_dict(data: dict[str, Any]) -> ControllerConfig:
                     "state of a move"
                 )
         axes.append(AxisConfig(name=name, **values))
-    shaper = ShaperConfig(**_read_section("shaper", data.get("shaper", {}), _SHAPER_KEYS, required=False))
+    shaper_data = data.get("shaper", {})
+    table_data = shaper_data.get("table", []) if isinstance(shaper_data, dict) else []
+    if isinstance(shaper_data, dict):
+        shaper_data = {k: v for k, v in shaper_data.items() if k != "table"}
+    shaper = ShaperConfig(**_read_section("shaper", shaper_data, _SHAPER_KEYS, required=False))
+    shaper = replace(shaper, table=_read_table(table_data, shaper.table_period_s))
     _check_shaper(shaper, smoother)
+    if shaper.method == "table":
+        _check_table(shaper, tuple(axes), loop["period_s"])
     faults = FaultConfig(**_read_section("faults", data.get("faults", {}), _FAULT_KEYS, required=False))
     return ControllerConfig(axes=tuple(axes), smoother=smoother, shaper=shaper, faults=faults, **loop)
 
@@ -394,11 +447,102 @@ def _check_shaper(sh: ShaperConfig, sm: SmootherConfig) -> None:
     if sh.method == "kernel":
         _check_kernel(sh)
         return
+    if sh.method == "table":  # checked against the axes by _check_table
+        return
     if n == 0:
         raise ConfigError(
             f"shaper.method = {sh.method!r} needs a schedule: shaper.schedule_r_rad "
             "and the modes at each angle (scara calibrate writes them)"
         )
+
+
+def _read_table(data: Any, period_s: float) -> tuple[TableEntry, ...]:
+    """``[[shaper.table]]``: a list of entries, each ``start_rad``, ``target_rad`` (one number per
+    axis) and ``jerk_T``, ``jerk_R`` (the jerk at every tick, the same number of ticks)."""
+    if not isinstance(data, list):
+        raise ConfigError("shaper.table must be a list of tables ([[shaper.table]])")
+    out = []
+    keys = (*_TABLE_ENTRY_KEYS, *(f"jerk_{a}" for a in AXES))
+    for i, entry in enumerate(data):
+        where = f"shaper.table[{i}]"
+        if not isinstance(entry, dict):
+            raise ConfigError(f"{where} must be a table")
+        unknown = sorted(set(entry) - set(keys))
+        if unknown:
+            raise ConfigError(f"unknown key {where}.{unknown[0]} (known keys: {', '.join(keys)})")
+        missing = [k for k in keys if k not in entry]
+        if missing:
+            raise ConfigError(f"missing key {where}.{missing[0]}")
+        ends = [_check(where, k, entry[k], (list, -1e9, 1e9, False)) for k in _TABLE_ENTRY_KEYS]
+        for k, v in zip(_TABLE_ENTRY_KEYS, ends, strict=True):
+            if len(v) != len(AXES):
+                raise ConfigError(f"{where}.{k} has {len(v)} values, one per axis ({len(AXES)}) needed")
+        jerk = [_check(where, f"jerk_{a}", entry[f"jerk_{a}"], (list, -1e12, 1e12, False)) for a in AXES]
+        if not jerk[0] or any(len(j) != len(jerk[0]) for j in jerk):
+            raise ConfigError(
+                f"{where}: jerk_{' and jerk_'.join(AXES)} must have the same number of ticks, at least 1 "
+                f"(got {', '.join(str(len(j)) for j in jerk)})"
+            )
+        if period_s <= 0:
+            raise ConfigError("shaper.table needs shaper.table_period_s, the loop period it was designed for")
+        out.append(TableEntry(ends[0], ends[1], tuple(jerk), period_s))
+    return tuple(out)
+
+
+def _check_table(sh: ShaperConfig, axes: tuple[AxisConfig, ...], period_s: float) -> None:
+    """A table matches this controller: designed for its loop period, every entry within the
+    axis travel, ending at rest on its target, and within every axis's v_max, a_max, j_max
+    (else it was designed for another robot, or other ratings)."""
+    if not sh.table:
+        raise ConfigError('shaper.method = "table" needs at least one [[shaper.table]] entry')
+    if abs(sh.table_period_s - period_s) > 1e-12:
+        raise ConfigError(
+            f"shaper.table_period_s = {sh.table_period_s:g} does not match loop.period_s = {period_s:g}: "
+            "the table was designed for another loop period"
+        )
+    if sh.kernel_times_s or sh.kernel_amplitudes:
+        _check_kernel(sh)  # the fallback's
+    for i, entry in enumerate(sh.table):
+        where = f"shaper.table[{i}]"
+        for a, x0, x1, prof, (v, acc, j) in zip(
+            axes, entry.start_rad, entry.target_rad, entry.profiles, entry.peaks, strict=True
+        ):
+            for what, x in (("start_rad", x0), ("target_rad", x1)):
+                if not a.min_rad <= x <= a.max_rad:
+                    raise ConfigError(
+                        f"{where}.{what} of axis {a.name} = {x:.6g} rad is outside "
+                        f"[{a.min_rad:.6g}, {a.max_rad:.6g}]: the table does not match this robot"
+                    )
+            lo = min(s[0] for s in prof.states)
+            hi = max(s[0] for s in prof.states)
+            margin = TABLE_END_COUNTS / a.counts_per_rad
+            if lo < a.min_rad - margin or hi > a.max_rad + margin:
+                raise ConfigError(
+                    f"{where}: axis {a.name}'s command leaves [{a.min_rad:.6g}, {a.max_rad:.6g}] rad "
+                    f"(it spans [{lo:.6g}, {hi:.6g}])"
+                )
+            xe, ve, ae = prof.states[-1]
+            if (
+                abs(xe - x1) * a.counts_per_rad > TABLE_END_COUNTS
+                or abs(ve) * period_s * a.counts_per_rad > TABLE_END_COUNTS
+                or abs(ae) > a.j_max * period_s
+            ):
+                raise ConfigError(
+                    f"{where}: axis {a.name}'s jerk does not end at rest on its target (it ends "
+                    f"{(xe - x1) * a.counts_per_rad:.3g} counts off at {ve:.3g} rad/s, {ae:.3g} rad/s^2)"
+                )
+            for what, peak, limit in (
+                ("velocity", v, a.v_max),
+                ("acceleration", acc, a.a_max),
+                ("jerk", j, a.j_max),
+            ):
+                if peak > limit * (1 + TABLE_LIMIT_SLACK):
+                    key = {"velocity": "v_max", "acceleration": "a_max", "jerk": "j_max"}[what]
+                    raise ConfigError(
+                        f"{where}: axis {a.name}'s peak {what} {peak:.6g} is over axis.{a.name}.{key} = "
+                        f"{limit:.6g}: the table does not match this robot's limits (designed for "
+                        "another robot or other ratings)"
+                    )
 
 
 #: How far the kernel's amplitudes may sum from 1 (a TOML round trip of a designed kernel).
@@ -455,7 +599,21 @@ def to_dict(cfg: ControllerConfig) -> dict[str, Any]:
                 else getattr(cfg.shaper, k)
             )
             for k in _SHAPER_KEYS
-        },
+        }
+        | (
+            {
+                "table": [
+                    {
+                        "start_rad": list(e.start_rad),
+                        "target_rad": list(e.target_rad),
+                        **{f"jerk_{a}": list(j) for a, j in zip(AXES, e.jerk, strict=True)},
+                    }
+                    for e in cfg.shaper.table
+                ]
+            }
+            if cfg.shaper.table
+            else {}
+        ),
     }
 
 
@@ -476,7 +634,10 @@ def dumps(cfg: ControllerConfig) -> str:
     d = to_dict(cfg)
     lines = ["[loop]"] + [f"{k} = {val(v)}" for k, v in d["loop"].items()]
     lines += ["", "[smoother]"] + [f"{k} = {val(v)}" for k, v in d["smoother"].items()]
+    table = d["shaper"].pop("table", [])
     lines += ["", "[shaper]"] + [f"{k} = {val(v)}" for k, v in d["shaper"].items()]
+    for entry in table:
+        lines += ["", "[[shaper.table]]"] + [f"{k} = {val(v)}" for k, v in entry.items()]
     lines += ["", "[faults]"] + [f"{k} = {val(v)}" for k, v in d["faults"].items()]
     for name, values in d["axis"].items():
         lines += ["", f"[axis.{name}]"] + [f"{k} = {val(v)}" for k, v in values.items()]

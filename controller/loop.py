@@ -44,6 +44,7 @@ from controller.shaping import (
     plan_smoothed,
 )
 from controller.stop import StopLimits, StopRun
+from controller.table import plan_table
 from controller.trajectory import AxisLimits, RawProfile, plan_synchronized
 
 Derivatives = tuple[float, float, float, float]
@@ -146,6 +147,9 @@ class ControllerState:
     # (tick, command) of the last stale_limit_ticks + 1 ticks: a stale encoder sample's following
     # error is checked against the command of the tick the sample was fresh at
     recent_commands: list[tuple[int, list[float]]] = field(default_factory=list)
+    #: Why the last accepted move did not play the configured shaper ("table": the destination
+    #: has no entry, the fallback played instead); "" when it did.
+    shaper_note: str = ""
 
     def __post_init__(self) -> None:
         n = len(self.cfg.axes)
@@ -178,18 +182,50 @@ def plan_move(
 ) -> list[ShapedMove]:
     """The shaped, synchronised move of every axis (one ``ShapedMove`` each), with ``limits``
     (default ``move_limits``: a drive's profile generator passes the limits it was sent)."""
+    return plan_move_noted(cfg, starts, targets, limits)[0]
+
+
+def plan_move_noted(
+    cfg: ControllerConfig,
+    starts: list[float],
+    targets: tuple[float, ...],
+    limits: list[AxisLimits] | None = None,
+) -> tuple[list[ShapedMove], str]:
+    """``plan_move`` and why the configured shaper did not play ("" when it did): the "table"
+    shaper falls back to the kernel (if the configuration gives one) or the S-curve for a move
+    it has no entry for (``controller.table``)."""
     if limits is None:
         limits = move_limits(cfg, targets)
     sh = cfg.shaper
-    if sh.method == "kernel":  # one designed kernel for every destination
+    if sh.method == "table":
+        played, why = plan_table(cfg, starts, targets, limits)
+        if played is not None:
+            return list(played), ""
+        fallback = "kernel" if sh.kernel_times_s else "S-curve"
+        return _planned(cfg, sh.method if sh.kernel_times_s else "none", starts, targets, limits), (
+            f"table: {why}; the {fallback} instead"
+        )
+    return _planned(cfg, sh.method, starts, targets, limits), ""
+
+
+def _planned(
+    cfg: ControllerConfig,
+    method: str,
+    starts: list[float],
+    targets: tuple[float, ...],
+    limits: list[AxisLimits],
+) -> list[ShapedMove]:
+    """The move shaped by ``method`` (the configured one, or the table's fallback)."""
+    sh = cfg.shaper
+    if method in ("kernel", "table"):  # one designed kernel for every destination
         total = sum(sh.kernel_amplitudes)  # 1 within KERNEL_SUM_TOLERANCE: made exact
         imp = Impulses(sh.kernel_times_s, tuple(a / total for a in sh.kernel_amplitudes))
         return [InputShaped(p, cfg.period_s, imp) for p in plan_synchronized(starts, targets, limits)]
-    if sh.method not in ("none", "jerk"):
+    if method not in ("none", "jerk"):
         # Scheduled on extension: the modes at the destination's R angle (axis index 1).
-        imp = design_shaper(sh.method, *sh.modes_at(targets[1]), sh.ei_tolerance)
+        imp = design_shaper(method, *sh.modes_at(targets[1]), sh.ei_tolerance)
         return [InputShaped(p, cfg.period_s, imp) for p in plan_synchronized(starts, targets, limits)]
-    if sh.method == "none" and cfg.smoother.enabled:
+    if method == "none" and cfg.smoother.enabled:
         return list(plan_smoothed(starts, targets, limits, cfg.period_s, _smoother_params(cfg)))
     return [Unshaped(p, cfg.period_s) for p in plan_synchronized(starts, targets, limits)]
 
@@ -305,7 +341,7 @@ def _handle_request(state: ControllerState, inp: LoopInputs, positions: list[flo
             state.move_ticks = max(m.ticks for m in state.moves)
             state.last_move_ticks = state.move_ticks
             return ""
-        state.moves = plan_move(cfg, list(state.hold_rad), targets)
+        state.moves, state.shaper_note = plan_move_noted(cfg, list(state.hold_rad), targets)
         state.move_limits = move_limits(cfg, targets)
         state.move_start_tick = inp.tick
         state.move_ticks = max(m.ticks for m in state.moves)

@@ -215,6 +215,12 @@ class JerkProfile:
             return 0.0
         return self.segments[self._segment(t)][0]
 
+    @property
+    def states(self) -> tuple[State, ...]:
+        """(x, v, a) at each segment's start and at the end, as the segments reach it (before
+        ``sample``'s snap to (target, 0, 0))."""
+        return self._states
+
     def peaks(self) -> tuple[float, float, float]:
         """(max |v|, max |a|, max |j|) over the profile (v's interior extrema included)."""
         states = self._states

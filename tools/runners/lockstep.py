@@ -61,6 +61,8 @@ class MoveRecord:
     raw_end_tick: int | None = None
     #: A stop requested mid-move (``stop_at_s``): what was planned and what was commanded.
     stop: StopTrace | None = None
+    #: Why the configured shaper did not play the move (``ControllerState.shaper_note``), or "".
+    shaper_note: str = ""
 
     @property
     def completion_s(self) -> float:
@@ -204,6 +206,7 @@ def _run_move_on_link(
         stats=link.stats().as_dict(),
         laser_belt_mm=np.asarray(belt, dtype=float) if len(belt) == n else None,
         raw_end_tick=raw_end,
+        shaper_note=state.shaper_note,
         stop=None
         if not planned
         else StopTrace(

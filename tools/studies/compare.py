@@ -131,6 +131,21 @@ FEEDFORWARDS = ("none", "inertia", "inertia+ripple")
 def rated_config(
     robot: RobotParams, spec: RatedMove, schedule: dict
 ) -> tuple[ccfg.ControllerConfig, StandardMove]:
+    """``_rated_config``; a table's configuration is built once per process (reading a table
+    integrates every entry), always with the robot's nominal schedule (the fallback kernel's)."""
+    if spec.shaper == TABLE_SHAPER:
+        return _table_config(robot, spec)
+    return _rated_config(robot, spec, schedule)
+
+
+@functools.lru_cache(maxsize=8)
+def _table_config(robot: RobotParams, spec: RatedMove) -> tuple[ccfg.ControllerConfig, StandardMove]:
+    return _rated_config(robot, spec, nominal_schedule(robot.name))
+
+
+def _rated_config(
+    robot: RobotParams, spec: RatedMove, schedule: dict
+) -> tuple[ccfg.ControllerConfig, StandardMove]:
     """The controller for ``spec``: the original gains, per-axis rated limits scaled by the spec,
     feed-forward of the commanded acceleration (the motor inertia the plant has: on a cell, the
     identified one) and of the R motor's tooth ripple (the robot description's: perfect
@@ -156,7 +171,15 @@ def rated_config(
             ripple_period_counts=eff.tooth_period_counts,
             ripple_phase_rad=eff.tooth_phase_rad,
         )
-    if spec.shaper.startswith(KERNEL_PREFIX):
+    if spec.shaper == TABLE_SHAPER:
+        from tools.studies.robust_bound import robot_table, table_shaper
+
+        doc = robot_table(robot.name)
+        if doc is None:
+            raise ValueError(f"{robot.name} has no command table ({TABLE_SHAPER!r} shaper)")
+        k = rated_kernel(robot.name, TABLE_FALLBACK_KERNEL_MS * 1e-3)
+        d["shaper"] = {**schedule, **table_shaper(doc, (k.times_s, k.amplitudes))}
+    elif spec.shaper.startswith(KERNEL_PREFIX):
         k = rated_kernel_of(robot.name, spec)
         d["shaper"] = {
             "method": "kernel",
@@ -171,6 +194,11 @@ def rated_config(
 
 #: A rated move's shaper ``kernelD``: the robust kernel (tools/studies/kernel.py) of D ms.
 KERNEL_PREFIX = "kernel"
+#: A rated move's shaper "table": the robot's command table (``robust_bound.robot_table``, one
+#: designed command per destination, the controller's "table" shaper), the kernel of
+#: ``TABLE_FALLBACK_KERNEL_MS`` for a destination it has no entry for.
+TABLE_SHAPER = "table"
+TABLE_FALLBACK_KERNEL_MS = 125
 
 
 @functools.lru_cache(maxsize=32)
@@ -333,7 +361,15 @@ def _worst(rows: list, method: str) -> dict:
         "worst_time_to_settled_s": round(max(o.time_to_settled_s for o in sel), 4),
         "worst_amplitude_mm": round(max(o.amplitude_mm for o in sel), 4),
         "unsettled_runs": sum(1 for o in sel if not o.settled),
+        "shaper_fallback_runs": sum(1 for o in sel if o.shaper_note),
     }
+
+
+def has_table(robot_name: str) -> bool:
+    """Whether ``robot_name`` has a command table (``robust_bound.robot_table``)."""
+    from tools.studies.robust_bound import robot_table
+
+    return robot_table(robot_name) is not None
 
 
 def choose_rated(
@@ -342,7 +378,9 @@ def choose_rated(
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> tuple[RatedMove, list[dict]]:
-    """The rated move with the shortest kernel whose worst residual over the three belt conditions
+    """The robot's command table (``TABLE_SHAPER``) if it has one and its worst residual over the
+    three belt conditions and ``positions`` stops is within ``TARGET_RESIDUAL_MM``; else
+    the rated move with the shortest kernel whose worst residual over the three belt conditions
     and ``positions`` stops spread over the sweep (its ends first) is within ``TARGET_RESIDUAL_MM``,
     found by bisection over ``rated_candidates`` (the residual falls as the kernel lengthens, so a
     candidate is run only where the bisection asks: ceil(log2(n + 1)) of n); if none is within,
@@ -352,7 +390,10 @@ def choose_rated(
     table: list[dict] = []
 
     def run(c: RatedMove) -> dict:
-        rated_kernel_of(robot_name, c)  # designed before the pool forks: its workers share it
+        if c.shaper == TABLE_SHAPER:  # read before the pool forks: its workers share it
+            rated_config(get_robot(robot_name), c, nominal_schedule(robot_name))
+        else:
+            rated_kernel_of(robot_name, c)  # designed before the pool forks: its workers share it
         jobs = [(robot_name, c.name, cond, s) for cond in CONDITIONS for s in stops]
         _warm(jobs)
         row = {"method": c.name, **_worst(map_jobs(_one, jobs, workers, progress), c.name)}
@@ -363,6 +404,10 @@ def choose_rated(
         return r["worst_amplitude_mm"] <= TARGET_RESIDUAL_MM and not r["unsettled_runs"]
 
     lo, hi, found = 0, len(cands) - 1, None
+    if has_table(robot_name):  # the table first: its moves are the shortest
+        row = run(RatedMove(1.0, 0.001, TABLE_SHAPER))
+        if within(row):
+            found, hi = row, -1
     while lo <= hi:
         mid = (lo + hi) // 2
         row = run(cands[mid])
@@ -371,7 +416,7 @@ def choose_rated(
         else:
             lo = mid + 1
     best = found or min(table, key=lambda r: (r["worst_amplitude_mm"], r["worst_time_to_settled_s"]))
-    order = [c.name for c in cands]
+    order = [RatedMove(1.0, 0.001, TABLE_SHAPER).name] + [c.name for c in cands]
     table.sort(key=lambda r: order.index(r["method"]))
     return RatedMove.parse(best["method"]), table
 
@@ -449,6 +494,8 @@ def run_compare(
                     "completion_s": round(float(np.mean([o.completion_s for o in sel])), 4),
                     "time_to_settled_s": round(float(np.mean([o.time_to_settled_s for o in sel])), 4),
                     "unsettled_runs": sum(1 for o in sel if not o.settled),
+                    # moves the configured shaper did not play (a table's destination with no entry)
+                    "shaper_fallback_runs": sum(1 for o in sel if o.shaper_note),
                 }
         doc["robots"][r] = {"methods": out}
         if r in chosen:

@@ -15,6 +15,8 @@ class MoveOutcome:
     settling_s: float
     completion_s: float
     settled: bool
+    #: Why the configured shaper did not play ("table": a destination with no entry), or "".
+    shaper_note: str = ""
 
     @property
     def time_to_settled_s(self) -> float:
@@ -26,7 +28,7 @@ class MoveOutcome:
         if rec.faults:
             raise RuntimeError(f"{what}: {rec.faults}")
         res = rec.residual()
-        return cls(res.amplitude_mm, res.settling_s, rec.completion_s, res.settled)
+        return cls(res.amplitude_mm, res.settling_s, rec.completion_s, res.settled, rec.shaper_note)
 
 
 @dataclass(frozen=True, slots=True)

@@ -47,8 +47,12 @@ the simulated robot, where they are.
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import json
 import math
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 import scipy.linalg
@@ -80,6 +84,20 @@ class Limits:
 
 
 @dataclass(frozen=True, slots=True)
+class Servo:
+    """One axis's position loop as ``controller.loop`` runs it: the servo card's PID gains (units
+    per count, ``controller.pid``), the encoder's counts per rad, N m per PID unit, and the
+    inertia of the acceleration feed-forward (kg m^2, 0: none)."""
+
+    kp: float
+    ki: float
+    kd: float
+    counts_per_rad: float
+    torque_per_unit: float
+    ff_inertia: float
+
+
+@dataclass(frozen=True, slots=True)
 class Problem:
     """A rest-to-rest move of both axes from ``start`` to ``target`` (motor rad) within ``limits``,
     its residual measured on ``robot``'s belts scaled over the frequency factors ``factors``."""
@@ -91,6 +109,10 @@ class Problem:
     factors: tuple[float, ...]
     measure: str = "modal"
     period_s: float = PERIOD_S
+    #: The motors' position loops (T, R) as the controller runs them; None: perfect tracking
+    #: (the motors follow the command exactly).  With them the programme's arm is driven by
+    #: what the motors do, not by what they are told (``servo_maps``).
+    servo: tuple[Servo, Servo] | None = None
 
 
 @dataclass(frozen=True)
@@ -186,6 +208,129 @@ def modal_rows(robot: RobotParams, phi: float, factor: float) -> np.ndarray:
     return np.array([(c @ vec[:, i]) * inv[i] for i in up])
 
 
+@dataclass(frozen=True)
+class ServoMaps:
+    """One condition's closed loop (plant of ``sim_backend.physics.plant``, the servo card's PID,
+    the feed-forward) over a move of n ticks, in deviations from rest at the target.  The state
+    z = [plant state, integrator T, R, previous error T, R]; the inputs at tick k are
+    [command T, command R, commanded acceleration T, R] (the commands as deviations from the
+    target).  ``response`` (nz, 4, n): z at tick n per unit of each input at each tick;
+    ``initial`` (nz, nz): z at tick n per unit of z at tick 0.  After the move, the command held
+    at the target: ``real_rows`` (H, nz) the laser at ticks n .. n + H - 1 per unit of z_n (the
+    servo's transient, H = ``SERVO_SETTLE_TICKS``), ``complex_rows`` (2, nz) the belts' modes
+    from n + H on, y = sum_m 2 Re(beta_m e^{lambda_m t}), beta = row @ z_n."""
+
+    response: np.ndarray
+    initial: np.ndarray
+    complex_rows: np.ndarray
+    real_rows: np.ndarray
+
+
+#: Ticks the command is held at the target before the belts' modes are read (``servo_maps``).
+SERVO_SETTLE_TICKS = 100
+
+
+def _plant(p: Problem, factor: float, dt: float):  # noqa: ANN202 - the simulator's Plant
+    from sim_backend.physics.plant import Plant
+
+    return Plant(replace(p.robot, belts=p.robot.belts.scaled(stiffness=factor * factor)), dt)
+
+
+def _closed_loop(
+    p: Problem, factor: float, phis: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """(Phi (len(phis), nz, nz), Gamma (len(phis), nz, 4), plant states) of the closed loop at
+    each phi: the plant's exact zero-order hold over a tick (the torque held), closed by
+    u = kp e + ki I + kd (e - e_prev) + ff, e = counts_per_rad (command - encoder), I including e
+    (``controller.pid.pid_step`` without its clamps), tau = torque_per_unit u + J_ff a_cmd."""
+    assert p.servo is not None
+    plant = _plant(p, factor, dt)
+    npl = plant.n
+    aug = np.zeros((len(phis), npl + 2, npl + 2))
+    for i, phi in enumerate(phis):
+        a, b = plant.continuous(float(phi))
+        aug[i, :npl, :npl] = a
+        aug[i, :npl, npl:] = b[:, :2]
+    e = scipy.linalg.expm(aug * dt)
+    ad, bd = e[:, :npl, :npl], e[:, :npl, npl:]
+    nz = npl + 4
+    kp = np.array([s.kp for s in p.servo])
+    ki = np.array([s.ki for s in p.servo])
+    kd = np.array([s.kd for s in p.servo])
+    cpr = np.array([s.counts_per_rad for s in p.servo])
+    tpu = np.array([s.torque_per_unit for s in p.servo])
+    jff = np.array([s.ff_inertia for s in p.servo])
+    sel = np.zeros((2, npl))
+    sel[0, 0] = sel[1, 2] = 1.0  # the motor angles theta_T, theta_R
+    # tau = tpu ((kp + ki + kd) cpr (cmd - theta) + ki I - kd e_prev) + jff a
+    k_theta = (tpu * (kp + ki + kd) * cpr)[:, None] * sel  # (2, npl)
+    phi_m = np.zeros((len(phis), nz, nz))
+    phi_m[:, :npl, :npl] = ad - bd @ k_theta
+    phi_m[:, :npl, npl : npl + 2] = bd * (tpu * ki)[None, None, :]
+    phi_m[:, :npl, npl + 2 :] = -bd * (tpu * kd)[None, None, :]
+    phi_m[:, npl : npl + 2, :npl] = -cpr[:, None] * sel
+    phi_m[:, npl : npl + 2, npl : npl + 2] = np.eye(2)
+    phi_m[:, npl + 2 :, :npl] = -cpr[:, None] * sel
+    gam = np.zeros((len(phis), nz, 4))
+    gam[:, :npl, :2] = bd * (tpu * (kp + ki + kd) * cpr)[None, None, :]
+    gam[:, :npl, 2:] = bd * jff[None, None, :]
+    gam[:, npl : npl + 2, :2] = np.diag(cpr)
+    gam[:, npl + 2 :, :2] = np.diag(cpr)
+    return phi_m, gam, npl
+
+
+def _laser_row_closed(p: Problem, npl: int, nz: int) -> np.ndarray:
+    """The laser (mm) of the closed loop's state at the destination: the belts' share (theta_ee
+    on the lever arm, the extra mode's y with it) and the motors' (``Plant.laser_rigid_mm``
+    linearised at the target: T tangential, R radial)."""
+    r = p.robot
+    row = np.zeros(nz)
+    lever = r.laser_radius_m * 1000.0
+    row[6] = row[7] = lever
+    if npl == 10:
+        row[9] = lever
+    psi = r.laser_beam_rad
+    row[0] = 1000.0 * math.cos(psi) * r.laser_radius_m / r.motor_t.gear_ratio
+    nr = r.motor_r.gear_ratio
+    row[2] = 1000.0 * math.sin(psi) * 2 * r.link_m * math.cos(p.target[1] / nr) / nr
+    return row
+
+
+def servo_maps(p: Problem, phis: np.ndarray, factor: float) -> ServoMaps:
+    """``ServoMaps`` of ``p``'s closed loop with the belts' stiffness scaled by ``factor``^2, tick
+    k's plant at ``phis[k]`` (R's path: the motors follow it to within counts)."""
+    dt = p.period_s
+    n = len(phis)
+    phi_m, gam, npl = _closed_loop(p, factor, phis, dt)
+    nz = phi_m.shape[1]
+    resp = np.zeros((nz, 4, n))
+    w = np.eye(nz)
+    for k in range(n - 1, -1, -1):
+        resp[:, :, k] = w @ gam[k]
+        w = w @ phi_m[k]
+    # after the move: the command held at the target for SERVO_SETTLE_TICKS, by when the motors'
+    # loops are at rest (their modes decay by 10 % a tick) and the belts ring freely
+    phi_end = p.robot.phi(p.target[1])
+    end, _, _ = _closed_loop(p, factor, np.array([phi_end]), dt)
+    full = _laser_row_closed(p, npl, nz)
+    samples, m = [], np.eye(nz)
+    for _ in range(SERVO_SETTLE_TICKS):  # the laser at each tick of the servo's transient
+        samples.append(full @ m)
+        m = end[0] @ m
+    # then the belts' free modes (the plant's arm block with the motors at rest), their laser
+    # share, read from the state SERVO_SETTLE_TICKS on (m = Phi_end^H)
+    plant_a, _ = _plant(p, factor, dt).continuous(phi_end)
+    arm = plant_a[4:npl, 4:npl]
+    lam, vec = np.linalg.eig(arm)
+    inv = np.linalg.inv(vec)
+    c = full[4:npl]
+    pairs = [i for i in range(len(lam)) if lam[i].imag > 0]
+    crow = np.zeros((len(pairs), nz), dtype=complex)
+    for row, i in enumerate(pairs):
+        crow[row, 4:npl] = (c @ vec[:, i]) * inv[i]
+    return ServoMaps(resp, w, crow @ m, np.array(samples))
+
+
 def r_command(distance: float, n: int, dt: float) -> np.ndarray:
     """R's jerk over n ticks (held over each): the quintic rest-to-rest path's jerk at the tick
     midpoints, projected so that the acceleration and velocity end at zero, scaled to ``distance``.
@@ -218,36 +363,87 @@ def _solve(p: Problem, n: int) -> Command | None:
     phis = np.array([p.robot.phi(float(r)) for r in 0.5 * (r_pos[:-1] + r_pos[1:])])
     phi_end = p.robot.phi(p.target[1])
     lim = p.limits[0]
-    off_u, off_a, off_v = 0, n, 2 * n + 1
-    nv = 3 * n + 2
-    groups: list[tuple[np.ndarray, np.ndarray]] = []  # per condition: (rows over T's alpha, R's share)
-    for s in p.factors:
-        xa = np.einsum("ijk,jl->ilk", final_state_map(p.robot, phis, s, dt), g)  # (4, axis, n + 1)
-        x_t, x_r = xa[:, 0] * lim.a_max, xa[:, 1] @ r_acc
-        if p.measure == "modal":
-            m = modal_rows(p.robot, phi_end, s)
-        else:
-            ticks = int(round(HORIZON_S / dt))
-            m = free_response(p.robot, phi_end, s, dt, ticks)[::SAMPLE_TICKS]
-        groups.append((m @ x_t, m @ x_r))
-    per = 2
-    nx = nv + per * len(groups) + 1
-    acc_cols = np.arange(off_a, off_a + n + 1)
+    off_u, off_a, off_v, off_p = 0, n, 2 * n + 1, 3 * n + 2
+    nv = 4 * n + 3  # u, alpha, nu and pi = (p - start) / distance, T's position within [0, 1]
+    # per condition: (complex rows over the dense columns, their share from R and the start;
+    # the same for real rows); a condition's bound variables: one per row group
+    groups: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    none = np.zeros((0, n + 1))
+    if p.servo is not None:
+        if p.measure != "modal":
+            raise ValueError("the servo model has the modal measure only")
+        dense_cols = np.arange(off_u, off_u + n)
+        r_pos_dev = r_pos[:n] - p.target[1]
+        # the simulator's plant holds each tick's matrices at the tick's start (its R angle then)
+        starts = np.array([p.robot.phi(float(r)) for r in r_pos[:n]])
+        z0 = np.zeros(0)
+        for s in p.factors:
+            sm = servo_maps(p, starts, s)
+            if z0.size == 0:
+                z0 = np.zeros(sm.initial.shape[0])
+                z0[0], z0[2] = p.start[0] - p.target[0], p.start[1] - p.target[1]
+            resp = sm.response
+            z_u = (resp[:, 0] @ mp[:n] + resp[:, 2] @ ma[:n]) * lim.j_max  # (nz, n) over u
+            const = (
+                sm.initial @ z0
+                + resp[:, 0].sum(axis=1) * (p.start[0] - p.target[0])
+                + resp[:, 1] @ r_pos_dev
+                + resp[:, 3] @ r_acc[:n]
+            )
+            groups.append(
+                (sm.complex_rows @ z_u, sm.complex_rows @ const, sm.real_rows @ z_u, sm.real_rows @ const)
+            )
+    else:
+        dense_cols = np.arange(off_a, off_a + n + 1)
+        for s in p.factors:
+            xa = np.einsum("ijk,jl->ilk", final_state_map(p.robot, phis, s, dt), g)  # (4, axis, n + 1)
+            x_t, x_r = xa[:, 0] * lim.a_max, xa[:, 1] @ r_acc
+            if p.measure == "modal":
+                m = modal_rows(p.robot, phi_end, s)
+                groups.append((m @ x_t, m @ x_r, none, np.zeros(0)))
+            else:
+                ticks = int(round(HORIZON_S / dt))
+                m = free_response(p.robot, phi_end, s, dt, ticks)[::SAMPLE_TICKS]
+                groups.append((none, np.zeros(0), m @ x_t, m @ x_r))
+    if p.servo is not None:  # per condition: e per mode, then hi and lo
+        sizes = [len(cr) + 2 for cr, _, _, _ in groups]
+    else:
+        sizes = [len(cr) + len(rr) if p.measure == "modal" else 2 for cr, _, rr, _ in groups]
+    bases = np.concatenate([[0], np.cumsum(sizes)]).astype(int) + nv
+    nx = int(bases[-1]) + 1
     dense_rows: list[np.ndarray] = []
     rhs: list[float] = []
     extras: list[dict[int, float]] = []
     phases = np.linspace(0.0, 2 * math.pi, PHASES, endpoint=False)
-    for gi, (rows, share) in enumerate(groups):
-        base = nv + per * gi
+    for gi, (crows, cshare, rrows, rshare) in enumerate(groups):
+        base = int(bases[gi])
         if p.measure == "modal":
-            for mode in range(2):
+            for mode in range(len(crows)):
                 for th in phases:
                     rot = np.exp(1j * th)
-                    dense_rows.append(np.real(rows[mode] * rot))
-                    rhs.append(-float(np.real(share[mode] * rot)))
+                    dense_rows.append(np.real(crows[mode] * rot))
+                    rhs.append(-float(np.real(cshare[mode] * rot)))
                     extras.append({base + mode: -1.0})
+        if p.servo is not None:  # the transient's samples within [lo, hi]
+            hi, lo = base + len(crows), base + len(crows) + 1
+            for y, y0 in zip(rrows, rshare, strict=True):
+                dense_rows.append(y)
+                rhs.append(-float(y0))
+                extras.append({hi: -1.0})
+                dense_rows.append(-y)
+                rhs.append(float(y0))
+                extras.append({lo: 1.0})
+        elif p.measure == "modal":
+            for j in range(len(rrows)):  # |beta| <= e
+                col = base + len(crows) + j
+                dense_rows.append(rrows[j])
+                rhs.append(-float(rshare[j]))
+                extras.append({col: -1.0})
+                dense_rows.append(-rrows[j])
+                rhs.append(float(rshare[j]))
+                extras.append({col: -1.0})
         else:
-            for y, y0 in zip(rows, share, strict=True):
+            for y, y0 in zip(rrows, rshare, strict=True):
                 dense_rows.append(y)
                 rhs.append(-float(y0))
                 extras.append({base: -1.0})  # y <= ymax
@@ -255,12 +451,29 @@ def _solve(p: Problem, n: int) -> Command | None:
                 rhs.append(float(y0))
                 extras.append({base + 1: 1.0})  # ymin <= y
     nd = len(dense_rows)
+    # each dense row scaled to a largest coefficient of 1 (its bound variables' and right-hand
+    # side with it): the samples' rows span orders of magnitude, HiGHS's simplex stalls on them
+    for i in range(nd):
+        sc = float(np.max(np.abs(dense_rows[i])))
+        if sc > 0:
+            dense_rows[i] = dense_rows[i] / sc
+            rhs[i] /= sc
+            extras[i] = {col: v / sc for col, v in extras[i].items()}
     sparse_ub: list[dict[int, float]] = []
-    for gi in range(len(groups)):
-        base = nv + per * gi
-        if p.measure == "modal":  # peak to peak <= 2 sum_m 2 |beta_m| <= E (|beta| <= e / cos(pi/P))
-            c4 = 4.0 / math.cos(math.pi / PHASES)
-            sparse_ub.append({base: c4, base + 1: c4, nx - 1: -1.0})
+    c2 = 2.0 / math.cos(math.pi / PHASES)  # |y| <= 2 sum_m |beta_m|, |beta| <= e / cos(pi/P)
+    for gi, (crows, _, rrows, _) in enumerate(groups):
+        base = int(bases[gi])
+        if p.servo is not None:
+            # the tail within +-2 sum |beta|, the transient within [lo, hi]: hi - lo <= E
+            hi, lo = base + len(crows), base + len(crows) + 1
+            sparse_ub.append({**{base + i: c2 for i in range(len(crows))}, hi: -1.0})
+            sparse_ub.append({**{base + i: c2 for i in range(len(crows))}, lo: 1.0})
+            sparse_ub.append({hi: 1.0, lo: -1.0, nx - 1: -1.0})
+        elif p.measure == "modal":
+            # peak to peak <= sum over pairs 4 |beta| (|beta| <= e / cos(pi/P)) + over reals 2 |beta|
+            row = {base + i: 2 * c2 for i in range(len(crows))}
+            row.update({base + len(crows) + j: 2.0 for j in range(len(rrows))})
+            sparse_ub.append({**row, nx - 1: -1.0})
         else:  # ymax - ymin <= E
             sparse_ub.append({base: 1.0, base + 1: -1.0, nx - 1: -1.0})
     er, ec, ev = [], [], []
@@ -273,14 +486,18 @@ def _solve(p: Problem, n: int) -> Command | None:
         (
             np.concatenate([np.array(dense_rows).ravel(), ev]),
             (
-                np.concatenate([np.repeat(np.arange(nd), n + 1), er]),
-                np.concatenate([np.tile(acc_cols, nd), ec]),
+                np.concatenate([np.repeat(np.arange(nd), len(dense_cols)), er]),
+                np.concatenate([np.tile(dense_cols, nd), ec]),
             ),
         ),
         shape=(nd + len(sparse_ub), nx),
     )
     # |v| <= v_max at each tick's midpoint too (the ticks' bounds are the variables'): the
-    # velocity is quadratic within a tick, so between ticks it could pass the rating otherwise
+    # velocity is quadratic within a tick, so between ticks it could pass the rating otherwise.
+    # An extremum inside a tick is at most dt/4 from the nearest of the three points, where
+    # |v''| = |j| <= j_max: it passes them by at most j_max dt^2 / 32 (1.4 rad/s at the ratings'
+    # jerk), so the points are held that far inside v_max and the whole command within it
+    v_in = lim.v_max - lim.j_max * dt * dt / 32
     k = np.arange(n)
     mid = scipy.sparse.csr_matrix(
         (
@@ -292,7 +509,10 @@ def _solve(p: Problem, n: int) -> Command | None:
         shape=(n, nx),
     )
     a_ub = scipy.sparse.vstack([a_ub, mid, -mid]).tocsr()
-    b_ub = np.concatenate([rhs, np.zeros(len(sparse_ub)), np.full(2 * n, lim.v_max)])
+    b_ub = np.concatenate([rhs, np.zeros(len(sparse_ub)), np.full(2 * n, v_in)])
+    distance = p.target[0] - p.start[0]
+    if distance == 0:
+        raise ValueError("T does not move: nothing to shape")
     # integrators: alpha[k+1] - alpha[k] - (j_max dt / a_max) u[k] = 0,
     # v_max (nu[k+1] - nu[k]) - a_max dt alpha[k] - j_max dt^2 / 2 u[k] = 0, and the distance
     k = np.arange(n)
@@ -307,21 +527,32 @@ def _solve(p: Problem, n: int) -> Command | None:
         (np.full(n, 2 * n), off_v + k, lim.v_max * dt),
         (np.full(n, 2 * n), off_a + k, lim.a_max * dt * dt / 2),
         (np.full(n, 2 * n), off_u + k, lim.j_max * dt**3 / 6),
+        # distance (pi[k+1] - pi[k]) = v dt + a dt^2 / 2 + j dt^3 / 6: no overshoot, no backing
+        (2 * n + 1 + k, off_p + k + 1, distance),
+        (2 * n + 1 + k, off_p + k, -distance),
+        (2 * n + 1 + k, off_v + k, -lim.v_max * dt),
+        (2 * n + 1 + k, off_a + k, -lim.a_max * dt * dt / 2),
+        (2 * n + 1 + k, off_u + k, -lim.j_max * dt**3 / 6),
     ]
     a_eq = scipy.sparse.csr_matrix(
         (
             np.concatenate([np.full(n, v) for _, _, v in trip]),
             (np.concatenate([r for r, _, _ in trip]), np.concatenate([c for _, c, _ in trip])),
         ),
-        shape=(2 * n + 1, nx),
+        shape=(3 * n + 1, nx),
     )
-    b_eq = np.zeros(2 * n + 1)
-    b_eq[-1] = p.target[0] - p.start[0]
+    b_eq = np.zeros(3 * n + 1)
+    b_eq[2 * n] = distance
     rest = [(0.0, 0.0)] + [(-1.0, 1.0)] * (n - 1) + [(0.0, 0.0)]
-    bounds = [(-1.0, 1.0)] * n + rest + rest + [(None, None)] * (nx - nv)
+    nu_in = v_in / lim.v_max
+    rest_v = [(0.0, 0.0)] + [(-nu_in, nu_in)] * (n - 1) + [(0.0, 0.0)]
+    span = [(0.0, 0.0)] + [(0.0, 1.0)] * (n - 1) + [(1.0, 1.0)]
+    bounds = [(-1.0, 1.0)] * n + rest + rest_v + span + [(None, None)] * (nx - nv)
     cost = np.zeros(nx)
     cost[-1] = 1.0
     res = linprog(cost, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
+    if res.status == 4:  # HiGHS's numerical trouble on the dual simplex: its interior point
+        res = linprog(cost, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs-ipm")
     if res.status == 2:  # infeasible: T's ratings alone
         return None
     if not res.success:
@@ -365,13 +596,32 @@ def shortest(
 
 
 def standard_problem(
-    robot: RobotParams, stop_counts: int, measure: str = "modal", points: int = BAND_POINTS
+    robot: RobotParams,
+    stop_counts: int,
+    measure: str = "modal",
+    points: int = BAND_POINTS,
+    servo: bool = False,
 ) -> Problem:
-    """The standard move to ``stop_counts`` at the robot's ratings."""
+    """The standard move to ``stop_counts`` at the robot's ratings (``servo``: with the rated
+    method's position loops, ``rated_servo``)."""
     start, target = standard_targets(robot, stop_counts, STANDARD_MOVE)
     lims = tuple(Limits(x.v_max, x.a_max, x.j_max) for x in rated_limits(robot))
     factors = tuple(float(x) for x in np.linspace(1 - TOLERANCE, 1 + TOLERANCE, points))
-    return Problem(robot, start, target, (lims[0], lims[1]), factors, measure)
+    loops = rated_servo(robot) if servo else None
+    return Problem(robot, start, target, (lims[0], lims[1]), factors, measure, servo=loops)
+
+
+def rated_servo(robot: RobotParams) -> tuple[Servo, Servo]:
+    """The (T, R) position loops of the rated method (``compare.rated_config``: the original
+    gains, the motors' inertia as the acceleration feed-forward)."""
+    from tools.studies.compare import RatedMove, nominal_schedule, rated_config
+
+    cfg, _ = rated_config(robot, RatedMove(1.0, 0.001, "none"), nominal_schedule(robot.name))
+    loops = [
+        Servo(a.kp, a.ki, a.kd, a.counts_per_rad, a.torque_per_unit, a.ff_inertia_kgm2 or 0.0)
+        for a in cfg.axes
+    ]
+    return loops[0], loops[1]
 
 
 # --- the independent check: the command through the arm, integrated on its own --------------------
@@ -471,6 +721,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stops", default="", help="comma-separated R stop counts (instead of --positions)")
     ap.add_argument("--jerk-fraction", type=float, default=1.0, help="T's jerk limit over its rating")
     ap.add_argument(
+        "--servo",
+        action="store_true",
+        help="model the motors' position loops (the rated method's PID, feed-forward), not perfect tracking",
+    )
+    ap.add_argument(
         "--ticks",
         default="",
         help="comma-separated move times (ticks) to solve at; 'budget' = 1.2 x the limit",
@@ -482,7 +737,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--play", action="store_true", help="play each command on the simulated robot (x0.8/1/1.2)"
     )
+    ap.add_argument(
+        "--table",
+        metavar="FILE",
+        help="design the controller's command table (the 'table' shaper) for --stops / --positions at "
+        "the first --ticks and write it to FILE (one robot)",
+    )
     args = ap.parse_args(argv)
+    if args.table:
+        if len(args.robots) != 1 or not args.ticks:
+            raise SystemExit("--table needs one robot and --ticks")
+        from tools.files import write_atomic
+
+        name = args.robots[0]
+        robot = get_robot(name)
+        pl = physical_limit_s(robot)
+        if pl is None:
+            raise SystemExit("physical_limit_s needs ruckig (the ruckig extra)")
+        tok = args.ticks.split(",")[0]
+        n = int(math.floor(TARGET_LIMIT_RATIO * pl / PERIOD_S + 1e-9)) if tok == "budget" else int(tok)
+        stops = [int(x) for x in args.stops.split(",")] if args.stops else _spread_stops(name, args.positions)
+        doc = design_table(name, stops, n, args.servo, args.points, log=lambda m: print(m, flush=True))
+        text = json.dumps(doc, indent=1)
+        write_atomic(args.table, lambda tmp: Path(tmp).write_text(text), backup=False)
+        print(f"wrote {args.table}: {len(stops)} destinations, {n} ticks", flush=True)
+        return 0
     for name in args.robots:
         robot = get_robot(name)
         pl = physical_limit_s(robot)
@@ -492,7 +771,7 @@ def main(argv: list[str] | None = None) -> int:
         lo = int(math.ceil(pl / PERIOD_S))
         stops = [int(x) for x in args.stops.split(",")] if args.stops else _spread_stops(name, args.positions)
         for stop in stops:
-            p = standard_problem(robot, stop, args.measure, args.points)
+            p = standard_problem(robot, stop, args.measure, args.points, servo=args.servo)
             if args.jerk_fraction != 1.0:
                 t = p.limits[0]
                 p = replace(p, limits=(replace(t, j_max=t.j_max * args.jerk_fraction), p.limits[1]))
@@ -544,66 +823,149 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-# --- playing the bound's command on the simulated robot ---------------------------------------
+# --- the command table: the bound's commands for the controller's "table" shaper ----------------
+
+#: The table file's format tag, and where the designed tables live (one per robot).
+TABLE_FORMAT = "scara-command-table/1"
+TABLES_DIR = Path(__file__).with_name("tables")
 
 
-@dataclass
-class TabulatedMove:
-    """A ``controller.shaping.ShapedMove`` that plays a command tick by tick (position, velocity,
-    acceleration at ticks 0..n; (target, 0, 0) from tick n on)."""
+def model_digest(robot: RobotParams) -> str:
+    """A digest of what a table's design read of the robot: its geometry, belts, motors and
+    effects (a table designed for other numbers is refused)."""
+    what = repr((robot.geometry, robot.belts, robot.motor_t, robot.motor_r, robot.effects))
+    return hashlib.sha256(what.encode()).hexdigest()[:16]
 
-    position: np.ndarray
-    velocity: np.ndarray
-    accel: np.ndarray
-    profile: object
 
-    @property
-    def ticks(self) -> int:
-        return len(self.position) - 1
+def table_entry(
+    stop_counts: int, cmd: Command, start: tuple[float, float], target: tuple[float, float]
+) -> dict:
+    """One destination of the table: its start and target (motor rad) and each axis's jerk per
+    tick, made to end exactly at rest on the target (the programme's equality rows hold to its
+    tolerance; the least-squares correction is a few 1e-9 of the rating)."""
+    n, dt = cmd.n, cmd.period_s
+    ma, mv, mp = integrators(n, dt)
+    ends = np.vstack([ma[-1], mv[-1], mp[-1]])
+    jerks = []
+    for i in range(2):
+        j = cmd.jerk[i]
+        want = np.array([0.0, 0.0, target[i] - start[i]])
+        j = j - ends.T @ np.linalg.solve(ends @ ends.T, ends @ j - want)
+        jerks.append([float(x) for x in j])
+    return {
+        "stop_counts": int(stop_counts),
+        "start_rad": [float(start[0]), float(start[1])],
+        "target_rad": [float(target[0]), float(target[1])],
+        "ticks": n,
+        "lp_residual_mm": round(cmd.residual_mm, 6),
+        "jerk_T": jerks[0],
+        "jerk_R": jerks[1],
+    }
 
-    @property
-    def raw_ticks(self) -> int:
-        return self.ticks
 
-    @property
-    def target(self) -> float:
-        return float(self.position[-1])
+def table_doc(robot: RobotParams, entries: list[dict], servo: bool, points: int) -> dict:
+    """The table file: the robot and the ratings it was designed for, how, and its entries."""
+    return {
+        "format": TABLE_FORMAT,
+        "robot": robot.name,
+        "model_digest": model_digest(robot),
+        "period_s": PERIOD_S,
+        "ratings": {
+            name: {"v_max": x.v_max, "a_max": x.a_max, "j_max": x.j_max}
+            for name, x in zip("TR", rated_limits(robot), strict=True)
+        },
+        "design": {"servo": servo, "conditions": points, "tolerance": TOLERANCE, "measure": "modal"},
+        "entries": entries,
+    }
 
-    def sample(self, k: int) -> tuple[float, float, float]:
-        if k >= self.ticks:
-            return (self.target, 0.0, 0.0)
-        k = max(k, 0)
-        return (float(self.position[k]), float(self.velocity[k]), float(self.accel[k]))
+
+def check_table(robot: RobotParams, doc: dict, source: str = "the table") -> None:
+    """Refuse a table that was not designed for ``robot`` (its name, model or ratings)."""
+    if doc.get("format") != TABLE_FORMAT:
+        raise ValueError(
+            f"{source}: not a command table (format {doc.get('format')!r}, want {TABLE_FORMAT!r})"
+        )
+    if doc.get("robot") != robot.name:
+        raise ValueError(f"{source} was designed for {doc.get('robot')!r}, not {robot.name!r}")
+    if doc.get("model_digest") != model_digest(robot):
+        raise ValueError(
+            f"{source} was designed for another {robot.name} model (digest {doc.get('model_digest')}, this "
+            f"one's {model_digest(robot)}): design it again (python -m tools.studies.robust_bound "
+            f"{robot.name} --table FILE)"
+        )
+    for name, x in zip("TR", rated_limits(robot), strict=True):
+        got = doc["ratings"][name]
+        for key, want in (("v_max", x.v_max), ("a_max", x.a_max), ("j_max", x.j_max)):
+            if not math.isclose(got[key], want, rel_tol=1e-9):
+                raise ValueError(
+                    f"{source}: axis {name} {key} {got[key]:.6g} is not {robot.name}'s rating {want:.6g}"
+                )
+
+
+def table_shaper(doc: dict, kernel: tuple[tuple[float, ...], tuple[float, ...]] | None = None) -> dict:
+    """The controller's ``[shaper]`` section that plays ``doc``'s entries ("table"), with
+    ``kernel`` (times, amplitudes) as the fallback for a destination it has no entry for."""
+    out: dict = {
+        "method": "table",
+        "table_period_s": doc["period_s"],
+        "table": [{k: e[k] for k in ("start_rad", "target_rad", "jerk_T", "jerk_R")} for e in doc["entries"]],
+    }
+    if kernel is not None:
+        out["kernel_times_s"], out["kernel_amplitudes"] = list(kernel[0]), list(kernel[1])
+    return out
+
+
+@functools.lru_cache(maxsize=4)
+def robot_table(robot_name: str) -> dict | None:
+    """The shipped table of ``robot_name`` (``TABLES_DIR``), checked against the robot; None if
+    there is none."""
+    path = TABLES_DIR / f"{robot_name}.json"
+    if not path.exists():
+        return None
+    doc = json.loads(path.read_text())
+    check_table(get_robot(robot_name), doc, str(path))
+    return doc
+
+
+def design_table(
+    robot_name: str, stops: list[int], ticks: int, servo: bool, points: int = BAND_POINTS, log=print
+) -> dict:
+    """The table of ``robot_name``'s standard move to each of ``stops``, each the quietest
+    command of ``ticks`` ticks."""
+    robot = get_robot(robot_name)
+    entries = []
+    for stop in stops:
+        p = standard_problem(robot, stop, "modal", points, servo=servo)
+        cmd = solve(p, ticks)
+        if cmd is None:
+            raise ValueError(f"{robot_name} stop {stop}: no command of {ticks} ticks within the ratings")
+        log(f"{robot_name} stop {stop}: {ticks} ticks, quietest residual {cmd.residual_mm:.4f} mm")
+        entries.append(table_entry(stop, cmd, p.start, p.target))
+    return table_doc(robot, entries, servo, points)
 
 
 def play(robot_name: str, stop_counts: int, cmd: Command, factor: float) -> tuple[float, float, float]:
-    """``cmd`` played by the controller on the simulated robot (servo, feed-forward of the
-    acceleration and of the tooth ripple, as the rated method runs; the belts' stiffness scaled by
-    ``factor``^2): (laser residual mm, belt share mm, time to settled s).
-
-    A measurement harness, not a controller feature: for this one run the loop's ``plan_move``
-    hands out the tabulated command instead of planning one (restored afterwards)."""
-    import controller.loop as loop
-    from controller.trajectory import plan_synchronized
+    """``cmd`` played by the controller on the simulated robot (the rated method's servo,
+    feed-forward of the acceleration and of the tooth ripple; the belts' stiffness scaled by
+    ``factor``^2), through the "table" shaper with ``cmd`` as its one entry: (laser residual mm,
+    belt share mm, time to settled s)."""
+    from controller import config as ccfg
     from tools.runners.simulated import simulate_move
     from tools.studies.compare import RatedMove, nominal_schedule, rated_config
 
     robot = get_robot(robot_name)
-    cfg, move = rated_config(robot, RatedMove(1.0, 0.001, "none"), nominal_schedule(robot_name))
+    base, move = rated_config(robot, RatedMove(1.0, 0.001, "none"), nominal_schedule(robot_name))
+    d = ccfg.to_dict(base)
+    start, target = standard_targets(robot, stop_counts, STANDARD_MOVE)
+    entry = table_entry(stop_counts, cmd, start, target)
+    d["shaper"] = table_shaper({"period_s": cmd.period_s, "entries": [entry]})
+    cfg = ccfg.from_dict(d)
     plant = replace(robot, belts=robot.belts.scaled(stiffness=factor * factor))
-    original = loop.plan_move
-
-    def tabulated(cfg_, starts, targets, limits=None):  # noqa: ANN001, ANN202 - plan_move's signature
-        raws = plan_synchronized(list(starts), targets, limits or loop.move_limits(cfg_, targets))
-        return [TabulatedMove(cmd.position[i], cmd.velocity[i], cmd.accel[i], raws[i]) for i in range(2)]
-
-    loop.plan_move = tabulated
-    try:
-        rec = simulate_move(plant, "original", stop_counts, move=move, cfg=cfg)
-    finally:
-        loop.plan_move = original
+    rec = simulate_move(plant, "original", stop_counts, move=move, cfg=cfg)
     if rec.faults:
         raise RuntimeError(f"{robot_name} stop {stop_counts} x{factor}: {rec.faults}")
+    if rec.shaper_note:
+        raise RuntimeError(f"{robot_name} stop {stop_counts} x{factor}: {rec.shaper_note}")
     res = rec.residual()
     belt = np.asarray(rec.laser_belt_mm[rec.completion_tick :]) if rec.laser_belt_mm is not None else None
     return (
