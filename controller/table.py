@@ -107,7 +107,7 @@ def _fits(entry: TableEntry, fitted: list[Fitted], limits: list[AxisLimits]) -> 
         for what, peak, limit in (("v", v, lim.v_max), ("a", a, lim.a_max), ("j", j, lim.j_max)):
             if s * peak > limit * (1 + LIMIT_SLACK):
                 scaled = s * peak
-                return f"axis {axis}: scaled by {s:.6g} the entry peaks at {what} {scaled:.6g} over {limit:.6g}"
+                return f"axis {axis} scaled by {s:.6g}: {what} {scaled:.6g} over {limit:.6g}"
     return ""
 
 

@@ -79,9 +79,43 @@ def shaped_config(method: str) -> ccfg.ControllerConfig:
         "schedule_f2_hz": [40.0, 35.0],
         "schedule_z2": [0.02, 0.02],
     }
-    if method == "kernel":  # a designed kernel is data: here a ZVD of the first mode's 17 Hz
+    if method in ("kernel", "table"):  # a designed kernel is data: here a ZVD of the first mode's 17 Hz
         d["shaper"] |= {
             "kernel_times_s": [0.0, 0.5 / 17.0, 1.0 / 17.0],
             "kernel_amplitudes": [0.25, 0.5, 0.25],
         }
+    if method == "table":  # one destination, (0, 20) -> (1, 30) rad; any other falls back to the kernel
+        d["shaper"] |= table_section()
     return ccfg.from_dict(d)
+
+
+#: The fixture table's one entry: from TABLE_START to TABLE_TARGET (rad), 370 ticks of 1 ms.
+TABLE_START = (0.0, 20.0)
+TABLE_TARGET = (1.0, 30.0)
+
+
+def table_jerk(distance: float, m: int = 30, cruise: int = 250, period_s: float = 0.001) -> list[float]:
+    """A rest-to-rest jerk per tick covering ``distance``: +j for m ticks, -j m, zero for
+    ``cruise``, -j m, +j m, j chosen so that its exact integral (the jerk held) is ``distance``."""
+    pattern = [1.0] * m + [-1.0] * m + [0.0] * cruise + [-1.0] * m + [1.0] * m
+    x = v = a = 0.0
+    for j in pattern:
+        x += v * period_s + a * period_s**2 / 2 + j * period_s**3 / 6
+        v += a * period_s + j * period_s**2 / 2
+        a += j * period_s
+    return [j * distance / x for j in pattern]
+
+
+def table_section() -> dict[str, Any]:
+    """The ``[shaper]`` keys of a one-entry table (``TABLE_START`` -> ``TABLE_TARGET``)."""
+    return {
+        "table_period_s": 0.001,
+        "table": [
+            {
+                "start_rad": list(TABLE_START),
+                "target_rad": list(TABLE_TARGET),
+                "jerk_T": table_jerk(TABLE_TARGET[0] - TABLE_START[0]),
+                "jerk_R": table_jerk(TABLE_TARGET[1] - TABLE_START[1]),
+            }
+        ],
+    }

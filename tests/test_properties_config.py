@@ -15,7 +15,7 @@ import math
 from typing import Any
 
 import pytest
-from controller_fixture import base_dict
+from controller_fixture import base_dict, table_section
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -44,6 +44,8 @@ REFERENCE: dict[str, dict[str, ccfg.KeySpec]] = {
         "schedule_z2": (list, 0.0, 0.99, False),
         "kernel_times_s": (list, 0.0, 10.0, False),
         "kernel_amplitudes": (list, 0.0, 1.0, False),
+        "table_period_s": (float, 0.0, 0.1, False),
+        "table_match_counts": (float, 0.0, 1e6, True),
     },
     "axis": {
         "kp": (float, 0.0, 10000.0, False),
@@ -228,6 +230,8 @@ def test_every_shaper_choice_is_accepted(method: str) -> None:
     }
     if method == "kernel":
         d["shaper"] |= {"kernel_times_s": [0.0, 0.03], "kernel_amplitudes": [0.5, 0.5]}
+    if method == "table":
+        d["shaper"] |= table_section()
     assert ccfg.from_dict(d).shaper.method == method
 
 

@@ -25,6 +25,7 @@ from controller.loop import (
     step,
 )
 from controller.shaping import AccelerationSmoother, InputShaped, Unshaped
+from controller.table import TableMove
 from controller.trajectory import AxisLimits
 
 CFG = example_config("original")
@@ -65,7 +66,7 @@ def test_position_limit_bound(axis: int, end: str, outside: bool) -> None:
 @pytest.mark.parametrize("method", [m for m in ccfg.SHAPER_CHOICES if m != "none"])
 def test_every_shaper_method_plans_its_own_kind_of_move(method: str) -> None:
     moves = plan_move(shaped_config(method), [0.0, 20.0], (1.0, 30.0))
-    want = Unshaped if method == "jerk" else InputShaped
+    want = Unshaped if method == "jerk" else TableMove if method == "table" else InputShaped
     assert len(moves) == 2 and all(type(m) is want for m in moves), (method, moves)
 
 

@@ -71,3 +71,22 @@ def test_samples_measure_is_the_weaker_and_longer_moves_are_quieter():
 
 def test_too_short_for_the_ratings_is_none():
     assert rb.solve(_problem(), 10) is None  # 4 rad at 314 rad/s needs 13 ticks
+
+
+def test_a_table_file_for_another_robot_or_model_is_refused():
+    """``check_table``: the table file names the robot, the model digest and the ratings it was
+    designed for; another robot, a changed model or other ratings are refused by name."""
+    from sim_backend.physics.robots import ROBOT2
+
+    doc = rb.table_doc(ROBOT1, [], servo=False, points=5)
+    rb.check_table(ROBOT1, doc)  # its own robot: accepted
+    with pytest.raises(ValueError, match="designed for 'robot1', not 'robot2'"):
+        rb.check_table(ROBOT2, doc)
+    stiffer = ROBOT1.with_effects(tooth_strength_nm=0.0)
+    with pytest.raises(ValueError, match="another robot1 model"):
+        rb.check_table(stiffer, doc)
+    doc["ratings"]["T"]["a_max"] *= 1.01
+    with pytest.raises(ValueError, match="axis T a_max"):
+        rb.check_table(ROBOT1, doc)
+    with pytest.raises(ValueError, match="not a command table"):
+        rb.check_table(ROBOT1, {"format": "something else"})

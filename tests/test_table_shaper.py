@@ -3,6 +3,7 @@ tick within the limits; a move it has no entry for falls back and says so; a tab
 match the controller is refused."""
 
 import pytest
+from controller_fixture import base_dict
 
 from controller import config as ccfg
 from controller.loop import (
@@ -18,7 +19,6 @@ from controller.loop import (
 from controller.shaping import InputShaped, Unshaped
 from controller.table import TableMove
 from controller.trajectory import AxisLimits
-from tests.controller_fixture import base_dict
 
 PERIOD = 0.001
 #: The fixture's limits (both axes): v 200 rad/s, a 2500 rad/s^2, j 50000 rad/s^3.
@@ -156,7 +156,7 @@ def test_an_entry_over_the_planned_limits_is_not_played():
     cfg = ccfg.from_dict(table_dict())
     tight = [AxisLimits(V, 0.7 * A, J), AxisLimits(V, A, J)]  # a drive that passes lower limits
     moves, note = plan_move_noted(cfg, list(START), TARGET, tight)
-    assert "table entry 0 not played" in note and "a 2000" in note
+    assert "table entry 0 not played" in note and "a 2000 over 1750" in note
     assert all(isinstance(m, InputShaped) for m in moves)
 
 

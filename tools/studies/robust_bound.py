@@ -113,6 +113,9 @@ class Problem:
     #: (the motors follow the command exactly).  With them the programme's arm is driven by
     #: what the motors do, not by what they are told (``servo_maps``).
     servo: tuple[Servo, Servo] | None = None
+    #: Where in each tick the perfect-tracking model reads the arm's matrices: "mid" (R's
+    #: path at the tick's midpoint) or "start" (at its start, as the simulator's plant holds them).
+    phi_at: str = "mid"
 
 
 @dataclass(frozen=True)
@@ -227,7 +230,9 @@ class ServoMaps:
 
 
 #: Ticks the command is held at the target before the belts' modes are read (``servo_maps``).
-SERVO_SETTLE_TICKS = 100
+SERVO_SETTLE_TICKS = 60
+#: The transient's laser is bounded at every SERVO_SAMPLE_TICKS-th tick of it.
+SERVO_SAMPLE_TICKS = 2
 
 
 def _plant(p: Problem, factor: float, dt: float):  # noqa: ANN202 - the simulator's Plant
@@ -314,8 +319,9 @@ def servo_maps(p: Problem, phis: np.ndarray, factor: float) -> ServoMaps:
     end, _, _ = _closed_loop(p, factor, np.array([phi_end]), dt)
     full = _laser_row_closed(p, npl, nz)
     samples, m = [], np.eye(nz)
-    for _ in range(SERVO_SETTLE_TICKS):  # the laser at each tick of the servo's transient
-        samples.append(full @ m)
+    for j in range(SERVO_SETTLE_TICKS):  # the laser at the ticks of the servo's transient
+        if j % SERVO_SAMPLE_TICKS == 0:
+            samples.append(full @ m)
         m = end[0] @ m
     # then the belts' free modes (the plant's arm block with the motors at rest), their laser
     # share, read from the state SERVO_SETTLE_TICKS on (m = Phi_end^H)
@@ -360,7 +366,8 @@ def _solve(p: Problem, n: int) -> Command | None:
     r_acc, r_pos = ma @ r_jerk, p.start[1] + mp @ r_jerk
     if np.max(np.abs(r_acc)) > p.limits[1].a_max or np.max(np.abs(mv @ r_jerk)) > p.limits[1].v_max:
         return None
-    phis = np.array([p.robot.phi(float(r)) for r in 0.5 * (r_pos[:-1] + r_pos[1:])])
+    at = r_pos[:-1] if p.phi_at == "start" else 0.5 * (r_pos[:-1] + r_pos[1:])
+    phis = np.array([p.robot.phi(float(r)) for r in at])
     phi_end = p.robot.phi(p.target[1])
     lim = p.limits[0]
     off_u, off_a, off_v, off_p = 0, n, 2 * n + 1, 3 * n + 2
@@ -601,6 +608,7 @@ def standard_problem(
     measure: str = "modal",
     points: int = BAND_POINTS,
     servo: bool = False,
+    phi_at: str = "mid",
 ) -> Problem:
     """The standard move to ``stop_counts`` at the robot's ratings (``servo``: with the rated
     method's position loops, ``rated_servo``)."""
@@ -608,7 +616,7 @@ def standard_problem(
     lims = tuple(Limits(x.v_max, x.a_max, x.j_max) for x in rated_limits(robot))
     factors = tuple(float(x) for x in np.linspace(1 - TOLERANCE, 1 + TOLERANCE, points))
     loops = rated_servo(robot) if servo else None
-    return Problem(robot, start, target, (lims[0], lims[1]), factors, measure, servo=loops)
+    return Problem(robot, start, target, (lims[0], lims[1]), factors, measure, servo=loops, phi_at=phi_at)
 
 
 def rated_servo(robot: RobotParams) -> tuple[Servo, Servo]:
@@ -738,6 +746,12 @@ def main(argv: list[str] | None = None) -> int:
         "--play", action="store_true", help="play each command on the simulated robot (x0.8/1/1.2)"
     )
     ap.add_argument(
+        "--phi-at",
+        choices=("mid", "start"),
+        default="mid",
+        help="the perfect-tracking model's arm matrices at each tick's midpoint or start (the plant's)",
+    )
+    ap.add_argument(
         "--table",
         metavar="FILE",
         help="design the controller's command table (the 'table' shaper) for --stops / --positions at "
@@ -757,7 +771,9 @@ def main(argv: list[str] | None = None) -> int:
         tok = args.ticks.split(",")[0]
         n = int(math.floor(TARGET_LIMIT_RATIO * pl / PERIOD_S + 1e-9)) if tok == "budget" else int(tok)
         stops = [int(x) for x in args.stops.split(",")] if args.stops else _spread_stops(name, args.positions)
-        doc = design_table(name, stops, n, args.servo, args.points, log=lambda m: print(m, flush=True))
+        doc = design_table(
+            name, stops, n, args.servo, args.points, log=lambda m: print(m, flush=True), phi_at=args.phi_at
+        )
         text = json.dumps(doc, indent=1)
         write_atomic(args.table, lambda tmp: Path(tmp).write_text(text), backup=False)
         print(f"wrote {args.table}: {len(stops)} destinations, {n} ticks", flush=True)
@@ -771,7 +787,7 @@ def main(argv: list[str] | None = None) -> int:
         lo = int(math.ceil(pl / PERIOD_S))
         stops = [int(x) for x in args.stops.split(",")] if args.stops else _spread_stops(name, args.positions)
         for stop in stops:
-            p = standard_problem(robot, stop, args.measure, args.points, servo=args.servo)
+            p = standard_problem(robot, stop, args.measure, args.points, servo=args.servo, phi_at=args.phi_at)
             if args.jerk_fraction != 1.0:
                 t = p.limits[0]
                 p = replace(p, limits=(replace(t, j_max=t.j_max * args.jerk_fraction), p.limits[1]))
@@ -863,7 +879,7 @@ def table_entry(
     }
 
 
-def table_doc(robot: RobotParams, entries: list[dict], servo: bool, points: int) -> dict:
+def table_doc(robot: RobotParams, entries: list[dict], servo: bool, points: int, phi_at: str = "mid") -> dict:
     """The table file: the robot and the ratings it was designed for, how, and its entries."""
     return {
         "format": TABLE_FORMAT,
@@ -874,7 +890,13 @@ def table_doc(robot: RobotParams, entries: list[dict], servo: bool, points: int)
             name: {"v_max": x.v_max, "a_max": x.a_max, "j_max": x.j_max}
             for name, x in zip("TR", rated_limits(robot), strict=True)
         },
-        "design": {"servo": servo, "conditions": points, "tolerance": TOLERANCE, "measure": "modal"},
+        "design": {
+            "servo": servo,
+            "phi_at": phi_at,
+            "conditions": points,
+            "tolerance": TOLERANCE,
+            "measure": "modal",
+        },
         "entries": entries,
     }
 
@@ -928,20 +950,26 @@ def robot_table(robot_name: str) -> dict | None:
 
 
 def design_table(
-    robot_name: str, stops: list[int], ticks: int, servo: bool, points: int = BAND_POINTS, log=print
+    robot_name: str,
+    stops: list[int],
+    ticks: int,
+    servo: bool,
+    points: int = BAND_POINTS,
+    log=print,
+    phi_at: str = "mid",
 ) -> dict:
     """The table of ``robot_name``'s standard move to each of ``stops``, each the quietest
     command of ``ticks`` ticks."""
     robot = get_robot(robot_name)
     entries = []
     for stop in stops:
-        p = standard_problem(robot, stop, "modal", points, servo=servo)
+        p = standard_problem(robot, stop, "modal", points, servo=servo, phi_at=phi_at)
         cmd = solve(p, ticks)
         if cmd is None:
             raise ValueError(f"{robot_name} stop {stop}: no command of {ticks} ticks within the ratings")
         log(f"{robot_name} stop {stop}: {ticks} ticks, quietest residual {cmd.residual_mm:.4f} mm")
         entries.append(table_entry(stop, cmd, p.start, p.target))
-    return table_doc(robot, entries, servo, points)
+    return table_doc(robot, entries, servo, points, phi_at)
 
 
 def play(robot_name: str, stop_counts: int, cmd: Command, factor: float) -> tuple[float, float, float]:
