@@ -175,6 +175,7 @@ def test_the_choice_is_the_shortest_kernel_within_the_residual_target(monkeypatc
 
     monkeypatch.setattr(compare, "rated_kernel_of", lambda robot, spec: None)  # no design: faked runs
     monkeypatch.setattr(compare, "_warm", lambda jobs: None)  # no plant to warm for faked runs
+    monkeypatch.setattr(compare, "has_table", lambda robot: False)  # the kernels' bisection alone
     cands = [c.name for c in compare.rated_candidates("robot1")]
     assert len(cands) == 9
     # the residual falls as the kernel lengthens: over the target before ``first_within``
@@ -191,6 +192,31 @@ def test_the_choice_is_the_shortest_kernel_within_the_residual_target(monkeypatc
         assert best.name == min(seen, key=lambda m: values[m][::-1])
     assert len(seen) <= math.ceil(math.log2(len(cands) + 1))  # a bisection, not the whole family
     assert [r["method"] for r in table] == [m for m in cands if m in seen]
+
+
+@pytest.mark.parametrize("table_within", [True, False])
+def test_the_chooser_takes_the_table_when_it_is_within(monkeypatch, table_within):
+    """With a command table the chooser runs it first: within the residual target it is the
+    choice and no kernel runs; otherwise the kernels' bisection follows as without it."""
+    from tools.studies import compare
+
+    monkeypatch.setattr(compare, "rated_kernel_of", lambda robot, spec: None)
+    monkeypatch.setattr(compare, "rated_config", lambda robot, spec, schedule: None)  # no table read
+    monkeypatch.setattr(compare, "_warm", lambda jobs: None)
+    monkeypatch.setattr(compare, "has_table", lambda robot: True)
+    table = compare.RatedMove(1.0, 0.001, compare.TABLE_SHAPER).name
+    cands = [c.name for c in compare.rated_candidates("robot1")]
+    limit = compare.TARGET_RESIDUAL_MM
+    values = {table: (0.6, limit if table_within else 1.01 * limit)}
+    values |= {m: (0.62 + 0.01 * i, limit) for i, m in enumerate(cands)}  # every kernel within
+    seen: list[str] = []
+    monkeypatch.setattr(compare, "map_jobs", _fake_rows(values, seen))
+    best, rows = compare.choose_rated("robot1", positions=2)
+    if table_within:
+        assert best.shaper == compare.TABLE_SHAPER and seen == [table]
+    else:
+        assert best.name == cands[0] and seen[0] == table and len(seen) > 1
+    assert rows[0]["method"] == table
 
 
 def test_targets_at_their_boundaries():

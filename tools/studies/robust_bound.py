@@ -746,6 +746,12 @@ def main(argv: list[str] | None = None) -> int:
         "--play", action="store_true", help="play each command on the simulated robot (x0.8/1/1.2)"
     )
     ap.add_argument(
+        "--match-counts",
+        type=float,
+        default=1.0,
+        help="with --table: a move within this many counts of an entry's start and target plays it",
+    )
+    ap.add_argument(
         "--phi-at",
         choices=("mid", "start"),
         default="mid",
@@ -772,7 +778,14 @@ def main(argv: list[str] | None = None) -> int:
         n = int(math.floor(TARGET_LIMIT_RATIO * pl / PERIOD_S + 1e-9)) if tok == "budget" else int(tok)
         stops = [int(x) for x in args.stops.split(",")] if args.stops else _spread_stops(name, args.positions)
         doc = design_table(
-            name, stops, n, args.servo, args.points, log=lambda m: print(m, flush=True), phi_at=args.phi_at
+            name,
+            stops,
+            n,
+            args.servo,
+            args.points,
+            log=lambda m: print(m, flush=True),
+            phi_at=args.phi_at,
+            match_counts=args.match_counts,
         )
         text = json.dumps(doc, indent=1)
         write_atomic(args.table, lambda tmp: Path(tmp).write_text(text), backup=False)
@@ -879,8 +892,16 @@ def table_entry(
     }
 
 
-def table_doc(robot: RobotParams, entries: list[dict], servo: bool, points: int, phi_at: str = "mid") -> dict:
-    """The table file: the robot and the ratings it was designed for, how, and its entries."""
+def table_doc(
+    robot: RobotParams,
+    entries: list[dict],
+    servo: bool,
+    points: int,
+    phi_at: str = "mid",
+    match_counts: float = 1.0,
+) -> dict:
+    """The table file: the robot and the ratings it was designed for, how, its entries, and how
+    far (counts) from an entry's start and target a move may be and still play it."""
     return {
         "format": TABLE_FORMAT,
         "robot": robot.name,
@@ -897,6 +918,7 @@ def table_doc(robot: RobotParams, entries: list[dict], servo: bool, points: int,
             "tolerance": TOLERANCE,
             "measure": "modal",
         },
+        "match_counts": match_counts,
         "entries": entries,
     }
 
@@ -930,6 +952,7 @@ def table_shaper(doc: dict, kernel: tuple[tuple[float, ...], tuple[float, ...]] 
     out: dict = {
         "method": "table",
         "table_period_s": doc["period_s"],
+        "table_match_counts": doc.get("match_counts", 1.0),
         "table": [{k: e[k] for k in ("start_rad", "target_rad", "jerk_T", "jerk_R")} for e in doc["entries"]],
     }
     if kernel is not None:
@@ -957,6 +980,7 @@ def design_table(
     points: int = BAND_POINTS,
     log=print,
     phi_at: str = "mid",
+    match_counts: float = 1.0,
 ) -> dict:
     """The table of ``robot_name``'s standard move to each of ``stops``, each the quietest
     command of ``ticks`` ticks."""
@@ -969,7 +993,7 @@ def design_table(
             raise ValueError(f"{robot_name} stop {stop}: no command of {ticks} ticks within the ratings")
         log(f"{robot_name} stop {stop}: {ticks} ticks, quietest residual {cmd.residual_mm:.4f} mm")
         entries.append(table_entry(stop, cmd, p.start, p.target))
-    return table_doc(robot, entries, servo, points, phi_at)
+    return table_doc(robot, entries, servo, points, phi_at, match_counts)
 
 
 def play(robot_name: str, stop_counts: int, cmd: Command, factor: float) -> tuple[float, float, float]:
