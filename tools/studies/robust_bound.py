@@ -746,6 +746,11 @@ def main(argv: list[str] | None = None) -> int:
         "--play", action="store_true", help="play each command on the simulated robot (x0.8/1/1.2)"
     )
     ap.add_argument(
+        "--model-check",
+        action="store_true",
+        help="the closed-loop model run forward on each command against the simulated robot (nominal)",
+    )
+    ap.add_argument(
         "--match-counts",
         type=float,
         default=1.0,
@@ -836,6 +841,18 @@ def main(argv: list[str] | None = None) -> int:
                         + " ".join(f"{k} {v:.3f}" for k, v in limit_ratios(p, cmd).items()),
                         flush=True,
                     )
+            if args.model_check:
+                for what, cmd in cmds:
+                    for at in ("mid", "start"):
+                        mc = model_check(name, stop, cmd, at)
+                        print(
+                            f"  model check {what} (closed loop, phi at the tick's {at}): belt share rms "
+                            f"difference during the move {mc['rms_during_mm']:.4f} mm (peak "
+                            f"{mc['peak_during_mm']:.2f}); peak to peak from {SERVO_SETTLE_TICKS} ms after "
+                            f"completion: model {mc['model_after_ptp_mm']:.4f}, played "
+                            f"{mc['played_after_ptp_mm']:.4f} mm",
+                            flush=True,
+                        )
             if args.play:
                 for what, cmd in cmds:
                     runs = [play(name, stop, cmd, s) for s in (0.8, 1.0, 1.2)]
@@ -994,6 +1011,62 @@ def design_table(
         log(f"{robot_name} stop {stop}: {ticks} ticks, quietest residual {cmd.residual_mm:.4f} mm")
         entries.append(table_entry(stop, cmd, p.start, p.target))
     return table_doc(robot, entries, servo, points, phi_at, match_counts)
+
+
+def model_check(robot_name: str, stop_counts: int, cmd: Command, phi_at: str = "start") -> dict[str, float]:
+    """The closed-loop model (``servo_maps``' matrices, R's angle at each tick's ``phi_at``) run
+    forward on ``cmd`` against the simulated robot playing it (nominal belts, the table shaper):
+    the belt share's rms difference during the move (mm, the model one tick behind the record's
+    samples, which follow each tick's sync), and the peak to peak of both from
+    ``SERVO_SETTLE_TICKS`` after completion for 0.3 s (mm)."""
+    from controller import config as ccfg
+    from tools.runners.simulated import simulate_move
+    from tools.studies.compare import RatedMove, nominal_schedule, rated_config
+
+    robot = get_robot(robot_name)
+    p = standard_problem(robot, stop_counts, servo=True)
+    rs = cmd.position[1, :-1] if phi_at == "start" else 0.5 * (cmd.position[1, :-1] + cmd.position[1, 1:])
+    phi_m, gam, npl = _closed_loop(p, 1.0, np.array([robot.phi(float(r)) for r in rs]), cmd.period_s)
+    nz = phi_m.shape[1]
+    z = np.zeros(nz)
+    z[0], z[2] = p.start[0] - p.target[0], p.start[1] - p.target[1]
+    belt = _laser_row_closed(p, npl, nz)
+    belt[0] = belt[2] = 0.0  # the belts' share only
+    ys = []
+    for k in range(cmd.n):
+        u = [
+            cmd.position[0, k] - p.target[0],
+            cmd.position[1, k] - p.target[1],
+            cmd.accel[0, k],
+            cmd.accel[1, k],
+        ]
+        z = phi_m[k] @ z + gam[k] @ np.array(u)
+        ys.append(float(belt @ z))
+    end, _, _ = _closed_loop(p, 1.0, np.array([robot.phi(p.target[1])]), cmd.period_s)
+    tail = int(round(0.3 / cmd.period_s))
+    for _ in range(SERVO_SETTLE_TICKS + tail):
+        z = end[0] @ z
+        ys.append(float(belt @ z))
+    base, move = rated_config(robot, RatedMove(1.0, 0.001, "none"), nominal_schedule(robot_name))
+    d = ccfg.to_dict(base)
+    d["shaper"] = table_shaper(
+        {"period_s": cmd.period_s, "entries": [table_entry(stop_counts, cmd, p.start, p.target)]}
+    )
+    rec = simulate_move(robot, "original", stop_counts, move=move, cfg=ccfg.from_dict(d))
+    if rec.laser_belt_mm is None or rec.faults or rec.shaper_note:
+        raise RuntimeError(
+            f"{robot_name} stop {stop_counts}: {rec.faults or rec.shaper_note or 'no belt channel'}"
+        )
+    sim = np.asarray(rec.laser_belt_mm)
+    first = rec.completion_tick - cmd.n - 1  # the record's sample of the model's tick 0
+    during = sim[first + 1 : first + 1 + cmd.n] - np.array(ys[: cmd.n])
+    after = rec.completion_tick - 1 + SERVO_SETTLE_TICKS
+    return {
+        "rms_during_mm": float(np.sqrt(np.mean(during**2))),
+        "peak_during_mm": float(np.max(np.abs(sim[first + 1 : first + 1 + cmd.n]))),
+        "model_after_ptp_mm": float(np.ptp(ys[cmd.n + SERVO_SETTLE_TICKS :])),
+        "played_after_ptp_mm": float(np.ptp(sim[after : after + tail])),
+    }
 
 
 def play(robot_name: str, stop_counts: int, cmd: Command, factor: float) -> tuple[float, float, float]:
