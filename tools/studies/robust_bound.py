@@ -1059,11 +1059,11 @@ def model_check(robot_name: str, stop_counts: int, cmd: Command, phi_at: str = "
         )
     sim = np.asarray(rec.laser_belt_mm)
     first = rec.completion_tick - cmd.n - 1  # the record's sample of the model's tick 0
-    during = sim[first + 1 : first + 1 + cmd.n] - np.array(ys[: cmd.n])
+    during = sim[first : first + cmd.n] - np.array(ys[: cmd.n])
     after = rec.completion_tick - 1 + SERVO_SETTLE_TICKS
     return {
         "rms_during_mm": float(np.sqrt(np.mean(during**2))),
-        "peak_during_mm": float(np.max(np.abs(sim[first + 1 : first + 1 + cmd.n]))),
+        "peak_during_mm": float(np.max(np.abs(sim[first : first + cmd.n]))),
         "model_after_ptp_mm": float(np.ptp(ys[cmd.n + SERVO_SETTLE_TICKS :])),
         "played_after_ptp_mm": float(np.ptp(sim[after : after + tail])),
     }
