@@ -41,8 +41,14 @@ bound on the shortest move of this kind.  Not in the model: the servo's tracking
 tooth ripple, the motors' friction and the arm's reaction on them; ``play`` runs the command on
 the simulated robot, where they are.
 
-``python -m tools.studies.robust_bound ROBOT... [--ticks budget,N] [--span-ms MS] [--check] [--play]``
-(docs/shaping.md).
+With ``servo`` (``--servo``) the arm is driven by the closed loop instead (``servo_maps``: the
+plant's exact zero-order hold closed by the servo card's PID and the feed-forward), and the laser
+is bounded through the servo's transient after the move as well.  ``table_entry`` /
+``design_table`` (``--table FILE``) write the commands as the controller's "table" shaper reads
+them (``controller/table.py``); ``play`` plays a command through that shaper.
+
+``python -m tools.studies.robust_bound ROBOT... [--ticks budget,N] [--span-ms MS] [--check] [--play]
+[--model-check] [--servo] [--table FILE --match-counts M]`` (docs/shaping.md).
 """
 
 from __future__ import annotations
@@ -116,6 +122,8 @@ class Problem:
     #: Where in each tick the perfect-tracking model reads the arm's matrices: "mid" (R's
     #: path at the tick's midpoint) or "start" (at its start, as the simulator's plant holds them).
     phi_at: str = "mid"
+    #: R's quintic lasts this many ticks from the start, then R rests (0: the whole move).
+    r_ticks: int = 0
 
 
 @dataclass(frozen=True)
@@ -337,17 +345,20 @@ def servo_maps(p: Problem, phis: np.ndarray, factor: float) -> ServoMaps:
     return ServoMaps(resp, w, crow @ m, np.array(samples))
 
 
-def r_command(distance: float, n: int, dt: float) -> np.ndarray:
+def r_command(distance: float, n: int, dt: float, ticks: int = 0) -> np.ndarray:
     """R's jerk over n ticks (held over each): the quintic rest-to-rest path's jerk at the tick
     midpoints, projected so that the acceleration and velocity end at zero, scaled to ``distance``.
     Its spectrum falls as 1/f^3 past 1/T: at the belt modes over a half-second move it leaves
-    micrometres (``simulate_arm`` measures it), and T's command is designed around it."""
-    s = (np.arange(n) + 0.5) / n
+    micrometres (``simulate_arm`` measures it), and T's command is designed around it.  With
+    ``ticks`` (0 < ticks < n) R's quintic lasts that long from the start, then R rests."""
+    m = ticks if 0 < ticks < n else n
+    s = (np.arange(m) + 0.5) / m
     jerk = 60 - 360 * s + 360 * s * s  # d^3/ds^3 of 10 s^3 - 15 s^4 + 6 s^5
-    ma, mv, mp = integrators(n, dt)
+    ma, mv, mp = integrators(m, dt)
     ends = np.vstack([ma[-1], mv[-1]])
     jerk = jerk - ends.T @ np.linalg.solve(ends @ ends.T, ends @ jerk)
-    return jerk * distance / float(mp[-1] @ jerk)
+    jerk = jerk * distance / float(mp[-1] @ jerk)
+    return np.concatenate([jerk, np.zeros(n - m)])
 
 
 def _solve(p: Problem, n: int) -> Command | None:
@@ -362,7 +373,7 @@ def _solve(p: Problem, n: int) -> Command | None:
     dt = p.period_s
     g = rigid_jacobian(p.robot)
     ma, mv, mp = integrators(n, dt)
-    r_jerk = r_command(p.target[1] - p.start[1], n, dt)
+    r_jerk = r_command(p.target[1] - p.start[1], n, dt, p.r_ticks)
     r_acc, r_pos = ma @ r_jerk, p.start[1] + mp @ r_jerk
     if np.max(np.abs(r_acc)) > p.limits[1].a_max or np.max(np.abs(mv @ r_jerk)) > p.limits[1].v_max:
         return None
