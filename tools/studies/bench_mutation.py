@@ -79,6 +79,7 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             "tests/test_shaped_state.py",
             "tests/test_controller_edges.py",
         ),
+        "controller/table.py": ("tests/test_table_shaper.py", "tests/test_properties_loop.py"),
         "controller/trajectory.py": (
             "tests/test_trajectory.py",
             "tests/test_smoother.py",
