@@ -46,7 +46,9 @@ def _propagate(form: str, steps, x0s) -> list[np.ndarray]:
 def test_propagate_is_the_loop_form(form: str, case: str) -> None:
     rng = np.random.default_rng([SEED, len(case)])
     st, x0 = example_steps(rng, runs=5, samples=600, **CASES[case])
-    other, x1 = example_steps(rng, runs=3, samples=600, **CASES[case])
+    # another friction smoothing in the same batch (as the fit's probe of eps makes it)
+    eps = float(np.exp(rng.uniform(*np.log(extensions.FRICTION_EPS_RANGE_RAD_S))))
+    other, x1 = example_steps(rng, runs=3, samples=600, eps=eps, **CASES[case])
     steps, x0s = [st, st, other], [x0, x0 * 1.001, x1]  # a batch as a Jacobian makes it
     got = _propagate(form, steps, x0s)
     ref = propagate_loop_form(steps, x0s)

@@ -45,7 +45,7 @@ def loop_form(
     kk: np.ndarray,
     use_f: bool,
     use_k: bool,
-    eps: float,
+    eps: np.ndarray,
 ) -> None:
     """The former ``extensions._loop``: runs-first states, two batched ``matmul`` per substep."""
     n = hist.shape[0]
@@ -59,7 +59,7 @@ def loop_form(
             if use_f or use_k:
                 tq = np.zeros((x.shape[0], 2))
                 if use_f:
-                    tq -= fk * np.tanh(x[:, 0:2] / eps)
+                    tq -= fk * np.tanh(x[:, 0:2] / eps[:, None])
                 if use_k:
                     q = x[:, 2:4]
                     tq -= kk * q * q * q
@@ -88,7 +88,7 @@ def propagate_loop_form(steps: list[extensions._Step], x0s: list[np.ndarray]) ->
             kk,
             bool(np.any(fk)),
             bool(np.any(kk)),
-            extensions.FRICTION_SMOOTHING_RAD_S,
+            np.concatenate([st.fe for st in steps]),
         )
     lost = np.logical_or.accumulate(~np.isfinite(hist) | (np.abs(hist) > extensions.DIVERGED_STATE), axis=0)
     hist[lost] = extensions.DIVERGED_RAD
@@ -109,6 +109,7 @@ def example_steps(
     kappa: float = 1e5,
     extra_mode: bool = False,
     inputs: bool = True,
+    eps: float = 1e-3,
 ) -> tuple[extensions._Step, np.ndarray]:
     """One batch of the nonlinear simulation as a diagnosis builds it (``_step_matrices``): the
     paper's arm at scattered stop angles, belts within 15 % of the identified ones, random torques
@@ -133,7 +134,7 @@ def example_steps(
         [scale * rng.standard_normal((runs, s)), 1e-2 * rng.standard_normal((runs, 4 if s == 4 else 8))],
         axis=1,
     )
-    st = extensions._step_matrices(base, spec, decay, lin, theta, friction, kappa)
+    st = extensions._step_matrices(base, spec, decay, lin, theta, friction, kappa, eps)
     return st, lin[:, :s]
 
 

@@ -231,7 +231,7 @@ def _finding(effect: str, c: Comparison, st: Statistic, final: FittedModel) -> F
     if effect == "tooth_engagement":
         params: dict[str, Any] = {"period_counts": round(float(c.params["period_counts"]), 2)}
     elif effect == "coulomb_friction":
-        params = {"friction_nm": p["friction_nm"]}
+        params = {"friction_nm": p["friction_nm"], "friction_smoothing_rad_s": p["friction_smoothing_rad_s"]}
     elif effect == "cubic_stiffness":
         params = {"kappa_per_rad2": p["kappa_per_rad2"]}
     elif effect == "extra_mode":

@@ -29,7 +29,7 @@ def euler(
     use_f: bool,
     use_k: bool,
     use_drive: bool,
-    eps: float,
+    eps: np.ndarray,
     substeps: int,
     diverged_state: float,
     diverged_value: float,
@@ -38,7 +38,7 @@ def euler(
 
     Every array runs-last (the batch's simulations along the last, contiguous axis): x (s, runs)
     initial states; out (n, o, runs); c (o, s, runs); drive (n, s, runs); adt (s, s, runs);
-    bqt (2, s, runs); fk, kk (2, runs).  Without ``use_drive`` (no inputs: a zero drive) ``drive``
+    bqt (2, s, runs); fk, kk (2, runs); eps (runs,) the friction's smoothing.  Without ``use_drive`` (no inputs: a zero drive) ``drive``
     is not read.  Each innermost loop walks the runs of one row, which the
     compiler turns into vector instructions (the runs are independent); per run the arithmetic is
     the run-by-run loop's, in its order.  A state component that is not finite or beyond
@@ -91,8 +91,8 @@ def euler(
                 if use_f:
                     f0, f1, v0, v1 = fk[0], fk[1], xs[0], xs[1]
                     for r in range(nb):
-                        t0[r] -= f0[r] * math.tanh(v0[r] / eps)
-                        t1[r] -= f1[r] * math.tanh(v1[r] / eps)
+                        t0[r] -= f0[r] * math.tanh(v0[r] / eps[r])
+                        t1[r] -= f1[r] * math.tanh(v1[r] / eps[r])
                 if use_k:
                     k0, k1, q0, q1 = kk[0], kk[1], xs[2], xs[3]
                     for r in range(nb):

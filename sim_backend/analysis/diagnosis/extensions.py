@@ -9,8 +9,8 @@ Linear extensions (solved by variable projection like the baseline, ``identify.f
 Nonlinear extensions (output-error fit of the global parameters and each training run's
 initial state; exponential Euler with the nonlinear torques held over dt / NONLINEAR_SUBSTEPS):
 
-* ``coulomb_friction`` -- a dry-friction torque F_j tanh(q_j' / eps) on each joint (eps is the
-  plant's ``FRICTION_SMOOTHING_RAD_S``);
+* ``coulomb_friction`` -- a dry-friction torque F_j tanh(q_j' / eps) on each joint; F_j and the
+  smoothing eps (one for the arm, within ``FRICTION_EPS_RANGE_RAD_S``) are fitted;
 * ``cubic_stiffness`` -- belt torque k_j q_j (1 + kappa q_j^2).
 
 Every extension is built on ``arm.state_matrix`` (Eq. 6 in one place). A fitted model's
@@ -42,7 +42,6 @@ from sim_backend.analysis.identify import (
     stack_y,
 )
 from sim_backend.physics.arm import ArmGeometry, BeltParams, inverse_mass_matrices, state_matrix
-from sim_backend.physics.plant import FRICTION_SMOOTHING_RAD_S
 
 DECIMATE = 3  # the nonlinear fit compares every third sample (the simulation runs at every one)
 # Exponential Euler at dt/4 in the extended nonlinear model. With the true belts and friction of
@@ -59,6 +58,16 @@ DIVERGED_RAD = 1.0  # a diverged simulation's output: far off any record (micro-
 DIVERGED_STATE = 1e3  # a state beyond this (rad, rad/s) has run away: the simulation diverged
 KAPPA_SCALE = 1e5  # rad^-2 per unit of the fitted parameter
 FRICTION_SCALE = 1e-3  # N m per unit of the fitted parameter
+# The friction's smoothing eps (rad/s) is fitted with its level, log eps bounded to this range by
+# a tanh (its fitted parameter 0 is the range's geometric middle, 4.5e-4). It was the simulator's
+# own 1e-3 rad/s; the independent plant smooths at 2e-4, and at 1e-3 what the model lacked
+# there took a false extra mode beside the friction (independent set 446365988). Above 1e-2 rad/s
+# (the order of the arm's peak joint velocity at the start of a record: 1e-4 rad at 20 Hz) the
+# smoothed friction is a viscous damper, not dry friction; below 2e-5 the explicit step does not
+# resolve it (the friction held over dt / NONLINEAR_SUBSTEPS turns a joint's velocity by
+# h F / J, about 3e-5 rad/s for 2.5e-4 s, 7e-4 N m and 0.006 kg m^2: it chatters about zero).
+FRICTION_EPS_RANGE_RAD_S = (2e-5, 1e-2)
+EPS_GRID = 7  # starting smoothings tried after the friction levels are fitted (spread in log eps)
 # The smallest scale of an input coefficient (an offset: rad/s^2; a torque gain is ~1e2): a
 # column of zeros (offsets of a set without static torque) must still be probed and stepped.
 INPUT_COEF_FLOOR = 1e-3
@@ -125,6 +134,7 @@ class FittedModel:
     theta: np.ndarray  # the linear part: log(c1, c2, k1, k2) [, dm] [, log f, log zeta]
     friction: tuple[float, float] = (0.0, 0.0)  # N m on theta2, thetat
     kappa: float = 0.0  # rad^-2
+    friction_eps: float = math.sqrt(FRICTION_EPS_RANGE_RAD_S[0] * FRICTION_EPS_RANGE_RAD_S[1])  # rad/s, fitted
     lin_train: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)), repr=False)
 
     @property
@@ -152,6 +162,7 @@ class FittedModel:
             out["extra_mode_hz"], out["extra_mode_damping"] = self.extra_mode
         if self.spec.coulomb:
             out["friction_nm"] = {"theta2": self.friction[0], "thetat": self.friction[1]}
+            out["friction_smoothing_rad_s"] = self.friction_eps
         if self.spec.cubic:
             out["kappa_per_rad2"] = self.kappa
         return out
@@ -303,6 +314,7 @@ class _Step:
     c: np.ndarray  # (o, s)
     fk: np.ndarray  # (runs, 2) N m
     kk: np.ndarray  # (runs, 2) kappa k_j, N m / rad^3
+    fe: np.ndarray  # (runs,) the friction's smoothing eps, rad/s
     # (runs, inputs, n, s): each input's part of ``drive`` for a unit coefficient; ``drive`` is
     # linear in the runs' input coefficients (torque gains, offsets), so a fit of them needs no
     # new discretization (``_with_inputs``)
@@ -325,6 +337,7 @@ def _step_matrices(
     theta: np.ndarray,
     friction: tuple[float, float],
     kappa: float,
+    eps: float,
 ) -> _Step:
     model = linear_model(base.geometry, runs, spec)
     y, u = stack_y(runs)
@@ -355,8 +368,9 @@ def _step_matrices(
         drive = np.einsum("rins,ri->rns", drive_cols, lin[:, s:])  # (runs, n, s)
     fk = np.broadcast_to(np.asarray(friction, dtype=float), (n_runs, 2))
     kk = np.broadcast_to(kappa * np.exp(theta[2:4]), (n_runs, 2))
+    fe = np.full(n_runs, float(eps))
     driven = u is not None and b is not None
-    return _Step(ad.transpose(0, 2, 1), bd_q.transpose(0, 2, 1), drive, c, fk, kk, drive_cols, driven)
+    return _Step(ad.transpose(0, 2, 1), bd_q.transpose(0, 2, 1), drive, c, fk, kk, fe, drive_cols, driven)
 
 
 def _propagate(steps: Sequence[_Step], x0s: Sequence[np.ndarray]) -> list[np.ndarray]:
@@ -372,8 +386,8 @@ def _propagate(steps: Sequence[_Step], x0s: Sequence[np.ndarray]) -> list[np.nda
     drive = np.concatenate([st.drive for st in steps])
     fk = np.concatenate([st.fk for st in steps])
     kk = np.concatenate([st.kk for st in steps])
+    eps = np.concatenate([st.fe for st in steps])
     n = drive.shape[1]
-    eps = FRICTION_SMOOTHING_RAD_S
     hist = np.empty((n,) + x.shape)
     with np.errstate(all="ignore"):  # a trial kappa can make the explicit step diverge: nan, judged below
         _loop(x, hist, drive.transpose(1, 0, 2), adt, bqt, fk, kk, use_f, use_k, eps)
@@ -406,6 +420,7 @@ def _propagate_compiled(
     c = np.empty((o, s, nb))
     fk = np.empty((2, nb))
     kk = np.empty((2, nb))
+    fe = np.empty(nb)
     bounds, start = [], 0
     for st in steps:
         end = start + st.adt.shape[0]
@@ -416,6 +431,7 @@ def _propagate_compiled(
         c[:, :, start:end] = st.c[:, :, None]
         fk[:, start:end] = st.fk.T
         kk[:, start:end] = st.kk.T
+        fe[start:end] = st.fe
         bounds.append((start, end))
         start = end
     out = np.empty((n, o, nb))
@@ -431,7 +447,7 @@ def _propagate_compiled(
         use_f,
         use_k,
         driven,
-        FRICTION_SMOOTHING_RAD_S,
+        fe,
         NONLINEAR_SUBSTEPS,
         DIVERGED_STATE,
         DIVERGED_RAD,
@@ -480,7 +496,7 @@ def _loop(
     kk: np.ndarray,
     use_f: bool,
     use_k: bool,
-    eps: float,
+    eps: np.ndarray,
 ) -> None:
     """Exponential Euler of every simulation of the batch, ``hist[k]`` the states at sample k.
 
@@ -497,6 +513,7 @@ def _loop(
     drive = np.ascontiguousarray(dtr.transpose(0, 2, 1))  # (n, s, runs)
     neg_fk = np.ascontiguousarray(-fk.T)
     neg_kk = np.ascontiguousarray(-kk.T)
+    eps = np.ascontiguousarray(eps)  # (runs,): each simulation's friction smoothing
     z = np.zeros((m.shape[0], nb))
     z_next = np.zeros_like(z)
     z[:s] = x.T
@@ -547,7 +564,7 @@ def simulate(
         y, u = stack_y(runs)
         model = linear_model(base.geometry, runs, fm.spec)
         return predict(model_basis(theta, model, y, stack_inputs(u, fm.spec), base.dt), lin)
-    st = _step_matrices(base, fm.spec, runs, lin, theta, friction, kappa)
+    st = _step_matrices(base, fm.spec, runs, lin, theta, friction, kappa, fm.friction_eps)
     return _propagate([st], [lin[:, : fm.spec.n_states]])[0]
 
 
@@ -573,7 +590,7 @@ def fit_model(base: Identification, spec: ModelSpec, start: FittedModel | None =
         and start.spec.nonlinear
         and replace(start.spec, coulomb=False, cubic=False) == lin_spec
     ):
-        fl = replace(start, spec=lin_spec, friction=(0.0, 0.0), kappa=0.0)
+        fl = replace(start, spec=lin_spec, friction=(0.0, 0.0), kappa=0.0, friction_eps=FittedModel.friction_eps)
     else:
         fl = fit_linear(base, lin_spec, start)
         if not is_stable(base, fl):
@@ -600,6 +617,7 @@ def _fit_nonlinear(
     if spec.coulomb:
         f0 = start.friction if start is not None and start.spec.coulomb else (0.1 * FRICTION_SCALE,) * 2
         glob0 += [f0[0] / FRICTION_SCALE, f0[1] / FRICTION_SCALE]
+        glob0 += [_eps_param(start.friction_eps) if start is not None and start.spec.coulomb else 0.0]
     if spec.cubic:
         glob0 += [start.kappa / KAPPA_SCALE if start is not None and start.spec.cubic else 0.0]
     ng = len(glob0)
@@ -611,21 +629,23 @@ def _fit_nonlinear(
     scale_x0 = _coef_scale(lin0, s)
     p0 = np.concatenate([glob0, (lin0 / scale_x0).ravel()])
 
-    def unpack(p: np.ndarray) -> tuple[np.ndarray, tuple[float, float], float, np.ndarray]:
+    def unpack(p: np.ndarray) -> tuple[np.ndarray, tuple[float, float], float, float, np.ndarray]:
         i = n_lin
         fr = (0.0, 0.0)
         kap = 0.0
+        eps = FittedModel.friction_eps
         if spec.coulomb:
             fr = (abs(p[i]) * FRICTION_SCALE, abs(p[i + 1]) * FRICTION_SCALE)
-            i += 2
+            eps = _eps_of(float(p[i + 2]))
+            i += 3
         if spec.cubic:
             kap = float(p[i]) * KAPPA_SCALE
         lin = p[ng:].reshape(nr, k_lin) * scale_x0
-        return p[:n_lin], fr, kap, lin
+        return p[:n_lin], fr, kap, eps, lin
 
     def steps_for(p: np.ndarray) -> tuple[_Step, np.ndarray]:
-        th, fr, kap, lin = unpack(p)
-        return _step_matrices(base, spec, runs, lin, th, fr, kap), lin
+        th, fr, kap, eps, lin = unpack(p)
+        return _step_matrices(base, spec, runs, lin, th, fr, kap, eps), lin
 
     unit = 1.0
 
@@ -678,26 +698,71 @@ def _fit_nonlinear(
                 jm[r * per : (r + 1) * per, ng + k_lin * r + k] = d[r * per : (r + 1) * per]
         return jm
 
+    def solve(p_start: np.ndarray, free: np.ndarray) -> np.ndarray:
+        """``least_squares`` over the parameters ``free`` (a mask), the others held at p_start."""
+
+        def full(q: np.ndarray) -> np.ndarray:
+            pp = p_start.copy()
+            pp[free] = q
+            return pp
+
+        sol = optimize.least_squares(
+            lambda q: resid(full(q)),
+            p_start[free],
+            jac=lambda q: jac(full(q))[:, free],
+            method="trf",
+            tr_solver="lsmr",
+            x_scale="jac",
+            max_nfev=NONLINEAR_MAX_NFEV,
+            xtol=1e-8,
+            ftol=1e-8,
+        )
+        return full(sol.x)
+
     unit = _residual_unit(resid(p0))
-    sol = optimize.least_squares(
-        resid,
-        p0,
-        jac=jac,
-        method="trf",
-        tr_solver="lsmr",
-        x_scale="jac",
-        max_nfev=NONLINEAR_MAX_NFEV,
-        xtol=1e-8,
-        ftol=1e-8,
-    )
-    th, fr, kap, lin_fit = unpack(sol.x)
-    fm = FittedModel(spec, th, fr, kap)
+    every = np.ones(p0.size, dtype=bool)
+    if spec.coulomb and not (start is not None and start.spec.coulomb):
+        # The friction's smoothing is fitted in two stages: with the friction near 0 its column of
+        # the Jacobian is near 0 too, and x_scale="jac" turned that into a step that threw log eps
+        # to a bound of its range, where the tanh holds it (independent set 446365988: eps at
+        # 1e-2 rad/s, the training error 5.4 times what eps 2e-4 leaves). First the friction
+        # levels with eps held at its start; then eps from the best of a grid over its range
+        # (one batched simulation), everything free.
+        i_eps = n_lin + 2
+        every[i_eps] = False
+        p1 = solve(p0, every)
+        every[i_eps] = True
+        grid = np.linspace(-0.9, 0.9, EPS_GRID)
+        trials = [p1.copy() for _ in grid]
+        for t, g in zip(trials, grid, strict=True):
+            t[i_eps] = math.atanh(g)
+        made = [steps_for(t) for t in trials]
+        outs = _propagate([m[0] for m in made], [m[1][:, :s] for m in made])
+        costs = [float(np.sum(residual_of(o) ** 2)) for o in outs]
+        p0 = trials[int(np.argmin(costs))]
+    sol_x = solve(p0, every)
+    th, fr, kap, eps, lin_fit = unpack(sol_x)
+    fm = FittedModel(spec, th, fr, kap, friction_eps=eps)
     start_all = fl.lin_train.copy()
     start_all[idx] = lin_fit
     # every training run's coefficients under the fitted model, torque gains free per run (their
     # median is what the held-out runs use)
     lin_all = arrival_states(base, fm, train, start_all, free=range(k_lin))
     return replace(fm, lin_train=lin_all)
+
+
+def _eps_of(p: float) -> float:
+    """The friction smoothing (rad/s) of its fitted parameter: log eps within
+    FRICTION_EPS_RANGE_RAD_S by a tanh, 0 at the range's geometric middle."""
+    lo, hi = (math.log(v) for v in FRICTION_EPS_RANGE_RAD_S)
+    return math.exp(0.5 * (lo + hi) + 0.5 * (hi - lo) * math.tanh(p))
+
+
+def _eps_param(eps: float) -> float:
+    """The inverse of ``_eps_of`` (a value at a bound maps just inside it)."""
+    lo, hi = (math.log(v) for v in FRICTION_EPS_RANGE_RAD_S)
+    u = (2 * math.log(eps) - lo - hi) / (hi - lo)
+    return math.atanh(min(max(u, -1 + 1e-9), 1 - 1e-9))
 
 
 def _coef_scale(lin: np.ndarray, n_states: int) -> np.ndarray:
@@ -735,7 +800,7 @@ def arrival_states(
         gains = set(gain_columns(s, k_lin))
         free = [k for k in range(k_lin) if k not in gains]
     cols = sorted(free)
-    st = _step_matrices(base, fm.spec, runs, lin, fm.theta, fm.friction, fm.kappa)
+    st = _step_matrices(base, fm.spec, runs, lin, fm.theta, fm.friction, fm.kappa, fm.friction_eps)
     cur = lin.astype(float).copy()
     h = 1e-6 * _coef_scale(cur, s)
 
