@@ -238,6 +238,9 @@ def run_job(job: Job) -> dict[str, Any]:
                 error = str(exc)
         t2 = time.perf_counter()
     named = {f["effect"] for f in doc["findings"]}
+    # the dry friction's smoothing, a fitted parameter (the simulator's truth 1e-3 rad/s in tanh
+    # form, the independent plant's 2e-4 in v / sqrt(v^2 + eps^2) form)
+    eps = [f["params"]["friction_smoothing_rad_s"] for f in doc["findings"] if f["effect"] == "coulomb_friction"]
     g = doc["gain"]
     # The largest held-out gain any model can show on the dynamics metric: an exact model still
     # leaves the laser noise (sd noise_rad on each channel), so 1 - noise / baseline RMS.
@@ -263,6 +266,7 @@ def run_job(job: Job) -> dict[str, Any]:
         "false_p_min": float(false_p),
         "hidden_best": hidden,
         "errors": param_errors(doc, truth),
+        "friction_eps_rad_s": float(eps[0]) if eps else None,
         "baseline_errors": base_err,
         "generate_s": round(t1 - t0, 2),
         "diagnose_s": round(t2 - t1, 2),
@@ -380,6 +384,9 @@ def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     (abs(r["baseline_errors"][k]) for r in sel if r.get("baseline_errors") for k in KS),
                     default=None,
                 ),
+                "friction_eps_rad_s": sorted(
+                    r["friction_eps_rad_s"] for r in sel if r.get("friction_eps_rad_s") is not None
+                ),
                 "sets_with_warnings": sum(bool(r.get("warnings")) for r in sel),
                 "errors": [r["error"] for r in sel if r["error"]],
                 "failed_seeds": [r["seed"] for r in sel if (effects and not r["all_named"]) or r["false"]],
@@ -440,6 +447,21 @@ def write_table(path: str | Path, doc: dict[str, Any], command: str) -> None:
             f"{s['false_gain_max']:.3f} ({s['false_p_min']:.2g}) | {gm} | {gw} | "
             f"{pe or '—'} | {s['diagnose_s_median']:.1f} ({s['diagnose_s_max']:.1f}) |"
         )
+    eps = [s for s in doc["summary"] if s.get("friction_eps_rad_s")]
+    if eps:
+        lines += [
+            "",
+            "The dry friction's smoothing eps (rad/s), a fitted parameter, where friction is named "
+            "(truth: the simulator's 1e-3 in tanh(v / eps), the independent plant's 2e-4 in "
+            "v / sqrt(v^2 + eps^2)): median (least, most):",
+            "",
+        ]
+        for s in eps:
+            v = s["friction_eps_rad_s"]
+            lines.append(
+                f"- {s['generator']} {' + '.join(s['effects'])}: {np.median(v):.3g} ({v[0]:.3g}, {v[-1]:.3g}) "
+                f"over {len(v)} sets"
+            )
     low = [(s, x) for s in doc["summary"] for x in s.get("low_gain", ())]
     if low:
         lines += [
