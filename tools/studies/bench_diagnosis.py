@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+FRICTION = "coulomb_friction"
 INDEPENDENT_PATH = Path(__file__).resolve().parents[2] / "tests" / "independent_plant.py"
 SINGLES = ("tooth_engagement", "coulomb_friction", "cubic_stiffness", "extra_mode", "payload_change")
 PAIRS = (
@@ -240,7 +241,7 @@ def run_job(job: Job) -> dict[str, Any]:
     named = {f["effect"] for f in doc["findings"]}
     # the dry friction's smoothing, a fitted parameter (the simulator's truth 1e-3 rad/s in tanh
     # form, the independent plant's 2e-4 in v / sqrt(v^2 + eps^2) form)
-    eps = [f["params"]["friction_smoothing_rad_s"] for f in doc["findings"] if f["effect"] == "coulomb_friction"]
+    eps = [f["params"]["friction_smoothing_rad_s"] for f in doc["findings"] if f["effect"] == FRICTION]
     g = doc["gain"]
     # The largest held-out gain any model can show on the dynamics metric: an exact model still
     # leaves the laser noise (sd noise_rad on each channel), so 1 - noise / baseline RMS.
@@ -459,8 +460,8 @@ def write_table(path: str | Path, doc: dict[str, Any], command: str) -> None:
         for s in eps:
             v = s["friction_eps_rad_s"]
             lines.append(
-                f"- {s['generator']} {' + '.join(s['effects'])}: {np.median(v):.3g} ({v[0]:.3g}, {v[-1]:.3g}) "
-                f"over {len(v)} sets"
+                f"- {s['generator']} {' + '.join(s['effects'])}: {np.median(v):.3g} "
+                f"({v[0]:.3g}, {v[-1]:.3g}) over {len(v)} sets"
             )
     low = [(s, x) for s in doc["summary"] for x in s.get("low_gain", ())]
     if low:

@@ -38,7 +38,8 @@ def euler(
 
     Every array runs-last (the batch's simulations along the last, contiguous axis): x (s, runs)
     initial states; out (n, o, runs); c (o, s, runs); drive (n, s, runs); adt (s, s, runs);
-    bqt (2, s, runs); fk, kk (2, runs); eps (runs,) the friction's smoothing.  Without ``use_drive`` (no inputs: a zero drive) ``drive``
+    bqt (2, s, runs); fk, kk (2, runs); eps (runs,) the friction's smoothing.
+    Without ``use_drive`` (no inputs: a zero drive) ``drive``
     is not read.  Each innermost loop walks the runs of one row, which the
     compiler turns into vector instructions (the runs are independent); per run the arithmetic is
     the run-by-run loop's, in its order.  A state component that is not finite or beyond

@@ -67,6 +67,7 @@ FRICTION_SCALE = 1e-3  # N m per unit of the fitted parameter
 # resolve it (the friction held over dt / NONLINEAR_SUBSTEPS turns a joint's velocity by
 # h F / J, about 3e-5 rad/s for 2.5e-4 s, 7e-4 N m and 0.006 kg m^2: it chatters about zero).
 FRICTION_EPS_RANGE_RAD_S = (2e-5, 1e-2)
+EPS_START = math.sqrt(FRICTION_EPS_RANGE_RAD_S[0] * FRICTION_EPS_RANGE_RAD_S[1])  # the range's middle
 EPS_GRID = 7  # starting smoothings tried after the friction levels are fitted (spread in log eps)
 # The smallest scale of an input coefficient (an offset: rad/s^2; a torque gain is ~1e2): a
 # column of zeros (offsets of a set without static torque) must still be probed and stepped.
@@ -134,7 +135,7 @@ class FittedModel:
     theta: np.ndarray  # the linear part: log(c1, c2, k1, k2) [, dm] [, log f, log zeta]
     friction: tuple[float, float] = (0.0, 0.0)  # N m on theta2, thetat
     kappa: float = 0.0  # rad^-2
-    friction_eps: float = math.sqrt(FRICTION_EPS_RANGE_RAD_S[0] * FRICTION_EPS_RANGE_RAD_S[1])  # rad/s, fitted
+    friction_eps: float = EPS_START  # rad/s, fitted with the friction
     lin_train: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)), repr=False)
 
     @property
@@ -590,7 +591,7 @@ def fit_model(base: Identification, spec: ModelSpec, start: FittedModel | None =
         and start.spec.nonlinear
         and replace(start.spec, coulomb=False, cubic=False) == lin_spec
     ):
-        fl = replace(start, spec=lin_spec, friction=(0.0, 0.0), kappa=0.0, friction_eps=FittedModel.friction_eps)
+        fl = replace(start, spec=lin_spec, friction=(0.0, 0.0), kappa=0.0, friction_eps=EPS_START)
     else:
         fl = fit_linear(base, lin_spec, start)
         if not is_stable(base, fl):
@@ -633,7 +634,7 @@ def _fit_nonlinear(
         i = n_lin
         fr = (0.0, 0.0)
         kap = 0.0
-        eps = FittedModel.friction_eps
+        eps = EPS_START
         if spec.coulomb:
             fr = (abs(p[i]) * FRICTION_SCALE, abs(p[i + 1]) * FRICTION_SCALE)
             eps = _eps_of(float(p[i + 2]))
