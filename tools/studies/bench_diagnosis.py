@@ -234,6 +234,9 @@ def run_job(job: Job) -> dict[str, Any]:
                     if mine:
                         best = max(mine, key=lambda c: c.relative_improvement)
                         hidden[e] = {"gain": float(best.relative_improvement), "p": float(best.p_value)}
+                        if "noise_rad" in truth and best.rms_reference > 0:  # the most it could gain
+                            hidden[e]["ceiling"] = 1.0 - truth["noise_rad"] / best.rms_reference
+                            hidden[e]["reference"] = "+".join(best.reference)
             except (ValueError, np.linalg.LinAlgError) as exc:
                 doc = {"findings": [], "gain": {"relative_improvement": 0.0}}
                 error = str(exc)
