@@ -59,6 +59,7 @@ from sim_backend.analysis.identify import Identification, fit_percent, identify,
 from sim_backend.measurement import MeasurementSet
 
 DYNAMICS_EFFECTS = ("payload_change", "extra_mode", "coulomb_friction", "cubic_stiffness")
+NONLINEAR_EFFECTS = {"coulomb_friction", "cubic_stiffness"}
 MODE_TOLERANCE = 0.04  # an "extra" mode within 4 % of one of Eq. (5)'s is one of Eq. (5)'s
 # A resonance is a mode when it rings: damping at most 0.2 (an extra mode at zeta 0.38 decays
 # within 0.03 s -- a transient that soaks up whatever the model misses at the start of the
@@ -109,10 +110,16 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
             break
         best = max(good, key=lambda e: tried[e][0].relative_improvement)
         accepted[best], ref, y_ref = tried[best]
+        # A candidate that gained little is dropped, unless both it and the effect just accepted
+        # are nonlinear: a cubic term fitted without the dry friction that dominates a decay says
+        # nothing about it (independent friction + cubic set 2060559018: cubic alone -0.024 against
+        # Eq. (5), so never tried on top of the friction).
         candidates = {
             e: st
             for e, st in candidates.items()
-            if e != best and e in tried and tried[e][0].relative_improvement > 0.5 * MIN_GAIN
+            if e != best
+            and e in tried
+            and (tried[e][0].relative_improvement > 0.5 * MIN_GAIN or {e, best} <= NONLINEAR_EFFECTS)
         }
     ref, y_ref = _prune(base, accepted, comparisons, ref, y_ref)
     heavier = ref.spec.heavier_runs
