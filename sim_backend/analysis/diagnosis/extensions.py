@@ -715,7 +715,7 @@ def _fit_nonlinear(
             tr_solver="lsmr",
             x_scale="jac",
             max_nfev=NONLINEAR_MAX_NFEV,
-            xtol=1e-8,
+            xtol=None if spec.coulomb else 1e-8,
             ftol=1e-8,
         )
         return full(sol.x)
@@ -728,7 +728,10 @@ def _fit_nonlinear(
         # to a bound of its range, where the tanh holds it (independent set 446365988: eps at
         # 1e-2 rad/s, the training error 5.4 times what eps 2e-4 leaves). First the friction
         # levels with eps held at its start; then eps from the best of a grid over its range
-        # (one batched simulation), everything free.
+        # (one batched simulation), everything free. Neither stage stops on xtol: a step
+        # too small for it ended the first stage after 3 evaluations with the friction still
+        # near 0 (a noisy synthetic decay, seed 1908256906 of tests/test_friction_smoothing.py: eps
+        # then ran to its bound, 1e-2 for 2.3e-3); they run to ftol or NONLINEAR_MAX_NFEV.
         i_eps = n_lin + 2
         every[i_eps] = False
         p1 = solve(p0, every)
