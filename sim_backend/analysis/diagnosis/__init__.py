@@ -89,27 +89,27 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
     # --- effects on the dynamics: forward selection by held-out comparison
     ref = baseline_model(base)
     base_fm = ref
-    _, y_ref = fitted_arrival(base, ref, base.test)
+    lin_ref, y_ref = fitted_arrival(base, ref, base.test)
     y_base_dyn = y_ref
     comparisons: list[Comparison] = []
     accepted: dict[str, Comparison] = {}
     candidates = {e: stats[e] for e in DYNAMICS_EFFECTS if stats[e].nominated}
     while candidates:
-        tried: dict[str, tuple[Comparison, FittedModel, np.ndarray]] = {}
+        tried: dict[str, tuple[Comparison, FittedModel, np.ndarray, np.ndarray]] = {}
         for effect, st in candidates.items():
             try:
                 fm = fit_model(base, ref.spec.with_effect(effect, st.params), ref)
-                _, y_ext = fitted_arrival(base, fm, base.test)
+                lin_ext, y_ext = fitted_arrival(base, fm, base.test, (lin_ref,))
             except (ValueError, ArithmeticError, np.linalg.LinAlgError):  # a fit that failed: not tried
                 continue
             c = compare(effect, base, ref, fm, y_ref, y_ext, METRIC_DYNAMICS)
             comparisons.append(c)
-            tried[effect] = (c, fm, y_ext)
-        good = [e for e, (c, fm, _) in tried.items() if c.significant and _plausible(e, fm, modes)]
+            tried[effect] = (c, fm, y_ext, lin_ext)
+        good = [e for e, (c, fm, _, _) in tried.items() if c.significant and _plausible(e, fm, modes)]
         if not good:
             break
         best = max(good, key=lambda e: tried[e][0].relative_improvement)
-        accepted[best], ref, y_ref = tried[best]
+        accepted[best], ref, y_ref, lin_ref = tried[best]
         # A candidate that gained little is dropped, unless both it and the effect just accepted
         # are nonlinear: a cubic term fitted without the dry friction that dominates a decay says
         # nothing about it (independent friction + cubic set 2060559018: cubic alone -0.024 against

@@ -91,7 +91,7 @@ def _gains(fm: FittedModel) -> tuple[list[int], np.ndarray]:
 
 
 def fitted_arrival(
-    base: Identification, fm: FittedModel, runs: Sequence[DecayRun]
+    base: Identification, fm: FittedModel, runs: Sequence[DecayRun], starts: Sequence[np.ndarray] = ()
 ) -> tuple[np.ndarray, np.ndarray]:
     """Each run's own arrival state and offsets under frozen ``fm``: (lin, yhat (runs, n, 2)).
 
@@ -101,7 +101,11 @@ def fitted_arrival(
     (the friction does the damping) and its free-response fit of a decay that friction stops
     can be far off; Gauss-Newton from there stalled on 2 of 6 held-out runs of an independent
     set (seed 472520652: errors 5x the baseline's, held-out gain -2.2 for a friction model whose
-    fit was right; from both starts the gain is 0.63)."""
+    fit was right; from both starts the gain is 0.63). ``starts``: more starting coefficients, each
+    used where it has the model's columns -- the nested reference model's fitted arrival, in a
+    comparison (a cubic term on top of dry friction, independent set 2060559021: from the two
+    starts one held-out run of eight was left at 10.1 urad against the 4.9 it had under friction
+    alone, the others at the noise)."""
     y, _ = stack_y(runs)
     basis = linear_basis(base, fm, runs)
     cols, values = _gains(fm)
@@ -111,7 +115,8 @@ def fitted_arrival(
     alt = lin.copy()
     alt[:, :4] = fitted_arrival(base, baseline_model(base), runs)[0][:, :4]
     best_lin, best_y, best_e = lin, np.zeros(0), np.full(len(runs), np.inf)
-    for start in (lin, alt):
+    extra = [np.asarray(s, dtype=float) for s in starts if np.shape(s) == lin.shape]
+    for start in (lin, alt, *extra):
         cand = arrival_states(base, fm, runs, start)
         out = simulate(base, fm, runs, cand)
         e = np.sum((y - bounded(out)[0]) ** 2, axis=(1, 2))
