@@ -22,6 +22,7 @@ import pytest
 
 from sim_backend.analysis.diagnosis import diagnose
 from sim_backend.measurement import read_set
+from sim_backend.physics.plant import FRICTION_SMOOTHING_RAD_S
 from tools import cli
 from tools.studies.bench_diagnosis import SIMULATOR_POSITIONS, SIMULATOR_RECORD_S, simulator_options
 from tools.studies.record import RecordOptions, record_set, record_truth
@@ -122,6 +123,10 @@ def test_the_hidden_effect_parameter_is_estimated(hidden):
         est = [p["friction_nm"]["theta2"], p["friction_nm"]["thetat"]]
         assert est[joint] > 5 * est[1 - joint], (msg, o.coulomb_nm, p)  # the joint with friction
         assert 0.4 < est[joint] / o.coulomb_nm[joint] < 1.5, (msg, o.coulomb_nm, p)
+        # the smoothing is fitted (the plant's own is FRICTION_SMOOTHING_RAD_S; at 0.002 mm noise
+        # the bench fitted 0.86-1.09 of it on 6 sets, docs/diagnosis.md)
+        eps = p["friction_smoothing_rad_s"] / FRICTION_SMOOTHING_RAD_S
+        assert 0.5 < eps < 2.0, (msg, p)
     elif effect == "cubic_stiffness":
         assert p["kappa_per_rad2"] == pytest.approx(o.cubic_stiffness, rel=0.4), (msg, p)
     elif effect == "extra_mode":

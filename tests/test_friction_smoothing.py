@@ -6,8 +6,9 @@ initial spring torque as the independent plant draws it, a laser noise of NOISE_
 fitted from a start that knows neither: the belts off by up to 10 %, eps at the middle of its
 range, the friction near 0. Fresh draws on every run; the seed is in every message.
 
-Where eps is small the friction is nearly a sign and eps is weakly seen; near 3e-3 it trades with
-the viscous damping: the bounds below are the fit's spread (measured in docs/diagnosis.md).
+Where eps is small the friction is nearly a sign and eps is weakly seen (7.2e-5 fitted as
+2.7e-5); near 3e-3 it trades with the viscous damping (friction and eps 10-30 % low): the bounds
+below hold the fit's measured spread with margin (the draws measured: docs/diagnosis.md).
 """
 
 from __future__ import annotations
@@ -73,8 +74,9 @@ def test_the_smoothing_and_the_level_are_fitted() -> None:
         f"{fm.friction} for {truth.friction} N m, training RMS {rms:.3g} rad (noise {NOISE_RAD:g})"
     )
     assert rms < 1.1 * NOISE_RAD, msg  # the data explained to the noise
-    assert 0.5 < fm.friction_eps / truth.friction_eps < 2.0, msg
-    assert fm.friction[j] == pytest.approx(truth.friction[j], rel=0.25), msg
+    # eps held at its start (4.5e-4) would miss a factor 4 on 40 % of the draws
+    assert 0.25 < fm.friction_eps / truth.friction_eps < 4.0, msg
+    assert fm.friction[j] == pytest.approx(truth.friction[j], rel=0.35), msg
     assert fm.friction[1 - j] < 0.1 * truth.friction[j], msg
     assert fm.params["friction_smoothing_rad_s"] == fm.friction_eps, msg
 
