@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from sim_backend.analysis.diagnosis import Diagnosis
+from sim_backend.analysis.diagnosis.extensions import FRICTION_EPS_RANGE_RAD_S
 from sim_backend.analysis.diagnosis.gain import ALPHA_GAIN, MIN_GAIN, TEST, TEST_ARRIVAL
 from sim_backend.analysis.diagnosis.results import HeldOutPredictions
 from tools.reports.identify import plot_validation
@@ -141,7 +142,8 @@ _EXTENSIONS_TEXT = (
     "oscillator that turns the whole arm, driven like the arm by the motor accelerations, "
     "frequency and damping fitted; dry friction and cubic stiffness -- Eq. (5) with F_j tanh(q_j'/eps) "
     "and k q (1 + kappa q^2), integrated by exponential Euler, refitted with every training run's "
-    "initial state."
+    "initial state; F_j, the smoothing eps (`friction_smoothing_rad_s`, a fitted parameter, within "
+    f"{FRICTION_EPS_RANGE_RAD_S[0]:g}..{FRICTION_EPS_RANGE_RAD_S[1]:g} rad/s) and kappa are fitted."
 )
 
 
