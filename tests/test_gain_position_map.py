@@ -198,11 +198,13 @@ def test_fixed_gains_keep_their_values_and_the_rest_is_the_least_squares_fit(col
     np.testing.assert_allclose(got, lin, rtol=1e-7, atol=1e-9, err_msg=f"seed {SEED}, cols {cols}")
 
 
-def _arrival_case(monkeypatch, rng: np.random.Generator, nonlinear: bool):
+def _arrival_case(monkeypatch, rng: np.random.Generator, nonlinear: bool, third: bool = False):
     """``fitted_arrival`` with the linear fits, the Gauss-Newton refinement and the simulation
     replaced: a start's candidate is the start plus one, and its simulated error per run is drawn
     so that, run by run, one start is the better (a small positive residual) and the other the
-    worse (a larger negative one: only the squared error ranks them right)."""
+    worse (a larger negative one: only the squared error ranks them right). ``third``: a start
+    passed in ``starts`` too (col 0 = 30), better than both on the runs ``third_better``, and one
+    of the wrong width (ignored)."""
     n_runs, n, k = 9, 40, 6
     y = rng.normal(0, 1e-3, (n_runs, n, 2))
     lin_ext = rng.normal(0, 1, (n_runs, k))
@@ -214,12 +216,16 @@ def _arrival_case(monkeypatch, rng: np.random.Generator, nonlinear: bool):
     fm = SimpleNamespace(spec=SimpleNamespace(nonlinear=nonlinear, n_states=4), lin0=lin_ext)
     base_fm = SimpleNamespace(spec=SimpleNamespace(nonlinear=False, n_states=4), lin0=lin_base)
     starts: list[np.ndarray] = []
+    lin_third = rng.normal(0, 1, (n_runs, k))
+    lin_third[:, 0] = 30.0
+    third_better = rng.random(n_runs) < 0.5
 
     def simulate(base, model, runs, coeffs):
         if model is base_fm:
             return y + 0.5  # Eq. (5)'s own output: never the arrival state
         from_alt = coeffs[:, 0] == 21.0
         err = np.where(from_alt == alt_better, good, -bad)
+        err = np.where(coeffs[:, 0] == 31.0, np.where(third_better, 0.5 * good, -2 * bad), err)
         return y - err[:, None, None] * np.ones((1, n, 2))
 
     def arrival_states(base, model, runs, start):
@@ -235,8 +241,28 @@ def _arrival_case(monkeypatch, rng: np.random.Generator, nonlinear: bool):
     monkeypatch.setattr(gain, "simulate", simulate)
     monkeypatch.setattr(gain, "arrival_states", arrival_states)
     runs = [SimpleNamespace(run=r + 1) for r in range(n_runs)]
-    lin, yhat = gain.fitted_arrival(None, fm, runs)  # type: ignore[arg-type]
+    extra = (lin_third, np.zeros((n_runs, k + 2))) if third else ()
+    lin, yhat = gain.fitted_arrival(None, fm, runs, extra)  # type: ignore[arg-type]
+    if third:
+        return lin, starts, lin_ext, lin_base, alt_better, lin_third, third_better
     return lin, yhat, starts, lin_ext, lin_base, alt_better, y, good
+
+
+def test_fitted_arrival_also_starts_from_the_starts_given(monkeypatch) -> None:
+    """A nonlinear model's arrival is also refined from each start passed (the nested reference
+    model's fitted arrival, in a comparison) that has its columns; a run keeps it where it is best."""
+    rng = np.random.default_rng([SEED, 3])
+    lin, starts, lin_ext, lin_base, alt_better, lin_third, third_better = _arrival_case(
+        monkeypatch, rng, True, third=True
+    )
+    why = f"seed {SEED} alt better {alt_better.astype(int)} third better {third_better.astype(int)}"
+    assert len(starts) == 3, why  # the one of the wrong width is not tried
+    np.testing.assert_array_equal(starts[2], lin_third, err_msg=why)
+    alt = lin_ext.copy()
+    alt[:, :4] = lin_base[:, :4]
+    best_two = np.where(alt_better[:, None], alt, lin_ext)
+    want = np.where(third_better[:, None], lin_third, best_two) + 1.0
+    np.testing.assert_array_equal(lin, want, err_msg=why)
 
 
 @pytest.mark.parametrize("nonlinear", [False, True])
