@@ -47,7 +47,9 @@ def _propagate(form: str, steps, x0s) -> list[np.ndarray]:
 def test_propagate_is_the_loop_form(form: str, case: str) -> None:
     rng = np.random.default_rng([SEED, len(case)])
     st, x0 = example_steps(rng, runs=5, samples=600, **CASES[case])
-    other, x1 = example_steps(rng, runs=3, samples=600, **CASES[case])
+    # another friction smoothing in the same batch (as the fit's probe of eps makes it)
+    eps = float(np.exp(rng.uniform(*np.log(extensions.FRICTION_EPS_RANGE_RAD_S))))
+    other, x1 = example_steps(rng, runs=3, samples=600, eps=eps, **CASES[case])
     steps, x0s = [st, st, other], [x0, x0 * 1.001, x1]  # a batch as a Jacobian makes it
     got = _propagate(form, steps, x0s)
     ref = propagate_loop_form(steps, x0s)
@@ -134,20 +136,24 @@ def test_arrival_states_is_the_former_form(inputs: bool) -> None:
 
 
 def test_a_friction_or_kappa_column_reuses_the_discretization() -> None:
-    """The nonlinear fit's Jacobian perturbs a friction or kappa on the base step's matrices (only
-    the torques change): equal to discretizing again, bit for bit."""
+    """The nonlinear fit's Jacobian perturbs a friction, its smoothing or kappa on the base step's
+    matrices (only the torques change): equal to discretizing again, bit for bit."""
     rng = np.random.default_rng([SEED, 11])
     base, fm, runs, start = _arrival_case(rng, True)
-    st0 = extensions._step_matrices(base, fm.spec, runs, start, fm.theta, fm.friction, fm.kappa)
-    fr, kap = (fm.friction[0] * 1.001, fm.friction[1] + 1e-9), fm.kappa * 1.001
-    again = extensions._step_matrices(base, fm.spec, runs, start, fm.theta, fr, kap)
+    eps0 = fm.friction_eps
+    st0 = extensions._step_matrices(base, fm.spec, runs, start, fm.theta, fm.friction, fm.kappa, eps0)
+    fr, kap, eps = (fm.friction[0] * 1.001, fm.friction[1] + 1e-9), fm.kappa * 1.001, eps0 * 1.001
+    again = extensions._step_matrices(base, fm.spec, runs, start, fm.theta, fr, kap, eps)
     shared = extensions._InverseMass(base.geometry, runs, None)
-    reused = extensions._step_matrices(base, fm.spec, runs, start, fm.theta, fm.friction, fm.kappa, shared)
+    reused = extensions._step_matrices(
+        base, fm.spec, runs, start, fm.theta, fm.friction, fm.kappa, eps0, shared
+    )
     reused = dataclasses.replace(
         reused,
         fk=extensions._friction_rows(fr, len(runs)),
         kk=extensions._kappa_rows(kap, fm.theta, len(runs)),
+        fe=np.full(len(runs), eps),
     )
-    for name in ("adt", "bqt", "drive", "fk", "kk", "drive_cols"):
+    for name in ("adt", "bqt", "drive", "fk", "kk", "fe", "drive_cols"):
         np.testing.assert_array_equal(getattr(reused, name), getattr(again, name), f"seed {SEED} {name}")
     np.testing.assert_array_equal(st0.adt, again.adt, f"seed {SEED}")

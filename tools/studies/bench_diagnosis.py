@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+FRICTION = "coulomb_friction"
 INDEPENDENT_PATH = Path(__file__).resolve().parents[2] / "tests" / "independent_plant.py"
 SINGLES = ("tooth_engagement", "coulomb_friction", "cubic_stiffness", "extra_mode", "payload_change")
 PAIRS = (
@@ -233,11 +234,17 @@ def run_job(job: Job) -> dict[str, Any]:
                     if mine:
                         best = max(mine, key=lambda c: c.relative_improvement)
                         hidden[e] = {"gain": float(best.relative_improvement), "p": float(best.p_value)}
+                        if "noise_rad" in truth and best.rms_reference > 0:  # the most it could gain
+                            hidden[e]["ceiling"] = 1.0 - truth["noise_rad"] / best.rms_reference
+                            hidden[e]["reference"] = "+".join(best.reference)
             except (ValueError, np.linalg.LinAlgError) as exc:
                 doc = {"findings": [], "gain": {"relative_improvement": 0.0}}
                 error = str(exc)
         t2 = time.perf_counter()
     named = {f["effect"] for f in doc["findings"]}
+    # the dry friction's smoothing, a fitted parameter (the simulator's truth 1e-3 rad/s in tanh
+    # form, the independent plant's 2e-4 in v / sqrt(v^2 + eps^2) form)
+    eps = [f["params"]["friction_smoothing_rad_s"] for f in doc["findings"] if f["effect"] == FRICTION]
     g = doc["gain"]
     # The largest held-out gain any model can show on the dynamics metric: an exact model still
     # leaves the laser noise (sd noise_rad on each channel), so 1 - noise / baseline RMS.
@@ -263,6 +270,7 @@ def run_job(job: Job) -> dict[str, Any]:
         "false_p_min": float(false_p),
         "hidden_best": hidden,
         "errors": param_errors(doc, truth),
+        "friction_eps_rad_s": float(eps[0]) if eps else None,
         "baseline_errors": base_err,
         "generate_s": round(t1 - t0, 2),
         "diagnose_s": round(t2 - t1, 2),
@@ -380,6 +388,9 @@ def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     (abs(r["baseline_errors"][k]) for r in sel if r.get("baseline_errors") for k in KS),
                     default=None,
                 ),
+                "friction_eps_rad_s": sorted(
+                    r["friction_eps_rad_s"] for r in sel if r.get("friction_eps_rad_s") is not None
+                ),
                 "sets_with_warnings": sum(bool(r.get("warnings")) for r in sel),
                 "errors": [r["error"] for r in sel if r["error"]],
                 "failed_seeds": [r["seed"] for r in sel if (effects and not r["all_named"]) or r["false"]],
@@ -440,6 +451,21 @@ def write_table(path: str | Path, doc: dict[str, Any], command: str) -> None:
             f"{s['false_gain_max']:.3f} ({s['false_p_min']:.2g}) | {gm} | {gw} | "
             f"{pe or '—'} | {s['diagnose_s_median']:.1f} ({s['diagnose_s_max']:.1f}) |"
         )
+    eps = [s for s in doc["summary"] if s.get("friction_eps_rad_s")]
+    if eps:
+        lines += [
+            "",
+            "The dry friction's smoothing eps (rad/s), a fitted parameter, where friction is named "
+            "(truth: the simulator's 1e-3 in tanh(v / eps), the independent plant's 2e-4 in "
+            "v / sqrt(v^2 + eps^2)): median (least, most):",
+            "",
+        ]
+        for s in eps:
+            v = s["friction_eps_rad_s"]
+            lines.append(
+                f"- {s['generator']} {' + '.join(s['effects'])}: {np.median(v):.3g} "
+                f"({v[0]:.3g}, {v[-1]:.3g}) over {len(v)} sets"
+            )
     low = [(s, x) for s in doc["summary"] for x in s.get("low_gain", ())]
     if low:
         lines += [

@@ -59,6 +59,7 @@ from sim_backend.analysis.identify import Identification, fit_percent, identify,
 from sim_backend.measurement import MeasurementSet
 
 DYNAMICS_EFFECTS = ("payload_change", "extra_mode", "coulomb_friction", "cubic_stiffness")
+NONLINEAR_EFFECTS = {"coulomb_friction", "cubic_stiffness"}
 MODE_TOLERANCE = 0.04  # an "extra" mode within 4 % of one of Eq. (5)'s is one of Eq. (5)'s
 # A resonance is a mode when it rings: damping at most 0.2 (an extra mode at zeta 0.38 decays
 # within 0.03 s -- a transient that soaks up whatever the model misses at the start of the
@@ -88,31 +89,37 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
     # --- effects on the dynamics: forward selection by held-out comparison
     ref = baseline_model(base)
     base_fm = ref
-    _, y_ref = fitted_arrival(base, ref, base.test)
+    lin_ref, y_ref = fitted_arrival(base, ref, base.test)
     y_base_dyn = y_ref
     comparisons: list[Comparison] = []
     accepted: dict[str, Comparison] = {}
     candidates = {e: stats[e] for e in DYNAMICS_EFFECTS if stats[e].nominated}
     while candidates:
-        tried: dict[str, tuple[Comparison, FittedModel, np.ndarray]] = {}
+        tried: dict[str, tuple[Comparison, FittedModel, np.ndarray, np.ndarray]] = {}
         for effect, st in candidates.items():
             try:
                 fm = fit_model(base, ref.spec.with_effect(effect, st.params), ref)
-                _, y_ext = fitted_arrival(base, fm, base.test)
+                lin_ext, y_ext = fitted_arrival(base, fm, base.test, (lin_ref,))
             except (ValueError, ArithmeticError, np.linalg.LinAlgError):  # a fit that failed: not tried
                 continue
             c = compare(effect, base, ref, fm, y_ref, y_ext, METRIC_DYNAMICS)
             comparisons.append(c)
-            tried[effect] = (c, fm, y_ext)
-        good = [e for e, (c, fm, _) in tried.items() if c.significant and _plausible(e, fm, modes)]
+            tried[effect] = (c, fm, y_ext, lin_ext)
+        good = [e for e, (c, fm, _, _) in tried.items() if c.significant and _plausible(e, fm, modes)]
         if not good:
             break
         best = max(good, key=lambda e: tried[e][0].relative_improvement)
-        accepted[best], ref, y_ref = tried[best]
+        accepted[best], ref, y_ref, lin_ref = tried[best]
+        # A candidate that gained little is dropped, unless both it and the effect just accepted
+        # are nonlinear: a cubic term fitted without the dry friction that dominates a decay says
+        # nothing about it (independent friction + cubic set 2060559018: cubic alone -0.024 against
+        # Eq. (5), so never tried on top of the friction).
         candidates = {
             e: st
             for e, st in candidates.items()
-            if e != best and e in tried and tried[e][0].relative_improvement > 0.5 * MIN_GAIN
+            if e != best
+            and e in tried
+            and (tried[e][0].relative_improvement > 0.5 * MIN_GAIN or {e, best} <= NONLINEAR_EFFECTS)
         }
     ref, y_ref = _prune(base, accepted, comparisons, ref, y_ref)
     heavier = ref.spec.heavier_runs
@@ -249,7 +256,7 @@ def _finding(effect: str, c: Comparison, st: Statistic, final: FittedModel) -> F
             "period_se_counts": round(float(c.params.get("period_se_counts", 0.0)), 2),
         }
     elif effect == "coulomb_friction":
-        params = {"friction_nm": p["friction_nm"]}
+        params = {"friction_nm": p["friction_nm"], "friction_smoothing_rad_s": p["friction_smoothing_rad_s"]}
     elif effect == "cubic_stiffness":
         params = {"kappa_per_rad2": p["kappa_per_rad2"]}
     elif effect == "extra_mode":
