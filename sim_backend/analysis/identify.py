@@ -383,17 +383,9 @@ def start_modes(runs: Sequence[DecayRun], dt: float) -> list[ModeEstimate]:
     Per run, not pooled: runs with different inertia (a wafer on some) have different modes, and
     a pooled estimate would return one mode of each group instead of the two of one run.
     """
-    return _median_modes(_per_run_modes(runs, dt))
-
-
-def _per_run_modes(runs: Sequence[DecayRun], dt: float) -> list[list[ModeEstimate]]:
     per_run = [m for m in (run_modes(r, dt) for r in runs) if len(m) >= 2]
     if not per_run:
         raise ValueError("the data show fewer than two oscillatory modes; Eq. (5) has two")
-    return per_run
-
-
-def _median_modes(per_run: Sequence[Sequence[ModeEstimate]]) -> list[ModeEstimate]:
     return [
         ModeEstimate(
             float(np.median([m[i].frequency_hz for m in per_run])),
@@ -401,36 +393,6 @@ def _median_modes(per_run: Sequence[Sequence[ModeEstimate]]) -> list[ModeEstimat
         )
         for i in range(2)
     ]
-
-
-def start_mode_groups(runs: Sequence[DecayRun], dt: float) -> list[list[ModeEstimate]]:
-    """Starting modes: the median over every run (``start_modes``), then the medians of the two
-    groups of runs that split the per-run (log) frequencies best.
-
-    Runs of two inertias (a payload on some) give two clusters of per-run modes; the median of all
-    sits on one of them or between, and the least-squares fit of one model to both then crawled
-    along a valley from there to the compromise between them (243 iterations on a payload set,
-    docs/benchmarks.md). Each group's own modes are a start on either side; the data pick the
-    start (the lowest projected cost), as they pick between the two belt solutions.
-    """
-    per_run = _per_run_modes(runs, dt)
-    out = [_median_modes(per_run)]
-    n = len(per_run)
-    if n < 4:
-        return out
-    # the best cut of the runs sorted by the first mode: least within-group sum of squares of
-    # both log frequencies (contiguous in the first mode's order, at least 2 runs a side)
-    f = np.log([[m[0].frequency_hz, m[1].frequency_hz] for m in per_run])
-    order = np.argsort(f[:, 0], kind="stable")
-    fs = f[order]
-    best, cut = np.inf, 0
-    for k in range(2, n - 1):
-        sse = float(((fs[:k] - fs[:k].mean(0)) ** 2).sum() + ((fs[k:] - fs[k:].mean(0)) ** 2).sum())
-        if sse < best:
-            best, cut = sse, k
-    for part in (order[:cut], order[cut:]):
-        out.append(_median_modes([per_run[i] for i in part]))
-    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -528,14 +490,12 @@ def identify(
     geom = ArmGeometry(**vars(mset.geometry))
     dt = mset.sample_period_s
 
-    groups = start_mode_groups(train, dt)
-    found = groups[0]
+    found = start_modes(train, dt)
     phi_mean = float(np.mean([r.phi_rad for r in train]))
-    candidates = [b for g in groups for b in belts_from_modes(geom, phi_mean, g[0], g[1])]
+    candidates = belts_from_modes(geom, phi_mean, found[0], found[1])
     model = eq5_model([geom] * len(train), train)
     y, u = stack_y(train)
-    # The two solutions of each start's modes have the same modes but different mode shapes,
-    # the groups' starts different modes: the data tell them apart.
+    # The two solutions have the same modes but different mode shapes: the data tell them apart.
     costs = [
         float(np.sum(projected_residuals(np.log([c.c1, c.c2, c.k1, c.k2]), y, u, model, dt) ** 2))
         for c in candidates
