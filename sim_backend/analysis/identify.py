@@ -259,18 +259,43 @@ def projected_residuals(
     return (r, lin) if want_lin else r
 
 
+#: Levenberg-Marquardt iterations before the fit crosses a valley by BFGS (``fit_projected``)
+LM_ITERATIONS = 20
+BFGS_GTOL = 1e-5  # on the cost in units of the cost where Levenberg-Marquardt stopped
+
+
 def fit_projected(runs: Sequence[DecayRun], model: ModelFn, theta0: np.ndarray, dt: float) -> ProjectedFit:
-    """Output-error fit of ``theta`` with each run's linear coefficients eliminated (variable projection)."""
+    """Output-error fit of ``theta`` with each run's linear coefficients eliminated (variable projection).
+
+    Levenberg-Marquardt (MINPACK, forward differences) for ``LM_ITERATIONS``; a search that has
+    not converged by then is in a curved valley (a payload set fitted by one model: 243 iterations
+    crawling from the start's modes to the minimum, the Gauss-Newton model poor where the
+    residual is large), which BFGS on the cost crosses in a fraction of the evaluations (its
+    curvature estimate includes the residual's second-order term); Levenberg-Marquardt then
+    finishes from there with the same tolerances, and its Jacobian gives the covariance. The
+    same minimum as Levenberg-Marquardt alone within a small part of the standard errors
+    (docs/benchmarks.md, issue 18 session 6; ``tests/test_identify_valley.py``)."""
     y, u = stack_y(runs)
-    sol = optimize.least_squares(
-        projected_residuals, theta0, args=(y, u, model, dt), method="lm", x_scale="jac", xtol=1e-9, ftol=1e-11
-    )
+    args = (y, u, model, dt)
+    lm = {"method": "lm", "x_scale": "jac", "xtol": 1e-9, "ftol": 1e-11}
+    sol = optimize.least_squares(projected_residuals, theta0, args=args, max_nfev=LM_ITERATIONS, **lm)
+    nfev = int(sol.nfev)
+    if sol.status == 0:  # the iterations ran out
+        unit = max(float(sol.cost), 1e-300)
+        cross = optimize.minimize(
+            lambda t: 0.5 * float(np.sum(projected_residuals(t, *args) ** 2)) / unit,
+            sol.x,
+            method="BFGS",
+            options={"gtol": BFGS_GTOL},
+        )
+        sol = optimize.least_squares(projected_residuals, cross.x, args=args, **lm)
+        nfev += int(cross.nfev) + int(sol.nfev)
     r, lin = projected_residuals(sol.x, y, u, model, dt, want_lin=True)
     n_obs = r.size
     dof = max(1, n_obs - sol.x.size - lin.size)
     rss = float(r @ r)
     cov = np.linalg.pinv(sol.jac.T @ sol.jac) * rss / dof
-    return ProjectedFit(sol.x, cov, lin, math.sqrt(rss / n_obs), float(sol.cost), int(sol.nfev), rss, n_obs)
+    return ProjectedFit(sol.x, cov, lin, math.sqrt(rss / n_obs), float(sol.cost), nfev, rss, n_obs)
 
 
 def eq5_model(geoms: Sequence[ArmGeometry], runs: Sequence[DecayRun]) -> ModelFn:
