@@ -26,7 +26,7 @@ from sim_backend.physics.robots import ROBOT1
 from tools.files import write_atomic
 from tools.runners.cycle import loop_inputs
 from tools.runners.realtime import RealTimeRunner, RtOptions
-from tools.runners.standard import controller_config, standard_targets, stop_positions_counts
+from tools.runners.standard import base_config, controller_config, standard_targets, stop_positions_counts
 
 
 def _percentiles(ns: list[int]) -> dict[str, float]:
@@ -100,7 +100,56 @@ def bench_tick(repeats: int = 3) -> dict:
         "move_planning_us": _percentiles(plan),
         "retarget_us": _percentiles(again),
         "retarget_random_us": _random_retargets(),
+        **_smoothed_accepts(),
     }
+
+
+def _smoothed_accepts(draws: int = 100, repeats: int = 3, seed: int = 17) -> dict[str, dict[str, float]]:
+    """The accepting tick of a smoothed move, the paper's IIR form (``[smoother] form = "iir"``)
+    and the presets' truncated one: ``plan_move`` and the tick's first sample from rest, and a
+    retarget at a random tick of the move (``retarget_moves`` and the sample at that tick, the
+    move sampled up to the tick before, as the loop does), each the best of ``repeats``, over
+    ``draws`` random destinations within the axes' ranges: p50, p99 and max over the draws."""
+    import random
+
+    from controller import config as ccfg
+    from controller.loop import move_limits, plan_move, retarget_moves
+
+    rng = random.Random(seed)
+    base = ccfg.apply_preset(base_config(ROBOT1), "smoother_pid")
+    out = {}
+    for form in ("iir", "truncated"):
+        d = base | {"smoother": base["smoother"] | {"form": form}}
+        cfg = ccfg.from_dict(d)
+
+        def point() -> tuple[float, float]:
+            return tuple(rng.uniform(a.min_rad + 0.1 * (a.max_rad - a.min_rad), a.max_rad) for a in cfg.axes)
+
+        moves_ns: list[int] = []
+        again_ns: list[int] = []
+        for _ in range(draws):
+            start, target, other = point(), point(), point()
+            times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter_ns()
+                moves = plan_move(cfg, list(start), target)
+                [m.sample(0) for m in moves]
+                times.append(time.perf_counter_ns() - t0)
+            moves_ns.append(min(times))
+            k = rng.randrange(1, max(2, max(m.raw_ticks for m in moves)))
+            for i in range(k):
+                [m.sample(i) for m in moves]
+            lims = move_limits(cfg, target)
+            times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter_ns()
+                new = retarget_moves(cfg, moves, k, other, lims)
+                [m.sample(k) for m in new]
+                times.append(time.perf_counter_ns() - t0)
+            again_ns.append(min(times))
+        out[f"move_{form}_us"] = _percentiles(moves_ns)
+        out[f"retarget_{form}_us"] = _percentiles(again_ns)
+    return out
 
 
 def _random_retargets(draws: int = 300, repeats: int = 3, seed: int = 17) -> dict[str, float]:
@@ -528,6 +577,10 @@ def write_doc(path: str, results: dict) -> None:
             ("move_planning_us", "planning one smoothed move (the accepting tick)"),
             ("retarget_us", "retargeting the standard move at mid-move (the asking tick)"),
             ("retarget_random_us", "a retarget from a random move's state (best of 3 each, 300 draws)"),
+            ("move_iir_us", "the IIR smoother (form iir): a random move's accepting tick (best of 3, 100 draws)"),
+            ("retarget_iir_us", "the IIR smoother: a retarget at a random tick, with its sample (100 draws)"),
+            ("move_truncated_us", "the truncated smoother: a random move's accepting tick (100 draws)"),
+            ("retarget_truncated_us", "the truncated smoother: a retarget at a random tick (100 draws)"),
         ):
             if key not in tick:  # a page written before the figure existed
                 continue
