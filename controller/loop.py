@@ -228,7 +228,7 @@ def retarget_moves(
         if isinstance(m, InputShaped):
             out.append(InputShaped(raw, cfg.period_s, m.impulses))
         elif isinstance(m, AccelerationSmoother):
-            out.append(AccelerationSmoother(raw, cfg.period_s, m.params))
+            out.append(AccelerationSmoother(raw, cfg.period_s, m.params, resume=(m, k)))
         else:
             out.append(Unshaped(raw, cfg.period_s))
     return out

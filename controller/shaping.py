@@ -29,12 +29,13 @@ all decay as p^k (for the standard move the command is still thousands of counts
 target when the S-curve ends).  Commanded motion completion is therefore a *landing rule*, set
 in the configuration: the first tick at or after the S-curve's end at which the command is within
 ``landing_counts`` of the target and the commanded speed below ``landing_speed_counts_s``; at
-that tick the command snaps to (target, 0, 0) (a jump of at most ``landing_counts``).  Known
-cost: the landing tick is found at planning, by running the recursion to it (about 1300 ticks for
-the standard move, several ms of Python per axis at the tick that accepts the move), so a
-real-time runner at 1 kHz sees one long tick; the truncated form plans in microseconds.  Its peak
-acceleration stays below a_max (a convex combination of past accelerations); its mean delay is
-tau.
+that tick the command snaps to (target, 0, 0) (a jump of at most ``landing_counts``).  The
+landing tick is found at planning in closed form (``AccelerationSmoother._iir_landing_tick``: the
+filter's response to the S-curve's constant-jerk pieces, sums of geometric and polynomial terms,
+then the tail's exponential decay), one S-curve sample per piece, without running the recursion
+(the search it replaced ran it to the landing, about 1300 ticks for the standard move, ms at the
+accepting tick; docs/controller.md).  Its peak acceleration stays below a_max (a convex
+combination of past accelerations); its mean delay is tau.
 
 ``form = "truncated"`` -- a truncated-exponential FIR of L = landing_s / T + 1 taps:
 
@@ -54,10 +55,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import accumulate
 from typing import Protocol
 
 from controller.config import SMOOTHER_FORMS
-from controller.trajectory import AxisLimits, RawProfile, plan_synchronized
+from controller.retarget import Chained, JerkProfile
+from controller.trajectory import AxisLimits, RawProfile, SCurve, plan_synchronized
 
 
 class ShapedMove(Protocol):
@@ -117,15 +120,95 @@ class SmootherParams:
 IIR_MAX_TAIL_S = 60.0
 
 
+def _moments(p: float, n: int) -> tuple[float, float, float, float]:
+    """(S0, S1, S2, S3), S_m = sum_{q=0}^{n-1} q^m p^q, by doubling the run of terms one bit of n
+    at a time, S_m(2L) = S_m(L) + p^L sum_i C(m, i) L^(m-i) S_i(L): O(log n) operations, every
+    term positive (no cancellation, unlike the closed forms' 1/(1-p)^(m+1) at p near 1)."""
+    s0 = s1 = s2 = s3 = 0.0
+    length, power = 0, 1.0  # the run's length L and p^L
+    for bit in bin(n)[2:] if n > 0 else "":
+        n1, n2 = float(length), float(length) * length
+        s0, s1, s2, s3 = (
+            s0 + power * s0,
+            s1 + power * (s1 + n1 * s0),
+            s2 + power * (s2 + 2.0 * n1 * s1 + n2 * s0),
+            s3 + power * (s3 + 3.0 * n1 * s2 + 3.0 * n2 * s1 + n2 * n1 * s0),
+        )
+        length, power = 2 * length, power * power
+        if bit == "1":  # one more term, q = L
+            q = float(length)
+            s0, s1, s2, s3 = s0 + power, s1 + power * q, s2 + power * q * q, s3 + power * q * q * q
+            length, power = length + 1, power * p
+    return s0, s1, s2, s3
+
+
+def _jerk_breaks(profile: RawProfile, after: float) -> list[float]:
+    """The times past ``after`` at which the raw profile's jerk may change (sorted; constant
+    jerk between): the S-curve's boundaries, a retarget's segments, a chain's junction."""
+    if isinstance(profile, SCurve):
+        return [t for t in profile.boundary_times[1:-1] if t > after]
+    if isinstance(profile, JerkProfile):
+        return [t for t in list(accumulate(dt for _, dt in profile.segments))[:-1] if t > after]
+    if isinstance(profile, Chained):
+        at = profile.at
+        then = [at + t for t in _jerk_breaks(profile.then, after - at)]
+        if after >= at:
+            return then
+        return [t for t in _jerk_breaks(profile.first, after) if t < at] + [at] + then
+    raise TypeError(f"the smoother's landing needs the jerk segments of a {type(profile).__name__}")
+
+
+def _geometric_sum(profile: RawProfile, period_s: float, p: float, lo: int, hi: int) -> float:
+    """sum_{i=lo}^{hi} p^(hi-i) (x_raw(i T) - target), the raw profile sampled at the ticks, in
+    closed form: on the ticks of one constant-jerk piece, counted back q ticks from its last
+    tick i_b (state X, V, A there, jerk J), x_raw = X - V T q + A (T q)^2 / 2 - J (T q)^3 / 6, so
+    the piece's sum is p^(hi-i_b) (X S0 - V T S1 + A T^2 S2 / 2 - J T^3 S3 / 6) (``_moments``):
+    one sample and one jerk per piece, whatever the number of ticks."""
+    t = period_s
+    firsts = [lo]
+    for b in _jerk_breaks(profile, lo * t):
+        i = math.ceil(b / t)  # the first tick at or after the break: it samples the next piece
+        while (i - 1) * t >= b:
+            i -= 1
+        while i * t < b:
+            i += 1
+        if i > hi:
+            break
+        if i > firsts[-1]:
+            firsts.append(i)
+    total = 0.0
+    for i_a, i_b in zip(firsts, [i - 1 for i in firsts[1:]] + [hi], strict=True):
+        x, v, a = profile.sample(i_b * t)
+        jerk = profile.jerk(i_b * t)
+        s0, s1, s2, s3 = _moments(p, i_b - i_a + 1)
+        piece = (x - profile.target) * s0 - v * t * s1 + a * t * t * s2 / 2.0 - jerk * t**3 * s3 / 6.0
+        total += p ** (hi - i_b) * piece
+    return total
+
+
 class AccelerationSmoother:
     """The paper's acceleration smoother (unit DC gain), IIR or truncated; module doc.
 
     Computed on-line: ``sample(k)`` for the next tick costs one S-curve sample and the one-line
     recursion (earlier ticks are kept, so any k can be asked for; asking far ahead computes the
-    ticks in between).  Planning a move costs nothing beyond the S-curve.
+    ticks in between).  Planning a move costs the S-curve and, for the IIR's landing tick, one
+    sample per constant-jerk piece of it (``_iir_landing_tick``).
+
+    ``resume=(move, k)``: a retarget at tick k of ``move`` (``profile`` is the chained raw
+    profile, the same as ``move``'s before k): the recursion continues from ``move``'s state at
+    tick k, which is kept, instead of being run again from the start (earlier ticks are
+    ``move``'s).
     """
 
-    def __init__(self, profile: RawProfile, period_s: float, params: SmootherParams) -> None:
+    ticks: int
+
+    def __init__(
+        self,
+        profile: RawProfile,
+        period_s: float,
+        params: SmootherParams,
+        resume: tuple[AccelerationSmoother, int] | None = None,
+    ) -> None:
         self.profile = profile
         self.period_s = period_s
         self.params = params
@@ -144,52 +227,100 @@ class AccelerationSmoother:
             self._p_taps = self._p**self._taps
             self._c = (1.0 - self._p) / (1.0 - self._p_taps)
         start = profile.start
-        self._x = [start]
-        self._v = [0.0]
-        self._a = [0.0]
-        self._u = [0.0]
-        self._raw_prev = (start, start)  # raw positions at k-2, k-1
+        self._prev: AccelerationSmoother | None = None
+        if resume is None:
+            k0, state = 0, (start, 0.0, 0.0)
+            self._raw_prev = (start, start)  # raw positions at k-2, k-1
+            before = [0.0] * self._taps  # u at ticks 1 - taps .. 0
+        else:
+            self._prev, k0 = resume
+            state = self._prev.sample(k0)
+            if k0 >= self._prev.ticks:  # landed: at rest on its target, and so is its raw profile
+                self._raw_prev = (state[0], state[0])
+                before = [0.0] * self._taps
+            else:
+                self._raw_prev = (self._raw_x(k0 - 1), self._raw_x(k0))
+                before = [self._prev._u_at(i) for i in range(k0 + 1 - self._taps, k0 + 1)]
+        self._base = k0  # the tick of the kept lists' first entry
+        self._ubase = k0 + 1 - self._taps  # the tick of ``_u``'s first entry
+        self._x, self._v, self._a = [state[0]], [state[1]], [state[2]]
+        self._u = before
         self.landing_residual: tuple[float, float] | None = None
+        self._before_snap = (self.target, 0.0, 0.0)
         if self._n_raw == 0:
             self.ticks = 0
         elif self._iir:
-            self.ticks = self._iir_landing_tick()
+            self.ticks = self._iir_landing_tick(k0, state[0], state[1])
         else:
             self.ticks = self._n_raw + self._taps - 1
 
-    def _iir_landing_tick(self) -> int:
-        """The landing rule's tick: the recursion run past the S-curve's end until the command is
-        within the tolerance and below the speed threshold (the ticks are kept for ``sample``)."""
+    def _raw_x(self, k: int) -> float:
+        if k <= 0:
+            return self.profile.start
+        return self._raw.sample(k)[0] if k < self._n_raw else self.target
+
+    def _u_at(self, k: int) -> float:
+        return self._u[k - self._ubase]
+
+    def _iir_landing_tick(self, k0: int, x0: float, v0: float) -> int:
+        """The landing rule's tick, in closed form (bounded work, no recursion run).
+
+        The recursion from a state at rest (or one it reached) is the position filter
+        x[k] = p x[k-1] + (1-p) r[k] of the raw samples r (the smoother and the double
+        integration are linear and commute), and v[k] = (x[k] - x[k-1]) / T.  So with n the
+        S-curve's end (r = target from n on) and e = x[top] - target at top = max(n-1, k0):
+        e = p^(top-k0) (x[k0] - target) + (1-p) sum_{i=k0+1}^{top} p^(top-i) (r[i] - target)
+        (``_geometric_sum``), and after top, e[top+j] = p^j e and v[top+j] = -(1-p) p^(j-1) e / T,
+        both falling with j: the first j that meets the rule is found from logarithms and checked
+        against its neighbour (within a step of the estimate: they differ by rounding only).
+        """
         tol, speed = self.params.landing_tol, self.params.landing_speed
-        limit = self._n_raw + math.ceil(IIR_MAX_TAIL_S / self.period_s)
-        self.ticks = limit + 1  # no snap while searching
-        k = 0
-        while True:
-            k = len(self._x)
-            self._advance()
-            if k >= self._n_raw and abs(self._x[k] - self.target) <= tol and abs(self._v[k]) < speed:
-                return k
-            if k > limit:
-                raise ValueError(
-                    f"iir smoother: no landing within {IIR_MAX_TAIL_S:g} s of the S-curve's end "
-                    f"(tolerance {tol:g}, speed {speed:g})"
-                )
+        p, t, n = self._p, self.period_s, self._n_raw
+        if k0 >= n and abs(x0 - self.target) <= tol and abs(v0) < speed:
+            self.landing_residual = (x0 - self.target, v0)
+            self._before_snap = (x0, v0, self._a[0])
+            return k0
+        top = max(n - 1, k0)
+        e = x0 - self.target
+        if top > k0:
+            e = p ** (top - k0) * e + (1.0 - p) * _geometric_sum(self.profile, t, p, k0 + 1, top)
+        mag = abs(e)
+
+        def lands(j: int) -> bool:
+            return p**j * mag <= tol and (1.0 - p) * p ** (j - 1) * mag / t < speed
+
+        j = 1
+        if mag > 0.0:
+            rate = -math.log(p)
+            need = max(math.log(mag / tol), math.log((1.0 - p) * mag / (p * t * speed)))
+            j = max(1, math.ceil(need / rate))
+            while j > 1 and lands(j - 1):
+                j -= 1
+            while not lands(j):
+                j += 1
+        if top + j > n + math.ceil(IIR_MAX_TAIL_S / t) + 1:
+            raise ValueError(
+                f"iir smoother: no landing within {IIR_MAX_TAIL_S:g} s of the S-curve's end "
+                f"(tolerance {tol:g}, speed {speed:g})"
+            )
+        return top + j
 
     def _advance(self) -> None:
-        """Compute tick k = len(self._x): u[k], the recursion, the two integrations."""
-        k = len(self._x)
+        """Compute tick k = the next one: u[k], the recursion, the two integrations."""
+        k = self._base + len(self._x)
         t = self.period_s
         x0 = self._raw.sample(k)[0] if k < self._n_raw else self.target
         x2, x1 = self._raw_prev
         self._raw_prev = (x1, x0)
         u = (x0 - 2.0 * x1 + x2) / (t * t)
         self._u.append(u)
-        old = self._u[k - self._taps] if self._taps and k - self._taps >= 1 else 0.0
+        old = self._u_at(k - self._taps) if self._taps else 0.0
         a = self._p * self._a[-1] + self._c * (u - self._p_taps * old)
         v = self._v[-1] + t * a
         x = self._x[-1] + t * v
         if k == self.ticks:
             self.landing_residual = (x - self.target, v)  # before the snap, for tests
+            self._before_snap = (x, v, a)
             x, v, a = self.target, 0.0, 0.0
         self._x.append(x)
         self._v.append(v)
@@ -197,38 +328,37 @@ class AccelerationSmoother:
 
     def sample(self, k: int) -> tuple[float, float, float]:
         if k >= self.ticks:
-            if self.ticks and self.landing_residual is None:
-                if self._iir:  # the search ran past the landing tick: the snap, for tests
-                    self.landing_residual = (self._x[self.ticks] - self.target, self._v[self.ticks])
-                while len(self._x) <= self.ticks:
-                    self._advance()
+            while self._base + len(self._x) <= self.ticks:
+                self._advance()
             return (self.target, 0.0, 0.0)
         if k <= 0:
             return (self.profile.start, 0.0, 0.0)
-        while len(self._x) <= k:
+        if k < self._base and self._prev is not None:
+            return self._prev.sample(k)
+        while self._base + len(self._x) <= k:
             self._advance()
-        return (self._x[k], self._v[k], self._a[k])
+        i = k - self._base
+        return (self._x[i], self._v[i], self._a[i])
 
-    def _complete(self) -> None:
-        self.sample(self.ticks)
-
-    def _history(self, values: list[float]) -> list[float]:
-        return values[: self.ticks + 1] if self._iir else values
+    def _commands(self) -> list[tuple[float, float, float]]:
+        """The command at ticks 0..ticks; the IIR's last one as the recursion had it before the
+        snap (its peaks are the filter's, the snap's jump is ``landing_residual``)."""
+        out = [self.sample(k) for k in range(self.ticks + 1)]
+        if self._iir and self.ticks:
+            out[-1] = self._before_snap
+        return out
 
     @property
     def peak_velocity(self) -> float:
-        self._complete()
-        return max(abs(q) for q in self._history(self._v))
+        return max(abs(v) for _, v, _ in self._commands())
 
     @property
     def peak_acceleration(self) -> float:
-        self._complete()
-        return max(abs(q) for q in self._history(self._a))
+        return max(abs(a) for _, _, a in self._commands())
 
     @property
     def peak_jerk(self) -> float:
-        self._complete()
-        acc = self._history(self._a)
+        acc = [a for _, _, a in self._commands()]
         return max((abs(acc[k] - acc[k - 1]) for k in range(1, len(acc))), default=0.0) / self.period_s
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import secrets
 
 import numpy as np
+import pytest
 from test_retarget import _limits, _state
 
 import controller.loop as loop
@@ -83,3 +84,70 @@ def test_planning_a_move_is_closed_form(monkeypatch):
             lims = [AxisLimits(rng.uniform(50, 300), rng.uniform(500, 5000), rng.uniform(1e4, 1e5))] * 2
             loop.plan_move(cfg, starts, targets, lims)
             assert (scurves[0], samples[0]) == (1, 0), f"seed {seed}: {method} {scurves[0]} {samples[0]}"
+
+
+def _smoothed_config(form: str) -> ccfg.ControllerConfig:
+    d = ccfg.apply_preset(base_config(ROBOT1), "smoother_pid", form)
+    return ccfg.from_dict(d)
+
+
+def _random_point(rng, cfg):
+    return tuple(rng.uniform(a.min_rad + 0.1 * (a.max_rad - a.min_rad), a.max_rad) for a in cfg.axes)
+
+
+def test_planning_an_iir_smoothed_move_is_closed_form(monkeypatch):
+    """The paper's IIR smoother finds its landing tick without running its recursion: no tick of
+    the smoothed command is computed at planning (the search it replaced computed every tick to
+    the landing, 1000-2000 a move here), and the S-curve is sampled once per constant-jerk piece
+    at most (``controller.shaping._geometric_sum``)."""
+    import controller.shaping as shaping
+    import controller.trajectory as trajectory
+
+    steps = _counting(monkeypatch, shaping.AccelerationSmoother, "_advance")
+    samples = _counting(monkeypatch, trajectory.SCurve, "sample")
+    seed = secrets.randbits(32)
+    rng = np.random.default_rng(seed)
+    cfg = _smoothed_config("iir")
+    for _ in range(50):
+        steps[0] = samples[0] = 0
+        start, target = _random_point(rng, cfg), _random_point(rng, cfg)
+        moves = loop.plan_move(cfg, list(start), target)
+        [m.sample(0) for m in moves]  # the accepting tick's command
+        assert steps[0] == 0, f"seed {seed}: {steps[0]} recursion steps at planning"
+        assert samples[0] <= 2 * trajectory.SEGMENT_COUNT, f"seed {seed}: {samples[0]} S-curve samples"
+        assert all(m.ticks > m.raw_ticks for m in moves), f"seed {seed}"
+
+
+@pytest.mark.parametrize("form", ["iir", "truncated"])
+def test_a_smoothed_retarget_resumes_its_move(monkeypatch, form):
+    """The tick that retargets a smoothed move: the recursion resumes at the move's state
+    (``AccelerationSmoother(..., resume=(move, k))``), so the tick computes at most one tick of
+    the old command (the retarget's own) and samples the raw profiles a bounded number of
+    times, wherever in the move it comes (before, the smoother ran again from the start: k
+    ticks, and for the IIR every tick to the new landing)."""
+    import controller.shaping as shaping
+
+    steps = _counting(monkeypatch, shaping.AccelerationSmoother, "_advance")
+    raw = [_counting(monkeypatch, retarget.JerkProfile, "sample")]
+    import controller.trajectory as trajectory
+
+    raw.append(_counting(monkeypatch, trajectory.SCurve, "sample"))
+    seed = secrets.randbits(32)
+    rng = np.random.default_rng(seed)
+    cfg = _smoothed_config(form)
+    worst = 0
+    for _ in range(30):
+        start, target, other = (_random_point(rng, cfg) for _ in range(3))
+        moves = loop.plan_move(cfg, list(start), target)
+        k = int(rng.integers(1, max(m.ticks for m in moves) + 20))
+        for i in range(k):  # the loop sampled every tick before the retarget's
+            [m.sample(i) for m in moves]
+        steps[0] = raw[0][0] = raw[1][0] = 0
+        new = loop.retarget_moves(cfg, moves, k, other, loop.move_limits(cfg, target))
+        [m.sample(k) for m in new]
+        assert steps[0] <= len(moves), f"seed {seed}: {steps[0]} recursion steps (k {k})"
+        worst = max(worst, raw[0][0] + raw[1][0])
+        # per axis: the retarget's state, two raw positions, the old move's tick k, one per
+        # constant-jerk piece of the new profile (at most 7 segments) and the chain's junction
+        assert raw[0][0] + raw[1][0] <= len(moves) * (1 + 2 + 1 + 8), f"seed {seed}: {raw} (k {k})"
+    print(f"seed {seed}: at most {worst} raw samples in a two-axis smoothed retarget ({form})")

@@ -122,7 +122,7 @@ def _smoothed_accepts(draws: int = 100, repeats: int = 3, seed: int = 17) -> dic
         d = base | {"smoother": base["smoother"] | {"form": form}}
         cfg = ccfg.from_dict(d)
 
-        def point() -> tuple[float, float]:
+        def point(cfg: ccfg.ControllerConfig = cfg) -> tuple[float, ...]:
             return tuple(rng.uniform(a.min_rad + 0.1 * (a.max_rad - a.min_rad), a.max_rad) for a in cfg.axes)
 
         moves_ns: list[int] = []
@@ -577,7 +577,7 @@ def write_doc(path: str, results: dict) -> None:
             ("move_planning_us", "planning one smoothed move (the accepting tick)"),
             ("retarget_us", "retargeting the standard move at mid-move (the asking tick)"),
             ("retarget_random_us", "a retarget from a random move's state (best of 3 each, 300 draws)"),
-            ("move_iir_us", "the IIR smoother (form iir): a random move's accepting tick (best of 3, 100 draws)"),
+            ("move_iir_us", "the IIR smoother (form iir): a random move's accepting tick (100 draws)"),
             ("retarget_iir_us", "the IIR smoother: a retarget at a random tick, with its sample (100 draws)"),
             ("move_truncated_us", "the truncated smoother: a random move's accepting tick (100 draws)"),
             ("retarget_truncated_us", "the truncated smoother: a retarget at a random tick (100 draws)"),
