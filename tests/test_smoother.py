@@ -207,8 +207,8 @@ def test_iir_landing_in_closed_form_is_the_searched_one(seed):
     on random moves and rules, and the recursion's state there is the same to 1e-9 rad (it is
     the same recursion, run on-line). Measured: 0 ticks apart in 4000 moves and 4000 retargets
     (an exploratory script against the old module); the ticks differ only where the rule is
-    finer than the recursion's own rounding (3 of 3000 moves with tolerances under 1e-5 rad,
-    0.006 counts, and 1e5-1e6 ticks: the two commands then differ by under 1e-8 rad)."""
+    finer than the recursion's own rounding (4 of 6000 moves, each with a tolerance under 6.5e-6
+    rad, 0.004 counts, and 5e4-1e6 ticks: docs/controller.md)."""
     rng = np.random.default_rng(seed)
     for _ in range(40):
         prof, period, params, _ = _draw_iir_move(rng)
