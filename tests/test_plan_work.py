@@ -98,8 +98,8 @@ def _random_point(rng, cfg):
 def test_planning_an_iir_smoothed_move_is_closed_form(monkeypatch):
     """The paper's IIR smoother finds its landing tick without running its recursion: no tick of
     the smoothed command is computed at planning (the search it replaced computed every tick to
-    the landing: 1286 in a move of this test run on the old code), and the S-curve is sampled once per constant-jerk piece
-    at most (``controller.shaping._geometric_sum``)."""
+    the landing: 1286 in a move of this test run on the old code), and the S-curve is sampled
+    once per constant-jerk piece at most (``controller.shaping._geometric_sum``)."""
     import controller.shaping as shaping
     import controller.trajectory as trajectory
 
