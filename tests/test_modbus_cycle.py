@@ -14,6 +14,8 @@ from hal.interface import AxisScale
 from hal.modbus.link import (
     CYCLE_READ_COUNT,
     REG_CONTROL,
+    REG_CYCLE,
+    REG_CYCLE_ECHO,
     REG_ENCODER_SAMPLES,
     REG_FAULT,
     REG_PROFILE_VELOCITY,
@@ -42,6 +44,8 @@ class RecordingClient:
 
     def _answer(self) -> _Response:
         regs = [0] * CYCLE_READ_COUNT
+        if self.writes:  # a drive echoes the cycle it acted on
+            regs[REG_CYCLE_ECHO - REG_STATUS] = self.writes[-1][REG_CYCLE - REG_CONTROL]
         regs[REG_STATUS - REG_STATUS] = self.status
         regs[REG_FAULT - REG_STATUS] = self.fault
         e = REG_ENCODER_SAMPLES - REG_STATUS

@@ -200,6 +200,9 @@ FAULTS = [
     ("lost responses", "tcp", lambda p: lambda: p.emulator.inject(lose=-1), "LINK", None, 1),
     ("CRC errors", "rtu", lambda p: lambda: p.emulator.inject(corrupt=-1), "LINK", None, 1),
     ("garbled frames", "tcp", lambda p: lambda: p.emulator.inject(corrupt=-1), "LINK", None, 1),
+    # answers that do not echo the cycle just sent (a replay of the answer before)
+    ("stale answers", "tcp", lambda p: lambda: p.emulator.inject(stale=-1), "LINK", None, 1),
+    ("stale answers", "rtu", lambda p: lambda: p.emulator.inject(stale=-1), "LINK", None, 1),
     (
         "drive fault",
         "rtu",
@@ -237,7 +240,8 @@ def test_fault_detected_latched_and_torque_removed(name, kind, action, cause, ax
         tick = int(m.group(3))
         assert INJECT_TICK < tick <= INJECT_TICK + bound, rec.faults
         if cause == "LINK":
-            want = "CRC" if name in ("CRC errors", "garbled frames") else "TIMEOUT"
+            names = {"CRC errors": "CRC", "garbled frames": "CRC", "stale answers": "PROTOCOL"}
+            want = names.get(name, "TIMEOUT")
             assert want in m.group(4), rec.faults
         # The controller's last cycle asked for torque off.  Where the line still carries
         # requests the drive got it at once; a deaf drive removes torque by its watchdog.
@@ -259,6 +263,8 @@ def test_fault_detected_latched_and_torque_removed(name, kind, action, cause, ax
         ("rtu", {"garbage": 1}, None),
         ("tcp", {"lose": 1}, "timeouts"),
         ("rtu", {"silent": 1}, "timeouts"),
+        ("tcp", {"stale": 1}, "stale_answers"),
+        ("rtu", {"stale": 2}, "stale_answers"),
     ],
 )
 def test_one_bad_answer_is_retried_counted_and_not_a_fault(kind, inject, counter):
@@ -267,9 +273,11 @@ def test_one_bad_answer_is_retried_counted_and_not_a_fault(kind, inject, counter
     assert rec.faults == ""
     assert rec.move_ticks > 0 and rec.residual().settled
     s = rec.stats  # (a stall of the loaded test machine may add a timeout: never a CRC error)
-    assert s["retries"] == s["errors"] == s["crc_errors"] + s["timeouts"]
+    assert s["retries"] == s["errors"] == s["crc_errors"] + s["timeouts"] + s["stale_answers"]
     if counter == "crc_errors":
         assert s["crc_errors"] == 1
+    elif counter == "stale_answers":  # a replay of the answer before is not this cycle's: retried
+        assert s["stale_answers"] == sum(inject.values()) and s["crc_errors"] == 0
     elif counter == "timeouts":
         assert s["timeouts"] >= 1 and s["crc_errors"] == 0
     else:  # line noise: the RTU framer either skips it or the retry recovers
@@ -327,7 +335,7 @@ def test_an_answer_of_the_wrong_shape_is_retried_not_decoded():
     """RTU has no transaction id: the late answer to an earlier write (no registers) can arrive
     as the answer to a read.  It is counted as a bad answer and the request retried; after
     ``retries + 1`` of them the cycle is a link fault, never an IndexError."""
-    from hal.modbus.link import CYCLE_READ_COUNT
+    from hal.modbus.link import CYCLE_READ_COUNT, REG_CYCLE_ECHO
 
     class Answer:
         def __init__(self, registers):
@@ -336,7 +344,9 @@ def test_an_answer_of_the_wrong_shape_is_retried_not_decoded():
         def isError(self):  # noqa: N802  (pymodbus's name)
             return False
 
-    answers = [Answer([]), Answer([0] * CYCLE_READ_COUNT)]
+    good = [0] * CYCLE_READ_COUNT
+    good[REG_CYCLE_ECHO - REG_STATUS] = 1  # the first cycle's
+    answers = [Answer([]), Answer(good)]
 
     class Client:
         def readwrite_registers(self, **_):

@@ -30,7 +30,7 @@ The watchdog is wall-clock in both: while the drive is enabled, a watchdog count
 emulator itself (``SELF_STALL_S``: its process stopped or not scheduled, deaf to the host) is not
 counted, so that a loaded machine's scheduler does not pass for a silent host.
 
-Fault hooks: ``inject(silent=, lose=, corrupt=, garbage=)`` for the line, ``drive.faults``
+Fault hooks: ``inject(silent=, lose=, corrupt=, garbage=, stale=)`` for the line, ``drive.faults``
 (``EmulatedDrive.faults``) for an amplifier fault, a frozen encoder or a dropped enable.
 """
 
@@ -130,6 +130,9 @@ class LineFaults:
     lose: int = 0  # requests processed, answer dropped (a lost response)
     corrupt: int = 0  # answers sent with a broken CRC (RTU) or broken header (TCP)
     garbage: int = 0  # answers preceded by line noise
+    #: reads answered with the registers of the answer before (a caching gateway's replay, or
+    #: the late answer to an earlier request): its CYCLE_ECHO is the cycle before
+    stale: int = 0
 
 
 def _take(faults: LineFaults, name: str) -> bool:
@@ -215,6 +218,7 @@ class ModbusDriveEmulator:
         self.device_id = device_id
         self.serial = (baudrate, parity, stopbits)
         self.line = LineFaults()
+        self._last_answer: list[int] | None = None  # the drive's registers as last answered
         self._rng = random.Random(seed)
         self.address = ""  # "127.0.0.1:PORT" or the host-side pty path, once started
         # drive state (under drive.lock)
@@ -274,10 +278,13 @@ class ModbusDriveEmulator:
         self._running = False
 
     # --- fault injection -------------------------------------------------------------------
-    def inject(self, *, silent: int = 0, lose: int = 0, corrupt: int = 0, garbage: int = 0) -> None:
+    def inject(
+        self, *, silent: int = 0, lose: int = 0, corrupt: int = 0, garbage: int = 0, stale: int = 0
+    ) -> None:
         """Spoil the next requests/answers on the line (counts add up; -1: until cleared)."""
         with self.drive.lock:
-            for name, n in (("silent", silent), ("lose", lose), ("corrupt", corrupt), ("garbage", garbage)):
+            spoils = (("silent", silent), ("lose", lose), ("corrupt", corrupt), ("garbage", garbage))
+            for name, n in (*spoils, ("stale", stale)):
                 if n:
                     old = getattr(self.line, name)
                     setattr(self.line, name, -1 if n < 0 or old < 0 else old + n)
@@ -329,7 +336,8 @@ class ModbusDriveEmulator:
                 rc = self._on_write(registers, base, address, list(values))
                 if rc is not None:
                     return rc
-            self._refresh(registers, base)
+            # (fc23 calls this twice: the write, with values, then the read of the answer)
+            self._refresh(registers, base, answer=values is None)
         return None
 
     def _on_write(self, regs: list[int], base: int, address: int, values: list[int]) -> ExcCodes | None:
@@ -525,7 +533,12 @@ class ModbusDriveEmulator:
             if self._qs_velocity is None:
                 self.drive.set_enabled(False)
 
-    def _refresh(self, regs: list[int], base: int) -> None:
+    def _refresh(self, regs: list[int], base: int, answer: bool = False) -> None:
+        """The drive's registers; for a read's ``answer`` a ``stale`` line fault replays those of
+        the answer before."""
+        if answer and self._last_answer is not None and _take(self.line, "stale"):
+            regs[base + REG_STATUS : base + REG_STATUS + DRIVE_REGS] = self._last_answer
+            return
         drive = self.drive
         faults = self._latched
         for i, bit in enumerate(AXIS_FAULTS):
@@ -556,6 +569,8 @@ class ModbusDriveEmulator:
         out[e], out[e + 1] = self._samples
         out[REG_DRIVE_TICKS - REG_STATUS] = drive.ticks & 0xFFFF
         regs[base + REG_STATUS : base + REG_STATUS + DRIVE_REGS] = out
+        if answer:
+            self._last_answer = out
 
     def _device(self) -> SimDevice:
         start = [int(c) for c in self.drive.plant.encoder_counts()]

@@ -15,7 +15,10 @@ can tell a garbled answer (bytes came back but never formed a valid frame: CRC o
 silence (nothing came back: timeout).  A transaction that succeeds on a retry is counted in
 ``stats().retries`` and is not a fault; one that fails ``retries + 1`` times is ``LinkFault.CRC``
 or ``LinkFault.TIMEOUT`` on the next ``read()``, with the readings of the last good transaction
-(their ``sample_tick`` stays where it was, so the controller also sees them go stale).
+(their ``sample_tick`` stays where it was, so the controller also sees them go stale).  A cycle's
+answer must echo the cycle just sent (CYCLE_ECHO): a stale one (an earlier cycle's, on RTU the
+late answer to an earlier request; a gateway's cached answer) is retried likewise, and
+``retries + 1`` of them are ``LinkFault.PROTOCOL`` on the next ``read()``.
 
 The register map is this module's constants; ``hal.modbus.emulator`` serves the same map.
 """
@@ -55,7 +58,7 @@ HOST_REGS = 14  # registers 0..13 are the host's (read/write)
 REG_STATUS = 16  # status word, StatusBit (read only, from here on)
 REG_FAULT = 17  # fault word, DriveFault
 REG_POSITION = 18  # 18-19 axis T, 20-21 axis R: int32 actual positions, counts, high word first
-REG_CYCLE_ECHO = 22  # the cycle counter value the drive last acted on
+REG_CYCLE_ECHO = 22  # the cycle counter value the drive last took: a cycle's answer echoes its write
 REG_ENCODER_SAMPLES = 23  # 23 axis T, 24 axis R: +1 per fresh encoder sample (1 kHz), mod 2^16
 REG_DRIVE_TICKS = 25  # drive servo periods elapsed, mod 2^16
 DRIVE_REGS = 10  # registers 16..25 are the drive's
@@ -273,6 +276,7 @@ class ModbusLink(DriveLink):
                 "timeouts": 0,
                 "exception_responses": 0,
                 "wrong_answers": 0,
+                "stale_answers": 0,
             }
         )
         self._measured_rtt_s: float | None = None
@@ -392,6 +396,8 @@ class ModbusLink(DriveLink):
         self._check_period()  # again, with the measured TCP round trip
         self._pending = self._decode(first.registers)
         self._setpoint_counts = list(self._pending.counts)
+        # the next CYCLE differs from the one the drive last acted on (a host that reconnects)
+        self._cycle = self._pending.cycle_echo
         self._failing = False
         serial = f", {c.baudrate} baud {c.parity}{c.stopbits}" if c.kind == "rtu" else ""
         rtt = f", round trip {self._measured_rtt_s * 1e3:.2f} ms" if self._measured_rtt_s else ""
@@ -423,12 +429,16 @@ class ModbusLink(DriveLink):
             REG_STATUS, count=CYCLE_READ_COUNT, device_id=self.cfg.device_id
         )
 
-    def _transact(self, request: Callable[[], Any], read_count: int = 0) -> Any:
+    def _transact(self, request: Callable[[], Any], read_count: int = 0, cycle: int | None = None) -> Any:
         """Run ``request`` with this link's retries: its response, or (LinkFault, detail).
 
         ``read_count``: the registers a good answer carries.  An answer of another shape (on RTU,
         which has no transaction id, the late answer to an earlier request: a write's, with none)
-        is not this request's: it counts as a bad answer and the request is retried."""
+        is not this request's: it counts as a bad answer and the request is retried.  ``cycle``:
+        the CYCLE just written, which a good answer's CYCLE_ECHO repeats; another echo (the
+        answer to an earlier cycle, a gateway's cached answer, a drive that did not act on the
+        cycle) is stale: counted (``stale_answers``) and retried the same way, and
+        ``retries + 1`` of them are ``LinkFault.PROTOCOL``."""
         causes = []
         extra = self._stats.extra
         for attempt in range(self.cfg.retries + 1):
@@ -468,6 +478,12 @@ class ModbusLink(DriveLink):
                 extra["wrong_answers"] += 1
                 causes.append(("crc", f"an answer with {got} registers, not {read_count}"))
                 continue
+            if cycle is not None and (echo := rr.registers[REG_CYCLE_ECHO - REG_STATUS]) != cycle:
+                self._stats.errors += 1
+                extra["stale_answers"] += 1
+                why = f"a stale answer: cycle echo {echo}, not the cycle {cycle} just sent"
+                causes.append(("stale", why))
+                continue
             if attempt:
                 log.info(
                     "Modbus transaction recovered on retry %d (%d retries so far)",
@@ -476,7 +492,7 @@ class ModbusLink(DriveLink):
                 )
             self._failing = False
             return rr
-        fault = LinkFault.CRC if causes[-1][0] == "crc" else LinkFault.TIMEOUT
+        fault = {"crc": LinkFault.CRC, "stale": LinkFault.PROTOCOL}.get(causes[-1][0], LinkFault.TIMEOUT)
         text = "; ".join(f"{k}: {d}" for k, d in causes)
         return self._failed(
             fault, f"Modbus {self.cfg.kind.upper()} {fault.name}: {len(causes)} attempts failed ({text})"
@@ -632,11 +648,12 @@ class ModbusLink(DriveLink):
                     device_id=dev,
                 ),
                 CYCLE_READ_COUNT,
+                self._cycle,
             )
         else:
             r = self._transact(lambda: client.write_registers(REG_CONTROL, values, device_id=dev))
             if not isinstance(r, tuple):
-                r = self._transact(self._read_request, CYCLE_READ_COUNT)
+                r = self._transact(self._read_request, CYCLE_READ_COUNT, self._cycle)
         self._pending = r if isinstance(r, tuple) else self._decode(r.registers)
         if self._profile_fault is not None:
             self._pending, self._profile_fault = self._profile_fault, None
