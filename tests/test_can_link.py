@@ -115,6 +115,14 @@ def h():
     harness.close()
 
 
+@pytest.fixture
+def h_no_toggle():
+    """A link that does not read the statusword's sample toggle (a drive without it)."""
+    harness = Harness(sample_toggle_bit=None)
+    yield harness
+    harness.close()
+
+
 # --- the standard move -------------------------------------------------------------------
 
 
@@ -286,16 +294,43 @@ def test_single_lost_tpdo_recovers_and_is_counted(h):
     assert [a.sample_tick for a in h.fb.axes] == [h.fb.tick, h.fb.tick], h.fb
 
 
-def test_two_lost_tpdos_in_a_row_leave_samples_older_not_newer(h):
-    """An even run of lost TPDOs is not seen by the toggle (hal/can/link.py): the samples then
-    read that many ticks older than they are, never newer (the controller's checks are the safer
-    for it)."""
+def test_an_even_run_of_lost_tpdos_is_detected_and_latched(h):
+    """An even run of lost TPDOs does not flip the toggle (hal/can/link.py), so the count of
+    answered SYNCs stays that many behind: the samples read that many ticks older than they are
+    (never newer), and every later TPDO comes in its cycle's wait with earlier SYNCs still
+    unanswered.  After ``unanswered_cycles`` such cycles in a row the link latches LOST_FRAMES
+    with that cause; the controller reads it on the next tick and takes the torque off.  (Two:
+    the longest even run within the defaults, 3 silent cycles being a TIMEOUT; an offset over
+    ``stale_limit_ticks`` is STALE_ENCODER already.)"""
+    run = 2
     h.start_move(50)
-    h.emu.drop_tpdos("R", 2)
-    for _ in range(20):
+    k = h.tick
+    h.emu.drop_tpdos("R", run)
+    for _ in range(run + 2):
         h.cycle()
-    assert not h.state.latch.active, h.state.latch.first
-    assert [h.fb.tick - a.sample_tick for a in h.fb.axes] == [0, 2], h.fb
+    assert not h.state.latch.active, h.state.latch.first  # within lost_budget: no fault yet
+    assert [h.fb.tick - a.sample_tick for a in h.fb.axes] == [0, run], h.fb
+    fault_tick = h.run_until_fault(h.link.cfg.unanswered_cycles + 5)
+    first = _first(h)
+    assert first.fault is Fault.LINK and first.detail.startswith("LOST_FRAMES"), first
+    assert "unanswered" in first.detail and "drive R" in first.detail, first
+    # bound: the run's cycles, then unanswered_cycles + 1 answered ones, read on the next tick
+    assert fault_tick - k == run + h.link.cfg.unanswered_cycles + 1, (fault_tick - k, first)
+    h.assert_safe()
+
+
+def test_a_drive_without_the_toggle_bit_has_one_lost_tpdo_detected(h_no_toggle):
+    """Without the toggle bit no lost TPDO can be put right (docs/can.md): the samples read a
+    tick older from the loss on, and the unanswered SYNC latches LOST_FRAMES like an even run."""
+    h = h_no_toggle
+    h.start_move(50)
+    k = h.tick
+    h.emu.drop_tpdos("T", 1)
+    fault_tick = h.run_until_fault(h.link.cfg.unanswered_cycles + 5)
+    first = _first(h)
+    assert first.fault is Fault.LINK and "unanswered" in first.detail and "drive T" in first.detail, first
+    assert fault_tick - k == 1 + h.link.cfg.unanswered_cycles + 1, (fault_tick - k, first)
+    h.assert_safe()
 
 
 def test_single_crc_error_is_retried_not_fatal(h):

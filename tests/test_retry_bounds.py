@@ -3,12 +3,16 @@
 Modbus RTU and TCP (``ModbusLinkConfig.retries``): a cycle whose transaction fails exactly
 ``retries`` times in a row recovers (counted in ``stats().retries``, no fault); ``retries + 1``
 failures are ``LinkFault.TIMEOUT`` (silence) or ``LinkFault.CRC`` (bytes without a valid frame)
-on the next ``read()``. The pymodbus client is replaced by a scripted one, so a test takes
-milliseconds and the bound is counted, not timed.
+on the next ``read()``; an answer that does not echo the cycle just sent (CYCLE_ECHO: stale) is
+retried the same way, and ``retries + 1`` of them are ``LinkFault.PROTOCOL``. The pymodbus
+client is replaced by a scripted one, so a test takes milliseconds and the bound is counted,
+not timed.
 
 CAN (``CanLinkConfig``): ``crc_budget`` corrupt frames and ``lost_budget`` lost TPDOs in the
 window are tolerated, one more is a fault; ``timeout_cycles - 1`` consecutive silent cycles
-recover, ``timeout_cycles`` are ``LinkFault.TIMEOUT`` (over the emulated drives).
+recover, ``timeout_cycles`` are ``LinkFault.TIMEOUT``; ``unanswered_cycles`` cycles answered with
+an earlier SYNC unanswered (after an even run of lost TPDOs) are tolerated, one more is
+``LinkFault.LOST_FRAMES`` (over the emulated drives).
 """
 
 from __future__ import annotations
@@ -21,10 +25,22 @@ import pytest
 from pymodbus.exceptions import ModbusIOException
 
 from hal.interface import AxisScale, LinkFault
-from hal.modbus.link import CYCLE_READ_COUNT, REG_POSITION, REG_STATUS, ModbusLink, ModbusLinkConfig
+from hal.modbus.link import (
+    CYCLE_READ_COUNT,
+    REG_CONTROL,
+    REG_CYCLE,
+    REG_CYCLE_ECHO,
+    REG_POSITION,
+    REG_STATUS,
+    ModbusLink,
+    ModbusLinkConfig,
+)
 
 SEED = secrets.randbits(32)
 RETRIES = (0, 1, 2, 3, 5)
+#: each scripted failure's counter in ``stats().extra`` and the fault of ``retries + 1`` of them
+COUNTERS = {"timeout": "timeouts", "crc": "crc_errors", "stale": "stale_answers"}
+FAULTS = {"timeout": LinkFault.TIMEOUT, "crc": LinkFault.CRC, "stale": LinkFault.PROTOCOL}
 
 
 class _Response:
@@ -38,8 +54,9 @@ class _Response:
 class ScriptedClient:
     """Stands in for pymodbus's client: each transaction pops the next outcome of the script.
 
-    ``"ok"`` answers (the T position register counts the answers), ``"timeout"`` raises with no
-    bytes received, ``"crc"`` raises after bytes came back (the link's trace hook sees them).
+    ``"ok"`` answers (the T position register counts the answers; CYCLE_ECHO is the last cycle
+    written), ``"timeout"`` raises with no bytes received, ``"crc"`` raises after bytes came back
+    (the link's trace hook sees them), ``"stale"`` answers with the cycle before in CYCLE_ECHO.
     """
 
     def __init__(self, link: ModbusLink, script: list[str]) -> None:
@@ -47,10 +64,13 @@ class ScriptedClient:
         self.script = list(script)
         self.answers = 0
         self.transactions = 0  # every request the link sent, answered or not
+        self.cycle = 0  # the CYCLE register as last written
 
-    def _transaction(self) -> _Response:
+    def _transaction(self, reads: bool = True) -> _Response:
         self.transactions += 1
-        outcome = self.script.pop(0) if self.script else "ok"
+        outcome = "ok"
+        if self.script and (reads or self.script[0] != "stale"):  # a write's answer has no echo
+            outcome = self.script.pop(0)
         if outcome == "crc":
             self.link._trace(False, b"\x01\x17\x00\xff")
             raise ModbusIOException("garbled frame")
@@ -59,13 +79,21 @@ class ScriptedClient:
         self.answers += 1
         regs = [0] * CYCLE_READ_COUNT
         regs[REG_POSITION - REG_STATUS + 1] = self.answers  # low word of axis T's position
+        stale = 1 if outcome == "stale" else 0
+        regs[REG_CYCLE_ECHO - REG_STATUS] = (self.cycle - stale) & 0xFFFF
         return _Response(regs)
 
-    def readwrite_registers(self, **_: object) -> _Response:
+    def _written(self, address: int, values: list[int]) -> None:
+        if address == REG_CONTROL:
+            self.cycle = values[REG_CYCLE - REG_CONTROL]
+
+    def readwrite_registers(self, *, write_address: int, values: list[int], **_: object) -> _Response:
+        self._written(write_address, values)
         return self._transaction()
 
-    def write_registers(self, *_: object, **__: object) -> _Response:
-        return self._transaction()
+    def write_registers(self, address: int, values: list[int], **_: object) -> _Response:
+        self._written(address, values)
+        return self._transaction(reads=False)
 
     def read_holding_registers(self, *_: object, **__: object) -> _Response:
         return self._transaction()
@@ -87,7 +115,7 @@ def _cycle(link: ModbusLink, tick: int) -> tuple[LinkFault, str, int]:
 
 
 @pytest.mark.parametrize("use_fc23", [True, False], ids=["fc23", "fc16+fc03"])
-@pytest.mark.parametrize("cause", ["timeout", "crc"])
+@pytest.mark.parametrize("cause", ["timeout", "crc", "stale"])
 @pytest.mark.parametrize("retries", RETRIES)
 @pytest.mark.parametrize("kind", ["rtu", "tcp"])
 def test_modbus_exactly_retries_failures_recover(kind: str, retries: int, cause: str, use_fc23: bool) -> None:
@@ -98,13 +126,13 @@ def test_modbus_exactly_retries_failures_recover(kind: str, retries: int, cause:
     assert counts == client.answers and counts >= 1, why  # this cycle's answer, not a stale one
     s = link.stats()
     assert s.retries == retries and s.errors == retries, why
-    assert s.extra["crc_errors" if cause == "crc" else "timeouts"] == retries, why
+    assert s.extra[COUNTERS[cause]] == retries, why
     assert s.frames_sent == client.transactions, why  # one frame a request, retries included
     assert _cycle(link, 2)[0] is LinkFault.NONE, why  # and the next cycle is clean
 
 
 @pytest.mark.parametrize("use_fc23", [True, False], ids=["fc23", "fc16+fc03"])
-@pytest.mark.parametrize("cause", ["timeout", "crc"])
+@pytest.mark.parametrize("cause", ["timeout", "crc", "stale"])
 @pytest.mark.parametrize("retries", RETRIES)
 @pytest.mark.parametrize("kind", ["rtu", "tcp"])
 def test_modbus_retries_plus_one_failures_fault(kind: str, retries: int, cause: str, use_fc23: bool) -> None:
@@ -114,7 +142,7 @@ def test_modbus_retries_plus_one_failures_fault(kind: str, retries: int, cause: 
     client.script = [cause] * (retries + 1)
     fault, detail, counts = _cycle(link, 2)
     why = f"{kind} retries={retries} {cause} x{retries + 1}: {detail}"
-    assert fault is (LinkFault.CRC if cause == "crc" else LinkFault.TIMEOUT), why
+    assert fault is FAULTS[cause], why
     assert f"{retries + 1} attempts failed" in detail and kind.upper() in detail, why
     assert counts == good, why  # the readings of the last good transaction
     assert link.stats().retries == retries, why
@@ -130,7 +158,7 @@ def test_modbus_random_failure_scripts_fault_only_beyond_the_bound() -> None:
         retries = rng.randint(0, 4)
         kind = rng.choice(["rtu", "tcp"])
         fails = rng.randint(0, 6)
-        cause = rng.choice(["timeout", "crc"])
+        cause = rng.choice(["timeout", "crc", "stale"])
         link, _ = _link(kind, retries, True, [cause] * fails)
         fault = _cycle(link, 1)[0]
         why = f"SEED={SEED}: {kind} retries={retries} {fails} x {cause} -> {fault!r}"
@@ -185,6 +213,13 @@ CAN_BOUNDS_CASES = {
             [("drop", "R", 1, 3, LinkFault.NONE)] * b + [("drop", "T", 1, 3, LinkFault.LOST_FRAMES)],
         )
         for b in (1, 3)
+    },
+    **{  # an even run of 2 lost TPDOs, then ``b`` answered cycles behind it; one more faults
+        f"unanswered_cycles={b}": (
+            {"unanswered_cycles": b},
+            [("drop", "R", 2, 2 + b + 1, LinkFault.NONE), ("drop", "R", 0, 1, LinkFault.LOST_FRAMES)],
+        )
+        for b in (1, 6)
     },
     **{
         f"timeout_cycles={c}": (

@@ -15,7 +15,9 @@ Fault detection (sticky until ``reset()``; bounds in docs/can.md):
 
 * TIMEOUT        no TPDO from a drive for ``timeout_cycles`` consecutive cycles;
 * LOST_FRAMES    more than ``lost_budget`` missing TPDOs within ``budget_window_cycles``
-                 (a single miss that recovers is counted in ``stats()``, not a fault);
+                 (a single miss that recovers is counted in ``stats()``, not a fault); or a
+                 drive's TPDOs answering in their cycle's wait with an earlier SYNC still
+                 unanswered for more than ``unanswered_cycles`` cycles in a row;
 * CRC            more than ``crc_budget`` CAN protocol error frames or malformed TPDOs in the
                  window;
 * BUS_OFF, ERROR_PASSIVE   CAN error frames (socketcan reports them) or the bus state (polled
@@ -38,9 +40,11 @@ and gives each TPDO the oldest.  After a stall of the line (a serial adapter, a 
 answers to the older SYNCs arrive in a burst and are read as late (the controller checks a late
 sample against the command of its own tick, and faults STALE_ENCODER past its limit), not as the
 answer to the SYNC just sent.  A lost TPDO is found by the toggle (it did not flip although a
-later SYNC is outstanding) and the count moves on; an even run of lost TPDOs is not seen, and the
+later SYNC is outstanding) and the count moves on.  An even run of lost TPDOs does not flip it: the
 samples then read that many ticks older than they are (the safe side: STALE_ENCODER if more than
-the limit); ``reset()`` forgets the SYNCs not answered.
+the limit), and each later TPDO leaves earlier SYNCs unanswered, which past ``unanswered_cycles``
+cycles in a row is LOST_FRAMES (so is a drive answering over a cycle late for as long);
+``reset()`` forgets the SYNCs not answered.
 """
 
 from __future__ import annotations
@@ -387,6 +391,10 @@ class CanLinkConfig:
     rx_timeout_s: float | None = None  # wait for the TPDOs after SYNC; None: 0.9 period
     timeout_cycles: int = 3
     lost_budget: int = 3
+    #: consecutive cycles in which a drive's TPDO came in the cycle's wait and yet an earlier SYNC
+    #: of it stayed unanswered: beyond them LOST_FRAMES (TPDOs lost unseen by the toggle bit, or
+    #: a drive answering more than a cycle late)
+    unanswered_cycles: int = 10
     crc_budget: int = 3
     budget_window_cycles: int = 1000
     heartbeat_period_ms: int = 20  # drives' producer heartbeat (0x1017) and the host's
@@ -427,7 +435,8 @@ class CanLinkConfig:
             raise ValueError(
                 f"CanLinkConfig.abort_connection_option must be 0..3, got {self.abort_connection_option}"
             )
-        for name in ("timeout_cycles", "lost_budget", "crc_budget", "budget_window_cycles"):
+        budgets = ("timeout_cycles", "lost_budget", "crc_budget", "budget_window_cycles", "unanswered_cycles")
+        for name in budgets:
             if getattr(self, name) < 1:
                 raise ValueError(f"CanLinkConfig.{name} must be >= 1, got {getattr(self, name)}")
         if not self.period_s > 0:
@@ -456,6 +465,7 @@ class _Axis:
     toggle: int | None = None
     fault_code: int = 0
     missed_in_row: int = 0
+    behind_in_row: int = 0  # cycles in a row answered with an earlier SYNC still unanswered
     prev_cw: int = 0
     rx: tuple[int, int] | None = None  # (statusword, counts) received this cycle
     rx_t: float = 0.0
@@ -870,17 +880,24 @@ class CanOpenLink(DriveLink):
                     break
                 self._cond.wait(remaining)
             received = [(ax.rx, ax.rx_t) for ax in self._axes]
+            unanswered = [len(ax.pending) for ax in self._axes]
             crc = self._crc_this_cycle
             bus_frames = self._bus_state_frames
-        self._evaluate(received, crc, bus_frames, t0)
+        self._evaluate(received, crc, bus_frames, t0, unanswered)
         now = time.monotonic()
         if now >= self._next_heartbeat:
             self._send_host_heartbeat(now)
 
-    def _evaluate(self, received, crc: int, bus_frames: can.BusState, t0: float) -> None:
+    def _evaluate(
+        self, received, crc: int, bus_frames: can.BusState, t0: float, unanswered: list[int]
+    ) -> None:
         cfg = self.cfg
         cycle = self._cycle
         last_rx = t0
+        for ax, (rx, _), left in zip(self._axes, received, unanswered, strict=True):
+            # answered in its wait, with a SYNC still unanswered: each TPDO answers the oldest, so
+            # one was lost (an even run does not flip the toggle) or the drive is a cycle late
+            ax.behind_in_row = ax.behind_in_row + 1 if rx is not None and left else 0
         for ax, (rx, rx_t) in zip(self._axes, received, strict=True):
             with self._cond:
                 if ax.sample is not None:  # with the tick of the SYNC it answers (``_on_tpdo``)
@@ -945,6 +962,15 @@ class CanOpenLink(DriveLink):
                 f"{cfg.budget_window_cycles} cycles (budget {cfg.lost_budget}) "
                 f"at cycle {cycle}",
             )
+        for ax, left in zip(self._axes, unanswered, strict=True):
+            if ax.behind_in_row > cfg.unanswered_cycles:
+                self._latch(
+                    LinkFault.LOST_FRAMES,
+                    f"drive {ax.name} (node {ax.node.id}) answered {ax.behind_in_row} cycles in a row "
+                    f"with {left} earlier SYNC(s) unanswered (budget {cfg.unanswered_cycles}) at cycle "
+                    f"{cycle}: TPDOs lost unseen by the toggle bit (an even run), or answers over a "
+                    "cycle late",
+                )
         now = time.time()
         for ax in self._axes:
             ts = ax.node.nmt.timestamp
@@ -985,7 +1011,7 @@ class CanOpenLink(DriveLink):
             self._crc_cycles.clear()
             self._bus_state_frames = can.BusState.ACTIVE
             for ax in self._axes:
-                ax.missed_in_row = 0
+                ax.missed_in_row = ax.behind_in_row = 0
                 ax.pending.clear()  # SYNCs a silent drive never answered: not waited for again
         self._reset_pending = True
 

@@ -216,6 +216,7 @@ CAN_SPEC_OPTIONS: dict[str, tuple[str, Callable[[str], object]]] = {
     "rx_timeout_ms": ("rx_timeout_s", lambda v: float(v) / 1e3),
     "timeout_cycles": ("timeout_cycles", int),
     "lost_budget": ("lost_budget", int),
+    "unanswered_cycles": ("unanswered_cycles", int),
     "heartbeat_ms": ("heartbeat_period_ms", int),
     "heartbeat_timeout_ms": ("heartbeat_timeout_ms", int),
     "mode": ("mode", lambda v: v if v in MODES else _bad_mode(v)),
