@@ -227,10 +227,11 @@ def test_iir_landing_in_closed_form_is_the_searched_one(seed):
 def test_a_retargeted_smoother_continues_its_move(seed, form):
     """A retarget resumes the move's recursion at its tick (``resume``) instead of running it
     again from the start: the same command, tick for tick, as the smoother run from the start on
-    the chained profile while the old move has not landed; after the old move's landing (its
-    command snapped to its target) within the landing tolerance of it (the run from the start
-    takes up the unsnapped tail again: a jump back of up to the tolerance, which the resumed
-    command does not make)."""
+    the chained profile while the old move has not landed.  After the old move's landing (its
+    command snapped to its target) the run from the start takes up the unsnapped filter again (for
+    the IIR a jump back of up to the landing tolerance; for the truncated FIR, one or two ticks
+    after its landing, the last taps' acceleration, a position of 1e-13 rad), which the resumed
+    command does not: positions within the tolerance (IIR) or 1e-9 rad (truncated)."""
     rng = np.random.default_rng(seed)
     for _ in range(30):
         prof, period, params, lim = _draw_iir_move(rng)
@@ -240,6 +241,8 @@ def test_a_retargeted_smoother_continues_its_move(seed, form):
         if first.ticks < 2:
             continue
         k = int(rng.integers(1, first.ticks + 30))
+        if rng.random() < 0.2:  # at the landing tick or the one after (the snap's ticks)
+            k = first.ticks + int(rng.integers(0, 2))
         for i in range(k):  # the loop has sampled every tick before the retarget's
             first.sample(i)
         t = k * period
@@ -252,9 +255,10 @@ def test_a_retargeted_smoother_continues_its_move(seed, form):
             assert resumed.ticks == _searched_landing(chained, period, params)[0], f"seed {seed}"
         landed = k >= first.ticks
         ticks = range(k, resumed.ticks + 2)
-        if landed and form == "iir":
+        if landed:  # positions: v and a differ by the snap's jump, which the run from the start undid
+            bound = params.landing_tol if form == "iir" else 1e-9
             worst = max(abs(resumed.sample(i)[0] - again.sample(i)[0]) for i in ticks)
-            assert worst <= params.landing_tol, f"seed {seed}: {worst} > {params.landing_tol} (k {k})"
+            assert worst <= bound, f"seed {seed}: {worst} > {bound} (k {k}, {form})"
         else:
             pairs = (zip(resumed.sample(i), again.sample(i), strict=True) for i in ticks)
             worst = max(max(abs(p - q) for p, q in pair) for pair in pairs)
