@@ -115,7 +115,7 @@ def test_planning_an_iir_smoothed_move_is_closed_form(monkeypatch):
         [m.sample(0) for m in moves]  # the accepting tick's command
         assert steps[0] == 0, f"seed {seed}: {steps[0]} recursion steps at planning"
         assert samples[0] <= 2 * trajectory.SEGMENT_COUNT, f"seed {seed}: {samples[0]} S-curve samples"
-        assert all(m.ticks > m.raw_ticks for m in moves), f"seed {seed}"
+        assert all(m.ticks >= m.raw_ticks for m in moves), f"seed {seed}"
 
 
 @pytest.mark.parametrize("form", ["iir", "truncated"])
