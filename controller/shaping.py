@@ -144,11 +144,12 @@ def _moments(p: float, n: int) -> tuple[float, float, float, float]:
 
 def _jerk_breaks(profile: RawProfile, after: float) -> list[float]:
     """The times past ``after`` at which the raw profile's jerk may change (sorted; constant
-    jerk between): the S-curve's boundaries, a retarget's segments, a chain's junction."""
+    jerk between): the S-curve's boundaries, a retarget's segments, a chain's junction, and the
+    end (at rest after it: the first profile of a chain can end before its junction)."""
     if isinstance(profile, SCurve):
-        return [t for t in profile.boundary_times[1:-1] if t > after]
+        return [t for t in profile.boundary_times[1:] if t > after]
     if isinstance(profile, JerkProfile):
-        return [t for t in list(accumulate(dt for _, dt in profile.segments))[:-1] if t > after]
+        return [t for t in accumulate(dt for _, dt in profile.segments) if t > after]
     if isinstance(profile, Chained):
         at = profile.at
         then = [at + t for t in _jerk_breaks(profile.then, after - at)]

@@ -250,16 +250,19 @@ def test_a_retargeted_smoother_continues_its_move(seed, form):
         chained = Chained(prof, t, new)
         resumed = AccelerationSmoother(chained, period, params, resume=(first, k))
         again = AccelerationSmoother(chained, period, params)
-        assert resumed.ticks == again.ticks, f"seed {seed}: {resumed.ticks} {again.ticks} (k {k})"
-        if form == "iir" and resumed.ticks > k:
-            assert resumed.ticks == _searched_landing(chained, period, params)[0], f"seed {seed}"
         landed = k >= first.ticks
-        ticks = range(k, resumed.ticks + 2)
         if landed:  # positions: v and a differ by the snap's jump, which the run from the start undid
+            # (and so, on the IIR, may the new landing tick: the states differ by up to the rule)
             bound = params.landing_tol if form == "iir" else 1e-9
-            worst = max(abs(resumed.sample(i)[0] - again.sample(i)[0]) for i in ticks)
+            ticks = range(k, min(resumed.ticks, again.ticks))
+            worst = max((abs(resumed.sample(i)[0] - again.sample(i)[0]) for i in ticks), default=0.0)
             assert worst <= bound, f"seed {seed}: {worst} > {bound} (k {k}, {form})"
+            assert form == "iir" or resumed.ticks == again.ticks, f"seed {seed}"
         else:
+            assert resumed.ticks == again.ticks, f"seed {seed}: {resumed.ticks} {again.ticks} (k {k})"
+            if form == "iir" and resumed.ticks > k:
+                assert resumed.ticks == _searched_landing(chained, period, params)[0], f"seed {seed}"
+            ticks = range(k, resumed.ticks + 2)
             pairs = (zip(resumed.sample(i), again.sample(i), strict=True) for i in ticks)
             worst = max(max(abs(p - q) for p, q in pair) for pair in pairs)
             assert worst <= 1e-9, f"seed {seed}: {worst} (k {k}, landed {landed})"
