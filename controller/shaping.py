@@ -236,12 +236,14 @@ class AccelerationSmoother:
         else:
             self._prev, k0 = resume
             state = self._prev.sample(k0)
-            if k0 >= self._prev.ticks:  # landed: at rest on its target, and so is its raw profile
+            self._raw_prev = (self._raw_x(k0 - 1), self._raw_x(k0))
+            if k0 < self._prev.ticks:
+                before = [self._prev._u_at(i) for i in range(k0 + 1 - self._taps, k0 + 1)]
+            elif self._iir:  # landed: the filter goes on from its state unsnapped, as it always did
+                state, before = self._prev._unsnapped(k0), []
+            else:  # landed: at rest on its target, and so is its raw profile
                 self._raw_prev = (state[0], state[0])
                 before = [0.0] * self._taps
-            else:
-                self._raw_prev = (self._raw_x(k0 - 1), self._raw_x(k0))
-                before = [self._prev._u_at(i) for i in range(k0 + 1 - self._taps, k0 + 1)]
         self._base = k0  # the tick of the kept lists' first entry
         self._ubase = k0 + 1 - self._taps  # the tick of ``_u``'s first entry
         self._x, self._v, self._a = [state[0]], [state[1]], [state[2]]
@@ -262,6 +264,22 @@ class AccelerationSmoother:
 
     def _u_at(self, k: int) -> float:
         return self._u[k - self._ubase]
+
+    def _unsnapped(self, k: int) -> tuple[float, float, float]:
+        """The IIR's state at tick k >= ``ticks`` as its recursion has it without the snap (what
+        a retarget after the landing continues, as the smoother run again from the start did),
+        in closed form: past the S-curve's last input u (tick n + 1) a decays as p^j, and v, x
+        are its sums, v + T a sum_{i=1}^{j} p^i and x + T j v + T^2 a p / (1-p) (j - sum p^i)."""
+        x, v, a = self._before_snap
+        j = k - self.ticks
+        p, t = self._p, self.period_s
+        if j and self.ticks == self._n_raw:  # u[n+1] (the S-curve's last sample leaving) first
+            a = p * a + self._c * (self._raw_x(self.ticks - 1) - self.target) / (t * t)
+            v += t * a
+            x += t * v
+            j -= 1
+        g = p * (1.0 - p**j) / (1.0 - p)
+        return (x + t * j * v + t * t * a * p / (1.0 - p) * (j - g), v + t * a * g, a * p**j)
 
     def _iir_landing_tick(self, k0: int, x0: float, v0: float) -> int:
         """The landing rule's tick, in closed form (bounded work, no recursion run).

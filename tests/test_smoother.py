@@ -227,11 +227,10 @@ def test_iir_landing_in_closed_form_is_the_searched_one(seed):
 def test_a_retargeted_smoother_continues_its_move(seed, form):
     """A retarget resumes the move's recursion at its tick (``resume``) instead of running it
     again from the start: the same command, tick for tick, as the smoother run from the start on
-    the chained profile while the old move has not landed.  After the old move's landing (its
-    command snapped to its target) the run from the start takes up the unsnapped filter again (for
-    the IIR a jump back of up to the landing tolerance; for the truncated FIR, one or two ticks
-    after its landing, the last taps' acceleration, a position of 1e-13 rad), which the resumed
-    command does not: positions within the tolerance (IIR) or 1e-9 rad (truncated)."""
+    the chained profile, and the same landing tick (the IIR: the search's).  After the old move's
+    landing the run from the start takes up the unsnapped filter again, and so does the resumed
+    IIR (``_unsnapped``); the truncated FIR resumes at rest on its target, so one or two ticks
+    after its landing v and a differ by the last taps' (positions within 1e-9 rad)."""
     rng = np.random.default_rng(seed)
     for _ in range(30):
         prof, period, params, lim = _draw_iir_move(rng)
@@ -251,19 +250,14 @@ def test_a_retargeted_smoother_continues_its_move(seed, form):
         resumed = AccelerationSmoother(chained, period, params, resume=(first, k))
         again = AccelerationSmoother(chained, period, params)
         landed = k >= first.ticks
-        if landed:  # positions: v and a differ by the snap's jump, which the run from the start undid
-            # (and so, on the IIR, may the new landing tick: the states differ by up to the rule)
-            bound = params.landing_tol if form == "iir" else 1e-9
-            ticks = range(k, min(resumed.ticks, again.ticks))
-            worst = max((abs(resumed.sample(i)[0] - again.sample(i)[0]) for i in ticks), default=0.0)
-            assert worst <= bound, f"seed {seed}: {worst} > {bound} (k {k}, {form})"
-            assert form == "iir" or resumed.ticks == again.ticks, f"seed {seed}"
+        assert resumed.ticks == again.ticks, f"seed {seed}: {resumed.ticks} {again.ticks} (k {k})"
+        if form == "iir" and resumed.ticks > k:
+            assert resumed.ticks == _searched_landing(chained, period, params)[0], f"seed {seed}"
+        ticks = range(k, resumed.ticks + 2)
+        if landed and form == "truncated":  # v and a: the snap's jump, which the FIR undoes
+            worst = max(abs(resumed.sample(i)[0] - again.sample(i)[0]) for i in ticks)
         else:
-            assert resumed.ticks == again.ticks, f"seed {seed}: {resumed.ticks} {again.ticks} (k {k})"
-            if form == "iir" and resumed.ticks > k:
-                assert resumed.ticks == _searched_landing(chained, period, params)[0], f"seed {seed}"
-            ticks = range(k, resumed.ticks + 2)
             pairs = (zip(resumed.sample(i), again.sample(i), strict=True) for i in ticks)
             worst = max(max(abs(p - q) for p, q in pair) for pair in pairs)
-            assert worst <= 1e-9, f"seed {seed}: {worst} (k {k}, landed {landed})"
+        assert worst <= 1e-9, f"seed {seed}: {worst} (k {k}, landed {landed}, {form})"
         assert [resumed.sample(i) for i in range(k)] == [first.sample(i) for i in range(k)]
