@@ -171,9 +171,29 @@ def geometries(
     return [heavy if r.run in heavier else geom for r in runs]
 
 
-def linear_model(geom: ArmGeometry, runs: Sequence[DecayRun], spec: ModelSpec) -> ModelFn:
+class _InverseMass:
+    """Each run's M^-1 for a payload dm, the last one kept: only dm changes it, and the fits ask
+    for the same dm many times (every dm without a payload)."""
+
+    def __init__(self, geom: ArmGeometry, runs: Sequence[DecayRun], heavier: frozenset[int] | None):
+        self.geom, self.runs, self.heavier = geom, runs, heavier
+        self.dm: float | None = None
+        self.minv = np.zeros((0, 2, 2))
+
+    def __call__(self, dm: float) -> np.ndarray:
+        if self.dm is None or dm != self.dm:
+            geoms = geometries(self.geom, self.runs, self.heavier, dm)
+            self.minv = inverse_mass_matrices(geoms, [r.phi_rad for r in self.runs])
+            self.dm = dm
+        return self.minv
+
+
+def linear_model(
+    geom: ArmGeometry, runs: Sequence[DecayRun], spec: ModelSpec, inverse_mass: _InverseMass | None = None
+) -> ModelFn:
     """ModelFn of the linear part: theta = log(c1, c2, k1, k2) [, dm] [, log f, log zeta]."""
     n_runs = len(runs)
+    minv_of = inverse_mass or _InverseMass(geom, runs, spec.heavier_runs)
 
     def model(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         c1, c2, k1, k2 = np.exp(theta[:4])
@@ -182,7 +202,7 @@ def linear_model(geom: ArmGeometry, runs: Sequence[DecayRun], spec: ModelSpec) -
         if spec.heavier_runs:
             dm = float(theta[i])
             i += 1
-        minv = inverse_mass_matrices(geometries(geom, runs, spec.heavier_runs, dm), [r.phi_rad for r in runs])
+        minv = minv_of(dm)
         a4 = state_matrix(minv, np.diag([c1, c2]), np.diag([k1, k2]))
         if spec.extra_mode is None:
             return a4, C_OUT, B_ACCEL
@@ -325,17 +345,16 @@ def _step_matrices(
     theta: np.ndarray,
     friction: tuple[float, float],
     kappa: float,
+    inverse_mass: _InverseMass | None = None,
 ) -> _Step:
-    model = linear_model(base.geometry, runs, spec)
+    minv_of = inverse_mass or _InverseMass(base.geometry, runs, spec.heavier_runs)
+    model = linear_model(base.geometry, runs, spec, minv_of)
     y, u = stack_y(runs)
     u = stack_inputs(u, spec)
     a, c, b = model(theta)
     s = a.shape[1]
     n_runs, n = y.shape[0], y.shape[1]
-    dm = float(theta[4]) if spec.heavier_runs else 0.0
-    minv = inverse_mass_matrices(
-        geometries(base.geometry, runs, spec.heavier_runs, dm), [r.phi_rad for r in runs]
-    )
+    minv = minv_of(float(theta[4]) if spec.heavier_runs else 0.0)  # the model's own, not inverted again
     h = base.dt / NONLINEAR_SUBSTEPS
     b_q = np.zeros((n_runs, s, 2))
     b_q[:, 0:2, :] = minv
@@ -353,10 +372,18 @@ def _step_matrices(
         bd_in = (v @ (g[..., None] * (vinv @ bb))).real  # (runs, s, inputs)
         drive_cols = u.transpose(0, 2, 1)[..., None] * bd_in.transpose(0, 2, 1)[:, :, None, :]
         drive = np.einsum("rins,ri->rns", drive_cols, lin[:, s:])  # (runs, n, s)
-    fk = np.broadcast_to(np.asarray(friction, dtype=float), (n_runs, 2))
-    kk = np.broadcast_to(kappa * np.exp(theta[2:4]), (n_runs, 2))
     driven = u is not None and b is not None
+    fk, kk = _friction_rows(friction, n_runs), _kappa_rows(kappa, theta, n_runs)
     return _Step(ad.transpose(0, 2, 1), bd_q.transpose(0, 2, 1), drive, c, fk, kk, drive_cols, driven)
+
+
+def _friction_rows(friction: tuple[float, float], n_runs: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(friction, dtype=float), (n_runs, 2))
+
+
+def _kappa_rows(kappa: float, theta: np.ndarray, n_runs: int) -> np.ndarray:
+    """kappa k_j of each run (theta's log k1, log k2)."""
+    return np.broadcast_to(kappa * np.exp(theta[2:4]), (n_runs, 2))
 
 
 def _propagate(steps: Sequence[_Step], x0s: Sequence[np.ndarray]) -> list[np.ndarray]:
@@ -623,9 +650,11 @@ def _fit_nonlinear(
         lin = p[ng:].reshape(nr, k_lin) * scale_x0
         return p[:n_lin], fr, kap, lin
 
+    minv_of = _InverseMass(base.geometry, runs, spec.heavier_runs)
+
     def steps_for(p: np.ndarray) -> tuple[_Step, np.ndarray]:
         th, fr, kap, lin = unpack(p)
-        return _step_matrices(base, spec, runs, lin, th, fr, kap), lin
+        return _step_matrices(base, spec, runs, lin, th, fr, kap, minv_of), lin
 
     unit = 1.0
 
@@ -655,7 +684,11 @@ def _fit_nonlinear(
         for g in range(ng):
             pp = p.copy()
             pp[g] += hs[g]
-            st, lin = steps_for(pp)
+            if g < n_lin:
+                st, lin = steps_for(pp)
+            else:  # a friction or kappa: the same discretization, other torques
+                _, fr, kap, lin = unpack(pp)
+                st = replace(st0, fk=_friction_rows(fr, nr), kk=_kappa_rows(kap, p[:4], nr))
             steps.append(st)
             x0s.append(lin[:, :s])
         for k in range(k_lin):
@@ -671,11 +704,12 @@ def _fit_nonlinear(
         jm = np.zeros((r0.size, p.size))
         for g in range(ng):
             jm[:, g] = (residual_of(outs[1 + g]) - r0) / hs[g]
-        per = r0.size // nr
+        rows = np.arange(r0.size)
+        run_col = ng + k_lin * (rows // (r0.size // nr))  # each row's run's first coefficient column
         for k in range(k_lin):
-            d = (residual_of(outs[1 + ng + k]) - r0) / 1e-6  # per unit of the scaled parameter
-            for r in range(nr):
-                jm[r * per : (r + 1) * per, ng + k_lin * r + k] = d[r * per : (r + 1) * per]
+            jm[rows, run_col + k] = (
+                residual_of(outs[1 + ng + k]) - r0
+            ) / 1e-6  # per unit of the scaled parameter
         return jm
 
     unit = _residual_unit(resid(p0))
@@ -742,24 +776,40 @@ def arrival_states(
     def sse(out: np.ndarray) -> np.ndarray:
         return np.asarray(np.sum((y - out) ** 2, axis=(1, 2)))
 
-    def probed(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def probed(c: np.ndarray, st: _Step, base_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Outputs at coefficients c and their sensitivity, in one batched simulation (c,
-        c + h_k e_k): a trial is simulated with its own probes, so a run that takes the step has
-        its next Jacobian already, and one that does not keeps the one it had."""
-        trials = [c] + [c + h[k] * np.eye(k_lin)[k] for k in cols]
+        c + h_k e_k); ``base_out``: the outputs at c, already simulated."""
+        trials = ([] if base_out is not None else [c]) + [c + h[k] * np.eye(k_lin)[k] for k in cols]
         outs = _propagate([_with_inputs(st, t[:, s:]) for t in trials], [t[:, :s] for t in trials])
-        return outs[0], np.stack([(o - outs[0]) / h[k] for k, o in zip(cols, outs[1:], strict=True)], axis=-1)
+        if base_out is None:
+            base_out, outs = outs[0], outs[1:]
+        return base_out, np.stack([(o - base_out) / h[k] for k, o in zip(cols, outs, strict=True)], axis=-1)
 
-    out, jac = probed(cur)
+    out, jac = probed(cur, st)
     err = sse(out)
-    for _ in range(steps):
+    for step in range(steps):
         trial = cur.copy()
         trial[:, cols] += solve_x0(jac, y - out)
-        out_t, jac_t = probed(trial)
+        out_t = _propagate([_with_inputs(st, trial[:, s:])], [trial[:, :s]])[0]
         err_t = sse(out_t)
         better = err_t < err
         if not better.any():
             break
         cur[better], out[better], err[better] = trial[better], out_t[better], err_t[better]
-        jac[better] = jac_t[better]
+        if step < steps - 1:  # the sensitivity at the new point, of the runs that took the step only
+            jac[better] = probed(trial[better], _runs_of(st, better), out_t[better])[1]
     return cur
+
+
+def _runs_of(st: _Step, pick: np.ndarray) -> _Step:
+    """``st`` for some of its runs (a boolean mask or indices)."""
+    cols = None if st.drive_cols is None else st.drive_cols[pick]
+    return replace(
+        st,
+        adt=st.adt[pick],
+        bqt=st.bqt[pick],
+        drive=st.drive[pick],
+        fk=st.fk[pick],
+        kk=st.kk[pick],
+        drive_cols=cols,
+    )
