@@ -2,19 +2,22 @@
 
 The command table's LP bound on Robot2 is 0.0054 mm, yet the simulated robot plays up to
 0.09 mm.  This study plays the robot's shipped table (``compare``'s rated "table" move: the
-original gains, feed-forward of the acceleration and of the tooth ripple) on one stop in the
-nominal, -20 % and +20 % belt conditions, once as shipped and once with each effect beyond the
-linear closed-loop model off:
+original gains, feed-forward of the acceleration and of the tooth ripple) on the given stops in
+the nominal, -20 % and +20 % belt conditions, once as shipped and once with each effect beyond
+the linear closed-loop model off:
 
 - ``encoder``: the simulated encoders unquantised (the angle in counts as a float, not its floor);
   ``encoder-T``, ``encoder-R``: one axis's only;
 - ``ripple``: the plant's tooth ripple at zero strength (and its feed-forward off with it);
 - ``ripple-ff``: the ripple feed-forward off (the plant's ripple on);
 - ``ki``: the servo's integral term off on both axes (Ki = 0);
-- ``viscous``: the motors' viscous friction off (their Coulomb friction is already 0);
+- ``viscous``: the motors' viscous friction off (their Coulomb friction is already 0; the
+  viscous term is linear and in the design's model: a perturbation, not a cause removed);
 - ``ideal``: encoder, ripple and Ki off together.
 
-Usage: ``python -m tools.studies.floor [ROBOT ...] [--stops 39005,...] [--switches ...]`` (docs/shaping.md).
+Usage: ``python -m tools.studies.floor [ROBOT ...] [--stops 39005,...] [--switches ...] [--tables
+DIR]`` (``--tables``: another table, e.g. one ``robust_bound --table`` designed for the stop;
+docs/shaping.md).
 """
 
 from __future__ import annotations
@@ -113,7 +116,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--switches", default=",".join(SWITCHES), help="comma-separated, of " + ", ".join(SWITCHES)
     )
+    ap.add_argument(
+        "--tables",
+        metavar="DIR",
+        help="play the tables in DIR (ROBOT.json, robust_bound --table), not the shipped",
+    )
     args = ap.parse_args(argv)
+    if args.tables:
+        from pathlib import Path
+
+        from tools.studies import robust_bound
+
+        robust_bound.TABLES_DIR = Path(args.tables)  # read at the first play (robot_table)
     conds = list(CONDITIONS)
     stops = [int(x) for x in args.stops.split(",")]
     for name in args.robots:
