@@ -24,6 +24,10 @@ def test_unquantised_encoders_read_the_exact_angle_of_the_named_axes_only() -> N
         assert t == quantised[0] and r == plant.x[2] * cpr, seed
     with floor.unquantised_encoders():
         assert plant.encoder_counts() == (plant.x[0] * cpr, plant.x[2] * cpr), seed
+    with floor.unquantised_encoders("TR", lambda tick: tick >= 1):
+        assert plant.encoder_counts() == quantised, seed  # tick 0: quantised
+        plant.ticks = 1
+        assert plant.encoder_counts() == (plant.x[0] * cpr, plant.x[2] * cpr), seed
     assert plant.encoder_counts() == quantised, seed  # restored on leaving
 
 

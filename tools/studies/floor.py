@@ -7,7 +7,8 @@ the nominal, -20 % and +20 % belt conditions, once as shipped and once with each
 the linear closed-loop model off:
 
 - ``encoder``: the simulated encoders unquantised (the angle in counts as a float, not its floor);
-  ``encoder-T``, ``encoder-R``: one axis's only;
+  ``encoder-T``, ``encoder-R``: one axis's only; ``encoder-move``, ``encoder-hold``: both, until
+  the move's completion or from it on (the completion tick of the same move as shipped);
 - ``ripple``: the plant's tooth ripple at zero strength (and its feed-forward off with it);
 - ``ripple-ff``: the ripple feed-forward off (the plant's ripple on);
 - ``ki``: the servo's integral term off on both axes (Ki = 0);
@@ -24,7 +25,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import replace
 
@@ -41,6 +42,8 @@ SWITCHES = (
     "encoder",
     "encoder-T",
     "encoder-R",
+    "encoder-move",
+    "encoder-hold",
     "ripple",
     "ripple-ff",
     "ki",
@@ -50,14 +53,16 @@ SWITCHES = (
 
 
 @contextmanager
-def unquantised_encoders(axes: str = "TR") -> Iterator[None]:
+def unquantised_encoders(axes: str = "TR", ticks: Callable[[int], bool] | None = None) -> Iterator[None]:
     """``Plant.encoder_counts`` returning the exact angle in counts (no floor) of ``axes`` while
-    inside."""
+    inside (at the plant's ticks where ``ticks`` holds, if given)."""
     original = Plant.encoder_counts
 
     def exact(self: Plant) -> tuple[float, float]:
         cpr = self.robot.counts_per_rad
         ct, cr = original(self)
+        if ticks is not None and not ticks(self.ticks):
+            return float(ct), float(cr)
         return (
             float(self.x[0] * cpr) if "T" in axes else float(ct),
             float(self.x[2] * cpr) if "R" in axes else float(cr),
@@ -97,7 +102,12 @@ def residual(robot_name: str, stop: int, switch: str, condition: str) -> tuple[f
     robot = get_robot(robot_name)
     cfg, move = _config(robot, switch)
     plant = _plant(robot, switch, condition)
-    if switch.startswith("encoder") or switch == "ideal":
+    if switch in ("encoder-move", "encoder-hold"):
+        done = simulate_move(plant, "original", stop, move=move, cfg=cfg).completion_tick  # type: ignore[arg-type]
+        during = switch == "encoder-move"
+        with unquantised_encoders("TR", lambda t: (t < done) == during):
+            rec = simulate_move(plant, "original", stop, move=move, cfg=cfg)  # type: ignore[arg-type]
+    elif switch.startswith("encoder") or switch == "ideal":
         with unquantised_encoders(switch.partition("-")[2] or "TR"):
             rec = simulate_move(plant, "original", stop, move=move, cfg=cfg)  # type: ignore[arg-type]
     else:
