@@ -28,6 +28,10 @@ def test_unquantised_encoders_read_the_exact_angle_of_the_named_axes_only() -> N
         assert plant.encoder_counts() == quantised, seed  # tick 0: quantised
         plant.ticks = 1
         assert plant.encoder_counts() == (plant.x[0] * cpr, plant.x[2] * cpr), seed
+    with floor.unquantised_encoders("TR", finer=4):
+        t, r = plant.encoder_counts()
+        assert 0 <= plant.x[0] * cpr - t < 0.25 and 0 <= plant.x[2] * cpr - r < 0.25, seed
+        assert t * 4 == int(t * 4) and r * 4 == int(r * 4), seed
     assert plant.encoder_counts() == quantised, seed  # restored on leaving
 
 

@@ -9,6 +9,8 @@ the linear closed-loop model off:
 - ``encoder``: the simulated encoders unquantised (the angle in counts as a float, not its floor);
   ``encoder-T``, ``encoder-R``: one axis's only; ``encoder-move``, ``encoder-hold``: both, until
   the move's completion or from it on (the completion tick of the same move as shipped);
+  ``encoder-x4``, ``encoder-x16``: both floored to a quarter, a sixteenth of a count (finer
+  encoders);
 - ``ripple``: the plant's tooth ripple at zero strength (and its feed-forward off with it);
 - ``ripple-ff``: the ripple feed-forward off (the plant's ripple on);
 - ``ki``: the servo's integral term off on both axes (Ki = 0);
@@ -44,6 +46,8 @@ SWITCHES = (
     "encoder-R",
     "encoder-move",
     "encoder-hold",
+    "encoder-x4",
+    "encoder-x16",
     "ripple",
     "ripple-ff",
     "ki",
@@ -53,9 +57,13 @@ SWITCHES = (
 
 
 @contextmanager
-def unquantised_encoders(axes: str = "TR", ticks: Callable[[int], bool] | None = None) -> Iterator[None]:
+def unquantised_encoders(
+    axes: str = "TR", ticks: Callable[[int], bool] | None = None, finer: int = 0
+) -> Iterator[None]:
     """``Plant.encoder_counts`` returning the exact angle in counts (no floor) of ``axes`` while
-    inside (at the plant's ticks where ``ticks`` holds, if given)."""
+    inside (at the plant's ticks where ``ticks`` holds, if given); with ``finer``, the floor to
+    1/``finer`` of a count instead (an encoder ``finer`` times finer, the gains per count kept
+    per angle)."""
     original = Plant.encoder_counts
 
     def exact(self: Plant) -> tuple[float, float]:
@@ -63,10 +71,10 @@ def unquantised_encoders(axes: str = "TR", ticks: Callable[[int], bool] | None =
         ct, cr = original(self)
         if ticks is not None and not ticks(self.ticks):
             return float(ct), float(cr)
-        return (
-            float(self.x[0] * cpr) if "T" in axes else float(ct),
-            float(self.x[2] * cpr) if "R" in axes else float(cr),
-        )
+        t, r = float(self.x[0] * cpr), float(self.x[2] * cpr)
+        if finer:
+            t, r = math.floor(t * finer) / finer, math.floor(r * finer) / finer
+        return (t if "T" in axes else float(ct), r if "R" in axes else float(cr))
 
     Plant.encoder_counts = exact  # type: ignore[method-assign,assignment]
     try:
@@ -106,6 +114,9 @@ def residual(robot_name: str, stop: int, switch: str, condition: str) -> tuple[f
         done = simulate_move(plant, "original", stop, move=move, cfg=cfg).completion_tick  # type: ignore[arg-type]
         during = switch == "encoder-move"
         with unquantised_encoders("TR", lambda t: (t < done) == during):
+            rec = simulate_move(plant, "original", stop, move=move, cfg=cfg)  # type: ignore[arg-type]
+    elif switch in ("encoder-x4", "encoder-x16"):
+        with unquantised_encoders("TR", finer=int(switch.partition("-x")[2])):
             rec = simulate_move(plant, "original", stop, move=move, cfg=cfg)  # type: ignore[arg-type]
     elif switch.startswith("encoder") or switch == "ideal":
         with unquantised_encoders(switch.partition("-")[2] or "TR"):
