@@ -61,6 +61,9 @@ class GridTable:
 
     def _reset(self) -> None:
         n = self.n
+        #: bumped whenever the arrays are replaced: a plant's cached rows of the last grid
+        #: point (``Plant._discrete``) are looked up again after it changes
+        self.version = getattr(self, "version", 0) + 1
         self.lo = 0  # grid index of row 0
         self.ab = np.zeros((0, n, n + 4))
         self.slope = np.zeros((0, n, n + 4))
@@ -95,6 +98,7 @@ class GridTable:
         self.have = np.pad(self.have, (before, after))
         self.have_slope = np.pad(self.have_slope, (before, after))
         self.lo = lo
+        self.version += 1
 
     def fill(self, first: int, ab: np.ndarray) -> None:
         """Rows for grid points first, first + 1, ... (``ab`` (points, n, n + 4))."""
@@ -138,6 +142,11 @@ def install_cache(snapshot: list[tuple[tuple[object, float, int], GridTable]]) -
             _DISCRETE_CACHE.popitem(last=False)
 
 
+#: A plant's last grid interval: (grid index, table version, (Ad, Bd) at the point, slope to
+#: the next point, [Ad | Bd] at the point).
+_Near = tuple[int, int, tuple[np.ndarray, np.ndarray], np.ndarray, np.ndarray]
+
+
 class Plant:
     """Integrates the robot; ``step`` advances one period with torques held."""
 
@@ -156,9 +165,24 @@ class Plant:
         self.torque_applied = [0.0, 0.0]
         self._k, _ = stiffness_damping(robot.belts)
         self._grid_table = _table((robot, dt, self.substeps), self.n)
-        # Reused per tick: the interpolated discretization [Ad | Bd] (no new arrays per step).
+        # Reused per tick: the interpolated discretization [Ad | Bd] (no new arrays per step),
+        # with its two halves as views made once.
         self._ab = np.zeros((self.n, self.n + 4))
+        self._ab_split = (self._ab[:, : self.n], self._ab[:, self.n :])
+        # The grid point of the last step and its rows (``_discrete``): at rest and at low speed
+        # the arm stays within one grid interval for many ticks.
+        self._near: _Near | None = None
         self._laser_ref: tuple[float, float] | None = None
+        self._laser_ref_radius = 0.0  # wrist_radius of the reference's R angle
+        # Per-tick constants of the robot (the same numbers ``step`` read from it each tick).
+        mt, mr = robot.motor_t, robot.motor_r
+        self._lim = (mt.torque_limit_nm, mr.torque_limit_nm)
+        self._coulomb = (mt.coulomb_nm, mr.coulomb_nm)
+        self._gear_r = mr.gear_ratio
+        self._half_dt = 0.5 * dt
+        self._two_pi = 2 * math.pi
+        self._cos_beam = math.cos(robot.laser_beam_rad)
+        self._sin_beam = math.sin(robot.laser_beam_rad)
 
     # --- set-up ---------------------------------------------------------------------------
     def set_motor_positions(self, theta_t: float, theta_r: float) -> None:
@@ -171,6 +195,7 @@ class Plant:
         """Zero the laser at the end effector's rigid pose for these motor angles (the fixture
         sits at the destination): from then on the laser sees the motors' tracking error."""
         self._laser_ref = (float(theta_t), float(theta_r))
+        self._laser_ref_radius = self.robot.wrist_radius(self._laser_ref[1])
 
     # --- the linear core -------------------------------------------------------------------
     def continuous(self, phi: float) -> tuple[np.ndarray, np.ndarray]:
@@ -248,18 +273,26 @@ class Plant:
         u = phi / PHI_GRID_RAD
         i = math.floor(u)
         w = u - i
-        n = self.n
-        table = self._grid_table
-        k = self._row(i)
+        near = self._near
+        if near is None or near[0] != i or near[1] != self._grid_table.version:
+            near = self._near_rows(i)
         if w < 1e-9:
-            ab = table.ab[k]
-            return ab[:, :n], ab[:, n:]
+            return near[2]
+        ab = self._ab  # ab[k] + w (ab[k + 1] - ab[k]), computed in place
+        np.multiply(near[3], w, out=ab)
+        ab += near[4]
+        return self._ab_split
+
+    def _near_rows(self, i: int) -> _Near:
+        """Grid point i's row, split into (Ad, Bd), and its slope to point i + 1, both points
+        filled if missing; kept for the next ticks in the same grid interval."""
+        table = self._grid_table
+        self._row(i)
         self._row(i + 1)  # may grow the table: rows are looked up again below
         k = self._row(i)
-        ab = self._ab  # ab[k] + w (ab[k + 1] - ab[k]), computed in place
-        np.multiply(table.slope_row(k), w, out=ab)
-        ab += table.ab[k]
-        return ab[:, :n], ab[:, n:]
+        row = table.ab[k]
+        self._near = (i, table.version, (row[:, : self.n], row[:, self.n :]), table.slope_row(k), row)
+        return self._near
 
     def warm_up(self, r_motor_from: float, r_motor_to: float) -> int:
         """Compute every cached discretization an R move between two angles will use.
@@ -276,29 +309,29 @@ class Plant:
     # --- stepping --------------------------------------------------------------------------
     def step(self, torque_cmd_nm: tuple[float, float] | list[float]) -> None:
         """Advance one period with the commanded motor torques (N m) held."""
-        r = self.robot
-        eff = r.effects
+        eff = self.robot.effects
         x = self.x
-        lim_t = r.motor_t.torque_limit_nm
-        lim_r = r.motor_r.torque_limit_nm
+        lim_t, lim_r = self._lim
         tau_t = min(max(float(torque_cmd_nm[0]), -lim_t), lim_t)
         tau_r = min(max(float(torque_cmd_nm[1]), -lim_r), lim_r)
         self.torque_applied = [tau_t, tau_r]
-        if r.motor_t.coulomb_nm:
-            tau_t -= r.motor_t.coulomb_nm * math.tanh(x[1] / FRICTION_SMOOTHING_RAD_S)
-        if r.motor_r.coulomb_nm:
-            tau_r -= r.motor_r.coulomb_nm * math.tanh(x[3] / FRICTION_SMOOTHING_RAD_S)
+        x1, x2, x3 = x[1:4].tolist()  # plain floats: the same numbers, cheaper arithmetic
+        coulomb_t, coulomb_r = self._coulomb
+        if coulomb_t:
+            tau_t -= coulomb_t * math.tanh(x1 / FRICTION_SMOOTHING_RAD_S)
+        if coulomb_r:
+            tau_r -= coulomb_r * math.tanh(x3 / FRICTION_SMOOTHING_RAD_S)
         if eff.tooth_strength_nm:
             # Evaluated at the mid-step position: a position-dependent torque held at the
             # step's start would pump energy into a free-running motor.
-            counts = (x[2] + 0.5 * self.dt * x[3]) * r.counts_per_rad
+            counts = (x2 + self._half_dt * x3) * self.robot.counts_per_rad
             tau_r += eff.tooth_strength_nm * math.sin(
-                2 * math.pi * counts / eff.tooth_period_counts + eff.tooth_phase_rad
+                self._two_pi * counts / eff.tooth_period_counts + eff.tooth_phase_rad
             )
         u = self._u
         u[0] = tau_t
         u[1] = tau_r
-        ad, bd = self._discrete(r.phi(x[2]))
+        ad, bd = self._discrete(math.pi / 2 - x2 / self._gear_r)  # robot.phi(x[2])
         if self.substeps == 1:
             u[2] = u[3] = 0.0
             self.x = ad @ x + bd @ u
@@ -340,11 +373,18 @@ class Plant:
         """What an end-effector sensor sees now: (theta2 rad, theta_ee rad, laser mm).
 
         The one probe of the simulated arm, for every runner that records it."""
-        return self.theta2, self.theta_ee, self.laser_mm()
+        return self.observe_channels()[:3]
 
     def observe_channels(self) -> tuple[float, float, float, float]:
-        """``observe()`` and the belt-only laser channel (mm, no noise), for diagnosis."""
-        return self.theta2, self.theta_ee, self.laser_mm(), self.laser_belt_mm()
+        """``observe()`` and the belt-only laser channel (mm, no noise), for diagnosis.
+
+        The state is read once as plain floats; each figure is the formula of its own method
+        (``theta2``, ``theta_ee``, ``laser_belt_mm``, ``laser_rigid_mm``, ``laser_mm``)."""
+        x = self.x.tolist()
+        y = x[9] if self.has_extra else 0.0
+        thee = x[6] + x[7] + y
+        belt = self._belt_mm(thee)
+        return x[6] + y, thee, self._noisy(belt + self._rigid_mm(x[0], x[2])), belt
 
     @property
     def phi(self) -> float:
@@ -363,26 +403,32 @@ class Plant:
 
     def laser_belt_mm(self) -> float:
         """The belts' share of the laser signal: theta_ee on the laser lever arm, mm."""
-        return self.theta_ee * self.robot.laser_radius_m * 1000.0
+        return self._belt_mm(self.theta_ee)
+
+    def _belt_mm(self, theta_ee: float) -> float:
+        return theta_ee * self.robot.laser_radius_m * 1000.0
 
     def laser_rigid_mm(self) -> float:
         """The motors' share: the rigid end effector's displacement from the laser's reference
         pose along the beam, mm (0 with no reference set).  T: the column turns the tip
         tangentially, r dT / N_T; R: the wrist radius r = 2 L sin(theta_R / N_R) changes radially
         (the belts keep the end effector on the radial line, so R moves it only radially)."""
+        return self._rigid_mm(float(self.x[0]), float(self.x[2]))
+
+    def _rigid_mm(self, theta_t: float, theta_r: float) -> float:
         if self._laser_ref is None:
             return 0.0
         r = self.robot
-        ref_t, ref_r = self._laser_ref
-        tangential = r.laser_radius_m * (self.x[0] - ref_t) / r.motor_t.gear_ratio
-        radial = r.wrist_radius(self.x[2]) - r.wrist_radius(ref_r)
-        psi = r.laser_beam_rad
-        return 1000.0 * float(math.cos(psi) * tangential + math.sin(psi) * radial)
+        tangential = r.laser_radius_m * (theta_t - self._laser_ref[0]) / r.motor_t.gear_ratio
+        radial = r.wrist_radius(theta_r) - self._laser_ref_radius
+        return 1000.0 * float(self._cos_beam * tangential + self._sin_beam * radial)
 
     def laser_mm(self) -> float:
         """End-effector displacement measured by the laser, mm: belts and the motors' tracking
         error (with its noise, if any)."""
-        mm = self.laser_belt_mm() + self.laser_rigid_mm()
+        return self._noisy(self.laser_belt_mm() + self.laser_rigid_mm())
+
+    def _noisy(self, mm: float) -> float:
         sd = self.robot.effects.laser_noise_mm
         if sd:
             mm += float(self.rng.normal(0.0, sd))
