@@ -127,6 +127,75 @@ class LoopOutputs:
     refused: str = ""  # why the request of this tick was refused
 
 
+class CommandRing:
+    """The commands of the last ``size`` ticks, each with its tick, in fixed slots written in
+    turn (nothing allocated or trimmed per tick): a stale encoder sample's following error is
+    checked against the command of the tick the sample was fresh at (``at``).  The lists it
+    hands out are its slots, overwritten as the ring turns: read them before the next record."""
+
+    __slots__ = ("_ticks", "_commands", "_next", "_count")
+
+    def __init__(self, size: int, axes: int) -> None:
+        self._ticks = [0] * size
+        self._commands = [[0.0] * axes for _ in range(size)]
+        self._next = 0  # the slot the next record goes into
+        self._count = 0  # slots written so far, at most size
+
+    def __len__(self) -> int:
+        return self._count
+
+    def record(self, tick: int, command: list[float]) -> None:
+        """Keep ``command`` (copied into its slot) as the command of ``tick``."""
+        i = self._next
+        self._ticks[i] = tick
+        self._commands[i][:] = command
+        i += 1
+        size = len(self._ticks)
+        self._next = 0 if i == size else i
+        if self._count < size:
+            self._count += 1
+
+    def latest(self, back: int = 0) -> list[float]:
+        """The command recorded ``back`` records before the last one."""
+        if not 0 <= back < self._count:
+            raise IndexError(f"{back} records back of {self._count}")
+        return self._commands[(self._next - 1 - back) % len(self._ticks)]
+
+    def at(self, tick: int) -> list[float]:
+        """The command of ``tick`` (the latest recorded at or before it; the oldest kept if it is
+        older than all of them: the staleness check faults such a sample)."""
+        size = len(self._ticks)
+        slot = (self._next - self._count) % size
+        found = self._commands[slot]
+        for _ in range(self._count):
+            if self._ticks[slot] > tick:
+                break
+            found = self._commands[slot]
+            slot = slot + 1 if slot + 1 < size else 0
+        return found
+
+
+class _Derived:
+    """What ``step`` needs of a configuration that does not change per tick, computed once per
+    configuration (the same arithmetic the step did per tick)."""
+
+    __slots__ = ("cfg", "bounds", "feedforward", "no_feedforward", "enable_timeout")
+
+    def __init__(self, cfg: ControllerConfig) -> None:
+        self.cfg = cfg
+        # the position limits widened by the following-error margin
+        self.bounds: list[tuple[float, float]] = []
+        for a in cfg.axes:
+            margin = a.following_error_limit_counts / a.counts_per_rad
+            self.bounds.append((a.min_rad - margin, a.max_rad + margin))
+        # an axis with neither feed-forward: _feedforward_nm is 0.0, in PID units 0.0 / torque_per_unit
+        self.feedforward = [
+            a.ff_inertia_kgm2 is not None or bool(a.ripple_ff_nm and a.ripple_period_counts) for a in cfg.axes
+        ]
+        self.no_feedforward = [0.0 / a.torque_per_unit for a in cfg.axes]
+        self.enable_timeout = enable_timeout_ticks(cfg.period_s)
+
+
 @dataclass
 class ControllerState:
     cfg: ControllerConfig
@@ -145,7 +214,8 @@ class ControllerState:
     stop_end: StopEnd = StopEnd.HOLD
     # (tick, command) of the last stale_limit_ticks + 1 ticks: a stale encoder sample's following
     # error is checked against the command of the tick the sample was fresh at
-    recent_commands: list[tuple[int, list[float]]] = field(default_factory=list)
+    recent_commands: CommandRing = field(init=False, compare=False)
+    _derived: _Derived | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         n = len(self.cfg.axes)
@@ -153,6 +223,7 @@ class ControllerState:
             self.pid = [PidState() for _ in range(n)]
         if not self.hold_rad:
             self.hold_rad = [0.0] * n
+        self.recent_commands = CommandRing(self.cfg.stale_limit_ticks + 1, n)
 
 
 def new_state(cfg: ControllerConfig) -> ControllerState:
@@ -400,7 +471,7 @@ def _react_to_faults(state: ControllerState, tick: int) -> None:
         state.stop = None
 
 
-def _check_faults(state: ControllerState, inp: LoopInputs) -> None:
+def _check_faults(state: ControllerState, inp: LoopInputs, derived: _Derived) -> None:
     cfg = state.cfg
     latch = state.latch
     tick = inp.tick
@@ -412,30 +483,30 @@ def _check_faults(state: ControllerState, inp: LoopInputs) -> None:
     if inp.runner_fault:
         latch.raise_(inp.runner_fault, tick, None, inp.runner_fault_detail)
     enabled_mode = state.mode in (Mode.IDLE, Mode.MOVING, Mode.STOPPING)
-    for a, fb in zip(cfg.axes, inp.axes, strict=True):
+    stale_limit = cfg.stale_limit_ticks
+    for a, fb, (lo, hi) in zip(cfg.axes, inp.axes, derived.bounds, strict=True):
         if fb.drive_fault:
             said = f": {fb.drive_fault_detail}" if fb.drive_fault_detail else ""
             latch.raise_(Fault.DRIVE_FAULT, tick, a.name, f"drive reports a fault{said}")
-        if tick - fb.sample_tick > cfg.stale_limit_ticks:
+        if tick - fb.sample_tick > stale_limit:
             latch.raise_(
                 Fault.STALE_ENCODER,
                 tick,
                 a.name,
-                f"encoder last read at tick {fb.sample_tick}, more than {cfg.stale_limit_ticks} ticks ago",
+                f"encoder last read at tick {fb.sample_tick}, more than {stale_limit} ticks ago",
             )
         if enabled_mode and not fb.drive_enabled:
             latch.raise_(
                 Fault.DRIVE_DISABLED, tick, a.name, "drive left its enabled state while the axis was enabled"
             )
-        margin = a.following_error_limit_counts / a.counts_per_rad
-        if enabled_mode and not (a.min_rad - margin <= fb.position_rad <= a.max_rad + margin):
+        if enabled_mode and not (lo <= fb.position_rad <= hi):
             latch.raise_(
                 Fault.POSITION_LIMIT,
                 tick,
                 a.name,
                 f"position {fb.position_rad:.6g} rad outside [{a.min_rad:.6g}, {a.max_rad:.6g}]",
             )
-    if state.mode is Mode.ENABLING and tick - state.enable_tick > enable_timeout_ticks(cfg.period_s):
+    if state.mode is Mode.ENABLING and tick - state.enable_tick > derived.enable_timeout:
         latch.raise_(
             Fault.DRIVE_DISABLED,
             tick,
@@ -463,24 +534,16 @@ def _stop_accel(stop: StopRun, m: int, period_s: float) -> list[float]:
     return [(x2 - 2.0 * x1 + x0) / (period_s * period_s) for x0, x1, x2 in zip(prev, now, nxt, strict=True)]
 
 
-def _command_at(state: ControllerState, tick: int) -> list[float]:
-    """The command of ``tick`` (the latest recorded at or before it; the oldest kept if it is
-    older than all of them: the staleness check faults such a sample)."""
-    found = state.recent_commands[0][1]
-    for t, command in state.recent_commands:
-        if t > tick:
-            break
-        found = command
-    return found
-
-
 def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
     """Advance the controller one period. Mutates ``state``; returns this tick's outputs."""
     cfg = state.cfg
+    derived = state._derived
+    if derived is None or derived.cfg is not cfg:
+        derived = state._derived = _Derived(cfg)
     n = len(cfg.axes)
     positions = [fb.position_rad for fb in inp.axes]
-    refused = _handle_request(state, inp, positions)
-    _check_faults(state, inp)
+    refused = "" if inp.request is None else _handle_request(state, inp, positions)
+    _check_faults(state, inp, derived)
     if state.latch.active:
         _react_to_faults(state, inp.tick)
     if state.mode is Mode.ENABLING and all(fb.drive_enabled for fb in inp.axes):
@@ -540,17 +603,19 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
     torques = [0.0] * n
     errors = [0.0] * n
     units = [0.0] * n
-    state.recent_commands.append((inp.tick, list(command)))
-    del state.recent_commands[: -(cfg.stale_limit_ticks + 1)]
+    recent = state.recent_commands
+    recent.record(inp.tick, command)
+    pids = state.pid
     for i, a in enumerate(cfg.axes):
-        e = (command[i] - positions[i]) * a.counts_per_rad
+        position = positions[i]
+        e = (command[i] - position) * a.counts_per_rad
         errors[i] = e
         # checked against the command of the tick the sample is from: a sample a link hands
         # over late (a drive's answer held up on its line) is as far behind the present command
         # as the line was slow, not as the arm is off its path
         sampled = inp.axes[i].sample_tick
         fresh = sampled >= inp.tick
-        checked = e if fresh else (_command_at(state, sampled)[i] - positions[i]) * a.counts_per_rad
+        checked = e if fresh else (recent.at(sampled)[i] - position) * a.counts_per_rad
         if abs(checked) > a.following_error_limit_counts:
             late = "" if fresh else f" (against the command of tick {sampled}, the sample's)"
             state.latch.raise_(
@@ -560,8 +625,11 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
                 f"following error {checked:.0f} counts over the limit "
                 f"{a.following_error_limit_counts:.0f}{late}",
             )
-        ff = _feedforward_nm(a, accel[i], positions[i], velocity[i], cfg.period_s) / a.torque_per_unit
-        u = pid_step(state.pid[i], e, a.kp, a.ki, a.kd, a.output_limit, a.integrator_limit, ff)
+        if derived.feedforward[i]:
+            ff = _feedforward_nm(a, accel[i], position, velocity[i], cfg.period_s) / a.torque_per_unit
+        else:
+            ff = derived.no_feedforward[i]
+        u = pid_step(pids[i], e, a.kp, a.ki, a.kd, a.output_limit, a.integrator_limit, ff)
         units[i] = u
         torques[i] = u * a.torque_per_unit
     if state.latch.active:

@@ -34,23 +34,21 @@ class SimLink(DriveLink):
 
     def read(self, tick: int) -> Feedback:
         counts = self.plant.encoder_counts()
-        axes: list[AxisReading] = []
-        for i in range(2):
-            last = self._last[i]
-            if self.freeze_encoder[i] and last is not None:
-                axes.append(last)
-                continue
-            rd = AxisReading(
-                counts=counts[i],
-                position_rad=self.scale.to_rad(counts[i]),
-                sample_tick=tick,
-                enabled=self._enabled and not self.drive_fault[i],
-                fault=self.drive_fault[i],
-            )
-            self._last[i] = rd
+        cpr = self.scale.counts_per_rad
+        enabled = self._enabled
+        fault = self.drive_fault
+        frozen = self.freeze_encoder
+        last = self._last
+        axes = []
+        for i in (0, 1):
+            rd = last[i]
+            if not (frozen[i] and rd is not None):
+                c = counts[i]
+                # position_rad is AxisScale.to_rad: counts / counts_per_rad
+                rd = last[i] = AxisReading(c, c / cpr, tick, enabled and not fault[i], fault[i])
             axes.append(rd)
         self._stats.frames_received += 1
-        return Feedback(tick=tick, axes=tuple(axes), link_fault=self.link_fault)
+        return Feedback(tick, tuple(axes), self.link_fault)
 
     def write(self, commands: list[float], enable: bool, quick_stop: bool) -> None:
         self._enabled = enable and not quick_stop and not any(self.drive_fault)

@@ -128,9 +128,9 @@ def test_a_burst_of_answers_after_a_stall_is_read_late_not_new():
         assert state.mode is Mode.IDLE, state.latch.first
         _, target = standard_targets(ROBOT, STOP)
         cycle(Request.MOVE, target)
-        while max(abs(c) for c in state.recent_commands[-1][1]) == 0 or tick < 45:
+        while max(abs(c) for c in state.recent_commands.latest()) == 0 or tick < 45:
             cycle()  # into the move, at speed
-        now, before = state.recent_commands[-1][1], state.recent_commands[-2][1]
+        now, before = state.recent_commands.latest(), state.recent_commands.latest(1)
         per_cycle = max(abs(a - b) for a, b in zip(now, before, strict=True)) * ROBOT.counts_per_rad
         limit = max(a.following_error_limit_counts for a in cfg.axes)
         assert per_cycle * stalled > 1.2 * limit, (per_cycle, limit)  # a stall's lag is over the limit
