@@ -26,6 +26,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum, IntFlag
+from typing import NamedTuple
 
 from controller.config import AxisConfig, ControllerConfig
 from controller.faults import Fault, FaultLatch
@@ -84,8 +85,10 @@ class Request(Enum):
     STOP_CATEGORY1 = "stop_category1"  # controlled stop along the path, then torque off
 
 
-@dataclass(frozen=True)
-class AxisFeedback:
+class AxisFeedback(NamedTuple):
+    """One axis's encoder and drive status for one tick (immutable: a named tuple, the
+    cheapest value Python builds, since a runner builds two every tick)."""
+
     position_rad: float  # motor shaft, from the encoder
     sample_tick: int  # the loop tick at which the encoder value was read
     drive_enabled: bool
@@ -93,9 +96,9 @@ class AxisFeedback:
     drive_fault_detail: str = ""  # what the drive says its fault is, if it says
 
 
-@dataclass(frozen=True)
-class LoopInputs:
+class LoopInputs(NamedTuple):
     """Everything the step reads: encoders, the link's and the runner's own faults, a request.
+    Immutable (a named tuple, built every tick).
 
     Faults from outside the controller enter here and only here: ``link_fault`` carries the
     link's flags as flags (any ``IntFlag``; the HAL's ``LinkFault``), ``runner_fault`` a fault of

@@ -12,6 +12,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from enum import Enum, IntFlag
+from typing import NamedTuple
 
 
 class LinkFault(IntFlag):
@@ -32,8 +33,10 @@ class CommandMode(Enum):
     POSITION = "position"
 
 
-@dataclass(frozen=True)
-class AxisReading:
+class AxisReading(NamedTuple):
+    """One axis as read from its drive (immutable: a named tuple, the cheapest value Python
+    builds, since a link builds two every cycle)."""
+
     counts: int
     position_rad: float
     sample_tick: int  # loop tick at which this value was read from the drive
@@ -43,8 +46,9 @@ class AxisReading:
     fault_detail: str = ""  # the drive's own name for its fault (the latch's first cause)
 
 
-@dataclass(frozen=True)
-class Feedback:
+class Feedback(NamedTuple):
+    """What ``DriveLink.read`` returns for one cycle (immutable)."""
+
     tick: int
     axes: tuple[AxisReading, ...]
     link_fault: LinkFault = LinkFault.NONE

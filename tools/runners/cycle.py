@@ -25,17 +25,18 @@ def loop_inputs(
     runner_fault_detail: str = "",
 ) -> LoopInputs:
     """The controller's inputs for one tick from the link's feedback (HAL -> controller)."""
+    axes = tuple(
+        [AxisFeedback(a.position_rad, a.sample_tick, a.enabled, a.fault, a.fault_detail) for a in fb.axes]
+    )
     return LoopInputs(
-        tick=tick,
-        axes=tuple(
-            AxisFeedback(a.position_rad, a.sample_tick, a.enabled, a.fault, a.fault_detail) for a in fb.axes
-        ),
-        link_fault=fb.link_fault,
-        link_fault_detail=fb.link_fault_detail,
-        request=request,
-        move_targets_rad=targets,
-        runner_fault=runner_fault,
-        runner_fault_detail=runner_fault_detail,
+        tick,
+        axes,
+        fb.link_fault,
+        fb.link_fault_detail,
+        request,
+        targets,
+        runner_fault,
+        runner_fault_detail,
     )
 
 
