@@ -41,8 +41,10 @@ MOVES: dict[str, tuple[str, str, str, int, float | None]] = {
 CHANNELS = ("laser_mm", "laser_belt_mm", "torque_cmd", "cmd_counts", "enc_counts")
 
 
-def run(name: str) -> dict[str, np.ndarray]:
-    """The traces of move ``name`` as the code computes them now."""
+def run(name: str, kernel: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """The traces of move ``name`` as the code computes them now.  A rated move's kernel is
+    designed by a linear programme whose last bits depend on the BLAS threads; ``kernel``
+    (times, amplitudes), the stored one, takes its place (its design is not the hot path)."""
     from sim_backend.physics.robots import get_robot
     from tools.runners.simulated import simulate_move
     from tools.runners.standard import base_config, stop_positions_counts
@@ -56,6 +58,9 @@ def run(name: str) -> dict[str, np.ndarray]:
         cfg, move = ccfg.from_dict(d), compare.STANDARD_MOVE
     else:
         cfg, move = compare.method_config(robot, method, schedule)
+    if kernel is not None:
+        times, amplitudes = (tuple(float(v) for v in a) for a in kernel)
+        cfg = replace(cfg, shaper=replace(cfg.shaper, kernel_times_s=times, kernel_amplitudes=amplitudes))
     plant_robot = replace(robot, belts=robot.belts.scaled(stiffness=compare.CONDITIONS[condition]))
     stop = stop_positions_counts(robot)[index]
     rec = simulate_move(
@@ -63,6 +68,9 @@ def run(name: str) -> dict[str, np.ndarray]:
     )
     out = {c: np.asarray(getattr(rec, c), dtype=float) for c in CHANNELS}
     out["ticks"] = np.array([rec.completion_tick, rec.move_ticks, rec.raw_end_tick or -1], dtype=float)
+    if cfg.shaper.method == "kernel":
+        out["kernel_times_s"] = np.asarray(cfg.shaper.kernel_times_s, dtype=float)
+        out["kernel_amplitudes"] = np.asarray(cfg.shaper.kernel_amplitudes, dtype=float)
     if rec.stop is not None:
         out["stop_cmd_rad"] = rec.stop.cmd_rad
         out["stop_enc_rad"] = rec.stop.enc_rad

@@ -28,13 +28,38 @@ with arm friction or cubic stiffness on, the arm uses ``NONLINEAR_SUBSTEPS`` sub
 from __future__ import annotations
 
 import math
+import os
 from collections import OrderedDict
+from typing import Any
 
 import numpy as np
 import scipy.linalg
 
 from sim_backend.physics.arm import state_space, stiffness_damping
 from sim_backend.physics.robots import RobotParams
+
+#: The linear tick compiled (``plant_kernel.linear_step``: the same formula, products summed in
+#: index order) when Numba is installed (the ``fast`` extra), else None: the NumPy form runs.
+#: Looked up by the first plant (``compiled_linear_step``), not at import: Numba takes half a
+#: second to load, and most commands that import this module build no plant.
+linear_step: Any = None
+_looked_up = False
+
+
+def compiled_linear_step() -> Any:
+    """``linear_step``, looked up once; ``SCARA_NUMBA=0`` asks for the NumPy form."""
+    global linear_step, _looked_up
+    if not _looked_up:
+        _looked_up = True
+        if os.environ.get("SCARA_NUMBA", "1") != "0":
+            try:
+                from sim_backend.physics import plant_kernel
+
+                linear_step = plant_kernel.linear_step
+            except ImportError:  # pragma: no cover - without Numba the NumPy form runs
+                linear_step = None
+    return linear_step
+
 
 PHI_GRID_RAD = math.radians(0.05)
 NONLINEAR_SUBSTEPS = 10
@@ -154,6 +179,7 @@ class Plant:
         self.robot = robot
         self.dt = dt
         self.rng = np.random.default_rng(seed)
+        compiled_linear_step()
         eff = robot.effects
         self.has_extra = eff.extra_mode_hz > 0 and eff.extra_mode_gain != 0
         self.n = 10 if self.has_extra else 8
@@ -270,18 +296,22 @@ class Plant:
         """The discretization at ``phi``: linear interpolation between the two neighbouring grid
         points (the matrices are smooth in phi; the error is of order (0.05 deg)^2, and no
         staircase in phi shows up as a spurious periodicity over stop positions)."""
-        u = phi / PHI_GRID_RAD
-        i = math.floor(u)
-        w = u - i
-        near = self._near
-        if near is None or near[0] != i or near[1] != self._grid_table.version:
-            near = self._near_rows(i)
+        near, w = self._interval(phi)
         if w < 1e-9:
             return near[2]
         ab = self._ab  # ab[k] + w (ab[k + 1] - ab[k]), computed in place
         np.multiply(near[3], w, out=ab)
         ab += near[4]
         return self._ab_split
+
+    def _interval(self, phi: float) -> tuple[_Near, float]:
+        """The grid interval holding ``phi`` (its first point's rows) and the weight of the next."""
+        u = phi / PHI_GRID_RAD
+        i = math.floor(u)
+        near = self._near
+        if near is None or near[0] != i or near[1] != self._grid_table.version:
+            near = self._near_rows(i)
+        return near, u - i
 
     def _near_rows(self, i: int) -> _Near:
         """Grid point i's row, split into (Ad, Bd), and its slope to point i + 1, both points
@@ -331,11 +361,17 @@ class Plant:
         u = self._u
         u[0] = tau_t
         u[1] = tau_r
-        ad, bd = self._discrete(math.pi / 2 - x2 / self._gear_r)  # robot.phi(x[2])
-        if self.substeps == 1:
+        phi = math.pi / 2 - x2 / self._gear_r  # robot.phi(x[2])
+        if self.substeps == 1 and linear_step is not None:
             u[2] = u[3] = 0.0
+            near, w = self._interval(phi)
+            self.x = linear_step(near[4], near[3], w, w >= 1e-9, x, u)
+        elif self.substeps == 1:
+            u[2] = u[3] = 0.0
+            ad, bd = self._discrete(phi)
             self.x = ad @ x + bd @ u
         else:
+            ad, bd = self._discrete(phi)
             f1, f2 = eff.arm_coulomb_nm
             kappa = eff.cubic_stiffness
             k1, k2 = self._k[0, 0], self._k[1, 1]
