@@ -209,13 +209,21 @@ def shaper_reach(robot: RobotParams) -> tuple[float, float]:
     return robot.r_motor_rad(0.25), robot.r_motor_rad(0.35)
 
 
-def evaluate(robot: RobotParams, schedule: dict, method: str, condition: str, stop: int) -> MoveOutcome:
+def evaluate(
+    robot: RobotParams,
+    schedule: dict,
+    method: str,
+    condition: str,
+    stop: int,
+    config: tuple[ccfg.ControllerConfig, StandardMove] | None = None,
+) -> MoveOutcome:
     """One simulated move with ``method``, the plant's belts in ``condition``.
 
     ``robot`` is the model the shaper is designed from; the plant is that robot with its belt
-    stiffness scaled by ``CONDITIONS[condition]``.
+    stiffness scaled by ``CONDITIONS[condition]``.  ``config``: ``method_config``'s answer, if
+    the caller has it.
     """
-    cfg, move = method_config(robot, method, schedule)
+    cfg, move = config or method_config(robot, method, schedule)
     plant_robot = replace(robot, belts=robot.belts.scaled(stiffness=CONDITIONS[condition]))
     rec = simulate_move(plant_robot, "original", stop, move=move, cfg=cfg)
     return MoveOutcome.of(rec, f"{robot.name} {method} {condition} stop {stop}")
@@ -228,6 +236,13 @@ def nominal_schedule(robot_name: str) -> dict:
     return mode_schedule(robot.geometry, robot.belts, robot, *shaper_reach(robot))
 
 
+@functools.lru_cache(maxsize=64)
+def _job_config(robot_name: str, method: str) -> tuple[ccfg.ControllerConfig, StandardMove]:
+    """``method_config`` on a named robot's nominal model and schedule, once per process: every
+    job of a sweep with the same robot and method runs the same (immutable) configuration."""
+    return method_config(get_robot(robot_name), method, nominal_schedule(robot_name))
+
+
 def _warm(jobs: list[tuple[str, str, str, int]]) -> None:
     """Fill this process's discretization tables for every plant (robot and belt condition) and R
     stroke of ``jobs`` before the pool starts: the workers then start with them (``map_jobs``)
@@ -235,7 +250,7 @@ def _warm(jobs: list[tuple[str, str, str, int]]) -> None:
     moves = {}
     for robot_name, method, condition, stop in jobs:
         robot = get_robot(robot_name)
-        _, move = method_config(robot, method, nominal_schedule(robot_name))
+        _, move = _job_config(robot_name, method)
         plant_robot = replace(robot, belts=robot.belts.scaled(stiffness=CONDITIONS[condition]))
         start, target = standard_targets(robot, stop, move)
         moves[(plant_robot, start[1], target[1])] = None
@@ -245,7 +260,8 @@ def _warm(jobs: list[tuple[str, str, str, int]]) -> None:
 def _one(job: tuple[str, str, str, int]) -> StopRun:
     robot_name, method, condition, stop = job
     nominal = get_robot(robot_name)
-    outcome = evaluate(nominal, nominal_schedule(robot_name), method, condition, stop)
+    config = _job_config(robot_name, method)
+    outcome = evaluate(nominal, nominal_schedule(robot_name), method, condition, stop, config)
     return StopRun(robot_name, method, condition, stop, outcome)
 
 
