@@ -40,8 +40,9 @@ from sim_backend.physics.robots import RobotParams
 
 #: The linear tick compiled (``plant_kernel.linear_step``: the same formula, products summed in
 #: index order) when Numba is installed (the ``fast`` extra), else None: the NumPy form runs.
-#: Looked up by the first plant (``compiled_linear_step``), not at import: Numba takes half a
-#: second to load, and most commands that import this module build no plant.
+#: Looked up by the first step of a plant (``compiled_linear_step``), not at import: Numba takes
+#: half a second to load, and many commands that import this module step no plant (a pool's
+#: parent only fills the discretization tables).
 linear_step: Any = None
 _looked_up = False
 
@@ -179,7 +180,6 @@ class Plant:
         self.robot = robot
         self.dt = dt
         self.rng = np.random.default_rng(seed)
-        compiled_linear_step()
         eff = robot.effects
         self.has_extra = eff.extra_mode_hz > 0 and eff.extra_mode_gain != 0
         self.n = 10 if self.has_extra else 8
@@ -362,10 +362,11 @@ class Plant:
         u[0] = tau_t
         u[1] = tau_r
         phi = math.pi / 2 - x2 / self._gear_r  # robot.phi(x[2])
-        if self.substeps == 1 and linear_step is not None:
+        compiled = linear_step if _looked_up else compiled_linear_step()
+        if self.substeps == 1 and compiled is not None:
             u[2] = u[3] = 0.0
             near, w = self._interval(phi)
-            self.x = linear_step(near[4], near[3], w, w >= 1e-9, x, u)
+            self.x = compiled(near[4], near[3], w, w >= 1e-9, x, u)
         elif self.substeps == 1:
             u[2] = u[3] = 0.0
             ad, bd = self._discrete(phi)
