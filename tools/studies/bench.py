@@ -380,6 +380,12 @@ def _responses() -> dict:
     return bench_responses()
 
 
+def _compare() -> dict:
+    from tools.studies.bench_compare import bench_compare
+
+    return bench_compare()
+
+
 BENCHES: dict[str, tuple[str, Callable[[], dict]]] = {
     "tick": ("scara bench tick --json", bench_tick),
     "table2": ("scara bench table2 --json", bench_table2),
@@ -390,6 +396,7 @@ BENCHES: dict[str, tuple[str, Callable[[], dict]]] = {
     "checks": ("scara bench checks --json", _checks),
     "simulate": ("scara bench simulate --json", _simulate),
     "responses": ("scara bench responses --json", _responses),
+    "compare": ("scara bench compare --json", _compare),
 }
 
 
@@ -439,10 +446,14 @@ def section_markdown(name: str, doc: dict, command: str) -> list[str]:
         ]
         lines += [f"| {r['what']} | {r['before_ms']} | {r['after_ms']} | {r['ratio']} |" for r in doc["rows"]]
         return [*lines, ""]
+    if name == "compare":
+        from tools.studies.bench_compare import compare_markdown
+
+        return ["## A warm `scara compare` move (`scara bench compare`)", "", *compare_markdown(doc, command)]
     raise ValueError(f"no doc section for bench {name}")
 
 
-SECTIONS = ("load", "growth", "simulate", "responses")
+SECTIONS = ("load", "growth", "simulate", "responses", "compare")
 
 
 def write_section(path: str, name: str, doc: dict, command: str) -> None:

@@ -65,6 +65,7 @@ FAST_TESTS: dict[str, dict[str, tuple[str, ...]]] = {
             "tests/test_stop.py",
             "tests/test_retarget.py",
             "tests/test_loop_late_moves.py",
+            "tests/test_command_ring.py",
         ),
         "controller/pid.py": (
             "tests/test_properties_pid.py",
