@@ -54,7 +54,7 @@ class FaultLatch:
 
     @property
     def active(self) -> bool:
-        return self.flags != Fault.NONE
+        return bool(self.flags)  # flags != Fault.NONE (0), without looking the member up
 
     def clear(self) -> None:
         self.flags = Fault.NONE

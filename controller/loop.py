@@ -67,6 +67,21 @@ class Mode(Enum):
     FAULT = "fault"
 
 
+#: The modes the step compares against every tick, looked up once: in Python 3.11 a member
+#: lookup on an Enum class (``Mode.IDLE``) runs a descriptor in Python, about 0.15 us, and the
+#: step and its fault checks made about ten a tick.
+_DISABLED, _ENABLING, _IDLE, _MOVING, _STOPPING, _FAULT = (
+    Mode.DISABLED,
+    Mode.ENABLING,
+    Mode.IDLE,
+    Mode.MOVING,
+    Mode.STOPPING,
+    Mode.FAULT,
+)
+_ENABLED_MODES = (_IDLE, _MOVING, _STOPPING)
+_SAFE_MODES = (_DISABLED, _FAULT)
+
+
 class StopEnd(Enum):
     """What a controlled stop does at standstill."""
 
@@ -485,7 +500,7 @@ def _check_faults(state: ControllerState, inp: LoopInputs, derived: _Derived) ->
         latch.raise_(Fault.LINK, tick, None, detail, link_flags=int(flags))
     if inp.runner_fault:
         latch.raise_(inp.runner_fault, tick, None, inp.runner_fault_detail)
-    enabled_mode = state.mode in (Mode.IDLE, Mode.MOVING, Mode.STOPPING)
+    enabled_mode = state.mode in _ENABLED_MODES
     stale_limit = cfg.stale_limit_ticks
     for a, fb, (lo, hi) in zip(cfg.axes, inp.axes, derived.bounds, strict=True):
         if fb.drive_fault:
@@ -509,7 +524,7 @@ def _check_faults(state: ControllerState, inp: LoopInputs, derived: _Derived) ->
                 a.name,
                 f"position {fb.position_rad:.6g} rad outside [{a.min_rad:.6g}, {a.max_rad:.6g}]",
             )
-    if state.mode is Mode.ENABLING and tick - state.enable_tick > derived.enable_timeout:
+    if state.mode is _ENABLING and tick - state.enable_tick > derived.enable_timeout:
         latch.raise_(
             Fault.DRIVE_DISABLED,
             tick,
@@ -549,16 +564,16 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
     _check_faults(state, inp, derived)
     if state.latch.active:
         _react_to_faults(state, inp.tick)
-    if state.mode is Mode.ENABLING and all(fb.drive_enabled for fb in inp.axes):
+    if state.mode is _ENABLING and all(fb.drive_enabled for fb in inp.axes):
         state.mode = Mode.IDLE
         state.hold_rad = list(positions)
         for p in state.pid:
             pid_reset(p)
-    if state.mode in (Mode.DISABLED, Mode.FAULT):
+    if state.mode in _SAFE_MODES:
         out = _safe(state, n, positions)
         out.refused = refused
         return out
-    if state.mode is Mode.ENABLING:
+    if state.mode is _ENABLING:
         out = _safe(state, n, positions)
         out.drive_enable = True
         out.refused = refused
@@ -568,7 +583,7 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
     torque_off = False
     accel = [0.0] * n  # the commanded acceleration, rad/s^2, for the feed-forward
     velocity = [0.0] * n  # the commanded velocity, rad/s (the ripple's phase over a tick)
-    if state.mode is Mode.STOPPING and state.stop is not None:
+    if state.mode is _STOPPING and state.stop is not None:
         m = inp.tick - state.stop_start_tick
         state.stop.advance()  # this tick's share of the planning (bounded)
         command = list(state.stop.command(m))
@@ -589,7 +604,7 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
                 state.mode = Mode.IDLE
             else:
                 torque_off = True
-    elif state.mode is Mode.MOVING:
+    elif state.mode is _MOVING:
         k = inp.tick - state.move_start_tick
         samples = [m.sample(k) for m in state.moves]
         command = [x for x, _, _ in samples]
@@ -637,7 +652,7 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
         torques[i] = u * a.torque_per_unit
     if state.latch.active:
         _react_to_faults(state, inp.tick)
-    if state.mode is Mode.FAULT or torque_off:
+    if state.mode is _FAULT or torque_off:
         if torque_off:  # standstill of a category 1 (or a fault's) stop: torque off now
             state.mode = Mode.FAULT if state.stop_end is StopEnd.FAULT else Mode.DISABLED
         out = _safe(state, n, command if torque_off else positions)

@@ -15,6 +15,11 @@ from controller.faults import Fault
 from controller.loop import AxisFeedback, ControllerState, LoopInputs, LoopOutputs, Mode, Request, step
 from hal.interface import CommandMode, DriveLink, Feedback
 
+#: Enum members looked up once (a member lookup on an Enum class costs about 0.15 us in Python
+#: 3.11, and every cycle made two).
+_RESET = Request.RESET
+_TORQUE = CommandMode.TORQUE
+
 
 def loop_inputs(
     tick: int,
@@ -42,7 +47,7 @@ def loop_inputs(
 
 def commands(link: DriveLink, out: LoopOutputs) -> list[float]:
     """What the link is sent: torques (N m) or position setpoints (motor rad), by its mode."""
-    return out.torque_nm if link.command_mode is CommandMode.TORQUE else out.command_rad
+    return out.torque_nm if link.command_mode is _TORQUE else out.command_rad
 
 
 def hand_over_profile(
@@ -90,7 +95,7 @@ def run_cycle(
     t0 = clock() if clock is not None else 0
     fb = link.read(tick)
     t1 = clock() if clock is not None else 0
-    if request is Request.RESET:
+    if request is _RESET:
         link.reset()
     out = step(state, loop_inputs(tick, fb, request, targets, runner_fault, runner_fault_detail))
     t2 = clock() if clock is not None else 0

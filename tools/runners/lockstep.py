@@ -119,6 +119,8 @@ def _run_move_on_link(
     stop_request: Request,
 ) -> MoveRecord:
     state = new_state(cfg)
+    # Enum members looked up once (about 0.15 us a lookup in Python 3.11; four a tick)
+    idle, moving, fault, estop = Mode.IDLE, Mode.MOVING, Mode.FAULT, Request.ESTOP
     t = [], [], [], [], [], []
     belt: list[float] = []
     raw_ticks = 0
@@ -141,7 +143,7 @@ def _run_move_on_link(
         if stop_at_s is not None:
             cmds.append(list(out.command_rad))
             encs.append([a.position_rad for a in fb.axes])
-        if state.mode is Mode.IDLE and completion is None and move_ticks == 0:
+        if state.mode is idle and completion is None and move_ticks == 0:
             request, targets = Request.MOVE, tuple(targets_rad)
             move_ticks = -1
             move_tick0 = tick + 1
@@ -149,12 +151,12 @@ def _run_move_on_link(
                 stop_tick = move_tick0 + max(1, round(stop_at_s / cfg.period_s))
         elif move_ticks == -1 and state.moves and not raw_ticks:
             raw_ticks = max(getattr(m, "raw_ticks", m.ticks) for m in state.moves)
-        if state.mode is Mode.MOVING and tick + 1 == stop_tick:
+        if state.mode is moving and tick + 1 == stop_tick:
             request, planned = stop_request, list(state.moves)
         if out.move_complete:
             completion = len(t[0]) + 1  # the sample after this tick's sync
             move_ticks = state.last_move_ticks
-        if out.stop_complete or (stop_request is Request.ESTOP and planned and state.mode is Mode.FAULT):
+        if out.stop_complete or (stop_request is estop and planned and state.mode is fault):
             if completion is None:
                 standstill = tick
                 completion = len(t[0]) + 1
@@ -173,9 +175,9 @@ def _run_move_on_link(
         t[4].append(fb.axes[1].counts)
         t[5].append(out.torque_nm[1])
         tick += 1
-        if state.mode is Mode.FAULT:
+        if state.mode is fault:
             faults = state.latch.first.describe() if state.latch.first else "fault"
-            if not (planned and stop_request is Request.ESTOP):
+            if not (planned and stop_request is estop):
                 break
         if completion is not None and len(t[0]) >= completion + record_ticks:
             break
