@@ -173,6 +173,17 @@ class CommandRing:
         if self._count < size:
             self._count += 1
 
+    def resized(self, size: int) -> CommandRing:
+        """This ring if it has ``size`` slots, else a new one with the latest records it holds
+        (a configuration with another ``stale_limit_ticks``, as the trimmed list kept them)."""
+        if size == len(self._ticks):
+            return self
+        out = CommandRing(size, len(self._commands[0]))
+        for back in reversed(range(min(self._count, size))):
+            slot = (self._next - 1 - back) % len(self._ticks)
+            out.record(self._ticks[slot], self._commands[slot])
+        return out
+
     def latest(self, back: int = 0) -> list[float]:
         """The command recorded ``back`` records before the last one."""
         if not 0 <= back < self._count:
@@ -558,6 +569,7 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
     derived = state._derived
     if derived is None or derived.cfg is not cfg:
         derived = state._derived = _Derived(cfg)
+        state.recent_commands = state.recent_commands.resized(cfg.stale_limit_ticks + 1)
     n = len(cfg.axes)
     positions = [fb.position_rad for fb in inp.axes]
     refused = "" if inp.request is None else _handle_request(state, inp, positions)

@@ -74,3 +74,18 @@ def test_each_step_records_its_command_with_its_tick() -> None:
     assert len(state.recent_commands) == kept
     for back in range(kept):
         assert state.recent_commands.latest(back) == commands[-1 - back], f"seed {SEED}"
+
+
+@pytest.mark.parametrize("new_size", [1, 3, 5, 9])
+def test_a_new_size_keeps_the_latest_records_in_order(new_size: int) -> None:
+    rng = np.random.default_rng([SEED, new_size, 1])
+    ring = CommandRing(5, 2)
+    records = [(tick, [float(v) for v in rng.normal(size=2)]) for tick in range(int(rng.integers(1, 12)))]
+    for tick, command in records:
+        ring.record(tick, command)
+    kept = records[-min(len(records), 5, new_size) :]
+    other = ring.resized(new_size)
+    assert (other is ring) == (new_size == 5)
+    assert len(other) == len(kept), f"seed {SEED}"
+    for back in range(len(kept)):
+        assert other.latest(back) == kept[-1 - back][1], f"seed {SEED}, back {back}"
