@@ -40,25 +40,28 @@ from sim_backend.physics.robots import RobotParams
 
 #: The linear tick compiled (``plant_kernel.linear_step``: the same formula, products summed in
 #: index order) when Numba is installed (the ``fast`` extra), else None: the NumPy form runs.
-#: Looked up by the first step of a plant (``compiled_linear_step``), not at import: Numba takes
-#: half a second to load, and many commands that import this module step no plant (a pool's
-#: parent only fills the discretization tables).
+#: Looked up, and its compiled code loaded by one call, when the first plant is built
+#: (``compiled_linear_step``), not at import (Numba takes half a second to load, and many
+#: commands import this module without a plant) and never in a step: an emulated drive steps
+#: its plant in real time, and half a second without a step there is a lost link.
 linear_step: Any = None
 _looked_up = False
 
 
 def compiled_linear_step() -> Any:
-    """``linear_step``, looked up once; ``SCARA_NUMBA=0`` asks for the NumPy form."""
+    """``linear_step``, looked up and loaded once; ``SCARA_NUMBA=0`` asks for the NumPy form."""
     global linear_step, _looked_up
     if not _looked_up:
         _looked_up = True
         if os.environ.get("SCARA_NUMBA", "1") != "0":
             try:
                 from sim_backend.physics import plant_kernel
-
-                linear_step = plant_kernel.linear_step
             except ImportError:  # pragma: no cover - without Numba the NumPy form runs
-                linear_step = None
+                return None
+            step = plant_kernel.linear_step
+            for n in (8, 10):  # the plant's two state sizes: each signature compiled or loaded now
+                step(np.zeros((n, n + 4)), np.zeros((n, n + 4)), 0.5, True, np.zeros(n), np.zeros(4))
+            linear_step = step
     return linear_step
 
 
@@ -180,6 +183,7 @@ class Plant:
         self.robot = robot
         self.dt = dt
         self.rng = np.random.default_rng(seed)
+        compiled_linear_step()  # loaded before any step (module note above)
         eff = robot.effects
         self.has_extra = eff.extra_mode_hz > 0 and eff.extra_mode_gain != 0
         self.n = 10 if self.has_extra else 8
@@ -362,11 +366,10 @@ class Plant:
         u[0] = tau_t
         u[1] = tau_r
         phi = math.pi / 2 - x2 / self._gear_r  # robot.phi(x[2])
-        compiled = linear_step if _looked_up else compiled_linear_step()
-        if self.substeps == 1 and compiled is not None:
+        if self.substeps == 1 and linear_step is not None:
             u[2] = u[3] = 0.0
             near, w = self._interval(phi)
-            self.x = compiled(near[4], near[3], w, w >= 1e-9, x, u)
+            self.x = linear_step(near[4], near[3], w, w >= 1e-9, x, u)
         elif self.substeps == 1:
             u[2] = u[3] = 0.0
             ad, bd = self._discrete(phi)
