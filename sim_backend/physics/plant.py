@@ -39,10 +39,11 @@ from sim_backend.physics.arm import state_space, stiffness_damping
 from sim_backend.physics.robots import RobotParams
 
 #: The linear tick compiled (``plant_kernel.linear_step``: the same formula, products summed in
-#: index order) when Numba is installed (the ``fast`` extra), else None: the NumPy form runs.
-#: Looked up, and its compiled code loaded by one call, when the first plant is built
-#: (``compiled_linear_step``), not at import (Numba takes half a second to load, and many
-#: commands import this module without a plant) and never in a step: an emulated drive steps
+#: index order) once ``compiled_linear_step`` has loaded it (Numba installed: the ``fast``
+#: extra), else None: the NumPy form runs.  A process that simulates many moves loads it first
+#: (``tools.studies.parallel.map_jobs``, in its workers and in-process alike); a single move
+#: (``scara run --backend sim``, an emulated drive) keeps the NumPy form: Numba takes half a
+#: second to load, more than one move's ticks save, and never in a step: an emulated drive steps
 #: its plant in real time, and half a second without a step there is a lost link.
 linear_step: Any = None
 _looked_up = False
@@ -183,7 +184,6 @@ class Plant:
         self.robot = robot
         self.dt = dt
         self.rng = np.random.default_rng(seed)
-        compiled_linear_step()  # loaded before any step (module note above)
         eff = robot.effects
         self.has_extra = eff.extra_mode_hz > 0 and eff.extra_mode_gain != 0
         self.n = 10 if self.has_extra else 8

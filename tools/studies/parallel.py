@@ -17,11 +17,13 @@ R = TypeVar("R")
 
 
 def _worker_start(snapshot: list) -> None:
-    """A pool worker: one BLAS thread, and the parent's discretization tables."""
-    from sim_backend.physics.plant import install_cache
+    """A pool worker: one BLAS thread, the parent's discretization tables, the plant's compiled
+    tick (``plant.compiled_linear_step``)."""
+    from sim_backend.physics.plant import compiled_linear_step, install_cache
 
     limit_blas_threads()
     install_cache(snapshot)
+    compiled_linear_step()
 
 
 def warm_plants(moves: Iterable[tuple[RobotParams, float, float]], dt: float = 1e-3) -> None:
@@ -62,6 +64,9 @@ def map_jobs(
                 if progress:
                     progress(len(rows), len(jobs))
     else:
+        from sim_backend.physics.plant import compiled_linear_step
+
+        compiled_linear_step()  # as in a worker: a sweep's numbers do not depend on the workers
         for job in jobs:
             rows.append(fn(job))
             if progress:
