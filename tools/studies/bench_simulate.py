@@ -45,7 +45,7 @@ def loop_form(
     kk: np.ndarray,
     use_f: bool,
     use_k: bool,
-    eps: float,
+    eps: np.ndarray,
 ) -> None:
     """The former ``extensions._loop``: runs-first states, two batched ``matmul`` per substep."""
     n = hist.shape[0]
@@ -59,7 +59,7 @@ def loop_form(
             if use_f or use_k:
                 tq = np.zeros((x.shape[0], 2))
                 if use_f:
-                    tq -= fk * np.tanh(x[:, 0:2] / eps)
+                    tq -= fk * np.tanh(x[:, 0:2] / eps[:, None])
                 if use_k:
                     q = x[:, 2:4]
                     tq -= kk * q * q * q
@@ -88,7 +88,7 @@ def propagate_loop_form(steps: list[extensions._Step], x0s: list[np.ndarray]) ->
             kk,
             bool(np.any(fk)),
             bool(np.any(kk)),
-            extensions.FRICTION_SMOOTHING_RAD_S,
+            np.concatenate([st.fe for st in steps]),
         )
     lost = np.logical_or.accumulate(~np.isfinite(hist) | (np.abs(hist) > extensions.DIVERGED_STATE), axis=0)
     hist[lost] = extensions.DIVERGED_RAD
@@ -100,6 +100,47 @@ def propagate_loop_form(steps: list[extensions._Step], x0s: list[np.ndarray]) ->
     return out
 
 
+def arrival_states_former(
+    base: Any, fm: extensions.FittedModel, runs: list, lin: np.ndarray, steps: int = 6, free: Any = None
+) -> np.ndarray:
+    """The former ``extensions.arrival_states``: each Gauss-Newton trial simulated with the probes
+    of every run, the last step's included (computed and dropped); the mass matrices inverted
+    twice per discretization. Kept as the reference of ``tests/test_vectorised_simulate.py``."""
+    from sim_backend.analysis.identify import solve_x0, stack_y
+
+    y, _ = stack_y(runs)
+    s = fm.spec.n_states
+    k_lin = lin.shape[1]
+    if free is None:
+        gains = set(extensions.gain_columns(s, k_lin))
+        free = [k for k in range(k_lin) if k not in gains]
+    cols = sorted(free)
+    st = extensions._step_matrices(base, fm.spec, runs, lin, fm.theta, fm.friction, fm.kappa, fm.friction_eps)
+    cur = lin.astype(float).copy()
+    h = 1e-6 * extensions._coef_scale(cur, s)
+
+    def probed(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        trials = [c] + [c + h[k] * np.eye(k_lin)[k] for k in cols]
+        outs = extensions._propagate(
+            [extensions._with_inputs(st, t[:, s:]) for t in trials], [t[:, :s] for t in trials]
+        )
+        return outs[0], np.stack([(o - outs[0]) / h[k] for k, o in zip(cols, outs[1:], strict=True)], axis=-1)
+
+    out, jac = probed(cur)
+    err = np.sum((y - out) ** 2, axis=(1, 2))
+    for _ in range(steps):
+        trial = cur.copy()
+        trial[:, cols] += solve_x0(jac, y - out)
+        out_t, jac_t = probed(trial)
+        err_t = np.sum((y - out_t) ** 2, axis=(1, 2))
+        better = err_t < err
+        if not better.any():
+            break
+        cur[better], out[better], err[better] = trial[better], out_t[better], err_t[better]
+        jac[better] = jac_t[better]
+    return cur
+
+
 def example_steps(
     rng: np.random.Generator,
     runs: int = 12,
@@ -109,6 +150,7 @@ def example_steps(
     kappa: float = 1e5,
     extra_mode: bool = False,
     inputs: bool = True,
+    eps: float = 1e-3,
 ) -> tuple[extensions._Step, np.ndarray]:
     """One batch of the nonlinear simulation as a diagnosis builds it (``_step_matrices``): the
     paper's arm at scattered stop angles, belts within 15 % of the identified ones, random torques
@@ -133,7 +175,7 @@ def example_steps(
         [scale * rng.standard_normal((runs, s)), 1e-2 * rng.standard_normal((runs, 4 if s == 4 else 8))],
         axis=1,
     )
-    st = extensions._step_matrices(base, spec, decay, lin, theta, friction, kappa)
+    st = extensions._step_matrices(base, spec, decay, lin, theta, friction, kappa, eps)
     return st, lin[:, :s]
 
 

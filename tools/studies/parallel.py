@@ -8,6 +8,7 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import TYPE_CHECKING, TypeVar
 
 from tools.blas import limit_blas_threads
+from tools.malloc import keep_freed_memory
 
 if TYPE_CHECKING:
     from sim_backend.physics.robots import RobotParams
@@ -17,11 +18,12 @@ R = TypeVar("R")
 
 
 def _worker_start(snapshot: list) -> None:
-    """A pool worker: one BLAS thread, the parent's discretization tables, the plant's compiled
-    tick (``plant.compiled_linear_step``)."""
+    """A pool worker: one BLAS thread, freed memory kept, the parent's discretization tables,
+    the plant's compiled tick (``plant.compiled_linear_step``)."""
     from sim_backend.physics.plant import compiled_linear_step, install_cache
 
     limit_blas_threads()
+    keep_freed_memory()
     install_cache(snapshot)
     compiled_linear_step()
 

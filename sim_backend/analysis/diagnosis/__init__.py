@@ -59,6 +59,7 @@ from sim_backend.analysis.identify import Identification, fit_percent, identify,
 from sim_backend.measurement import MeasurementSet
 
 DYNAMICS_EFFECTS = ("payload_change", "extra_mode", "coulomb_friction", "cubic_stiffness")
+NONLINEAR_EFFECTS = {"coulomb_friction", "cubic_stiffness"}
 MODE_TOLERANCE = 0.04  # an "extra" mode within 4 % of one of Eq. (5)'s is one of Eq. (5)'s
 # A resonance is a mode when it rings: damping at most 0.2 (an extra mode at zeta 0.38 decays
 # within 0.03 s -- a transient that soaks up whatever the model misses at the start of the
@@ -88,31 +89,37 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
     # --- effects on the dynamics: forward selection by held-out comparison
     ref = baseline_model(base)
     base_fm = ref
-    _, y_ref = fitted_arrival(base, ref, base.test)
+    lin_ref, y_ref = fitted_arrival(base, ref, base.test)
     y_base_dyn = y_ref
     comparisons: list[Comparison] = []
     accepted: dict[str, Comparison] = {}
     candidates = {e: stats[e] for e in DYNAMICS_EFFECTS if stats[e].nominated}
     while candidates:
-        tried: dict[str, tuple[Comparison, FittedModel, np.ndarray]] = {}
+        tried: dict[str, tuple[Comparison, FittedModel, np.ndarray, np.ndarray]] = {}
         for effect, st in candidates.items():
             try:
                 fm = fit_model(base, ref.spec.with_effect(effect, st.params), ref)
-                _, y_ext = fitted_arrival(base, fm, base.test)
+                lin_ext, y_ext = fitted_arrival(base, fm, base.test, (lin_ref,))
             except (ValueError, ArithmeticError, np.linalg.LinAlgError):  # a fit that failed: not tried
                 continue
             c = compare(effect, base, ref, fm, y_ref, y_ext, METRIC_DYNAMICS)
             comparisons.append(c)
-            tried[effect] = (c, fm, y_ext)
-        good = [e for e, (c, fm, _) in tried.items() if c.significant and _plausible(e, fm, modes)]
+            tried[effect] = (c, fm, y_ext, lin_ext)
+        good = [e for e, (c, fm, _, _) in tried.items() if c.significant and _plausible(e, fm, modes)]
         if not good:
             break
         best = max(good, key=lambda e: tried[e][0].relative_improvement)
-        accepted[best], ref, y_ref = tried[best]
+        accepted[best], ref, y_ref, lin_ref = tried[best]
+        # A candidate that gained little is dropped, unless both it and the effect just accepted
+        # are nonlinear: a cubic term fitted without the dry friction that dominates a decay says
+        # nothing about it (independent friction + cubic set 2060559018: cubic alone -0.024 against
+        # Eq. (5), so never tried on top of the friction).
         candidates = {
             e: st
             for e, st in candidates.items()
-            if e != best and e in tried and tried[e][0].relative_improvement > 0.5 * MIN_GAIN
+            if e != best
+            and e in tried
+            and (tried[e][0].relative_improvement > 0.5 * MIN_GAIN or {e, best} <= NONLINEAR_EFFECTS)
         }
     ref, y_ref = _prune(base, accepted, comparisons, ref, y_ref)
     heavier = ref.spec.heavier_runs
@@ -128,7 +135,12 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
         )
         c = compare("tooth_engagement", base, ref, ref, y_no, y_yes, METRIC_ARRIVAL, all_runs)
         c = _with_params(
-            c, {"period_counts": period, "period_spread_counts": float(np.ptp(periods)) if periods else 0.0}
+            c,
+            {
+                "period_counts": period,
+                "period_spread_counts": float(np.ptp(periods)) if periods else 0.0,
+                "period_se_counts": jackknife_se(periods),
+            },
         )
         comparisons.append(c)
         if c.significant:
@@ -197,6 +209,16 @@ def _prune(
     return ref, y_ref
 
 
+def jackknife_se(estimates: list[float]) -> float:
+    """Jackknife standard error from the leave-one-out estimates: sqrt((n - 1) / n sum (x_i - mean)^2)
+    (the tooth period's, from the period each left-out run's map was searched with; 0 for fewer
+    than two)."""
+    x = np.asarray(estimates, dtype=float)
+    if x.size < 2:
+        return 0.0
+    return float(math.sqrt((x.size - 1) / x.size * np.sum((x - x.mean()) ** 2)))
+
+
 def _noise_rad(resid: np.ndarray) -> float:
     """Laser noise from the residuals' sample-to-sample differences (a white noise of sd s has
     first differences of sd s sqrt(2)); median absolute deviation, robust to the misfit."""
@@ -229,9 +251,12 @@ def _with_params(c: Comparison, params: dict[str, Any]) -> Comparison:
 def _finding(effect: str, c: Comparison, st: Statistic, final: FittedModel) -> Finding:
     p = final.params
     if effect == "tooth_engagement":
-        params: dict[str, Any] = {"period_counts": round(float(c.params["period_counts"]), 2)}
+        params: dict[str, Any] = {
+            "period_counts": round(float(c.params["period_counts"]), 2),
+            "period_se_counts": round(float(c.params.get("period_se_counts", 0.0)), 2),
+        }
     elif effect == "coulomb_friction":
-        params = {"friction_nm": p["friction_nm"]}
+        params = {"friction_nm": p["friction_nm"], "friction_smoothing_rad_s": p["friction_smoothing_rad_s"]}
     elif effect == "cubic_stiffness":
         params = {"kappa_per_rad2": p["kappa_per_rad2"]}
     elif effect == "extra_mode":
