@@ -1,18 +1,18 @@
 """The dry friction's smoothing eps is fitted with its level (issue 11, third session).
 
 Free decays made by the extension's own simulation (``extensions.simulate``: F_j tanh(q_j'/eps)
-on one joint, at a smoothing drawn over 5e-5..1e-3 rad/s, the level 2.5-5 % of that joint's
-initial spring torque as the independent plant draws it, a laser noise of NOISE_RAD added) are
-fitted from a start that knows neither: the belts off by up to 10 %, eps at the middle of its
-range, the friction near 0. Fresh draws on every run; the seed is in every message.
+on one joint, at a smoothing drawn over 1e-4..1e-3 rad/s (the fit's range begins at 1e-4), the
+level 2.5-5 % of that joint's initial spring torque as the independent plant draws it, a laser
+noise of NOISE_RAD added) are fitted from a start that knows neither: the belts off by up to
+10 %, eps at the middle of its range, the friction near 0. Fresh draws on every run; the seed is
+in every message.
 
 The range ends at the simulator's 1e-3: above it the smoothed friction trades with the viscous
 damping (a draw at 2.6e-3 was fitted at 1.2e-3 with the level 51 % low, the data explained to the
 noise just as well). Where eps is small the friction is nearly a sign and eps is weakly seen
-(7.2e-5 fitted as 2.7e-5). Over 411 draws (docs/diagnosis.md) the fitted/true eps spread
-0.38-2.5 (log sd 0.19), the level's error at most 12.5 %, the training RMS at most 1.023 noise:
-the bounds below hold that with margin.
-"""
+(7.2e-5 fitted as 2.7e-5 while the range began at 2e-5). Over 411 draws (docs/diagnosis.md, at
+that range) the fitted/true eps spread 0.38-2.5 (log sd 0.19), the level's error at most 12.5 %,
+the training RMS at most 1.023 noise: the bounds below hold that with margin."""
 
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ def _case(rng: np.random.Generator) -> tuple[Any, extensions.FittedModel, extens
     q0 = np.array([1e-4, 1.5e-4])  # the nominal arrival deflection, rad
     level = rng.uniform(0.025, 0.05) * float(np.exp(theta[2 + joint])) * q0[joint]
     friction = (level, 0.0) if joint == 0 else (0.0, level)
-    eps = math.exp(rng.uniform(math.log(5e-5), math.log(1e-3)))
+    eps = math.exp(rng.uniform(math.log(1e-4), math.log(1e-3)))
     truth = extensions.FittedModel(extensions.ModelSpec(coulomb=True), theta, friction, friction_eps=eps)
     runs = [
         DecayRun(
@@ -77,7 +77,8 @@ def test_the_smoothing_and_the_level_are_fitted() -> None:
         f"{fm.friction} for {truth.friction} N m, training RMS {rms:.3g} rad (noise {NOISE_RAD:g})"
     )
     assert rms < 1.1 * NOISE_RAD, msg  # the data explained to the noise
-    # eps held at its start (4.5e-4) would miss a factor 4 on 27 % of the draws
+    # eps held at its start would miss a factor 4 on 27 % of the draws (measured with the former
+    # range 2e-5..1e-2, start 4.5e-4, draws from 5e-5)
     assert 0.25 < fm.friction_eps / truth.friction_eps < 4.0, msg
     assert fm.friction[j] == pytest.approx(truth.friction[j], rel=0.35), msg
     assert fm.friction[1 - j] < 0.1 * truth.friction[j], msg

@@ -48,10 +48,10 @@ def test_propagate_is_the_loop_form(form: str, case: str) -> None:
     rng = np.random.default_rng([SEED, len(case)])
     st, x0 = example_steps(rng, runs=5, samples=600, **CASES[case])
     # another friction smoothing in the same batch (as the fit's probe of eps makes it)
-    # Drawn from 1e-4 up, not the fit's lower bound 2e-5: near 2e-5 the tanh is nearly a sign and
-    # a free decay's stick-slip amplifies the forms' different rounding order (2 of 360 draws at
-    # eps ~2.5e-5 beyond 1e-9; 0 of 1500 from 1e-4 up: docs/testing.md).
-    eps = float(np.exp(rng.uniform(np.log(1e-4), np.log(extensions.FRICTION_EPS_RANGE_RAD_S[1]))))
+    # Over the fit's range (from 1e-4): near 2e-5, where the range once began, the tanh is nearly a
+    # sign and a free decay's stick-slip amplifies the forms' different rounding order (2 of 360
+    # draws at eps ~2.5e-5 beyond 1e-9; 0 of 1500 from 1e-4 up: docs/testing.md).
+    eps = float(np.exp(rng.uniform(*np.log(extensions.FRICTION_EPS_RANGE_RAD_S))))
     other, x1 = example_steps(rng, runs=3, samples=600, eps=eps, **CASES[case])
     steps, x0s = [st, st, other], [x0, x0 * 1.001, x1]  # a batch as a Jacobian makes it
     got = _propagate(form, steps, x0s)

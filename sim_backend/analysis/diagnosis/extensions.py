@@ -59,14 +59,19 @@ DIVERGED_STATE = 1e3  # a state beyond this (rad, rad/s) has run away: the simul
 KAPPA_SCALE = 1e5  # rad^-2 per unit of the fitted parameter
 FRICTION_SCALE = 1e-3  # N m per unit of the fitted parameter
 # The friction's smoothing eps (rad/s) is fitted with its level, log eps bounded to this range by
-# a tanh (its fitted parameter 0 is the range's geometric middle, 4.5e-4). It was the simulator's
+# a tanh (its fitted parameter 0 is the range's geometric middle, 1e-3). It was the simulator's
 # own 1e-3 rad/s; the independent plant smooths at 2e-4, and at 1e-3 what the model lacked
 # there took a false extra mode beside the friction (independent set 446365988). Above 1e-2 rad/s
 # (the order of the arm's peak joint velocity at the start of a record: 1e-4 rad at 20 Hz) the
-# smoothed friction is a viscous damper, not dry friction; below 2e-5 the explicit step does not
-# resolve it (the friction held over dt / NONLINEAR_SUBSTEPS turns a joint's velocity by
-# h F / J, about 3e-5 rad/s for 2.5e-4 s, 7e-4 N m and 0.006 kg m^2: it chatters about zero).
-FRICTION_EPS_RANGE_RAD_S = (2e-5, 1e-2)
+# smoothed friction is a viscous damper, not dry friction. Below 1e-4 the explicit step does not
+# resolve it: the friction held over dt / NONLINEAR_SUBSTEPS turns a joint's velocity by h F / J,
+# about 3e-5 rad/s for 2.5e-4 s, 7e-4 N m and 0.006 kg m^2, a third of 1e-4, so the tanh chatters
+# about zero and a free decay's stick-slip amplifies rounding (tests/test_vectorised_simulate.py:
+# the NumPy and loop forms 1e-9 apart on 0 of 1500 draws from 1e-4 up, 2 of 360 down to 2e-5).
+# The range began at 2e-5 for a while (session 6): on 48-run independent set 3000 eps ran to
+# 2.7e-5 (truth 2e-4), the held-out arrival fits failed (-149 %) and the friction was missed;
+# from 1e-4 it fits eps 2.07e-4, the friction within 0.7 % and gains 0.695.
+FRICTION_EPS_RANGE_RAD_S = (1e-4, 1e-2)
 EPS_START = math.sqrt(FRICTION_EPS_RANGE_RAD_S[0] * FRICTION_EPS_RANGE_RAD_S[1])  # the range's middle
 EPS_GRID = 7  # starting smoothings tried after the friction levels are fitted (spread in log eps)
 # The smallest scale of an input coefficient (an offset: rad/s^2; a torque gain is ~1e2): a
