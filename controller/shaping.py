@@ -568,11 +568,14 @@ class InputShaped:
         self.ticks = math.ceil(end / period_s - 1e-9) if profile.duration > 0 else 0
         self.raw_ticks = math.ceil(profile.duration / period_s - 1e-9) if profile.duration > 0 else 0
         self._pairs = tuple(zip(impulses.times_s, impulses.amplitudes, strict=True))
+        self._scurve = profile if isinstance(profile, SCurve) else None
 
     def sample(self, k: int) -> tuple[float, float, float]:
         if k >= self.ticks:
             return (self.target, 0.0, 0.0)
         t = k * self.period_s
+        if self._scurve is not None:  # the same sum, one call (``SCurve.weighted_sum``)
+            return self._scurve.weighted_sum(t, self._pairs)
         x = v = a = 0.0
         prof = self.profile
         for ti, ai in self._pairs:

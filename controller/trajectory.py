@@ -154,6 +154,36 @@ class SCurve:
             return (self.target, 0.0, 0.0)
         raise ValueError("SCurve.sample: t is NaN")
 
+    def weighted_sum(self, t: float, pairs: tuple[tuple[float, float], ...]) -> State:
+        """sum_i A_i sample(t - t_i) for ``pairs`` (t_i, A_i), summed in their order: the
+        input shapers' convolution (``controller.shaping.InputShaped``), the same floats as the
+        per-impulse ``sample`` calls it replaces, with the per-call lookups done once."""
+        start, target, duration = self.start, self.target, self.duration
+        times, segments = self._interior_times, self._segments
+        x = v = a = 0.0
+        for ti, ai in pairs:
+            s = t - ti
+            if s <= 0.0:
+                xi, vi, acc = start, 0.0, 0.0
+            elif s < duration:
+                t_ref, lo, hi, xr, vr, ar, a_half, j, j_half, j_sixth = segments[bisect_right(times, s)]
+                tau = s - t_ref
+                if tau > hi:
+                    tau = hi
+                elif tau < lo:
+                    tau = lo
+                xi = xr + tau * (vr + tau * (a_half + tau * j_sixth))
+                vi = vr + tau * (ar + tau * j_half)
+                acc = ar + tau * j
+            elif s >= duration:
+                xi, vi, acc = target, 0.0, 0.0
+            else:
+                raise ValueError("SCurve.sample: t is NaN")
+            x += ai * xi
+            v += ai * vi
+            a += ai * acc
+        return (x, v, a)
+
     def jerk(self, t: float) -> float:
         """Jerk at time t: that of the segment holding t (right-continuous), 0 outside
         [0, duration)."""
