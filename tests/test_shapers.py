@@ -107,6 +107,33 @@ def test_shaped_moves_land_exactly_and_keep_limits(d, v, a, j, f, method):
         assert abs(vel) <= v * (1 + 1e-9) and abs(acc) <= a * (1 + 1e-9)
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    d=st.floats(-300.0, 300.0),
+    v=st.floats(10.0, 400.0),
+    a=st.floats(100.0, 1e4),
+    j=st.floats(1e3, 1e6),
+    f1=st.floats(2.0, 60.0),
+    f2=st.floats(2.0, 60.0),
+    method=st.sampled_from(["zv", "zvd", "mzv+zvd", "ei+ei", "ei2+ei2"]),
+)
+def test_the_one_call_convolution_is_the_per_impulse_sum_bit_for_bit(d, v, a, j, f1, f2, method):
+    """``InputShaped.sample`` sums an S-curve's impulses in one ``SCurve.weighted_sum`` call
+    (issue 18): the same floats as one ``sample`` per impulse summed in order, every tick of the
+    move and either side of it (the study's traces and figures depend on every bit)."""
+    prof = plan_scurve(1.0, 1.0 + d, AxisLimits(v, a, j))
+    m = InputShaped(prof, 1e-3, design_shaper(method, f1, 0.03, f2, 0.02))
+    for k in range(-2, m.ticks + 3):
+        t, x, vel, acc = k * 1e-3, 0.0, 0.0, 0.0
+        for ti, ai in zip(m.impulses.times_s, m.impulses.amplitudes, strict=True):
+            xi, vi, ci = prof.sample(t - ti)
+            x, vel, acc = x + ai * xi, vel + ai * vi, acc + ai * ci
+        expected = (x, vel, acc) if k < m.ticks else (prof.target, 0.0, 0.0)
+        got = m.sample(k)
+        assert [math.copysign(1.0, g) for g in got] == [math.copysign(1.0, e) for e in expected], (k, got)
+        assert got == expected, (method, d, k, got, expected)
+
+
 def test_jerk_time_is_placed_at_the_mode_period():
     lim = jerk_time_limits(AxisLimits(200.0, 2500.0, 50000.0), F, 1)
     assert lim.a_max / lim.j_max == pytest.approx(1 / F)
