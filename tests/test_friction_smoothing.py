@@ -4,7 +4,7 @@ Free decays made by the extension's own simulation (``extensions.simulate``: F_j
 on one joint, at a smoothing drawn over 1e-4..1e-3 rad/s (the fit's range begins at 1e-4), the
 level 2.5-5 % of that joint's initial spring torque as the independent plant draws it, a laser
 noise of NOISE_RAD added) are fitted from a start that knows neither: the belts off by up to
-10 %, eps at the middle of its range, the friction near 0. Fresh draws on every run; the seed is
+10 %, eps at its start (4.5e-4), the friction near 0. Fresh draws on every run; the seed is
 in every message.
 
 The range ends at the simulator's 1e-3: above it the smoothed friction trades with the viscous

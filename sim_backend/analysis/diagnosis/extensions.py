@@ -72,7 +72,10 @@ FRICTION_SCALE = 1e-3  # N m per unit of the fitted parameter
 # 2.7e-5 (truth 2e-4), the held-out arrival fits failed (-149 %) and the friction was missed;
 # from 1e-4 it fits eps 2.07e-4, the friction within 0.7 % and gains 0.695.
 FRICTION_EPS_RANGE_RAD_S = (1e-4, 1e-2)
-EPS_START = math.sqrt(FRICTION_EPS_RANGE_RAD_S[0] * FRICTION_EPS_RANGE_RAD_S[1])  # the range's middle
+# The smoothing the first stage holds: the geometric middle of the range as it first was
+# (2e-5..1e-2), kept when the range began at 1e-4: held at the new middle (1e-3) the first stage's
+# levels came out wrong on independent set 2060559021 (0.028 / 0.031 N m for 0.021 / 0.0076).
+EPS_START = math.sqrt(2e-5 * 1e-2)  # 4.47e-4 rad/s
 EPS_GRID = 7  # starting smoothings tried after the friction levels are fitted (spread in log eps)
 # The smallest scale of an input coefficient (an offset: rad/s^2; a torque gain is ~1e2): a
 # column of zeros (offsets of a set without static torque) must still be probed and stepped.
@@ -650,7 +653,8 @@ def _fit_nonlinear(
     if spec.coulomb:
         f0 = start.friction if start is not None and start.spec.coulomb else (0.1 * FRICTION_SCALE,) * 2
         glob0 += [f0[0] / FRICTION_SCALE, f0[1] / FRICTION_SCALE]
-        glob0 += [_eps_param(start.friction_eps) if start is not None and start.spec.coulomb else 0.0]
+        eps0 = start.friction_eps if start is not None and start.spec.coulomb else EPS_START
+        glob0 += [_eps_param(eps0)]
     if spec.cubic:
         glob0 += [start.kappa / KAPPA_SCALE if start is not None and start.spec.cubic else 0.0]
     ng = len(glob0)
