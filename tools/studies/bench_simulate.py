@@ -6,7 +6,9 @@ results."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -179,6 +181,40 @@ def example_steps(
     return st, lin[:, :s]
 
 
+_LIBRARY_TANH: list[Any] = []
+
+
+def library_tanh_euler() -> Any:
+    """``euler_kernel.euler`` as it was before its own ``tanh``: the same loop with the C
+    library's ``math.tanh`` (compiled here, once per process, not cached; needs Numba).
+    ``tests/test_euler_tanh.py`` and the diagnoses compared in docs/benchmarks.md run it."""
+    if not _LIBRARY_TANH:
+        import math
+        import types
+
+        import numba
+
+        from sim_backend.analysis.diagnosis import euler_kernel
+
+        py = euler_kernel.euler.py_func
+        scope = dict(py.__globals__, tanh=numba.njit(inline="always")(lambda z: math.tanh(z)))
+        form = types.FunctionType(py.__code__, scope, py.__name__, py.__defaults__)
+        _LIBRARY_TANH.append(numba.njit(nogil=True, boundscheck=False, error_model="numpy")(form))
+    return _LIBRARY_TANH[0]
+
+
+@contextlib.contextmanager
+def library_tanh() -> Iterator[None]:
+    """Within it, the nonlinear simulation runs ``library_tanh_euler`` (the form before)."""
+    extensions._compiled()
+    saved = extensions._KERNEL[0]
+    extensions._KERNEL[0] = library_tanh_euler()
+    try:
+        yield
+    finally:
+        extensions._KERNEL[0] = saved
+
+
 def bench_simulate() -> dict:
     """One Jacobian-sized batch (12 runs x 11 perturbations, 1000 samples): the loop form, the
     NumPy form and (if installed) the compiled form of ``extensions._propagate``."""
@@ -191,6 +227,9 @@ def bench_simulate() -> dict:
         rows["NumPy form"] = _best_of(lambda: extensions._propagate(steps, x0s))
     if kernel is not None:
         extensions._propagate(steps, x0s)  # compile (or load the cached code) first
+        with library_tanh():
+            extensions._propagate(steps, x0s)  # compile
+            rows["compiled, math.tanh (before)"] = _best_of(lambda: extensions._propagate(steps, x0s))
         rows["compiled (Numba)"] = _best_of(lambda: extensions._propagate(steps, x0s))
     before = rows["loop form (before)"]
     return {

@@ -687,9 +687,10 @@ def _fit_nonlinear(
         return _step_matrices(base, spec, runs, lin, th, fr, kap, eps, minv_of), lin
 
     unit = 1.0
+    y_dec = y[:, ::DECIMATE]  # the samples compared (only they are subtracted: the same values)
 
     def residual_of(out: np.ndarray) -> np.ndarray:
-        return np.asarray((y - out)[:, ::DECIMATE].reshape(-1)) / unit
+        return np.asarray((y_dec - out[:, ::DECIMATE]).reshape(-1)) / unit
 
     last: dict[bytes, tuple[_Step, np.ndarray, np.ndarray]] = {}  # the last residual's simulation
 
@@ -733,7 +734,7 @@ def _fit_nonlinear(
         else:
             outs = _propagate(steps, x0s)
         r0 = residual_of(outs[0])
-        jm = np.zeros((r0.size, p.size))
+        jm = np.zeros((r0.size, p.size), order="F")  # column by column; least_squares had it so
         for g in range(ng):
             jm[:, g] = (residual_of(outs[1 + g]) - r0) / hs[g]
         rows = np.arange(r0.size)
@@ -752,10 +753,12 @@ def _fit_nonlinear(
             pp[free] = q
             return pp
 
+        every_free = bool(free.all())  # then the Jacobian is passed as it is (no column copy: the
+        # copy was Fortran-ordered, as jac builds it, so lsmr sums in the same order)
         sol = optimize.least_squares(
             lambda q: resid(full(q)),
             p_start[free],
-            jac=lambda q: jac(full(q))[:, free],
+            jac=lambda q: jac(full(q)) if every_free else jac(full(q))[:, free],
             method="trf",
             tr_solver="lsmr",
             x_scale="jac",
