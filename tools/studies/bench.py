@@ -468,10 +468,12 @@ def section_markdown(name: str, doc: dict, command: str) -> list[str]:
             "## The diagnosis' nonlinear simulation (`scara bench simulate`)",
             "",
             f"Printed by `{command}` (load average {doc.get('load', '?')}): one Jacobian-sized batch "
-            f"({doc['simulations']} simulations, {doc['samples']} samples, 2 substeps each) of "
+            f"({doc['simulations']} simulations, {doc['samples']} samples, "
+            f"{doc.get('substeps', 2)} substeps each) of "
             "`extensions._propagate`, best of 3, against the loop form it replaced "
             "(`tools/studies/bench_simulate.py`; `tests/test_vectorised_simulate.py` checks they agree "
-            "within 1e-9).",
+            "within 1e-9; the compiled form with the C library's tanh, the kernel before issue 18's "
+            "session 7, within 1e-12: `tests/test_euler_tanh.py`).",
             "",
             "| form | seconds | ratio to the loop form |",
             "|---|---:|---:|",

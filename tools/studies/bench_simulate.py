@@ -236,6 +236,7 @@ def bench_simulate() -> dict:
         "load": round(os.getloadavg()[0], 2),
         "simulations": 132,
         "samples": 1000,
+        "substeps": NONLINEAR_SUBSTEPS,
         "rows": [
             {"form": k, "seconds": round(v, 4), "ratio": round(before / v, 1) if v > 0 else None}
             for k, v in rows.items()
