@@ -190,7 +190,8 @@ class ShaperConfig:
     kernel_amplitudes: tuple[float, ...] = ()
     #: "table": one designed command per destination (``[[shaper.table]]``), for the loop period
     #: ``table_period_s``; a move whose start and target are each within ``table_match_counts``
-    #: of an entry's plays it (scaled to the exact start and target), any other move falls back
+    #: of an entry's plays the nearest such entry (scaled to the exact start and target; at most
+    #: ``TABLE_MAX_ENTRIES``, no two for the same destination), any other move falls back
     #: to the kernel above if one is given, else the S-curve (``controller.table``).
     table: tuple[TableEntry, ...] = ()
     table_period_s: float = 0.0
@@ -270,6 +271,8 @@ _TABLE_ENTRY_KEYS = ("start_rad", "target_rad")
 #: within ``TABLE_END_COUNTS`` of its target and stop within one tick's jerk.
 TABLE_LIMIT_SLACK = 1e-6
 TABLE_END_COUNTS = 0.5
+#: At most this many entries: the accepting tick's search for the nearest is one pass over them.
+TABLE_MAX_ENTRIES = 64
 _AXIS_KEYS = {
     "kp": (float, 0.0, 10000.0, False),
     "ki": (float, 0.0, 10000.0, False),
@@ -502,8 +505,25 @@ def _check_table(sh: ShaperConfig, axes: tuple[AxisConfig, ...], period_s: float
         )
     if sh.kernel_times_s or sh.kernel_amplitudes:
         _check_kernel(sh)  # the fallback's
+    if len(sh.table) > TABLE_MAX_ENTRIES:
+        raise ConfigError(
+            f"shaper.table has {len(sh.table)} entries, at most {TABLE_MAX_ENTRIES}: the tick that "
+            "accepts a move searches them all"
+        )
     for i, entry in enumerate(sh.table):
         where = f"shaper.table[{i}]"
+        for k, other in enumerate(sh.table[:i]):
+            if all(
+                abs(x0 - y0) * a.counts_per_rad <= TABLE_END_COUNTS
+                and abs(x1 - y1) * a.counts_per_rad <= TABLE_END_COUNTS
+                for a, x0, y0, x1, y1 in zip(
+                    axes, entry.start_rad, other.start_rad, entry.target_rad, other.target_rad, strict=True
+                )
+            ):
+                raise ConfigError(
+                    f"{where} has the start and target of shaper.table[{k}] (within {TABLE_END_COUNTS:g} "
+                    "counts on every axis): one command per destination"
+                )
         for a, x0, x1, prof, (v, acc, j) in zip(
             axes, entry.start_rad, entry.target_rad, entry.profiles, entry.peaks, strict=True
         ):

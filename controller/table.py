@@ -11,8 +11,10 @@ target, leaves the axis travel or exceeds an axis's v_max, a_max or j_max is ref
 
 At the tick that accepts a move (``plan_table``, bounded work: one pass over the entries):
 
-- the entry whose start and target are each within ``table_match_counts`` of the move's (the
-  hold position the arm is at, read through the encoder, and the requested target) is played,
+- of the entries whose start and target are each within ``table_match_counts`` of the move's
+  (the hold position the arm is at, read through the encoder, and the requested target), the
+  nearest (``find_entry``: the smallest largest distance of start or target on any axis; a
+  table with an entry per destination plays each move its own) is played,
   moved and scaled so that it starts and ends exactly there (``Fitted``: x = start + s (x_e -
   start_e), s = (target - start) / (target_e - start_e), a factor of 1 +- a few 1e-4 on the
   standard move); its peaks times |s| must be within the limits the move is planned with, or it
@@ -28,6 +30,8 @@ loop's own checks (following error, position limits, faults) run as for any move
 """
 
 from __future__ import annotations
+
+import math
 
 from controller.config import ControllerConfig, ShaperConfig, TableEntry
 from controller.retarget import JerkProfile
@@ -80,24 +84,36 @@ class TableMove(Unshaped):
         self.entry = entry
 
 
+def entry_distance(
+    entry: TableEntry,
+    starts: list[float],
+    targets: tuple[float, ...] | list[float],
+    counts_per_rad: list[float],
+) -> float:
+    """How far (counts) ``entry`` is from the move: the largest of its start's and its target's
+    distance from the move's on any axis."""
+    return max(
+        max(abs(s - es), abs(t - et)) * c
+        for s, es, t, et, c in zip(starts, entry.start_rad, targets, entry.target_rad, counts_per_rad, strict=True)
+    )
+
+
 def find_entry(
     sh: ShaperConfig,
     starts: list[float],
     targets: tuple[float, ...] | list[float],
     counts_per_rad: list[float],
 ) -> int | None:
-    """The first entry whose start and target are within ``sh.table_match_counts`` of the move's
-    on every axis, or None."""
+    """The entry nearest the move (``entry_distance``) among those whose start and target are
+    within ``sh.table_match_counts`` of the move's on every axis (the first of equals), or None.
+    One pass over the entries (at most ``config.TABLE_MAX_ENTRIES``)."""
     tol = sh.table_match_counts
+    best, best_d = None, math.inf
     for i, e in enumerate(sh.table):
-        if all(
-            abs(s - es) * c <= tol and abs(t - et) * c <= tol
-            for s, es, t, et, c in zip(
-                starts, e.start_rad, targets, e.target_rad, counts_per_rad, strict=True
-            )
-        ):
-            return i
-    return None
+        d = entry_distance(e, starts, targets, counts_per_rad)
+        if d <= tol and d < best_d:
+            best, best_d = i, d
+    return best
 
 
 def _fits(entry: TableEntry, fitted: list[Fitted], limits: list[AxisLimits]) -> str:

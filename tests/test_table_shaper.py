@@ -205,3 +205,93 @@ def test_a_table_that_does_not_match_is_refused(change, match):
     change(d)
     with pytest.raises(ccfg.ConfigError, match=match):
         ccfg.from_dict(d)
+
+
+# --- several entries: the nearest plays ---------------------------------------------------------
+
+#: A second destination 200 counts of R beyond the first: R's command stretched to reach it.
+FAR_R = [x * (_distance(JERK_R) + 200 / 636.62) / _distance(JERK_R) for x in JERK_R]
+TARGET_FAR = (TARGET[0], START[1] + _distance(FAR_R))
+
+
+def _two(match: float, **shaper) -> ccfg.ControllerConfig:
+    """A table with entries at TARGET and TARGET_FAR (``match`` counts)."""
+    entries = [_entry(), _entry(target=TARGET_FAR, jr=FAR_R)]
+    return ccfg.from_dict(table_dict(entries, table_match_counts=match, **shaper))
+
+
+def _counts(cfg: ccfg.ControllerConfig, rad: float) -> float:
+    return rad * cfg.axes[1].counts_per_rad
+
+
+@pytest.mark.parametrize("order", [(0, 1), (1, 0)])
+def test_several_entries_the_nearest_to_the_move_plays(order):
+    entries = [_entry(), _entry(target=TARGET_FAR, jr=FAR_R)]
+    entries = [entries[i] for i in order]
+    cfg = ccfg.from_dict(table_dict(entries, table_match_counts=300.0))
+    apart = _counts(cfg, TARGET_FAR[1] - TARGET[1])
+    assert 150 < apart < 300  # both entries within the match of a target between them
+    for frac, want in ((0.0, 0), (0.3, 0), (0.7, 1), (1.0, 1)):
+        target = (TARGET[0], TARGET[1] + frac * (TARGET_FAR[1] - TARGET[1]))
+        moves, note = plan_move_noted(cfg, list(START), target)
+        assert note == "", (frac, note)
+        assert all(isinstance(m, TableMove) for m in moves)
+        played = {m.entry for m in moves}
+        assert played == {order.index(want)}, (frac, played)
+        for m, t in zip(moves, target, strict=True):
+            assert m.sample(m.ticks) == (t, 0.0, 0.0)
+    # the loop plays the nearest entry too and lands on the target exactly
+    target = (TARGET[0], TARGET[1] + 0.8 * (TARGET_FAR[1] - TARGET[1]))
+    state, cmds = _run(cfg, START, target, len(JERK_T) + 10)
+    assert state.shaper_note == "" and cmds[-1] == pytest.approx(list(target), abs=0.0)
+
+
+def test_several_entries_a_move_far_from_all_falls_back_and_says_so():
+    cfg = _two(50.0)
+    between = (TARGET[0], 0.5 * (TARGET[1] + TARGET_FAR[1]))  # about 100 counts from each
+    moves, note = plan_move_noted(cfg, list(START), between)
+    assert "no table entry within 50 counts" in note and "the kernel instead" in note
+    assert all(isinstance(m, InputShaped) for m in moves)
+    state, cmds = _run(cfg, START, between, 1200)
+    assert "no table entry" in state.shaper_note
+    assert cmds[-1] == pytest.approx(list(between), abs=0.0)
+
+
+def test_several_entries_the_nearest_over_the_limits_is_not_played_and_named():
+    # the far entry's R peaks higher; R's a_max between the two entries' peaks
+    cfg = _two(300.0)
+    near, far = (cfg.shaper.table[i].peaks[1][1] for i in (0, 1))
+    assert near < far
+    tight = [AxisLimits(V, A, J), AxisLimits(V, 0.5 * (near + far), J)]
+    moves, note = plan_move_noted(cfg, list(START), TARGET, tight)
+    assert note == "" and {m.entry for m in moves} == {0}
+    moves, note = plan_move_noted(cfg, list(START), TARGET_FAR, tight)
+    assert "table entry 1 not played: axis 1" in note and "a " in note
+    assert all(isinstance(m, InputShaped) for m in moves)
+
+
+@pytest.mark.parametrize(
+    "entries, match",
+    [
+        (
+            lambda: [
+                _entry(),
+                _entry(
+                    target=(START[0] + 1.3 * _distance(JERK_T), TARGET_FAR[1]),
+                    jt=[1.3 * x for x in JERK_T],
+                    jr=FAR_R,
+                ),
+            ],
+            r"shaper.table\[1\]: axis T's peak acceleration 2600 is over axis.T.a_max",
+        ),
+        (lambda: [_entry(), _entry(target=TARGET_FAR, jr=FAR_R), _entry()], r"shaper.table\[2\] has the start and target of shaper.table\[0\]"),
+        (lambda: [_entry()] * (ccfg.TABLE_MAX_ENTRIES + 1), r"entries, at most 64"),
+        (
+            lambda: [_entry(), _entry(target=(TARGET_FAR[0], TARGET_FAR[1] + 0.01), jr=FAR_R)],
+            r"shaper.table\[1\]: axis R's jerk does not end at rest",
+        ),
+    ],
+)
+def test_several_entries_one_that_does_not_match_is_refused_by_name(entries, match):
+    with pytest.raises(ccfg.ConfigError, match=match):
+        ccfg.from_dict(table_dict(entries(), table_match_counts=300.0))
