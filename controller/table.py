@@ -94,7 +94,9 @@ def entry_distance(
     distance from the move's on any axis."""
     return max(
         max(abs(s - es), abs(t - et)) * c
-        for s, es, t, et, c in zip(starts, entry.start_rad, targets, entry.target_rad, counts_per_rad, strict=True)
+        for s, es, t, et, c in zip(
+            starts, entry.start_rad, targets, entry.target_rad, counts_per_rad, strict=True
+        )
     )
 
 

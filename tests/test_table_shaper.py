@@ -284,7 +284,10 @@ def test_several_entries_the_nearest_over_the_limits_is_not_played_and_named():
             ],
             r"shaper.table\[1\]: axis T's peak acceleration 2600 is over axis.T.a_max",
         ),
-        (lambda: [_entry(), _entry(target=TARGET_FAR, jr=FAR_R), _entry()], r"shaper.table\[2\] has the start and target of shaper.table\[0\]"),
+        (
+            lambda: [_entry(), _entry(target=TARGET_FAR, jr=FAR_R), _entry()],
+            r"shaper.table\[2\] has the start and target of shaper.table\[0\]",
+        ),
         (lambda: [_entry()] * (ccfg.TABLE_MAX_ENTRIES + 1), r"entries, at most 64"),
         (
             lambda: [_entry(), _entry(target=(TARGET_FAR[0], TARGET_FAR[1] + 0.01), jr=FAR_R)],
