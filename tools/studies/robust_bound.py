@@ -361,8 +361,59 @@ def r_command(distance: float, n: int, dt: float, ticks: int = 0) -> np.ndarray:
     return np.concatenate([jerk, np.zeros(n - m)])
 
 
+@dataclass(frozen=True)
+class Program:
+    """``_solve``'s linear programme at n ticks: ``scipy.optimize.linprog``'s arguments over the
+    variables u (n, T's jerk / j_max), alpha, nu (n + 1 each, T's acceleration / a_max and
+    velocity / v_max), pi (n + 1, T's position within [0, 1]) (``nv`` = 4 n + 3 of them), then the
+    residuals' bound variables, the worst residual E last; R's fixed jerk; the integrators."""
+
+    n: int
+    cost: np.ndarray
+    a_ub: scipy.sparse.csr_matrix
+    b_ub: np.ndarray
+    a_eq: scipy.sparse.csr_matrix
+    b_eq: np.ndarray
+    bounds: list[tuple[float | None, float | None]]
+    nv: int
+    r_jerk: np.ndarray
+    integrators: tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
 def _solve(p: Problem, n: int) -> Command | None:
-    """The quietest command of n ticks; None when the ratings alone make the move impossible.
+    """The quietest command of n ticks (``_program``); None when the ratings alone make the move
+    impossible."""
+    prog = _program(p, n)
+    if prog is None:
+        return None
+    a = dict(A_ub=prog.a_ub, b_ub=prog.b_ub, A_eq=prog.a_eq, b_eq=prog.b_eq, bounds=prog.bounds)
+    res = linprog(prog.cost, **a, method="highs")
+    if res.status == 4:  # HiGHS's numerical trouble on the dual simplex: its interior point
+        res = linprog(prog.cost, **a, method="highs-ipm")
+    if res.status == 2:  # infeasible: T's ratings alone
+        return None
+    if not res.success:
+        raise RuntimeError(f"robust bound at {n} ticks: {res.message}")
+    return _command(p, prog, res.x[:n], float(res.x[-1]))
+
+
+def _command(p: Problem, prog: Program, u: np.ndarray, residual_mm: float) -> Command:
+    """The command of T's scaled jerk ``u`` (R's is the programme's fixed path)."""
+    ma, mv, mp = prog.integrators
+    jerk = np.vstack([u * p.limits[0].j_max, prog.r_jerk])
+    return Command(
+        n=prog.n,
+        period_s=p.period_s,
+        jerk=jerk,
+        accel=np.array([ma @ j for j in jerk]),
+        velocity=np.array([mv @ j for j in jerk]),
+        position=np.array([p.start[i] + mp @ jerk[i] for i in range(2)]),
+        residual_mm=residual_mm,
+    )
+
+
+def _program(p: Problem, n: int) -> Program | None:
+    """The programme of the quietest command of n ticks; None when R's path is over its ratings.
 
     R runs ``r_command`` (a fixed smooth path: it sets phi over the move, so the arm's matrices
     are known at every tick and the programme is exact in the linear model); T's command is the
@@ -568,23 +619,80 @@ def _solve(p: Problem, n: int) -> Command | None:
     bounds = [(-1.0, 1.0)] * n + rest + rest_v + span + [(None, None)] * (nx - nv)
     cost = np.zeros(nx)
     cost[-1] = 1.0
+    return Program(n, cost, a_ub, b_ub, a_eq, b_eq, bounds, nv, r_jerk, (ma, mv, mp))
+
+
+#: The servo correction's basis: this many half-sines of T's jerk over the move (up to
+#: ``SERVO_BASIS`` / (2 T) Hz, 74 Hz at 609 ticks: past the belt modes over +-20 %).
+SERVO_BASIS = 90
+
+
+def servo_correction(p: Problem, base: Command, basis: int = SERVO_BASIS) -> Command | None:
+    """``base`` (a perfect-tracking command of ``p``'s move) corrected for the motors' position
+    loops: T's jerk u = u_base + B c over ``basis`` half-sines B (sin(pi m (k + 1/2) / n), m = 1
+    .. basis), c chosen by ``p``'s programme (``p.servo`` set: the closed loop's residual and
+    transient, ``servo_maps``) within the same ratings, rest at the end and no overshoot.  The
+    full servo programme (609 free jerks, dense rows over them) stalls HiGHS for over ten
+    minutes; over ``basis`` coefficients it is small.  None if infeasible."""
+    if p.servo is None:
+        raise ValueError("servo_correction needs the servo model (p.servo)")
+    n = base.n
+    prog = _program(p, n)
+    if prog is None:
+        return None
+    lim = p.limits[0]
+    ma, mv, mp = prog.integrators
+    distance = p.target[0] - p.start[0]
+    k = np.arange(n)
+    b = np.sin(np.pi * np.outer(k + 0.5, np.arange(1, basis + 1)) / n)  # (n, basis), u per c
+    blocks = [
+        b,
+        ma @ b * (lim.j_max / lim.a_max),
+        mv @ b * (lim.j_max / lim.v_max),
+        mp @ b * (lim.j_max / distance),
+    ]
+    x0 = np.concatenate(
+        [
+            base.jerk[0] / lim.j_max,
+            base.accel[0] / lim.a_max,
+            base.velocity[0] / lim.v_max,
+            (base.position[0] - p.start[0]) / distance,
+        ]
+    )
+    nf = len(prog.cost) - prog.nv  # the bound variables, kept as they are
+    tm = scipy.sparse.bmat(
+        [[scipy.sparse.csr_matrix(np.vstack(blocks)), None], [None, scipy.sparse.identity(nf)]]
+    ).tocsr()
+    x_full = np.concatenate([x0, np.zeros(nf)])
+    a_ub = (prog.a_ub @ tm).tocsr()
+    b_ub = prog.b_ub - prog.a_ub @ x_full
+    # the command's bounds become rows over c (the integrators hold by construction); the fixed
+    # ends (rest and the distance at tick n; tick 0 is zero by construction) equalities
+    cmd_t = np.vstack(blocks)
+    lo = np.array([np.nan if x[0] is None else x[0] for x in prog.bounds[: prog.nv]], dtype=float)
+    hi = np.array([np.nan if x[1] is None else x[1] for x in prog.bounds[: prog.nv]], dtype=float)
+    fixed = np.flatnonzero(lo == hi)
+    fixed = fixed[np.abs(cmd_t[fixed]).max(axis=1) > 0]
+    free = np.setdiff1d(np.arange(prog.nv), np.flatnonzero(lo == hi))
+    pad = scipy.sparse.csr_matrix((len(free), nf))
+    rows = scipy.sparse.hstack([scipy.sparse.csr_matrix(cmd_t[free]), pad])
+    a_ub = scipy.sparse.vstack([a_ub, rows, -rows]).tocsr()
+    b_ub = np.concatenate([b_ub, hi[free] - x0[free], x0[free] - lo[free]])
+    a_eq = scipy.sparse.hstack(
+        [scipy.sparse.csr_matrix(cmd_t[fixed]), scipy.sparse.csr_matrix((len(fixed), nf))]
+    ).tocsr()
+    b_eq = lo[fixed] - x0[fixed]
+    cost = np.concatenate([np.zeros(basis), prog.cost[prog.nv :]])
+    bounds = [(None, None)] * basis + list(prog.bounds[prog.nv :])
     res = linprog(cost, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
-    if res.status == 4:  # HiGHS's numerical trouble on the dual simplex: its interior point
+    if res.status == 4:
         res = linprog(cost, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs-ipm")
-    if res.status == 2:  # infeasible: T's ratings alone
+    if res.status == 2:
         return None
     if not res.success:
-        raise RuntimeError(f"robust bound at {n} ticks: {res.message}")
-    jerk = np.vstack([res.x[off_u : off_u + n] * lim.j_max, r_jerk])
-    return Command(
-        n=n,
-        period_s=dt,
-        jerk=jerk,
-        accel=np.array([ma @ j for j in jerk]),
-        velocity=np.array([mv @ j for j in jerk]),
-        position=np.array([p.start[i] + mp @ jerk[i] for i in range(2)]),
-        residual_mm=float(res.x[-1]),
-    )
+        raise RuntimeError(f"servo correction at {n} ticks: {res.message}")
+    u = base.jerk[0] / lim.j_max + b @ res.x[:basis]
+    return _command(p, prog, u, float(res.x[-1]))
 
 
 def solve(p: Problem, n: int) -> Command | None:
