@@ -90,3 +90,42 @@ def test_a_table_file_for_another_robot_or_model_is_refused():
         rb.check_table(ROBOT1, doc)
     with pytest.raises(ValueError, match="not a command table"):
         rb.check_table(ROBOT1, {"format": "something else"})
+
+
+@pytest.fixture(scope="module")
+def corrected() -> tuple[rb.Problem, rb.Command, list[float]]:
+    """The small move at 0.9 of T's a and j ratings (perfect tracking), corrected for the position
+    loops over 4, 12 and 24 half-sines."""
+    base_p = _problem()
+    t = base_p.limits[0]
+    base_p = rb.replace(
+        base_p, limits=(rb.replace(t, a_max=0.9 * t.a_max, j_max=0.9 * t.j_max), base_p.limits[1])
+    )
+    base = rb.solve(base_p, 80)
+    assert base is not None
+    p = rb.replace(_problem(), servo=rb.rated_servo(ROBOT1))
+    cmds = [rb.servo_correction(p, base, k) for k in (4, 12, 24)]
+    assert all(c is not None for c in cmds)
+    return p, cmds[-1], [c.residual_mm for c in cmds]
+
+
+def test_servo_correction_is_rest_to_rest_within_the_ratings(corrected):
+    p, cmd, _ = corrected
+    for axis in range(2):
+        assert cmd.position[axis, -1] == pytest.approx(TARGET[axis], abs=1e-6)
+        assert abs(cmd.velocity[axis, -1]) < 1e-6 * p.limits[axis].v_max
+        assert abs(cmd.accel[axis, -1]) < 1e-6 * p.limits[axis].a_max
+    assert (
+        START[0] - 1e-9 <= cmd.position[0].min() and cmd.position[0].max() <= TARGET[0] + 1e-9
+    )  # T stays within
+    for name, ratio in rb.limit_ratios(p, cmd, fine=50).items():
+        assert ratio <= 1.0 + 1e-3, (name, ratio)
+
+
+def test_servo_correction_a_larger_basis_is_no_worse(corrected):
+    """The bases are nested (the first 4 half-sines are among the first 12): the programme's
+    residual in the closed-loop model cannot rise with the basis, and it falls (the correction
+    does something)."""
+    _, _, residuals = corrected
+    assert residuals[1] <= residuals[0] + 1e-9 and residuals[2] <= residuals[1] + 1e-9, residuals
+    assert residuals[2] < residuals[0] - 0.01, residuals  # 1.52 -> 1.43 mm when written

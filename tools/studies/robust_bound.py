@@ -882,6 +882,17 @@ def main(argv: list[str] | None = None) -> int:
         help="the perfect-tracking model's arm matrices at each tick's midpoint or start (the plant's)",
     )
     ap.add_argument(
+        "--correct-servo",
+        type=float,
+        default=0.0,
+        metavar="F",
+        help="with --table: each perfect-tracking command designed at F of T's a and j ratings, then "
+        f"corrected for the position loops (servo_correction; {BASE_FRACTION} is the shipped tables')",
+    )
+    ap.add_argument(
+        "--workers", type=int, default=1, help="with --table: design the stops on this many processes"
+    )
+    ap.add_argument(
         "--table",
         metavar="FILE",
         help="design the controller's command table (the 'table' shaper) for --stops / --positions at "
@@ -910,6 +921,8 @@ def main(argv: list[str] | None = None) -> int:
             log=lambda m: print(m, flush=True),
             phi_at=args.phi_at,
             match_counts=args.match_counts,
+            correct=args.correct_servo,
+            workers=args.workers,
         )
         text = json.dumps(doc, indent=1)
         write_atomic(args.table, lambda tmp: Path(tmp).write_text(text), backup=False)
@@ -1108,6 +1121,40 @@ def robot_table(robot_name: str) -> dict | None:
     return doc
 
 
+#: The servo correction's base: T's acceleration and jerk limits of the perfect-tracking command
+#: as a fraction of the ratings (the correction's room: a base at the ratings is bang-bang, and
+#: no smooth correction keeps it within them).
+BASE_FRACTION = 0.9
+
+
+def design_entry(job: tuple) -> tuple[dict, str]:
+    """One destination of ``design_table``: (its entry, a line for the log).  ``job`` is
+    (robot, stop, ticks, servo, points, phi_at, correct): ``correct`` > 0, the perfect-tracking
+    command with T's acceleration and jerk at that fraction of the ratings, then
+    ``servo_correction`` within the ratings (``points`` conditions of the closed loop)."""
+    robot_name, stop, ticks, servo, points, phi_at, correct = job
+    robot = get_robot(robot_name)
+    p = standard_problem(robot, stop, "modal", points, servo=servo and not correct, phi_at=phi_at)
+    if correct:
+        t = p.limits[0]
+        p = replace(p, limits=(replace(t, a_max=t.a_max * correct, j_max=t.j_max * correct), p.limits[1]))
+    cmd = solve(p, ticks)
+    if cmd is None:
+        raise ValueError(f"{robot_name} stop {stop}: no command of {ticks} ticks within the ratings")
+    line = f"{robot_name} stop {stop}: {ticks} ticks, quietest residual {cmd.residual_mm:.4f} mm"
+    if correct:
+        ps = standard_problem(robot, stop, "modal", points, servo=True)
+        fixed = servo_correction(ps, cmd)
+        if fixed is None:
+            raise ValueError(f"{robot_name} stop {stop}: no servo correction within the ratings")
+        line += (
+            f" (perfect tracking, T's a and j at {correct:g} of the ratings); servo-corrected "
+            f"{fixed.residual_mm:.4f} mm in the closed-loop model"
+        )
+        cmd, p = fixed, ps
+    return table_entry(stop, cmd, p.start, p.target), line
+
+
 def design_table(
     robot_name: str,
     stops: list[int],
@@ -1117,19 +1164,23 @@ def design_table(
     log=print,
     phi_at: str = "mid",
     match_counts: float = 1.0,
+    correct: float = 0.0,
+    workers: int | None = 1,
 ) -> dict:
     """The table of ``robot_name``'s standard move to each of ``stops``, each the quietest
-    command of ``ticks`` ticks."""
+    command of ``ticks`` ticks (``design_entry``; on ``workers`` processes)."""
+    from tools.studies.parallel import map_jobs
+
     robot = get_robot(robot_name)
+    jobs = [(robot_name, stop, ticks, servo, points, phi_at, correct) for stop in stops]
     entries = []
-    for stop in stops:
-        p = standard_problem(robot, stop, "modal", points, servo=servo, phi_at=phi_at)
-        cmd = solve(p, ticks)
-        if cmd is None:
-            raise ValueError(f"{robot_name} stop {stop}: no command of {ticks} ticks within the ratings")
-        log(f"{robot_name} stop {stop}: {ticks} ticks, quietest residual {cmd.residual_mm:.4f} mm")
-        entries.append(table_entry(stop, cmd, p.start, p.target))
-    return table_doc(robot, entries, servo, points, phi_at, match_counts)
+    for entry, line in map_jobs(design_entry, jobs, workers):
+        log(line)
+        entries.append(entry)
+    doc = table_doc(robot, entries, servo, points, phi_at, match_counts)
+    if correct:
+        doc["design"]["servo_correction"] = {"base_fraction": correct, "basis": SERVO_BASIS}
+    return doc
 
 
 def model_check(robot_name: str, stop_counts: int, cmd: Command, phi_at: str = "start") -> dict[str, float]:
