@@ -45,10 +45,15 @@ With ``servo`` (``--servo``) the arm is driven by the closed loop instead (``ser
 plant's exact zero-order hold closed by the servo card's PID and the feed-forward), and the laser
 is bounded through the servo's transient after the move as well.  ``table_entry`` /
 ``design_table`` (``--table FILE``) write the commands as the controller's "table" shaper reads
-them (``controller/table.py``); ``play`` plays a command through that shaper.
+them (``controller/table.py``), one entry per stop; ``play`` plays a command through that
+shaper.  That full servo programme stalls HiGHS (over ten minutes); ``servo_correction``
+(``--correct-servo F``) instead corrects a perfect-tracking command, designed at F of T's
+acceleration and jerk ratings for room, for the closed loop over ``SERVO_BASIS`` half-sines of
+T's jerk: a small programme (seconds).
 
 ``python -m tools.studies.robust_bound ROBOT... [--ticks budget,N] [--span-ms MS] [--check] [--play]
-[--model-check] [--servo] [--table FILE --match-counts M]`` (docs/shaping.md).
+[--model-check] [--servo] [--table FILE --match-counts M [--correct-servo F] [--workers N]]``
+(docs/shaping.md).
 """
 
 from __future__ import annotations
