@@ -38,7 +38,10 @@ def fit_both(tmp_path, seed: int, iterations: int = 5) -> Fits:
 def test_valley_crossing_reaches_levenberg_marquardts_minimum(tmp_path) -> None:
     seed = secrets.randbits(32)
     crossed, alone = fit_both(tmp_path, seed)
-    msg = f"seed {seed}: crossed {crossed.belts} ({crossed.nfev}), alone {alone.belts} ({alone.nfev})"
+    msg = (
+        f"seed {seed}: crossed {crossed.belts} (LM {crossed.nfev_lm}, BFGS {crossed.nfev_bfgs}), "
+        f"alone {alone.belts} (LM {alone.nfev_lm})"
+    )
     assert abs(crossed.residual_rms_rad / alone.residual_rms_rad - 1) < 1e-6, msg
     for k in identify.PARAM_NAMES:
         a, b = getattr(crossed.belts, k), getattr(alone.belts, k)

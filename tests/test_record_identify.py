@@ -163,6 +163,10 @@ def test_cli_identify_json_and_plot(clean, tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert set(doc["params"]) == set(PARAMS)
     assert doc["cross_validation"]["fit_percent_theta_ee"] > 99
+    # a clean set converges in Levenberg-Marquardt's first stage: no BFGS crossing
+    assert doc["evaluations"]["levenberg_marquardt"] > 0 and doc["evaluations"]["bfgs"] == 0, doc[
+        "evaluations"
+    ]
     assert png.stat().st_size > 10000
 
 

@@ -206,9 +206,10 @@ class ProjectedFit:
     lin: np.ndarray  # (runs, states + inputs): each run's initial state and input coefficients
     residual_rms: float
     cost: float
-    nfev: int
+    nfev_lm: int  # residual-vector evaluations of Levenberg-Marquardt (its Jacobian's included)
     rss: float
     n_obs: int
+    nfev_bfgs: int = 0  # cost evaluations of the BFGS crossing (its gradient's included), if it ran
 
 
 def solve_x0(basis: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -279,7 +280,7 @@ def fit_projected(runs: Sequence[DecayRun], model: ModelFn, theta0: np.ndarray, 
     args = (y, u, model, dt)
     lm = {"method": "lm", "x_scale": "jac", "xtol": 1e-9, "ftol": 1e-11}
     sol = optimize.least_squares(projected_residuals, theta0, args=args, max_nfev=LM_ITERATIONS, **lm)
-    nfev = int(sol.nfev)
+    nfev_lm, nfev_bfgs = int(sol.nfev), 0
     if sol.status == 0:  # the iterations ran out
         unit = max(float(sol.cost), 1e-300)
         cross = optimize.minimize(
@@ -289,13 +290,16 @@ def fit_projected(runs: Sequence[DecayRun], model: ModelFn, theta0: np.ndarray, 
             options={"gtol": BFGS_GTOL},
         )
         sol = optimize.least_squares(projected_residuals, cross.x, args=args, **lm)
-        nfev += int(cross.nfev) + int(sol.nfev)
+        nfev_lm += int(sol.nfev)
+        nfev_bfgs = int(cross.nfev)
     r, lin = projected_residuals(sol.x, y, u, model, dt, want_lin=True)
     n_obs = r.size
     dof = max(1, n_obs - sol.x.size - lin.size)
     rss = float(r @ r)
     cov = np.linalg.pinv(sol.jac.T @ sol.jac) * rss / dof
-    return ProjectedFit(sol.x, cov, lin, math.sqrt(rss / n_obs), float(sol.cost), nfev, rss, n_obs)
+    return ProjectedFit(
+        sol.x, cov, lin, math.sqrt(rss / n_obs), float(sol.cost), nfev_lm, rss, n_obs, nfev_bfgs
+    )
 
 
 def eq5_model(geoms: Sequence[ArmGeometry], runs: Sequence[DecayRun]) -> ModelFn:
@@ -461,7 +465,8 @@ class Identification:
     cross: Validation
     start: dict = field(default_factory=dict)
     residual_rms_rad: float = 0.0
-    nfev: int = 0
+    nfev_lm: int = 0  # ProjectedFit's: Levenberg-Marquardt's residual evaluations, both stages
+    nfev_bfgs: int = 0  # and the BFGS crossing's cost evaluations (0: it did not run)
 
     @property
     def input_gains(self) -> np.ndarray:
@@ -552,7 +557,8 @@ def identify(
             "chosen": vars(cand),
         },
         residual_rms_rad=fit.residual_rms,
-        nfev=fit.nfev,
+        nfev_lm=fit.nfev_lm,
+        nfev_bfgs=fit.nfev_bfgs,
     )
     y, _ = stack_y(train)
     for run, yi, yh in zip(train, y, predict(ident.basis(train), fit.lin), strict=True):

@@ -128,6 +128,7 @@ def document(ident: Identification) -> dict:
             "reason": no_cross_validation(ident),
         },
         "residual_rms_rad": ident.residual_rms_rad,
+        "evaluations": {"levenberg_marquardt": ident.nfev_lm, "bfgs": ident.nfev_bfgs},
     }
 
 

@@ -247,7 +247,8 @@ def main(argv: Sequence[str]) -> None:
         p_fd, p_an = np.exp(fd.theta), np.exp(an.theta)
         se = p_fd * np.sqrt(np.diag(fd.cov_theta))
         print(
-            f"{path}: forward differences {fd.nfev} evaluations {t1 - t0:.2f} s CPU, analytic {an.nfev} "
+            f"{path}: forward differences {fd.nfev_lm} evaluations (+ {fd.nfev_bfgs} BFGS) "
+            f"{t1 - t0:.2f} s CPU, analytic {an.nfev_lm} "
             f"evaluations {t2 - t1:.2f} s CPU; parameters max relative difference "
             f"{np.max(np.abs(p_an / p_fd - 1)):.1e}, max |difference| / standard error "
             f"{np.max(np.abs(p_an - p_fd) / se):.1e}"
