@@ -103,3 +103,24 @@ def test_a_bench_section_is_written_between_its_markers_and_replaced_in_place(tm
     second = page.read_text()
     assert second.count("scara bench simulate: begin") == 1 and "| 0.3 |" in second
     assert "| 0.2 |" not in second and second.endswith("M\n") and "hand-written" in second
+
+
+def test_the_tick_section_names_every_figure_and_the_load(tmp_path):
+    """``scara bench tick --doc``: the smoother rows (``move_iir_us`` ...) are in the section, with
+    the load before and after; text outside the markers is kept."""
+    from tools.studies import bench
+
+    page = tmp_path / "benchmarks.md"
+    page.write_text(
+        "# Benchmarks\n\n<!-- scara bench tick: begin -->\nold\n<!-- scara bench tick: end -->\nkept\n"
+    )
+    keys = ("controller_step_us", "sim_step_us", "move_iir_us", "retarget_truncated_us")
+    doc = {k: {"p50": 1.5 + i, "p99": 2.0, "max": 3.0} for i, k in enumerate(keys)} | {"load": [4.1, 4.2]}
+    bench.write_section(str(page), "tick", doc, "scara bench tick --doc X")
+    text = page.read_text()
+    assert "old" not in text and text.endswith("kept\n") and "load average 4.1 before, 4.2 after" in text
+    assert (
+        "| the IIR smoother (form iir): a random move's accepting tick (100 draws) | 3.5 | 2.0 | 3.0 |"
+        in text
+    )
+    assert "| the truncated smoother: a retarget at a random tick (100 draws) | 4.5 |" in text

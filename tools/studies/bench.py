@@ -405,6 +405,13 @@ def _load(only: tuple[str, ...] = ()) -> dict:
     return bench_load(progress=lambda m: print(f"bench load: {m}", file=sys.stderr), only=only)
 
 
+def _with_load(fn: Callable[[], dict]) -> dict:
+    """``fn()``'s results with the 1-minute load average before and after (``load``)."""
+    before = round(os.getloadavg()[0], 2)
+    doc = fn()
+    return {**doc, "load": [before, round(os.getloadavg()[0], 2)]}
+
+
 def _growth(runs: tuple[int, ...] = (12, 48, 192, 1000)) -> dict:
     from tools.studies.bench_load import bench_growth
 
@@ -436,7 +443,7 @@ def _compare() -> dict:
 
 
 BENCHES: dict[str, tuple[str, Callable[[], dict]]] = {
-    "tick": ("scara bench tick --json", bench_tick),
+    "tick": ("scara bench tick --json", lambda: _with_load(bench_tick)),
     "table2": ("scara bench table2 --json", bench_table2),
     "measured": ("scara bench measured --json", bench_measured),
     "links": ("scara bench links --json", bench_links),
@@ -495,6 +502,16 @@ def section_markdown(name: str, doc: dict, command: str) -> list[str]:
         ]
         lines += [f"| {r['what']} | {r['before_ms']} | {r['after_ms']} | {r['ratio']} |" for r in doc["rows"]]
         return [*lines, ""]
+    if name == "tick":
+        load = doc.get("load", ["?", "?"])
+        return tick_markdown(
+            doc,
+            f"Printed by `{command}` (load average {load[0]} before, {load[1]} after; the p99 and max "
+            "figures of a loaded machine measure the other jobs, the medians the code): lock-step "
+            "standard move, 2500 ticks each of `original` and `smoother_pid` (the controller step "
+            "alone, its inputs built outside the timed call; the planning tick apart); the smoother "
+            "rows are the best of 3 per draw.",
+        )
     if name == "compare":
         from tools.studies.bench_compare import compare_markdown
 
@@ -502,7 +519,7 @@ def section_markdown(name: str, doc: dict, command: str) -> list[str]:
     raise ValueError(f"no doc section for bench {name}")
 
 
-SECTIONS = ("load", "growth", "simulate", "responses", "compare")
+SECTIONS = ("tick", "load", "growth", "simulate", "responses", "compare")
 
 
 def write_section(path: str, name: str, doc: dict, command: str) -> None:
@@ -562,6 +579,35 @@ def write_soak_doc(path: str, doc: dict, seconds: float) -> None:
     write_atomic(path, lambda tmp: tmp.write_text("\n".join(lines), encoding="utf-8"), backup=False)
 
 
+def tick_markdown(tick: dict, intro: str) -> list[str]:
+    """The per-tick table of ``bench_tick``'s results (the page's section and ``--doc``'s)."""
+    lines = [
+        "## Per-tick cost (`scara bench tick --json`)",
+        "",
+        intro,
+        "",
+        "| what | p50 (us) | p99 (us) | max (us) |",
+        "|---|---:|---:|---:|",
+    ]
+    for key, label in (
+        ("controller_step_us", "controller step (generator + smoother + 2x PID)"),
+        ("sim_step_us", "simulator step (8-state exact ZOH + effects)"),
+        ("move_planning_us", "planning one smoothed move (the accepting tick)"),
+        ("retarget_us", "retargeting the standard move at mid-move (the asking tick)"),
+        ("retarget_random_us", "a retarget from a random move's state (best of 3 each, 300 draws)"),
+        ("move_iir_us", "the IIR smoother (form iir): a random move's accepting tick (100 draws)"),
+        ("retarget_iir_us", "the IIR smoother: a retarget at a random tick, with its sample (100 draws)"),
+        ("move_truncated_us", "the truncated smoother: a random move's accepting tick (100 draws)"),
+        ("retarget_truncated_us", "the truncated smoother: a retarget at a random tick (100 draws)"),
+    ):
+        if key not in tick:  # a page written before the figure existed
+            continue
+        v = tick[key]
+        lines.append(f"| {label} | {v['p50']} | {v['p99']} | {v['max']} |")
+    lines.append("")
+    return lines
+
+
 def write_doc(path: str, results: dict) -> None:
     m = results["machine"]
     lines = [
@@ -574,30 +620,9 @@ def write_doc(path: str, results: dict) -> None:
     ]
     tick = results.get("tick")
     if tick:
-        lines += [
-            "## Per-tick cost (`scara bench tick --json`)",
-            "",
-            "Lock-step standard move, 2500 ticks each of `original` and `smoother_pid`.",
-            "",
-            "| what | p50 (us) | p99 (us) | max (us) |",
-            "|---|---:|---:|---:|",
-        ]
-        for key, label in (
-            ("controller_step_us", "controller step (generator + smoother + 2x PID)"),
-            ("sim_step_us", "simulator step (8-state exact ZOH + effects)"),
-            ("move_planning_us", "planning one smoothed move (the accepting tick)"),
-            ("retarget_us", "retargeting the standard move at mid-move (the asking tick)"),
-            ("retarget_random_us", "a retarget from a random move's state (best of 3 each, 300 draws)"),
-            ("move_iir_us", "the IIR smoother (form iir): a random move's accepting tick (100 draws)"),
-            ("retarget_iir_us", "the IIR smoother: a retarget at a random tick, with its sample (100 draws)"),
-            ("move_truncated_us", "the truncated smoother: a random move's accepting tick (100 draws)"),
-            ("retarget_truncated_us", "the truncated smoother: a retarget at a random tick (100 draws)"),
-        ):
-            if key not in tick:  # a page written before the figure existed
-                continue
-            v = tick[key]
-            lines.append(f"| {label} | {v['p50']} | {v['p99']} | {v['max']} |")
-        lines.append("")
+        lines += tick_markdown(
+            tick, "Lock-step standard move, 2500 ticks each of `original` and `smoother_pid`."
+        )
     t2 = results.get("table2")
     if t2:
         lines += [
