@@ -147,3 +147,51 @@ def test_a_burst_of_answers_after_a_stall_is_read_late_not_new():
         assert state.mode is Mode.IDLE and first is None, (first, ages, s.link.stats())
     finally:
         s.close()
+
+
+def test_answers_read_late_are_late_not_lost_and_a_lost_tpdo_still_counts():
+    """The answers stall again and again (the emulator holds its lock, as a receive thread kept
+    from the interpreter by the console's screen leaves the TPDOs unread, docs/console.md): every
+    TPDO comes, late, and answers the SYNC it was sent for, so none counts against
+    ``lost_budget``. Before, an answer later than the next SYNC counted as lost: these 10 stalls
+    of 7 cycles (140 late answers over both drives) latched LOST_FRAMES over the budget of 50,
+    the console test's fault at load 14 (``test_deploy.py::test_console_over_a_real_path[can]``).
+    A TPDO the drive never sent still counts, and the link's tallies say which is which."""
+    from controller.loop import Mode, Request, new_state
+    from tools.runners.cycle import run_cycle
+
+    timeout_cycles, stalled, stalls = 25, 7, 10
+    cfg = csp_config(controller_config(ROBOT, "original"), 0.010, timeout_cycles)
+    s = start_can_emulated(
+        ROBOT, cfg, START, mode="csp", timeout_cycles=timeout_cycles, lost_budget=50, rx_timeout_s=0.03
+    )
+    state = new_state(cfg)
+    tick = 0
+
+    def cycle(request=None):
+        nonlocal tick
+        run_cycle(s.link, state, tick, request, None)
+        tick += 1
+
+    try:
+        cycle(Request.ENABLE)
+        while state.mode is not Mode.IDLE and tick < 30:
+            cycle()
+        assert state.mode is Mode.IDLE, state.latch.first
+        for _ in range(stalls):
+            with s.emulator.lock:  # the answers wait
+                for _ in range(stalled):
+                    cycle()
+            for _ in range(5):
+                cycle()
+        st = s.link.stats()
+        assert state.mode is Mode.IDLE and state.latch.first is None, (state.latch.first, st)
+        assert st.extra["tpdo_lost_in_window"] == 0, st
+        assert st.extra["tpdo_late"] >= 2 * stalls * stalled, st
+        s.emulator.drop_tpdos("T", 1)  # one the drive never sends
+        for _ in range(5):
+            cycle()
+        st = s.link.stats()
+        assert st.extra["tpdo_lost_in_window"] == 1 and state.latch.first is None, (state.latch.first, st)
+    finally:
+        s.close()

@@ -14,8 +14,10 @@ interpolate the host's setpoint over the cycle, so the host's cycle can be slowe
 Fault detection (sticky until ``reset()``; bounds in docs/can.md):
 
 * TIMEOUT        no TPDO from a drive for ``timeout_cycles`` consecutive cycles;
-* LOST_FRAMES    more than ``lost_budget`` missing TPDOs within ``budget_window_cycles``
-                 (a single miss that recovers is counted in ``stats()``, not a fault); or a
+* LOST_FRAMES    more than ``lost_budget`` missing TPDOs within ``budget_window_cycles``: not
+                 come in their cycle's wait and not come since (an answer that comes later,
+                 after any number of cycles, is late, ``tpdo_late``, not lost; a single miss
+                 that recovers is counted in ``stats()``, not a fault); or a
                  drive's TPDOs answering in their cycle's wait with an earlier SYNC still
                  unanswered for more than ``unanswered_cycles`` cycles in a row;
 * CRC            more than ``crc_budget`` CAN protocol error frames or malformed TPDOs in the
@@ -505,10 +507,11 @@ class CanOpenLink(DriveLink):
         self._fault_detail = ""
         self._cycle = 0
         self._read_tick = 0
-        self._lost_cycles: deque[int] = deque()
+        #: (cycle, axis) of each TPDO not come in its cycle's wait and not come since (lost_budget)
+        self._lost_cycles: deque[tuple[int, int]] = deque()
         self._crc_cycles: deque[int] = deque()
         self._crc_this_cycle = 0
-        self._late = 0  # TPDOs that came after their cycle's wait, before the next SYNC
+        self._late = 0  # TPDOs that came after their cycle's wait (answers read late, not lost)
         self._bus_state_frames = can.BusState.ACTIVE
         self._reset_pending = False
         self._next_heartbeat = 0.0
@@ -733,7 +736,8 @@ class CanOpenLink(DriveLink):
             sw, counts = pmap[0x6041].raw, pmap[0x6064].raw
             ax.rx = (sw, counts)
             ax.rx_t = now
-            tick = ax.pending.popleft()[0] if ax.pending else self._read_tick + 1
+            answered = ax.pending.popleft() if ax.pending else None
+            tick = answered[0] if answered is not None else self._read_tick + 1
             toggle = self._toggle_of(sw)
             if toggle is None or toggle != ax.toggle:
                 ax.sample = (counts, tick)
@@ -741,7 +745,12 @@ class CanOpenLink(DriveLink):
                 # the toggle did not flip and a later SYNC is outstanding: the TPDO before this one
                 # was lost (two flips), this one answers the next SYNC. Its sample is still taken
                 # as stale (a frozen encoder looks the same): the reading keeps its old tick
-                ax.pending.popleft()
+                answered = ax.pending.popleft()
+            if answered is not None and (answered[1], i) in self._lost_cycles:
+                # the answer to a SYNC whose wait ended without it: late (a busy receive thread,
+                # a stalled line), not lost; its cycle still counted towards TIMEOUT
+                self._lost_cycles.remove((answered[1], i))
+                self._late += 1
             ax.toggle = toggle
             if all(a.rx is not None for a in self._axes):
                 self._cond.notify_all()
@@ -854,12 +863,6 @@ class CanOpenLink(DriveLink):
     def sync(self) -> None:
         with self._cond:
             for ax in self._axes:
-                if ax.rx is not None and ax.missed_in_row and self._cycle in self._lost_cycles:
-                    # the last cycle's TPDO came after its wait but before this SYNC: late, not
-                    # lost (a serial adapter's line, a busy receive thread); not counted against
-                    # ``lost_budget``, and its cycle still counts towards TIMEOUT
-                    self._lost_cycles.remove(self._cycle)
-                    self._late += 1
                 ax.rx = None
             self._crc_this_cycle = 0
         self._cycle += 1
@@ -898,17 +901,22 @@ class CanOpenLink(DriveLink):
             # answered in its wait, with a SYNC still unanswered: each TPDO answers the oldest, so
             # one was lost (an even run does not flip the toggle) or the drive is a cycle late
             ax.behind_in_row = ax.behind_in_row + 1 if rx is not None and left else 0
-        for ax, (rx, rx_t) in zip(self._axes, received, strict=True):
+        for i, (ax, (rx, rx_t)) in enumerate(zip(self._axes, received, strict=True)):
             with self._cond:
                 if ax.sample is not None:  # with the tick of the SYNC it answers (``_on_tpdo``)
                     ax.counts, ax.sample_tick = ax.sample
                     ax.sample = None
                 if rx is not None:
                     ax.statusword = rx[0]
+                elif any(c == cycle for _, c in ax.pending):
+                    # lost until its answer comes: a late TPDO takes it back (``_on_tpdo``), so
+                    # ``lost_budget`` counts the TPDOs that never came and the SYNCs still waiting
+                    self._lost_cycles.append((cycle, i))
+                else:  # answered between the wait's end and here: late
+                    self._late += 1
             if rx is None:
                 ax.missed_in_row += 1
                 self._stats.errors += 1
-                self._lost_cycles.append(cycle)
                 continue
             last_rx = max(last_rx, rx_t)
             self._stats.frames_received += 1
@@ -921,9 +929,11 @@ class CanOpenLink(DriveLink):
             self._crc_cycles.append(cycle)
         self._stats.retries += crc  # a CRC error makes the transmitter repeat the frame
         window = cycle - cfg.budget_window_cycles
-        for q in (self._lost_cycles, self._crc_cycles):
-            while q and q[0] <= window:
-                q.popleft()
+        with self._cond:
+            while self._lost_cycles and self._lost_cycles[0][0] <= window:
+                self._lost_cycles.popleft()
+        while self._crc_cycles and self._crc_cycles[0] <= window:
+            self._crc_cycles.popleft()
         # Causes in order of specificity: the first one latched is the one reported.
         state = bus_frames
         if self.bus_state_hook is not None:
