@@ -101,7 +101,9 @@ def register(sub) -> None:
     p.add_argument("--payload-fraction", type=float, default=0.5, metavar="F")
     p.add_argument("--noise-mm", type=float, default=0.0, help="laser noise standard deviation, mm")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument(
+        "--workers", type=int, default=None, help="processes (default: the cores no other task is running on)"
+    )
     p.set_defaults(func=run)
 
 
@@ -139,7 +141,8 @@ def options(args) -> RecordOptions:
     check("--payload", args.payload, 0.0, 5.0)
     check("--payload-fraction", args.payload_fraction, 0.0, 1.0)
     check("--noise-mm", args.noise_mm, 0.0, 100.0)
-    check("--workers", args.workers, 1, 64)
+    if args.workers is not None:
+        check("--workers", args.workers, 1, 64)
     return RecordOptions(
         robot=args.robot,
         preset=args.preset,

@@ -18,7 +18,9 @@ def register(sub) -> None:
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--positions", type=int, default=16, help="arm positions (default 16)")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
+    p.add_argument(
+        "--workers", type=int, default=None, help="processes (default: the cores no other task is running on)"
+    )
     p.add_argument(
         "--smoother",
         choices=SMOOTHER_FORMS,

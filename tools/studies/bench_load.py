@@ -98,6 +98,13 @@ DIAGNOSE_TARGET_S = 5.0  # a 48-run diagnose of another simulator's data, idle
 COMPARE_TARGET_S = 30.0  # scara compare, idle
 
 
+def shared_s(alone_s: float, cpu_alone_s: float, cores: int, copies: int = 2) -> float:
+    """The wall time of ``copies`` copies started together if the cores were shared perfectly:
+    their CPU over the cores, and no less than one copy alone (a pool on every core has a ratio
+    near 2 beside a copy of itself, a one-core job near 1)."""
+    return max(alone_s, copies * cpu_alone_s / cores)
+
+
 def bench_load(progress: Callable[[str], None] | None = None, only: tuple[str, ...] = ()) -> dict:
     """Each job idle and beside a copy of itself; ``ratio`` = beside / idle (target <= 1.3).
 
@@ -136,7 +143,9 @@ def bench_load(progress: Callable[[str], None] | None = None, only: tuple[str, .
             del jobs["diagnose (independent)"]
         if only:
             jobs = {k: v for k, v in jobs.items() if k in only or k.split(" ")[0] in only}
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
         out: dict = {
+            "cores": cores,
             "ratio_target": RATIO_TARGET,
             "diagnose_target_s": DIAGNOSE_TARGET_S,
             "compare_target_s": COMPARE_TARGET_S,
@@ -150,11 +159,15 @@ def bench_load(progress: Callable[[str], None] | None = None, only: tuple[str, .
             say(f"{name}: two copies")
             # two copies of record must not write the same folder
             pair, cpu_pair = timed_cpu([[a.format(n=f"b{i}") for a in argv] for i in range(2)])
+            sharing = shared_s(idle, cpu_idle, cores)
             out["jobs"][name] = {
                 "command": "scara " + " ".join(argv).replace(tmp, "TMP"),
                 "idle_s": round(idle, 2),
                 "beside_a_copy_s": round(pair, 2),
                 "ratio": round(pair / idle, 2),
+                "cores_used_alone": round(cpu_idle / idle, 2),
+                "shared_s": round(sharing, 2),
+                "ratio_to_sharing": round(pair / sharing, 2),
                 "cpu_alone_s": round(cpu_idle, 2),
                 "cpu_beside_s": round(cpu_pair, 2),
                 "cpu_ratio": round(cpu_pair / cpu_idle, 2),
@@ -216,11 +229,16 @@ def load_markdown(ld: dict, command: str) -> list[str]:
         "was running: a figure taken at load 10 is not an idle one. CPU: user + system seconds of "
         "one copy (its pool's workers included) alone and beside the other: the same CPU at twice "
         "the wall time is two jobs sharing the cores; more CPU beside a copy is contention (memory, "
-        "caches, the page-fault path, spinning threads).",
+        "caches, the page-fault path, spinning threads). Cores used alone: CPU / wall of the copy "
+        "alone (a pool uses them all, `tools/studies/parallel.py` `free_cores`); shared: the "
+        "pair's wall time if the cores were shared perfectly, max(alone, 2 x CPU alone / cores): "
+        "a job on every core alone cannot beat a ratio near 2 beside a copy (the pair needs twice "
+        "its CPU on the same cores), so its ratio to sharing says what the ratio cannot.",
         "",
         "| job | alone (s) | load (alone) | beside a copy (s) | load (pair) | ratio "
-        "| CPU alone / beside (s) | CPU ratio | target met |",
-        "|---|---:|---|---:|---|---:|---:|---:|---|",
+        "| CPU alone / beside (s) | CPU ratio | cores used alone | shared (s) | ratio to sharing "
+        "| target met |",
+        "|---|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---|",
     ]
     for v in ld["jobs"].values():
         la, lb = v.get("load_alone", ["", ""]), v.get("load_beside", ["", ""])
@@ -228,6 +246,7 @@ def load_markdown(ld: dict, command: str) -> list[str]:
         lines.append(
             f"| `{v['command']}` | {v['idle_s']} | {la[0]}-{la[1]} | {v['beside_a_copy_s']} | "
             f"{lb[0]}-{lb[1]} | {v['ratio']} | {cpu} | {v.get('cpu_ratio', '')} | "
+            f"{v.get('cores_used_alone', '')} | {v.get('shared_s', '')} | {v.get('ratio_to_sharing', '')} | "
             f"{'met' if v['met'] else 'not met'} |"
         )
     lines.append("")

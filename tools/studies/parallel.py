@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from typing import TYPE_CHECKING, TypeVar
@@ -41,18 +42,53 @@ def warm_plants(moves: Iterable[tuple[RobotParams, float, float]], dt: float = 1
         Plant(robot, dt).warm_up(lo, hi)
 
 
+#: How often (and how far apart, s) ``free_cores`` reads the kernel's count of running tasks
+RUNNING_SAMPLES, RUNNING_GAP_S = 5, 0.01
+
+
+def running_tasks() -> int:
+    """The kernel's count of tasks running or ready to run, now (``/proc/loadavg``'s fourth field:
+    the instantaneous count the load average is an average of), this process's reading thread
+    included; 0 where the file is not there."""
+    try:
+        with open("/proc/loadavg", encoding="ascii") as f:
+            return int(f.read().split()[3].split("/")[0])
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
+def free_cores() -> int:
+    """The cores this process may use (its affinity mask: ``taskset``, a container's cpuset) that
+    no other task is running on: the mask's size less the other runnable tasks, the median of
+    ``RUNNING_SAMPLES`` reads ``RUNNING_GAP_S`` apart (one read sees a moment), at least 1.  As
+    ``make -l``: a second copy of a sweep, or any other job, leaves this one fewer workers, so
+    the cores are not asked for twice (4 processes on 2 cores, each pool's start-up and memory
+    for nothing); on an idle machine every core of the mask."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    reads = []
+    for k in range(RUNNING_SAMPLES):
+        if k:
+            time.sleep(RUNNING_GAP_S)
+        reads.append(running_tasks())
+    others = max(0, sorted(reads)[len(reads) // 2] - 1)
+    return max(1, min(cores, cores - others))
+
+
 def map_jobs(
     fn: Callable[[T], R],
     jobs: Iterable[T],
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> list[R]:
-    """``[fn(j) for j in jobs]``, on up to ``workers`` processes (default: up to 2 cores).
+    """``[fn(j) for j in jobs]``, on up to ``workers`` processes (default: ``free_cores()``, the
+    cores no other task is running on; a sweep's rows do not depend on the workers).
 
     ``fn`` must be a module-level function (it is pickled to the workers).
     """
     jobs = list(jobs)
-    workers = workers or min(2, os.cpu_count() or 1)
+    if len(jobs) > 1:
+        workers = workers or free_cores()
+    workers = min(workers or 1, max(1, len(jobs)))
     rows: list[R] = []
     if workers > 1 and len(jobs) > 1:
         from sim_backend.physics.plant import cache_snapshot

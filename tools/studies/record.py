@@ -41,7 +41,7 @@ from tools.studies.parallel import map_jobs
 DEFAULT_POSITIONS = 48
 DEFAULT_STEP_COUNTS = round(0.015 * COUNTS_PER_INCH)  # Sec. 6.1: 0.015 in apart = 71 counts
 DEFAULT_RECORD_S = 1.0
-DEFAULT_WORKERS = 2
+DEFAULT_WORKERS = None  # the free cores (``parallel.free_cores``)
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,7 @@ class RecordOptions:
     payload_fraction: float = 0.5
     noise_mm: float = 0.0
     seed: int = 0
-    workers: int = DEFAULT_WORKERS
+    workers: int | None = DEFAULT_WORKERS
 
 
 def robot_for(opts: RecordOptions) -> RobotParams:
@@ -154,7 +154,7 @@ def record_set(
     wafer = payload_runs(opts)
     robots = [with_payload(robot, opts.payload_kg) if w else robot for w in wafer]
     jobs = [(r, opts.preset, s, opts.record_s) for r, s in zip(robots, stops, strict=True)]
-    workers = max(1, min(opts.workers, os.cpu_count() or 1))
+    workers = None if opts.workers is None else max(1, min(opts.workers, os.cpu_count() or 1))
     results = map_jobs(_simulate, jobs, workers, progress)
 
     radius = robot.laser_radius_m
