@@ -195,3 +195,55 @@ def test_answers_read_late_are_late_not_lost_and_a_lost_tpdo_still_counts():
         assert st.extra["tpdo_lost_in_window"] == 1 and state.latch.first is None, (state.latch.first, st)
     finally:
         s.close()
+
+
+def test_a_slow_receive_thread_drains_its_backlog_within_the_wait(monkeypatch):
+    """The host's receive thread is slow (2 ms a TPDO, as one kept from the interpreter by the
+    console's screen) and the line stalls for 12 cycles: after it the answers of the older SYNCs
+    come first.  The wait is for the answer to the SYNC just sent, so the backlog drains within a
+    wait or two and the samples are of the present tick again.  Before, the wait ended at the
+    first TPDO of each drive, the host sent its next SYNC at once, and the backlog never drained:
+    "answered 11 cycles in a row with earlier SYNC(s) unanswered", LOST_FRAMES (the console test
+    at load 23, ``test_deploy.py::test_console_over_a_real_path[can]``)."""
+    import time
+
+    from controller.loop import Mode, Request, new_state
+    from hal.can.link import CanOpenLink
+    from tools.runners.cycle import run_cycle
+
+    quick = CanOpenLink._on_tpdo
+
+    def slow(self, i, pmap):
+        time.sleep(0.002)
+        quick(self, i, pmap)
+
+    monkeypatch.setattr(CanOpenLink, "_on_tpdo", slow)
+    timeout_cycles, stalled = 25, 12
+    cfg = csp_config(controller_config(ROBOT, "original"), 0.010, timeout_cycles)
+    # lock-step: the wait (0.1 s) drains the backlog of 24 TPDOs at 2 ms each, and at 5x that
+    # on a loaded machine within a few cycles
+    s = start_can_emulated(
+        ROBOT, cfg, START, mode="csp", timeout_cycles=timeout_cycles, lost_budget=50, rx_timeout_s=0.1
+    )
+    state = new_state(cfg)
+    tick = 0
+
+    def cycle(request=None):
+        nonlocal tick
+        fb, _ = run_cycle(s.link, state, tick, request, None)
+        tick += 1
+        return fb
+
+    try:
+        cycle(Request.ENABLE)
+        while state.mode is not Mode.IDLE and tick < 30:
+            cycle()
+        assert state.mode is Mode.IDLE, state.latch.first
+        with s.emulator.lock:  # the line stalls
+            for _ in range(stalled):
+                cycle()
+        ages = [max(fb.tick - a.sample_tick for a in fb.axes) for fb in (cycle() for _ in range(30))]
+        assert state.latch.first is None, (state.latch.first, ages, s.link.stats())
+        assert ages[-10:] == [0] * 10, ages
+    finally:
+        s.close()

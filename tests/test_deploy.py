@@ -382,16 +382,13 @@ def test_console_over_a_real_path(path, tmp_path, _pilot_does_not_wait_for_an_id
         r = engine.results[0]
         assert r.stop_counts == STOP and r.amplitude_mm is None and 0.1 < r.completion_s < 1.5
         # after the move, only the runner's own TIMING fault is allowed: a scheduler stall of this
-        # loaded machine (over a second: --lateness-ms 1000), which the runner is right to fault;
-        # on CAN also LOST_FRAMES: its TPDOs are taken by python-can's receive thread, which
-        # waits for the interpreter while the screen and the capture writer hold it (a Modbus
-        # link does its I/O in the loop thread, which ``set_switch_interval`` favours); seen
-        # once in 3 runs at load 20 (docs/console.md)
-        allowed = ("TIMING", "LINK") if kind == "can" else ("TIMING",)
+        # loaded machine (over a second: --lateness-ms 1000), which the runner is right to fault.
+        # On CAN the TPDOs are taken by python-can's receive thread, which waits for the
+        # interpreter while the screen and the capture writer hold it: its answers come late, and
+        # the link reads them late, not lost (before, LOST_FRAMES in 9 of 10 runs at load 14-17
+        # during the move, docs/console.md), so no LINK fault is allowed here either
         fault = engine.fault_text()
-        assert engine.mode is not Mode.FAULT or set(fault[0].split("|")) <= set(allowed), fault
-        if engine.mode is Mode.FAULT and "LINK" in fault[0].split("|"):
-            assert "LOST_FRAMES" in fault[1], fault
+        assert engine.mode is not Mode.FAULT or set(fault[0].split("|")) <= {"TIMING"}, fault
         assert abs(engine.runner.state.hold_rad[1] * engine.cfg.axes[1].counts_per_rad - STOP) < 1e-6
         log = "\n".join(t for _, t in engine.messages)
         assert "does not measure the end effector" in log, log

@@ -877,7 +877,13 @@ class CanOpenLink(DriveLink):
             self._latch(LinkFault.BUS_OFF, f"SYNC not sent: {exc}")
         deadline = t0 + self.rx_timeout_s
         with self._cond:
-            while not all(ax.rx is not None for ax in self._axes):
+            # until every drive has answered this SYNC (none left unanswered), not just sent a
+            # TPDO: after a backlog (a receive thread kept from the interpreter, a stalled line)
+            # the first TPDOs are the older SYNCs' answers, and the one of this SYNC is often a
+            # moment behind them; the wait then reads the freshest sample, and ``behind_in_row``
+            # counts only what is still unanswered at the deadline (an even run of lost TPDOs, a
+            # drive over a cycle late), not a backlog drained within the wait
+            while not all(ax.rx is not None and not ax.pending for ax in self._axes):
                 remaining = deadline - time.perf_counter()
                 if remaining <= 0:
                     break

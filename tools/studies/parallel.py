@@ -43,7 +43,7 @@ def warm_plants(moves: Iterable[tuple[RobotParams, float, float]], dt: float = 1
 
 
 #: How often (and how far apart, s) ``free_cores`` reads the kernel's count of running tasks
-RUNNING_SAMPLES, RUNNING_GAP_S = 5, 0.01
+RUNNING_SAMPLES, RUNNING_GAP_S = 5, 0.002
 
 
 def running_tasks() -> int:
