@@ -149,6 +149,37 @@ def test_a_burst_of_answers_after_a_stall_is_read_late_not_new():
         s.close()
 
 
+class IdleCsp:
+    """A CSP link at 10 ms to the emulated drives in lock-step (TIMEOUT after 25 cycles,
+    ``lost_budget`` 50, as the deployment tests), enabled and at rest: ``cycle()`` runs one tick
+    and returns its feedback."""
+
+    def __init__(self, rx_timeout_s: float) -> None:
+        from controller.loop import Mode, Request, new_state
+
+        cfg = csp_config(controller_config(ROBOT, "original"), 0.010, 25)
+        self.s = start_can_emulated(
+            ROBOT, cfg, START, mode="csp", timeout_cycles=25, lost_budget=50, rx_timeout_s=rx_timeout_s
+        )
+        self.state = new_state(cfg)
+        self.tick = 0
+        try:
+            self.cycle(Request.ENABLE)
+            while self.state.mode is not Mode.IDLE and self.tick < 30:
+                self.cycle()
+            assert self.state.mode is Mode.IDLE, self.state.latch.first
+        except BaseException:
+            self.s.close()
+            raise
+
+    def cycle(self, request=None):
+        from tools.runners.cycle import run_cycle
+
+        fb, _ = run_cycle(self.s.link, self.state, self.tick, request, None)
+        self.tick += 1
+        return fb
+
+
 def test_answers_read_late_are_late_not_lost_and_a_lost_tpdo_still_counts():
     """The answers stall again and again (the emulator holds its lock, as a receive thread kept
     from the interpreter by the console's screen leaves the TPDOs unread, docs/console.md): every
@@ -157,27 +188,12 @@ def test_answers_read_late_are_late_not_lost_and_a_lost_tpdo_still_counts():
     of 7 cycles (140 late answers over both drives) latched LOST_FRAMES over the budget of 50,
     the console test's fault at load 14 (``test_deploy.py::test_console_over_a_real_path[can]``).
     A TPDO the drive never sent still counts, and the link's tallies say which is which."""
-    from controller.loop import Mode, Request, new_state
-    from tools.runners.cycle import run_cycle
+    from controller.loop import Mode
 
-    timeout_cycles, stalled, stalls = 25, 7, 10
-    cfg = csp_config(controller_config(ROBOT, "original"), 0.010, timeout_cycles)
-    s = start_can_emulated(
-        ROBOT, cfg, START, mode="csp", timeout_cycles=timeout_cycles, lost_budget=50, rx_timeout_s=0.03
-    )
-    state = new_state(cfg)
-    tick = 0
-
-    def cycle(request=None):
-        nonlocal tick
-        run_cycle(s.link, state, tick, request, None)
-        tick += 1
-
+    stalled, stalls = 7, 10
+    h = IdleCsp(rx_timeout_s=0.03)
+    s, state, cycle = h.s, h.state, h.cycle
     try:
-        cycle(Request.ENABLE)
-        while state.mode is not Mode.IDLE and tick < 30:
-            cycle()
-        assert state.mode is Mode.IDLE, state.latch.first
         for _ in range(stalls):
             with s.emulator.lock:  # the answers wait
                 for _ in range(stalled):
@@ -207,9 +223,7 @@ def test_a_slow_receive_thread_drains_its_backlog_within_the_wait(monkeypatch):
     at load 23, ``test_deploy.py::test_console_over_a_real_path[can]``)."""
     import time
 
-    from controller.loop import Mode, Request, new_state
     from hal.can.link import CanOpenLink
-    from tools.runners.cycle import run_cycle
 
     quick = CanOpenLink._on_tpdo
 
@@ -218,27 +232,12 @@ def test_a_slow_receive_thread_drains_its_backlog_within_the_wait(monkeypatch):
         quick(self, i, pmap)
 
     monkeypatch.setattr(CanOpenLink, "_on_tpdo", slow)
-    timeout_cycles, stalled = 25, 12
-    cfg = csp_config(controller_config(ROBOT, "original"), 0.010, timeout_cycles)
+    stalled = 12
     # lock-step: the wait (0.1 s) drains the backlog of 24 TPDOs at 2 ms each, and at 5x that
     # on a loaded machine within a few cycles
-    s = start_can_emulated(
-        ROBOT, cfg, START, mode="csp", timeout_cycles=timeout_cycles, lost_budget=50, rx_timeout_s=0.1
-    )
-    state = new_state(cfg)
-    tick = 0
-
-    def cycle(request=None):
-        nonlocal tick
-        fb, _ = run_cycle(s.link, state, tick, request, None)
-        tick += 1
-        return fb
-
+    h = IdleCsp(rx_timeout_s=0.1)
+    s, state, cycle = h.s, h.state, h.cycle
     try:
-        cycle(Request.ENABLE)
-        while state.mode is not Mode.IDLE and tick < 30:
-            cycle()
-        assert state.mode is Mode.IDLE, state.latch.first
         with s.emulator.lock:  # the line stalls
             for _ in range(stalled):
                 cycle()
