@@ -21,7 +21,9 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", type=Path, default=None, metavar="PNG", help="write the plot")
     p.add_argument("--positions", type=int, default=4, help="arm positions per point (default 4)")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
+    p.add_argument(
+        "--workers", type=int, default=None, help="processes (default: the cores no other task is running on)"
+    )
     p.set_defaults(func=run)
 
 
