@@ -27,6 +27,18 @@ coefficient its own quadratic trend and its own sinusoid, one period) with the n
 known: per draw the period's relative standard deviation at the bound, then its median and the
 mean over the draws of P(|error| > 3 %) for an unbiased Gaussian estimate of that sd (an
 efficient estimator's rate of missing the issue's 3 % on such sets; a real one does worse).
+
+``python -m tools.studies.tooth_power beside SEED [SEED ...]``: why tooth engagement is missed beside
+dry friction. For each seed, the independent tooth + friction set and the
+same draws with the friction's share set to 0 (every other number drawn alike); the reference is
+the friction model fitted on the training runs (``extensions.fit_model``) where there is
+friction, Eq. (5) where not. Per set, the held-out arrival test (``gain.paired_sq_test``, what
+``diagnose`` decides by) of the quadratic-trend map against: the map with the period searched
+leave-one-out (``gain.arrival_loo``, what ``diagnose`` compares), the same map at the true period,
+and an oracle that knows the true modulation, period and phase (each left-out run's arrival the
+others' mean demodulated, times its own 1 + m sin); and a forecast-encompassing t (the paired t
+on each run's sum of (y - yhat_trend) (yhat_sinusoid - yhat_trend), not adopted: see
+docs/diagnosis.md).
 """
 
 from __future__ import annotations
@@ -36,6 +48,7 @@ import math
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -91,6 +104,9 @@ def run(case: str, base_seed: int, n: int, out_path: str, runs_override: int | N
                 "sse_no": sse(y_no),
                 "sse_yes": sse(y_yes),
                 "sse_fit": sse(y_fit),
+                # each run's sum of (y - yhat_no) (yhat_yes - yhat_no): the forecast-encompassing
+                # statistic (``encompassing``)
+                "cross": [float(v) for v in np.sum((y - y_no) * (y_yes - y_no), axis=(1, 2))],
                 "period": float(np.median(periods)) if periods else None,
                 "true_period": truth.effects.get("tooth_engagement", {}).get("period_counts"),
                 "s": round(time.perf_counter() - t0, 1),
@@ -114,6 +130,18 @@ def both_tests(row: dict[str, Any]) -> dict[str, float]:
     }
 
 
+def encompassing(cross: Sequence[float]) -> tuple[float, float, float]:
+    """(t, one-sided p, p with t / sqrt(2)) of the paired t test on each run's
+    c_i = sum (y - yhat_no) (yhat_yes - yhat_no) (Harvey, Leybourne and Newbold's forecast
+    encompassing). Its mean is 0 when the sinusoid adds nothing, but the leave-one-out maps make
+    c_i and c_j share the product of runs i and j's scatter (run j is in run i's map and i in
+    j's): with the near-symmetric weights of a least-squares map the variance of sum c_i is about
+    twice what the t test assumes, hence the second p at t / sqrt(2)."""
+    c = np.asarray(cross, dtype=float)
+    t = float(c.mean() / (c.std(ddof=1) / math.sqrt(c.size)))
+    return t, float(stats.t.sf(t, c.size - 1)), float(stats.t.sf(t / math.sqrt(2), c.size - 1))
+
+
 def upper_bound(k: int, n: int, conf: float = 0.95) -> float:
     """One-sided Clopper-Pearson upper bound of a rate seen k times in n."""
     return 1.0 if k >= n else float(stats.beta.ppf(conf, k + 1, n - k))
@@ -129,17 +157,19 @@ def table(paths: list[str]) -> str:
 
     rows = [json.loads(ln) for p in paths for ln in Path(p).read_text(encoding="utf-8").splitlines() if ln]
     lines = [
-        "| case | seed | runs | screening p | t_log p | t_sq p | wilcoxon p | gain | period error |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| case | seed | runs | screening p | t_log p | t_sq p | wilcoxon p | gain | period error "
+        "| encompassing p at t / sqrt 2 (rows that carry it) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     named: dict[str, dict[str, int]] = {}
     for r in rows:
         t = both_tests(r)
         err = r["period"] / r["true_period"] - 1 if r.get("period") and r.get("true_period") else None
+        enc = f" {encompassing(r['cross'])[2]:.3g} |" if "cross" in r else ""
         lines.append(
             f"| {r['case']} | {r['seed']} | {r['runs']} | {r['screen_p']:.3g} | {t['t_log']:.3g} | "
             f"{t['t_sq']:.3g} | {t['wilcoxon']:.3g} | {t['gain']:.3f} | "
-            f"{'—' if err is None else f'{100 * err:+.1f} %'} |"
+            f"{'—' if err is None else f'{100 * err:+.1f} %'} |{enc}"
         )
         c = named.setdefault(r["case"], {"sets": 0, "t_log": 0, "t_sq": 0, "wilcoxon": 0, "period": 0})
         c["sets"] += 1
@@ -244,12 +274,94 @@ def bound(runs: int, draws: int, seed: int) -> str:
     return "\n".join(lines)
 
 
+BESIDE_HEAD = (
+    "| seed | runs | m | friction | p searched (gain) | p true period (gain) | p oracle (gain) "
+    "| encompassing t (p; p at t / sqrt 2) |\n|---|---|---|---|---|---|---|---|"
+)
+
+
+def beside(seeds: list[int]) -> str:
+    """The table of ``beside`` (see the module doc)."""
+    from tools.studies.bench_diagnosis import load_independent
+
+    mod = load_independent()
+    if mod is None:
+        raise SystemExit("the independent plant (tests/independent_plant.py) is absent")
+    lines = [BESIDE_HEAD]
+    for seed in seeds:
+        for with_friction in (True, False):
+            lines.append(_beside_row(mod, seed, with_friction))
+            print(lines[-1], file=sys.stderr)
+    return "\n".join(lines)
+
+
+def _beside_row(mod: Any, seed: int, with_friction: bool) -> str:
+    from sim_backend.analysis.diagnosis import extensions, gain
+    from sim_backend.analysis.identify import identify, stack_y
+    from sim_backend.measurement import read_set
+
+    drawn = mod.draw_effect
+
+    def draw(effect: str, rng: np.random.Generator) -> dict[str, Any]:
+        d: dict[str, Any] = drawn(effect, rng)
+        if effect == "coulomb_friction" and not with_friction:
+            d["share"] = (0.0, 0.0)
+        return d
+
+    mod.draw_effect = draw
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            folder = Path(tmp) / "set"
+            truth = mod.make_set(folder, seed, ("tooth_engagement", "coulomb_friction"))
+            base = identify(read_set(folder))
+    finally:
+        mod.draw_effect = drawn
+    tooth = truth.effects["tooth_engagement"]
+    ref = extensions.baseline_model(base)
+    if with_friction:
+        ref = extensions.fit_model(base, ref.spec.with_effect("coulomb_friction", {}), ref)
+    runs = sorted(base.train + base.test, key=lambda r: (r.stop_counts, r.run))
+    y, _ = stack_y(runs)
+    stops = np.array([r.stop_counts for r in runs], dtype=float)
+    period = float(tooth["period_counts"])
+    scale = 1 + tooth["modulation"] * np.sin(2 * math.pi * stops / period + tooth["phase_rad"])
+    lin, _ = gain.fitted_arrival(base, ref, runs)
+    y_no, _ = gain.arrival_loo(base, ref, runs, False, None)
+    y_yes, _ = gain.arrival_loo(base, ref, runs, True, None)
+    searched = gain.best_period
+    gain.best_period = lambda *a, **k: period
+    try:
+        y_true, _ = gain.arrival_loo(base, ref, runs, True, None)
+    finally:
+        gain.best_period = searched
+    s = ref.spec.n_states
+    pred = lin.copy()
+    for i in range(len(runs)):
+        keep = np.arange(len(runs)) != i
+        pred[i, :s] = np.mean(lin[keep, :s] / scale[keep, None], axis=0) * scale[i]
+    y_oracle = extensions.simulate(base, ref, runs, pred)
+    cells = []
+    for yhat in (y_yes, y_true, y_oracle):
+        c = gain.compare("tooth_engagement", base, ref, ref, y_no, yhat, gain.METRIC_ARRIVAL, runs)
+        cells.append(f"{c.p_value:.2g} ({c.relative_improvement:.3f})")
+    e = y - gain.bounded(y_no)[0]
+    cross = np.sum(e * (gain.bounded(y_yes)[0] - gain.bounded(y_no)[0]), axis=(1, 2))
+    t, p_enc, p_half = encompassing(cross)
+    return (
+        f"| {seed} | {len(runs)} | {tooth['modulation']:.3f} | {'yes' if with_friction else 'no'} | "
+        f"{' | '.join(cells)} | {t:.2f} ({p_enc:.2g}; {p_half:.2g}) |"
+    )
+
+
 def main(argv: list[str]) -> int:
     if len(argv) in (5, 6) and argv[0] == "run":
         run(argv[1], int(argv[2]), int(argv[3]), argv[4], int(argv[5]) if len(argv) == 6 else None)
         return 0
     if len(argv) == 4 and argv[0] in ("bound", "coverage"):
         print((bound if argv[0] == "bound" else coverage)(int(argv[1]), int(argv[2]), int(argv[3])))
+        return 0
+    if len(argv) >= 2 and argv[0] == "beside":
+        print(beside([int(a) for a in argv[1:]]))
         return 0
     if len(argv) >= 2 and argv[0] == "table":
         print(table(argv[1:]))
