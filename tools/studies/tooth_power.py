@@ -158,14 +158,17 @@ def table(paths: list[str]) -> str:
     rows = [json.loads(ln) for p in paths for ln in Path(p).read_text(encoding="utf-8").splitlines() if ln]
     lines = [
         "| case | seed | runs | screening p | t_log p | t_sq p | wilcoxon p | gain | period error "
-        "| encompassing p at t / sqrt 2 (rows that carry it) |",
+        "| encompassing p; at t / sqrt 2 (rows that carry it) |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     named: dict[str, dict[str, int]] = {}
     for r in rows:
         t = both_tests(r)
         err = r["period"] / r["true_period"] - 1 if r.get("period") and r.get("true_period") else None
-        enc = f" {encompassing(r['cross'])[2]:.3g} |" if "cross" in r else ""
+        enc = ""
+        if "cross" in r:
+            _, p_enc, p_half = encompassing(r["cross"])
+            enc = f" {p_enc:.3g}; {p_half:.3g} |"
         lines.append(
             f"| {r['case']} | {r['seed']} | {r['runs']} | {r['screen_p']:.3g} | {t['t_log']:.3g} | "
             f"{t['t_sq']:.3g} | {t['wilcoxon']:.3g} | {t['gain']:.3f} | "
