@@ -147,3 +147,102 @@ def test_a_burst_of_answers_after_a_stall_is_read_late_not_new():
         assert state.mode is Mode.IDLE and first is None, (first, ages, s.link.stats())
     finally:
         s.close()
+
+
+class IdleCsp:
+    """A CSP link at 10 ms to the emulated drives in lock-step (TIMEOUT after 25 cycles,
+    ``lost_budget`` 50, as the deployment tests), enabled and at rest: ``cycle()`` runs one tick
+    and returns its feedback."""
+
+    def __init__(self, rx_timeout_s: float) -> None:
+        from controller.loop import Mode, Request, new_state
+
+        cfg = csp_config(controller_config(ROBOT, "original"), 0.010, 25)
+        self.s = start_can_emulated(
+            ROBOT, cfg, START, mode="csp", timeout_cycles=25, lost_budget=50, rx_timeout_s=rx_timeout_s
+        )
+        self.state = new_state(cfg)
+        self.tick = 0
+        try:
+            self.cycle(Request.ENABLE)
+            while self.state.mode is not Mode.IDLE and self.tick < 30:
+                self.cycle()
+            assert self.state.mode is Mode.IDLE, self.state.latch.first
+        except BaseException:
+            self.s.close()
+            raise
+
+    def cycle(self, request=None):
+        from tools.runners.cycle import run_cycle
+
+        fb, _ = run_cycle(self.s.link, self.state, self.tick, request, None)
+        self.tick += 1
+        return fb
+
+
+def test_answers_read_late_are_late_not_lost_and_a_lost_tpdo_still_counts():
+    """The answers stall again and again (the emulator holds its lock, as a receive thread kept
+    from the interpreter by the console's screen leaves the TPDOs unread, docs/console.md): every
+    TPDO comes, late, and answers the SYNC it was sent for, so none counts against
+    ``lost_budget``. Before, an answer later than the next SYNC counted as lost: these 10 stalls
+    of 7 cycles (140 late answers over both drives) latched LOST_FRAMES over the budget of 50,
+    the console test's fault at load 14 (``test_deploy.py::test_console_over_a_real_path[can]``).
+    A TPDO the drive never sent still counts, and the link's tallies say which is which."""
+    from controller.loop import Mode
+
+    stalled, stalls = 7, 10
+    h = IdleCsp(rx_timeout_s=0.03)
+    s, state, cycle = h.s, h.state, h.cycle
+    try:
+        for _ in range(stalls):
+            with s.emulator.lock:  # the answers wait
+                for _ in range(stalled):
+                    cycle()
+            for _ in range(5):
+                cycle()
+        st = s.link.stats()
+        assert state.mode is Mode.IDLE and state.latch.first is None, (state.latch.first, st)
+        assert st.extra["tpdo_lost_in_window"] == 0, st
+        assert st.extra["tpdo_late"] >= 2 * stalls * stalled, st
+        s.emulator.drop_tpdos("T", 1)  # one the drive never sends
+        for _ in range(5):
+            cycle()
+        st = s.link.stats()
+        assert st.extra["tpdo_lost_in_window"] == 1 and state.latch.first is None, (state.latch.first, st)
+    finally:
+        s.close()
+
+
+def test_a_slow_receive_thread_drains_its_backlog_within_the_wait(monkeypatch):
+    """The host's receive thread is slow (2 ms a TPDO, as one kept from the interpreter by the
+    console's screen) and the line stalls for 12 cycles: after it the answers of the older SYNCs
+    come first.  The wait is for the answer to the SYNC just sent, so the backlog drains within a
+    wait or two and the samples are of the present tick again.  Before, the wait ended at the
+    first TPDO of each drive, the host sent its next SYNC at once, and the backlog never drained:
+    "answered 11 cycles in a row with earlier SYNC(s) unanswered", LOST_FRAMES (the console test
+    at load 23, ``test_deploy.py::test_console_over_a_real_path[can]``)."""
+    import time
+
+    from hal.can.link import CanOpenLink
+
+    quick = CanOpenLink._on_tpdo
+
+    def slow(self, i, pmap):
+        time.sleep(0.002)
+        quick(self, i, pmap)
+
+    monkeypatch.setattr(CanOpenLink, "_on_tpdo", slow)
+    stalled = 12
+    # lock-step: the wait (0.1 s) drains the backlog of 24 TPDOs at 2 ms each, and at 5x that
+    # on a loaded machine within a few cycles
+    h = IdleCsp(rx_timeout_s=0.1)
+    s, state, cycle = h.s, h.state, h.cycle
+    try:
+        with s.emulator.lock:  # the line stalls
+            for _ in range(stalled):
+                cycle()
+        ages = [max(fb.tick - a.sample_tick for a in fb.axes) for fb in (cycle() for _ in range(30))]
+        assert state.latch.first is None, (state.latch.first, ages, s.link.stats())
+        assert ages[-10:] == [0] * 10, ages
+    finally:
+        s.close()
