@@ -18,6 +18,11 @@ measurement set, by model comparison:
 5. The combined extension of all findings is compared with the baseline: its gain is reported.
 
 A finding stands only when its comparison is significant (``gain.ALPHA_GAIN``, ``gain.MIN_GAIN``).
+Where the single split leaves a comparison of steps 3 and 5's backward elimination open
+(``gain.undecided``: p <= ``gain.P_ROTATE`` with a gain of at least half the floor), the
+held-out quarter is rotated (``gain.Rotation``): both models refitted on each other quarter's
+complement, every run held out once, one paired test over all runs; a finding so decided has
+its combined gain over all runs too.
 """
 
 from __future__ import annotations
@@ -43,9 +48,13 @@ from sim_backend.analysis.diagnosis.gain import (
     METRIC_ARRIVAL,
     METRIC_DYNAMICS,
     MIN_GAIN,
+    TEST_ROTATED,
+    Rotation,
+    SingleSplit,
     arrival_loo,
     compare,
     fitted_arrival,
+    undecided,
 )
 from sim_backend.analysis.diagnosis.results import (
     EFFECTS,
@@ -90,7 +99,8 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
     ref = baseline_model(base)
     base_fm = ref
     lin_ref, y_ref = fitted_arrival(base, ref, base.test)
-    y_base_dyn = y_ref
+    y_base_dyn, lin_base_dyn = y_ref, lin_ref
+    rot = Rotation(base)
     comparisons: list[Comparison] = []
     accepted: dict[str, Comparison] = {}
     candidates = {e: stats[e] for e in DYNAMICS_EFFECTS if stats[e].nominated}
@@ -103,6 +113,8 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
             except (ValueError, ArithmeticError, np.linalg.LinAlgError):  # a fit that failed: not tried
                 continue
             c = compare(effect, base, ref, fm, y_ref, y_ext, METRIC_DYNAMICS)
+            if _plausible(effect, fm, modes):
+                c = _decided(rot, c, ref, fm, (y_ref, y_ext, lin_ref, lin_ext))
             comparisons.append(c)
             tried[effect] = (c, fm, y_ext, lin_ext)
         good = [e for e, (c, fm, _, _) in tried.items() if c.significant and _plausible(e, fm, modes)]
@@ -121,7 +133,7 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
             and e in tried
             and (tried[e][0].relative_improvement > 0.5 * MIN_GAIN or {e, best} <= NONLINEAR_EFFECTS)
         }
-    ref, y_ref = _prune(base, accepted, comparisons, ref, y_ref)
+    ref, y_ref, lin_ref = _prune(base, rot, accepted, comparisons, ref, y_ref, lin_ref)
     heavier = ref.spec.heavier_runs
 
     # --- tooth engagement: arrival predicted from stop position, with and without the sinusoid
@@ -156,6 +168,13 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
         period = 0.0
         y_b, y_e, metric, eval_runs = y_base_dyn, y_ref, METRIC_DYNAMICS, base.test
     combined = compare("combined", base, base_fm, ref, y_b, y_e, metric, eval_runs)
+    if metric == METRIC_DYNAMICS and any(c.test == TEST_ROTATED for c in accepted.values()):
+        # a finding the rotation decided: the combined gain over every run too
+        rotated = rot.compare("combined", base_fm, ref, (y_b, y_e, lin_base_dyn, lin_ref))
+        if rotated is not None:
+            combined = rotated
+            eval_runs = rot.runs
+            y_b, y_e = rot.predictions(base_fm, ref, (y_b, y_e, lin_base_dyn, lin_ref))  # cached
     ext_params = dict(ref.params)
     if period:
         ext_params["tooth_period_counts"] = period
@@ -175,38 +194,62 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
     )
 
 
+def _decided(
+    rot: Rotation,
+    c: Comparison,
+    ref: FittedModel,
+    ext: FittedModel,
+    single: SingleSplit,
+) -> Comparison:
+    """``c``, or where the single split leaves it open (``gain.undecided``) the rotated
+    comparison over every run (``gain.Rotation``) with the single split's p kept beside it."""
+    if not undecided(c):
+        return c
+    rotated = rot.compare(c.effect, ref, ext, single)
+    return c if rotated is None else _with_single_p(rotated, c.p_value)
+
+
+def _with_single_p(c: Comparison, p: float) -> Comparison:
+    from dataclasses import replace
+
+    return replace(c, single_split_p=p)
+
+
 def _prune(
     base: Identification,
+    rot: Rotation,
     accepted: dict[str, Comparison],
     comparisons: list[Comparison],
     ref: FittedModel,
     y_ref: np.ndarray,
-) -> tuple[FittedModel, np.ndarray]:
+    lin_ref: np.ndarray,
+) -> tuple[FittedModel, np.ndarray, np.ndarray]:
     """Backward elimination: with two or more effects accepted, each must still lower the held-out
     error of the model that has all the others (an extra mode taken first can explain what a
     named effect accepted after it explains better). The effect whose removal costs least is
     dropped while its comparison is not significant; each one kept carries the comparison of the
     full model against the full model without it."""
     while len(accepted) >= 2:
-        tried: dict[str, tuple[Comparison, FittedModel, np.ndarray]] = {}
+        tried: dict[str, tuple[Comparison, FittedModel, np.ndarray, np.ndarray]] = {}
         for effect in accepted:
             try:
                 fm = fit_model(base, ref.spec.without(effect), ref)
-                _, y_wo = fitted_arrival(base, fm, base.test)
+                lin_wo, y_wo = fitted_arrival(base, fm, base.test)
             except (ValueError, ArithmeticError, np.linalg.LinAlgError):  # a fit that failed: not tried
                 continue
             c = compare(effect, base, fm, ref, y_wo, y_ref, METRIC_DYNAMICS)
+            c = _decided(rot, c, fm, ref, (y_wo, y_ref, lin_wo, lin_ref))
             comparisons.append(c)
-            tried[effect] = (c, fm, y_wo)
-        weak = [e for e, (c, _, _) in tried.items() if not c.significant]
+            tried[effect] = (c, fm, y_wo, lin_wo)
+        weak = [e for e, (c, _, _, _) in tried.items() if not c.significant]
         if not weak:
-            for e, (c, _, _) in tried.items():
+            for e, (c, _, _, _) in tried.items():
                 accepted[e] = c
             break
         drop = min(weak, key=lambda e: tried[e][0].relative_improvement)
         del accepted[drop]
-        _, ref, y_ref = tried[drop]
-    return ref, y_ref
+        _, ref, y_ref, lin_ref = tried[drop]
+    return ref, y_ref, lin_ref
 
 
 def jackknife_se(estimates: list[float]) -> float:
@@ -285,6 +328,8 @@ def _evidence(effect: str, c: Comparison, st: Statistic) -> str:
         f"({100 * c.relative_improvement:.1f} % better; {c.test}: t = {c.statistic:.2f}, "
         f"p = {c.p_value:.2g} <= {ALPHA_GAIN:g})"
     )
+    if c.single_split_p is not None:
+        text += f" (the single split's held-out runs had left it open at p = {c.single_split_p:.2g})"
     if moved:
         text += f"; adding it moves {moved}"
     return f"{text}; {screen}"

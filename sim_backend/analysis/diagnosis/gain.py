@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 from scipy import linalg, stats
@@ -39,15 +40,27 @@ from sim_backend.analysis.diagnosis.checks import best_period
 from sim_backend.analysis.diagnosis.extensions import (
     DIVERGED_RAD,
     FittedModel,
+    ModelSpec,
     arrival_states,
     baseline_model,
+    fit_linear,
+    fit_model,
     gain_columns,
+    is_stable,
     linear_basis,
     linear_model,
     simulate,
 )
 from sim_backend.analysis.diagnosis.results import Comparison
-from sim_backend.analysis.identify import DecayRun, Identification, solve_x0, stack_y
+from sim_backend.analysis.identify import (
+    DecayRun,
+    Identification,
+    eq5_model,
+    fit_projected,
+    solve_x0,
+    stack_y,
+)
+from sim_backend.physics.arm import BeltParams
 
 ALPHA_GAIN = 0.01
 # An effect size floor for the held-out RMS: 20x what the extra freedom of a wrong extension
@@ -65,6 +78,18 @@ TEST = "one-sided paired t test over held-out runs on ln(RMS_reference / RMS_ext
 # independent tooth set) whatever the effect; the differences of squared errors add up to the
 # pooled drop that the gain reports (a Diebold-Mariano test of equal predictive accuracy).
 TEST_ARRIVAL = "one-sided paired t test over held-out runs on RMS_reference^2 - RMS_extended^2"
+# The rotated test (``Rotation``): where the single split leaves a comparison open -- not
+# significant, but p <= P_ROTATE with the held-out error lowered -- the held-out quarter is
+# rotated: FOLDS folds in stop order (the single split's held-out runs are one of them), both
+# models refitted on the other folds, and one paired test over every run, each held out once.
+# On 24-32-run sets the single split holds out 6-8 runs: a cubic term on top of dry friction at
+# its gain ceiling (0.05-0.17) came out at p 0.010-0.04 there (docs/diagnosis.md).
+FOLDS = 4
+P_ROTATE = 0.2
+TEST_ROTATED = (
+    f"one-sided paired t test over all runs, each held out once ({FOLDS}-fold rotation, both models "
+    "refitted on the other folds), on ln(RMS_reference / RMS_extended)"
+)
 METRIC_DYNAMICS = (
     "RMS error (rad) of held-out runs, both channels, dynamics frozen from the training runs and "
     "each held-out run's own arrival state and offsets fitted"
@@ -335,3 +360,120 @@ def compare(
         diverged_runs=diverged,
         rms_signal=rms_s,
     )
+
+
+def undecided(c: Comparison) -> bool:
+    """Whether the single split leaves ``c`` open: not significant, yet p <= P_ROTATE with the
+    held-out error lowered by at least half of MIN_GAIN and no held-out run diverged (the
+    rotation decides it). A gain under half the floor is not rotated (cost: an extra mode on top
+    of friction + cubic at a gain of 0.001, p 0.004, cost 12 s of fold fits on a 24-run set and
+    gained 0.001 over all runs)."""
+    return (
+        not c.significant
+        and c.p_value <= P_ROTATE
+        and c.relative_improvement >= 0.5 * MIN_GAIN
+        and not c.diverged_runs
+        and c.test == TEST
+    )
+
+
+# The single split's part of a rotated comparison: (reference predictions, extended predictions,
+# reference coefficients, extended coefficients) of its held-out runs, in stop order.
+SingleSplit = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+class Rotation:
+    """The held-out quarter rotated over a set: FOLDS folds of the runs in stop order (run i in
+    fold i mod FOLDS), so that every run is held out once. A fold's training runs are the other
+    folds'; Eq. (5) is refitted there (``fold_base``) and so is every model compared
+    (``held_out``: each fitted once per fold and cached by its spec, started from its fit on the
+    single split's training runs and, for a nonlinear model, from every run's coefficients under
+    it). The fold the single split holds out (``split_runs``: i mod 4 == 2) is that split itself:
+    its predictions are reused, not refitted."""
+
+    def __init__(self, base: Identification, folds: int = FOLDS) -> None:
+        self.base = base
+        self.runs = sorted(base.train + base.test, key=lambda r: (r.stop_counts, r.run))
+        self.folds = [[i for i in range(len(self.runs)) if i % folds == j] for j in range(folds)]
+        held = [r.run for r in base.test]
+        self.single = next(
+            (j for j, f in enumerate(self.folds) if [self.runs[i].run for i in f] == held), None
+        )
+        self._bases: dict[int, Identification] = {}
+        self._fits: dict[tuple[int, ModelSpec], tuple[FittedModel, np.ndarray, np.ndarray]] = {}
+
+    def fold_base(self, j: int) -> Identification:
+        """The identification of fold ``j``: Eq. (5) fitted (variable projection, as ``identify``,
+        from the single split's belts) on the runs of the other folds; fold ``j`` held out."""
+        if j not in self._bases:
+            test = [self.runs[i] for i in self.folds[j]]
+            held = set(self.folds[j])
+            train = [r for i, r in enumerate(self.runs) if i not in held]
+            b = self.base.belts
+            fit = fit_projected(
+                train,
+                eq5_model([self.base.geometry] * len(train), train),
+                np.log([b.c1, b.c2, b.k1, b.k2]),
+                self.base.dt,
+            )
+            belts = BeltParams(*[float(v) for v in np.exp(fit.theta)])
+            self._bases[j] = replace(self.base, belts=belts, train=train, test=test, lin_train=fit.lin)
+        return self._bases[j]
+
+    def held_out(
+        self, j: int, full: FittedModel, lin_test: np.ndarray, starts: Sequence[np.ndarray] = ()
+    ) -> tuple[FittedModel, np.ndarray, np.ndarray]:
+        """(model fitted on fold ``j``'s training runs, its held-out runs' coefficients, their
+        predictions) for ``full``'s spec; ``lin_test``: the single split's held-out coefficients
+        under ``full`` (with ``full.lin_train``, every run's start for a nonlinear fold fit)."""
+        key = (j, full.spec)
+        if key not in self._fits:
+            b = self.fold_base(j)
+            spec = full.spec
+            if spec == ModelSpec():
+                fm = baseline_model(b)
+            elif not spec.nonlinear:
+                fm = fit_linear(b, spec, full)
+                if not is_stable(b, fm):
+                    raise ValueError(f"the {'+'.join(spec.effects)} model of fold {j} is unstable")
+            else:
+                coef = {r.run: c for r, c in zip(self.base.train, full.lin_train, strict=True)}
+                coef |= {r.run: c for r, c in zip(self.base.test, lin_test, strict=True)}
+                start = replace(full, lin_train=np.array([coef[r.run] for r in b.train]))
+                fm = fit_model(b, spec, start)
+            lin, y = fitted_arrival(b, fm, b.test, starts)
+            self._fits[key] = (fm, lin, y)
+        return self._fits[key]
+
+    def predictions(
+        self, ref: FittedModel, ext: FittedModel, single: SingleSplit
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Every run's held-out predictions (runs in stop order) under ``ref`` and ``ext``, each
+        from the fold that holds it out; ``single`` is the single split's fold. Raises where a
+        fold's fit fails."""
+        y_r0, y_e0, lin_r0, lin_e0 = single
+        y_r = np.zeros((len(self.runs), *y_r0.shape[1:]))
+        y_e = np.zeros_like(y_r)
+        for j, fold in enumerate(self.folds):
+            if j == self.single:
+                y_r[fold], y_e[fold] = y_r0, y_e0
+                continue
+            _, lin_r, y_r[fold] = self.held_out(j, ref, lin_r0)
+            _, _, y_e[fold] = self.held_out(j, ext, lin_e0, (lin_r,))
+        return y_r, y_e
+
+    def compare(
+        self,
+        effect: str,
+        ref: FittedModel,
+        ext: FittedModel,
+        single: SingleSplit,
+    ) -> Comparison | None:
+        """The rotated comparison of ``ext`` against ``ref`` over every run, each held out once
+        (``predictions``), or None where a fold's fit failed."""
+        try:
+            y_r, y_e = self.predictions(ref, ext, single)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError):  # a fold's fit failed: undecided
+            return None
+        c = compare(effect, self.base, ref, ext, y_r, y_e, METRIC_DYNAMICS, self.runs)
+        return replace(c, test=TEST_ROTATED)

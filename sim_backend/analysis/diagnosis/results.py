@@ -56,6 +56,7 @@ class Comparison:
     params: Mapping[str, Any] = field(default_factory=dict)  # fitted parameters of the extension
     diverged_runs: tuple[int, ...] = ()  # held-out runs the extended model's simulation lost
     rms_signal: float = 0.0  # rad, the held-out runs' motion about each run's mean (both channels)
+    single_split_p: float | None = None  # where the rotated test decided: the single split's p
 
     @property
     def signal_share(self) -> float:
