@@ -363,14 +363,16 @@ def compare(
 
 
 def undecided(c: Comparison) -> bool:
-    """Whether the single split leaves ``c`` open: not significant, yet p <= P_ROTATE with the
-    held-out error lowered by at least half of MIN_GAIN and no held-out run diverged (the
-    rotation decides it). A gain under half the floor is not rotated (cost: an extra mode on top
-    of friction + cubic at a gain of 0.001, p 0.004, cost 12 s of fold fits on a 24-run set and
-    gained 0.001 over all runs)."""
+    """Whether the single split leaves ``c`` open for want of held-out runs: ALPHA_GAIN < p <=
+    P_ROTATE with the held-out error lowered by at least half of MIN_GAIN, and no held-out run
+    diverged (the rotation decides it). The rotation is for the test's power, not for the effect
+    size: a gain under half the floor, or under the floor at p <= ALPHA_GAIN, is not rotated (a
+    cubic term at a gain of 0.01, p 0.005, on a 48-run payload set: -0.012 over all runs; an extra
+    mode on top of friction + cubic at 0.001, p 0.004, 24 runs: 0.001 over all runs, for 12 s of
+    fold fits)."""
     return (
         not c.significant
-        and c.p_value <= P_ROTATE
+        and ALPHA_GAIN < c.p_value <= P_ROTATE
         and c.relative_improvement >= 0.5 * MIN_GAIN
         and not c.diverged_runs
         and c.test == TEST
