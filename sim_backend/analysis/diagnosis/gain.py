@@ -432,6 +432,8 @@ class Rotation:
         if key not in self._fits:
             b = self.fold_base(j)
             spec = full.spec
+            coef = {r.run: c for r, c in zip(self.base.train, full.lin_train, strict=True)}
+            coef |= {r.run: c for r, c in zip(self.base.test, lin_test, strict=True)}
             if spec == ModelSpec():
                 fm = baseline_model(b)
             elif not spec.nonlinear:
@@ -439,11 +441,15 @@ class Rotation:
                 if not is_stable(b, fm):
                     raise ValueError(f"the {'+'.join(spec.effects)} model of fold {j} is unstable")
             else:
-                coef = {r.run: c for r, c in zip(self.base.train, full.lin_train, strict=True)}
-                coef |= {r.run: c for r, c in zip(self.base.test, lin_test, strict=True)}
                 start = replace(full, lin_train=np.array([coef[r.run] for r in b.train]))
                 fm = fit_model(b, spec, start)
-            lin, y = fitted_arrival(b, fm, b.test, starts)
+            # The fold's runs start their arrival fits from their coefficients under the single
+            # split's fit of the same model too (they were its training runs): from the other
+            # starts one run of independent friction + cubic set 2060559021 was left at 25.9 urad
+            # under dry friction (4.9 under the cubic model), and its log ratio alone held the
+            # rotated p at 0.039 where every other run but one favoured the cubic term.
+            own = np.array([coef[r.run] for r in b.test])
+            lin, y = fitted_arrival(b, fm, b.test, (*starts, own))
             self._fits[key] = (fm, lin, y)
         return self._fits[key]
 
