@@ -25,6 +25,11 @@ d_i = ln(e_ref,i / e_ext,i); a finding needs p <= ALPHA_GAIN and a relative impr
 pooled held-out RMS of at least MIN_GAIN (an effect size: a model with more freedom always fits a
 little better), and an error removed of at least MIN_SIGNAL_SHARE of the held-out motion's RMS
 (nothing is found where the reference model is already exact to a few parts in 1e5).
+
+The rotated test (``Rotation``, used where ``undecided``): on the dynamics metric the single split
+holds out every fourth run; where its p is in (ALPHA_GAIN, P_ROTATE] the held-out quarter is
+rotated over FOLDS folds, both models refitted on each fold's complement, and the same test runs
+over every run of the set, each held out once (docs/diagnosis.md, "The rotated held-out test").
 """
 
 from __future__ import annotations
