@@ -52,12 +52,16 @@ def test_every_run_is_held_out_once_and_the_single_split_is_a_fold(tmp_path):
     c = rot.compare("payload_change", ref, fm, (y_r, y_e, lin_r, lin_e))
     assert c is not None, f"seed {seed}"
     assert list(c.runs) == [r.run for r in rot.runs] and c.test == gain.TEST_ROTATED, f"seed {seed}"
-    err_r, err_e = dict(zip(c.runs, c.err_reference)), dict(zip(c.runs, c.err_extended))
+    err_r = dict(zip(c.runs, c.err_reference, strict=True))
+    err_e = dict(zip(c.runs, c.err_extended, strict=True))
     for run, er, ee in zip(single.runs, single.err_reference, single.err_extended, strict=True):
         assert err_r[run] == er and err_e[run] == ee, f"seed {seed}, run {run}"
-    # the fold fits are cached: asked again, the same predictions
-    again = rot.predictions(ref, fm, (y_r, y_e, lin_r, lin_e))
-    assert np.array_equal(again[1], rot.predictions(ref, fm, (y_r, y_e, lin_r, lin_e))[1]), f"seed {seed}"
+    # the other folds are refitted: Eq. (5) and the payload model once each per fold (cached)
+    others = [j for j in range(len(rot.folds)) if j != rot.single]
+    assert set(rot._fits) == {(j, s) for j in others for s in (ref.spec, fm.spec)}, f"seed {seed}"
+    for j in others:
+        assert rot.fold_base(j).belts != base.belts, f"seed {seed}, fold {j}"
+        assert not np.array_equal(rot._fits[(j, fm.spec)][0].theta, fm.theta), f"seed {seed}, fold {j}"
 
 
 def test_a_wrong_extension_stays_rejected_on_clean_sets(tmp_path):
