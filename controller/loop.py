@@ -209,7 +209,7 @@ class _Derived:
     """What ``step`` needs of a configuration that does not change per tick, computed once per
     configuration (the same arithmetic the step did per tick)."""
 
-    __slots__ = ("cfg", "bounds", "feedforward", "no_feedforward", "enable_timeout")
+    __slots__ = ("cfg", "bounds", "feedforward", "no_feedforward", "enable_timeout", "servo")
 
     def __init__(self, cfg: ControllerConfig) -> None:
         self.cfg = cfg
@@ -224,6 +224,29 @@ class _Derived:
         ]
         self.no_feedforward = [0.0 / a.torque_per_unit for a in cfg.axes]
         self.enable_timeout = enable_timeout_ticks(cfg.period_s)
+        # each axis's servo numbers as one tuple, unpacked once a tick (the step read each of
+        # them from the axis's configuration, an attribute lookup apiece, every tick)
+        self.servo: list[_Servo] = [
+            (
+                a,
+                a.counts_per_rad,
+                a.following_error_limit_counts,
+                a.kp,
+                a.ki,
+                a.kd,
+                a.output_limit,
+                a.integrator_limit,
+                a.torque_per_unit,
+                ff,
+                no_ff,
+            )
+            for a, ff, no_ff in zip(cfg.axes, self.feedforward, self.no_feedforward, strict=True)
+        ]
+
+
+#: ``_Derived.servo``'s row: the axis, counts per rad, following-error limit, Kp, Ki, Kd, output
+#: and integrator limits, torque per unit, whether it has a feed-forward, the feed-forward without.
+_Servo = tuple[AxisConfig, float, float, float, float, float, float, float, float, bool, float]
 
 
 @dataclass
@@ -549,27 +572,30 @@ def _check_faults(state: ControllerState, inp: LoopInputs, derived: _Derived) ->
         latch.raise_(inp.runner_fault, tick, None, inp.runner_fault_detail)
     enabled_mode = state.mode in _ENABLED_MODES
     stale_limit = cfg.stale_limit_ticks
-    for a, fb, (lo, hi) in zip(cfg.axes, inp.axes, derived.bounds, strict=True):
-        if fb.drive_fault:
-            said = f": {fb.drive_fault_detail}" if fb.drive_fault_detail else ""
+    # each axis's feedback unpacked once (a named tuple: AxisFeedback's fields in order)
+    for a, (position, sampled, drive_enabled, drive_fault, fault_detail), (lo, hi) in zip(
+        cfg.axes, inp.axes, derived.bounds, strict=True
+    ):
+        if drive_fault:
+            said = f": {fault_detail}" if fault_detail else ""
             latch.raise_(Fault.DRIVE_FAULT, tick, a.name, f"drive reports a fault{said}")
-        if tick - fb.sample_tick > stale_limit:
+        if tick - sampled > stale_limit:
             latch.raise_(
                 Fault.STALE_ENCODER,
                 tick,
                 a.name,
-                f"encoder last read at tick {fb.sample_tick}, more than {stale_limit} ticks ago",
+                f"encoder last read at tick {sampled}, more than {stale_limit} ticks ago",
             )
-        if enabled_mode and not fb.drive_enabled:
+        if enabled_mode and not drive_enabled:
             latch.raise_(
                 Fault.DRIVE_DISABLED, tick, a.name, "drive left its enabled state while the axis was enabled"
             )
-        if enabled_mode and not (lo <= fb.position_rad <= hi):
+        if enabled_mode and not (lo <= position <= hi):
             latch.raise_(
                 Fault.POSITION_LIMIT,
                 tick,
                 a.name,
-                f"position {fb.position_rad:.6g} rad outside [{a.min_rad:.6g}, {a.max_rad:.6g}]",
+                f"position {position:.6g} rad outside [{a.min_rad:.6g}, {a.max_rad:.6g}]",
             )
     if state.mode is _ENABLING and tick - state.enable_tick > derived.enable_timeout:
         latch.raise_(
@@ -610,7 +636,7 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
     positions = [fb.position_rad for fb in inp.axes]
     refused = "" if inp.request is None else _handle_request(state, inp, positions)
     _check_faults(state, inp, derived)
-    if state.latch.active:
+    if state.latch.flags:  # latch.active, without the property's call
         _react_to_faults(state, inp.tick)
     if state.mode is _ENABLING and all(fb.drive_enabled for fb in inp.axes):
         state.mode = Mode.IDLE
@@ -654,10 +680,12 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
                 torque_off = True
     elif state.mode is _MOVING:
         k = inp.tick - state.move_start_tick
-        samples = [m.sample(k) for m in state.moves]
-        command = [x for x, _, _ in samples]
-        velocity = [v for _, v, _ in samples]
-        accel = [a for _, _, a in samples]
+        command, velocity, accel = [], [], []
+        for move in state.moves:
+            x, v, acc = move.sample(k)
+            command.append(x)
+            velocity.append(v)
+            accel.append(acc)
         if k >= state.move_ticks:
             state.hold_rad = [m.target for m in state.moves]
             state.moves = []
@@ -666,39 +694,38 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
     else:
         command = list(state.hold_rad)
 
-    torques = [0.0] * n
-    errors = [0.0] * n
-    units = [0.0] * n
+    tick = inp.tick
+    torques: list[float] = []
+    errors: list[float] = []
+    units: list[float] = []
     recent = state.recent_commands
-    recent.record(inp.tick, command)
+    recent.record(tick, command)
     pids = state.pid
-    for i, a in enumerate(cfg.axes):
+    for i, (a, cpr, fe_limit, kp, ki, kd, out_limit, int_limit, tpu, has_ff, no_ff) in enumerate(
+        derived.servo
+    ):
         position = positions[i]
-        e = (command[i] - position) * a.counts_per_rad
-        errors[i] = e
+        e = (command[i] - position) * cpr
+        errors.append(e)
         # checked against the command of the tick the sample is from: a sample a link hands
         # over late (a drive's answer held up on its line) is as far behind the present command
         # as the line was slow, not as the arm is off its path
         sampled = inp.axes[i].sample_tick
-        fresh = sampled >= inp.tick
-        checked = e if fresh else (recent.at(sampled)[i] - position) * a.counts_per_rad
-        if abs(checked) > a.following_error_limit_counts:
+        fresh = sampled >= tick
+        checked = e if fresh else (recent.at(sampled)[i] - position) * cpr
+        if abs(checked) > fe_limit:
             late = "" if fresh else f" (against the command of tick {sampled}, the sample's)"
             state.latch.raise_(
                 Fault.FOLLOWING_ERROR,
-                inp.tick,
+                tick,
                 a.name,
-                f"following error {checked:.0f} counts over the limit "
-                f"{a.following_error_limit_counts:.0f}{late}",
+                f"following error {checked:.0f} counts over the limit {fe_limit:.0f}{late}",
             )
-        if derived.feedforward[i]:
-            ff = _feedforward_nm(a, accel[i], position, velocity[i], cfg.period_s) / a.torque_per_unit
-        else:
-            ff = derived.no_feedforward[i]
-        u = pid_step(pids[i], e, a.kp, a.ki, a.kd, a.output_limit, a.integrator_limit, ff)
-        units[i] = u
-        torques[i] = u * a.torque_per_unit
-    if state.latch.active:
+        ff = _feedforward_nm(a, accel[i], position, velocity[i], cfg.period_s) / tpu if has_ff else no_ff
+        u = pid_step(pids[i], e, kp, ki, kd, out_limit, int_limit, ff)
+        units.append(u)
+        torques.append(u * tpu)
+    if state.latch.flags:  # latch.active, without the property's call
         _react_to_faults(state, inp.tick)
     if state.mode is _FAULT or torque_off:
         if torque_off:  # standstill of a category 1 (or a fault's) stop: torque off now
@@ -707,15 +734,5 @@ def step(state: ControllerState, inp: LoopInputs) -> LoopOutputs:
         out.refused = refused
         out.stop_complete = stopped
         return out
-    return LoopOutputs(
-        torque_nm=torques,
-        drive_enable=True,
-        quick_stop=False,
-        command_rad=command,
-        following_error_counts=errors,
-        pid_units=units,
-        mode=state.mode,
-        move_complete=complete,
-        stop_complete=stopped,
-        refused=refused,
-    )
+    # positional: about half the cost of the same call with keywords (Python 3.11), every tick
+    return LoopOutputs(torques, True, False, command, errors, units, state.mode, complete, stopped, refused)

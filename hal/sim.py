@@ -11,6 +11,11 @@ from hal.emulated_drive import dynamic_brake_torque
 from hal.interface import AxisReading, AxisScale, CommandMode, DriveLink, Feedback, LinkFault, LinkStats
 from sim_backend.physics.plant import Plant
 
+#: ``_new(AxisReading, fields)`` builds the named tuple as its own ``__new__`` does
+#: (``tuple.__new__`` of every field, in order) without that Python-level call: about 0.25 us
+#: against 0.5 in Python 3.11, and a read builds three.
+_new = tuple.__new__
+
 
 class SimLink(DriveLink):
     command_mode = CommandMode.TORQUE
@@ -44,11 +49,14 @@ class SimLink(DriveLink):
             rd = last[i]
             if not (frozen[i] and rd is not None):
                 c = counts[i]
-                # position_rad is AxisScale.to_rad: counts / counts_per_rad
-                rd = last[i] = AxisReading(c, c / cpr, tick, enabled and not fault[i], fault[i])
+                # position_rad is AxisScale.to_rad: counts / counts_per_rad; every field given
+                # in order (``_new``: the named tuple without its Python-level __new__)
+                rd = last[i] = _new(
+                    AxisReading, (c, c / cpr, tick, enabled and not fault[i], fault[i], 0, "")
+                )
             axes.append(rd)
         self._stats.frames_received += 1
-        return Feedback(tick, tuple(axes), self.link_fault)
+        return _new(Feedback, (tick, tuple(axes), self.link_fault, ""))
 
     def write(self, commands: list[float], enable: bool, quick_stop: bool) -> None:
         self._enabled = enable and not quick_stop and not any(self.drive_fault)

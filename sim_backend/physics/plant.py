@@ -61,12 +61,14 @@ def compiled_linear_step() -> Any:
                 return None
             step = plant_kernel.linear_step
             for n in (8, 10):  # the plant's two state sizes: each signature compiled or loaded now
-                step(np.zeros((n, n + 4)), np.zeros((n, n + 4)), 0.5, True, np.zeros(n), np.zeros(4))
+                z = np.zeros((n, n + 4))
+                step(z, z, 0.5, True, np.zeros(n), np.zeros(4), np.zeros(n))
             linear_step = step
     return linear_step
 
 
 PHI_GRID_RAD = math.radians(0.05)
+_HALF_PI = math.pi / 2
 NONLINEAR_SUBSTEPS = 10
 FRICTION_SMOOTHING_RAD_S = 1e-3  # tanh(v / eps) in place of sign(v)
 
@@ -99,6 +101,11 @@ class GridTable:
         self.slope = np.zeros((0, n, n + 4))
         self.have = np.zeros(0, dtype=bool)
         self.have_slope = np.zeros(0, dtype=bool)
+        self.nears: dict[int, _Near] = {}  # Plant._near_rows's answers, views of these arrays
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (``cache_snapshot``) without ``nears``: views, which would travel as copies."""
+        return {**self.__dict__, "nears": {}}
 
     def __len__(self) -> int:
         return int(self.have.sum())
@@ -129,6 +136,7 @@ class GridTable:
         self.have_slope = np.pad(self.have_slope, (before, after))
         self.lo = lo
         self.version += 1
+        self.nears = {}
 
     def fill(self, first: int, ab: np.ndarray) -> None:
         """Rows for grid points first, first + 1, ... (``ab`` (points, n, n + 4))."""
@@ -188,6 +196,7 @@ class Plant:
         self.has_extra = eff.extra_mode_hz > 0 and eff.extra_mode_gain != 0
         self.n = 10 if self.has_extra else 8
         self.x = np.zeros(self.n)
+        self._x_next = np.zeros(self.n)  # the compiled tick's output; then the two swap
         self.t = 0.0
         self.ticks = 0
         self._u = np.zeros(4)
@@ -211,6 +220,12 @@ class Plant:
         self._gear_r = mr.gear_ratio
         self._half_dt = 0.5 * dt
         self._two_pi = 2 * math.pi
+        self._cpr = robot.counts_per_rad
+        self._encoder_noise = eff.encoder_noise_counts
+        self._laser_noise = eff.laser_noise_mm
+        self._laser_radius = robot.laser_radius_m
+        self._gear_t = mt.gear_ratio
+        self._two_link = 2 * robot.link_m  # robot.wrist_radius's 2 L
         self._cos_beam = math.cos(robot.laser_beam_rad)
         self._sin_beam = math.sin(robot.laser_beam_rad)
 
@@ -319,14 +334,20 @@ class Plant:
 
     def _near_rows(self, i: int) -> _Near:
         """Grid point i's row, split into (Ad, Bd), and its slope to point i + 1, both points
-        filled if missing; kept for the next ticks in the same grid interval."""
+        filled if missing; kept for the next ticks in the same grid interval, and in the table
+        for every plant that shares it (``GridTable.nears``: a sweep's moves cross the same
+        intervals again and again)."""
         table = self._grid_table
-        self._row(i)
-        self._row(i + 1)  # may grow the table: rows are looked up again below
-        k = self._row(i)
-        row = table.ab[k]
-        self._near = (i, table.version, (row[:, : self.n], row[:, self.n :]), table.slope_row(k), row)
-        return self._near
+        near = table.nears.get(i)
+        if near is None or near[1] != table.version:
+            self._row(i)
+            self._row(i + 1)  # may grow the table: rows are looked up again below
+            k = self._row(i)
+            row = table.ab[k]
+            near = (i, table.version, (row[:, : self.n], row[:, self.n :]), table.slope_row(k), row)
+            table.nears[i] = near
+        self._near = near
+        return near
 
     def warm_up(self, r_motor_from: float, r_motor_to: float) -> int:
         """Compute every cached discretization an R move between two angles will use.
@@ -365,11 +386,19 @@ class Plant:
         u = self._u
         u[0] = tau_t
         u[1] = tau_r
-        phi = math.pi / 2 - x2 / self._gear_r  # robot.phi(x[2])
+        phi = _HALF_PI - x2 / self._gear_r  # robot.phi(x[2])
         if self.substeps == 1 and linear_step is not None:
             u[2] = u[3] = 0.0
-            near, w = self._interval(phi)
-            self.x = linear_step(near[4], near[3], w, w >= 1e-9, x, u)
+            # _interval(phi), inline: one call fewer a tick
+            g = phi / PHI_GRID_RAD
+            i = math.floor(g)
+            near = self._near
+            if near is None or near[0] != i or near[1] != self._grid_table.version:
+                near = self._near_rows(i)
+            w = g - i
+            out = self._x_next
+            linear_step(near[4], near[3], w, w >= 1e-9, x, u, out)
+            self.x, self._x_next = out, x
         elif self.substeps == 1:
             u[2] = u[3] = 0.0
             ad, bd = self._discrete(phi)
@@ -391,10 +420,11 @@ class Plant:
     # --- sensors ---------------------------------------------------------------------------
     def encoder_counts(self) -> tuple[int, int]:
         """Quantised motor encoders (floor of the angle in counts, plus optional noise)."""
-        cpr = self.robot.counts_per_rad
-        ct = math.floor(self.x[0] * cpr)
-        cr = math.floor(self.x[2] * cpr)
-        sd = self.robot.effects.encoder_noise_counts
+        cpr = self._cpr
+        x = self.x
+        ct = math.floor(x[0] * cpr)
+        cr = math.floor(x[2] * cpr)
+        sd = self._encoder_noise
         if sd:
             ct += int(round(self.rng.normal(0.0, sd)))
             cr += int(round(self.rng.normal(0.0, sd)))
@@ -423,8 +453,9 @@ class Plant:
         x = self.x.tolist()
         y = x[9] if self.has_extra else 0.0
         thee = x[6] + x[7] + y
-        belt = self._belt_mm(thee)
-        return x[6] + y, thee, self._noisy(belt + self._rigid_mm(x[0], x[2])), belt
+        belt = thee * self._laser_radius * 1000.0  # _belt_mm(thee)
+        mm = belt + self._rigid_mm(x[0], x[2])
+        return x[6] + y, thee, self._noisy(mm) if self._laser_noise else mm, belt
 
     @property
     def phi(self) -> float:
@@ -446,7 +477,7 @@ class Plant:
         return self._belt_mm(self.theta_ee)
 
     def _belt_mm(self, theta_ee: float) -> float:
-        return theta_ee * self.robot.laser_radius_m * 1000.0
+        return theta_ee * self._laser_radius * 1000.0
 
     def laser_rigid_mm(self) -> float:
         """The motors' share: the rigid end effector's displacement from the laser's reference
@@ -458,9 +489,9 @@ class Plant:
     def _rigid_mm(self, theta_t: float, theta_r: float) -> float:
         if self._laser_ref is None:
             return 0.0
-        r = self.robot
-        tangential = r.laser_radius_m * (theta_t - self._laser_ref[0]) / r.motor_t.gear_ratio
-        radial = r.wrist_radius(theta_r) - self._laser_ref_radius
+        tangential = self._laser_radius * (theta_t - self._laser_ref[0]) / self._gear_t
+        # robot.wrist_radius(theta_r), its formula with its constant product made once
+        radial = self._two_link * math.sin(theta_r / self._gear_r) - self._laser_ref_radius
         return 1000.0 * float(self._cos_beam * tangential + self._sin_beam * radial)
 
     def laser_mm(self) -> float:

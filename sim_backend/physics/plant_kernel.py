@@ -18,13 +18,20 @@ import numpy as np
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
 def linear_step(
-    row: np.ndarray, slope: np.ndarray, w: float, interpolate: bool, x: np.ndarray, u: np.ndarray
-) -> np.ndarray:  # pragma: no cover - compiled (its results are tested against the NumPy form)
-    """The next state: ``A x + B u`` with ``[A | B] = slope * w + row`` (``row`` alone without
-    ``interpolate``); ``row`` and ``slope`` are n x (n + m), x has n elements, u m."""
+    row: np.ndarray,
+    slope: np.ndarray,
+    w: float,
+    interpolate: bool,
+    x: np.ndarray,
+    u: np.ndarray,
+    out: np.ndarray,
+) -> None:  # pragma: no cover - compiled (its results are tested against the NumPy form)
+    """The next state into ``out`` (not ``x``): ``A x + B u`` with ``[A | B] = slope * w + row``
+    (``row`` alone without ``interpolate``); ``row`` and ``slope`` are n x (n + m), x and out
+    have n elements, u m.  Written into the caller's buffer: a returned array costs its
+    allocation and Numba's boxing of it, about as much as the arithmetic's call."""
     n = x.shape[0]
     m = u.shape[0]
-    out = np.empty(n)
     for i in range(n):
         ax = 0.0
         for j in range(n):
@@ -35,4 +42,3 @@ def linear_step(
             b = slope[i, n + j] * w + row[i, n + j] if interpolate else row[i, n + j]
             bu += b * u[j]
         out[i] = ax + bu
-    return out

@@ -19,6 +19,10 @@ from hal.interface import CommandMode, DriveLink, Feedback
 #: 3.11, and every cycle made two).
 _RESET = Request.RESET
 _TORQUE = CommandMode.TORQUE
+#: ``_new(AxisFeedback, fields)`` builds the named tuple as its own ``__new__`` does
+#: (``tuple.__new__`` of every field, in order) without that Python-level call: about 0.25 us
+#: against 0.5 in Python 3.11, and a cycle builds three.
+_new = tuple.__new__
 
 
 def loop_inputs(
@@ -31,17 +35,23 @@ def loop_inputs(
 ) -> LoopInputs:
     """The controller's inputs for one tick from the link's feedback (HAL -> controller)."""
     axes = tuple(
-        [AxisFeedback(a.position_rad, a.sample_tick, a.enabled, a.fault, a.fault_detail) for a in fb.axes]
+        [
+            _new(AxisFeedback, (a.position_rad, a.sample_tick, a.enabled, a.fault, a.fault_detail))
+            for a in fb.axes
+        ]
     )
-    return LoopInputs(
-        tick,
-        axes,
-        fb.link_fault,
-        fb.link_fault_detail,
-        request,
-        targets,
-        runner_fault,
-        runner_fault_detail,
+    return _new(
+        LoopInputs,
+        (
+            tick,
+            axes,
+            fb.link_fault,
+            fb.link_fault_detail,
+            request,
+            targets,
+            runner_fault,
+            runner_fault_detail,
+        ),
     )
 
 

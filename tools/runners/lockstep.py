@@ -139,6 +139,10 @@ def _run_move_on_link(
     move_tick0 = stop_tick = -1
     planned: list = []
     standstill = None
+    # the per-tick appends as bound methods, looked up once
+    keep_th2, keep_thee, keep_mm, keep_cmd, keep_enc, keep_torque = (x.append for x in t)
+    keep_belt = belt.append
+    end = max_ticks  # the tick after the record's last: known once the move completes
     while tick < max_ticks:
         fb, out = run_cycle(link, state, tick, request, targets)
         request, targets = None, None
@@ -155,33 +159,38 @@ def _run_move_on_link(
             raw_ticks = max(getattr(m, "raw_ticks", m.ticks) for m in state.moves)
         if state.mode is moving and tick + 1 == stop_tick:
             request, planned = stop_request, list(state.moves)
+        # one sample per tick from tick 0: before this tick's appends the arrays hold ``tick``
         if out.move_complete:
-            completion = len(t[0]) + 1  # the sample after this tick's sync
+            completion = tick + 1  # the sample after this tick's sync
             move_ticks = state.last_move_ticks
+            end = completion + record_ticks
         if out.stop_complete or (stop_request is estop and planned and state.mode is fault):
             if completion is None:
                 standstill = tick
-                completion = len(t[0]) + 1
+                completion = tick + 1
                 move_ticks = tick + 1 - move_tick0
+                end = completion + record_ticks
         if probe is not None:
             seen = probe()
-            th2, thee, mm = seen[:3]
             if len(seen) > 3:
-                belt.append(seen[3])
+                th2, thee, mm, belt_mm = seen
+                keep_belt(belt_mm)
+            else:
+                th2, thee, mm = seen
         else:
             th2 = thee = mm = float("nan")
-        t[0].append(th2)
-        t[1].append(thee)
-        t[2].append(mm)
-        t[3].append(out.command_rad[1] * r_cpr)
-        t[4].append(fb.axes[1].counts)
-        t[5].append(out.torque_nm[1])
+        keep_th2(th2)
+        keep_thee(thee)
+        keep_mm(mm)
+        keep_cmd(out.command_rad[1] * r_cpr)
+        keep_enc(fb.axes[1].counts)
+        keep_torque(out.torque_nm[1])
         tick += 1
         if state.mode is fault:
             faults = state.latch.first.describe() if state.latch.first else "fault"
             if not (planned and stop_request is estop):
                 break
-        if completion is not None and len(t[0]) >= completion + record_ticks:
+        if tick >= end:
             break
     if completion is None:
         completion = len(t[0])

@@ -293,6 +293,29 @@ def _one(job: tuple[str, str, str, int]) -> StopRun:
     return StopRun(robot_name, method, condition, stop, outcome)
 
 
+Job = tuple[str, str, str, int]
+
+
+def map_runs(
+    jobs: list[Job],
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    runs: dict[Job, StopRun] | None = None,
+) -> list[StopRun]:
+    """``_one`` of every job (``map_jobs``), the jobs already in ``runs`` taken from it, not
+    run again; every run is kept in ``runs``.  A job (robot, method, condition, stop) names the
+    whole move: ``_job_config`` builds the same configuration from its robot and method in every
+    process, and a simulated move is deterministic, so a kept run is the run it would repeat
+    (``--choose`` runs its stops again in the sweep, ``--floor`` the chosen move's)."""
+    if runs is None:
+        runs = {}
+    todo = list(dict.fromkeys(j for j in jobs if j not in runs))
+    if todo:
+        _warm(todo)
+        runs.update(zip(todo, map_jobs(_one, todo, workers, progress), strict=True))
+    return [runs[j] for j in jobs]
+
+
 def ruckig_time(
     start: tuple[float, float], target: tuple[float, float], limits: list[AxisLimits]
 ) -> float | None:
@@ -393,6 +416,7 @@ def choose_rated(
     positions: int = 2,
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    runs: dict[Job, StopRun] | None = None,
 ) -> tuple[RatedMove, list[dict]]:
     """The robot's command table (``TABLE_SHAPER``) if it has one and its worst residual over the
     three belt conditions and ``positions`` stops is within ``TARGET_RESIDUAL_MM``; else
@@ -400,7 +424,8 @@ def choose_rated(
     and ``positions`` stops spread over the sweep (its ends first) is within ``TARGET_RESIDUAL_MM``,
     found by bisection over ``rated_candidates`` (the residual falls as the kernel lengthens, so a
     candidate is run only where the bisection asks: ceil(log2(n + 1)) of n); if none is within,
-    the quietest run.  Returns the choice and the figures of every candidate run."""
+    the quietest run.  Returns the choice and the figures of every candidate run (each move
+    kept in ``runs``, ``map_runs``)."""
     stops = _spread_stops(robot_name, positions)
     cands = rated_candidates(robot_name)
     table: list[dict] = []
@@ -411,8 +436,7 @@ def choose_rated(
         else:
             rated_kernel_of(robot_name, c)  # designed before the pool forks: its workers share it
         jobs = [(robot_name, c.name, cond, s) for cond in CONDITIONS for s in stops]
-        _warm(jobs)
-        row = {"method": c.name, **_worst(map_jobs(_one, jobs, workers, progress), c.name)}
+        row = {"method": c.name, **_worst(map_runs(jobs, workers, progress, runs), c.name)}
         table.append(row)
         return row
 
@@ -442,14 +466,15 @@ def feedforward_floor(
     spec: RatedMove,
     positions: int = 4,
     workers: int | None = None,
+    runs: dict[Job, StopRun] | None = None,
 ) -> list[dict]:
     """The floor the feed-forwards lower: ``spec`` without feed-forward, with the acceleration's,
     and with the ripple's too, on ``positions`` stops and the three belt conditions (worst case
-    of each: time-to-settled and residual)."""
+    of each: time-to-settled and residual; moves already in ``runs`` not run again)."""
     stops = _spread_stops(robot_name, positions)
     variants = [replace(spec, feedforward=ff) for ff in FEEDFORWARDS]
     jobs = [(robot_name, v.name, c, s) for v in variants for c in CONDITIONS for s in stops]
-    rows = map_jobs(_one, jobs, workers)
+    rows = map_runs(jobs, workers, None, runs)
     out = []
     for v in variants:
         w = _worst(rows, v.name)
@@ -479,9 +504,10 @@ def run_compare(
     and with ``floor`` too, the chosen move's floor without and with its feed-forwards."""
     chosen: dict[str, RatedMove] = {}
     searches: dict[str, list[dict]] = {}
+    runs: dict[Job, StopRun] = {}  # every move run, by job: none is run twice (``map_runs``)
     if choose:
         for r in robots:
-            chosen[r], searches[r] = choose_rated(r, choose_positions, workers)
+            chosen[r], searches[r] = choose_rated(r, choose_positions, workers, runs=runs)
     jobs = [
         (r, m, c, s)
         for r in robots
@@ -489,8 +515,7 @@ def run_compare(
         for c in CONDITIONS
         for s in stop_positions_counts(get_robot(r), n=positions)
     ]
-    _warm(jobs)
-    rows = map_jobs(_one, jobs, workers, progress)
+    rows = map_runs(jobs, workers, progress, runs)
     rows = [replace(x, method="rated") if x.method.startswith(RATED_PREFIX + " ") else x for x in rows]
     doc: dict = {
         "robots": {},
@@ -524,7 +549,9 @@ def run_compare(
                 "candidates": searches[r],
             }
             if floor:
-                doc["robots"][r]["feedforward_floor"] = feedforward_floor(r, chosen[r], workers=workers)
+                doc["robots"][r]["feedforward_floor"] = feedforward_floor(
+                    r, chosen[r], workers=workers, runs=runs
+                )
     first = robots[0]
     doc["methods"] = doc["robots"][first]["methods"]
     robot = get_robot(first)
