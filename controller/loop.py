@@ -324,9 +324,9 @@ def plan_move_noted(
         played, why = plan_table(cfg, starts, targets, limits)
         if played is not None:
             return list(played), ""
-        fallback = "kernel" if sh.kernel_times_s else "S-curve"
-        return _planned(cfg, sh.method if sh.kernel_times_s else "none", starts, targets, limits), (
-            f"table: {why}; the {fallback} instead"
+        fallback = "kernel" if sh.kernel_times_s else "none"
+        return _planned(cfg, fallback, starts, targets, limits), (
+            f"table: {why}; the {'kernel' if sh.kernel_times_s else 'S-curve'} instead"
         )
     return _planned(cfg, sh.method, starts, targets, limits), ""
 
@@ -340,7 +340,7 @@ def _planned(
 ) -> list[ShapedMove]:
     """The move shaped by ``method`` (the configured one, or the table's fallback)."""
     sh = cfg.shaper
-    if method in ("kernel", "table"):  # one designed kernel for every destination
+    if method == "kernel":  # one designed kernel for every destination (also the table's fallback)
         total = sum(sh.kernel_amplitudes)  # 1 within KERNEL_SUM_TOLERANCE: made exact
         imp = Impulses(sh.kernel_times_s, tuple(a / total for a in sh.kernel_amplitudes))
         return [InputShaped(p, cfg.period_s, imp) for p in plan_synchronized(starts, targets, limits)]

@@ -1,8 +1,8 @@
-"""The baseline fit's valley crossing (``identify.fit_projected``: BFGS after ``LM_ITERATIONS``
-Levenberg-Marquardt iterations, then Levenberg-Marquardt again) reaches the minimum of
+"""The baseline fit's valley crossing (``identify.fit_projected``: BFGS after ``LM_MAX_NFEV``
+Levenberg-Marquardt evaluations, then Levenberg-Marquardt again) reaches the minimum of
 Levenberg-Marquardt alone, on fresh two-inertia sets of the independent plant
 (``tests/independent_plant.py``, a payload on some runs: one model fitted to both groups, the
-case whose search crawled). The crossing is forced after 5 iterations here (20 in the fit), so
+case whose search crawled). The crossing is forced after 5 evaluations here (20 in the fit), so
 it starts further from the minimum on every draw. Seed in the message; the measured rate is in
 docs/benchmarks.md."""
 
@@ -20,18 +20,18 @@ RUNS = 24
 Fits = tuple[identify.Identification, identify.Identification]
 
 
-def fit_both(tmp_path, seed: int, iterations: int = 5) -> Fits:
-    """(with the crossing after ``iterations``, by Levenberg-Marquardt alone) of one fresh set."""
+def fit_both(tmp_path, seed: int, evaluations: int = 5) -> Fits:
+    """(with the crossing after ``evaluations``, by Levenberg-Marquardt alone) of one fresh set."""
     ip.make_set(tmp_path / "set", seed, ("payload_change",), runs=RUNS)
     mset = read_set(tmp_path / "set")
-    keep = identify.LM_ITERATIONS
+    keep = identify.LM_MAX_NFEV
     try:
-        identify.LM_ITERATIONS = iterations
+        identify.LM_MAX_NFEV = evaluations
         crossed = identify.identify(mset)
-        identify.LM_ITERATIONS = 100_000
+        identify.LM_MAX_NFEV = 100_000
         alone = identify.identify(mset)
     finally:
-        identify.LM_ITERATIONS = keep
+        identify.LM_MAX_NFEV = keep
     return crossed, alone
 
 

@@ -43,7 +43,7 @@ def test_the_kernels_count_is_read_here():
     assert parallel.running_tasks() >= 1  # this thread, reading it
 
 
-def test_a_given_number_of_workers_is_kept_and_none_asks_the_free_cores(monkeypatch):
+def test_a_sweep_asks_the_free_cores_once_and_one_job_not_at_all(monkeypatch):
     asked = []
     monkeypatch.setattr(parallel, "free_cores", lambda: asked.append(1) or 1)
     assert parallel.map_jobs(abs, [-1, -2, 3]) == [1, 2, 3] and asked == [1]

@@ -16,7 +16,7 @@ Fault detection (sticky until ``reset()``; bounds in docs/can.md):
 * TIMEOUT        no TPDO from a drive for ``timeout_cycles`` consecutive cycles;
 * LOST_FRAMES    more than ``lost_budget`` missing TPDOs within ``budget_window_cycles``: not
                  come in their cycle's wait and not come since (an answer that comes later,
-                 after any number of cycles, is late, ``tpdo_late``, not lost; a single miss
+                 within ``PENDING_SYNCS`` (256) cycles, is late, ``tpdo_late``, not lost; a single miss
                  that recovers is counted in ``stats()``, not a fault); or a
                  drive's TPDOs answering in their cycle's wait with an earlier SYNC still
                  unanswered for more than ``unanswered_cycles`` cycles in a row;

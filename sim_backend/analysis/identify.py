@@ -260,15 +260,17 @@ def projected_residuals(
     return (r, lin) if want_lin else r
 
 
-#: Levenberg-Marquardt iterations before the fit crosses a valley by BFGS (``fit_projected``)
-LM_ITERATIONS = 20
+#: Levenberg-Marquardt's residual evaluations before the fit crosses a valley by BFGS
+#: (``fit_projected``; ``max_nfev`` of MINPACK, whose count includes the forward-difference
+#: Jacobian's: about one more than the parameters per iteration, so a few iterations)
+LM_MAX_NFEV = 20
 BFGS_GTOL = 1e-5  # on the cost in units of the cost where Levenberg-Marquardt stopped
 
 
 def fit_projected(runs: Sequence[DecayRun], model: ModelFn, theta0: np.ndarray, dt: float) -> ProjectedFit:
     """Output-error fit of ``theta`` with each run's linear coefficients eliminated (variable projection).
 
-    Levenberg-Marquardt (MINPACK, forward differences) for ``LM_ITERATIONS``; a search that has
+    Levenberg-Marquardt (MINPACK, forward differences) for ``LM_MAX_NFEV`` evaluations; a search that has
     not converged by then is in a curved valley (a payload set fitted by one model: 243 iterations
     crawling from the start's modes to the minimum, the Gauss-Newton model poor where the
     residual is large), which BFGS on the cost crosses in a fraction of the evaluations (its
@@ -279,9 +281,9 @@ def fit_projected(runs: Sequence[DecayRun], model: ModelFn, theta0: np.ndarray, 
     y, u = stack_y(runs)
     args = (y, u, model, dt)
     lm = {"method": "lm", "x_scale": "jac", "xtol": 1e-9, "ftol": 1e-11}
-    sol = optimize.least_squares(projected_residuals, theta0, args=args, max_nfev=LM_ITERATIONS, **lm)
+    sol = optimize.least_squares(projected_residuals, theta0, args=args, max_nfev=LM_MAX_NFEV, **lm)
     nfev_lm, nfev_bfgs = int(sol.nfev), 0
-    if sol.status == 0:  # the iterations ran out
+    if sol.status == 0:  # the evaluations ran out
         unit = max(float(sol.cost), 1e-300)
         cross = optimize.minimize(
             lambda t: 0.5 * float(np.sum(projected_residuals(t, *args) ** 2)) / unit,

@@ -30,9 +30,9 @@ def run_command(argv: list[str], env: dict[str, str] | None = None) -> subproces
     )
 
 
-def timed(argv: list[str], copies: int = 1) -> float:
-    """Mean wall time (s) of ``copies`` simultaneous runs of ``scara argv``; a failure raises."""
-    return timed_cpu([argv] * copies)[0]
+def timed(argv: list[str]) -> float:
+    """Wall time (s) of one run of ``scara argv``; a failure raises."""
+    return timed_cpu([argv])[0]
 
 
 def timed_cpu(argvs: list[list[str]]) -> tuple[float, float]:

@@ -431,10 +431,8 @@ def choose_rated(
     table: list[dict] = []
 
     def run(c: RatedMove) -> dict:
-        if c.shaper == TABLE_SHAPER:  # read before the pool forks: its workers share it
-            rated_config(get_robot(robot_name), c, nominal_schedule(robot_name))
-        else:
-            rated_kernel_of(robot_name, c)  # designed before the pool forks: its workers share it
+        # the table read or the kernel designed before the pool forks: map_runs' _warm builds
+        # every job's configuration (_job_config) in this process, and its workers share it
         jobs = [(robot_name, c.name, cond, s) for cond in CONDITIONS for s in stops]
         row = {"method": c.name, **_worst(map_runs(jobs, workers, progress, runs), c.name)}
         table.append(row)

@@ -71,7 +71,7 @@ def free_cores() -> int:
             time.sleep(RUNNING_GAP_S)
         reads.append(running_tasks())
     others = max(0, sorted(reads)[len(reads) // 2] - 1)
-    return max(1, min(cores, cores - others))
+    return max(1, cores - others)
 
 
 def map_jobs(

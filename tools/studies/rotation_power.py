@@ -3,7 +3,8 @@ on weak effects, on the independent plant (``tests/independent_plant.py``).
 
 ``python -m tools.studies.rotation_power run CASE BASE_SEED N OUT.jsonl [RUNS [EXTS]]``: for seeds
 BASE_SEED .. BASE_SEED + N - 1 an independent set of CASE is made (``none``; ``payload_weak``, a
-payload of 5-15 g on 30-70 % of the runs, a tenth of the plant's own range; or any case of
+payload of 0.5-1.5 g (``WEAK_PAYLOAD_KG``) on 30-70 % of the runs, about a hundredth of the
+plant's own 50-200 g; or any case of
 ``scara bench diagnosis``), RUNS runs (default 24), and identified as ``diagnose`` does. Each
 extension of EXTS (comma-separated, default ``payload_random,coulomb_friction,cubic_stiffness``;
 ``payload_random``: a payload on a random half of the runs, a wrong grouping on a set without one;

@@ -28,6 +28,7 @@ its combined gain over all runs too.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -106,6 +107,7 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
     candidates = {e: stats[e] for e in DYNAMICS_EFFECTS if stats[e].nominated}
     while candidates:
         tried: dict[str, tuple[Comparison, FittedModel, np.ndarray, np.ndarray]] = {}
+        plausible_effects: set[str] = set()
         for effect, st in candidates.items():
             try:
                 fm = fit_model(base, ref.spec.with_effect(effect, st.params), ref)
@@ -113,11 +115,13 @@ def diagnose(mset: MeasurementSet, train_fraction: float = 0.75, seed: int = 0) 
             except (ValueError, ArithmeticError, np.linalg.LinAlgError):  # a fit that failed: not tried
                 continue
             c = compare(effect, base, ref, fm, y_ref, y_ext, METRIC_DYNAMICS)
-            if _plausible(effect, fm, modes):
+            plausible = _plausible(effect, fm, modes)
+            if plausible:
                 c = _decided(rot, c, ref, fm, (y_ref, y_ext, lin_ref, lin_ext))
+                plausible_effects.add(effect)
             comparisons.append(c)
             tried[effect] = (c, fm, y_ext, lin_ext)
-        good = [e for e, (c, fm, _, _) in tried.items() if c.significant and _plausible(e, fm, modes)]
+        good = [e for e, (c, _, _, _) in tried.items() if c.significant and e in plausible_effects]
         if not good:
             break
         best = max(good, key=lambda e: tried[e][0].relative_improvement)
@@ -206,13 +210,7 @@ def _decided(
     if not undecided(c):
         return c
     rotated = rot.compare(c.effect, ref, ext, single)
-    return c if rotated is None else _with_single_p(rotated, c.p_value)
-
-
-def _with_single_p(c: Comparison, p: float) -> Comparison:
-    from dataclasses import replace
-
-    return replace(c, single_split_p=p)
+    return c if rotated is None else replace(rotated, single_split_p=c.p_value)
 
 
 def _prune(
@@ -286,8 +284,6 @@ def _plausible(effect: str, fm: FittedModel, modes: list[float]) -> bool:
 
 
 def _with_params(c: Comparison, params: dict[str, Any]) -> Comparison:
-    from dataclasses import replace
-
     return replace(c, params=params)
 
 

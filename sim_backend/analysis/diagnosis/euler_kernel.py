@@ -88,9 +88,10 @@ def euler(
     Without ``use_drive`` (no inputs: a zero drive) ``drive``
     is not read.  Each innermost loop walks the runs of one row, which the
     compiler turns into vector instructions (the runs are independent); per run the arithmetic is
-    the run-by-run loop's, in its order.  A state component that is not finite or beyond
-    ``diverged_state`` is recorded as ``diverged_value`` from that sample on (``extensions._propagate``
-    does the same in NumPy)."""
+    the run-by-run loop's, in its order, except the friction's tanh (``tanh`` here, within a few
+    ulps of the library's that the NumPy loop calls: module doc).  A state component that is not
+    finite or beyond ``diverged_state`` is recorded as ``diverged_value`` from that sample on
+    (``extensions._propagate`` does the same in NumPy)."""
     s, nb = x.shape
     n, o = out.shape[0], out.shape[1]
     xs = x.copy()
